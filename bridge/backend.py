@@ -1,0 +1,193 @@
+"""The small protocol every host world speaks, and the standalone kinematic world.
+
+A backend owns the positions and velocities; the coupling loop owns the learning. Each
+step the loop reads a :class:`Snapshot`, computes, writes the motion back and advances.
+All values crossing this protocol are model units, car centres, unit headings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Bodies:
+    """A set of cars at one instant (model units, centres).
+
+    Attributes:
+        ids: ``[p]`` str.
+        r, v, heading: ``[p, 2]``.
+        length, width: ``[p]``.
+    """
+
+    ids: np.ndarray
+    r: np.ndarray
+    v: np.ndarray
+    heading: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+
+    @staticmethod
+    def empty() -> Bodies:
+        z = np.zeros((0, 2))
+        return Bodies(np.zeros(0, dtype=object), z, z, z, np.zeros(0), np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What the backend reports at the start of a step.
+
+    Attributes:
+        time: backend time (model units for the kinematic world, seconds for SUMO).
+        learners: placed learning vehicles, in a stable order.
+        sensed: every other body (SUMO-driven vehicles, persons), sensed but not learning.
+        pending: ids of learning vehicles that appeared and need a spawn position.
+    """
+
+    time: float
+    learners: Bodies
+    sensed: Bodies
+    pending: tuple[str, ...] = ()
+
+
+class Backend(Protocol):
+    """The host world seen from the coupling loop."""
+
+    def read(self) -> Snapshot:
+        """The state at the start of the step."""
+
+    def place(self, ids: list[str], r: np.ndarray, heading: np.ndarray) -> None:
+        """Put pending learners at their spawn (v = 0); visible from the next step."""
+
+    def commit(self) -> None:
+        """Make placements visible before the first step (SUMO: one simulation step)."""
+
+    def write(self, ids: np.ndarray, r: np.ndarray, v: np.ndarray, heading: np.ndarray) -> None:
+        """The model's motion of this step for placed learners ``[n, 2]``."""
+
+    def advance(self) -> None:
+        """Move time on by one step."""
+
+    def close(self) -> None:
+        """Release everything (idempotent)."""
+
+
+class KinematicBackend:
+    """The standalone world: a backend that simply keeps what the model writes.
+
+    It can also carry scripted sensed bodies that move at constant velocity, and
+    learners may join (``add``) and leave (``remove``) between steps.
+
+    Args:
+        ids: learning vehicle ids, pending until placed.
+        car_length, car_width: size of learning cars (model units).
+        eps: time step.
+        sensed: optional scripted bodies (they move r += eps v every step).
+        fcd: optional writer with ``write(frame, time, ids, r, heading, speed, length, types)``.
+    """
+
+    def __init__(
+        self,
+        ids: list[str],
+        car_length: float,
+        car_width: float,
+        eps: float = 1.0,
+        sensed: Bodies | None = None,
+        fcd=None,
+        frame: int = 0,
+    ) -> None:
+        self.car_length, self.car_width, self.eps = car_length, car_width, eps
+        self.frame = frame
+        self._ids: list[str] = []
+        self._r = np.zeros((0, 2))
+        self._v = np.zeros((0, 2))
+        self._h = np.zeros((0, 2))
+        self._pending: list[str] = list(ids)
+        self.sensed = sensed if sensed is not None else Bodies.empty()
+        self.fcd = fcd
+        self._recorded: int | None = None
+
+    @property
+    def time(self) -> float:
+        """Model time of the current frame (frame x eps, free of accumulated rounding)."""
+        return self.frame * self.eps
+
+    def restore(self, ids, r, v, heading) -> None:
+        """Set the placed learners directly (resume from a checkpoint)."""
+        self._ids = list(ids)
+        self._r, self._v, self._h = (np.array(a, dtype=np.float64) for a in (r, v, heading))
+        self._pending = []
+
+    def add(self, ids: list[str]) -> None:
+        self._pending.extend(ids)
+
+    def remove(self, ids: list[str]) -> None:
+        keep = np.array([i not in set(ids) for i in self._ids], dtype=bool)
+        self._ids = [i for i, k in zip(self._ids, keep, strict=True) if k]
+        self._r, self._v, self._h = self._r[keep], self._v[keep], self._h[keep]
+        self._pending = [i for i in self._pending if i not in set(ids)]
+
+    def _learners(self) -> Bodies:
+        n = len(self._ids)
+        return Bodies(
+            np.array(self._ids, dtype=object),
+            self._r.copy(),
+            self._v.copy(),
+            self._h.copy(),
+            np.full(n, self.car_length),
+            np.full(n, self.car_width),
+        )
+
+    def read(self) -> Snapshot:
+        self._record()
+        return Snapshot(self.time, self._learners(), self.sensed, tuple(self._pending))
+
+    def place(self, ids, r, heading) -> None:
+        placed = set(ids)
+        self._pending = [i for i in self._pending if i not in placed]
+        self._ids.extend(ids)
+        self._r = np.concatenate((self._r, np.asarray(r, float).reshape(-1, 2)))
+        self._v = np.concatenate((self._v, np.zeros((len(ids), 2))))
+        self._h = np.concatenate((self._h, np.asarray(heading, float).reshape(-1, 2)))
+
+    def commit(self) -> None:
+        pass
+
+    def write(self, ids, r, v, heading) -> None:
+        index = {i: k for k, i in enumerate(self._ids)}
+        k = np.array([index[i] for i in ids], dtype=np.int64)
+        self._r[k], self._v[k], self._h[k] = r, v, heading
+
+    def _record(self) -> None:
+        """Write the state at the current time to the FCD, once per time (as SUMO does)."""
+        if self.fcd is None or self._recorded == self.frame:
+            return
+        if not self._ids and not len(self.sensed):
+            return  # nothing placed yet (before the spawn), as SUMO writes no empty frame
+        self._recorded = self.frame
+        s = self.sensed
+        ids = np.concatenate((np.array(self._ids, dtype=object), s.ids))
+        r = np.concatenate((self._r, s.r))
+        h = np.concatenate((self._h, s.heading))
+        speed = np.hypot(*np.concatenate((self._v, s.v)).T)
+        lengths = np.concatenate((np.full(len(self._ids), self.car_length), s.length))
+        types = ["autonomous"] * len(self._ids) + ["sensed"] * len(s)
+        self.fcd.write(self.frame, self.time, ids, r, h, speed, lengths, types)
+
+    def advance(self) -> None:
+        if len(self.sensed):
+            s = self.sensed
+            self.sensed = Bodies(s.ids, s.r + self.eps * s.v, s.v, s.heading, s.length, s.width)
+        self.frame += 1
+
+    def close(self) -> None:
+        if self.fcd is not None:
+            self._record()
+            self.fcd.close()
+            self.fcd = None

@@ -1,0 +1,331 @@
+"""The lock-step loop: read backend -> model step -> write back -> bookkeeping -> advance.
+
+One :class:`Coupling` owns one run, for either backend. It holds the learning state
+(:class:`~bridge.population.Population`), the random streams, the metrics and the
+optional recorders; the backend holds positions and velocities.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from bridge import learner
+from bridge.backend import Backend, Bodies, KinematicBackend, Snapshot
+from bridge.config import RunConfig
+from bridge.metrics import RunMetrics
+from bridge.network import init_parameters
+from bridge.population import Population
+from bridge.recording import TraceWriter, load_checkpoint, save_checkpoint
+from bridge.world import Polygon, draw_heading, draw_spawn
+
+CHECKPOINT_VERSION = 1
+
+
+class ModelDiverged(RuntimeError):
+    """The state turned NaN or infinite."""
+
+    def __init__(self, step: int, particle: str, what: str) -> None:
+        super().__init__(f"model diverged at step {step}: {what} of particle {particle} is not finite")
+        self.step, self.particle, self.what = step, particle, what
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one step saw and computed (numpy, model units).
+
+    Attributes:
+        step: index of the step (state at its start).
+        ids: ``[n]`` learning particles in backend order.
+        r, v, heading, dest: ``[n, 2]`` at the start of the step (dest: R used).
+        inputs: ``[n, 4]`` (phi1..phi4); loss: ``[n, 4]`` (H, phi0, phi1, phi2).
+        r_next, v_next, heading_next: ``[n, 2]`` after the step.
+        arrived: ``[n]`` bool.
+        sensed: the other bodies at the start of the step.
+    """
+
+    step: int
+    ids: np.ndarray
+    r: np.ndarray
+    v: np.ndarray
+    heading: np.ndarray
+    dest: np.ndarray
+    inputs: np.ndarray
+    loss: np.ndarray
+    r_next: np.ndarray
+    v_next: np.ndarray
+    heading_next: np.ndarray
+    arrived: np.ndarray
+    sensed: Bodies
+
+
+def make_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The world stream (spawns, headings, destinations) and the network stream."""
+    world, net = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(world), np.random.default_rng(net)
+
+
+class Coupling:
+    """Owns the loop of one run.
+
+    Args:
+        backend: the host world.
+        config: the run's configuration (model, world geometry, seed).
+        polygon: where spawns and destinations are drawn (default: from ``config.world``).
+        trace: optional :class:`~bridge.recording.TraceWriter`.
+        state: internal, used by :meth:`resume`.
+    """
+
+    def __init__(
+        self,
+        backend: Backend,
+        config: RunConfig,
+        polygon: Polygon | None = None,
+        trace: TraceWriter | None = None,
+        state: dict | None = None,
+    ) -> None:
+        self.backend, self.config, self.trace = backend, config, trace
+        self.model = config.model
+        self.polygon = polygon or Polygon.from_points(config.world.vertices)
+        self.dtype = torch.float64 if self.model.dtype == "float64" else torch.float32
+        self.device = torch.device(self.model.device)
+        np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
+        if state is None:
+            self.rng_world, self.rng_net = make_streams(config.seed)
+            self.population = Population.empty(config.world.n, np_dtype)
+            self.metrics = RunMetrics()
+            self.step_index = 0
+            self._admit(backend.read(), np.zeros((0, 2)))
+            backend.commit()
+        else:
+            self.rng_world, self.rng_net = state["rng_world"], state["rng_net"]
+            self.population, self.metrics = state["population"], state["metrics"]
+            self.step_index = state["step"]
+        self._closed = False
+
+    # -- the loop -------------------------------------------------------------------
+
+    def step(self) -> StepRecord:
+        """One lock-step: read, model step, write back, bookkeeping, advance."""
+        snap = self.backend.read()
+        lr = snap.learners
+        gone = sorted(set(self.population.alive_ids) - set(lr.ids.tolist()) - set(snap.pending))
+        if gone:
+            self.population = self.population.remove(gone)
+        slots = self.population.slots_of(lr.ids)
+        out = self._model_step(snap, slots)
+        r_next, v_next, h_next = (self._np(a) for a in (out.r_next, out.v_next, out.heading_next))
+        self.backend.write(lr.ids, r_next, v_next, h_next)
+        record = self._bookkeeping(snap, slots, out, r_next, v_next, h_next)
+        self._admit(snap, r_next)
+        self.backend.advance()
+        self.step_index += 1
+        return record
+
+    def run(self, steps: int, on_step=None) -> None:
+        """Run ``steps`` steps; ``on_step(record)`` after each."""
+        for _ in range(steps):
+            rec = self.step()
+            if on_step is not None:
+                on_step(rec)
+
+    def close(self) -> None:
+        """Close the trace and the backend (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.trace is not None:
+                self.trace.close()
+        finally:
+            self.backend.close()
+
+    # -- pieces ---------------------------------------------------------------------
+
+    def _t(self, a: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.ascontiguousarray(a), dtype=self.dtype, device=self.device)
+
+    @staticmethod
+    def _np(a: torch.Tensor) -> np.ndarray:
+        return a.detach().cpu().numpy().astype(np.float64, copy=False)
+
+    def _model_step(self, snap: Snapshot, slots: np.ndarray) -> learner.StepOutput:
+        pop, lr = self.population, snap.learners
+        inp = learner.StepInput(
+            W=self._t(pop.W[slots]),
+            b=self._t(pop.b[slots]),
+            h=self._t(pop.h[slots]),
+            r=self._t(lr.r),
+            v=self._t(lr.v),
+            heading=self._t(lr.heading),
+            dest=self._t(pop.dest[slots]),
+            sensed_r=self._t(snap.sensed.r.reshape(-1, 2)),
+            sensed_v=self._t(snap.sensed.v.reshape(-1, 2)),
+        )
+        with torch.no_grad():
+            out = learner.step(inp, self.model)
+        self._check_finite(out, lr.ids)
+        W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
+        W[slots], b[slots], h[slots] = (a.detach().cpu().numpy() for a in (out.W, out.b, out.h))
+        self.population = dataclasses.replace(pop, W=W, b=b, h=h)
+        return out
+
+    def _check_finite(self, out: learner.StepOutput, ids) -> None:
+        for what in ("loss", "W", "b", "h", "v_next", "r_next"):
+            a = getattr(out, what)
+            bad = ~torch.isfinite(a.reshape(a.shape[0], -1)).all(1)
+            if bool(bad.any()):
+                k = int(torch.nonzero(bad)[0, 0])
+                raise ModelDiverged(self.step_index, str(ids[k]), what)
+
+    def _bookkeeping(self, snap, slots, out, r_next, v_next, h_next) -> StepRecord:
+        pop, lr, w = self.population, snap.learners, self.config.world
+        dest_used = pop.dest[slots].copy()
+        arrived = np.hypot(*(r_next - dest_used).T) <= w.arrival_radius
+        trips = self.step_index + 1 - pop.dest_step[slots]
+        if arrived.any():
+            dest, dest_step = pop.dest.copy(), pop.dest_step.copy()
+            for k in slots[arrived]:
+                dest[k] = self.polygon.sample(self.rng_world)
+                dest_step[k] = self.step_index + 1
+            self.population = dataclasses.replace(pop, dest=dest, dest_step=dest_step)
+        inputs, loss = self._np(out.inputs), self._np(out.loss)
+        self.metrics.record_step(lr.ids.tolist(), loss, arrived, trips)
+        s = snap.sensed
+        self.metrics.collisions.update(
+            np.concatenate((lr.ids, s.ids)).astype(str),
+            np.concatenate((np.ones(len(lr), bool), np.zeros(len(s), bool))),
+            np.concatenate((lr.r, s.r.reshape(-1, 2))),
+            np.concatenate((lr.heading, s.heading.reshape(-1, 2))),
+            np.concatenate((lr.length, s.length)),
+            np.concatenate((lr.width, s.width)),
+        )
+        if self.trace is not None:
+            self.trace.write(
+                self.step_index, lr.ids, lr.r, lr.v, lr.heading, dest_used, inputs, loss, arrived
+            )
+        return StepRecord(
+            self.step_index, lr.ids, lr.r, lr.v, lr.heading, dest_used, inputs, loss,
+            r_next, v_next, h_next, arrived, s,
+        )  # fmt: skip
+
+    def _admit(self, snap: Snapshot, learner_positions: np.ndarray) -> None:
+        """Spawn every pending learner: position, heading, destination, fresh network."""
+        if not snap.pending:
+            return
+        w = self.config.world
+        occupied = np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2)))
+        pos, head, dest = [], [], []
+        for _ in snap.pending:
+            p = draw_spawn(self.polygon, self.rng_world, occupied, w.clearance)
+            occupied = np.concatenate((occupied, p[None]))
+            pos.append(p)
+            head.append(draw_heading(self.rng_world))
+            dest.append(self.polygon.sample(self.rng_world))
+        W, b = init_parameters(self.rng_net, len(snap.pending))
+        ids = list(snap.pending)
+        self.population = self.population.add(ids, W, b, np.array(dest), self.step_index)
+        self.backend.place(ids, np.array(pos), np.array(head))
+
+    # -- checkpoints ----------------------------------------------------------------
+
+    def checkpoint(self, path: Path, extra: dict | None = None) -> None:
+        """Everything an exact resume needs, as ``checkpoint-<step>.npz``."""
+        snap = self.backend.read()
+        lr, pop = snap.learners, self.population
+        slots = pop.slots_of(lr.ids)
+        arrays = {
+            "W": pop.W[slots],
+            "b": pop.b[slots],
+            "h": pop.h[slots],
+            "r": lr.r,
+            "v": lr.v,
+            "heading": lr.heading,
+            "dest": pop.dest[slots],
+            "dest_step": pop.dest_step[slots],
+            "ids": lr.ids.astype(str),
+            "step": np.array(self.step_index),
+        }
+        meta = {
+            "version": CHECKPOINT_VERSION,
+            "config": self.config.to_dict(),
+            "rng_world": self.rng_world.bit_generator.state,
+            "rng_net": self.rng_net.bit_generator.state,
+            "metrics": self.metrics.state(),
+            "pending": list(snap.pending),
+            "time": snap.time,
+            **(extra or {}),
+        }
+        save_checkpoint(path, arrays, meta)
+
+    @staticmethod
+    def load_state(path: Path) -> tuple[dict, dict, RunConfig]:
+        """Read a checkpoint: ``(arrays, meta, config)``; raises OSError, ValueError, KeyError."""
+        arrays, meta = load_checkpoint(path)
+        if meta.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"unsupported checkpoint version {meta.get('version')!r}")
+        return arrays, meta, RunConfig.from_dict(meta["config"])
+
+    @staticmethod
+    def restored_state(arrays: dict, meta: dict, config: RunConfig) -> dict:
+        """The ``state`` argument of the constructor, from a loaded checkpoint."""
+        np_dtype = np.float64 if config.model.dtype == "float64" else np.float32
+        ids = [str(i) for i in arrays["ids"]]
+        pop = Population.empty(max(len(ids), 1), np_dtype).add(
+            ids, arrays["W"], arrays["b"], arrays["dest"], 0
+        )
+        pop = dataclasses.replace(pop, h=pop.h.copy(), dest_step=pop.dest_step.copy())
+        k = pop.slots_of(ids)
+        pop.h[k], pop.dest_step[k] = arrays["h"], arrays["dest_step"]
+        rng_world, rng_net = np.random.default_rng(), np.random.default_rng()
+        rng_world.bit_generator.state = meta["rng_world"]
+        rng_net.bit_generator.state = meta["rng_net"]
+        return {
+            "population": pop,
+            "metrics": RunMetrics.from_state(meta["metrics"]),
+            "rng_world": rng_world,
+            "rng_net": rng_net,
+            "step": int(arrays["step"]),
+        }
+
+
+def kinematic_ids(n: int) -> list[str]:
+    return [str(i) for i in range(n)]
+
+
+def kinematic_world(
+    config: RunConfig, trace: TraceWriter | None = None, fcd=None, sensed: Bodies | None = None
+) -> Coupling:
+    """The standalone world of MODEL.md as a ready :class:`Coupling` (notebook entry point).
+
+    Args:
+        config: the run configuration (``config.world.n`` particles, ``config.seed``).
+        trace: optional trace writer; fcd: optional FCD writer.
+        sensed: optional scripted bodies moving at constant velocity.
+    """
+    w = config.world
+    backend = KinematicBackend(
+        kinematic_ids(w.n), w.car_length, w.car_width, config.model.eps, sensed=sensed, fcd=fcd
+    )
+    return Coupling(backend, config, trace=trace)
+
+
+def resume_kinematic(path: Path, config: RunConfig, trace=None, fcd=None) -> Coupling:
+    """Continue a standalone run from a checkpoint (bit-identical to the unbroken run)."""
+    arrays, meta, _ = Coupling.load_state(path)
+    state = Coupling.restored_state(arrays, meta, config)
+    w = config.world
+    backend = KinematicBackend([], w.car_length, w.car_width, config.model.eps, fcd=fcd,
+                               frame=state["step"])  # fmt: skip
+    backend.restore([str(i) for i in arrays["ids"]], arrays["r"], arrays["v"], arrays["heading"])
+    backend.add(list(meta.get("pending", [])))
+    return Coupling(backend, config, trace=trace, state=state)
+
+
+def describe(config: RunConfig) -> str:
+    return json.dumps(config.to_dict(), sort_keys=True)

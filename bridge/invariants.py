@@ -1,0 +1,137 @@
+"""Galilean and permutation invariants of MODEL.md.
+
+The pair kernel is written once (:func:`pair_kernel`); :func:`all_pairs` maps it over every
+(particle, body) pair. A neighbour-list mapper is the other mapper over the same kernel.
+Both the activation invariants (inputs, at time t) and the interaction terms of the loss
+(at the estimated next state) are pair sums of the same kernel.
+
+Shapes: ``n`` learning particles, ``m`` bodies they sense (the learning particles
+themselves first, then any other sensed bodies). Model units throughout.
+"""
+
+from __future__ import annotations
+
+import torch
+
+Tensor = torch.Tensor
+
+
+def safe_norm(vec: Tensor, floor: float) -> Tensor:
+    """``max(|vec|, floor)`` along the last axis, with zero gradient below the floor.
+
+    Clamping the squared norm (not the norm) keeps the gradient finite at ``vec = 0``.
+
+    Args:
+        vec: ``[..., 2]``.
+        floor: smallest returned value (> 0).
+
+    Returns:
+        ``[...]``.
+    """
+    return torch.sqrt(torch.clamp((vec * vec).sum(-1), min=floor * floor))
+
+
+def pair_kernel(dr: Tensor, dv: Tensor, floor: float) -> tuple[Tensor, Tensor]:
+    """The two pair terms psi1, psi2 (before the lambda weights).
+
+    psi1 = 1/|dr|^3 and psi2 = -(dv . dr)/|dr|^4, with ``|dr|`` clamped to ``floor``.
+
+    Args:
+        dr: ``[..., 2]`` r_alpha - r_beta.
+        dv: ``[..., 2]`` v_alpha - v_beta.
+        floor: distance floor (model length units).
+
+    Returns:
+        ``(psi1, psi2)``, each ``[...]``.
+    """
+    d = safe_norm(dr, floor)
+    d2 = d * d
+    return 1.0 / (d2 * d), -(dv * dr).sum(-1) / (d2 * d2)
+
+
+def all_pairs(
+    pos: Tensor, vel: Tensor, body_pos: Tensor, body_vel: Tensor, floor: float
+) -> tuple[Tensor, Tensor]:
+    """Sum the pair kernel over all bodies except each particle itself.
+
+    Particle ``i`` is body ``i`` (the learning particles come first among the bodies), so
+    the self pair is the diagonal ``j == i`` for ``i < n``.
+
+    Args:
+        pos: ``[n, 2]`` positions of the particles being updated.
+        vel: ``[n, 2]`` their velocities.
+        body_pos: ``[m, 2]`` positions of every sensed body, m >= n.
+        body_vel: ``[m, 2]`` their velocities.
+        floor: distance floor.
+
+    Returns:
+        ``(S1, S2)``, each ``[n]``: sums of psi1 and psi2 over beta != alpha.
+    """
+    n = pos.shape[0]
+    dr = pos[:, None, :] - body_pos[None, :, :]
+    dv = vel[:, None, :] - body_vel[None, :, :]
+    psi1, psi2 = pair_kernel(dr, dv, floor)
+    others = ~torch.eye(n, body_pos.shape[0], dtype=torch.bool, device=pos.device)
+    zero = torch.zeros((), dtype=pos.dtype, device=pos.device)
+    return torch.where(others, psi1, zero).sum(1), torch.where(others, psi2, zero).sum(1)
+
+
+def interaction_terms(
+    pos: Tensor,
+    vel: Tensor,
+    body_pos: Tensor,
+    body_vel: Tensor,
+    lambda1: float,
+    lambda2: float,
+    floor: float,
+) -> tuple[Tensor, Tensor]:
+    """phi1 = lambda1 sum 1/d^3 and phi2 = -lambda2 sum dv.dr/d^4 (MODEL.md).
+
+    Used with the state at t for the inputs, and with the estimates (rho, u) for the loss.
+
+    Returns:
+        ``(phi1, phi2)``, each ``[n]``.
+    """
+    s1, s2 = all_pairs(pos, vel, body_pos, body_vel, floor)
+    return lambda1 * s1, lambda2 * s2
+
+
+def destination_terms(r: Tensor, v: Tensor, dest: Tensor, floor: float) -> tuple[Tensor, Tensor]:
+    """phi3 = v . (r - R)/|r - R| and phi4 = |v| (MODEL.md).
+
+    On the destination itself (r = R) phi3 is 0.
+
+    Args:
+        r, v, dest: ``[n, 2]``.
+
+    Returns:
+        ``(phi3, phi4)``, each ``[n]``.
+    """
+    to = r - dest
+    phi3 = (v * to).sum(-1) / safe_norm(to, floor)
+    phi4 = torch.sqrt((v * v).sum(-1))
+    return phi3, phi4
+
+
+def activation_invariants(
+    r: Tensor,
+    v: Tensor,
+    dest: Tensor,
+    body_pos: Tensor,
+    body_vel: Tensor,
+    lambda1: float,
+    lambda2: float,
+    floor: float,
+) -> Tensor:
+    """The input vector x(t) = (phi1, phi2, phi3, phi4) of every learning particle.
+
+    Args:
+        r, v, dest: ``[n, 2]`` state of the learning particles at t and their destinations.
+        body_pos, body_vel: ``[m, 2]`` every sensed body at t, learning particles first.
+
+    Returns:
+        ``[n, 4]``.
+    """
+    phi1, phi2 = interaction_terms(r, v, body_pos, body_vel, lambda1, lambda2, floor)
+    phi3, phi4 = destination_terms(r, v, dest, floor)
+    return torch.stack((phi1, phi2, phi3, phi4), dim=-1)

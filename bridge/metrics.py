@@ -1,0 +1,256 @@
+"""What a run measures (MODEL.md), shared by both backends and by the analysis.
+
+Collisions use oriented rectangles (length along the heading) and the separating-axis
+test; a pair that only touches does not overlap. Everything is vectorised per time step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import curve_fit
+from scipy.spatial import cKDTree
+
+TAU_WINDOW = 1000
+
+
+def rectangles_overlap(
+    ca: np.ndarray,
+    ha: np.ndarray,
+    la,
+    wa,
+    cb: np.ndarray,
+    hb: np.ndarray,
+    lb,
+    wb,
+) -> np.ndarray:
+    """Separating-axis test of oriented rectangles, pairwise along the leading axis.
+
+    Args:
+        ca, cb: ``[q, 2]`` centres; ha, hb: ``[q, 2]`` unit headings (length axis).
+        la, wa, lb, wb: lengths and widths, scalars or ``[q]``.
+
+    Returns:
+        ``[q]`` bool: the interiors intersect.
+    """
+    ha, hb = np.asarray(ha, float), np.asarray(hb, float)
+    pa, pb = np.stack((-ha[:, 1], ha[:, 0]), 1), np.stack((-hb[:, 1], hb[:, 0]), 1)
+    d = np.asarray(cb, float) - np.asarray(ca, float)
+    la, wa, lb, wb = (0.5 * np.asarray(a, float) for a in (la, wa, lb, wb))
+    separated = np.zeros(len(d), dtype=bool)
+    for axis in (ha, pa, hb, pb):
+        ra = la * np.abs((ha * axis).sum(1)) + wa * np.abs((pa * axis).sum(1))
+        rb = lb * np.abs((hb * axis).sum(1)) + wb * np.abs((pb * axis).sum(1))
+        separated |= np.abs((d * axis).sum(1)) >= ra + rb
+    return ~separated
+
+
+def candidate_pairs(centres: np.ndarray, reach: float) -> np.ndarray:
+    """All pairs of centres closer than ``reach``: ``[q, 2]`` int, i < j, sorted."""
+    if len(centres) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    pairs = cKDTree(centres).query_pairs(reach, output_type="ndarray")
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))] if len(pairs) else pairs
+
+
+def overlapping_pairs(
+    centres: np.ndarray, headings: np.ndarray, lengths: np.ndarray, widths: np.ndarray
+) -> np.ndarray:
+    """Pairs of cars whose rectangles overlap: ``[q, 2]`` indices, i < j.
+
+    Args:
+        centres, headings: ``[p, 2]``; lengths, widths: ``[p]``.
+    """
+    lengths, widths = np.asarray(lengths, float), np.asarray(widths, float)
+    if len(centres) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    reach = float(np.max(np.hypot(lengths, widths)))  # two half-diagonals
+    pairs = candidate_pairs(centres, reach)
+    if len(pairs) == 0:
+        return pairs
+    i, j = pairs[:, 0], pairs[:, 1]
+    hit = rectangles_overlap(
+        centres[i], headings[i], lengths[i], widths[i],
+        centres[j], headings[j], lengths[j], widths[j],
+    )  # fmt: skip
+    return pairs[hit]
+
+
+def min_centre_distance(centres: np.ndarray) -> float:
+    """Smallest distance between any two centres ``[p, 2]`` (inf for p < 2)."""
+    if len(centres) < 2:
+        return math.inf
+    d, _ = cKDTree(centres).query(centres, k=2)
+    return float(d[:, 1].min())
+
+
+def exponential(t, a, tau, c):
+    return a * np.exp(-t / tau) + c
+
+
+def fit_tau(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> float:
+    """Decay time of H(t) = A exp(-t/tau) + C fitted over the first ``window`` steps.
+
+    Args:
+        mean_loss: ``[T]`` mean loss per step (steps 0, 1, ...).
+
+    Returns:
+        tau in steps, or NaN where the series is too short or the fit fails.
+    """
+    y = np.asarray(mean_loss[:window], dtype=np.float64)
+    if len(y) < 10 or not np.all(np.isfinite(y)):
+        return math.nan
+    t = np.arange(len(y), dtype=np.float64)
+    c0 = float(np.mean(y[-max(1, len(y) // 10) :]))
+    try:
+        (a, tau, c), _ = curve_fit(
+            exponential, t, y, p0=(y[0] - c0, 100.0, c0), maxfev=20000
+        )
+    except (RuntimeError, ValueError):
+        return math.nan
+    return float(tau) if tau > 0 else math.nan
+
+
+@dataclass
+class CollisionCounter:
+    """Collision events (a pair starts to overlap) and overlap pair-steps, online.
+
+    Pairs are keyed by the ids of the two cars; learner-learner and learner-sensed
+    pairs are counted apart. Sensed-sensed pairs are SUMO's business and not counted.
+    """
+
+    overlapping: set = field(default_factory=set)
+    events: int = 0
+    pair_steps: int = 0
+    sensed_events: int = 0
+    sensed_pair_steps: int = 0
+    min_distance: float = math.inf
+
+    def update(
+        self,
+        ids: np.ndarray,
+        learner: np.ndarray,
+        centres: np.ndarray,
+        headings: np.ndarray,
+        lengths: np.ndarray,
+        widths: np.ndarray,
+    ) -> None:
+        """Count one time step.
+
+        Args:
+            ids: ``[p]`` str; learner: ``[p]`` bool (False: a sensed body).
+            centres, headings: ``[p, 2]``; lengths, widths: ``[p]``.
+        """
+        pairs = overlapping_pairs(centres, headings, lengths, widths)
+        pairs = pairs[learner[pairs[:, 0]] | learner[pairs[:, 1]]]
+        now = set()
+        for i, j in pairs:
+            key = (ids[i], ids[j]) if ids[i] < ids[j] else (ids[j], ids[i])
+            now.add(key)
+            both = learner[i] and learner[j]
+            if key not in self.overlapping:
+                if both:
+                    self.events += 1
+                else:
+                    self.sensed_events += 1
+            if both:
+                self.pair_steps += 1
+            else:
+                self.sensed_pair_steps += 1
+        self.overlapping = now
+        if learner.sum() >= 2:
+            self.min_distance = min(self.min_distance, min_centre_distance(centres[learner]))
+
+    def state(self) -> dict:
+        return {
+            "overlapping": sorted([list(k) for k in self.overlapping]),
+            "events": self.events,
+            "pair_steps": self.pair_steps,
+            "sensed_events": self.sensed_events,
+            "sensed_pair_steps": self.sensed_pair_steps,
+            "min_distance": self.min_distance,
+        }
+
+    @staticmethod
+    def from_state(d: dict) -> CollisionCounter:
+        d = dict(d)
+        d["overlapping"] = {tuple(k) for k in d["overlapping"]}
+        return CollisionCounter(**d)
+
+
+@dataclass
+class RunMetrics:
+    """Everything the summary reports, accumulated step by step (checkpointable).
+
+    Attributes:
+        mean_loss: per step, (H, phi0, phi1, phi2) averaged over learning particles.
+        particle_steps: learning-particle steps simulated.
+        arrivals: arrivals counted; trip_times: steps from destination draw to arrival.
+        arrived_ids: ids that arrived at least once; seen_ids: every learning id.
+    """
+
+    mean_loss: list = field(default_factory=list)
+    particle_steps: int = 0
+    arrivals: int = 0
+    trip_times: list = field(default_factory=list)
+    arrived_ids: set = field(default_factory=set)
+    seen_ids: set = field(default_factory=set)
+    collisions: CollisionCounter = field(default_factory=CollisionCounter)
+
+    def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips: np.ndarray) -> None:
+        """Loss ``[n, 4]``, arrived ``[n]`` bool, trips ``[n]`` (trip time where arrived)."""
+        self.mean_loss.append(loss.mean(0).tolist() if len(loss) else [math.nan] * 4)
+        self.particle_steps += len(ids)
+        self.seen_ids.update(ids)
+        self.arrivals += int(arrived.sum())
+        self.trip_times.extend(int(t) for t in trips[arrived])
+        self.arrived_ids.update(np.asarray(ids)[arrived].tolist())
+
+    def summary(self) -> dict:
+        h = np.asarray(self.mean_loss, dtype=np.float64).reshape(-1, 4)
+        per_k = 1000.0 / self.particle_steps if self.particle_steps else math.nan
+        c = self.collisions
+        plateau = h[TAU_WINDOW:, 0] if len(h) > TAU_WINDOW else h[:0, 0]
+        return {
+            "steps": len(h),
+            "particle_steps": self.particle_steps,
+            "tau": fit_tau(h[:, 0]),
+            "loss_initial": float(h[0, 0]) if len(h) else math.nan,
+            "loss_plateau": float(plateau.mean()) if len(plateau) else math.nan,
+            "loss_final": float(h[-1, 0]) if len(h) else math.nan,
+            "arrivals": self.arrivals,
+            "share_arrived": len(self.arrived_ids) / len(self.seen_ids) if self.seen_ids else 0.0,
+            "mean_trip_time": float(np.mean(self.trip_times)) if self.trip_times else math.nan,
+            "collision_events": c.events,
+            "collision_events_per_1000": c.events * per_k,
+            "overlap_pair_steps": c.pair_steps,
+            "overlap_pair_steps_per_1000": c.pair_steps * per_k,
+            "sensed_collision_events": c.sensed_events,
+            "sensed_overlap_pair_steps": c.sensed_pair_steps,
+            "min_centre_distance": c.min_distance,
+        }
+
+    def state(self) -> dict:
+        return {
+            "mean_loss": self.mean_loss,
+            "particle_steps": self.particle_steps,
+            "arrivals": self.arrivals,
+            "trip_times": self.trip_times,
+            "arrived_ids": sorted(self.arrived_ids),
+            "seen_ids": sorted(self.seen_ids),
+            "collisions": self.collisions.state(),
+        }
+
+    @staticmethod
+    def from_state(d: dict) -> RunMetrics:
+        return RunMetrics(
+            mean_loss=[list(x) for x in d["mean_loss"]],
+            particle_steps=d["particle_steps"],
+            arrivals=d["arrivals"],
+            trip_times=list(d["trip_times"]),
+            arrived_ids=set(d["arrived_ids"]),
+            seen_ids=set(d["seen_ids"]),
+            collisions=CollisionCounter.from_state(d["collisions"]),
+        )

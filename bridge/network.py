@@ -1,0 +1,127 @@
+"""The "unconstrained" network of MODEL.md: 4 inputs + 24 hidden senders, 24 hidden + 2
+output receivers, W ``[n, 26, 28]`` and b ``[n, 26]`` per particle (754 parameters).
+
+Receivers are ordered (24 hidden, 2 outputs); senders (4 inputs, 24 hidden).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+Tensor = torch.Tensor
+
+N_INPUTS = 4
+N_HIDDEN = 24
+N_OUTPUTS = 2
+N_SENDERS = N_INPUTS + N_HIDDEN  # 28
+N_RECEIVERS = N_HIDDEN + N_OUTPUTS  # 26
+N_PARAMETERS = N_RECEIVERS * N_SENDERS + N_RECEIVERS  # 754
+INIT_STD = 0.1
+# Below this squared norm z/|z| is taken as the local forward direction (MODEL.md).
+Z_TINY = 1e-30
+
+
+def init_parameters(rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Fresh networks: W, b ~ Normal(0, 0.1^2).
+
+    Args:
+        rng: the network stream of the run.
+        count: how many networks.
+
+    Returns:
+        ``(W [count, 26, 28], b [count, 26])`` float64.
+    """
+    w = rng.normal(0.0, INIT_STD, size=(count, N_RECEIVERS, N_SENDERS))
+    b = rng.normal(0.0, INIT_STD, size=(count, N_RECEIVERS))
+    return w, b
+
+
+def transform_inputs(x: Tensor, mode: str) -> Tensor:
+    """What the network sees of x: ``raw`` (the paper) or ``log1p`` (sign(phi) log(1+|phi|)
+    on phi1 and phi2 only).
+
+    Args:
+        x: ``[n, 4]``.
+    """
+    if mode == "raw":
+        return x
+    head = torch.sign(x[:, :2]) * torch.log1p(torch.abs(x[:, :2]))
+    return torch.cat((head, x[:, 2:]), dim=-1)
+
+
+def _receive(W: Tensor, b: Tensor, x: Tensor, h: Tensor) -> Tensor:
+    """One synchronous update of all receivers: W (x, h) + b, ``[n, 26]``."""
+    s = torch.cat((x, h), dim=-1)
+    return torch.einsum("nij,nj->ni", W, s) + b
+
+
+def forward(
+    W: Tensor, b: Tensor, x: Tensor, h_prev: Tensor, recurrence: str, settle_steps: int = 0
+) -> tuple[Tensor, Tensor]:
+    """Output pre-activations w and the hidden state to carry.
+
+    Modes (MODEL.md):
+        ``elman``: h = ReLU(W_hx x + W_hh h_prev + b_h); w = W_ox x + W_oh h + b_o.
+        ``sync``: one synchronous update of all neurons from (x, h_prev).
+        ``settle-K``: K synchronous updates from h = 0; nothing carried (returns zeros).
+
+    Args:
+        W: ``[n, 26, 28]``; b: ``[n, 26]``.
+        x: ``[n, 4]`` network inputs.
+        h_prev: ``[n, 24]`` hidden state of the previous step.
+
+    Returns:
+        ``(w [n, 2], h [n, 24])``.
+    """
+    if recurrence == "elman":
+        hid = torch.relu(_receive(W[:, :N_HIDDEN], b[:, :N_HIDDEN], x, h_prev))
+        w = _receive(W[:, N_HIDDEN:], b[:, N_HIDDEN:], x, hid)
+        return w, hid
+    if recurrence == "sync":
+        y = _receive(W, b, x, h_prev)
+        return y[:, N_HIDDEN:], torch.relu(y[:, :N_HIDDEN])
+    if settle_steps < 1:
+        raise ValueError(f"unknown recurrence {recurrence!r}")
+    hid = torch.zeros_like(h_prev)
+    for _ in range(settle_steps):
+        y = _receive(W, b, x, hid)
+        hid = torch.relu(y[:, :N_HIDDEN])
+    return y[:, N_HIDDEN:], torch.zeros_like(h_prev)
+
+
+def rotate(heading: Tensor, local: Tensor) -> Tensor:
+    """Rot(o) applied to a particle-frame vector (local x along the heading o).
+
+    Args:
+        heading: ``[n, 2]`` unit vectors.
+        local: ``[n, 2]``.
+
+    Returns:
+        ``[n, 2]`` in the global frame.
+    """
+    c, s = heading[:, 0], heading[:, 1]
+    a, d = local[:, 0], local[:, 1]
+    return torch.stack((c * a - s * d, s * a + c * d), dim=-1)
+
+
+def velocity_activation(w: Tensor, heading: Tensor, v_max: float) -> Tensor:
+    """v = v_max Rot(o) sigma(|z|) z/|z| with z = tanh(w/5) (MODEL.md).
+
+    At |z| = 0, z/|z| is the local forward direction (1, 0), with zero gradient.
+
+    Args:
+        w: ``[n, 2]`` output pre-activations.
+        heading: ``[n, 2]`` unit heading o(t).
+
+    Returns:
+        ``[n, 2]`` velocity in the global frame; speed in [0.5, sigma(sqrt 2)] v_max.
+    """
+    z = torch.tanh(w / 5.0)
+    n2 = (z * z).sum(-1)
+    small = n2 < Z_TINY
+    norm = torch.sqrt(torch.clamp(n2, min=Z_TINY))
+    forward_dir = torch.zeros_like(z)
+    forward_dir[:, 0] = 1.0
+    unit = torch.where(small[:, None], forward_dir, z / norm[:, None])
+    return v_max * rotate(heading, torch.sigmoid(norm)[:, None] * unit)

@@ -1,0 +1,261 @@
+"""Run outputs: trace and FCD tables, checkpoints, summary.
+
+Tables stream as they go into an Arrow IPC stream ``<name>.partial.arrows`` (each batch
+is flushed, and a stream cut short by a crash still reads up to its last whole batch).
+On close they become ``<name>.parquet`` through a temporary file and an atomic rename,
+so a ``.parquet`` is never half-written. Resuming keeps the rows before the checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from bridge.units import centre_to_front, heading_to_angle
+
+TRACE_SCHEMA = pa.schema(
+    [("step", pa.int64()), ("id", pa.string())]
+    + [
+        (c, pa.float64())
+        for c in (
+            "x", "y", "vx", "vy", "hx", "hy", "dest_x", "dest_y",
+            "phi1", "phi2", "phi3", "phi4", "H", "H0", "H1", "H2",
+        )
+    ]
+    + [("arrived", pa.bool_())]
+)  # fmt: skip
+FCD_SCHEMA = pa.schema(
+    [
+        ("timestep_time", pa.float64()),
+        ("vehicle_id", pa.string()),
+        ("vehicle_x", pa.float64()),
+        ("vehicle_y", pa.float64()),
+        ("vehicle_angle", pa.float64()),
+        ("vehicle_speed", pa.float64()),
+        ("vehicle_type", pa.string()),
+    ]
+)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _clean(value):
+    """JSON without NaN/Infinity: non-finite floats become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def write_json(path: Path, obj: dict) -> None:
+    atomic_write_bytes(path, (json.dumps(_clean(obj), indent=2, sort_keys=True) + "\n").encode())
+
+
+def read_stream(path: Path) -> pa.Table | None:
+    """Every whole batch of an IPC stream, tolerating a cut-off tail."""
+    batches = []
+    try:
+        with pa.OSFile(str(path), "rb") as f:
+            reader = pa.ipc.open_stream(f)
+            schema = reader.schema
+            while True:
+                try:
+                    batches.append(reader.read_next_batch())
+                except StopIteration:
+                    break
+                except (pa.ArrowInvalid, OSError):
+                    break
+    except (pa.ArrowInvalid, OSError):
+        return None
+    return pa.Table.from_batches(batches, schema=schema)
+
+
+class TableSink:
+    """Streams record batches of one schema to ``<dir>/<name>.parquet``.
+
+    Args:
+        directory: output folder.
+        name: file stem (``trace``, ``fcd``).
+        schema: the table's schema.
+        keep_before: on resume, a predicate ``table -> mask`` selecting the rows of an
+            earlier run (its ``.parquet`` or its partial stream) to keep.
+    """
+
+    def __init__(self, directory: Path, name: str, schema: pa.Schema, keep_before=None) -> None:
+        self.final = directory / f"{name}.parquet"
+        self.partial = directory / f"{name}.partial.arrows"
+        self.schema = schema
+        earlier = None
+        if keep_before is not None:
+            if self.final.exists():
+                earlier = pq.read_table(self.final)
+            elif self.partial.exists():
+                earlier = read_stream(self.partial)
+        self._file = pa.OSFile(str(self.partial), "wb")
+        self._writer = pa.ipc.new_stream(self._file, schema)
+        if earlier is not None:
+            kept = earlier.filter(keep_before(earlier)).cast(schema)
+            for batch in kept.to_batches(max_chunksize=1 << 20):
+                self._writer.write_batch(batch)
+        self._closed = False
+
+    def write(self, columns: dict) -> None:
+        batch = pa.record_batch(columns, schema=self.schema)
+        if batch.num_rows:
+            self._writer.write_batch(batch)
+            self._file.flush()
+
+    def abandon(self) -> None:
+        """Drop what this sink wrote (an earlier run's ``.parquet`` stays as it was)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.close()
+        self._file.close()
+        self.partial.unlink(missing_ok=True)
+
+    def close(self) -> None:
+        """Finish the stream and publish it as Parquet atomically (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.close()
+        self._file.close()
+        table = read_stream(self.partial)
+        tmp = self.final.with_name(self.final.name + ".tmp")
+        pq.write_table(table, tmp)
+        os.replace(tmp, self.final)
+        self.partial.unlink()
+
+
+class _Buffer:
+    """Column buffers flushed to a sink every ``flush_every`` frames."""
+
+    def __init__(self, sink: TableSink, flush_every: int) -> None:
+        self.sink, self.flush_every = sink, flush_every
+        self.parts: list[dict] = []
+
+    def add(self, columns: dict) -> None:
+        self.parts.append(columns)
+        if len(self.parts) >= self.flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.parts:
+            return
+        cols = {k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]}
+        self.parts = []
+        self.sink.write(cols)
+
+    def close(self) -> None:
+        self.flush()
+        self.sink.close()
+
+    def abandon(self) -> None:
+        self.parts = []
+        self.sink.abandon()
+
+
+class TraceWriter:
+    """``trace.parquet``: one row per learning particle per recorded step (model units)."""
+
+    def __init__(self, directory: Path, flush_every: int, every: int, resume_step=None) -> None:
+        keep = None if resume_step is None else (lambda t: pc.less(t["step"], resume_step))
+        self.every = every
+        self._buf = _Buffer(TableSink(directory, "trace", TRACE_SCHEMA, keep), flush_every)
+
+    def write(self, step: int, ids, r, v, heading, dest, inputs, loss, arrived) -> None:
+        """Arrays ``[n, 2]`` (r, v, heading, dest), ``[n, 4]`` (inputs, loss), ``[n]``."""
+        if step % self.every:
+            return
+        n = len(ids)
+        self._buf.add(
+            {
+                "step": np.full(n, step, dtype=np.int64),
+                "id": np.asarray(ids, dtype=object).astype(str),
+                "x": r[:, 0], "y": r[:, 1], "vx": v[:, 0], "vy": v[:, 1],
+                "hx": heading[:, 0], "hy": heading[:, 1],
+                "dest_x": dest[:, 0], "dest_y": dest[:, 1],
+                "phi1": inputs[:, 0], "phi2": inputs[:, 1],
+                "phi3": inputs[:, 2], "phi4": inputs[:, 3],
+                "H": loss[:, 0], "H0": loss[:, 1], "H1": loss[:, 2], "H2": loss[:, 3],
+                "arrived": np.asarray(arrived, dtype=bool),
+            }
+        )  # fmt: skip
+
+    def close(self) -> None:
+        self._buf.close()
+
+    def abandon(self) -> None:
+        self._buf.abandon()
+
+
+class FcdWriter:
+    """``fcd.parquet`` in SUMO's tabular FCD layout: front-bumper position, navigational
+    degrees. Units are those of the backend (model units for the kinematic world)."""
+
+    def __init__(self, directory: Path, flush_every: int, every: int, resume_time=None) -> None:
+        self.every = every
+        keep = None
+        if resume_time is not None:
+
+            def keep(t):
+                return pc.less(t["timestep_time"], resume_time)
+
+        self._buf = _Buffer(TableSink(directory, "fcd", FCD_SCHEMA, keep), flush_every)
+
+    def write(self, frame: int, time: float, ids, r, heading, speed, lengths, types) -> None:
+        """Centres ``r [p, 2]``, headings ``[p, 2]``, speeds ``[p]``, lengths ``[p]``."""
+        if frame % self.every:
+            return
+        front = centre_to_front(r, heading, np.asarray(lengths, dtype=np.float64))
+        p = len(ids)
+        self._buf.add(
+            {
+                "timestep_time": np.full(p, time, dtype=np.float64),
+                "vehicle_id": np.asarray(ids, dtype=object).astype(str),
+                "vehicle_x": front[:, 0],
+                "vehicle_y": front[:, 1],
+                "vehicle_angle": heading_to_angle(heading),
+                "vehicle_speed": np.asarray(speed, dtype=np.float64),
+                "vehicle_type": np.asarray(types, dtype=object).astype(str),
+            }
+        )
+
+    def close(self) -> None:
+        self._buf.close()
+
+    def abandon(self) -> None:
+        self._buf.abandon()
+
+    def abandon(self) -> None:
+        self._buf.abandon()
+
+
+def save_checkpoint(path: Path, arrays: dict, meta: dict) -> None:
+    """``checkpoint-<step>.npz``: arrays plus a JSON ``meta`` entry, written atomically."""
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, meta=np.array(json.dumps(_clean(meta))), **arrays)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> tuple[dict, dict]:
+    """Inverse of :func:`save_checkpoint`: ``(arrays, meta)``; raises OSError/ValueError."""
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files if k != "meta"}
+        meta = json.loads(str(z["meta"]))
+    return arrays, meta

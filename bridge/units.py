@@ -1,0 +1,82 @@
+"""Every unit and frame conversion between the model and SUMO, as pure functions.
+
+Model frame: centre of the car, heading as a unit vector, angles counter-clockwise from +x,
+model units. SUMO frame: front-bumper centre, navigational degrees (0 = north = +y,
+clockwise, in [0, 360)), metres and seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Model units in SI.
+
+    Attributes:
+        metres: metres per model length unit.
+        seconds: seconds per model time unit.
+    """
+
+    metres: float = 1.0
+    seconds: float = 1.0
+
+    @staticmethod
+    def sumo(max_speed: float, step_length: float, eps: float = 1.0) -> Scale:
+        """The bridge's convention: the model's v_max = 1 is the vType's ``maxSpeed``
+        and one model step ``eps`` is SUMO's step length.
+
+        Args:
+            max_speed: m/s.
+            step_length: s.
+            eps: model time per step.
+        """
+        seconds = step_length / eps
+        return Scale(metres=max_speed * seconds, seconds=seconds)
+
+    @property
+    def speed(self) -> float:
+        """(m/s) per (model length / model time)."""
+        return self.metres / self.seconds
+
+
+def to_metres(x: np.ndarray, scale: Scale) -> np.ndarray:
+    return np.asarray(x) * scale.metres
+
+
+def from_metres(x: np.ndarray, scale: Scale) -> np.ndarray:
+    return np.asarray(x) / scale.metres
+
+
+def to_mps(v: np.ndarray, scale: Scale) -> np.ndarray:
+    return np.asarray(v) * scale.speed
+
+
+def from_mps(v: np.ndarray, scale: Scale) -> np.ndarray:
+    return np.asarray(v) / scale.speed
+
+
+def heading_to_angle(heading: np.ndarray) -> np.ndarray:
+    """Unit heading ``[..., 2]`` -> navigational degrees ``[...]`` in [0, 360)."""
+    h = np.asarray(heading, dtype=np.float64)
+    deg = np.degrees(np.arctan2(h[..., 0], h[..., 1]))
+    return np.where(deg < 0.0, deg + 360.0, deg)
+
+
+def angle_to_heading(angle: np.ndarray) -> np.ndarray:
+    """Navigational degrees ``[...]`` -> unit heading ``[..., 2]``."""
+    a = np.radians(np.asarray(angle, dtype=np.float64))
+    return np.stack((np.sin(a), np.cos(a)), axis=-1)
+
+
+def centre_to_front(centre: np.ndarray, heading: np.ndarray, length) -> np.ndarray:
+    """Centre ``[..., 2]`` -> front-bumper centre, ``length`` along the heading."""
+    return np.asarray(centre) + 0.5 * np.asarray(length)[..., None] * np.asarray(heading)
+
+
+def front_to_centre(front: np.ndarray, heading: np.ndarray, length) -> np.ndarray:
+    """Front-bumper centre ``[..., 2]`` -> centre."""
+    return np.asarray(front) - 0.5 * np.asarray(length)[..., None] * np.asarray(heading)

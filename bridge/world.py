@@ -1,0 +1,95 @@
+"""The driving polygon: uniform sampling of destinations and non-overlapping spawns.
+
+The polygon does not confine particles (MODEL.md); it only says where spawns and
+destinations are drawn. Any simple polygon works, not only squares.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge.config import ConfigError
+
+MAX_REJECTIONS = 100_000
+
+
+@dataclass(frozen=True)
+class Polygon:
+    """A simple polygon.
+
+    Attributes:
+        vertices: ``[k, 2]`` in order (either orientation), k >= 3, model units.
+    """
+
+    vertices: np.ndarray
+
+    @staticmethod
+    def from_points(points, what: str = "polygon") -> Polygon:
+        """Validate and build; raises ConfigError naming ``what`` when degenerate."""
+        v = np.asarray(points, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
+            raise ConfigError(f"{what} needs at least 3 points, got {len(v)}")
+        if len(v) > 3 and np.allclose(v[0], v[-1]):
+            v = v[:-1]  # SUMO closes shapes by repeating the first point
+        if not np.all(np.isfinite(v)):
+            raise ConfigError(f"{what} has non-finite coordinates")
+        poly = Polygon(v)
+        if not poly.area > 0:
+            raise ConfigError(f"{what} has zero area")
+        return poly
+
+    @property
+    def area(self) -> float:
+        x, y = self.vertices[:, 0], self.vertices[:, 1]
+        return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """Even-odd rule. ``points [p, 2]`` -> ``[p]`` bool."""
+        px, py = points[:, 0][:, None], points[:, 1][:, None]
+        x0, y0 = self.vertices[:, 0][None], self.vertices[:, 1][None]
+        x1, y1 = np.roll(x0, -1, axis=1), np.roll(y0, -1, axis=1)
+        straddles = (y0 > py) != (y1 > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_cross = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+        return (straddles & (px < x_cross)).sum(1) % 2 == 1
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        """One point uniform in the polygon (rejection from the bounding box): ``[2]``."""
+        lo, hi = self.vertices.min(0), self.vertices.max(0)
+        for _ in range(MAX_REJECTIONS):
+            p = lo + (hi - lo) * rng.random(2)
+            if self.contains(p[None])[0]:
+                return p
+        raise ConfigError("could not sample a point inside the driving polygon")
+
+
+def draw_spawn(
+    polygon: Polygon, rng: np.random.Generator, occupied: np.ndarray, clearance: float
+) -> np.ndarray:
+    """A spawn position uniform in the polygon, at least ``clearance`` from ``occupied``.
+
+    Args:
+        occupied: ``[p, 2]`` positions to keep clear of.
+
+    Returns:
+        ``[2]``.
+
+    Raises:
+        ConfigError: when the polygon is too crowded to place one more car.
+    """
+    for _ in range(MAX_REJECTIONS):
+        p = polygon.sample(rng)
+        if len(occupied) == 0 or np.min(np.hypot(*(occupied - p).T)) >= clearance:
+            return p
+    raise ConfigError(
+        f"no spawn position at least {clearance:g} from {len(occupied)} others: "
+        "the polygon is too small for this many cars"
+    )
+
+
+def draw_heading(rng: np.random.Generator) -> np.ndarray:
+    """A unit vector of angle uniform in [0, 2 pi): ``[2]``."""
+    a = rng.uniform(0.0, 2.0 * np.pi)
+    return np.array([np.cos(a), np.sin(a)])
