@@ -8,7 +8,6 @@ optional recorders; the backend holds positions and velocities.
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +30,9 @@ class ModelDiverged(RuntimeError):
     """The state turned NaN or infinite."""
 
     def __init__(self, step: int, particle: str, what: str) -> None:
-        super().__init__(f"model diverged at step {step}: {what} of particle {particle} is not finite")
+        super().__init__(
+            f"model diverged at step {step}: {what} of particle {particle} is not finite"
+        )
         self.step, self.particle, self.what = step, particle, what
 
 
@@ -64,6 +65,24 @@ class StepRecord:
     sensed: Bodies
 
 
+@dataclass(frozen=True)
+class InitialPlacement:
+    """A deterministic first admission instead of the random spawn (encounter presets).
+
+    Attributes:
+        r, heading, dest: ``[n, 2]`` centres, unit headings, destinations (model units),
+            in the order of the backend's pending ids.
+        W, b: optional given networks ``[n, 26, 28]``, ``[n, 26]`` (default: fresh ones
+            drawn from the network stream, as for a random spawn).
+    """
+
+    r: np.ndarray
+    heading: np.ndarray
+    dest: np.ndarray
+    W: np.ndarray | None = None
+    b: np.ndarray | None = None
+
+
 def make_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     """The world stream (spawns, headings, destinations) and the network stream."""
     world, net = np.random.SeedSequence(seed).spawn(2)
@@ -79,6 +98,7 @@ class Coupling:
         polygon: where spawns and destinations are drawn (default: from ``config.world``).
         trace: optional :class:`~bridge.recording.TraceWriter`.
         state: internal, used by :meth:`resume`.
+        initial: optional :class:`InitialPlacement` consumed by the first admission.
     """
 
     def __init__(
@@ -88,8 +108,10 @@ class Coupling:
         polygon: Polygon | None = None,
         trace: TraceWriter | None = None,
         state: dict | None = None,
+        initial: InitialPlacement | None = None,
     ) -> None:
         self.backend, self.config, self.trace = backend, config, trace
+        self._initial = initial
         self.model = config.model
         self.polygon = polygon or Polygon.from_points(config.world.vertices)
         self.dtype = torch.float64 if self.model.dtype == "float64" else torch.float32
@@ -218,6 +240,9 @@ class Coupling:
         """Spawn every pending learner: position, heading, destination, fresh network."""
         if not snap.pending:
             return
+        if self._initial is not None:
+            self._admit_initial(snap)
+            return
         w = self.config.world
         occupied = np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2)))
         pos, head, dest = [], [], []
@@ -231,6 +256,19 @@ class Coupling:
         ids = list(snap.pending)
         self.population = self.population.add(ids, W, b, np.array(dest), self.step_index)
         self.backend.place(ids, np.array(pos), np.array(head))
+
+    def _admit_initial(self, snap: Snapshot) -> None:
+        """The first admission from ``self._initial`` (no world-stream draws)."""
+        init, self._initial = self._initial, None
+        ids = list(snap.pending)
+        if len(init.r) != len(ids):
+            raise ValueError(f"initial placement has {len(init.r)} cars for {len(ids)} pending")
+        W, b = init.W, init.b
+        if W is None or b is None:
+            W, b = init_parameters(self.rng_net, len(ids))
+        dest = np.asarray(init.dest, dtype=np.float64).reshape(-1, 2)
+        self.population = self.population.add(ids, W, b, dest, self.step_index)
+        self.backend.place(ids, np.asarray(init.r, float), np.asarray(init.heading, float))
 
     # -- checkpoints ----------------------------------------------------------------
 
@@ -299,7 +337,11 @@ def kinematic_ids(n: int) -> list[str]:
 
 
 def kinematic_world(
-    config: RunConfig, trace: TraceWriter | None = None, fcd=None, sensed: Bodies | None = None
+    config: RunConfig,
+    trace: TraceWriter | None = None,
+    fcd=None,
+    sensed: Bodies | None = None,
+    initial: InitialPlacement | None = None,
 ) -> Coupling:
     """The standalone world of MODEL.md as a ready :class:`Coupling` (notebook entry point).
 
@@ -307,12 +349,13 @@ def kinematic_world(
         config: the run configuration (``config.world.n`` particles, ``config.seed``).
         trace: optional trace writer; fcd: optional FCD writer.
         sensed: optional scripted bodies moving at constant velocity.
+        initial: optional deterministic first placement (see :class:`InitialPlacement`).
     """
     w = config.world
     backend = KinematicBackend(
         kinematic_ids(w.n), w.car_length, w.car_width, config.model.eps, sensed=sensed, fcd=fcd
     )
-    return Coupling(backend, config, trace=trace)
+    return Coupling(backend, config, trace=trace, initial=initial)
 
 
 def resume_kinematic(path: Path, config: RunConfig, trace=None, fcd=None) -> Coupling:
@@ -326,6 +369,3 @@ def resume_kinematic(path: Path, config: RunConfig, trace=None, fcd=None) -> Cou
     backend.add(list(meta.get("pending", [])))
     return Coupling(backend, config, trace=trace, state=state)
 
-
-def describe(config: RunConfig) -> str:
-    return json.dumps(config.to_dict(), sort_keys=True)

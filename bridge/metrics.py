@@ -7,6 +7,7 @@ test; a pair that only touches does not overlap. Everything is vectorised per ti
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,9 +106,11 @@ def fit_tau(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> float:
     t = np.arange(len(y), dtype=np.float64)
     c0 = float(np.mean(y[-max(1, len(y) // 10) :]))
     try:
-        (a, tau, c), _ = curve_fit(
-            exponential, t, y, p0=(y[0] - c0, 100.0, c0), maxfev=20000
-        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # an unestimable covariance is fine here
+            (a, tau, c), _ = curve_fit(
+                exponential, t, y, p0=(y[0] - c0, 100.0, c0), maxfev=20000
+            )
     except (RuntimeError, ValueError):
         return math.nan
     return float(tau) if tau > 0 else math.nan

@@ -242,9 +242,6 @@ class FcdWriter:
     def abandon(self) -> None:
         self._buf.abandon()
 
-    def abandon(self) -> None:
-        self._buf.abandon()
-
 
 def save_checkpoint(path: Path, arrays: dict, meta: dict) -> None:
     """``checkpoint-<step>.npz``: arrays plus a JSON ``meta`` entry, written atomically."""

@@ -80,3 +80,53 @@ def centre_to_front(centre: np.ndarray, heading: np.ndarray, length) -> np.ndarr
 def front_to_centre(front: np.ndarray, heading: np.ndarray, length) -> np.ndarray:
     """Front-bumper centre ``[..., 2]`` -> centre."""
     return np.asarray(front) - 0.5 * np.asarray(length)[..., None] * np.asarray(heading)
+
+
+def model_to_sumo(
+    r: np.ndarray, v: np.ndarray, heading: np.ndarray, length_m, scale: Scale
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A learner's model state -> what ``moveToXY`` and ``setSpeed`` take.
+
+    Args:
+        r: ``[n, 2]`` centres (model units).
+        v: ``[n, 2]`` velocities (model units); only the magnitude goes to SUMO, since
+            the heading carries the direction.
+        heading: ``[n, 2]`` unit headings.
+        length_m: ``[n]`` car lengths in metres (as SUMO reports them).
+        scale: the run's :class:`Scale`.
+
+    Returns:
+        ``(front [n, 2] m, angle [n] navigational degrees, speed [n] m/s)``.
+    """
+    heading = np.asarray(heading, dtype=np.float64)
+    front = centre_to_front(to_metres(r, scale), heading, np.asarray(length_m, np.float64))
+    speed = to_mps(np.hypot(*np.asarray(v, dtype=np.float64).reshape(-1, 2).T), scale)
+    return front, heading_to_angle(heading), speed
+
+
+def sumo_to_model(
+    front: np.ndarray, angle: np.ndarray, speed: np.ndarray, length_m, width_m, scale: Scale
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What SUMO reports -> model state. Inverse of :func:`model_to_sumo`.
+
+    The velocity is speed x heading: SUMO has no 2-D velocity, and for learners the
+    heading follows the velocity (MODEL.md), so nothing is lost.
+
+    Args:
+        front: ``[n, 2]`` front-bumper centres (m); angle: ``[n]`` navigational degrees;
+        speed: ``[n]`` m/s; length_m, width_m: ``[n]`` m.
+
+    Returns:
+        ``(r [n, 2], v [n, 2], heading [n, 2], length [n], width [n])`` in model units.
+    """
+    heading = angle_to_heading(angle).reshape(-1, 2)
+    length_m = np.asarray(length_m, dtype=np.float64)
+    centre = front_to_centre(np.asarray(front, np.float64).reshape(-1, 2), heading, length_m)
+    v = from_mps(np.asarray(speed, dtype=np.float64), scale)[:, None] * heading
+    return (
+        from_metres(centre, scale),
+        v,
+        heading,
+        from_metres(length_m, scale),
+        from_metres(np.asarray(width_m, dtype=np.float64), scale),
+    )

@@ -1,0 +1,143 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from bridge.cli import main
+from bridge.recording import FCD_SCHEMA, TRACE_SCHEMA
+
+SMALL = ["--n", "8", "--size", "2000", "--quiet"]
+
+
+def run(args, capsys=None):
+    code = main(["kinematic", *args])
+    return code
+
+
+def test_help_lists_subcommands_and_shows_defaults():
+    out = subprocess.run([sys.executable, "-m", "bridge", "--help"], capture_output=True,
+                         text=True, check=True).stdout
+    assert "kinematic" in out
+    out = subprocess.run([sys.executable, "-m", "bridge", "kinematic", "--help"],
+                         capture_output=True, text=True, check=True).stdout
+    assert "(default: 1000000.0)" in out and "--checkpoint-every" in out
+
+
+def test_outputs_and_their_schemas(tmp_path):
+    out = tmp_path / "r"
+    assert run([*SMALL, "--steps", "30", "--out", str(out)]) == 0
+    trace = pq.read_table(out / "trace.parquet")
+    assert trace.schema.equals(TRACE_SCHEMA)
+    assert trace.num_rows == 30 * 8
+    fcd = pq.read_table(out / "fcd.parquet")
+    assert fcd.schema.equals(FCD_SCHEMA)
+    assert sorted(set(fcd["timestep_time"].to_pylist())) == [float(t) for t in range(31)]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "completed" and s["seed"] == 0 and s["config"]["world"]["n"] == 8
+    assert {"tau", "arrivals", "collision_events_per_1000"} <= set(s["metrics"])
+    z = np.load(out / "checkpoint-30.npz")
+    assert z["W"].shape == (8, 26, 28) and z["b"].shape == (8, 26) and z["h"].shape == (8, 24)
+    assert int(z["step"]) == 30
+    assert not list(out.glob("*.partial.arrows")) and not list(out.glob("*.tmp"))
+
+
+def test_fcd_is_front_bumper_and_navigational_angle(tmp_path):
+    out = tmp_path / "r"
+    run([*SMALL, "--steps", "5", "--out", str(out)])
+    t = pd.read_parquet(out / "trace.parquet")
+    f = pd.read_parquet(out / "fcd.parquet")
+    m = t.merge(f, left_on=["step", "id"], right_on=["timestep_time", "vehicle_id"])
+    assert np.allclose(m.vehicle_x, m.x + 130 * m.hx) and np.allclose(m.vehicle_y, m.y + 130 * m.hy)
+    ang = np.radians(m.vehicle_angle)
+    assert np.allclose(np.sin(ang), m.hx) and np.allclose(np.cos(ang), m.hy)
+    assert np.allclose(m.vehicle_speed, np.hypot(m.vx, m.vy))
+
+
+def test_same_seed_gives_bit_identical_trace(tmp_path):
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    for d in (a, b):
+        run([*SMALL, "--steps", "60", "--seed", "5", "--out", str(d)])
+    run([*SMALL, "--steps", "60", "--seed", "6", "--out", str(c)])
+    ta, tb = pq.read_table(a / "trace.parquet"), pq.read_table(b / "trace.parquet")
+    assert ta.equals(tb)
+    assert (a / "fcd.parquet").read_bytes() == (b / "fcd.parquet").read_bytes()
+    assert not ta.equals(pq.read_table(c / "trace.parquet"))
+
+
+@pytest.mark.parametrize("order", [0, 1])
+def test_resume_is_identical_to_the_unbroken_run(tmp_path, order):
+    full, part = tmp_path / "full", tmp_path / "part"
+    common = [*SMALL, "--seed", "2", "--size", "1200", "--order", str(order)]
+    run([*common, "--steps", "80", "--out", str(full)])
+    run([*common, "--steps", "40", "--checkpoint-every", "20", "--out", str(part)])
+    assert (part / "checkpoint-20.npz").exists() and (part / "checkpoint-40.npz").exists()
+    assert main(["kinematic", "--resume", str(part / "checkpoint-40.npz"), "--steps", "80",
+                 "--quiet"]) == 0
+    assert pq.read_table(full / "trace.parquet").equals(pq.read_table(part / "trace.parquet"))
+    assert pq.read_table(full / "fcd.parquet").equals(pq.read_table(part / "fcd.parquet"))
+    a = np.load(full / "checkpoint-80.npz")
+    b = np.load(part / "checkpoint-80.npz")
+    for k in ("W", "b", "h", "r", "v", "heading", "dest"):
+        assert np.array_equal(a[k], b[k]), k
+    sa = json.loads((full / "summary.json").read_text())["metrics"]
+    sb = json.loads((part / "summary.json").read_text())["metrics"]
+    assert sa == sb
+
+
+def test_divergence_stops_with_step_and_particle_and_keeps_outputs(tmp_path, capsys):
+    out = tmp_path / "d"
+    code = run(["--n", "10", "--size", "1500", "--eta", "50", "--steps", "500", "--quiet",
+                "--out", str(out)])
+    assert code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "model diverged at step" in err[0] and "of particle" in err[0]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "diverged"
+    trace = pd.read_parquet(out / "trace.parquet")
+    assert trace.step.max() == s["steps_done"] - 1
+    assert np.isfinite(trace[["x", "y", "vx", "vy"]].to_numpy()).all()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--n", "-3"], "n must be a positive integer, got -3"),
+        (["--lambda1", "-1"], "lambda1 must be >= 0, got -1.0"),
+        (["--lambda2=-1e6"], "lambda2 must be >= 0, got -1000000.0"),
+        (["--eta", "0"], "eta must be > 0, got 0.0"),
+        (["--eta", "-0.5"], "eta must be > 0, got -0.5"),
+        (["--recurrence", "lstm"], "unknown recurrence 'lstm' (expected elman, sync or settle-K)"),
+        (["--resume", "/nonexistent/checkpoint-10.npz"], "cannot read checkpoint"),
+        (["--steps", "-1"], "argument --steps: expected an integer >= 0, got '-1'"),
+    ],
+)
+def test_bad_flags_give_one_line_error_and_exit_2(args, message, tmp_path):
+    out = tmp_path / "bad"
+    p = subprocess.run([sys.executable, "-m", "bridge", "kinematic", *args, "--out", str(out),
+                        "--steps", "3", "--quiet"] if "--steps" not in args else
+                       [sys.executable, "-m", "bridge", "kinematic", *args, "--out", str(out)],
+                       capture_output=True, text=True)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], p.stderr
+    assert "Traceback" not in p.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_unreadable_resume_file(tmp_path):
+    bad = tmp_path / "checkpoint-5.npz"
+    bad.write_bytes(b"not a checkpoint")
+    p = subprocess.run([sys.executable, "-m", "bridge", "kinematic", "--resume", str(bad)],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and p.stderr.startswith("bridge kinematic: error: cannot read")
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_refuses_to_overwrite_another_run(tmp_path):
+    out = tmp_path / "r"
+    assert run([*SMALL, "--steps", "2", "--out", str(out)]) == 0
+    assert run([*SMALL, "--steps", "2", "--out", str(out)]) == 2

@@ -1,0 +1,80 @@
+import json
+import math
+
+import numpy as np
+
+from bridge.metrics import (
+    CollisionCounter,
+    RunMetrics,
+    exponential,
+    fit_tau,
+    overlapping_pairs,
+    rectangles_overlap,
+)
+
+E = np.array([[1.0, 0.0]])
+N = np.array([[0.0, 1.0]])
+
+
+def _ov(cb, hb=E, ca=(0.0, 0.0), ha=E):
+    return bool(rectangles_overlap(np.array([ca]), ha, 260, 140, np.array([cb]), hb, 260, 140)[0])
+
+
+def test_separating_axis_cases():
+    assert _ov((200.0, 0.0))  # nose to tail, overlapping
+    assert not _ov((261.0, 0.0))
+    assert not _ov((260.0, 0.0))  # touching edges is not an overlap
+    assert _ov((0.0, 139.0)) and not _ov((0.0, 141.0))
+    assert not _ov((260.0, 140.0))  # touching at a corner
+    # a car rotated 45 deg near a corner: its tip reaches in along the diagonal
+    d = np.array([[1.0, 1.0]]) / math.sqrt(2)
+    assert _ov((130 + 140, 70 + 30), d)
+    assert not _ov((130 + 200, 70 + 110), d)
+    assert _ov((0.0, 199.0), N) and not _ov((0.0, 201.0), N)
+
+
+def test_overlapping_pairs_matches_brute_force():
+    rng = np.random.default_rng(0)
+    c = rng.uniform(0, 2000, (120, 2))
+    a = rng.uniform(0, 2 * np.pi, 120)
+    h = np.stack((np.cos(a), np.sin(a)), 1)
+    L, W = np.full(120, 260.0), np.full(120, 140.0)
+    got = {tuple(p) for p in overlapping_pairs(c, h, L, W)}
+    i, j = np.triu_indices(120, 1)
+    hit = rectangles_overlap(c[i], h[i], 260, 140, c[j], h[j], 260, 140)
+    assert got == set(zip(i[hit].tolist(), j[hit].tolist(), strict=True)) and got
+
+
+def test_collision_events_count_starts_of_overlap():
+    cc = CollisionCounter()
+    ids = np.array(["a", "b", "s"])
+    learner = np.array([True, True, False])
+    h = np.repeat(E, 3, 0)
+    L, W = np.full(3, 260.0), np.full(3, 140.0)
+    for xb in (400, 200, 100, 400, 200):  # overlap, overlap, apart, overlap again
+        cc.update(ids, learner, np.array([[0, 0], [xb, 0], [0, 5000.0]]), h, L, W)
+    assert (cc.events, cc.pair_steps) == (2, 3)
+    cc.update(ids, learner, np.array([[0, 0], [400, 0], [0, 100.0]]), h, L, W)
+    assert (cc.sensed_events, cc.sensed_pair_steps, cc.events) == (1, 1, 2)
+    assert cc.min_distance == 100.0
+    again = CollisionCounter.from_state(cc.state())
+    assert again == cc
+
+
+def test_fit_tau_recovers_a_known_decay():
+    t = np.arange(1000.0)
+    y = exponential(t, 0.6, 87.0, 0.65) + np.random.default_rng(0).normal(0, 1e-3, 1000)
+    assert abs(fit_tau(y) - 87.0) < 2.0
+    assert math.isnan(fit_tau(y[:5]))
+
+
+def test_run_metrics_summary_and_state_round_trip():
+    m = RunMetrics()
+    for k in range(1200):
+        arrived = np.array([k == 10, False])
+        m.record_step(["a", "b"], np.full((2, 4), 1.0 + (k >= 1000)), arrived, np.array([11, 0]))
+    s = m.summary()
+    assert s["arrivals"] == 1 and s["share_arrived"] == 0.5 and s["mean_trip_time"] == 11
+    assert s["loss_plateau"] == 2.0 and s["particle_steps"] == 2400
+    again = RunMetrics.from_state(m.state()).summary()
+    assert json.dumps(again, sort_keys=True) == json.dumps(s, sort_keys=True)

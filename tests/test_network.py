@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+import torch
+
+from bridge.network import (
+    N_PARAMETERS,
+    forward,
+    init_parameters,
+    transform_inputs,
+    velocity_activation,
+)
+
+
+def test_exactly_754_trainable_parameters_per_particle():
+    W, b = init_parameters(np.random.default_rng(0), 3)
+    assert W.shape == (3, 26, 28) and b.shape == (3, 26)
+    assert W[0].size + b[0].size == 754 == N_PARAMETERS
+
+
+def test_init_is_normal_with_std_0_1_and_nonzero_biases():
+    W, b = init_parameters(np.random.default_rng(1), 200)
+    assert abs(W.std() - 0.1) < 0.002 and abs(W.mean()) < 0.002
+    assert np.all(b != 0)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 5.0, 50.0, 1e4])
+def test_speed_always_between_half_and_sigma_sqrt2_of_vmax(scale):
+    g = torch.Generator().manual_seed(0)
+    w = torch.randn(5000, 2, generator=g, dtype=torch.float64) * scale
+    ang = torch.rand(5000, generator=g, dtype=torch.float64) * 2 * np.pi
+    heading = torch.stack((torch.cos(ang), torch.sin(ang)), 1)
+    for v_max in (1.0, 2.5):
+        speed = velocity_activation(w, heading, v_max).norm(dim=1) / v_max
+        assert speed.min() >= 0.5 - 1e-15
+        assert speed.max() <= 1 / (1 + np.exp(-np.sqrt(2))) + 1e-15
+
+
+def test_zero_output_drives_forward_at_half_speed_with_finite_gradient():
+    w = torch.zeros(1, 2, dtype=torch.float64, requires_grad=True)
+    heading = torch.tensor([[0.0, 1.0]], dtype=torch.float64)
+    v = velocity_activation(w, heading, 1.0)
+    assert torch.allclose(v, torch.tensor([[0.0, 0.5]], dtype=torch.float64))
+    v.sum().backward()
+    assert torch.isfinite(w.grad).all()
+
+
+def test_velocity_is_rotated_into_the_heading_frame():
+    w = torch.tensor([[3.0, 1.0]], dtype=torch.float64)
+    east = velocity_activation(w, torch.tensor([[1.0, 0.0]], dtype=torch.float64), 1.0)
+    north = velocity_activation(w, torch.tensor([[0.0, 1.0]], dtype=torch.float64), 1.0)
+    assert torch.allclose(north, torch.stack((-east[:, 1], east[:, 0]), 1))
+
+
+def _net(n=4, seed=0):
+    W, b = init_parameters(np.random.default_rng(seed), n)
+    x = torch.tensor(np.random.default_rng(seed + 1).normal(size=(n, 4)))
+    h = torch.tensor(np.abs(np.random.default_rng(seed + 2).normal(size=(n, 24))))
+    return torch.tensor(W), torch.tensor(b), x, h
+
+
+def test_elman_hidden_state_feeds_the_same_steps_outputs():
+    W, b, x, h = _net()
+    w, hid = forward(W, b, x, h, "elman")
+    s_in = torch.cat((x, h), 1)
+    expect_h = torch.relu(torch.einsum("nij,nj->ni", W[:, :24], s_in) + b[:, :24])
+    s_out = torch.cat((x, expect_h), 1)
+    expect_w = torch.einsum("nij,nj->ni", W[:, 24:], s_out) + b[:, 24:]
+    assert torch.allclose(hid, expect_h) and torch.allclose(w, expect_w)
+
+
+def test_sync_outputs_read_from_previous_hidden_state():
+    W, b, x, h = _net()
+    w, hid = forward(W, b, x, h, "sync")
+    y = torch.einsum("nij,nj->ni", W, torch.cat((x, h), 1)) + b
+    assert torch.allclose(w, y[:, 24:]) and torch.allclose(hid, torch.relu(y[:, :24]))
+
+
+def test_settle_is_stateless_and_settle1_ignores_hidden_weights():
+    W, b, x, h = _net()
+    w1, hid1 = forward(W, b, x, h, "settle-2", settle_steps=2)
+    w2, _ = forward(W, b, x, torch.zeros_like(h), "settle-2", settle_steps=2)
+    assert torch.equal(w1, w2) and torch.count_nonzero(hid1) == 0
+    w_s1, _ = forward(W, b, x, h, "settle-1", settle_steps=1)
+    assert torch.allclose(w_s1, torch.einsum("nij,nj->ni", W[:, 24:, :4], x) + b[:, 24:])
+    # settle-2 from h = 0 equals elman from h = 0
+    w_e, _ = forward(W, b, x, torch.zeros_like(h), "elman")
+    assert torch.allclose(w2, w_e)
+
+
+def test_log1p_transforms_only_phi1_and_phi2():
+    x = torch.tensor([[1e4, -3.0, -0.5, 0.7]], dtype=torch.float64)
+    y = transform_inputs(x, "log1p")
+    assert torch.allclose(y, torch.tensor([[np.log1p(1e4), -np.log1p(3.0), -0.5, 0.7]]))
+    assert transform_inputs(x, "raw") is x

@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+
+from bridge.config import ConfigError
+from bridge.world import Polygon, draw_spawn
+
+
+def test_square_contains_and_area():
+    p = Polygon.from_points([(0, 0), (10, 0), (10, 10), (0, 10)])
+    assert p.area == 100
+    inside = p.contains(np.array([[5, 5], [-1, 5], [11, 5], [5, 10.5]]))
+    assert inside.tolist() == [True, False, False, False]
+
+
+def test_sampling_is_uniform_inside_a_concave_polygon():
+    # an L shape: area 3 (three unit squares)
+    p = Polygon.from_points([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)])
+    rng = np.random.default_rng(0)
+    pts = np.array([p.sample(rng) for _ in range(6000)])
+    assert p.contains(pts).all()
+    in_notch = (pts[:, 0] > 1) & (pts[:, 1] > 1)
+    assert not in_notch.any()
+    quarter = ((pts[:, 0] < 1) & (pts[:, 1] < 1)).mean()
+    assert abs(quarter - 1 / 3) < 0.03
+
+
+@pytest.mark.parametrize(
+    "pts, msg",
+    [([(0, 0), (1, 1)], "polygon needs at least 3 points, got 2"),
+     ([(0, 0), (1, 1), (2, 2)], "polygon has zero area")],
+)
+def test_degenerate_polygons_are_rejected(pts, msg):
+    with pytest.raises(ConfigError) as e:
+        Polygon.from_points(pts)
+    assert str(e.value) == msg
+
+
+def test_spawn_never_closer_than_clearance():
+    p = Polygon.from_points([(0, 0), (5000, 0), (5000, 5000), (0, 5000)])
+    rng = np.random.default_rng(1)
+    occ = np.zeros((0, 2))
+    for _ in range(200):
+        occ = np.concatenate((occ, draw_spawn(p, rng, occ, 260.0)[None]))
+    d = np.hypot(*(occ[:, None] - occ[None]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    assert d.min() >= 260.0
+
+
+def test_crowded_polygon_gives_a_clear_error():
+    p = Polygon.from_points([(0, 0), (100, 0), (100, 100), (0, 100)])
+    rng = np.random.default_rng(0)
+    occ = np.zeros((0, 2))
+    with pytest.raises(ConfigError, match="too small for this many cars"):
+        for _ in range(10):
+            occ = np.concatenate((occ, draw_spawn(p, rng, occ, 260.0)[None]))
