@@ -35,7 +35,12 @@ class ModelConfig:
         distance_floor: pair distances below this are clamped, so that coincident
             particles give finite terms (model length units).
         dtype: ``float64`` (default) or ``float32``.
-        device: torch device string.
+        device: torch device string (the torch kernel runs there).
+        kernel: ``auto`` (compiled numba kernel on the CPU, torch elsewhere), ``numba``
+            or ``torch`` (the autograd reference).
+        cutoff: neighbour cut-off radius (model length units), or None for exact
+            all-pairs sums. See ``bridge.neighbours`` for its error bound.
+        skin: extra radius of the neighbour list, so it is rebuilt only every few steps.
     """
 
     lambda1: float = 1e6
@@ -50,6 +55,9 @@ class ModelConfig:
     distance_floor: float = 1e-3
     dtype: str = "float64"
     device: str = "cpu"
+    kernel: str = "auto"
+    cutoff: float | None = None
+    skin: float = 100.0
 
     def __post_init__(self) -> None:
         _finite("lambda1", self.lambda1, minimum=0.0)
@@ -70,6 +78,20 @@ class ModelConfig:
             _finite("grad_clip", self.grad_clip, exclusive_minimum=0.0)
         if self.dtype not in ("float64", "float32"):
             raise ConfigError(f"dtype must be float64 or float32, got {self.dtype!r}")
+        if self.kernel not in ("auto", "numba", "torch"):
+            raise ConfigError(f"kernel must be auto, numba or torch, got {self.kernel!r}")
+        if self.kernel == "numba" and self.device != "cpu":
+            raise ConfigError(f"the numba kernel runs on the CPU only, not {self.device!r}")
+        if self.cutoff is not None:
+            _finite("cutoff", self.cutoff, exclusive_minimum=0.0)
+        _finite("skin", self.skin, exclusive_minimum=0.0)
+
+    @property
+    def resolved_kernel(self) -> str:
+        """The kernel that runs: ``auto`` is numba on the CPU, torch on other devices."""
+        if self.kernel == "auto":
+            return "numba" if self.device == "cpu" else "torch"
+        return self.kernel
 
     @property
     def settle_steps(self) -> int:

@@ -12,12 +12,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from bridge import learner
 from bridge.backend import Backend, Bodies, KinematicBackend, Snapshot
 from bridge.config import RunConfig
 from bridge.metrics import RunMetrics
+from bridge.neighbours import NeighbourList
 from bridge.network import init_parameters
 from bridge.population import Population
 from bridge.recording import TraceWriter, load_checkpoint, save_checkpoint
@@ -114,8 +114,11 @@ class Coupling:
         self._initial = initial
         self.model = config.model
         self.polygon = polygon or Polygon.from_points(config.world.vertices)
-        self.dtype = torch.float64 if self.model.dtype == "float64" else torch.float32
-        self.device = torch.device(self.model.device)
+        self.neighbours = None
+        if self.model.cutoff is not None:
+            self.neighbours = NeighbourList(
+                self.model.cutoff, self.model.skin, self.model.eps, self.model.v_max
+            )
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
         if state is None:
             self.rng_world, self.rng_net = make_streams(config.seed)
@@ -130,6 +133,10 @@ class Coupling:
             self.step_index = state["step"]
         self._closed = False
 
+    @property
+    def _all_slots(self) -> np.ndarray:
+        return np.arange(len(self.population.ids))
+
     # -- the loop -------------------------------------------------------------------
 
     def step(self) -> StepRecord:
@@ -141,7 +148,9 @@ class Coupling:
             self.population = self.population.remove(gone)
         slots = self.population.slots_of(lr.ids)
         out = self._model_step(snap, slots)
-        r_next, v_next, h_next = (self._np(a) for a in (out.r_next, out.v_next, out.heading_next))
+        r_next, v_next, h_next = (
+            np.asarray(a, dtype=np.float64) for a in (out.r_next, out.v_next, out.heading_next)
+        )
         self.backend.write(lr.ids, r_next, v_next, h_next)
         record = self._bookkeeping(snap, slots, out, r_next, v_next, h_next)
         self._admit(snap, r_next)
@@ -169,41 +178,38 @@ class Coupling:
 
     # -- pieces ---------------------------------------------------------------------
 
-    def _t(self, a: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(np.ascontiguousarray(a), dtype=self.dtype, device=self.device)
-
-    @staticmethod
-    def _np(a: torch.Tensor) -> np.ndarray:
-        return a.detach().cpu().numpy().astype(np.float64, copy=False)
-
     def _model_step(self, snap: Snapshot, slots: np.ndarray) -> learner.StepOutput:
         pop, lr = self.population, snap.learners
+        contiguous = len(slots) == len(pop.ids) and np.array_equal(slots, self._all_slots)
+        take = (lambda a: a) if contiguous else (lambda a: a[slots])
         inp = learner.StepInput(
-            W=self._t(pop.W[slots]),
-            b=self._t(pop.b[slots]),
-            h=self._t(pop.h[slots]),
-            r=self._t(lr.r),
-            v=self._t(lr.v),
-            heading=self._t(lr.heading),
-            dest=self._t(pop.dest[slots]),
-            sensed_r=self._t(snap.sensed.r.reshape(-1, 2)),
-            sensed_v=self._t(snap.sensed.v.reshape(-1, 2)),
-        )
-        with torch.no_grad():
-            out = learner.step(inp, self.model)
+            W=take(pop.W), b=take(pop.b), h=take(pop.h),
+            r=lr.r, v=lr.v, heading=lr.heading, dest=take(pop.dest),
+            sensed_r=snap.sensed.r.reshape(-1, 2), sensed_v=snap.sensed.v.reshape(-1, 2),
+        )  # fmt: skip
+        key = None
+        if self.neighbours is not None:
+            key = np.concatenate((lr.ids, snap.sensed.ids))
+        out = learner.step_arrays(inp, self.model, self.neighbours, key)
         self._check_finite(out, lr.ids)
-        W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
-        W[slots], b[slots], h[slots] = (a.detach().cpu().numpy() for a in (out.W, out.b, out.h))
+        if contiguous:
+            W, b, h = out.W, out.b, out.h
+        else:
+            W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
+            W[slots], b[slots], h[slots] = out.W, out.b, out.h
         self.population = dataclasses.replace(pop, W=W, b=b, h=h)
         return out
 
     def _check_finite(self, out: learner.StepOutput, ids) -> None:
+        # one cheap reduction per step; the per-array search only once something is wrong
+        if np.isfinite(out.loss.sum() + out.W.sum() + out.b.sum() + out.h.sum()
+                       + out.v_next.sum() + out.r_next.sum()):  # fmt: skip
+            return
         for what in ("loss", "W", "b", "h", "v_next", "r_next"):
             a = getattr(out, what)
-            bad = ~torch.isfinite(a.reshape(a.shape[0], -1)).all(1)
-            if bool(bad.any()):
-                k = int(torch.nonzero(bad)[0, 0])
-                raise ModelDiverged(self.step_index, str(ids[k]), what)
+            bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(1)
+            if bad.any():
+                raise ModelDiverged(self.step_index, str(ids[int(np.flatnonzero(bad)[0])]), what)
 
     def _bookkeeping(self, snap, slots, out, r_next, v_next, h_next) -> StepRecord:
         pop, lr, w = self.population, snap.learners, self.config.world
@@ -216,7 +222,7 @@ class Coupling:
                 dest[k] = self.polygon.sample(self.rng_world)
                 dest_step[k] = self.step_index + 1
             self.population = dataclasses.replace(pop, dest=dest, dest_step=dest_step)
-        inputs, loss = self._np(out.inputs), self._np(out.loss)
+        inputs, loss = (np.asarray(a, dtype=np.float64) for a in (out.inputs, out.loss))
         self.metrics.record_step(lr.ids.tolist(), loss, arrived, trips)
         s = snap.sensed
         self.metrics.collisions.update(

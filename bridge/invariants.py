@@ -49,13 +49,22 @@ def pair_kernel(dr: Tensor, dv: Tensor, floor: float) -> tuple[Tensor, Tensor]:
     return 1.0 / (d2 * d), -(dv * dr).sum(-1) / (d2 * d2)
 
 
+CHUNK_PAIRS = 1 << 22  # pairs per block: exact mode never builds an n x m array at large n
+
+
 def all_pairs(
-    pos: Tensor, vel: Tensor, body_pos: Tensor, body_vel: Tensor, floor: float
+    pos: Tensor,
+    vel: Tensor,
+    body_pos: Tensor,
+    body_vel: Tensor,
+    floor: float,
+    cutoff: float | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Sum the pair kernel over all bodies except each particle itself.
 
     Particle ``i`` is body ``i`` (the learning particles come first among the bodies), so
-    the self pair is the diagonal ``j == i`` for ``i < n``.
+    the self pair is the diagonal ``j == i`` for ``i < n``. Rows are processed in blocks
+    of at most ``CHUNK_PAIRS`` pairs.
 
     Args:
         pos: ``[n, 2]`` positions of the particles being updated.
@@ -63,17 +72,29 @@ def all_pairs(
         body_pos: ``[m, 2]`` positions of every sensed body, m >= n.
         body_vel: ``[m, 2]`` their velocities.
         floor: distance floor.
+        cutoff: pairs at distance >= cutoff are left out (None: none are).
 
     Returns:
         ``(S1, S2)``, each ``[n]``: sums of psi1 and psi2 over beta != alpha.
     """
-    n = pos.shape[0]
-    dr = pos[:, None, :] - body_pos[None, :, :]
-    dv = vel[:, None, :] - body_vel[None, :, :]
-    psi1, psi2 = pair_kernel(dr, dv, floor)
-    others = ~torch.eye(n, body_pos.shape[0], dtype=torch.bool, device=pos.device)
+    n, m = pos.shape[0], body_pos.shape[0]
+    rows = max(1, CHUNK_PAIRS // max(m, 1))
     zero = torch.zeros((), dtype=pos.dtype, device=pos.device)
-    return torch.where(others, psi1, zero).sum(1), torch.where(others, psi2, zero).sum(1)
+    cols = torch.arange(m, device=pos.device)
+    s1, s2 = [], []
+    for lo in range(0, n, rows):
+        hi = min(n, lo + rows)
+        dr = pos[lo:hi, None, :] - body_pos[None, :, :]
+        dv = vel[lo:hi, None, :] - body_vel[None, :, :]
+        psi1, psi2 = pair_kernel(dr, dv, floor)
+        keep = cols[None, :] != torch.arange(lo, hi, device=pos.device)[:, None]
+        if cutoff is not None:
+            keep = keep & ((dr * dr).sum(-1) < cutoff * cutoff)
+        s1.append(torch.where(keep, psi1, zero).sum(1))
+        s2.append(torch.where(keep, psi2, zero).sum(1))
+    if not s1:
+        return pos.new_zeros(0), pos.new_zeros(0)
+    return torch.cat(s1), torch.cat(s2)
 
 
 def interaction_terms(
@@ -84,6 +105,7 @@ def interaction_terms(
     lambda1: float,
     lambda2: float,
     floor: float,
+    cutoff: float | None = None,
 ) -> tuple[Tensor, Tensor]:
     """phi1 = lambda1 sum 1/d^3 and phi2 = -lambda2 sum dv.dr/d^4 (MODEL.md).
 
@@ -92,7 +114,7 @@ def interaction_terms(
     Returns:
         ``(phi1, phi2)``, each ``[n]``.
     """
-    s1, s2 = all_pairs(pos, vel, body_pos, body_vel, floor)
+    s1, s2 = all_pairs(pos, vel, body_pos, body_vel, floor, cutoff)
     return lambda1 * s1, lambda2 * s2
 
 
@@ -122,6 +144,7 @@ def activation_invariants(
     lambda1: float,
     lambda2: float,
     floor: float,
+    cutoff: float | None = None,
 ) -> Tensor:
     """The input vector x(t) = (phi1, phi2, phi3, phi4) of every learning particle.
 
@@ -132,6 +155,6 @@ def activation_invariants(
     Returns:
         ``[n, 4]``.
     """
-    phi1, phi2 = interaction_terms(r, v, body_pos, body_vel, lambda1, lambda2, floor)
+    phi1, phi2 = interaction_terms(r, v, body_pos, body_vel, lambda1, lambda2, floor, cutoff)
     phi3, phi4 = destination_terms(r, v, dest, floor)
     return torch.stack((phi1, phi2, phi3, phi4), dim=-1)

@@ -7,8 +7,10 @@ every particle its own exact gradient.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from bridge.config import ModelConfig
@@ -89,7 +91,7 @@ def loss_terms(u: Tensor, s: StepInput, cfg: ModelConfig) -> Tensor:
         1.0 - (u_rel * u_rel).sum(-1)
     )
     phi1, phi2 = interaction_terms(
-        rho, u, body_rho, body_u, cfg.lambda1, cfg.lambda2, cfg.distance_floor
+        rho, u, body_rho, body_u, cfg.lambda1, cfg.lambda2, cfg.distance_floor, cfg.cutoff
     )
     return torch.stack((phi0 + phi1 + phi2, phi0, phi1, phi2), dim=-1)
 
@@ -141,7 +143,8 @@ def step(s: StepInput, cfg: ModelConfig) -> StepOutput:
     """
     body_r, body_v = bodies(s)
     x = activation_invariants(
-        s.r, s.v, s.dest, body_r, body_v, cfg.lambda1, cfg.lambda2, cfg.distance_floor
+        s.r, s.v, s.dest, body_r, body_v, cfg.lambda1, cfg.lambda2, cfg.distance_floor,
+        cfg.cutoff,
     )
     x_net = transform_inputs(x, cfg.inputs)
     loss, gW, gb = gradients(s, x_net, cfg)
@@ -160,3 +163,27 @@ def step(s: StepInput, cfg: ModelConfig) -> StepOutput:
         loss=loss,
         grad_norm=gnorm,
     )
+
+
+def step_arrays(s: StepInput, cfg: ModelConfig, neighbours=None, key=None) -> StepOutput:
+    """:func:`step` on numpy arrays through the configured kernel; numpy out.
+
+    ``numba`` runs :func:`bridge.kernels.step` (hand-derived backward, equal to this
+    module's autograd reference to 1e-10); ``torch`` runs :func:`step` on ``cfg.device``.
+    """
+    if cfg.resolved_kernel == "numba":
+        from bridge import kernels
+
+        return kernels.step(s, cfg, neighbours, key)
+    dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
+    dev = torch.device(cfg.device)
+
+    def t(a):
+        return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=dev)
+
+    ts = StepInput(**{f.name: t(getattr(s, f.name)).reshape(getattr(s, f.name).shape)
+                      for f in dataclasses.fields(s)})  # fmt: skip
+    with torch.no_grad():
+        out = step(ts, cfg)
+    return StepOutput(**{f.name: getattr(out, f.name).detach().cpu().numpy()
+                         for f in dataclasses.fields(out)})  # fmt: skip

@@ -11,10 +11,47 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from scipy.optimize import curve_fit
 from scipy.spatial import cKDTree
 
+from bridge.neighbours import build_csr
+
 TAU_WINDOW = 1000
+
+
+@njit(cache=True)
+def _overlap(cax, cay, hax, hay, la, wa, cbx, cby, hbx, hby, lb, wb):
+    """Separating-axis test of two oriented rectangles (the one collision test).
+
+    Axes: both cars' headings and their normals. Half-extents ``l/2`` along the heading,
+    ``w/2`` across. Touching (projections meeting exactly) is not an overlap.
+    """
+    pax, pay, pbx, pby = -hay, hax, -hby, hbx
+    dx, dy = cbx - cax, cby - cay
+    for k in range(4):
+        if k == 0:
+            nx, ny = hax, hay
+        elif k == 1:
+            nx, ny = pax, pay
+        elif k == 2:
+            nx, ny = hbx, hby
+        else:
+            nx, ny = pbx, pby
+        ra = 0.5 * la * abs(hax * nx + hay * ny) + 0.5 * wa * abs(pax * nx + pay * ny)
+        rb = 0.5 * lb * abs(hbx * nx + hby * ny) + 0.5 * wb * abs(pbx * nx + pby * ny)
+        if abs(dx * nx + dy * ny) >= ra + rb:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _overlap_many(ca, ha, la, wa, cb, hb, lb, wb):
+    out = np.empty(ca.shape[0], np.bool_)
+    for q in range(ca.shape[0]):
+        out[q] = _overlap(ca[q, 0], ca[q, 1], ha[q, 0], ha[q, 1], la[q], wa[q],
+                          cb[q, 0], cb[q, 1], hb[q, 0], hb[q, 1], lb[q], wb[q])  # fmt: skip
+    return out
 
 
 def rectangles_overlap(
@@ -36,53 +73,70 @@ def rectangles_overlap(
     Returns:
         ``[q]`` bool: the interiors intersect.
     """
-    ha, hb = np.asarray(ha, float), np.asarray(hb, float)
-    pa, pb = np.stack((-ha[:, 1], ha[:, 0]), 1), np.stack((-hb[:, 1], hb[:, 0]), 1)
-    d = np.asarray(cb, float) - np.asarray(ca, float)
-    la, wa, lb, wb = (0.5 * np.asarray(a, float) for a in (la, wa, lb, wb))
-    separated = np.zeros(len(d), dtype=bool)
-    for axis in (ha, pa, hb, pb):
-        ra = la * np.abs((ha * axis).sum(1)) + wa * np.abs((pa * axis).sum(1))
-        rb = lb * np.abs((hb * axis).sum(1)) + wb * np.abs((pb * axis).sum(1))
-        separated |= np.abs((d * axis).sum(1)) >= ra + rb
-    return ~separated
+    ca, ha, cb, hb = (np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
+                      for a in (ca, ha, cb, hb))  # fmt: skip
+    q = len(ca)
+    la, wa, lb, wb = (np.broadcast_to(np.asarray(a, dtype=np.float64), (q,)).copy()
+                      for a in (la, wa, lb, wb))  # fmt: skip
+    return _overlap_many(ca, ha, la, wa, cb, hb, lb, wb)
 
 
-def candidate_pairs(centres: np.ndarray, reach: float) -> np.ndarray:
-    """All pairs of centres closer than ``reach``: ``[q, 2]`` int, i < j, sorted."""
-    if len(centres) < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    pairs = cKDTree(centres).query_pairs(reach, output_type="ndarray")
-    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))] if len(pairs) else pairs
+@njit(cache=True)
+def _overlapping_pairs(centres, headings, lengths, widths, offsets, neighbours):
+    count = 0
+    res = np.empty((16, 2), np.int64)
+    for i in range(centres.shape[0]):
+        for k in range(offsets[i], offsets[i + 1]):
+            j = neighbours[k]
+            if j > i and _overlap(
+                centres[i, 0], centres[i, 1], headings[i, 0], headings[i, 1], lengths[i],
+                widths[i], centres[j, 0], centres[j, 1], headings[j, 0], headings[j, 1],
+                lengths[j], widths[j],
+            ):  # fmt: skip
+                if count == res.shape[0]:
+                    grown = np.empty((2 * count, 2), np.int64)
+                    grown[:count] = res
+                    res = grown
+                res[count, 0], res[count, 1] = i, j
+                count += 1
+    return res[:count].copy()
 
 
 def overlapping_pairs(
     centres: np.ndarray, headings: np.ndarray, lengths: np.ndarray, widths: np.ndarray
 ) -> np.ndarray:
-    """Pairs of cars whose rectangles overlap: ``[q, 2]`` indices, i < j.
+    """Pairs of cars whose rectangles overlap: ``[q, 2]`` indices, i < j, sorted.
+
+    Candidates come from a cell list of radius the largest car diagonal.
 
     Args:
         centres, headings: ``[p, 2]``; lengths, widths: ``[p]``.
     """
-    lengths, widths = np.asarray(lengths, float), np.asarray(widths, float)
+    centres = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 2)
     if len(centres) < 2:
         return np.zeros((0, 2), dtype=np.int64)
+    headings = np.ascontiguousarray(headings, dtype=np.float64).reshape(-1, 2)
+    lengths, widths = (np.ascontiguousarray(a, dtype=np.float64) for a in (lengths, widths))
     reach = float(np.max(np.hypot(lengths, widths)))  # two half-diagonals
-    pairs = candidate_pairs(centres, reach)
-    if len(pairs) == 0:
-        return pairs
-    i, j = pairs[:, 0], pairs[:, 1]
-    hit = rectangles_overlap(
-        centres[i], headings[i], lengths[i], widths[i],
-        centres[j], headings[j], lengths[j], widths[j],
-    )  # fmt: skip
-    return pairs[hit]
+    offsets, neighbours = build_csr(centres, len(centres), reach)
+    return _overlapping_pairs(centres, headings, lengths, widths, offsets, neighbours)
+
+
+@njit(cache=True)
+def _min_distance_brute(c):
+    best = np.inf
+    for i in range(c.shape[0]):
+        for j in range(i + 1, c.shape[0]):
+            best = min(best, (c[i, 0] - c[j, 0]) ** 2 + (c[i, 1] - c[j, 1]) ** 2)
+    return math.sqrt(best)
 
 
 def min_centre_distance(centres: np.ndarray) -> float:
     """Smallest distance between any two centres ``[p, 2]`` (inf for p < 2)."""
     if len(centres) < 2:
         return math.inf
+    if len(centres) <= 256:  # a k-d tree costs more than all pairs below this
+        return float(_min_distance_brute(np.ascontiguousarray(centres, dtype=np.float64)))
     d, _ = cKDTree(centres).query(centres, k=2)
     return float(d[:, 1].min())
 

@@ -1,0 +1,431 @@
+"""Compiled fast path of the learning step (numba), with a hand-derived backward pass.
+
+Same mathematics as :mod:`bridge.learner` (the torch/autograd reference, kept as the test
+oracle): one call computes, for every particle in parallel, the invariants, the first
+forward pass, the loss and its exact gradient, the update, the second forward pass and the
+kinematics. The pair kernel (:func:`pair`) is written once; the all-pairs and the
+neighbour-list mappers (:func:`input_sums`, :func:`loss_sums`) differ only in which body
+indices they visit. Nothing here allocates an N x M array.
+
+Derivation of the backward pass (per particle; ``g_x`` is dH/dx):
+    g_u = dH/du + eps/2 dH/drho                        (rho = r + eps/2 (v + u))
+    g_loc = v_max Rot(o)^T g_u                          (u = v_max Rot(o) loc)
+    g_z = s(1-s)(g_loc.e) e + s/|z| (g_loc - (g_loc.e) e)   (loc = s e, s = sigmoid|z|,
+                                                           e = z/|z|; 0 where |z| ~ 0)
+    g_w = g_z (1 - z^2)/5                               (z = tanh(w/5))
+and then through the receivers of each recurrence mode (ReLU: mask a > 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY
+
+MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
+# Below this many pairs a step is too short for threads to pay (and on a loaded 2-core
+# machine their spin-waits made N = 50 twenty times slower than one thread, measured).
+PARALLEL_PAIRS = 40_000
+_NH, _NI, _NR, _NS = N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def pair(dx, dy, dvx, dvy, floor2):
+    """The pair kernel with its gradient.
+
+    psi1 = 1/d^3, psi2 = -(dv.dr)/d^4 with d = max(|dr|, floor). Below the floor d is a
+    constant, so only psi2's numerator varies. Branch-free, so pair loops vectorise.
+
+    Returns:
+        (psi1, psi2, dpsi1/ddr x, y, dpsi2/ddr x, y, dpsi2/ddv x, y).
+    """
+    d2 = dx * dx + dy * dy
+    free = 1.0 if d2 >= floor2 else 0.0
+    inv2 = 1.0 / max(d2, floor2)
+    inv4 = inv2 * inv2
+    psi1 = inv2 * math.sqrt(inv2)
+    dot = dvx * dx + dvy * dy
+    g1 = -3.0 * psi1 * inv2 * free
+    g2 = 4.0 * dot * inv4 * inv2 * free
+    return (psi1, -dot * inv4, g1 * dx, g1 * dy, -dvx * inv4 + g2 * dx, -dvy * inv4 + g2 * dy,
+            -dx * inv4, -dy * inv4)  # fmt: skip
+
+
+# Re-association lets LLVM vectorise the pair sums; NaN and inf keep their meaning.
+_SUMS = {"reassoc", "contract", "arcp"}
+
+
+@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+def input_sums(i, x, y, vx, vy, bx, by, bvx, bvy, offsets, neighbours, use_list, cutoff2,
+               floor2):  # fmt: skip
+    """(sum psi1, sum psi2) of particle i at (x, y, vx, vy) over the bodies at t.
+
+    Bodies come as separate contiguous coordinate arrays ``[m]`` so the loop vectorises.
+    """
+    s1 = 0.0
+    s2 = 0.0
+    if use_list:
+        for k in range(offsets[i], offsets[i + 1]):
+            j = neighbours[k]
+            dx, dy = x - bx[j], y - by[j]
+            if dx * dx + dy * dy < cutoff2:
+                p1, p2, _, _, _, _, _, _ = pair(dx, dy, vx - bvx[j], vy - bvy[j], floor2)
+                s1 += p1
+                s2 += p2
+        return s1, s2
+    for j in range(bx.shape[0]):
+        dx, dy = x - bx[j], y - by[j]
+        keep = 0.0 if j == i else 1.0
+        p1, p2, _, _, _, _, _, _ = pair(dx, dy, vx - bvx[j], vy - bvy[j], floor2)
+        s1 += keep * p1
+        s2 += keep * p2
+    return s1, s2
+
+
+@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+def loss_sums(i, px, py, ux, uy, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2,
+              floor2):  # fmt: skip
+    """Pair sums of the loss at (rho, u) over the bodies' estimates (ex, ey) ``[m]``.
+
+    Returns:
+        (sum psi1, sum psi2, then their gradients: d/drho of sum psi1 (x, y),
+        d/drho of sum psi2 (x, y), d/du of sum psi2 (x, y)).
+    """
+    t1 = t2 = a1x = a1y = a2x = a2y = a3x = a3y = 0.0
+    if use_list:
+        for k in range(offsets[i], offsets[i + 1]):
+            j = neighbours[k]
+            dx, dy = px - ex[j], py - ey[j]
+            if dx * dx + dy * dy < cutoff2:
+                p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
+                    dx, dy, ux - bvx[j], uy - bvy[j], floor2
+                )
+                t1 += p1
+                t2 += p2
+                a1x += g1x
+                a1y += g1y
+                a2x += g2x
+                a2y += g2y
+                a3x += g3x
+                a3y += g3y
+        return t1, t2, a1x, a1y, a2x, a2y, a3x, a3y
+    for j in range(ex.shape[0]):
+        dx, dy = px - ex[j], py - ey[j]
+        keep = 0.0 if j == i else 1.0
+        p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(dx, dy, ux - bvx[j], uy - bvy[j], floor2)
+        t1 += keep * p1
+        t2 += keep * p2
+        a1x += keep * g1x
+        a1y += keep * g1y
+        a2x += keep * g2x
+        a2y += keep * g2y
+        a3x += keep * g3x
+        a3y += keep * g3y
+    return t1, t2, a1x, a1y, a2x, a2y, a3x, a3y
+
+
+@njit(cache=True, error_model="numpy")
+def _receive(Wi, bi, s, lo, hi, out):
+    """out[k] = b[k] + W[k] . s for receivers lo <= k < hi."""
+    for k in range(lo, hi):
+        acc = bi[k]
+        for j in range(_NS):
+            acc += Wi[k, j] * s[j]
+        out[k] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def _forward(Wi, bi, xn, h_prev, mode, K, ys, ss):
+    """Forward pass of one particle; fills the caches ``ys [K+1, 26]``, ``ss [K+1, 28]``.
+
+    elman: ss[0] = (x, h_prev) -> ys[0][:24] hidden pre-activation; ss[1] = (x, h) ->
+    ys[1][24:] outputs. sync: ss[0] = (x, h_prev) -> ys[0]. settle-K: ss[k] = (x, h^k),
+    h^0 = 0, ys[k] = W ss[k] + b, k < K.
+
+    Returns:
+        (w1, w2, index of the cache row holding the new hidden pre-activation).
+    """
+    for j in range(_NI):
+        ss[0, j] = xn[j]
+    if mode == MODE_ELMAN:
+        for j in range(_NH):
+            ss[0, _NI + j] = h_prev[j]
+        _receive(Wi, bi, ss[0], 0, _NH, ys[0])
+        for j in range(_NI):
+            ss[1, j] = xn[j]
+        for j in range(_NH):
+            ss[1, _NI + j] = max(ys[0, j], 0.0)
+        _receive(Wi, bi, ss[1], _NH, _NR, ys[1])
+        return ys[1, _NH], ys[1, _NH + 1], 0
+    if mode == MODE_SYNC:
+        for j in range(_NH):
+            ss[0, _NI + j] = h_prev[j]
+        _receive(Wi, bi, ss[0], 0, _NR, ys[0])
+        return ys[0, _NH], ys[0, _NH + 1], 0
+    for j in range(_NH):
+        ss[0, _NI + j] = 0.0
+    for k in range(K):
+        _receive(Wi, bi, ss[k], 0, _NR, ys[k])
+        for j in range(_NI):
+            ss[k + 1, j] = xn[j]
+        for j in range(_NH):
+            ss[k + 1, _NI + j] = max(ys[k, j], 0.0)
+    return ys[K - 1, _NH], ys[K - 1, _NH + 1], K - 1
+
+
+@njit(cache=True, error_model="numpy")
+def _velocity(w1, w2, c, s, v_max):
+    """Velocity activation; returns (ux, uy, z1, z2, |z|, small)."""
+    z1, z2 = math.tanh(w1 / 5.0), math.tanh(w2 / 5.0)
+    n2 = z1 * z1 + z2 * z2
+    small = n2 < Z_TINY
+    nrm = math.sqrt(max(n2, Z_TINY))
+    if small:
+        e1, e2 = 1.0, 0.0
+    else:
+        e1, e2 = z1 / nrm, z2 / nrm
+    sg = 1.0 / (1.0 + math.exp(-nrm))
+    l1, l2 = sg * e1, sg * e2
+    return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
+
+
+@njit(cache=True, error_model="numpy")
+def _backward(Wi, g_w1, g_w2, mode, K, ys, ss, gW, gb):
+    """Gradient of the loss w.r.t. W, b of one particle, given dH/dw."""
+    gW[:, :] = 0.0
+    gb[:] = 0.0
+    if mode == MODE_ELMAN:
+        gb[_NH], gb[_NH + 1] = g_w1, g_w2
+        for j in range(_NS):
+            gW[_NH, j] = g_w1 * ss[1, j]
+            gW[_NH + 1, j] = g_w2 * ss[1, j]
+        for k in range(_NH):
+            if ys[0, k] > 0.0:
+                g = Wi[_NH, _NI + k] * g_w1 + Wi[_NH + 1, _NI + k] * g_w2
+                gb[k] = g
+                for j in range(_NS):
+                    gW[k, j] = g * ss[0, j]
+        return
+    if mode == MODE_SYNC:
+        gb[_NH], gb[_NH + 1] = g_w1, g_w2
+        for j in range(_NS):
+            gW[_NH, j] = g_w1 * ss[0, j]
+            gW[_NH + 1, j] = g_w2 * ss[0, j]
+        return
+    gy = np.zeros(_NR)
+    gy[_NH], gy[_NH + 1] = g_w1, g_w2
+    for k in range(K - 1, -1, -1):
+        for q in range(_NR):
+            if gy[q] != 0.0:
+                gb[q] += gy[q]
+                for j in range(_NS):
+                    gW[q, j] += gy[q] * ss[k, j]
+        if k == 0:
+            break
+        nxt = np.zeros(_NR)
+        for hj in range(_NH):
+            if ys[k - 1, hj] > 0.0:
+                acc = 0.0
+                for q in range(_NR):
+                    acc += Wi[q, _NI + hj] * gy[q]
+                nxt[hj] = acc
+        gy = nxt
+
+
+@njit(cache=True, error_model="numpy")
+def _particle(
+    i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list, cutoff2,
+    lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
+    W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+):  # fmt: skip
+    """One step of MODEL.md for particle i (see :func:`bridge.learner.step`)."""
+    floor2 = floor * floor
+    ys = np.empty((K + 1, _NR))
+    ss = np.empty((K + 1, _NS))
+    gW = np.empty((_NR, _NS))
+    gb = np.empty(_NR)
+    xn = np.empty(_NI)
+    rx, ry, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
+    s1, s2 = input_sums(i, rx, ry, vx, vy, bx, by, bvx, bvy, offsets, neighbours, use_list,
+                        cutoff2, floor2)  # fmt: skip
+    tx, ty = rx - dest[i, 0], ry - dest[i, 1]
+    x1, x2 = lam1 * s1, lam2 * s2
+    x3 = (vx * tx + vy * ty) / math.sqrt(max(tx * tx + ty * ty, floor2))
+    x4 = math.sqrt(vx * vx + vy * vy)
+    inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = x1, x2, x3, x4
+    xn[0], xn[1], xn[2], xn[3] = x1, x2, x3, x4
+    if log_inputs:
+        for q in range(2):
+            xn[q] = math.copysign(math.log1p(abs(xn[q])), xn[q]) if xn[q] != 0.0 else 0.0
+    c, s = hd[i, 0], hd[i, 1]
+    # pass 1 and the loss at the estimated next state
+    w1, w2, _ = _forward(W[i], b[i], xn, h[i], mode, K, ys, ss)
+    ux, uy, z1, z2, nrm, small = _velocity(w1, w2, c, s, v_max)
+    px, py = rx + 0.5 * eps * (vx + ux), ry + 0.5 * eps * (vy + uy)
+    ox, oy = px - dest[i, 0], py - dest[i, 1]
+    o2 = ox * ox + oy * oy
+    D = math.sqrt(max(o2, floor2))
+    qx, qy = ux / v_max, uy / v_max
+    one_minus = 1.0 - (qx * qx + qy * qy)
+    phi0 = (qx * ox + qy * oy) / D + 1.0 / math.sqrt(one_minus)
+    gam3 = one_minus ** -1.5
+    gux = ox / D / v_max + gam3 * qx / v_max
+    guy = oy / D / v_max + gam3 * qy / v_max
+    if o2 < floor2:
+        grx, gry = qx / D, qy / D
+    else:
+        proj = (qx * ox + qy * oy) / (D * D * D)
+        grx, gry = qx / D - proj * ox, qy / D - proj * oy
+    t1, t2, a1x, a1y, a2x, a2y, a3x, a3y = loss_sums(
+        i, px, py, ux, uy, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
+    )  # fmt: skip
+    grx += lam1 * a1x + lam2 * a2x
+    gry += lam1 * a1y + lam2 * a2y
+    gux += lam2 * a3x
+    guy += lam2 * a3y
+    loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
+    loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
+    gux += 0.5 * eps * grx
+    guy += 0.5 * eps * gry
+    # back through the velocity activation
+    gl1 = v_max * (c * gux + s * guy)
+    gl2 = v_max * (-s * gux + c * guy)
+    if small:
+        gz1, gz2 = 0.0, 0.0
+    else:
+        e1, e2 = z1 / nrm, z2 / nrm
+        sg = 1.0 / (1.0 + math.exp(-nrm))
+        dot = e1 * gl1 + e2 * gl2
+        a = sg * (1.0 - sg) * dot
+        bq = sg / nrm
+        gz1 = a * e1 + bq * (gl1 - dot * e1)
+        gz2 = a * e2 + bq * (gl2 - dot * e2)
+    g_w1 = gz1 * (1.0 - z1 * z1) / 5.0
+    g_w2 = gz2 * (1.0 - z2 * z2) / 5.0
+    _backward(W[i], g_w1, g_w2, mode, K, ys, ss, gW, gb)
+    norm2 = 0.0
+    for q in range(_NR):
+        norm2 += gb[q] * gb[q]
+        for j in range(_NS):
+            norm2 += gW[q, j] * gW[q, j]
+    norm = math.sqrt(norm2)
+    gnorm[i] = norm
+    scale = 1.0
+    if clip > 0.0 and norm > clip:
+        scale = clip / norm
+    for q in range(_NR):
+        b_out[i, q] = b[i, q] - eta * (gb[q] * scale)
+        for j in range(_NS):
+            W_out[i, q, j] = W[i, q, j] - eta * (gW[q, j] * scale)
+    # pass 2 with the updated parameters, same x and h_prev
+    w1, w2, hrow = _forward(W_out[i], b_out[i], xn, h[i], mode, K, ys, ss)
+    nx, ny, _, _, _, _ = _velocity(w1, w2, c, s, v_max)
+    v_next[i, 0], v_next[i, 1] = nx, ny
+    r_next[i, 0] = rx + 0.5 * eps * (vx + nx)
+    r_next[i, 1] = ry + 0.5 * eps * (vy + ny)
+    sp = math.sqrt(nx * nx + ny * ny)
+    if sp > 0.0:
+        hd_next[i, 0], hd_next[i, 1] = nx / sp, ny / sp
+    else:
+        hd_next[i, 0], hd_next[i, 1] = c, s
+    for j in range(_NH):
+        h_out[i, j] = max(ys[hrow, j], 0.0) if mode != MODE_SETTLE else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def step_serial(
+    W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list, cutoff2,
+    lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
+    W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+):  # fmt: skip
+    """All particles, one thread.
+
+    Args:
+        W ``[n, 26, 28]``, b ``[n, 26]``, h ``[n, 24]``, r, v, hd, dest ``[n, 2]``;
+        bx, by, bvx, bvy ``[m]`` every body (particles first); ex, ey ``[m]`` their
+        estimates for the loss (order 0 or 1); offsets ``[n+1]``, neighbours
+        (CSR neighbour list, used when ``use_list``); cutoff2: squared cut-off (inf:
+        none); clip: gradient cap (<= 0: none). Outputs are written to the ``*_out``,
+        ``*_next``, ``inputs [n, 4]``, ``loss [n, 4]``, ``gnorm [n]`` arrays.
+    """
+    for i in range(r.shape[0]):
+        _particle(
+            i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list,
+            cutoff2,
+            lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
+            W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+        )
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def step_parallel(
+    W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list, cutoff2,
+    lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
+    W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+):  # fmt: skip
+    """All particles over numba's threads (particles are independent: deterministic)."""
+    for i in prange(r.shape[0]):
+        _particle(
+            i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list,
+            cutoff2,
+            lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
+            W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+        )
+
+
+def mode_code(recurrence: str) -> tuple[int, int]:
+    """(mode, K) for the kernel; elman and sync use K = 1 (cache rows 0..1)."""
+    if recurrence == "elman":
+        return MODE_ELMAN, 1
+    if recurrence == "sync":
+        return MODE_SYNC, 1
+    return MODE_SETTLE, int(recurrence.split("-")[1])
+
+
+def step(s, cfg, neighbours=None, key=None):
+    """Run the compiled step on numpy arrays; returns a :class:`bridge.learner.StepOutput`
+    of numpy arrays.
+
+    Args:
+        s: a :class:`bridge.learner.StepInput` of numpy arrays (one float dtype).
+        cfg: the :class:`bridge.config.ModelConfig`.
+        neighbours: a :class:`bridge.neighbours.NeighbourList` when ``cfg.cutoff`` is set.
+        key: identity of the bodies (ids), so the list is rebuilt when they change.
+    """
+    from bridge.learner import StepOutput
+
+    dt = np.float64 if cfg.dtype == "float64" else np.float32
+    r, v, hd, dest = (np.ascontiguousarray(a, dtype=dt) for a in (s.r, s.v, s.heading, s.dest))
+    br = np.ascontiguousarray(np.concatenate((r, np.asarray(s.sensed_r, dt).reshape(-1, 2))))
+    bv = np.ascontiguousarray(np.concatenate((v, np.asarray(s.sensed_v, dt).reshape(-1, 2))))
+    W, b, h = (np.ascontiguousarray(a, dtype=dt) for a in (s.W, s.b, s.h))
+    n = len(r)
+    if cfg.cutoff is not None:
+        offsets, nbrs = neighbours.lists(br, bv, n, key)
+        use_list, cutoff2 = True, float(cfg.cutoff) ** 2
+    else:
+        offsets, nbrs = np.zeros(1, np.int64), np.zeros(0, np.int64)
+        use_list, cutoff2 = False, math.inf
+    mode, K = mode_code(cfg.recurrence)
+    out = {
+        "W": np.empty_like(W), "b": np.empty_like(b), "h": np.empty_like(h),
+        "v_next": np.empty((n, 2), dt), "r_next": np.empty((n, 2), dt),
+        "heading_next": np.empty((n, 2), dt), "inputs": np.empty((n, 4), dt),
+        "loss": np.empty((n, 4), dt), "grad_norm": np.empty(n, dt),
+    }  # fmt: skip
+    shift = cfg.eps if cfg.order == 1 else 0.0
+    bx, by, bvx, bvy = (np.ascontiguousarray(a) for a in (br[:, 0], br[:, 1], bv[:, 0], bv[:, 1]))
+    ex, ey = bx + shift * bvx, by + shift * bvy
+    kernel = step_parallel if n * len(br) >= PARALLEL_PAIRS else step_serial
+    kernel(
+        W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, nbrs, use_list, cutoff2,
+        float(cfg.lambda1), float(cfg.lambda2), float(cfg.eta), float(cfg.eps),
+        float(cfg.v_max), float(cfg.distance_floor), cfg.order, mode, K,
+        cfg.inputs == "log1p", -1.0 if cfg.grad_clip is None else float(cfg.grad_clip),
+        out["W"], out["b"], out["h"], out["v_next"], out["r_next"], out["heading_next"],
+        out["inputs"], out["loss"], out["grad_norm"],
+    )  # fmt: skip
+    return StepOutput(**out)
