@@ -112,6 +112,7 @@ class KinematicBackend:
         self.sensed = sensed if sensed is not None else Bodies.empty()
         self.fcd = fcd
         self._recorded: int | None = None
+        self._ids_array: np.ndarray | None = None
 
     @property
     def time(self) -> float:
@@ -121,6 +122,7 @@ class KinematicBackend:
     def restore(self, ids, r, v, heading) -> None:
         """Set the placed learners directly (resume from a checkpoint)."""
         self._ids = list(ids)
+        self._ids_array = None
         self._r, self._v, self._h = (np.array(a, dtype=np.float64) for a in (r, v, heading))
         self._pending = []
 
@@ -130,13 +132,17 @@ class KinematicBackend:
     def remove(self, ids: list[str]) -> None:
         keep = np.array([i not in set(ids) for i in self._ids], dtype=bool)
         self._ids = [i for i, k in zip(self._ids, keep, strict=True) if k]
+        self._ids_array = None
         self._r, self._v, self._h = self._r[keep], self._v[keep], self._h[keep]
         self._pending = [i for i in self._pending if i not in set(ids)]
 
     def _learners(self) -> Bodies:
         n = len(self._ids)
+        if self._ids_array is None or len(self._ids_array) != n:
+            # one array object while the set is unchanged, so ``write`` can skip the lookup
+            self._ids_array = np.array(self._ids, dtype=object)
         return Bodies(
-            np.array(self._ids, dtype=object),
+            self._ids_array,
             self._r.copy(),
             self._v.copy(),
             self._h.copy(),
@@ -152,6 +158,7 @@ class KinematicBackend:
         placed = set(ids)
         self._pending = [i for i in self._pending if i not in placed]
         self._ids.extend(ids)
+        self._ids_array = None
         self._r = np.concatenate((self._r, np.asarray(r, float).reshape(-1, 2)))
         self._v = np.concatenate((self._v, np.zeros((len(ids), 2))))
         self._h = np.concatenate((self._h, np.asarray(heading, float).reshape(-1, 2)))
@@ -160,6 +167,9 @@ class KinematicBackend:
         pass
 
     def write(self, ids, r, v, heading) -> None:
+        if ids is self._ids_array:
+            self._r, self._v, self._h = (np.array(a, dtype=np.float64) for a in (r, v, heading))
+            return
         index = {i: k for k, i in enumerate(self._ids)}
         k = np.array([index[i] for i in ids], dtype=np.int64)
         self._r[k], self._v[k], self._h[k] = r, v, heading

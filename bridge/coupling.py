@@ -132,10 +132,20 @@ class Coupling:
             self.population, self.metrics = state["population"], state["metrics"]
             self.step_index = state["step"]
         self._closed = False
+        self._slot_cache = None
 
     @property
     def _all_slots(self) -> np.ndarray:
         return np.arange(len(self.population.ids))
+
+    def _slots(self, ids: np.ndarray) -> np.ndarray:
+        """Slots of the snapshot's learners, cached while neither side changed."""
+        c = self._slot_cache
+        if c is not None and c[0] is ids and c[1] is self.population.ids:
+            return c[2]
+        slots = self.population.slots_of(ids)
+        self._slot_cache = (ids, self.population.ids, slots)
+        return slots
 
     # -- the loop -------------------------------------------------------------------
 
@@ -146,7 +156,7 @@ class Coupling:
         gone = sorted(set(self.population.alive_ids) - set(lr.ids.tolist()) - set(snap.pending))
         if gone:
             self.population = self.population.remove(gone)
-        slots = self.population.slots_of(lr.ids)
+        slots = self._slots(lr.ids)
         out = self._model_step(snap, slots)
         r_next, v_next, h_next = (
             np.asarray(a, dtype=np.float64) for a in (out.r_next, out.v_next, out.heading_next)

@@ -82,13 +82,20 @@ def rectangles_overlap(
 
 
 @njit(cache=True)
-def _overlapping_pairs(centres, headings, lengths, widths, offsets, neighbours):
+def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours):
+    """Overlapping pairs (i < j) and the smallest learner-learner candidate distance."""
     count = 0
     res = np.empty((16, 2), np.int64)
+    best = np.inf
     for i in range(centres.shape[0]):
         for k in range(offsets[i], offsets[i + 1]):
             j = neighbours[k]
-            if j > i and _overlap(
+            if j <= i:
+                continue
+            if learner[i] and learner[j]:
+                d2 = (centres[i, 0] - centres[j, 0]) ** 2 + (centres[i, 1] - centres[j, 1]) ** 2
+                best = min(best, d2)
+            if _overlap(
                 centres[i, 0], centres[i, 1], headings[i, 0], headings[i, 1], lengths[i],
                 widths[i], centres[j, 0], centres[j, 1], headings[j, 0], headings[j, 1],
                 lengths[j], widths[j],
@@ -99,7 +106,39 @@ def _overlapping_pairs(centres, headings, lengths, widths, offsets, neighbours):
                     res = grown
                 res[count, 0], res[count, 1] = i, j
                 count += 1
-    return res[:count].copy()
+    return res[:count].copy(), math.sqrt(best)
+
+
+def contacts(
+    centres: np.ndarray,
+    headings: np.ndarray,
+    lengths: np.ndarray,
+    widths: np.ndarray,
+    learner: np.ndarray | None = None,
+) -> tuple[np.ndarray, float, float]:
+    """Overlapping pairs and the closest learner pair within reach, in one pass.
+
+    Candidates come from a cell list of radius ``reach``, the largest car diagonal (two
+    half-diagonals: no pair farther apart can overlap).
+
+    Args:
+        centres, headings: ``[p, 2]``; lengths, widths: ``[p]``; learner: ``[p]`` bool
+            (default: all), which pairs count for the distance.
+
+    Returns:
+        ``(pairs [q, 2] i < j sorted, min learner distance (inf if none within reach),
+        reach)``.
+    """
+    centres = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 2)
+    lengths, widths = (np.ascontiguousarray(a, dtype=np.float64) for a in (lengths, widths))
+    if len(centres) < 2:
+        return np.zeros((0, 2), dtype=np.int64), math.inf, 0.0
+    headings = np.ascontiguousarray(headings, dtype=np.float64).reshape(-1, 2)
+    learner = np.ones(len(centres), bool) if learner is None else np.asarray(learner, bool)
+    reach = float(np.max(np.hypot(lengths, widths)))
+    offsets, neighbours = build_csr(centres, len(centres), reach)
+    pairs, dmin = _contacts(centres, headings, lengths, widths, learner, offsets, neighbours)
+    return pairs, float(dmin), reach
 
 
 def overlapping_pairs(
@@ -107,19 +146,10 @@ def overlapping_pairs(
 ) -> np.ndarray:
     """Pairs of cars whose rectangles overlap: ``[q, 2]`` indices, i < j, sorted.
 
-    Candidates come from a cell list of radius the largest car diagonal.
-
     Args:
         centres, headings: ``[p, 2]``; lengths, widths: ``[p]``.
     """
-    centres = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 2)
-    if len(centres) < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    headings = np.ascontiguousarray(headings, dtype=np.float64).reshape(-1, 2)
-    lengths, widths = (np.ascontiguousarray(a, dtype=np.float64) for a in (lengths, widths))
-    reach = float(np.max(np.hypot(lengths, widths)))  # two half-diagonals
-    offsets, neighbours = build_csr(centres, len(centres), reach)
-    return _overlapping_pairs(centres, headings, lengths, widths, offsets, neighbours)
+    return contacts(centres, headings, lengths, widths)[0]
 
 
 @njit(cache=True)
@@ -200,10 +230,10 @@ class CollisionCounter:
             ids: ``[p]`` str; learner: ``[p]`` bool (False: a sensed body).
             centres, headings: ``[p, 2]``; lengths, widths: ``[p]``.
         """
-        pairs = overlapping_pairs(centres, headings, lengths, widths)
+        pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner)
         pairs = pairs[learner[pairs[:, 0]] | learner[pairs[:, 1]]]
         now = set()
-        for i, j in pairs:
+        for i, j in pairs.tolist():
             key = (ids[i], ids[j]) if ids[i] < ids[j] else (ids[j], ids[i])
             now.add(key)
             both = learner[i] and learner[j]
@@ -217,8 +247,9 @@ class CollisionCounter:
             else:
                 self.sensed_pair_steps += 1
         self.overlapping = now
-        if learner.sum() >= 2:
-            self.min_distance = min(self.min_distance, min_centre_distance(centres[learner]))
+        if dmin == math.inf and self.min_distance > reach and learner.sum() >= 2:
+            dmin = min_centre_distance(centres[learner])  # nobody within reach: look further
+        self.min_distance = min(self.min_distance, dmin)
 
     def state(self) -> dict:
         return {

@@ -48,8 +48,9 @@ class Population:
 
     def slots_of(self, ids) -> np.ndarray:
         """Slot index of each id ``[n]``; raises KeyError for an unknown id."""
-        index = {i: k for k, i in enumerate(self.ids) if i != ""}
-        return np.array([index[i] for i in ids], dtype=np.int64)
+        index = dict(zip(self.ids.tolist(), range(len(self.ids)), strict=True))
+        index.pop("", None)
+        return np.fromiter(map(index.__getitem__, ids), dtype=np.int64, count=len(ids))
 
     @property
     def alive_ids(self) -> list[str]:

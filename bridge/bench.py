@@ -1,0 +1,174 @@
+"""``python -m bridge bench``: step times of every path, with ratios in the same run.
+
+Each case is timed over repeats after a warm-up (so numba compilation is excluded); the
+table gives median, min and max per step. The worlds are the paper's density (50 cars on
+a 5000 x 5000 square), scaled in side to N. Timings are wall-clock on this machine and
+vary with its load; compare ratios within one run, never across machines.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from bridge import __version__
+from bridge.config import ModelConfig, RunConfig, WorldConfig
+from bridge.coupling import Coupling, kinematic_world
+from bridge.learner import StepInput, step, step_arrays
+from bridge.neighbours import NeighbourList, pair_bounds
+
+PAPER_DENSITY_SIDE = 5000.0 / np.sqrt(50.0)  # side per sqrt(car)
+BENCH_CUTOFF = 1000.0  # per omitted pair: phi1 <= 1e-3 at lambda = 1e6
+BASELINE_MAX_N = 2000  # the autograd all-pairs baseline beyond this takes seconds a step
+
+
+def world_for(n: int, model: ModelConfig, seed: int = 0) -> Coupling:
+    side = PAPER_DENSITY_SIDE * np.sqrt(n)
+    return kinematic_world(RunConfig(model=model, world=WorldConfig(n=n, size=side), seed=seed))
+
+
+def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> dict:
+    """Median, min, max wall time of ``fn`` in seconds over ``repeats`` calls."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return {"median": statistics.median(times), "min": min(times), "max": max(times),
+            "repeats": repeats}  # fmt: skip
+
+
+def snapshot_input(sim: Coupling) -> StepInput:
+    """The model's input at the world's current state (numpy)."""
+    snap = sim.backend.read()
+    pop = sim.population
+    k = pop.slots_of(snap.learners.ids)
+    lr = snap.learners
+    return StepInput(W=pop.W[k], b=pop.b[k], h=pop.h[k], r=lr.r, v=lr.v, heading=lr.heading,
+                     dest=pop.dest[k], sensed_r=np.zeros((0, 2)), sensed_v=np.zeros((0, 2)))
+
+
+def orca_case(s: StepInput, repeats: int) -> dict | None:
+    """ORCA (pyrvo, C++) on the same positions and goals: pref-velocity update + do_step."""
+    try:
+        import pyrvo
+    except ImportError:
+        return None
+    sim = pyrvo.RVOSimulator()
+    sim.set_time_step(1.0)
+    # neighbour distance 15 car-widths, 10 neighbours, horizon 10 steps, radius: half length
+    sim.set_agent_defaults(2000.0, 10, 10.0, 10.0, 130.0, 1.0)
+    for p in s.r:
+        sim.add_agent((float(p[0]), float(p[1])))
+    goals = [(float(g[0]), float(g[1])) for g in s.dest]
+
+    def one():
+        for i, (gx, gy) in enumerate(goals):
+            p = sim.get_agent_position(i)
+            dx, dy = gx - p.x, gy - p.y
+            d = max((dx * dx + dy * dy) ** 0.5, 1e-9)
+            sim.set_agent_pref_velocity(i, (dx / d, dy / d))
+        sim.do_step()
+
+    return timed(one, repeats)
+
+
+def cases_for(n: int, repeats: int) -> list[dict]:
+    """Every case at N = n; each row: name, n, timing (or a note why skipped)."""
+    rows = []
+    exact = ModelConfig()
+    sim = world_for(n, exact)
+    for _ in range(3):
+        sim.step()  # leave the rest state: moving cars, h != 0
+    s = snapshot_input(sim)
+
+    if n <= BASELINE_MAX_N:
+        ts = StepInput(**{f.name: torch.as_tensor(getattr(s, f.name))
+                          for f in dataclasses.fields(s)})  # fmt: skip
+        ref = dataclasses.replace(exact, kernel="torch")
+        reps = max(3, repeats // 4) if n > 200 else repeats
+        rows.append({"case": "baseline: torch autograd step", "n": n,
+                     "t": timed(lambda: step(ts, ref), reps)})  # fmt: skip
+    else:
+        rows.append({"case": "baseline: torch autograd step", "n": n,
+                     "note": f"skipped above N = {BASELINE_MAX_N} (seconds per step)"})  # fmt: skip
+    if n <= 20000:
+        rows.append({"case": "fast exact: numba kernel", "n": n,
+                     "t": timed(lambda: step_arrays(s, exact), repeats)})  # fmt: skip
+    cut = dataclasses.replace(exact, cutoff=BENCH_CUTOFF)
+    nl = NeighbourList(BENCH_CUTOFF, cut.skin, cut.eps, cut.v_max)
+    rows.append({"case": f"cut-off {BENCH_CUTOFF:g}: numba + neighbour list", "n": n,
+                 "t": timed(lambda: step_arrays(s, cut, nl), repeats)})  # fmt: skip
+    full = world_for(n, exact if n <= 2000 else cut)
+    rows.append({"case": "full loop step (" + ("exact" if n <= 2000 else "cut-off")
+                 + ", with metrics, no trace)", "n": n,
+                 "t": timed(full.step, repeats)})  # fmt: skip
+    orca = orca_case(s, repeats)
+    rows.append({"case": "ORCA (pyrvo)", "n": n, **({"t": orca} if orca else
+                 {"note": "pyrvo not installed (pip install pyrvo)"})})  # fmt: skip
+    return rows
+
+
+def ratios(rows: list[dict]) -> list[tuple[str, float]]:
+    """Speed-ups between cases at the same N."""
+    by = {(r["n"], r["case"].split(":")[0].split(" (")[0]): r for r in rows if "t" in r}
+    out = []
+    for n in sorted({r["n"] for r in rows}):
+        def med(key, n=n):
+            r = by.get((n, key))
+            return r["t"]["median"] if r else None
+
+        base, fast = med("baseline"), med("fast exact")
+        cut, orca = med(f"cut-off {BENCH_CUTOFF:g}"), med("ORCA")
+        if base and fast:
+            out.append((f"N={n}: baseline / fast exact", base / fast))
+        if fast and cut:
+            out.append((f"N={n}: fast exact / cut-off", fast / cut))
+        if cut and orca:
+            out.append((f"N={n}: cut-off / ORCA (target <= 2)", cut / orca))
+    return out
+
+
+def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
+    lines = ["| case | N | median ms | min ms | max ms | steps/s |", "|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        if "t" in r:
+            t = r["t"]
+            lines.append(f"| {r['case']} | {r['n']} | {t['median'] * 1e3:.3f} | "
+                         f"{t['min'] * 1e3:.3f} | {t['max'] * 1e3:.3f} | {1 / t['median']:.0f} |")
+        else:
+            lines.append(f"| {r['case']} | {r['n']} | {r['note']} | | | |")
+    lines += ["", "| ratio | value |", "|---|---:|"]
+    lines += [f"| {k} | {v:.2f} |" for k, v in rat]
+    return "\n".join(lines)
+
+
+def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
+    """Run every case for each N; print and (optionally) write JSON."""
+    rows = []
+    for n in ns:
+        repeats = (20 if n <= 1000 else 5) if quick else (200 if n <= 100 else 30 if n <= 2000 else 10)
+        rows += cases_for(n, repeats)
+    rat = ratios(rows)
+    meta = {"version": __version__, "machine": platform.machine(), "cpus": _cpus(),
+            "torch_threads": torch.get_num_threads(), "cutoff": BENCH_CUTOFF,
+            "cutoff_pair_bounds": pair_bounds(BENCH_CUTOFF, 1e6, 1e6, 2.0)}  # fmt: skip
+    if out is not None:
+        out.write_text(json.dumps({"meta": meta, "rows": rows, "ratios": dict(rat)}, indent=2))
+    return table(rows, rat)
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0))
