@@ -21,7 +21,7 @@ from bridge.neighbours import NeighbourList
 from bridge.network import init_parameters
 from bridge.population import Population
 from bridge.recording import TraceWriter, load_checkpoint, save_checkpoint
-from bridge.world import Polygon, draw_heading, draw_spawn
+from bridge.world import Polygon, SpawnGrid, draw_heading, draw_spawn
 
 CHECKPOINT_VERSION = 1
 
@@ -260,12 +260,11 @@ class Coupling:
             self._admit_initial(snap)
             return
         w = self.config.world
-        occupied = np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2)))
+        grid = SpawnGrid(np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))),
+                         w.clearance)  # fmt: skip
         pos, head, dest = [], [], []
         for _ in snap.pending:
-            p = draw_spawn(self.polygon, self.rng_world, occupied, w.clearance)
-            occupied = np.concatenate((occupied, p[None]))
-            pos.append(p)
+            pos.append(draw_spawn(self.polygon, self.rng_world, grid))
             head.append(draw_heading(self.rng_world))
             dest.append(self.polygon.sample(self.rng_world))
         W, b = init_parameters(self.rng_net, len(snap.pending))

@@ -13,7 +13,8 @@ Error bound (documented in the README): every omitted pair has d >= rc, so it ch
 and a particle's total error is at most that times the number of omitted bodies. For bodies
 of uniform area density n, the omitted sum of phi1 is bounded by
     2 pi n lambda1 / rc       (integral of lambda1 d^-3 over the plane outside rc),
-which :func:`cutoff_for` inverts to choose rc for a tolerance.
+and the omitted |dphi1/drho| by 3 pi n lambda1 / rc^2; :func:`cutoff_for` inverts the
+first to choose rc for a tolerance.
 """
 
 from __future__ import annotations

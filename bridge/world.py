@@ -65,13 +65,34 @@ class Polygon:
         raise ConfigError("could not sample a point inside the driving polygon")
 
 
-def draw_spawn(
-    polygon: Polygon, rng: np.random.Generator, occupied: np.ndarray, clearance: float
-) -> np.ndarray:
-    """A spawn position uniform in the polygon, at least ``clearance`` from ``occupied``.
+class SpawnGrid:
+    """Occupied positions hashed into cells of side ``clearance``, so that the clearance
+    check of a candidate looks at 9 cells instead of every car (spawning 10^4 cars)."""
 
-    Args:
-        occupied: ``[p, 2]`` positions to keep clear of.
+    def __init__(self, occupied: np.ndarray, clearance: float) -> None:
+        self.clearance = clearance
+        self.cells: dict[tuple[int, int], list[np.ndarray]] = {}
+        for p in np.asarray(occupied, dtype=np.float64).reshape(-1, 2):
+            self.add(p)
+
+    def _key(self, p: np.ndarray) -> tuple[int, int]:
+        c = self.clearance if self.clearance > 0 else 1.0
+        return int(np.floor(p[0] / c)), int(np.floor(p[1] / c))
+
+    def add(self, p: np.ndarray) -> None:
+        self.cells.setdefault(self._key(p), []).append(p)
+
+    def clear_of(self, p: np.ndarray) -> bool:
+        """No occupied position closer than the clearance (same test as a full scan)."""
+        kx, ky = self._key(p)
+        near = [q for dx in (-1, 0, 1) for dy in (-1, 0, 1)
+                for q in self.cells.get((kx + dx, ky + dy), ())]  # fmt: skip
+        return not near or np.min(np.hypot(*(np.array(near) - p).T)) >= self.clearance
+
+
+def draw_spawn(polygon: Polygon, rng: np.random.Generator, grid: SpawnGrid) -> np.ndarray:
+    """A spawn position uniform in the polygon, at least the grid's clearance from every
+    position in it; the position is added to the grid.
 
     Returns:
         ``[2]``.
@@ -81,10 +102,12 @@ def draw_spawn(
     """
     for _ in range(MAX_REJECTIONS):
         p = polygon.sample(rng)
-        if len(occupied) == 0 or np.min(np.hypot(*(occupied - p).T)) >= clearance:
+        if grid.clear_of(p):
+            grid.add(p)
             return p
+    n = sum(len(v) for v in grid.cells.values())
     raise ConfigError(
-        f"no spawn position at least {clearance:g} from {len(occupied)} others: "
+        f"no spawn position at least {grid.clearance:g} from {n} others: "
         "the polygon is too small for this many cars"
     )
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from bridge.config import ConfigError
-from bridge.world import Polygon, draw_spawn
+from bridge.world import Polygon, SpawnGrid, draw_spawn
 
 
 def test_square_contains_and_area():
@@ -38,9 +38,8 @@ def test_degenerate_polygons_are_rejected(pts, msg):
 def test_spawn_never_closer_than_clearance():
     p = Polygon.from_points([(0, 0), (5000, 0), (5000, 5000), (0, 5000)])
     rng = np.random.default_rng(1)
-    occ = np.zeros((0, 2))
-    for _ in range(200):
-        occ = np.concatenate((occ, draw_spawn(p, rng, occ, 260.0)[None]))
+    grid = SpawnGrid(np.zeros((0, 2)), 260.0)
+    occ = np.array([draw_spawn(p, rng, grid) for _ in range(200)])
     d = np.hypot(*(occ[:, None] - occ[None]).transpose(2, 0, 1))
     np.fill_diagonal(d, np.inf)
     assert d.min() >= 260.0
@@ -49,7 +48,15 @@ def test_spawn_never_closer_than_clearance():
 def test_crowded_polygon_gives_a_clear_error():
     p = Polygon.from_points([(0, 0), (100, 0), (100, 100), (0, 100)])
     rng = np.random.default_rng(0)
-    occ = np.zeros((0, 2))
-    with pytest.raises(ConfigError, match="too small for this many cars"):
+    grid = SpawnGrid(np.zeros((0, 2)), 260.0)
+    with pytest.raises(ConfigError, match="from 1 others: the polygon is too small"):
         for _ in range(10):
-            occ = np.concatenate((occ, draw_spawn(p, rng, occ, 260.0)[None]))
+            draw_spawn(p, rng, grid)
+
+
+def test_grid_check_equals_a_full_scan():
+    rng = np.random.default_rng(2)
+    occ = rng.uniform(0, 3000, (400, 2))
+    grid = SpawnGrid(occ, 260.0)
+    for p in rng.uniform(-100, 3100, (2000, 2)):
+        assert grid.clear_of(p) == (np.min(np.hypot(*(occ - p).T)) >= 260.0)
