@@ -8,6 +8,7 @@ clockwise, in [0, 360)), metres and seconds.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from decimal import Decimal
 
 import numpy as np
 
@@ -130,3 +131,20 @@ def sumo_to_model(
         from_metres(length_m, scale),
         from_metres(np.asarray(width_m, dtype=np.float64), scale),
     )
+
+
+def sumo_scale(max_speed: float, step_length: float, eps: float = 1.0) -> Scale:
+    """:meth:`Scale.sumo` with the products rounded once, in decimal.
+
+    ``0.2 m/s x 0.1 s`` is 0.020000000000000004 in binary floating point; rounded in
+    decimal it is the double nearest 0.02, so that scenario lengths written in metres
+    (5.2 m, 100 m) map onto the model's round numbers (260, 5000) exactly.
+
+    Args:
+        max_speed: the learning vType's maxSpeed (m/s).
+        step_length: SUMO's step length (s).
+        eps: model time per step.
+    """
+    d = [Decimal(repr(float(a))) for a in (max_speed, step_length, eps)]
+    seconds = d[1] / d[2]
+    return Scale(metres=float(d[0] * seconds), seconds=float(seconds))

@@ -1,0 +1,453 @@
+"""A SUMO scenario (``.sumocfg`` + net, route and additional files) -> the run's config.
+
+Pure parsing with ``xml.etree`` (no libsumo): every bad input is found here, before
+SUMO starts or an output is created, and reported as a :class:`ConfigError` naming the
+file or the key.
+
+Conventions (all SUMO-native, so ``sumo-gui -c`` opens the same files):
+
+- the driving polygon is a ``<poly type="bridge.driving" shape="x,y x,y ...">`` in an
+  additional file (metres, net coordinates);
+- a ``<vType>`` with at least one ``<param key="bridge.KEY" value="...">`` is a *learning*
+  type; every vehicle of it learns, every other vehicle and person is only sensed;
+- the learning type's ``maxSpeed`` x ``step-length`` is one model length unit
+  (:func:`bridge.units.sumo_scale`); every ``bridge.*`` value is in model units;
+- the seed is the sumocfg's ``<seed>`` unless ``--seed`` is given.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
+from bridge.units import Scale, sumo_scale
+from bridge.world import Polygon
+
+PARAM_PREFIX = "bridge."
+DRIVING_POLY_TYPE = "bridge.driving"
+DEFAULT_STEPS = 10000
+# SUMO's passenger-car defaults, used where a learning vType leaves them out.
+DEFAULT_LENGTH_M = 5.0
+DEFAULT_WIDTH_M = 1.8
+
+
+def _optional_float(text: str) -> float | None:
+    return None if text.strip().lower() in ("none", "off", "") else float(text)
+
+
+def _parser_of(annotation: str):
+    if "None" in annotation:
+        return _optional_float
+    return {"float": float, "int": int, "str": str}[annotation.split()[0]]
+
+
+# Every key a vType ``bridge.*`` param or ``--set`` may give: (section, parser).
+# ``model`` keys are ModelConfig's fields (so new model options need no change here),
+# ``world`` keys go to WorldConfig, ``backend`` keys to the SUMO adapter. v_max is fixed
+# at 1 by the unit convention, so it is not a key.
+KEYS: dict[str, tuple[str, object]] = {
+    **{
+        f.name: ("model", _parser_of(str(f.type)))
+        for f in dataclasses.fields(ModelConfig)
+        if f.name != "v_max"
+    },
+    "arrival_radius": ("world", float),
+    "spawn_clearance": ("world", float),
+    "stay": ("backend", float),
+}
+
+
+@dataclass(frozen=True)
+class LearnerType:
+    """A learning ``<vType>``.
+
+    Attributes:
+        id: the vType id.
+        file: where it is defined.
+        max_speed: m/s (defines the unit of length with the step length).
+        length, width: m.
+        params: ``((key, value text), ...)`` of its ``bridge.*`` params, prefix removed.
+    """
+
+    id: str
+    file: str
+    max_speed: float
+    length: float
+    width: float
+    params: tuple[tuple[str, str], ...]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What the bridge needs to know of a SUMO scenario before starting SUMO.
+
+    Attributes:
+        config_file: the ``.sumocfg``.
+        net_file, route_files, additional_files: resolved paths.
+        step_length: s. begin, end: s (end None when not set).
+        seed: the sumocfg's seed, or None.
+        polygon_m: driving polygon vertices in metres ``((x, y), ...)``.
+        polygon_source: ``"<file>: poly '<id>'"`` for messages.
+        learner: the learning type (several must agree; the first is kept).
+        learner_type_ids: every learning vType id.
+        n_learners: learning vehicles the route files define (vehicles, trips and the
+            ``number`` of flows; flows without ``number`` are not counted).
+    """
+
+    config_file: Path
+    net_file: Path
+    route_files: tuple[Path, ...]
+    additional_files: tuple[Path, ...]
+    step_length: float
+    begin: float
+    end: float | None
+    seed: int | None
+    polygon_m: tuple[tuple[float, float], ...]
+    polygon_source: str
+    learner: LearnerType
+    learner_type_ids: tuple[str, ...]
+    n_learners: int
+
+    @property
+    def scale(self) -> Scale:
+        """Model units in SI, for model time step ``eps = 1`` (see :meth:`scale_for`)."""
+        return sumo_scale(self.learner.max_speed, self.step_length)
+
+    def scale_for(self, eps: float) -> Scale:
+        return sumo_scale(self.learner.max_speed, self.step_length, eps)
+
+
+@dataclass(frozen=True)
+class SumoRun:
+    """A parsed scenario with its resolved run configuration.
+
+    Attributes:
+        scenario: the scenario.
+        config: model and world in model units, outputs, steps, seed.
+        scale: model units in SI.
+        stay: seconds a learner stays after its spawn before it leaves (None: forever).
+    """
+
+    scenario: Scenario
+    config: RunConfig
+    scale: Scale
+    stay: float | None
+
+
+# -- XML helpers -----------------------------------------------------------------------
+
+
+def _parse_xml(path: Path, what: str) -> ET.Element:
+    if not path.exists():
+        raise ConfigError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise ConfigError(f"{what} {path} is not a file")
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise ConfigError(f"{what} {path} is malformed XML: {e}") from None
+    except OSError as e:
+        raise ConfigError(f"cannot read {what} {path}: {e.strerror}") from None
+
+
+def _float_attr(el: ET.Element, name: str, where: str, default: float | None = None) -> float:
+    text = el.get(name)
+    if text is None:
+        if default is None:
+            raise ConfigError(f"{where}: missing attribute {name}")
+        return default
+    try:
+        v = float(text)
+    except ValueError:
+        raise ConfigError(f"{where}: {name}={text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{where}: {name}={text!r} is not finite")
+    return v
+
+
+def _config_values(root: ET.Element) -> dict[str, str]:
+    """Option name -> value of a sumocfg (sections or flat; short aliases mapped)."""
+    aliases = {"n": "net-file", "r": "route-files", "a": "additional-files"}
+    values = {}
+    for el in root.iter():
+        if el is root or "value" not in el.attrib:
+            continue
+        values[aliases.get(el.tag, el.tag)] = el.get("value")
+    return values
+
+
+def _file_list(text: str | None, base: Path) -> tuple[Path, ...]:
+    if not text:
+        return ()
+    names = [s for part in text.split(",") for s in part.split()]
+    return tuple((base / n) if not Path(n).is_absolute() else Path(n) for n in names)
+
+
+def _parse_shape(text: str, where: str) -> tuple[tuple[float, float], ...]:
+    points = []
+    for token in text.split():
+        parts = token.split(",")
+        try:
+            if len(parts) not in (2, 3):
+                raise ValueError
+            x, y = float(parts[0]), float(parts[1])
+        except ValueError:
+            raise ConfigError(f"{where}: bad shape point {token!r}") from None
+        points.append((x, y))
+    return tuple(points)
+
+
+# -- the scenario ----------------------------------------------------------------------
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Parse and validate a ``.sumocfg`` and the files it names.
+
+    Raises:
+        ConfigError: naming the file (and element or key) of any bad input.
+    """
+    cfg = Path(path)
+    root = _parse_xml(cfg, "sumocfg")
+    if root.tag not in ("configuration", "sumoConfiguration"):
+        raise ConfigError(f"sumocfg {cfg}: root element is <{root.tag}>, not <configuration>")
+    values = _config_values(root)
+    base = cfg.parent
+    nets = _file_list(values.get("net-file"), base)
+    if len(nets) != 1:
+        raise ConfigError(f"sumocfg {cfg}: needs exactly one net-file")
+    net_root = _parse_xml(nets[0], "net-file")
+    if net_root.tag != "net":
+        raise ConfigError(f"net-file {nets[0]}: root element is <{net_root.tag}>, not <net>")
+    routes = _file_list(values.get("route-files"), base)
+    additionals = _file_list(values.get("additional-files"), base)
+    trees = [(p, _parse_xml(p, "route-file")) for p in routes]
+    trees += [(p, _parse_xml(p, "additional-file")) for p in additionals]
+
+    step_length = _number(values, "step-length", cfg, 1.0, positive=True)
+    begin = _number(values, "begin", cfg, 0.0)
+    end = _number(values, "end", cfg, None) if "end" in values else None
+    seed = None
+    if "seed" in values:
+        try:
+            seed = int(values["seed"])
+        except ValueError:
+            raise ConfigError(f"sumocfg {cfg}: seed {values['seed']!r} is not an integer") from None
+        if seed < 0:
+            raise ConfigError(f"sumocfg {cfg}: seed must be >= 0, got {seed}")
+
+    polygon, source = _driving_polygon(trees, cfg)
+    types = _learning_types(trees)
+    if not types:
+        raise ConfigError(
+            f"sumocfg {cfg}: no learning vehicle type (a <vType> with a "
+            f'<param key="{PARAM_PREFIX}..."> in its route or additional files)'
+        )
+    first = types[0]
+    for other in types[1:]:
+        if other.max_speed != first.max_speed or dict(other.params) != dict(first.params):
+            raise ConfigError(
+                f"{other.file}: learning vType '{other.id}' differs from '{first.id}' in "
+                "maxSpeed or bridge.* params (one model per run)"
+            )
+    ids = tuple(t.id for t in types)
+    return Scenario(
+        config_file=cfg,
+        net_file=nets[0],
+        route_files=routes,
+        additional_files=additionals,
+        step_length=step_length,
+        begin=begin,
+        end=end,
+        seed=seed,
+        polygon_m=polygon,
+        polygon_source=source,
+        learner=first,
+        learner_type_ids=ids,
+        n_learners=_count_learners(trees, set(ids)),
+    )
+
+
+def _number(values: dict, key: str, cfg: Path, default, positive: bool = False) -> float:
+    if key not in values:
+        return default
+    try:
+        v = float(values[key])
+    except ValueError:
+        raise ConfigError(f"sumocfg {cfg}: {key} {values[key]!r} is not a number") from None
+    if not math.isfinite(v) or (positive and v <= 0):
+        raise ConfigError(f"sumocfg {cfg}: {key} must be a finite positive number")
+    return v
+
+
+def _driving_polygon(trees, cfg: Path) -> tuple[tuple[tuple[float, float], ...], str]:
+    found = [
+        (path, el) for path, root in trees for el in root.iter("poly")
+        if el.get("type") == DRIVING_POLY_TYPE
+    ]  # fmt: skip
+    if not found:
+        raise ConfigError(
+            f'sumocfg {cfg}: no driving polygon (a <poly type="{DRIVING_POLY_TYPE}"> in an '
+            "additional file)"
+        )
+    if len(found) > 1:
+        (p1, e1), (p2, e2) = found[:2]
+        raise ConfigError(
+            f"{p2}: a second driving polygon '{e2.get('id')}' (the first is '{e1.get('id')}' "
+            f"in {p1})"
+        )
+    path, el = found[0]
+    where = f"{path}: poly '{el.get('id')}'"
+    if el.get("geo", "false").lower() in ("1", "true", "yes", "on"):
+        raise ConfigError(f"{where}: geo shapes are not supported; give net coordinates")
+    points = _parse_shape(el.get("shape", ""), where)
+    Polygon.from_points(points, what=where)  # < 3 points, non-finite, zero area
+    return points, where
+
+
+def _learning_types(trees) -> list[LearnerType]:
+    types = []
+    for path, root in trees:
+        for el in root.iter("vType"):
+            params = tuple(
+                (p.get("key", "")[len(PARAM_PREFIX) :], p.get("value", ""))
+                for p in el.iter("param")
+                if p.get("key", "").startswith(PARAM_PREFIX)
+            )
+            if not params:
+                continue
+            where = f"{path}: vType '{el.get('id')}'"
+            for key, _ in params:
+                if key not in KEYS:
+                    raise ConfigError(
+                        f"{where}: unknown parameter {PARAM_PREFIX}{key} "
+                        f"(known: {', '.join(sorted(KEYS))})"
+                    )
+            if el.get("maxSpeed") is None:
+                raise ConfigError(
+                    f"{where}: a learning vType needs maxSpeed (it defines the model's units)"
+                )
+            max_speed = _float_attr(el, "maxSpeed", where)
+            length = _float_attr(el, "length", where, DEFAULT_LENGTH_M)
+            width = _float_attr(el, "width", where, DEFAULT_WIDTH_M)
+            for name, v in (("maxSpeed", max_speed), ("length", length), ("width", width)):
+                if v <= 0:
+                    raise ConfigError(f"{where}: {name} must be > 0, got {v:g}")
+            types.append(LearnerType(el.get("id", ""), str(path), max_speed, length, width, params))
+    return types
+
+
+def _count_learners(trees, type_ids: set[str]) -> int:
+    n = 0
+    for _, root in trees:
+        for el in root:
+            if el.get("type") not in type_ids:
+                continue
+            if el.tag in ("vehicle", "trip"):
+                n += 1
+            elif el.tag == "flow" and el.get("number") is not None:
+                try:
+                    n += int(el.get("number"))
+                except ValueError:
+                    pass  # SUMO itself reports a bad number when it loads the file
+    return n
+
+
+# -- the run configuration -------------------------------------------------------------
+
+
+def parse_overrides(items: list[str]) -> list[tuple[str, str, str]]:
+    """``--set key=value`` items -> ``[(key, value, origin)]``; raises for unknown keys."""
+    out = []
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if key.startswith(PARAM_PREFIX):
+            key = key[len(PARAM_PREFIX) :]
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected key=value")
+        if key not in KEYS:
+            raise ConfigError(f"--set: unknown key {key!r} (known: {', '.join(sorted(KEYS))})")
+        out.append((key, value.strip(), f"--set {key}"))
+    return out
+
+
+def _convert(key: str, text: str, origin: str):
+    _, parse = KEYS[key]
+    try:
+        value = parse(text)
+    except ValueError:
+        raise ConfigError(f"{origin}: cannot parse {text!r}") from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{origin}: {text!r} is not finite")
+    return value
+
+
+def resolve(
+    scenario: Scenario,
+    overrides: list[str] = (),
+    seed: int | None = None,
+    steps: int | None = None,
+    output: OutputConfig | None = None,
+) -> SumoRun:
+    """The run configuration: vType params, then ``--set`` overrides, then the defaults.
+
+    Args:
+        scenario: from :func:`load_scenario`.
+        overrides: ``key=value`` strings (``--set``).
+        seed: ``--seed`` (default: the sumocfg's seed, else 0).
+        steps: ``--steps`` (default: (end - begin) / step-length, else 10000).
+        output: output settings.
+    """
+    lt = scenario.learner
+    origin_of = {k: f"{lt.file}: vType '{lt.id}' param {PARAM_PREFIX}{k}" for k, _ in lt.params}
+    items = [(k, v, origin_of[k]) for k, v in lt.params] + parse_overrides(list(overrides))
+    chosen: dict[str, tuple[object, str]] = {}
+    for key, text, origin in items:
+        chosen[key] = (_convert(key, text, origin), origin)
+
+    model_kw = {k: v for k, (v, _) in chosen.items() if KEYS[k][0] == "model"}
+    for key, (value, origin) in chosen.items():  # one at a time, so the message names it
+        if KEYS[key][0] == "model":
+            _check(lambda k=key, v=value: ModelConfig(**{k: v}), origin)
+    model = _check(lambda: ModelConfig(**model_kw), "model parameters")
+    scale = scenario.scale_for(model.eps)
+
+    length = lt.length / scale.metres
+    width = lt.width / scale.metres
+    world_kw = {k: v for k, (v, _) in chosen.items() if KEYS[k][0] == "world"}
+    world_kw.setdefault("arrival_radius", 0.5 * length)  # MODEL.md: half a car length
+    polygon = tuple((x / scale.metres, y / scale.metres) for x, y in scenario.polygon_m)
+    base = dict(n=max(1, scenario.n_learners), polygon=polygon, car_length=length, car_width=width)
+    for key, value in world_kw.items():
+        origin = chosen[key][1] if key in chosen else f"default {key}"
+        _check(lambda k=key, v=value: WorldConfig(**{**base, k: v}), origin)
+    world = _check(lambda: WorldConfig(**base, **world_kw), "world parameters")
+
+    stay = chosen.get("stay", (None, ""))[0]
+    if stay is not None and stay <= 0:
+        raise ConfigError(f"{chosen['stay'][1]}: must be > 0 seconds, got {stay:g}")
+
+    if seed is None:
+        seed = scenario.seed if scenario.seed is not None else 0
+    if steps is None:
+        steps = DEFAULT_STEPS
+        if scenario.end is not None:
+            steps = max(0, int(round((scenario.end - scenario.begin) / scenario.step_length)))
+    config = _check(
+        lambda: RunConfig(model, world, output or OutputConfig(), steps=steps, seed=seed), "run"
+    )
+    return SumoRun(scenario, config, scale, stay)
+
+
+def _check(build, origin: str):
+    try:
+        return build()
+    except ConfigError as e:
+        raise ConfigError(f"{origin}: {e}") from None
+    except TypeError as e:  # a wrong type slipped through a parser
+        raise ConfigError(f"{origin}: {e}") from None
+

@@ -1,0 +1,299 @@
+"""The SUMO backend: the only module that imports libsumo.
+
+SUMO (embedded through libsumo, one simulation per process) hosts every vehicle. The
+learning vehicles depart normally onto a *depot* lane far outside the driving area,
+are reported as pending, and are moved to their spawn one step later; from then on the
+bridge moves them off-road with ``moveToXY(keepRoute=2)`` every step. Why this order:
+a vehicle that has never been on a lane crashes SUMO (FCD output, road queries), and
+an off-road vehicle that is not moved for one step turns invisible (SUMO.md).
+
+Everything the model sees is read back from SUMO through subscriptions (position,
+angle, speed, type, length, width) and converted in :mod:`bridge.units`.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import libsumo
+import numpy as np
+
+from bridge.backend import Bodies, Snapshot
+from bridge.config import ConfigError
+from bridge.scenario import SumoRun
+from bridge.units import model_to_sumo, sumo_to_model
+
+VARIABLES = (
+    libsumo.VAR_POSITION,
+    libsumo.VAR_ANGLE,
+    libsumo.VAR_SPEED,
+    libsumo.VAR_TYPE,
+    libsumo.VAR_LENGTH,
+    libsumo.VAR_WIDTH,
+)
+POS, ANGLE, SPEED, TYPE, LENGTH, WIDTH = VARIABLES
+# A person subscription answers length and width for its *type* (keyed by the type id),
+# so persons subscribe to the rest and their size is read once, when they depart.
+PERSON_VARIABLES = VARIABLES[:4]
+# moveToXY: keepRoute=2 lets the vehicle leave the road network; any lane may be used.
+FREE_PLACEMENT = 2
+SPEED_MODE_NONE = 0  # no safety checks: setSpeed is obeyed and read back exactly
+STAY_PARAM = "bridge.stay"
+# What libsumo raises: TraCIException for a refused call, FatalTraCIError when the
+# simulation itself cannot go on (e.g. a flow reusing an existing vehicle id).
+SUMO_ERRORS = (libsumo.TraCIException, libsumo.FatalTraCIError)
+
+
+class SumoError(RuntimeError):
+    """SUMO failed while running (libsumo's TraCIException, with what the bridge did)."""
+
+
+def start_args(run: SumoRun, out: Path | None, trace_every: int, extra: list[str]) -> list[str]:
+    """SUMO's command line for a run.
+
+    Args:
+        run: the resolved scenario.
+        out: output folder for SUMO's own FCD (``fcd.parquet``), or None for none.
+        trace_every: FCD period in steps (``--trace-every``).
+        extra: pass-through options (after ``--`` on the bridge's command line).
+    """
+    scn = run.scenario
+    args = ["sumo", "-c", str(scn.config_file), "--seed", str(run.config.seed)]
+    if out is not None:
+        args += ["--fcd-output", str((out / "fcd.parquet").resolve())]
+        if trace_every > 1:
+            args += ["--device.fcd.period", repr(trace_every * scn.step_length)]
+    return args + list(extra)
+
+
+class SumoBackend:
+    """A :class:`~bridge.backend.Backend` on a running SUMO simulation.
+
+    Args:
+        run: the resolved scenario (learning types, scale, stay).
+        out: where SUMO writes ``fcd.parquet`` (None: no FCD).
+        trace_every: FCD period in steps.
+        extra_args: more SUMO options.
+
+    Raises:
+        ConfigError: SUMO refused the scenario or an option (nothing is left running).
+    """
+
+    def __init__(
+        self,
+        run: SumoRun,
+        out: Path | None = None,
+        trace_every: int = 1,
+        extra_args: list[str] = (),
+    ) -> None:
+        self.run = run
+        self.scale = run.scale
+        self.learning_types = set(run.scenario.learner_type_ids)
+        self.step_length = run.scenario.step_length
+        self._placed: list[str] = []  # learners moved by the bridge, in placement order
+        self._pending: list[str] = []  # learners on the depot, in order of departure
+        self._sensed: dict[str, None] = {}  # other vehicles, in order of departure
+        self._persons: dict[str, None] = {}
+        self._leave_at: dict[str, float] = {}
+        self._stay: dict[str, float | None] = {}
+        self._results: dict = {}
+        self._person_size: dict[str, tuple[float, float]] = {}
+        self._person_results: dict = {}
+        self._open = False
+        args = start_args(run, out, trace_every, list(extra_args))
+        try:
+            libsumo.start(args)
+        except SUMO_ERRORS as e:
+            raise ConfigError(
+                f"SUMO refused {run.scenario.config_file}: {e} (see its stderr)"
+            ) from None
+        self._open = True
+        try:
+            # The first step departs the learners of time `begin` onto the depot.
+            self.advance()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- the protocol ---------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        return self._time
+
+    def read(self) -> Snapshot:
+        """The state after the last step (no side effects: safe to call twice)."""
+        res = self._results
+        learners = self._bodies(self._placed, res)
+        sensed = self._bodies([i for i in self._sensed if i in res], res)
+        if self._persons:
+            pres = self._person_results
+            persons = self._bodies([i for i in self._persons if i in pres], pres)
+            sensed = _concat(sensed, persons)
+        return Snapshot(self._time, learners, sensed, tuple(self._pending))
+
+    def place(self, ids, r, heading) -> None:
+        """Move pending learners from the depot to their spawn, at rest."""
+        ids = list(ids)
+        if not ids:
+            return
+        length = np.array([self._results[i][LENGTH] for i in ids])
+        zero = np.zeros((len(ids), 2))
+        front, angle, speed = model_to_sumo(r, zero, heading, length, self.scale)
+        with _guard("placing learners"):
+            for k, vid in enumerate(ids):
+                libsumo.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
+                self._move(vid, front[k], angle[k], speed[k])
+        placed = set(ids)
+        self._pending = [i for i in self._pending if i not in placed]
+        self._placed.extend(ids)
+        for vid in ids:
+            stay = self._stay.pop(vid, None)
+            if stay is not None:
+                # Placed now, visible from the next step: it stays `stay` seconds from then.
+                self._leave_at[vid] = self._time + self.step_length + stay
+
+    def commit(self) -> None:
+        """The step that makes the initial placements visible."""
+        self.advance()
+
+    def write(self, ids, r, v, heading) -> None:
+        """The model's motion of this step; learners whose stay is over leave instead."""
+        ids = list(ids)
+        if not ids:
+            return
+        length = np.array([self._results[i][LENGTH] for i in ids])
+        front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
+        # A learner leaves after `stay` seconds from its first visible step, counted
+        # against the time of the state this step moves it to.
+        leaving = [i for i in ids if self._leave_at.get(i, math.inf) <= self._time + 1e-9]
+        gone = set(leaving)
+        with _guard("moving learners"):
+            for k, vid in enumerate(ids):
+                if vid not in gone:
+                    self._move(vid, front[k], angle[k], speed[k])
+            for vid in leaving:
+                # Unsubscribe first: a subscription outliving its vehicle makes the
+                # next simulationStep fail ("Vehicle ... is not known").
+                libsumo.vehicle.unsubscribe(vid)
+                libsumo.vehicle.remove(vid)
+        if leaving:
+            self._placed = [i for i in self._placed if i not in gone]
+            for vid in leaving:
+                self._leave_at.pop(vid, None)
+
+    def advance(self) -> None:
+        """One SUMO step; then register departures and arrivals and read everything."""
+        with _guard("simulationStep"):
+            libsumo.simulationStep()
+            self._time = libsumo.simulation.getTime()
+            departed = libsumo.simulation.getDepartedIDList()
+            arrived = libsumo.simulation.getArrivedIDList()
+            for vid in departed:
+                libsumo.vehicle.subscribe(vid, VARIABLES)
+            persons_in = libsumo.simulation.getDepartedPersonIDList()
+            persons_out = libsumo.simulation.getArrivedPersonIDList()
+            for pid in persons_in:
+                libsumo.person.subscribe(pid, PERSON_VARIABLES)
+                self._person_size[pid] = (
+                    libsumo.person.getLength(pid), libsumo.person.getWidth(pid)
+                )
+            self._results = libsumo.vehicle.getAllSubscriptionResults()
+            if self._persons or persons_in:
+                size = self._person_size
+                self._person_results = {
+                    pid: {**row, LENGTH: size[pid][0], WIDTH: size[pid][1]}
+                    for pid, row in libsumo.person.getAllSubscriptionResults().items()
+                    if pid in size
+                }
+            for vid in departed:
+                row = self._results.get(vid)
+                if row is None:
+                    continue  # departed and gone within the same step
+                if row[TYPE] in self.learning_types:
+                    self._pending.append(vid)
+                    self._stay[vid] = self._stay_of(vid)
+                else:
+                    self._sensed[vid] = None
+        for pid in persons_in:
+            self._persons[pid] = None
+        for vid in arrived:
+            self._sensed.pop(vid, None)
+            self._leave_at.pop(vid, None)
+        for pid in persons_out:
+            self._persons.pop(pid, None)
+            self._person_size.pop(pid, None)
+        # A learner SUMO no longer reports (arrived, removed) has left: its slot is freed.
+        # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
+        # it teleports; `read` reports whoever SUMO reports now.
+        res = self._results
+        self._placed = [i for i in self._placed if i in res]
+        self._pending = [i for i in self._pending if i in res]
+
+    def close(self) -> None:
+        """Close SUMO (writes its outputs); idempotent."""
+        if not self._open:
+            return
+        self._open = False
+        try:
+            libsumo.close()
+        except SUMO_ERRORS:
+            pass  # already closed by SUMO itself (an error or the end of the simulation)
+
+    # -- pieces ---------------------------------------------------------------------
+
+    def _move(self, vid: str, front, angle: float, speed: float) -> None:
+        libsumo.vehicle.moveToXY(
+            vid, "", -1, float(front[0]), float(front[1]), float(angle), keepRoute=FREE_PLACEMENT
+        )
+        libsumo.vehicle.setSpeed(vid, float(speed))
+
+    def _stay_of(self, vid: str) -> float | None:
+        """A vehicle's own ``bridge.stay`` param (s), else the scenario's, else None."""
+        text = libsumo.vehicle.getParameter(vid, STAY_PARAM)
+        if not text:
+            return self.run.stay
+        try:
+            stay = float(text)
+        except ValueError:
+            stay = math.nan
+        if not (math.isfinite(stay) and stay > 0):
+            raise SumoError(f"vehicle '{vid}': {STAY_PARAM}={text!r} must be a number > 0")
+        return stay
+
+    def _bodies(self, ids: list[str], res: dict) -> Bodies:
+        if not ids:
+            return Bodies.empty()
+        rows = [res[i] for i in ids]
+        front = np.array([row[POS][:2] for row in rows], dtype=np.float64)
+        angle = np.array([row[ANGLE] for row in rows], dtype=np.float64)
+        speed = np.array([row[SPEED] for row in rows], dtype=np.float64)
+        length = np.array([row[LENGTH] for row in rows], dtype=np.float64)
+        width = np.array([row[WIDTH] for row in rows], dtype=np.float64)
+        r, v, heading, length_u, width_u = sumo_to_model(
+            front, angle, speed, length, width, self.scale
+        )
+        return Bodies(np.array(ids, dtype=object), r, v, heading, length_u, width_u)
+
+
+def _concat(a: Bodies, b: Bodies) -> Bodies:
+    if not len(a):
+        return b
+    return Bodies(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in (
+        "ids", "r", "v", "heading", "length", "width")))  # fmt: skip
+
+
+class _guard:
+    """Turns libsumo's exceptions into :class:`SumoError`, naming what was done."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, tb) -> bool:
+        if kind is not None and issubclass(kind, SUMO_ERRORS):
+            raise SumoError(f"SUMO failed while {self.what}: {error}") from None
+        return False

@@ -1,0 +1,58 @@
+<?xml version="1.0" encoding="UTF-8"?>
+
+<!-- generated on 2026-12-14T22:33:09.106146+00:00 by Eclipse SUMO netconvert 1.28.0
+<netconvertConfiguration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/netconvertConfiguration.xsd">
+
+    <input>
+        <node-files value="crossing.nod.xml"/>
+        <edge-files value="crossing.edg.xml"/>
+    </input>
+
+    <output>
+        <output-file value="crossing.net.xml"/>
+    </output>
+
+    <processing>
+        <offset.disable-normalization value="true"/>
+    </processing>
+
+</netconvertConfiguration>
+-->
+
+<net version="1.20" junctionCornerDetail="5" limitTurnSpeed="5.50" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/net_file.xsd">
+
+    <location netOffset="0.00,0.00" convBoundary="-5000.00,-1000.00,5000.00,50.00" origBoundary="-5000.00,-1000.00,5000.00,50.00" projParameter="!"/>
+
+    <edge id=":east_0" function="internal">
+        <lane id=":east_0_0" index="0" speed="0.40" length="4.67" shape="150.00,48.40 151.20,49.20 151.60,50.00 151.20,50.80 150.00,51.60"/>
+    </edge>
+    <edge id=":west_0" function="internal">
+        <lane id=":west_0_0" index="0" speed="0.40" length="4.67" shape="-50.00,51.60 -51.20,50.80 -51.60,50.00 -51.20,49.20 -50.00,48.40"/>
+    </edge>
+
+    <edge id="depot" from="depot_start" to="depot_end" priority="-1">
+        <lane id="depot_0" index="0" speed="13.89" length="10000.00" shape="-5000.00,-1001.60 5000.00,-1001.60"/>
+    </edge>
+    <edge id="road_east" from="west" to="east" priority="-1">
+        <lane id="road_east_0" index="0" speed="0.40" length="200.00" shape="-50.00,48.40 150.00,48.40"/>
+    </edge>
+    <edge id="road_west" from="east" to="west" priority="-1">
+        <lane id="road_west_0" index="0" speed="0.40" length="200.00" shape="150.00,51.60 -50.00,51.60"/>
+    </edge>
+
+    <junction id="depot_end" type="dead_end" x="5000.00" y="-1000.00" incLanes="depot_0" intLanes="" shape="5000.00,-1003.20 5000.00,-1000.00"/>
+    <junction id="depot_start" type="dead_end" x="-5000.00" y="-1000.00" incLanes="" intLanes="" shape="-5000.00,-1000.00 -5000.00,-1003.20"/>
+    <junction id="east" type="priority" x="150.00" y="50.00" incLanes="road_east_0" intLanes=":east_0_0" shape="150.00,50.00 150.00,46.80 150.00,50.00">
+        <request index="0" response="0" foes="0" cont="0"/>
+    </junction>
+    <junction id="west" type="priority" x="-50.00" y="50.00" incLanes="road_west_0" intLanes=":west_0_0" shape="-50.00,50.00 -50.00,53.20 -50.00,50.00">
+        <request index="0" response="0" foes="0" cont="0"/>
+    </junction>
+
+    <connection from="road_east" to="road_west" fromLane="0" toLane="0" via=":east_0_0" dir="t" state="M"/>
+    <connection from="road_west" to="road_east" fromLane="0" toLane="0" via=":west_0_0" dir="t" state="M"/>
+
+    <connection from=":east_0" to="road_west" fromLane="0" toLane="0" dir="t" state="M"/>
+    <connection from=":west_0" to="road_east" fromLane="0" toLane="0" dir="t" state="M"/>
+
+</net>

@@ -1,0 +1,319 @@
+"""The SUMO backend and `bridge run`: equivalence with the standalone world, values read
+back from SUMO, mixed traffic, flows, 1000-vehicle insertion, errors mid-run."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+import bridge.sumo as sumo_module
+from bridge.cli import main
+from bridge.coupling import Coupling
+from bridge.recording import TRACE_SCHEMA
+from bridge.scenario import load_scenario, resolve
+from bridge.sumo import SumoBackend
+from bridge.units import sumo_to_model
+
+libsumo = sumo_module.libsumo  # the tests look at SUMO directly, through the adapter's import
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def copy_scenario(tmp_path: Path, name: str = "polygon") -> Path:
+    """The scenario with its net in a scratch tree of the same layout; returns the cfg."""
+    (tmp_path / "scenarios").mkdir()
+    (tmp_path / "nets").mkdir()
+    for f in (ROOT / "scenarios").glob(f"{name}.*"):
+        (tmp_path / "scenarios" / f.name).write_bytes(f.read_bytes())
+    net = "crossing" if name == "crossing" else "polygon"
+    net_file = f"{net}.net.xml"
+    (tmp_path / "nets" / net_file).write_bytes((ROOT / "nets" / net_file).read_bytes())
+    return tmp_path / "scenarios" / f"{name}.sumocfg"
+
+
+def edit(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert old in text, (old, path)
+    path.write_text(text.replace(old, new))
+
+
+def learners_xml(n: int, type_id: str = "autonomous", depart: float = 0.0, prefix: str = "") -> str:
+    return "\n".join(
+        f'    <vehicle id="{prefix}{i}" type="{type_id}" route="depot" depart="{depart}" '
+        'departSpeed="0" departPos="free"/>'
+        for i in range(n)
+    )
+
+
+def write_routes(cfg: Path, body: str) -> None:
+    (cfg.parent / "polygon.rou.xml").write_text(
+        f'<routes>\n    <route id="depot" edges="depot"/>\n{body}\n</routes>\n'
+    )
+
+
+def small_polygon(tmp_path: Path, n: int = 10) -> Path:
+    cfg = copy_scenario(tmp_path)
+    write_routes(cfg, learners_xml(n))
+    return cfg
+
+
+def relative_error(a: pd.DataFrame, b: pd.DataFrame) -> np.ndarray:
+    """Per step: max over rows of |a - b| / max(|b|, 1) for x, y, vx, vy (1 = v_max)."""
+    cols = ["x", "y", "vx", "vy"]
+    d = np.abs(a[cols].to_numpy() - b[cols].to_numpy()) / np.maximum(np.abs(b[cols].to_numpy()), 1)
+    return pd.Series(d.max(1)).groupby(a["step"].to_numpy()).max().to_numpy()
+
+
+# -- equivalence -----------------------------------------------------------------------
+
+
+def test_run_equals_the_standalone_world(tmp_path):
+    """Same seed, same parameters: the co-simulation follows the kinematic world.
+
+    Ten cars in the 5000 x 5000 square (as the issue suggests): they agree to ~1e-13
+    over 2000 steps. With 50 cars the faithful model's close encounters amplify the
+    one-ulp round-off of the metre/degree conversion until it is O(1) after ~250 steps
+    (the kinematic world does the same against itself; README).
+    """
+    cfg = small_polygon(tmp_path, n=10)
+    sumo_out, kin_out = tmp_path / "sumo", tmp_path / "kin"
+    steps = "200"
+    assert main(["run", str(cfg), "--steps", steps, "--quiet", "--out", str(sumo_out)]) == 0
+    assert main(["kinematic", "--n", "10", "--steps", steps, "--quiet", "--out", str(kin_out)]) == 0
+    a = pd.read_parquet(sumo_out / "trace.parquet")
+    b = pd.read_parquet(kin_out / "trace.parquet")
+    assert len(a) == len(b) == 200 * 10
+    assert (a["step"].to_numpy() == b["step"].to_numpy()).all()
+    err = relative_error(a, b)
+    assert err.max() < 1e-6, err.max()  # measured: 2.4e-13
+    assert err[0] < 1e-12  # the spawn: same draws, exact up to the unit round trip
+    # Same schema as the standalone mode, and the other outputs.
+    assert pq.read_schema(sumo_out / "trace.parquet").equals(TRACE_SCHEMA)
+    s = json.loads((sumo_out / "summary.json").read_text())
+    assert s["status"] == "completed" and s["backend"] == "sumo" and s["steps_done"] == 200
+    k = json.loads((kin_out / "summary.json").read_text())["config"]
+    assert s["config"]["model"] == k["model"] and s["config"]["seed"] == k["seed"]
+    assert (sumo_out / "checkpoint-200.npz").exists()
+    fcd = pd.read_parquet(sumo_out / "fcd.parquet")  # SUMO's own, SUMO-native
+    assert {"vehicle_id", "vehicle_x", "vehicle_y", "vehicle_angle"} <= set(fcd.columns)
+
+
+def test_values_come_from_sumo(tmp_path):
+    """What the model sees is what SUMO reports (subscriptions), converted in units.py."""
+    run = resolve(load_scenario(small_polygon(tmp_path, n=5)), steps=5)
+    backend = SumoBackend(run)
+    try:
+        c = Coupling(backend, run.config)
+        for _ in range(3):
+            c.step()
+        snap = backend.read()
+        ids = list(snap.learners.ids)
+        front = np.array([libsumo.vehicle.getPosition(i) for i in ids])
+        angle = np.array([libsumo.vehicle.getAngle(i) for i in ids])
+        speed = np.array([libsumo.vehicle.getSpeed(i) for i in ids])
+        length = np.array([libsumo.vehicle.getLength(i) for i in ids])
+        width = np.array([libsumo.vehicle.getWidth(i) for i in ids])
+        r, v, h, L, W = sumo_to_model(front, angle, speed, length, width, run.scale)
+        assert np.array_equal(snap.learners.r, r) and np.array_equal(snap.learners.v, v)
+        assert np.array_equal(snap.learners.heading, h) and np.all(L == 260.0)
+        # SUMO moves nobody: a vehicle moved by hand is read where it was put.
+        libsumo.vehicle.moveToXY(ids[0], "", -1, 50.0, 60.0, 90.0, keepRoute=2)
+        libsumo.vehicle.setSpeed(ids[0], 0.1)
+        backend.advance()
+        moved = backend.read().learners
+        assert np.allclose(moved.r[0], [(50.0 - 2.6) / 0.02, 3000.0])
+        assert np.allclose(moved.v[0], [0.5, 0.0])
+    finally:
+        backend.close()
+
+
+def test_initial_vehicles_are_at_rest_at_their_spawn(tmp_path):
+    run = resolve(load_scenario(small_polygon(tmp_path, n=8)), steps=1)
+    backend = SumoBackend(run)
+    try:
+        c = Coupling(backend, run.config)
+        snap = backend.read()
+        assert list(snap.learners.ids) == [str(i) for i in range(8)] and not snap.pending
+        assert np.all(snap.learners.v == 0)
+        assert np.all((snap.learners.r > 0) & (snap.learners.r < 5000))
+        assert np.allclose(snap.learners.r, c.backend.read().learners.r)  # read is pure
+    finally:
+        backend.close()
+
+
+# -- mixed traffic ---------------------------------------------------------------------
+
+
+def test_cars_are_sensed_and_collisions_with_them_counted_apart(tmp_path):
+    cfg = copy_scenario(tmp_path, "crossing")
+    # A strip along the road, so that the learners spawn among the cars.
+    edit(cfg.parent / "crossing.add.xml", 'shape="0,0 100,0 100,100 0,100"',
+         'shape="0,45 100,45 100,52 0,52"')  # fmt: skip
+    # A pedestrian on the road: persons are sensed too.
+    edit(cfg.parent / "crossing.rou.xml", '    <flow id="east"',
+         '    <person id="walker" depart="0" departPos="60"><walk edges="road_east"/></person>\n'
+         '    <flow id="east"')  # fmt: skip
+    run = resolve(load_scenario(cfg), ["spawn_clearance=0"], steps=40)
+    backend = SumoBackend(run)
+    try:
+        c = Coupling(backend, run.config)
+        records = [c.step() for _ in range(40)]
+    finally:
+        c.close()
+    s = records[0].sensed
+    cars = {f"car_{d}.{i}" for d in ("east", "west") for i in range(5)}
+    assert set(s.ids) == cars | {"walker"}
+    east = [k for k, i in enumerate(s.ids) if i.startswith("car_east")]
+    assert np.allclose(s.heading[east], [1.0, 0.0], atol=1e-12)
+    assert np.all(s.v[east, 0] > 0)
+    is_car = np.isin(s.ids.astype(str), list(cars))
+    assert np.all(s.length[is_car] == 260.0) and np.all(s.width[is_car] == 140.0)
+    walker = list(s.ids).index("walker")
+    assert np.isclose(s.length[walker], 0.215 / 0.02)  # SUMO's default pedestrian
+    # The cars enter the beta sums of phi1 (MODEL.md).
+    rec = records[0]
+    bodies = np.concatenate((rec.r, s.r))
+    d = np.hypot(*(rec.r[:, None] - bodies[None]).transpose(2, 0, 1))
+    np.fill_diagonal(d[:, : len(rec.r)], np.inf)
+    phi1 = 1e6 * (1.0 / np.maximum(d, 1e-3) ** 3).sum(1)
+    assert np.allclose(rec.inputs[:, 0], phi1, rtol=1e-9)
+    m = c.metrics.summary()
+    assert m["sensed_collision_events"] > 0  # learners spawned onto the cars
+    assert m["collision_events"] + m["sensed_collision_events"] > 0
+    assert m["sensed_collision_events"] == c.metrics.collisions.sensed_events
+
+
+# -- flows -----------------------------------------------------------------------------
+
+
+def test_learners_join_and_leave_mid_run(tmp_path):
+    cfg = copy_scenario(tmp_path)
+    write_routes(cfg, learners_xml(3) + """
+    <flow id="late" type="autonomous" route="depot" begin="1" period="0.5" number="4"
+          departSpeed="0" departPos="free">
+        <param key="bridge.stay" value="2"/>
+    </flow>""")  # fmt: skip
+    run = resolve(load_scenario(cfg), steps=80)
+    backend = SumoBackend(run)
+    try:
+        c = Coupling(backend, run.config)
+        records = [c.step() for _ in range(80)]
+    finally:
+        c.close()
+    first, last = {}, {}
+    for rec in records:
+        for k, i in enumerate(rec.ids):
+            if i not in first:
+                first[i] = (rec.step, rec.v[k].copy(), rec.r[k].copy())
+            last[i] = rec.step
+    late = [f"late.{k}" for k in range(4)]
+    assert set(first) == {"0", "1", "2", *late}
+    for k, i in enumerate(late):
+        step, v, r = first[i]
+        # Step j reads SUMO's time 0.2 + j/10 s (one step departs the initial learners,
+        # one makes them visible); departing at 1 + k/2 s, it is pending at 1.1 + k/2 s
+        # and at its spawn from the next step.
+        assert step == 10 + 5 * k
+        assert np.all(v == 0) and np.all((r >= 0) & (r <= 5000))
+        assert last[i] - step == 20  # 2 s after its first step it leaves
+    assert all(last[i] == 79 for i in "012")
+    assert c.population.alive.sum() == 3  # the slots of the leavers are free
+    assert len(c.population.ids) <= 8
+
+
+def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
+    """The crash pattern of SUMO.md (FCD on, many vehicles moved at once) in a
+    subprocess, so that a segfault fails this test instead of the whole session."""
+    cfg = copy_scenario(tmp_path)
+    edit(cfg.parent / "polygon.add.xml", 'shape="0,0 100,0 100,100 0,100"',
+         'shape="0,0 1000,0 1000,1000 0,1000"')  # fmt: skip
+    write_routes(cfg, learners_xml(1000))
+    out = tmp_path / "out"
+    p = subprocess.run(
+        [sys.executable, "-m", "bridge", "run", str(cfg), "--steps", "3", "--quiet",
+         "--out", str(out)],
+        capture_output=True, text=True, cwd=ROOT, timeout=300,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    t = pd.read_parquet(out / "trace.parquet")
+    assert len(t) == 3000 and t["id"].nunique() == 1000
+    fcd = pd.read_parquet(out / "fcd.parquet")
+    assert fcd["vehicle_id"].nunique() == 1000
+
+
+# -- the command -----------------------------------------------------------------------
+
+
+def test_help():
+    p = subprocess.run([sys.executable, "-m", "bridge", "run", "--help"], capture_output=True,
+                       text=True, check=True, cwd=ROOT)  # fmt: skip
+    assert "CFG" in p.stdout and "--set KEY=VALUE" in p.stdout and "--trace-every" in p.stdout
+
+
+def test_trace_every_sets_the_fcd_period(tmp_path):
+    cfg = small_polygon(tmp_path, n=3)
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--steps", "20", "--trace-every", "5", "--quiet",
+                 "--checkpoint-every", "10", "--out", str(out)]) == 0  # fmt: skip
+    assert sorted(p.name for p in out.glob("checkpoint-*.npz")) == [
+        "checkpoint-10.npz", "checkpoint-20.npz"]  # fmt: skip
+    assert sorted(pd.read_parquet(out / "trace.parquet")["step"].unique()) == [0, 5, 10, 15]
+    times = np.unique(pd.read_parquet(out / "fcd.parquet")["timestep_time"].to_numpy())
+    assert np.allclose(np.diff(times), 0.5)
+
+
+def test_seed_and_sumo_options_pass_through(tmp_path):
+    cfg = small_polygon(tmp_path, n=3)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["run", str(cfg), "--steps", "5", "--seed", "3", "--quiet", "--out", str(a),
+                 "--", "--step-log.period", "1000"]) == 0  # fmt: skip
+    assert main(["run", str(cfg), "--steps", "5", "--quiet", "--out", str(b)]) == 0
+    sa = json.loads((a / "summary.json").read_text())
+    assert sa["seed"] == 3 and sa["sumo_args"] == ["--step-log.period", "1000"]
+    assert json.loads((b / "summary.json").read_text())["seed"] == 0  # the sumocfg's
+    ta, tb = pd.read_parquet(a / "trace.parquet"), pd.read_parquet(b / "trace.parquet")
+    assert not np.allclose(ta["x"], tb["x"])
+
+
+def test_an_unknown_sumo_option_is_a_usage_error(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["run", str(small_polygon(tmp_path, 2)), "--steps", "2", "--quiet",
+                 "--out", str(out), "--", "--no-such-option"])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) >= 1
+    assert "SUMO refused" in err[-1] and not out.exists()
+
+
+def test_a_sumo_error_mid_run_keeps_what_was_written(tmp_path, capsys, monkeypatch):
+    cfg = small_polygon(tmp_path, n=4)
+    real = libsumo.simulationStep
+    calls = {"n": 0}
+
+    def failing_step(*args):
+        calls["n"] += 1
+        if calls["n"] > 12:
+            raise libsumo.TraCIException("boom")
+        return real(*args)
+
+    monkeypatch.setattr(libsumo, "simulationStep", failing_step)
+    out = tmp_path / "out"
+    code = main(["run", str(cfg), "--steps", "50", "--quiet", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and "SUMO failed while simulationStep: boom" in err[-1]
+    t = pd.read_parquet(out / "trace.parquet")  # published, with the steps done
+    assert 5 <= t["step"].max() < 50
+    assert len(pd.read_parquet(out / "fcd.parquet"))  # SUMO was closed cleanly
+    monkeypatch.undo()
+    assert main(["run", str(cfg), "--steps", "2", "--quiet", "--out", str(tmp_path / "o2")]) == 0
+
+
+@pytest.mark.parametrize("name", ["polygon", "crossing", "plaza"])
+def test_every_scenario_runs(tmp_path, name):
+    out = tmp_path / name
+    cfg = ROOT / "scenarios" / f"{name}.sumocfg"
+    assert main(["run", str(cfg), "--steps", "5", "--quiet", "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["status"] == "completed"
