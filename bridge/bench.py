@@ -83,6 +83,56 @@ def orca_case(s: StepInput, repeats: int) -> dict | None:
     return timed(one, repeats)
 
 
+SCENARIO = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+def sumo_scenario(n: int, folder: Path) -> Path:
+    """The polygon scenario with n learners on a square of the paper's density."""
+    import re
+
+    side_m = 100.0 * np.sqrt(n / 50.0)
+    add = (SCENARIO / "polygon.add.xml").read_text()
+    add = re.sub(r'shape="[^"]*"', f'shape="0,0 {side_m:g},0 {side_m:g},{side_m:g} 0,{side_m:g}"',
+                 add, count=1)  # fmt: skip
+    (folder / "bench.add.xml").write_text(add)
+    cars = "\n".join(f'    <vehicle id="{i}" type="autonomous" route="depot" depart="0" '
+                     'departSpeed="0" departPos="free"/>' for i in range(n))  # fmt: skip
+    (folder / "bench.rou.xml").write_text(
+        f'<routes>\n    <route id="depot" edges="depot"/>\n{cars}\n</routes>\n'
+    )
+    cfg = (SCENARIO / "polygon.sumocfg").read_text()
+    cfg = cfg.replace("../nets/polygon.net.xml", str(SCENARIO.parent / "nets/polygon.net.xml"))
+    cfg = cfg.replace("polygon.rou.xml", "bench.rou.xml").replace("polygon.add.xml",
+                                                                   "bench.add.xml")
+    path = folder / "bench.sumocfg"
+    path.write_text(cfg)
+    return path
+
+
+def sumo_cases(n: int, repeats: int) -> list[dict]:
+    """The SUMO-coupled step and a bare libsumo move-and-step loop of the same cars."""
+    import tempfile
+
+    from bridge.scenario import load_scenario, resolve
+    from bridge.sumo import SumoBackend
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = resolve(load_scenario(sumo_scenario(n, Path(tmp))), [])
+        backend = SumoBackend(run, out=None)
+        try:
+            coupling = Coupling(backend, run.config)
+            coupled = timed(coupling.step, repeats)
+            bare = backend.bare_loop_times(repeats)
+        finally:
+            backend.close()
+    return [
+        {"case": "SUMO-coupled step (bridge run, no outputs)", "n": n, "t": coupled},
+        {"case": "bare libsumo move-and-step loop", "n": n,
+         "t": {"median": statistics.median(bare), "min": min(bare), "max": max(bare),
+               "repeats": repeats}},
+    ]  # fmt: skip
+
+
 def cases_for(n: int, repeats: int) -> list[dict]:
     """Every case at N = n; each row: name, n, timing (or a note why skipped)."""
     rows = []
@@ -116,6 +166,8 @@ def cases_for(n: int, repeats: int) -> list[dict]:
     orca = orca_case(s, repeats)
     rows.append({"case": "ORCA (pyrvo)", "n": n, **({"t": orca} if orca else
                  {"note": "pyrvo not installed (pip install pyrvo)"})})  # fmt: skip
+    if n <= 2000:
+        rows += sumo_cases(n, repeats)
     return rows
 
 
@@ -130,17 +182,23 @@ def ratios(rows: list[dict]) -> list[tuple[str, float]]:
 
         base, fast = med("baseline"), med("fast exact")
         cut, orca = med(f"cut-off {BENCH_CUTOFF:g}"), med("ORCA")
+        full, sumo = med("full loop step"), med("SUMO-coupled step")
+        bare = med("bare libsumo move-and-step loop")
         if base and fast:
             out.append((f"N={n}: baseline / fast exact", base / fast))
         if fast and cut:
             out.append((f"N={n}: fast exact / cut-off", fast / cut))
         if cut and orca:
             out.append((f"N={n}: cut-off / ORCA (target <= 2)", cut / orca))
+        if full and sumo and bare:
+            out.append((f"N={n}: SUMO-coupled / (full loop + bare libsumo) (target <= 1.5)",
+                        sumo / (full + bare)))  # fmt: skip
     return out
 
 
 def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
-    lines = ["| case | N | median ms | min ms | max ms | steps/s |", "|---|---:|---:|---:|---:|---:|"]
+    lines = ["| case | N | median ms | min ms | max ms | steps/s |",
+             "|---|---:|---:|---:|---:|---:|"]
     for r in rows:
         if "t" in r:
             t = r["t"]
@@ -157,7 +215,10 @@ def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
     """Run every case for each N; print and (optionally) write JSON."""
     rows = []
     for n in ns:
-        repeats = (20 if n <= 1000 else 5) if quick else (200 if n <= 100 else 30 if n <= 2000 else 10)
+        if quick:
+            repeats = 20 if n <= 1000 else 5
+        else:
+            repeats = 200 if n <= 100 else 30 if n <= 2000 else 10
         rows += cases_for(n, repeats)
     rat = ratios(rows)
     meta = {"version": __version__, "machine": platform.machine(), "cpus": _cpus(),

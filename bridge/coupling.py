@@ -8,6 +8,7 @@ optional recorders; the backend holds positions and velocities.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,10 +134,24 @@ class Coupling:
             self.step_index = state["step"]
         self._closed = False
         self._slot_cache = None
+        self._spare: tuple | None = None
 
     @property
     def _all_slots(self) -> np.ndarray:
         return np.arange(len(self.population.ids))
+
+    def _recycled(self) -> tuple | None:
+        """The parameter arrays of two steps ago, if nothing outside holds them any more.
+
+        Reusing them spares the page faults of fresh [n, 26, 28] arrays (at n = 10^4 those
+        cost more than the step). A caller who kept a reference keeps its values: then the
+        arrays are not reused.
+        """
+        spare, self._spare = self._spare, None
+        # held by `spare` and by getrefcount's own argument: nobody else
+        if spare is not None and all(sys.getrefcount(a) <= 3 for a in spare):
+            return spare
+        return None
 
     def _slots(self, ids: np.ndarray) -> np.ndarray:
         """Slots of the snapshot's learners, cached while neither side changed."""
@@ -200,10 +215,12 @@ class Coupling:
         key = None
         if self.neighbours is not None:
             key = np.concatenate((lr.ids, snap.sensed.ids))
-        out = learner.step_arrays(inp, self.model, self.neighbours, key)
+        out = learner.step_arrays(inp, self.model, self.neighbours, key, self._recycled())
+        del inp
         self._check_finite(out, lr.ids)
         if contiguous:
             W, b, h = out.W, out.b, out.h
+            self._spare = (pop.W, pop.b, pop.h)
         else:
             W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
             W[slots], b[slots], h[slots] = out.W, out.b, out.h
@@ -212,8 +229,10 @@ class Coupling:
 
     def _check_finite(self, out: learner.StepOutput, ids) -> None:
         # one cheap reduction per step; the per-array search only once something is wrong
-        if np.isfinite(out.loss.sum() + out.W.sum() + out.b.sum() + out.h.sum()
-                       + out.v_next.sum() + out.r_next.sum()):  # fmt: skip
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = (out.loss.sum() + out.W.sum() + out.b.sum() + out.h.sum()
+                     + out.v_next.sum() + out.r_next.sum())  # fmt: skip
+        if np.isfinite(total):
             return
         for what in ("loss", "W", "b", "h", "v_next", "r_next"):
             a = getattr(out, what)

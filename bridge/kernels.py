@@ -127,7 +127,7 @@ def loss_sums(i, px, py, ux, uy, ex, ey, bvx, bvy, offsets, neighbours, use_list
     return t1, t2, a1x, a1y, a2x, a2y, a3x, a3y
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
 def _receive(Wi, bi, s, lo, hi, out):
     """out[k] = b[k] + W[k] . s for receivers lo <= k < hi."""
     for k in range(lo, hi):
@@ -192,7 +192,7 @@ def _velocity(w1, w2, c, s, v_max):
     return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
 def _backward(Wi, g_w1, g_w2, mode, K, ys, ss, gW, gb):
     """Gradient of the loss w.r.t. W, b of one particle, given dH/dw."""
     gW[:, :] = 0.0
@@ -240,14 +240,14 @@ def _particle(
     i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list, cutoff2,
     lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
     W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+    ys, ss, gW, gb, xn,
 ):  # fmt: skip
-    """One step of MODEL.md for particle i (see :func:`bridge.learner.step`)."""
+    """One step of MODEL.md for particle i (see :func:`bridge.learner.step`).
+
+    ``ys [K+1, 26]``, ``ss [K+1, 28]``, ``gW [26, 28]``, ``gb [26]``, ``xn [4]`` are
+    scratch arrays (one set per thread).
+    """
     floor2 = floor * floor
-    ys = np.empty((K + 1, _NR))
-    ss = np.empty((K + 1, _NS))
-    gW = np.empty((_NR, _NS))
-    gb = np.empty(_NR)
-    xn = np.empty(_NI)
     rx, ry, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
     s1, s2 = input_sums(i, rx, ry, vx, vy, bx, by, bvx, bvy, offsets, neighbours, use_list,
                         cutoff2, floor2)  # fmt: skip
@@ -351,12 +351,15 @@ def step_serial(
         none); clip: gradient cap (<= 0: none). Outputs are written to the ``*_out``,
         ``*_next``, ``inputs [n, 4]``, ``loss [n, 4]``, ``gnorm [n]`` arrays.
     """
+    ys, ss = np.empty((K + 1, _NR)), np.empty((K + 1, _NS))
+    gW, gb, xn = np.empty((_NR, _NS)), np.empty(_NR), np.empty(_NI)
     for i in range(r.shape[0]):
         _particle(
             i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list,
             cutoff2,
             lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
             W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+            ys, ss, gW, gb, xn,
         )
 
 
@@ -368,11 +371,14 @@ def step_parallel(
 ):  # fmt: skip
     """All particles over numba's threads (particles are independent: deterministic)."""
     for i in prange(r.shape[0]):
+        ys, ss = np.empty((K + 1, _NR)), np.empty((K + 1, _NS))
+        gW, gb, xn = np.empty((_NR, _NS)), np.empty(_NR), np.empty(_NI)
         _particle(
             i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list,
             cutoff2,
             lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
             W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+            ys, ss, gW, gb, xn,
         )
 
 
@@ -385,7 +391,7 @@ def mode_code(recurrence: str) -> tuple[int, int]:
     return MODE_SETTLE, int(recurrence.split("-")[1])
 
 
-def step(s, cfg, neighbours=None, key=None):
+def step(s, cfg, neighbours=None, key=None, buffers=None):
     """Run the compiled step on numpy arrays; returns a :class:`bridge.learner.StepOutput`
     of numpy arrays.
 
@@ -394,6 +400,9 @@ def step(s, cfg, neighbours=None, key=None):
         cfg: the :class:`bridge.config.ModelConfig`.
         neighbours: a :class:`bridge.neighbours.NeighbourList` when ``cfg.cutoff`` is set.
         key: identity of the bodies (ids), so the list is rebuilt when they change.
+        buffers: optional ``(W, b, h)`` arrays to write the new parameters into (the
+            caller guarantees nobody else holds them); fresh arrays otherwise. At large n
+            the page faults of fresh arrays cost more than the step itself.
     """
     from bridge.learner import StepOutput
 
@@ -410,8 +419,10 @@ def step(s, cfg, neighbours=None, key=None):
         offsets, nbrs = np.zeros(1, np.int64), np.zeros(0, np.int64)
         use_list, cutoff2 = False, math.inf
     mode, K = mode_code(cfg.recurrence)
+    if buffers is None or buffers[0].shape != W.shape or buffers[0].dtype != W.dtype:
+        buffers = (np.empty_like(W), np.empty_like(b), np.empty_like(h))
     out = {
-        "W": np.empty_like(W), "b": np.empty_like(b), "h": np.empty_like(h),
+        "W": buffers[0], "b": buffers[1], "h": buffers[2],
         "v_next": np.empty((n, 2), dt), "r_next": np.empty((n, 2), dt),
         "heading_next": np.empty((n, 2), dt), "inputs": np.empty((n, 4), dt),
         "loss": np.empty((n, 4), dt), "grad_norm": np.empty(n, dt),

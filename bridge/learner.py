@@ -165,7 +165,9 @@ def step(s: StepInput, cfg: ModelConfig) -> StepOutput:
     )
 
 
-def step_arrays(s: StepInput, cfg: ModelConfig, neighbours=None, key=None) -> StepOutput:
+def step_arrays(
+    s: StepInput, cfg: ModelConfig, neighbours=None, key=None, buffers=None
+) -> StepOutput:
     """:func:`step` on numpy arrays through the configured kernel; numpy out.
 
     ``numba`` runs :func:`bridge.kernels.step` (hand-derived backward, equal to this
@@ -174,7 +176,7 @@ def step_arrays(s: StepInput, cfg: ModelConfig, neighbours=None, key=None) -> St
     if cfg.resolved_kernel == "numba":
         from bridge import kernels
 
-        return kernels.step(s, cfg, neighbours, key)
+        return kernels.step(s, cfg, neighbours, key, buffers)
     dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
     dev = torch.device(cfg.device)
 

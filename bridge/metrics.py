@@ -289,7 +289,8 @@ class RunMetrics:
 
     def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips: np.ndarray) -> None:
         """Loss ``[n, 4]``, arrived ``[n]`` bool, trips ``[n]`` (trip time where arrived)."""
-        self.mean_loss.append(loss.mean(0).tolist() if len(loss) else [math.nan] * 4)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging step may hold inf
+            self.mean_loss.append(loss.mean(0).tolist() if len(loss) else [math.nan] * 4)
         self.particle_steps += len(ids)
         self.seen_ids.update(ids)
         self.arrivals += int(arrived.sum())

@@ -241,6 +241,29 @@ class SumoBackend:
         except SUMO_ERRORS:
             pass  # already closed by SUMO itself (an error or the end of the simulation)
 
+    def bare_loop_times(self, repeats: int) -> list[float]:
+        """Benchmark baseline: the libsumo work of a step without the model.
+
+        Moves every placed learner to where it is (moveToXY + setSpeed), steps and
+        reads the subscriptions, ``repeats`` times; returns the seconds of each.
+        """
+        import time
+
+        snap = self.read()
+        lr = snap.learners
+        front, angle, speed = model_to_sumo(lr.r, lr.v, lr.heading,
+                                            lr.length * self.scale.metres, self.scale)  # fmt: skip
+        times = []
+        ids = list(lr.ids)
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for k, vid in enumerate(ids):
+                self._move(vid, front[k], angle[k], speed[k])
+            libsumo.simulationStep()
+            libsumo.vehicle.getAllSubscriptionResults()
+            times.append(time.perf_counter() - t0)
+        return times
+
     # -- pieces ---------------------------------------------------------------------
 
     def _move(self, vid: str, front, angle: float, speed: float) -> None:

@@ -82,3 +82,17 @@ def test_divergence_names_step_and_particle():
     assert e.value.step == sim.step_index
     assert str(e.value).startswith(f"model diverged at step {e.value.step}: ")
     assert f"of particle {e.value.particle} is not finite" in str(e.value)
+
+
+def test_parameter_buffers_are_recycled_but_never_under_a_holder():
+    sim = kinematic_world(RunConfig(world=WorldConfig(n=6), seed=2))
+    sim.step()
+    first = id(sim.population.W)
+    sim.step()
+    sim.step()
+    assert id(sim.population.W) == first  # recycled: nobody held it
+    held = sim.population.W
+    kept = held.copy()
+    for _ in range(4):
+        sim.step()
+    assert np.array_equal(held, kept)  # a reference the user keeps keeps its values
