@@ -135,10 +135,16 @@ class Coupling:
         self._closed = False
         self._slot_cache = None
         self._spare: tuple | None = None
+        self._learner_mask: np.ndarray | None = None
 
     @property
     def _all_slots(self) -> np.ndarray:
         return np.arange(len(self.population.ids))
+
+    def _all_learners(self, n: int) -> np.ndarray:
+        if self._learner_mask is None or len(self._learner_mask) != n:
+            self._learner_mask = np.ones(n, bool)
+        return self._learner_mask
 
     def _recycled(self) -> tuple | None:
         """The parameter arrays of two steps ago, if nothing outside holds them any more.
@@ -153,11 +159,15 @@ class Coupling:
             return spare
         return None
 
+    def _slots_cached(self, ids: np.ndarray) -> bool:
+        """Neither the snapshot's learners nor the population changed since the last step."""
+        c = self._slot_cache
+        return c is not None and c[0] is ids and c[1] is self.population.ids
+
     def _slots(self, ids: np.ndarray) -> np.ndarray:
         """Slots of the snapshot's learners, cached while neither side changed."""
-        c = self._slot_cache
-        if c is not None and c[0] is ids and c[1] is self.population.ids:
-            return c[2]
+        if self._slots_cached(ids):
+            return self._slot_cache[2]
         slots = self.population.slots_of(ids)
         self._slot_cache = (ids, self.population.ids, slots)
         return slots
@@ -168,9 +178,12 @@ class Coupling:
         """One lock-step: read, model step, write back, bookkeeping, advance."""
         snap = self.backend.read()
         lr = snap.learners
-        gone = sorted(set(self.population.alive_ids) - set(lr.ids.tolist()) - set(snap.pending))
-        if gone:
-            self.population = self.population.remove(gone)
+        if not self._slots_cached(lr.ids):
+            gone = sorted(
+                set(self.population.alive_ids) - set(lr.ids.tolist()) - set(snap.pending)
+            )
+            if gone:
+                self.population = self.population.remove(gone)
         slots = self._slots(lr.ids)
         out = self._model_step(snap, slots)
         r_next, v_next, h_next = (
@@ -252,16 +265,16 @@ class Coupling:
                 dest_step[k] = self.step_index + 1
             self.population = dataclasses.replace(pop, dest=dest, dest_step=dest_step)
         inputs, loss = (np.asarray(a, dtype=np.float64) for a in (out.inputs, out.loss))
-        self.metrics.record_step(lr.ids.tolist(), loss, arrived, trips)
+        self.metrics.record_step(lr.ids, loss, arrived, trips)
         s = snap.sensed
-        self.metrics.collisions.update(
-            np.concatenate((lr.ids, s.ids)).astype(str),
-            np.concatenate((np.ones(len(lr), bool), np.zeros(len(s), bool))),
-            np.concatenate((lr.r, s.r.reshape(-1, 2))),
-            np.concatenate((lr.heading, s.heading.reshape(-1, 2))),
-            np.concatenate((lr.length, s.length)),
-            np.concatenate((lr.width, s.width)),
-        )
+        if len(s):
+            bodies = [np.concatenate((a, b)) for a, b in (
+                (lr.ids, s.ids), (np.ones(len(lr), bool), np.zeros(len(s), bool)),
+                (lr.r, s.r.reshape(-1, 2)), (lr.heading, s.heading.reshape(-1, 2)),
+                (lr.length, s.length), (lr.width, s.width))]  # fmt: skip
+        else:
+            bodies = [lr.ids, self._all_learners(len(lr)), lr.r, lr.heading, lr.length, lr.width]
+        self.metrics.collisions.update(*bodies)
         if self.trace is not None:
             self.trace.write(
                 self.step_index, lr.ids, lr.r, lr.v, lr.heading, dest_used, inputs, loss, arrived

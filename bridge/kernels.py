@@ -193,6 +193,17 @@ def _velocity(w1, w2, c, s, v_max):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _sum_squares(gW, gb):
+    """|dH/dW|^2 + |dH/db|^2 (re-associated: one serial chain of 754 adds is slow)."""
+    acc = 0.0
+    for q in range(_NR):
+        acc += gb[q] * gb[q]
+        for j in range(_NS):
+            acc += gW[q, j] * gW[q, j]
+    return acc
+
+
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
 def _backward(Wi, g_w1, g_w2, mode, K, ys, ss, gW, gb):
     """Gradient of the loss w.r.t. W, b of one particle, given dH/dw."""
     gW[:, :] = 0.0
@@ -306,12 +317,7 @@ def _particle(
     g_w1 = gz1 * (1.0 - z1 * z1) / 5.0
     g_w2 = gz2 * (1.0 - z2 * z2) / 5.0
     _backward(W[i], g_w1, g_w2, mode, K, ys, ss, gW, gb)
-    norm2 = 0.0
-    for q in range(_NR):
-        norm2 += gb[q] * gb[q]
-        for j in range(_NS):
-            norm2 += gW[q, j] * gW[q, j]
-    norm = math.sqrt(norm2)
+    norm = math.sqrt(_sum_squares(gW, gb))
     gnorm[i] = norm
     scale = 1.0
     if clip > 0.0 and norm > clip:

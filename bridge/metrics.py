@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 from bridge.neighbours import build_csr
 
 TAU_WINDOW = 1000
+SMALL = 64  # up to this many cars, contacts test every pair directly
 
 
 @njit(cache=True)
@@ -136,9 +137,14 @@ def contacts(
     headings = np.ascontiguousarray(headings, dtype=np.float64).reshape(-1, 2)
     learner = np.ones(len(centres), bool) if learner is None else np.asarray(learner, bool)
     reach = float(np.max(np.hypot(lengths, widths)))
-    offsets, neighbours = build_csr(centres, len(centres), reach)
+    p = len(centres)
+    if p <= SMALL:  # every pair is a candidate: cheaper than building a cell list
+        offsets = np.arange(0, p * p + 1, p, dtype=np.int64)
+        neighbours = np.tile(np.arange(p, dtype=np.int64), p)
+    else:
+        offsets, neighbours = build_csr(centres, p, reach)
     pairs, dmin = _contacts(centres, headings, lengths, widths, learner, offsets, neighbours)
-    return pairs, float(dmin), reach
+    return pairs, float(dmin) if dmin <= reach else math.inf, reach
 
 
 def overlapping_pairs(
@@ -286,16 +292,20 @@ class RunMetrics:
     arrived_ids: set = field(default_factory=set)
     seen_ids: set = field(default_factory=set)
     collisions: CollisionCounter = field(default_factory=CollisionCounter)
+    _last_ids: object = field(default=None, repr=False, compare=False)
 
     def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips: np.ndarray) -> None:
         """Loss ``[n, 4]``, arrived ``[n]`` bool, trips ``[n]`` (trip time where arrived)."""
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging step may hold inf
             self.mean_loss.append(loss.mean(0).tolist() if len(loss) else [math.nan] * 4)
         self.particle_steps += len(ids)
-        self.seen_ids.update(ids)
-        self.arrivals += int(arrived.sum())
-        self.trip_times.extend(int(t) for t in trips[arrived])
-        self.arrived_ids.update(np.asarray(ids)[arrived].tolist())
+        if ids is not self._last_ids:  # the same id array while the set is unchanged
+            self.seen_ids.update(str(i) for i in ids)
+            self._last_ids = ids
+        if arrived.any():
+            self.arrivals += int(arrived.sum())
+            self.trip_times.extend(int(t) for t in trips[arrived])
+            self.arrived_ids.update(str(i) for i in np.asarray(ids)[arrived])
 
     def summary(self) -> dict:
         h = np.asarray(self.mean_loss, dtype=np.float64).reshape(-1, 4)
