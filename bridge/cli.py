@@ -29,6 +29,19 @@ class Parser(argparse.ArgumentParser):
         print(f"{self.prog}: error: {message}", file=sys.stderr)
         raise SystemExit(EXIT_USAGE)
 
+    #: dest that collects everything after a ``--`` (``bridge run CFG ... -- SUMO options``);
+    #: argparse alone cannot, once a positional before the options was consumed.
+    passthrough: str | None = None
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self.passthrough is not None and args is not None and "--" in args:
+            args = list(args)
+            cut = args.index("--")
+            namespace, extras = super().parse_known_args(args[:cut], namespace)
+            setattr(namespace, self.passthrough, args[cut + 1 :])
+            return namespace, extras
+        return super().parse_known_args(args, namespace)
+
 
 def positive_int(text: str) -> int:
     try:
@@ -73,6 +86,14 @@ def add_model_flags(p: argparse.ArgumentParser, defaults: ModelConfig) -> None:
     )  # fmt: skip
     g.add_argument("--dtype", default=defaults.dtype, choices=("float64", "float32"))
     g.add_argument("--device", default=defaults.device, help="torch device")
+    g.add_argument(
+        "--kernel", default=defaults.kernel, choices=("auto", "numba", "torch"),
+        help="auto: compiled numba kernel on the CPU, torch (autograd reference) elsewhere",
+    )  # fmt: skip
+    g.add_argument(
+        "--cutoff", type=float, default=defaults.cutoff,
+        help="neighbour cut-off radius (opt-in approximation; default: exact all-pairs)",
+    )  # fmt: skip
 
 
 def add_output_flags(p: argparse.ArgumentParser) -> None:
@@ -95,6 +116,7 @@ def model_config(a: argparse.Namespace) -> ModelConfig:
     return ModelConfig(
         lambda1=a.lambda1, lambda2=a.lambda2, eta=a.eta, eps=a.eps, recurrence=a.recurrence,
         order=a.order, inputs=a.inputs, grad_clip=a.grad_clip, dtype=a.dtype, device=a.device,
+        kernel=a.kernel, cutoff=a.cutoff,
     )  # fmt: skip
 
 
@@ -124,8 +146,106 @@ def build_parser() -> Parser:
     g.add_argument("--arrival-radius", type=float, default=w.arrival_radius)
     add_model_flags(k, ModelConfig())
     add_output_flags(k)
+    k.add_argument(
+        "--preset", default=None, metavar="NAME",
+        help="deterministic encounter set-up of Fig. 1 instead of the random spawn: alone, "
+        "head-on, head-on-opposite-rules, three-way (sets --n and --size; try --steps 2500)",
+    )  # fmt: skip
     k.set_defaults(handler=cmd_kinematic)
+    add_run_parser(sub)
+    add_analysis_parsers(sub)
+    add_bench_parser(sub)
     return parser
+
+
+def add_bench_parser(sub) -> None:
+    """``bridge bench`` (issue 5)."""
+    b = sub.add_parser(
+        "bench",
+        help="step times of every path with ratios (baseline in the same run)",
+        description="Time the autograd baseline, the compiled exact step, the cut-off step, "
+        "the full loop, ORCA (pyrvo, if installed) and the SUMO-coupled step.",
+    )
+    b.add_argument("--n", default="50,1000,10000", help="comma-separated particle counts")
+    b.add_argument("--quick", action="store_true", help="fewer repeats")
+    b.add_argument("--json", default=None, metavar="FILE", help="also write the results here")
+    b.set_defaults(handler=cmd_bench)
+
+
+def cmd_bench(a: argparse.Namespace) -> int:
+    from bridge.bench import run_bench
+
+    try:
+        ns = [int(x) for x in a.n.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"--n takes comma-separated integers, got {a.n!r}") from None
+    if not ns or min(ns) < 2:
+        raise ConfigError(f"--n needs particle counts >= 2, got {a.n!r}")
+    print(run_bench(ns, a.quick, Path(a.json) if a.json else None))
+    return 0
+
+
+def add_analysis_parsers(sub) -> None:
+    """``bridge analyse`` and ``bridge reproduce`` (issue 4)."""
+    from bridge.reproduce import add_reproduce_flags
+
+    an = sub.add_parser(
+        "analyse",
+        help="metrics table and figures of a run folder or an FCD file",
+        description="Print the metrics of a run (or FCD file) and write the figures: the mean "
+        "loss (Fig. 2), selected encounters (Fig. 1), passing sides over time, and with "
+        "--animate a GIF.",
+    )
+    an.add_argument("path", metavar="RUN_DIR_OR_FCD", help="run folder or FCD .xml/.csv/.parquet")
+    an.add_argument("--out", default=None, help="figure folder (default: <run>/analysis)")
+    an.add_argument("--encounters", type=positive_int, default=4, help="encounters to draw")
+    an.add_argument("--animate", action="store_true", help="also write animation.gif")
+    an.add_argument("--stride", type=positive_int, default=10, help="animation frame stride")
+    an.add_argument("--car-length", type=float, default=None,
+                    help="FCD file: vehicle length in its units (default 260)")  # fmt: skip
+    an.add_argument("--car-width", type=float, default=None,
+                    help="FCD file: vehicle width in its units (default 140)")  # fmt: skip
+    an.set_defaults(handler=cmd_analyse)
+    rp = sub.add_parser(
+        "reproduce",
+        help="the paper's setting over seeds and the sensitivity sweep, in parallel",
+        description="Run bridge kinematic for seeds x variants in parallel processes; write a "
+        "Markdown table (mean +- sd over seeds) and Fig. 2 averaged over seeds with a band.",
+    )
+    add_reproduce_flags(rp)
+    rp.set_defaults(handler=cmd_reproduce)
+
+
+def cmd_analyse(a: argparse.Namespace) -> int:
+    from bridge.reproduce import analyse_command
+
+    return analyse_command(a)
+
+
+def cmd_reproduce(a: argparse.Namespace) -> int:
+    from bridge.reproduce import reproduce_command
+
+    return reproduce_command(a)
+
+
+def add_run_parser(sub) -> None:
+    """``bridge run CFG``: the SUMO co-simulation (issue 3)."""
+    r = sub.add_parser(
+        "run",
+        help="co-simulate with SUMO: python -m bridge run scenarios/polygon.sumocfg",
+        description="Run a SUMO scenario whose learning vehicles are driven by the model; "
+        "write SUMO's FCD, the trace, checkpoints and the summary. Model parameters come "
+        "from the learning vType's bridge.* params; extra SUMO options go after --.",
+    )
+    r.add_argument("config", metavar="CFG", help="the scenario's .sumocfg")
+    r.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a bridge.* parameter (model units), e.g. --set lambda1=3e7",
+    )  # fmt: skip
+    add_output_flags(r)
+    # None: the sumocfg decides (its <seed>; its <end> - <begin> in steps).
+    r.set_defaults(handler=cmd_run, seed=None, steps=None, sumo_args=[])
+    r.passthrough = "sumo_args"
 
 
 def cmd_kinematic(a: argparse.Namespace) -> int:
@@ -134,6 +254,9 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
     from bridge.runner import default_out, execute, prepare_out, summary_table
 
     output = output_config(a)
+    initial, extra = None, {}
+    if a.resume is not None and a.preset is not None:
+        raise ConfigError("--preset and --resume exclude each other (a checkpoint has its state)")
     if a.resume is not None:
         ckpt = Path(a.resume)
         try:
@@ -153,6 +276,10 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
             arrival_radius=a.arrival_radius,
         )  # fmt: skip
         config = RunConfig(model_config(a), world, output, steps=a.steps, seed=a.seed)
+        if a.preset is not None:
+            from bridge.presets import preset_run
+
+            config, initial, extra = preset_run(a.preset, config)
         start = 0
         out = prepare_out(Path(a.out) if a.out else default_out(), resuming=False)
     o = config.output
@@ -165,13 +292,76 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         try:
             if a.resume is not None:
                 return resume_kinematic(Path(a.resume), config, trace=trace, fcd=fcd)
-            return kinematic_world(config, trace=trace, fcd=fcd)
+            return kinematic_world(config, trace=trace, fcd=fcd, initial=initial)
         except BaseException:
             fcd.abandon()
             raise
 
-    result = execute(make, config, out, start_step=start, backend_name="kinematic")
+    result = execute(
+        make, config, out, start_step=start, backend_name="kinematic", extra_summary=extra
+    )
     return report(result, o.quiet, summary_table)
+
+
+def cmd_run(a: argparse.Namespace) -> int:
+    from bridge.coupling import Coupling
+    from bridge.runner import default_out, execute, prepare_out, summary_table
+    from bridge.scenario import load_scenario, resolve
+    from bridge.sumo import SumoBackend, SumoError
+
+    if a.resume is not None:
+        raise ConfigError(
+            "--resume is not supported for SUMO runs: SUMO's saved state does not keep the "
+            "exact positions of vehicles moved off-road, so the run would not continue "
+            "exactly; rerun from the start (checkpoints still hold the learning state)"
+        )
+    output = output_config(a)
+    run = resolve(load_scenario(a.config), a.overrides, seed=a.seed, steps=a.steps, output=output)
+    config = run.config
+    target = Path(a.out) if a.out else default_out()
+    existed = target.exists()
+    out = prepare_out(target, resuming=False)
+    extra = {
+        "scenario": str(Path(a.config)),
+        "sumo_args": list(a.sumo_args),
+        "scale_m": run.scale.metres,
+        "scale_s": run.scale.seconds,
+        "stay_s": run.stay,
+    }
+
+    started = []
+
+    def make(trace):
+        backend = None
+        try:
+            backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args)
+            coupling = Coupling(backend, config, trace=trace)
+        except BaseException:
+            if backend is not None:
+                backend.close()
+            raise
+        started.append(True)
+        return coupling
+
+    def discard():
+        """A run that never started leaves no outputs (execute drops its trace)."""
+        (out / "fcd.parquet").unlink(missing_ok=True)
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+
+    try:
+        result = execute(make, config, out, backend_name="sumo", extra_summary=extra)
+    except SumoError as e:
+        if not started:
+            discard()
+            raise ConfigError(str(e)) from None
+        print(f"bridge run: error: {e} (outputs so far kept in {out})", file=sys.stderr)
+        return EXIT_FAILED
+    except BaseException:
+        if not started:
+            discard()
+        raise
+    return report(result, config.output.quiet, summary_table)
 
 
 def report(result, quiet: bool, table) -> int:

@@ -1,0 +1,329 @@
+"""``bridge reproduce``: the paper's setting over seeds and the sensitivity sweep; and the
+``bridge analyse`` command.
+
+Every run is a ``python -m bridge kinematic --quiet --trace-every 10`` subprocess (one
+per seed and variant, ``--jobs`` at a time, one torch thread each), so a run that
+diverges ends with its own exit status 1 and ``summary.json`` status ``diverged`` and is
+counted as such; it is never dropped. Finished runs are reused when the command is
+repeated with the same ``--out`` (a sweep can be continued).
+
+Outputs in ``--out``: ``table.md`` (mean +- sd over the seeds that did not diverge),
+``runs.csv`` (one row per run), ``fig2-seeds.png`` (Fig. 2 averaged over seeds with a
++-1 sd band, the paper's model beside the stabilised variant) and one folder per run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bridge.config import ConfigError
+
+# One-at-a-time sweep around the paper's setting (elman, lambda 1e6, order 1).
+VARIANTS: dict[str, list[str]] = {
+    "paper": [],
+    "sync": ["--recurrence", "sync"],
+    "settle-2": ["--recurrence", "settle-2"],
+    "lambda-1e7": ["--lambda1", "1e7", "--lambda2", "1e7"],
+    "order-0": ["--order", "0"],
+    "stabilised": ["--inputs", "log1p", "--grad-clip", "1", "--lambda1", "3e7",
+                   "--lambda2", "3e7"],  # fmt: skip
+}
+BAND_VARIANTS = ("paper", "stabilised")
+TRACE_EVERY = 10
+
+
+def full_grid() -> dict[str, list[str]]:
+    """recurrence x lambda x order (12 variants) plus the stabilised one."""
+    out = {}
+    for rec in ("elman", "sync", "settle-2"):
+        for lam in ("1e6", "1e7"):
+            for order in ("1", "0"):
+                out[f"{rec}/lambda-{lam}/order-{order}"] = [
+                    "--recurrence", rec, "--lambda1", lam, "--lambda2", lam, "--order", order,
+                ]  # fmt: skip
+    out["stabilised"] = VARIANTS["stabilised"]
+    return out
+
+
+def add_reproduce_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seeds", type=int, default=5, help="seeds 0..K-1 per variant")
+    p.add_argument("--steps", type=int, default=10000, help="steps per run")
+    p.add_argument("--n", type=int, default=50, help="particles per run")
+    p.add_argument("--variants", default=None,
+                   help=f"comma-separated subset (default all: {','.join(VARIANTS)})")  # fmt: skip
+    p.add_argument("--full-grid", action="store_true",
+                   help="recurrence x lambda x order (12) + stabilised instead of one at a time")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
+    p.add_argument("--out", default=None, help="output folder (default: runs/reproduce-<time>)")
+    p.add_argument("--quiet", action="store_true", help="no line per finished run")
+
+
+@dataclass(frozen=True)
+class Job:
+    variant: str
+    seed: int
+    out: Path
+    argv: tuple[str, ...]
+
+
+def _run_job(job: Job) -> dict:
+    """Run one ``bridge kinematic`` (or reuse its finished folder) -> one result row."""
+    summary = job.out / "summary.json"
+    if not _finished(summary, job):
+        if job.out.exists():
+            shutil.rmtree(job.out)  # our own half-written run folder
+        env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        proc = subprocess.run([sys.executable, "-m", "bridge", *job.argv], env=env,
+                              capture_output=True, text=True)  # fmt: skip
+        if proc.returncode not in (0, 1) or not summary.is_file():
+            tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+            return {"variant": job.variant, "seed": job.seed, "status": "failed",
+                    "message": f"exit {proc.returncode}: {tail}", "dir": str(job.out)}  # fmt: skip
+    return _result(job, json.loads(summary.read_text()))
+
+
+def _finished(summary: Path, job: Job) -> bool:
+    if not summary.is_file():
+        return False
+    try:
+        s = json.loads(summary.read_text())
+    except ValueError:
+        return False
+    return s.get("status") in ("completed", "diverged") and s["config"]["steps"] == int(
+        job.argv[job.argv.index("--steps") + 1]
+    )
+
+
+def _result(job: Job, s: dict) -> dict:
+    m = s.get("metrics", {})
+    row = {"variant": job.variant, "seed": job.seed, "status": s["status"],
+           "message": s.get("message", ""), "dir": str(job.out),
+           "steps_done": s.get("steps_done")}  # fmt: skip
+    for key in ("tau", "loss_plateau", "arrivals", "share_arrived",
+                "collision_events_per_1000", "overlap_pair_steps_per_1000",
+                "min_centre_distance", "mean_trip_time"):  # fmt: skip
+        v = m.get(key)
+        row[key] = math.nan if v is None else v
+    return row
+
+
+def _loss(directory: Path) -> np.ndarray:
+    from bridge.analysis import checkpoint_mean_loss, last_checkpoint
+
+    ckpt = last_checkpoint(directory)
+    return checkpoint_mean_loss(ckpt)[:, 0] if ckpt is not None else np.zeros(0)
+
+
+def _pm(values: pd.Series, fmt: str) -> str:
+    v = values.dropna().astype(float)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return "—"
+    if len(v) == 1:
+        return fmt.format(v.iloc[0])
+    return f"{fmt.format(v.mean())} ± {fmt.format(v.std(ddof=1))}"
+
+
+COLUMNS = (
+    ("τ [steps]", "tau", "{:.0f}"),
+    ("plateau H̄", "loss_plateau", "{:.3f}"),
+    ("arrivals", "arrivals", "{:.0f}"),
+    ("share arrived", "share_arrived", "{:.2f}"),
+    ("collision events / 1000 car-steps", "collision_events_per_1000", "{:.2f}"),
+)
+
+
+def markdown_table(rows: pd.DataFrame, order) -> str:
+    """One line per variant: mean +- sd over its seeds that did not diverge."""
+    head = ["variant", "seeds"] + [c[0] for c in COLUMNS] + ["diverged"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    notes = []
+    for variant in order:
+        r = rows[rows["variant"] == variant]
+        if r.empty:
+            continue
+        ok = r[r["status"] == "completed"]
+        div = r[r["status"] == "diverged"]
+        failed = r[r["status"] == "failed"]
+        cells = [f"`{variant}`", str(len(r))] + [_pm(ok[k], f) for _, k, f in COLUMNS]
+        cells.append(f"{len(div)}/{len(r)}")
+        lines.append("| " + " | ".join(cells) + " |")
+        for _, d in div.iterrows():
+            notes.append(f"- `{variant}` seed {d['seed']}: diverged — {d['message']}")
+        for _, d in failed.iterrows():
+            notes.append(f"- `{variant}` seed {d['seed']}: FAILED — {d['message']}")
+    out = "\n".join(lines)
+    if notes:
+        out += "\n\n" + "\n".join(notes)
+    return out
+
+
+def git_commit(cwd: Path) -> str:
+    try:
+        git = {"cwd": cwd, "capture_output": True, "text": True}
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], check=True, **git)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], **git)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + (" (with uncommitted changes)" if dirty.stdout.strip() else "")
+
+
+def reproduce(seeds: int, steps: int, n: int, variants: dict[str, list[str]], out: Path,
+              jobs: int, quiet: bool = False, command: str = "") -> pd.DataFrame:  # fmt: skip
+    """Run the sweep, write ``table.md``, ``runs.csv``, ``fig2-seeds.png``.
+
+    Returns:
+        one row per run (variant, seed, status, message, metrics of its summary).
+    """
+    from bridge.figures import loss_band_figure
+
+    out.mkdir(parents=True, exist_ok=True)
+    plan = []
+    for name, flags in variants.items():
+        for seed in range(seeds):
+            d = out / name.replace("/", "_") / f"seed-{seed}"
+            argv = ("kinematic", "--quiet", "--trace-every", str(TRACE_EVERY), "--seed", str(seed),
+                    "--steps", str(steps), "--n", str(n), "--out", str(d), *flags)  # fmt: skip
+            plan.append(Job(name, seed, d, argv))
+    rows = []
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        for row in pool.map(_run_job, plan):
+            rows.append(row)
+            if not quiet:
+                print(f"{row['variant']} seed {row['seed']}: {row['status']}", flush=True)
+    df = pd.DataFrame(rows)
+    df.to_csv(out / "runs.csv", index=False)
+    band = {v: [_loss(Path(r["dir"])) for _, r in df[df["variant"] == v].iterrows()
+                if r["status"] != "failed"] for v in variants if v in BAND_VARIANTS}  # fmt: skip
+    if not band:
+        band = {v: [_loss(Path(r["dir"])) for _, r in df[df["variant"] == v].iterrows()
+                    if r["status"] != "failed"] for v in list(variants)[:2]}  # fmt: skip
+    loss_band_figure(band, out / "fig2-seeds.png",
+                     title=f"Fig. 2 over seeds 0-{seeds - 1} (N = {n}, {steps} steps)")  # fmt: skip
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    text = (
+        f"# Reproducing the paper\n\n"
+        f"Generated by `{command}` at commit {git_commit(Path(__file__).parent)}, {stamp}.\n"
+        f"N = {n}, {steps} steps, seeds 0–{seeds - 1}; mean ± sd over the seeds that did not "
+        f"diverge; τ from the exponential fit of H̄ over the first 1000 steps; plateau: mean "
+        f"H̄ from step 1000 to the end.\n\n"
+        + markdown_table(df, list(variants))
+        + "\n\nVariants: "
+        + "; ".join(f"`{k}` = `{' '.join(v) or '(the paper: elman, λ = 1e6, order 1)'}`"
+                    for k, v in variants.items())  # fmt: skip
+        + ".\n\n![Fig. 2 over seeds](fig2-seeds.png)\n"
+    )
+    (out / "table.md").write_text(text)
+    return df
+
+
+def reproduce_command(a: argparse.Namespace) -> int:
+    if a.seeds < 1 or a.steps < 1 or a.n < 1 or a.jobs < 1:
+        raise ConfigError("--seeds, --steps, --n and --jobs must be positive")
+    variants = full_grid() if a.full_grid else dict(VARIANTS)
+    if a.variants:
+        names = [v.strip() for v in a.variants.split(",") if v.strip()]
+        unknown = [v for v in names if v not in variants]
+        if unknown:
+            raise ConfigError(f"unknown variant(s) {', '.join(unknown)} "
+                              f"(known: {', '.join(variants)})")  # fmt: skip
+        variants = {v: variants[v] for v in names}
+    stamp = datetime.now().strftime("reproduce-%Y%m%d-%H%M%S")
+    out = Path(a.out) if a.out else Path("runs") / stamp
+    command = "python -m bridge reproduce " + shlex.join(sys.argv[2:] if len(sys.argv) > 2 else [])
+    df = reproduce(a.seeds, a.steps, a.n, variants, out, a.jobs, a.quiet, command.strip())
+    print((out / "table.md").read_text())
+    print(f"outputs in {out}")
+    return 1 if (df["status"] == "failed").any() else 0
+
+
+# -- bridge analyse --------------------------------------------------------------------
+
+
+def analyse_command(a: argparse.Namespace) -> int:
+    """Metrics table and figures of a run folder or an FCD file."""
+    from bridge import analysis as A
+    from bridge import figures as F
+
+    path = Path(a.path)
+    if path.is_dir():
+        run = A.read_run(path)
+        states, trace, loss = run.states(), run.trace, run.mean_loss
+        out = Path(a.out) if a.out else path / "analysis"
+        unit, time_unit, label = "model units", "steps", str(path)
+    elif path.is_file():
+        length = a.car_length if a.car_length is not None else A.DEFAULT_LENGTH
+        width = a.car_width if a.car_width is not None else A.DEFAULT_WIDTH
+        fcd = A.read_fcd(path, lengths=length)
+        states, trace, loss = A.states_from_fcd(fcd, length, width), None, None
+        out = Path(a.out) if a.out else path.parent / f"{path.name.split('.')[0]}-analysis"
+        unit, time_unit, label = "FCD units (m for SUMO)", "FCD time", str(path)
+    else:
+        raise ConfigError(f"no run folder or FCD file {path}")
+    if states.empty:
+        raise ConfigError(f"{path} holds no vehicle positions")
+    an = A.analyse(states, trace)
+    m = dict(an.metrics)
+    if loss is not None and len(loss):
+        from bridge.metrics import TAU_WINDOW, fit_tau
+
+        m["tau"] = fit_tau(loss[:, 0])
+        plateau = loss[TAU_WINDOW:, 0]
+        m["loss_plateau"] = float(plateau.mean()) if len(plateau) else math.nan
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    if loss is not None and len(loss) >= 10:
+        written.append(F.loss_figure(loss, out / "loss.png", title=f"Mean loss of {label}"))
+    enc = an.encounters
+    pick = enc[enc["complete"]].sort_values("min_distance")
+    if pick.empty:
+        pick = enc.sort_values("min_distance")
+    written.append(F.encounter_figure(
+        states, pick, out / "encounters.png", count=a.encounters, unit=unit,
+        title=f"Closest encounters of {label}",
+    ))  # fmt: skip
+    if states["id"].nunique() <= 5:
+        title = f"All trajectories of {label}"
+        if len(pick):
+            title += f"\n(boxes at the closest approach, t = {pick['t_closest'].iloc[0]:g})"
+        mark = pick["t_closest"].iloc[0] if len(pick) else None
+        written.append(F.scenario_figure(states, out / "trajectories.png", title, unit=unit,
+                                         mark=mark))  # fmt: skip
+    close = enc[enc["min_distance"] < float(states["length"].max())]
+    written.append(F.sides_figure(A.passing_sides(close), out / "sides.png",
+                                  time_unit=time_unit, t_range=states["time"].agg(["min", "max"]),
+                                  title=f"Passing sides of close encounters, {label}"))  # fmt: skip
+    if a.animate:
+        written.append(F.animate(states, out / "animation.gif", stride=a.stride, unit=unit,
+                                 time_unit=time_unit))  # fmt: skip
+    enc.to_csv(out / "encounters.csv", index=False)
+    an.collisions.to_csv(out / "collisions.csv", index=False)
+    from bridge.recording import write_json
+
+    preset = run.summary.get("preset") if path.is_dir() else None
+    if preset:
+        from bridge.presets import outcome
+
+        m["preset_outcome"] = outcome(preset["name"], states)
+    write_json(out / "metrics.json", m)
+    print(f"metrics of {label}")
+    print(A.metrics_table(m))
+    if preset:
+        print(f"preset outcome: {json.dumps(m['preset_outcome'])}")
+    for p in written:
+        print(f"wrote {p}")
+    return 0

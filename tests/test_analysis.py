@@ -1,0 +1,328 @@
+"""bridge.analysis: readers against real SUMO output, hand-made encounters with known
+answers, and a small real run end to end."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bridge import analysis as A
+from bridge.cli import main
+from bridge.config import ConfigError
+from bridge.units import centre_to_front, heading_to_angle
+
+BIN = Path(sys.executable).parent
+NODES = '<nodes><node id="a" x="0" y="0"/><node id="b" x="300" y="100"/></nodes>'
+EDGES = '<edges><edge id="ab" from="a" to="b" numLanes="2" speed="13.9"/></edges>'
+ROUTES = """<routes>
+  <vType id="car" length="4.5" width="1.8" maxSpeed="12"/>
+  <vType id="bus" vClass="bus" length="12" width="2.5" maxSpeed="10"/>
+  <route id="r" edges="ab"/>
+  <vehicle id="v0" type="car" route="r" depart="0" departSpeed="0"/>
+  <vehicle id="v1" type="bus" route="r" depart="2" departSpeed="0"/>
+  <vehicle id="v2" type="car" route="r" depart="4" departSpeed="0" departLane="1"/>
+</routes>
+"""
+
+
+def _tool(name: str) -> str:
+    path = BIN / name
+    if path.exists():
+        return str(path)
+    found = shutil.which(name)
+    if found is None:
+        pytest.skip(f"{name} not installed")
+    return found
+
+
+@pytest.fixture(scope="module")
+def sumo_fcd(tmp_path_factory) -> dict[str, Path]:
+    """One SUMO run written as FCD XML, XML.gz, CSV and Parquet."""
+    d = tmp_path_factory.mktemp("sumo")
+    (d / "n.nod.xml").write_text(NODES)
+    (d / "n.edg.xml").write_text(EDGES)
+    (d / "r.rou.xml").write_text(ROUTES)
+    subprocess.run([_tool("netconvert"), "-n", "n.nod.xml", "-e", "n.edg.xml", "-o",
+                    "n.net.xml", "--offset.disable-normalization"], cwd=d, check=True,
+                   capture_output=True)  # fmt: skip
+    out = {}
+    for name in ("fcd.xml", "fcd.xml.gz", "fcd.csv", "fcd.parquet"):
+        subprocess.run([_tool("sumo"), "-n", "n.net.xml", "-r", "r.rou.xml", "--fcd-output",
+                        name, "--end", "40", "--no-step-log"], cwd=d, check=True,
+                       capture_output=True)  # fmt: skip
+        out[name] = d / name
+    out["routes"] = d / "r.rou.xml"
+    return out
+
+
+def test_readers_agree_on_one_sumo_run(sumo_fcd):
+    frames = {k: A.read_fcd(p) for k, p in sumo_fcd.items() if k != "routes"}
+    ref = frames["fcd.parquet"]
+    assert list(ref.columns) == list(A.FCD_COLUMNS)
+    assert len(ref) > 50 and set(ref["id"]) == {"v0", "v1", "v2"}
+    for name, df in frames.items():
+        assert list(df.columns) == list(A.FCD_COLUMNS), name
+        assert df["id"].tolist() == ref["id"].tolist(), name
+        assert df["type"].tolist() == ref["type"].tolist(), name
+        np.testing.assert_array_equal(df["time"], ref["time"])
+        # XML and CSV carry SUMO's default 2 decimals, Parquet full precision
+        for c in ("x", "y", "angle", "speed"):
+            np.testing.assert_allclose(df[c], ref[c], atol=0.006, err_msg=f"{name} {c}")
+
+
+def test_front_bumper_to_centre_by_vtype(sumo_fcd):
+    lengths = A.vtype_lengths(sumo_fcd["routes"])
+    assert lengths == {"car": 4.5, "bus": 12.0}
+    front = A.read_fcd(sumo_fcd["fcd.parquet"])
+    centre = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
+    by_map = A.read_fcd(sumo_fcd["fcd.xml"], lengths={"car": 4.5, "bus": 12.0})
+    moved = np.hypot(front["x"] - centre["x"], front["y"] - centre["y"])
+    np.testing.assert_allclose(moved, 0.5 * front["type"].map(lengths), rtol=1e-6)
+    np.testing.assert_allclose(by_map[["x", "y"]], centre[["x", "y"]], atol=0.01)
+    with pytest.raises(ConfigError, match="bus"):
+        A.read_fcd(sumo_fcd["fcd.csv"], lengths={"car": 4.5})
+
+
+def test_sumo_run_lengths_from_the_scenario_files(sumo_fcd, tmp_path):
+    d = sumo_fcd["routes"].parent
+    cfg = tmp_path / "s.sumocfg"
+    cfg.write_text(f'<configuration><input><route-files value="{d / "r.rou.xml"}"/>'
+                   "</input></configuration>")  # fmt: skip
+    summary = {"backend": "sumo", "scale_m": 0.02, "scenario": str(cfg),
+               "config": {"world": {"car_length": 260.0}}}  # fmt: skip
+    table = A.fcd_lengths(summary)
+    assert table["car"] == 4.5 and table["bus"] == 12.0 and table["other"] == 5.2
+    fcd = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=table)
+    ref = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
+    np.testing.assert_allclose(fcd[["x", "y"]], ref[["x", "y"]])
+    summary["scenario"] = str(tmp_path / "missing.sumocfg")
+    assert A.fcd_lengths(summary) == pytest.approx(5.2)
+    assert A.fcd_lengths({"config": {"world": {"car_length": 260.0}}}) == 260.0
+
+
+def test_bad_fcd_inputs_raise_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="nope.parquet"):
+        A.read_fcd(tmp_path / "nope.parquet")
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(b"not parquet")
+    with pytest.raises(ConfigError, match="bad.parquet"):
+        A.read_fcd(bad)
+    with pytest.raises(ConfigError, match="unknown FCD format"):
+        (tmp_path / "x.txt").write_text("x")
+        A.read_fcd(tmp_path / "x.txt")
+    with pytest.raises(ConfigError, match="no run folder"):
+        A.read_run(tmp_path / "missing")
+    assert main(["analyse", str(tmp_path / "missing")]) == 2
+
+
+# -- hand-made encounters ------------------------------------------------------------
+
+
+def straight_pair(offset: float, gap: float = 1200.0, steps: int = 121, speed: float = 10.0,
+                  rotate: float = 0.0):  # fmt: skip
+    """Car 'a' east along y = 0 and car 'b' west along y = offset, meeting at t = 60
+    (with ``speed`` 10 each: they close 20 per step); everything turned by ``rotate``."""
+    t = np.arange(steps, dtype=float)
+    ra = np.stack((-0.5 * gap + speed * t, np.zeros(steps)), 1)
+    rb = np.stack((0.5 * gap - speed * t, np.full(steps, offset)), 1)
+    ha, hb = np.tile([1.0, 0.0], (steps, 1)), np.tile([-1.0, 0.0], (steps, 1))
+    c, s = np.cos(rotate), np.sin(rotate)
+    R = np.array([[c, -s], [s, c]])
+    r = np.concatenate((ra, rb)) @ R.T
+    h = np.concatenate((ha, hb)) @ R.T
+    return A.states_from_arrays(np.concatenate((t, t)), ["a"] * steps + ["b"] * steps, r, h,
+                                speed * h)  # fmt: skip
+
+
+@pytest.mark.parametrize("rotate", [0.0, 1.0, -2.5])
+def test_passing_on_the_right_and_left(rotate):
+    # b on a's left (offset > 0): a keeps right; b, heading west, has a on its left too
+    an = A.analyse(straight_pair(200.0, rotate=rotate))
+    e = an.encounters.iloc[0]
+    assert (e["side_a"], e["side_b"], bool(e["same_rule"])) == ("right", "right", True)
+    assert e["min_distance"] == pytest.approx(200.0)
+    assert e["t_closest"] == 60.0 and bool(e["complete"])
+    assert an.metrics["collision_events"] == 0
+    an = A.analyse(straight_pair(-200.0, rotate=rotate))
+    e = an.encounters.iloc[0]
+    assert (e["side_a"], e["side_b"], bool(e["same_rule"])) == ("left", "left", True)
+    assert an.metrics["share_left"] == 1.0
+
+
+def test_steering_before_contact():
+    st = straight_pair(-100.0)
+    a = st["id"] == "a"
+    st.loc[a, "y"] = np.minimum(60.0, 60.0 * st.loc[a, "time"] / 50.0)  # a swerves left
+    e = A.analyse(st).encounters.iloc[0]
+    assert (e["side_a"], e["side_b"]) == ("left", "left")
+    assert e["steer_a"] == "left" and e["steer_b"] == "straight" and not e["same_steer"]
+    # in reach (d < 520) from t = 35 (a at y = 42) to closest approach at t = 60 (y = 60)
+    assert e["swerve_a"] == pytest.approx(18.0)
+    e = A.analyse(straight_pair(200.0)).encounters.iloc[0]
+    assert (e["steer_a"], e["steer_b"]) == ("straight", "straight")
+
+
+def test_opposite_rules_when_one_car_crosses_over():
+    # a drives straight; b comes in on a's left, swerves across and passes on a's right
+    st = straight_pair(200.0)
+    b = st["id"] == "b"
+    st.loc[b, "y"] = np.where(st.loc[b, "time"] < 50, 200.0, -200.0)
+    # b kept right of a at closest approach -> a sees b on its right: a keeps left;
+    # b (heading west) has a on its right: b keeps left too (both moved to their left).
+    e = A.analyse(st).encounters.sort_values("min_distance").iloc[0]
+    assert (e["side_a"], e["side_b"]) == ("left", "left")
+    # a crossing pair where a goes north and b goes west, b passing ahead of a
+    t = np.arange(101.0)
+    ra = np.stack((np.zeros_like(t), -500 + 10 * t), 1)
+    rb = np.stack((500 - 10 * t, np.full_like(t, 300.0)), 1)
+    st = A.states_from_arrays(np.concatenate((t, t)), ["a"] * 101 + ["b"] * 101,
+                              np.concatenate((ra, rb)),
+                              np.concatenate((np.tile([0.0, 1.0], (101, 1)),
+                                              np.tile([-1.0, 0.0], (101, 1)))),
+                              np.zeros((202, 2)))  # fmt: skip
+    e = A.analyse(st, reach=1000).encounters.iloc[0]
+    # closest approach at t = 65: a at (0, 150), b at (-150, 300): b is ahead-left of a;
+    # a is south-east of b, which heads west: a is on b's left as well
+    assert e["t_closest"] == 65.0
+    assert (e["side_a"], e["side_b"], bool(e["same_rule"])) == ("right", "right", True)
+
+
+def test_nose_to_nose_stall_is_read_when_abreast():
+    """Closest approach nose to nose with b slightly on a's left, then b slides over to
+    a's right and they pass: a kept left (the pass), though at closest approach b was
+    on its left."""
+    t = np.arange(150.0)
+    ax = np.where(t < 50, -560 + 10 * t, np.where(t < 70, -60.0, -60 + 10 * (t - 70)))
+    # during the stall b backs off (60 -> 200) while sliding over, so the distance grows
+    bx = np.where(t < 50, 560 - 10 * t, np.where(t < 70, 60 + 7 * (t - 50), 200 - 10 * (t - 70)))
+    by = np.where(t < 50, 5.0, np.where(t < 70, 5.0 - (t - 50) * 155 / 20, -150.0))
+    n = len(t)
+    r = np.concatenate((np.stack((ax, np.zeros(n)), 1), np.stack((bx, by), 1)))
+    h = np.concatenate((np.tile([1.0, 0.0], (n, 1)), np.tile([-1.0, 0.0], (n, 1))))
+    st = A.states_from_arrays(np.concatenate((t, t)), ["a"] * n + ["b"] * n, r, h, 10 * h)
+    e = A.analyse(st).encounters.iloc[0]
+    assert e["t_closest"] == 50.0 and e["min_distance"] == pytest.approx(np.hypot(120, 5))
+    assert (e["side_a_closest"], e["side_b_closest"]) == ("right", "right")
+    assert (e["side_a"], e["side_b"]) == ("left", "left")
+    assert bool(e["abreast_a"]) and bool(e["abreast_b"]) and bool(e["same_rule"])
+
+
+def test_overlapping_pass_is_a_collision_with_a_side():
+    an = A.analyse(straight_pair(100.0))  # closer than the width 140: the rectangles overlap
+    e = an.encounters.iloc[0]
+    assert (e["side_a"], e["side_b"]) == ("right", "right")
+    assert an.metrics["collision_events"] == 1
+    # overlapping while |dx| < 260 (their lengths) at 20 per step: frames 48..72 minus
+    # the touching ends at exactly |dx| = 260 (t = 47 and t = 73 are not within)
+    c = an.collisions.iloc[0]
+    assert (c["t_start"], c["t_end"], c["pair_steps"]) == (48.0, 72.0, 25)
+    assert e["overlap_steps"] == 25
+    assert e["ttc_min"] == 0.0  # centres came within one width
+
+
+def test_touching_at_a_corner_is_no_collision():
+    # side by side at offset 140 = the width: edges touch for a whole pass -> no overlap
+    an = A.analyse(straight_pair(140.0))
+    assert an.metrics["collision_events"] == 0 and an.metrics["overlap_pair_steps"] == 0
+    assert an.encounters.iloc[0]["side_a"] == "right"
+    # one frame with exact corner contact: centres (0, 0) and (260, 140), both heading east
+    st = A.states_from_arrays([0.0, 0.0], ["a", "b"], [[0.0, 0.0], [260.0, 140.0]],
+                              [[1.0, 0.0], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]])  # fmt: skip
+    ps = A.pair_steps(st)
+    assert len(ps) == 1 and not ps["overlap"].iloc[0]
+    assert A.analyse(st).metrics["collision_events"] == 0
+    # a hair closer in one direction: still apart (touching an edge's line); in both: overlap
+    st.loc[1, "y"] = 139.999
+    assert not A.pair_steps(st)["overlap"].iloc[0]
+    st.loc[1, "x"] = 259.999
+    assert A.pair_steps(st)["overlap"].iloc[0]
+
+
+def test_dead_centre_is_side_none():
+    e = A.analyse(straight_pair(0.0)).encounters.iloc[0]
+    assert (e["side_a"], e["side_b"], bool(e["same_rule"])) == ("none", "none", False)
+
+
+def test_time_to_collision():
+    p = np.array([[1000.0, 0.0], [1000.0, 0.0], [100.0, 0.0], [0.0, 500.0]])
+    w = np.array([[-2.0, 0.0], [2.0, 0.0], [-1.0, 0.0], [0.0, 0.0]])
+    np.testing.assert_allclose(A.time_to_collision(p, w, 140.0), [430.0, np.inf, 0.0, np.inf])
+
+
+def test_arrivals_from_a_hand_made_trace():
+    # car 'a' arrives at steps 3 and 7, car 'b' (joins at step 2) at step 5
+    rows = []
+    for step in range(10):
+        rows.append(("a", step, 0.0 if step <= 3 else (1.0 if step <= 7 else 2.0), step in (3, 7)))
+        if step >= 2:
+            rows.append(("b", step, 5.0 if step <= 5 else 6.0, step == 5))
+    tr = pd.DataFrame(rows, columns=["id", "step", "dest_x", "arrived"]).assign(dest_y=0.0)
+    arr = A.arrivals(tr)
+    assert arr.sort_values(["id", "step"]).values.tolist() == [
+        ["a", 3, 4], ["a", 7, 4], ["b", 5, 4],
+    ]  # fmt: skip
+    # every 2nd step kept: arrivals found from the destination change, to within 2 steps
+    sub = A.arrivals(tr[tr["step"] % 2 == 0])
+    assert sorted(sub["id"]) == ["a", "a", "b"]
+
+
+# -- a small real run, end to end ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run") / "r"
+    rc = main(["kinematic", "--n", "8", "--size", "900", "--steps", "60", "--seed", "3",
+               "--out", str(out), "--quiet"])  # fmt: skip
+    assert rc == 0
+    return out
+
+
+def test_read_run_fcd_centres_match_the_trace(small_run):
+    run = A.read_run(small_run)
+    assert run.mean_loss.shape == (60, 4)
+    tr = run.trace.sort_values(["step", "id"]).reset_index(drop=True)
+    fcd = run.fcd[run.fcd["time"] < 60].sort_values(["time", "id"]).reset_index(drop=True)
+    np.testing.assert_allclose(fcd[["x", "y"]], tr[["x", "y"]], atol=1e-9)
+    np.testing.assert_allclose(run.mean_loss[:, 0], tr.groupby("step")["H"].mean(), rtol=1e-12)
+    # the raw fcd.parquet is front bumper + navigational degrees
+    raw = A.read_fcd(small_run / "fcd.parquet")
+    raw = raw[raw["time"] < 60].sort_values(["time", "id"]).reset_index(drop=True)
+    h = tr[["hx", "hy"]].to_numpy()
+    front = centre_to_front(tr[["x", "y"]].to_numpy(), h, np.full(len(h), 260.0))
+    np.testing.assert_allclose(raw[["x", "y"]], front)
+    np.testing.assert_allclose(raw["angle"], heading_to_angle(h), atol=1e-9)
+
+
+def test_collisions_match_the_run_loop(small_run):
+    run = A.read_run(small_run)
+    an = A.analyse(run.states(), run.trace)
+    m = run.summary["metrics"]
+    assert an.metrics["collision_events"] == m["collision_events"]
+    assert an.metrics["overlap_pair_steps"] == m["overlap_pair_steps"]
+    assert m["overlap_pair_steps"] > 0  # the crowded world really tests something
+    assert an.metrics["min_centre_distance"] == pytest.approx(m["min_centre_distance"])
+    assert an.metrics["arrivals"] == m["arrivals"]
+
+
+def test_analyse_command_end_to_end(small_run, tmp_path, capsys):
+    out = tmp_path / "fig"
+    assert main(["analyse", str(small_run), "--out", str(out), "--animate", "--stride", "5"]) == 0
+    text = capsys.readouterr().out
+    assert "collision events" in text and "tau" in text
+    for name in ("loss.png", "encounters.png", "sides.png", "animation.gif", "metrics.json",
+                 "encounters.csv", "collisions.csv"):  # fmt: skip
+        assert (out / name).stat().st_size > 0, name
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["collision_events"] == json.loads((small_run / "summary.json").read_text())[
+        "metrics"]["collision_events"]  # fmt: skip
+    # an FCD file alone works as well
+    assert main(["analyse", str(small_run / "fcd.parquet"), "--out", str(tmp_path / "f")]) == 0
+    assert (tmp_path / "f" / "encounters.png").is_file()
