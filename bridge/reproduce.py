@@ -47,12 +47,19 @@ TRACE_EVERY = 10
 
 
 def full_grid() -> dict[str, list[str]]:
-    """recurrence x lambda x order (12 variants) plus the stabilised one."""
+    """recurrence x lambda x order (12 variants) plus the stabilised one.
+
+    The paper's own cell (elman, lambda 1e6, order 1) is named ``paper``, so that the
+    seed-averaged figure shows it beside the stabilised variant.
+    """
     out = {}
     for rec in ("elman", "sync", "settle-2"):
         for lam in ("1e6", "1e7"):
             for order in ("1", "0"):
-                out[f"{rec}/lambda-{lam}/order-{order}"] = [
+                name = f"{rec}/lambda-{lam}/order-{order}"
+                if name == "elman/lambda-1e6/order-1":
+                    name = "paper"
+                out[name] = [
                     "--recurrence", rec, "--lambda1", lam, "--lambda2", lam, "--order", order,
                 ]  # fmt: skip
     out["stabilised"] = VARIANTS["stabilised"]

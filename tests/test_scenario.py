@@ -44,7 +44,7 @@ def test_polygon_scenario_is_the_papers_world():
     assert w.arrival_radius == 130.0
     assert w.vertices == ((0.0, 0.0), (5000.0, 0.0), (5000.0, 5000.0), (0.0, 5000.0))
     assert run.scale.metres == 0.02 and run.scale.seconds == 0.1
-    assert c.seed == 0 and c.steps == 10000 and run.stay is None
+    assert c.seed == 0 and c.steps == 3000 and run.stay is None
 
 
 def test_every_scenario_parses():
