@@ -141,3 +141,30 @@ def test_refuses_to_overwrite_another_run(tmp_path):
     out = tmp_path / "r"
     assert run([*SMALL, "--steps", "2", "--out", str(out)]) == 0
     assert run([*SMALL, "--steps", "2", "--out", str(out)]) == 2
+
+
+def test_interrupt_keeps_outputs_and_resumes_to_the_unbroken_run(tmp_path):
+    import signal
+    import time
+
+    part, full = tmp_path / "part", tmp_path / "full"
+    args = ["--n", "8", "--size", "2000", "--seed", "9", "--quiet"]
+    p = subprocess.Popen([sys.executable, "-m", "bridge", "kinematic", *args, "--steps",
+                          "1000000", "--out", str(part)], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (part / "trace.partial.arrows").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "interrupted at step" in err
+    s = json.loads((part / "summary.json").read_text())
+    done = s["steps_done"]
+    assert s["status"] == "interrupted" and done > 0
+    assert pq.read_table(part / "trace.parquet").num_rows == 8 * done
+    assert not list(part.glob("*.partial.arrows"))
+    total = done + 25
+    assert main(["kinematic", "--resume", str(part / f"checkpoint-{done}.npz"), "--steps",
+                 str(total), "--quiet"]) == 0
+    run([*args, "--steps", str(total), "--out", str(full)])
+    assert pq.read_table(full / "trace.parquet").equals(pq.read_table(part / "trace.parquet"))
