@@ -8,6 +8,7 @@ exit with status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -242,6 +243,11 @@ def add_run_parser(sub) -> None:
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override a bridge.* parameter (model units), e.g. --set lambda1=3e7",
     )  # fmt: skip
+    r.add_argument(
+        "--gui", action="store_true",
+        help="watch it live: the same run through TraCI in sumo-gui (needs a display), "
+        "each learner's destination drawn as a disk in its colour",
+    )  # fmt: skip
     add_output_flags(r)
     # None: the sumocfg decides (its <seed>; its <end> - <begin> in steps).
     r.set_defaults(handler=cmd_run, seed=None, steps=None, sumo_args=[])
@@ -315,6 +321,9 @@ def cmd_run(a: argparse.Namespace) -> int:
             "exact positions of vehicles moved off-road, so the run would not continue "
             "exactly; rerun from the start (checkpoints still hold the learning state)"
         )
+    if a.gui and not os.environ.get("DISPLAY"):
+        raise ConfigError("--gui needs a display and $DISPLAY is not set (e.g. run under "
+                          "xvfb-run, or drop --gui)")  # fmt: skip
     output = output_config(a)
     run = resolve(load_scenario(a.config), a.overrides, seed=a.seed, steps=a.steps, output=output)
     config = run.config
@@ -328,14 +337,18 @@ def cmd_run(a: argparse.Namespace) -> int:
         "scale_s": run.scale.seconds,
         "stay_s": run.stay,
     }
+    if run.preset is not None:
+        extra["preset"] = run.preset
 
     started = []
 
     def make(trace):
         backend = None
         try:
-            backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args)
-            coupling = Coupling(backend, config, trace=trace)
+            backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args, gui=a.gui)
+            show = backend.show_destinations if a.gui else None
+            coupling = Coupling(backend, config, trace=trace, initial=run.initial,
+                                on_destinations=show)  # fmt: skip
         except BaseException:
             if backend is not None:
                 backend.close()

@@ -100,6 +100,9 @@ class Coupling:
         trace: optional :class:`~bridge.recording.TraceWriter`.
         state: internal, used by :meth:`resume`.
         initial: optional :class:`InitialPlacement` consumed by the first admission.
+        on_destinations: optional ``f(ids [n], dest [n, 2])`` of every live learner, called
+            after the admission of a step whenever a destination was drawn or a learner
+            joined or left (e.g. ``SumoBackend.show_destinations`` for the GUI).
     """
 
     def __init__(
@@ -110,9 +113,11 @@ class Coupling:
         trace: TraceWriter | None = None,
         state: dict | None = None,
         initial: InitialPlacement | None = None,
+        on_destinations=None,
     ) -> None:
         self.backend, self.config, self.trace = backend, config, trace
         self._initial = initial
+        self._on_destinations, self._dest_shown = on_destinations, None
         self.model = config.model
         self.polygon = polygon or Polygon.from_points(config.world.vertices)
         self.neighbours = None
@@ -127,6 +132,7 @@ class Coupling:
             self.metrics = RunMetrics()
             self.step_index = 0
             self._admit(backend.read(), np.zeros((0, 2)))
+            self._show_destinations()
             backend.commit()
         else:
             self.rng_world, self.rng_net = state["rng_world"], state["rng_net"]
@@ -192,6 +198,7 @@ class Coupling:
         self.backend.write(lr.ids, r_next, v_next, h_next)
         record = self._bookkeeping(snap, slots, out, r_next, v_next, h_next)
         self._admit(snap, r_next)
+        self._show_destinations()
         self.backend.advance()
         self.step_index += 1
         return record
@@ -283,6 +290,15 @@ class Coupling:
             self.step_index, lr.ids, lr.r, lr.v, lr.heading, dest_used, inputs, loss,
             r_next, v_next, h_next, arrived, s,
         )  # fmt: skip
+
+    def _show_destinations(self) -> None:
+        """``on_destinations`` when the destinations array changed (drawn, joined, left:
+        every such change replaces ``population.dest``)."""
+        pop = self.population
+        if self._on_destinations is None or pop.dest is self._dest_shown:
+            return
+        self._dest_shown = pop.dest
+        self._on_destinations(pop.ids[pop.alive], pop.dest[pop.alive])
 
     def _admit(self, snap: Snapshot, learner_positions: np.ndarray) -> None:
         """Spawn every pending learner: position, heading, destination, fresh network."""

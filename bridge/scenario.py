@@ -12,7 +12,10 @@ Conventions (all SUMO-native, so ``sumo-gui -c`` opens the same files):
   type; every vehicle of it learns, every other vehicle and person is only sensed;
 - the learning type's ``maxSpeed`` x ``step-length`` is one model length unit
   (:func:`bridge.units.sumo_scale`); every ``bridge.*`` value is in model units;
-- the seed is the sumocfg's ``<seed>`` unless ``--seed`` is given.
+- the seed is the sumocfg's ``<seed>`` unless ``--seed`` is given;
+- ``<param key="bridge.preset" value="NAME"/>`` on the learning vType replaces the random
+  first spawn by the encounter preset NAME of :mod:`bridge.presets` (same positions,
+  headings, destinations and networks as ``bridge kinematic --preset NAME``).
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
 from bridge.units import Scale, sumo_scale
@@ -58,6 +63,7 @@ KEYS: dict[str, tuple[str, object]] = {
     "arrival_radius": ("world", float),
     "spawn_clearance": ("world", float),
     "stay": ("backend", float),
+    "preset": ("scenario", str),
 }
 
 
@@ -130,12 +136,17 @@ class SumoRun:
         config: model and world in model units, outputs, steps, seed.
         scale: model units in SI.
         stay: seconds a learner stays after its spawn before it leaves (None: forever).
+        initial: the preset's :class:`~bridge.coupling.InitialPlacement` (``bridge.preset``),
+            for ``Coupling(initial=...)``; None: the random spawn.
+        preset: what the summary records about the preset (``{"name": ..., ...}``) or None.
     """
 
     scenario: Scenario
     config: RunConfig
     scale: Scale
     stay: float | None
+    initial: object = None
+    preset: dict | None = None
 
 
 # -- XML helpers -----------------------------------------------------------------------
@@ -440,7 +451,34 @@ def resolve(
     config = _check(
         lambda: RunConfig(model, world, output or OutputConfig(), steps=steps, seed=seed), "run"
     )
-    return SumoRun(scenario, config, scale, stay)
+    initial, preset = None, None
+    if "preset" in chosen:
+        initial, preset = _preset(scenario, config, *chosen["preset"])
+    return SumoRun(scenario, config, scale, stay, initial, preset)
+
+
+def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):
+    """``bridge.preset``: the preset's initial placement, built by :mod:`bridge.presets`
+    from the resolved model and seed; its cars must match the scenario's learners and lie
+    in its driving polygon (model units)."""
+    from bridge.presets import get_preset  # the presets pull in the analysis (pandas)
+
+    p = _check(lambda: get_preset(name), origin)
+    if scenario.n_learners != p.n:
+        raise ConfigError(
+            f"{origin}: preset {name!r} has {p.n} cars, the route files define "
+            f"{scenario.n_learners} learning vehicles"
+        )
+    initial, info = p.place(config.model, config.seed)
+    polygon = Polygon.from_points(config.world.vertices)
+    points = np.concatenate((initial.r, initial.dest))
+    if not polygon.contains(points).all():
+        raise ConfigError(
+            f"{origin}: preset {name!r} places cars or destinations outside "
+            f"{scenario.polygon_source} (it needs the paper's 5000-unit square: 100 m at "
+            "maxSpeed x step-length = 0.02 m)"
+        )
+    return initial, {"name": name, **info}
 
 
 def _check(build, origin: str):

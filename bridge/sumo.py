@@ -1,4 +1,4 @@
-"""The SUMO backend: the only module that imports libsumo.
+"""The SUMO backend: the only module that imports libsumo (and, for --gui, traci).
 
 SUMO (embedded through libsumo, one simulation per process) hosts every vehicle. The
 learning vehicles depart normally onto a *depot* lane far outside the driving area,
@@ -9,11 +9,18 @@ an off-road vehicle that is not moved for one step turns invisible (SUMO.md).
 
 Everything the model sees is read back from SUMO through subscriptions (position,
 angle, speed, type, length, width) and converted in :mod:`bridge.units`.
+
+With ``gui=True`` the same calls go through TraCI (``import traci``, the same API as
+libsumo) to a ``sumo-gui`` process instead; the view is fitted to the driving polygon,
+each learner gets its own colour and its destination is drawn as a disk of the arrival
+radius in that colour (:meth:`SumoBackend.show_destinations`, called by the coupling).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import shutil
 from pathlib import Path
 
 import libsumo
@@ -43,6 +50,16 @@ STAY_PARAM = "bridge.stay"
 # What libsumo raises: TraCIException for a refused call, FatalTraCIError when the
 # simulation itself cannot go on (e.g. a flow reusing an existing vehicle id).
 SUMO_ERRORS = (libsumo.TraCIException, libsumo.FatalTraCIError)
+# --gui: sumo-gui starts playing at once, closes with the run, in a window of this size
+# (each unless the pass-through options set it themselves).
+GUI_ARGS = (("--start",), ("--quit-on-end",), ("--window-size", "1000,1000"))
+DEST_SHAPE_TYPE = "bridge.destination"
+DEST_SHAPE_PREFIX = "dest:"
+# learner colours (tab10), each learner's destination disk drawn in its colour
+PALETTE = (
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+)  # fmt: skip
 
 
 class SumoError(RuntimeError):
@@ -75,6 +92,7 @@ class SumoBackend:
         out: where SUMO writes ``fcd.parquet`` (None: no FCD).
         trace_every: FCD period in steps.
         extra_args: more SUMO options.
+        gui: run ``sumo-gui`` through TraCI instead of libsumo (needs a display).
 
     Raises:
         ConfigError: SUMO refused the scenario or an option (nothing is left running).
@@ -86,6 +104,7 @@ class SumoBackend:
         out: Path | None = None,
         trace_every: int = 1,
         extra_args: list[str] = (),
+        gui: bool = False,
     ) -> None:
         self.run = run
         self.scale = run.scale
@@ -101,15 +120,29 @@ class SumoBackend:
         self._person_size: dict[str, tuple[float, float]] = {}
         self._person_results: dict = {}
         self._open = False
+        self.gui = gui
+        self._dest_shown: dict[str, tuple[float, float]] = {}
+        self._colour: dict[str, tuple[int, int, int, int]] = {}
         args = start_args(run, out, trace_every, list(extra_args))
+        self.api = libsumo  # or traci: the same API
         try:
-            libsumo.start(args)
+            if gui:
+                self.api = _traci()
+                own = [a for opt in GUI_ARGS if opt[0] not in extra_args for a in opt]
+                # A fixed port: traci.start tries once (else it relaunches a failing
+                # sumo-gui up to 60 times).
+                port = _free_port()
+                self.api.start([_gui_binary()] + own + args[1:], port=port)
+            else:
+                self.api.start(args)
         except SUMO_ERRORS as e:
             raise ConfigError(
                 f"SUMO refused {run.scenario.config_file}: {e} (see its stderr)"
             ) from None
         self._open = True
         try:
+            if gui:
+                self._fit_view()
             # The first step departs the learners of time `begin` onto the depot.
             self.advance()
         except BaseException:
@@ -143,8 +176,12 @@ class SumoBackend:
         front, angle, speed = model_to_sumo(r, zero, heading, length, self.scale)
         with _guard("placing learners"):
             for k, vid in enumerate(ids):
-                libsumo.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
+                self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
                 self._move(vid, front[k], angle[k], speed[k])
+                if self.gui:
+                    colour = (*PALETTE[len(self._colour) % len(PALETTE)], 255)
+                    self._colour[vid] = colour
+                    self.api.vehicle.setColor(vid, colour)
         placed = set(ids)
         self._pending = [i for i in self._pending if i not in placed]
         self._placed.extend(ids)
@@ -176,8 +213,8 @@ class SumoBackend:
             for vid in leaving:
                 # Unsubscribe first: a subscription outliving its vehicle makes the
                 # next simulationStep fail ("Vehicle ... is not known").
-                libsumo.vehicle.unsubscribe(vid)
-                libsumo.vehicle.remove(vid)
+                self.api.vehicle.unsubscribe(vid)
+                self.api.vehicle.remove(vid)
         if leaving:
             self._placed = [i for i in self._placed if i not in gone]
             for vid in leaving:
@@ -186,25 +223,25 @@ class SumoBackend:
     def advance(self) -> None:
         """One SUMO step; then register departures and arrivals and read everything."""
         with _guard("simulationStep"):
-            libsumo.simulationStep()
-            self._time = libsumo.simulation.getTime()
-            departed = libsumo.simulation.getDepartedIDList()
-            arrived = libsumo.simulation.getArrivedIDList()
+            self.api.simulationStep()
+            self._time = self.api.simulation.getTime()
+            departed = self.api.simulation.getDepartedIDList()
+            arrived = self.api.simulation.getArrivedIDList()
             for vid in departed:
-                libsumo.vehicle.subscribe(vid, VARIABLES)
-            persons_in = libsumo.simulation.getDepartedPersonIDList()
-            persons_out = libsumo.simulation.getArrivedPersonIDList()
+                self.api.vehicle.subscribe(vid, VARIABLES)
+            persons_in = self.api.simulation.getDepartedPersonIDList()
+            persons_out = self.api.simulation.getArrivedPersonIDList()
             for pid in persons_in:
-                libsumo.person.subscribe(pid, PERSON_VARIABLES)
+                self.api.person.subscribe(pid, PERSON_VARIABLES)
                 self._person_size[pid] = (
-                    libsumo.person.getLength(pid), libsumo.person.getWidth(pid)
+                    self.api.person.getLength(pid), self.api.person.getWidth(pid)
                 )
-            self._results = libsumo.vehicle.getAllSubscriptionResults()
+            self._results = self.api.vehicle.getAllSubscriptionResults()
             if self._persons or persons_in:
                 size = self._person_size
                 self._person_results = {
                     pid: {**row, LENGTH: size[pid][0], WIDTH: size[pid][1]}
-                    for pid, row in libsumo.person.getAllSubscriptionResults().items()
+                    for pid, row in self.api.person.getAllSubscriptionResults().items()
                     if pid in size
                 }
             for vid in departed:
@@ -237,9 +274,48 @@ class SumoBackend:
             return
         self._open = False
         try:
-            libsumo.close()
+            self.api.close()
         except SUMO_ERRORS:
             pass  # already closed by SUMO itself (an error or the end of the simulation)
+
+    def show_destinations(self, ids, dest) -> None:
+        """GUI: draw each learner's destination (model units ``[n, 2]``) as a disk of the
+        arrival radius in the learner's colour; move redrawn ones, drop those of learners
+        gone. The coupling calls this whenever the destinations changed
+        (``Coupling(on_destinations=...)``); without the GUI it does nothing."""
+        if not self.gui:
+            return
+        radius = self.run.config.world.arrival_radius * self.scale.metres
+        ring = [(radius * math.cos(a), radius * math.sin(a))
+                for a in np.linspace(0.0, 2 * math.pi, 16, endpoint=False)]  # fmt: skip
+        poly = self.api.polygon
+        keep = set()
+        with _guard("drawing destinations"):
+            for vid, (x, y) in zip(ids, np.asarray(dest, float) * self.scale.metres, strict=True):
+                vid, xy = str(vid), (float(x), float(y))
+                keep.add(vid)
+                if self._dest_shown.get(vid) == xy:
+                    continue
+                shape = [(xy[0] + dx, xy[1] + dy) for dx, dy in ring]
+                if vid in self._dest_shown:
+                    poly.setShape(DEST_SHAPE_PREFIX + vid, shape)
+                else:
+                    colour = self._colour.get(vid, (255, 0, 0, 255))
+                    poly.add(DEST_SHAPE_PREFIX + vid, shape, colour, fill=True,
+                             polygonType=DEST_SHAPE_TYPE, layer=5)  # fmt: skip
+                self._dest_shown[vid] = xy
+            for vid in [v for v in self._dest_shown if v not in keep]:
+                poly.remove(DEST_SHAPE_PREFIX + vid)
+                del self._dest_shown[vid]
+
+    def _fit_view(self) -> None:
+        """GUI: show the driving polygon (with a margin) in every view."""
+        xy = np.array(self.run.scenario.polygon_m, dtype=np.float64)
+        lo, hi = xy.min(0), xy.max(0)
+        pad = 0.05 * float((hi - lo).max())
+        with _guard("fitting the view"):
+            for view in self.api.gui.getIDList():
+                self.api.gui.setBoundary(view, lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
 
     def bare_loop_times(self, repeats: int) -> list[float]:
         """Benchmark baseline: the libsumo work of a step without the model.
@@ -259,22 +335,22 @@ class SumoBackend:
             t0 = time.perf_counter()
             for k, vid in enumerate(ids):
                 self._move(vid, front[k], angle[k], speed[k])
-            libsumo.simulationStep()
-            libsumo.vehicle.getAllSubscriptionResults()
+            self.api.simulationStep()
+            self.api.vehicle.getAllSubscriptionResults()
             times.append(time.perf_counter() - t0)
         return times
 
     # -- pieces ---------------------------------------------------------------------
 
     def _move(self, vid: str, front, angle: float, speed: float) -> None:
-        libsumo.vehicle.moveToXY(
+        self.api.vehicle.moveToXY(
             vid, "", -1, float(front[0]), float(front[1]), float(angle), keepRoute=FREE_PLACEMENT
         )
-        libsumo.vehicle.setSpeed(vid, float(speed))
+        self.api.vehicle.setSpeed(vid, float(speed))
 
     def _stay_of(self, vid: str) -> float | None:
         """A vehicle's own ``bridge.stay`` param (s), else the scenario's, else None."""
-        text = libsumo.vehicle.getParameter(vid, STAY_PARAM)
+        text = self.api.vehicle.getParameter(vid, STAY_PARAM)
         if not text:
             return self.run.stay
         try:
@@ -298,6 +374,41 @@ class SumoBackend:
             front, angle, speed, length, width, self.scale
         )
         return Bodies(np.array(ids, dtype=object), r, v, heading, length_u, width_u)
+
+
+def _traci():
+    """The TraCI client (same API as libsumo), its exceptions added to SUMO_ERRORS."""
+    global SUMO_ERRORS
+    try:
+        import traci
+    except ImportError:
+        raise ConfigError("--gui needs the traci package (pip install traci)") from None
+    SUMO_ERRORS = tuple(dict.fromkeys(SUMO_ERRORS + (traci.TraCIException, traci.FatalTraCIError)))
+    return traci
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        return sock.getsockname()[1]
+
+
+def _gui_binary() -> str:
+    """The sumo-gui executable: the eclipse-sumo wheel's, else the one on PATH."""
+    try:
+        import sumo  # the eclipse-sumo wheel (also sets SUMO_HOME)
+
+        path = os.path.join(sumo.SUMO_HOME, "bin", "sumo-gui")
+        if os.access(path, os.X_OK):
+            return path
+    except ImportError:
+        pass
+    path = shutil.which("sumo-gui")
+    if path is None:
+        raise ConfigError("--gui needs sumo-gui (pip install eclipse-sumo, or put it on PATH)")
+    return path
 
 
 def _concat(a: Bodies, b: Bodies) -> Bodies:

@@ -1,0 +1,114 @@
+"""The encounter presets as SUMO scenarios (``bridge.preset``): the same runs as
+``bridge kinematic --preset NAME``, and their bad inputs."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bridge import presets as P
+from bridge.cli import main
+from bridge.config import ModelConfig
+from bridge.scenario import load_scenario, resolve
+
+ROOT = Path(__file__).resolve().parents[1]
+STEPS = 300
+
+
+def scenario(name: str) -> Path:
+    return ROOT / "scenarios" / f"{name}.sumocfg"
+
+
+def copy_preset(tmp_path: Path, name: str) -> Path:
+    """The preset's scenario with its net in a scratch tree of the same layout."""
+    (tmp_path / "scenarios").mkdir()
+    (tmp_path / "nets").mkdir()
+    for f in (ROOT / "scenarios").glob(f"{name}.*"):
+        (tmp_path / "scenarios" / f.name).write_bytes(f.read_bytes())
+    net = ROOT / "nets" / "polygon.net.xml"
+    (tmp_path / "nets" / net.name).write_bytes(net.read_bytes())
+    return tmp_path / "scenarios" / f"{name}.sumocfg"
+
+
+def edit(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert old in text, (old, path)
+    path.write_text(text.replace(old, new))
+
+
+@pytest.mark.parametrize("name", list(P.PRESETS))
+def test_scenario_resolves_to_the_presets_placement(name):
+    run = resolve(load_scenario(scenario(name)))
+    p = P.get_preset(name)
+    init, info = p.place(ModelConfig(), 0)
+    assert run.config.world.n == p.n and run.config.steps == p.steps
+    assert run.config.world.vertices == p.world().vertices  # the 5000-unit square, 1:1
+    w, k = run.config.world, p.config().world
+    assert (w.car_length, w.car_width, w.arrival_radius) == (k.car_length, k.car_width,
+                                                             k.arrival_radius)  # fmt: skip
+    assert run.config.model == ModelConfig()  # the kinematic CLI's defaults
+    for f in ("r", "heading", "dest", "W", "b"):
+        a, b = getattr(run.initial, f), getattr(init, f)
+        assert (a is None and b is None) or np.array_equal(a, b), f
+    assert run.preset == {"name": name, **info}
+
+
+@pytest.mark.parametrize("name", list(P.PRESETS))
+def test_sumo_preset_run_equals_the_kinematic_preset(tmp_path, name):
+    """Same trajectories over 300 steps (measured: <= 4.2e-12 relative, spawn exact).
+
+    Over the presets' full lengths the difference stays ~1e-12 until the encounter
+    (three-way ~step 370, head-on ~950), where the faithful model amplifies it to O(1)
+    as it amplifies a 1e-15 perturbation of the kinematic run against itself.
+    """
+    s_out, k_out = tmp_path / "sumo", tmp_path / "kin"
+    steps = str(STEPS)
+    assert main(["run", str(scenario(name)), "--steps", steps, "--quiet", "--out", str(s_out)]) == 0
+    assert main(["kinematic", "--preset", name, "--steps", steps, "--quiet",
+                 "--out", str(k_out)]) == 0  # fmt: skip
+    a = pd.read_parquet(s_out / "trace.parquet")
+    b = pd.read_parquet(k_out / "trace.parquet")
+    n = P.get_preset(name).n
+    assert len(a) == len(b) == STEPS * n
+    assert (a["step"].to_numpy() == b["step"].to_numpy()).all()
+    assert (a["id"].to_numpy() == b["id"].to_numpy()).all()
+    cols = ["x", "y", "vx", "vy"]
+    rel = np.abs(a[cols].to_numpy() - b[cols].to_numpy()) / np.maximum(
+        np.abs(b[cols].to_numpy()), 1.0
+    )
+    assert rel.max() < 1e-6, rel.max()
+    assert rel[a["step"].to_numpy() == 0].max() < 1e-12  # the spawn: the preset's positions
+    assert np.array_equal(a[["dest_x", "dest_y"]].to_numpy(), b[["dest_x", "dest_y"]].to_numpy())
+    s = json.loads((s_out / "summary.json").read_text())
+    k = json.loads((k_out / "summary.json").read_text())
+    assert s["preset"] == k["preset"]  # opposite rules: the same pre-training offset and seed
+    assert s["config"]["model"] == k["config"]["model"]
+    assert s["config"]["seed"] == k["config"]["seed"]
+
+
+def test_preset_needs_as_many_learners_as_cars(tmp_path, capsys):
+    cfg = copy_preset(tmp_path, "head-on")
+    rou = cfg.parent / "head-on.rou.xml"
+    edit(rou, '<vehicle id="1"', '<vehicle id="2" type="autonomous" route="depot" depart="0" '
+              'departSpeed="0" departPos="free"/>\n    <vehicle id="1"')  # fmt: skip
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--steps", "2", "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bridge.preset" in err[0] and "has 2 cars" in err[0]
+    assert "3 learning vehicles" in err[0] and not out.exists()
+
+
+def test_unknown_preset_and_a_world_too_small(tmp_path, capsys):
+    cfg = copy_preset(tmp_path, "alone")
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--set", "preset=nope", "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown preset 'nope'" in err[0] and not out.exists()
+    # 50 m square = 2500 units: the preset's positions lie outside
+    edit(cfg.parent / "alone.add.xml", 'shape="0,0 100,0 100,100 0,100"',
+         'shape="0,0 50,0 50,50 0,50"')  # fmt: skip
+    assert main(["run", str(cfg), "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "outside" in err[0] and not out.exists()
