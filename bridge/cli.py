@@ -8,6 +8,7 @@ exit with status 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -315,21 +316,36 @@ def cmd_run(a: argparse.Namespace) -> int:
     from bridge.scenario import load_scenario, resolve
     from bridge.sumo import SumoBackend, SumoError
 
-    if a.resume is not None:
-        raise ConfigError(
-            "--resume is not supported for SUMO runs: SUMO's saved state does not keep the "
-            "exact positions of vehicles moved off-road, so the run would not continue "
-            "exactly; rerun from the start (checkpoints still hold the learning state)"
-        )
     if a.gui and not os.environ.get("DISPLAY"):
         raise ConfigError("--gui needs a display and $DISPLAY is not set (e.g. run under "
                           "xvfb-run, or drop --gui)")  # fmt: skip
     output = output_config(a)
-    run = resolve(load_scenario(a.config), a.overrides, seed=a.seed, steps=a.steps, output=output)
+    resume = None
+    if a.resume is not None:
+        resume = load_sumo_checkpoint(Path(a.resume), a)
+        saved = resume["config"]
+        run = resolve(load_scenario(a.config), [], seed=saved.seed, steps=a.steps, output=output)
+        if run.config.world != saved.world:
+            raise ConfigError(f"checkpoint {a.resume} is not from a run of {a.config} "
+                              "(its world differs)")  # fmt: skip
+        run = dataclasses.replace(run, config=RunConfig(
+            saved.model, saved.world, output, steps=run.config.steps, seed=saved.seed))  # fmt: skip
+        if run.config.steps < resume["step"]:
+            raise ConfigError(f"--steps {run.config.steps} is before the checkpoint's step "
+                              f"{resume['step']}")  # fmt: skip
+        target = Path(a.out) if a.out else Path(a.resume).parent
+    else:
+        run = resolve(load_scenario(a.config), a.overrides, seed=a.seed, steps=a.steps,
+                      output=output)  # fmt: skip
+        target = Path(a.out) if a.out else default_out()
     config = run.config
-    target = Path(a.out) if a.out else default_out()
     existed = target.exists()
-    out = prepare_out(target, resuming=False)
+    out = prepare_out(target, resuming=resume is not None)
+    # SUMO restarts and writes its FCD from the checkpoint's time on: keep the earlier
+    # frames aside and join both when the run ends.
+    fcd_before = out / "fcd.before-resume.parquet"
+    if resume is not None and (out / "fcd.parquet").exists():
+        os.replace(out / "fcd.parquet", fcd_before)
     extra = {
         "scenario": str(Path(a.config)),
         "sumo_args": list(a.sumo_args),
@@ -345,10 +361,18 @@ def cmd_run(a: argparse.Namespace) -> int:
     def make(trace):
         backend = None
         try:
-            backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args, gui=a.gui)
+            backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args, gui=a.gui,
+                                  fcd_begin=None if resume is None else resume["time"])  # fmt: skip
             show = backend.show_destinations if a.gui else None
-            coupling = Coupling(backend, config, trace=trace, initial=run.initial,
-                                on_destinations=show)  # fmt: skip
+            if resume is None:
+                coupling = Coupling(backend, config, trace=trace, initial=run.initial,
+                                    on_destinations=show)  # fmt: skip
+            else:
+                arr = resume["arrays"]
+                backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"],
+                                  arr["heading"], resume["pending"])  # fmt: skip
+                coupling = Coupling(backend, config, trace=trace, on_destinations=show,
+                                    state=Coupling.restored_state(arr, resume["meta"], config))
         except BaseException:
             if backend is not None:
                 backend.close()
@@ -359,11 +383,15 @@ def cmd_run(a: argparse.Namespace) -> int:
     def discard():
         """A run that never started leaves no outputs (execute drops its trace)."""
         (out / "fcd.parquet").unlink(missing_ok=True)
+        if fcd_before.exists():
+            os.replace(fcd_before, out / "fcd.parquet")
         if not existed and out.is_dir() and not any(out.iterdir()):
             out.rmdir()
 
+    start = 0 if resume is None else resume["step"]
     try:
-        result = execute(make, config, out, backend_name="sumo", extra_summary=extra)
+        result = execute(make, config, out, start_step=start, backend_name="sumo",
+                         extra_summary=extra)  # fmt: skip
     except SumoError as e:
         if not started:
             discard()
@@ -374,7 +402,41 @@ def cmd_run(a: argparse.Namespace) -> int:
         if not started:
             discard()
         raise
+    finally:
+        if started and fcd_before.exists():  # SUMO has closed: its FCD is complete
+            join_fcd(fcd_before, out / "fcd.parquet", resume["time"])
     return report(result, config.output.quiet, summary_table)
+
+
+def load_sumo_checkpoint(path: Path, a: argparse.Namespace) -> dict:
+    """A ``bridge run`` checkpoint: arrays, meta, config, step, SUMO time, pending ids."""
+    from bridge.coupling import Coupling
+
+    if a.overrides:
+        raise ConfigError("--set cannot change a resumed run (it keeps the checkpoint's "
+                          "configuration)")  # fmt: skip
+    try:
+        arrays, meta, saved = Coupling.load_state(path)
+    except (OSError, ValueError, KeyError) as e:
+        raise ConfigError(f"cannot read checkpoint {path}: {e}") from None
+    return {"arrays": arrays, "meta": meta, "config": saved, "step": int(arrays["step"]),
+            "time": float(meta["time"]), "pending": list(meta.get("pending", []))}  # fmt: skip
+
+
+def join_fcd(before: Path, after: Path, time: float) -> None:
+    """SUMO's FCD of a resumed run: the earlier run's frames before ``time``, then the
+    resumed run's, written atomically; ``before`` is removed."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    old = pq.read_table(before)
+    new = pq.read_table(after) if after.exists() else old.schema.empty_table()
+    old = old.filter(pc.less(old["timestep_time"], time - 1e-9))
+    tmp = after.with_name(after.name + ".tmp")
+    pq.write_table(pa.concat_tables([old, new.cast(old.schema)]), tmp)
+    os.replace(tmp, after)
+    before.unlink()
 
 
 def report(result, quiet: bool, table) -> int:

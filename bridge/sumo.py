@@ -66,7 +66,13 @@ class SumoError(RuntimeError):
     """SUMO failed while running (libsumo's TraCIException, with what the bridge did)."""
 
 
-def start_args(run: SumoRun, out: Path | None, trace_every: int, extra: list[str]) -> list[str]:
+def start_args(
+    run: SumoRun,
+    out: Path | None,
+    trace_every: int,
+    extra: list[str],
+    fcd_begin: float | None = None,
+) -> list[str]:
     """SUMO's command line for a run.
 
     Args:
@@ -74,6 +80,7 @@ def start_args(run: SumoRun, out: Path | None, trace_every: int, extra: list[str
         out: output folder for SUMO's own FCD (``fcd.parquet``), or None for none.
         trace_every: FCD period in steps (``--trace-every``).
         extra: pass-through options (after ``--`` on the bridge's command line).
+        fcd_begin: first FCD time (s) when resuming (the earlier frames exist already).
     """
     scn = run.scenario
     args = ["sumo", "-c", str(scn.config_file), "--seed", str(run.config.seed)]
@@ -81,6 +88,8 @@ def start_args(run: SumoRun, out: Path | None, trace_every: int, extra: list[str
         args += ["--fcd-output", str((out / "fcd.parquet").resolve())]
         if trace_every > 1:
             args += ["--device.fcd.period", repr(trace_every * scn.step_length)]
+        if fcd_begin is not None:
+            args += ["--device.fcd.begin", repr(fcd_begin)]
     return args + list(extra)
 
 
@@ -105,6 +114,7 @@ class SumoBackend:
         trace_every: int = 1,
         extra_args: list[str] = (),
         gui: bool = False,
+        fcd_begin: float | None = None,
     ) -> None:
         self.run = run
         self.scale = run.scale
@@ -115,6 +125,7 @@ class SumoBackend:
         self._sensed: dict[str, None] = {}  # other vehicles, in order of departure
         self._persons: dict[str, None] = {}
         self._leave_at: dict[str, float] = {}
+        self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
         self._results: dict = {}
         self._person_size: dict[str, tuple[float, float]] = {}
@@ -123,7 +134,7 @@ class SumoBackend:
         self.gui = gui
         self._dest_shown: dict[str, tuple[float, float]] = {}
         self._colour: dict[str, tuple[int, int, int, int]] = {}
-        args = start_args(run, out, trace_every, list(extra_args))
+        args = start_args(run, out, trace_every, list(extra_args), fcd_begin)
         self.api = libsumo  # or traci: the same API
         try:
             if gui:
@@ -195,6 +206,44 @@ class SumoBackend:
         """The step that makes the initial placements visible."""
         self.advance()
 
+    def resume_at(self, time: float, ids, r, v, heading, pending) -> None:
+        """Continue a run from its checkpoint, taken when SUMO's time was ``time``.
+
+        SUMO restarts from the scenario: it is stepped on to one step before ``time``
+        (SUMO-driven traffic replays from the same seed; departing learners wait on the
+        depot), the checkpoint's learners are put back where they were, at their speed,
+        and one more step makes them visible. Learners that had left by then are removed.
+
+        Args:
+            ids: the checkpoint's placed learners, in order; r, v, heading: ``[n, 2]``
+                model units; pending: learners that were waiting for their spawn.
+        """
+        ids = [str(i) for i in ids]
+        with _guard("fast-forwarding to the checkpoint"):
+            while self._time < time - 1.5 * self.step_length:
+                self.advance()
+        if abs(self._time + self.step_length - time) > 0.5 * self.step_length:
+            raise SumoError(f"the checkpoint's time {time:g} s is not a step of this scenario")
+        missing = [i for i in ids if i not in self._pending]
+        if missing:
+            raise SumoError(f"the checkpoint's learner {missing[0]!r} is not in this scenario")
+        keep = set(ids) | {str(i) for i in pending}
+        length = np.array([self._results[i][LENGTH] for i in ids])
+        front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
+        with _guard("restoring learners"):
+            for vid in [i for i in self._pending if i not in keep]:
+                self.api.vehicle.unsubscribe(vid)  # it had left before the checkpoint
+                self.api.vehicle.remove(vid)
+            for k, vid in enumerate(ids):
+                self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
+                self._move(vid, front[k], angle[k], speed[k])
+                stay = self._stay.pop(vid, None)
+                if stay is not None:  # as place() would have set it when it was admitted
+                    self._leave_at[vid] = self._seen_pending[vid] + self.step_length + stay
+        self._pending = [i for i in self._pending if i in keep and i not in set(ids)]
+        self._placed = list(ids)
+        self.advance()
+
     def write(self, ids, r, v, heading) -> None:
         """The model's motion of this step; learners whose stay is over leave instead."""
         ids = list(ids)
@@ -250,6 +299,7 @@ class SumoBackend:
                     continue  # departed and gone within the same step
                 if row[TYPE] in self.learning_types:
                     self._pending.append(vid)
+                    self._seen_pending[vid] = self._time
                     self._stay[vid] = self._stay_of(vid)
                 else:
                     self._sensed[vid] = None

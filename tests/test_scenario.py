@@ -242,8 +242,15 @@ def test_set_of_an_unknown_key(tmp_path, capsys):
     expect_usage_error(cfg, capsys, tmp_path, r"--set: unknown key 'bogus'", ["--set", "bogus=1"])
 
 
-def test_resume_is_refused_for_sumo(tmp_path, capsys):
+def test_unreadable_sumo_checkpoint(tmp_path, capsys):
     cfg = ROOT / "scenarios" / "polygon.sumocfg"
-    err = expect_usage_error(cfg, capsys, tmp_path, r"--resume is not supported for SUMO runs",
-                             ["--resume", str(tmp_path / "checkpoint-3.npz")])  # fmt: skip
-    assert "exact positions" in err
+    bad = tmp_path / "checkpoint-3.npz"
+    bad.write_bytes(b"not a checkpoint")
+    expect_usage_error(cfg, capsys, tmp_path, r"cannot read checkpoint .*checkpoint-3.npz",
+                       ["--resume", str(bad)])  # fmt: skip
+
+
+def test_set_cannot_change_a_resumed_run(tmp_path, capsys):
+    cfg = ROOT / "scenarios" / "polygon.sumocfg"
+    expect_usage_error(cfg, capsys, tmp_path, r"--set cannot change a resumed run",
+                       ["--resume", str(tmp_path / "checkpoint-3.npz"), "--set", "eta=1"])

@@ -317,3 +317,56 @@ def test_every_scenario_runs(tmp_path, name):
     cfg = ROOT / "scenarios" / f"{name}.sumocfg"
     assert main(["run", str(cfg), "--steps", "5", "--quiet", "--out", str(out)]) == 0
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+
+
+# -- resume ----------------------------------------------------------------------------
+
+
+def test_resume_continues_the_run(tmp_path):
+    """A SUMO run resumed from its checkpoint follows the unbroken run.
+
+    SUMO restarts from the scenario and is stepped on to the checkpoint's time; the
+    learners are put back at their read-back state, so the first resumed step differs by
+    at most the unit round trip (~1e-16), which 10 cars do not amplify.
+    """
+    cfg = small_polygon(tmp_path, n=10)
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert main(["run", str(cfg), "--steps", "60", "--quiet", "--out", str(full)]) == 0
+    assert main(["run", str(cfg), "--steps", "30", "--quiet", "--out", str(part)]) == 0
+    assert main(["run", str(cfg), "--resume", str(part / "checkpoint-30.npz"), "--steps",
+                 "60", "--quiet"]) == 0  # fmt: skip
+    a = pd.read_parquet(part / "trace.parquet")
+    b = pd.read_parquet(full / "trace.parquet")
+    assert len(a) == len(b) == 60 * 10
+    assert (a["step"].to_numpy() == b["step"].to_numpy()).all()
+    assert relative_error(a, b).max() < 1e-9
+    for col in ("phi1", "H"):
+        assert np.allclose(a[col], b[col], rtol=1e-9, atol=1e-12)
+    s = json.loads((part / "summary.json").read_text())
+    assert s["status"] == "completed" and s["steps_done"] == 60
+    fa, fb = pd.read_parquet(part / "fcd.parquet"), pd.read_parquet(full / "fcd.parquet")
+    assert sorted(set(fa.timestep_time)) == sorted(set(fb.timestep_time))
+    assert len(fa) == len(fb) and not list(part.glob("fcd.before-resume*"))
+
+
+def test_resume_with_flows_keeps_who_is_there(tmp_path):
+    """Visitors join and leave the plaza; a resumed run has the same cars at every step."""
+    cfg = ROOT / "scenarios" / "plaza.sumocfg"
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert main(["run", str(cfg), "--steps", "1100", "--quiet", "--out", str(full)]) == 0
+    assert main(["run", str(cfg), "--steps", "1020", "--checkpoint-every", "1000", "--quiet",
+                 "--out", str(part)]) == 0  # fmt: skip
+    assert main(["run", str(cfg), "--resume", str(part / "checkpoint-1000.npz"), "--steps",
+                 "1100", "--quiet"]) == 0  # fmt: skip
+    a = pd.read_parquet(part / "trace.parquet")
+    b = pd.read_parquet(full / "trace.parquet")
+    ids_a = a.groupby("step").id.apply(lambda s: sorted(s))
+    ids_b = b.groupby("step").id.apply(lambda s: sorted(s))
+    assert ids_a.equals(ids_b)
+    left = set(b[b.step < 1000].id) - set(b[b.step == 1000].id)
+    assert left  # some visitors had left before the checkpoint
+    err = relative_error(a, b)
+    assert err[:1000].max() == 0.0  # the rows before the checkpoint are kept as they were
+    # the resumed state is the read-back state to the unit round trip (measured 7e-15);
+    # 30+ interacting cars then amplify it tenfold every ~10 steps (the model, not SUMO)
+    assert err[1000] < 1e-12 and err[1000:1010].max() < 1e-10
