@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from bridge import learner
 from bridge.backend import Backend, Bodies, KinematicBackend, Snapshot
@@ -25,6 +26,21 @@ from bridge.recording import TraceWriter, load_checkpoint, save_checkpoint
 from bridge.world import Polygon, SpawnGrid, draw_heading, draw_spawn
 
 CHECKPOINT_VERSION = 1
+CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what must stay finite
+
+
+@njit(cache=True)
+def _finite(a) -> bool:
+    for x in a.ravel():
+        if not np.isfinite(x):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _all_finite(loss, W, b, h, v_next, r_next) -> bool:
+    return (_finite(loss) and _finite(W) and _finite(b) and _finite(h) and _finite(v_next)
+            and _finite(r_next))  # fmt: skip
 
 
 class ModelDiverged(RuntimeError):
@@ -244,25 +260,22 @@ class Coupling:
         else:
             W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
             W[slots], b[slots], h[slots] = out.W, out.b, out.h
-        self.population = dataclasses.replace(pop, W=W, b=b, h=h)
+        # direct construction: dataclasses.replace costs more than the rest of this method
+        self.population = Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step)
         return out
 
     def _check_finite(self, out: learner.StepOutput, ids) -> None:
-        # one cheap reduction per step; the per-array search only once something is wrong
-        with np.errstate(over="ignore", invalid="ignore"):
-            total = (out.loss.sum() + out.W.sum() + out.b.sum() + out.h.sum()
-                     + out.v_next.sum() + out.r_next.sum())  # fmt: skip
-        if np.isfinite(total):
+        arrays = [getattr(out, what) for what in CHECKED]
+        if _all_finite(*arrays):  # one compiled call; the search only once something is wrong
             return
-        for what in ("loss", "W", "b", "h", "v_next", "r_next"):
-            a = getattr(out, what)
+        for what, a in zip(CHECKED, arrays, strict=True):
             bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(1)
             if bad.any():
                 raise ModelDiverged(self.step_index, str(ids[int(np.flatnonzero(bad)[0])]), what)
 
     def _bookkeeping(self, snap, slots, out, r_next, v_next, h_next) -> StepRecord:
         pop, lr, w = self.population, snap.learners, self.config.world
-        dest_used = pop.dest[slots].copy()
+        dest_used = pop.dest[slots]  # a copy: arrivals below draw new destinations
         arrived = np.hypot(*(r_next - dest_used).T) <= w.arrival_radius
         trips = self.step_index + 1 - pop.dest_step[slots]
         if arrived.any():

@@ -29,6 +29,8 @@ MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
 # Below this many pairs a step is too short for threads to pay (and on a loaded 2-core
 # machine their spin-waits made N = 50 twenty times slower than one thread, measured).
 PARALLEL_PAIRS = 40_000
+BLOCK = 64  # particles per call of the per-particle loop
+_NO_OFFSETS, _NO_NEIGHBOURS = np.zeros(1, np.int64), np.zeros(0, np.int64)
 _NH, _NI, _NR, _NS = N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS
 
 
@@ -127,7 +129,7 @@ def loss_sums(i, px, py, ux, uy, ex, ey, bvx, bvy, offsets, neighbours, use_list
     return t1, t2, a1x, a1y, a2x, a2y, a3x, a3y
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
 def _receive(Wi, bi, s, lo, hi, out):
     """out[k] = b[k] + W[k] . s for receivers lo <= k < hi."""
     for k in range(lo, hi):
@@ -137,7 +139,7 @@ def _receive(Wi, bi, s, lo, hi, out):
         out[k] = acc
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _forward(Wi, bi, xn, h_prev, mode, K, ys, ss):
     """Forward pass of one particle; fills the caches ``ys [K+1, 26]``, ``ss [K+1, 28]``.
 
@@ -176,7 +178,7 @@ def _forward(Wi, bi, xn, h_prev, mode, K, ys, ss):
     return ys[K - 1, _NH], ys[K - 1, _NH + 1], K - 1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _velocity(w1, w2, c, s, v_max):
     """Velocity activation; returns (ux, uy, z1, z2, |z|, small)."""
     z1, z2 = math.tanh(w1 / 5.0), math.tanh(w2 / 5.0)
@@ -192,7 +194,7 @@ def _velocity(w1, w2, c, s, v_max):
     return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
 def _sum_squares(gW, gb):
     """|dH/dW|^2 + |dH/db|^2 (re-associated: one serial chain of 754 adds is slow)."""
     acc = 0.0
@@ -203,7 +205,7 @@ def _sum_squares(gW, gb):
     return acc
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
 def _backward(Wi, g_w1, g_w2, mode, K, ys, ss, gW, gb):
     """Gradient of the loss w.r.t. W, b of one particle, given dH/dw."""
     gW[:, :] = 0.0
@@ -246,99 +248,104 @@ def _backward(Wi, g_w1, g_w2, mode, K, ys, ss, gW, gb):
         gy = nxt
 
 
-@njit(cache=True, error_model="numpy")
-def _particle(
-    i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list, cutoff2,
-    lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _particles(
+    lo, hi, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list,
+    cutoff2, lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
     W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
-    ys, ss, gW, gb, xn,
 ):  # fmt: skip
-    """One step of MODEL.md for particle i (see :func:`bridge.learner.step`).
+    """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.learner.step`).
 
-    ``ys [K+1, 26]``, ``ss [K+1, 28]``, ``gW [26, 28]``, ``gb [26]``, ``xn [4]`` are
-    scratch arrays (one set per thread).
+    One call per block of particles, not per particle: a call passes ~40 arrays, and
+    their reference counting cost more than a particle's whole network.
     """
+    ys = np.empty((K + 1, _NR))
+    ss = np.empty((K + 1, _NS))
+    gW = np.empty((_NR, _NS))
+    gb = np.empty(_NR)
+    xn = np.empty(_NI)
     floor2 = floor * floor
-    rx, ry, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
-    s1, s2 = input_sums(i, rx, ry, vx, vy, bx, by, bvx, bvy, offsets, neighbours, use_list,
-                        cutoff2, floor2)  # fmt: skip
-    tx, ty = rx - dest[i, 0], ry - dest[i, 1]
-    x1, x2 = lam1 * s1, lam2 * s2
-    x3 = (vx * tx + vy * ty) / math.sqrt(max(tx * tx + ty * ty, floor2))
-    x4 = math.sqrt(vx * vx + vy * vy)
-    inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = x1, x2, x3, x4
-    xn[0], xn[1], xn[2], xn[3] = x1, x2, x3, x4
-    if log_inputs:
-        for q in range(2):
-            xn[q] = math.copysign(math.log1p(abs(xn[q])), xn[q]) if xn[q] != 0.0 else 0.0
-    c, s = hd[i, 0], hd[i, 1]
-    # pass 1 and the loss at the estimated next state
-    w1, w2, _ = _forward(W[i], b[i], xn, h[i], mode, K, ys, ss)
-    ux, uy, z1, z2, nrm, small = _velocity(w1, w2, c, s, v_max)
-    px, py = rx + 0.5 * eps * (vx + ux), ry + 0.5 * eps * (vy + uy)
-    ox, oy = px - dest[i, 0], py - dest[i, 1]
-    o2 = ox * ox + oy * oy
-    D = math.sqrt(max(o2, floor2))
-    qx, qy = ux / v_max, uy / v_max
-    one_minus = 1.0 - (qx * qx + qy * qy)
-    phi0 = (qx * ox + qy * oy) / D + 1.0 / math.sqrt(one_minus)
-    gam3 = one_minus ** -1.5
-    gux = ox / D / v_max + gam3 * qx / v_max
-    guy = oy / D / v_max + gam3 * qy / v_max
-    if o2 < floor2:
-        grx, gry = qx / D, qy / D
-    else:
-        proj = (qx * ox + qy * oy) / (D * D * D)
-        grx, gry = qx / D - proj * ox, qy / D - proj * oy
-    t1, t2, a1x, a1y, a2x, a2y, a3x, a3y = loss_sums(
-        i, px, py, ux, uy, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
-    )  # fmt: skip
-    grx += lam1 * a1x + lam2 * a2x
-    gry += lam1 * a1y + lam2 * a2y
-    gux += lam2 * a3x
-    guy += lam2 * a3y
-    loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
-    loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
-    gux += 0.5 * eps * grx
-    guy += 0.5 * eps * gry
-    # back through the velocity activation
-    gl1 = v_max * (c * gux + s * guy)
-    gl2 = v_max * (-s * gux + c * guy)
-    if small:
-        gz1, gz2 = 0.0, 0.0
-    else:
-        e1, e2 = z1 / nrm, z2 / nrm
-        sg = 1.0 / (1.0 + math.exp(-nrm))
-        dot = e1 * gl1 + e2 * gl2
-        a = sg * (1.0 - sg) * dot
-        bq = sg / nrm
-        gz1 = a * e1 + bq * (gl1 - dot * e1)
-        gz2 = a * e2 + bq * (gl2 - dot * e2)
-    g_w1 = gz1 * (1.0 - z1 * z1) / 5.0
-    g_w2 = gz2 * (1.0 - z2 * z2) / 5.0
-    _backward(W[i], g_w1, g_w2, mode, K, ys, ss, gW, gb)
-    norm = math.sqrt(_sum_squares(gW, gb))
-    gnorm[i] = norm
-    scale = 1.0
-    if clip > 0.0 and norm > clip:
-        scale = clip / norm
-    for q in range(_NR):
-        b_out[i, q] = b[i, q] - eta * (gb[q] * scale)
-        for j in range(_NS):
-            W_out[i, q, j] = W[i, q, j] - eta * (gW[q, j] * scale)
-    # pass 2 with the updated parameters, same x and h_prev
-    w1, w2, hrow = _forward(W_out[i], b_out[i], xn, h[i], mode, K, ys, ss)
-    nx, ny, _, _, _, _ = _velocity(w1, w2, c, s, v_max)
-    v_next[i, 0], v_next[i, 1] = nx, ny
-    r_next[i, 0] = rx + 0.5 * eps * (vx + nx)
-    r_next[i, 1] = ry + 0.5 * eps * (vy + ny)
-    sp = math.sqrt(nx * nx + ny * ny)
-    if sp > 0.0:
-        hd_next[i, 0], hd_next[i, 1] = nx / sp, ny / sp
-    else:
-        hd_next[i, 0], hd_next[i, 1] = c, s
-    for j in range(_NH):
-        h_out[i, j] = max(ys[hrow, j], 0.0) if mode != MODE_SETTLE else 0.0
+    for i in range(lo, hi):
+        rx, ry, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
+        s1, s2 = input_sums(i, rx, ry, vx, vy, bx, by, bvx, bvy, offsets, neighbours, use_list,
+                            cutoff2, floor2)  # fmt: skip
+        tx, ty = rx - dest[i, 0], ry - dest[i, 1]
+        x1, x2 = lam1 * s1, lam2 * s2
+        x3 = (vx * tx + vy * ty) / math.sqrt(max(tx * tx + ty * ty, floor2))
+        x4 = math.sqrt(vx * vx + vy * vy)
+        inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = x1, x2, x3, x4
+        xn[0], xn[1], xn[2], xn[3] = x1, x2, x3, x4
+        if log_inputs:
+            for q in range(2):
+                xn[q] = math.copysign(math.log1p(abs(xn[q])), xn[q]) if xn[q] != 0.0 else 0.0
+        c, s = hd[i, 0], hd[i, 1]
+        # pass 1 and the loss at the estimated next state
+        w1, w2, _ = _forward(W[i], b[i], xn, h[i], mode, K, ys, ss)
+        ux, uy, z1, z2, nrm, small = _velocity(w1, w2, c, s, v_max)
+        px, py = rx + 0.5 * eps * (vx + ux), ry + 0.5 * eps * (vy + uy)
+        ox, oy = px - dest[i, 0], py - dest[i, 1]
+        o2 = ox * ox + oy * oy
+        D = math.sqrt(max(o2, floor2))
+        qx, qy = ux / v_max, uy / v_max
+        one_minus = 1.0 - (qx * qx + qy * qy)
+        phi0 = (qx * ox + qy * oy) / D + 1.0 / math.sqrt(one_minus)
+        gam3 = one_minus ** -1.5
+        gux = ox / D / v_max + gam3 * qx / v_max
+        guy = oy / D / v_max + gam3 * qy / v_max
+        if o2 < floor2:
+            grx, gry = qx / D, qy / D
+        else:
+            proj = (qx * ox + qy * oy) / (D * D * D)
+            grx, gry = qx / D - proj * ox, qy / D - proj * oy
+        t1, t2, a1x, a1y, a2x, a2y, a3x, a3y = loss_sums(
+            i, px, py, ux, uy, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
+        )  # fmt: skip
+        grx += lam1 * a1x + lam2 * a2x
+        gry += lam1 * a1y + lam2 * a2y
+        gux += lam2 * a3x
+        guy += lam2 * a3y
+        loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
+        loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
+        gux += 0.5 * eps * grx
+        guy += 0.5 * eps * gry
+        # back through the velocity activation
+        gl1 = v_max * (c * gux + s * guy)
+        gl2 = v_max * (-s * gux + c * guy)
+        if small:
+            gz1, gz2 = 0.0, 0.0
+        else:
+            e1, e2 = z1 / nrm, z2 / nrm
+            sg = 1.0 / (1.0 + math.exp(-nrm))
+            dot = e1 * gl1 + e2 * gl2
+            a = sg * (1.0 - sg) * dot
+            bq = sg / nrm
+            gz1 = a * e1 + bq * (gl1 - dot * e1)
+            gz2 = a * e2 + bq * (gl2 - dot * e2)
+        g_w1 = gz1 * (1.0 - z1 * z1) / 5.0
+        g_w2 = gz2 * (1.0 - z2 * z2) / 5.0
+        _backward(W[i], g_w1, g_w2, mode, K, ys, ss, gW, gb)
+        norm = math.sqrt(_sum_squares(gW, gb))
+        gnorm[i] = norm
+        scale = 1.0
+        if clip > 0.0 and norm > clip:
+            scale = clip / norm
+        for q in range(_NR):
+            b_out[i, q] = b[i, q] - eta * (gb[q] * scale)
+            for j in range(_NS):
+                W_out[i, q, j] = W[i, q, j] - eta * (gW[q, j] * scale)
+        # pass 2 with the updated parameters, same x and h_prev
+        w1, w2, hrow = _forward(W_out[i], b_out[i], xn, h[i], mode, K, ys, ss)
+        nx, ny, _, _, _, _ = _velocity(w1, w2, c, s, v_max)
+        v_next[i, 0], v_next[i, 1] = nx, ny
+        r_next[i, 0] = rx + 0.5 * eps * (vx + nx)
+        r_next[i, 1] = ry + 0.5 * eps * (vy + ny)
+        sp = math.sqrt(nx * nx + ny * ny)
+        if sp > 0.0:
+            hd_next[i, 0], hd_next[i, 1] = nx / sp, ny / sp
+        else:
+            hd_next[i, 0], hd_next[i, 1] = c, s
+        for j in range(_NH):
+            h_out[i, j] = max(ys[hrow, j], 0.0) if mode != MODE_SETTLE else 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -357,16 +364,11 @@ def step_serial(
         none); clip: gradient cap (<= 0: none). Outputs are written to the ``*_out``,
         ``*_next``, ``inputs [n, 4]``, ``loss [n, 4]``, ``gnorm [n]`` arrays.
     """
-    ys, ss = np.empty((K + 1, _NR)), np.empty((K + 1, _NS))
-    gW, gb, xn = np.empty((_NR, _NS)), np.empty(_NR), np.empty(_NI)
-    for i in range(r.shape[0]):
-        _particle(
-            i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list,
-            cutoff2,
-            lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
-            W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
-            ys, ss, gW, gb, xn,
-        )
+    _particles(
+        0, r.shape[0], W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours,
+        use_list, cutoff2, lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs,
+        clip, W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
+    )  # fmt: skip
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -375,17 +377,16 @@ def step_parallel(
     lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
     W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
 ):  # fmt: skip
-    """All particles over numba's threads (particles are independent: deterministic)."""
-    for i in prange(r.shape[0]):
-        ys, ss = np.empty((K + 1, _NR)), np.empty((K + 1, _NS))
-        gW, gb, xn = np.empty((_NR, _NS)), np.empty(_NR), np.empty(_NI)
-        _particle(
-            i, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list,
-            cutoff2,
-            lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
-            W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
-            ys, ss, gW, gb, xn,
-        )
+    """All particles over numba's threads, in blocks (particles are independent, so the
+    result does not depend on the threads: deterministic)."""
+    n = r.shape[0]
+    for c in prange((n + BLOCK - 1) // BLOCK):
+        _particles(
+            c * BLOCK, min(n, (c + 1) * BLOCK), W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex,
+            ey, offsets, neighbours, use_list, cutoff2, lam1, lam2, eta, eps, v_max, floor,
+            order, mode, K, log_inputs, clip, W_out, b_out, h_out, v_next, r_next, hd_next,
+            inputs, loss, gnorm,
+        )  # fmt: skip
 
 
 def mode_code(recurrence: str) -> tuple[int, int]:
@@ -414,15 +415,18 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
 
     dt = np.float64 if cfg.dtype == "float64" else np.float32
     r, v, hd, dest = (np.ascontiguousarray(a, dtype=dt) for a in (s.r, s.v, s.heading, s.dest))
-    br = np.ascontiguousarray(np.concatenate((r, np.asarray(s.sensed_r, dt).reshape(-1, 2))))
-    bv = np.ascontiguousarray(np.concatenate((v, np.asarray(s.sensed_v, dt).reshape(-1, 2))))
+    if len(s.sensed_r):
+        br = np.concatenate((r, np.asarray(s.sensed_r, dt).reshape(-1, 2)))
+        bv = np.concatenate((v, np.asarray(s.sensed_v, dt).reshape(-1, 2)))
+    else:
+        br, bv = r, v
     W, b, h = (np.ascontiguousarray(a, dtype=dt) for a in (s.W, s.b, s.h))
     n = len(r)
     if cfg.cutoff is not None:
         offsets, nbrs = neighbours.lists(br, bv, n, key)
         use_list, cutoff2 = True, float(cfg.cutoff) ** 2
     else:
-        offsets, nbrs = np.zeros(1, np.int64), np.zeros(0, np.int64)
+        offsets, nbrs = _NO_OFFSETS, _NO_NEIGHBOURS
         use_list, cutoff2 = False, math.inf
     mode, K = mode_code(cfg.recurrence)
     if buffers is None or buffers[0].shape != W.shape or buffers[0].dtype != W.dtype:
@@ -434,8 +438,9 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
         "loss": np.empty((n, 4), dt), "grad_norm": np.empty(n, dt),
     }  # fmt: skip
     shift = cfg.eps if cfg.order == 1 else 0.0
-    bx, by, bvx, bvy = (np.ascontiguousarray(a) for a in (br[:, 0], br[:, 1], bv[:, 0], bv[:, 1]))
-    ex, ey = bx + shift * bvx, by + shift * bvy
+    bx, by = np.ascontiguousarray(br.T)
+    bvx, bvy = np.ascontiguousarray(bv.T)
+    ex, ey = (bx + shift * bvx, by + shift * bvy) if shift else (bx, by)
     kernel = step_parallel if n * len(br) >= PARALLEL_PAIRS else step_serial
     kernel(
         W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, nbrs, use_list, cutoff2,

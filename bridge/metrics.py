@@ -19,6 +19,7 @@ from bridge.neighbours import build_csr
 
 TAU_WINDOW = 1000
 SMALL = 64  # up to this many cars, contacts test every pair directly
+_NO_LIST = np.zeros(1, np.int64)
 
 
 @njit(cache=True)
@@ -83,18 +84,26 @@ def rectangles_overlap(
 
 
 @njit(cache=True)
-def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours):
-    """Overlapping pairs (i < j) and the smallest learner-learner candidate distance."""
+def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours, reach, every):
+    """Overlapping pairs (i < j) and the smallest learner-learner distance below ``reach``.
+
+    Candidates: the CSR lists, or with ``every`` all pairs (cheaper for a few cars).
+    """
     count = 0
     res = np.empty((16, 2), np.int64)
-    best = np.inf
-    for i in range(centres.shape[0]):
-        for k in range(offsets[i], offsets[i + 1]):
-            j = neighbours[k]
+    best = reach * reach
+    reach2 = reach * reach
+    p = centres.shape[0]
+    for i in range(p):
+        lo, hi = (i + 1, p) if every else (offsets[i], offsets[i + 1])
+        for k in range(lo, hi):
+            j = k if every else neighbours[k]
             if j <= i:
                 continue
+            d2 = (centres[i, 0] - centres[j, 0]) ** 2 + (centres[i, 1] - centres[j, 1]) ** 2
+            if d2 >= reach2:
+                continue  # farther than two half-diagonals: cannot overlap
             if learner[i] and learner[j]:
-                d2 = (centres[i, 0] - centres[j, 0]) ** 2 + (centres[i, 1] - centres[j, 1]) ** 2
                 best = min(best, d2)
             if _overlap(
                 centres[i, 0], centres[i, 1], headings[i, 0], headings[i, 1], lengths[i],
@@ -139,12 +148,12 @@ def contacts(
     reach = float(np.max(np.hypot(lengths, widths)))
     p = len(centres)
     if p <= SMALL:  # every pair is a candidate: cheaper than building a cell list
-        offsets = np.arange(0, p * p + 1, p, dtype=np.int64)
-        neighbours = np.tile(np.arange(p, dtype=np.int64), p)
+        offsets = neighbours = _NO_LIST
     else:
         offsets, neighbours = build_csr(centres, p, reach)
-    pairs, dmin = _contacts(centres, headings, lengths, widths, learner, offsets, neighbours)
-    return pairs, float(dmin) if dmin <= reach else math.inf, reach
+    pairs, dmin = _contacts(centres, headings, lengths, widths, learner, offsets, neighbours,
+                            reach, p <= SMALL)  # fmt: skip
+    return pairs, float(dmin) if dmin < reach else math.inf, reach
 
 
 def overlapping_pairs(
@@ -296,8 +305,8 @@ class RunMetrics:
 
     def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips: np.ndarray) -> None:
         """Loss ``[n, 4]``, arrived ``[n]`` bool, trips ``[n]`` (trip time where arrived)."""
-        with np.errstate(over="ignore", invalid="ignore"):  # a diverging step may hold inf
-            self.mean_loss.append(loss.mean(0).tolist() if len(loss) else [math.nan] * 4)
+        # (the loop checks the step is finite before it records it)
+        self.mean_loss.append(loss.mean(0).tolist() if len(loss) else [math.nan] * 4)
         self.particle_steps += len(ids)
         if ids is not self._last_ids:  # the same id array while the set is unchanged
             self.seen_ids.update(str(i) for i in ids)

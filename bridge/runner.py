@@ -93,21 +93,23 @@ def execute(
     """
     o = config.output
     resume = start_step if start_step > 0 else None
-    trace = TraceWriter(out, o.flush_every, o.trace_every, resume_step=resume)
-    try:
-        coupling = make(trace)
-    except BaseException:
-        trace.abandon()
-        raise
-    status, message = "completed", ""
-    t0 = time.perf_counter()
-    done0 = coupling.step_index
-    bar = tqdm(
-        total=config.steps, initial=done0, disable=o.quiet or not sys.stderr.isatty(),
-        unit="step", dynamic_ncols=True,
-    )  # fmt: skip
-    try:
-        with _StopFlag() as stop:
+    # Interrupts are caught from here on, so a Ctrl-C during start-up (SUMO, compiling)
+    # still ends with closed outputs.
+    with _StopFlag() as stop:
+        trace = TraceWriter(out, o.flush_every, o.trace_every, resume_step=resume)
+        try:
+            coupling = make(trace)
+        except BaseException:
+            trace.abandon()
+            raise
+        status, message = "completed", ""
+        t0 = time.perf_counter()
+        done0 = coupling.step_index
+        bar = tqdm(
+            total=config.steps, initial=done0, disable=o.quiet or not sys.stderr.isatty(),
+            unit="step", dynamic_ncols=True,
+        )  # fmt: skip
+        try:
             while coupling.step_index < config.steps:
                 if stop.raised:
                     status, message = "interrupted", f"interrupted at step {coupling.step_index}"
@@ -117,15 +119,14 @@ def execute(
                 k = coupling.step_index
                 if o.checkpoint_every and k % o.checkpoint_every == 0 and k < config.steps:
                     coupling.checkpoint(out / f"checkpoint-{k}.npz")
-        if status != "diverged":
             coupling.checkpoint(out / f"checkpoint-{coupling.step_index}.npz")
-    except ModelDiverged as e:
-        status, message = "diverged", str(e)
-        coupling.checkpoint(out / f"checkpoint-{coupling.step_index}.npz")
-    finally:
-        bar.close()
-        wall = time.perf_counter() - t0
-        coupling.close()
+        except ModelDiverged as e:
+            status, message = "diverged", str(e)
+            coupling.checkpoint(out / f"checkpoint-{coupling.step_index}.npz")
+        finally:
+            bar.close()
+            wall = time.perf_counter() - t0
+            coupling.close()
     steps_run = coupling.step_index - done0
     summary = {
         "status": status,

@@ -152,9 +152,9 @@ def test_interrupt_keeps_outputs_and_resumes_to_the_unbroken_run(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "bridge", "kinematic", *args, "--steps",
                           "1000000", "--out", str(part)], stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while not (part / "trace.partial.arrows").exists() and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(1.0)
+    partial = part / "trace.partial.arrows"
+    while time.time() < deadline and (not partial.exists() or partial.stat().st_size < 10_000):
+        time.sleep(0.1)  # until the first batch of 200 steps is flushed
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130 and "interrupted at step" in err
