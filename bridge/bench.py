@@ -171,28 +171,31 @@ def cases_for(n: int, repeats: int) -> list[dict]:
     return rows
 
 
-def ratios(rows: list[dict]) -> list[tuple[str, float]]:
-    """Speed-ups between cases at the same N."""
+def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
+    """Ratios between cases at the same N, of the medians and of the minima (the minima
+    are less sensitive to a loaded or noisy machine)."""
     by = {(r["n"], r["case"].split(":")[0].split(" (")[0]): r for r in rows if "t" in r}
     out = []
     for n in sorted({r["n"] for r in rows}):
-        def med(key, n=n):
+        def get(key, n=n):
             r = by.get((n, key))
-            return r["t"]["median"] if r else None
+            return (r["t"]["median"], r["t"]["min"]) if r else None
 
-        base, fast = med("baseline"), med("fast exact")
-        cut, orca = med(f"cut-off {BENCH_CUTOFF:g}"), med("ORCA")
-        full, sumo = med("full loop step"), med("SUMO-coupled step")
-        bare = med("bare libsumo move-and-step loop")
-        if base and fast:
-            out.append((f"N={n}: baseline / fast exact", base / fast))
-        if fast and cut:
-            out.append((f"N={n}: fast exact / cut-off", fast / cut))
-        if cut and orca:
-            out.append((f"N={n}: cut-off / ORCA (target <= 2)", cut / orca))
+        base, fast = get("baseline"), get("fast exact")
+        cut, orca = get(f"cut-off {BENCH_CUTOFF:g}"), get("ORCA")
+        full, sumo = get("full loop step"), get("SUMO-coupled step")
+        bare = get("bare libsumo move-and-step loop")
+        pairs = [
+            (f"N={n}: baseline / fast exact", base, fast),
+            (f"N={n}: fast exact / cut-off", fast, cut),
+            (f"N={n}: cut-off / ORCA (target <= 2)", cut, orca),
+        ]
+        for name, a, b in pairs:
+            if a and b:
+                out.append((name, a[0] / b[0], a[1] / b[1]))
         if full and sumo and bare:
             out.append((f"N={n}: SUMO-coupled / (full loop + bare libsumo) (target <= 1.5)",
-                        sumo / (full + bare)))  # fmt: skip
+                        sumo[0] / (full[0] + bare[0]), sumo[1] / (full[1] + bare[1])))  # fmt: skip
     return out
 
 
@@ -206,8 +209,8 @@ def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
                          f"{t['min'] * 1e3:.3f} | {t['max'] * 1e3:.3f} | {1 / t['median']:.0f} |")
         else:
             lines.append(f"| {r['case']} | {r['n']} | {r['note']} | | | |")
-    lines += ["", "| ratio | value |", "|---|---:|"]
-    lines += [f"| {k} | {v:.2f} |" for k, v in rat]
+    lines += ["", "| ratio | of medians | of minima |", "|---|---:|---:|"]
+    lines += [f"| {k} | {v:.2f} | {w:.2f} |" for k, v, w in rat]
     return "\n".join(lines)
 
 
@@ -225,7 +228,8 @@ def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
             "torch_threads": torch.get_num_threads(), "cutoff": BENCH_CUTOFF,
             "cutoff_pair_bounds": pair_bounds(BENCH_CUTOFF, 1e6, 1e6, 2.0)}  # fmt: skip
     if out is not None:
-        out.write_text(json.dumps({"meta": meta, "rows": rows, "ratios": dict(rat)}, indent=2))
+        ratio_json = {k: {"of_medians": v, "of_minima": w} for k, v, w in rat}
+        out.write_text(json.dumps({"meta": meta, "rows": rows, "ratios": ratio_json}, indent=2))
     return table(rows, rat)
 
 

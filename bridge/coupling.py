@@ -29,12 +29,14 @@ CHECKPOINT_VERSION = 1
 CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what must stay finite
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract"})
 def _finite(a) -> bool:
-    for x in a.ravel():
-        if not np.isfinite(x):
-            return False
-    return True
+    # x * 0 is 0 for every finite x and NaN for inf or NaN; the sum vectorises
+    flat = a.reshape(-1)
+    acc = 0.0
+    for k in range(flat.size):
+        acc += flat[k] * 0.0
+    return acc == 0.0
 
 
 @njit(cache=True)
