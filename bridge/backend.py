@@ -180,6 +180,8 @@ class KinematicBackend:
             return
         if not self._ids and not len(self.sensed):
             return  # nothing placed yet (before the spawn), as SUMO writes no empty frame
+        if not self.fcd.wants(self.frame):
+            return
         self._recorded = self.frame
         s = self.sensed
         ids = np.concatenate((np.array(self._ids, dtype=object), s.ids))

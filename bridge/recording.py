@@ -114,7 +114,13 @@ class TableSink:
         self._closed = False
 
     def write(self, columns: dict) -> None:
-        batch = pa.record_batch(columns, schema=self.schema)
+        # string columns come as object arrays of str, handed over as lists (a numpy object
+        # array would make Arrow import pandas for the conversion)
+        batch = pa.record_batch(
+            [pa.array(columns[f.name].tolist() if f.type == pa.string() else columns[f.name],
+                      type=f.type) for f in self.schema],
+            schema=self.schema,
+        )  # fmt: skip
         if batch.num_rows:
             self._writer.write_batch(batch)
             self._file.flush()
@@ -143,23 +149,29 @@ class TableSink:
 
 
 class _Buffer:
-    """Column buffers flushed to a sink every ``flush_every`` frames."""
+    """Per-frame records kept as they come and expanded into columns only when a batch is
+    flushed (every ``flush_every`` frames): one vectorised pass instead of many small ones.
 
-    def __init__(self, sink: TableSink, flush_every: int) -> None:
-        self.sink, self.flush_every = sink, flush_every
-        self.parts: list[dict] = []
+    Args:
+        sink: where batches go.
+        flush_every: frames per batch.
+        expand: ``records -> columns`` (dict of arrays in the sink's schema order).
+    """
 
-    def add(self, columns: dict) -> None:
-        self.parts.append(columns)
+    def __init__(self, sink: TableSink, flush_every: int, expand) -> None:
+        self.sink, self.flush_every, self.expand = sink, flush_every, expand
+        self.parts: list[tuple] = []
+
+    def add(self, record: tuple) -> None:
+        self.parts.append(record)
         if len(self.parts) >= self.flush_every:
             self.flush()
 
     def flush(self) -> None:
         if not self.parts:
             return
-        cols = {k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]}
-        self.parts = []
-        self.sink.write(cols)
+        parts, self.parts = self.parts, []
+        self.sink.write(self.expand(parts))
 
     def close(self) -> None:
         self.flush()
@@ -170,32 +182,33 @@ class _Buffer:
         self.sink.abandon()
 
 
+TRACE_FLOATS = TRACE_SCHEMA.names[2:-1]  # x .. H2, in schema order
+
+
 class TraceWriter:
     """``trace.parquet``: one row per learning particle per recorded step (model units)."""
 
     def __init__(self, directory: Path, flush_every: int, every: int, resume_step=None) -> None:
         keep = None if resume_step is None else (lambda t: pc.less(t["step"], resume_step))
         self.every = every
-        self._buf = _Buffer(TableSink(directory, "trace", TRACE_SCHEMA, keep), flush_every)
+        sink = TableSink(directory, "trace", TRACE_SCHEMA, keep)
+        self._buf = _Buffer(sink, flush_every, self._columns)
 
     def write(self, step: int, ids, r, v, heading, dest, inputs, loss, arrived) -> None:
         """Arrays ``[n, 2]`` (r, v, heading, dest), ``[n, 4]`` (inputs, loss), ``[n]``."""
         if step % self.every:
             return
-        n = len(ids)
-        self._buf.add(
-            {
-                "step": np.full(n, step, dtype=np.int64),
-                "id": np.asarray(ids, dtype=object).astype(str),
-                "x": r[:, 0], "y": r[:, 1], "vx": v[:, 0], "vy": v[:, 1],
-                "hx": heading[:, 0], "hy": heading[:, 1],
-                "dest_x": dest[:, 0], "dest_y": dest[:, 1],
-                "phi1": inputs[:, 0], "phi2": inputs[:, 1],
-                "phi3": inputs[:, 2], "phi4": inputs[:, 3],
-                "H": loss[:, 0], "H0": loss[:, 1], "H1": loss[:, 2], "H2": loss[:, 3],
-                "arrived": np.asarray(arrived, dtype=bool),
-            }
-        )  # fmt: skip
+        values = np.concatenate((r, v, heading, dest, inputs, loss), axis=1)  # [n, 16]
+        self._buf.add((step, np.asarray(ids, dtype=object), values, np.asarray(arrived, bool)))
+
+    @staticmethod
+    def _columns(parts: list[tuple]) -> dict:
+        values = np.concatenate([p[2] for p in parts])
+        cols = {"step": np.repeat([p[0] for p in parts], [len(p[1]) for p in parts]),
+                "id": np.concatenate([p[1] for p in parts])}  # fmt: skip
+        cols.update({name: values[:, k] for k, name in enumerate(TRACE_FLOATS)})
+        cols["arrived"] = np.concatenate([p[3] for p in parts])
+        return cols
 
     def close(self) -> None:
         self._buf.close()
@@ -216,25 +229,36 @@ class FcdWriter:
             def keep(t):
                 return pc.less(t["timestep_time"], resume_time)
 
-        self._buf = _Buffer(TableSink(directory, "fcd", FCD_SCHEMA, keep), flush_every)
+        sink = TableSink(directory, "fcd", FCD_SCHEMA, keep)
+        self._buf = _Buffer(sink, flush_every, self._columns)
+
+    def wants(self, frame: int) -> bool:
+        """Whether ``frame`` is recorded (``--trace-every``)."""
+        return frame % self.every == 0
 
     def write(self, frame: int, time: float, ids, r, heading, speed, lengths, types) -> None:
         """Centres ``r [p, 2]``, headings ``[p, 2]``, speeds ``[p]``, lengths ``[p]``."""
-        if frame % self.every:
+        if not self.wants(frame):
             return
-        front = centre_to_front(r, heading, np.asarray(lengths, dtype=np.float64))
-        p = len(ids)
-        self._buf.add(
-            {
-                "timestep_time": np.full(p, time, dtype=np.float64),
-                "vehicle_id": np.asarray(ids, dtype=object).astype(str),
-                "vehicle_x": front[:, 0],
-                "vehicle_y": front[:, 1],
-                "vehicle_angle": heading_to_angle(heading),
-                "vehicle_speed": np.asarray(speed, dtype=np.float64),
-                "vehicle_type": np.asarray(types, dtype=object).astype(str),
-            }
-        )
+        f64 = np.float64
+        self._buf.add((time, np.asarray(ids, dtype=object), np.asarray(r, f64),
+                       np.asarray(heading, f64), np.asarray(speed, f64),
+                       np.asarray(lengths, f64), np.asarray(types, dtype=object)))  # fmt: skip
+
+    @staticmethod
+    def _columns(parts: list[tuple]) -> dict:
+        r, heading, speed, lengths = (np.concatenate([p[k] for p in parts]) for k in (2, 3, 4, 5))
+        front = centre_to_front(r, heading, lengths)
+        return {
+            "timestep_time": np.repeat([p[0] for p in parts], [len(p[1]) for p in parts]
+                                       ).astype(np.float64),  # fmt: skip
+            "vehicle_id": np.concatenate([p[1] for p in parts]),
+            "vehicle_x": front[:, 0],
+            "vehicle_y": front[:, 1],
+            "vehicle_angle": heading_to_angle(heading),
+            "vehicle_speed": speed,
+            "vehicle_type": np.concatenate([p[6] for p in parts]),
+        }
 
     def close(self) -> None:
         self._buf.close()
