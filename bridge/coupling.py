@@ -161,10 +161,6 @@ class Coupling:
         self._spare: tuple | None = None
         self._learner_mask: np.ndarray | None = None
 
-    @property
-    def _all_slots(self) -> np.ndarray:
-        return np.arange(len(self.population.ids))
-
     def _all_learners(self, n: int) -> np.ndarray:
         if self._learner_mask is None or len(self._learner_mask) != n:
             self._learner_mask = np.ones(n, bool)
@@ -193,7 +189,10 @@ class Coupling:
         if self._slots_cached(ids):
             return self._slot_cache[2]
         slots = self.population.slots_of(ids)
-        self._slot_cache = (ids, self.population.ids, slots)
+        contiguous = len(slots) == len(self.population.ids) and np.array_equal(
+            slots, np.arange(len(slots))
+        )
+        self._slot_cache = (ids, self.population.ids, slots, contiguous)
         return slots
 
     # -- the loop -------------------------------------------------------------------
@@ -243,7 +242,7 @@ class Coupling:
 
     def _model_step(self, snap: Snapshot, slots: np.ndarray) -> learner.StepOutput:
         pop, lr = self.population, snap.learners
-        contiguous = len(slots) == len(pop.ids) and np.array_equal(slots, self._all_slots)
+        contiguous = self._slot_cache[3]  # the snapshot holds every slot, in slot order
         take = (lambda a: a) if contiguous else (lambda a: a[slots])
         inp = learner.StepInput(
             W=take(pop.W), b=take(pop.b), h=take(pop.h),

@@ -23,6 +23,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from bridge.learner import StepOutput
 from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY
 
 MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
@@ -206,6 +207,29 @@ def _sum_squares(gW, gb):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
+def _sum_squares_vec(a):
+    acc = 0.0
+    for j in range(a.shape[0]):
+        acc += a[j] * a[j]
+    return acc
+
+
+@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
+def _receiver_gradients(Wi, g_w1, g_w2, mode, ys, g):
+    """dH/d(pre-activation) of every receiver, elman and sync (= dH/db).
+
+    elman: outputs g_w; hidden k: (W_oh^T g_w)_k where its pre-activation ys[0, k] > 0.
+    sync: outputs g_w; the hidden receivers do not reach this step's outputs (0).
+    """
+    g[_NH], g[_NH + 1] = g_w1, g_w2
+    for k in range(_NH):
+        if mode == MODE_ELMAN and ys[0, k] > 0.0:
+            g[k] = Wi[_NH, _NI + k] * g_w1 + Wi[_NH + 1, _NI + k] * g_w2
+        else:
+            g[k] = 0.0
+
+
+@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
 def _backward(Wi, g_w1, g_w2, mode, K, ys, ss, gW, gb):
     """Gradient of the loss w.r.t. W, b of one particle, given dH/dw."""
     gW[:, :] = 0.0
@@ -323,16 +347,31 @@ def _particles(
             gz2 = a * e2 + bq * (gl2 - dot * e2)
         g_w1 = gz1 * (1.0 - z1 * z1) / 5.0
         g_w2 = gz2 * (1.0 - z2 * z2) / 5.0
-        _backward(W[i], g_w1, g_w2, mode, K, ys, ss, gW, gb)
-        norm = math.sqrt(_sum_squares(gW, gb))
+        if mode == MODE_SETTLE:
+            _backward(W[i], g_w1, g_w2, mode, K, ys, ss, gW, gb)
+            norm = math.sqrt(_sum_squares(gW, gb))
+            scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
+            for q in range(_NR):
+                b_out[i, q] = b[i, q] - eta * (gb[q] * scale)
+                for j in range(_NS):
+                    W_out[i, q, j] = W[i, q, j] - eta * (gW[q, j] * scale)
+        else:
+            # elman and sync: every row of dH/dW is rank one, g_q times the senders the
+            # row saw (ss[0], or ss[1] for elman's outputs), so dH/dW is never built
+            _receiver_gradients(W[i], g_w1, g_w2, mode, ys, gb)
+            hid2 = _sum_squares_vec(ss[0])
+            out2 = _sum_squares_vec(ss[1]) if mode == MODE_ELMAN else hid2
+            norm2 = 0.0
+            for q in range(_NR):
+                norm2 += gb[q] * gb[q] * (1.0 + (hid2 if q < _NH else out2))
+            norm = math.sqrt(norm2)
+            scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
+            for q in range(_NR):
+                row = 1 if mode == MODE_ELMAN and q >= _NH else 0
+                b_out[i, q] = b[i, q] - eta * (gb[q] * scale)
+                for j in range(_NS):
+                    W_out[i, q, j] = W[i, q, j] - eta * ((gb[q] * ss[row, j]) * scale)
         gnorm[i] = norm
-        scale = 1.0
-        if clip > 0.0 and norm > clip:
-            scale = clip / norm
-        for q in range(_NR):
-            b_out[i, q] = b[i, q] - eta * (gb[q] * scale)
-            for j in range(_NS):
-                W_out[i, q, j] = W[i, q, j] - eta * (gW[q, j] * scale)
         # pass 2 with the updated parameters, same x and h_prev
         w1, w2, hrow = _forward(W_out[i], b_out[i], xn, h[i], mode, K, ys, ss)
         nx, ny, _, _, _, _ = _velocity(w1, w2, c, s, v_max)
@@ -411,8 +450,6 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
             caller guarantees nobody else holds them); fresh arrays otherwise. At large n
             the page faults of fresh arrays cost more than the step itself.
     """
-    from bridge.learner import StepOutput
-
     dt = np.float64 if cfg.dtype == "float64" else np.float32
     r, v, hd, dest = (np.ascontiguousarray(a, dtype=dt) for a in (s.r, s.v, s.heading, s.dest))
     if len(s.sensed_r):
