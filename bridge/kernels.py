@@ -230,28 +230,14 @@ def _receiver_gradients(Wi, g_w1, g_w2, mode, ys, g):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
-def _backward(Wi, g_w1, g_w2, mode, K, ys, ss, gW, gb):
-    """Gradient of the loss w.r.t. W, b of one particle, given dH/dw."""
+def _settle_backward(Wi, g_w1, g_w2, K, ys, ss, gW, gb):
+    """dH/dW, dH/db of one settle-K particle, given dH/dw: back through the K updates.
+
+    (elman and sync need no such pass: their rows of dH/dW are rank one, see
+    :func:`_receiver_gradients`.)
+    """
     gW[:, :] = 0.0
     gb[:] = 0.0
-    if mode == MODE_ELMAN:
-        gb[_NH], gb[_NH + 1] = g_w1, g_w2
-        for j in range(_NS):
-            gW[_NH, j] = g_w1 * ss[1, j]
-            gW[_NH + 1, j] = g_w2 * ss[1, j]
-        for k in range(_NH):
-            if ys[0, k] > 0.0:
-                g = Wi[_NH, _NI + k] * g_w1 + Wi[_NH + 1, _NI + k] * g_w2
-                gb[k] = g
-                for j in range(_NS):
-                    gW[k, j] = g * ss[0, j]
-        return
-    if mode == MODE_SYNC:
-        gb[_NH], gb[_NH + 1] = g_w1, g_w2
-        for j in range(_NS):
-            gW[_NH, j] = g_w1 * ss[0, j]
-            gW[_NH + 1, j] = g_w2 * ss[0, j]
-        return
     gy = np.zeros(_NR)
     gy[_NH], gy[_NH + 1] = g_w1, g_w2
     for k in range(K - 1, -1, -1):
@@ -348,7 +334,7 @@ def _particles(
         g_w1 = gz1 * (1.0 - z1 * z1) / 5.0
         g_w2 = gz2 * (1.0 - z2 * z2) / 5.0
         if mode == MODE_SETTLE:
-            _backward(W[i], g_w1, g_w2, mode, K, ys, ss, gW, gb)
+            _settle_backward(W[i], g_w1, g_w2, K, ys, ss, gW, gb)
             norm = math.sqrt(_sum_squares(gW, gb))
             scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
             for q in range(_NR):
