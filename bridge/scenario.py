@@ -11,7 +11,7 @@ Conventions (all SUMO-native, so ``sumo-gui -c`` opens the same files):
 - a ``<vType>`` with at least one ``<param key="bridge.KEY" value="...">`` is a *learning*
   type; every vehicle of it learns, every other vehicle and person is only sensed;
 - the learning type's ``maxSpeed`` x ``step-length`` is one model length unit
-  (:func:`bridge.units.sumo_scale`); every ``bridge.*`` value is in model units;
+  (:meth:`bridge.units.Scale.sumo`); every ``bridge.*`` value is in model units;
 - the seed is the sumocfg's ``<seed>`` unless ``--seed`` is given;
 - ``<param key="bridge.preset" value="NAME"/>`` on the learning vType replaces the random
   first spawn by the encounter preset NAME of :mod:`bridge.presets` (same positions,
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
-from bridge.units import Scale, sumo_scale
+from bridge.units import Scale
 from bridge.world import Polygon
 
 PARAM_PREFIX = "bridge."
@@ -121,10 +121,10 @@ class Scenario:
     @property
     def scale(self) -> Scale:
         """Model units in SI, for model time step ``eps = 1`` (see :meth:`scale_for`)."""
-        return sumo_scale(self.learner.max_speed, self.step_length)
+        return Scale.sumo(self.learner.max_speed, self.step_length)
 
     def scale_for(self, eps: float) -> Scale:
-        return sumo_scale(self.learner.max_speed, self.step_length, eps)
+        return Scale.sumo(self.learner.max_speed, self.step_length, eps)
 
 
 @dataclass(frozen=True)

@@ -30,13 +30,19 @@ class Scale:
         """The bridge's convention: the model's v_max = 1 is the vType's ``maxSpeed``
         and one model step ``eps`` is SUMO's step length.
 
+        The products are rounded once, in decimal: ``0.2 m/s x 0.1 s`` is
+        0.020000000000000004 in binary floating point, while the double nearest 0.02 makes
+        scenario lengths written in metres (5.2 m, 100 m) map onto the model's round
+        numbers (260, 5000) exactly.
+
         Args:
-            max_speed: m/s.
-            step_length: s.
+            max_speed: m/s (the learning vType's maxSpeed).
+            step_length: s (SUMO's step length).
             eps: model time per step.
         """
-        seconds = step_length / eps
-        return Scale(metres=max_speed * seconds, seconds=seconds)
+        d = [Decimal(repr(float(a))) for a in (max_speed, step_length, eps)]
+        seconds = d[1] / d[2]
+        return Scale(metres=float(d[0] * seconds), seconds=float(seconds))
 
     @property
     def speed(self) -> float:
@@ -131,20 +137,3 @@ def sumo_to_model(
         from_metres(length_m, scale),
         from_metres(np.asarray(width_m, dtype=np.float64), scale),
     )
-
-
-def sumo_scale(max_speed: float, step_length: float, eps: float = 1.0) -> Scale:
-    """:meth:`Scale.sumo` with the products rounded once, in decimal.
-
-    ``0.2 m/s x 0.1 s`` is 0.020000000000000004 in binary floating point; rounded in
-    decimal it is the double nearest 0.02, so that scenario lengths written in metres
-    (5.2 m, 100 m) map onto the model's round numbers (260, 5000) exactly.
-
-    Args:
-        max_speed: the learning vType's maxSpeed (m/s).
-        step_length: SUMO's step length (s).
-        eps: model time per step.
-    """
-    d = [Decimal(repr(float(a))) for a in (max_speed, step_length, eps)]
-    seconds = d[1] / d[2]
-    return Scale(metres=float(d[0] * seconds), seconds=float(seconds))

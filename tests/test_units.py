@@ -12,7 +12,6 @@ from bridge.units import (
     front_to_centre,
     heading_to_angle,
     model_to_sumo,
-    sumo_scale,
     sumo_to_model,
     to_metres,
     to_mps,
@@ -29,19 +28,18 @@ def random_state(n=1000, seed=0):
 
 
 def test_scale_of_the_paper_world():
-    s = sumo_scale(0.2, 0.1)
+    s = Scale.sumo(0.2, 0.1)
     assert s.metres == 0.02 and s.seconds == 0.1
     # Lengths written in metres land on the model's round numbers exactly.
     assert 5.2 / s.metres == 260.0 and 2.8 / s.metres == 140.0 and 100 / s.metres == 5000.0
     assert np.isclose(s.speed, 0.2)  # v_max = 1 model unit per step is maxSpeed
-    assert np.isclose(Scale.sumo(0.2, 0.1).metres, s.metres, rtol=1e-15, atol=0)
-    realistic = sumo_scale(10.0, 0.1)
+    realistic = Scale.sumo(10.0, 0.1)
     assert realistic.metres == 1.0 and np.isclose(realistic.speed, 10.0)
-    half = sumo_scale(0.2, 0.1, eps=0.5)
+    half = Scale.sumo(0.2, 0.1, eps=0.5)
     assert half.seconds == 0.2 and np.isclose(half.metres, 0.04)
 
 
-@pytest.mark.parametrize("scale", [sumo_scale(0.2, 0.1), sumo_scale(10.0, 0.1), Scale(3.7, 0.3)])
+@pytest.mark.parametrize("scale", [Scale.sumo(0.2, 0.1), Scale.sumo(10.0, 0.1), Scale(3.7, 0.3)])
 def test_length_and_speed_round_trips(scale):
     x = np.random.default_rng(1).uniform(-1e4, 1e4, 1000)
     assert np.allclose(from_metres(to_metres(x, scale), scale), x, rtol=1e-15, atol=0)
@@ -74,7 +72,7 @@ def test_front_bumper_is_half_a_length_ahead():
     assert np.allclose(front_to_centre(front, h, length), r, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("scale", [sumo_scale(0.2, 0.1), sumo_scale(10.0, 0.1)])
+@pytest.mark.parametrize("scale", [Scale.sumo(0.2, 0.1), Scale.sumo(10.0, 0.1)])
 def test_model_sumo_round_trip(scale):
     r, v, h = random_state()
     length_m = np.full(len(r), 5.2)
@@ -94,7 +92,7 @@ def test_velocity_is_speed_along_the_heading():
     front = np.array([[10.0, 20.0]])
     one = np.ones(1)
     r, v, h, length, _ = sumo_to_model(front, 90 * one, 0.1 * one, 5.2 * one, 2.8 * one,
-                                       sumo_scale(0.2, 0.1))  # fmt: skip
+                                       Scale.sumo(0.2, 0.1))  # fmt: skip
     assert np.allclose(h, [[1.0, 0.0]]) and np.allclose(v, [[0.5, 0.0]])
     assert np.allclose(r, [[(10.0 - 2.6) / 0.02, 20.0 / 0.02]]) and np.allclose(length, 260)
 
