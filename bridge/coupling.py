@@ -394,8 +394,7 @@ class Coupling:
         pop = Population.empty(max(len(ids), 1), np_dtype).add(
             ids, arrays["W"], arrays["b"], arrays["dest"], 0
         )
-        pop = dataclasses.replace(pop, h=pop.h.copy(), dest_step=pop.dest_step.copy())
-        k = pop.slots_of(ids)
+        k = pop.slots_of(ids)  # add() made fresh arrays: fill the rest of the state in place
         pop.h[k], pop.dest_step[k] = arrays["h"], arrays["dest_step"]
         rng_world, rng_net = np.random.default_rng(), np.random.default_rng()
         rng_world.bit_generator.state = meta["rng_world"]
