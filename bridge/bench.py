@@ -1,13 +1,17 @@
 """``python -m bridge bench``: step times of every path, with ratios in the same run.
 
 Each case is timed over repeats after a warm-up (so numba compilation is excluded); the
-table gives median, min and max per step. The worlds are the paper's density (50 cars on
-a 5000 x 5000 square), scaled in side to N. Timings are wall-clock on this machine and
-vary with its load; compare ratios within one run, never across machines.
+table gives median, min and max per step. The cases of one N are interleaved, a burst
+of calls of each per round, so that a machine whose speed drifts (this VM's does, by up
+to 1.7x within minutes) slows every case alike and the ratios stay fair. The worlds are the
+paper's density (50 cars on a 5000 x 5000 square), scaled in side to N. Timings are
+wall-clock on this machine and vary with its load; compare ratios within one run, never
+across machines.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import platform
@@ -35,17 +39,43 @@ def world_for(n: int, model: ModelConfig, seed: int = 0) -> Coupling:
     return kinematic_world(RunConfig(model=model, world=WorldConfig(n=n, size=side), seed=seed))
 
 
-def timed(fn: Callable[[], object], repeats: int, warmup: int = 2) -> dict:
-    """Median, min, max wall time of ``fn`` in seconds over ``repeats`` calls."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return {"median": statistics.median(times), "min": min(times), "max": max(times),
-            "repeats": repeats}  # fmt: skip
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One timed path: ``fn`` does one step; ``repeats`` caps its calls (slow cases)."""
+
+    name: str
+    fn: Callable[[], object]
+    repeats: int | None = None
+
+
+def interleaved(cases: list[Case], repeats: int, rounds: int = 10, warmup: int = 2) -> list[dict]:
+    """Median, min, max wall time in seconds of each case's calls, the cases interleaved.
+
+    Each of ``rounds`` rounds gives every case one untimed call (its data back in the
+    caches, as in a run of steps) and then a burst of timed calls, up to ``repeats`` (or
+    the case's own cap) in all.
+
+    Returns:
+        one ``{"median", "min", "max", "repeats"}`` per case, in order.
+    """
+    for c in cases:
+        for _ in range(warmup):
+            c.fn()
+    caps = [repeats if c.repeats is None else c.repeats for c in cases]
+    bursts = [-(-cap // rounds) for cap in caps]
+    times: list[list[float]] = [[] for _ in cases]
+    for _ in range(rounds):
+        for c, cap, burst, t in zip(cases, caps, bursts, times, strict=True):
+            todo = min(burst, cap - len(t))
+            if todo <= 0:
+                continue
+            c.fn()
+            for _ in range(todo):
+                t0 = time.perf_counter()
+                c.fn()
+                t.append(time.perf_counter() - t0)
+    return [{"median": statistics.median(t), "min": min(t), "max": max(t), "repeats": len(t)}
+            for t in times]  # fmt: skip
 
 
 def snapshot_input(sim: Coupling) -> StepInput:
@@ -58,8 +88,9 @@ def snapshot_input(sim: Coupling) -> StepInput:
                      dest=pop.dest[k], sensed_r=np.zeros((0, 2)), sensed_v=np.zeros((0, 2)))
 
 
-def orca_case(s: StepInput, repeats: int) -> dict | None:
-    """ORCA (pyrvo, C++) on the same positions and goals: pref-velocity update + do_step."""
+def orca_step(s: StepInput) -> Callable[[], None] | None:
+    """ORCA (pyrvo, C++) on the same positions and goals: one pref-velocity update +
+    do_step per call (None if pyrvo is not installed)."""
     try:
         import pyrvo
     except ImportError:
@@ -80,7 +111,7 @@ def orca_case(s: StepInput, repeats: int) -> dict | None:
             sim.set_agent_pref_velocity(i, (dx / d, dy / d))
         sim.do_step()
 
-    return timed(one, repeats)
+    return one
 
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios"
@@ -109,66 +140,59 @@ def sumo_scenario(n: int, folder: Path) -> Path:
     return path
 
 
-def sumo_cases(n: int, repeats: int) -> list[dict]:
-    """The SUMO-coupled step and a bare libsumo move-and-step loop of the same cars."""
+def sumo_cases(n: int, stack: contextlib.ExitStack) -> list[Case]:
+    """The SUMO-coupled step and a bare libsumo move-and-step of the same cars (one
+    embedded SUMO serves both: libsumo runs one simulation per process)."""
     import tempfile
 
     from bridge.scenario import load_scenario, resolve
     from bridge.sumo import SumoBackend
 
-    with tempfile.TemporaryDirectory() as tmp:
-        run = resolve(load_scenario(sumo_scenario(n, Path(tmp))), [])
-        backend = SumoBackend(run, out=None)
-        try:
-            coupling = Coupling(backend, run.config)
-            coupled = timed(coupling.step, repeats)
-            bare = backend.bare_loop_times(repeats)
-        finally:
-            backend.close()
-    return [
-        {"case": "SUMO-coupled step (bridge run, no outputs)", "n": n, "t": coupled},
-        {"case": "bare libsumo move-and-step loop", "n": n,
-         "t": {"median": statistics.median(bare), "min": min(bare), "max": max(bare),
-               "repeats": repeats}},
-    ]  # fmt: skip
+    tmp = Path(stack.enter_context(tempfile.TemporaryDirectory()))
+    run = resolve(load_scenario(sumo_scenario(n, tmp)), [])
+    backend = SumoBackend(run, out=None)
+    stack.callback(backend.close)
+    coupling = Coupling(backend, run.config)
+    return [Case("SUMO-coupled step (bridge run, no outputs)", coupling.step),
+            Case("bare libsumo move-and-step loop", backend.bare_step)]  # fmt: skip
 
 
 def cases_for(n: int, repeats: int) -> list[dict]:
-    """Every case at N = n; each row: name, n, timing (or a note why skipped)."""
-    rows = []
+    """Every case at N = n, interleaved; each row: name, n, timing (or a note why skipped)."""
     exact = ModelConfig()
     sim = world_for(n, exact)
     for _ in range(3):
         sim.step()  # leave the rest state: moving cars, h != 0
     s = snapshot_input(sim)
-
+    entries: list[Case | tuple[str, str]] = []  # a case, or (name, why it is skipped)
     if n <= BASELINE_MAX_N:
         ts = StepInput(**{f.name: torch.as_tensor(getattr(s, f.name))
                           for f in dataclasses.fields(s)})  # fmt: skip
         ref = dataclasses.replace(exact, kernel="torch")
-        reps = max(3, repeats // 4) if n > 200 else repeats
-        rows.append({"case": "baseline: torch autograd step", "n": n,
-                     "t": timed(lambda: step(ts, ref), reps)})  # fmt: skip
+        entries.append(Case("baseline: torch autograd step", lambda: step(ts, ref),
+                            max(3, repeats // 4) if n > 200 else None))  # fmt: skip
     else:
-        rows.append({"case": "baseline: torch autograd step", "n": n,
-                     "note": f"skipped above N = {BASELINE_MAX_N} (seconds per step)"})  # fmt: skip
+        entries.append(("baseline: torch autograd step",
+                        f"skipped above N = {BASELINE_MAX_N} (seconds per step)"))  # fmt: skip
     if n <= 20000:
-        rows.append({"case": "fast exact: numba kernel", "n": n,
-                     "t": timed(lambda: step_arrays(s, exact), repeats)})  # fmt: skip
+        entries.append(Case("fast exact: numba kernel", lambda: step_arrays(s, exact)))
     cut = dataclasses.replace(exact, cutoff=BENCH_CUTOFF)
     nl = NeighbourList(BENCH_CUTOFF, cut.skin, cut.eps, cut.v_max)
-    rows.append({"case": f"cut-off {BENCH_CUTOFF:g}: numba + neighbour list", "n": n,
-                 "t": timed(lambda: step_arrays(s, cut, nl), repeats)})  # fmt: skip
+    entries.append(Case(f"cut-off {BENCH_CUTOFF:g}: numba + neighbour list",
+                        lambda: step_arrays(s, cut, nl)))  # fmt: skip
     full = world_for(n, exact if n <= 2000 else cut)
-    rows.append({"case": "full loop step (" + ("exact" if n <= 2000 else "cut-off")
-                 + ", with metrics, no trace)", "n": n,
-                 "t": timed(full.step, repeats)})  # fmt: skip
-    orca = orca_case(s, repeats)
-    rows.append({"case": "ORCA (pyrvo)", "n": n, **({"t": orca} if orca else
-                 {"note": "pyrvo not installed (pip install pyrvo)"})})  # fmt: skip
-    if n <= 2000:
-        rows += sumo_cases(n, repeats)
-    return rows
+    entries.append(Case("full loop step (" + ("exact" if n <= 2000 else "cut-off")
+                        + ", with metrics, no trace)", full.step))  # fmt: skip
+    orca = orca_step(s)
+    entries.append(Case("ORCA (pyrvo)", orca) if orca is not None else
+                   ("ORCA (pyrvo)", "pyrvo not installed (pip install pyrvo)"))  # fmt: skip
+    with contextlib.ExitStack() as stack:
+        if n <= 2000:
+            entries += sumo_cases(n, stack)
+        cases = [e for e in entries if isinstance(e, Case)]
+        timing = dict(zip([c.name for c in cases], interleaved(cases, repeats), strict=True))
+    return [{"case": e.name, "n": n, "t": timing[e.name]} if isinstance(e, Case) else
+            {"case": e[0], "n": n, "note": e[1]} for e in entries]  # fmt: skip
 
 
 def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:

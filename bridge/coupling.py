@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from bridge import learner
+from bridge import learner, metrics
 from bridge.backend import Backend, Bodies, KinematicBackend, Snapshot
 from bridge.config import RunConfig
 from bridge.metrics import RunMetrics
@@ -276,10 +276,12 @@ class Coupling:
 
     def _bookkeeping(self, snap, slots, out, r_next, v_next, h_next) -> StepRecord:
         pop, lr, w = self.population, snap.learners, self.config.world
-        dest_used = pop.dest[slots]  # a copy: arrivals below draw new destinations
-        arrived = np.hypot(*(r_next - dest_used).T) <= w.arrival_radius
-        trips = self.step_index + 1 - pop.dest_step[slots]
-        if arrived.any():
+        # (arrivals below draw new destinations into a copy, never into pop.dest)
+        dest_used = pop.dest if self._slot_cache[3] else pop.dest[slots]
+        arrived, count = metrics.arrived(r_next, dest_used, w.arrival_radius)
+        trips = None
+        if count:
+            trips = self.step_index + 1 - pop.dest_step[slots]
             dest, dest_step = pop.dest.copy(), pop.dest_step.copy()
             for k in slots[arrived]:
                 dest[k] = self.polygon.sample(self.rng_world)

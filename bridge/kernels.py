@@ -33,6 +33,7 @@ PARALLEL_PAIRS = 40_000
 BLOCK = 64  # particles per call of the per-particle loop
 _NO_OFFSETS, _NO_NEIGHBOURS = np.zeros(1, np.int64), np.zeros(0, np.int64)
 _NH, _NI, _NR, _NS = N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS
+assert _NS % 4 == 0  # _receive sums the senders in four interleaved parts
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -60,123 +61,157 @@ def pair(dx, dy, dvx, dvy, floor2):
 # Re-association lets LLVM vectorise the pair sums; NaN and inf keep their meaning.
 _SUMS = {"reassoc", "contract", "arcp"}
 
+# Every function here that takes arrays loops over a block of particles itself: numba
+# makes two atomic reference-count updates per array argument per call, even when it
+# inlines the call, and with per-particle calls these were a quarter of the step at
+# N = 50 (measured with perf). Scratch arrays are indexed by the particle's place in the
+# block, q = i - lo; the per-particle code in between takes scalars only.
+
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def input_sums(i, x, y, vx, vy, bx, by, bvx, bvy, offsets, neighbours, use_list, cutoff2,
-               floor2):  # fmt: skip
-    """(sum psi1, sum psi2) of particle i at (x, y, vx, vy) over the bodies at t.
+def input_sums(lo, hi, r, v, bx, by, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
+               out):  # fmt: skip
+    """out[i - lo] = (sum psi1, sum psi2) of particle i over the bodies at t, lo <= i < hi.
 
     Bodies come as separate contiguous coordinate arrays ``[m]`` so the loop vectorises.
     """
-    s1 = 0.0
-    s2 = 0.0
-    if use_list:
-        for k in range(offsets[i], offsets[i + 1]):
-            j = neighbours[k]
-            dx, dy = x - bx[j], y - by[j]
-            if dx * dx + dy * dy < cutoff2:
+    for i in range(lo, hi):
+        x, y, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
+        s1 = 0.0
+        s2 = 0.0
+        if use_list:
+            for k in range(offsets[i], offsets[i + 1]):
+                j = neighbours[k]
+                dx, dy = x - bx[j], y - by[j]
+                if dx * dx + dy * dy < cutoff2:
+                    p1, p2, _, _, _, _, _, _ = pair(dx, dy, vx - bvx[j], vy - bvy[j], floor2)
+                    s1 += p1
+                    s2 += p2
+        else:
+            for j in range(bx.shape[0]):
+                dx, dy = x - bx[j], y - by[j]
+                keep = 0.0 if j == i else 1.0
                 p1, p2, _, _, _, _, _, _ = pair(dx, dy, vx - bvx[j], vy - bvy[j], floor2)
-                s1 += p1
-                s2 += p2
-        return s1, s2
-    for j in range(bx.shape[0]):
-        dx, dy = x - bx[j], y - by[j]
-        keep = 0.0 if j == i else 1.0
-        p1, p2, _, _, _, _, _, _ = pair(dx, dy, vx - bvx[j], vy - bvy[j], floor2)
-        s1 += keep * p1
-        s2 += keep * p2
-    return s1, s2
+                s1 += keep * p1
+                s2 += keep * p2
+        out[i - lo, 0], out[i - lo, 1] = s1, s2
 
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def loss_sums(i, px, py, ux, uy, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2,
-              floor2):  # fmt: skip
-    """Pair sums of the loss at (rho, u) over the bodies' estimates (ex, ey) ``[m]``.
+def loss_sums(lo, hi, rho, u, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
+              out):  # fmt: skip
+    """Pair sums of the loss of particle i at (rho, u) ``[block, 2]`` over the bodies'
+    estimates (ex, ey) ``[m]``, lo <= i < hi.
 
-    Returns:
-        (sum psi1, sum psi2, then their gradients: d/drho of sum psi1 (x, y),
-        d/drho of sum psi2 (x, y), d/du of sum psi2 (x, y)).
+    out[i - lo] = (sum psi1, sum psi2, then their gradients: d/drho of sum psi1 (x, y),
+    d/drho of sum psi2 (x, y), d/du of sum psi2 (x, y)).
     """
-    t1 = t2 = a1x = a1y = a2x = a2y = a3x = a3y = 0.0
-    if use_list:
-        for k in range(offsets[i], offsets[i + 1]):
-            j = neighbours[k]
-            dx, dy = px - ex[j], py - ey[j]
-            if dx * dx + dy * dy < cutoff2:
+    for i in range(lo, hi):
+        q = i - lo
+        px, py, ux, uy = rho[q, 0], rho[q, 1], u[q, 0], u[q, 1]
+        t1 = t2 = a1x = a1y = a2x = a2y = a3x = a3y = 0.0
+        if use_list:
+            for k in range(offsets[i], offsets[i + 1]):
+                j = neighbours[k]
+                dx, dy = px - ex[j], py - ey[j]
+                if dx * dx + dy * dy < cutoff2:
+                    p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
+                        dx, dy, ux - bvx[j], uy - bvy[j], floor2
+                    )
+                    t1 += p1
+                    t2 += p2
+                    a1x += g1x
+                    a1y += g1y
+                    a2x += g2x
+                    a2y += g2y
+                    a3x += g3x
+                    a3y += g3y
+        else:
+            for j in range(ex.shape[0]):
+                dx, dy = px - ex[j], py - ey[j]
+                keep = 0.0 if j == i else 1.0
                 p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
                     dx, dy, ux - bvx[j], uy - bvy[j], floor2
                 )
-                t1 += p1
-                t2 += p2
-                a1x += g1x
-                a1y += g1y
-                a2x += g2x
-                a2y += g2y
-                a3x += g3x
-                a3y += g3y
-        return t1, t2, a1x, a1y, a2x, a2y, a3x, a3y
-    for j in range(ex.shape[0]):
-        dx, dy = px - ex[j], py - ey[j]
-        keep = 0.0 if j == i else 1.0
-        p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(dx, dy, ux - bvx[j], uy - bvy[j], floor2)
-        t1 += keep * p1
-        t2 += keep * p2
-        a1x += keep * g1x
-        a1y += keep * g1y
-        a2x += keep * g2x
-        a2y += keep * g2y
-        a3x += keep * g3x
-        a3y += keep * g3y
-    return t1, t2, a1x, a1y, a2x, a2y, a3x, a3y
+                t1 += keep * p1
+                t2 += keep * p2
+                a1x += keep * g1x
+                a1y += keep * g1y
+                a2x += keep * g2x
+                a2y += keep * g2y
+                a3x += keep * g3x
+                a3y += keep * g3y
+        out[q, 0], out[q, 1], out[q, 2], out[q, 3] = t1, t2, a1x, a1y
+        out[q, 4], out[q, 5], out[q, 6], out[q, 7] = a2x, a2y, a3x, a3y
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
-def _receive(Wi, bi, s, lo, hi, out):
-    """out[k] = b[k] + W[k] . s for receivers lo <= k < hi."""
-    for k in range(lo, hi):
-        acc = bi[k]
-        for j in range(_NS):
-            acc += Wi[k, j] * s[j]
-        out[k] = acc
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _receive(W, b, lo, hi, ss, srow, klo, khi, ys, yrow):
+    """ys[q, yrow, k] = b[i, k] + W[i, k] . ss[q, srow] for klo <= k < khi, lo <= i < hi."""
+    for i in range(lo, hi):
+        q = i - lo
+        for k in range(klo, khi):
+            # four partial sums: LLVM leaves a 28-term reduction mostly scalar (1.4x, measured)
+            a0 = a1 = a2 = a3 = 0.0
+            for j in range(0, _NS, 4):
+                a0 += W[i, k, j] * ss[q, srow, j]
+                a1 += W[i, k, j + 1] * ss[q, srow, j + 1]
+                a2 += W[i, k, j + 2] * ss[q, srow, j + 2]
+                a3 += W[i, k, j + 3] * ss[q, srow, j + 3]
+            ys[q, yrow, k] = b[i, k] + ((a0 + a1) + (a2 + a3))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _forward(Wi, bi, xn, h_prev, mode, K, ys, ss):
-    """Forward pass of one particle; fills the caches ``ys [K+1, 26]``, ``ss [K+1, 28]``.
+@njit(cache=True, error_model="numpy")
+def _senders(lo, hi, xn, hidden, hrow, relu, ss, srow):
+    """ss[q, srow] = (x, h) with h = hidden[q, hrow] (through ReLU where ``relu``)."""
+    for q in range(hi - lo):
+        for j in range(_NI):
+            ss[q, srow, j] = xn[q, j]
+        for j in range(_NH):
+            a = hidden[q, hrow, j]
+            ss[q, srow, _NI + j] = max(a, 0.0) if relu else a
+
+
+@njit(cache=True, error_model="numpy")
+def _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w):
+    """Forward pass of particles lo <= i < hi: w ``[block, 2]`` outputs; fills the caches
+    ``ys [block, K+1, 26]``, ``ss [block, K+1, 28]``.
 
     elman: ss[0] = (x, h_prev) -> ys[0][:24] hidden pre-activation; ss[1] = (x, h) ->
     ys[1][24:] outputs. sync: ss[0] = (x, h_prev) -> ys[0]. settle-K: ss[k] = (x, h^k),
     h^0 = 0, ys[k] = W ss[k] + b, k < K.
 
     Returns:
-        (w1, w2, index of the cache row holding the new hidden pre-activation).
+        the cache row holding the new hidden pre-activation.
     """
-    for j in range(_NI):
-        ss[0, j] = xn[j]
-    if mode == MODE_ELMAN:
-        for j in range(_NH):
-            ss[0, _NI + j] = h_prev[j]
-        _receive(Wi, bi, ss[0], 0, _NH, ys[0])
-        for j in range(_NI):
-            ss[1, j] = xn[j]
-        for j in range(_NH):
-            ss[1, _NI + j] = max(ys[0, j], 0.0)
-        _receive(Wi, bi, ss[1], _NH, _NR, ys[1])
-        return ys[1, _NH], ys[1, _NH + 1], 0
-    if mode == MODE_SYNC:
-        for j in range(_NH):
-            ss[0, _NI + j] = h_prev[j]
-        _receive(Wi, bi, ss[0], 0, _NR, ys[0])
-        return ys[0, _NH], ys[0, _NH + 1], 0
-    for j in range(_NH):
-        ss[0, _NI + j] = 0.0
-    for k in range(K):
-        _receive(Wi, bi, ss[k], 0, _NR, ys[k])
-        for j in range(_NI):
-            ss[k + 1, j] = xn[j]
-        for j in range(_NH):
-            ss[k + 1, _NI + j] = max(ys[k, j], 0.0)
-    return ys[K - 1, _NH], ys[K - 1, _NH + 1], K - 1
+    n = hi - lo
+    if mode == MODE_SETTLE:
+        for q in range(n):
+            for j in range(_NI):
+                ss[q, 0, j] = xn[q, j]
+            for j in range(_NH):
+                ss[q, 0, _NI + j] = 0.0
+        for k in range(K):
+            _receive(W, b, lo, hi, ss, k, 0, _NR, ys, k)
+            _senders(lo, hi, xn, ys, k, True, ss, k + 1)
+        out, hrow = K - 1, K - 1
+    else:
+        for q in range(n):
+            for j in range(_NI):
+                ss[q, 0, j] = xn[q, j]
+            for j in range(_NH):
+                ss[q, 0, _NI + j] = h[lo + q, j]
+        if mode == MODE_ELMAN:
+            _receive(W, b, lo, hi, ss, 0, 0, _NH, ys, 0)
+            _senders(lo, hi, xn, ys, 0, True, ss, 1)
+            _receive(W, b, lo, hi, ss, 1, _NH, _NR, ys, 1)
+            out, hrow = 1, 0
+        else:
+            _receive(W, b, lo, hi, ss, 0, 0, _NR, ys, 0)
+            out, hrow = 0, 0
+    for q in range(n):
+        w[q, 0], w[q, 1] = ys[q, out, _NH], ys[q, out, _NH + 1]
+    return hrow
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -195,67 +230,90 @@ def _velocity(w1, w2, c, s, v_max):
     return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
-def _sum_squares(gW, gb):
-    """|dH/dW|^2 + |dH/db|^2 (re-associated: one serial chain of 754 adds is slow)."""
-    acc = 0.0
-    for q in range(_NR):
-        acc += gb[q] * gb[q]
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _rank_one_update(W, b, lo, hi, mode, ys, ss, gw, eta, clip, W_out, b_out, gnorm):
+    """Gradient step of elman and sync particles, given gw = dH/dw ``[block, 2]``.
+
+    Every row of dH/dW is rank one: g_k times the senders the row saw (ss[0], or ss[1]
+    for elman's outputs), with g_k = dH/d(pre-activation) = dH/db_k: outputs gw;
+    elman hidden k: (W_oh^T gw)_k where its pre-activation ys[0, k] > 0; sync hidden: 0
+    (they do not reach this step's outputs). So dH/dW is never built.
+    """
+    g = np.empty(_NR)
+    for i in range(lo, hi):
+        q = i - lo
+        g_w1, g_w2 = gw[q, 0], gw[q, 1]
+        g[_NH], g[_NH + 1] = g_w1, g_w2
+        for k in range(_NH):
+            if mode == MODE_ELMAN and ys[q, 0, k] > 0.0:
+                g[k] = W[i, _NH, _NI + k] * g_w1 + W[i, _NH + 1, _NI + k] * g_w2
+            else:
+                g[k] = 0.0
+        hid2 = 0.0
         for j in range(_NS):
-            acc += gW[q, j] * gW[q, j]
-    return acc
+            hid2 += ss[q, 0, j] * ss[q, 0, j]
+        out2 = hid2
+        if mode == MODE_ELMAN:
+            out2 = 0.0
+            for j in range(_NS):
+                out2 += ss[q, 1, j] * ss[q, 1, j]
+        norm2 = 0.0
+        for k in range(_NR):
+            norm2 += g[k] * g[k] * (1.0 + (hid2 if k < _NH else out2))
+        norm = math.sqrt(norm2)
+        scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
+        for k in range(_NR):
+            row = 1 if mode == MODE_ELMAN and k >= _NH else 0
+            gk = g[k]
+            b_out[i, k] = b[i, k] - eta * (gk * scale)
+            for j in range(_NS):
+                W_out[i, k, j] = W[i, k, j] - eta * ((gk * ss[q, row, j]) * scale)
+        gnorm[i] = norm
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
-def _sum_squares_vec(a):
-    acc = 0.0
-    for j in range(a.shape[0]):
-        acc += a[j] * a[j]
-    return acc
-
-
-@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
-def _receiver_gradients(Wi, g_w1, g_w2, mode, ys, g):
-    """dH/d(pre-activation) of every receiver, elman and sync (= dH/db).
-
-    elman: outputs g_w; hidden k: (W_oh^T g_w)_k where its pre-activation ys[0, k] > 0.
-    sync: outputs g_w; the hidden receivers do not reach this step's outputs (0).
-    """
-    g[_NH], g[_NH + 1] = g_w1, g_w2
-    for k in range(_NH):
-        if mode == MODE_ELMAN and ys[0, k] > 0.0:
-            g[k] = Wi[_NH, _NI + k] * g_w1 + Wi[_NH + 1, _NI + k] * g_w2
-        else:
-            g[k] = 0.0
-
-
-@njit(cache=True, error_model="numpy", fastmath=_SUMS, inline="always")
-def _settle_backward(Wi, g_w1, g_w2, K, ys, ss, gW, gb):
-    """dH/dW, dH/db of one settle-K particle, given dH/dw: back through the K updates.
-
-    (elman and sync need no such pass: their rows of dH/dW are rank one, see
-    :func:`_receiver_gradients`.)
-    """
-    gW[:, :] = 0.0
-    gb[:] = 0.0
-    gy = np.zeros(_NR)
-    gy[_NH], gy[_NH + 1] = g_w1, g_w2
-    for k in range(K - 1, -1, -1):
-        for q in range(_NR):
-            if gy[q] != 0.0:
-                gb[q] += gy[q]
-                for j in range(_NS):
-                    gW[q, j] += gy[q] * ss[k, j]
-        if k == 0:
-            break
-        nxt = np.zeros(_NR)
-        for hj in range(_NH):
-            if ys[k - 1, hj] > 0.0:
-                acc = 0.0
-                for q in range(_NR):
-                    acc += Wi[q, _NI + hj] * gy[q]
-                nxt[hj] = acc
-        gy = nxt
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _settle_update(W, b, lo, hi, K, ys, ss, gw, eta, clip, W_out, b_out, gnorm):
+    """Gradient step of settle-K particles, given gw = dH/dw ``[block, 2]``: dH/dW and
+    dH/db back through the K updates."""
+    gW = np.empty((_NR, _NS))
+    gb = np.empty(_NR)
+    gy = np.empty(_NR)
+    nxt = np.empty(_NR)
+    for i in range(lo, hi):
+        q = i - lo
+        gW[:, :] = 0.0
+        gb[:] = 0.0
+        gy[:] = 0.0
+        gy[_NH], gy[_NH + 1] = gw[q, 0], gw[q, 1]
+        for k in range(K - 1, -1, -1):
+            for r in range(_NR):
+                if gy[r] != 0.0:
+                    gb[r] += gy[r]
+                    for j in range(_NS):
+                        gW[r, j] += gy[r] * ss[q, k, j]
+            if k == 0:
+                break
+            nxt[:] = 0.0
+            for hj in range(_NH):
+                if ys[q, k - 1, hj] > 0.0:
+                    acc = 0.0
+                    for r in range(_NR):
+                        acc += W[i, r, _NI + hj] * gy[r]
+                    nxt[hj] = acc
+            gy[:] = nxt
+        # |dH/dW|^2 + |dH/db|^2, re-associated: one serial chain of 754 adds is slow
+        acc = 0.0
+        for r in range(_NR):
+            acc += gb[r] * gb[r]
+            for j in range(_NS):
+                acc += gW[r, j] * gW[r, j]
+        norm = math.sqrt(acc)
+        scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
+        for r in range(_NR):
+            b_out[i, r] = b[i, r] - eta * (gb[r] * scale)
+            for j in range(_NS):
+                W_out[i, r, j] = W[i, r, j] - eta * (gW[r, j] * scale)
+        gnorm[i] = norm
 
 
 @njit(cache=True, error_model="numpy", fastmath=_SUMS)
@@ -264,35 +322,52 @@ def _particles(
     cutoff2, lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
     W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
 ):  # fmt: skip
-    """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.learner.step`).
-
-    One call per block of particles, not per particle: a call passes ~40 arrays, and
-    their reference counting cost more than a particle's whole network.
-    """
-    ys = np.empty((K + 1, _NR))
-    ss = np.empty((K + 1, _NS))
-    gW = np.empty((_NR, _NS))
-    gb = np.empty(_NR)
-    xn = np.empty(_NI)
+    """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.learner.step`),
+    in stages over the block: inputs, pass 1, loss and dH/dw, update, pass 2."""
+    n = hi - lo
+    ys = np.empty((n, K + 1, _NR))
+    ss = np.empty((n, K + 1, _NS))
+    xn = np.empty((n, _NI))
+    sums = np.empty((n, 8))
+    w = np.empty((n, 2))
+    rho = np.empty((n, 2))
+    u = np.empty((n, 2))
+    act = np.empty((n, 4))  # z1, z2, |z|, small of the velocity activation
+    gw = np.empty((n, 2))
     floor2 = floor * floor
+    # 1. the invariants x(t)
+    input_sums(lo, hi, r, v, bx, by, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
+               sums)  # fmt: skip
     for i in range(lo, hi):
+        q = i - lo
         rx, ry, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
-        s1, s2 = input_sums(i, rx, ry, vx, vy, bx, by, bvx, bvy, offsets, neighbours, use_list,
-                            cutoff2, floor2)  # fmt: skip
         tx, ty = rx - dest[i, 0], ry - dest[i, 1]
-        x1, x2 = lam1 * s1, lam2 * s2
+        x1, x2 = lam1 * sums[q, 0], lam2 * sums[q, 1]
         x3 = (vx * tx + vy * ty) / math.sqrt(max(tx * tx + ty * ty, floor2))
         x4 = math.sqrt(vx * vx + vy * vy)
         inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = x1, x2, x3, x4
-        xn[0], xn[1], xn[2], xn[3] = x1, x2, x3, x4
+        xn[q, 0], xn[q, 1], xn[q, 2], xn[q, 3] = x1, x2, x3, x4
         if log_inputs:
-            for q in range(2):
-                xn[q] = math.copysign(math.log1p(abs(xn[q])), xn[q]) if xn[q] != 0.0 else 0.0
+            for k in range(2):
+                a = xn[q, k]
+                xn[q, k] = math.copysign(math.log1p(abs(a)), a) if a != 0.0 else 0.0
+    # 2. pass 1 and the estimated next state
+    _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w)
+    for i in range(lo, hi):
+        q = i - lo
+        ux, uy, z1, z2, nrm, small = _velocity(w[q, 0], w[q, 1], hd[i, 0], hd[i, 1], v_max)
+        u[q, 0], u[q, 1] = ux, uy
+        act[q, 0], act[q, 1], act[q, 2], act[q, 3] = z1, z2, nrm, 1.0 if small else 0.0
+        rho[q, 0] = r[i, 0] + 0.5 * eps * (v[i, 0] + ux)
+        rho[q, 1] = r[i, 1] + 0.5 * eps * (v[i, 1] + uy)
+    # 3. the loss there and dH/dw
+    loss_sums(lo, hi, rho, u, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
+              sums)  # fmt: skip
+    for i in range(lo, hi):
+        q = i - lo
         c, s = hd[i, 0], hd[i, 1]
-        # pass 1 and the loss at the estimated next state
-        w1, w2, _ = _forward(W[i], b[i], xn, h[i], mode, K, ys, ss)
-        ux, uy, z1, z2, nrm, small = _velocity(w1, w2, c, s, v_max)
-        px, py = rx + 0.5 * eps * (vx + ux), ry + 0.5 * eps * (vy + uy)
+        ux, uy, px, py = u[q, 0], u[q, 1], rho[q, 0], rho[q, 1]
+        z1, z2, nrm, small = act[q, 0], act[q, 1], act[q, 2], act[q, 3] != 0.0
         ox, oy = px - dest[i, 0], py - dest[i, 1]
         o2 = ox * ox + oy * oy
         D = math.sqrt(max(o2, floor2))
@@ -307,13 +382,11 @@ def _particles(
         else:
             proj = (qx * ox + qy * oy) / (D * D * D)
             grx, gry = qx / D - proj * ox, qy / D - proj * oy
-        t1, t2, a1x, a1y, a2x, a2y, a3x, a3y = loss_sums(
-            i, px, py, ux, uy, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
-        )  # fmt: skip
-        grx += lam1 * a1x + lam2 * a2x
-        gry += lam1 * a1y + lam2 * a2y
-        gux += lam2 * a3x
-        guy += lam2 * a3y
+        t1, t2 = sums[q, 0], sums[q, 1]
+        grx += lam1 * sums[q, 2] + lam2 * sums[q, 4]
+        gry += lam1 * sums[q, 3] + lam2 * sums[q, 5]
+        gux += lam2 * sums[q, 6]
+        guy += lam2 * sums[q, 7]
         loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
         loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
         gux += 0.5 * eps * grx
@@ -331,36 +404,19 @@ def _particles(
             bq = sg / nrm
             gz1 = a * e1 + bq * (gl1 - dot * e1)
             gz2 = a * e2 + bq * (gl2 - dot * e2)
-        g_w1 = gz1 * (1.0 - z1 * z1) / 5.0
-        g_w2 = gz2 * (1.0 - z2 * z2) / 5.0
-        if mode == MODE_SETTLE:
-            _settle_backward(W[i], g_w1, g_w2, K, ys, ss, gW, gb)
-            norm = math.sqrt(_sum_squares(gW, gb))
-            scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
-            for q in range(_NR):
-                b_out[i, q] = b[i, q] - eta * (gb[q] * scale)
-                for j in range(_NS):
-                    W_out[i, q, j] = W[i, q, j] - eta * (gW[q, j] * scale)
-        else:
-            # elman and sync: every row of dH/dW is rank one, g_q times the senders the
-            # row saw (ss[0], or ss[1] for elman's outputs), so dH/dW is never built
-            _receiver_gradients(W[i], g_w1, g_w2, mode, ys, gb)
-            hid2 = _sum_squares_vec(ss[0])
-            out2 = _sum_squares_vec(ss[1]) if mode == MODE_ELMAN else hid2
-            norm2 = 0.0
-            for q in range(_NR):
-                norm2 += gb[q] * gb[q] * (1.0 + (hid2 if q < _NH else out2))
-            norm = math.sqrt(norm2)
-            scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
-            for q in range(_NR):
-                row = 1 if mode == MODE_ELMAN and q >= _NH else 0
-                b_out[i, q] = b[i, q] - eta * (gb[q] * scale)
-                for j in range(_NS):
-                    W_out[i, q, j] = W[i, q, j] - eta * ((gb[q] * ss[row, j]) * scale)
-        gnorm[i] = norm
-        # pass 2 with the updated parameters, same x and h_prev
-        w1, w2, hrow = _forward(W_out[i], b_out[i], xn, h[i], mode, K, ys, ss)
-        nx, ny, _, _, _, _ = _velocity(w1, w2, c, s, v_max)
+        gw[q, 0] = gz1 * (1.0 - z1 * z1) / 5.0
+        gw[q, 1] = gz2 * (1.0 - z2 * z2) / 5.0
+    # 4. the update
+    if mode == MODE_SETTLE:
+        _settle_update(W, b, lo, hi, K, ys, ss, gw, eta, clip, W_out, b_out, gnorm)
+    else:
+        _rank_one_update(W, b, lo, hi, mode, ys, ss, gw, eta, clip, W_out, b_out, gnorm)
+    # 5. pass 2 with the updated parameters, same x and h_prev; the kinematics
+    hrow = _forward(W_out, b_out, lo, hi, xn, h, mode, K, ys, ss, w)
+    for i in range(lo, hi):
+        q = i - lo
+        rx, ry, vx, vy, c, s = r[i, 0], r[i, 1], v[i, 0], v[i, 1], hd[i, 0], hd[i, 1]
+        nx, ny, _, _, _, _ = _velocity(w[q, 0], w[q, 1], c, s, v_max)
         v_next[i, 0], v_next[i, 1] = nx, ny
         r_next[i, 0] = rx + 0.5 * eps * (vx + nx)
         r_next[i, 1] = ry + 0.5 * eps * (vy + ny)
@@ -370,12 +426,28 @@ def _particles(
         else:
             hd_next[i, 0], hd_next[i, 1] = c, s
         for j in range(_NH):
-            h_out[i, j] = max(ys[hrow, j], 0.0) if mode != MODE_SETTLE else 0.0
+            h_out[i, j] = max(ys[q, hrow, j], 0.0) if mode != MODE_SETTLE else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _bodies(br, bv, shift):
+    """Every body's coordinates as contiguous ``[m]`` arrays (so the pair loops vectorise):
+    x, y, vx, vy and the estimates for the loss, x + shift vx, y + shift vy."""
+    m = br.shape[0]
+    bx, by, bvx, bvy = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    for j in range(m):
+        bx[j], by[j], bvx[j], bvy[j] = br[j, 0], br[j, 1], bv[j, 0], bv[j, 1]
+    if shift == 0.0:
+        return bx, by, bvx, bvy, bx, by
+    ex, ey = np.empty(m), np.empty(m)
+    for j in range(m):
+        ex[j], ey[j] = bx[j] + shift * bvx[j], by[j] + shift * bvy[j]
+    return bx, by, bvx, bvy, ex, ey
 
 
 @njit(cache=True, error_model="numpy")
 def step_serial(
-    W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list, cutoff2,
+    W, b, h, r, v, hd, dest, br, bv, offsets, neighbours, use_list, cutoff2,
     lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
     W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
 ):  # fmt: skip
@@ -383,12 +455,12 @@ def step_serial(
 
     Args:
         W ``[n, 26, 28]``, b ``[n, 26]``, h ``[n, 24]``, r, v, hd, dest ``[n, 2]``;
-        bx, by, bvx, bvy ``[m]`` every body (particles first); ex, ey ``[m]`` their
-        estimates for the loss (order 0 or 1); offsets ``[n+1]``, neighbours
+        br, bv ``[m, 2]`` every body (particles first); offsets ``[n+1]``, neighbours
         (CSR neighbour list, used when ``use_list``); cutoff2: squared cut-off (inf:
         none); clip: gradient cap (<= 0: none). Outputs are written to the ``*_out``,
         ``*_next``, ``inputs [n, 4]``, ``loss [n, 4]``, ``gnorm [n]`` arrays.
     """
+    bx, by, bvx, bvy, ex, ey = _bodies(br, bv, eps if order == 1 else 0.0)
     _particles(
         0, r.shape[0], W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours,
         use_list, cutoff2, lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs,
@@ -398,12 +470,13 @@ def step_serial(
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def step_parallel(
-    W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list, cutoff2,
+    W, b, h, r, v, hd, dest, br, bv, offsets, neighbours, use_list, cutoff2,
     lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
     W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
 ):  # fmt: skip
     """All particles over numba's threads, in blocks (particles are independent, so the
     result does not depend on the threads: deterministic)."""
+    bx, by, bvx, bvy, ex, ey = _bodies(br, bv, eps if order == 1 else 0.0)
     n = r.shape[0]
     for c in prange((n + BLOCK - 1) // BLOCK):
         _particles(
@@ -460,13 +533,9 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
         "heading_next": np.empty((n, 2), dt), "inputs": np.empty((n, 4), dt),
         "loss": np.empty((n, 4), dt), "grad_norm": np.empty(n, dt),
     }  # fmt: skip
-    shift = cfg.eps if cfg.order == 1 else 0.0
-    bx, by = np.ascontiguousarray(br.T)
-    bvx, bvy = np.ascontiguousarray(bv.T)
-    ex, ey = (bx + shift * bvx, by + shift * bvy) if shift else (bx, by)
     kernel = step_parallel if n * len(br) >= PARALLEL_PAIRS else step_serial
     kernel(
-        W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, nbrs, use_list, cutoff2,
+        W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, use_list, cutoff2,
         float(cfg.lambda1), float(cfg.lambda2), float(cfg.eta), float(cfg.eps),
         float(cfg.v_max), float(cfg.distance_floor), cfg.order, mode, K,
         cfg.inputs == "log1p", -1.0 if cfg.grad_clip is None else float(cfg.grad_clip),

@@ -84,8 +84,18 @@ def rectangles_overlap(
 
 
 @njit(cache=True)
-def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours, reach, every):
-    """Overlapping pairs (i < j) and the smallest learner-learner distance below ``reach``.
+def _max_diagonal(lengths, widths):
+    reach = 0.0
+    for k in range(lengths.shape[0]):
+        reach = max(reach, math.sqrt(lengths[k] * lengths[k] + widths[k] * widths[k]))
+    return reach
+
+
+@njit(cache=True)
+def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours, reach, every,
+              with_learner):  # fmt: skip
+    """Overlapping pairs (i < j, sorted) and the smallest learner-learner distance below
+    ``reach``; with ``with_learner`` only pairs with at least one learner.
 
     Candidates: the CSR lists, or with ``every`` all pairs (cheaper for a few cars).
     """
@@ -103,6 +113,8 @@ def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours, 
             d2 = (centres[i, 0] - centres[j, 0]) ** 2 + (centres[i, 1] - centres[j, 1]) ** 2
             if d2 >= reach2:
                 continue  # farther than two half-diagonals: cannot overlap
+            if with_learner and not (learner[i] or learner[j]):
+                continue
             if learner[i] and learner[j]:
                 best = min(best, d2)
             if _overlap(
@@ -125,6 +137,7 @@ def contacts(
     lengths: np.ndarray,
     widths: np.ndarray,
     learner: np.ndarray | None = None,
+    with_learner: bool = False,
 ) -> tuple[np.ndarray, float, float]:
     """Overlapping pairs and the closest learner pair within reach, in one pass.
 
@@ -134,6 +147,7 @@ def contacts(
     Args:
         centres, headings: ``[p, 2]``; lengths, widths: ``[p]``; learner: ``[p]`` bool
             (default: all), which pairs count for the distance.
+        with_learner: only pairs with at least one learner.
 
     Returns:
         ``(pairs [q, 2] i < j sorted, min learner distance (inf if none within reach),
@@ -145,14 +159,14 @@ def contacts(
         return np.zeros((0, 2), dtype=np.int64), math.inf, 0.0
     headings = np.ascontiguousarray(headings, dtype=np.float64).reshape(-1, 2)
     learner = np.ones(len(centres), bool) if learner is None else np.asarray(learner, bool)
-    reach = float(np.max(np.hypot(lengths, widths)))
+    reach = _max_diagonal(lengths, widths)
     p = len(centres)
     if p <= SMALL:  # every pair is a candidate: cheaper than building a cell list
         offsets = neighbours = _NO_LIST
     else:
         offsets, neighbours = build_csr(centres, p, reach)
     pairs, dmin = _contacts(centres, headings, lengths, widths, learner, offsets, neighbours,
-                            reach, p <= SMALL)  # fmt: skip
+                            reach, p <= SMALL, with_learner)  # fmt: skip
     return pairs, float(dmin) if dmin < reach else math.inf, reach
 
 
@@ -186,6 +200,37 @@ def min_centre_distance(centres: np.ndarray) -> float:
     return float(d[:, 1].min())
 
 
+@njit(cache=True)
+def _arrived(r, dest, radius):
+    out = np.empty(r.shape[0], np.bool_)
+    count = 0
+    for k in range(r.shape[0]):
+        out[k] = math.hypot(r[k, 0] - dest[k, 0], r[k, 1] - dest[k, 1]) <= radius
+        count += out[k]
+    return out, count
+
+
+def arrived(r: np.ndarray, dest: np.ndarray, radius: float) -> tuple[np.ndarray, int]:
+    """Arrivals of a move (MODEL.md): the centre ends within ``radius`` of R.
+
+    Args:
+        r: ``[n, 2]`` centres after the move; dest: ``[n, 2]`` the destinations used.
+
+    Returns:
+        ``([n] bool, how many)``.
+    """
+    return _arrived(r, dest, float(radius))
+
+
+@njit(cache=True)
+def _column_means(a):
+    out = np.zeros(a.shape[1])
+    for i in range(a.shape[0]):
+        for k in range(a.shape[1]):
+            out[k] += a[i, k]
+    return out / a.shape[0]
+
+
 def exponential(t, a, tau, c):
     return a * np.exp(-t / tau) + c
 
@@ -215,20 +260,70 @@ def fit_tau(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> float:
     return float(tau) if tau > 0 else math.nan
 
 
-@dataclass
+@njit(cache=True)
+def _tally(pairs, before, learner):
+    """Compare this step's overlapping pairs with the last step's, both ``[q, 2]`` sorted
+    index pairs into the same bodies.
+
+    Returns:
+        (new learner-learner pairs, new learner-sensed pairs, learner-learner pairs,
+        learner-sensed pairs).
+    """
+    new_both = new_sensed = both = sensed = 0
+    k = 0
+    for q in range(pairs.shape[0]):
+        i, j = pairs[q, 0], pairs[q, 1]
+        while k < before.shape[0] and (before[k, 0] < i or (before[k, 0] == i
+                                                            and before[k, 1] < j)):  # fmt: skip
+            k += 1
+        fresh = not (k < before.shape[0] and before[k, 0] == i and before[k, 1] == j)
+        if learner[i] and learner[j]:
+            both += 1
+            new_both += fresh
+        else:
+            sensed += 1
+            new_sensed += fresh
+    return new_both, new_sensed, both, sensed
+
+
+def _sorted_pairs(pairs: np.ndarray) -> np.ndarray:
+    pairs = np.sort(pairs.reshape(-1, 2), axis=1)
+    return np.ascontiguousarray(pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))], dtype=np.int64)
+
+
+@dataclass(eq=False)
 class CollisionCounter:
     """Collision events (a pair starts to overlap) and overlap pair-steps, online.
 
     Pairs are keyed by the ids of the two cars; learner-learner and learner-sensed
     pairs are counted apart. Sensed-sensed pairs are SUMO's business and not counted.
+    The last step's pairs are kept as indices into its ids, so that a step with the
+    same bodies compares integers only.
     """
 
-    overlapping: set = field(default_factory=set)
     events: int = 0
     pair_steps: int = 0
     sensed_events: int = 0
     sensed_pair_steps: int = 0
     min_distance: float = math.inf
+    _ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object), repr=False)
+    _pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64), repr=False)
+
+    @property
+    def overlapping(self) -> set[tuple[str, str]]:
+        """The id pairs (sorted within the pair) overlapping at the last step."""
+        ids = self._ids
+        return {tuple(sorted((str(ids[i]), str(ids[j])))) for i, j in self._pairs.tolist()}
+
+    def _before(self, ids: np.ndarray) -> np.ndarray:
+        """The last step's pairs as sorted index pairs into ``ids`` (pairs with a body
+        that is gone are dropped: they cannot go on overlapping)."""
+        old = self._ids
+        if ids is old or (len(ids) == len(old) and bool((ids == old).all())):
+            return self._pairs
+        index = {str(i): k for k, i in enumerate(ids.tolist())}
+        kept = [(index[a], index[b]) for a, b in self.overlapping if a in index and b in index]
+        return _sorted_pairs(np.array(kept, dtype=np.int64))
 
     def update(
         self,
@@ -245,23 +340,14 @@ class CollisionCounter:
             ids: ``[p]`` str; learner: ``[p]`` bool (False: a sensed body).
             centres, headings: ``[p, 2]``; lengths, widths: ``[p]``.
         """
-        pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner)
-        pairs = pairs[learner[pairs[:, 0]] | learner[pairs[:, 1]]]
-        now = set()
-        for i, j in pairs.tolist():
-            key = (ids[i], ids[j]) if ids[i] < ids[j] else (ids[j], ids[i])
-            now.add(key)
-            both = learner[i] and learner[j]
-            if key not in self.overlapping:
-                if both:
-                    self.events += 1
-                else:
-                    self.sensed_events += 1
-            if both:
-                self.pair_steps += 1
-            else:
-                self.sensed_pair_steps += 1
-        self.overlapping = now
+        ids, learner = np.asarray(ids, dtype=object), np.asarray(learner, dtype=bool)
+        pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner, True)
+        new_both, new_sensed, both, sensed = _tally(pairs, self._before(ids), learner)
+        self.events += new_both
+        self.sensed_events += new_sensed
+        self.pair_steps += both
+        self.sensed_pair_steps += sensed
+        self._ids, self._pairs = ids, pairs
         if dmin == math.inf and self.min_distance > reach and learner.sum() >= 2:
             dmin = min_centre_distance(centres[learner])  # nobody within reach: look further
         self.min_distance = min(self.min_distance, dmin)
@@ -276,11 +362,17 @@ class CollisionCounter:
             "min_distance": self.min_distance,
         }
 
+    def __eq__(self, other) -> bool:
+        return isinstance(other, CollisionCounter) and self.state() == other.state()
+
     @staticmethod
     def from_state(d: dict) -> CollisionCounter:
         d = dict(d)
-        d["overlapping"] = {tuple(k) for k in d["overlapping"]}
-        return CollisionCounter(**d)
+        keys = [tuple(k) for k in d.pop("overlapping")]
+        ids = np.array(sorted({i for k in keys for i in k}), dtype=object)
+        index = {i: k for k, i in enumerate(ids.tolist())}
+        pairs = _sorted_pairs(np.array([(index[a], index[b]) for a, b in keys], np.int64))
+        return CollisionCounter(**d, _ids=ids, _pairs=pairs)
 
 
 @dataclass
@@ -303,15 +395,16 @@ class RunMetrics:
     collisions: CollisionCounter = field(default_factory=CollisionCounter)
     _last_ids: object = field(default=None, repr=False, compare=False)
 
-    def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips: np.ndarray) -> None:
-        """Loss ``[n, 4]``, arrived ``[n]`` bool, trips ``[n]`` (trip time where arrived)."""
+    def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips) -> None:
+        """Loss ``[n, 4]``, arrived ``[n]`` bool, trips ``[n]`` (trip time where arrived;
+        may be None when nobody arrived)."""
         # (the loop checks the step is finite before it records it)
-        self.mean_loss.append(loss.mean(0).tolist() if len(loss) else [math.nan] * 4)
+        self.mean_loss.append(_column_means(loss).tolist() if len(loss) else [math.nan] * 4)
         self.particle_steps += len(ids)
         if ids is not self._last_ids:  # the same id array while the set is unchanged
-            self.seen_ids.update(str(i) for i in ids)
+            self.seen_ids.update(map(str, ids.tolist() if isinstance(ids, np.ndarray) else ids))
             self._last_ids = ids
-        if arrived.any():
+        if trips is not None and arrived.any():
             self.arrivals += int(arrived.sum())
             self.trip_times.extend(int(t) for t in trips[arrived])
             self.arrived_ids.update(str(i) for i in np.asarray(ids)[arrived])

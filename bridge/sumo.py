@@ -249,16 +249,24 @@ class SumoBackend:
         ids = list(ids)
         if not ids:
             return
-        length = np.array([self._results[i][LENGTH] for i in ids])
+        res = self._results
+        length = np.array([res[i][LENGTH] for i in ids])
         front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
         # A learner leaves after `stay` seconds from its first visible step, counted
         # against the time of the state this step moves it to.
-        leaving = [i for i in ids if self._leave_at.get(i, math.inf) <= self._time + 1e-9]
+        now, stays = self._time + 1e-9, self._leave_at
+        leaving = [i for i in ids if stays.get(i, math.inf) <= now] if stays else []
         gone = set(leaving)
+        # plain floats in one conversion each, and the two calls bound once: at N = 1000
+        # the per-vehicle Python around the libsumo calls cost about 1 ms a step
+        move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
+        rows = zip(ids, front[:, 0].tolist(), front[:, 1].tolist(), angle.tolist(),
+                   speed.tolist(), strict=True)  # fmt: skip
         with _guard("moving learners"):
-            for k, vid in enumerate(ids):
+            for vid, x, y, a, sp in rows:
                 if vid not in gone:
-                    self._move(vid, front[k], angle[k], speed[k])
+                    move(vid, "", -1, x, y, a, keepRoute=FREE_PLACEMENT)
+                    set_speed(vid, sp)
             for vid in leaving:
                 # Unsubscribe first: a subscription outliving its vehicle makes the
                 # next simulationStep fail ("Vehicle ... is not known").
@@ -367,28 +375,21 @@ class SumoBackend:
             for view in self.api.gui.getIDList():
                 self.api.gui.setBoundary(view, lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
 
-    def bare_loop_times(self, repeats: int) -> list[float]:
-        """Benchmark baseline: the libsumo work of a step without the model.
+    def bare_step(self) -> None:
+        """Benchmark baseline: the libsumo work of one step without the model.
 
-        Moves every placed learner to where it is (moveToXY + setSpeed), steps and
-        reads the subscriptions, ``repeats`` times; returns the seconds of each.
+        Moves every placed learner to where SUMO has it (moveToXY + setSpeed, from the
+        last subscription results), steps and reads the subscriptions.
         """
-        import time
-
-        snap = self.read()
-        lr = snap.learners
-        front, angle, speed = model_to_sumo(lr.r, lr.v, lr.heading,
-                                            lr.length * self.scale.metres, self.scale)  # fmt: skip
-        times = []
-        ids = list(lr.ids)
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            for k, vid in enumerate(ids):
-                self._move(vid, front[k], angle[k], speed[k])
-            self.api.simulationStep()
-            self.api.vehicle.getAllSubscriptionResults()
-            times.append(time.perf_counter() - t0)
-        return times
+        res = self._results
+        for vid in self._placed:
+            row = res[vid]
+            x, y = row[POS]
+            self.api.vehicle.moveToXY(vid, "", -1, x, y, row[ANGLE], keepRoute=FREE_PLACEMENT)
+            self.api.vehicle.setSpeed(vid, row[SPEED])
+        self.api.simulationStep()
+        self._time = self.api.simulation.getTime()
+        self._results = self.api.vehicle.getAllSubscriptionResults()
 
     # -- pieces ---------------------------------------------------------------------
 
@@ -414,14 +415,11 @@ class SumoBackend:
     def _bodies(self, ids: list[str], res: dict) -> Bodies:
         if not ids:
             return Bodies.empty()
-        rows = [res[i] for i in ids]
-        front = np.array([row[POS][:2] for row in rows], dtype=np.float64)
-        angle = np.array([row[ANGLE] for row in rows], dtype=np.float64)
-        speed = np.array([row[SPEED] for row in rows], dtype=np.float64)
-        length = np.array([row[LENGTH] for row in rows], dtype=np.float64)
-        width = np.array([row[WIDTH] for row in rows], dtype=np.float64)
+        # one table in one pass (x, y, angle, speed, length, width)
+        tab = np.array([(*row[POS][:2], row[ANGLE], row[SPEED], row[LENGTH], row[WIDTH])
+                        for row in map(res.__getitem__, ids)], dtype=np.float64)  # fmt: skip
         r, v, heading, length_u, width_u = sumo_to_model(
-            front, angle, speed, length, width, self.scale
+            tab[:, :2], tab[:, 2], tab[:, 3], tab[:, 4], tab[:, 5], self.scale
         )
         return Bodies(np.array(ids, dtype=object), r, v, heading, length_u, width_u)
 

@@ -78,3 +78,24 @@ def test_run_metrics_summary_and_state_round_trip():
     assert s["loss_plateau"] == 2.0 and s["particle_steps"] == 2400
     again = RunMetrics.from_state(m.state()).summary()
     assert json.dumps(again, sort_keys=True) == json.dumps(s, sort_keys=True)
+
+
+def test_collision_overlap_goes_on_across_a_change_of_bodies_and_a_resume():
+    cc = CollisionCounter()
+    h, L, W = np.repeat(E, 3, 0), np.full(3, 260.0), np.full(3, 140.0)
+    cc.update(np.array(["a", "b"]), np.array([True, True]), np.array([[0, 0], [200, 0.0]]),
+              h[:2], L[:2], W[:2])  # fmt: skip
+    # another car joins, in between in the order: a-b goes on overlapping, no new event
+    ids = np.array(["a", "c", "b"])
+    centres = np.array([[0, 0], [0, 3000], [200, 0.0]])
+    cc.update(ids, np.ones(3, bool), centres, h, L, W)
+    assert (cc.events, cc.pair_steps) == (1, 2)
+    assert cc.overlapping == {("a", "b")}
+    again = CollisionCounter.from_state(json.loads(json.dumps(cc.state())))
+    for c in (cc, again):
+        c.update(ids, np.ones(3, bool), centres, h, L, W)  # the same bodies: indices only
+    assert again == cc and (cc.events, cc.pair_steps) == (1, 3)
+    centres[1] = (100, 0)  # c drives into both: two new events
+    cc.update(ids, np.ones(3, bool), centres, h, L, W)
+    assert (cc.events, cc.pair_steps) == (3, 6)
+    assert cc.overlapping == {("a", "b"), ("a", "c"), ("b", "c")}

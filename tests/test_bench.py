@@ -1,0 +1,25 @@
+"""The benchmark runs every case and reports ratios (numbers are not asserted)."""
+
+import json
+
+from bridge.bench import Case, interleaved, run_bench
+
+
+def test_interleaved_runs_the_cases_in_turns_of_one_untimed_call_and_a_burst():
+    calls = []
+    cases = [Case("a", lambda: calls.append("a")), Case("b", lambda: calls.append("b"), 2)]
+    a, b = interleaved(cases, repeats=4, rounds=2, warmup=1)
+    assert calls == ["a", "b"] + (["a"] * 3 + ["b"] * 2) * 2
+    assert (a["repeats"], b["repeats"]) == (4, 2) and a["min"] <= a["median"] <= a["max"]
+
+
+def test_bench_writes_every_case_and_ratio(tmp_path):
+    out = tmp_path / "bench.json"
+    text = run_bench([8], quick=True, out=out)
+    got = json.loads(out.read_text())
+    cases = {r["case"].split(" (")[0].split(":")[0] for r in got["rows"]}
+    assert {"baseline", "fast exact", "cut-off 1000", "full loop step", "ORCA",
+            "SUMO-coupled step", "bare libsumo move-and-step loop"} <= cases  # fmt: skip
+    assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
+    assert "N=8: SUMO-coupled / (full loop + bare libsumo) (target <= 1.5)" in got["ratios"]
+    assert "| full loop step (exact, with metrics, no trace) | 8 |" in text
