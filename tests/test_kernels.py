@@ -75,3 +75,17 @@ def test_runs_with_either_kernel_agree_over_many_steps():
         a, b = (sim.step() for sim in sims)
     assert np.allclose(a.r_next, b.r_next, rtol=1e-8, atol=1e-8)
     assert np.allclose(a.loss, b.loss, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("mode", ["elman", "settle-2"])
+def test_threaded_blocks_give_the_serial_result_bit_for_bit(monkeypatch, mode):
+    from bridge import kernels
+
+    s = as_numpy(random_input(n=150, k=6, seed=8, spread=3000))  # 3 blocks, the last partial
+    cfg = ModelConfig(recurrence=mode, order=1)
+    serial = step_arrays(s, cfg)
+    monkeypatch.setattr(kernels, "PARALLEL_PAIRS", 0)
+    threaded = step_arrays(s, cfg)
+    for f in FIELDS:
+        assert np.array_equal(getattr(serial, f), getattr(threaded, f)), f
+    assert_close(step_arrays(s, dataclasses.replace(cfg, kernel="torch")), threaded)
