@@ -30,7 +30,7 @@ MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
 # Below this many pairs a step is too short for threads to pay (and on a loaded 2-core
 # machine their spin-waits made N = 50 twenty times slower than one thread, measured).
 PARALLEL_PAIRS = 40_000
-BLOCK = 64  # particles per call of the per-particle loop
+BLOCK = 64  # particles per task of the threaded step (its scratch stays in cache)
 _NO_OFFSETS, _NO_NEIGHBOURS = np.zeros(1, np.int64), np.zeros(0, np.int64)
 _NH, _NI, _NR, _NS = N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS
 assert _NS % 4 == 0  # _receive sums the senders in four interleaved parts
