@@ -162,14 +162,13 @@ def _receive(W, b, lo, hi, ss, srow, klo, khi, ys, yrow):
 
 
 @njit(cache=True, error_model="numpy")
-def _senders(lo, hi, xn, hidden, hrow, relu, ss, srow):
-    """ss[q, srow] = (x, h) with h = hidden[q, hrow] (through ReLU where ``relu``)."""
+def _senders(lo, hi, xn, ys, yrow, ss, srow):
+    """ss[q, srow] = (x, h) with the hidden state h = ReLU(ys[q, yrow, :24])."""
     for q in range(hi - lo):
         for j in range(_NI):
             ss[q, srow, j] = xn[q, j]
         for j in range(_NH):
-            a = hidden[q, hrow, j]
-            ss[q, srow, _NI + j] = max(a, 0.0) if relu else a
+            ss[q, srow, _NI + j] = max(ys[q, yrow, j], 0.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -193,7 +192,7 @@ def _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w):
                 ss[q, 0, _NI + j] = 0.0
         for k in range(K):
             _receive(W, b, lo, hi, ss, k, 0, _NR, ys, k)
-            _senders(lo, hi, xn, ys, k, True, ss, k + 1)
+            _senders(lo, hi, xn, ys, k, ss, k + 1)
         out, hrow = K - 1, K - 1
     else:
         for q in range(n):
@@ -203,7 +202,7 @@ def _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w):
                 ss[q, 0, _NI + j] = h[lo + q, j]
         if mode == MODE_ELMAN:
             _receive(W, b, lo, hi, ss, 0, 0, _NH, ys, 0)
-            _senders(lo, hi, xn, ys, 0, True, ss, 1)
+            _senders(lo, hi, xn, ys, 0, ss, 1)
             _receive(W, b, lo, hi, ss, 1, _NH, _NR, ys, 1)
             out, hrow = 1, 0
         else:
