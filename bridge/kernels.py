@@ -432,13 +432,13 @@ def _particles(
 def _bodies(br, bv, shift):
     """Every body's coordinates as contiguous ``[m]`` arrays (so the pair loops vectorise):
     x, y, vx, vy and the estimates for the loss, x + shift vx, y + shift vy."""
-    m = br.shape[0]
-    bx, by, bvx, bvy = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    m, dt = br.shape[0], br.dtype
+    bx, by, bvx, bvy = np.empty(m, dt), np.empty(m, dt), np.empty(m, dt), np.empty(m, dt)
     for j in range(m):
         bx[j], by[j], bvx[j], bvy[j] = br[j, 0], br[j, 1], bv[j, 0], bv[j, 1]
     if shift == 0.0:
         return bx, by, bvx, bvy, bx, by
-    ex, ey = np.empty(m), np.empty(m)
+    ex, ey = np.empty(m, dt), np.empty(m, dt)
     for j in range(m):
         ex[j], ey[j] = bx[j] + shift * bvx[j], by[j] + shift * bvy[j]
     return bx, by, bvx, bvy, ex, ey
