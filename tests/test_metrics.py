@@ -99,3 +99,36 @@ def test_collision_overlap_goes_on_across_a_change_of_bodies_and_a_resume():
     cc.update(ids, np.ones(3, bool), centres, h, L, W)
     assert (cc.events, cc.pair_steps) == (3, 6)
     assert cc.overlapping == {("a", "b"), ("a", "c"), ("b", "c")}
+
+
+def test_collision_counter_matches_a_plain_set_count_with_many_cars_joining_and_leaving():
+    rng = np.random.default_rng(3)
+    p = 100  # above SMALL: candidates from the cell list
+    ids = np.array([f"c{k}" for k in range(p)], dtype=object)
+    learner = rng.random(p) < 0.8
+    c = rng.uniform(0, 1500, (p, 2))
+    a = rng.uniform(0, 2 * np.pi, p)
+    L, W = np.full(p, 260.0), np.full(p, 140.0)
+    cc, before, events, steps = CollisionCounter(), set(), [0, 0], [0, 0]
+    for t in range(40):
+        c += rng.normal(0, 40, c.shape)
+        a += rng.normal(0, 0.2, p)
+        keep = rng.random(p) > 0.05 if t % 7 == 3 else np.ones(p, bool)  # some leave
+        order = np.flatnonzero(keep)  # the same bodies in the same order: indices only
+        if t % 5 == 0:
+            order = rng.permutation(order)  # the same bodies reordered: by id
+        i_, l_, c_, a_ = ids[order], learner[order], c[order], a[order]
+        h = np.stack((np.cos(a_), np.sin(a_)), 1)
+        cc.update(i_, l_, c_, h, L[order], W[order])
+        now = set()
+        for i, j in overlapping_pairs(c_, h, L[order], W[order]).tolist():
+            if l_[i] or l_[j]:
+                key = tuple(sorted((i_[i], i_[j])))
+                now.add(key)
+                both = int(not (l_[i] and l_[j]))
+                steps[both] += 1
+                events[both] += key not in before
+        before = now
+        assert cc.overlapping == now
+    assert [cc.events, cc.sensed_events] == events and events[0] > 5 and events[1] > 5
+    assert [cc.pair_steps, cc.sensed_pair_steps] == steps
