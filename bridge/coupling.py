@@ -276,8 +276,13 @@ class Coupling:
 
     def _bookkeeping(self, snap, slots, out, r_next, v_next, h_next) -> StepRecord:
         pop, lr, w = self.population, snap.learners, self.config.world
-        # (arrivals below draw new destinations into a copy, never into pop.dest)
-        dest_used = pop.dest if self._slot_cache[3] else pop.dest[slots]
+        if self._slot_cache[3]:
+            # no copy: arrivals below draw new destinations into a copy, never into
+            # pop.dest; read-only, so that nobody changes it through the record either
+            dest_used = pop.dest.view()
+            dest_used.flags.writeable = False
+        else:
+            dest_used = pop.dest[slots]
         arrived, count = metrics.arrived(r_next, dest_used, w.arrival_radius)
         trips = None
         if count:

@@ -96,3 +96,19 @@ def test_parameter_buffers_are_recycled_but_never_under_a_holder():
     for _ in range(4):
         sim.step()
     assert np.array_equal(held, kept)  # a reference the user keeps keeps its values
+
+
+def test_step_record_destinations_are_the_step_s_and_cannot_change_the_state():
+    sim = kinematic_world(RunConfig(world=WorldConfig(n=6, size=1500), seed=2))
+    for _ in range(5000):
+        rec = sim.step()
+        if rec.arrived.any():
+            break
+    k = int(np.flatnonzero(rec.arrived)[0])
+    kept = rec.dest.copy()
+    assert np.hypot(*(rec.r_next[k] - rec.dest[k])) <= sim.config.world.arrival_radius
+    assert not np.array_equal(sim.population.dest[k], rec.dest[k])  # redrawn, not in place
+    sim.step()
+    assert np.array_equal(rec.dest, kept)
+    with pytest.raises(ValueError):
+        rec.dest[0] = (0.0, 0.0)
