@@ -186,10 +186,11 @@ class SumoBackend:
         zero = np.zeros((len(ids), 2))
         front, angle, speed = model_to_sumo(r, zero, heading, length, self.scale)
         with _guard("placing learners"):
-            for k, vid in enumerate(ids):
+            for vid in ids:
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
-                self._move(vid, front[k], angle[k], speed[k])
-                if self.gui:
+            self._move(ids, front, angle, speed)
+            if self.gui:
+                for vid in ids:
                     colour = (*PALETTE[len(self._colour) % len(PALETTE)], 255)
                     self._colour[vid] = colour
                     self.api.vehicle.setColor(vid, colour)
@@ -234,9 +235,10 @@ class SumoBackend:
             for vid in [i for i in self._pending if i not in keep]:
                 self.api.vehicle.unsubscribe(vid)  # it had left before the checkpoint
                 self.api.vehicle.remove(vid)
-            for k, vid in enumerate(ids):
+            for vid in ids:
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
-                self._move(vid, front[k], angle[k], speed[k])
+            self._move(ids, front, angle, speed)
+            for vid in ids:
                 stay = self._stay.pop(vid, None)
                 if stay is not None:  # as place() would have set it when it was admitted
                     self._leave_at[vid] = self._seen_pending[vid] + self.step_length + stay
@@ -257,16 +259,8 @@ class SumoBackend:
         now, stays = self._time + 1e-9, self._leave_at
         leaving = [i for i in ids if stays.get(i, math.inf) <= now] if stays else []
         gone = set(leaving)
-        # plain floats in one conversion each, and the two calls bound once: at N = 1000
-        # the per-vehicle Python around the libsumo calls cost about 1 ms a step
-        move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
-        rows = zip(ids, front[:, 0].tolist(), front[:, 1].tolist(), angle.tolist(),
-                   speed.tolist(), strict=True)  # fmt: skip
         with _guard("moving learners"):
-            for vid, x, y, a, sp in rows:
-                if vid not in gone:
-                    move(vid, "", -1, x, y, a, keepRoute=FREE_PLACEMENT)
-                    set_speed(vid, sp)
+            self._move(ids, front, angle, speed, skip=gone)
             for vid in leaving:
                 # Unsubscribe first: a subscription outliving its vehicle makes the
                 # next simulationStep fail ("Vehicle ... is not known").
@@ -379,7 +373,8 @@ class SumoBackend:
         """Benchmark baseline: the libsumo work of one step without the model.
 
         Moves every placed learner to where SUMO has it (moveToXY + setSpeed, from the
-        last subscription results), steps and reads the subscriptions.
+        last subscription results, with no conversion at all), steps and reads the
+        subscriptions.
         """
         res = self._results
         for vid in self._placed:
@@ -393,11 +388,18 @@ class SumoBackend:
 
     # -- pieces ---------------------------------------------------------------------
 
-    def _move(self, vid: str, front, angle: float, speed: float) -> None:
-        self.api.vehicle.moveToXY(
-            vid, "", -1, float(front[0]), float(front[1]), float(angle), keepRoute=FREE_PLACEMENT
-        )
-        self.api.vehicle.setSpeed(vid, float(speed))
+    def _move(self, ids, front, angle, speed, skip=frozenset()) -> None:
+        """moveToXY + setSpeed of each vehicle not in ``skip`` (SUMO's frame: front ``[n,
+        2]`` m, angle ``[n]`` degrees, speed ``[n]`` m/s)."""
+        # plain floats in one conversion per array, the two calls bound once: at N = 1000
+        # per-vehicle float() and attribute lookups cost about 1 ms a step
+        move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
+        rows = zip(ids, front[:, 0].tolist(), front[:, 1].tolist(), np.asarray(angle).tolist(),
+                   np.asarray(speed).tolist(), strict=True)  # fmt: skip
+        for vid, x, y, a, sp in rows:
+            if vid not in skip:
+                move(vid, "", -1, x, y, a, keepRoute=FREE_PLACEMENT)
+                set_speed(vid, sp)
 
     def _stay_of(self, vid: str) -> float | None:
         """A vehicle's own ``bridge.stay`` param (s), else the scenario's, else None."""
