@@ -128,6 +128,7 @@ class SumoBackend:
         self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
         self._results: dict = {}
+        self._ids: np.ndarray | None = None  # see _learner_ids
         self._person_size: dict[str, tuple[float, float]] = {}
         self._person_results: dict = {}
         self._open = False
@@ -169,7 +170,7 @@ class SumoBackend:
     def read(self) -> Snapshot:
         """The state after the last step (no side effects: safe to call twice)."""
         res = self._results
-        learners = self._bodies(self._placed, res)
+        learners = self._bodies(self._placed, res, self._learner_ids())
         sensed = self._bodies([i for i in self._sensed if i in res], res)
         if self._persons:
             pres = self._person_results
@@ -414,7 +415,15 @@ class SumoBackend:
             raise SumoError(f"vehicle '{vid}': {STAY_PARAM}={text!r} must be a number > 0")
         return stay
 
-    def _bodies(self, ids: list[str], res: dict) -> Bodies:
+    def _learner_ids(self) -> np.ndarray:
+        """The placed learners' ids, one array object while they stay the same (the loop
+        keys its slot lookup on that identity, as for the standalone world)."""
+        if self._ids is None or self._ids.tolist() != self._placed:
+            self._ids = np.array(self._placed, dtype=object)
+        return self._ids
+
+    def _bodies(self, ids: list[str], res: dict, id_array: np.ndarray | None = None) -> Bodies:
+        """``ids`` as read from ``res``; ``id_array``: ``ids`` as an array, if at hand."""
         if not ids:
             return Bodies.empty()
         # one table in one pass (x, y, angle, speed, length, width)
@@ -423,7 +432,9 @@ class SumoBackend:
         r, v, heading, length_u, width_u = sumo_to_model(
             tab[:, :2], tab[:, 2], tab[:, 3], tab[:, 4], tab[:, 5], self.scale
         )
-        return Bodies(np.array(ids, dtype=object), r, v, heading, length_u, width_u)
+        if id_array is None:
+            id_array = np.array(ids, dtype=object)
+        return Bodies(id_array, r, v, heading, length_u, width_u)
 
 
 def _traci():
