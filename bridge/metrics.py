@@ -87,7 +87,7 @@ def rectangles_overlap(
 def _max_diagonal(lengths, widths):
     reach = 0.0
     for k in range(lengths.shape[0]):
-        reach = max(reach, math.sqrt(lengths[k] * lengths[k] + widths[k] * widths[k]))
+        reach = max(reach, math.hypot(lengths[k], widths[k]))
     return reach
 
 

@@ -61,6 +61,17 @@ def small_polygon(tmp_path: Path, n: int = 10) -> Path:
     return cfg
 
 
+def coupled_steps(run, steps: int) -> tuple[Coupling, list]:
+    """A closed SUMO-coupled run of ``steps`` steps: the coupling and its records."""
+    backend = SumoBackend(run)
+    c = None
+    try:
+        c = Coupling(backend, run.config)
+        return c, [c.step() for _ in range(steps)]
+    finally:
+        (c or backend).close()
+
+
 def relative_error(a: pd.DataFrame, b: pd.DataFrame) -> np.ndarray:
     """Per step: max over rows of |a - b| / max(|b|, 1) for x, y, vx, vy (1 = v_max)."""
     cols = ["x", "y", "vx", "vy"]
@@ -158,12 +169,7 @@ def test_cars_are_sensed_and_collisions_with_them_counted_apart(tmp_path):
          '    <person id="walker" depart="0" departPos="60"><walk edges="road_east"/></person>\n'
          '    <flow id="east"')  # fmt: skip
     run = resolve(load_scenario(cfg), ["spawn_clearance=0"], steps=40)
-    backend = SumoBackend(run)
-    try:
-        c = Coupling(backend, run.config)
-        records = [c.step() for _ in range(40)]
-    finally:
-        c.close()
+    c, records = coupled_steps(run, 40)
     s = records[0].sensed
     cars = {f"car_{d}.{i}" for d in ("east", "west") for i in range(5)}
     assert set(s.ids) == cars | {"walker"}
@@ -198,12 +204,7 @@ def test_learners_join_and_leave_mid_run(tmp_path):
         <param key="bridge.stay" value="2"/>
     </flow>""")  # fmt: skip
     run = resolve(load_scenario(cfg), steps=80)
-    backend = SumoBackend(run)
-    try:
-        c = Coupling(backend, run.config)
-        records = [c.step() for _ in range(80)]
-    finally:
-        c.close()
+    c, records = coupled_steps(run, 80)
     first, last = {}, {}
     for rec in records:
         for k, i in enumerate(rec.ids):
