@@ -14,6 +14,11 @@ With ``gui=True`` the same calls go through TraCI (``import traci``, the same AP
 libsumo) to a ``sumo-gui`` process instead; the view is fitted to the driving polygon,
 each learner gets its own colour and its destination is drawn as a disk of the arrival
 radius in that colour (:meth:`SumoBackend.show_destinations`, called by the coupling).
+
+libsumo keeps process-wide state across ``close()``: the vehicles moved since the last
+``simulationStep`` (see :class:`_RemoteControl`). A run that ends between its moves and the
+next step (a SUMO error, an exception, Ctrl-C in a notebook) would leave dangling pointers
+that crash the next simulation in the same process; ``close()`` clears them.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import libsumo
@@ -60,6 +66,65 @@ PALETTE = (
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
     (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
 )  # fmt: skip
+
+
+# A one-edge net for the throwaway simulation of _RemoteControl.clear (netconvert output).
+EMPTY_NET = """<?xml version="1.0" encoding="UTF-8"?>
+<net version="1.20" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance">
+    <location netOffset="0.00,0.00" convBoundary="0.00,0.00,10.00,0.00"
+              origBoundary="0.00,0.00,10.00,0.00" projParameter="!"/>
+    <edge id="e" from="a" to="b" priority="-1">
+        <lane id="e_0" index="0" speed="13.89" length="10.00" shape="0.00,-1.60 10.00,-1.60"/>
+    </edge>
+    <junction id="a" type="dead_end" x="0.00" y="0.00" incLanes="" intLanes=""
+              shape="0.00,0.00 0.00,-3.20"/>
+    <junction id="b" type="dead_end" x="10.00" y="0.00" incLanes="e_0" intLanes=""
+              shape="10.00,-3.20 10.00,0.00"/>
+</net>
+"""
+
+
+class _RemoteControl:
+    """Mirrors the one piece of libsumo's process-wide state that outlives ``close()``.
+
+    ``moveToXY`` registers the vehicle in libsumo's static
+    ``Helper::myRemoteControlledVehicles`` (vehicle id -> ``MSVehicle*``), which only the
+    next ``simulationStep`` empties (``Helper::postProcessRemoteControl``); ``close()``
+    leaves it as it is. If a simulation is closed after moves and before its next step,
+    the next simulation's first step looks each stale id up among *its* vehicles and, for
+    a vehicle of the same name (the same scenario run again), calls into the freed
+    vehicle of the closed one: a segmentation fault (issue 15; with other names SUMO
+    warns "Vehicle 'X' was removed though being controlled by TraCI" instead).
+
+    The remedy keeps the closed run's outputs exact: a throwaway simulation on a one-edge
+    net with no vehicles takes one step, in which every stale id is not found and the
+    map is emptied.
+    """
+
+    pending = False  # moves issued since the last completed simulationStep (libsumo only)
+
+    @classmethod
+    def clear(cls) -> None:
+        """Empty libsumo's remote-control map if moves are pending (no simulation open).
+
+        A failure here must not hide the error that ended the run: the moves stay
+        pending and the next :class:`SumoBackend` clears them before it starts.
+        """
+        if not cls.pending:
+            return
+        with tempfile.TemporaryDirectory(prefix="bridge-") as tmp:
+            net = Path(tmp) / "empty.net.xml"
+            net.write_text(EMPTY_NET)
+            try:
+                # --no-warnings: one "was removed though being controlled" line per stale id
+                libsumo.start(["sumo", "-n", str(net), "--no-warnings", "--no-step-log"])
+                try:
+                    libsumo.simulationStep()
+                finally:
+                    libsumo.close()
+            except SUMO_ERRORS:
+                return
+        cls.pending = False
 
 
 class SumoError(RuntimeError):
@@ -146,6 +211,7 @@ class SumoBackend:
                 port = _free_port()
                 self.api.start([_gui_binary()] + own + args[1:], port=port)
             else:
+                _RemoteControl.clear()
                 self.api.start(args)
         except SUMO_ERRORS as e:
             raise ConfigError(
@@ -275,7 +341,7 @@ class SumoBackend:
     def advance(self) -> None:
         """One SUMO step; then register departures and arrivals and read everything."""
         with _guard("simulationStep"):
-            self.api.simulationStep()
+            self._step()
             self._time = self.api.simulation.getTime()
             departed = self.api.simulation.getDepartedIDList()
             arrived = self.api.simulation.getArrivedIDList()
@@ -330,6 +396,8 @@ class SumoBackend:
             self.api.close()
         except SUMO_ERRORS:
             pass  # already closed by SUMO itself (an error or the end of the simulation)
+        if self.api is libsumo:
+            _RemoteControl.clear()
 
     def show_destinations(self, ids, dest) -> None:
         """GUI: draw each learner's destination (model units ``[n, 2]``) as a disk of the
@@ -378,16 +446,24 @@ class SumoBackend:
         subscriptions.
         """
         res = self._results
+        if self.api is libsumo:
+            _RemoteControl.pending = True
         for vid in self._placed:
             row = res[vid]
             x, y = row[POS]
             self.api.vehicle.moveToXY(vid, "", -1, x, y, row[ANGLE], keepRoute=FREE_PLACEMENT)
             self.api.vehicle.setSpeed(vid, row[SPEED])
-        self.api.simulationStep()
+        self._step()
         self._time = self.api.simulation.getTime()
         self._results = self.api.vehicle.getAllSubscriptionResults()
 
     # -- pieces ---------------------------------------------------------------------
+
+    def _step(self) -> None:
+        """``simulationStep``: it processes (and so forgets) every move issued before it."""
+        self.api.simulationStep()
+        if self.api is libsumo:
+            _RemoteControl.pending = False
 
     def _move(self, ids, front, angle, speed, skip=frozenset()) -> None:
         """moveToXY + setSpeed of each vehicle not in ``skip`` (SUMO's frame: front ``[n,
@@ -395,6 +471,8 @@ class SumoBackend:
         # plain floats in one conversion per array, the two calls bound once: at N = 1000
         # per-vehicle float() and attribute lookups cost about 1 ms a step
         move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
+        if self.api is libsumo:
+            _RemoteControl.pending = True  # before the first move: it may fail half-way
         rows = zip(ids, front[:, 0].tolist(), front[:, 1].tolist(), np.asarray(angle).tolist(),
                    np.asarray(speed).tolist(), strict=True)  # fmt: skip
         for vid, x, y, a, sp in rows:
