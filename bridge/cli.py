@@ -107,6 +107,11 @@ def add_output_flags(p: argparse.ArgumentParser) -> None:
         "--checkpoint-every", type=nonneg_int, default=0,
         help="write checkpoint-<step>.npz every K steps (always at the end)",
     )  # fmt: skip
+    g.add_argument(
+        "--keep-checkpoints", type=nonneg_int, default=OutputConfig.keep_checkpoints,
+        metavar="K", help="keep the K newest checkpoints, remove older ones once a newer one "
+        "is written (0: keep all; default %(default)s)",
+    )  # fmt: skip
     g.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue from it")
     g.add_argument(
         "--trace-every", type=positive_int, default=1, help="keep every K-th step in the trace"
@@ -124,8 +129,9 @@ def model_config(a: argparse.Namespace) -> ModelConfig:
 
 def output_config(a: argparse.Namespace) -> OutputConfig:
     return OutputConfig(
-        out=a.out, checkpoint_every=a.checkpoint_every, trace_every=a.trace_every, quiet=a.quiet
-    )
+        out=a.out, checkpoint_every=a.checkpoint_every, keep_checkpoints=a.keep_checkpoints,
+        trace_every=a.trace_every, quiet=a.quiet,
+    )  # fmt: skip
 
 
 def build_parser() -> Parser:
@@ -426,16 +432,16 @@ def load_sumo_checkpoint(path: Path, a: argparse.Namespace) -> dict:
 def join_fcd(before: Path, after: Path, time: float) -> None:
     """SUMO's FCD of a resumed run: the earlier run's frames before ``time``, then the
     resumed run's, written atomically; ``before`` is removed."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
-    import pyarrow.parquet as pq
+    import itertools
 
-    old = pq.read_table(before)
-    new = pq.read_table(after) if after.exists() else old.schema.empty_table()
-    old = old.filter(pc.less(old["timestep_time"], time - 1e-9))
-    tmp = after.with_name(after.name + ".tmp")
-    pq.write_table(pa.concat_tables([old, new.cast(old.schema)]), tmp)
-    os.replace(tmp, after)
+    import pyarrow.compute as pc
+
+    from bridge.recording import parquet_batches, write_parquet
+
+    schema, old = parquet_batches(before)
+    earlier = (b.filter(pc.less(b["timestep_time"], time - 1e-9)) for b in old)
+    later = parquet_batches(after)[1] if after.exists() else ()
+    write_parquet(after, schema, itertools.chain(earlier, later))
     before.unlink()
 
 

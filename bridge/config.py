@@ -153,6 +153,8 @@ class OutputConfig:
     Attributes:
         out: output folder (created; must not hold another run unless resuming).
         checkpoint_every: write ``checkpoint-<step>.npz`` every K steps (0: only at the end).
+        keep_checkpoints: how many of the newest checkpoints to keep (0: all); older ones
+            are removed once a newer one is written.
         trace_every: keep every K-th step in ``trace.parquet`` and ``fcd.parquet``.
         flush_every: steps buffered before a batch is flushed to disk.
         quiet: no progress bar and no summary table.
@@ -160,12 +162,13 @@ class OutputConfig:
 
     out: str | None = None
     checkpoint_every: int = 0
+    keep_checkpoints: int = 3
     trace_every: int = 1
     flush_every: int = 200
     quiet: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("checkpoint_every",):
+        for name in ("checkpoint_every", "keep_checkpoints"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 0:
                 raise ConfigError(f"{name} must be a non-negative integer, got {v!r}")

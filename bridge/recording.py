@@ -20,6 +20,10 @@ import pyarrow.parquet as pq
 
 from bridge.units import centre_to_front, heading_to_angle
 
+# Rows per Parquet row group when publishing a table: the most that is held in memory at
+# once (~20 MB of trace rows), so converting a run's stream costs the same at any length.
+ROW_GROUP = 1 << 17
+
 TRACE_SCHEMA = pa.schema(
     [("step", pa.int64()), ("id", pa.string())]
     + [
@@ -65,23 +69,71 @@ def write_json(path: Path, obj: dict) -> None:
     atomic_write_bytes(path, (json.dumps(_clean(obj), indent=2, sort_keys=True) + "\n").encode())
 
 
-def read_stream(path: Path) -> pa.Table | None:
-    """Every whole batch of an IPC stream, tolerating a cut-off tail."""
-    batches = []
+def stream_batches(path: Path):
+    """Every whole batch of an IPC stream, one at a time, tolerating a cut-off tail.
+
+    Returns:
+        ``(schema, iterator of record batches)``, or None if the stream has no schema.
+    """
     try:
-        with pa.OSFile(str(path), "rb") as f:
-            reader = pa.ipc.open_stream(f)
-            schema = reader.schema
-            while True:
-                try:
-                    batches.append(reader.read_next_batch())
-                except StopIteration:
-                    break
-                except (pa.ArrowInvalid, OSError):
-                    break
+        f = pa.OSFile(str(path), "rb")
     except (pa.ArrowInvalid, OSError):
         return None
-    return pa.Table.from_batches(batches, schema=schema)
+    try:
+        reader = pa.ipc.open_stream(f)
+    except (pa.ArrowInvalid, OSError):
+        f.close()
+        return None
+
+    def batches():
+        with f:
+            while True:
+                try:
+                    yield reader.read_next_batch()
+                except (StopIteration, pa.ArrowInvalid, OSError):
+                    return
+
+    return reader.schema, batches()
+
+
+def read_stream(path: Path) -> pa.Table | None:
+    """Every whole batch of an IPC stream as one table, tolerating a cut-off tail."""
+    got = stream_batches(path)
+    if got is None:
+        return None
+    schema, batches = got
+    return pa.Table.from_batches(list(batches), schema=schema)
+
+
+def parquet_batches(path: Path):
+    """``(schema, iterator of record batches)`` of a Parquet file, read a batch at a time."""
+    f = pq.ParquetFile(path)
+    return f.schema_arrow, f.iter_batches(batch_size=ROW_GROUP)
+
+
+def write_parquet(path: Path, schema: pa.Schema, batches, keep=None) -> None:
+    """Write record batches to ``path`` atomically, holding one row group at a time.
+
+    Args:
+        batches: iterable of record batches (cast to ``schema``).
+        keep: optional ``batch -> boolean mask`` of the rows to write.
+    """
+    tmp = path.with_name(path.name + ".tmp")
+    pending, rows = [], 0
+    with pq.ParquetWriter(tmp, schema) as writer:
+        for batch in batches:
+            if keep is not None:
+                batch = batch.filter(keep(batch))
+            if not batch.num_rows:
+                continue
+            pending.append(batch.cast(schema) if batch.schema != schema else batch)
+            rows += batch.num_rows
+            if rows >= ROW_GROUP:
+                writer.write_table(pa.Table.from_batches(pending, schema=schema))
+                pending, rows = [], 0
+        if pending:
+            writer.write_table(pa.Table.from_batches(pending, schema=schema))
+    os.replace(tmp, path)
 
 
 class TableSink:
@@ -99,18 +151,25 @@ class TableSink:
         self.final = directory / f"{name}.parquet"
         self.partial = directory / f"{name}.partial.arrows"
         self.schema = schema
-        earlier = None
+        earlier, source = None, None
         if keep_before is not None:
             if self.final.exists():
-                earlier = pq.read_table(self.final)
+                earlier = parquet_batches(self.final)
             elif self.partial.exists():
-                earlier = read_stream(self.partial)
+                # streamed from a copy: the new stream replaces the partial file
+                source = self.partial.with_name(self.partial.name + ".earlier")
+                os.replace(self.partial, source)
+                earlier = stream_batches(source)
         self._file = pa.OSFile(str(self.partial), "wb")
         self._writer = pa.ipc.new_stream(self._file, schema)
         if earlier is not None:
-            kept = earlier.filter(keep_before(earlier)).cast(schema)
-            for batch in kept.to_batches(max_chunksize=1 << 20):
-                self._writer.write_batch(batch)
+            for batch in earlier[1]:
+                kept = batch.filter(keep_before(batch))
+                if kept.num_rows:
+                    self._writer.write_batch(kept.cast(schema))
+            self._file.flush()
+        if source is not None:
+            source.unlink()
         self._closed = False
 
     def write(self, columns: dict) -> None:
@@ -141,10 +200,8 @@ class TableSink:
         self._closed = True
         self._writer.close()
         self._file.close()
-        table = read_stream(self.partial)
-        tmp = self.final.with_name(self.final.name + ".tmp")
-        pq.write_table(table, tmp)
-        os.replace(tmp, self.final)
+        got = stream_batches(self.partial)
+        write_parquet(self.final, self.schema, got[1] if got else ())
         self.partial.unlink()
 
 

@@ -51,6 +51,31 @@ def prepare_out(out: Path, resuming: bool) -> Path:
     return out
 
 
+def checkpoint_step(path: Path) -> int | None:
+    """The step of ``checkpoint-<step>.npz``, else None."""
+    stem = path.name.removeprefix("checkpoint-").removesuffix(".npz")
+    if path.name.startswith("checkpoint-") and path.name.endswith(".npz") and stem.isdigit():
+        return int(stem)
+    return None
+
+
+def write_checkpoint(coupling: Coupling, out: Path, keep: int) -> None:
+    """``checkpoint-<step>.npz`` of the coupling's state, then the rotation.
+
+    Once the new checkpoint is in place (written atomically), only the ``keep`` newest of
+    those up to its step stay (0: all). Checkpoints of later steps, from an earlier run
+    of the folder that this one resumed before its end, are left alone.
+    """
+    step = coupling.step_index
+    coupling.checkpoint(out / f"checkpoint-{step}.npz")
+    if not keep:
+        return
+    steps = sorted(k for k in map(checkpoint_step, out.glob("checkpoint-*.npz"))
+                   if k is not None and k <= step)  # fmt: skip
+    for k in steps[:-keep]:
+        (out / f"checkpoint-{k}.npz").unlink(missing_ok=True)
+
+
 class _StopFlag:
     """SIGINT/SIGTERM set a flag; the loop stops between two steps."""
 
@@ -118,11 +143,11 @@ def execute(
                 bar.update(1)
                 k = coupling.step_index
                 if o.checkpoint_every and k % o.checkpoint_every == 0 and k < config.steps:
-                    coupling.checkpoint(out / f"checkpoint-{k}.npz")
-            coupling.checkpoint(out / f"checkpoint-{coupling.step_index}.npz")
+                    write_checkpoint(coupling, out, o.keep_checkpoints)
+            write_checkpoint(coupling, out, o.keep_checkpoints)
         except ModelDiverged as e:
             status, message = "diverged", str(e)
-            coupling.checkpoint(out / f"checkpoint-{coupling.step_index}.npz")
+            write_checkpoint(coupling, out, o.keep_checkpoints)
         finally:
             bar.close()
             wall = time.perf_counter() - t0
