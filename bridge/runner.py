@@ -76,6 +76,24 @@ def write_checkpoint(coupling: Coupling, out: Path, keep: int) -> None:
         (out / f"checkpoint-{k}.npz").unlink(missing_ok=True)
 
 
+def will_compile(config: RunConfig) -> bool:
+    """Whether the run's compiled functions are neither loaded nor in numba's disk cache.
+
+    Reads numba's cache index through its (internal) ``_cache`` attribute; if that ever
+    changes, it says False rather than fail.
+    """
+    from bridge import kernels, metrics
+
+    dispatchers = [metrics._contacts]
+    if config.model.resolved_kernel == "numba":
+        dispatchers.append(kernels.step_serial)
+    try:
+        return any(not d.signatures and not d._cache._cache_file._load_index()
+                   for d in dispatchers)  # fmt: skip
+    except Exception:
+        return False
+
+
 class _StopFlag:
     """SIGINT/SIGTERM set a flag; the loop stops between two steps."""
 
@@ -121,6 +139,9 @@ def execute(
     # Interrupts are caught from here on, so a Ctrl-C during start-up (SUMO, compiling)
     # still ends with closed outputs.
     with _StopFlag() as stop:
+        if not o.quiet and will_compile(config):
+            # numba compiles on the first step, silently, for ~15 s (then cached on disk)
+            print("compiling kernels, first run only ...", file=sys.stderr, flush=True)
         trace = TraceWriter(out, o.flush_every, o.trace_every, resume_step=resume)
         try:
             coupling = make(trace)
