@@ -13,6 +13,10 @@ from typing import Protocol
 import numpy as np
 
 
+class BackendError(RuntimeError):
+    """The host world failed mid-run (e.g. SUMO); the run ends with status ``error``."""
+
+
 @dataclass(frozen=True)
 class Bodies:
     """A set of cars at one instant (model units, centres).

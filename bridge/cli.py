@@ -355,6 +355,12 @@ def cmd_run(a: argparse.Namespace) -> int:
     }
     if run.preset is not None:
         extra["preset"] = run.preset
+    if run.lambdas is not None:
+        extra["lambdas"] = run.lambdas
+    if run.warnings:
+        extra["warnings"] = list(run.warnings)
+    for note in run.warnings:
+        print(f"bridge run: warning: {note}", file=sys.stderr)
 
     started = []
 
@@ -392,12 +398,11 @@ def cmd_run(a: argparse.Namespace) -> int:
     try:
         result = execute(make, config, out, start_step=start, backend_name="sumo",
                          extra_summary=extra)  # fmt: skip
-    except SumoError as e:
+    except SumoError as e:  # SUMO failed while starting: nothing ran
         if not started:
             discard()
             raise ConfigError(str(e)) from None
-        print(f"bridge run: error: {e} (outputs so far kept in {out})", file=sys.stderr)
-        return EXIT_FAILED
+        raise
     except BaseException:
         if not started:
             discard()
@@ -443,6 +448,10 @@ def report(result, quiet: bool, table) -> int:
     if not quiet:
         print(table(result.summary))
         print(f"outputs in {result.out}")
+    if result.status == "error":
+        print(f"bridge: error: {result.message} (outputs so far kept in {result.out})",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_FAILED
     if result.status == "diverged":
         print(f"bridge: error: {result.message} (outputs so far kept in {result.out})",
               file=sys.stderr)  # fmt: skip

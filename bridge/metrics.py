@@ -235,18 +235,42 @@ def exponential(t, a, tau, c):
     return a * np.exp(-t / tau) + c
 
 
-def fit_tau(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> float:
-    """Decay time of H(t) = A exp(-t/tau) + C fitted over the first ``window`` steps.
+# When the exponential describes the decay: its time constant is resolved inside the
+# window (e^-3 = 5 % of A left at its end) and it explains half the variance or more.
+# Else "no fit": a tau of 10^7 steps is a straight line, not a decay time.
+TAU_MAX_SHARE = 1 / 3
+TAU_MIN_R2 = 0.5
+
+
+@dataclass(frozen=True)
+class DecayFit:
+    """H(t) = A exp(-t/tau) + C fitted over the first steps, with its quality.
+
+    Attributes:
+        a, tau, c: the fit (tau in steps); NaN where the fit failed.
+        r2: coefficient of determination of the fit over the window (NaN: no fit made).
+        ok: the exponential describes the decay (see :data:`TAU_MAX_SHARE`, ``TAU_MIN_R2``).
+        reason: why not, when not ok ("" when ok).
+    """
+
+    a: float
+    tau: float
+    c: float
+    r2: float
+    ok: bool
+    reason: str = ""
+
+
+def fit_decay(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> DecayFit:
+    """Fit H(t) = A exp(-t/tau) + C over the first ``window`` steps and judge it.
 
     Args:
         mean_loss: ``[T]`` mean loss per step (steps 0, 1, ...).
-
-    Returns:
-        tau in steps, or NaN where the series is too short or the fit fails.
     """
+    nan = math.nan
     y = np.asarray(mean_loss[:window], dtype=np.float64)
     if len(y) < 10 or not np.all(np.isfinite(y)):
-        return math.nan
+        return DecayFit(nan, nan, nan, nan, False, "too few finite steps")
     t = np.arange(len(y), dtype=np.float64)
     c0 = float(np.mean(y[-max(1, len(y) // 10) :]))
     try:
@@ -256,8 +280,34 @@ def fit_tau(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> float:
                 exponential, t, y, p0=(y[0] - c0, 100.0, c0), maxfev=20000
             )
     except (RuntimeError, ValueError):
-        return math.nan
-    return float(tau) if tau > 0 else math.nan
+        return DecayFit(nan, nan, nan, nan, False, "the fit did not converge")
+    a, tau, c = float(a), float(tau), float(c)
+    total = float(np.sum((y - y.mean()) ** 2))
+    with np.errstate(all="ignore"):
+        resid = float(np.sum((y - exponential(t, a, tau, c)) ** 2))
+    r2 = 1.0 - resid / total if total > 0 else nan
+    if not tau > 0:
+        return DecayFit(a, tau, c, r2, False, f"tau = {tau:.3g} is not a decay")
+    if tau > TAU_MAX_SHARE * len(y):
+        return DecayFit(a, tau, c, r2, False,
+                        f"tau = {tau:.3g} steps is not resolved within {len(y)} steps")
+    if not r2 >= TAU_MIN_R2:
+        return DecayFit(a, tau, c, r2, False, f"R^2 = {r2:.2f} < {TAU_MIN_R2}")
+    return DecayFit(a, tau, c, r2, True)
+
+
+def fit_tau(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> float:
+    """Decay time of H(t) = A exp(-t/tau) + C fitted over the first ``window`` steps.
+
+    Args:
+        mean_loss: ``[T]`` mean loss per step (steps 0, 1, ...).
+
+    Returns:
+        tau in steps, or NaN where the series is too short, the fit fails or does not
+        describe the decay (:func:`fit_decay`).
+    """
+    f = fit_decay(mean_loss, window)
+    return f.tau if f.ok else math.nan
 
 
 @njit(cache=True)
@@ -291,12 +341,19 @@ def _sorted_pairs(pairs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))], dtype=np.int64)
 
 
+# Sensed bodies whose id starts with this are persons (the SUMO backend names them so:
+# vehicle and person ids may coincide); every other sensed body is a vehicle.
+PERSON_PREFIX = "person:"
+
+
 @dataclass(eq=False)
 class CollisionCounter:
     """Collision events (a pair starts to overlap) and overlap pair-steps, online.
 
     Pairs are keyed by the ids of the two cars; learner-learner and learner-sensed
-    pairs are counted apart. Sensed-sensed pairs are SUMO's business and not counted.
+    pairs are counted apart, and of the learner-sensed ones those with a person
+    (:data:`PERSON_PREFIX`) once more. Sensed-sensed pairs are SUMO's business and not
+    counted.
     The last step's pairs are kept as indices into its ids, so that a step with the
     same bodies compares integers only.
     """
@@ -305,6 +362,8 @@ class CollisionCounter:
     pair_steps: int = 0
     sensed_events: int = 0
     sensed_pair_steps: int = 0
+    person_events: int = 0
+    person_pair_steps: int = 0
     min_distance: float = math.inf
     _ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object), repr=False)
     _pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64), repr=False)
@@ -342,7 +401,16 @@ class CollisionCounter:
         """
         ids, learner = np.asarray(ids, dtype=object), np.asarray(learner, dtype=bool)
         pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner, True)
-        new_both, new_sensed, both, sensed = _tally(pairs, self._before(ids), learner)
+        before = self._before(ids)
+        new_both, new_sensed, both, sensed = _tally(pairs, before, learner)
+        if sensed:  # few pairs: which of them involve a person
+            old = set(map(tuple, before.tolist()))
+            for i, j in pairs.tolist():
+                if learner[i] and learner[j]:
+                    continue
+                if str(ids[j if learner[i] else i]).startswith(PERSON_PREFIX):
+                    self.person_pair_steps += 1
+                    self.person_events += (i, j) not in old
         self.events += new_both
         self.sensed_events += new_sensed
         self.pair_steps += both
@@ -359,6 +427,8 @@ class CollisionCounter:
             "pair_steps": self.pair_steps,
             "sensed_events": self.sensed_events,
             "sensed_pair_steps": self.sensed_pair_steps,
+            "person_events": self.person_events,
+            "person_pair_steps": self.person_pair_steps,
             "min_distance": self.min_distance,
         }
 
@@ -417,7 +487,7 @@ class RunMetrics:
         return {
             "steps": len(h),
             "particle_steps": self.particle_steps,
-            "tau": fit_tau(h[:, 0]),
+            **_tau_entries(fit_decay(h[:, 0])),
             "loss_initial": float(h[0, 0]) if len(h) else math.nan,
             "loss_plateau": float(plateau.mean()) if len(plateau) else math.nan,
             "loss_final": float(h[-1, 0]) if len(h) else math.nan,
@@ -430,6 +500,10 @@ class RunMetrics:
             "overlap_pair_steps_per_1000": c.pair_steps * per_k,
             "sensed_collision_events": c.sensed_events,
             "sensed_overlap_pair_steps": c.sensed_pair_steps,
+            "vehicle_collision_events": c.sensed_events - c.person_events,
+            "vehicle_overlap_pair_steps": c.sensed_pair_steps - c.person_pair_steps,
+            "person_collision_events": c.person_events,
+            "person_overlap_pair_steps": c.person_pair_steps,
             "min_centre_distance": c.min_distance,
         }
 
@@ -455,3 +529,9 @@ class RunMetrics:
             seen_ids=set(d["seen_ids"]),
             collisions=CollisionCounter.from_state(d["collisions"]),
         )
+
+
+def _tau_entries(f: DecayFit) -> dict:
+    """The summary's tau (NaN when there is no fit), its R^2 and, when not ok, why."""
+    return {"tau": f.tau if f.ok else math.nan, "tau_r2": f.r2,
+            "tau_fit": "ok" if f.ok else f"no fit: {f.reason}"}  # fmt: skip

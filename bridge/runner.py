@@ -17,6 +17,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from bridge import __version__
+from bridge.backend import BackendError
 from bridge.config import ConfigError, RunConfig
 from bridge.coupling import Coupling, ModelDiverged
 from bridge.recording import TraceWriter, write_json
@@ -24,7 +25,7 @@ from bridge.recording import TraceWriter, write_json
 
 @dataclass(frozen=True)
 class RunResult:
-    """How a run ended: ``status`` is completed, interrupted or diverged."""
+    """How a run ended: ``status`` is completed, interrupted, diverged or error."""
 
     out: Path
     status: str
@@ -123,9 +124,21 @@ def execute(
         except ModelDiverged as e:
             status, message = "diverged", str(e)
             coupling.checkpoint(out / f"checkpoint-{coupling.step_index}.npz")
+        except BackendError as e:
+            # the host failed mid-step: no checkpoint of a half-done step, but the summary
+            # with the metrics so far
+            status, message = "error", str(e)
         finally:
             bar.close()
             wall = time.perf_counter() - t0
+            end = {}
+            # what the host knows at the end (e.g. SUMO: vehicles that never departed);
+            # not asked after a host error, which may have left it unusable
+            if status != "error" and hasattr(coupling.backend, "end_report"):
+                try:
+                    end = coupling.backend.end_report()
+                except BackendError as e:
+                    status, message = "error", str(e)
             coupling.close()
     steps_run = coupling.step_index - done0
     summary = {
@@ -140,6 +153,7 @@ def execute(
         "steps_per_s": steps_run / wall if wall > 0 else None,
         "metrics": coupling.metrics.summary(),
         **(extra_summary or {}),
+        **end,
     }
     write_json(out / "summary.json", summary)
     return RunResult(out, status, summary, message)
@@ -160,7 +174,8 @@ METRIC_ROWS = (
     ("collision events", "collision_events", "{:d}"),
     ("collision events / 1000 car-steps", "collision_events_per_1000", "{:.3f}"),
     ("overlap pair-steps / 1000 car-steps", "overlap_pair_steps_per_1000", "{:.3f}"),
-    ("collisions with sensed cars", "sensed_collision_events", "{:d}"),
+    ("collisions with SUMO vehicles", "vehicle_collision_events", "{:d}"),
+    ("collisions with persons", "person_collision_events", "{:d}"),
     ("min centre distance", "min_centre_distance", "{:.1f}"),
 )
 
@@ -179,7 +194,22 @@ def summary_table(summary: dict) -> str:
     rows = [(k, fmt(f, summary.get(key))) for k, key, f in SUMMARY_ROWS]
     m = summary["metrics"]
     rows += [(k, fmt(f, m.get(key))) for k, key, f in METRIC_ROWS]
+    if m.get("tau_fit", "ok") != "ok":  # say so rather than print a meaningless number
+        rows[len(SUMMARY_ROWS)] = ("tau [steps]", m["tau_fit"])
+    elif m.get("tau_r2") is not None:
+        rows[len(SUMMARY_ROWS)] = ("tau [steps]", f"{fmt('{:.1f}', m.get('tau'))} "
+                                   f"(R^2 {fmt('{:.2f}', m['tau_r2'])})")  # fmt: skip
+    sensed = summary.get("sensed")
+    if sensed is not None:
+        rows.append(("sensed SUMO vehicles / persons", f"{sensed['vehicles']} / "
+                     f"{sensed['persons']}"))  # fmt: skip
+    never = summary.get("never_departed")
+    if never is not None:
+        shown = ", ".join(never[:10]) + (f", ... ({len(never)} in all)" if len(never) > 10 else "")
+        rows.append(("never departed", shown if never else "none"))
     width = max(len(k) for k, _ in rows)
     lines = [f"status: {summary['status']}"]
+    if summary.get("status") == "error":
+        lines.append(f"  {summary.get('message', '')}")
     lines += [f"  {k.ljust(width)}  {v}" for k, v in rows]
     return "\n".join(lines)

@@ -29,7 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
-from bridge.units import Scale
+from bridge.units import (
+    PASSING_DISTANCE_FACTOR,
+    Scale,
+    lambda_from_paper,
+    passing_distance,
+)
 from bridge.world import Polygon
 
 PARAM_PREFIX = "bridge."
@@ -64,7 +69,11 @@ KEYS: dict[str, tuple[str, object]] = {
     "spawn_clearance": ("world", float),
     "stay": ("backend", float),
     "preset": ("scenario", str),
+    "lambda_units": ("scenario", str),
 }
+# lambda_units: "model" (lambda1, lambda2 as given) or "paper" (given for the paper's
+# 260-unit car, rescaled by this scenario's car length, x k^3)
+LAMBDA_UNITS = ("model", "paper")
 
 
 @dataclass(frozen=True)
@@ -102,6 +111,9 @@ class Scenario:
         learner_type_ids: every learning vType id.
         n_learners: learning vehicles the route files define (vehicles, trips and the
             ``number`` of flows; flows without ``number`` are not counted).
+        net_location: the net's ``<location>`` attributes ``((name, value), ...)``.
+        net_boundary: its ``convBoundary`` (xmin, ymin, xmax, ymax), m.
+        net_edges: its (non-internal) edge ids.
     """
 
     config_file: Path
@@ -117,6 +129,9 @@ class Scenario:
     learner: LearnerType
     learner_type_ids: tuple[str, ...]
     n_learners: int
+    net_location: tuple[tuple[str, str], ...] = ()
+    net_boundary: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    net_edges: frozenset[str] = frozenset()
 
     @property
     def scale(self) -> Scale:
@@ -139,6 +154,9 @@ class SumoRun:
         initial: the preset's :class:`~bridge.coupling.InitialPlacement` (``bridge.preset``),
             for ``Coupling(initial=...)``; None: the random spawn.
         preset: what the summary records about the preset (``{"name": ..., ...}``) or None.
+        lambdas: how lambda1, lambda2 were obtained (``{"units": "paper", "factor": k^3,
+            "given": [l1, l2]}``), for the summary; None: as given, in model units.
+        warnings: one line each, for the user (e.g. a passing distance far from the car).
     """
 
     scenario: Scenario
@@ -147,6 +165,8 @@ class SumoRun:
     stay: float | None
     initial: object = None
     preset: dict | None = None
+    lambdas: dict | None = None
+    warnings: tuple[str, ...] = ()
 
 
 # -- XML helpers -----------------------------------------------------------------------
@@ -233,9 +253,12 @@ def load_scenario(path: str | Path) -> Scenario:
     net_root = _parse_xml(nets[0], "net-file")
     if net_root.tag != "net":
         raise ConfigError(f"net-file {nets[0]}: root element is <{net_root.tag}>, not <net>")
+    location, boundary = _net_location(net_root, nets[0])
     routes = _file_list(values.get("route-files"), base)
     additionals = _file_list(values.get("additional-files"), base)
     trees = [(p, _parse_xml(p, "route-file")) for p in routes]
+    for path, root in trees:
+        _check_sorted(path, root)
     trees += [(p, _parse_xml(p, "additional-file")) for p in additionals]
 
     step_length = _number(values, "step-length", cfg, 1.0, positive=True)
@@ -251,6 +274,7 @@ def load_scenario(path: str | Path) -> Scenario:
             raise ConfigError(f"sumocfg {cfg}: seed must be >= 0, got {seed}")
 
     polygon, source = _driving_polygon(trees, cfg)
+    _check_inside(polygon, source, boundary, nets[0])
     types = _learning_types(trees)
     if not types:
         raise ConfigError(
@@ -265,6 +289,13 @@ def load_scenario(path: str | Path) -> Scenario:
                 "maxSpeed or bridge.* params (one model per run)"
             )
     ids = tuple(t.id for t in types)
+    for t in types:
+        if not any(_vehicles(trees, {t.id})):
+            raise ConfigError(
+                f"{t.file}: learning vType '{t.id}' has no vehicles (no <vehicle>, <trip> or "
+                f'<flow> with type="{t.id}" in the route files)'
+            )
+    _check_vehicle_params(trees, set(ids))
     return Scenario(
         config_file=cfg,
         net_file=nets[0],
@@ -279,6 +310,11 @@ def load_scenario(path: str | Path) -> Scenario:
         learner=first,
         learner_type_ids=ids,
         n_learners=_count_learners(trees, set(ids)),
+        net_location=tuple(location.items()),
+        net_boundary=boundary,
+        net_edges=frozenset(
+            e.get("id", "") for e in net_root.iter("edge") if e.get("function") != "internal"
+        ),
     )
 
 
@@ -315,8 +351,80 @@ def _driving_polygon(trees, cfg: Path) -> tuple[tuple[tuple[float, float], ...],
     if el.get("geo", "false").lower() in ("1", "true", "yes", "on"):
         raise ConfigError(f"{where}: geo shapes are not supported; give net coordinates")
     points = _parse_shape(el.get("shape", ""), where)
+    _check_simple(points, where)
     Polygon.from_points(points, what=where)  # < 3 points, non-finite, zero area
     return points, where
+
+
+def _check_simple(points, where: str) -> None:
+    """Refuse a polygon whose boundary crosses itself or that encloses no area (naming
+    which), before anything draws spawns in it. A bow-tie is self-intersecting even when
+    its signed area is zero."""
+    import shapely  # only here: the scenario check is its one user
+
+    pts = list(points)
+    if len(pts) > 1 and pts[0] == pts[-1]:
+        pts = pts[:-1]  # SUMO shapes may repeat the first point to close the ring
+    distinct = list(dict.fromkeys(pts))
+    if not all(math.isfinite(c) for p in pts for c in p):
+        raise ConfigError(f"{where} has non-finite coordinates")
+    if len(distinct) < 3:
+        raise ConfigError(f"{where} is degenerate: {len(distinct)} distinct points (needs 3)")
+    d = np.array(distinct[1:]) - np.array(distinct[0])
+    cross = d[:, None, 0] * d[None, :, 1] - d[:, None, 1] * d[None, :, 0]
+    if np.abs(cross).max() <= 1e-12 * float(np.abs(d).max()) ** 2:
+        raise ConfigError(f"{where} is degenerate: its points lie on one line (zero area)")
+    if not shapely.LinearRing(pts).is_simple:
+        pair = _first_crossing(pts)
+        at = f" (edges {pair[0]} and {pair[1]} cross)" if pair else ""
+        raise ConfigError(f"{where} is self-intersecting{at}: give a simple polygon")
+
+
+def _first_crossing(pts) -> tuple[int, int] | None:
+    """The first two edges (1-based, edge k from point k to k+1) that touch other than at
+    their shared vertex, or None."""
+    import shapely
+
+    n = len(pts)
+    edges = [shapely.LineString([pts[k], pts[(k + 1) % n]]) for k in range(n)]
+    for i in range(n):
+        for j in range(i + 1, n):
+            adjacent = j == i + 1 or (i == 0 and j == n - 1)
+            meet = edges[i].intersection(edges[j])
+            if meet.is_empty:
+                continue
+            if adjacent and meet.geom_type == "Point":
+                continue  # the shared vertex
+            return i + 1, j + 1
+    return None
+
+
+def _net_location(net_root: ET.Element, net: Path):
+    """The net's ``<location>`` attributes and its convBoundary (m)."""
+    loc = net_root.find("location")
+    if loc is None or loc.get("convBoundary") is None:
+        raise ConfigError(f"net-file {net}: no <location convBoundary=...> (not a SUMO net?)")
+    try:
+        boundary = tuple(float(v) for v in loc.get("convBoundary").split(","))
+    except ValueError:
+        boundary = ()
+    if len(boundary) != 4 or not all(map(math.isfinite, boundary)):
+        raise ConfigError(f"net-file {net}: bad convBoundary {loc.get('convBoundary')!r}")
+    return dict(loc.attrib), boundary
+
+
+def _check_inside(points, where: str, boundary, net: Path) -> None:
+    """The driving polygon must lie within the net's boundary: a polygon drawn in other
+    coordinates (netconvert shifts a net unless offset.disable-normalization) would
+    otherwise run without a word, far from every road."""
+    x0, y0, x1, y1 = boundary
+    tol = 1e-6 * max(1.0, x1 - x0, y1 - y0)
+    for k, (x, y) in enumerate(points):
+        if not (x0 - tol <= x <= x1 + tol and y0 - tol <= y <= y1 + tol):
+            raise ConfigError(
+                f"{where}: point {k + 1} ({x:g}, {y:g}) lies outside the net's boundary "
+                f"({x0:g}, {y0:g}) - ({x1:g}, {y1:g}) of {net}; give net coordinates"
+            )
 
 
 def _learning_types(trees) -> list[LearnerType]:
@@ -349,6 +457,77 @@ def _learning_types(trees) -> list[LearnerType]:
                     raise ConfigError(f"{where}: {name} must be > 0, got {v:g}")
             types.append(LearnerType(el.get("id", ""), str(path), max_speed, length, width, params))
     return types
+
+
+ROUTE_TAGS = ("vehicle", "trip", "flow", "person", "personFlow", "container", "containerFlow")
+VEHICLE_TAGS = ("vehicle", "trip", "flow")
+# bridge.* params a learning vehicle or flow may carry itself: key -> (check, what it needs)
+VEHICLE_KEYS = {"stay": (lambda v: math.isfinite(v) and v > 0, "a number of seconds > 0")}
+
+
+def _departure(el: ET.Element) -> float | None:
+    """An entry's departure time (s), or None for one SUMO does not sort ('triggered')."""
+    flow = el.tag in ("flow", "personFlow", "containerFlow")
+    text = el.get("begin", "0") if flow else el.get("depart")
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
+
+
+def _check_sorted(path: Path, root: ET.Element) -> None:
+    """SUMO silently drops the entries of a route file that depart before one above them."""
+    last, last_el = -math.inf, None
+    for el in root:
+        if el.tag not in ROUTE_TAGS:
+            continue
+        t = _departure(el)
+        if t is None:
+            continue
+        if t < last:
+            raise ConfigError(
+                f"route-file {path}: not sorted by departure: {el.tag} '{el.get('id')}' "
+                f"(depart {t:g} s) follows {last_el.tag} '{last_el.get('id')}' (depart "
+                f"{last:g} s); SUMO would silently drop it: sort the file by depart"
+            )
+        last, last_el = t, el
+
+
+def _vehicles(trees, type_ids: set[str]):
+    """``(path, element)`` of every vehicle, trip and flow of the given types."""
+    for path, root in trees:
+        for el in root:
+            if el.tag in VEHICLE_TAGS and el.get("type") in type_ids:
+                yield path, el
+
+
+def _check_vehicle_params(trees, learner_types: set[str]) -> None:
+    """Per-vehicle and per-flow ``bridge.*`` params: known keys, valid values, and only on
+    learners (SUMO loads a flow's vehicles as they depart, so a bad value would otherwise
+    surface mid-run)."""
+    for path, root in trees:
+        for el in root:
+            if el.tag not in VEHICLE_TAGS:
+                continue
+            where = f"{path}: {el.tag} '{el.get('id')}'"
+            for p in el.iter("param"):
+                key = p.get("key", "")
+                if not key.startswith(PARAM_PREFIX):
+                    continue
+                name, text = key[len(PARAM_PREFIX) :], p.get("value", "")
+                if el.get("type") not in learner_types:
+                    raise ConfigError(f"{where}: {key} on a vehicle that does not learn (its "
+                                      f"type {el.get('type')!r} is not a learning vType)")
+                if name not in VEHICLE_KEYS:
+                    raise ConfigError(f"{where}: unknown per-vehicle parameter {key} (known: "
+                                      + ", ".join(PARAM_PREFIX + k for k in VEHICLE_KEYS) + ")")
+                ok, needs = VEHICLE_KEYS[name]
+                try:
+                    value = float(text)
+                except ValueError:
+                    value = math.nan
+                if not ok(value):
+                    raise ConfigError(f"{where}: {key}={text!r} must be {needs}")
 
 
 def _count_learners(trees, type_ids: set[str]) -> int:
@@ -429,6 +608,27 @@ def resolve(
 
     length = lt.length / scale.metres
     width = lt.width / scale.metres
+    units, units_origin = chosen.get("lambda_units", ("model", ""))
+    if units not in LAMBDA_UNITS:
+        raise ConfigError(f"{units_origin}: {units!r} is not one of {', '.join(LAMBDA_UNITS)}")
+    lambdas = None
+    if units == "paper":
+        given = [model.lambda1, model.lambda2]
+        model = dataclasses.replace(model, lambda1=lambda_from_paper(model.lambda1, length),
+                                    lambda2=lambda_from_paper(model.lambda2, length))  # fmt: skip
+        lambdas = {"units": "paper", "factor": lambda_from_paper(1.0, length), "given": given}
+    notes, hint = [], ""
+    if units != "paper":
+        hint = ("; for the paper's lambda in this scenario's units use --set lambda_units=paper "
+                f"(x (car length / 260)^3 = {lambda_from_paper(1.0, length):.3g})")  # fmt: skip
+    for name in ("lambda1", "lambda2"):
+        d = passing_distance(getattr(model, name))
+        if d > 0 and not length / PASSING_DISTANCE_FACTOR <= d <= length * PASSING_DISTANCE_FACTOR:
+            notes.append(
+                f"{name} = {getattr(model, name):.3g} gives a passing distance {name}^(1/3) = "
+                f"{d:.3g} units against a car {length:.3g} units long (more than "
+                f"{PASSING_DISTANCE_FACTOR:g}x off)" + hint
+            )
     world_kw = {k: v for k, (v, _) in chosen.items() if KEYS[k][0] == "world"}
     world_kw.setdefault("arrival_radius", 0.5 * length)  # MODEL.md: half a car length
     polygon = tuple((x / scale.metres, y / scale.metres) for x, y in scenario.polygon_m)
@@ -454,7 +654,7 @@ def resolve(
     initial, preset = None, None
     if "preset" in chosen:
         initial, preset = _preset(scenario, config, *chosen["preset"])
-    return SumoRun(scenario, config, scale, stay, initial, preset)
+    return SumoRun(scenario, config, scale, stay, initial, preset, lambdas, tuple(notes))
 
 
 def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):

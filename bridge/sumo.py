@@ -21,13 +21,16 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import libsumo
 import numpy as np
 
-from bridge.backend import Bodies, Snapshot
+from bridge import depot
+from bridge.backend import BackendError, Bodies, Snapshot
 from bridge.config import ConfigError
+from bridge.metrics import PERSON_PREFIX
 from bridge.scenario import SumoRun
 from bridge.units import model_to_sumo, sumo_to_model
 
@@ -62,7 +65,7 @@ PALETTE = (
 )  # fmt: skip
 
 
-class SumoError(RuntimeError):
+class SumoError(BackendError):
     """SUMO failed while running (libsumo's TraCIException, with what the bridge did)."""
 
 
@@ -72,6 +75,7 @@ def start_args(
     trace_every: int,
     extra: list[str],
     fcd_begin: float | None = None,
+    inputs: Path = Path("."),
 ) -> list[str]:
     """SUMO's command line for a run.
 
@@ -81,9 +85,12 @@ def start_args(
         trace_every: FCD period in steps (``--trace-every``).
         extra: pass-through options (after ``--`` on the bridge's command line).
         fcd_begin: first FCD time (s) when resuming (the earlier frames exist already).
+        inputs: the folder for the hidden depot's files (:mod:`bridge.depot`); it must
+            live as long as SUMO runs.
     """
     scn = run.scenario
     args = ["sumo", "-c", str(scn.config_file), "--seed", str(run.config.seed)]
+    args += depot.sumo_options(scn, inputs)
     if out is not None:
         args += ["--fcd-output", str((out / "fcd.parquet").resolve())]
         if trace_every > 1:
@@ -131,11 +138,15 @@ class SumoBackend:
         self._ids: np.ndarray | None = None  # see _learner_ids
         self._person_size: dict[str, tuple[float, float]] = {}
         self._person_results: dict = {}
+        self._vehicles_seen = self._persons_seen = 0  # sensed bodies that departed
         self._open = False
         self.gui = gui
         self._dest_shown: dict[str, tuple[float, float]] = {}
         self._colour: dict[str, tuple[int, int, int, int]] = {}
-        args = start_args(run, out, trace_every, list(extra_args), fcd_begin)
+        # the hidden depot's files, removed with this object (SUMO reads them as it runs)
+        self._inputs = tempfile.TemporaryDirectory(prefix="bridge-sumo-")
+        args = start_args(run, out, trace_every, list(extra_args), fcd_begin,
+                          Path(self._inputs.name))  # fmt: skip
         self.api = libsumo  # or traci: the same API
         try:
             if gui:
@@ -174,8 +185,11 @@ class SumoBackend:
         sensed = self._bodies([i for i in self._sensed if i in res], res)
         if self._persons:
             pres = self._person_results
-            persons = self._bodies([i for i in self._persons if i in pres], pres)
-            sensed = _concat(sensed, persons)
+            ids = [i for i in self._persons if i in pres]
+            # prefixed: a person may share its id with a vehicle, and the metrics count
+            # collisions with persons apart
+            named = np.array([PERSON_PREFIX + i for i in ids], dtype=object)
+            sensed = _concat(sensed, self._bodies(ids, pres, named))
         return Snapshot(self._time, learners, sensed, tuple(self._pending))
 
     def place(self, ids, r, heading) -> None:
@@ -306,8 +320,10 @@ class SumoBackend:
                     self._stay[vid] = self._stay_of(vid)
                 else:
                     self._sensed[vid] = None
+                    self._vehicles_seen += 1
         for pid in persons_in:
             self._persons[pid] = None
+        self._persons_seen += len(persons_in)
         for vid in arrived:
             self._sensed.pop(vid, None)
             self._leave_at.pop(vid, None)
@@ -320,6 +336,16 @@ class SumoBackend:
         res = self._results
         self._placed = [i for i in self._placed if i in res]
         self._pending = [i for i in self._pending if i in res]
+
+    def end_report(self) -> dict:
+        """For the summary, before :meth:`close`: the sensed bodies that departed, by kind,
+        and the vehicles SUMO could not insert by now (their depart time passed)."""
+        with _guard("listing the vehicles that never departed"):
+            waiting = [str(v) for v in self.api.simulation.getPendingVehicles()]
+        return {
+            "sensed": {"vehicles": self._vehicles_seen, "persons": self._persons_seen},
+            "never_departed": waiting,
+        }
 
     def close(self) -> None:
         """Close SUMO (writes its outputs); idempotent."""

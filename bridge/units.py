@@ -137,3 +137,25 @@ def sumo_to_model(
         from_metres(length_m, scale),
         from_metres(np.asarray(width_m, dtype=np.float64), scale),
     )
+
+
+# -- lambda across worlds of other sizes ----------------------------------------------
+
+#: the paper's car length (MODEL.md), in its own model units
+PAPER_CAR_LENGTH = 260.0
+#: lambda^(1/3) (the distance where phi1 = 1) more than this factor off the car's length
+#: draws a warning: cars then pass far apart or overlap before they feel each other
+PASSING_DISTANCE_FACTOR = 4.0
+
+
+def lambda_from_paper(lam: float, car_length: float) -> float:
+    """A lambda of the paper's world (a car 260 units long) in a world whose car is
+    ``car_length`` units long: phi1 = lambda1/d^3 and phi2 ~ lambda2 dv.dr/d^4 are unchanged
+    when every length grows by k and lambda by k^3, so lambda x (car_length / 260)^3."""
+    return float(lam) * (float(car_length) / PAPER_CAR_LENGTH) ** 3
+
+
+def passing_distance(lam: float) -> float:
+    """The distance (model units) where phi1 = lambda/d^3 reaches 1: roughly where two
+    head-on cars pass (README: 100 at lambda = 1e6, 310 at 3e7)."""
+    return float(lam) ** (1.0 / 3.0) if lam > 0 else 0.0

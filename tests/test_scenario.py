@@ -115,12 +115,21 @@ def test_committed_net_is_what_netconvert_makes(tmp_path, name):
     assert strip_comments(out.read_text()) == strip_comments(committed)
 
 
-def test_depot_is_far_from_the_driving_area():
-    text = (ROOT / "nets" / "polygon.net.xml").read_text()
+@pytest.mark.parametrize("name", ["polygon", "crossing"])
+def test_depot_and_frame_are_far_from_the_driving_area(name):
+    import shapely
+
+    text = (ROOT / "nets" / f"{name}.net.xml").read_text()
     assert 'netOffset="0.00,0.00"' in text  # no normalisation: coordinates as drawn
-    shapes = re.findall(r'<lane [^>]*shape="([^"]+)"', text)
-    ys = [float(p.split(",")[1]) for s in shapes for p in s.split()]
-    assert max(ys) < -900  # 1 km south of the 100 m x 100 m area
+    lanes = re.findall(r'<lane id="(depot|frame)_0"[^>]*shape="([^"]+)"', text)
+    assert {e for e, _ in lanes} == {"depot", "frame"}
+    area = shapely.box(-10, -10, 120, 110)  # every scenario's driving polygon lies in it
+    for _, shape in lanes:
+        line = shapely.LineString([tuple(map(float, p.split(","))) for p in shape.split()])
+        assert line.distance(area) > 900
+    # and the net's boundary spans that area (the bridge refuses a polygon outside it)
+    x0, y0, x1, y1 = map(float, re.search(r'convBoundary="([^"]+)"', text).group(1).split(","))
+    assert x0 <= -10 and y0 <= -10 and x1 >= 120 and y1 >= 110
 
 
 # -- bad input: one line, exit 2, no outputs -------------------------------------------
@@ -198,8 +207,15 @@ def test_no_driving_polygon(tmp_path, capsys):
 @pytest.mark.parametrize(
     "shape, pattern",
     [
-        ("0,0 100,0", r"polygon\.add\.xml: poly 'driving' needs at least 3 points"),
-        ("0,0 50,50 100,100", r"polygon\.add\.xml: poly 'driving' has zero area"),
+        ("0,0 100,0", r"polygon\.add\.xml: poly 'driving' is degenerate: 2 distinct points"),
+        ("0,0 100,0 100,0 0,0", r"poly 'driving' is degenerate: 2 distinct points"),
+        ("0,0 50,50 100,100", r"poly 'driving' is degenerate: its points lie on one line"),
+        # a symmetric bow-tie has zero signed area but is self-intersecting, and says so
+        ("0,0 100,100 100,0 0,100", r"poly 'driving' is self-intersecting \(edges 1 and 3 cross"),
+        ("0,0 100,0 0,100 100,90", r"poly 'driving' is self-intersecting \(edges 2 and 4 cross"),
+        # 5 km off the net (its boundary: -5000..5000 x -1000..1100)
+        ("0,5000 100,5000 100,5100 0,5100",
+         r"poly 'driving': point 1 \(0, 5000\) lies outside the net's boundary \(-5000, -1000\)"),
         ("0,0 100,0 x,5", r"polygon\.add\.xml: poly 'driving': bad shape point 'x,5'"),
     ],
 )
@@ -254,3 +270,87 @@ def test_set_cannot_change_a_resumed_run(tmp_path, capsys):
     cfg = ROOT / "scenarios" / "polygon.sumocfg"
     expect_usage_error(cfg, capsys, tmp_path, r"--set cannot change a resumed run",
                        ["--resume", str(tmp_path / "checkpoint-3.npz"), "--set", "eta=1"])
+
+
+# -- checks at load (issue 12): each one line, exit 2, before SUMO starts ----------------
+
+
+def test_an_unsorted_route_file_names_the_file_and_the_first_entry_out_of_order(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path)
+    edit(cfg.parent / "polygon.rou.xml", '<vehicle id="7" type="autonomous" route="depot" '
+         'depart="0"', '<vehicle id="7" type="autonomous" route="depot" depart="30"')  # fmt: skip
+    pattern = (r"route-file .*polygon\.rou\.xml: not sorted by departure: vehicle '8' "
+               r"\(depart 0 s\) follows vehicle '7' \(depart 30 s\)")  # fmt: skip
+    expect_usage_error(cfg, capsys, tmp_path, pattern)
+
+
+def test_an_unsorted_flow_among_vehicles_is_found(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path, "plaza")
+    edit(cfg.parent / "plaza.rou.xml", '<flow id="visitor" type="plaza_car" route="depot" '
+         'begin="20"', '<flow id="visitor" type="plaza_car" route="depot" begin="20"')  # fmt: skip
+    text = (cfg.parent / "plaza.rou.xml").read_text()
+    # a car of SUMO's default type departing at 10 s after the flow that begins at 20 s
+    text = text.replace("</routes>", '    <vehicle id="late" route="depot" depart="10"/>\n'
+                        "</routes>")  # fmt: skip
+    (cfg.parent / "plaza.rou.xml").write_text(text)
+    expect_usage_error(cfg, capsys, tmp_path,
+                       r"vehicle 'late' \(depart 10 s\) follows flow 'visitor' \(depart 20 s\)")
+
+
+def test_a_learning_vtype_with_no_vehicles(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path)
+    text = (cfg.parent / "polygon.add.xml").read_text()
+    second = re.search(r"<vType id=\"autonomous\".*?</vType>", text, re.S).group(0)
+    text = text.replace("</additional>", second.replace('id="autonomous"', 'id="idle"')
+                        + "\n</additional>")  # fmt: skip
+    (cfg.parent / "polygon.add.xml").write_text(text)
+    expect_usage_error(cfg, capsys, tmp_path,
+                       r"polygon\.add\.xml: learning vType 'idle' has no vehicles")
+
+
+@pytest.mark.parametrize(
+    "param, pattern",
+    [
+        ('<param key="bridge.stay" value="abc"/>',
+         r"plaza\.rou\.xml: flow 'visitor': bridge\.stay='abc' must be a number of seconds > 0"),
+        ('<param key="bridge.stay" value="-5"/>', r"flow 'visitor': bridge\.stay='-5' must be"),
+        ('<param key="bridge.stay" value="inf"/>', r"flow 'visitor': bridge\.stay='inf' must be"),
+        ('<param key="bridge.lambda1" value="5"/>',
+         r"flow 'visitor': unknown per-vehicle parameter bridge\.lambda1"),
+    ],
+)  # fmt: skip
+def test_bad_per_flow_bridge_values_are_refused_at_load(tmp_path, capsys, param, pattern):
+    cfg = copy_scenario(tmp_path, "plaza")
+    edit(cfg.parent / "plaza.rou.xml", '<param key="bridge.stay" value="60"/>', param)
+    expect_usage_error(cfg, capsys, tmp_path, pattern)
+
+
+def test_a_bridge_param_on_a_vehicle_that_does_not_learn(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path, "crossing")
+    edit(cfg.parent / "crossing.rou.xml", '<vehicle id="car_east.0" type="car" route="eastward" '
+         'depart="0" departPos="10" departSpeed="max"/>', '<vehicle id="car_east.0" type="car" '
+         'route="eastward" depart="0" departPos="10" departSpeed="max"><param key="bridge.stay" '
+         'value="5"/></vehicle>')  # fmt: skip
+    expect_usage_error(cfg, capsys, tmp_path,
+                       r"vehicle 'car_east\.0': bridge\.stay on a vehicle that does not learn")
+
+
+def test_lambda_in_the_papers_units_is_rescaled_by_the_car_length(tmp_path):
+    """plaza: a 5 m car, 1 m per unit; the paper's 3e7 for its 260-unit car is
+    3e7 x (5/260)^3 = 213.36 here (computed by hand, not by the code under test)."""
+    scn = load_scenario(ROOT / "scenarios" / "plaza.sumocfg")
+    run = resolve(scn, ["lambda_units=paper", "lambda1=3e7", "lambda2=1e6"])
+    assert run.config.model.lambda1 == pytest.approx(213.3591260810196, rel=1e-12)
+    assert run.config.model.lambda2 == pytest.approx(7.11197086936732, rel=1e-12)
+    assert run.lambdas["given"] == [3e7, 1e6] and run.warnings == ()
+    same = resolve(scn, ["lambda1=3e7"])  # model units: taken as given, and warned about
+    assert same.config.model.lambda1 == 3e7 and same.lambdas is None
+    assert len(same.warnings) == 1 and "lambda1 = 3e+07 gives a passing distance" in (
+        same.warnings[0]) and "--set lambda_units=paper" in same.warnings[0]
+    with pytest.raises(ConfigError, match=r"--set lambda_units: 'metric' is not one of"):
+        resolve(scn, ["lambda_units=metric"])
+
+
+def test_the_paper_scenario_draws_no_lambda_warning():
+    run = resolve(load_scenario(ROOT / "scenarios" / "polygon.sumocfg"))
+    assert run.warnings == ()  # lambda 1e6: passing distance 100 against a 260-unit car

@@ -1,0 +1,166 @@
+"""The hidden depot: any net works, and learners that stay off the road leave SUMO's own
+traffic exactly as it is without them.
+
+The scenario is generated here, as a user would make one: a 4 x 4 traffic-light grid
+with sidewalks from netgenerate, cars and pedestrians from randomTrips.py, a plaza
+polygon inside one block and a learning vType whose vehicles are ordinary trips on the
+grid (no depot anywhere).
+"""
+
+import json
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from bridge import depot
+from bridge.cli import main
+from bridge.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def random_trips() -> Path:
+    import sumo  # the eclipse-sumo wheel
+
+    return Path(sumo.SUMO_HOME) / "tools" / "randomTrips.py"
+
+
+LEARNERS = """<?xml version="1.0" encoding="UTF-8"?>
+<routes>
+    <!-- left at SUMO's default speedDev: the bridge must keep it from drawing random numbers -->
+    <vType id="learner" maxSpeed="10" length="5" width="1.8">
+        <param key="bridge.lambda1" value="213"/>
+        <param key="bridge.lambda2" value="213"/>
+        <param key="bridge.inputs" value="log1p"/>
+        <param key="bridge.grad_clip" value="1"/>
+    </vType>
+{trips}
+</routes>
+"""
+PLAZA = """<?xml version="1.0" encoding="UTF-8"?>
+<additional>
+    <poly id="plaza" type="bridge.driving" color="0,200,0" fill="true"
+          shape="120,120 180,120 180,180 120,180"/>
+</additional>
+"""
+CONFIG = """<?xml version="1.0" encoding="UTF-8"?>
+<configuration>
+    <input>
+        <net-file value="grid.net.xml"/>
+        <route-files value="{routes}"/>
+        <additional-files value="plaza.add.xml"/>
+    </input>
+    <time><begin value="0"/><end value="{end}"/><step-length value="0.1"/></time>
+    <processing><time-to-teleport value="-1"/></processing>
+    <random_number><seed value="3"/></random_number>
+    <report><no-warnings value="true"/><no-step-log value="true"/></report>
+</configuration>
+"""
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory) -> Path:
+    """The scenario folder: grid.sumocfg (with learners) and plain.sumocfg (without)."""
+    d = tmp_path_factory.mktemp("grid")
+    subprocess.run(
+        [str(BIN / "netgenerate"), "--grid", "--grid.number", "4", "--grid.length", "100",
+         "--sidewalks.guess", "--tls.guess", "--offset.disable-normalization",
+         "-o", str(d / "grid.net.xml")],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    for name, extra in (("cars", ["--seed", "1", "--period", "1.5", "--prefix", "c",
+                                  "--trip-attributes", 'departSpeed="max"']),
+                        ("peds", ["--seed", "2", "--period", "2", "--pedestrians",
+                                  "--prefix", "p"])):  # fmt: skip
+        subprocess.run(
+            [sys.executable, str(random_trips()), "-n", str(d / "grid.net.xml"), "-o",
+             str(d / f"{name}.rou.xml"), "--end", "60", "--validate", *extra],
+            check=True, capture_output=True,
+        )  # fmt: skip
+    # learners as a user would write them: ordinary trips on the grid, at t = 0 and 5 s
+    trips = "\n".join(
+        f'    <trip id="L{k}" type="learner" depart="{0 if k < 4 else 5}" from="A0A1" to="A1A2"/>'
+        for k in range(6)
+    )
+    (d / "learners.rou.xml").write_text(LEARNERS.format(trips=trips))
+    (d / "plaza.add.xml").write_text(PLAZA)
+    (d / "grid.sumocfg").write_text(
+        CONFIG.format(routes="learners.rou.xml,cars.rou.xml,peds.rou.xml", end=120))
+    (d / "plain.sumocfg").write_text(CONFIG.format(routes="cars.rou.xml,peds.rou.xml", end=120))
+    return d
+
+
+def tripinfo(path: Path) -> dict[str, dict]:
+    """id -> every attribute SUMO wrote for that vehicle or person (its trip, its walks)."""
+    out = {}
+    for el in ET.parse(path).getroot():
+        if el.tag == "tripinfo":
+            out[el.get("id")] = dict(el.attrib)
+        elif el.tag == "personinfo":
+            out[el.get("id")] = {**el.attrib, "walks": [dict(w.attrib) for w in el]}
+    return out
+
+
+def test_a_generated_grid_without_a_depot_runs_and_leaves_sumo_traffic_untouched(grid, tmp_path):
+    """The bridge's run of the grid (learners off-road inside a block) and SUMO alone on
+    the same files without the learner file: every car's and pedestrian's tripinfo is
+    identical (departure, route length, duration, time loss, waiting time ...).
+
+    Measured while building it: with the learners' speedFactor left to their vType's
+    speedDev every trip that ended within the 120 s differs (40 cars, 9 pedestrians);
+    with it fixed but the learning vType on Krauss (whose dawdling draws from the lanes'
+    shared streams even at sigma 0) two cars' timeLoss differ by 0.01-0.02 s.
+    """
+    out = tmp_path / "run"
+    code = main(["run", str(grid / "grid.sumocfg"), "--quiet", "--out", str(out), "--",
+                 "--tripinfo-output", str(tmp_path / "with.xml")])  # fmt: skip
+    assert code == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "completed" and s["steps_done"] == 1200
+    assert s["metrics"]["particle_steps"] >= 6 * 1100  # all six learners learnt
+    cars = [e for e in ET.parse(grid / "cars.rou.xml").getroot() if e.tag in ("trip", "vehicle")]
+    persons = [e for e in ET.parse(grid / "peds.rou.xml").getroot() if e.tag == "person"]
+    assert len(cars) > 30 and len(persons) > 20
+    assert s["sensed"] == {"vehicles": len(cars), "persons": len(persons)}
+    assert s["never_departed"] == []
+    subprocess.run(  # with FCD, as the bridge's run (else the devices listed differ)
+        [str(BIN / "sumo"), "-c", str(grid / "plain.sumocfg"), "--tripinfo-output",
+         str(tmp_path / "without.xml"), "--fcd-output", str(tmp_path / "fcd.parquet")],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    alone = tripinfo(tmp_path / "without.xml")
+    with_learners = {k: v for k, v in tripinfo(tmp_path / "with.xml").items()
+                     if not k.startswith("L")}  # fmt: skip
+    assert len(alone) > 40  # most cars and pedestrians arrived within the 120 s
+    assert with_learners == alone
+
+
+def test_learners_speed_factors_draw_nothing(grid):
+    """The rewritten learner entries fix speedFactor and the departure on the depot."""
+    scn = load_scenario(grid / "grid.sumocfg")
+    root = depot.rewrite_learners(ET.parse(grid / "learners.rou.xml").getroot(), {"learner"})
+    learners = [el for el in root if el.get("type") == "learner"]
+    assert len(learners) == 6 and scn.n_learners == 6
+    for el in learners:
+        assert el.tag == "vehicle" and el.get("from") is None and el.get("to") is None
+        assert (el.get("route"), el.get("speedFactor"), el.get("departSpeed")) == (
+            depot.ROUTE_ID, "1", "0")
+    assert root.find("vType").get("id") == "learner"  # everything else is kept
+
+
+def test_the_depot_lies_outside_net_and_polygon(grid, tmp_path):
+    scn = load_scenario(grid / "grid.sumocfg")
+    args = depot.sumo_options(scn, tmp_path)
+    nets = args[args.index("--net-file") + 1].split(",")
+    assert nets[0] == str((grid / "grid.net.xml").resolve()) and len(nets) == 2
+    text = Path(nets[1]).read_text()
+    assert 'convBoundary="0.00,0.00,300.00,300.00"' in text  # the user's location copied
+    y = depot.depot_y(scn.net_boundary, scn.polygon_m)
+    assert y == -1000.0
+    routes = args[args.index("--route-files") + 1].split(",")
+    assert routes[1:] == [str((grid / f"{n}.rou.xml").resolve()) for n in ("cars", "peds")]
+    assert Path(routes[0]).parent == tmp_path  # only the learners' file is rewritten
