@@ -36,9 +36,7 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import warnings
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,213 +45,30 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from bridge.config import ConfigError
+from bridge.fcd import (  # noqa: F401  (re-exported: the readers lived here before)
+    DEFAULT_LENGTH,
+    DEFAULT_WIDTH,
+    FCD_COLUMNS,
+    TABULAR,
+    XML_ATTRS,
+    _find_fcd,
+    _per_row,
+    _summary_world,
+    fcd_centres,
+    fcd_lengths,
+    read_fcd,
+    read_summary,
+    vtype_lengths,
+)
 from bridge.metrics import TAU_WINDOW, exponential, fit_tau, rectangles_overlap
-from bridge.units import angle_to_heading, front_to_centre
+from bridge.units import angle_to_heading
 
-FCD_COLUMNS = ("time", "id", "type", "x", "y", "angle", "speed")
-# SUMO's tabular names of the columns the readers keep (CSV and Parquet alike).
-TABULAR = {
-    "timestep_time": "time",
-    "vehicle_id": "id",
-    "vehicle_type": "type",
-    "vehicle_x": "x",
-    "vehicle_y": "y",
-    "vehicle_angle": "angle",
-    "vehicle_speed": "speed",
-}
-# The order in which SUMO writes these attributes of <vehicle> in FCD XML.
-XML_ATTRS = ("id", "x", "y", "angle", "type", "speed")
 STATE_COLUMNS = ("time", "frame", "id", "x", "y", "hx", "hy", "vx", "vy", "length", "width")
 SIDE_TOLERANCE = 1e-9
 STEER_TOLERANCE = 5.0  # sideways move (model units) below which a car went straight
-DEFAULT_LENGTH, DEFAULT_WIDTH = 260.0, 140.0
 
 
 # -- readers ---------------------------------------------------------------------------
-
-
-def _fcd_format(path: Path) -> str:
-    name = path.name.lower()
-    for suffix, kind in ((".xml", "xml"), (".xml.gz", "xml"), (".csv", "csv"),
-                         (".csv.gz", "csv"), (".parquet", "parquet")):  # fmt: skip
-        if name.endswith(suffix):
-            return kind
-    raise ConfigError(f"unknown FCD format of {path} (expected .xml, .xml.gz, .csv or .parquet)")
-
-
-_XML_ROW = re.compile(
-    r'<timestep\s[^>]*?time="([^"]*)"'
-    r'|<vehicle\s+id="([^"]*)"[^>]*?\sx="([^"]*)"[^>]*?\sy="([^"]*)"[^>]*?\sangle="([^"]*)"'
-    r'[^>]*?\stype="([^"]*)"[^>]*?\sspeed="([^"]*)"'
-)
-XML_CHUNK = 1 << 24  # characters scanned per regex pass
-
-
-def _read_fcd_xml(path: Path) -> pd.DataFrame:
-    """Stream ``<timestep time><vehicle .../>`` elements with one regex per chunk.
-
-    The same idea as sumolib's ``parse_fast_nested`` (SUMO writes one element per line,
-    attributes in a fixed order), scanned chunk-wise with ``re.findall`` and converted
-    column-wise with numpy instead of a Python loop per line; the file is never loaded
-    as a DOM nor whole into memory. Comments (SUMO's header) hold no ``<vehicle`` or
-    ``<timestep`` elements.
-    """
-    from sumolib.miscutils import openz
-
-    cols: dict[str, list] = {c: [] for c in ("time", *XML_ATTRS)}
-    vehicles, tail, now = 0, "", np.nan
-    with openz(str(path)) as f:
-        while True:
-            block = f.read(XML_CHUNK)
-            text = tail + block
-            cut = text.rfind("\n") + 1 if block else len(text)
-            text, tail = text[:cut], text[cut:]
-            found = _XML_ROW.findall(text) if text else []
-            vehicles += text.count("<vehicle ")
-            if found:
-                t, *attrs = (np.array(c, dtype=object) for c in zip(*found, strict=True))
-                is_step = attrs[0] == ""
-                # time of each row: that of the last <timestep> at or before it (of an
-                # earlier chunk for the rows before this chunk's first <timestep>)
-                step_times = np.append(now, t[is_step].astype(np.float64))
-                when = step_times[np.cumsum(is_step)]
-                now = step_times[-1]
-                veh = ~is_step
-                cols["time"].append(when[veh])
-                for name, values in zip(XML_ATTRS, attrs, strict=True):
-                    cols[name].append(values[veh])
-            if not block:
-                break
-    data = {k: (np.concatenate(v) if v else np.zeros(0, dtype=object)) for k, v in cols.items()}
-    df = pd.DataFrame(data)
-    if len(df) != vehicles:
-        raise ConfigError(f"FCD {path}: {vehicles - len(df)} <vehicle> elements lack one of "
-                          f"{', '.join(XML_ATTRS)} (or are not on their own line)")  # fmt: skip
-    for c in ("time", "x", "y", "angle", "speed"):
-        df[c] = df[c].astype(np.float64)
-    return df
-
-
-def _read_fcd_tabular(path: Path, kind: str) -> pd.DataFrame:
-    if kind == "csv":
-        df = pd.read_csv(path, sep=";", usecols=lambda c: c in TABULAR)
-    else:
-        import pyarrow.parquet as pq
-
-        names = set(pq.read_schema(path).names)
-        df = pd.read_parquet(path, columns=[c for c in TABULAR if c in names])
-    missing = sorted(set(TABULAR) - set(df.columns))
-    if missing:
-        raise ConfigError(f"FCD {path} lacks the columns {', '.join(missing)}")
-    df = df.rename(columns=TABULAR)
-    # SUMO writes a row with empty vehicle fields for a time step without vehicles.
-    df = df[df["id"].notna()]
-    return df.astype({c: np.float64 for c in ("time", "x", "y", "angle", "speed")})
-
-
-def read_fcd(path, lengths=None) -> pd.DataFrame:
-    """Floating-car data of any of SUMO's forms, or the standalone ``fcd.parquet``.
-
-    Args:
-        path: ``.xml``, ``.xml.gz``, ``.csv`` (``;``-separated, SUMO's tabular header),
-            ``.parquet`` (SUMO's or the standalone mode's), or a run folder holding one.
-        lengths: None (positions as written: SUMO's front-bumper centre) or vehicle
-            lengths to convert x, y to car centres: a number for every vehicle, a
-            mapping ``vType id -> length``, a run's ``summary.json`` (its
-            ``world.car_length``) or a SUMO file with ``<vType length=...>``
-            (see :func:`vtype_lengths`). Same units as the FCD.
-
-    Returns:
-        DataFrame ``time, id, type, x, y, angle, speed`` (float64 numbers, str ids),
-        rows in file order (time-major). angle: navigational degrees (0 = +y, clockwise).
-
-    Raises:
-        ConfigError: missing or unreadable file, unknown format, a type without length.
-    """
-    path = Path(path)
-    if path.is_dir():
-        path = _find_fcd(path)
-    if not path.is_file():
-        raise ConfigError(f"no FCD file {path}")
-    kind = _fcd_format(path)
-    try:
-        df = _read_fcd_xml(path) if kind == "xml" else _read_fcd_tabular(path, kind)
-    except ConfigError:
-        raise
-    except Exception as e:  # pyarrow, pandas, gzip and parse errors alike
-        raise ConfigError(f"cannot read FCD {path}: {type(e).__name__}: {e}") from None
-    df["id"] = df["id"].astype(str)
-    df["type"] = df["type"].fillna("").astype(str)
-    df = df.loc[:, list(FCD_COLUMNS)].reset_index(drop=True)
-    if lengths is not None:
-        df = fcd_centres(df, _length_table(lengths))
-    return df
-
-
-def _find_fcd(directory: Path) -> Path:
-    for name in ("fcd.parquet", "fcd.xml", "fcd.xml.gz", "fcd.csv"):
-        if (directory / name).is_file():
-            return directory / name
-    raise ConfigError(f"no fcd.parquet, fcd.xml(.gz) or fcd.csv in {directory}")
-
-
-def vtype_lengths(path) -> dict[str, float]:
-    """``vType id -> length`` from a SUMO route or additional file (streamed).
-
-    A vType without ``length`` gets SUMO's default of its vClass (here: 5 m, passenger).
-    """
-    import xml.etree.ElementTree as ET
-
-    path = Path(path)
-    out: dict[str, float] = {}
-    try:
-        for _, el in ET.iterparse(path, events=("end",)):
-            if el.tag == "vType":
-                out[el.get("id")] = float(el.get("length", 5.0))
-            el.clear()
-    except (OSError, ET.ParseError, ValueError) as e:
-        raise ConfigError(f"cannot read vTypes from {path}: {e}") from None
-    return out
-
-
-def _length_table(lengths):
-    """A number or a mapping type -> length, from any accepted ``lengths`` argument."""
-    if isinstance(lengths, int | float):
-        return float(lengths)
-    if isinstance(lengths, _TypeLengths):
-        return lengths
-    if isinstance(lengths, Mapping):
-        return {str(k): float(v) for k, v in lengths.items()}
-    p = Path(lengths)
-    if p.name.endswith(".json"):
-        return float(_summary_world(read_summary(p))["car_length"])
-    return vtype_lengths(p)
-
-
-def fcd_centres(fcd: pd.DataFrame, lengths) -> pd.DataFrame:
-    """Front-bumper FCD -> car centres (``bridge.units.front_to_centre``).
-
-    Args:
-        fcd: as from :func:`read_fcd` without ``lengths``.
-        lengths: a number or a mapping ``type -> length`` (FCD units).
-    """
-    length = _per_row(fcd, lengths, "length")
-    heading = angle_to_heading(fcd["angle"].to_numpy())
-    c = front_to_centre(fcd[["x", "y"]].to_numpy(), heading, length)
-    out = fcd.copy()
-    out["x"], out["y"] = c[:, 0], c[:, 1]
-    return out
-
-
-def _per_row(fcd: pd.DataFrame, table, what: str) -> np.ndarray:
-    if not isinstance(table, Mapping):
-        return np.full(len(fcd), float(table))
-    values = fcd["type"].map(lambda t: table[t] if t in table or hasattr(table, "default")
-                             else np.nan)  # fmt: skip
-    if values.isna().any():
-        missing = sorted(set(fcd["type"][values.isna()]))
-        raise ConfigError(f"no {what} for vehicle type(s) {', '.join(missing)}")
-    return values.to_numpy(np.float64)
 
 
 def read_trace(path) -> pd.DataFrame:
@@ -265,21 +80,6 @@ def read_trace(path) -> pd.DataFrame:
         return pd.read_parquet(path)
     except Exception as e:
         raise ConfigError(f"cannot read trace {path}: {type(e).__name__}: {e}") from None
-
-
-def read_summary(path) -> dict:
-    path = Path(path)
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise ConfigError(f"cannot read summary {path}: {e}") from None
-
-
-def _summary_world(summary: dict) -> dict:
-    try:
-        return summary["config"]["world"]
-    except (KeyError, TypeError):
-        raise ConfigError("summary has no config.world") from None
 
 
 @dataclass(frozen=True)
@@ -347,43 +147,6 @@ def checkpoint_mean_loss(path: Path) -> np.ndarray:
     except (OSError, ValueError, KeyError) as e:
         raise ConfigError(f"cannot read checkpoint {path}: {e}") from None
     return h.reshape(-1, 4)
-
-
-def fcd_lengths(summary: dict):
-    """Vehicle lengths in the FCD's units for a run's summary.
-
-    Standalone runs: ``world.car_length`` (model units). SUMO runs (``backend`` sumo):
-    the vType lengths of the scenario's route and additional files (metres; a type
-    without ``length`` gets 5 m), else ``car_length x scale_m`` for every vehicle.
-    """
-    length = float(_summary_world(summary).get("car_length", DEFAULT_LENGTH))
-    if summary.get("backend") != "sumo":
-        return length
-    scaled = length * float(summary.get("scale_m", 1.0))
-    cfg = Path(str(summary.get("scenario", "")))
-    table: dict[str, float] = {}
-    try:
-        import xml.etree.ElementTree as ET
-
-        root = ET.parse(cfg).getroot()
-        for tag in ("route-files", "additional-files"):
-            for el in root.iter(tag):
-                for name in el.get("value", "").replace(",", " ").split():
-                    table.update(vtype_lengths(cfg.parent / name))
-    except (OSError, ValueError, ConfigError, ET.ParseError):
-        return scaled
-    return _TypeLengths(table, scaled) if table else scaled
-
-
-class _TypeLengths(dict):
-    """``type -> length`` with a default for types the scenario files do not list."""
-
-    def __init__(self, table: dict, default: float) -> None:
-        super().__init__(table)
-        self.default = default
-
-    def __missing__(self, key):
-        return self.default
 
 
 def read_run(directory) -> Run:
@@ -936,6 +699,10 @@ METRIC_LABELS = {
     "collision_events_per_1000": ("collision events / 1000 car-frames", "{:.3f}"),
     "overlap_pair_steps": ("overlap pair-frames", "{:d}"),
     "overlap_pair_steps_per_1000": ("overlap pair-frames / 1000 car-frames", "{:.3f}"),
+    "vehicle_collision_events": ("learner-SUMO vehicle collision events (run)", "{:d}"),
+    "person_collision_events": ("learner-person collision events (run)", "{:d}"),
+    "sensed_vehicles": ("SUMO vehicles sensed (run)", "{:d}"),
+    "sensed_persons": ("persons sensed (run)", "{:d}"),
     "encounters": ("encounters (within 2 car lengths)", "{:d}"),
     "close_encounters": ("close encounters (closest < 1 car length)", "{:d}"),
     "min_centre_distance": ("min centre distance", "{:.1f}"),

@@ -203,10 +203,18 @@ def add_analysis_parsers(sub) -> None:
     an.add_argument("--encounters", type=positive_int, default=4, help="encounters to draw")
     an.add_argument("--animate", action="store_true", help="also write animation.gif")
     an.add_argument("--stride", type=positive_int, default=10, help="animation frame stride")
-    an.add_argument("--car-length", type=float, default=None,
-                    help="FCD file: vehicle length in its units (default 260)")  # fmt: skip
-    an.add_argument("--car-width", type=float, default=None,
-                    help="FCD file: vehicle width in its units (default 140)")  # fmt: skip
+    g = an.add_argument_group(
+        "geometry of an FCD file",
+        "SUMO FCD whose types are all SUMO's built-in ones (DEFAULT_VEHTYPE, DEFAULT_PEDTYPE, "
+        "...) or vTypes of --vtypes is analysed in metres with each type's length and width; "
+        "any other FCD (the standalone world's) with --car-length x --car-width",
+    )
+    g.add_argument("--vtypes", default=None, metavar="FILES",
+                   help="comma-separated SUMO route/additional files with the <vType>s")
+    g.add_argument("--car-length", type=float, default=None,
+                   help="every vehicle's length in the FCD's units (default 260)")
+    g.add_argument("--car-width", type=float, default=None,
+                   help="every vehicle's width in the FCD's units (default 140)")  # fmt: skip
     an.set_defaults(handler=cmd_analyse)
     rp = sub.add_parser(
         "reproduce",

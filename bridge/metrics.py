@@ -236,7 +236,8 @@ def exponential(t, a, tau, c):
 
 
 # When the exponential describes the decay: its time constant is resolved inside the
-# window (e^-3 = 5 % of A left at its end) and it explains half the variance or more.
+# window (e^-3 = 5 % of A left at its end) and it explains half the variance or more of
+# the first 5 tau (the paper's setting, seeds 0-4: 0.88-0.90; the stabilised one 0.89).
 # Else "no fit": a tau of 10^7 steps is a straight line, not a decay time.
 TAU_MAX_SHARE = 1 / 3
 TAU_MIN_R2 = 0.5
@@ -248,7 +249,8 @@ class DecayFit:
 
     Attributes:
         a, tau, c: the fit (tau in steps); NaN where the fit failed.
-        r2: coefficient of determination of the fit over the window (NaN: no fit made).
+        r2: coefficient of determination of the fit over its first 5 tau (>= 10 steps;
+            NaN: no fit made).
         ok: the exponential describes the decay (see :data:`TAU_MAX_SHARE`, ``TAU_MIN_R2``).
         reason: why not, when not ok ("" when ok).
     """
@@ -282,9 +284,13 @@ def fit_decay(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> DecayFit:
     except (RuntimeError, ValueError):
         return DecayFit(nan, nan, nan, nan, False, "the fit did not converge")
     a, tau, c = float(a), float(tau), float(c)
-    total = float(np.sum((y - y.mean()) ** 2))
+    # R^2 over the decay itself (5 tau, >= 10 steps): over the whole window a fast decay
+    # is a few points among the plateau's fluctuations, which no smooth curve explains
+    n = int(min(len(y), max(10, 5 * tau))) if tau > 0 else len(y)
+    part = y[:n]
+    total = float(np.sum((part - part.mean()) ** 2))
     with np.errstate(all="ignore"):
-        resid = float(np.sum((y - exponential(t, a, tau, c)) ** 2))
+        resid = float(np.sum((part - exponential(t[:n], a, tau, c)) ** 2))
     r2 = 1.0 - resid / total if total > 0 else nan
     if not tau > 0:
         return DecayFit(a, tau, c, r2, False, f"tau = {tau:.3g} is not a decay")

@@ -273,18 +273,48 @@ def analyse_command(a: argparse.Namespace) -> int:
         out = Path(a.out) if a.out else path / "analysis"
         unit, time_unit, label = "model units", "steps", str(path)
     elif path.is_file():
-        length = a.car_length if a.car_length is not None else A.DEFAULT_LENGTH
-        width = a.car_width if a.car_width is not None else A.DEFAULT_WIDTH
-        fcd = A.read_fcd(path, lengths=length)
+        from bridge import fcd as F_
+
+        raw = A.read_fcd(path)
+        vtypes = [Path(f) for f in (a.vtypes or "").split(",") if f]
+        known = None
+        if a.car_length is None and a.car_width is None:
+            # SUMO's own FCD: each type's size from the vTypes (built-in types included),
+            # in its own units (m)
+            table = F_.type_sizes(vtypes)
+            unknown = sorted(set(raw["type"]) - set(table))
+            if not unknown and len(raw):
+                known = ({t: table[t][0] for t in set(raw["type"])},
+                         {t: table[t][1] for t in set(raw["type"])})  # fmt: skip
+            elif vtypes:
+                raise ConfigError(f"FCD {path}: no vType for type(s) {', '.join(unknown)} in "
+                                  f"--vtypes {a.vtypes}")  # fmt: skip
+        if known is not None:
+            length, width = known
+            unit = "m (SUMO FCD, sizes of the vTypes)"
+        else:
+            length = a.car_length if a.car_length is not None else A.DEFAULT_LENGTH
+            width = a.car_width if a.car_width is not None else A.DEFAULT_WIDTH
+            unit = "FCD units"
+        fcd = A.fcd_centres(raw, length)
         states, trace, loss = A.states_from_fcd(fcd, length, width), None, None
         out = Path(a.out) if a.out else path.parent / f"{path.name.split('.')[0]}-analysis"
-        unit, time_unit, label = "FCD units (m for SUMO)", "FCD time", str(path)
+        time_unit, label = "FCD time", str(path)
     else:
         raise ConfigError(f"no run folder or FCD file {path}")
     if states.empty:
         raise ConfigError(f"{path} holds no vehicle positions")
     an = A.analyse(states, trace)
     m = dict(an.metrics)
+    if path.is_dir() and run.summary.get("backend") == "sumo":
+        # learner-SUMO contacts by kind, as the run counted them every step (the FCD
+        # analysis above pairs the learners among themselves)
+        sm = run.summary.get("metrics", {})
+        for key in ("vehicle_collision_events", "person_collision_events"):
+            if key in sm:
+                m[key] = sm[key]
+        for kind, n in (run.summary.get("sensed") or {}).items():
+            m[f"sensed_{kind}"] = n
     if loss is not None and len(loss):
         from bridge.metrics import TAU_WINDOW, fit_tau
 

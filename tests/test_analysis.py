@@ -79,7 +79,10 @@ def test_readers_agree_on_one_sumo_run(sumo_fcd):
 
 def test_front_bumper_to_centre_by_vtype(sumo_fcd):
     lengths = A.vtype_lengths(sumo_fcd["routes"])
-    assert lengths == {"car": 4.5, "bus": 12.0}
+    # the file's vTypes and SUMO's built-in types (issue 12: lengths= knew only the first)
+    assert lengths == {"car": 4.5, "bus": 12.0, "DEFAULT_VEHTYPE": 5.0, "DEFAULT_PEDTYPE": 0.215,
+                       "DEFAULT_BIKETYPE": 1.6, "DEFAULT_TAXITYPE": 5.0,
+                       "DEFAULT_RAILTYPE": 135.0}  # fmt: skip
     front = A.read_fcd(sumo_fcd["fcd.parquet"])
     centre = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
     by_map = A.read_fcd(sumo_fcd["fcd.xml"], lengths={"car": 4.5, "bus": 12.0})

@@ -4,9 +4,11 @@ import math
 import numpy as np
 
 from bridge.metrics import (
+    PERSON_PREFIX,
     CollisionCounter,
     RunMetrics,
     exponential,
+    fit_decay,
     fit_tau,
     overlapping_pairs,
     rectangles_overlap,
@@ -132,3 +134,38 @@ def test_collision_counter_matches_a_plain_set_count_with_many_cars_joining_and_
         assert cc.overlapping == now
     assert [cc.events, cc.sensed_events] == events and events[0] > 5 and events[1] > 5
     assert [cc.pair_steps, cc.sensed_pair_steps] == steps
+
+
+def test_collisions_with_persons_are_counted_apart_from_vehicles():
+    """Learner a meets a SUMO car (steps 1-2: one event, two pair-steps) and a person
+    (steps 2-3, and again at step 5: two events, three pair-steps)."""
+    cc = CollisionCounter()
+    ids = np.array(["a", "car", PERSON_PREFIX + "car"], dtype=object)  # same SUMO id
+    learner = np.array([True, False, False])
+    h = np.repeat(E, 3, 0)
+    L, W = np.array([260.0, 260.0, 50.0]), np.array([140.0, 140.0, 50.0])
+    far = 5000.0
+    for car_x, person_x in ((far, -far), (100, -far), (100, 0), (far, 0), (far, -far), (far, 0)):
+        cc.update(ids, learner, np.array([[0, 0], [car_x, 0], [person_x, 0.0]]), h, L, W)
+    assert (cc.sensed_events, cc.sensed_pair_steps) == (3, 5)
+    assert (cc.person_events, cc.person_pair_steps) == (2, 3)
+    assert CollisionCounter.from_state(cc.state()) == cc
+    m = RunMetrics(collisions=cc).summary()
+    assert (m["vehicle_collision_events"], m["person_collision_events"]) == (1, 2)
+    assert (m["vehicle_overlap_pair_steps"], m["person_overlap_pair_steps"]) == (2, 3)
+
+
+def test_tau_is_no_fit_where_the_exponential_does_not_describe_the_decay():
+    t = np.arange(1000.0)
+    rng = np.random.default_rng(1)
+    good = fit_decay(exponential(t, 0.6, 40.0, 0.65) + rng.normal(0, 1e-3, 1000))
+    assert good.ok and abs(good.tau - 40) < 1 and good.r2 > 0.99 and good.reason == ""
+    # a straight line: the fit's tau runs off far beyond the window
+    line = fit_decay(1.0 - 1e-4 * t)
+    assert not line.ok and "not resolved within 1000 steps" in line.reason
+    assert math.isnan(fit_tau(1.0 - 1e-4 * t))
+    # noise around a constant: whatever tau the fit finds, it explains nothing
+    noise = fit_decay(0.9 + rng.normal(0, 0.01, 1000))
+    assert not noise.ok
+    s = RunMetrics(mean_loss=[[y, 0, 0, 0] for y in 1.0 - 1e-4 * t]).summary()
+    assert math.isnan(s["tau"]) and s["tau_fit"].startswith("no fit: tau = ")

@@ -2,6 +2,7 @@
 back from SUMO, mixed traffic, flows, 1000-vehicle insertion, errors mid-run."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -172,13 +173,13 @@ def test_cars_are_sensed_and_collisions_with_them_counted_apart(tmp_path):
     c, records = coupled_steps(run, 40)
     s = records[0].sensed
     cars = {f"car_{d}.{i}" for d in ("east", "west") for i in range(5)}
-    assert set(s.ids) == cars | {"walker"}
+    assert set(s.ids) == cars | {"person:walker"}  # persons named apart from vehicles
     east = [k for k, i in enumerate(s.ids) if i.startswith("car_east")]
     assert np.allclose(s.heading[east], [1.0, 0.0], atol=1e-12)
     assert np.all(s.v[east, 0] > 0)
     is_car = np.isin(s.ids.astype(str), list(cars))
     assert np.all(s.length[is_car] == 260.0) and np.all(s.width[is_car] == 140.0)
-    walker = list(s.ids).index("walker")
+    walker = list(s.ids).index("person:walker")
     assert np.isclose(s.length[walker], 0.215 / 0.02)  # SUMO's default pedestrian
     # The cars enter the beta sums of phi1 (MODEL.md).
     rec = records[0]
@@ -191,6 +192,8 @@ def test_cars_are_sensed_and_collisions_with_them_counted_apart(tmp_path):
     assert m["sensed_collision_events"] > 0  # learners spawned onto the cars
     assert m["collision_events"] + m["sensed_collision_events"] > 0
     assert m["sensed_collision_events"] == c.metrics.collisions.sensed_events
+    assert m["vehicle_collision_events"] + m["person_collision_events"] == (
+        m["sensed_collision_events"])
 
 
 # -- flows -----------------------------------------------------------------------------
@@ -308,6 +311,14 @@ def test_a_sumo_error_mid_run_keeps_what_was_written(tmp_path, capsys, monkeypat
     t = pd.read_parquet(out / "trace.parquet")  # published, with the steps done
     assert 5 <= t["step"].max() < 50
     assert len(pd.read_parquet(out / "fcd.parquet"))  # SUMO was closed cleanly
+    # and the summary says so, with the metrics of the steps done
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "error"
+    assert summary["message"] == "SUMO failed while simulationStep: boom"
+    # the failing step computed and recorded its model step, then SUMO failed to advance:
+    # the metrics cover every step the trace holds; steps_done counts the completed ones
+    assert summary["steps_done"] == t["step"].max()
+    assert summary["metrics"]["particle_steps"] == len(t) == 4 * (summary["steps_done"] + 1)
     monkeypatch.undo()
     assert main(["run", str(cfg), "--steps", "2", "--quiet", "--out", str(tmp_path / "o2")]) == 0
 
@@ -371,3 +382,24 @@ def test_resume_with_flows_keeps_who_is_there(tmp_path):
     # the resumed state is the read-back state to the unit round trip (measured 7e-15);
     # 30+ interacting cars then amplify it tenfold every ~10 steps (the model, not SUMO)
     assert err[1000] < 1e-12 and err[1000:1010].max() < 1e-10
+
+
+def test_vehicles_that_never_departed_are_listed(tmp_path, capsys):
+    """A car whose departure slot is taken (car_east.0 departs at the same place and
+    time, and at 0.4 m/s frees it only after ~19 s) cannot be inserted within 1 s. (It
+    comes after the other cars of t = 0: SUMO inserts an edge's vehicles in order, so it
+    would hold back those behind it too.)"""
+    cfg = copy_scenario(tmp_path, "crossing")
+    last = ('<vehicle id="car_west.4" type="car" route="westward" depart="0" departPos="190" '
+            'departSpeed="max"/>')  # fmt: skip
+    edit(cfg.parent / "crossing.rou.xml", last,
+         last + '\n    <vehicle id="blocked" type="car" route="eastward" depart="0" '
+         'departPos="10" departSpeed="max"/>')  # fmt: skip
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--steps", "10", "--out", str(out)]) == 0
+    screen = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["never_departed"] == ["blocked"]
+    assert re.search(r"never departed\s+blocked", screen), screen
+    assert summary["sensed"] == {"vehicles": 10, "persons": 0}  # the ten cars of t = 0
+    assert re.search(r"sensed SUMO vehicles / persons\s+10 / 0", screen), screen

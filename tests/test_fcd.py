@@ -1,0 +1,151 @@
+"""FCD as SUMO writes it: every form of the same run gives the same rows, persons
+included; attribute subsets, geo FCD and SUMO's built-in types."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bridge import analysis as A
+from bridge import fcd
+from bridge.cli import main
+from bridge.config import ConfigError
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def town(tmp_path_factory) -> Path:
+    """A 3 x 3 grid with sidewalks, 20 cars and 15 pedestrians (randomTrips), 40 s."""
+    import sumo
+
+    d = tmp_path_factory.mktemp("town")
+    subprocess.run([str(BIN / "netgenerate"), "--grid", "--grid.number", "3",
+                    "--grid.length", "80", "--sidewalks.guess", "-o", str(d / "net.xml")],
+                   check=True, capture_output=True)  # fmt: skip
+    tool = Path(sumo.SUMO_HOME) / "tools" / "randomTrips.py"
+    for name, extra in (("cars", ["--period", "1", "--seed", "4"]),
+                        ("peds", ["--period", "1.3", "--seed", "5", "--pedestrians",
+                                  "--prefix", "p"])):  # fmt: skip
+        subprocess.run([sys.executable, str(tool), "-n", str(d / "net.xml"), "-o",
+                        str(d / f"{name}.rou.xml"), "--end", "20", *extra],
+                       check=True, capture_output=True)  # fmt: skip
+    (d / "town.sumocfg").write_text(
+        '<configuration><input><net-file value="net.xml"/><route-files value="cars.rou.xml,'
+        'peds.rou.xml"/></input><time><end value="40"/></time>'
+        '<report><no-warnings value="true"/></report></configuration>'
+    )
+    return d
+
+
+def sumo_fcd(town: Path, name: str, *options: str) -> Path:
+    out = town / name
+    if not out.exists():
+        subprocess.run([str(BIN / "sumo"), "-c", str(town / "town.sumocfg"), "--fcd-output",
+                        str(out), *options], check=True, capture_output=True)  # fmt: skip
+    return out
+
+
+def test_persons_are_the_same_rows_in_xml_csv_and_parquet(town):
+    frames = {k: fcd.read_fcd(sumo_fcd(town, f"fcd.{k}")) for k in ("xml", "csv", "parquet")}
+    key = ["time", "id"]
+    ref = frames["parquet"].sort_values(key, kind="stable").reset_index(drop=True)
+    persons = ref["type"] == "DEFAULT_PEDTYPE"
+    assert persons.sum() > 100 and (~persons).sum() > 100
+    for kind in ("xml", "csv"):
+        df = frames[kind].sort_values(key, kind="stable").reset_index(drop=True)
+        assert len(df) == len(ref), kind
+        assert (df[["time", "id", "type"]] == ref[["time", "id", "type"]]).all().all(), kind
+        # XML and CSV round to SUMO's 2 decimals, Parquet keeps full precision
+        assert np.abs(df[["x", "y"]].to_numpy() - ref[["x", "y"]].to_numpy()).max() <= 0.0051
+    # the XML's persons come from <person> elements, as many as SUMO wrote
+    text = sumo_fcd(town, "fcd.xml").read_text()
+    assert persons.sum() == text.count("<person ")
+
+
+def test_an_attribute_subset_without_type_falls_back_to_sumos_default_types(town):
+    full = fcd.read_fcd(sumo_fcd(town, "fcd.xml"))
+    sub = fcd.read_fcd(sumo_fcd(town, "sub.xml", "--fcd-output.attributes", "x,y,angle,speed"))
+    assert len(sub) == len(full)
+    assert (sub["type"] == full["type"]).all()  # randomTrips leaves SUMO's default types
+    assert set(sub["type"]) == {"DEFAULT_VEHTYPE", "DEFAULT_PEDTYPE"}
+    assert np.array_equal(sub[["x", "y", "angle", "speed"]], full[["x", "y", "angle", "speed"]])
+    csv = fcd.read_fcd(sumo_fcd(town, "sub.csv", "--fcd-output.attributes", "x,y,angle,speed"))
+    assert len(csv) == len(full) and set(csv["type"]) == {"DEFAULT_VEHTYPE"}
+
+
+def test_a_missing_position_names_what_is_missing(town):
+    path = sumo_fcd(town, "noy.xml", "--fcd-output.attributes", "x,angle,speed")
+    with pytest.raises(ConfigError, match=r"noy\.xml: <vehicle id='[^']+'> at time 0 has no y"):
+        fcd.read_fcd(path)
+    path = sumo_fcd(town, "noy.csv", "--fcd-output.attributes", "x,angle,speed")
+    with pytest.raises(ConfigError, match=r"noy\.csv lacks the columns vehicle_y"):
+        fcd.read_fcd(path)
+
+
+def test_geo_fcd_is_refused_not_read_as_metres(town):
+    path = sumo_fcd(town, "geo.xml", "--fcd-output.geo")
+    with pytest.raises(ConfigError, match=r"geo\.xml holds lon/lat, not metres"):
+        fcd.read_fcd(path)
+    code = main(["analyse", str(path), "--out", str(town / "geo-analysis")])
+    assert code == 2
+
+
+def test_builtin_types_and_vclass_defaults_have_sumos_sizes(tmp_path):
+    """Against SUMO itself (in a subprocess: libsumo holds one simulation per process)."""
+    net = tmp_path / "n.net.xml"
+    subprocess.run([str(BIN / "netgenerate"), "--grid", "--grid.number", "2", "-o", str(net)],
+                   check=True, capture_output=True)  # fmt: skip
+    types = tmp_path / "t.add.xml"
+    types.write_text("<additional>" + "".join(
+        f'<vType id="vc_{c}" vClass="{c}"/>' for c in fcd.VCLASS_SIZES) + "</additional>")
+    names = sorted(fcd.BUILTIN_TYPES) + [f"vc_{c}" for c in fcd.VCLASS_SIZES]
+    code = (
+        "import json, sys, libsumo\n"
+        f"libsumo.start(['sumo', '-n', {str(net)!r}, '-a', {str(types)!r}, '--no-step-log'])\n"
+        "t = {k: (libsumo.vehicletype.getLength(k), libsumo.vehicletype.getWidth(k))"
+        f" for k in {names!r}}}\n"
+        "libsumo.close()\n"
+        "print(json.dumps(t))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    got = {k: tuple(v) for k, v in json.loads(p.stdout.strip().splitlines()[-1]).items()}
+    assert {k: got[k] for k in fcd.BUILTIN_TYPES} == fcd.BUILTIN_TYPES
+    assert {c: got[f"vc_{c}"] for c in fcd.VCLASS_SIZES} == fcd.VCLASS_SIZES
+    assert fcd.vtype_sizes(types) == {f"vc_{c}": v for c, v in fcd.VCLASS_SIZES.items()}
+
+
+def test_vtype_sizes_use_the_vclass_defaults(tmp_path):
+    f = tmp_path / "t.add.xml"
+    f.write_text('<additional><vType id="b" vClass="bus"/><vType id="w" vClass="pedestrian" '
+                 'length="0.3"/><vType id="c" length="4.2" width="1.7"/></additional>')  # fmt: skip
+    assert fcd.vtype_sizes(f) == {"b": (12.0, 2.5), "w": (0.3, 0.478), "c": (4.2, 1.7)}
+    assert fcd.vtype_lengths(f)["DEFAULT_PEDTYPE"] == 0.215
+
+
+def test_analyse_reads_plain_sumo_fcd_in_metres_with_each_types_size(town, capsys):
+    """Ordinary traffic: with the types' own sizes (cars 5 x 1.8 m, pedestrians 0.215 x
+    0.478 m) far fewer 'collisions' than with the model's 260 x 140 car applied to metres."""
+    path = sumo_fcd(town, "fcd.parquet")
+    assert main(["analyse", str(path), "--out", str(town / "a1")]) == 0
+    own = json.loads((town / "a1" / "metrics.json").read_text())
+    assert main(["analyse", str(path), "--out", str(town / "a2"), "--car-length", "260",
+                 "--car-width", "140"]) == 0  # fmt: skip
+    model = json.loads((town / "a2" / "metrics.json").read_text())
+    assert model["collision_events"] > 10 * max(own["collision_events"], 1)
+    # the states the command analysed: centres from each type's own length
+    raw = fcd.read_fcd(path)
+    lengths, widths = ({t: fcd.BUILTIN_TYPES[t][k] for t in set(raw["type"])} for k in (0, 1))
+    st = A.states_from_fcd(fcd.fcd_centres(raw, lengths), lengths, widths)
+    ped = st["id"].str.startswith("p")
+    assert (st.loc[ped, "length"] == 0.215).all() and (st.loc[~ped, "length"] == 5.0).all()
+    assert A.analyse(st).metrics["collision_events"] == own["collision_events"]
+
+
+def test_the_readers_still_live_in_the_analysis_module():
+    assert A.read_fcd is fcd.read_fcd and A.FCD_COLUMNS == fcd.FCD_COLUMNS
+    assert isinstance(pd.DataFrame(columns=list(A.FCD_COLUMNS)), pd.DataFrame)
