@@ -283,6 +283,23 @@ def vtype_widths(path) -> dict[str, float]:
             **{k: v[1] for k, v in vtype_sizes(path).items()}}  # fmt: skip
 
 
+def person_types(vtype_files=()) -> set[str]:
+    """The types whose bodies are persons: SUMO's ``DEFAULT_PEDTYPE`` and every vType of
+    vClass ``pedestrian`` in the files."""
+    import xml.etree.ElementTree as ET
+
+    out = {"DEFAULT_PEDTYPE"}
+    for f in vtype_files:
+        try:
+            for _, el in ET.iterparse(f, events=("end",)):
+                if el.tag == "vType" and el.get("vClass") == "pedestrian":
+                    out.add(el.get("id"))
+                el.clear()
+        except (OSError, ET.ParseError) as e:
+            raise ConfigError(f"cannot read vTypes from {f}: {e}") from None
+    return out
+
+
 def type_sizes(vtype_files=()) -> dict[str, tuple[float, float]]:
     """``type -> (length, width)`` (m): SUMO's built-in types and the vTypes of the files."""
     sizes = dict(BUILTIN_TYPES)

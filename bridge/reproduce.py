@@ -267,6 +267,7 @@ def analyse_command(a: argparse.Namespace) -> int:
     from bridge import figures as F
 
     path = Path(a.path)
+    known = None  # SUMO FCD: (type -> length, type -> width) in m
     if path.is_dir():
         run = A.read_run(path)
         states, trace, loss = run.states(), run.trace, run.mean_loss
@@ -277,7 +278,6 @@ def analyse_command(a: argparse.Namespace) -> int:
 
         raw = A.read_fcd(path)
         vtypes = [Path(f) for f in (a.vtypes or "").split(",") if f]
-        known = None
         if a.car_length is None and a.car_width is None:
             # SUMO's own FCD: each type's size from the vTypes (built-in types included),
             # in its own units (m)
@@ -306,6 +306,15 @@ def analyse_command(a: argparse.Namespace) -> int:
         raise ConfigError(f"{path} holds no vehicle positions")
     an = A.analyse(states, trace)
     m = dict(an.metrics)
+    if not path.is_dir() and known is not None:
+        # SUMO FCD: bodies and collision events by kind (persons by their type)
+        persons = F_.person_types(vtypes)
+        kind = raw.drop_duplicates("id").set_index("id")["type"].isin(persons)
+        m["fcd_vehicles"], m["fcd_persons"] = int((~kind).sum()), int(kind.sum())
+        col = an.collisions
+        n_person = col["a"].map(kind).astype(int) + col["b"].map(kind).astype(int)
+        for k, name in enumerate(("vehicle_vehicle", "vehicle_person", "person_person")):
+            m[f"{name}_collision_events"] = int((n_person == k).sum())
     if path.is_dir() and run.summary.get("backend") == "sumo":
         # learner-SUMO contacts by kind, as the run counted them every step (the FCD
         # analysis above pairs the learners among themselves)

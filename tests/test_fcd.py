@@ -144,6 +144,12 @@ def test_analyse_reads_plain_sumo_fcd_in_metres_with_each_types_size(town, capsy
     ped = st["id"].str.startswith("p")
     assert (st.loc[ped, "length"] == 0.215).all() and (st.loc[~ped, "length"] == 5.0).all()
     assert A.analyse(st).metrics["collision_events"] == own["collision_events"]
+    # bodies and events by kind (persons: SUMO's DEFAULT_PEDTYPE here)
+    assert own["fcd_persons"] == raw.loc[raw["type"] == "DEFAULT_PEDTYPE", "id"].nunique() > 5
+    assert own["fcd_vehicles"] == raw.loc[raw["type"] == "DEFAULT_VEHTYPE", "id"].nunique() > 5
+    kinds = ("vehicle_vehicle", "vehicle_person", "person_person")
+    assert sum(own[f"{k}_collision_events"] for k in kinds) == own["collision_events"]
+    assert "persons in the FCD" in capsys.readouterr().out
 
 
 def test_the_readers_still_live_in_the_analysis_module():
