@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 
-<!-- generated on 2026-12-15 20:12:52.520029 by Eclipse SUMO randomTrips.py v1.28.0
+<!-- generated on 2026-12-15 20:15:19.863983 by Eclipse SUMO randomTrips.py v1.28.0
 <configuration>
     <net-file value="/tmp/pt12d/town0/net.xml"/>
     <output-trip-file value="/tmp/pt12d/town0/peds.rou.xml"/>
@@ -12,7 +12,7 @@
 </configuration>
 -->
 
-<!-- generated on 2026-12-15T20:12:52.497712+00:00 by Eclipse SUMO duarouter 1.28.0
+<!-- generated on 2026-12-15T20:15:19.839561+00:00 by Eclipse SUMO duarouter 1.28.0
 <duarouterConfiguration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/duarouterConfiguration.xsd">
 
     <input>

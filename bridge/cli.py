@@ -211,6 +211,8 @@ def add_analysis_parsers(sub) -> None:
     )
     g.add_argument("--vtypes", default=None, metavar="FILES",
                    help="comma-separated SUMO route/additional files with the <vType>s")
+    g.add_argument("--net", default=None, metavar="NET",
+                   help="the .net.xml whose projection converts geo FCD (lon, lat) to metres")
     g.add_argument("--car-length", type=float, default=None,
                    help="every vehicle's length in the FCD's units (default 260)")
     g.add_argument("--car-width", type=float, default=None,

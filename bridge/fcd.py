@@ -9,8 +9,9 @@ table ``time, id, type, x, y, angle, speed``:
 - attribute subsets (``--fcd-output.attributes``): a missing ``type`` is SUMO's default
   type of the element (``DEFAULT_VEHTYPE``, ``DEFAULT_PEDTYPE``, ``DEFAULT_CONTAINERTYPE``);
   a missing position, angle or speed is refused naming what is missing;
-- geo FCD (``--fcd-output.geo``: x, y are lon, lat) is refused with one line, never read
-  as metres (found from the XML's header; tabular FCD does not say it is geo);
+- geo FCD (``--fcd-output.geo``: x, y are lon, lat) is converted through the net's
+  projection (sumolib, pyproj) when the net is given, else refused with one line, never
+  read as metres (found from the XML's header; tabular FCD does not say it is geo);
 - lengths and widths per type from SUMO files (:func:`vtype_sizes`), SUMO's built-in
   types (:data:`BUILTIN_TYPES`) and vClass defaults included.
 
@@ -107,16 +108,32 @@ def _chunks(path: Path):
                 return
 
 
-def _check_not_geo(path: Path) -> None:
+def _is_geo(path: Path) -> bool:
+    """Whether SUMO wrote this XML FCD with ``--fcd-output.geo`` (from its header)."""
     from sumolib.miscutils import openz
 
     with openz(str(path)) as f:
         head = f.read(HEADER_CHARS)
-    if _GEO.search(head):
-        raise ConfigError(
-            f"FCD {path} holds lon/lat, not metres (written with --fcd-output.geo); write it "
-            "without --fcd-output.geo (converting through the net's projection is not supported)"
-        )
+    return bool(_GEO.search(head))
+
+
+def lonlat_to_net(df: pd.DataFrame, net, path: Path) -> pd.DataFrame:
+    """x, y of geo FCD (lon, lat in degrees) -> the net's coordinates (m), through the
+    net's projection (sumolib; needs pyproj)."""
+    import sumolib
+
+    try:
+        n = sumolib.net.readNet(str(net))
+    except Exception as e:  # sumolib raises whatever its parser meets
+        raise ConfigError(f"cannot read net {net}: {type(e).__name__}: {e}") from None
+    if not n.hasGeoProj():
+        raise ConfigError(f"FCD {path} holds lon/lat, and net {net} has no geo-projection to "
+                          "convert them with")  # fmt: skip
+    try:
+        x, y = n.convertLonLat2XY(df["x"].to_numpy(np.float64), df["y"].to_numpy(np.float64))
+    except RuntimeError as e:  # pyproj missing
+        raise ConfigError(f"cannot convert FCD {path} from lon/lat: {e}") from None
+    return df.assign(x=np.asarray(x, np.float64), y=np.asarray(y, np.float64))
 
 
 def _read_fcd_xml(path: Path) -> pd.DataFrame:
@@ -130,7 +147,6 @@ def _read_fcd_xml(path: Path) -> pd.DataFrame:
     element without all of ``id x y angle type speed`` (an attribute subset) sends the
     whole file to :func:`_read_fcd_xml_any`.
     """
-    _check_not_geo(path)
     cols: dict[str, list] = {c: [] for c in ("time", "tag", *XML_ATTRS)}
     now = np.nan
     for text in _chunks(path):
@@ -203,7 +219,7 @@ def _read_fcd_tabular(path: Path, kind: str) -> pd.DataFrame:
     return df.astype({c: np.float64 for c in ("time", "x", "y", "angle", "speed")})
 
 
-def read_fcd(path, lengths=None) -> pd.DataFrame:
+def read_fcd(path, lengths=None, net=None) -> pd.DataFrame:
     """Floating-car data of any of SUMO's forms, or the standalone ``fcd.parquet``.
 
     Args:
@@ -214,6 +230,9 @@ def read_fcd(path, lengths=None) -> pd.DataFrame:
             mapping ``vType id -> length``, a run's ``summary.json`` (its
             ``world.car_length``) or a SUMO file with ``<vType length=...>``
             (see :func:`vtype_lengths`). Same units as the FCD.
+        net: the ``.net.xml`` whose projection converts geo FCD (``--fcd-output.geo``:
+            lon, lat) to its coordinates in m; without it geo FCD is refused (XML FCD
+            says it is geo in its header; tabular FCD cannot, and is read as written).
 
     Returns:
         DataFrame ``time, id, type, x, y, angle, speed`` (float64 numbers, str ids),
@@ -228,12 +247,20 @@ def read_fcd(path, lengths=None) -> pd.DataFrame:
     if not path.is_file():
         raise ConfigError(f"no FCD file {path}")
     kind = _fcd_format(path)
+    geo = kind == "xml" and _is_geo(path)
+    if geo and net is None:
+        raise ConfigError(
+            f"FCD {path} holds lon/lat, not metres (written with --fcd-output.geo): give the "
+            "net to convert them through its projection (net=..., bridge analyse --net)"
+        )
     try:
         df = _read_fcd_xml(path) if kind == "xml" else _read_fcd_tabular(path, kind)
     except ConfigError:
         raise
     except Exception as e:  # pyarrow, pandas, gzip and parse errors alike
         raise ConfigError(f"cannot read FCD {path}: {type(e).__name__}: {e}") from None
+    if geo:
+        df = lonlat_to_net(df, net, path)
     df["id"] = df["id"].astype(str)
     df["type"] = df["type"].fillna("").astype(str)
     df = df.loc[:, list(FCD_COLUMNS)].reset_index(drop=True)

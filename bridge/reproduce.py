@@ -276,7 +276,7 @@ def analyse_command(a: argparse.Namespace) -> int:
     elif path.is_file():
         from bridge import fcd as F_
 
-        raw = A.read_fcd(path)
+        raw = A.read_fcd(path, net=a.net)
         vtypes = [Path(f) for f in (a.vtypes or "").split(",") if f]
         if a.car_length is None and a.car_width is None:
             # SUMO's own FCD: each type's size from the vTypes (built-in types included),

@@ -87,12 +87,42 @@ def test_a_missing_position_names_what_is_missing(town):
         fcd.read_fcd(path)
 
 
-def test_geo_fcd_is_refused_not_read_as_metres(town):
+def test_geo_fcd_is_refused_without_a_net_or_projection(town):
     path = sumo_fcd(town, "geo.xml", "--fcd-output.geo")
-    with pytest.raises(ConfigError, match=r"geo\.xml holds lon/lat, not metres"):
+    with pytest.raises(ConfigError, match=r"geo\.xml holds lon/lat, not metres .*give the net"):
         fcd.read_fcd(path)
-    code = main(["analyse", str(path), "--out", str(town / "geo-analysis")])
-    assert code == 2
+    assert main(["analyse", str(path), "--out", str(town / "geo-analysis")]) == 2
+    # netgenerate's grid has no projection: nothing to convert with
+    with pytest.raises(ConfigError, match=r"net .*net\.xml has no geo-projection"):
+        fcd.read_fcd(path, net=town / "net.xml")
+
+
+def test_geo_fcd_goes_through_the_nets_projection(tmp_path):
+    """A UTM-projected net (nodes given in lon/lat): the geo FCD converted by read_fcd
+    equals the same run's plain FCD (SUMO's own conversion) within the rounding of the
+    written digits (10 geo decimals: ~1e-5 m; plain: 2 decimals)."""
+    (tmp_path / "n.nod.xml").write_text('<nodes><node id="a" x="13.400" y="52.500"/>'
+                                        '<node id="b" x="13.404" y="52.5005"/></nodes>')
+    (tmp_path / "e.edg.xml").write_text('<edges><edge id="ab" from="a" to="b" numLanes="1" '
+                                        'speed="13.9"/></edges>')  # fmt: skip
+    (tmp_path / "r.rou.xml").write_text(
+        '<routes><vehicle id="v" depart="0"><route edges="ab"/></vehicle>'
+        '<person id="p" depart="0"><walk edges="ab"/></person></routes>')
+    net = tmp_path / "geo.net.xml"
+    subprocess.run([str(BIN / "netconvert"), "-n", "n.nod.xml", "-e", "e.edg.xml",
+                    "--proj.utm", "-o", str(net)], cwd=tmp_path, check=True,
+                   capture_output=True)  # fmt: skip
+    for name, extra in (("plain.xml", []), ("geo.xml", ["--fcd-output.geo",
+                                                        "--precision.geo", "10"])):
+        subprocess.run([str(BIN / "sumo"), "-n", str(net), "-r", str(tmp_path / "r.rou.xml"),
+                        "--end", "20", "--fcd-output", str(tmp_path / name), *extra],
+                       check=True, capture_output=True)  # fmt: skip
+    plain = fcd.read_fcd(tmp_path / "plain.xml")
+    geo = fcd.read_fcd(tmp_path / "geo.xml", net=net)
+    assert len(geo) == len(plain) > 20 and set(geo["id"]) == {"v", "p"}
+    assert (geo[["time", "id", "type"]] == plain[["time", "id", "type"]]).all().all()
+    assert np.abs(geo[["x", "y"]].to_numpy() - plain[["x", "y"]].to_numpy()).max() < 0.006
+    assert np.abs(plain[["x", "y"]].to_numpy()).max() > 100  # metres, not degrees
 
 
 def test_builtin_types_and_vclass_defaults_have_sumos_sizes(tmp_path):
