@@ -102,13 +102,16 @@ def _is_learning_type(el: ET.Element, learner_types: set[str]) -> bool:
 
 def has_learners(root: ET.Element, learner_types: set[str]) -> bool:
     """Whether a file defines learners or a learning vType (then it is copied)."""
-    return any(_is_learner(el, learner_types) or _is_learning_type(el, learner_types)
-               for el in root)  # fmt: skip
+    return any(_is_learner(el, learner_types) for el in root) or any(
+        _is_learning_type(el, learner_types) for el in root.iter("vType"))
 
 
 def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | None = None):
-    """A copy of a route or additional file's root in which every learner departs at rest
-    on the depot and every learning vType follows IDM.
+    """A route or additional file's root in which every learner departs at rest on the
+    depot and every learning vType follows IDM.
+
+    A new root element holding the input's elements, which are changed in place (learning
+    vTypes, ``file`` attributes): give it a freshly parsed tree.
 
     Args:
         base: the original file's folder: relative ``file`` attributes are resolved
@@ -122,13 +125,13 @@ def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | Non
                 f = sub.get("file")
                 if f and not Path(f).is_absolute():
                     sub.set("file", str((base / f).resolve()))
-        if _is_learning_type(el, learner_types):
-            new = ET.SubElement(out, el.tag, {**el.attrib, **dict(LEARNING_TYPE)})
-            new.text, new.tail = el.text, el.tail
-            for child in el:
-                if not child.tag.startswith("carFollowing-"):
-                    new.append(child)
-        elif _is_learner(el, learner_types):
+        # learning vTypes, also inside a vTypeDistribution
+        for vt in [v for v in el.iter("vType") if _is_learning_type(v, learner_types)]:
+            for k, v in LEARNING_TYPE:
+                vt.set(k, v)
+            for child in [c for c in vt if c.tag.startswith("carFollowing-")]:
+                vt.remove(child)
+        if _is_learner(el, learner_types):
             attrs = {k: v for k, v in el.attrib.items() if k not in ROUTING_ATTRS}
             tag = "vehicle" if el.tag == "trip" else el.tag
             new = ET.SubElement(out, tag, {**attrs, **dict(DEPARTURE)})

@@ -164,3 +164,19 @@ def test_the_depot_lies_outside_net_and_polygon(grid, tmp_path):
     routes = args[args.index("--route-files") + 1].split(",")
     assert routes[1:] == [str((grid / f"{n}.rou.xml").resolve()) for n in ("cars", "peds")]
     assert Path(routes[0]).parent == tmp_path  # only the learners' file is rewritten
+
+
+def test_learning_vtypes_follow_idm_and_outputs_stay_where_they_were(tmp_path):
+    root = ET.fromstring(
+        '<additional><vType id="learner" sigma="0"><carFollowing-Krauss sigma="0.5"/>'
+        '<param key="bridge.eta" value="0.5"/></vType>'
+        '<vTypeDistribution id="mix"><vType id="l2"/><vType id="car"/></vTypeDistribution>'
+        '<e1Detector id="d" lane="x_0" pos="1" period="60" file="out/det.xml"/></additional>'
+    )
+    out = depot.rewrite_learners(root, {"learner", "l2"}, tmp_path)
+    types = {t.get("id"): t for t in out.iter("vType")}
+    assert types["learner"].get("carFollowModel") == "IDM" == types["l2"].get("carFollowModel")
+    assert types["car"].get("carFollowModel") is None  # SUMO's own traffic untouched
+    assert [c.tag for c in types["learner"]] == ["param"]
+    assert out.find("e1Detector").get("file") == str((tmp_path / "out" / "det.xml").resolve())
+    assert depot.has_learners(root, {"l2"}) and not depot.has_learners(root, {"other"})
