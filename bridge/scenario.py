@@ -289,6 +289,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 "maxSpeed or bridge.* params (one model per run)"
             )
     ids = tuple(t.id for t in types)
+    _check_distributions(trees, set(ids))
     for t in types:
         if not any(_vehicles(trees, {t.id})):
             raise ConfigError(
@@ -499,6 +500,26 @@ def _vehicles(trees, type_ids: set[str]):
         for el in root:
             if el.tag in VEHICLE_TAGS and el.get("type") in type_ids:
                 yield path, el
+
+
+def _check_distributions(trees, learner_types: set[str]) -> None:
+    """A vehicle of a vTypeDistribution holding a learning vType would learn or not by a
+    random draw, departing on the road: refused."""
+    mixed = {}
+    for _, root in trees:
+        for d in root.iter("vTypeDistribution"):
+            members = {v.get("id") for v in d.iter("vType")} | set(d.get("vTypes", "").split())
+            hit = sorted(members & learner_types)
+            if hit:
+                mixed[d.get("id")] = hit[0]
+    if not mixed:
+        return
+    for path, el in _vehicles(trees, set(mixed)):
+        dist = el.get("type")
+        raise ConfigError(
+            f"{path}: {el.tag} '{el.get('id')}' has type '{dist}', a vTypeDistribution holding "
+            f"the learning vType '{mixed[dist]}': give learners their learning vType itself"
+        )
 
 
 def _check_vehicle_params(trees, learner_types: set[str]) -> None:

@@ -354,3 +354,15 @@ def test_lambda_in_the_papers_units_is_rescaled_by_the_car_length(tmp_path):
 def test_the_paper_scenario_draws_no_lambda_warning():
     run = resolve(load_scenario(ROOT / "scenarios" / "polygon.sumocfg"))
     assert run.warnings == ()  # lambda 1e6: passing distance 100 against a 260-unit car
+
+
+def test_a_vehicle_of_a_distribution_holding_the_learning_vtype(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path)
+    text = (cfg.parent / "polygon.add.xml").read_text()
+    text = text.replace("</additional>", '<vTypeDistribution id="mix" vTypes="autonomous"/>'
+                        "\n</additional>")  # fmt: skip
+    (cfg.parent / "polygon.add.xml").write_text(text)
+    edit(cfg.parent / "polygon.rou.xml", '<vehicle id="7" type="autonomous"',
+         '<vehicle id="7" type="mix"')  # fmt: skip
+    expect_usage_error(cfg, capsys, tmp_path, r"polygon\.rou\.xml: vehicle '7' has type 'mix', "
+                       r"a vTypeDistribution holding the learning vType 'autonomous'")
