@@ -286,8 +286,6 @@ def test_an_unsorted_route_file_names_the_file_and_the_first_entry_out_of_order(
 
 def test_an_unsorted_flow_among_vehicles_is_found(tmp_path, capsys):
     cfg = copy_scenario(tmp_path, "plaza")
-    edit(cfg.parent / "plaza.rou.xml", '<flow id="visitor" type="plaza_car" route="depot" '
-         'begin="20"', '<flow id="visitor" type="plaza_car" route="depot" begin="20"')  # fmt: skip
     text = (cfg.parent / "plaza.rou.xml").read_text()
     # a car of SUMO's default type departing at 10 s after the flow that begins at 20 s
     text = text.replace("</routes>", '    <vehicle id="late" route="depot" depart="10"/>\n'
