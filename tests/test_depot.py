@@ -79,7 +79,7 @@ def grid(tmp_path_factory) -> Path:
         subprocess.run(
             [sys.executable, str(random_trips()), "-n", str(d / "grid.net.xml"), "-o",
              str(d / f"{name}.rou.xml"), "--end", "60", "--validate", *extra],
-            check=True, capture_output=True,
+            check=True, capture_output=True, cwd=d,  # it writes a routes.rou.xml of its own
         )  # fmt: skip
     # learners as a user would write them: ordinary trips on the grid, at t = 0 and 5 s
     trips = "\n".join(

@@ -33,7 +33,7 @@ def town(tmp_path_factory) -> Path:
                                   "--prefix", "p"])):  # fmt: skip
         subprocess.run([sys.executable, str(tool), "-n", str(d / "net.xml"), "-o",
                         str(d / f"{name}.rou.xml"), "--end", "20", *extra],
-                       check=True, capture_output=True)  # fmt: skip
+                       check=True, capture_output=True, cwd=d)  # fmt: skip  (its routes.rou.xml)
     (d / "town.sumocfg").write_text(
         '<configuration><input><net-file value="net.xml"/><route-files value="cars.rou.xml,'
         'peds.rou.xml"/></input><time><end value="40"/></time>'
