@@ -728,6 +728,10 @@ def metrics_table(metrics: dict) -> str:
             text = "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
         except (ValueError, TypeError):
             text = str(v)
+        if key == "tau" and metrics.get("tau_fit", "ok") != "ok":
+            text = metrics["tau_fit"]  # say why, rather than a number or n/a
+        elif key == "tau" and metrics.get("tau_r2") is not None and text != "n/a":
+            text += f" (R^2 {metrics['tau_r2']:.2f})"
         rows.append((label, text))
     width = max((len(k) for k, _ in rows), default=0)
     return "\n".join(f"  {k.ljust(width)}  {v}" for k, v in rows)

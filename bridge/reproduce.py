@@ -325,9 +325,12 @@ def analyse_command(a: argparse.Namespace) -> int:
         for kind, n in (run.summary.get("sensed") or {}).items():
             m[f"sensed_{kind}"] = n
     if loss is not None and len(loss):
-        from bridge.metrics import TAU_WINDOW, fit_tau
+        from bridge.metrics import TAU_WINDOW, fit_decay
 
-        m["tau"] = fit_tau(loss[:, 0])
+        fit = fit_decay(loss[:, 0])
+        m["tau"] = fit.tau if fit.ok else math.nan
+        m["tau_r2"] = fit.r2
+        m["tau_fit"] = "ok" if fit.ok else f"no fit: {fit.reason}"
         plateau = loss[TAU_WINDOW:, 0]
         m["loss_plateau"] = float(plateau.mean()) if len(plateau) else math.nan
     out.mkdir(parents=True, exist_ok=True)

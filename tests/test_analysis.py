@@ -329,3 +329,10 @@ def test_analyse_command_end_to_end(small_run, tmp_path, capsys):
     # an FCD file alone works as well
     assert main(["analyse", str(small_run / "fcd.parquet"), "--out", str(tmp_path / "f")]) == 0
     assert (tmp_path / "f" / "encounters.png").is_file()
+
+
+def test_the_metrics_table_says_no_fit_rather_than_a_tau():
+    text = A.metrics_table({"tau": float("nan"), "tau_r2": 0.1,
+                            "tau_fit": "no fit: R^2 = 0.10 < 0.5"})  # fmt: skip
+    assert "no fit: R^2 = 0.10 < 0.5" in text and "nan" not in text
+    assert "14.9 (R^2 0.88)" in A.metrics_table({"tau": 14.9, "tau_r2": 0.88, "tau_fit": "ok"})
