@@ -1,7 +1,8 @@
 """The SUMO backend: the only module that imports libsumo (and, for --gui, traci).
 
 SUMO (embedded through libsumo, one simulation per process) hosts every vehicle. The
-learning vehicles depart normally onto a *depot* lane far outside the driving area,
+learning vehicles depart normally onto a *depot* lane far outside the net and the driving
+area (a hidden one the bridge adds through SUMO's options, :mod:`bridge.depot`),
 are reported as pending, and are moved to their spawn one step later; from then on the
 bridge moves them off-road with ``moveToXY(keepRoute=2)`` every step. Why this order:
 a vehicle that has never been on a lane crashes SUMO (FCD output, road queries), and
