@@ -209,10 +209,20 @@ def add_analysis_parsers(sub) -> None:
     an.add_argument("--encounters", type=positive_int, default=4, help="encounters to draw")
     an.add_argument("--animate", action="store_true", help="also write animation.gif")
     an.add_argument("--stride", type=positive_int, default=10, help="animation frame stride")
-    an.add_argument("--car-length", type=float, default=None,
-                    help="FCD file: vehicle length in its units (default 260)")  # fmt: skip
-    an.add_argument("--car-width", type=float, default=None,
-                    help="FCD file: vehicle width in its units (default 140)")  # fmt: skip
+    g = an.add_argument_group(
+        "geometry of an FCD file",
+        "SUMO FCD whose types are all SUMO's built-in ones (DEFAULT_VEHTYPE, DEFAULT_PEDTYPE, "
+        "...) or vTypes of --vtypes is analysed in metres with each type's length and width; "
+        "any other FCD (the standalone world's) with --car-length x --car-width",
+    )
+    g.add_argument("--vtypes", default=None, metavar="FILES",
+                   help="comma-separated SUMO route/additional files with the <vType>s")
+    g.add_argument("--net", default=None, metavar="NET",
+                   help="the .net.xml whose projection converts geo FCD (lon, lat) to metres")
+    g.add_argument("--car-length", type=float, default=None,
+                   help="every vehicle's length in the FCD's units (default 260)")
+    g.add_argument("--car-width", type=float, default=None,
+                   help="every vehicle's width in the FCD's units (default 140)")  # fmt: skip
     an.set_defaults(handler=cmd_analyse)
     rp = sub.add_parser(
         "reproduce",
@@ -361,6 +371,12 @@ def cmd_run(a: argparse.Namespace) -> int:
     }
     if run.preset is not None:
         extra["preset"] = run.preset
+    if run.lambdas is not None:
+        extra["lambdas"] = run.lambdas
+    if run.warnings:
+        extra["warnings"] = list(run.warnings)
+    for note in run.warnings:
+        print(f"bridge run: warning: {note}", file=sys.stderr)
 
     started = []
 
@@ -398,12 +414,11 @@ def cmd_run(a: argparse.Namespace) -> int:
     try:
         result = execute(make, config, out, start_step=start, backend_name="sumo",
                          extra_summary=extra)  # fmt: skip
-    except SumoError as e:
+    except SumoError as e:  # SUMO failed while starting: nothing ran
         if not started:
             discard()
             raise ConfigError(str(e)) from None
-        print(f"bridge run: error: {e} (outputs so far kept in {out})", file=sys.stderr)
-        return EXIT_FAILED
+        raise
     except BaseException:
         if not started:
             discard()
@@ -449,6 +464,10 @@ def report(result, quiet: bool, table) -> int:
     if not quiet:
         print(table(result.summary))
         print(f"outputs in {result.out}")
+    if result.status == "error":
+        print(f"bridge: error: {result.message} (outputs so far kept in {result.out})",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_FAILED
     if result.status == "diverged":
         print(f"bridge: error: {result.message} (outputs so far kept in {result.out})",
               file=sys.stderr)  # fmt: skip

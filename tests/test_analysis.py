@@ -79,7 +79,10 @@ def test_readers_agree_on_one_sumo_run(sumo_fcd):
 
 def test_front_bumper_to_centre_by_vtype(sumo_fcd):
     lengths = A.vtype_lengths(sumo_fcd["routes"])
-    assert lengths == {"car": 4.5, "bus": 12.0}
+    # the file's vTypes and SUMO's built-in types (issue 12: lengths= knew only the first)
+    assert lengths == {"car": 4.5, "bus": 12.0, "DEFAULT_VEHTYPE": 5.0, "DEFAULT_PEDTYPE": 0.215,
+                       "DEFAULT_BIKETYPE": 1.6, "DEFAULT_TAXITYPE": 5.0,
+                       "DEFAULT_RAILTYPE": 135.0}  # fmt: skip
     front = A.read_fcd(sumo_fcd["fcd.parquet"])
     centre = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
     by_map = A.read_fcd(sumo_fcd["fcd.xml"], lengths={"car": 4.5, "bus": 12.0})
@@ -326,3 +329,10 @@ def test_analyse_command_end_to_end(small_run, tmp_path, capsys):
     # an FCD file alone works as well
     assert main(["analyse", str(small_run / "fcd.parquet"), "--out", str(tmp_path / "f")]) == 0
     assert (tmp_path / "f" / "encounters.png").is_file()
+
+
+def test_the_metrics_table_says_no_fit_rather_than_a_tau():
+    text = A.metrics_table({"tau": float("nan"), "tau_r2": 0.1,
+                            "tau_fit": "no fit: R^2 = 0.10 < 0.5"})  # fmt: skip
+    assert "no fit: R^2 = 0.10 < 0.5" in text and "nan" not in text
+    assert "14.9 (R^2 0.88)" in A.metrics_table({"tau": 14.9, "tau_r2": 0.88, "tau_fit": "ok"})
