@@ -157,7 +157,29 @@ def build_parser() -> Parser:
     add_run_parser(sub)
     add_analysis_parsers(sub)
     add_bench_parser(sub)
+    add_sweep_parser(sub)
     return parser
+
+
+def add_sweep_parser(sub) -> None:
+    """``bridge sweep SPEC.toml`` (issue 10)."""
+    from bridge.sweep import add_sweep_flags
+
+    s = sub.add_parser(
+        "sweep",
+        help="many runs on Ray from a TOML spec (grid, random, Optuna search), resumable",
+        description="Expand SPEC.toml into trials, validate every one, run them on a local "
+        "Ray (or a cluster with --address) and write results.parquet, table.md and figures; "
+        "rerunning into the same --out skips finished trials.",
+    )
+    add_sweep_flags(s)
+    s.set_defaults(handler=cmd_sweep)
+
+
+def cmd_sweep(a: argparse.Namespace) -> int:
+    from bridge.sweep import sweep_command
+
+    return sweep_command(a)
 
 
 def add_bench_parser(sub) -> None:

@@ -345,3 +345,71 @@ def animate(states: pd.DataFrame, path, stride: int = 10, fps: int = 15,
     anim.save(path, writer=PillowWriter(fps=fps), dpi=dpi)
     plt.close(fig)
     return path
+
+
+def metric_axis_figure(rows: pd.DataFrame, axis: str, metrics, path, title: str | None = None):
+    """Each metric against one sweep axis: every completed trial (the seed spread, jittered
+    on categorical axes) and the mean per axis value (over seeds and every other axis).
+
+    Args:
+        rows: the sweep's results (columns ``axis``, ``status`` and the metrics).
+    """
+    ok = rows[rows["status"] == "completed"]
+    metrics = [m for m in metrics if m in ok.columns]
+    cols = min(3, max(1, len(metrics)))
+    nrows = -(-max(1, len(metrics)) // cols)
+    fig, axs = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.2 * nrows), squeeze=False)
+    values = list(dict.fromkeys(rows[axis].tolist()))
+    numeric = all(isinstance(v, int | float | np.number) and not isinstance(v, bool)
+                  for v in values)  # fmt: skip
+    if numeric:
+        pos = {v: float(v) for v in values}
+        positive = [v for v in values if float(v) > 0]
+        log = len(positive) == len(values) and max(positive) / min(positive) > 50
+    else:
+        pos = {v: float(i) for i, v in enumerate(values)}
+        log = False
+    rng = np.random.default_rng(0)
+    for ax, m in zip(axs.ravel(), metrics, strict=False):
+        x = ok[axis].map(pos).to_numpy(dtype=float)
+        y = pd.to_numeric(ok[m], errors="coerce").to_numpy(dtype=float)
+        if not numeric:
+            x = x + rng.uniform(-0.12, 0.12, len(x))
+        ax.scatter(x, y, s=14, alpha=0.5, color=COLOURS[0], label="trials")
+        means = ok.assign(_y=y).groupby(axis, sort=False)["_y"].mean()
+        mx = np.array([pos[v] for v in means.index])
+        order = np.argsort(mx)
+        ax.plot(mx[order], means.to_numpy()[order], "o-", color=COLOURS[1], label="mean")
+        if log:
+            ax.set_xscale("log")
+        if not numeric:
+            ax.set_xticks(list(pos.values()), [str(v) for v in values])
+        ax.set_xlabel(axis)
+        ax.set_ylabel(m)
+    for ax in axs.ravel()[len(metrics):]:
+        ax.axis("off")
+    axs.ravel()[0].legend(fontsize=8)
+    fig.suptitle(title or f"metrics against {axis} (completed trials; mean over the rest)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def pareto_figure(points: pd.DataFrame, metrics, modes, path, title: str | None = None):
+    """Two objectives of a search: every point, the infeasible ones hollow, the Pareto
+    front (``points["best"]``) joined by a line."""
+    a, b = metrics
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    feasible = points["feasible"].astype(bool)
+    ax.scatter(points.loc[feasible, a], points.loc[feasible, b], color=COLOURS[0],
+               label="feasible points")  # fmt: skip
+    if (~feasible).any():
+        ax.scatter(points.loc[~feasible, a], points.loc[~feasible, b], facecolors="none",
+                   edgecolors=COLOURS[0], label="infeasible")  # fmt: skip
+    front = points[points["best"].astype(bool)].sort_values(a)
+    ax.plot(front[a], front[b], "o-", color=COLOURS[3], label="Pareto front")
+    ax.set_xlabel(f"{a} ({modes[0]})")
+    ax.set_ylabel(f"{b} ({modes[1]})")
+    ax.legend(fontsize=8)
+    ax.set_title(title or "search points (means over each point's trials)")
+    fig.tight_layout()
+    return _save(fig, path)

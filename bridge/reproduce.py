@@ -1,11 +1,11 @@
 """``bridge reproduce``: the paper's setting over seeds and the sensitivity sweep; and the
 ``bridge analyse`` command.
 
-Every run is a ``python -m bridge kinematic --quiet --trace-every 10`` subprocess (one
-per seed and variant, ``--jobs`` at a time, one torch thread each), so a run that
-diverges ends with its own exit status 1 and ``summary.json`` status ``diverged`` and is
-counted as such; it is never dropped. Finished runs are reused when the command is
-repeated with the same ``--out`` (a sweep can be continued).
+A front end on the sweep engine (``bridge.sweep.run_trials``, on Ray): every run is a
+``bridge kinematic --quiet --trace-every 10`` trial (one per seed and variant, ``--jobs``
+CPUs), so a run that diverges has ``summary.json`` status ``diverged`` and is counted as
+such; it is never dropped. Finished runs are reused when the command is repeated with
+the same ``--out`` (a sweep can be continued).
 
 Outputs in ``--out``: ``table.md`` (mean +- sd over the seeds that did not diverge),
 ``runs.csv`` (one row per run), ``fig2-seeds.png`` (Fig. 2 averaged over seeds with a
@@ -19,11 +19,8 @@ import json
 import math
 import os
 import shlex
-import shutil
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -74,58 +71,29 @@ def add_reproduce_flags(p: argparse.ArgumentParser) -> None:
                    help=f"comma-separated subset (default all: {','.join(VARIANTS)})")  # fmt: skip
     p.add_argument("--full-grid", action="store_true",
                    help="recurrence x lambda x order (12) + stabilised instead of one at a time")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="parallel runs")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="CPUs of the local Ray (parallel runs), or the most used on a cluster")
+    p.add_argument("--address", default=None,
+                   help="join a Ray cluster (auto, ray://host:10001); default: a local Ray")
     p.add_argument("--out", default=None, help="output folder (default: runs/reproduce-<time>)")
     p.add_argument("--quiet", action="store_true", help="no line per finished run")
 
 
-@dataclass(frozen=True)
-class Job:
-    variant: str
-    seed: int
-    out: Path
-    argv: tuple[str, ...]
+def plan(seeds: int, steps: int, n: int, variants: dict[str, list[str]]) -> list:
+    """One sweep trial per variant and seed: ``<variant>/seed-<k>`` (``/`` in a variant's
+    name becomes ``_``), ``bridge kinematic`` with the variant's flags, trace every 10."""
+    from bridge.sweep_spec import Trial, flags_to_keys, resolve_kinematic
 
-
-def _run_job(job: Job) -> dict:
-    """Run one ``bridge kinematic`` (or reuse its finished folder) -> one result row."""
-    summary = job.out / "summary.json"
-    if not _finished(summary, job):
-        if job.out.exists():
-            shutil.rmtree(job.out)  # our own half-written run folder
-        env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-        proc = subprocess.run([sys.executable, "-m", "bridge", *job.argv], env=env,
-                              capture_output=True, text=True)  # fmt: skip
-        if proc.returncode not in (0, 1) or not summary.is_file():
-            tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-            return {"variant": job.variant, "seed": job.seed, "status": "failed",
-                    "message": f"exit {proc.returncode}: {tail}", "dir": str(job.out)}  # fmt: skip
-    return _result(job, json.loads(summary.read_text()))
-
-
-def _finished(summary: Path, job: Job) -> bool:
-    if not summary.is_file():
-        return False
-    try:
-        s = json.loads(summary.read_text())
-    except ValueError:
-        return False
-    return s.get("status") in ("completed", "diverged") and s["config"]["steps"] == int(
-        job.argv[job.argv.index("--steps") + 1]
-    )
-
-
-def _result(job: Job, s: dict) -> dict:
-    m = s.get("metrics", {})
-    row = {"variant": job.variant, "seed": job.seed, "status": s["status"],
-           "message": s.get("message", ""), "dir": str(job.out),
-           "steps_done": s.get("steps_done")}  # fmt: skip
-    for key in ("tau", "loss_plateau", "arrivals", "share_arrived",
-                "collision_events_per_1000", "overlap_pair_steps_per_1000",
-                "min_centre_distance", "mean_trip_time"):  # fmt: skip
-        v = m.get(key)
-        row[key] = math.nan if v is None else v
-    return row
+    trials = []
+    for name, flags in variants.items():
+        for seed in range(seeds):
+            keys = {**flags_to_keys(flags), "seed": seed, "steps": steps, "n": n,
+                    "trace_every": TRACE_EVERY}  # fmt: skip
+            where = f"variant {name}"
+            trials.append(Trial(f"{name.replace('/', '_')}/seed-{seed}", keys,
+                                resolved=resolve_kinematic(keys, where),
+                                labels={"variant": name}))  # fmt: skip
+    return trials
 
 
 def _loss(directory: Path) -> np.ndarray:
@@ -133,6 +101,10 @@ def _loss(directory: Path) -> np.ndarray:
 
     ckpt = last_checkpoint(directory)
     return checkpoint_mean_loss(ckpt)[:, 0] if ckpt is not None else np.zeros(0)
+
+
+METRICS = ("tau", "loss_plateau", "arrivals", "share_arrived", "collision_events_per_1000",
+           "overlap_pair_steps_per_1000", "min_centre_distance", "mean_trip_time")
 
 
 def _pm(values: pd.Series, fmt: str) -> str:
@@ -173,6 +145,8 @@ def markdown_table(rows: pd.DataFrame, order) -> str:
             notes.append(f"- `{variant}` seed {d['seed']}: diverged — {d['message']}")
         for _, d in failed.iterrows():
             notes.append(f"- `{variant}` seed {d['seed']}: FAILED — {d['message']}")
+        for _, d in r[r["status"] == "timeout"].iterrows():
+            notes.append(f"- `{variant}` seed {d['seed']}: TIMEOUT — {d['message']}")
     out = "\n".join(lines)
     if notes:
         out += "\n\n" + "\n".join(notes)
@@ -190,29 +164,21 @@ def git_commit(cwd: Path) -> str:
 
 
 def reproduce(seeds: int, steps: int, n: int, variants: dict[str, list[str]], out: Path,
-              jobs: int, quiet: bool = False, command: str = "") -> pd.DataFrame:  # fmt: skip
-    """Run the sweep, write ``table.md``, ``runs.csv``, ``fig2-seeds.png``.
+              jobs: int | None, quiet: bool = False, command: str = "",
+              address: str | None = None) -> pd.DataFrame:  # fmt: skip
+    """Run the sweep on Ray (:func:`bridge.sweep.run_trials`, ``jobs`` CPUs), write
+    ``table.md``, ``runs.csv``, ``fig2-seeds.png`` (and the engine's ``results.parquet``).
 
     Returns:
         one row per run (variant, seed, status, message, metrics of its summary).
     """
     from bridge.figures import loss_band_figure
+    from bridge.sweep import run_trials
 
-    out.mkdir(parents=True, exist_ok=True)
-    plan = []
-    for name, flags in variants.items():
-        for seed in range(seeds):
-            d = out / name.replace("/", "_") / f"seed-{seed}"
-            argv = ("kinematic", "--quiet", "--trace-every", str(TRACE_EVERY), "--seed", str(seed),
-                    "--steps", str(steps), "--n", str(n), "--out", str(d), *flags)  # fmt: skip
-            plan.append(Job(name, seed, d, argv))
-    rows = []
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        for row in pool.map(_run_job, plan):
-            rows.append(row)
-            if not quiet:
-                print(f"{row['variant']} seed {row['seed']}: {row['status']}", flush=True)
-    df = pd.DataFrame(rows)
+    df = run_trials(plan(seeds, steps, n, variants), out, address=address, cpus=jobs,
+                    quiet=quiet)  # fmt: skip
+    keep = ["variant", "seed", "status", "message", "dir", "steps_done", *METRICS]
+    df = df[[c for c in keep if c in df.columns]]
     df.to_csv(out / "runs.csv", index=False)
     band = {v: [_loss(Path(r["dir"])) for _, r in df[df["variant"] == v].iterrows()
                 if r["status"] != "failed"] for v in variants if v in BAND_VARIANTS}  # fmt: skip
@@ -252,7 +218,8 @@ def reproduce_command(a: argparse.Namespace) -> int:
     stamp = datetime.now().strftime("reproduce-%Y%m%d-%H%M%S")
     out = Path(a.out) if a.out else Path("runs") / stamp
     command = "python -m bridge reproduce " + shlex.join(sys.argv[2:] if len(sys.argv) > 2 else [])
-    df = reproduce(a.seeds, a.steps, a.n, variants, out, a.jobs, a.quiet, command.strip())
+    df = reproduce(a.seeds, a.steps, a.n, variants, out, a.jobs, a.quiet, command.strip(),
+                   address=a.address)
     print((out / "table.md").read_text())
     print(f"outputs in {out}")
     return 1 if (df["status"] == "failed").any() else 0

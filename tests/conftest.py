@@ -35,3 +35,17 @@ def snapshot():
 @pytest.fixture
 def cfg():
     return ModelConfig()
+
+
+@pytest.fixture(scope="session")
+def ray_local():
+    """One small local Ray (2 CPUs) for every test that runs trials; the sweep engine
+    joins it instead of starting its own."""
+    import logging
+
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             logging_level=logging.WARNING, object_store_memory=200 * 1024**2)  # fmt: skip
+    yield ray
+    ray.shutdown()

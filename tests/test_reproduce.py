@@ -13,7 +13,7 @@ from bridge.cli import main
 BOOM = ["--eta", "1e300", "--lambda1", "1e12", "--lambda2", "1e12", "--size", "600"]
 
 
-def test_sweep_with_a_diverged_variant(tmp_path):
+def test_sweep_with_a_diverged_variant(tmp_path, ray_local):
     variants = {"paper": [], "stabilised": R.VARIANTS["stabilised"], "boom": BOOM}
     out = tmp_path / "rep"
     df = R.reproduce(2, 25, 4, variants, out, jobs=2, quiet=True, command="test")

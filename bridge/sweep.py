@@ -1,0 +1,693 @@
+"""``bridge sweep``: many runs on Ray, resumable, from one laptop to a cluster.
+
+The engine is :func:`run_trials` (trials -> one results row each); ``bridge sweep`` feeds
+it the trials of a spec (:mod:`bridge.sweep_spec`) or, with ``[search]``, Optuna's
+suggestions batch by batch; ``bridge reproduce`` is a front end on it too.
+
+- A trial runs through the command's own code path (``bridge kinematic`` or ``bridge run``
+  in-process, ``--quiet``), so its folder and ``summary.json`` are exactly what the
+  command writes. Kinematic trials run in Ray's reused worker processes; a SUMO trial is a
+  task with ``max_calls=1``, so Ray gives it a worker process of its own (libsumo holds one
+  simulation per process).
+- Nothing finished is lost: a trial is finished when its folder holds a ``summary.json``
+  with status completed or diverged (or the last ``results.parquet`` says it timed out),
+  and a rerun into the same ``--out`` reuses it. ``results.parquet`` is replaced
+  atomically after every result, so a sweep killed at any moment loses only the trials
+  that were running; their half-written folders are removed when they run again.
+- At most as many trials are submitted as there are CPUs for them (Ray's pattern for
+  bounding pending tasks), so a trial's submission is its start and the per-trial
+  timeout (``ray.cancel(force=True)``) measures its own run only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import logging
+import math
+import os
+import shutil
+import socket
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bridge import __version__
+from bridge.config import ConfigError
+from bridge.sweep_spec import (
+    Spec,
+    Trial,
+    expand,
+    keys_to_flags,
+    kinematic_keys,
+    load_spec,
+    sumo_keys,
+)
+
+FINAL = ("completed", "diverged")
+STATUSES = ("completed", "diverged", "failed", "timeout")
+RESULTS = "results.parquet"
+#: Metrics shown in ``table.md`` and the figures (a search's own metrics are added).
+TABLE_METRICS = ("tau", "loss_plateau", "arrivals", "share_arrived",
+                 "collision_events_per_1000", "min_centre_distance")  # fmt: skip
+#: The share of a point's trials that diverged: a search may constrain or optimise it.
+DIVERGED_SHARE = "diverged_share"
+RAY_RETRIES = 1  # a worker process that dies (not a Python error) is retried once by Ray
+
+
+# -- one trial, in a worker --------------------------------------------------------------
+
+
+def trial_argv(trial: Trial, directory: Path) -> list[str]:
+    """The command line that runs ``trial`` into ``directory``."""
+    if trial.scenario is None:
+        flags = keys_to_flags(trial.keys, kinematic_keys())
+        return ["kinematic", *flags, "--quiet", "--out", str(directory)]
+    run_actions, _ = sumo_keys()
+    run = {k: v for k, v in trial.keys.items() if k in run_actions}
+    sets = [x for k, v in trial.keys.items() if k not in run_actions
+            for x in ("--set", f"{k}={v!r}" if isinstance(v, float) else f"{k}={v}")]  # fmt: skip
+    return ["run", trial.scenario, *keys_to_flags(run, run_actions), *sets, "--quiet",
+            "--out", str(directory)]  # fmt: skip
+
+
+def run_trial(trial: Trial, directory: str) -> dict:
+    """Run one trial (in a Ray worker) and return its results row.
+
+    A Python error is a ``failed`` row with its message, never an exception: the sweep
+    goes on.
+    """
+    import torch
+
+    from bridge.cli import main
+
+    torch.set_num_threads(1)  # one CPU per trial: Ray schedules by CPUs
+    d = Path(directory)
+    if d.exists():
+        shutil.rmtree(d)  # a run that was killed before it ended
+    t0 = time.perf_counter()
+    err, rc = io.StringIO(), None
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            rc = main(trial_argv(trial, d))
+        message = ""
+    except Exception as e:  # noqa: BLE001 - a crashed trial is recorded, the sweep goes on
+        message = f"{type(e).__name__}: {e}"
+    except SystemExit as e:
+        message = f"exit {e.code}"
+    elapsed = time.perf_counter() - t0
+    where = {"host": socket.gethostname(), "pid": os.getpid()}
+    summary = _read_summary(d)
+    if summary is not None and summary.get("status") in FINAL:
+        return {**trial_row(trial, d, summary, trial_time_s=elapsed), **where}
+    lines = err.getvalue().strip().splitlines()
+    tail = message or (lines[-1] if lines else f"exit {rc}, no summary")
+    if summary is not None and not message:
+        tail = f"{summary.get('status')}: {summary.get('message') or tail}"
+    return {**trial_row(trial, d, None, status="failed", message=tail, trial_time_s=elapsed),
+            **where}
+
+
+def _read_summary(directory: Path) -> dict | None:
+    try:
+        return json.loads((directory / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def trial_row(trial: Trial, directory: Path, summary: dict | None, status: str | None = None,
+              message: str = "", trial_time_s: float | None = None) -> dict:  # fmt: skip
+    """One results row: labels, every resolved key, status, message, metrics, timings."""
+    row = {"trial": trial.name, **trial.labels, **trial.resolved}
+    s = summary or {}
+    row.update(
+        status=status or s.get("status"), message=message or s.get("message", ""),
+        backend=s.get("backend", trial.kind), version=s.get("version", __version__),
+        steps_done=s.get("steps_done"), wall_time_s=s.get("wall_time_s"),
+        steps_per_s=s.get("steps_per_s"), trial_time_s=trial_time_s, dir=str(directory),
+    )  # fmt: skip
+    for k, v in s.get("metrics", {}).items():
+        row.setdefault(k, math.nan if v is None else v)  # "steps" of the metrics: steps_done
+    return row
+
+
+def finished_row(trial: Trial, directory: Path, previous: dict | None) -> dict | None:
+    """The row of a trial finished by an earlier sweep into the same folder, or None."""
+    s = _read_summary(directory)
+    if s is not None and s.get("status") in FINAL:
+        cfg = s.get("config", {})
+        if cfg.get("steps") == trial.resolved.get("steps") and cfg.get("seed") == \
+                trial.resolved.get("seed"):  # fmt: skip
+            prev = previous or {}
+            row = trial_row(trial, directory, s, trial_time_s=prev.get("trial_time_s"))
+            return {**row, "host": prev.get("host"), "pid": prev.get("pid")}
+    if previous is not None and previous.get("status") == "timeout":
+        return dict(previous)
+    return None
+
+
+# -- Ray ---------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None = None, cpus: int | None = None):
+    """A Ray to run on: the one already initialised, a cluster at ``address``, or a local
+    one sized to ``cpus`` (default: this machine's), shut down at the end."""
+    import ray
+
+    if ray.is_initialized():
+        yield ray
+        return
+    kw = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+    try:
+        if address is None:
+            # trials exchange only small rows: a small object store spares the memory
+            ray.init(num_cpus=cpus or os.cpu_count() or 1,
+                     object_store_memory=200 * 1024**2, **kw)  # fmt: skip
+        else:
+            ray.init(address=address, **kw)
+    except (ConnectionError, RuntimeError, ValueError) as e:
+        where = "a local Ray" if address is None else f"the Ray cluster at {address}"
+        raise ConfigError(f"cannot start {where}: {str(e).splitlines()[0]}") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+@dataclass
+class Dispatcher:
+    """Trials on Ray, at most ``slots`` at a time, each cancelled past ``timeout_s``."""
+
+    out: Path
+    slots: int
+    timeout_s: float | None = None
+    _remote: object = None
+    _running: dict = field(default_factory=dict)  # ref -> (trial, start time)
+
+    def __post_init__(self) -> None:
+        import ray
+
+        self._remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(run_trial)
+
+    @property
+    def free(self) -> int:
+        return self.slots - len(self._running)
+
+    @property
+    def busy(self) -> bool:
+        return bool(self._running)
+
+    def submit(self, trial: Trial) -> None:
+        opts = {} if trial.scenario is None else {"max_calls": 1}  # own process for libsumo
+        ref = self._remote.options(**opts).remote(trial, str(self.out / trial.name))
+        self._running[ref] = (trial, time.perf_counter())
+
+    def wait(self, poll_s: float = 1.0) -> list[dict]:
+        """The rows of the trials that ended (completed, failed or timed out)."""
+        import ray
+
+        if not self._running:
+            return []
+        now = time.perf_counter()
+        wait_s = poll_s
+        if self.timeout_s is not None:
+            left = min(t0 + self.timeout_s - now for _, t0 in self._running.values())
+            wait_s = max(0.0, min(poll_s, left))
+        done, _ = ray.wait(list(self._running), num_returns=1, timeout=wait_s)
+        rows = []
+        for ref in done:
+            trial, t0 = self._running.pop(ref)
+            try:
+                rows.append(ray.get(ref))
+            except Exception as e:  # noqa: BLE001 - a dead worker, a lost node: recorded
+                msg = str(e).strip().splitlines()
+                rows.append(trial_row(trial, self.out / trial.name, None, status="failed",
+                                      message=f"{type(e).__name__}: {msg[0] if msg else ''}",
+                                      trial_time_s=time.perf_counter() - t0))  # fmt: skip
+        if self.timeout_s is not None:
+            now = time.perf_counter()
+            for ref, (trial, t0) in list(self._running.items()):
+                if now - t0 >= self.timeout_s:
+                    ray.cancel(ref, force=True)
+                    del self._running[ref]
+                    rows.append(trial_row(trial, self.out / trial.name, None, status="timeout",
+                                          message=f"no result after {self.timeout_s:g} s",
+                                          trial_time_s=now - t0))  # fmt: skip
+        return rows
+
+    def cancel_all(self) -> None:
+        import ray
+
+        for ref in self._running:
+            ray.cancel(ref, force=True)
+        self._running.clear()
+
+
+class Progress:
+    """One bar over trials with ETA and live counts of diverged, failed and timed-out."""
+
+    def __init__(self, total: int, done: Iterable[dict], quiet: bool) -> None:
+        from tqdm import tqdm
+
+        done = list(done)
+        self.counts = {s: sum(r["status"] == s for r in done) for s in STATUSES[1:]}
+        self.bar = tqdm(total=total, initial=len(done), unit="trial", dynamic_ncols=True,
+                        disable=quiet or not sys.stderr.isatty(), desc="sweep")  # fmt: skip
+        self._show()
+
+    def _show(self) -> None:
+        self.bar.set_postfix_str(", ".join(f"{k} {v}" for k, v in self.counts.items()))
+
+    def add(self, row: dict) -> None:
+        if row["status"] in self.counts:
+            self.counts[row["status"]] += 1
+        self.bar.update(1)
+        self._show()
+
+    def grow(self, n: int) -> None:
+        self.bar.total += n
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+# -- the engine --------------------------------------------------------------------------
+
+
+def read_results(out: Path) -> pd.DataFrame:
+    """``results.parquet`` of a sweep folder (empty if there is none or it is unreadable)."""
+    try:
+        return pd.read_parquet(out / RESULTS)
+    except (OSError, ValueError):
+        return pd.DataFrame()
+
+
+def write_results(rows: Sequence[dict], out: Path) -> pd.DataFrame:
+    """Every row so far into ``results.parquet``, replaced atomically."""
+    df = pd.DataFrame(list(rows))
+    for c in df.columns:  # a column of None and strings, or mixed numbers: one type
+        if df[c].dtype == object and df[c].map(lambda v: isinstance(v, float | int)
+                                               and not isinstance(v, bool)).any():  # fmt: skip
+            if not df[c].map(lambda v: isinstance(v, str)).any():
+                df[c] = pd.to_numeric(df[c])
+    tmp = out / (RESULTS + ".tmp")
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, out / RESULTS)
+    return df
+
+
+@dataclass
+class Engine:
+    """State of one sweep: its rows (finished and reused), the dispatcher, the bar."""
+
+    out: Path
+    dispatcher: Dispatcher | None
+    progress: Progress
+    rows: dict = field(default_factory=dict)  # name -> row
+    order: list = field(default_factory=list)
+
+    def run(self, trials: Sequence[Trial]) -> list[dict]:
+        """Run the trials not finished yet; the rows of all of them, in order."""
+        todo = [t for t in trials if t.name not in self.rows]
+        names = [t.name for t in trials]
+        self.order += [n for n in names if n not in self.order]
+        queue = list(todo)
+        while queue or self.dispatcher.busy:
+            while queue and self.dispatcher.free > 0:
+                self.dispatcher.submit(queue.pop(0))
+            for row in self.dispatcher.wait():
+                self.rows[row["trial"]] = row
+                self.progress.add(row)
+                self.save()
+        return [self.rows[n] for n in names]
+
+    def save(self) -> pd.DataFrame:
+        return write_results([self.rows[n] for n in self.order if n in self.rows], self.out)
+
+
+@contextlib.contextmanager
+def engine(trials: Sequence[Trial], out: Path, address: str | None = None,
+           cpus: int | None = None, timeout_s: float | None = None,
+           quiet: bool = False, expected: int | None = None):  # fmt: skip
+    """An :class:`Engine` with the rows of ``trials`` already finished in ``out``; Ray is
+    started only if something is left to run."""
+    out.mkdir(parents=True, exist_ok=True)
+    previous = read_results(out)
+    prev = {r["trial"]: r for r in previous.to_dict("records")} if len(previous) else {}
+    rows = {}
+    for t in trials:
+        r = finished_row(t, out / t.name, prev.get(t.name))
+        if r is not None:
+            rows[t.name] = r
+    progress = Progress(expected or len(trials), rows.values(), quiet)
+    eng = Engine(out, None, progress, rows, [t.name for t in trials])
+    try:
+        if len(rows) == len(trials) and expected is None:
+            yield eng
+            return
+        with ray_session(address, cpus) as ray:
+            slots = int(ray.cluster_resources().get("CPU", 1))
+            if cpus is not None:
+                slots = min(slots, cpus)
+            eng.dispatcher = Dispatcher(out, max(1, slots), timeout_s)
+            try:
+                yield eng
+            finally:
+                eng.dispatcher.cancel_all()
+    finally:
+        progress.close()
+        if eng.rows:
+            eng.save()
+
+
+def run_trials(trials: Sequence[Trial], out: Path, address: str | None = None,
+               cpus: int | None = None, timeout_s: float | None = None,
+               quiet: bool = False) -> pd.DataFrame:  # fmt: skip
+    """Run every trial not finished in ``out`` yet; one row per trial, in order.
+
+    Args:
+        trials: from :func:`bridge.sweep_spec.expand` (or built by a front end).
+        out: the sweep folder: ``<out>/<trial.name>/`` per trial and ``results.parquet``.
+        address: a Ray cluster (``auto``, ``ray://host:10001``); None: a local Ray.
+        cpus: size of the local Ray, or the most CPUs used on a cluster.
+        timeout_s: a trial still running after this is cancelled (status ``timeout``).
+
+    Returns:
+        the rows (columns: trial, labels, resolved keys, status, message, metrics, times).
+    """
+    names = [t.name for t in trials]
+    if len(set(names)) != len(names):
+        raise ConfigError("two trials have the same folder name")
+    with engine(trials, out, address, cpus, timeout_s, quiet) as eng:
+        if eng.dispatcher is not None:
+            eng.run(trials)
+    return pd.DataFrame([eng.rows[n] for n in names])
+
+
+# -- search ------------------------------------------------------------------------------
+
+
+def _distribution(r):
+    import optuna
+
+    if r.choices:
+        return optuna.distributions.CategoricalDistribution(list(r.choices))
+    if r.integer:
+        return optuna.distributions.IntDistribution(int(r.low), int(r.high), log=r.log)
+    return optuna.distributions.FloatDistribution(float(r.low), float(r.high), log=r.log)
+
+
+def point_values(rows: Sequence[dict], metrics: Sequence[str]) -> dict:
+    """A search point's objective and constraint values: each metric's mean over the
+    point's completed trials, and the share that diverged."""
+    done = [r for r in rows if r["status"] == "completed"]
+    out = {DIVERGED_SHARE: sum(r["status"] == "diverged" for r in rows) / max(1, len(rows))}
+    for m in metrics:
+        v = [float(r[m]) for r in done if r.get(m) is not None and np.isfinite(float(r[m]))]
+        out[m] = float(np.mean(v)) if v else math.nan
+    return out
+
+
+def run_search(spec: Spec, out: Path, address=None, cpus=None, timeout_s=None,
+               quiet=False) -> pd.DataFrame:  # fmt: skip
+    """Optuna over ``[search.space]``, ``batch`` points at a time (each point: its grid of
+    trials, e.g. seeds); every batch is told in ask order, so the search is deterministic
+    for its seed and a rerun replays the finished batches from their folders."""
+    import optuna
+
+    s = spec.search
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    bounds = list(s.constraints)
+
+    def constraints(trial) -> list[float]:
+        return trial.user_attrs.get("constraints", [math.inf] * len(bounds))
+
+    cfun = constraints if bounds else None
+    if s.sampler == "random":
+        sampler = optuna.samplers.RandomSampler(seed=s.seed)
+    elif s.sampler == "nsga2":
+        sampler = optuna.samplers.NSGAIISampler(seed=s.seed, constraints_func=cfun)
+    else:
+        sampler = optuna.samplers.TPESampler(seed=s.seed, constraints_func=cfun)
+    directions = ["minimize" if m == "min" else "maximize" for m in s.modes]
+    study = optuna.create_study(directions=directions, sampler=sampler)
+    dists = {k: _distribution(r) for k, r in s.space.items()}
+    per_point = len(expand(spec, extra={k: r.endpoints()[0] for k, r in s.space.items()}))
+    batch = s.concurrency or cpus or os.cpu_count() or 1
+    metrics = set(s.metrics) | {m for m, _, _ in bounds}
+    points: list[dict] = []
+    with engine([], out, address, cpus, timeout_s, quiet, expected=s.trials * per_point) as eng:
+        # trials of earlier runs of this spec are reused, found by their folders
+        done = 0
+        while done < s.trials:
+            asked = [study.ask(dists) for _ in range(min(batch, s.trials - done))]
+            groups = []
+            for t in asked:
+                labels = {"point": t.number}
+                trials = expand(spec, extra=t.params, labels=labels)
+                for tr in trials:
+                    r = finished_row(tr, out / tr.name, None)
+                    if r is not None and tr.name not in eng.rows:
+                        eng.rows[tr.name] = {**r, "point": t.number}
+                        eng.progress.add(r)
+                groups.append(trials)
+            eng.run([tr for g in groups for tr in g])
+            for t, trials in zip(asked, groups, strict=True):
+                rows = [eng.rows[tr.name] for tr in trials]
+                vals = point_values(rows, sorted(metrics))
+                cons = [(vals[m] - b) if op == "<=" else (b - vals[m]) for m, op, b in bounds]
+                cons = [c if np.isfinite(c) else math.inf for c in cons]
+                t.set_user_attr("constraints", cons)
+                objective = [vals[m] for m in s.metrics]
+                feasible = all(c <= 0 for c in cons)
+                if all(np.isfinite(objective)):
+                    study.tell(t, objective if len(objective) > 1 else objective[0])
+                    state = "complete"
+                else:
+                    study.tell(t, state=optuna.trial.TrialState.FAIL)
+                    state = "failed"
+                points.append({"point": t.number, **t.params, **vals, "feasible": feasible,
+                               "state": state})  # fmt: skip
+            done += len(asked)
+            eng.save()
+    best = set()
+    feasible = [p for p in points if p["feasible"] and p["state"] == "complete"]
+    if feasible:
+        ys = np.array([[p[m] for m in s.metrics] for p in feasible])
+        best = {feasible[i]["point"] for i in pareto_front(ys, s.modes)}
+    pts = pd.DataFrame(points)
+    pts["best"] = pts["point"].isin(best)
+    tmp = out / "points.parquet.tmp"
+    pts.to_parquet(tmp, index=False)
+    os.replace(tmp, out / "points.parquet")
+    return pd.DataFrame([eng.rows[n] for n in eng.order])
+
+
+def pareto_front(values: np.ndarray, modes: Sequence[str]) -> list[int]:
+    """Indices of the non-dominated rows of ``values [P, M]`` (``min``/``max`` per column);
+    for one column, the best row(s)."""
+    v = np.asarray(values, dtype=float) * np.array([1.0 if m == "min" else -1.0 for m in modes])
+    keep = []
+    for i in range(len(v)):
+        dominated = np.any(np.all(v <= v[i], axis=1) & np.any(v < v[i], axis=1))
+        if not dominated:
+            keep.append(i)
+    return keep
+
+
+# -- reports -----------------------------------------------------------------------------
+
+
+def _pm(values, fmt: str) -> str:
+    v = pd.to_numeric(pd.Series(values), errors="coerce").dropna().astype(float)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return "—"
+    if len(v) == 1:
+        return fmt.format(v.iloc[0])
+    return f"{fmt.format(v.mean())} ± {fmt.format(v.std(ddof=1))}"
+
+
+def _fmt(metric: str) -> str:
+    return {"tau": "{:.0f}", "arrivals": "{:.0f}", "share_arrived": "{:.2f}",
+            "collision_events_per_1000": "{:.2f}", "min_centre_distance": "{:.1f}"}.get(
+                metric, "{:.3g}")  # fmt: skip
+
+
+def configuration_table(df: pd.DataFrame, axes: Sequence[str], metrics: Sequence[str]) -> str:
+    """Markdown: one line per configuration (the axes but ``seed``), mean ± sd over its
+    completed trials (a diverged trial is counted, its metrics left out), status counts."""
+    keys = [a for a in axes if a != "seed" and a in df.columns]
+    head = keys + ["trials"] + list(metrics) + ["diverged", "failed", "timeout"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    groups = df.groupby(keys, sort=False, dropna=False) if keys else [((), df)]
+    for values, g in groups:
+        values = values if isinstance(values, tuple) else (values,)
+        ok = g[g["status"] == "completed"]
+        cells = [f"`{v}`" for v in values] + [str(len(g))]
+        cells += [_pm(ok[m], _fmt(m)) if m in ok else "—" for m in metrics]
+        cells += [f"{(g['status'] == s).sum()}/{len(g)}" for s in ("diverged", "failed",
+                                                                      "timeout")]
+        lines.append("| " + " | ".join(cells) + " |")
+    notes = [f"- `{r['trial']}`: {r['status']} — {r['message']}"
+             for _, r in df[df["status"].isin(["diverged", "failed", "timeout"])].iterrows()]
+    return "\n".join(lines) + ("\n\n" + "\n".join(notes) if notes else "")
+
+
+def write_report(df: pd.DataFrame, spec: Spec, out: Path, command: str = "") -> list[Path]:
+    """``table.md`` and the figures of a finished sweep."""
+    from bridge.figures import metric_axis_figure, pareto_figure
+    from bridge.reproduce import git_commit
+
+    metrics = list(dict.fromkeys([*(spec.search.metrics if spec.search else ()),
+                                  *TABLE_METRICS]))  # fmt: skip
+    metrics = [m for m in metrics if m in df.columns]
+    axes = [a for a in spec.axes if a in df.columns]
+    text = [f"# Sweep {spec.path.name}", "",
+            f"Generated by `{command or 'bridge sweep'}` at commit "
+            f"{git_commit(Path(__file__).parent)}; {len(df)} trials, mean ± sd over "
+            "the completed trials of each configuration.", "",
+            configuration_table(df, axes, metrics)]  # fmt: skip
+    written = []
+    pts_path = out / "points.parquet"
+    if spec.search is not None and pts_path.exists():
+        pts = pd.read_parquet(pts_path)
+        s = spec.search
+        cols = ["point", *s.space, *s.metrics, DIVERGED_SHARE, "feasible", "state", "best"]
+        text += ["", f"## Search ({s.sampler}, {s.trials} points, "
+                 + ", ".join(f"{m} {o}" for m, o in zip(s.metrics, s.modes, strict=True))
+                 + (", constraints " + ", ".join(f"{m} {op} {b:g}" for m, op, b in s.constraints)
+                    if s.constraints else "") + ")", "",
+                 markdown(pts[[c for c in cols if c in pts]])]
+        if len(s.metrics) == 2:
+            written.append(pareto_figure(pts, s.metrics, s.modes, out / "pareto.png"))
+    for axis in axes:
+        if axis == "seed" or df[axis].nunique(dropna=False) < 2:
+            continue
+        written.append(metric_axis_figure(df, axis, metrics, out / f"metrics-vs-{axis}.png"))
+    text += [""] + [f"![{p.stem}]({p.name})" for p in written]
+    (out / "table.md").write_text("\n".join(text) + "\n")
+    return [out / "table.md", *written]
+
+
+def markdown(df: pd.DataFrame) -> str:
+    """A plain Markdown table (numbers to 4 significant digits)."""
+
+    def cell(v) -> str:
+        if isinstance(v, float | np.floating):
+            return f"{v:.4g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines)
+
+
+# -- the speed case ----------------------------------------------------------------------
+
+
+def bench_trials(count: int = 40, steps: int = 3000) -> list[Trial]:
+    """``count`` paper-world trials (seeds 0..count-1) of ``steps`` steps, trace every 10."""
+    from bridge.sweep_spec import parse_spec
+
+    spec = parse_spec({"base": {"steps": steps, "trace_every": 10},
+                       "grid": {"seed": list(range(count))}}, Path("bench.toml"))  # fmt: skip
+    return expand(spec)
+
+
+def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None = None) -> dict:
+    """Time ``count`` trials back to back in this process, then through Ray; the ratio
+    sweep / (serial / cpus + Ray start-up). Under load from other jobs the numbers move."""
+    import ray
+
+    trials = bench_trials(count, steps)
+    cpus = cpus or os.cpu_count() or 1
+    warm = bench_trials(1, 10)[0]
+    run_trial(warm, str(out / "warm-up"))  # compile (numba cache) outside the timings
+    t0 = time.perf_counter()
+    for t in trials:
+        run_trial(t, str(out / "serial" / t.name))
+    serial = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    with ray_session(None, cpus):
+        start = time.perf_counter() - t0
+        ray.get(ray.remote(num_cpus=1)(lambda: None).remote())  # noqa: B023
+        rows = run_trials(trials, out / "sweep", cpus=cpus, quiet=True)
+    total = time.perf_counter() - t0
+    assert (rows["status"] == "completed").all(), rows[["trial", "status", "message"]]
+    ideal = serial / cpus + start
+    return {"trials": count, "steps": steps, "cpus": cpus, "serial_s": serial,
+            "ray_start_s": start, "sweep_s": total, "ratio": total / ideal,
+            "overhead_per_trial_s": (total - start - serial / cpus) * cpus / count}  # fmt: skip
+
+
+# -- the command -------------------------------------------------------------------------
+
+
+def add_sweep_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep specification")
+    p.add_argument("--out", default=None, help="sweep folder (default: runs/sweep-<spec>)")
+    p.add_argument("--address", default=None,
+                   help="join a Ray cluster (auto, ray://host:10001); default: a local Ray")
+    p.add_argument("--cpus", type=int, default=None,
+                   help="size of the local Ray (default: this machine's CPUs), or the most "
+                   "CPUs used on a cluster")  # fmt: skip
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="per-trial timeout in seconds (overrides the spec's timeout_s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+    p.add_argument("--bench", action="store_true",
+                   help="the speed case: 40 paper-world trials of 3000 steps, back to back "
+                   "against the sweep (no SPEC)")  # fmt: skip
+    p.add_argument("--bench-trials", type=int, default=40, help=argparse.SUPPRESS)
+    p.add_argument("--bench-steps", type=int, default=3000, help=argparse.SUPPRESS)
+
+
+def sweep_command(a: argparse.Namespace) -> int:
+    if a.cpus is not None and a.cpus < 1:
+        raise ConfigError(f"--cpus must be >= 1, got {a.cpus}")
+    if a.timeout is not None and not a.timeout > 0:
+        raise ConfigError(f"--timeout must be > 0 seconds, got {a.timeout}")
+    if a.bench:
+        out = Path(a.out) if a.out else Path("runs") / time.strftime("sweep-bench-%Y%m%d-%H%M%S")
+        if a.bench_trials < 1 or a.bench_steps < 1:
+            raise ConfigError("--bench-trials and --bench-steps must be >= 1")
+        r = sweep_bench(out, a.bench_trials, a.bench_steps, a.cpus)
+        print(f"{r['trials']} trials x {r['steps']} steps on {r['cpus']} CPUs: back to back "
+              f"{r['serial_s']:.1f} s, Ray start-up {r['ray_start_s']:.1f} s, sweep "
+              f"{r['sweep_s']:.1f} s; sweep / (back to back / {r['cpus']} + start-up) = "
+              f"{r['ratio']:.3f}; overhead per trial {r['overhead_per_trial_s']:+.3f} s")
+        return 0
+    if a.spec is None:
+        raise ConfigError("give a SPEC.toml (or --bench)")
+    spec = load_spec(a.spec)  # every trial validated: exit 2 before any starts
+    out = Path(a.out) if a.out else Path("runs") / f"sweep-{Path(a.spec).stem}"
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a folder")
+    timeout = a.timeout if a.timeout is not None else spec.timeout_s
+    command = "python -m bridge sweep " + " ".join(sys.argv[2:])
+    try:
+        if spec.search is not None:
+            df = run_search(spec, out, a.address, a.cpus, timeout, a.quiet)
+        else:
+            df = run_trials(expand(spec), out, a.address, a.cpus, timeout, a.quiet)
+    except KeyboardInterrupt:
+        print(f"bridge sweep: interrupted; finished trials are kept in {out} (rerun the same "
+              "command to continue)", file=sys.stderr)  # fmt: skip
+        return 130
+    write_report(df, spec, out, command.strip())
+    counts = {s: int((df["status"] == s).sum()) for s in STATUSES}
+    if not a.quiet:
+        print((out / "table.md").read_text())
+    print(f"{len(df)} trials: " + ", ".join(f"{v} {k}" for k, v in counts.items())
+          + f"; outputs in {out}")
+    return 1 if counts["failed"] else 0
+

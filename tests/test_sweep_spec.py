@@ -1,0 +1,224 @@
+"""bridge.sweep_spec: keys read off the CLI, every bad spec refused before a trial starts."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from bridge import sweep_spec as S
+from bridge.cli import main
+from bridge.config import ConfigError
+
+GOOD = """
+[base]
+steps = 20
+n = 4
+[grid]
+lambda1 = [1e6, 3e7]
+inputs = ["raw", "log1p"]
+seeds = [0, 1]
+"""
+
+
+def write(tmp_path, text, name="spec.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_grid_expands_to_the_cartesian_product(tmp_path):
+    spec = S.load_spec(write(tmp_path, GOOD))
+    trials = S.expand(spec)
+    assert len(trials) == 8 and len({t.name for t in trials}) == 8
+    got = {(t.keys["lambda1"], t.keys["inputs"], t.keys["seed"]) for t in trials}
+    assert got == set(itertools.product([1e6, 3e7], ["raw", "log1p"], [0, 1]))
+    t = trials[0]
+    # resolved: every bridge kinematic flag, defaults filled in (the results columns)
+    assert t.resolved["eta"] == 0.5 and t.resolved["steps"] == 20 and t.resolved["n"] == 4
+    assert set(t.resolved) == set(S.kinematic_keys())
+    assert t.kind == "kinematic" and t.name.startswith("lambda1-1e+06_inputs-raw_seed-0-")
+
+
+def test_keys_are_the_kinematic_flags_with_underscores():
+    keys = S.kinematic_keys()
+    for k in ("lambda1", "trace_every", "grad_clip", "arrival_radius", "seed", "steps",
+              "checkpoint_every", "preset", "recurrence"):  # fmt: skip
+        assert k in keys
+    for k in ("out", "resume", "quiet"):  # set by the sweep itself
+        assert k not in keys
+
+
+def test_a_new_kinematic_flag_is_a_sweep_key_without_edits_here(monkeypatch):
+    """issue 9 adds flags to `bridge kinematic`: they must become spec keys by themselves."""
+    import bridge.cli as cli
+
+    original = cli.add_model_flags
+
+    def with_policy(p, defaults):
+        original(p, defaults)
+        p.add_argument("--policy", default="learned", choices=("learned", "orca"))
+
+    monkeypatch.setattr(cli, "add_model_flags", with_policy)
+    S._subparser.cache_clear()
+    try:
+        assert "policy" in S.kinematic_keys()
+        assert S.resolve_kinematic({"policy": "orca"})["policy"] == "orca"
+        with pytest.raises(ConfigError, match="policy = 'nope' is not one of learned, orca"):
+            S.resolve_kinematic({"policy": "nope"})
+    finally:
+        monkeypatch.undo()
+        S._subparser.cache_clear()
+    assert "policy" not in S.kinematic_keys()
+
+
+def test_flags_round_trip():
+    from bridge.reproduce import full_grid
+
+    actions = S.kinematic_keys()
+    for flags in full_grid().values():
+        keys = S.flags_to_keys(flags)
+        assert S.flags_to_keys(S.keys_to_flags(keys, actions)) == keys
+    assert S.flags_to_keys(["--lambda1", "3e7", "--grad-clip", "1"]) == {
+        "lambda1": 3e7, "grad_clip": 1.0}  # fmt: skip
+    # floats travel by repr: bit-exact through the command line
+    x = 0.1 + 0.2
+    assert S.flags_to_keys(S.keys_to_flags({"eta": x}, actions))["eta"] == x
+
+
+def test_random_samples_are_seeded_and_in_range(tmp_path):
+    text = """
+[base]
+steps = 5
+[random]
+samples = 20
+seed = 4
+[random.space]
+lambda1 = {low = 1e5, high = 1e8, log = true}
+eta = {low = 0.1, high = 0.9}
+n = {low = 2, high = 5}
+inputs = {choices = ["raw", "log1p"]}
+"""
+    spec = S.load_spec(write(tmp_path, text))
+    a, b = S.random_points(spec), S.random_points(spec)
+    assert a == b and len(a) == 20
+    lam = np.array([p["lambda1"] for p in a])
+    assert lam.min() >= 1e5 and lam.max() <= 1e8
+    assert np.log10(lam).std() > 0.5  # log-uniform: spread over decades, not near 1e8
+    assert all(isinstance(p["n"], int) and 2 <= p["n"] <= 5 for p in a)
+    assert {p["inputs"] for p in a} == {"raw", "log1p"}
+    other = S.random_points(S.parse_spec({**_toml(text), "random": {
+        **_toml(text)["random"], "seed": 5}}))  # fmt: skip
+    assert other != a
+
+
+def _toml(text):
+    import tomllib
+
+    return tomllib.loads(text)
+
+
+def test_sumo_trial_keys_are_the_scenario_keys(tmp_path):
+    spec = S.load_spec(write(tmp_path, """
+[base]
+scenario = "scenarios/polygon.sumocfg"
+steps = 10
+[grid]
+lambda1 = [1e6, 3e7]
+"""))  # fmt: skip
+    trials = S.expand(spec)
+    assert [t.kind for t in trials] == ["sumo", "sumo"]
+    assert trials[1].resolved["lambda1"] == 3e7 and trials[1].resolved["steps"] == 10
+    assert trials[0].resolved["n"] == 50  # the scenario's learners
+
+
+def test_pareto_front_against_brute_force():
+    rng = np.random.default_rng(1)
+    v = rng.integers(0, 6, (40, 2)).astype(float)
+    got = set(S_pareto(v, ("min", "max")))
+    want = {i for i in range(len(v))
+            if not any(v[j, 0] <= v[i, 0] and v[j, 1] >= v[i, 1]
+                       and (v[j, 0] < v[i, 0] or v[j, 1] > v[i, 1]) for j in range(len(v)))}
+    assert got == want and want
+
+
+def S_pareto(v, modes):
+    from bridge.sweep import pareto_front
+
+    return pareto_front(v, modes)
+
+
+BAD = [
+    ("[base]\nlamda1 = 1e6\n", "unknown key 'lamda1'"),
+    ("[grid]\nlamda1 = [1e6]\n", "unknown key 'lamda1'"),
+    ("[grid]\nlambda1 = 1e6\n", "grid: lambda1 must be a non-empty list"),
+    ("[grid]\nlambda1 = []\n", "grid: lambda1 must be a non-empty list"),
+    ("[grid]\nlambda1 = [1, 1]\n", "grid: lambda1 repeats a value"),
+    ("[grid]\neta = [0.5, -1]\n", "trial eta=-1: eta must be > 0, got -1.0"),
+    ("[base]\nlambda1 = \"big\"\n", "lambda1 = 'big'"),
+    ("[base]\ninputs = \"log2\"\n", "inputs = 'log2' is not one of raw, log1p"),
+    ("[base]\nrecurrence = \"settle-0\"\n", "recurrence = 'settle-0'"),
+    ("[base]\nsteps = -3\n", "steps = -3"),
+    ("[base]\nquiet = true\n", "unknown key 'quiet'"),
+    ("[base]\nout = \"x\"\n", "unknown key 'out'"),
+    ("[base]\npreset = \"four-way\"\n", "preset = 'four-way' is not one of"),
+    ("[base]\nlambda1 = 1e6\n[grid]\nlambda1 = [1e7]\n", "grid: lambda1 is also given in base"),
+    ("[grid]\nseeds = 0\n", "seeds = 0 must be >= 1"),
+    ("[grids]\nlambda1 = [1]\n", "unknown section or key(s) grids"),
+    ("timeout_s = -1\n", "timeout_s must be a number > 0"),
+    ("[random]\nsamples = 3\n[random.space]\neta = {low = 0.9, high = 0.1}\n",
+     "eta: low must be < high"),
+    ("[random]\nsamples = 3\n[random.space]\nlambda1 = {low = 0, high = 1e7, log = true}\n",
+     "lambda1: a log range needs low > 0"),
+    ("[random]\nsamples = 3\n[random.space]\neta = {low = -0.5, high = 0.5}\n",
+     "eta must be > 0, got -0.5"),
+    ("[random]\nsamples = 3\n[random.space]\ninputs = {choices = [\"raw\", \"x\"]}\n",
+     "inputs = 'x' is not one of"),
+    ("[random]\nsamples = 3\n[random.space]\neta = {lo = 0.1, high = 0.5}\n",
+     "eta: unknown field(s) lo"),
+    ("[random]\nsamples = 0\n[random.space]\neta = {low = 0.1, high = 0.5}\n",
+     "random: samples must be an integer >= 1"),
+    ("[random]\n[random.space]\neta = {low = 0.1, high = 0.5}\n", "random: samples"),
+    ("[random]\nsamples = 2\n", "random: needs a non-empty [random.space]"),
+    ("[search]\nmetric = \"collisions\"\ntrials = 3\n[search.space]\neta = {low = 0.1, high = 1}\n",
+     "metric 'collisions' is not a summary metric"),
+    ("[search]\nmetric = \"tau\"\nmode = \"least\"\ntrials = 3\n[search.space]\n"
+     "eta = {low = 0.1, high = 1}\n", "mode must be min or max"),
+    ("[search]\nmetric = \"tau\"\ntrials = 0\n[search.space]\neta = {low = 0.1, high = 1}\n",
+     "trials must be an integer >= 1"),
+    ("[search]\nmetric = \"tau\"\ntrials = 2\nconstraints = [\"tau < 3\"]\n[search.space]\n"
+     "eta = {low = 0.1, high = 1}\n", "constraint 'tau < 3' is not"),
+    ("[search]\nmetric = \"tau\"\ntrials = 2\n[search.space]\norder = {low = 0, high = 3}\n",
+     "order = 3 is not one of 0, 1"),
+    ("[search]\nmetric = \"tau\"\ntrials = 2\nsampler = \"grid\"\n[search.space]\n"
+     "eta = {low = 0.1, high = 1}\n", "sampler must be tpe, random or nsga2"),
+    ("[search]\nmetric = \"tau\"\ntrials = 2\n[search.space]\neta = {low = 0.1, high = 1}\n"
+     "[random]\nsamples = 2\n[random.space]\nlambda1 = {low = 1, high = 2}\n",
+     "random and search exclude each other"),
+    ("[base]\nscenario = \"scenarios/nowhere.sumocfg\"\n", "nowhere.sumocfg"),
+    ("[base]\nscenario = \"scenarios/polygon.sumocfg\"\nsize = 300\n",
+     "unknown key 'size' for a SUMO scenario"),
+    ("[base]\nscenario = \"scenarios/polygon.sumocfg\"\nrecurrence = \"x\"\n", "recurrence"),
+    ("[base\n", "is not valid TOML"),
+]
+
+
+@pytest.mark.parametrize(("text", "message"), BAD, ids=[f"bad{i}" for i in range(len(BAD))])
+def test_every_bad_spec_exits_2_before_any_trial(tmp_path, capsys, text, message):
+    spec = write(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert message in err and err.startswith("bridge sweep: error: ")
+    assert not out.exists()  # nothing started, nothing written
+
+
+def test_missing_spec_and_bad_flags(tmp_path, capsys):
+    assert main(["sweep", str(tmp_path / "none.toml")]) == 2
+    assert "cannot read spec" in capsys.readouterr().err
+    assert main(["sweep"]) == 2
+    assert "give a SPEC.toml" in capsys.readouterr().err
+    assert main(["sweep", str(write(tmp_path, GOOD)), "--cpus", "0"]) == 2
+    assert main(["sweep", str(write(tmp_path, GOOD)), "--timeout", "-1"]) == 2
