@@ -28,6 +28,7 @@ import json
 import logging
 import math
 import os
+import shlex
 import shutil
 import socket
 import sys
@@ -190,12 +191,16 @@ class Dispatcher:
     slots: int
     timeout_s: float | None = None
     _remote: object = None
+    _sumo: object = None
     _running: dict = field(default_factory=dict)  # ref -> (trial, start time)
 
     def __post_init__(self) -> None:
         import ray
 
         self._remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(run_trial)
+        # max_calls=1: the worker process exits after its trial (libsumo: one simulation
+        # per process), so every SUMO trial gets a fresh one
+        self._sumo = ray.remote(num_cpus=1, max_retries=RAY_RETRIES, max_calls=1)(run_trial)
 
     @property
     def free(self) -> int:
@@ -206,8 +211,8 @@ class Dispatcher:
         return bool(self._running)
 
     def submit(self, trial: Trial) -> None:
-        opts = {} if trial.scenario is None else {"max_calls": 1}  # own process for libsumo
-        ref = self._remote.options(**opts).remote(trial, str(self.out / trial.name))
+        remote = self._remote if trial.scenario is None else self._sumo
+        ref = remote.remote(trial, str(self.out / trial.name))
         self._running[ref] = (trial, time.perf_counter())
 
     def wait(self, poll_s: float = 1.0) -> list[dict]:
@@ -427,17 +432,12 @@ def run_search(spec: Spec, out: Path, address=None, cpus=None, timeout_s=None,
     s = spec.search
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     bounds = list(s.constraints)
-
-    def constraints(trial) -> list[float]:
-        return trial.user_attrs.get("constraints", [math.inf] * len(bounds))
-
-    cfun = constraints if bounds else None
     if s.sampler == "random":
         sampler = optuna.samplers.RandomSampler(seed=s.seed)
     elif s.sampler == "nsga2":
-        sampler = optuna.samplers.NSGAIISampler(seed=s.seed, constraints_func=cfun)
+        sampler = optuna.samplers.NSGAIISampler(seed=s.seed)
     else:
-        sampler = optuna.samplers.TPESampler(seed=s.seed, constraints_func=cfun)
+        sampler = optuna.samplers.TPESampler(seed=s.seed)
     directions = ["minimize" if m == "min" else "maximize" for m in s.modes]
     study = optuna.create_study(directions=directions, sampler=sampler)
     dists = {k: _distribution(r) for k, r in s.space.items()}
@@ -466,7 +466,8 @@ def run_search(spec: Spec, out: Path, address=None, cpus=None, timeout_s=None,
                 vals = point_values(rows, sorted(metrics))
                 cons = [(vals[m] - b) if op == "<=" else (b - vals[m]) for m, op, b in bounds]
                 cons = [c if np.isfinite(c) else math.inf for c in cons]
-                t.set_user_attr("constraints", cons)
+                for i, c in enumerate(cons):  # feasible when <= 0 (Optuna's convention)
+                    t.set_constraint(f"{bounds[i][0]} {bounds[i][1]} {bounds[i][2]:g}", c)
                 objective = [vals[m] for m in s.metrics]
                 feasible = all(c <= 0 for c in cons)
                 if all(np.isfinite(objective)):
@@ -673,7 +674,9 @@ def sweep_command(a: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder")
     timeout = a.timeout if a.timeout is not None else spec.timeout_s
-    command = "python -m bridge sweep " + " ".join(sys.argv[2:])
+    command = shlex.join(["python", "-m", "bridge", "sweep", a.spec] + [
+        x for flag, v in (("--out", a.out), ("--address", a.address), ("--cpus", a.cpus),
+                          ("--timeout", a.timeout)) if v is not None for x in (flag, str(v))])
     try:
         if spec.search is not None:
             df = run_search(spec, out, a.address, a.cpus, timeout, a.quiet)
