@@ -43,6 +43,7 @@ import pandas as pd
 from bridge import __version__
 from bridge.config import ConfigError
 from bridge.sweep_spec import (
+    DIVERGED_SHARE,
     Spec,
     Trial,
     expand,
@@ -58,8 +59,6 @@ RESULTS = "results.parquet"
 #: Metrics shown in ``table.md`` and the figures (a search's own metrics are added).
 TABLE_METRICS = ("tau", "loss_plateau", "arrivals", "share_arrived",
                  "collision_events_per_1000", "min_centre_distance")  # fmt: skip
-#: The share of a point's trials that diverged: a search may constrain or optimise it.
-DIVERGED_SHARE = "diverged_share"
 RAY_RETRIES = 1  # a worker process that dies (not a Python error) is retried once by Ray
 
 
@@ -605,30 +604,83 @@ def bench_trials(count: int = 40, steps: int = 3000) -> list[Trial]:
     return expand(spec)
 
 
+def bench_share(out: str, index: int, stride: int, count: int, steps: int) -> None:
+    """Trials ``index::stride`` of :func:`bench_trials` back to back (one plain process of
+    the bench's parallel baseline)."""
+    for t in bench_trials(count, steps)[index::stride]:
+        run_trial(t, str(Path(out) / t.name))
+
+
 def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None = None) -> dict:
-    """Time ``count`` trials back to back in this process, then through Ray; the ratio
-    sweep / (serial / cpus + Ray start-up). Under load from other jobs the numbers move."""
-    import ray
+    """The speed case: ``count`` trials (a) back to back in this process, (b) split over
+    ``cpus`` plain Python processes started at once (same work, same load, no Ray), (c)
+    through :func:`run_trials` on a fresh local Ray.
+
+    Ratios: ``issue`` = (c, with Ray's start-up and shut-down) / (a / cpus + start-up);
+    ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
+    processes on the same loaded machine. ``engine_s`` is the mean per-trial time outside
+    the run loop (set-up, writing, dispatch) in (c), beside the same in (a). Faithful
+    trials that diverge stop early in every variant alike (the same seeds).
+    """
+    import subprocess
 
     trials = bench_trials(count, steps)
     cpus = cpus or os.cpu_count() or 1
     warm = bench_trials(1, 10)[0]
     run_trial(warm, str(out / "warm-up"))  # compile (numba cache) outside the timings
     t0 = time.perf_counter()
-    for t in trials:
-        run_trial(t, str(out / "serial" / t.name))
+    serial_rows = [run_trial(t, str(out / "serial" / t.name)) for t in trials]
     serial = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    code = "import sys; from bridge.sweep import bench_share; bench_share(*sys.argv[1:2], " \
+        "*map(int, sys.argv[2:]))"  # fmt: skip
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(out / "processes"), str(i),
+                               str(cpus), str(count), str(steps)]) for i in range(cpus)]
+    if any(p.wait() for p in procs):
+        raise RuntimeError("sweep bench: a baseline process failed")
+    processes = time.perf_counter() - t0
     t0 = time.perf_counter()
     with ray_session(None, cpus):
         start = time.perf_counter() - t0
-        ray.get(ray.remote(num_cpus=1)(lambda: None).remote())  # noqa: B023
+        t1 = time.perf_counter()
         rows = run_trials(trials, out / "sweep", cpus=cpus, quiet=True)
-    total = time.perf_counter() - t0
-    assert (rows["status"] == "completed").all(), rows[["trial", "status", "message"]]
-    ideal = serial / cpus + start
+        sweep = time.perf_counter() - t1
+        t2 = time.perf_counter()
+    stop = time.perf_counter() - t2
+    bad = rows[~rows["status"].isin(FINAL)]
+    if len(bad):  # the ratio would compare unequal work
+        raise RuntimeError(f"sweep bench: {len(bad)} trials did not finish: "
+                           f"{bad['message'].iloc[0]}")  # fmt: skip
+    total = start + sweep + stop
+    serial_df = pd.DataFrame(serial_rows)
     return {"trials": count, "steps": steps, "cpus": cpus, "serial_s": serial,
-            "ray_start_s": start, "sweep_s": total, "ratio": total / ideal,
-            "overhead_per_trial_s": (total - start - serial / cpus) * cpus / count}  # fmt: skip
+            "processes_s": processes, "ray_start_s": start, "sweep_s": sweep,
+            "ray_stop_s": stop, "total_s": total,
+            "ratio_issue": total / (serial / cpus + start), "ratio_processes": sweep / processes,
+            "loop_serial_s": float(serial_df["wall_time_s"].sum()),
+            "loop_sweep_s": float(rows["wall_time_s"].sum()),
+            "engine_s": float((rows["trial_time_s"] - rows["wall_time_s"]).mean()),
+            "engine_serial_s": float((serial_df["trial_time_s"]
+                                      - serial_df["wall_time_s"]).mean()),
+            "diverged": int((rows["status"] == "diverged").sum())}  # fmt: skip
+
+
+def bench_report(r: dict) -> str:
+    """The bench's lines."""
+    return "\n".join([
+        f"{r['trials']} paper-world trials x {r['steps']} steps, {r['cpus']} CPUs "
+        f"({r['diverged']} diverged, in every variant alike):",
+        f"  back to back in one process      {r['serial_s']:7.1f} s "
+        f"(run loops {r['loop_serial_s']:.1f} s)",
+        f"  {r['cpus']} plain processes at once       {r['processes_s']:7.1f} s",
+        f"  bridge sweep on a fresh Ray      {r['total_s']:7.1f} s = start-up "
+        f"{r['ray_start_s']:.1f} + trials {r['sweep_s']:.1f} + shut-down {r['ray_stop_s']:.1f} "
+        f"(run loops {r['loop_sweep_s']:.1f} s)",
+        f"  sweep / (back to back / {r['cpus']} + start-up) = {r['ratio_issue']:.2f}",
+        f"  sweep trials / plain processes    = {r['ratio_processes']:.2f}",
+        f"  per trial outside the run loop: {r['engine_s']:.3f} s in the sweep, "
+        f"{r['engine_serial_s']:.3f} s back to back",
+    ])  # fmt: skip
 
 
 # -- the command -------------------------------------------------------------------------
@@ -662,10 +714,10 @@ def sweep_command(a: argparse.Namespace) -> int:
         if a.bench_trials < 1 or a.bench_steps < 1:
             raise ConfigError("--bench-trials and --bench-steps must be >= 1")
         r = sweep_bench(out, a.bench_trials, a.bench_steps, a.cpus)
-        print(f"{r['trials']} trials x {r['steps']} steps on {r['cpus']} CPUs: back to back "
-              f"{r['serial_s']:.1f} s, Ray start-up {r['ray_start_s']:.1f} s, sweep "
-              f"{r['sweep_s']:.1f} s; sweep / (back to back / {r['cpus']} + start-up) = "
-              f"{r['ratio']:.3f}; overhead per trial {r['overhead_per_trial_s']:+.3f} s")
+        print(bench_report(r))
+        from bridge.recording import write_json
+
+        write_json(out / "bench.json", r)
         return 0
     if a.spec is None:
         raise ConfigError("give a SPEC.toml (or --bench)")

@@ -39,6 +39,8 @@ SECTIONS = ("base", "grid", "random", "search")
 TOP_LEVEL = ("timeout_s",)
 SEEDS_ALIAS = "seeds"
 OBJECTIVE_MODES = ("min", "max")
+#: A search point's share of trials that diverged: a metric a search may constrain or optimise.
+DIVERGED_SHARE = "diverged_share"
 CONSTRAINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=)\s*(\S+)\s*$")
 
 
@@ -404,7 +406,7 @@ def _search(table: dict) -> Search:
     if unknown:
         raise ConfigError(f"search: unknown key(s) {', '.join(sorted(unknown))} "
                           f"(known: {', '.join(sorted(known))})")  # fmt: skip
-    names = metric_names()
+    names = (*metric_names(), DIVERGED_SHARE)
     metric = table.get("metric")
     metrics = (metric,) if isinstance(metric, str) else tuple(metric or ())
     if not metrics or not all(isinstance(m, str) for m in metrics) or len(metrics) > 2:

@@ -222,3 +222,9 @@ def test_missing_spec_and_bad_flags(tmp_path, capsys):
     assert "give a SPEC.toml" in capsys.readouterr().err
     assert main(["sweep", str(write(tmp_path, GOOD)), "--cpus", "0"]) == 2
     assert main(["sweep", str(write(tmp_path, GOOD)), "--timeout", "-1"]) == 2
+
+
+@pytest.mark.parametrize("name", ["stabilisers", "random-lambda", "search", "polygon-sumo"])
+def test_the_example_specs_are_valid(name):
+    spec = S.load_spec(f"sweeps/{name}.toml")
+    assert spec.axes
