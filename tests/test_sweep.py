@@ -236,3 +236,13 @@ def test_metric_figure_and_table_with_spread(tmp_path):
 
     p = metric_axis_figure(rows, "lambda1", ["tau"], tmp_path / "f.png")
     assert p.is_file() and p.stat().st_size > 1000
+
+
+def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
+    r = W.sweep_bench(tmp_path, count=2, steps=5, cpus=2)
+    assert r["trials"] == 2 and r["cpus"] == 2
+    for k in ("serial_s", "processes_s", "sweep_s", "ratio_issue", "ratio_processes"):
+        assert np.isfinite(r[k]) and r[k] > 0, k
+    for variant in ("serial", "processes", "sweep"):  # the same trials, the same outputs
+        assert len(glob.glob(str(tmp_path / variant / "*" / "summary.json"))) == 2
+    assert "sweep / (back to back / 2 + start-up)" in W.bench_report(r)
