@@ -168,8 +168,9 @@ def ray_session(address: str | None = None, cpus: int | None = None):
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
     try:
         if address is None:
-            # trials exchange only small rows: a small object store spares the memory
-            ray.init(num_cpus=cpus or os.cpu_count() or 1,
+            # "local": a new Ray of our own even if this machine runs a cluster (ray start);
+            # trials exchange only small rows, so a small object store spares the memory
+            ray.init(address="local", num_cpus=cpus or os.cpu_count() or 1,
                      object_store_memory=200 * 1024**2, **kw)  # fmt: skip
         else:
             ray.init(address=address, **kw)

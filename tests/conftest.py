@@ -45,7 +45,7 @@ def ray_local():
 
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
              logging_level=logging.WARNING, object_store_memory=200 * 1024**2)  # fmt: skip
     yield ray
     ray.shutdown()
