@@ -445,6 +445,9 @@ def run_search(spec: Spec, out: Path, address=None, cpus=None, timeout_s=None,
     batch = s.concurrency or cpus or os.cpu_count() or 1
     metrics = set(s.metrics) | {m for m, _, _ in bounds}
     points: list[dict] = []
+    out.mkdir(parents=True, exist_ok=True)
+    previous = read_results(out)
+    prev = {r["trial"]: r for r in previous.to_dict("records")} if len(previous) else {}
     with engine([], out, address, cpus, timeout_s, quiet, expected=s.trials * per_point) as eng:
         # trials of earlier runs of this spec are reused, found by their folders
         done = 0
@@ -455,7 +458,7 @@ def run_search(spec: Spec, out: Path, address=None, cpus=None, timeout_s=None,
                 labels = {"point": t.number}
                 trials = expand(spec, extra=t.params, labels=labels)
                 for tr in trials:
-                    r = finished_row(tr, out / tr.name, None)
+                    r = finished_row(tr, out / tr.name, prev.get(tr.name))
                     if r is not None and tr.name not in eng.rows:
                         eng.rows[tr.name] = {**r, "point": t.number}
                         eng.progress.add(r)
