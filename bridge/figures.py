@@ -365,7 +365,7 @@ def metric_axis_figure(rows: pd.DataFrame, axis: str, metrics, path, title: str 
     if numeric:
         pos = {v: float(v) for v in values}
         positive = [v for v in values if float(v) > 0]
-        log = len(positive) == len(values) and max(positive) / min(positive) > 50
+        log = len(positive) == len(values) and max(positive) / min(positive) >= 10
     else:
         pos = {v: float(i) for i, v in enumerate(values)}
         log = False

@@ -125,7 +125,9 @@ def _read_summary(directory: Path) -> dict | None:
 def trial_row(trial: Trial, directory: Path, summary: dict | None, status: str | None = None,
               message: str = "", trial_time_s: float | None = None) -> dict:  # fmt: skip
     """One results row: labels, every resolved key, status, message, metrics, timings."""
-    row = {"trial": trial.name, **trial.labels, **trial.resolved}
+    # a label wins over a key of the same name (reproduce's ``variant`` names its variant)
+    row = {"trial": trial.name, **trial.labels}
+    row.update({k: v for k, v in trial.resolved.items() if k not in trial.labels})
     s = summary or {}
     row.update(
         status=status or s.get("status"), message=message or s.get("message", ""),
