@@ -500,6 +500,8 @@ def parse_spec(data: dict, path: Path = Path("spec.toml")) -> Spec:
             raise ConfigError("grid: seed and seeds name the same axis; give one")
         if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
             raise ConfigError(f"grid: {key} repeats a value")
+        if any(isinstance(v, dict) for v in values):
+            values = _bundles(key, values)
         grid[key] = values
     rnd = dict(data.get("random", {}))
     random, samples, random_seed = {}, 0, 0
@@ -518,7 +520,9 @@ def parse_spec(data: dict, path: Path = Path("spec.toml")) -> Spec:
         raise ConfigError("random and search exclude each other (search samples its own space)")
     if search is not None and not search.trials:
         raise ConfigError("search: trials (an integer >= 1) is required")
-    sections = [("base", base), ("grid", grid), ("random", random)]
+    plain = {k: v for k, v in grid.items() if not isinstance(v[0], Bundle)}
+    inner = {k: None for v in grid.values() if isinstance(v[0], Bundle) for b in v for k in b.keys}
+    sections = [("base", base), ("grid", plain), ("grid bundles", inner), ("random", random)]
     if search is not None:
         sections.append(("search.space", search.space))
     seen: dict[str, str] = {}
@@ -533,6 +537,37 @@ def parse_spec(data: dict, path: Path = Path("spec.toml")) -> Spec:
         raise ConfigError(f"timeout_s must be a number > 0 (seconds), got {timeout!r}")
     return Spec(path, base, grid, random, samples, random_seed, search,
                 None if timeout is None else float(timeout))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Bundle:
+    """One value of a bundle axis: several keys set together (``lambda1 = lambda2``, a
+    named variant); ``label`` is the axis's column value."""
+
+    label: str
+    keys: dict
+
+
+def _bundles(axis: str, values: list) -> list[Bundle]:
+    """``[{label = "paper"}, {label = "stabilised", inputs = "log1p", ...}]`` -> bundles."""
+    from bridge.scenario import KEYS
+
+    if axis in kinematic_keys() or axis in KEYS or axis == "scenario":
+        raise ConfigError(f"grid: {axis} is a key; a bundle axis (a list of tables) needs a "
+                          "name of its own, e.g. setting")  # fmt: skip
+    out = []
+    for v in values:
+        if not isinstance(v, dict):
+            raise ConfigError(f"grid: {axis} mixes tables and values; a bundle axis is a list "
+                              "of tables")  # fmt: skip
+        keys = {k: x for k, x in v.items() if k != "label"}
+        label = v.get("label", ",".join(f"{k}={_as_text(x)}" for k, x in keys.items()) or "base")
+        if not isinstance(label, str):
+            raise ConfigError(f"grid: {axis}: label must be a string, got {label!r}")
+        out.append(Bundle(label, keys))
+    if len({b.label for b in out}) != len(out):
+        raise ConfigError(f"grid: {axis} repeats a label")
+    return out
 
 
 def random_points(spec: Spec) -> list[dict]:
@@ -556,16 +591,25 @@ def expand(spec: Spec, extra: Mapping | None = None, labels: Mapping | None = No
     trials, names = [], set()
     for point in random_points(spec) if extra is None else [dict(extra)]:
         for combo in itertools.product(*(spec.grid[k] for k in grid_keys)):
-            keys = {**spec.base, **dict(zip(grid_keys, combo, strict=True)), **point}
-            where = "trial " + ", ".join(f"{k}={_as_text(v)}" for k, v in keys.items()
-                                         if k in spec.axes) if spec.axes else "base"  # fmt: skip
+            keys, bundle_labels = dict(spec.base), {}
+            for k, v in zip(grid_keys, combo, strict=True):
+                if isinstance(v, Bundle):
+                    keys.update(v.keys)
+                    bundle_labels[k] = v.label
+                else:
+                    keys[k] = v
+            keys.update(point)
+            shown = {**{k: v for k, v in keys.items() if k in spec.axes}, **bundle_labels}
+            where = ("trial " + ", ".join(f"{k}={_as_text(v)}" for k, v in shown.items())
+                     if spec.axes else "base")  # fmt: skip
             scenario, run_keys, resolved = resolve_trial_keys(keys, where, spec.path)
-            name = trial_name(run_keys, scenario, spec.axes)
+            name = trial_name({**run_keys, **bundle_labels}, scenario, spec.axes)
             if name in names:
                 continue  # random draws of a choice can repeat: one trial per configuration
             names.add(name)
             resolved = {**resolved, **({"scenario": scenario} if scenario else {})}
-            trials.append(Trial(name, run_keys, scenario, resolved, dict(labels or {})))
+            trials.append(Trial(name, run_keys, scenario, resolved,
+                                {**bundle_labels, **(labels or {})}))  # fmt: skip
     return trials
 
 

@@ -224,7 +224,34 @@ def test_missing_spec_and_bad_flags(tmp_path, capsys):
     assert main(["sweep", str(write(tmp_path, GOOD)), "--timeout", "-1"]) == 2
 
 
-@pytest.mark.parametrize("name", ["stabilisers", "random-lambda", "search", "polygon-sumo"])
+@pytest.mark.parametrize("name", ["stabilisers", "random-lambda", "search", "polygon-sumo",
+                                  "reproduce"])
 def test_the_example_specs_are_valid(name):
     spec = S.load_spec(f"sweeps/{name}.toml")
     assert spec.axes
+
+
+def test_bundle_axis_sets_keys_together_and_reproduce_is_a_spec():
+    """sweeps/reproduce.toml is `bridge reproduce --full-grid --seeds 5 --steps 10000`."""
+    from bridge.reproduce import full_grid, plan
+
+    trials = S.expand(S.load_spec("sweeps/reproduce.toml"))
+    want = plan(5, 10000, 50, full_grid())
+    assert len(trials) == len(want) == 65
+    got = {(t.labels["setting"], t.resolved["seed"]): t.resolved for t in trials}
+    for w in want:
+        assert got[(w.labels["variant"], w.resolved["seed"])] == w.resolved
+    stab = [t for t in trials if t.labels["setting"] == "stabilised"][0]
+    assert stab.keys["lambda1"] == stab.keys["lambda2"] == 3e7 and stab.keys["inputs"] == "log1p"
+
+
+@pytest.mark.parametrize(("grid", "message"), [
+    ({"lambda1": [{"lambda2": 1.0}]}, "lambda1 is a key; a bundle axis"),
+    ({"setting": [{"label": "a", "eta": 0.5}, 1.0]}, "setting mixes tables and values"),
+    ({"setting": [{"label": "a", "eta": 0.5}, {"label": "a", "eta": 0.4}]}, "repeats a label"),
+    ({"setting": [{"eta": -1.0}]}, "eta must be > 0"),
+    ({"setting": [{"eta": 0.5}], "eta": [0.1]}, "eta is also given in grid"),
+])  # fmt: skip
+def test_bad_bundles(grid, message):
+    with pytest.raises(ConfigError, match=message):
+        S.expand(S.parse_spec({"base": {"steps": 5}, "grid": grid}))
