@@ -255,3 +255,10 @@ def test_bundle_axis_sets_keys_together_and_reproduce_is_a_spec():
 def test_bad_bundles(grid, message):
     with pytest.raises(ConfigError, match=message):
         S.expand(S.parse_spec({"base": {"steps": 5}, "grid": grid}))
+
+
+def test_the_readme_spec_is_valid(tmp_path):
+    text = open("README.md").read().split("## Sweeps on Ray", 1)[1]
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    spec = S.load_spec(write(tmp_path, block))
+    assert len(S.expand(spec)) == 2 * 2 * 3 * 2 * 8  # lambda1, inputs, seeds, setting, samples
