@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from bridge.config import ConfigError
+from bridge.sweep import mean_sd
 
 # One-at-a-time sweep around the paper's setting (elman, lambda 1e6, order 1).
 VARIANTS: dict[str, list[str]] = {
@@ -107,16 +108,6 @@ METRICS = ("tau", "loss_plateau", "arrivals", "share_arrived", "collision_events
            "overlap_pair_steps_per_1000", "min_centre_distance", "mean_trip_time")
 
 
-def _pm(values: pd.Series, fmt: str) -> str:
-    v = values.dropna().astype(float)
-    v = v[np.isfinite(v)]
-    if len(v) == 0:
-        return "—"
-    if len(v) == 1:
-        return fmt.format(v.iloc[0])
-    return f"{fmt.format(v.mean())} ± {fmt.format(v.std(ddof=1))}"
-
-
 COLUMNS = (
     ("τ [steps]", "tau", "{:.0f}"),
     ("plateau H̄", "loss_plateau", "{:.3f}"),
@@ -138,7 +129,7 @@ def markdown_table(rows: pd.DataFrame, order) -> str:
         ok = r[r["status"] == "completed"]
         div = r[r["status"] == "diverged"]
         failed = r[r["status"] == "failed"]
-        cells = [f"`{variant}`", str(len(r))] + [_pm(ok[k], f) for _, k, f in COLUMNS]
+        cells = [f"`{variant}`", str(len(r))] + [mean_sd(ok[k], f) for _, k, f in COLUMNS]
         cells.append(f"{len(div)}/{len(r)}")
         lines.append("| " + " | ".join(cells) + " |")
         for _, d in div.iterrows():

@@ -513,7 +513,8 @@ def pareto_front(values: np.ndarray, modes: Sequence[str]) -> list[int]:
 # -- reports -----------------------------------------------------------------------------
 
 
-def _pm(values, fmt: str) -> str:
+def mean_sd(values, fmt: str) -> str:
+    """``mean ± sd`` (sample sd) of the finite values, one value alone, or — for none."""
     v = pd.to_numeric(pd.Series(values), errors="coerce").dropna().astype(float)
     v = v[np.isfinite(v)]
     if len(v) == 0:
@@ -540,7 +541,7 @@ def configuration_table(df: pd.DataFrame, axes: Sequence[str], metrics: Sequence
         values = values if isinstance(values, tuple) else (values,)
         ok = g[g["status"] == "completed"]
         cells = [f"`{v}`" for v in values] + [str(len(g))]
-        cells += [_pm(ok[m], _fmt(m)) if m in ok else "—" for m in metrics]
+        cells += [mean_sd(ok[m], _fmt(m)) if m in ok else "—" for m in metrics]
         cells += [f"{(g['status'] == s).sum()}/{len(g)}" for s in ("diverged", "failed",
                                                                       "timeout")]
         lines.append("| " + " | ".join(cells) + " |")

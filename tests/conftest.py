@@ -49,3 +49,15 @@ def ray_local():
              logging_level=logging.WARNING, object_store_memory=200 * 1024**2)  # fmt: skip
     yield ray
     ray.shutdown()
+
+
+@pytest.fixture
+def spec_file(tmp_path):
+    """Writes a sweep spec's text to a file in tmp_path; its path."""
+
+    def write(text: str, name: str = "spec.toml"):
+        p = tmp_path / name
+        p.write_text(text)
+        return p
+
+    return write

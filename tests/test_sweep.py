@@ -32,21 +32,15 @@ seeds = [0, 1]
 """
 
 
-def write(tmp_path, text, name="spec.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
 def same(a, b) -> bool:
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
     return a == b
 
 
-def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys):
+def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys, spec_file):
     out = tmp_path / "sweep"
-    assert main(["sweep", str(write(tmp_path, GRID)), "--out", str(out), "--cpus", "2",
+    assert main(["sweep", str(spec_file(GRID)), "--out", str(out), "--cpus", "2",
                  "--quiet"]) == 0  # fmt: skip
     df = pd.read_parquet(out / "results.parquet")
     assert len(df) == 8 and set(df["status"]) == {"completed"}
@@ -77,7 +71,7 @@ def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys):
     assert (out / "metrics-vs-lambda1.png").is_file() and (out / "metrics-vs-inputs.png").is_file()
     # rerun: nothing left to do, every folder untouched
     stamps = {p: os.stat(p).st_mtime_ns for p in glob.glob(str(out / "*" / "summary.json"))}
-    assert main(["sweep", str(write(tmp_path, GRID)), "--out", str(out), "--quiet"]) == 0
+    assert main(["sweep", str(spec_file(GRID)), "--out", str(out), "--quiet"]) == 0
     assert stamps == {p: os.stat(p).st_mtime_ns for p in stamps}
     capsys.readouterr()
 
@@ -87,8 +81,8 @@ def _session_processes(sid: int) -> list[int]:
     return [int(p) for p, s in (line.split() for line in ps.splitlines()) if int(s) == sid]
 
 
-def test_killed_sweep_loses_only_running_trials(tmp_path, ray_local):
-    spec = write(tmp_path, "[base]\nsteps = 3000\nn = 30\ntrace_every = 10\ninputs = \"log1p\"\n"
+def test_killed_sweep_loses_only_running_trials(tmp_path, ray_local, spec_file):
+    spec = spec_file("[base]\nsteps = 3000\nn = 30\ntrace_every = 10\ninputs = \"log1p\"\n"
                  "grad_clip = 1.0\n[grid]\nseeds = 8\n")  # stabilised: no seed diverges
     out = tmp_path / "sweep"
     proc = subprocess.Popen([sys.executable, "-m", "bridge", "sweep", str(spec), "--out",
@@ -140,8 +134,8 @@ inputs = {choices = ["raw", "log1p"]}
 """
 
 
-def test_search_of_six_trials_with_a_pareto_front(tmp_path, ray_local):
-    spec = write(tmp_path, SEARCH)
+def test_search_of_six_trials_with_a_pareto_front(tmp_path, ray_local, spec_file):
+    spec = spec_file(SEARCH)
     out = tmp_path / "search"
     assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 0
     pts = pd.read_parquet(out / "points.parquet")
@@ -193,8 +187,8 @@ def test_diverged_failed_and_timeout_are_rows_and_the_sweep_goes_on(tmp_path, ra
     assert os.stat(tmp_path / "s" / "boom" / "summary.json").st_mtime_ns == stamp
 
 
-def test_sumo_trials_each_get_a_process_of_their_own(tmp_path, ray_local):
-    spec = write(tmp_path, """
+def test_sumo_trials_each_get_a_process_of_their_own(tmp_path, ray_local, spec_file):
+    spec = spec_file("""
 [base]
 scenario = "scenarios/polygon.sumocfg"
 steps = 8

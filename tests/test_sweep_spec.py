@@ -12,24 +12,18 @@ from bridge.cli import main
 from bridge.config import ConfigError
 
 GOOD = """
-[base]
-steps = 20
-n = 4
 [grid]
-lambda1 = [1e6, 3e7]
+seeds = 2
 inputs = ["raw", "log1p"]
-seeds = [0, 1]
+lambda1 = [1e6, 3e7]
+[base]
+n = 4
+steps = 20
 """
 
 
-def write(tmp_path, text, name="spec.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
-def test_grid_expands_to_the_cartesian_product(tmp_path):
-    spec = S.load_spec(write(tmp_path, GOOD))
+def test_grid_expands_to_the_cartesian_product(tmp_path, spec_file):
+    spec = S.load_spec(spec_file(GOOD))
     trials = S.expand(spec)
     assert len(trials) == 8 and len({t.name for t in trials}) == 8
     got = {(t.keys["lambda1"], t.keys["inputs"], t.keys["seed"]) for t in trials}
@@ -38,7 +32,7 @@ def test_grid_expands_to_the_cartesian_product(tmp_path):
     # resolved: every bridge kinematic flag, defaults filled in (the results columns)
     assert t.resolved["eta"] == 0.5 and t.resolved["steps"] == 20 and t.resolved["n"] == 4
     assert set(t.resolved) == set(S.kinematic_keys())
-    assert t.kind == "kinematic" and t.name.startswith("lambda1-1e+06_inputs-raw_seed-0-")
+    assert t.kind == "kinematic" and t.name.startswith("seed-0_inputs-raw_lambda1-1e+06-")
 
 
 def test_keys_are_the_kinematic_flags_with_underscores():
@@ -87,7 +81,7 @@ def test_flags_round_trip():
     assert S.flags_to_keys(S.keys_to_flags({"eta": x}, actions))["eta"] == x
 
 
-def test_random_samples_are_seeded_and_in_range(tmp_path):
+def test_random_samples_are_seeded_and_in_range(tmp_path, spec_file):
     text = """
 [base]
 steps = 5
@@ -100,7 +94,7 @@ eta = {low = 0.1, high = 0.9}
 n = {low = 2, high = 5}
 inputs = {choices = ["raw", "log1p"]}
 """
-    spec = S.load_spec(write(tmp_path, text))
+    spec = S.load_spec(spec_file(text))
     a, b = S.random_points(spec), S.random_points(spec)
     assert a == b and len(a) == 20
     lam = np.array([p["lambda1"] for p in a])
@@ -119,8 +113,8 @@ def _toml(text):
     return tomllib.loads(text)
 
 
-def test_sumo_trial_keys_are_the_scenario_keys(tmp_path):
-    spec = S.load_spec(write(tmp_path, """
+def test_sumo_trial_keys_are_the_scenario_keys(tmp_path, spec_file):
+    spec = S.load_spec(spec_file("""
 [base]
 scenario = "scenarios/polygon.sumocfg"
 steps = 10
@@ -205,8 +199,8 @@ BAD = [
 
 
 @pytest.mark.parametrize(("text", "message"), BAD, ids=[f"bad{i}" for i in range(len(BAD))])
-def test_every_bad_spec_exits_2_before_any_trial(tmp_path, capsys, text, message):
-    spec = write(tmp_path, text)
+def test_every_bad_spec_exits_2_before_any_trial(tmp_path, capsys, text, message, spec_file):
+    spec = spec_file(text)
     out = tmp_path / "out"
     assert main(["sweep", str(spec), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
@@ -215,13 +209,13 @@ def test_every_bad_spec_exits_2_before_any_trial(tmp_path, capsys, text, message
     assert not out.exists()  # nothing started, nothing written
 
 
-def test_missing_spec_and_bad_flags(tmp_path, capsys):
+def test_missing_spec_and_bad_flags(tmp_path, capsys, spec_file):
     assert main(["sweep", str(tmp_path / "none.toml")]) == 2
     assert "cannot read spec" in capsys.readouterr().err
     assert main(["sweep"]) == 2
     assert "give a SPEC.toml" in capsys.readouterr().err
-    assert main(["sweep", str(write(tmp_path, GOOD)), "--cpus", "0"]) == 2
-    assert main(["sweep", str(write(tmp_path, GOOD)), "--timeout", "-1"]) == 2
+    assert main(["sweep", str(spec_file(GOOD)), "--cpus", "0"]) == 2
+    assert main(["sweep", str(spec_file(GOOD)), "--timeout", "-1"]) == 2
 
 
 @pytest.mark.parametrize("name", ["stabilisers", "random-lambda", "search", "polygon-sumo",
@@ -257,8 +251,8 @@ def test_bad_bundles(grid, message):
         S.expand(S.parse_spec({"base": {"steps": 5}, "grid": grid}))
 
 
-def test_the_readme_spec_is_valid(tmp_path):
+def test_the_readme_spec_is_valid(tmp_path, spec_file):
     text = open("README.md").read().split("## Sweeps on Ray", 1)[1]
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
-    spec = S.load_spec(write(tmp_path, block))
+    spec = S.load_spec(spec_file(block))
     assert len(S.expand(spec)) == 2 * 2 * 3 * 2 * 8  # lambda1, inputs, seeds, setting, samples
