@@ -22,6 +22,7 @@ suggestions batch by batch; ``bridge reproduce`` is a front end on it too.
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import io
 import json
@@ -279,10 +280,6 @@ class Progress:
         self.bar.update(1)
         self._show()
 
-    def grow(self, n: int) -> None:
-        self.bar.total += n
-        self.bar.refresh()
-
     def close(self) -> None:
         self.bar.close()
 
@@ -326,11 +323,12 @@ class Engine:
         """Run the trials not finished yet; the rows of all of them, in order."""
         todo = [t for t in trials if t.name not in self.rows]
         names = [t.name for t in trials]
-        self.order += [n for n in names if n not in self.order]
-        queue = list(todo)
+        known = set(self.order)
+        self.order += [n for n in names if n not in known]
+        queue = collections.deque(todo)
         while queue or self.dispatcher.busy:
             while queue and self.dispatcher.free > 0:
-                self.dispatcher.submit(queue.pop(0))
+                self.dispatcher.submit(queue.popleft())
             for row in self.dispatcher.wait():
                 self.rows[row["trial"]] = row
                 self.progress.add(row)
