@@ -121,8 +121,9 @@ class Search:
 
 @dataclass(frozen=True)
 class Spec:
-    """A validated sweep. ``points`` are the configurations before search (base x grid x
-    random, each a ``key -> value`` mapping without ``scenario`` split off)."""
+    """A parsed sweep: ``[base]`` keys, ``[grid]`` axes (lists of values or of
+    :class:`Bundle`), ``[random]`` ranges with their sample count and seed, ``[search]``;
+    :func:`expand` turns it into trials."""
 
     path: Path
     base: dict
