@@ -240,3 +240,11 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
     for variant in ("serial", "processes", "sweep"):  # the same trials, the same outputs
         assert len(glob.glob(str(tmp_path / variant / "*" / "summary.json"))) == 2
     assert "sweep / (back to back / 2 + start-up)" in W.bench_report(r)
+
+
+def test_a_search_point_is_the_mean_over_its_completed_trials():
+    rows = [{"status": "completed", "tau": 10.0}, {"status": "completed", "tau": 20.0},
+            {"status": "diverged", "tau": 999.0}, {"status": "failed", "tau": None}]  # fmt: skip
+    v = W.point_values(rows, ["tau"])
+    assert v == {"diverged_share": 0.25, "tau": 15.0}
+    assert math.isnan(W.point_values(rows[2:], ["tau"])["tau"])  # nothing completed: failed
