@@ -35,3 +35,29 @@ def snapshot():
 @pytest.fixture
 def cfg():
     return ModelConfig()
+
+
+@pytest.fixture(scope="session")
+def ray_local():
+    """One small local Ray (2 CPUs) for every test that runs trials; the sweep engine
+    joins it instead of starting its own."""
+    import logging
+
+    import ray
+
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
+             logging_level=logging.WARNING, object_store_memory=200 * 1024**2)  # fmt: skip
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture
+def spec_file(tmp_path):
+    """Writes a sweep spec's text to a file in tmp_path; its path."""
+
+    def write(text: str, name: str = "spec.toml"):
+        p = tmp_path / name
+        p.write_text(text)
+        return p
+
+    return write
