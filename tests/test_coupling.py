@@ -4,6 +4,7 @@ import pytest
 from bridge import ModelDiverged, RunConfig, WorldConfig, kinematic_world
 from bridge.backend import Bodies
 from bridge.config import ModelConfig
+from bridge.coupling import resume_kinematic
 
 
 def test_single_particle_drives_straight_to_its_destination_at_the_optimum():
@@ -112,3 +113,91 @@ def test_step_record_destinations_are_the_step_s_and_cannot_change_the_state():
     assert np.array_equal(rec.dest, kept)
     with pytest.raises(ValueError):
         rec.dest[0] = (0.0, 0.0)
+
+
+def _destination_runs(recs):
+    """(first step, last step) of each destination the car used, from the records alone."""
+    runs, start = [], 0
+    for k in range(1, len(recs)):
+        if not np.array_equal(recs[k].dest[0], recs[k - 1].dest[0]):
+            runs.append((start, k - 1))
+            start = k
+    return runs
+
+
+def test_one_car_arrives_on_the_position_after_the_move_with_exact_trip_times():
+    cfg = RunConfig(world=WorldConfig(n=1, size=500, arrival_radius=130), seed=1)
+    sim = kinematic_world(cfg)
+    recs = [sim.step() for _ in range(4000)]
+    # arrival is decided on r(t + eps): the step whose move ends within the radius, not
+    # the step after it (whose r(t) is the same point)
+    after = np.array([np.hypot(*(rec.r_next[0] - rec.dest[0])) for rec in recs])
+    arrived_at = [k for k, rec in enumerate(recs) if rec.arrived[0]]
+    assert arrived_at == np.flatnonzero(after <= 130).tolist()
+    assert len(arrived_at) >= 4
+    # the destination changes right after each arrival, never otherwise
+    runs = _destination_runs(recs)
+    assert [last for _, last in runs] == arrived_at[: len(runs)]
+    # a trip time counts the steps that used the destination (spawn at step 0)
+    assert sim.metrics.trip_times == [last - first + 1 for first, last in runs]
+    assert sim.metrics.trip_times[0] == arrived_at[0] + 1
+    assert sim.metrics.trip_times[1:] == np.diff(arrived_at).tolist()
+
+
+def test_kinematic_resume_across_arrivals_restores_trip_clocks_and_streams(tmp_path):
+    cfg = RunConfig(world=WorldConfig(n=3, size=500, arrival_radius=130), seed=4)
+    total, cut = 3000, 1200
+    full = kinematic_world(cfg)
+    recs = [full.step() for _ in range(total)]
+    part = kinematic_world(cfg)
+    part.run(cut)
+    part.checkpoint(tmp_path / "checkpoint.npz")
+    resumed = resume_kinematic(tmp_path / "checkpoint.npz", cfg)
+    rest = [resumed.step() for _ in range(total - cut)]
+    # what makes the test able to fail: arrivals after the cut draw from the world stream,
+    # and one of them ends a trip whose destination was drawn after step 0, before the cut
+    drawn_at = {}
+    last_draw = np.zeros(cfg.world.n, np.int64)
+    for k, rec in enumerate(recs):
+        for i in np.flatnonzero(rec.arrived):
+            drawn_at.setdefault(k, []).append((i, int(last_draw[i])))
+            last_draw[i] = k + 1
+    after_cut = [(k, i, d) for k, v in drawn_at.items() if k >= cut for i, d in v]
+    assert after_cut and any(0 < d < cut for _, _, d in after_cut)
+    for a, b in zip(recs[cut:], rest, strict=True):
+        for f in ("r", "v", "heading", "dest", "inputs", "loss", "r_next", "arrived"):
+            assert np.array_equal(getattr(a, f), getattr(b, f)), (a.step, f)
+    assert resumed.metrics.trip_times == full.metrics.trip_times
+    assert resumed.metrics.summary() == full.metrics.summary()
+    assert np.array_equal(resumed.population.dest_step, full.population.dest_step)
+    assert resumed.rng_world.bit_generator.state == full.rng_world.bit_generator.state
+
+
+def test_inputs_are_the_invariants_at_t_with_moving_sensed_bodies():
+    """x(t) from the state at t: the learners' r(t) and the sensed bodies where they are
+    at t (they move r += eps v), computed here from the formulas of MODEL.md."""
+    cfg = RunConfig(world=WorldConfig(n=2, size=1500), seed=5)
+    s0 = np.array([[700.0, 750.0], [800.0, 600.0]])
+    sv = np.array([[0.7, 0.1], [-0.2, 0.6]])
+    sensed = Bodies(np.array(["s0", "s1"], dtype=object), s0, sv, sv / np.hypot(*sv.T)[:, None],
+                    np.full(2, 260.0), np.full(2, 140.0))  # fmt: skip
+    sim = kinematic_world(cfg, sensed=sensed)
+    prev = None
+    for t in range(40):
+        rec = sim.step()
+        at_t = s0 + t * sv
+        np.testing.assert_allclose(rec.sensed.r, at_t, rtol=1e-13)  # r += eps v, summed
+        if prev is not None:
+            np.testing.assert_array_equal(rec.r, prev.r_next)
+        br, bv = np.concatenate((rec.r, at_t)), np.concatenate((rec.v, sv))
+        expect = np.zeros((2, 4))
+        for i in range(2):
+            dr = rec.r[i] - np.delete(br, i, 0)
+            dv = rec.v[i] - np.delete(bv, i, 0)
+            d = np.hypot(*dr.T)
+            to = rec.r[i] - rec.dest[i]
+            expect[i] = (1e6 * np.sum(d**-3.0), -1e6 * np.sum((dv * dr).sum(1) / d**4),
+                         rec.v[i] @ to / np.hypot(*to), np.hypot(*rec.v[i]))  # fmt: skip
+        np.testing.assert_allclose(rec.inputs, expect, rtol=1e-11, atol=1e-15)
+        prev = rec
+    assert np.abs(prev.inputs[:, 1]).min() > 1e-4  # phi2 really sees the relative motion
