@@ -1,8 +1,9 @@
-"""bridge.figures: every figure is written, non-empty, of the expected pixel size.
-
-Their content is checked by looking at them (see the README figures)."""
+"""bridge.figures: every figure is written, non-empty, of the expected pixel size; the
+loss figures' plotted data are read back from their axes."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,6 +29,24 @@ def states():
                                 np.concatenate((ra, rb, rc)), h, speed * h, dest)  # fmt: skip
 
 
+@pytest.fixture
+def drawn(monkeypatch):
+    """The figures as drawn: each figure handed to ``_save`` is kept open here."""
+    figures = []
+    save = F._save
+
+    def keep(fig, path):
+        figures.append(fig)
+        fig.savefig(path, dpi=F.DPI)
+        return Path(path)
+
+    monkeypatch.setattr(F, "_save", keep)
+    yield figures
+    monkeypatch.setattr(F, "_save", save)
+    for fig in figures:
+        F.plt.close(fig)
+
+
 def _png(path, size):
     assert path.stat().st_size > 1000
     with Image.open(path) as im:
@@ -42,6 +61,42 @@ def test_loss_figure(tmp_path):
     p = F.loss_figure(np.stack((h, h, 0 * h, 0 * h), 1), tmp_path / "loss.png")
     _png(p, (1100, 750))
     assert abs(A.fit_decay(h)[1] - 100.0) < 10.0
+
+
+def test_loss_figure_plots_the_mean_loss_h_and_its_fit(tmp_path, drawn):
+    t = np.arange(1500.0)
+    h = 0.8 * np.exp(-t / 100.0) + 0.65  # H; the terms below are different curves
+    terms = np.stack((h, h - 0.1, 0.05 + 0 * t, 0.05 + 0.01 * np.sin(t / 30.0)), 1)
+    F.loss_figure(terms, tmp_path / "loss.png")
+    (fig,) = drawn
+    axes = fig.axes[:3]
+    for ax in axes:  # every panel draws H(t) at its own steps
+        x, y = ax.lines[0].get_xdata(), ax.lines[0].get_ydata()
+        np.testing.assert_array_equal(y, h[x.astype(int)])
+        np.testing.assert_array_equal(x, np.arange(x[0], x[-1] + 1))
+    np.testing.assert_array_equal(axes[2].lines[0].get_ydata(), h)  # (c): the whole run
+    assert axes[0].lines[0].get_xdata()[0] == 0  # (a) starts at the first step
+    fit = axes[0].lines[1]  # the exponential fit of H: exact on an exact exponential
+    np.testing.assert_allclose(fit.get_ydata(), 0.8 * np.exp(-fit.get_xdata() / 100.0) + 0.65,
+                               rtol=1e-6)  # fmt: skip
+    assert "$\\tau$ = 100.0 steps" in fit.get_label()
+
+
+def test_loss_band_figure_plots_the_mean_and_sd_over_seeds(tmp_path, drawn):
+    t = np.arange(1200.0)
+    a, b = 0.8 * np.exp(-t / 90.0) + 0.6, 0.8 * np.exp(-t / 110.0) + 0.62
+    short = np.full(300, 0.7)  # a seed that diverged at step 300
+    F.loss_band_figure({"paper": [a, b, short]}, tmp_path / "band.png")
+    (fig,) = drawn
+    whole = fig.axes[2]
+    mean = np.concatenate(((a[:300] + b[:300] + 0.7) / 3, (a[300:] + b[300:]) / 2))
+    three = np.stack((a[:300], b[:300], short))
+    sd = np.concatenate((np.sqrt(((three - three.mean(0)) ** 2).mean(0)), np.abs(a - b)[300:] / 2))
+    np.testing.assert_allclose(whole.lines[0].get_ydata(), mean, rtol=1e-14)
+    band = whole.collections[0].get_paths()[0].vertices
+    assert np.isclose(band[:, 1].max(), (mean + sd).max())
+    assert np.isclose(band[:, 1].min(), (mean - sd).min())
+    assert "3 seeds, 2 still running at the end" in whole.lines[0].get_label()
 
 
 def test_loss_band_figure_with_a_diverged_seed(tmp_path):
