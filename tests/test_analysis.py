@@ -16,7 +16,6 @@ import pytest
 from bridge import analysis as A
 from bridge.cli import main
 from bridge.config import ConfigError
-from bridge.units import centre_to_front, heading_to_angle
 
 BIN = Path(sys.executable).parent
 NODES = '<nodes><node id="a" x="0" y="0"/><node id="b" x="300" y="100"/></nodes>'
@@ -83,8 +82,13 @@ def test_front_bumper_to_centre_by_vtype(sumo_fcd):
     front = A.read_fcd(sumo_fcd["fcd.parquet"])
     centre = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
     by_map = A.read_fcd(sumo_fcd["fcd.xml"], lengths={"car": 4.5, "bus": 12.0})
-    moved = np.hypot(front["x"] - centre["x"], front["y"] - centre["y"])
-    np.testing.assert_allclose(moved, 0.5 * front["type"].map(lengths), rtol=1e-6)
+    # every car drives along the straight edge a -> b, so its front bumper is half its
+    # length ahead of its centre along (300, 100) / |(300, 100)|: the centre lies behind
+    along = np.array([300.0, 100.0]) / np.hypot(300.0, 100.0)
+    half = 0.5 * front["type"].map({"car": 4.5, "bus": 12.0}).to_numpy()
+    behind = front[["x", "y"]].to_numpy() - half[:, None] * along
+    np.testing.assert_allclose(centre[["x", "y"]], behind, atol=1e-6)
+    assert (front.groupby("id")["x"].diff().dropna() >= 0).all()  # they drive a -> b
     np.testing.assert_allclose(by_map[["x", "y"]], centre[["x", "y"]], atol=0.01)
     with pytest.raises(ConfigError, match="bus"):
         A.read_fcd(sumo_fcd["fcd.csv"], lengths={"car": 4.5})
@@ -295,10 +299,17 @@ def test_read_run_fcd_centres_match_the_trace(small_run):
     # the raw fcd.parquet is front bumper + navigational degrees
     raw = A.read_fcd(small_run / "fcd.parquet")
     raw = raw[raw["time"] < 60].sort_values(["time", "id"]).reset_index(drop=True)
-    h = tr[["hx", "hy"]].to_numpy()
-    front = centre_to_front(tr[["x", "y"]].to_numpy(), h, np.full(len(h), 260.0))
-    np.testing.assert_allclose(raw[["x", "y"]], front)
-    np.testing.assert_allclose(raw["angle"], heading_to_angle(h), atol=1e-9)
+    # computed here, not with bridge.units: 130 ahead along the heading; the angle
+    # clockwise from north in degrees, in [0, 360)
+    hx, hy = tr["hx"].to_numpy(), tr["hy"].to_numpy()
+    np.testing.assert_allclose(raw["x"], tr["x"] + 130.0 * hx, rtol=1e-12)
+    np.testing.assert_allclose(raw["y"], tr["y"] + 130.0 * hy, rtol=1e-12)
+    angle = np.degrees(np.arctan2(hx, hy)) % 360.0
+    np.testing.assert_allclose(raw["angle"], angle, atol=1e-9)
+    # the front is ahead in the direction of travel once the cars move
+    moving = tr["step"] > 0
+    ahead = (raw["x"] - tr["x"]) * tr["vx"] + (raw["y"] - tr["y"]) * tr["vy"]
+    assert (ahead[moving] > 0).all()
 
 
 def test_collisions_match_the_run_loop(small_run):
