@@ -126,6 +126,21 @@ def test_bad_fcd_inputs_raise_config_error(tmp_path):
     assert main(["analyse", str(tmp_path / "missing")]) == 2
 
 
+@pytest.mark.parametrize("name, text", [
+    ("empty.xml", "<fcd-export>\n</fcd-export>\n"),
+    ("empty.csv", "timestep_time;vehicle_id;vehicle_x;vehicle_y;vehicle_angle;vehicle_speed;"
+                  "vehicle_type\n"),
+])  # fmt: skip
+def test_analyse_of_an_empty_fcd_is_one_line_and_exit_2(tmp_path, capsys, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    out = tmp_path / "figures"
+    assert main(["analyse", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"bridge analyse: error: {path} holds no vehicle positions"]
+    assert not out.exists()
+
+
 # -- hand-made encounters ------------------------------------------------------------
 
 

@@ -2,7 +2,10 @@
 
 import json
 
+import pytest
+
 from bridge.bench import Case, interleaved, run_bench
+from bridge.cli import main
 
 
 def test_interleaved_runs_the_cases_in_turns_of_one_untimed_call_and_a_burst():
@@ -23,3 +26,17 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
     assert "N=8: SUMO-coupled / (full loop + bare libsumo) (target <= 1.5)" in got["ratios"]
     assert "| full loop step (exact, with metrics, no trace) | 8 |" in text
+
+
+@pytest.mark.parametrize("n, message", [
+    ("50,x", "--n takes comma-separated integers, got '50,x'"),
+    ("1", "--n needs particle counts >= 2, got '1'"),
+    ("50,-3", "--n needs particle counts >= 2, got '50,-3'"),
+    (",", "--n needs particle counts >= 2, got ','"),
+])  # fmt: skip
+def test_bench_n_is_validated_before_anything_runs(tmp_path, capsys, n, message):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--n", n, "--json", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.strip().splitlines() == [f"bridge bench: error: {message}"]
+    assert captured.out == "" and not out.exists()

@@ -168,3 +168,55 @@ def test_interrupt_keeps_outputs_and_resumes_to_the_unbroken_run(tmp_path):
                  str(total), "--quiet"]) == 0
     run([*args, "--steps", str(total), "--out", str(full)])
     assert pq.read_table(full / "trace.parquet").equals(pq.read_table(part / "trace.parquet"))
+
+
+# -- resume errors: one line, exit 2, the checkpoint's folder untouched ------------------
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """A finished 10-step run and its last checkpoint."""
+    out = tmp_path_factory.mktemp("ckpt") / "run"
+    assert main(["kinematic", *SMALL, "--steps", "10", "--out", str(out)]) == 0
+    return out / "checkpoint-10.npz"
+
+
+def listing(folder):
+    return sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in folder.iterdir())
+
+
+def resume_error(args, capsys):
+    code = main(["kinematic", *args])
+    return code, capsys.readouterr().err.strip().splitlines()
+
+
+def test_preset_with_resume_is_a_usage_error(checkpoint, capsys):
+    before = listing(checkpoint.parent)
+    code, err = resume_error(["--preset", "head-on", "--resume", str(checkpoint), "--quiet"],
+                             capsys)  # fmt: skip
+    assert code == 2
+    assert err == ["bridge kinematic: error: --preset and --resume exclude each other "
+                   "(a checkpoint has its state)"]  # fmt: skip
+    assert listing(checkpoint.parent) == before
+
+
+def test_steps_below_the_checkpoint_s_step_is_a_usage_error(checkpoint, capsys):
+    before = listing(checkpoint.parent)
+    code, err = resume_error(["--resume", str(checkpoint), "--steps", "9", "--quiet"], capsys)
+    assert code == 2
+    assert err == ["bridge kinematic: error: --steps 9 is before the checkpoint's step 10"]
+    assert listing(checkpoint.parent) == before
+
+
+def test_an_unsupported_checkpoint_version_is_a_usage_error(checkpoint, capsys, tmp_path):
+    z = np.load(checkpoint)
+    arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays.pop("meta")))
+    meta["version"] = 99
+    future = tmp_path / "checkpoint-10.npz"
+    np.savez(future, meta=np.array(json.dumps(meta)), **arrays)
+    code, err = resume_error(["--resume", str(future), "--steps", "20", "--quiet"], capsys)
+    assert code == 2
+    assert err == [f"bridge kinematic: error: cannot read checkpoint {future}: "
+                   "unsupported checkpoint version 99"]  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint-10.npz"]

@@ -133,6 +133,7 @@ def run_cli(args, capsys):
 
 
 def expect_usage_error(cfg, capsys, tmp_path, pattern, extra=()):
+    """Run `bridge run CFG` with ``extra``; the one-line error (matching ``pattern``)."""
     out = tmp_path / "out"
     code, err = run_cli([str(cfg), "--steps", "3", "--quiet", "--out", str(out), *extra], capsys)
     assert code == 2, err
@@ -254,3 +255,29 @@ def test_set_cannot_change_a_resumed_run(tmp_path, capsys):
     cfg = ROOT / "scenarios" / "polygon.sumocfg"
     expect_usage_error(cfg, capsys, tmp_path, r"--set cannot change a resumed run",
                        ["--resume", str(tmp_path / "checkpoint-3.npz"), "--set", "eta=1"])
+
+
+@pytest.fixture(scope="module")
+def sumo_checkpoint(tmp_path_factory):
+    """A 4-step SUMO run of the one-car scenario and its last checkpoint."""
+    out = tmp_path_factory.mktemp("sumo-ckpt") / "run"
+    assert main(["run", str(ROOT / "scenarios" / "alone.sumocfg"), "--steps", "4", "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    return out / "checkpoint-4.npz"
+
+
+def test_sumo_steps_below_the_checkpoint_s_step(tmp_path, capsys, sumo_checkpoint):
+    cfg = ROOT / "scenarios" / "alone.sumocfg"
+    before = sorted(p.name for p in sumo_checkpoint.parent.iterdir())
+    err = expect_usage_error(cfg, capsys, tmp_path, "^bridge run: error: ",
+                             ["--resume", str(sumo_checkpoint), "--steps", "3"])  # fmt: skip
+    assert err == "bridge run: error: --steps 3 is before the checkpoint's step 4"
+    assert sorted(p.name for p in sumo_checkpoint.parent.iterdir()) == before
+
+
+def test_sumo_checkpoint_of_another_scenario(tmp_path, capsys, sumo_checkpoint):
+    cfg = ROOT / "scenarios" / "head-on.sumocfg"
+    err = expect_usage_error(cfg, capsys, tmp_path, "^bridge run: error: ",
+                             ["--resume", str(sumo_checkpoint), "--steps", "8"])  # fmt: skip
+    assert err == (f"bridge run: error: checkpoint {sumo_checkpoint} is not from a run of "
+                   f"{cfg} (its world differs)")  # fmt: skip
