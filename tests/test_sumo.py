@@ -312,12 +312,37 @@ def test_a_sumo_error_mid_run_keeps_what_was_written(tmp_path, capsys, monkeypat
     assert main(["run", str(cfg), "--steps", "2", "--quiet", "--out", str(tmp_path / "o2")]) == 0
 
 
-@pytest.mark.parametrize("name", ["polygon", "crossing", "plaza"])
-def test_every_scenario_runs(tmp_path, name):
+SNAPPED = pytest.mark.xfail(strict=True, reason=(
+    "learners 32 and 36 spawn ~6 m from the road at y = 50 m and SUMO's moveToXY "
+    "(keepRoute=2) reads them back off the model's motion (v = 0 at step 1, 0.26 off)"))
+
+
+@pytest.mark.parametrize("name", ["polygon", pytest.param("crossing", marks=SNAPPED), "plaza"])
+def test_every_scenario_runs_the_model(tmp_path, name):
+    """Six steps of each scenario: every learner, every step, moves as MODEL.md says."""
     out = tmp_path / name
     cfg = ROOT / "scenarios" / f"{name}.sumocfg"
-    assert main(["run", str(cfg), "--steps", "5", "--quiet", "--out", str(out)]) == 0
-    assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+    assert main(["run", str(cfg), "--steps", "6", "--quiet", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "completed" and s["steps_done"] == 6
+    assert int(np.load(out / "checkpoint-6.npz")["step"]) == 6
+    t = pd.read_parquet(out / "trace.parquet").sort_values(["id", "step"])
+    assert sorted(t["step"].unique()) == list(range(6))
+    assert t.groupby("step")["id"].nunique().min() == s["config"]["world"]["n"]
+    # r(t + eps) = r(t) + eps/2 (v(t) + v(t + eps)), read back from SUMO (eps = 1)
+    nxt = t.groupby("id")[["step", "x", "y", "vx", "vy"]].shift(-1)
+    pair = (nxt["step"] == t["step"] + 1).to_numpy()
+    assert pair.sum() >= 5 * s["config"]["world"]["n"]
+    moved = t[["x", "y"]].to_numpy() + 0.5 * (t[["vx", "vy"]].to_numpy()
+                                               + nxt[["vx", "vy"]].to_numpy())  # fmt: skip
+    np.testing.assert_allclose(moved[pair], nxt[["x", "y"]].to_numpy()[pair], atol=1e-9)
+    # spawned at rest; then the network's speed, in [0.5, sigma(sqrt 2)] v_max
+    first = t.groupby("id")["step"].transform("min") == t["step"]
+    speed = np.hypot(t["vx"], t["vy"])
+    assert (speed[first] == 0).all()
+    assert speed[~first].between(0.5, 1 / (1 + np.exp(-np.sqrt(2)))).all()
+    np.testing.assert_allclose(t["phi4"], speed, atol=1e-12)
+    np.testing.assert_allclose(t["H"], t["H0"] + t["H1"] + t["H2"], atol=1e-12)
 
 
 # -- resume ----------------------------------------------------------------------------
