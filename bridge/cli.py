@@ -72,8 +72,11 @@ def add_model_flags(p: argparse.ArgumentParser, defaults: ModelConfig) -> None:
     g.add_argument("--eta", type=float, default=defaults.eta, help="learning rate")
     g.add_argument("--eps", type=float, default=defaults.eps, help="time step")
     g.add_argument(
-        "--recurrence", default=defaults.recurrence, help="elman, sync or settle-K"
-    )
+        "--recurrence", default=defaults.recurrence,
+        help="elman, sync or settle-K. Parameters of the 754 that a one-step gradient can "
+        "train: elman 754, sync 58 (output rows only), settle-1 10, settle-2 at most 178 "
+        "(never W_hh), settle-K with K >= 3 754 (summary.json: trainable_parameters)",
+    )  # fmt: skip
     g.add_argument(
         "--order", type=int, default=defaults.order, choices=(0, 1),
         help="estimate order of the others in the loss",

@@ -28,7 +28,9 @@ class ModelConfig:
         eta: learning rate of the per-particle gradient step.
         eps: time step (model time units).
         v_max: maximum speed (model length per model time).
-        recurrence: ``elman``, ``sync`` or ``settle-K``.
+        recurrence: ``elman``, ``sync`` or ``settle-K``; of the 754 parameters a one-step
+            gradient trains elman 754, sync 58, settle-1 10, settle-2 at most 178,
+            settle-K>=3 754 (:func:`bridge.network.trainable_mask`).
         order: estimate order of the other particles in the loss, 1 (default) or 0.
         inputs: ``raw`` (the paper) or ``log1p`` (stabiliser: signed log1p of phi1, phi2).
         grad_clip: per-particle gradient 2-norm cap, or None (the paper: no cap).

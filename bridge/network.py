@@ -37,6 +37,53 @@ def init_parameters(rng: np.random.Generator, count: int) -> tuple[np.ndarray, n
     return w, b
 
 
+def trainable_mask(recurrence: str, settle_steps: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Which parameters a one-step gradient can reach in each recurrence mode.
+
+    The loss of a step depends on this step's outputs w only, so a parameter learns only
+    if it lies on a path to w (the ReLU masks of a given step can remove more: these are
+    upper bounds, reached over enough inputs; tests check them against autograd):
+
+    - ``elman``: all 754 (the hidden rows feed this step's outputs; W_hh sees h_{t-1}).
+    - ``sync``: the 2 output rows only, 58 (the hidden rows' update reaches w next step).
+    - ``settle-1``: the output rows' input columns and biases, 10 (h = 0 when w is read).
+    - ``settle-2``: the output rows (58) plus the hidden rows' input columns and biases
+      (120), 178: W_hh multiplies h = 0 in the first update, whose output the second
+      update's outputs read.
+    - ``settle-K``, K >= 3: all 754.
+
+    Args:
+        recurrence: ``elman``, ``sync`` or ``settle-K``.
+        settle_steps: K of ``settle-K`` (ignored otherwise).
+
+    Returns:
+        ``(W [26, 28], b [26])`` bool masks.
+    """
+    W = np.zeros((N_RECEIVERS, N_SENDERS), dtype=bool)
+    b = np.zeros(N_RECEIVERS, dtype=bool)
+    out, hid = slice(N_HIDDEN, None), slice(None, N_HIDDEN)
+    if recurrence == "elman":
+        W[:], b[:] = True, True
+    elif recurrence == "sync":
+        W[out], b[out] = True, True
+    elif settle_steps >= 1:
+        W[out, : N_SENDERS if settle_steps >= 2 else N_INPUTS] = True
+        b[out] = True
+        if settle_steps >= 2:
+            W[hid, : N_SENDERS if settle_steps >= 3 else N_INPUTS] = True
+            b[hid] = True
+    else:
+        raise ValueError(f"unknown recurrence {recurrence!r}")
+    return W, b
+
+
+def trainable_parameters(recurrence: str, settle_steps: int = 0) -> int:
+    """How many of the 754 parameters a one-step gradient can reach (see
+    :func:`trainable_mask`): elman 754, sync 58, settle-1 10, settle-2 178, settle-K>=3 754."""
+    W, b = trainable_mask(recurrence, settle_steps)
+    return int(W.sum() + b.sum())
+
+
 def transform_inputs(x: Tensor, mode: str) -> Tensor:
     """What the network sees of x: ``raw`` (the paper) or ``log1p`` (sign(phi) log(1+|phi|)
     on phi1 and phi2 only).
@@ -65,6 +112,10 @@ def forward(
         ``elman``: h = ReLU(W_hx x + W_hh h_prev + b_h); w = W_ox x + W_oh h + b_o.
         ``sync``: one synchronous update of all neurons from (x, h_prev).
         ``settle-K``: K synchronous updates from h = 0; nothing carried (returns zeros).
+
+    The modes do not train the same parameters under the one-step gradient of MODEL.md:
+    elman 754, sync 58, settle-1 10, settle-2 at most 178, settle-K>=3 754
+    (:func:`trainable_mask`).
 
     Args:
         W: ``[n, 26, 28]``; b: ``[n, 26]``.

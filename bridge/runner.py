@@ -19,6 +19,7 @@ from tqdm import tqdm
 from bridge import __version__
 from bridge.config import ConfigError, RunConfig
 from bridge.coupling import Coupling, ModelDiverged
+from bridge.network import trainable_parameters
 from bridge.recording import TraceWriter, write_json
 
 
@@ -135,6 +136,10 @@ def execute(
         "version": __version__,
         "seed": config.seed,
         "config": config.to_dict(),
+        # of the 754: what a one-step gradient can reach in this recurrence mode
+        "trainable_parameters": trainable_parameters(
+            config.model.recurrence, config.model.settle_steps
+        ),
         "steps_done": coupling.step_index,
         "wall_time_s": wall,
         "steps_per_s": steps_run / wall if wall > 0 else None,

@@ -39,10 +39,21 @@ def test_outputs_and_their_schemas(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "completed" and s["seed"] == 0 and s["config"]["world"]["n"] == 8
     assert {"tau", "arrivals", "collision_events_per_1000"} <= set(s["metrics"])
+    assert s["trainable_parameters"] == 754  # elman
     z = np.load(out / "checkpoint-30.npz")
     assert z["W"].shape == (8, 26, 28) and z["b"].shape == (8, 26) and z["h"].shape == (8, 24)
     assert int(z["step"]) == 30
     assert not list(out.glob("*.partial.arrows")) and not list(out.glob("*.tmp"))
+
+
+@pytest.mark.parametrize("mode, count", [("sync", 58), ("settle-2", 178)])
+def test_summary_and_help_state_the_trainable_parameters(tmp_path, mode, count):
+    out = tmp_path / mode
+    assert run([*SMALL, "--steps", "2", "--recurrence", mode, "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["trainable_parameters"] == count
+    text = subprocess.run([sys.executable, "-m", "bridge", "kinematic", "--help"],
+                          capture_output=True, text=True, check=True).stdout  # fmt: skip
+    assert f"{mode} {'at most ' if mode == 'settle-2' else ''}{count}" in " ".join(text.split())
 
 
 def test_fcd_is_front_bumper_and_navigational_angle(tmp_path):

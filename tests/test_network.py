@@ -1,11 +1,19 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
+from conftest import random_input
 
+from bridge.config import ModelConfig
+from bridge.invariants import activation_invariants
+from bridge.learner import StepInput, bodies, gradients, step_arrays
 from bridge.network import (
     N_PARAMETERS,
     forward,
     init_parameters,
+    trainable_mask,
+    trainable_parameters,
     transform_inputs,
     velocity_activation,
 )
@@ -92,3 +100,40 @@ def test_log1p_transforms_only_phi1_and_phi2():
     y = transform_inputs(x, "log1p")
     assert torch.allclose(y, torch.tensor([[np.log1p(1e4), -np.log1p(3.0), -0.5, 0.7]]))
     assert transform_inputs(x, "raw") is x
+
+
+TRAINABLE = {"elman": 754, "sync": 58, "settle-1": 10, "settle-2": 178, "settle-3": 754,
+             "settle-5": 754}  # fmt: skip
+
+
+def _reached(mode: str, seeds=range(8)):
+    """Union over random snapshots of the parameters with a non-zero one-step gradient:
+    by autograd (the reference) and by the compiled kernel's update (W_out != W)."""
+    cfg = ModelConfig(recurrence=mode)
+    by_autograd = [np.zeros((26, 28), bool), np.zeros(26, bool)]
+    by_kernel = [np.zeros((26, 28), bool), np.zeros(26, bool)]
+    for seed in seeds:
+        s = random_input(n=6, k=2, seed=100 + seed, spread=400)
+        br, bv = bodies(s)
+        x = activation_invariants(s.r, s.v, s.dest, br, bv, cfg.lambda1, cfg.lambda2,
+                                  cfg.distance_floor, cfg.cutoff)  # fmt: skip
+        _, gW, gb = gradients(s, transform_inputs(x, cfg.inputs), cfg)
+        by_autograd[0] |= (gW != 0).any(0).numpy()
+        by_autograd[1] |= (gb != 0).any(0).numpy()
+        a = StepInput(**{f.name: getattr(s, f.name).numpy() for f in dataclasses.fields(s)})
+        out = step_arrays(a, dataclasses.replace(cfg, kernel="numba"))
+        by_kernel[0] |= (out.W != a.W).any(0)
+        by_kernel[1] |= (out.b != a.b).any(0)
+    return by_autograd, by_kernel
+
+
+@pytest.mark.parametrize("mode", list(TRAINABLE))
+def test_trainable_parameters_of_each_recurrence_mode_are_what_autograd_reaches(mode):
+    """sync trains 58 of 754, settle-1 10, settle-2 178; elman and settle-K >= 3 all 754."""
+    k = ModelConfig(recurrence=mode).settle_steps
+    W, b = trainable_mask(mode, k)
+    assert trainable_parameters(mode, k) == int(W.sum() + b.sum()) == TRAINABLE[mode]
+    by_autograd, by_kernel = _reached(mode)
+    for got in (by_autograd, by_kernel):
+        np.testing.assert_array_equal(got[0], W)
+        np.testing.assert_array_equal(got[1], b)
