@@ -62,12 +62,12 @@ class ModelConfig:
     skin: float = 100.0
 
     def __post_init__(self) -> None:
-        _finite("lambda1", self.lambda1, minimum=0.0)
-        _finite("lambda2", self.lambda2, minimum=0.0)
-        _finite("eta", self.eta, exclusive_minimum=0.0)
-        _finite("eps", self.eps, exclusive_minimum=0.0)
-        _finite("v_max", self.v_max, exclusive_minimum=0.0)
-        _finite("distance_floor", self.distance_floor, exclusive_minimum=0.0)
+        _check_number("lambda1", self.lambda1, minimum=0.0)
+        _check_number("lambda2", self.lambda2, minimum=0.0)
+        _check_number("eta", self.eta, exclusive_minimum=0.0)
+        _check_number("eps", self.eps, exclusive_minimum=0.0)
+        _check_number("v_max", self.v_max, exclusive_minimum=0.0)
+        _check_number("distance_floor", self.distance_floor, exclusive_minimum=0.0)
         if not RECURRENCE_PATTERN.match(self.recurrence):
             raise ConfigError(
                 f"unknown recurrence {self.recurrence!r} (expected elman, sync or settle-K)"
@@ -77,7 +77,7 @@ class ModelConfig:
         if self.inputs not in ("raw", "log1p"):
             raise ConfigError(f"inputs must be raw or log1p, got {self.inputs!r}")
         if self.grad_clip is not None:
-            _finite("grad_clip", self.grad_clip, exclusive_minimum=0.0)
+            _check_number("grad_clip", self.grad_clip, exclusive_minimum=0.0)
         if self.dtype not in ("float64", "float32"):
             raise ConfigError(f"dtype must be float64 or float32, got {self.dtype!r}")
         if self.kernel not in ("auto", "numba", "torch"):
@@ -85,8 +85,8 @@ class ModelConfig:
         if self.kernel == "numba" and self.device != "cpu":
             raise ConfigError(f"the numba kernel runs on the CPU only, not {self.device!r}")
         if self.cutoff is not None:
-            _finite("cutoff", self.cutoff, exclusive_minimum=0.0)
-        _finite("skin", self.skin, exclusive_minimum=0.0)
+            _check_number("cutoff", self.cutoff, exclusive_minimum=0.0)
+        _check_number("skin", self.skin, exclusive_minimum=0.0)
 
     @property
     def resolved_kernel(self) -> str:
@@ -129,12 +129,12 @@ class WorldConfig:
     def __post_init__(self) -> None:
         if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 1:
             raise ConfigError(f"n must be a positive integer, got {self.n!r}")
-        _finite("size", self.size, exclusive_minimum=0.0)
-        _finite("car_length", self.car_length, exclusive_minimum=0.0)
-        _finite("car_width", self.car_width, exclusive_minimum=0.0)
-        _finite("arrival_radius", self.arrival_radius, exclusive_minimum=0.0)
+        _check_number("size", self.size, exclusive_minimum=0.0)
+        _check_number("car_length", self.car_length, exclusive_minimum=0.0)
+        _check_number("car_width", self.car_width, exclusive_minimum=0.0)
+        _check_number("arrival_radius", self.arrival_radius, exclusive_minimum=0.0)
         if self.spawn_clearance is not None:
-            _finite("spawn_clearance", self.spawn_clearance, minimum=0.0)
+            _check_number("spawn_clearance", self.spawn_clearance, minimum=0.0)
 
     @property
     def clearance(self) -> float:
@@ -210,12 +210,13 @@ class RunConfig:
         )
 
 
-def _finite(
+def _check_number(
     name: str,
     value: float,
     minimum: float | None = None,
     exclusive_minimum: float | None = None,
 ) -> None:
+    """A valid config number: finite, not a bool, above the bound; else ConfigError."""
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise ConfigError(f"{name} must be a finite number, got {value!r}")
     if minimum is not None and value < minimum:

@@ -118,7 +118,9 @@ def clip_gradients(gW: Tensor, gb: Tensor, clip: float | None) -> tuple[Tensor, 
 
 
 def gradients(s: StepInput, x_net: Tensor, cfg: ModelConfig) -> tuple[Tensor, Tensor, Tensor]:
-    """Pass 2 of the step: the loss and each particle's gradient dH_alpha/dQ_alpha.
+    """Steps 2 and 3 of MODEL.md up to the update: pass 1 (the forward pass with the
+    parameters at t), the loss at the estimated next state and each particle's gradient
+    dH_alpha/dQ_alpha. (Pass 2 is the forward pass with the updated parameters, step 4.)
 
     Reference implementation through torch.autograd of sum_alpha H_alpha.
 

@@ -170,17 +170,6 @@ def contacts(
     return pairs, float(dmin) if dmin < reach else math.inf, reach
 
 
-def overlapping_pairs(
-    centres: np.ndarray, headings: np.ndarray, lengths: np.ndarray, widths: np.ndarray
-) -> np.ndarray:
-    """Pairs of cars whose rectangles overlap: ``[q, 2]`` indices, i < j, sorted.
-
-    Args:
-        centres, headings: ``[p, 2]``; lengths, widths: ``[p]``.
-    """
-    return contacts(centres, headings, lengths, widths)[0]
-
-
 @njit(cache=True)
 def _min_distance_brute(c):
     best = np.inf

@@ -151,7 +151,3 @@ class NeighbourList:
             self._built_at, self._n = body_pos.copy(), n
             self.rebuilds += 1
         return self._offsets, self._nbrs
-
-    def invalidate(self) -> None:
-        """Force a rebuild (the set or order of bodies changed)."""
-        self._built_at = None

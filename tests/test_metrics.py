@@ -6,9 +6,9 @@ import numpy as np
 from bridge.metrics import (
     CollisionCounter,
     RunMetrics,
+    contacts,
     exponential,
     fit_tau,
-    overlapping_pairs,
     rectangles_overlap,
 )
 
@@ -33,16 +33,22 @@ def test_separating_axis_cases():
     assert _ov((0.0, 199.0), N) and not _ov((0.0, 201.0), N)
 
 
-def test_overlapping_pairs_matches_brute_force():
+def _brute_pairs(c, h, L, W):
+    """Every overlapping pair i < j by testing all pairs: ``[q, 2]``."""
+    i, j = np.triu_indices(len(c), 1)
+    hit = rectangles_overlap(c[i], h[i], L[i], W[i], c[j], h[j], L[j], W[j])
+    return np.stack((i[hit], j[hit]), 1)
+
+
+def test_contact_pairs_match_brute_force():
     rng = np.random.default_rng(0)
     c = rng.uniform(0, 2000, (120, 2))
     a = rng.uniform(0, 2 * np.pi, 120)
     h = np.stack((np.cos(a), np.sin(a)), 1)
     L, W = np.full(120, 260.0), np.full(120, 140.0)
-    got = {tuple(p) for p in overlapping_pairs(c, h, L, W)}
-    i, j = np.triu_indices(120, 1)
-    hit = rectangles_overlap(c[i], h[i], 260, 140, c[j], h[j], 260, 140)
-    assert got == set(zip(i[hit].tolist(), j[hit].tolist(), strict=True)) and got
+    got = {tuple(p) for p in contacts(c, h, L, W)[0].tolist()}
+    want = {tuple(p) for p in _brute_pairs(c, h, L, W).tolist()}
+    assert got == want and got
 
 
 def test_collision_events_count_starts_of_overlap():
@@ -121,7 +127,7 @@ def test_collision_counter_matches_a_plain_set_count_with_many_cars_joining_and_
         h = np.stack((np.cos(a_), np.sin(a_)), 1)
         cc.update(i_, l_, c_, h, L[order], W[order])
         now = set()
-        for i, j in overlapping_pairs(c_, h, L[order], W[order]).tolist():
+        for i, j in _brute_pairs(c_, h, L[order], W[order]).tolist():
             if l_[i] or l_[j]:
                 key = tuple(sorted((i_[i], i_[j])))
                 now.add(key)
