@@ -1,11 +1,30 @@
 """Compiled fast path of the learning step (numba), with a hand-derived backward pass.
 
-Same mathematics as :mod:`bridge.learner` (the torch/autograd reference, kept as the test
-oracle): one call computes, for every particle in parallel, the invariants, the first
-forward pass, the loss and its exact gradient, the update, the second forward pass and the
-kinematics. The pair kernel (:func:`pair`) is written once; the all-pairs and the
-neighbour-list mappers (:func:`input_sums`, :func:`loss_sums`) differ only in which body
-indices they visit. Nothing here allocates an N x M array.
+This module re-implements every equation of MODEL.md a second time: the torch modules
+(:mod:`bridge.invariants`, :mod:`bridge.network`, :mod:`bridge.kinematics`,
+:mod:`bridge.learner`) are the reference, differentiated by autograd and kept as the test
+oracle. Each compiled equation names the reference function it mirrors, and
+``tests/test_kernels.py`` compares each one with it (``test_equation_*``), besides the
+whole step (all recurrence modes, both estimate orders, with and without the
+stabilisers, close pairs, the |z| ~ 0 and distance-floor branches: to 1e-10 relative).
+
+One call computes, for every particle in parallel, MODEL.md's four steps:
+
+1. the inputs x(t): :func:`input_sums`, :func:`destination_inputs`, :func:`log_input`;
+2. pass 1 (the forward pass with the parameters at t: :func:`_forward`,
+   :func:`velocity`), the estimated next state (:func:`trapezoid`), the loss there
+   (:func:`loss_sums`, :func:`phi0_terms`) and its gradient back to the outputs w
+   (:func:`velocity_backward`);
+3. the update, back through the receivers: :func:`_rank_one_update` (elman, sync) or
+   :func:`_settle_update` (settle-K), with the optional gradient clip;
+4. pass 2 (the forward pass with the updated parameters, the same x and h_{t-1}), the
+   kinematics (:func:`trapezoid`, :func:`heading`) and the hidden state to carry.
+
+The pair kernel (:func:`pair`) is written once; the all-pairs and the neighbour-list
+mappers differ only in which body indices they visit. Nothing here allocates an N x M
+array. Arguments travel in named structures (:class:`Model`, :class:`Net`,
+:class:`Learners`, :class:`Bodies`, :class:`NeighbourCSR`, :class:`Outputs`,
+:class:`Scratch`), so a swapped argument fails numba's typing instead of computing.
 
 Derivation of the backward pass (per particle; ``g_x`` is dH/dx):
     g_u = dH/du + eps/2 dH/drho                        (rho = r + eps/2 (v + u))
@@ -19,6 +38,7 @@ and then through the receivers of each recurrence mode (ReLU: mask a > 0).
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
@@ -33,12 +53,39 @@ PARALLEL_PAIRS = 40_000
 BLOCK = 64  # particles per task of the threaded step (its scratch stays in cache)
 _NO_OFFSETS, _NO_NEIGHBOURS = np.zeros(1, np.int64), np.zeros(0, np.int64)
 _NH, _NI, _NR, _NS = N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS
-assert _NS % 4 == 0  # _receive sums the senders in four interleaved parts
+assert _NS % 4 == 0  # _receivers sums the senders in four interleaved parts
+
+#: The step's scalars. lam1, lam2, eta, eps, v_max: MODEL.md's; floor2: squared distance
+#: floor; shift: eps for first-order estimates of the others, 0 for zeroth order; mode, K:
+#: from :func:`mode_code`; log_inputs: the log1p stabiliser; clip: gradient cap (<= 0:
+#: none); use_list: visit the neighbour list (else every body); cutoff2: its squared radius.
+Model = namedtuple("Model", ("lam1", "lam2", "eta", "eps", "v_max", "floor2", "shift", "mode",
+                             "K", "log_inputs", "clip", "use_list", "cutoff2"))  # fmt: skip
+#: Parameters and hidden state: W ``[n, 26, 28]``, b ``[n, 26]``, h ``[n, 24]``.
+Net = namedtuple("Net", ("W", "b", "h"))
+#: The learning particles at t: r, v, heading, dest ``[n, 2]``.
+Learners = namedtuple("Learners", ("r", "v", "heading", "dest"))
+#: Every body (particles first) as contiguous ``[m]`` arrays, so the pair loops vectorise:
+#: positions x, y and velocities vx, vy at t, the loss's estimates ex, ey of the positions.
+Bodies = namedtuple("Bodies", ("x", "y", "vx", "vy", "ex", "ey"))
+#: The neighbour list in CSR form: particle i's bodies are indices[offsets[i]:offsets[i+1]].
+NeighbourCSR = namedtuple("NeighbourCSR", ("offsets", "indices"))
+#: What the step writes, the fields of :class:`bridge.learner.StepOutput`.
+Outputs = namedtuple("Outputs", ("W", "b", "h", "v_next", "r_next", "heading_next", "inputs",
+                                 "loss", "grad_norm"))  # fmt: skip
+#: Per-block work arrays, indexed by the particle's place in the block q = i - lo:
+#: ys ``[block, K+1, 26]`` receiver pre-activations and ss ``[block, K+1, 28]`` senders of
+#: each update; xn ``[block, 4]`` the network's inputs; sums ``[block, 8]`` pair sums;
+#: w, rho, u, gw ``[block, 2]``; act ``[block, 4]`` (z1, z2, |z|, small) of pass 1.
+Scratch = namedtuple("Scratch", ("ys", "ss", "xn", "sums", "w", "rho", "u", "act", "gw"))
+
+
+# -- the equations, per particle (scalars) ----------------------------------------------
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def pair(dx, dy, dvx, dvy, floor2):
-    """The pair kernel with its gradient.
+    """The pair kernel with its gradient; mirrors :func:`bridge.invariants.pair_kernel`.
 
     psi1 = 1/d^3, psi2 = -(dv.dr)/d^4 with d = max(|dr|, floor). Below the floor d is a
     constant, so only psi2's numerator varies. Branch-free, so pair loops vectorise.
@@ -58,6 +105,111 @@ def pair(dx, dy, dvx, dvy, floor2):
             -dx * inv4, -dy * inv4)  # fmt: skip
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def destination_inputs(tx, ty, vx, vy, floor2):
+    """(phi3, phi4) from t = r - R and v; mirrors
+    :func:`bridge.invariants.destination_terms`."""
+    x3 = (vx * tx + vy * ty) / math.sqrt(max(tx * tx + ty * ty, floor2))
+    x4 = math.sqrt(vx * vx + vy * vy)
+    return x3, x4
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def log_input(a):
+    """sign(a) log(1 + |a|); mirrors :func:`bridge.network.transform_inputs` (``log1p``)."""
+    return math.copysign(math.log1p(abs(a)), a) if a != 0.0 else 0.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def velocity(w1, w2, c, s, v_max):
+    """The velocity activation at heading (c, s); mirrors
+    :func:`bridge.network.velocity_activation`.
+
+    Returns:
+        (ux, uy, z1, z2, |z|, small), small: |z|^2 < Z_TINY (forward, zero gradient).
+    """
+    z1, z2 = math.tanh(w1 / 5.0), math.tanh(w2 / 5.0)
+    n2 = z1 * z1 + z2 * z2
+    small = n2 < Z_TINY
+    nrm = math.sqrt(max(n2, Z_TINY))
+    if small:
+        e1, e2 = 1.0, 0.0
+    else:
+        e1, e2 = z1 / nrm, z2 / nrm
+    sg = 1.0 / (1.0 + math.exp(-nrm))
+    l1, l2 = sg * e1, sg * e2
+    return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def trapezoid(x, v, v_next, eps):
+    """x + eps/2 (v + v_next), one coordinate; mirrors :func:`bridge.kinematics.integrate`
+    (the move, and the own estimate rho of the loss)."""
+    return x + 0.5 * eps * (v + v_next)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def heading(vx, vy, c, s):
+    """v/|v|, or the previous heading (c, s) at v = 0; mirrors
+    :func:`bridge.kinematics.heading_of`."""
+    sp = math.sqrt(vx * vx + vy * vy)
+    if sp > 0.0:
+        return vx / sp, vy / sp
+    return c, s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def phi0_terms(ux, uy, ox, oy, v_max, floor2):
+    """phi0 at the own estimate and its gradient; mirrors the phi0 line of
+    :func:`bridge.learner.loss_terms` (its gradient: autograd of it).
+
+    Args:
+        ux, uy: u = v(t + eps) of pass 1; ox, oy: rho - R.
+
+    Returns:
+        (phi0, dphi0/du x, y, dphi0/drho x, y).
+    """
+    o2 = ox * ox + oy * oy
+    D = math.sqrt(max(o2, floor2))
+    qx, qy = ux / v_max, uy / v_max
+    one_minus = 1.0 - (qx * qx + qy * qy)
+    phi0 = (qx * ox + qy * oy) / D + 1.0 / math.sqrt(one_minus)
+    gam3 = one_minus ** -1.5
+    gux = ox / D / v_max + gam3 * qx / v_max
+    guy = oy / D / v_max + gam3 * qy / v_max
+    if o2 < floor2:
+        grx, gry = qx / D, qy / D
+    else:
+        proj = (qx * ox + qy * oy) / (D * D * D)
+        grx, gry = qx / D - proj * ox, qy / D - proj * oy
+    return phi0, gux, guy, grx, gry
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def velocity_backward(gux, guy, c, s, z1, z2, nrm, small, v_max):
+    """dH/dw from g_u = dH/du, back through :func:`velocity` (the module docstring's
+    derivation); mirrors autograd through :func:`bridge.network.velocity_activation`.
+
+    Returns:
+        (dH/dw1, dH/dw2).
+    """
+    gl1 = v_max * (c * gux + s * guy)
+    gl2 = v_max * (-s * gux + c * guy)
+    if small:
+        gz1, gz2 = 0.0, 0.0
+    else:
+        e1, e2 = z1 / nrm, z2 / nrm
+        sg = 1.0 / (1.0 + math.exp(-nrm))
+        dot = e1 * gl1 + e2 * gl2
+        a = sg * (1.0 - sg) * dot
+        bq = sg / nrm
+        gz1 = a * e1 + bq * (gl1 - dot * e1)
+        gz2 = a * e2 + bq * (gl2 - dot * e2)
+    return gz1 * (1.0 - z1 * z1) / 5.0, gz2 * (1.0 - z2 * z2) / 5.0
+
+
+# -- the equations over a block of particles (arrays) ------------------------------------
+
 # Re-association lets LLVM vectorise the pair sums; NaN and inf keep their meaning.
 _SUMS = {"reassoc", "contract", "arcp"}
 
@@ -69,17 +221,18 @@ _SUMS = {"reassoc", "contract", "arcp"}
 
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def input_sums(lo, hi, r, v, bx, by, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
-               out):  # fmt: skip
-    """out[i - lo] = (sum psi1, sum psi2) of particle i over the bodies at t, lo <= i < hi.
-
-    Bodies come as separate contiguous coordinate arrays ``[m]`` so the loop vectorises.
-    """
+def input_sums(lo, hi, lrn, bod, nbr, model, out):
+    """out[i - lo] = (sum psi1, sum psi2) of particle i over the bodies at t, lo <= i < hi;
+    mirrors :func:`bridge.invariants.all_pairs` (the inputs' sums, at t)."""
+    r, v = lrn.r, lrn.v
+    bx, by, bvx, bvy = bod.x, bod.y, bod.vx, bod.vy
+    offsets, neighbours = nbr.offsets, nbr.indices
+    cutoff2, floor2 = model.cutoff2, model.floor2
     for i in range(lo, hi):
         x, y, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
         s1 = 0.0
         s2 = 0.0
-        if use_list:
+        if model.use_list:
             for k in range(offsets[i], offsets[i + 1]):
                 j = neighbours[k]
                 dx, dy = x - bx[j], y - by[j]
@@ -98,19 +251,22 @@ def input_sums(lo, hi, r, v, bx, by, bvx, bvy, offsets, neighbours, use_list, cu
 
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def loss_sums(lo, hi, rho, u, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
-              out):  # fmt: skip
+def loss_sums(lo, hi, rho, u, bod, nbr, model, out):
     """Pair sums of the loss of particle i at (rho, u) ``[block, 2]`` over the bodies'
-    estimates (ex, ey) ``[m]``, lo <= i < hi.
+    estimates (ex, ey), lo <= i < hi; mirrors :func:`bridge.invariants.all_pairs` as
+    :func:`bridge.learner.loss_terms` calls it (and its gradient).
 
     out[i - lo] = (sum psi1, sum psi2, then their gradients: d/drho of sum psi1 (x, y),
     d/drho of sum psi2 (x, y), d/du of sum psi2 (x, y)).
     """
+    ex, ey, bvx, bvy = bod.ex, bod.ey, bod.vx, bod.vy
+    offsets, neighbours = nbr.offsets, nbr.indices
+    cutoff2, floor2 = model.cutoff2, model.floor2
     for i in range(lo, hi):
         q = i - lo
         px, py, ux, uy = rho[q, 0], rho[q, 1], u[q, 0], u[q, 1]
         t1 = t2 = a1x = a1y = a2x = a2y = a3x = a3y = 0.0
-        if use_list:
+        if model.use_list:
             for k in range(offsets[i], offsets[i + 1]):
                 j = neighbours[k]
                 dx, dy = px - ex[j], py - ey[j]
@@ -146,8 +302,10 @@ def loss_sums(lo, hi, rho, u, ex, ey, bvx, bvy, offsets, neighbours, use_list, c
 
 
 @njit(cache=True, error_model="numpy", fastmath=_SUMS)
-def _receive(W, b, lo, hi, ss, srow, klo, khi, ys, yrow):
-    """ys[q, yrow, k] = b[i, k] + W[i, k] . ss[q, srow] for klo <= k < khi, lo <= i < hi."""
+def _receivers(net, lo, hi, ss, srow, klo, khi, ys, yrow):
+    """ys[q, yrow, k] = b[i, k] + W[i, k] . ss[q, srow] for klo <= k < khi, lo <= i < hi;
+    mirrors ``bridge.network._receive`` (one synchronous update of receivers)."""
+    W, b = net.W, net.b
     for i in range(lo, hi):
         q = i - lo
         for k in range(klo, khi):
@@ -172,9 +330,10 @@ def _senders(lo, hi, xn, ys, yrow, ss, srow):
 
 
 @njit(cache=True, error_model="numpy")
-def _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w):
-    """Forward pass of particles lo <= i < hi: w ``[block, 2]`` outputs; fills the caches
-    ``ys [block, K+1, 26]``, ``ss [block, K+1, 28]``.
+def _forward(net, lo, hi, model, scr):
+    """Forward pass of particles lo <= i < hi from the inputs scr.xn and h_prev = net.h:
+    the outputs w into scr.w; mirrors :func:`bridge.network.forward`. Fills the caches
+    scr.ys and scr.ss the update reads:
 
     elman: ss[0] = (x, h_prev) -> ys[0][:24] hidden pre-activation; ss[1] = (x, h) ->
     ys[1][24:] outputs. sync: ss[0] = (x, h_prev) -> ys[0]. settle-K: ss[k] = (x, h^k),
@@ -183,6 +342,8 @@ def _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w):
     Returns:
         the cache row holding the new hidden pre-activation.
     """
+    h, mode, K = net.h, model.mode, model.K
+    xn, ys, ss, w = scr.xn, scr.ys, scr.ss, scr.w
     n = hi - lo
     if mode == MODE_SETTLE:
         for q in range(n):
@@ -191,7 +352,7 @@ def _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w):
             for j in range(_NH):
                 ss[q, 0, _NI + j] = 0.0
         for k in range(K):
-            _receive(W, b, lo, hi, ss, k, 0, _NR, ys, k)
+            _receivers(net, lo, hi, ss, k, 0, _NR, ys, k)
             _senders(lo, hi, xn, ys, k, ss, k + 1)
         out, hrow = K - 1, K - 1
     else:
@@ -201,43 +362,33 @@ def _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w):
             for j in range(_NH):
                 ss[q, 0, _NI + j] = h[lo + q, j]
         if mode == MODE_ELMAN:
-            _receive(W, b, lo, hi, ss, 0, 0, _NH, ys, 0)
+            _receivers(net, lo, hi, ss, 0, 0, _NH, ys, 0)
             _senders(lo, hi, xn, ys, 0, ss, 1)
-            _receive(W, b, lo, hi, ss, 1, _NH, _NR, ys, 1)
+            _receivers(net, lo, hi, ss, 1, _NH, _NR, ys, 1)
             out, hrow = 1, 0
         else:
-            _receive(W, b, lo, hi, ss, 0, 0, _NR, ys, 0)
+            _receivers(net, lo, hi, ss, 0, 0, _NR, ys, 0)
             out, hrow = 0, 0
     for q in range(n):
         w[q, 0], w[q, 1] = ys[q, out, _NH], ys[q, out, _NH + 1]
     return hrow
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _velocity(w1, w2, c, s, v_max):
-    """Velocity activation; returns (ux, uy, z1, z2, |z|, small)."""
-    z1, z2 = math.tanh(w1 / 5.0), math.tanh(w2 / 5.0)
-    n2 = z1 * z1 + z2 * z2
-    small = n2 < Z_TINY
-    nrm = math.sqrt(max(n2, Z_TINY))
-    if small:
-        e1, e2 = 1.0, 0.0
-    else:
-        e1, e2 = z1 / nrm, z2 / nrm
-    sg = 1.0 / (1.0 + math.exp(-nrm))
-    l1, l2 = sg * e1, sg * e2
-    return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
-
-
 @njit(cache=True, error_model="numpy", fastmath=_SUMS)
-def _rank_one_update(W, b, lo, hi, mode, ys, ss, gw, eta, clip, W_out, b_out, gnorm):
-    """Gradient step of elman and sync particles, given gw = dH/dw ``[block, 2]``.
+def _rank_one_update(net, lo, hi, model, scr, out):
+    """Gradient step of elman and sync particles, given scr.gw = dH/dw ``[block, 2]``;
+    mirrors autograd of :func:`bridge.network.forward` in :func:`bridge.learner.gradients`,
+    then :func:`bridge.learner.clip_gradients` and Q - eta dH/dQ of
+    :func:`bridge.learner.step`. Writes out.W, out.b, out.grad_norm.
 
     Every row of dH/dW is rank one: g_k times the senders the row saw (ss[0], or ss[1]
     for elman's outputs), with g_k = dH/d(pre-activation) = dH/db_k: outputs gw;
     elman hidden k: (W_oh^T gw)_k where its pre-activation ys[0, k] > 0; sync hidden: 0
     (they do not reach this step's outputs). So dH/dW is never built.
     """
+    W, b, mode, eta, clip = net.W, net.b, model.mode, model.eta, model.clip
+    ys, ss, gw = scr.ys, scr.ss, scr.gw
+    W_out, b_out, gnorm = out.W, out.b, out.grad_norm
     g = np.empty(_NR)
     for i in range(lo, hi):
         q = i - lo
@@ -271,9 +422,13 @@ def _rank_one_update(W, b, lo, hi, mode, ys, ss, gw, eta, clip, W_out, b_out, gn
 
 
 @njit(cache=True, error_model="numpy", fastmath=_SUMS)
-def _settle_update(W, b, lo, hi, K, ys, ss, gw, eta, clip, W_out, b_out, gnorm):
-    """Gradient step of settle-K particles, given gw = dH/dw ``[block, 2]``: dH/dW and
-    dH/db back through the K updates."""
+def _settle_update(net, lo, hi, model, scr, out):
+    """Gradient step of settle-K particles, given scr.gw = dH/dw ``[block, 2]``: dH/dW and
+    dH/db back through the K updates; mirrors what :func:`_rank_one_update` does for the
+    carried-state modes. Writes out.W, out.b, out.grad_norm."""
+    W, b, K, eta, clip = net.W, net.b, model.K, model.eta, model.clip
+    ys, ss, gw = scr.ys, scr.ss, scr.gw
+    W_out, b_out, gnorm = out.W, out.b, out.grad_norm
     gW = np.empty((_NR, _NS))
     gb = np.empty(_NR)
     gy = np.empty(_NR)
@@ -315,72 +470,49 @@ def _settle_update(W, b, lo, hi, K, ys, ss, gw, eta, clip, W_out, b_out, gnorm):
         gnorm[i] = norm
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS)
-def _particles(
-    lo, hi, W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours, use_list,
-    cutoff2, lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
-    W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
-):  # fmt: skip
+# -- the step ----------------------------------------------------------------------------
+
+
+@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+def _particles(lo, hi, net, lrn, bod, nbr, model, out):
     """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.learner.step`),
-    in stages over the block: inputs, pass 1, loss and dH/dw, update, pass 2."""
+    in MODEL.md's four steps over the block (the module docstring maps them)."""
     n = hi - lo
-    ys = np.empty((n, K + 1, _NR))
-    ss = np.empty((n, K + 1, _NS))
-    xn = np.empty((n, _NI))
-    sums = np.empty((n, 8))
-    w = np.empty((n, 2))
-    rho = np.empty((n, 2))
-    u = np.empty((n, 2))
-    act = np.empty((n, 4))  # z1, z2, |z|, small of the velocity activation
-    gw = np.empty((n, 2))
-    floor2 = floor * floor
-    # 1. the invariants x(t)
-    input_sums(lo, hi, r, v, bx, by, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
-               sums)  # fmt: skip
+    K = model.K
+    scr = Scratch(np.empty((n, K + 1, _NR)), np.empty((n, K + 1, _NS)), np.empty((n, _NI)),
+                  np.empty((n, 8)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
+                  np.empty((n, 4)), np.empty((n, 2)))  # fmt: skip
+    r, v, hd, dest = lrn.r, lrn.v, lrn.heading, lrn.dest
+    xn, sums, w, rho, u, act, gw = scr.xn, scr.sums, scr.w, scr.rho, scr.u, scr.act, scr.gw
+    inputs, loss = out.inputs, out.loss
+    lam1, lam2, eps, v_max, floor2 = model.lam1, model.lam2, model.eps, model.v_max, model.floor2
+    # step 1: the inputs x(t)
+    input_sums(lo, hi, lrn, bod, nbr, model, sums)
     for i in range(lo, hi):
         q = i - lo
-        rx, ry, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
-        tx, ty = rx - dest[i, 0], ry - dest[i, 1]
         x1, x2 = lam1 * sums[q, 0], lam2 * sums[q, 1]
-        x3 = (vx * tx + vy * ty) / math.sqrt(max(tx * tx + ty * ty, floor2))
-        x4 = math.sqrt(vx * vx + vy * vy)
+        x3, x4 = destination_inputs(r[i, 0] - dest[i, 0], r[i, 1] - dest[i, 1], v[i, 0],
+                                    v[i, 1], floor2)  # fmt: skip
         inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = x1, x2, x3, x4
         xn[q, 0], xn[q, 1], xn[q, 2], xn[q, 3] = x1, x2, x3, x4
-        if log_inputs:
+        if model.log_inputs:
             for k in range(2):
-                a = xn[q, k]
-                xn[q, k] = math.copysign(math.log1p(abs(a)), a) if a != 0.0 else 0.0
-    # 2. pass 1 and the estimated next state
-    _forward(W, b, lo, hi, xn, h, mode, K, ys, ss, w)
+                xn[q, k] = log_input(xn[q, k])
+    # step 2: pass 1, the estimated next state, the loss there and dH/dw
+    _forward(net, lo, hi, model, scr)
     for i in range(lo, hi):
         q = i - lo
-        ux, uy, z1, z2, nrm, small = _velocity(w[q, 0], w[q, 1], hd[i, 0], hd[i, 1], v_max)
+        ux, uy, z1, z2, nrm, small = velocity(w[q, 0], w[q, 1], hd[i, 0], hd[i, 1], v_max)
         u[q, 0], u[q, 1] = ux, uy
         act[q, 0], act[q, 1], act[q, 2], act[q, 3] = z1, z2, nrm, 1.0 if small else 0.0
-        rho[q, 0] = r[i, 0] + 0.5 * eps * (v[i, 0] + ux)
-        rho[q, 1] = r[i, 1] + 0.5 * eps * (v[i, 1] + uy)
-    # 3. the loss there and dH/dw
-    loss_sums(lo, hi, rho, u, ex, ey, bvx, bvy, offsets, neighbours, use_list, cutoff2, floor2,
-              sums)  # fmt: skip
+        rho[q, 0] = trapezoid(r[i, 0], v[i, 0], ux, eps)
+        rho[q, 1] = trapezoid(r[i, 1], v[i, 1], uy, eps)
+    loss_sums(lo, hi, rho, u, bod, nbr, model, sums)
     for i in range(lo, hi):
         q = i - lo
-        c, s = hd[i, 0], hd[i, 1]
-        ux, uy, px, py = u[q, 0], u[q, 1], rho[q, 0], rho[q, 1]
-        z1, z2, nrm, small = act[q, 0], act[q, 1], act[q, 2], act[q, 3] != 0.0
-        ox, oy = px - dest[i, 0], py - dest[i, 1]
-        o2 = ox * ox + oy * oy
-        D = math.sqrt(max(o2, floor2))
-        qx, qy = ux / v_max, uy / v_max
-        one_minus = 1.0 - (qx * qx + qy * qy)
-        phi0 = (qx * ox + qy * oy) / D + 1.0 / math.sqrt(one_minus)
-        gam3 = one_minus ** -1.5
-        gux = ox / D / v_max + gam3 * qx / v_max
-        guy = oy / D / v_max + gam3 * qy / v_max
-        if o2 < floor2:
-            grx, gry = qx / D, qy / D
-        else:
-            proj = (qx * ox + qy * oy) / (D * D * D)
-            grx, gry = qx / D - proj * ox, qy / D - proj * oy
+        ux, uy = u[q, 0], u[q, 1]
+        phi0, gux, guy, grx, gry = phi0_terms(ux, uy, rho[q, 0] - dest[i, 0],
+                                              rho[q, 1] - dest[i, 1], v_max, floor2)  # fmt: skip
         t1, t2 = sums[q, 0], sums[q, 1]
         grx += lam1 * sums[q, 2] + lam2 * sums[q, 4]
         gry += lam1 * sums[q, 3] + lam2 * sums[q, 5]
@@ -390,100 +522,73 @@ def _particles(
         loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
         gux += 0.5 * eps * grx
         guy += 0.5 * eps * gry
-        # back through the velocity activation
-        gl1 = v_max * (c * gux + s * guy)
-        gl2 = v_max * (-s * gux + c * guy)
-        if small:
-            gz1, gz2 = 0.0, 0.0
-        else:
-            e1, e2 = z1 / nrm, z2 / nrm
-            sg = 1.0 / (1.0 + math.exp(-nrm))
-            dot = e1 * gl1 + e2 * gl2
-            a = sg * (1.0 - sg) * dot
-            bq = sg / nrm
-            gz1 = a * e1 + bq * (gl1 - dot * e1)
-            gz2 = a * e2 + bq * (gl2 - dot * e2)
-        gw[q, 0] = gz1 * (1.0 - z1 * z1) / 5.0
-        gw[q, 1] = gz2 * (1.0 - z2 * z2) / 5.0
-    # 4. the update
-    if mode == MODE_SETTLE:
-        _settle_update(W, b, lo, hi, K, ys, ss, gw, eta, clip, W_out, b_out, gnorm)
+        gw[q, 0], gw[q, 1] = velocity_backward(gux, guy, hd[i, 0], hd[i, 1], act[q, 0],
+                                               act[q, 1], act[q, 2], act[q, 3] != 0.0, v_max)
+    # step 3: the update
+    if model.mode == MODE_SETTLE:
+        _settle_update(net, lo, hi, model, scr, out)
     else:
-        _rank_one_update(W, b, lo, hi, mode, ys, ss, gw, eta, clip, W_out, b_out, gnorm)
-    # 5. pass 2 with the updated parameters, same x and h_prev; the kinematics
-    hrow = _forward(W_out, b_out, lo, hi, xn, h, mode, K, ys, ss, w)
+        _rank_one_update(net, lo, hi, model, scr, out)
+    # step 4: pass 2 with the updated parameters, the same x and h_prev; the kinematics
+    hrow = _forward(Net(out.W, out.b, net.h), lo, hi, model, scr)
+    ys, v_next, r_next, hd_next, h_out = scr.ys, out.v_next, out.r_next, out.heading_next, out.h
     for i in range(lo, hi):
         q = i - lo
-        rx, ry, vx, vy, c, s = r[i, 0], r[i, 1], v[i, 0], v[i, 1], hd[i, 0], hd[i, 1]
-        nx, ny, _, _, _, _ = _velocity(w[q, 0], w[q, 1], c, s, v_max)
+        c, s = hd[i, 0], hd[i, 1]
+        nx, ny, _, _, _, _ = velocity(w[q, 0], w[q, 1], c, s, v_max)
         v_next[i, 0], v_next[i, 1] = nx, ny
-        r_next[i, 0] = rx + 0.5 * eps * (vx + nx)
-        r_next[i, 1] = ry + 0.5 * eps * (vy + ny)
-        sp = math.sqrt(nx * nx + ny * ny)
-        if sp > 0.0:
-            hd_next[i, 0], hd_next[i, 1] = nx / sp, ny / sp
-        else:
-            hd_next[i, 0], hd_next[i, 1] = c, s
+        r_next[i, 0] = trapezoid(r[i, 0], v[i, 0], nx, eps)
+        r_next[i, 1] = trapezoid(r[i, 1], v[i, 1], ny, eps)
+        hd_next[i, 0], hd_next[i, 1] = heading(nx, ny, c, s)
         for j in range(_NH):
-            h_out[i, j] = max(ys[q, hrow, j], 0.0) if mode != MODE_SETTLE else 0.0
+            h_out[i, j] = max(ys[q, hrow, j], 0.0) if model.mode != MODE_SETTLE else 0.0
 
 
 @njit(cache=True, error_model="numpy")
 def _bodies(br, bv, shift):
-    """Every body's coordinates as contiguous ``[m]`` arrays (so the pair loops vectorise):
-    x, y, vx, vy and the estimates for the loss, x + shift vx, y + shift vy."""
+    """Every body as contiguous coordinate arrays and the loss's estimates of the others'
+    positions x + shift vx, y + shift vy; mirrors :func:`bridge.kinematics.estimate_others`
+    (shift = eps: first order; 0: zeroth order)."""
     m, dt = br.shape[0], br.dtype
     bx, by, bvx, bvy = np.empty(m, dt), np.empty(m, dt), np.empty(m, dt), np.empty(m, dt)
     for j in range(m):
         bx[j], by[j], bvx[j], bvy[j] = br[j, 0], br[j, 1], bv[j, 0], bv[j, 1]
     if shift == 0.0:
-        return bx, by, bvx, bvy, bx, by
+        return Bodies(bx, by, bvx, bvy, bx, by)
     ex, ey = np.empty(m, dt), np.empty(m, dt)
     for j in range(m):
         ex[j], ey[j] = bx[j] + shift * bvx[j], by[j] + shift * bvy[j]
-    return bx, by, bvx, bvy, ex, ey
+    return Bodies(bx, by, bvx, bvy, ex, ey)
 
 
 @njit(cache=True, error_model="numpy")
-def step_serial(
-    W, b, h, r, v, hd, dest, br, bv, offsets, neighbours, use_list, cutoff2,
-    lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
-    W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
-):  # fmt: skip
+def step_serial(net, lrn, br, bv, nbr, model, out):
     """All particles, one thread.
 
     Args:
-        W ``[n, 26, 28]``, b ``[n, 26]``, h ``[n, 24]``, r, v, hd, dest ``[n, 2]``;
-        br, bv ``[m, 2]`` every body (particles first); offsets ``[n+1]``, neighbours
-        (CSR neighbour list, used when ``use_list``); cutoff2: squared cut-off (inf:
-        none); clip: gradient cap (<= 0: none). Outputs are written to the ``*_out``,
-        ``*_next``, ``inputs [n, 4]``, ``loss [n, 4]``, ``gnorm [n]`` arrays.
+        net: :class:`Net` at t; lrn: :class:`Learners` ``[n, 2]``; br, bv ``[m, 2]`` every
+            body (particles first); nbr: :class:`NeighbourCSR` (read when
+            ``model.use_list``); model: :class:`Model`; out: :class:`Outputs` to write.
     """
-    bx, by, bvx, bvy, ex, ey = _bodies(br, bv, eps if order == 1 else 0.0)
-    _particles(
-        0, r.shape[0], W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex, ey, offsets, neighbours,
-        use_list, cutoff2, lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs,
-        clip, W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
-    )  # fmt: skip
+    bod = _bodies(br, bv, model.shift)
+    _particles(0, lrn.r.shape[0], net, lrn, bod, nbr, model, out)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def step_parallel(
-    W, b, h, r, v, hd, dest, br, bv, offsets, neighbours, use_list, cutoff2,
-    lam1, lam2, eta, eps, v_max, floor, order, mode, K, log_inputs, clip,
-    W_out, b_out, h_out, v_next, r_next, hd_next, inputs, loss, gnorm,
-):  # fmt: skip
-    """All particles over numba's threads, in blocks (particles are independent, so the
-    result does not depend on the threads: deterministic)."""
-    bx, by, bvx, bvy, ex, ey = _bodies(br, bv, eps if order == 1 else 0.0)
-    n = r.shape[0]
+def _blocks(net, lrn, bod, nbr, model, out):
+    n = lrn.r.shape[0]
     for c in prange((n + BLOCK - 1) // BLOCK):
-        _particles(
-            c * BLOCK, min(n, (c + 1) * BLOCK), W, b, h, r, v, hd, dest, bx, by, bvx, bvy, ex,
-            ey, offsets, neighbours, use_list, cutoff2, lam1, lam2, eta, eps, v_max, floor,
-            order, mode, K, log_inputs, clip, W_out, b_out, h_out, v_next, r_next, hd_next,
-            inputs, loss, gnorm,
-        )  # fmt: skip
+        _particles(c * BLOCK, min(n, (c + 1) * BLOCK), net, lrn, bod, nbr, model, out)
+
+
+@njit(cache=True, error_model="numpy")
+def step_parallel(net, lrn, br, bv, nbr, model, out):
+    """All particles over numba's threads, in blocks (particles are independent, so the
+    result does not depend on the threads: deterministic). Arguments as
+    :func:`step_serial`."""
+    # (built here, not in the threaded loop's function: numba's parfor lowering cannot
+    # name a namedtuple made inside the function it parallelises)
+    _blocks(net, lrn, _bodies(br, bv, model.shift), nbr, model, out)
 
 
 def mode_code(recurrence: str) -> tuple[int, int]:
@@ -493,6 +598,20 @@ def mode_code(recurrence: str) -> tuple[int, int]:
     if recurrence == "sync":
         return MODE_SYNC, 1
     return MODE_SETTLE, int(recurrence.split("-")[1])
+
+
+def model_of(cfg, use_list: bool, cutoff2: float) -> Model:
+    """The kernel's :class:`Model` from a :class:`bridge.config.ModelConfig`."""
+    mode, K = mode_code(cfg.recurrence)
+    floor = float(cfg.distance_floor)
+    return Model(
+        lam1=float(cfg.lambda1), lam2=float(cfg.lambda2), eta=float(cfg.eta),
+        eps=float(cfg.eps), v_max=float(cfg.v_max), floor2=floor * floor,
+        shift=float(cfg.eps) if cfg.order == 1 else 0.0, mode=mode, K=K,
+        log_inputs=cfg.inputs == "log1p",
+        clip=-1.0 if cfg.grad_clip is None else float(cfg.grad_clip),
+        use_list=use_list, cutoff2=cutoff2,
+    )  # fmt: skip
 
 
 def step(s, cfg, neighbours=None, key=None, buffers=None):
@@ -523,22 +642,15 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
     else:
         offsets, nbrs = _NO_OFFSETS, _NO_NEIGHBOURS
         use_list, cutoff2 = False, math.inf
-    mode, K = mode_code(cfg.recurrence)
     if buffers is None or buffers[0].shape != W.shape or buffers[0].dtype != W.dtype:
         buffers = (np.empty_like(W), np.empty_like(b), np.empty_like(h))
-    out = {
-        "W": buffers[0], "b": buffers[1], "h": buffers[2],
-        "v_next": np.empty((n, 2), dt), "r_next": np.empty((n, 2), dt),
-        "heading_next": np.empty((n, 2), dt), "inputs": np.empty((n, 4), dt),
-        "loss": np.empty((n, 4), dt), "grad_norm": np.empty(n, dt),
-    }  # fmt: skip
-    kernel = step_parallel if n * len(br) >= PARALLEL_PAIRS else step_serial
-    kernel(
-        W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, use_list, cutoff2,
-        float(cfg.lambda1), float(cfg.lambda2), float(cfg.eta), float(cfg.eps),
-        float(cfg.v_max), float(cfg.distance_floor), cfg.order, mode, K,
-        cfg.inputs == "log1p", -1.0 if cfg.grad_clip is None else float(cfg.grad_clip),
-        out["W"], out["b"], out["h"], out["v_next"], out["r_next"], out["heading_next"],
-        out["inputs"], out["loss"], out["grad_norm"],
+    out = Outputs(
+        W=buffers[0], b=buffers[1], h=buffers[2],
+        v_next=np.empty((n, 2), dt), r_next=np.empty((n, 2), dt),
+        heading_next=np.empty((n, 2), dt), inputs=np.empty((n, 4), dt),
+        loss=np.empty((n, 4), dt), grad_norm=np.empty(n, dt),
     )  # fmt: skip
-    return StepOutput(**out)
+    kernel = step_parallel if n * len(br) >= PARALLEL_PAIRS else step_serial
+    kernel(Net(W, b, h), Learners(r, v, hd, dest), br, bv, NeighbourCSR(offsets, nbrs),
+           model_of(cfg, use_list, cutoff2), out)  # fmt: skip
+    return StepOutput(**out._asdict())
