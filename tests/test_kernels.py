@@ -182,3 +182,213 @@ def test_kernel_below_the_distance_floor_equals_autograd(mode):
     assert all(np.isfinite(getattr(fast, f)).all() for f in FIELDS)
     assert fast.loss[3, 2] > 1e14  # lambda1 / floor^3: the floor really was hit
     assert_close(ref, fast)
+
+
+# -- each compiled equation against the reference function it mirrors -------------------
+
+from bridge import kernels as K  # noqa: E402
+from bridge import kinematics, learner, network  # noqa: E402
+
+RNG_SEED = 31
+
+
+def _t(a, grad=False):
+    return torch.tensor(np.asarray(a, np.float64), requires_grad=grad)
+
+
+def _grad(y, *xs):
+    return [g.numpy() for g in torch.autograd.grad(y.sum(), xs, retain_graph=True)]
+
+
+def _close(a, b, rtol=1e-12):
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    assert a.shape == b.shape
+    np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * max(1.0, np.abs(b).max()))
+
+
+def test_equation_pair_kernel_and_its_gradient():
+    rng = np.random.default_rng(RNG_SEED)
+    dr = rng.normal(0, 50, (40, 2))
+    dr[:5] *= 1e-5  # below the distance floor 1e-3
+    dv = rng.normal(0, 0.5, (40, 2))
+    got = np.array([K.pair(*a, *b, 1e-6) for a, b in zip(dr, dv, strict=True)])
+    tdr, tdv = _t(dr, True), _t(dv, True)
+    p1, p2 = invariants.pair_kernel(tdr, tdv, 1e-3)
+    _close(got[:, 0], p1.detach())
+    _close(got[:, 1], p2.detach())
+    _close(got[:, 2:4], _grad(p1, tdr)[0])
+    g2r, g2v = _grad(p2, tdr, tdv)
+    _close(got[:, 4:6], g2r)
+    _close(got[:, 6:8], g2v)
+
+
+def test_equation_destination_inputs():
+    rng = np.random.default_rng(RNG_SEED + 1)
+    to, v = rng.normal(0, 300, (30, 2)), rng.normal(0, 0.5, (30, 2))
+    to[:3] *= 1e-7  # on the destination, within the floor
+    got = np.array([K.destination_inputs(*a, *b, 1e-6) for a, b in zip(to, v, strict=True)])
+    phi3, phi4 = invariants.destination_terms(_t(to), _t(v), _t(np.zeros_like(to)), 1e-3)
+    _close(got[:, 0], phi3)
+    _close(got[:, 1], phi4)
+
+
+def test_equation_log_input():
+    x = np.array([[0.0, -0.0, 1.0, 2.0], [1e-300, -3.5, 5.0, 6.0], [1e4, -1e15, 0.0, 0.0]])
+    ref = network.transform_inputs(_t(x), "log1p")[:, :2].numpy()
+    _close([[K.log_input(a) for a in row[:2]] for row in x], ref, rtol=1e-15)
+
+
+def test_equation_velocity_activation_and_its_backward():
+    rng = np.random.default_rng(RNG_SEED + 2)
+    w = rng.normal(0, 6, (40, 2))
+    w[:3] = [[0.0, 0.0], [5e-16, -5e-16], [5e-14, 5e-14]]  # |z|^2: 0, < Z_TINY, just above
+    a = rng.uniform(0, 2 * np.pi, 40)
+    hd = np.stack((np.cos(a), np.sin(a)), 1)
+    g_u = rng.normal(0, 1, (40, 2))
+    got = [K.velocity(*w[i], *hd[i], 1.3) for i in range(40)]
+    tw = _t(w, True)
+    u = network.velocity_activation(tw, _t(hd), 1.3)
+    _close([g[:2] for g in got], u.detach())
+    (ref_gw,) = _grad((u * _t(g_u)).sum(-1), tw)
+    back = [K.velocity_backward(*g_u[i], *hd[i], *got[i][2:], 1.3) for i in range(40)]
+    _close(back, ref_gw, rtol=1e-10)
+    assert back[0] == back[1] == (0.0, 0.0)
+
+
+def test_equation_kinematics():
+    rng = np.random.default_rng(RNG_SEED + 3)
+    r, v, vn = rng.normal(0, 100, (20, 2)), rng.normal(0, 1, (20, 2)), rng.normal(0, 1, (20, 2))
+    vn[:2] = 0.0  # at rest: the previous heading is kept
+    prev = rng.normal(0, 1, (20, 2))
+    prev /= np.hypot(*prev.T)[:, None]
+    moved = [[K.trapezoid(r[i, k], v[i, k], vn[i, k], 0.7) for k in range(2)] for i in range(20)]
+    _close(moved, kinematics.integrate(_t(r), _t(v), _t(vn), 0.7), rtol=1e-15)
+    head = [K.heading(*vn[i], *prev[i]) for i in range(20)]
+    _close(head, kinematics.heading_of(_t(vn), _t(prev)), rtol=1e-15)
+
+
+def test_equation_phi0_and_its_gradient():
+    """phi0 of :func:`bridge.learner.loss_terms` (one particle alone: phi1 = phi2 = 0);
+    its gradient in rho is its gradient in r (rho = r + eps/2 (v + u))."""
+    rng = np.random.default_rng(RNG_SEED + 4)
+    cfg = ModelConfig(eps=0.8, v_max=1.5)
+    for case in range(12):
+        r, v = rng.normal(0, 200, (1, 2)), rng.normal(0, 0.5, (1, 2))
+        u = rng.normal(0, 0.5, (1, 2))
+        dest = r + 0.4 * (v + u) + (rng.normal(0, 300, 2) if case > 2 else 1e-4 * case)
+        tr, tu = _t(r, True), _t(u, True)
+        s = StepInput(W=_t(np.zeros((1, 26, 28))), b=_t(np.zeros((1, 26))), h=_t(np.zeros((1, 24))),
+                      r=tr, v=_t(v), heading=_t([[1.0, 0.0]]), dest=_t(dest),
+                      sensed_r=_t(np.zeros((0, 2))), sensed_v=_t(np.zeros((0, 2))))  # fmt: skip
+        phi0 = learner.loss_terms(tu, s, cfg)[:, 1]
+        g_r, g_u = _grad(phi0, tr, tu)
+        rho = r + 0.5 * cfg.eps * (v + u)
+        got = K.phi0_terms(*u[0], *(rho - dest)[0], cfg.v_max, cfg.distance_floor**2)
+        _close(got[0], phi0.detach()[0])
+        _close(got[3:], g_r[0], rtol=1e-10)
+        _close(np.array(got[1:3]) + 0.5 * cfg.eps * np.array(got[3:]), g_u[0], rtol=1e-10)
+
+
+def _kernel_args(s, cfg, nl=None):
+    """The kernel's structures for a numpy StepInput."""
+    br = np.concatenate((s.r, s.sensed_r))
+    bv = np.concatenate((s.v, s.sensed_v))
+    if nl is None:
+        nbr, model = K.NeighbourCSR(K._NO_OFFSETS, K._NO_NEIGHBOURS), K.model_of(cfg, False, np.inf)
+    else:
+        nbr = K.NeighbourCSR(*nl.lists(br, bv, len(s.r)))
+        model = K.model_of(cfg, True, cfg.cutoff**2)
+    return (K.Net(s.W, s.b, s.h), K.Learners(s.r, s.v, s.heading, s.dest),
+            K._bodies(br, bv, model.shift), nbr, model)  # fmt: skip
+
+
+def _scratch(n, k):
+    e = np.empty
+    return K.Scratch(e((n, k + 1, 26)), e((n, k + 1, 28)), e((n, 4)), e((n, 8)), e((n, 2)),
+                     e((n, 2)), e((n, 2)), e((n, 4)), e((n, 2)))  # fmt: skip
+
+
+@pytest.mark.parametrize("order", [0, 1])
+def test_equation_bodies_estimates(order):
+    s = as_numpy(random_input(n=5, k=3, seed=40))
+    cfg = ModelConfig(order=order, eps=0.6)
+    bod = _kernel_args(s, cfg)[2]
+    rho, u = kinematics.estimate_others(_t(np.concatenate((s.r, s.sensed_r))),
+                                        _t(np.concatenate((s.v, s.sensed_v))), 0.6, order)
+    _close(np.stack((bod.ex, bod.ey), 1), rho, rtol=1e-15)
+    _close(np.stack((bod.vx, bod.vy), 1), u, rtol=0)
+
+
+@pytest.mark.parametrize("cutoff", [None, 250.0])
+def test_equation_input_and_loss_sums(cutoff):
+    from bridge.neighbours import NeighbourList
+
+    s = as_numpy(random_input(n=12, k=4, seed=41, spread=700))
+    cfg = ModelConfig(cutoff=cutoff, order=1)
+    nl = None if cutoff is None else NeighbourList(cutoff, cfg.skin, cfg.eps, cfg.v_max)
+    net, lrn, bod, nbr, model = _kernel_args(s, cfg, nl)
+    n = len(s.r)
+    got = np.empty((n, 8))
+    K.input_sums(0, n, lrn, bod, nbr, model, got)
+    br, bv = np.concatenate((s.r, s.sensed_r)), np.concatenate((s.v, s.sensed_v))
+    ref = invariants.all_pairs(_t(s.r), _t(s.v), _t(br), _t(bv), 1e-3, cutoff)
+    _close(got[:, 0], ref[0])
+    _close(got[:, 1], ref[1])
+    # the loss's sums at some (rho, u) over the others' first-order estimates
+    rng = np.random.default_rng(42)
+    rho, u = s.r + rng.normal(0, 1, (n, 2)), rng.normal(0, 0.5, (n, 2))
+    K.loss_sums(0, n, rho, u, bod, nbr, model, got)
+    trho, tu = _t(rho, True), _t(u, True)
+    p1, p2 = invariants.all_pairs(trho, tu, _t(br + bv), _t(bv), 1e-3, cutoff)
+    _close(got[:, 0], p1.detach())
+    _close(got[:, 1], p2.detach())
+    _close(got[:, 2:4], _grad(p1, trho)[0])
+    g2rho, g2u = _grad(p2, trho, tu)
+    _close(got[:, 4:6], g2rho)
+    _close(got[:, 6:8], g2u)
+
+
+MODES = ["elman", "sync", "settle-1", "settle-2", "settle-4"]
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_equation_forward(mode):
+    s = as_numpy(random_input(n=7, seed=43))
+    cfg = ModelConfig(recurrence=mode)
+    net, _, _, _, model = _kernel_args(s, cfg)
+    scr = _scratch(7, model.K)
+    x = np.random.default_rng(44).normal(0, 1, (7, 4))
+    scr.xn[:] = x
+    hrow = K._forward(net, 0, 7, model, scr)
+    w, h = network.forward(_t(s.W), _t(s.b), _t(x), _t(s.h), mode, cfg.settle_steps)
+    _close(scr.w, w)
+    if not mode.startswith("settle"):  # settle-K carries nothing
+        _close(np.maximum(scr.ys[:, hrow, :24], 0.0), h)
+
+
+@pytest.mark.parametrize("clip", [None, 0.05])
+@pytest.mark.parametrize("mode", MODES)
+def test_equation_update_back_through_the_receivers(mode, clip):
+    """Given dH/dw, the compiled update equals autograd through network.forward, then
+    learner.clip_gradients and Q - eta dH/dQ."""
+    s = as_numpy(random_input(n=7, seed=45))
+    cfg = ModelConfig(recurrence=mode, grad_clip=clip, eta=0.3)
+    net, _, _, _, model = _kernel_args(s, cfg)
+    scr = _scratch(7, model.K)
+    rng = np.random.default_rng(46)
+    x, gw = rng.normal(0, 1, (7, 4)), rng.normal(0, 1, (7, 2))
+    scr.xn[:] = x
+    K._forward(net, 0, 7, model, scr)
+    scr.gw[:] = gw
+    out = K.Outputs(np.empty_like(s.W), np.empty_like(s.b), *(None,) * 6, np.empty(7))
+    update = K._settle_update if mode.startswith("settle") else K._rank_one_update
+    update(net, 0, 7, model, scr, out)
+    tW, tb = _t(s.W, True), _t(s.b, True)
+    w, _ = network.forward(tW, tb, _t(x), _t(s.h), mode, cfg.settle_steps)
+    gW, gb = torch.autograd.grad((w * _t(gw)).sum(), (tW, tb))
+    cW, cb, norm = learner.clip_gradients(gW, gb, clip)
+    _close(out.grad_norm, norm, rtol=1e-10)
+    _close(out.W, s.W - 0.3 * cW.numpy(), rtol=1e-12)
+    _close(out.b, s.b - 0.3 * cb.numpy(), rtol=1e-12)
+    if clip is not None:
+        assert (norm.numpy() > clip).all()  # the clip really binds
