@@ -139,8 +139,10 @@ def build_parser() -> Parser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     k = sub.add_parser(
         "kinematic",
-        help="the standalone kinematic world of the paper",
-        description="Run MODEL.md's standalone world and write trace, FCD, summary.",
+        help="the standalone kinematic world (the paper's model as pinned in MODEL.md)",
+        description="Run MODEL.md's standalone world and write trace, FCD, summary. It "
+        "implements the paper's model as MODEL.md pins it; it does not reproduce all of "
+        "the paper's results (see the README's findings).",
     )
     w = WorldConfig()
     g = k.add_argument_group("world")

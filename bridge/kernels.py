@@ -4,9 +4,13 @@ This module re-implements every equation of MODEL.md a second time: the torch mo
 (:mod:`bridge.invariants`, :mod:`bridge.network`, :mod:`bridge.kinematics`,
 :mod:`bridge.learner`) are the reference, differentiated by autograd and kept as the test
 oracle. Each compiled equation names the reference function it mirrors, and
-``tests/test_kernels.py`` compares each one with it (``test_equation_*``), besides the
-whole step (all recurrence modes, both estimate orders, with and without the
-stabilisers, close pairs, the |z| ~ 0 and distance-floor branches: to 1e-10 relative).
+``tests/test_kernels.py`` compares each one with it (``test_equation_*``, to 1e-12
+relative, 1e-10 for gradients). The whole step is compared with the reference to 1e-10
+relative (scale max(1, |x|)) on 20 random inputs of 9 learners and 4 sensed bodies
+(5 recurrence modes x 2 estimate orders x with/without the stabilisers; closest pairs
+11-38 apart), on coincident particles and a particle on its destination, on pairs and
+destinations below the distance floor (5e-4 apart), at and near |z| = 0, in float32
+(to 1e-4), and threaded blocks are bit-identical to the serial step.
 
 One call computes, for every particle in parallel, MODEL.md's four steps:
 

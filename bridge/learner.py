@@ -172,8 +172,11 @@ def step_arrays(
 ) -> StepOutput:
     """:func:`step` on numpy arrays through the configured kernel; numpy out.
 
-    ``numba`` runs :func:`bridge.kernels.step` (hand-derived backward, equal to this
-    module's autograd reference to 1e-10); ``torch`` runs :func:`step` on ``cfg.device``.
+    ``numba`` runs :func:`bridge.kernels.step`, a second implementation of the same
+    equations with a hand-derived backward pass (its tests compare it with this module's
+    autograd reference, equation by equation and on whole steps to 1e-10 relative: see
+    that module's docstring for which inputs); ``torch`` runs :func:`step` on
+    ``cfg.device``.
     """
     if cfg.resolved_kernel == "numba":
         from bridge import kernels

@@ -201,9 +201,11 @@ def _grad(y, *xs):
 
 
 def _close(a, b, rtol=1e-12):
+    """|a - b| <= rtol max(1, |b|), element by element."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     assert a.shape == b.shape
-    np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * max(1.0, np.abs(b).max()))
+    err = np.abs(a - b) / np.maximum(1.0, np.abs(b))
+    assert err.max(initial=0.0) <= rtol, (err.max(), np.unravel_index(err.argmax(), err.shape))
 
 
 def test_equation_pair_kernel_and_its_gradient():
