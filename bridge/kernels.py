@@ -41,6 +41,7 @@ and then through the receivers of each recurrence mode (ReLU: mask a > 0).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import namedtuple
 
@@ -565,6 +566,15 @@ def _bodies(br, bv, shift):
     return Bodies(bx, by, bvx, bvy, ex, ey)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _named(net, lrn, nbr, model, out):
+    """The structures from plain tuples in the order of their fields. numba types a plain
+    tuple of arrays and numbers in C but a named one in Python (2 us a call, 3% of a step
+    at N = 50, measured); a structure passed in another's place fails here on its field
+    count (3, 4, 2, 13, 9)."""
+    return Net(*net), Learners(*lrn), NeighbourCSR(*nbr), Model(*model), Outputs(*out)
+
+
 @njit(cache=True, error_model="numpy")
 def step_serial(net, lrn, br, bv, nbr, model, out):
     """All particles, one thread.
@@ -572,8 +582,10 @@ def step_serial(net, lrn, br, bv, nbr, model, out):
     Args:
         net: :class:`Net` at t; lrn: :class:`Learners` ``[n, 2]``; br, bv ``[m, 2]`` every
             body (particles first); nbr: :class:`NeighbourCSR` (read when
-            ``model.use_list``); model: :class:`Model`; out: :class:`Outputs` to write.
+            ``model.use_list``); model: :class:`Model`; out: :class:`Outputs` to write;
+            each structure as ``tuple(structure)`` (see :func:`_named`).
     """
+    net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
     bod = _bodies(br, bv, model.shift)
     _particles(0, lrn.r.shape[0], net, lrn, bod, nbr, model, out)
 
@@ -590,6 +602,7 @@ def step_parallel(net, lrn, br, bv, nbr, model, out):
     """All particles over numba's threads, in blocks (particles are independent, so the
     result does not depend on the threads: deterministic). Arguments as
     :func:`step_serial`."""
+    net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
     # (built here, not in the threaded loop's function: numba's parfor lowering cannot
     # name a namedtuple made inside the function it parallelises)
     _blocks(net, lrn, _bodies(br, bv, model.shift), nbr, model, out)
@@ -604,6 +617,7 @@ def mode_code(recurrence: str) -> tuple[int, int]:
     return MODE_SETTLE, int(recurrence.split("-")[1])
 
 
+@functools.lru_cache(maxsize=64)  # a run asks for the same one every step: 3 us saved
 def model_of(cfg, use_list: bool, cutoff2: float) -> Model:
     """The kernel's :class:`Model` from a :class:`bridge.config.ModelConfig`."""
     mode, K = mode_code(cfg.recurrence)
@@ -655,6 +669,7 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
         loss=np.empty((n, 4), dt), grad_norm=np.empty(n, dt),
     )  # fmt: skip
     kernel = step_parallel if n * len(br) >= PARALLEL_PAIRS else step_serial
-    kernel(Net(W, b, h), Learners(r, v, hd, dest), br, bv, NeighbourCSR(offsets, nbrs),
-           model_of(cfg, use_list, cutoff2), out)  # fmt: skip
-    return StepOutput(**out._asdict())
+    kernel(tuple(Net(W, b, h)), tuple(Learners(r, v, hd, dest)), br, bv,
+           tuple(NeighbourCSR(offsets, nbrs)), tuple(model_of(cfg, use_list, cutoff2)),
+           tuple(out))  # fmt: skip
+    return StepOutput(*out)  # the same fields in the same order (tested)
