@@ -394,3 +394,23 @@ def test_equation_update_back_through_the_receivers(mode, clip):
     _close(out.b, s.b - 0.3 * cb.numpy(), rtol=1e-12)
     if clip is not None:
         assert (norm.numpy() > clip).all()  # the clip really binds
+
+
+def test_structures_match_the_step_output_and_a_swap_fails_typing():
+    from numba.core.errors import TypingError
+
+    assert K.Outputs._fields == tuple(f.name for f in dataclasses.fields(learner.StepOutput))
+    s = as_numpy(random_input(n=3, seed=47))
+    cfg = ModelConfig()
+    n = len(s.r)
+    out = K.Outputs(np.empty_like(s.W), np.empty_like(s.b), np.empty_like(s.h),
+                    *(np.empty((n, 2)) for _ in range(3)), np.empty((n, 4)), np.empty((n, 4)),
+                    np.empty(n))  # fmt: skip
+    net, lrn = K.Net(s.W, s.b, s.h), K.Learners(s.r, s.v, s.heading, s.dest)
+    nbr, model = K.NeighbourCSR(K._NO_OFFSETS, K._NO_NEIGHBOURS), K.model_of(cfg, False, np.inf)
+    K.step_serial(tuple(net), tuple(lrn), s.r, s.v, tuple(nbr), tuple(model), tuple(out))
+    ref = step_arrays(s, cfg)
+    for f in FIELDS:
+        assert np.array_equal(getattr(out, f), getattr(ref, f)), f
+    with pytest.raises(TypingError):
+        K.step_serial(tuple(lrn), tuple(net), s.r, s.v, tuple(nbr), tuple(model), tuple(out))
