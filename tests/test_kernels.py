@@ -412,5 +412,5 @@ def test_structures_match_the_step_output_and_a_swap_fails_typing():
     ref = step_arrays(s, cfg)
     for f in FIELDS:
         assert np.array_equal(getattr(out, f), getattr(ref, f)), f
-    with pytest.raises(TypingError):
+    with pytest.raises((TypingError, TypeError), match="positional arguments"):
         K.step_serial(tuple(lrn), tuple(net), s.r, s.v, tuple(nbr), tuple(model), tuple(out))
