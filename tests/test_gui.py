@@ -1,5 +1,6 @@
 """``bridge run --gui``: the same loop through TraCI in sumo-gui, under Xvfb (skipped when
-Xvfb is not installed), the destinations drawn, a screenshot, and the no-display error."""
+Xvfb is not installed), the destinations drawn, a screenshot read back pixel by pixel, and
+the no-display error."""
 
 import os
 import select
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from PIL import Image
 
 from bridge.cli import main
 from bridge.coupling import Coupling
@@ -90,6 +92,7 @@ def test_gui_shows_destinations_and_takes_a_screenshot(tmp_path, display, monkey
         backend.show_destinations(np.array(["0", "1"]), moved)
         assert np.allclose(np.array(poly.getShape(DEST_SHAPE_PREFIX + "0")).mean(0), 1000 * m)
         assert DEST_SHAPE_PREFIX + "2" not in poly.getIDList()
+        colours = {vid: np.array(backend.api.vehicle.getColor(vid)[:3]) for vid in "012"}
         view = backend.api.gui.getIDList()[0]
         xmin, ymin, xmax, ymax = np.ravel(backend.api.gui.getBoundary(view))
         assert xmin < 0 < 100 < xmax and ymin < 0 < 100 < ymax  # the driving square in view
@@ -100,6 +103,24 @@ def test_gui_shows_destinations_and_takes_a_screenshot(tmp_path, display, monkey
         backend.close()
     assert png.exists() and png.stat().st_size > 1000
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # what it shows: at each shown destination's place in the view (0's moved, 1's as
+    # placed), a solid disk of that learner's colour and no other's; at 2's former
+    # destination, nothing of its colour any more
+    with Image.open(png) as im:
+        pixels = np.asarray(im.convert("RGB")).astype(int)
+    rows, cols = pixels.shape[:2]
+    assert abs(cols / rows - (xmax - xmin) / (ymax - ymin)) < 0.01  # the whole view
+    for vid, dest in zip(("0", "1", "2"), (*moved, run.initial.dest[2]), strict=True):
+        x, y = dest * m
+        px, py = (x - xmin) / (xmax - xmin) * cols, (ymax - y) / (ymax - ymin) * rows
+        yy, xx = np.mgrid[:rows, :cols]
+        near = np.hypot(xx - px, yy - py) < 6
+        for other, colour in colours.items():
+            hits = int((np.abs(pixels[near] - colour).sum(1) == 0).sum())
+            if other == vid and vid != "2":
+                assert hits >= 0.8 * near.sum(), (vid, hits, int(near.sum()))
+            else:
+                assert hits == 0, (vid, other, hits)
 
 
 def test_the_destination_hook_follows_arrivals():
