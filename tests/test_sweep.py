@@ -59,7 +59,9 @@ def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys, spec
         assert swept["metrics"] == s["metrics"] and swept["config"]["model"] == \
             s["config"]["model"]  # fmt: skip
         for k, v in s["metrics"].items():  # the row carries the summary's metrics
-            if k != "steps":
+            if isinstance(v, str):  # e.g. tau_fit: the fit's verdict
+                assert row[k] == v, k
+            elif k != "steps":
                 assert same(float(row[k]), float("nan") if v is None else float(v)), k
         # the same trajectories, bit for bit
         assert pq.read_table(ref / "trace.parquet").equals(
