@@ -176,14 +176,38 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class PolicyConfig:
+    """Which policy drives the bodies a run controls (:mod:`bridge.policy`).
+
+    Attributes:
+        name: a registered policy (``learned``, the paper's model, by default).
+        params: ``((key, value), ...)`` sorted, e.g. ``(("orca.time_horizon", 50.0),)``;
+            keys not given take their defaults (derived from the car where stated).
+    """
+
+    name: str = "learned"
+    params: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        from bridge.policy import check_params, get_spec  # the registry lives there
+
+        get_spec(self.name)
+        check_params(self.params, "policy parameters")
+
+    def value(self, key: str, default=None):
+        return dict(self.params).get(key, default)
+
+
+@dataclass(frozen=True)
 class RunConfig:
-    """One run: model, world, length, seed and outputs."""
+    """One run: model, world, length, seed, outputs and the policy."""
 
     model: ModelConfig = field(default_factory=ModelConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     steps: int = 10000
     seed: int = 0
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
 
     def __post_init__(self) -> None:
         if not isinstance(self.steps, int) or self.steps < 0:
@@ -199,12 +223,15 @@ class RunConfig:
         world = dict(d["world"])
         if world.get("polygon") is not None:
             world["polygon"] = tuple(tuple(float(c) for c in p) for p in world["polygon"])
+        policy = d.get("policy") or {}  # checkpoints from before policies: learned
         return RunConfig(
             model=ModelConfig(**d["model"]),
             world=WorldConfig(**world),
             output=OutputConfig(**d["output"]),
             steps=int(d["steps"]),
             seed=int(d["seed"]),
+            policy=PolicyConfig(policy.get("name", "learned"),
+                                tuple((str(k), v) for k, v in policy.get("params", ()))),
         )
 
 

@@ -15,18 +15,22 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from bridge import learner, metrics
+from bridge import metrics
+from bridge import policy as policies
 from bridge.backend import Backend, Bodies, KinematicBackend, Snapshot
-from bridge.config import RunConfig
+from bridge.config import ConfigError, RunConfig
+from bridge.layout import InitialPlacement, Layout
 from bridge.metrics import RunMetrics
-from bridge.neighbours import NeighbourList
 from bridge.network import init_parameters
+from bridge.policy import Policy, PolicyInput, PolicyOutput
 from bridge.population import Population
 from bridge.recording import TraceWriter, load_checkpoint, save_checkpoint
 from bridge.world import Polygon, SpawnGrid, draw_heading, draw_spawn
 
 CHECKPOINT_VERSION = 1
-CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what must stay finite
+CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what the learned model keeps finite
+__all__ = ["Coupling", "InitialPlacement", "Layout", "ModelDiverged", "StepRecord",
+           "kinematic_world", "make_streams", "resume_kinematic"]  # fmt: skip
 
 
 @njit(cache=True, fastmath={"reassoc", "contract"})
@@ -84,24 +88,6 @@ class StepRecord:
     sensed: Bodies
 
 
-@dataclass(frozen=True)
-class InitialPlacement:
-    """A deterministic first admission instead of the random spawn (encounter presets).
-
-    Attributes:
-        r, heading, dest: ``[n, 2]`` centres, unit headings, destinations (model units),
-            in the order of the backend's pending ids.
-        W, b: optional given networks ``[n, 26, 28]``, ``[n, 26]`` (default: fresh ones
-            drawn from the network stream, as for a random spawn).
-    """
-
-    r: np.ndarray
-    heading: np.ndarray
-    dest: np.ndarray
-    W: np.ndarray | None = None
-    b: np.ndarray | None = None
-
-
 def make_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     """The world stream (spawns, headings, destinations) and the network stream."""
     world, net = np.random.SeedSequence(seed).spawn(2)
@@ -113,14 +99,16 @@ class Coupling:
 
     Args:
         backend: the host world.
-        config: the run's configuration (model, world geometry, seed).
+        config: the run's configuration (model, world geometry, seed, policy).
         polygon: where spawns and destinations are drawn (default: from ``config.world``).
         trace: optional :class:`~bridge.recording.TraceWriter`.
         state: internal, used by :meth:`resume`.
-        initial: optional :class:`InitialPlacement` consumed by the first admission.
+        initial: optional :class:`~bridge.layout.Layout` consumed by the first admission.
         on_destinations: optional ``f(ids [n], dest [n, 2])`` of every live learner, called
             after the admission of a step whenever a destination was drawn or a learner
             joined or left (e.g. ``SumoBackend.show_destinations`` for the GUI).
+        assign: optional ``f(ids) -> policy names`` for bodies being admitted (a SUMO
+            scenario's per-vType ``bridge.policy``); default: ``config.policy.name``.
     """
 
     def __init__(
@@ -130,19 +118,20 @@ class Coupling:
         polygon: Polygon | None = None,
         trace: TraceWriter | None = None,
         state: dict | None = None,
-        initial: InitialPlacement | None = None,
+        initial: Layout | None = None,
         on_destinations=None,
+        assign=None,
     ) -> None:
         self.backend, self.config, self.trace = backend, config, trace
         self._initial = initial
         self._on_destinations, self._dest_shown = on_destinations, None
+        self._assign = assign
         self.model = config.model
         self.polygon = polygon or Polygon.from_points(config.world.vertices)
-        self.neighbours = None
-        if self.model.cutoff is not None:
-            self.neighbours = NeighbourList(
-                self.model.cutoff, self.model.skin, self.model.eps, self.model.v_max
-            )
+        self.policies: dict[str, Policy] = {}
+        self.policy_of: dict[str, str] = {}  # driven body id -> policy name
+        self.routes: dict[str, list] = {}  # id -> [goals [k, 2], index, on_arrival]
+        self._group_cache = None
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
         if state is None:
             self.rng_world, self.rng_net = make_streams(config.seed)
@@ -156,10 +145,25 @@ class Coupling:
             self.rng_world, self.rng_net = state["rng_world"], state["rng_net"]
             self.population, self.metrics = state["population"], state["metrics"]
             self.step_index = state["step"]
+            self.policy_of = dict(state.get("policy_of", {}))
+            self.routes = {k: [np.asarray(g, float).reshape(-1, 2), int(i), str(o)]
+                           for k, (g, i, o) in state.get("routes", {}).items()}  # fmt: skip
+            ids = self.population.alive_ids
+            for name in {self.policy_of.get(i, config.policy.name) for i in ids}:
+                if not policies.get_spec(name).resumable:
+                    raise ConfigError(f"policy {name} cannot be resumed: its library's state "
+                                      "is not saved in a checkpoint (rerun from the start)")
         self._closed = False
         self._slot_cache = None
         self._spare: tuple | None = None
         self._learner_mask: np.ndarray | None = None
+
+    def policy(self, name: str) -> Policy:
+        """The policy ``name`` of this run (built on first use)."""
+        p = self.policies.get(name)
+        if p is None:
+            p = self.policies[name] = policies.build(self.config, name)
+        return p
 
     def _all_learners(self, n: int) -> np.ndarray:
         if self._learner_mask is None or len(self._learner_mask) != n:
@@ -207,8 +211,11 @@ class Coupling:
             )
             if gone:
                 self.population = self.population.remove(gone)
+                for i in gone:
+                    self.policy_of.pop(i, None)
+                    self.routes.pop(i, None)
         slots = self._slots(lr.ids)
-        out = self._model_step(snap, slots)
+        out = self._policy_step(snap, slots)
         r_next, v_next, h_next = (
             np.asarray(a, dtype=np.float64) for a in (out.r_next, out.v_next, out.heading_next)
         )
@@ -240,36 +247,86 @@ class Coupling:
 
     # -- pieces ---------------------------------------------------------------------
 
-    def _model_step(self, snap: Snapshot, slots: np.ndarray) -> learner.StepOutput:
-        pop, lr = self.population, snap.learners
-        contiguous = self._slot_cache[3]  # the snapshot holds every slot, in slot order
-        take = (lambda a: a) if contiguous else (lambda a: a[slots])
-        inp = learner.StepInput(
-            W=take(pop.W), b=take(pop.b), h=take(pop.h),
-            r=lr.r, v=lr.v, heading=lr.heading, dest=take(pop.dest),
-            sensed_r=snap.sensed.r.reshape(-1, 2), sensed_v=snap.sensed.v.reshape(-1, 2),
-        )  # fmt: skip
-        key = None
-        if self.neighbours is not None:
-            key = np.concatenate((lr.ids, snap.sensed.ids))
-        out = learner.step_arrays(inp, self.model, self.neighbours, key, self._recycled())
-        del inp
-        self._check_finite(out, lr.ids)
-        if contiguous:
-            W, b, h = out.W, out.b, out.h
-            self._spare = (pop.W, pop.b, pop.h)
+    def _groups(self, ids: np.ndarray) -> tuple[list, np.ndarray | None]:
+        """``([(policy, rows or None for all)], rows whose loss is scored or None for
+        all)``, cached while the snapshot's ids are the same array."""
+        c = self._group_cache
+        if c is not None and c[0] is ids:
+            return c[1], c[2]
+        default = self.config.policy.name
+        names = np.array([self.policy_of.get(i, default) for i in ids.tolist()], dtype=object)
+        kinds = list(dict.fromkeys(names.tolist())) or [default]
+        if len(kinds) == 1:
+            groups = [(self.policy(kinds[0]), None)]
+            scored = None
         else:
-            W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
-            W[slots], b[slots], h[slots] = out.W, out.b, out.h
-        # direct construction: dataclasses.replace costs more than the rest of this method
-        self.population = Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step)
-        return out
+            groups = [(self.policy(k), np.flatnonzero(names == k)) for k in kinds]
+            scored = np.zeros(len(ids), bool)
+            for p, rows in groups:
+                scored[rows] = "loss" in p.checked
+        self._group_cache = (ids, groups, scored)
+        return groups, scored
 
-    def _check_finite(self, out: learner.StepOutput, ids) -> None:
-        arrays = [getattr(out, what) for what in CHECKED]
-        if _all_finite(*arrays):  # one compiled call; the search only once something is wrong
-            return
-        for what, a in zip(CHECKED, arrays, strict=True):
+    def _policy_step(self, snap: Snapshot, slots: np.ndarray) -> PolicyOutput:
+        """Every policy's bodies over one step, from the same snapshot."""
+        pop, lr, s = self.population, snap.learners, snap.sensed
+        groups, _ = self._groups(lr.ids)
+        if groups[0][1] is None:  # one policy drives every body
+            contiguous = self._slot_cache[3]  # the snapshot holds every slot, in slot order
+            take = (lambda a: a) if contiguous else (lambda a: a[slots])
+            pol = groups[0][0]
+            inp = PolicyInput(
+                self.step_index, lr.ids, lr.r, lr.v, lr.heading, take(pop.dest),
+                take(pop.W), take(pop.b), take(pop.h), s.ids, s.r.reshape(-1, 2),
+                s.v.reshape(-1, 2), s.heading.reshape(-1, 2), s.length, s.width,
+                self._recycled(),
+            )  # fmt: skip
+            out = pol.step(inp)
+            del inp
+            self._check_finite(out, lr.ids, pol.checked)
+            if out.W is pop.W or not contiguous:
+                W, b, h = pop.W, pop.b, pop.h
+                if out.W is not pop.W:
+                    W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
+                    W[slots], b[slots], h[slots] = out.W, out.b, out.h
+            else:
+                W, b, h = out.W, out.b, out.h
+                self._spare = (pop.W, pop.b, pop.h)
+            # direct construction: dataclasses.replace costs more than the rest of the step
+            self.population = Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step)
+            return out
+        n = len(lr)
+        r_next, v_next, h_next = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+        inputs, loss = np.full((n, 4), np.nan), np.full((n, 4), np.nan)
+        W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
+        for pol, rows in groups:
+            rest = np.ones(n, bool)
+            rest[rows] = False
+            k = slots[rows]
+
+            def others(a, c, rest=rest):
+                return np.concatenate((a[rest], c))
+
+            inp = PolicyInput(
+                self.step_index, lr.ids[rows], lr.r[rows], lr.v[rows], lr.heading[rows],
+                pop.dest[k], pop.W[k], pop.b[k], pop.h[k],
+                others(lr.ids, s.ids), others(lr.r, s.r.reshape(-1, 2)),
+                others(lr.v, s.v.reshape(-1, 2)), others(lr.heading, s.heading.reshape(-1, 2)),
+                others(lr.length, s.length), others(lr.width, s.width),
+            )  # fmt: skip
+            out = pol.step(inp)
+            self._check_finite(out, lr.ids[rows], pol.checked)
+            r_next[rows], v_next[rows], h_next[rows] = out.r_next, out.v_next, out.heading_next
+            inputs[rows], loss[rows] = out.inputs, out.loss
+            W[k], b[k], h[k] = out.W, out.b, out.h
+        self.population = Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step)
+        return PolicyOutput(r_next, v_next, h_next, inputs, loss, W[slots], b[slots], h[slots])
+
+    def _check_finite(self, out: PolicyOutput, ids, checked) -> None:
+        arrays = [getattr(out, what) for what in checked]
+        if len(checked) == len(CHECKED) and _all_finite(*arrays):
+            return  # one compiled call; the search only once something is wrong
+        for what, a in zip(checked, arrays, strict=True):
             bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(1)
             if bad.any():
                 raise ModelDiverged(self.step_index, str(ids[int(np.flatnonzero(bad)[0])]), what)
@@ -288,12 +345,42 @@ class Coupling:
         if count:
             trips = self.step_index + 1 - pop.dest_step[slots]
             dest, dest_step = pop.dest.copy(), pop.dest_step.copy()
-            for k in slots[arrived]:
-                dest[k] = self.polygon.sample(self.rng_world)
+            done: dict[str, list] = {"stop": [], "leave": []}
+            for j in np.flatnonzero(arrived):
+                k, i = slots[j], lr.ids[j]
+                route = self.routes.get(i) if self.routes else None
                 dest_step[k] = self.step_index + 1
+                if route is None:  # the paper's rule
+                    dest[k] = self.polygon.sample(self.rng_world)
+                    continue
+                goals, index, on = route
+                if index + 1 < len(goals):
+                    route[1] = index + 1
+                elif on == "next":
+                    route[1] = 0
+                elif on == "redraw":
+                    del self.routes[i]
+                    dest[k] = self.polygon.sample(self.rng_world)
+                    continue
+                else:
+                    done[on].append(i)
+                    continue
+                dest[k] = goals[route[1]]
             self.population = dataclasses.replace(pop, dest=dest, dest_step=dest_step)
+            if done["leave"]:
+                self.backend.remove(done["leave"])
+            if done["stop"]:
+                park = getattr(self.backend, "park", None)
+                if park is None:
+                    raise ConfigError("on-arrival stop needs a backend that can park bodies "
+                                      "(the standalone world)")  # fmt: skip
+                park(done["stop"])
         inputs, loss = (np.asarray(a, dtype=np.float64) for a in (out.inputs, out.loss))
-        self.metrics.record_step(lr.ids, loss, arrived, trips)
+        _, scored = self._groups(lr.ids)
+        if scored is None:
+            self.metrics.record_step(lr.ids, loss, arrived, trips)
+        else:  # the mean loss over the bodies that have one
+            self.metrics.record_step(lr.ids, loss, arrived, trips, scored)
         s = snap.sensed
         if len(s):
             bodies = [np.concatenate((a, b)) for a, b in (
@@ -338,6 +425,7 @@ class Coupling:
             dest.append(self.polygon.sample(self.rng_world))
         W, b = init_parameters(self.rng_net, len(snap.pending))
         ids = list(snap.pending)
+        self._assign_policies(ids)
         self.population = self.population.add(ids, W, b, np.array(dest), self.step_index)
         self.backend.place(ids, np.array(pos), np.array(head))
 
@@ -346,13 +434,26 @@ class Coupling:
         init, self._initial = self._initial, None
         ids = list(snap.pending)
         if len(init.r) != len(ids):
-            raise ValueError(f"initial placement has {len(init.r)} cars for {len(ids)} pending")
+            raise ConfigError(f"layout has {len(init.r)} cars for {len(ids)} pending")
         W, b = init.W, init.b
         if W is None or b is None:
             W, b = init_parameters(self.rng_net, len(ids))
         dest = np.asarray(init.dest, dtype=np.float64).reshape(-1, 2)
+        self._assign_policies(ids)
+        if not init.plain:
+            for j, i in enumerate(ids):
+                self.routes[i] = [init.route(j), 0, init.on_arrival[j]]
         self.population = self.population.add(ids, W, b, dest, self.step_index)
         self.backend.place(ids, np.asarray(init.r, float), np.asarray(init.heading, float))
+
+    def _assign_policies(self, ids: list[str]) -> None:
+        """Which policy drives each admitted body (checked here, once)."""
+        if self._assign is None:
+            return  # config.policy.name: nothing to store
+        for i, name in zip(ids, self._assign(ids), strict=True):
+            self.policy(name)
+            if name != self.config.policy.name:
+                self.policy_of[i] = name
 
     # -- checkpoints ----------------------------------------------------------------
 
@@ -381,6 +482,8 @@ class Coupling:
             "metrics": self.metrics.state(),
             "pending": list(snap.pending),
             "time": snap.time,
+            "policy_of": self.policy_of,
+            "routes": {k: [g.tolist(), i, o] for k, (g, i, o) in self.routes.items()},
             **(extra or {}),
         }
         save_checkpoint(path, arrays, meta)
@@ -412,6 +515,8 @@ class Coupling:
             "rng_world": rng_world,
             "rng_net": rng_net,
             "step": int(arrays["step"]),
+            "policy_of": meta.get("policy_of", {}),
+            "routes": meta.get("routes", {}),
         }
 
 
@@ -432,7 +537,7 @@ def kinematic_world(
         config: the run configuration (``config.world.n`` particles, ``config.seed``).
         trace: optional trace writer; fcd: optional FCD writer.
         sensed: optional scripted bodies moving at constant velocity.
-        initial: optional deterministic first placement (see :class:`InitialPlacement`).
+        initial: optional deterministic first placement (see :class:`~bridge.layout.Layout`).
     """
     w = config.world
     backend = KinematicBackend(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 Tensor = torch.Tensor
@@ -50,3 +51,23 @@ def estimate_others(r: Tensor, v: Tensor, eps: float, order: int) -> tuple[Tenso
     if order == 1:
         return r + eps * v, v
     return r, v
+
+
+def euler_np(r: np.ndarray, v_next: np.ndarray, eps: float) -> np.ndarray:
+    """The baselines' integration rule: r(t + eps) = r(t) + eps v(t + eps) (explicit
+    Euler on the new velocity, as RVO2 and JuPedSim move their agents).
+
+    Args:
+        r, v_next: ``[n, 2]`` numpy.
+
+    Returns:
+        ``[n, 2]``.
+    """
+    return r + eps * v_next
+
+
+def heading_np(v: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """:func:`heading_of` on numpy ``[n, 2]`` arrays: v/|v| where |v| > 0, else previous."""
+    speed = np.hypot(v[:, 0], v[:, 1])[:, None]
+    moving = speed > 0
+    return np.where(moving, v / np.where(moving, speed, 1.0), previous)

@@ -395,10 +395,14 @@ class RunMetrics:
     collisions: CollisionCounter = field(default_factory=CollisionCounter)
     _last_ids: object = field(default=None, repr=False, compare=False)
 
-    def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips) -> None:
+    def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips,
+                    scored: np.ndarray | None = None) -> None:  # fmt: skip
         """Loss ``[n, 4]``, arrived ``[n]`` bool, trips ``[n]`` (trip time where arrived;
-        may be None when nobody arrived)."""
+        may be None when nobody arrived); scored: ``[n]`` bool, the rows whose loss enters
+        the mean (default all; a policy without a loss has NaN rows)."""
         # (the loop checks the step is finite before it records it)
+        if scored is not None:
+            loss = loss[scored]
         self.mean_loss.append(_column_means(loss).tolist() if len(loss) else [math.nan] * 4)
         self.particle_steps += len(ids)
         if ids is not self._last_ids:  # the same id array while the set is unchanged

@@ -29,7 +29,8 @@ import pandas as pd
 
 from bridge.analysis import encounters, pair_steps, states_from_arrays
 from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
-from bridge.coupling import InitialPlacement, kinematic_world
+from bridge.coupling import kinematic_world
+from bridge.layout import InitialPlacement
 from bridge.network import N_HIDDEN
 
 SIZE = 5000.0

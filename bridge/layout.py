@@ -1,0 +1,126 @@
+"""Per-body layouts: given starts, goal lists and what a body does on its last arrival.
+
+A :class:`Layout` replaces the random first spawn of a run (the encounter presets, the
+circle benchmark; later per-vehicle definitions in SUMO scenario files). Each body starts
+at a given centre and heading, drives to its goals in order, and when it reaches its last
+goal does what ``on_arrival`` says:
+
+- ``redraw``: a new destination drawn uniformly in the polygon from the world stream (the
+  paper's rule, the default), and from then on redrawn at every arrival;
+- ``next``: the goal list again from its first goal (a patrol);
+- ``stop``: the body parks where it arrived, at rest; it is no longer driven but stays
+  sensed (an obstacle) until the run ends (standalone world only);
+- ``leave``: the body leaves the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge.config import ConfigError
+from bridge.network import N_RECEIVERS, N_SENDERS
+
+ON_ARRIVAL = ("redraw", "next", "stop", "leave")
+
+
+def _points(value, name: str, n: int | None) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"layout {name} must be numbers") from None
+    if a.ndim != 2 or a.shape[1] != 2 or (n is not None and len(a) != n):
+        want = f"[{n}, 2]" if n is not None else "[k, 2]"
+        raise ConfigError(f"layout {name} must have shape {want}, got {list(a.shape)}")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError(f"layout {name} has non-finite coordinates")
+    return a
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Given first placements of ``n`` bodies (model units), in the order of the backend's
+    pending ids.
+
+    Attributes:
+        r: ``[n, 2]`` start centres.
+        heading: ``[n, 2]`` start headings (normalised here unless unit already; none zero).
+        dest: ``[n, 2]`` first goals.
+        W, b: optional given networks ``[n, 26, 28]``, ``[n, 26]`` (default: fresh ones
+            drawn from the network stream, as for a random spawn).
+        goals: optional per body the goals after the first, a tuple of ``n`` arrays
+            ``[k_i, 2]`` (k_i may be 0); default none.
+        on_arrival: one of :data:`ON_ARRIVAL` for every body, or a tuple of ``n``.
+
+    Raises:
+        ConfigError: naming the field, for any malformed or non-finite entry.
+    """
+
+    r: np.ndarray
+    heading: np.ndarray
+    dest: np.ndarray
+    W: np.ndarray | None = None
+    b: np.ndarray | None = None
+    goals: tuple | None = None
+    on_arrival: str | tuple[str, ...] = "redraw"
+
+    def __post_init__(self) -> None:
+        r = _points(self.r, "r", None)
+        n = len(r)
+        if n < 1:
+            raise ConfigError("layout r needs at least one body")
+        heading = _points(self.heading, "heading", n)
+        norm = np.hypot(heading[:, 0], heading[:, 1])
+        if not np.all(norm > 0):
+            raise ConfigError(f"layout heading of body {int(np.argmin(norm))} is zero")
+        set_ = object.__setattr__
+        set_(self, "r", r)
+        # unit headings are kept as given, bit for bit (the presets' trajectories)
+        off = np.abs(norm - 1.0) > 1e-12
+        set_(self, "heading", np.where(off[:, None], heading / norm[:, None], heading))
+        set_(self, "dest", _points(self.dest, "dest", n))
+        if (self.W is None) != (self.b is None):
+            raise ConfigError("layout W and b must be given together")
+        if self.W is not None:
+            W, b = np.asarray(self.W, np.float64), np.asarray(self.b, np.float64)
+            if W.shape != (n, N_RECEIVERS, N_SENDERS) or b.shape != (n, N_RECEIVERS):
+                raise ConfigError(f"layout W, b must have shapes [{n}, {N_RECEIVERS}, "
+                                  f"{N_SENDERS}], [{n}, {N_RECEIVERS}]")  # fmt: skip
+            if not (np.all(np.isfinite(W)) and np.all(np.isfinite(b))):
+                raise ConfigError("layout W, b have non-finite entries")
+        goals = self.goals
+        if goals is None:
+            goals = tuple(np.zeros((0, 2)) for _ in range(n))
+        elif len(goals) != n:
+            raise ConfigError(f"layout goals needs one list per body ({n}), got {len(goals)}")
+        goals = tuple(
+            np.zeros((0, 2)) if len(np.asarray(g)) == 0 else _points(g, f"goals[{i}]", None)
+            for i, g in enumerate(goals)
+        )
+        set_(self, "goals", goals)
+        on = self.on_arrival
+        on = (on,) * n if isinstance(on, str) else tuple(on)
+        if len(on) != n:
+            raise ConfigError(f"layout on_arrival needs one entry per body ({n}), got {len(on)}")
+        for i, o in enumerate(on):
+            if o not in ON_ARRIVAL:
+                raise ConfigError(f"layout on_arrival[{i}] must be one of "
+                                  f"{', '.join(ON_ARRIVAL)}, got {o!r}")  # fmt: skip
+        set_(self, "on_arrival", on)
+
+    def __len__(self) -> int:
+        return len(self.r)
+
+    def route(self, i: int) -> np.ndarray:
+        """Body ``i``'s goals in order: ``[1 + k_i, 2]``."""
+        return np.concatenate((self.dest[i : i + 1], self.goals[i]))
+
+    @property
+    def plain(self) -> bool:
+        """Every body redraws after its only goal: the paper's rule, nothing to track."""
+        return all(len(g) == 0 for g in self.goals) and set(self.on_arrival) == {"redraw"}
+
+
+#: the name the encounter presets and the SUMO scenarios use
+InitialPlacement = Layout
