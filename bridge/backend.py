@@ -136,6 +136,22 @@ class KinematicBackend:
         self._r, self._v, self._h = self._r[keep], self._v[keep], self._h[keep]
         self._pending = [i for i in self._pending if i not in set(ids)]
 
+    def park(self, ids: list[str]) -> None:
+        """Stop learners where they are: from now on they are sensed bodies at rest
+        (on-arrival ``stop``), keeping their id, heading and size."""
+        gone = set(ids)
+        k = np.array([i in gone for i in self._ids], dtype=bool)
+        s, n = self.sensed, int(k.sum())
+        self.sensed = Bodies(
+            np.concatenate((s.ids, np.array(self._ids, dtype=object)[k])),
+            np.concatenate((s.r.reshape(-1, 2), self._r[k])),
+            np.concatenate((s.v.reshape(-1, 2), np.zeros((n, 2)))),
+            np.concatenate((s.heading.reshape(-1, 2), self._h[k])),
+            np.concatenate((s.length, np.full(n, self.car_length))),
+            np.concatenate((s.width, np.full(n, self.car_width))),
+        )
+        self.remove(list(ids))
+
     def _learners(self) -> Bodies:
         n = len(self._ids)
         if self._ids_array is None or len(self._ids_array) != n:

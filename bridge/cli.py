@@ -98,6 +98,54 @@ def add_model_flags(p: argparse.ArgumentParser, defaults: ModelConfig) -> None:
     )  # fmt: skip
 
 
+def add_policy_flags(p: argparse.ArgumentParser) -> None:
+    from bridge import policy, variants
+
+    g = p.add_argument_group("policy (what drives the cars)")
+    g.add_argument("--policy", default="learned", metavar="NAME",
+                   help="one of: " + policy.help_text())  # fmt: skip
+    g.add_argument("--variant", default=None, metavar="NAME",
+                   help="a named set of model options: " + variants.help_text())  # fmt: skip
+    g.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="a policy parameter, e.g. --set orca.time_horizon=50 (keys and defaults above)",
+    )  # fmt: skip
+    g.add_argument("--evaluate", action="store_true",
+                   help="also report near misses (TTC < 50 steps), trip-time and path-length "
+                   "ratios to free flow and deadlock (bridge.evaluation)")  # fmt: skip
+
+
+def policy_config(name: str, overrides: list[str], origin: str = "--set"):
+    """The policy section from ``--policy`` and ``--set KEY=VALUE`` items."""
+    from bridge.config import PolicyConfig
+    from bridge.policy import check_params
+
+    params = {}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"{origin} expects KEY=VALUE, got {item!r}")
+        params[key.strip()] = value.strip()
+    check_params(params.items(), origin)
+    from bridge.policy import PARAMS
+
+    typed = tuple(sorted((k, PARAMS[k].parse(v, origin)) for k, v in params.items()))
+    return PolicyConfig(name, typed)
+
+
+def apply_variant(model: ModelConfig, name: str | None) -> ModelConfig:
+    """``--variant NAME`` over the model flags; a flag given with another value than the
+    variant's is an error."""
+    if name is None:
+        return model
+    from bridge.variants import get_variant
+
+    defaults = ModelConfig()
+    explicit = {f.name: getattr(model, f.name) for f in dataclasses.fields(model)
+                if getattr(model, f.name) != getattr(defaults, f.name)}  # fmt: skip
+    return get_variant(name).apply(model, explicit)
+
+
 def add_output_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("run and outputs")
     g.add_argument("--steps", type=nonneg_int, default=10000, help="total steps of the run")
@@ -148,10 +196,12 @@ def build_parser() -> Parser:
     g.add_argument("--arrival-radius", type=float, default=w.arrival_radius)
     add_model_flags(k, ModelConfig())
     add_output_flags(k)
+    add_policy_flags(k)
     k.add_argument(
         "--preset", default=None, metavar="NAME",
         help="deterministic encounter set-up of Fig. 1 instead of the random spawn: alone, "
-        "head-on, head-on-opposite-rules, three-way (sets --n and --size; try --steps 2500)",
+        "head-on, head-on-opposite-rules, three-way; benchmarks circle-12, circle-24, cross-2x5 "
+        "(sets --n and --size; try --steps 2500)",
     )  # fmt: skip
     k.set_defaults(handler=cmd_kinematic)
     add_run_parser(sub)
@@ -262,6 +312,9 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
 
     output = output_config(a)
     initial, extra = None, {}
+    if a.resume is not None and (a.policy != "learned" or a.variant or a.overrides):
+        raise ConfigError("--policy, --variant and --set cannot change a resumed run (it keeps "
+                          "the checkpoint's configuration)")  # fmt: skip
     if a.resume is not None and a.preset is not None:
         raise ConfigError("--preset and --resume exclude each other (a checkpoint has its state)")
     if a.resume is not None:
@@ -271,7 +324,8 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         except (OSError, ValueError, KeyError) as e:
             raise ConfigError(f"cannot read checkpoint {ckpt}: {e}") from None
         config = RunConfig(
-            model=saved.model, world=saved.world, output=output, steps=a.steps, seed=saved.seed
+            model=saved.model, world=saved.world, output=output, steps=a.steps, seed=saved.seed,
+            policy=saved.policy,
         )
         start = int(arrays["step"])
         if config.steps < start:
@@ -282,11 +336,16 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
             n=a.n, size=a.size, car_length=a.car_length, car_width=a.car_width,
             arrival_radius=a.arrival_radius,
         )  # fmt: skip
-        config = RunConfig(model_config(a), world, output, steps=a.steps, seed=a.seed)
+        model = apply_variant(model_config(a), a.variant)
+        config = RunConfig(model, world, output, steps=a.steps, seed=a.seed,
+                           policy=policy_config(a.policy, a.overrides))  # fmt: skip
+        if a.variant is not None:
+            extra["variant"] = a.variant
         if a.preset is not None:
             from bridge.presets import preset_run
 
-            config, initial, extra = preset_run(a.preset, config)
+            config, initial, info = preset_run(a.preset, config)
+            extra.update(info)
         start = 0
         out = prepare_out(Path(a.out) if a.out else default_out(), resuming=False)
     o = config.output
@@ -299,7 +358,8 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         try:
             if a.resume is not None:
                 return resume_kinematic(Path(a.resume), config, trace=trace, fcd=fcd)
-            return kinematic_world(config, trace=trace, fcd=fcd, initial=initial)
+            return kinematic_world(config, trace=trace, fcd=fcd, initial=initial,
+                                   evaluate=a.evaluate)  # fmt: skip
         except BaseException:
             fcd.abandon()
             raise

@@ -19,6 +19,7 @@ from bridge import metrics
 from bridge import policy as policies
 from bridge.backend import Backend, Bodies, KinematicBackend, Snapshot
 from bridge.config import ConfigError, RunConfig
+from bridge.evaluation import Evaluation
 from bridge.layout import InitialPlacement, Layout
 from bridge.metrics import RunMetrics
 from bridge.network import init_parameters
@@ -109,6 +110,8 @@ class Coupling:
             joined or left (e.g. ``SumoBackend.show_destinations`` for the GUI).
         assign: optional ``f(ids) -> policy names`` for bodies being admitted (a SUMO
             scenario's per-vType ``bridge.policy``); default: ``config.policy.name``.
+        evaluate: also accumulate :class:`~bridge.evaluation.Evaluation` (near misses,
+            trip and path ratios, deadlock), reported by :meth:`summary`.
     """
 
     def __init__(
@@ -121,8 +124,16 @@ class Coupling:
         initial: Layout | None = None,
         on_destinations=None,
         assign=None,
+        evaluate: bool = False,
     ) -> None:
         self.backend, self.config, self.trace = backend, config, trace
+        self.evaluation = None
+        if evaluate or (state is not None and state.get("evaluation")):
+            w = config.world
+            self.evaluation = Evaluation(config.model.eps, policies.cruise_speed(config),
+                                         w.arrival_radius, w.car_length)  # fmt: skip
+            if state is not None and state.get("evaluation"):
+                self.evaluation.restore(state["evaluation"])
         self._initial = initial
         self._on_destinations, self._dest_shown = on_destinations, None
         self._assign = assign
@@ -323,6 +334,8 @@ class Coupling:
         return PolicyOutput(r_next, v_next, h_next, inputs, loss, W[slots], b[slots], h[slots])
 
     def _check_finite(self, out: PolicyOutput, ids, checked) -> None:
+        if not len(ids):
+            return
         arrays = [getattr(out, what) for what in checked]
         if len(checked) == len(CHECKED) and _all_finite(*arrays):
             return  # one compiled call; the search only once something is wrong
@@ -341,6 +354,7 @@ class Coupling:
         else:
             dest_used = pop.dest[slots]
         arrived, count = metrics.arrived(r_next, dest_used, w.arrival_radius)
+        dest_step_used = pop.dest_step[slots] if self.evaluation is not None else None
         trips = None
         if count:
             trips = self.step_index + 1 - pop.dest_step[slots]
@@ -390,6 +404,11 @@ class Coupling:
         else:
             bodies = [lr.ids, self._all_learners(len(lr)), lr.r, lr.heading, lr.length, lr.width]
         self.metrics.collisions.update(*bodies)
+        if self.evaluation is not None:
+            v_all = np.concatenate((lr.v, s.v.reshape(-1, 2))) if len(s) else lr.v
+            every = (bodies[0], bodies[2], v_all, bodies[3], bodies[4], bodies[5], bodies[1])
+            self.evaluation.update(self.step_index, lr.ids, dest_step_used, lr.r, r_next,
+                                   dest_used, arrived, every)  # fmt: skip
         if self.trace is not None:
             self.trace.write(
                 self.step_index, lr.ids, lr.r, lr.v, lr.heading, dest_used, inputs, loss, arrived
@@ -455,6 +474,14 @@ class Coupling:
             if name != self.config.policy.name:
                 self.policy_of[i] = name
 
+    def summary(self) -> dict:
+        """The summary's metrics: :class:`~bridge.metrics.RunMetrics`, plus the comparison
+        metrics when evaluating."""
+        out = self.metrics.summary()
+        if self.evaluation is not None:
+            out.update(self.evaluation.summary())
+        return out
+
     # -- checkpoints ----------------------------------------------------------------
 
     def checkpoint(self, path: Path, extra: dict | None = None) -> None:
@@ -484,6 +511,7 @@ class Coupling:
             "time": snap.time,
             "policy_of": self.policy_of,
             "routes": {k: [g.tolist(), i, o] for k, (g, i, o) in self.routes.items()},
+            "evaluation": None if self.evaluation is None else self.evaluation.state(),
             **(extra or {}),
         }
         save_checkpoint(path, arrays, meta)
@@ -517,6 +545,7 @@ class Coupling:
             "step": int(arrays["step"]),
             "policy_of": meta.get("policy_of", {}),
             "routes": meta.get("routes", {}),
+            "evaluation": meta.get("evaluation"),
         }
 
 
@@ -529,7 +558,8 @@ def kinematic_world(
     trace: TraceWriter | None = None,
     fcd=None,
     sensed: Bodies | None = None,
-    initial: InitialPlacement | None = None,
+    initial: Layout | None = None,
+    evaluate: bool = False,
 ) -> Coupling:
     """The standalone world of MODEL.md as a ready :class:`Coupling` (notebook entry point).
 
@@ -538,12 +568,13 @@ def kinematic_world(
         trace: optional trace writer; fcd: optional FCD writer.
         sensed: optional scripted bodies moving at constant velocity.
         initial: optional deterministic first placement (see :class:`~bridge.layout.Layout`).
+        evaluate: also accumulate the comparison metrics (:mod:`bridge.evaluation`).
     """
     w = config.world
     backend = KinematicBackend(
         kinematic_ids(w.n), w.car_length, w.car_width, config.model.eps, sensed=sensed, fcd=fcd
     )
-    return Coupling(backend, config, trace=trace, initial=initial)
+    return Coupling(backend, config, trace=trace, initial=initial, evaluate=evaluate)
 
 
 def resume_kinematic(path: Path, config: RunConfig, trace=None, fcd=None) -> Coupling:

@@ -196,10 +196,13 @@ PRESETS: dict[str, Preset] = {
 
 def get_preset(name: str) -> Preset:
     """The preset called ``name``; ConfigError naming the known ones otherwise."""
+    from bridge.benchmarks import BENCHMARKS  # the literature's layouts, run the same way
+
+    known = {**PRESETS, **BENCHMARKS}
     try:
-        return PRESETS[name]
+        return known[name]
     except KeyError:
-        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})") from None
+        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(known)})") from None
 
 
 def preset_run(name: str, config: RunConfig) -> tuple[RunConfig, InitialPlacement, dict]:

@@ -138,7 +138,7 @@ def execute(
         "steps_done": coupling.step_index,
         "wall_time_s": wall,
         "steps_per_s": steps_run / wall if wall > 0 else None,
-        "metrics": coupling.metrics.summary(),
+        "metrics": coupling.summary(),
         **(extra_summary or {}),
     }
     write_json(out / "summary.json", summary)
