@@ -207,7 +207,60 @@ def build_parser() -> Parser:
     add_run_parser(sub)
     add_analysis_parsers(sub)
     add_bench_parser(sub)
+    add_compare_parser(sub)
     return parser
+
+
+def add_compare_parser(sub) -> None:
+    """``bridge compare`` (issue 9)."""
+    from bridge import compare, policy, variants
+
+    c = sub.add_parser(
+        "compare",
+        help="policies x scenarios x seeds on paired worlds: table.md, results.parquet, figure",
+        description="Run every policy on every scenario for every seed (the same spawns and "
+        "destinations under every policy) and write table.md (mean +- sd over seeds), "
+        "results.parquet (one row per run) and compare.png. Policies: "
+        + policy.help_text() + ". Variants of the learned model: " + variants.help_text()
+        + ". Scenarios: " + ", ".join(compare.scenario_names()) + ".",
+    )  # fmt: skip
+    c.add_argument("--policies", default=compare.DEFAULT_POLICIES, help="comma-separated")
+    c.add_argument("--scenarios", default=compare.DEFAULT_SCENARIOS, help="comma-separated")
+    c.add_argument("--seeds", type=positive_int, default=5, help="seeds 0 .. N-1")
+    c.add_argument("--steps", type=positive_int, default=None,
+                   help="total steps of every run (default: each scenario's own length)")
+    c.add_argument("--out", default=None, help="output folder (default: runs/compare-<time>)")
+    c.add_argument("--quiet", action="store_true", help="no progress lines")
+    c.set_defaults(handler=cmd_compare)
+
+
+def cmd_compare(a: argparse.Namespace) -> int:
+    from bridge import compare
+    from bridge.runner import default_out
+
+    def items(text):
+        return [x.strip() for x in text.split(",") if x.strip()]
+
+    trials = compare.expand(items(a.policies), items(a.scenarios), list(range(a.seeds)),
+                            a.steps)  # fmt: skip
+    out = Path(a.out) if a.out else default_out().with_name("compare-" + default_out().name)
+    if out.exists() and (out / "results.parquet").exists():
+        raise ConfigError(f"output folder {out} already holds a comparison; choose another --out")
+    for t in trials:  # every policy's library before the first run, not after an hour
+        from bridge.policy import build
+
+        build(t.setup()[0])
+
+    def progress(k, n, row):
+        if not a.quiet:
+            print(f"[{k}/{n}] {row['scenario']} {row['policy']} seed {row['seed']}: "
+                  f"{row['status']}, {row['wall_time_s']:.1f} s", file=sys.stderr, flush=True)
+
+    compare.compare(trials, out, progress)
+    if not a.quiet:
+        print((out / "table.md").read_text())
+        print(f"outputs in {out}")
+    return 0
 
 
 def add_bench_parser(sub) -> None:

@@ -65,6 +65,7 @@ class Evaluation:
     car_length: float
     near_events: int = 0
     near_pair_steps: int = 0
+    body_steps: int = 0
     trip_ratios: list = field(default_factory=list)
     path_ratios: list = field(default_factory=list)
     deadlock_events: int = 0
@@ -92,6 +93,7 @@ class Evaluation:
                 driven [p] bool)``.
         """
         ids = [str(i) for i in np.asarray(ids).tolist()]
+        self.body_steps += len(ids)
         d_next = np.hypot(*(dest - r_next).T)
         moved = np.hypot(*(r_next - r).T)
         for j, i in enumerate(ids):
@@ -162,6 +164,8 @@ class Evaluation:
         return {
             "near_miss_events": self.near_events,
             "near_miss_pair_steps": self.near_pair_steps,
+            "near_miss_pair_steps_per_1000": (1000.0 * self.near_pair_steps / self.body_steps
+                                              if self.body_steps else math.nan),
             "trip_time_ratio": mean(self.trip_ratios),
             "path_length_ratio": mean(self.path_ratios),
             "deadlock_events": self.deadlock_events,
@@ -175,6 +179,7 @@ class Evaluation:
     def state(self) -> dict:
         return {
             "near_events": self.near_events, "near_pair_steps": self.near_pair_steps,
+            "body_steps": self.body_steps,
             "trip_ratios": self.trip_ratios, "path_ratios": self.path_ratios,
             "deadlock_events": self.deadlock_events,
             "deadlocked_ids": sorted(self.deadlocked_ids),
@@ -186,6 +191,7 @@ class Evaluation:
 
     def restore(self, d: dict) -> None:
         self.near_events, self.near_pair_steps = d["near_events"], d["near_pair_steps"]
+        self.body_steps = d["body_steps"]
         self.trip_ratios, self.path_ratios = list(d["trip_ratios"]), list(d["path_ratios"])
         self.deadlock_events = d["deadlock_events"]
         self.deadlocked_ids = set(d["deadlocked_ids"])
