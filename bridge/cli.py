@@ -345,8 +345,13 @@ def add_run_parser(sub) -> None:
     r.add_argument("config", metavar="CFG", help="the scenario's .sumocfg")
     r.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override a bridge.* parameter (model units), e.g. --set lambda1=3e7",
+        help="override a bridge.* parameter (model units), e.g. --set lambda1=3e7; "
+        "--set policy=NAME drives every learning vType by that policy; policy parameters "
+        "as in bridge kinematic --help (--set orca.time_horizon=50)",
     )  # fmt: skip
+    r.add_argument("--evaluate", action="store_true",
+                   help="also report near misses, trip-time and path-length ratios and "
+                   "deadlock (bridge.evaluation)")  # fmt: skip
     r.add_argument(
         "--gui", action="store_true",
         help="watch it live: the same run through TraCI in sumo-gui (needs a display), "
@@ -468,6 +473,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     }
     if run.preset is not None:
         extra["preset"] = run.preset
+    if run.policy_of_type:
+        extra["policy_of_type"] = run.policy_of_type
 
     started = []
 
@@ -477,15 +484,18 @@ def cmd_run(a: argparse.Namespace) -> int:
             backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args, gui=a.gui,
                                   fcd_begin=None if resume is None else resume["time"])  # fmt: skip
             show = backend.show_destinations if a.gui else None
+            assign = run.assign(backend.type_of)
             if resume is None:
                 coupling = Coupling(backend, config, trace=trace, initial=run.initial,
-                                    on_destinations=show)  # fmt: skip
+                                    on_destinations=show, assign=assign,
+                                    evaluate=a.evaluate)  # fmt: skip
             else:
                 arr = resume["arrays"]
                 backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"],
                                   arr["heading"], resume["pending"])  # fmt: skip
                 coupling = Coupling(backend, config, trace=trace, on_destinations=show,
-                                    state=Coupling.restored_state(arr, resume["meta"], config))
+                                    state=Coupling.restored_state(arr, resume["meta"], config),
+                                    assign=assign)  # fmt: skip
         except BaseException:
             if backend is not None:
                 backend.close()

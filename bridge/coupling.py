@@ -278,6 +278,12 @@ class Coupling:
         self._group_cache = (ids, groups, scored)
         return groups, scored
 
+    def _kinds(self, ids: np.ndarray, sensed: int) -> np.ndarray:
+        """Each body's kind for the collision tally: its policy's name, then ``sensed``."""
+        default = self.config.policy.name
+        driven = [self.policy_of.get(i, default) for i in ids.tolist()]
+        return np.array(driven + ["sensed"] * sensed, dtype=object)
+
     def _policy_step(self, snap: Snapshot, slots: np.ndarray) -> PolicyOutput:
         """Every policy's bodies over one step, from the same snapshot."""
         pop, lr, s = self.population, snap.learners, snap.sensed
@@ -409,6 +415,8 @@ class Coupling:
             every = (bodies[0], bodies[2], v_all, bodies[3], bodies[4], bodies[5], bodies[1])
             self.evaluation.update(self.step_index, lr.ids, dest_step_used, lr.r, r_next,
                                    dest_used, arrived, every)  # fmt: skip
+            self.evaluation.count_kinds(bodies[0], self._kinds(lr.ids, len(s)),
+                                        self.metrics.collisions.last_pairs)
         if self.trace is not None:
             self.trace.write(
                 self.step_index, lr.ids, lr.r, lr.v, lr.heading, dest_used, inputs, loss, arrived

@@ -75,7 +75,9 @@ class Evaluation:
     first_free_flow: float = 0.0
     all_arrived_step: int | None = None
     trips: dict = field(default_factory=dict)  # id -> [dest_step, d0, path, best, since, stuck]
+    by_kind: dict = field(default_factory=dict)  # "a|b" -> [events, pair_steps]
     _near: set = field(default_factory=set)
+    _overlap: set = field(default_factory=set)
     _present: set = field(default_factory=set)
 
     @property
@@ -151,6 +153,19 @@ class Evaluation:
         self.near_pair_steps += len(near)
         self._near = near
 
+    def count_kinds(self, ids, kinds, pairs) -> None:
+        """Collisions per pair of kinds (a policy's name, or ``sensed``): events and
+        pair-steps of this step's overlapping ``pairs`` ``[q, 2]`` into ``ids``/``kinds``."""
+        now = set()
+        for a, b in np.asarray(pairs).reshape(-1, 2).tolist():
+            ka, kb = sorted((str(kinds[a]), str(kinds[b])))
+            key = (*sorted((str(ids[a]), str(ids[b]))), f"{ka}|{kb}")
+            now.add(key)
+            self.by_kind.setdefault(key[2], [0, 0])[1] += 1
+        for key in now - self._overlap:
+            self.by_kind[key[2]][0] += 1
+        self._overlap = now
+
     def deadlocked_at_end(self) -> int:
         return sum(1 for i, t in self.trips.items() if t[5] and t[0] != -1 and i in self._present)
 
@@ -174,6 +189,8 @@ class Evaluation:
             "all_arrived_step": self.all_arrived_step,
             "all_arrived_ratio": ratio,
             "first_free_flow_steps": self.first_free_flow / self.eps,
+            **{f"collision_events[{k}]": v[0] for k, v in sorted(self.by_kind.items())},
+            **{f"overlap_pair_steps[{k}]": v[1] for k, v in sorted(self.by_kind.items())},
         }
 
     def state(self) -> dict:
@@ -186,7 +203,8 @@ class Evaluation:
             "arrived_ids": sorted(self.arrived_ids), "seen_ids": sorted(self.seen_ids),
             "first_free_flow": self.first_free_flow, "all_arrived_step": self.all_arrived_step,
             "trips": self.trips, "near": sorted(list(p) for p in self._near),
-            "present": sorted(self._present),
+            "present": sorted(self._present), "by_kind": self.by_kind,
+            "overlap": sorted(list(p) for p in self._overlap),
         }  # fmt: skip
 
     def restore(self, d: dict) -> None:
@@ -200,3 +218,5 @@ class Evaluation:
         self.trips = {k: list(v) for k, v in d["trips"].items()}
         self._near = {tuple(p) for p in d["near"]}
         self._present = set(d["present"])
+        self.by_kind = {k: list(v) for k, v in d["by_kind"].items()}
+        self._overlap = {tuple(p) for p in d["overlap"]}

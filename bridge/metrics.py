@@ -310,6 +310,11 @@ class CollisionCounter:
     _pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64), repr=False)
 
     @property
+    def last_pairs(self) -> np.ndarray:
+        """The last step's overlapping pairs ``[q, 2]``, indices into its bodies."""
+        return self._pairs
+
+    @property
     def overlapping(self) -> set[tuple[str, str]]:
         """The id pairs (sorted within the pair) overlapping at the last step."""
         ids = self._ids

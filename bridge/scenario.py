@@ -28,7 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
+from bridge.config import (
+    ConfigError,
+    ModelConfig,
+    OutputConfig,
+    PolicyConfig,
+    RunConfig,
+    WorldConfig,
+)
 from bridge.units import Scale
 from bridge.world import Polygon
 
@@ -64,7 +71,20 @@ KEYS: dict[str, tuple[str, object]] = {
     "spawn_clearance": ("world", float),
     "stay": ("backend", float),
     "preset": ("scenario", str),
+    "policy": ("policy", str),
 }
+
+
+def _is_key(key: str) -> bool:
+    """A ``bridge.*`` key: one of :data:`KEYS` or a policy parameter (``orca.*``, ...)."""
+    from bridge.policy import PARAMS
+
+    return key in KEYS or key in PARAMS
+
+
+def _policy_key(key: str) -> bool:
+    """Keys that may differ between learning types (each type its own policy)."""
+    return key == "policy" or key not in KEYS
 
 
 @dataclass(frozen=True)
@@ -117,6 +137,7 @@ class Scenario:
     learner: LearnerType
     learner_type_ids: tuple[str, ...]
     n_learners: int
+    learners: tuple[LearnerType, ...] = ()
 
     @property
     def scale(self) -> Scale:
@@ -139,6 +160,7 @@ class SumoRun:
         initial: the preset's :class:`~bridge.coupling.InitialPlacement` (``bridge.preset``),
             for ``Coupling(initial=...)``; None: the random spawn.
         preset: what the summary records about the preset (``{"name": ..., ...}``) or None.
+        policy_of_type: each learning vType's policy (``bridge.policy``).
     """
 
     scenario: Scenario
@@ -147,6 +169,15 @@ class SumoRun:
     stay: float | None
     initial: object = None
     preset: dict | None = None
+    policy_of_type: dict | None = None
+
+    def assign(self, type_of):
+        """``Coupling(assign=...)`` from ``type_of(ids) -> vType ids``, or None when one
+        policy drives every learner."""
+        of = self.policy_of_type or {}
+        if len(set(of.values())) <= 1:
+            return None
+        return lambda ids: [of[t] for t in type_of(ids)]
 
 
 # -- XML helpers -----------------------------------------------------------------------
@@ -258,11 +289,15 @@ def load_scenario(path: str | Path) -> Scenario:
             f'<param key="{PARAM_PREFIX}..."> in its route or additional files)'
         )
     first = types[0]
+
+    def model_params(t):
+        return {k: v for k, v in t.params if not _policy_key(k)}
+
     for other in types[1:]:
-        if other.max_speed != first.max_speed or dict(other.params) != dict(first.params):
+        if other.max_speed != first.max_speed or model_params(other) != model_params(first):
             raise ConfigError(
                 f"{other.file}: learning vType '{other.id}' differs from '{first.id}' in "
-                "maxSpeed or bridge.* params (one model per run)"
+                "maxSpeed or bridge.* params other than the policy's (one model per run)"
             )
     ids = tuple(t.id for t in types)
     return Scenario(
@@ -279,6 +314,7 @@ def load_scenario(path: str | Path) -> Scenario:
         learner=first,
         learner_type_ids=ids,
         n_learners=_count_learners(trees, set(ids)),
+        learners=tuple(types),
     )
 
 
@@ -332,10 +368,11 @@ def _learning_types(trees) -> list[LearnerType]:
                 continue
             where = f"{path}: vType '{el.get('id')}'"
             for key, _ in params:
-                if key not in KEYS:
+                if not _is_key(key):
                     raise ConfigError(
                         f"{where}: unknown parameter {PARAM_PREFIX}{key} "
-                        f"(known: {', '.join(sorted(KEYS))})"
+                        f"(known: {', '.join(sorted(KEYS))}, and the policy parameters "
+                        "of bridge kinematic --help)"
                     )
             if el.get("maxSpeed") is None:
                 raise ConfigError(
@@ -380,13 +417,18 @@ def parse_overrides(items: list[str]) -> list[tuple[str, str, str]]:
             key = key[len(PARAM_PREFIX) :]
         if not sep or not key:
             raise ConfigError(f"--set {item!r}: expected key=value")
-        if key not in KEYS:
-            raise ConfigError(f"--set: unknown key {key!r} (known: {', '.join(sorted(KEYS))})")
+        if not _is_key(key):
+            raise ConfigError(f"--set: unknown key {key!r} (known: {', '.join(sorted(KEYS))}, "
+                              "and the policy parameters of bridge kinematic --help)")
         out.append((key, value.strip(), f"--set {key}"))
     return out
 
 
 def _convert(key: str, text: str, origin: str):
+    if key not in KEYS:  # a policy parameter
+        from bridge.policy import PARAMS
+
+        return PARAMS[key].parse(text, origin)
     _, parse = KEYS[key]
     try:
         value = parse(text)
@@ -420,16 +462,16 @@ def resolve(
     for key, text, origin in items:
         chosen[key] = (_convert(key, text, origin), origin)
 
-    model_kw = {k: v for k, (v, _) in chosen.items() if KEYS[k][0] == "model"}
+    model_kw = {k: v for k, (v, _) in chosen.items() if KEYS.get(k, ("",))[0] == "model"}
     for key, (value, origin) in chosen.items():  # one at a time, so the message names it
-        if KEYS[key][0] == "model":
+        if KEYS.get(key, ("",))[0] == "model":
             _check(lambda k=key, v=value: ModelConfig(**{k: v}), origin)
     model = _check(lambda: ModelConfig(**model_kw), "model parameters")
     scale = scenario.scale_for(model.eps)
 
     length = lt.length / scale.metres
     width = lt.width / scale.metres
-    world_kw = {k: v for k, (v, _) in chosen.items() if KEYS[k][0] == "world"}
+    world_kw = {k: v for k, (v, _) in chosen.items() if KEYS.get(k, ("",))[0] == "world"}
     world_kw.setdefault("arrival_radius", 0.5 * length)  # MODEL.md: half a car length
     polygon = tuple((x / scale.metres, y / scale.metres) for x, y in scenario.polygon_m)
     base = dict(n=max(1, scenario.n_learners), polygon=polygon, car_length=length, car_width=width)
@@ -448,13 +490,47 @@ def resolve(
         steps = DEFAULT_STEPS
         if scenario.end is not None:
             steps = max(0, int(round((scenario.end - scenario.begin) / scenario.step_length)))
+    policy, policy_of_type = _policies(scenario, overrides)
     config = _check(
-        lambda: RunConfig(model, world, output or OutputConfig(), steps=steps, seed=seed), "run"
-    )
+        lambda: RunConfig(model, world, output or OutputConfig(), steps=steps, seed=seed,
+                          policy=policy), "run"
+    )  # fmt: skip
     initial, preset = None, None
     if "preset" in chosen:
         initial, preset = _preset(scenario, config, *chosen["preset"])
-    return SumoRun(scenario, config, scale, stay, initial, preset)
+    return SumoRun(scenario, config, scale, stay, initial, preset, policy_of_type)
+
+
+def _policies(scenario: Scenario, overrides) -> tuple[PolicyConfig, dict[str, str]]:
+    """The run's policy section and each learning vType's policy: ``bridge.policy`` per
+    vType (default ``learned``), ``--set policy=NAME`` for every type; policy parameters
+    from every type and ``--set``, which must agree where two types give one."""
+    from bridge.policy import get_spec
+
+    over = {k: (v, o) for k, v, o in parse_overrides(list(overrides))}
+    of_type, params = {}, {}
+    for t in scenario.learners:
+        origin = f"{t.file}: vType '{t.id}'"
+        given = dict(t.params)
+        name = over["policy"][0] if "policy" in over else given.get("policy", "learned")
+        get_spec(name, over["policy"][1] if "policy" in over else
+                 f"{origin} param {PARAM_PREFIX}policy")  # fmt: skip
+        of_type[t.id] = name
+        for key, text in t.params:
+            if not _policy_key(key) or key == "policy":
+                continue
+            where = f"{origin} param {PARAM_PREFIX}{key}"
+            value = _convert(key, text, where)
+            if key in params and params[key][0] != value:
+                raise ConfigError(f"{where}: {value!r} differs from {params[key][1]} "
+                                  f"({params[key][0]!r}): one value per run")  # fmt: skip
+            params[key] = (value, where)
+    for key, (text, origin) in over.items():
+        if _policy_key(key) and key != "policy":
+            params[key] = (_convert(key, text, origin), origin)
+    default = of_type[scenario.learner.id]
+    typed = tuple(sorted((k, v) for k, (v, _) in params.items()))
+    return PolicyConfig(default, typed), of_type
 
 
 def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):

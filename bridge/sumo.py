@@ -272,6 +272,21 @@ class SumoBackend:
             for vid in leaving:
                 self._leave_at.pop(vid, None)
 
+    def remove(self, ids) -> None:
+        """Learners leave now (on-arrival ``leave`` of a layout): removed from SUMO."""
+        gone = set(ids)
+        with _guard("removing learners"):
+            for vid in ids:
+                self.api.vehicle.unsubscribe(vid)  # before remove (see write)
+                self.api.vehicle.remove(vid)
+        self._placed = [i for i in self._placed if i not in gone]
+        for vid in gone:
+            self._leave_at.pop(vid, None)
+
+    def type_of(self, ids) -> list[str]:
+        """The vType id of each learner (pending or placed)."""
+        return [str(self._results[i][TYPE]) for i in ids]
+
     def advance(self) -> None:
         """One SUMO step; then register departures and arrivals and read everything."""
         with _guard("simulationStep"):
