@@ -60,6 +60,14 @@ class ModelDiverged(RuntimeError):
         self.step, self.particle, self.what = step, particle, what
 
 
+class PolicyFailed(ModelDiverged):
+    """A policy's library refused a step (a run ends as diverged does, outputs kept)."""
+
+    def __init__(self, step: int, policy: str, message: str) -> None:
+        RuntimeError.__init__(self, f"policy {policy} failed at step {step}: {message}")
+        self.step, self.particle, self.what = step, "", policy
+
+
 @dataclass(frozen=True)
 class StepRecord:
     """What one step saw and computed (numpy, model units).

@@ -3,7 +3,7 @@ against free flow, path lengths and deadlock. The same definitions for every pol
 
 Definitions (fixed before any comparison was run):
 
-- **near miss**: two bodies whose covering discs (radius: half the car's diagonal, 148.7
+- **near miss**: two bodies whose covering discs (radius: half the car's diagonal, 147.6
   for 260 x 140) would touch within :data:`TTC_THRESHOLD` = 50 steps at their current
   velocities (time-to-collision 0 < TTC < 50), while their rectangles do not overlap.
   Counted as events (a pair enters that state) and pair-steps; pairs with a learner (a

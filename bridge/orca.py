@@ -13,7 +13,7 @@ collision-free.
 
 Units: RVO2 takes the model's units as they are (lengths in model units, time in model
 time, ``set_time_step(eps)``). Defaults (``bridge.policy.ORCA_PARAMS``): radius = half the
-car's diagonal (148.7 for 260 x 140), max speed = the learned car's top speed 0.804 v_max,
+car's diagonal (147.6 for 260 x 140), max speed = the learned car's top speed 0.804 v_max,
 preferred speed = its free cruising speed 0.5636 v_max, time horizon 100, neighbour
 distance 2000, 10 neighbours.
 """

@@ -4,8 +4,10 @@
 The only module that imports ``jupedsim``. JuPedSim works in metres and seconds and
 refuses agent radii above 2 m, so it runs in a scaled frame:
 
-- lengths: ``jps.scale`` model units per JuPedSim metre (default 500: the car's covering
-  disc, radius 148.7, becomes a 0.297 m pedestrian);
+- lengths: ``jps.scale`` model units per JuPedSim metre (default 500: the agent radius
+  ``jps.radius``, half the car length 130, becomes a 0.26 m pedestrian; the car's
+  covering disc, 147.6, would overlap neighbours of the paper's spawn, which keeps only one
+  car length between centres, and JuPedSim refuses overlapping agents);
 - time: one model step is ``speed / (scale * 1.2 m/s)`` seconds (9.39e-4 s at the
   defaults), so that the cruising speed ``jps.speed`` is JuPedSim's default pedestrian
   speed 1.2 m/s; the model parameters (time gaps, reaction times, force ranges) keep
@@ -17,7 +19,9 @@ Each body's target is its destination, set every step (a direct-steering stage).
 policy's bodies live in one JuPedSim simulation for the whole run (the models keep their
 own state: velocities, orientations), so the loop's Euler rule holds by construction:
 v(t + eps) = (JuPedSim's new position - r) / eps. Every other body is re-added each step
-as a ghost agent at its position, walking on at its velocity, and removed the step after.
+as a ghost agent at its position, walking on at its velocity, and removed the step after
+(a ghost that would overlap an agent is left out: JuPedSim refuses it). A body JuPedSim
+refuses ends the run as a failed policy step (status ``diverged``, outputs kept).
 JuPedSim's state cannot be saved, so these policies refuse ``--resume``.
 """
 
@@ -27,6 +31,7 @@ import jupedsim as jps
 import numpy as np
 
 from bridge.config import ConfigError, RunConfig
+from bridge.coupling import PolicyFailed
 from bridge.policy import PolicyInput, PolicyOutput, baseline_output
 
 PEDESTRIAN_SPEED = 1.2  # m/s, JuPedSim's default desired speed
@@ -107,15 +112,22 @@ class JuPedSimPolicy:
         speed_m_s = self.speed * per_s
         for k, i in enumerate(ids):
             if i not in self.agents:
-                self.agents[i] = self.sim.add_agent(self._parameters(
-                    r_m[k], inp.v[k] * per_s, speed_m_s, self.radius_m))  # fmt: skip
+                try:
+                    self.agents[i] = self.sim.add_agent(self._parameters(
+                        r_m[k], inp.v[k] * per_s, speed_m_s, self.radius_m))  # fmt: skip
+                except RuntimeError as e:  # JuPedSim refuses overlapping agents
+                    raise PolicyFailed(inp.step, self.name, f"body {i}: {e}") from None
         o_m = inp.others_r * to_m
         inside = self._inside(o_m)
         radii = 0.5 * np.hypot(inp.others_length, inp.others_width) * to_m
         for k in np.flatnonzero(inside):
             v = inp.others_v[k] * per_s
             s = max(float(np.hypot(*v)), 1e-6)
-            jid = self.sim.add_agent(self._parameters(o_m[k], v, s, min(radii[k], MAX_RADIUS)))
+            try:
+                jid = self.sim.add_agent(self._parameters(o_m[k], v, s,
+                                                          min(radii[k], MAX_RADIUS)))
+            except RuntimeError:
+                continue  # overlapping a body already there: JuPedSim cannot hold it
             # a ghost walks on at its velocity (a target far ahead; at rest: where it is)
             ahead = o_m[k] + v / s * 1e3
             self.sim.agent(jid).target = tuple(ahead)

@@ -194,7 +194,7 @@ def _jupedsim(model: str) -> Callable[[RunConfig, dict], Policy]:
 
 
 def half_diagonal(config: RunConfig) -> float:
-    """Radius of the disc that covers the car: half its diagonal (148.7 for 260 x 140)."""
+    """Radius of the disc that covers the car: half its diagonal (147.6 for 260 x 140)."""
     return 0.5 * math.hypot(config.world.car_length, config.world.car_width)
 
 
@@ -214,7 +214,7 @@ def _speed_param(family: str) -> Param:
 
 ORCA_PARAMS = (
     Param("orca.radius", half_diagonal, "disc radius (default: half the car's diagonal, "
-          "148.7 for 260 x 140)"),
+          "147.6 for 260 x 140)"),
     Param("orca.max_speed", top_speed, "max speed (default: the learned car's top speed "
           "0.804 v_max)"),
     _speed_param("orca"),
@@ -222,12 +222,11 @@ ORCA_PARAMS = (
     Param("orca.neighbour_distance", 2000.0, "neighbour distance (model units)"),
     Param("orca.max_neighbours", 10, "max neighbours", integer=True),
 )  # fmt: skip
-JPS_SCALE_HELP = "JuPedSim runs in a frame scaled by jps.scale (model units per JuPedSim metre)"
 JPS_PARAMS = (
-    Param("jps.scale", 500.0, "model units per JuPedSim metre (a 260 x 140 car: 0.30 m "
-          "radius disc at the default)"),
-    Param("jps.radius", half_diagonal, "agent radius, model units (default: half the "
-          "car's diagonal)"),
+    Param("jps.scale", 500.0, "model units per JuPedSim metre (the 130 radius: 0.26 m)"),
+    Param("jps.radius", lambda c: 0.5 * c.world.car_length, "agent radius, model units "
+          "(default: half the car length, 130: JuPedSim refuses overlapping agents, and "
+          "spawns keep one car length between centres)"),
     _speed_param("jps"),
 )  # fmt: skip
 

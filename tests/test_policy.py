@@ -1,0 +1,213 @@
+"""Policies in the loop: paired worlds, ORCA against straight on the encounters, mixed
+groups, determinism and resume per policy, bad input, variants."""
+
+import json
+import math
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from bridge import policy as P
+from bridge.benchmarks import BENCHMARKS
+from bridge.cli import main
+from bridge.config import ConfigError, ModelConfig, PolicyConfig, RunConfig, WorldConfig
+from bridge.coupling import Coupling, kinematic_world, make_streams
+from bridge.metrics import RunMetrics, rectangles_overlap
+from bridge.presets import get_preset
+from bridge.variants import get_variant
+from bridge.world import Polygon, SpawnGrid, draw_heading, draw_spawn
+
+BASELINES = ["straight", "orca", "collision-free-speed"]
+
+
+def first_record(policy: str, seed: int, n: int = 12):
+    cfg = RunConfig(world=WorldConfig(n=n, size=3000), seed=seed, policy=PolicyConfig(policy))
+    c = kinematic_world(cfg)
+    rec = c.step()
+    c.close()
+    return rec
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_the_world_stream_does_not_depend_on_the_policy(seed):
+    # expectation drawn here from the world stream, as MODEL.md's spawn says
+    world, _ = make_streams(seed)
+    poly = Polygon.from_points(WorldConfig(size=3000).vertices)
+    grid = SpawnGrid(np.zeros((0, 2)), 260.0)
+    want_r, want_h, want_d = [], [], []
+    for _ in range(12):
+        want_r.append(draw_spawn(poly, world, grid))
+        want_h.append(draw_heading(world))
+        want_d.append(poly.sample(world))
+    for name in ["learned", *BASELINES]:
+        rec = first_record(name, seed)
+        np.testing.assert_array_equal(rec.r, np.array(want_r), err_msg=name)
+        np.testing.assert_array_equal(rec.heading, np.array(want_h), err_msg=name)
+        np.testing.assert_array_equal(rec.dest, np.array(want_d), err_msg=name)
+
+
+def encounter(name: str, policy: str, steps: int) -> RunMetrics:
+    p = get_preset(name)
+    layout, _ = p.place(ModelConfig(), 0)
+    cfg = RunConfig(world=p.world(), steps=steps, policy=PolicyConfig(policy))
+    c = kinematic_world(cfg, initial=layout)
+    c.run(steps)
+    c.close()
+    return c.metrics
+
+
+@pytest.mark.parametrize("name, steps", [("head-on", 1500), ("three-way", 1500)])
+def test_orca_never_overlaps_where_straight_does(name, steps):
+    orca = encounter(name, "orca", steps).collisions
+    straight = encounter(name, "straight", steps).collisions
+    assert straight.events >= 1 and straight.pair_steps > 50
+    assert orca.events == 0 and orca.pair_steps == 0
+    # covering discs of radius 147.6 never overlap: centres at least about two radii apart
+    assert orca.min_distance > 2 * 147.6 - 5.0
+    assert straight.min_distance < 140.0
+
+
+def test_straight_heads_at_its_destination_at_cruising_speed():
+    c = kinematic_world(RunConfig(world=WorldConfig(n=5, size=3000), seed=3,
+                                  policy=PolicyConfig("straight")))  # fmt: skip
+    c.step()
+    rec = c.step()
+    c.close()
+    to = rec.dest - rec.r
+    want = to / np.hypot(*to.T)[:, None] * P.CRUISE
+    np.testing.assert_allclose(rec.v_next, want, rtol=1e-12)
+    np.testing.assert_allclose(rec.r_next, rec.r + want, rtol=1e-12)  # explicit Euler
+    np.testing.assert_allclose(rec.heading_next, want / P.CRUISE, rtol=1e-12)
+
+
+def test_cruise_is_the_minimum_of_phi0_alone():
+    s = np.linspace(0.3, 0.8, 200001)
+    phi0 = -s + 1.0 / np.sqrt(1.0 - s * s)  # moving straight at the destination
+    assert abs(s[np.argmin(phi0)] - P.CRUISE) < 1e-5
+    assert abs(P.TOP_SPEED - 1 / (1 + math.exp(-math.sqrt(2)))) < 1e-15
+
+
+def test_orca_defaults_are_derived_from_the_car():
+    spec = P.get_spec("orca")
+    v = spec.resolve(RunConfig(), {}, "test")
+    assert abs(v["orca.radius"] - 0.5 * math.sqrt(260**2 + 140**2)) < 1e-12  # 147.65
+    assert abs(v["orca.max_speed"] - 0.8044) < 1e-4 and abs(v["orca.speed"] - 0.5636) < 1e-4
+    v = spec.resolve(RunConfig(world=WorldConfig(car_length=300, car_width=400)), {}, "t")
+    assert v["orca.radius"] == 250.0
+
+
+def test_mixed_groups_sense_each_other():
+    """Half learned, half ORCA: each group's inputs see the other group's bodies."""
+    cfg = RunConfig(world=WorldConfig(n=6, size=1500), seed=2)
+    c = kinematic_world(cfg)  # reference: all learned
+    ref = c.step()
+    c.close()
+    backend_ids = [str(i) for i in range(6)]
+    from bridge.backend import KinematicBackend
+
+    kinds = {i: ("orca" if int(i) % 2 else "learned") for i in backend_ids}
+    b = KinematicBackend(backend_ids, 260.0, 140.0)
+    c = Coupling(b, cfg, assign=lambda ids: [kinds[i] for i in ids])
+    rec = c.step()
+    c.close()
+    learned = np.array([int(i) % 2 == 0 for i in rec.ids])
+    # the learners' phi1 sums over all six bodies as in the all-learned world (to round-off:
+    # the others come in another order)
+    np.testing.assert_allclose(rec.inputs[learned], ref.inputs[learned], rtol=1e-13, atol=0)
+    assert np.isnan(rec.inputs[~learned]).all() and np.isfinite(rec.loss[learned]).all()
+    assert not np.allclose(rec.v_next[~learned], ref.v_next[~learned])
+
+
+def same_table(a, b, name) -> bool:
+    """Equal values, NaN where the other has NaN (a baseline's phi and loss columns)."""
+    return pq.read_table(a / name).to_pandas().equals(pq.read_table(b / name).to_pandas())
+
+
+def run_cli(args):
+    return main(["kinematic", "--n", "6", "--size", "1500", "--quiet", *args])
+
+
+@pytest.mark.parametrize("name", ["straight", "orca"])
+def test_same_seed_same_trace_and_resume_is_exact(tmp_path, name):
+    full, part, again = tmp_path / "full", tmp_path / "part", tmp_path / "again"
+    common = ["--policy", name, "--seed", "4", "--evaluate"]
+    assert run_cli([*common, "--steps", "60", "--out", str(full)]) == 0
+    assert run_cli([*common, "--steps", "60", "--out", str(again)]) == 0
+    assert same_table(full, again, "trace.parquet")
+    assert run_cli([*common, "--steps", "30", "--out", str(part)]) == 0
+    assert main(["kinematic", "--resume", str(part / "checkpoint-30.npz"), "--steps", "60",
+                 "--quiet"]) == 0  # fmt: skip
+    assert same_table(full, part, "trace.parquet") and same_table(full, part, "fcd.parquet")
+    a = json.loads((full / "summary.json").read_text())["metrics"]
+    b = json.loads((part / "summary.json").read_text())["metrics"]
+    assert a == b and "deadlock_events" in a
+
+
+def test_jupedsim_refuses_resume_in_one_line(tmp_path, capsys):
+    out = tmp_path / "j"
+    assert run_cli(["--policy", "social-force", "--steps", "5", "--out", str(out)]) == 0
+    code = main(["kinematic", "--resume", str(out / "checkpoint-5.npz"), "--steps", "9",
+                 "--quiet"])  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "social-force cannot be resumed" in err[0]
+
+
+def test_unknown_policy_lists_the_valid_names(tmp_path, capsys):
+    assert run_cli(["--policy", "orcaa", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown policy 'orcaa'" in err and all(n in err for n in P.POLICIES)
+    assert "Traceback" not in err and not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("item, words", [
+    ("orca.time_horizont=5", "unknown policy parameter 'orca.time_horizont'"),
+    ("orca.time_horizon=soon", "orca.time_horizon must be a number"),
+    ("orca.max_neighbours=2.5", "orca.max_neighbours must be an integer"),
+])  # fmt: skip
+def test_bad_policy_parameter_names_it(tmp_path, capsys, item, words):
+    assert run_cli(["--policy", "orca", "--set", item, "--out", str(tmp_path / "x")]) == 2
+    assert words in capsys.readouterr().err
+
+
+def test_a_missing_library_is_one_line_naming_the_package(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pyrvo", None)  # import pyrvo raises ImportError
+    monkeypatch.delitem(sys.modules, "bridge.orca", raising=False)
+    assert run_cli(["--policy", "orca", "--steps", "3", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs the package pyrvo" in err[0]
+
+
+def test_the_stabilised_variant_is_the_pinned_option_set(tmp_path):
+    m = get_variant("stabilised").apply(ModelConfig())
+    assert (m.inputs, m.grad_clip, m.lambda1, m.lambda2) == ("log1p", 1.0, 3e7, 3e7)
+    with pytest.raises(ConfigError, match="contradicts --variant stabilised"):
+        get_variant("stabilised").apply(ModelConfig(), {"lambda1": 1e6 + 1})
+    with pytest.raises(ConfigError, match="unknown variant"):
+        get_variant("stable")
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run_cli(["--variant", "stabilised", "--steps", "20", "--out", str(a)]) == 0
+    assert run_cli(["--inputs", "log1p", "--grad-clip", "1", "--lambda1", "3e7", "--lambda2",
+                    "3e7", "--steps", "20", "--out", str(b)]) == 0  # fmt: skip
+    assert same_table(a, b, "trace.parquet")
+
+
+def test_policy_config_is_validated():
+    with pytest.raises(ConfigError, match="unknown policy"):
+        PolicyConfig("rvo")
+    with pytest.raises(ConfigError, match="orca.radius must be a number > 0"):
+        PolicyConfig("orca", (("orca.radius", -1.0),))
+
+
+def test_circle_benchmarks_are_rvo2_circles():
+    for name, n, radius in (("circle-12", 12, 1500.0), ("circle-24", 24, 2500.0)):
+        layout, _ = BENCHMARKS[name].place(ModelConfig(), 0)
+        c = np.array([2500.0, 2500.0])
+        assert len(layout) == n and set(layout.on_arrival) == {"leave"}
+        np.testing.assert_allclose(np.hypot(*(layout.r - c).T), radius)
+        np.testing.assert_allclose(layout.dest, 2 * c - layout.r, atol=1e-9)  # antipodes
+        ok = rectangles_overlap(layout.r[:-1], layout.heading[:-1], 260, 140,
+                                layout.r[1:], layout.heading[1:], 260, 140)  # fmt: skip
+        assert not ok.any()
