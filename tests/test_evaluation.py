@@ -1,0 +1,69 @@
+"""The comparison metrics: time to contact, near misses, trip and path ratios, deadlock."""
+
+import math
+
+import numpy as np
+
+from bridge.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
+from bridge.coupling import kinematic_world
+from bridge.evaluation import DEADLOCK_STEPS, TTC_THRESHOLD, time_to_contact
+from bridge.layout import Layout
+from bridge.policy import CRUISE
+from bridge.presets import get_preset
+
+
+def test_time_to_contact_by_hand():
+    dr = np.array([[1000.0, 0.0], [1000.0, 0.0], [100.0, 0.0], [0.0, 500.0], [1000.0, 100.0]])
+    dv = np.array([[-2.0, 0.0], [2.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [-1.0, 0.0]])
+    reach = np.full(5, 200.0)
+    t = time_to_contact(dr, dv, reach)
+    assert t[0] == 400.0  # closing 800 at 2 per step
+    assert t[1] == math.inf and t[2] == 0.0  # separating; already within reach
+    assert t[3] == math.inf  # passes 500 away
+    # |(1000 - s, 100)| = 200: s = 1000 - sqrt(200^2 - 100^2)
+    assert abs(t[4] - (1000 - math.sqrt(30000))) < 1e-9
+
+
+def evaluated(layout, policy, steps, n=None):
+    cfg = RunConfig(world=WorldConfig(n=n or len(layout), size=5000), seed=0,
+                    policy=PolicyConfig(policy))  # fmt: skip
+    c = kinematic_world(cfg, initial=layout, evaluate=True)
+    c.run(steps)
+    c.close()
+    return c.summary()
+
+
+def test_straight_trips_are_free_flow():
+    lay = Layout([[0.0, 0.0], [0.0, 1000.0]], [[1.0, 0.0], [1.0, 0.0]],
+                 [[3000.0, 0.0], [0.0, 3000.0]], on_arrival="leave")  # fmt: skip
+    s = evaluated(lay, "straight", 6000)
+    # independent: a straight car needs ceil((d - 130) / cruise) steps for a trip of d
+    taken = [math.ceil((d - 130) / CRUISE) for d in (3000.0, 2000.0)]
+    want = np.mean([t / ((d - 130) / CRUISE) for t, d in zip(taken, (3000.0, 2000.0), strict=True)])
+    assert abs(s["trip_time_ratio"] - want) < 1e-12 and abs(s["path_length_ratio"] - 1) < 1e-3
+    assert s["all_arrived_step"] == max(taken)
+    assert abs(s["first_free_flow_steps"] - 2870 / CRUISE) < 1e-9
+    assert s["deadlock_events"] == 0 and s["near_miss_events"] == 0
+
+
+def test_orca_head_on_stalls_and_is_reported_as_deadlock():
+    p = get_preset("head-on")
+    layout, _ = p.place(ModelConfig(), 0)
+    s = evaluated(layout, "orca", 1200 + DEADLOCK_STEPS)
+    assert s["collision_events"] == 0  # "0 collisions" ...
+    assert s["deadlocked_bodies"] == 2 and s["deadlocked_at_end"] == 2  # ... but stuck
+    assert s["arrivals"] == 0
+
+
+def test_a_near_miss_is_counted_once_per_approach():
+    # two straight cars on parallel lanes 200 apart: discs of radius 147.6 touch in passing
+    lay = Layout([[0.0, 0.0], [3000.0, 200.0]], [[1.0, 0.0], [-1.0, 0.0]],
+                 [[6000.0, 0.0], [-3000.0, 200.0]], on_arrival="leave")  # fmt: skip
+    s = evaluated(lay, "straight", 4000)
+    assert s["collision_events"] == 0 and s["near_miss_events"] == 1
+    # TTC < 50 from when the gap along x closes to within reach + 2 * 0.5636 * 50; until
+    # the discs touch (TTC 0 stays a near miss while not overlapping)
+    reach = math.sqrt((2 * 0.5 * math.hypot(260, 140)) ** 2 - 200**2)
+    lo = (3000 - reach - 2 * CRUISE * TTC_THRESHOLD) / (2 * CRUISE)
+    hi = (3000 + reach) / (2 * CRUISE)
+    assert abs(s["near_miss_pair_steps"] - (hi - lo)) <= 3

@@ -1,0 +1,98 @@
+"""Policies in SUMO: one scenario mixing learned cars, ORCA cars and SUMO-driven cars;
+bridge.policy and policy parameters on a vType, their errors."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bridge.cli import main
+from bridge.evaluation import Evaluation
+
+ROOT = Path(__file__).resolve().parents[1]
+MIXED = ROOT / "scenarios" / "mixed.sumocfg"
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mixed") / "run"
+    assert main(["run", str(MIXED), "--steps", "1000", "--evaluate", "--quiet", "--out",
+                 str(out)]) == 0  # fmt: skip
+    return out
+
+
+def test_a_mixed_scenario_drives_each_vtype_by_its_policy(mixed):
+    s = json.loads((mixed / "summary.json").read_text())
+    assert s["status"] == "completed"
+    assert s["policy_of_type"] == {"autonomous": "learned", "orca_car": "orca"}
+    t = pd.read_parquet(mixed / "trace.parquet")
+    learned = t["id"].astype(int) % 2 == 0  # mixed.rou.xml: even ids learn
+    assert t.loc[learned, ["phi1", "H"]].notna().all().all()
+    assert t.loc[~learned, ["phi1", "H"]].isna().all().all()  # ORCA has no invariants
+    speed = np.hypot(t["vx"], t["vy"])
+    assert speed[~learned & (t.step > 10)].max() <= 0.8045  # ORCA's max speed: 0.804 v_max
+    fcd = pd.read_parquet(mixed / "fcd.parquet")
+    assert fcd["vehicle_id"].str.startswith("car_").any()  # SUMO drives the road's cars
+
+
+def test_a_mixed_scenario_counts_each_kind_apart(mixed):
+    m = json.loads((mixed / "summary.json").read_text())["metrics"]
+    kinds = {k[len("collision_events["):-1]: v for k, v in m.items()
+             if k.startswith("collision_events[")}  # fmt: skip
+    assert kinds, "no collision at all in 1000 steps: the test sees nothing"
+    # two independent counters: the run's learner-learner / learner-sensed totals and the
+    # per-kind tally must agree
+    driven = sum(v for k, v in kinds.items() if "sensed" not in k)
+    assert driven == m["collision_events"]
+    assert sum(v for k, v in kinds.items() if "sensed" in k) == m["sensed_collision_events"]
+    pair_steps = {k: v for k, v in m.items() if k.startswith("overlap_pair_steps[")}
+    assert sum(v for k, v in pair_steps.items() if "sensed" not in k) == m["overlap_pair_steps"]
+
+
+def test_count_kinds_by_hand():
+    e = Evaluation(1.0, 0.5636, 130.0, 260.0)
+    ids = np.array(["a", "b", "c", "x"], dtype=object)
+    kinds = np.array(["learned", "orca", "orca", "sensed"], dtype=object)
+    e.count_kinds(ids, kinds, np.array([[0, 1], [1, 2]]))
+    e.count_kinds(ids, kinds, np.array([[0, 1], [2, 3]]))  # a-b goes on, c-x starts
+    e.count_kinds(ids[[1, 0, 2, 3]], kinds[[1, 0, 2, 3]], np.array([[0, 1]]))  # reordered
+    s = e.summary()
+    assert s["collision_events[learned|orca]"] == 1 and s["overlap_pair_steps[learned|orca]"] == 3
+    assert s["collision_events[orca|orca]"] == 1 and s["collision_events[orca|sensed]"] == 1
+
+
+def write_variant(tmp_path: Path, old: str, new: str) -> Path:
+    for f in ROOT.joinpath("scenarios").glob("mixed.*"):
+        (tmp_path / f.name).write_text(f.read_text())
+    (tmp_path / "mixed.sumocfg").write_text(
+        (tmp_path / "mixed.sumocfg").read_text().replace("../nets/", f"{ROOT}/nets/"))
+    add = (tmp_path / "mixed.add.xml").read_text()
+    assert old in add
+    (tmp_path / "mixed.add.xml").write_text(add.replace(old, new))
+    return tmp_path / "mixed.sumocfg"
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ('value="orca"/>', 'value="rvo"/>', "unknown policy 'rvo' (valid: learned, straight"),
+    ('"bridge.orca.time_horizon" value="100"', '"bridge.orca.time_horizon" value="-1"',
+     "param bridge.orca.time_horizon: policy parameter orca.time_horizon must be a number"),
+    ('"bridge.orca.time_horizon"', '"bridge.orca.horizon"',
+     "unknown parameter bridge.orca.horizon"),
+])  # fmt: skip
+def test_bad_policy_settings_name_the_key_and_the_file(tmp_path, capsys, old, new, words):
+    cfg = write_variant(tmp_path, old, new)
+    assert main(["run", str(cfg), "--steps", "2", "--quiet", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "mixed.add.xml" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_set_policy_drives_every_learning_type(tmp_path):
+    out = tmp_path / "s"
+    assert main(["run", str(MIXED), "--steps", "20", "--set", "policy=straight", "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert s["config"]["policy"]["name"] == "straight"
+    assert set(s["policy_of_type"].values()) == {"straight"}
