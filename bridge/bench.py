@@ -157,6 +157,29 @@ def sumo_cases(n: int, stack: contextlib.ExitStack) -> list[Case]:
             Case("bare libsumo move-and-step loop", backend.bare_step)]  # fmt: skip
 
 
+def policy_cases(n: int) -> list[Case | tuple[str, str]]:
+    """The whole loop step (with metrics, no trace) driven by each baseline policy, on the
+    same world as the learned model's full loop step."""
+    from bridge.config import ConfigError, PolicyConfig
+    from bridge.policy import POLICIES
+
+    out: list[Case | tuple[str, str]] = []
+    for name in POLICIES:
+        if name == "learned":
+            continue
+        label = f"full loop step, policy {name}"
+        side = PAPER_DENSITY_SIDE * np.sqrt(n)
+        cfg = RunConfig(world=WorldConfig(n=n, size=side), policy=PolicyConfig(name))
+        try:
+            sim = kinematic_world(cfg)
+            sim.step()
+        except ConfigError as e:  # its library is missing
+            out.append((label, str(e)))
+            continue
+        out.append(Case(label, sim.step))
+    return out
+
+
 def cases_for(n: int, repeats: int) -> list[dict]:
     """Every case at N = n, interleaved; each row: name, n, timing (or a note why skipped)."""
     exact = ModelConfig()
@@ -183,6 +206,8 @@ def cases_for(n: int, repeats: int) -> list[dict]:
     full = world_for(n, exact if n <= 2000 else cut)
     entries.append(Case("full loop step (" + ("exact" if n <= 2000 else "cut-off")
                         + ", with metrics, no trace)", full.step))  # fmt: skip
+    if n <= 2000:
+        entries += policy_cases(n)
     orca = orca_step(s)
     entries.append(Case("ORCA (pyrvo)", orca) if orca is not None else
                    ("ORCA (pyrvo)", "pyrvo not installed (pip install pyrvo)"))  # fmt: skip

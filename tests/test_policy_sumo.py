@@ -96,3 +96,22 @@ def test_set_policy_drives_every_learning_type(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["config"]["policy"]["name"] == "straight"
     assert set(s["policy_of_type"].values()) == {"straight"}
+
+
+def test_circle_in_sumo_leaves_as_in_the_standalone_world(tmp_path):
+    """circle-12 with straight cars: SUMO removes each car at its antipode, at the same
+    step as the standalone world."""
+    a, b = tmp_path / "sumo", tmp_path / "kin"
+    cfg = ROOT / "scenarios" / "circle-12.sumocfg"
+    assert main(["run", str(cfg), "--set", "policy=straight", "--steps", "5100", "--evaluate",
+                 "--quiet", "--out", str(a)]) == 0  # fmt: skip
+    assert main(["kinematic", "--preset", "circle-12", "--policy", "straight", "--steps",
+                 "5100", "--evaluate", "--quiet", "--out", str(b)]) == 0  # fmt: skip
+    sa, sb = (json.loads((d / "summary.json").read_text())["metrics"] for d in (a, b))
+    assert sa["arrivals"] == sb["arrivals"] == 12
+    assert sa["all_arrived_step"] == sb["all_arrived_step"] == 5093  # ceil(2870 / cruise)
+    t = pd.read_parquet(a / "trace.parquet")
+    assert t["step"].max() == 5092  # nobody left to trace after the last arrival
+    fcd = pd.read_parquet(a / "fcd.parquet")
+    seen = fcd[fcd["vehicle_id"].notna()]  # SUMO writes empty frames once nobody is left
+    assert seen["timestep_time"].max() < 509.5 < fcd["timestep_time"].max()
