@@ -243,7 +243,8 @@ def cmd_compare(a: argparse.Namespace) -> int:
 
     trials = compare.expand(items(a.policies), items(a.scenarios), list(range(a.seeds)),
                             a.steps)  # fmt: skip
-    out = Path(a.out) if a.out else default_out().with_name("compare-" + default_out().name)
+    stamp = default_out()
+    out = Path(a.out) if a.out else stamp.with_name("compare-" + stamp.name)
     if out.exists() and (out / "results.parquet").exists():
         raise ConfigError(f"output folder {out} already holds a comparison; choose another --out")
     for t in trials:  # every policy's library before the first run, not after an hour

@@ -144,6 +144,16 @@ def test_same_seed_same_trace_and_resume_is_exact(tmp_path, name):
     assert a == b and "deadlock_events" in a
 
 
+@pytest.mark.parametrize("name", ["social-force", "anticipation-velocity"])
+def test_jupedsim_runs_are_deterministic(tmp_path, name):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        assert run_cli(["--policy", name, "--steps", "40", "--seed", "3", "--out", str(d)]) == 0
+    assert same_table(a, b, "trace.parquet")
+    t = pq.read_table(a / "trace.parquet").to_pandas()
+    assert np.hypot(t["vx"], t["vy"]).iloc[-6:].min() > 0.01  # they do move (from rest)
+
+
 def test_jupedsim_refuses_resume_in_one_line(tmp_path, capsys):
     out = tmp_path / "j"
     assert run_cli(["--policy", "social-force", "--steps", "5", "--out", str(out)]) == 0
