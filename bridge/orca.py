@@ -15,7 +15,8 @@ Units: RVO2 takes the model's units as they are (lengths in model units, time in
 time, ``set_time_step(eps)``). Defaults (``bridge.policy.ORCA_PARAMS``): radius = half the
 car's diagonal (147.6 for 260 x 140), max speed = the learned car's top speed 0.804 v_max,
 preferred speed = its free cruising speed 0.5636 v_max, time horizon 100, neighbour
-distance 2000, 10 neighbours.
+distance 2000, 10 neighbours, no perturbation (``orca.perturb`` = 1e-4 adds RVO2's Circle
+example's random nudge of the preferred velocity, seeded by (seed, step)).
 """
 
 from __future__ import annotations
@@ -37,8 +38,9 @@ class OrcaPolicy:
     name = "orca"
     checked = ("v_next", "r_next")
 
-    def __init__(self, eps: float, params: dict) -> None:
-        self.eps = eps
+    def __init__(self, eps: float, params: dict, seed: int = 0) -> None:
+        self.eps, self.seed = eps, seed
+        self.perturb = float(params["orca.perturb"])
         self.radius = float(params["orca.radius"])
         self.max_speed = float(params["orca.max_speed"])
         self.speed = float(params["orca.speed"])
@@ -53,6 +55,13 @@ class OrcaPolicy:
         sim.set_agent_defaults(self.neighbour_distance, self.max_neighbours, self.time_horizon,
                                self.time_horizon, self.radius, self.max_speed)  # fmt: skip
         pref = towards(inp.r, inp.dest, self.speed, self.eps)
+        if self.perturb > 0:
+            # as RVO2's Circle example, against deadlock by symmetry; drawn from (seed,
+            # step) so that a run stays deterministic and resumable
+            rng = np.random.default_rng([self.seed, inp.step])
+            angle = rng.uniform(0.0, 2.0 * np.pi, len(pref))
+            size = rng.uniform(0.0, self.perturb * self.speed, len(pref))
+            pref = pref + size[:, None] * np.stack((np.cos(angle), np.sin(angle)), 1)
         for p, v, u in zip(inp.r.tolist(), inp.v.tolist(), pref.tolist(), strict=True):
             k = sim.add_agent(tuple(p))
             sim.set_agent_velocity(k, tuple(v))

@@ -181,7 +181,7 @@ def _straight(config: RunConfig, params: dict) -> Policy:
 def _orca(config: RunConfig, params: dict) -> Policy:
     from bridge.orca import OrcaPolicy  # the only importer of pyrvo
 
-    return OrcaPolicy(config.model.eps, params)
+    return OrcaPolicy(config.model.eps, params, config.seed)
 
 
 def _jupedsim(model: str) -> Callable[[RunConfig, dict], Policy]:
@@ -221,6 +221,9 @@ ORCA_PARAMS = (
     Param("orca.time_horizon", 100.0, "time horizon against other bodies (steps)"),
     Param("orca.neighbour_distance", 2000.0, "neighbour distance (model units)"),
     Param("orca.max_neighbours", 10, "max neighbours", integer=True),
+    Param("orca.perturb", 0.0, "random perturbation of the preferred velocity, a fraction of "
+          "its speed, drawn per step from (seed, step) (0: off; RVO2's Circle example "
+          "uses 1e-4 against symmetric deadlock)", minimum=-1e-300),
 )  # fmt: skip
 JPS_PARAMS = (
     Param("jps.scale", 500.0, "model units per JuPedSim metre (the 130 radius: 0.26 m)"),

@@ -128,10 +128,11 @@ def run_cli(args):
     return main(["kinematic", "--n", "6", "--size", "1500", "--quiet", *args])
 
 
-@pytest.mark.parametrize("name", ["straight", "orca"])
-def test_same_seed_same_trace_and_resume_is_exact(tmp_path, name):
+@pytest.mark.parametrize("name, extra", [("straight", []), ("orca", []),
+                                         ("orca", ["--set", "orca.perturb=0.01"])])
+def test_same_seed_same_trace_and_resume_is_exact(tmp_path, name, extra):
     full, part, again = tmp_path / "full", tmp_path / "part", tmp_path / "again"
-    common = ["--policy", name, "--seed", "4", "--evaluate"]
+    common = ["--policy", name, "--seed", "4", "--evaluate", *extra]
     assert run_cli([*common, "--steps", "60", "--out", str(full)]) == 0
     assert run_cli([*common, "--steps", "60", "--out", str(again)]) == 0
     assert same_table(full, again, "trace.parquet")
