@@ -46,7 +46,8 @@ COLUMNS = (
     ("arrivals", "arrivals", "{:.1f}"),
     ("trip-time ratio", "trip_time_ratio", "{:.2f}"),
     ("path-length ratio", "path_length_ratio", "{:.2f}"),
-    ("deadlocked bodies", "deadlocked_bodies", "{:.1f}"),
+    ("deadlocked bodies (ever)", "deadlocked_bodies", "{:.1f}"),
+    ("deadlocked at end", "deadlocked_at_end", "{:.1f}"),
     ("all-arrived ratio", "all_arrived_ratio", "{:.2f}"),
 )
 
