@@ -177,6 +177,11 @@ class Coupling:
         self._spare: tuple | None = None
         self._learner_mask: np.ndarray | None = None
 
+    @property
+    def neighbours(self):
+        """The learned policy's neighbour list (None without a cut-off or a learner)."""
+        return getattr(self.policies.get("learned"), "neighbours", None)
+
     def policy(self, name: str) -> Policy:
         """The policy ``name`` of this run (built on first use)."""
         p = self.policies.get(name)
