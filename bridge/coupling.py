@@ -135,6 +135,9 @@ class Coupling:
         evaluate: bool = False,
     ) -> None:
         self.backend, self.config, self.trace = backend, config, trace
+        if initial is not None and "stop" in initial.on_arrival and not hasattr(backend, "park"):
+            raise ConfigError("layout on_arrival stop needs a backend that can park bodies "
+                              "(the standalone world; use leave in SUMO)")  # fmt: skip
         self.evaluation = None
         if evaluate or (state is not None and state.get("evaluation")):
             w = config.world

@@ -77,3 +77,15 @@ def test_redraw_after_the_goal_list_draws_from_the_world_stream():
     _, recs = run(lay, 400)
     drawn = {tuple(r.dest[0]) for r in recs} - {(300.0, 0.0)}
     assert len(drawn) >= 1 and all(0 <= x <= 3000 and 0 <= y <= 3000 for x, y in drawn)
+
+
+def test_stop_is_refused_up_front_where_the_backend_cannot_park():
+    class NoPark:  # a backend without park(): SUMO's today
+        def read(self):
+            raise AssertionError("refused before the backend is read")
+
+    lay = Layout(R, H, D, on_arrival="stop")
+    from bridge.coupling import Coupling
+
+    with pytest.raises(ConfigError, match="on_arrival stop needs a backend that can park"):
+        Coupling(NoPark(), RunConfig(world=WorldConfig(n=2)), initial=lay)
