@@ -115,3 +115,20 @@ def test_circle_in_sumo_leaves_as_in_the_standalone_world(tmp_path):
     fcd = pd.read_parquet(a / "fcd.parquet")
     seen = fcd[fcd["vehicle_id"].notna()]  # SUMO writes empty frames once nobody is left
     assert seen["timestep_time"].max() < 509.5 < fcd["timestep_time"].max()
+
+
+def test_a_mixed_scenario_resumes_with_each_car_on_its_policy(tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert main(["run", str(MIXED), "--steps", "200", "--quiet", "--out", str(full)]) == 0
+    assert main(["run", str(MIXED), "--steps", "100", "--quiet", "--out", str(part)]) == 0
+    assert main(["run", str(MIXED), "--resume", str(part / "checkpoint-100.npz"), "--steps",
+                 "200", "--quiet"]) == 0  # fmt: skip
+    a, b = (pd.read_parquet(d / "trace.parquet") for d in (full, part))
+    m = a.merge(b, on=["step", "id"])
+    assert len(m) == len(a) == len(b) == 20 * 200
+    cols = ["x", "y", "vx", "vy"]
+    diff = np.abs(m[[c + "_x" for c in cols]].to_numpy() - m[[c + "_y" for c in cols]].to_numpy())
+    assert diff.max() < 1e-9  # SUMO's resume: exact to the unit round trip (README)
+    orca = m["id"].astype(int) % 2 == 1
+    assert m.loc[orca & (m.step >= 100), "phi1_y"].isna().all()  # still ORCA after resume
+    assert m.loc[~orca & (m.step >= 100), "phi1_y"].notna().all()
