@@ -72,6 +72,7 @@ KEYS: dict[str, tuple[str, object]] = {
     "stay": ("backend", float),
     "preset": ("scenario", str),
     "policy": ("policy", str),
+    "variant": ("variant", str),
 }
 
 
@@ -467,6 +468,15 @@ def resolve(
         if KEYS.get(key, ("",))[0] == "model":
             _check(lambda k=key, v=value: ModelConfig(**{k: v}), origin)
     model = _check(lambda: ModelConfig(**model_kw), "model parameters")
+    if "variant" in chosen:
+        # a named option set (bridge.variants) over the vType's values; --set values of
+        # the same options must agree with it
+        from bridge.variants import get_variant
+
+        name, origin = chosen["variant"]
+        given = {k: v for k, (v, o) in chosen.items()
+                 if o.startswith("--set") and KEYS.get(k, ("",))[0] == "model"}  # fmt: skip
+        model = _check(lambda: get_variant(name).apply(model, given), origin)
     scale = scenario.scale_for(model.eps)
 
     length = lt.length / scale.metres

@@ -132,3 +132,15 @@ def test_a_mixed_scenario_resumes_with_each_car_on_its_policy(tmp_path):
     orca = m["id"].astype(int) % 2 == 1
     assert m.loc[orca & (m.step >= 100), "phi1_y"].isna().all()  # still ORCA after resume
     assert m.loc[~orca & (m.step >= 100), "phi1_y"].notna().all()
+
+
+def test_set_variant_in_sumo(tmp_path, capsys):
+    cfg = ROOT / "scenarios" / "three-way.sumocfg"
+    out = tmp_path / "v"
+    assert main(["run", str(cfg), "--set", "variant=stabilised", "--steps", "3", "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    m = json.loads((out / "summary.json").read_text())["config"]["model"]
+    assert (m["inputs"], m["grad_clip"], m["lambda1"], m["lambda2"]) == ("log1p", 1.0, 3e7, 3e7)
+    assert main(["run", str(cfg), "--set", "variant=stabilised", "--set", "lambda2=1e6",
+                 "--steps", "3", "--quiet", "--out", str(tmp_path / "w")]) == 2  # fmt: skip
+    assert "contradicts --variant stabilised" in capsys.readouterr().err
