@@ -101,6 +101,54 @@ def add_model_flags(p: argparse.ArgumentParser, defaults: ModelConfig) -> None:
     )  # fmt: skip
 
 
+def add_policy_flags(p: argparse.ArgumentParser) -> None:
+    from bridge import policy, variants
+
+    g = p.add_argument_group("policy (what drives the cars)")
+    g.add_argument("--policy", default="learned", metavar="NAME",
+                   help="one of: " + policy.help_text())  # fmt: skip
+    g.add_argument("--variant", default=None, metavar="NAME",
+                   help="a named set of model options: " + variants.help_text())  # fmt: skip
+    g.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="a policy parameter, e.g. --set orca.time_horizon=50 (keys and defaults above)",
+    )  # fmt: skip
+    g.add_argument("--evaluate", action="store_true",
+                   help="also report near misses (TTC < 50 steps), trip-time and path-length "
+                   "ratios to free flow and deadlock (bridge.evaluation)")  # fmt: skip
+
+
+def policy_config(name: str, overrides: list[str], origin: str = "--set"):
+    """The policy section from ``--policy`` and ``--set KEY=VALUE`` items."""
+    from bridge.config import PolicyConfig
+    from bridge.policy import check_params
+
+    params = {}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"{origin} expects KEY=VALUE, got {item!r}")
+        params[key.strip()] = value.strip()
+    check_params(params.items(), origin)
+    from bridge.policy import PARAMS
+
+    typed = tuple(sorted((k, PARAMS[k].parse(v, origin)) for k, v in params.items()))
+    return PolicyConfig(name, typed)
+
+
+def apply_variant(model: ModelConfig, name: str | None) -> ModelConfig:
+    """``--variant NAME`` over the model flags; a flag given with another value than the
+    variant's is an error."""
+    if name is None:
+        return model
+    from bridge.variants import get_variant
+
+    defaults = ModelConfig()
+    explicit = {f.name: getattr(model, f.name) for f in dataclasses.fields(model)
+                if getattr(model, f.name) != getattr(defaults, f.name)}  # fmt: skip
+    return get_variant(name).apply(model, explicit)
+
+
 def add_output_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("run and outputs")
     g.add_argument("--steps", type=nonneg_int, default=10000, help="total steps of the run")
@@ -159,16 +207,19 @@ def build_parser() -> Parser:
     g.add_argument("--arrival-radius", type=float, default=w.arrival_radius)
     add_model_flags(k, ModelConfig())
     add_output_flags(k)
+    add_policy_flags(k)
     k.add_argument(
         "--preset", default=None, metavar="NAME",
         help="deterministic encounter set-up of Fig. 1 instead of the random spawn: alone, "
-        "head-on, head-on-opposite-rules, three-way (sets --n and --size; try --steps 2500)",
+        "head-on, head-on-opposite-rules, three-way; benchmarks circle-12, circle-24, cross-2x5 "
+        "(sets --n and --size; try --steps 2500)",
     )  # fmt: skip
     k.set_defaults(handler=cmd_kinematic)
     add_run_parser(sub)
     add_analysis_parsers(sub)
     add_bench_parser(sub)
     add_sweep_parser(sub)
+    add_compare_parser(sub)
     return parser
 
 
@@ -191,6 +242,59 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     from bridge.sweep import sweep_command
 
     return sweep_command(a)
+
+
+def add_compare_parser(sub) -> None:
+    """``bridge compare`` (issue 9)."""
+    from bridge import compare, policy, variants
+
+    c = sub.add_parser(
+        "compare",
+        help="policies x scenarios x seeds on paired worlds: table.md, results.parquet, figure",
+        description="Run every policy on every scenario for every seed (the same spawns and "
+        "destinations under every policy) and write table.md (mean +- sd over seeds), "
+        "results.parquet (one row per run) and compare.png. Policies: "
+        + policy.help_text() + ". Variants of the learned model: " + variants.help_text()
+        + ". Scenarios: " + ", ".join(compare.scenario_names()) + ".",
+    )  # fmt: skip
+    c.add_argument("--policies", default=compare.DEFAULT_POLICIES, help="comma-separated")
+    c.add_argument("--scenarios", default=compare.DEFAULT_SCENARIOS, help="comma-separated")
+    c.add_argument("--seeds", type=positive_int, default=5, help="seeds 0 .. N-1")
+    c.add_argument("--steps", type=positive_int, default=None,
+                   help="total steps of every run (default: each scenario's own length)")
+    c.add_argument("--out", default=None, help="output folder (default: runs/compare-<time>)")
+    c.add_argument("--quiet", action="store_true", help="no progress lines")
+    c.set_defaults(handler=cmd_compare)
+
+
+def cmd_compare(a: argparse.Namespace) -> int:
+    from bridge import compare
+    from bridge.runner import default_out
+
+    def items(text):
+        return [x.strip() for x in text.split(",") if x.strip()]
+
+    trials = compare.expand(items(a.policies), items(a.scenarios), list(range(a.seeds)),
+                            a.steps)  # fmt: skip
+    stamp = default_out()
+    out = Path(a.out) if a.out else stamp.with_name("compare-" + stamp.name)
+    if out.exists() and (out / "results.parquet").exists():
+        raise ConfigError(f"output folder {out} already holds a comparison; choose another --out")
+    for t in trials:  # every policy's library before the first run, not after an hour
+        from bridge.policy import build
+
+        build(t.setup()[0])
+
+    def progress(k, n, row):
+        if not a.quiet:
+            print(f"[{k}/{n}] {row['scenario']} {row['policy']} seed {row['seed']}: "
+                  f"{row['status']}, {row['wall_time_s']:.1f} s", file=sys.stderr, flush=True)
+
+    compare.compare(trials, out, progress)
+    if not a.quiet:
+        print((out / "table.md").read_text())
+        print(f"outputs in {out}")
+    return 0
 
 
 def add_bench_parser(sub) -> None:
@@ -285,8 +389,13 @@ def add_run_parser(sub) -> None:
     r.add_argument("config", metavar="CFG", help="the scenario's .sumocfg")
     r.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override a bridge.* parameter (model units), e.g. --set lambda1=3e7",
+        help="override a bridge.* parameter (model units), e.g. --set lambda1=3e7; "
+        "--set policy=NAME drives every learning vType by that policy; policy parameters "
+        "as in bridge kinematic --help (--set orca.time_horizon=50)",
     )  # fmt: skip
+    r.add_argument("--evaluate", action="store_true",
+                   help="also report near misses, trip-time and path-length ratios and "
+                   "deadlock (bridge.evaluation)")  # fmt: skip
     r.add_argument(
         "--gui", action="store_true",
         help="watch it live: the same run through TraCI in sumo-gui (needs a display), "
@@ -305,6 +414,9 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
 
     output = output_config(a)
     initial, extra = None, {}
+    if a.resume is not None and (a.policy != "learned" or a.variant or a.overrides):
+        raise ConfigError("--policy, --variant and --set cannot change a resumed run (it keeps "
+                          "the checkpoint's configuration)")  # fmt: skip
     if a.resume is not None and a.preset is not None:
         raise ConfigError("--preset and --resume exclude each other (a checkpoint has its state)")
     if a.resume is not None:
@@ -314,7 +426,8 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         except (OSError, ValueError, KeyError) as e:
             raise ConfigError(f"cannot read checkpoint {ckpt}: {e}") from None
         config = RunConfig(
-            model=saved.model, world=saved.world, output=output, steps=a.steps, seed=saved.seed
+            model=saved.model, world=saved.world, output=output, steps=a.steps, seed=saved.seed,
+            policy=saved.policy,
         )
         start = int(arrays["step"])
         if config.steps < start:
@@ -325,11 +438,16 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
             n=a.n, size=a.size, car_length=a.car_length, car_width=a.car_width,
             arrival_radius=a.arrival_radius,
         )  # fmt: skip
-        config = RunConfig(model_config(a), world, output, steps=a.steps, seed=a.seed)
+        model = apply_variant(model_config(a), a.variant)
+        config = RunConfig(model, world, output, steps=a.steps, seed=a.seed,
+                           policy=policy_config(a.policy, a.overrides))  # fmt: skip
+        if a.variant is not None:
+            extra["variant"] = a.variant
         if a.preset is not None:
             from bridge.presets import preset_run
 
-            config, initial, extra = preset_run(a.preset, config)
+            config, initial, info = preset_run(a.preset, config)
+            extra.update(info)
         start = 0
         out = prepare_out(Path(a.out) if a.out else default_out(), resuming=False)
     o = config.output
@@ -342,7 +460,8 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         try:
             if a.resume is not None:
                 return resume_kinematic(Path(a.resume), config, trace=trace, fcd=fcd)
-            return kinematic_world(config, trace=trace, fcd=fcd, initial=initial)
+            return kinematic_world(config, trace=trace, fcd=fcd, initial=initial,
+                                   evaluate=a.evaluate)  # fmt: skip
         except BaseException:
             fcd.abandon()
             raise
@@ -404,6 +523,8 @@ def cmd_run(a: argparse.Namespace) -> int:
         extra["warnings"] = list(run.warnings)
     for note in run.warnings:
         print(f"bridge run: warning: {note}", file=sys.stderr)
+    if run.policy_of_type:
+        extra["policy_of_type"] = run.policy_of_type
 
     started = []
 
@@ -413,15 +534,18 @@ def cmd_run(a: argparse.Namespace) -> int:
             backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args, gui=a.gui,
                                   fcd_begin=None if resume is None else resume["time"])  # fmt: skip
             show = backend.show_destinations if a.gui else None
+            assign = run.assign(backend.type_of)
             if resume is None:
                 coupling = Coupling(backend, config, trace=trace, initial=run.initial,
-                                    on_destinations=show)  # fmt: skip
+                                    on_destinations=show, assign=assign,
+                                    evaluate=a.evaluate)  # fmt: skip
             else:
                 arr = resume["arrays"]
                 backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"],
                                   arr["heading"], resume["pending"])  # fmt: skip
                 coupling = Coupling(backend, config, trace=trace, on_destinations=show,
-                                    state=Coupling.restored_state(arr, resume["meta"], config))
+                                    state=Coupling.restored_state(arr, resume["meta"], config),
+                                    assign=assign)  # fmt: skip
         except BaseException:
             if backend is not None:
                 backend.close()

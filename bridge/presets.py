@@ -29,7 +29,8 @@ import pandas as pd
 
 from bridge.analysis import encounters, pair_steps, states_from_arrays
 from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
-from bridge.coupling import InitialPlacement, kinematic_world
+from bridge.coupling import kinematic_world
+from bridge.layout import InitialPlacement
 from bridge.network import N_HIDDEN
 
 SIZE = 5000.0
@@ -195,10 +196,13 @@ PRESETS: dict[str, Preset] = {
 
 def get_preset(name: str) -> Preset:
     """The preset called ``name``; ConfigError naming the known ones otherwise."""
+    from bridge.benchmarks import BENCHMARKS  # the literature's layouts, run the same way
+
+    known = {**PRESETS, **BENCHMARKS}
     try:
-        return PRESETS[name]
+        return known[name]
     except KeyError:
-        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})") from None
+        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(known)})") from None
 
 
 def preset_run(name: str, config: RunConfig) -> tuple[RunConfig, InitialPlacement, dict]:

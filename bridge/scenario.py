@@ -28,7 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
+from bridge.config import (
+    ConfigError,
+    ModelConfig,
+    OutputConfig,
+    PolicyConfig,
+    RunConfig,
+    WorldConfig,
+)
 from bridge.units import (
     PASSING_DISTANCE_FACTOR,
     Scale,
@@ -70,10 +77,24 @@ KEYS: dict[str, tuple[str, object]] = {
     "stay": ("backend", float),
     "preset": ("scenario", str),
     "lambda_units": ("scenario", str),
+    "policy": ("policy", str),
+    "variant": ("variant", str),
 }
 # lambda_units: "model" (lambda1, lambda2 as given) or "paper" (given for the paper's
 # 260-unit car, rescaled by this scenario's car length, x k^3)
 LAMBDA_UNITS = ("model", "paper")
+
+
+def _is_key(key: str) -> bool:
+    """A ``bridge.*`` key: one of :data:`KEYS` or a policy parameter (``orca.*``, ...)."""
+    from bridge.policy import PARAMS
+
+    return key in KEYS or key in PARAMS
+
+
+def _policy_key(key: str) -> bool:
+    """Keys that may differ between learning types (each type its own policy)."""
+    return key == "policy" or key not in KEYS
 
 
 @dataclass(frozen=True)
@@ -132,6 +153,7 @@ class Scenario:
     net_location: tuple[tuple[str, str], ...] = ()
     net_boundary: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     net_edges: frozenset[str] = frozenset()
+    learners: tuple[LearnerType, ...] = ()
 
     @property
     def scale(self) -> Scale:
@@ -157,6 +179,7 @@ class SumoRun:
         lambdas: how lambda1, lambda2 were obtained (``{"units": "paper", "factor": k^3,
             "given": [l1, l2]}``), for the summary; None: as given, in model units.
         warnings: one line each, for the user (e.g. a passing distance far from the car).
+        policy_of_type: each learning vType's policy (``bridge.policy``).
     """
 
     scenario: Scenario
@@ -167,6 +190,15 @@ class SumoRun:
     preset: dict | None = None
     lambdas: dict | None = None
     warnings: tuple[str, ...] = ()
+    policy_of_type: dict | None = None
+
+    def assign(self, type_of):
+        """``Coupling(assign=...)`` from ``type_of(ids) -> vType ids``, or None when one
+        policy drives every learner."""
+        of = self.policy_of_type or {}
+        if len(set(of.values())) <= 1:
+            return None
+        return lambda ids: [of[t] for t in type_of(ids)]
 
 
 # -- XML helpers -----------------------------------------------------------------------
@@ -282,11 +314,15 @@ def load_scenario(path: str | Path) -> Scenario:
             f'<param key="{PARAM_PREFIX}..."> in its route or additional files)'
         )
     first = types[0]
+
+    def model_params(t):
+        return {k: v for k, v in t.params if not _policy_key(k)}
+
     for other in types[1:]:
-        if other.max_speed != first.max_speed or dict(other.params) != dict(first.params):
+        if other.max_speed != first.max_speed or model_params(other) != model_params(first):
             raise ConfigError(
                 f"{other.file}: learning vType '{other.id}' differs from '{first.id}' in "
-                "maxSpeed or bridge.* params (one model per run)"
+                "maxSpeed or bridge.* params other than the policy's (one model per run)"
             )
     ids = tuple(t.id for t in types)
     _check_distributions(trees, set(ids))
@@ -316,6 +352,7 @@ def load_scenario(path: str | Path) -> Scenario:
         net_edges=frozenset(
             e.get("id", "") for e in net_root.iter("edge") if e.get("function") != "internal"
         ),
+        learners=tuple(types),
     )
 
 
@@ -441,10 +478,11 @@ def _learning_types(trees) -> list[LearnerType]:
                 continue
             where = f"{path}: vType '{el.get('id')}'"
             for key, _ in params:
-                if key not in KEYS:
+                if not _is_key(key):
                     raise ConfigError(
                         f"{where}: unknown parameter {PARAM_PREFIX}{key} "
-                        f"(known: {', '.join(sorted(KEYS))})"
+                        f"(known: {', '.join(sorted(KEYS))}, and the policy parameters "
+                        "of bridge kinematic --help)"
                     )
             if el.get("maxSpeed") is None:
                 raise ConfigError(
@@ -580,13 +618,18 @@ def parse_overrides(items: list[str]) -> list[tuple[str, str, str]]:
             key = key[len(PARAM_PREFIX) :]
         if not sep or not key:
             raise ConfigError(f"--set {item!r}: expected key=value")
-        if key not in KEYS:
-            raise ConfigError(f"--set: unknown key {key!r} (known: {', '.join(sorted(KEYS))})")
+        if not _is_key(key):
+            raise ConfigError(f"--set: unknown key {key!r} (known: {', '.join(sorted(KEYS))}, "
+                              "and the policy parameters of bridge kinematic --help)")
         out.append((key, value.strip(), f"--set {key}"))
     return out
 
 
 def _convert(key: str, text: str, origin: str):
+    if key not in KEYS:  # a policy parameter
+        from bridge.policy import PARAMS
+
+        return PARAMS[key].parse(text, origin)
     _, parse = KEYS[key]
     try:
         value = parse(text)
@@ -620,11 +663,20 @@ def resolve(
     for key, text, origin in items:
         chosen[key] = (_convert(key, text, origin), origin)
 
-    model_kw = {k: v for k, (v, _) in chosen.items() if KEYS[k][0] == "model"}
+    model_kw = {k: v for k, (v, _) in chosen.items() if KEYS.get(k, ("",))[0] == "model"}
     for key, (value, origin) in chosen.items():  # one at a time, so the message names it
-        if KEYS[key][0] == "model":
+        if KEYS.get(key, ("",))[0] == "model":
             _check(lambda k=key, v=value: ModelConfig(**{k: v}), origin)
     model = _check(lambda: ModelConfig(**model_kw), "model parameters")
+    if "variant" in chosen:
+        # a named option set (bridge.variants) over the vType's values; --set values of
+        # the same options must agree with it
+        from bridge.variants import get_variant
+
+        name, origin = chosen["variant"]
+        given = {k: v for k, (v, o) in chosen.items()
+                 if o.startswith("--set") and KEYS.get(k, ("",))[0] == "model"}  # fmt: skip
+        model = _check(lambda: get_variant(name).apply(model, given), origin)
     scale = scenario.scale_for(model.eps)
 
     length = lt.length / scale.metres
@@ -650,7 +702,7 @@ def resolve(
                 f"{d:.3g} units against a car {length:.3g} units long (more than "
                 f"{PASSING_DISTANCE_FACTOR:g}x off)" + hint
             )
-    world_kw = {k: v for k, (v, _) in chosen.items() if KEYS[k][0] == "world"}
+    world_kw = {k: v for k, (v, _) in chosen.items() if KEYS.get(k, ("",))[0] == "world"}
     world_kw.setdefault("arrival_radius", 0.5 * length)  # MODEL.md: half a car length
     polygon = tuple((x / scale.metres, y / scale.metres) for x, y in scenario.polygon_m)
     base = dict(n=max(1, scenario.n_learners), polygon=polygon, car_length=length, car_width=width)
@@ -669,13 +721,48 @@ def resolve(
         steps = DEFAULT_STEPS
         if scenario.end is not None:
             steps = max(0, int(round((scenario.end - scenario.begin) / scenario.step_length)))
+    policy, policy_of_type = _policies(scenario, overrides)
     config = _check(
-        lambda: RunConfig(model, world, output or OutputConfig(), steps=steps, seed=seed), "run"
-    )
+        lambda: RunConfig(model, world, output or OutputConfig(), steps=steps, seed=seed,
+                          policy=policy), "run"
+    )  # fmt: skip
     initial, preset = None, None
     if "preset" in chosen:
         initial, preset = _preset(scenario, config, *chosen["preset"])
-    return SumoRun(scenario, config, scale, stay, initial, preset, lambdas, tuple(notes))
+    return SumoRun(scenario, config, scale, stay, initial, preset, lambdas=lambdas,
+                   warnings=tuple(notes), policy_of_type=policy_of_type)
+
+
+def _policies(scenario: Scenario, overrides) -> tuple[PolicyConfig, dict[str, str]]:
+    """The run's policy section and each learning vType's policy: ``bridge.policy`` per
+    vType (default ``learned``), ``--set policy=NAME`` for every type; policy parameters
+    from every type and ``--set``, which must agree where two types give one."""
+    from bridge.policy import get_spec
+
+    over = {k: (v, o) for k, v, o in parse_overrides(list(overrides))}
+    of_type, params = {}, {}
+    for t in scenario.learners:
+        origin = f"{t.file}: vType '{t.id}'"
+        given = dict(t.params)
+        name = over["policy"][0] if "policy" in over else given.get("policy", "learned")
+        get_spec(name, over["policy"][1] if "policy" in over else
+                 f"{origin} param {PARAM_PREFIX}policy")  # fmt: skip
+        of_type[t.id] = name
+        for key, text in t.params:
+            if not _policy_key(key) or key == "policy":
+                continue
+            where = f"{origin} param {PARAM_PREFIX}{key}"
+            value = _convert(key, text, where)
+            if key in params and params[key][0] != value:
+                raise ConfigError(f"{where}: {value!r} differs from {params[key][1]} "
+                                  f"({params[key][0]!r}): one value per run")  # fmt: skip
+            params[key] = (value, where)
+    for key, (text, origin) in over.items():
+        if _policy_key(key) and key != "policy":
+            params[key] = (_convert(key, text, origin), origin)
+    default = of_type[scenario.learner.id]
+    typed = tuple(sorted((k, v) for k, (v, _) in params.items()))
+    return PolicyConfig(default, typed), of_type
 
 
 def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):

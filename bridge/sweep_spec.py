@@ -276,9 +276,26 @@ def _config_of(ns: argparse.Namespace, model_config, where: str) -> RunConfig:
              if hasattr(ns, f.name)}  # fmt: skip
     output = {f.name: getattr(ns, f.name) for f in dataclasses.fields(OutputConfig)
               if hasattr(ns, f.name) and f.name not in RESERVED}  # fmt: skip
-    return _check_config(lambda: RunConfig(model_config(ns), WorldConfig(**world),
+    return _check_config(lambda: RunConfig(_model_of(ns, model_config), WorldConfig(**world),
                                            OutputConfig(**output), steps=ns.steps,
-                                           seed=ns.seed), where)  # fmt: skip
+                                           seed=ns.seed, policy=_policy_of(ns)), where)  # fmt: skip
+
+
+def _model_of(ns: argparse.Namespace, model_config):
+    """The model flags with ``variant`` applied, as ``bridge kinematic`` does."""
+    from bridge.cli import apply_variant
+
+    return apply_variant(model_config(ns), getattr(ns, "variant", None))
+
+
+def _policy_of(ns: argparse.Namespace):
+    """The policy section as ``bridge kinematic`` builds it, its name checked too."""
+    from bridge.cli import policy_config
+    from bridge.policy import get_spec
+
+    policy = policy_config(ns.policy, list(ns.overrides or []), "set")
+    get_spec(policy.name, "policy")
+    return policy
 
 
 def resolve_sumo(scenario: str, keys: Mapping, where: str = "spec") -> dict:

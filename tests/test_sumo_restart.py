@@ -20,7 +20,7 @@ CHILD = textwrap.dedent(
     """
     import dataclasses, signal, sys
     import numpy as np
-    import bridge.coupling as coupling_module
+    import bridge.learner as learner_module
     import bridge.sumo as sumo_module
     from bridge.cli import main
     from bridge.coupling import Coupling
@@ -93,7 +93,7 @@ CHILD = textwrap.dedent(
             v = np.array(out.v_next, dtype=np.float64)
             v[0] = np.nan
             return dataclasses.replace(out, v_next=v)
-        undo = patched(coupling_module.learner, "step_arrays", on_call(4, nan))
+        undo = patched(learner_module, "step_arrays", on_call(4, nan))
         try:
             assert run("--steps", "20") == 1
         finally:

@@ -45,26 +45,33 @@ def test_keys_are_the_kinematic_flags_with_underscores():
 
 
 def test_a_new_kinematic_flag_is_a_sweep_key_without_edits_here(monkeypatch):
-    """issue 9 adds flags to `bridge kinematic`: they must become spec keys by themselves."""
+    """A flag added to `bridge kinematic` becomes a spec key by itself."""
     import bridge.cli as cli
 
     original = cli.add_model_flags
 
-    def with_policy(p, defaults):
+    def with_knob(p, defaults):
         original(p, defaults)
-        p.add_argument("--policy", default="learned", choices=("learned", "orca"))
+        p.add_argument("--brand-new-knob", default="off", choices=("off", "on"))
 
-    monkeypatch.setattr(cli, "add_model_flags", with_policy)
+    monkeypatch.setattr(cli, "add_model_flags", with_knob)
     S._subparser.cache_clear()
     try:
-        assert "policy" in S.kinematic_keys()
-        assert S.resolve_kinematic({"policy": "orca"})["policy"] == "orca"
-        with pytest.raises(ConfigError, match="policy = 'nope' is not one of learned, orca"):
-            S.resolve_kinematic({"policy": "nope"})
+        assert "brand_new_knob" in S.kinematic_keys()
+        assert S.resolve_kinematic({"brand_new_knob": "on"})["brand_new_knob"] == "on"
+        with pytest.raises(ConfigError, match="brand_new_knob = 'nope' is not one of off, on"):
+            S.resolve_kinematic({"brand_new_knob": "nope"})
     finally:
         monkeypatch.undo()
         S._subparser.cache_clear()
-    assert "policy" not in S.kinematic_keys()
+    assert "brand_new_knob" not in S.kinematic_keys()
+
+
+def test_policy_and_variant_are_sweep_keys():
+    assert {"policy", "variant"} <= set(S.kinematic_keys())
+    assert S.resolve_kinematic({"policy": "orca"})["policy"] == "orca"
+    with pytest.raises(ConfigError, match="policy"):
+        S.resolve_kinematic({"policy": "nope"})
 
 
 def test_flags_round_trip():
