@@ -352,8 +352,12 @@ def pair_steps(states: pd.DataFrame, reach: float | None = None,
             "cross_b": cross_b,
             "along_a": along_a,
             "along_b": along_b,
-            "ax": r[i, 0], "ay": r[i, 1], "bx": r[j, 0], "by": r[j, 1],
-            "angle_a": np.arctan2(h[i, 1], h[i, 0]), "angle_b": np.arctan2(h[j, 1], h[j, 0]),
+            "ax": r[i, 0],
+            "ay": r[i, 1],
+            "bx": r[j, 0],
+            "by": r[j, 1],
+            "angle_a": np.arctan2(h[i, 1], h[i, 0]),
+            "angle_b": np.arctan2(h[j, 1], h[j, 0]),
             "ttc": time_to_collision(d, v[j] - v[i], dc),
             "overlap": overlap,
         }
@@ -447,9 +451,7 @@ def encounters(ps: pd.DataFrame, first_frame: int | None = None,
     c = ps.loc[closest]
     # ttc over the approach: rows of the run at or before its closest frame
     upto = work["frame"].to_numpy() <= c["frame"].to_numpy()[run]
-    ttc_min = (
-        work.loc[upto].groupby("run")["ttc"].min().reindex(g.size().index, fill_value=np.inf)
-    )
+    ttc_min = work.loc[upto].groupby("run")["ttc"].min().reindex(g.size().index, fill_value=np.inf)
     near_a = _side(c["cross_a"].to_numpy(), c["distance"].to_numpy())
     near_b = _side(c["cross_b"].to_numpy(), c["distance"].to_numpy())
     # each car's direction of travel over the encounter: its own frame for the pass

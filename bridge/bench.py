@@ -84,8 +84,17 @@ def snapshot_input(sim: Coupling) -> StepInput:
     pop = sim.population
     k = pop.slots_of(snap.learners.ids)
     lr = snap.learners
-    return StepInput(W=pop.W[k], b=pop.b[k], h=pop.h[k], r=lr.r, v=lr.v, heading=lr.heading,
-                     dest=pop.dest[k], sensed_r=np.zeros((0, 2)), sensed_v=np.zeros((0, 2)))
+    return StepInput(
+        W=pop.W[k],
+        b=pop.b[k],
+        h=pop.h[k],
+        r=lr.r,
+        v=lr.v,
+        heading=lr.heading,
+        dest=pop.dest[k],
+        sensed_r=np.zeros((0, 2)),
+        sensed_v=np.zeros((0, 2)),
+    )
 
 
 def orca_step(s: StepInput) -> Callable[[], None] | None:
@@ -133,8 +142,9 @@ def sumo_scenario(n: int, folder: Path) -> Path:
     )
     cfg = (SCENARIO / "polygon.sumocfg").read_text()
     cfg = cfg.replace("../nets/polygon.net.xml", str(SCENARIO.parent / "nets/polygon.net.xml"))
-    cfg = cfg.replace("polygon.rou.xml", "bench.rou.xml").replace("polygon.add.xml",
-                                                                   "bench.add.xml")
+    cfg = cfg.replace("polygon.rou.xml", "bench.rou.xml").replace(
+        "polygon.add.xml", "bench.add.xml"
+    )
     path = folder / "bench.sumocfg"
     path.write_text(cfg)
     return path
@@ -226,6 +236,7 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
     by = {(r["n"], r["case"].split(":")[0].split(" (")[0]): r for r in rows if "t" in r}
     out = []
     for n in sorted({r["n"] for r in rows}):
+
         def get(key, n=n):
             r = by.get((n, key))
             return (r["t"]["median"], r["t"]["min"]) if r else None
@@ -249,13 +260,17 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
 
 
 def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
-    lines = ["| case | N | median ms | min ms | max ms | steps/s |",
-             "|---|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| case | N | median ms | min ms | max ms | steps/s |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for r in rows:
         if "t" in r:
             t = r["t"]
-            lines.append(f"| {r['case']} | {r['n']} | {t['median'] * 1e3:.3f} | "
-                         f"{t['min'] * 1e3:.3f} | {t['max'] * 1e3:.3f} | {1 / t['median']:.0f} |")
+            lines.append(
+                f"| {r['case']} | {r['n']} | {t['median'] * 1e3:.3f} | "
+                f"{t['min'] * 1e3:.3f} | {t['max'] * 1e3:.3f} | {1 / t['median']:.0f} |"
+            )
         else:
             lines.append(f"| {r['case']} | {r['n']} | {r['note']} | | | |")
     lines += ["", "| ratio | of medians | of minima |", "|---|---:|---:|"]

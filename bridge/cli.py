@@ -260,8 +260,12 @@ def add_compare_parser(sub) -> None:
     c.add_argument("--policies", default=compare.DEFAULT_POLICIES, help="comma-separated")
     c.add_argument("--scenarios", default=compare.DEFAULT_SCENARIOS, help="comma-separated")
     c.add_argument("--seeds", type=positive_int, default=5, help="seeds 0 .. N-1")
-    c.add_argument("--steps", type=positive_int, default=None,
-                   help="total steps of every run (default: each scenario's own length)")
+    c.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        help="total steps of every run (default: each scenario's own length)",
+    )
     c.add_argument("--out", default=None, help="output folder (default: runs/compare-<time>)")
     c.add_argument("--quiet", action="store_true", help="no progress lines")
     c.set_defaults(handler=cmd_compare)
@@ -287,8 +291,12 @@ def cmd_compare(a: argparse.Namespace) -> int:
 
     def progress(k, n, row):
         if not a.quiet:
-            print(f"[{k}/{n}] {row['scenario']} {row['policy']} seed {row['seed']}: "
-                  f"{row['status']}, {row['wall_time_s']:.1f} s", file=sys.stderr, flush=True)
+            print(
+                f"[{k}/{n}] {row['scenario']} {row['policy']} seed {row['seed']}: "
+                f"{row['status']}, {row['wall_time_s']:.1f} s",
+                file=sys.stderr,
+                flush=True,
+            )
 
     compare.compare(trials, out, progress)
     if not a.quiet:
@@ -346,12 +354,24 @@ def add_analysis_parsers(sub) -> None:
         "...) or vTypes of --vtypes is analysed in metres with each type's length and width; "
         "any other FCD (the standalone world's) with --car-length x --car-width",
     )
-    g.add_argument("--vtypes", default=None, metavar="FILES",
-                   help="comma-separated SUMO route/additional files with the <vType>s")
-    g.add_argument("--net", default=None, metavar="NET",
-                   help="the .net.xml whose projection converts geo FCD (lon, lat) to metres")
-    g.add_argument("--car-length", type=float, default=None,
-                   help="every vehicle's length in the FCD's units (default 260)")
+    g.add_argument(
+        "--vtypes",
+        default=None,
+        metavar="FILES",
+        help="comma-separated SUMO route/additional files with the <vType>s",
+    )
+    g.add_argument(
+        "--net",
+        default=None,
+        metavar="NET",
+        help="the .net.xml whose projection converts geo FCD (lon, lat) to metres",
+    )
+    g.add_argument(
+        "--car-length",
+        type=float,
+        default=None,
+        help="every vehicle's length in the FCD's units (default 260)",
+    )
     g.add_argument("--car-width", type=float, default=None,
                    help="every vehicle's width in the FCD's units (default 140)")  # fmt: skip
     an.set_defaults(handler=cmd_analyse)
@@ -426,7 +446,11 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         except (OSError, ValueError, KeyError) as e:
             raise ConfigError(f"cannot read checkpoint {ckpt}: {e}") from None
         config = RunConfig(
-            model=saved.model, world=saved.world, output=output, steps=a.steps, seed=saved.seed,
+            model=saved.model,
+            world=saved.world,
+            output=output,
+            steps=a.steps,
+            seed=saved.seed,
             policy=saved.policy,
         )
         start = int(arrays["step"])

@@ -205,7 +205,7 @@ def figure(rows: list[dict], path: Path) -> None:
         ax.set_ylabel("collision events / 1000 car-steps")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    for ax in list(axes.flat)[len(scenarios):]:
+    for ax in list(axes.flat)[len(scenarios) :]:
         ax.axis("off")
     fig.savefig(path, dpi=90)
     plt.close(fig)

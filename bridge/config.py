@@ -235,8 +235,10 @@ class RunConfig:
             output=OutputConfig(**d["output"]),
             steps=int(d["steps"]),
             seed=int(d["seed"]),
-            policy=PolicyConfig(policy.get("name", "learned"),
-                                tuple((str(k), v) for k, v in policy.get("params", ()))),
+            policy=PolicyConfig(
+                policy.get("name", "learned"),
+                tuple((str(k), v) for k, v in policy.get("params", ())),
+            ),
         )
 
 

@@ -173,8 +173,10 @@ class Coupling:
             ids = self.population.alive_ids
             for name in {self.policy_of.get(i, config.policy.name) for i in ids}:
                 if not policies.get_spec(name).resumable:
-                    raise ConfigError(f"policy {name} cannot be resumed: its library's state "
-                                      "is not saved in a checkpoint (rerun from the start)")
+                    raise ConfigError(
+                        f"policy {name} cannot be resumed: its library's state "
+                        "is not saved in a checkpoint (rerun from the start)"
+                    )
         self._closed = False
         self._slot_cache = None
         self._spare: tuple | None = None
@@ -233,9 +235,7 @@ class Coupling:
         snap = self.backend.read()
         lr = snap.learners
         if not self._slots_cached(lr.ids):
-            gone = sorted(
-                set(self.population.alive_ids) - set(lr.ids.tolist()) - set(snap.pending)
-            )
+            gone = sorted(set(self.population.alive_ids) - set(lr.ids.tolist()) - set(snap.pending))
             if gone:
                 self.population = self.population.remove(gone)
                 for i in gone:
@@ -431,8 +431,9 @@ class Coupling:
             every = (bodies[0], bodies[2], v_all, bodies[3], bodies[4], bodies[5], bodies[1])
             self.evaluation.update(self.step_index, lr.ids, dest_step_used, lr.r, r_next,
                                    dest_used, arrived, every)  # fmt: skip
-            self.evaluation.count_kinds(bodies[0], self._kinds(lr.ids, len(s)),
-                                        self.metrics.collisions.last_pairs)
+            self.evaluation.count_kinds(
+                bodies[0], self._kinds(lr.ids, len(s)), self.metrics.collisions.last_pairs
+            )
         if self.trace is not None:
             self.trace.write(
                 self.step_index, lr.ids, lr.r, lr.v, lr.heading, dest_used, inputs, loss, arrived
@@ -611,4 +612,3 @@ def resume_kinematic(path: Path, config: RunConfig, trace=None, fcd=None) -> Cou
     backend.restore([str(i) for i in arrays["ids"]], arrays["r"], arrays["v"], arrays["heading"])
     backend.add(list(meta.get("pending", [])))
     return Coupling(backend, config, trace=trace, state=state)
-

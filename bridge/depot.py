@@ -103,7 +103,8 @@ def _is_learning_type(el: ET.Element, learner_types: set[str]) -> bool:
 def has_learners(root: ET.Element, learner_types: set[str]) -> bool:
     """Whether a file defines learners or a learning vType (then it is copied)."""
     return any(_is_learner(el, learner_types) for el in root) or any(
-        _is_learning_type(el, learner_types) for el in root.iter("vType"))
+        _is_learning_type(el, learner_types) for el in root.iter("vType")
+    )
 
 
 def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | None = None):
@@ -178,8 +179,10 @@ def sumo_options(scenario, folder: Path) -> list[str]:
         return files
 
     args = ["--net-file", ",".join((str(scenario.net_file.resolve()), str(net.resolve())))]
-    args += ["--additional-files",
-             ",".join([str(route.resolve())] + copied(scenario.additional_files, "add"))]
+    args += [
+        "--additional-files",
+        ",".join([str(route.resolve())] + copied(scenario.additional_files, "add")),
+    ]
     routes = copied(scenario.route_files, "routes")
     if routes:
         args += ["--route-files", ",".join(routes)]

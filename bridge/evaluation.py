@@ -179,8 +179,9 @@ class Evaluation:
         return {
             "near_miss_events": self.near_events,
             "near_miss_pair_steps": self.near_pair_steps,
-            "near_miss_pair_steps_per_1000": (1000.0 * self.near_pair_steps / self.body_steps
-                                              if self.body_steps else math.nan),
+            "near_miss_pair_steps_per_1000": (
+                1000.0 * self.near_pair_steps / self.body_steps if self.body_steps else math.nan
+            ),
             "trip_time_ratio": mean(self.trip_ratios),
             "path_length_ratio": mean(self.path_ratios),
             "deadlock_events": self.deadlock_events,

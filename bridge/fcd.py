@@ -375,8 +375,6 @@ def _per_row(fcd: pd.DataFrame, table, what: str) -> np.ndarray:
     return values.to_numpy(np.float64)
 
 
-
-
 def read_summary(path) -> dict:
     path = Path(path)
     try:
@@ -390,8 +388,6 @@ def _summary_world(summary: dict) -> dict:
         return summary["config"]["world"]
     except (KeyError, TypeError):
         raise ConfigError("summary has no config.world") from None
-
-
 
 
 def fcd_lengths(summary: dict):
@@ -430,5 +426,3 @@ class _TypeLengths(dict):
 
     def __missing__(self, key):
         return self.default
-
-

@@ -226,7 +226,7 @@ def encounter_figure(states: pd.DataFrame, enc: pd.DataFrame, path, count: int =
                      f"d = {e['min_distance']:.0f}, {e['a']} keeps {e['side_a']}, "
                      f"{e['b']} keeps {e['side_b']}", fontsize=10)  # fmt: skip
         ax.legend(loc="best", fontsize=8, title="dot: start; x: destination", title_fontsize=7)
-    for ax in list(axes.flat)[len(rows):]:
+    for ax in list(axes.flat)[len(rows) :]:
         ax.axis("off")
     if rows.empty:
         axes.flat[0].text(0.5, 0.5, "no encounter", ha="center", transform=axes.flat[0].transAxes)
@@ -386,7 +386,7 @@ def metric_axis_figure(rows: pd.DataFrame, axis: str, metrics, path, title: str 
             ax.set_xticks(list(pos.values()), [str(v) for v in values])
         ax.set_xlabel(axis)
         ax.set_ylabel(m)
-    for ax in axs.ravel()[len(metrics):]:
+    for ax in axs.ravel()[len(metrics) :]:
         ax.axis("off")
     axs.ravel()[0].legend(fontsize=8)
     fig.suptitle(title or f"metrics against {axis} (completed trials; mean over the rest)")

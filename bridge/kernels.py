@@ -179,7 +179,7 @@ def phi0_terms(ux, uy, ox, oy, v_max, floor2):
     qx, qy = ux / v_max, uy / v_max
     one_minus = 1.0 - (qx * qx + qy * qy)
     phi0 = (qx * ox + qy * oy) / D + 1.0 / math.sqrt(one_minus)
-    gam3 = one_minus ** -1.5
+    gam3 = one_minus**-1.5
     gux = ox / D / v_max + gam3 * qx / v_max
     guy = oy / D / v_max + gam3 * qy / v_max
     if o2 < floor2:
@@ -527,8 +527,9 @@ def _particles(lo, hi, net, lrn, bod, nbr, model, out):
         loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
         gux += 0.5 * eps * grx
         guy += 0.5 * eps * gry
-        gw[q, 0], gw[q, 1] = velocity_backward(gux, guy, hd[i, 0], hd[i, 1], act[q, 0],
-                                               act[q, 1], act[q, 2], act[q, 3] != 0.0, v_max)
+        gw[q, 0], gw[q, 1] = velocity_backward(
+            gux, guy, hd[i, 0], hd[i, 1], act[q, 0], act[q, 1], act[q, 2], act[q, 3] != 0.0, v_max
+        )
     # step 3: the update
     if model.mode == MODE_SETTLE:
         _settle_update(net, lo, hi, model, scr, out)

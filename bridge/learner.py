@@ -145,7 +145,14 @@ def step(s: StepInput, cfg: ModelConfig) -> StepOutput:
     """
     body_r, body_v = bodies(s)
     x = activation_invariants(
-        s.r, s.v, s.dest, body_r, body_v, cfg.lambda1, cfg.lambda2, cfg.distance_floor,
+        s.r,
+        s.v,
+        s.dest,
+        body_r,
+        body_v,
+        cfg.lambda1,
+        cfg.lambda2,
+        cfg.distance_floor,
         cfg.cutoff,
     )
     x_net = transform_inputs(x, cfg.inputs)

@@ -267,9 +267,7 @@ def fit_decay(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> DecayFit:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # an unestimable covariance is fine here
-            (a, tau, c), _ = curve_fit(
-                exponential, t, y, p0=(y[0] - c0, 100.0, c0), maxfev=20000
-            )
+            (a, tau, c), _ = curve_fit(exponential, t, y, p0=(y[0] - c0, 100.0, c0), maxfev=20000)
     except (RuntimeError, ValueError):
         return DecayFit(nan, nan, nan, nan, False, "the fit did not converge")
     a, tau, c = float(a), float(tau), float(c)
@@ -284,8 +282,9 @@ def fit_decay(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> DecayFit:
     if not tau > 0:
         return DecayFit(a, tau, c, r2, False, f"tau = {tau:.3g} is not a decay")
     if tau > TAU_MAX_SHARE * len(y):
-        return DecayFit(a, tau, c, r2, False,
-                        f"tau = {tau:.3g} steps is not resolved within {len(y)} steps")
+        return DecayFit(
+            a, tau, c, r2, False, f"tau = {tau:.3g} steps is not resolved within {len(y)} steps"
+        )
     if not r2 >= TAU_MIN_R2:
         return DecayFit(a, tau, c, r2, False, f"R^2 = {r2:.2f} < {TAU_MIN_R2}")
     return DecayFit(a, tau, c, r2, True)

@@ -65,8 +65,10 @@ class JuPedSimPolicy:
         self.radius_m = float(params["jps.radius"]) / self.scale
         self.speed = float(params["jps.speed"])
         if self.radius_m > MAX_RADIUS:
-            raise ConfigError(f"jps.radius {params['jps.radius']:g} is {self.radius_m:g} m in "
-                              f"JuPedSim's frame (at most {MAX_RADIUS:g}): raise jps.scale")
+            raise ConfigError(
+                f"jps.radius {params['jps.radius']:g} is {self.radius_m:g} m in "
+                f"JuPedSim's frame (at most {MAX_RADIUS:g}): raise jps.scale"
+            )
         self.dt = self.speed / (self.scale * PEDESTRIAN_SPEED) * self.eps  # seconds per step
         v = np.asarray(config.world.vertices, float) / self.scale
         lo, hi = v.min(0), v.max(0)
@@ -89,8 +91,9 @@ class JuPedSimPolicy:
         if self.name == "social-force":
             n = float(np.hypot(*velocity))
             heading = tuple(velocity / n) if n > 0 else (1.0, 0.0)
-            return jps.SocialForceModelAgentParameters(velocity=tuple(velocity),
-                                                       orientation=heading, **common)
+            return jps.SocialForceModelAgentParameters(
+                velocity=tuple(velocity), orientation=heading, **common
+            )
         if self.name == "collision-free-speed":
             return jps.CollisionFreeSpeedModelAgentParameters(**common)
         return jps.AnticipationVelocityModelAgentParameters(**common)
@@ -107,8 +110,10 @@ class JuPedSimPolicy:
         r_m = inp.r * to_m
         if not np.all(self._inside(r_m)):
             k = int(np.flatnonzero(~self._inside(r_m))[0])
-            raise ConfigError(f"{self.name}: body {ids[k]} left JuPedSim's walkable area "
-                              "(the driving polygon's box grown by its size on every side)")
+            raise ConfigError(
+                f"{self.name}: body {ids[k]} left JuPedSim's walkable area "
+                "(the driving polygon's box grown by its size on every side)"
+            )
         speed_m_s = self.speed * per_s
         for k, i in enumerate(ids):
             if i not in self.agents:
@@ -124,8 +129,7 @@ class JuPedSimPolicy:
             v = inp.others_v[k] * per_s
             s = max(float(np.hypot(*v)), 1e-6)
             try:
-                jid = self.sim.add_agent(self._parameters(o_m[k], v, s,
-                                                          min(radii[k], MAX_RADIUS)))
+                jid = self.sim.add_agent(self._parameters(o_m[k], v, s, min(radii[k], MAX_RADIUS)))
             except RuntimeError:
                 continue  # overlapping a body already there: JuPedSim cannot hold it
             # a ghost walks on at its velocity (a target far ahead; at rest: where it is)

@@ -237,17 +237,37 @@ POLICIES: dict[str, PolicySpec] = {
     s.name: s
     for s in (
         PolicySpec("learned", "the paper's model (MODEL.md), one network per car", _learned),
-        PolicySpec("straight", "heads at its destination at cruising speed, no avoidance",
-                   _straight, (_speed_param("straight"),)),  # fmt: skip
+        PolicySpec(
+            "straight",
+            "heads at its destination at cruising speed, no avoidance",
+            _straight,
+            (_speed_param("straight"),),
+        ),  # fmt: skip
         PolicySpec("orca", "ORCA (RVO2 through pyrvo)", _orca, ORCA_PARAMS, "pyrvo"),
-        PolicySpec("social-force", "JuPedSim's social force model", _jupedsim("social-force"),
-                   JPS_PARAMS, "jupedsim", resumable=False),  # fmt: skip
-        PolicySpec("collision-free-speed", "JuPedSim's collision-free speed model",
-                   _jupedsim("collision-free-speed"), JPS_PARAMS, "jupedsim",
-                   resumable=False),  # fmt: skip
-        PolicySpec("anticipation-velocity", "JuPedSim's anticipation velocity model",
-                   _jupedsim("anticipation-velocity"), JPS_PARAMS, "jupedsim",
-                   resumable=False),  # fmt: skip
+        PolicySpec(
+            "social-force",
+            "JuPedSim's social force model",
+            _jupedsim("social-force"),
+            JPS_PARAMS,
+            "jupedsim",
+            resumable=False,
+        ),  # fmt: skip
+        PolicySpec(
+            "collision-free-speed",
+            "JuPedSim's collision-free speed model",
+            _jupedsim("collision-free-speed"),
+            JPS_PARAMS,
+            "jupedsim",
+            resumable=False,
+        ),  # fmt: skip
+        PolicySpec(
+            "anticipation-velocity",
+            "JuPedSim's anticipation velocity model",
+            _jupedsim("anticipation-velocity"),
+            JPS_PARAMS,
+            "jupedsim",
+            resumable=False,
+        ),  # fmt: skip
     )
 }
 PARAMS: dict[str, Param] = {p.key: p for s in POLICIES.values() for p in s.params}

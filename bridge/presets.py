@@ -186,10 +186,16 @@ PRESETS: dict[str, Preset] = {
     for p in (
         Preset("alone", "one car heading north, destination 1500 east", 1, 3000, place_alone),
         Preset("head-on", "two cars 1200 apart facing each other", 2, 2000, place_head_on),
-        Preset("head-on-opposite-rules", "head-on, networks pre-trained to opposite sides",
-               2, 2000, place_opposite_rules),  # fmt: skip
-        Preset("three-way", "three cars whose paths cross at one point", 3, 2500,
-               place_three_way),  # fmt: skip
+        Preset(
+            "head-on-opposite-rules",
+            "head-on, networks pre-trained to opposite sides",
+            2,
+            2000,
+            place_opposite_rules,
+        ),  # fmt: skip
+        Preset(
+            "three-way", "three cars whose paths cross at one point", 3, 2500, place_three_way
+        ),  # fmt: skip
     )
 }
 
@@ -320,7 +326,8 @@ def preset_figure(name: str, states: pd.DataFrame, path, label: str = "") -> Non
         if "roundabout_like" in out:
             swept = ", ".join(f"{v:.0f}°" for v in out["swept_deg"].values())
             extra = f"\nswept round the crossing point: {swept}; roundabout-like: " + (
-                "yes" if out["roundabout_like"] else "no")
+                "yes" if out["roundabout_like"] else "no"
+            )
         ax.set_title(f"{name}{label} (boxes at t = {mark:g})\n" + "\n".join(lines) + extra,
                      fontsize=9)  # fmt: skip
         ax.legend(loc="upper left", fontsize=8, title="dot: start; x: destination",

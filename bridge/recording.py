@@ -307,8 +307,9 @@ class FcdWriter:
         r, heading, speed, lengths = (np.concatenate([p[k] for p in parts]) for k in (2, 3, 4, 5))
         front = centre_to_front(r, heading, lengths)
         return {
-            "timestep_time": np.repeat([p[0] for p in parts], [len(p[1]) for p in parts]
-                                       ).astype(np.float64),  # fmt: skip
+            "timestep_time": np.repeat([p[0] for p in parts], [len(p[1]) for p in parts]).astype(
+                np.float64
+            ),  # fmt: skip
             "vehicle_id": np.concatenate([p[1] for p in parts]),
             "vehicle_x": front[:, 0],
             "vehicle_y": front[:, 1],

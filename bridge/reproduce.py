@@ -37,8 +37,16 @@ VARIANTS: dict[str, list[str]] = {
     "settle-2": ["--recurrence", "settle-2"],
     "lambda-1e7": ["--lambda1", "1e7", "--lambda2", "1e7"],
     "order-0": ["--order", "0"],
-    "stabilised": ["--inputs", "log1p", "--grad-clip", "1", "--lambda1", "3e7",
-                   "--lambda2", "3e7"],  # fmt: skip
+    "stabilised": [
+        "--inputs",
+        "log1p",
+        "--grad-clip",
+        "1",
+        "--lambda1",
+        "3e7",
+        "--lambda2",
+        "3e7",
+    ],  # fmt: skip
 }
 BAND_VARIANTS = ("paper", "stabilised")
 TRACE_EVERY = 10
@@ -70,12 +78,22 @@ def add_reproduce_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=int, default=50, help="particles per run")
     p.add_argument("--variants", default=None,
                    help=f"comma-separated subset (default all: {','.join(VARIANTS)})")  # fmt: skip
-    p.add_argument("--full-grid", action="store_true",
-                   help="recurrence x lambda x order (12) + stabilised instead of one at a time")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                   help="CPUs of the local Ray (parallel runs), or the most used on a cluster")
-    p.add_argument("--address", default=None,
-                   help="join a Ray cluster (auto, ray://host:10001); default: a local Ray")
+    p.add_argument(
+        "--full-grid",
+        action="store_true",
+        help="recurrence x lambda x order (12) + stabilised instead of one at a time",
+    )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="CPUs of the local Ray (parallel runs), or the most used on a cluster",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="join a Ray cluster (auto, ray://host:10001); default: a local Ray",
+    )
     p.add_argument("--out", default=None, help="output folder (default: runs/reproduce-<time>)")
     p.add_argument("--quiet", action="store_true", help="no line per finished run")
 
@@ -104,8 +122,16 @@ def _loss(directory: Path) -> np.ndarray:
     return checkpoint_mean_loss(ckpt)[:, 0] if ckpt is not None else np.zeros(0)
 
 
-METRICS = ("tau", "loss_plateau", "arrivals", "share_arrived", "collision_events_per_1000",
-           "overlap_pair_steps_per_1000", "min_centre_distance", "mean_trip_time")
+METRICS = (
+    "tau",
+    "loss_plateau",
+    "arrivals",
+    "share_arrived",
+    "collision_events_per_1000",
+    "overlap_pair_steps_per_1000",
+    "min_centre_distance",
+    "mean_trip_time",
+)
 
 
 COLUMNS = (
@@ -187,8 +213,10 @@ def reproduce(seeds: int, steps: int, n: int, variants: dict[str, list[str]], ou
         f"H̄ from step 1000 to the end.\n\n"
         + markdown_table(df, list(variants))
         + "\n\nVariants: "
-        + "; ".join(f"`{k}` = `{' '.join(v) or '(the paper: elman, λ = 1e6, order 1)'}`"
-                    for k, v in variants.items())  # fmt: skip
+        + "; ".join(
+            f"`{k}` = `{' '.join(v) or '(the paper: elman, λ = 1e6, order 1)'}`"
+            for k, v in variants.items()
+        )  # fmt: skip
         + ".\n\n![Fig. 2 over seeds](fig2-seeds.png)\n"
     )
     (out / "table.md").write_text(text)
@@ -209,8 +237,9 @@ def reproduce_command(a: argparse.Namespace) -> int:
     stamp = datetime.now().strftime("reproduce-%Y%m%d-%H%M%S")
     out = Path(a.out) if a.out else Path("runs") / stamp
     command = "python -m bridge reproduce " + shlex.join(sys.argv[2:] if len(sys.argv) > 2 else [])
-    df = reproduce(a.seeds, a.steps, a.n, variants, out, a.jobs, a.quiet, command.strip(),
-                   address=a.address)
+    df = reproduce(
+        a.seeds, a.steps, a.n, variants, out, a.jobs, a.quiet, command.strip(), address=a.address
+    )
     print((out / "table.md").read_text())
     print(f"outputs in {out}")
     return 1 if (df["status"] == "failed").any() else 0

@@ -42,8 +42,12 @@ def prepare_out(out: Path, resuming: bool) -> Path:
     """Create the output folder; refuse one that already holds another run."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"output path {out} exists and is not a folder")
-    if not resuming and out.is_dir() and any(
-        (out / f).exists() for f in ("summary.json", "trace.parquet", "trace.partial.arrows")
+    if (
+        not resuming
+        and out.is_dir()
+        and any(
+            (out / f).exists() for f in ("summary.json", "trace.parquet", "trace.partial.arrows")
+        )
     ):
         raise ConfigError(f"output folder {out} already holds a run; choose another --out")
     try:

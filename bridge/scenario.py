@@ -575,11 +575,16 @@ def _check_vehicle_params(trees, learner_types: set[str]) -> None:
                     continue
                 name, text = key[len(PARAM_PREFIX) :], p.get("value", "")
                 if el.get("type") not in learner_types:
-                    raise ConfigError(f"{where}: {key} on a vehicle that does not learn (its "
-                                      f"type {el.get('type')!r} is not a learning vType)")
+                    raise ConfigError(
+                        f"{where}: {key} on a vehicle that does not learn (its "
+                        f"type {el.get('type')!r} is not a learning vType)"
+                    )
                 if name not in VEHICLE_KEYS:
-                    raise ConfigError(f"{where}: unknown per-vehicle parameter {key} (known: "
-                                      + ", ".join(PARAM_PREFIX + k for k in VEHICLE_KEYS) + ")")
+                    raise ConfigError(
+                        f"{where}: unknown per-vehicle parameter {key} (known: "
+                        + ", ".join(PARAM_PREFIX + k for k in VEHICLE_KEYS)
+                        + ")"
+                    )
                 ok, needs = VEHICLE_KEYS[name]
                 try:
                     value = float(text)
@@ -619,8 +624,10 @@ def parse_overrides(items: list[str]) -> list[tuple[str, str, str]]:
         if not sep or not key:
             raise ConfigError(f"--set {item!r}: expected key=value")
         if not _is_key(key):
-            raise ConfigError(f"--set: unknown key {key!r} (known: {', '.join(sorted(KEYS))}, "
-                              "and the policy parameters of bridge kinematic --help)")
+            raise ConfigError(
+                f"--set: unknown key {key!r} (known: {', '.join(sorted(KEYS))}, "
+                "and the policy parameters of bridge kinematic --help)"
+            )
         out.append((key, value.strip(), f"--set {key}"))
     return out
 
@@ -729,8 +736,17 @@ def resolve(
     initial, preset = None, None
     if "preset" in chosen:
         initial, preset = _preset(scenario, config, *chosen["preset"])
-    return SumoRun(scenario, config, scale, stay, initial, preset, lambdas=lambdas,
-                   warnings=tuple(notes), policy_of_type=policy_of_type)
+    return SumoRun(
+        scenario,
+        config,
+        scale,
+        stay,
+        initial,
+        preset,
+        lambdas=lambdas,
+        warnings=tuple(notes),
+        policy_of_type=policy_of_type,
+    )
 
 
 def _policies(scenario: Scenario, overrides) -> tuple[PolicyConfig, dict[str, str]]:
@@ -796,4 +812,3 @@ def _check(build, origin: str):
         raise ConfigError(f"{origin}: {e}") from None
     except TypeError as e:  # a wrong type slipped through a parser
         raise ConfigError(f"{origin}: {e}") from None
-

@@ -381,7 +381,8 @@ class SumoBackend:
             for pid in persons_in:
                 self.api.person.subscribe(pid, PERSON_VARIABLES)
                 self._person_size[pid] = (
-                    self.api.person.getLength(pid), self.api.person.getWidth(pid)
+                    self.api.person.getLength(pid),
+                    self.api.person.getWidth(pid),
                 )
             self._results = self.api.vehicle.getAllSubscriptionResults()
             if self._persons or persons_in:

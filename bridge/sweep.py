@@ -112,8 +112,10 @@ def run_trial(trial: Trial, directory: str) -> dict:
     tail = message or (lines[-1] if lines else f"exit {rc}, no summary")
     if summary is not None and not message:
         tail = f"{summary.get('status')}: {summary.get('message') or tail}"
-    return {**trial_row(trial, d, None, status="failed", message=tail, trial_time_s=elapsed),
-            **where}
+    return {
+        **trial_row(trial, d, None, status="failed", message=tail, trial_time_s=elapsed),
+        **where,
+    }
 
 
 def _read_summary(directory: Path) -> dict | None:
@@ -540,11 +542,12 @@ def configuration_table(df: pd.DataFrame, axes: Sequence[str], metrics: Sequence
         ok = g[g["status"] == "completed"]
         cells = [f"`{v}`" for v in values] + [str(len(g))]
         cells += [mean_sd(ok[m], _fmt(m)) if m in ok else "—" for m in metrics]
-        cells += [f"{(g['status'] == s).sum()}/{len(g)}" for s in ("diverged", "failed",
-                                                                      "timeout")]
+        cells += [f"{(g['status'] == s).sum()}/{len(g)}" for s in ("diverged", "failed", "timeout")]
         lines.append("| " + " | ".join(cells) + " |")
-    notes = [f"- `{r['trial']}`: {r['status']} — {r['message']}"
-             for _, r in df[df["status"].isin(["diverged", "failed", "timeout"])].iterrows()]
+    notes = [
+        f"- `{r['trial']}`: {r['status']} — {r['message']}"
+        for _, r in df[df["status"].isin(["diverged", "failed", "timeout"])].iterrows()
+    ]
     return "\n".join(lines) + ("\n\n" + "\n".join(notes) if notes else "")
 
 
@@ -568,11 +571,19 @@ def write_report(df: pd.DataFrame, spec: Spec, out: Path, command: str = "") -> 
         pts = pd.read_parquet(pts_path)
         s = spec.search
         cols = ["point", *s.space, *s.metrics, DIVERGED_SHARE, "feasible", "state", "best"]
-        text += ["", f"## Search ({s.sampler}, {s.trials} points, "
-                 + ", ".join(f"{m} {o}" for m, o in zip(s.metrics, s.modes, strict=True))
-                 + (", constraints " + ", ".join(f"{m} {op} {b:g}" for m, op, b in s.constraints)
-                    if s.constraints else "") + ")", "",
-                 markdown(pts[[c for c in cols if c in pts]])]
+        text += [
+            "",
+            f"## Search ({s.sampler}, {s.trials} points, "
+            + ", ".join(f"{m} {o}" for m, o in zip(s.metrics, s.modes, strict=True))
+            + (
+                ", constraints " + ", ".join(f"{m} {op} {b:g}" for m, op, b in s.constraints)
+                if s.constraints
+                else ""
+            )
+            + ")",
+            "",
+            markdown(pts[[c for c in cols if c in pts]]),
+        ]
         if len(s.metrics) == 2:
             written.append(pareto_figure(pts, s.metrics, s.modes, out / "pareto.png"))
     for axis in axes:
@@ -639,8 +650,21 @@ def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None 
     t0 = time.perf_counter()
     code = "import sys; from bridge.sweep import bench_share; bench_share(*sys.argv[1:2], " \
         "*map(int, sys.argv[2:]))"  # fmt: skip
-    procs = [subprocess.Popen([sys.executable, "-c", code, str(out / "processes"), str(i),
-                               str(cpus), str(count), str(steps)]) for i in range(cpus)]
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                code,
+                str(out / "processes"),
+                str(i),
+                str(cpus),
+                str(count),
+                str(steps),
+            ]
+        )
+        for i in range(cpus)
+    ]
     if any(p.wait() for p in procs):
         raise RuntimeError("sweep bench: a baseline process failed")
     processes = time.perf_counter() - t0
@@ -694,13 +718,21 @@ def bench_report(r: dict) -> str:
 def add_sweep_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep specification")
     p.add_argument("--out", default=None, help="sweep folder (default: runs/sweep-<spec>)")
-    p.add_argument("--address", default=None,
-                   help="join a Ray cluster (auto, ray://host:10001); default: a local Ray")
+    p.add_argument(
+        "--address",
+        default=None,
+        help="join a Ray cluster (auto, ray://host:10001); default: a local Ray",
+    )
     p.add_argument("--cpus", type=int, default=None,
                    help="size of the local Ray (default: this machine's CPUs), or the most "
                    "CPUs used on a cluster")  # fmt: skip
-    p.add_argument("--timeout", type=float, default=None, metavar="S",
-                   help="per-trial timeout in seconds (overrides the spec's timeout_s)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="per-trial timeout in seconds (overrides the spec's timeout_s)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.add_argument("--bench", action="store_true",
                    help="the speed case: 40 paper-world trials of 3000 steps, back to back "
@@ -731,9 +763,20 @@ def sweep_command(a: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder")
     timeout = a.timeout if a.timeout is not None else spec.timeout_s
-    command = shlex.join(["python", "-m", "bridge", "sweep", a.spec] + [
-        x for flag, v in (("--out", a.out), ("--address", a.address), ("--cpus", a.cpus),
-                          ("--timeout", a.timeout)) if v is not None for x in (flag, str(v))])
+    command = shlex.join(
+        ["python", "-m", "bridge", "sweep", a.spec]
+        + [
+            x
+            for flag, v in (
+                ("--out", a.out),
+                ("--address", a.address),
+                ("--cpus", a.cpus),
+                ("--timeout", a.timeout),
+            )
+            if v is not None
+            for x in (flag, str(v))
+        ]
+    )
     try:
         if spec.search is not None:
             df = run_search(spec, out, a.address, a.cpus, timeout, a.quiet)
@@ -747,7 +790,9 @@ def sweep_command(a: argparse.Namespace) -> int:
     counts = {s: int((df["status"] == s).sum()) for s in STATUSES}
     if not a.quiet:
         print((out / "table.md").read_text())
-    print(f"{len(df)} trials: " + ", ".join(f"{v} {k}" for k, v in counts.items())
-          + f"; outputs in {out}")
+    print(
+        f"{len(df)} trials: "
+        + ", ".join(f"{v} {k}" for k, v in counts.items())
+        + f"; outputs in {out}"
+    )
     return 1 if counts["failed"] else 0
-

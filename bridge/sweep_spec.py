@@ -327,8 +327,12 @@ def resolve_sumo(scenario: str, keys: Mapping, where: str = "spec") -> dict:
                                         output=output), where)  # fmt: skip
     c = run.config
     out = {f.name: getattr(c.model, f.name) for f in dataclasses.fields(c.model)}
-    out.update({k: getattr(c.world, k) for k in ("n", "car_length", "car_width",
-                                                 "arrival_radius", "spawn_clearance")})
+    out.update(
+        {
+            k: getattr(c.world, k)
+            for k in ("n", "car_length", "car_width", "arrival_radius", "spawn_clearance")
+        }
+    )
     out.update(steps=c.steps, seed=c.seed, trace_every=output.trace_every,
                checkpoint_every=output.checkpoint_every, stay=run.stay,
                preset=None if run.preset is None else run.preset.get("name"))  # fmt: skip
@@ -342,8 +346,9 @@ def _load_scenario(path: str):
     return load_scenario(path)
 
 
-def resolve_trial_keys(keys: Mapping, where: str, spec_path: Path = Path("spec.toml")
-                       ) -> tuple[str | None, dict, dict]:
+def resolve_trial_keys(
+    keys: Mapping, where: str, spec_path: Path = Path("spec.toml")
+) -> tuple[str | None, dict, dict]:
     """Split ``scenario`` off and validate: (absolute scenario path, keys, resolved keys)."""
     keys = dict(keys)
     scenario = keys.pop("scenario", None)
@@ -455,8 +460,7 @@ def _search(table: dict) -> Search:
         try:
             bound = float(m.group(3))
         except ValueError:
-            raise ConfigError(f"search: constraint {c!r}: {m.group(3)!r} is not a number") \
-                from None
+            raise ConfigError(f"search: constraint {c!r}: {m.group(3)!r} is not a number") from None
         constraints.append((m.group(1), m.group(2), bound))
     return Search(
         metrics=metrics, modes=modes, trials=_int(table, "trials", "search", None, 1) or 0,

@@ -26,8 +26,13 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
     assert "N=8: SUMO-coupled / (full loop + bare libsumo) (target <= 1.5)" in got["ratios"]
     assert "| full loop step (exact, with metrics, no trace) | 8 |" in text
-    for name in ("straight", "orca", "social-force", "collision-free-speed",
-                 "anticipation-velocity"):  # one row per baseline policy
+    for name in (
+        "straight",
+        "orca",
+        "social-force",
+        "collision-free-speed",
+        "anticipation-velocity",
+    ):  # one row per baseline policy
         assert f"| full loop step, policy {name} | 8 |" in text
 
 

@@ -19,11 +19,16 @@ def run(args, capsys=None):
 
 
 def test_help_lists_subcommands_and_shows_defaults():
-    out = subprocess.run([sys.executable, "-m", "bridge", "--help"], capture_output=True,
-                         text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "bridge", "--help"], capture_output=True, text=True, check=True
+    ).stdout
     assert "kinematic" in out
-    out = subprocess.run([sys.executable, "-m", "bridge", "kinematic", "--help"],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "bridge", "kinematic", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "(default: 1000000.0)" in out and "--checkpoint-every" in out
 
 
@@ -86,8 +91,10 @@ def test_resume_is_identical_to_the_unbroken_run(tmp_path, order):
     run([*common, "--steps", "80", "--out", str(full)])
     run([*common, "--steps", "40", "--checkpoint-every", "20", "--out", str(part)])
     assert (part / "checkpoint-20.npz").exists() and (part / "checkpoint-40.npz").exists()
-    assert main(["kinematic", "--resume", str(part / "checkpoint-40.npz"), "--steps", "80",
-                 "--quiet"]) == 0
+    assert (
+        main(["kinematic", "--resume", str(part / "checkpoint-40.npz"), "--steps", "80", "--quiet"])
+        == 0
+    )
     assert pq.read_table(full / "trace.parquet").equals(pq.read_table(part / "trace.parquet"))
     assert pq.read_table(full / "fcd.parquet").equals(pq.read_table(part / "fcd.parquet"))
     a = np.load(full / "checkpoint-80.npz")
@@ -101,8 +108,21 @@ def test_resume_is_identical_to_the_unbroken_run(tmp_path, order):
 
 def test_divergence_stops_with_step_and_particle_and_keeps_outputs(tmp_path, capsys):
     out = tmp_path / "d"
-    code = run(["--n", "10", "--size", "1500", "--eta", "50", "--steps", "500", "--quiet",
-                "--out", str(out)])
+    code = run(
+        [
+            "--n",
+            "10",
+            "--size",
+            "1500",
+            "--eta",
+            "50",
+            "--steps",
+            "500",
+            "--quiet",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "model diverged at step" in err[0] and "of particle" in err[0]
@@ -128,10 +148,24 @@ def test_divergence_stops_with_step_and_particle_and_keeps_outputs(tmp_path, cap
 )
 def test_bad_flags_give_one_line_error_and_exit_2(args, message, tmp_path):
     out = tmp_path / "bad"
-    p = subprocess.run([sys.executable, "-m", "bridge", "kinematic", *args, "--out", str(out),
-                        "--steps", "3", "--quiet"] if "--steps" not in args else
-                       [sys.executable, "-m", "bridge", "kinematic", *args, "--out", str(out)],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bridge",
+            "kinematic",
+            *args,
+            "--out",
+            str(out),
+            "--steps",
+            "3",
+            "--quiet",
+        ]
+        if "--steps" not in args
+        else [sys.executable, "-m", "bridge", "kinematic", *args, "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], p.stderr
@@ -142,8 +176,11 @@ def test_bad_flags_give_one_line_error_and_exit_2(args, message, tmp_path):
 def test_unreadable_resume_file(tmp_path):
     bad = tmp_path / "checkpoint-5.npz"
     bad.write_bytes(b"not a checkpoint")
-    p = subprocess.run([sys.executable, "-m", "bridge", "kinematic", "--resume", str(bad)],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-m", "bridge", "kinematic", "--resume", str(bad)],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 2 and p.stderr.startswith("bridge kinematic: error: cannot read")
     assert len(p.stderr.strip().splitlines()) == 1
 
@@ -160,8 +197,21 @@ def test_interrupt_keeps_outputs_and_resumes_to_the_unbroken_run(tmp_path):
 
     part, full = tmp_path / "part", tmp_path / "full"
     args = ["--n", "8", "--size", "2000", "--seed", "9", "--quiet"]
-    p = subprocess.Popen([sys.executable, "-m", "bridge", "kinematic", *args, "--steps",
-                          "1000000", "--out", str(part)], stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bridge",
+            "kinematic",
+            *args,
+            "--steps",
+            "1000000",
+            "--out",
+            str(part),
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 120
     partial = part / "trace.partial.arrows"
     while time.time() < deadline and (not partial.exists() or partial.stat().st_size < 10_000):
@@ -175,8 +225,19 @@ def test_interrupt_keeps_outputs_and_resumes_to_the_unbroken_run(tmp_path):
     assert pq.read_table(part / "trace.parquet").num_rows == 8 * done
     assert not list(part.glob("*.partial.arrows"))
     total = done + 25
-    assert main(["kinematic", "--resume", str(part / f"checkpoint-{done}.npz"), "--steps",
-                 str(total), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "kinematic",
+                "--resume",
+                str(part / f"checkpoint-{done}.npz"),
+                "--steps",
+                str(total),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     run([*args, "--steps", str(total), "--out", str(full)])
     assert pq.read_table(full / "trace.parquet").equals(pq.read_table(part / "trace.parquet"))
 

@@ -51,8 +51,14 @@ def test_sensed_bodies_push_the_learner():
     cfg = RunConfig(world=WorldConfig(n=1, size=40000), seed=3)
     free = kinematic_world(cfg).step()
     x, y = free.r[0] + 300 * free.heading[0]
-    wall = Bodies(np.array(["s"], dtype=object), np.array([[x, y]]), np.zeros((1, 2)),
-                  np.array([[1.0, 0.0]]), np.array([260.0]), np.array([140.0]))
+    wall = Bodies(
+        np.array(["s"], dtype=object),
+        np.array([[x, y]]),
+        np.zeros((1, 2)),
+        np.array([[1.0, 0.0]]),
+        np.array([260.0]),
+        np.array([140.0]),
+    )
     blocked = kinematic_world(cfg, sensed=wall).step()
     assert np.isclose(blocked.inputs[0, 0], 1e6 / 300**3)
     assert not np.allclose(blocked.v_next, free.v_next)

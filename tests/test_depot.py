@@ -89,7 +89,8 @@ def grid(tmp_path_factory) -> Path:
     (d / "learners.rou.xml").write_text(LEARNERS.format(trips=trips))
     (d / "plaza.add.xml").write_text(PLAZA)
     (d / "grid.sumocfg").write_text(
-        CONFIG.format(routes="learners.rou.xml,cars.rou.xml,peds.rou.xml", end=120))
+        CONFIG.format(routes="learners.rou.xml,cars.rou.xml,peds.rou.xml", end=120)
+    )
     (d / "plain.sumocfg").write_text(CONFIG.format(routes="cars.rou.xml,peds.rou.xml", end=120))
     return d
 
@@ -148,7 +149,10 @@ def test_learners_speed_factors_draw_nothing(grid):
     for el in learners:
         assert el.tag == "vehicle" and el.get("from") is None and el.get("to") is None
         assert (el.get("route"), el.get("speedFactor"), el.get("departSpeed")) == (
-            depot.ROUTE_ID, "1", "0")
+            depot.ROUTE_ID,
+            "1",
+            "0",
+        )
     assert root.find("vType").get("id") == "learner"  # everything else is kept
 
 

@@ -31,9 +31,22 @@ def town(tmp_path_factory) -> Path:
     for name, extra in (("cars", ["--period", "1", "--seed", "4"]),
                         ("peds", ["--period", "1.3", "--seed", "5", "--pedestrians",
                                   "--prefix", "p"])):  # fmt: skip
-        subprocess.run([sys.executable, str(tool), "-n", str(d / "net.xml"), "-o",
-                        str(d / f"{name}.rou.xml"), "--end", "20", *extra],
-                       check=True, capture_output=True, cwd=d)  # fmt: skip  (its routes.rou.xml)
+        subprocess.run(
+            [
+                sys.executable,
+                str(tool),
+                "-n",
+                str(d / "net.xml"),
+                "-o",
+                str(d / f"{name}.rou.xml"),
+                "--end",
+                "20",
+                *extra,
+            ],
+            check=True,
+            capture_output=True,
+            cwd=d,
+        )  # fmt: skip  (its routes.rou.xml)
     (d / "town.sumocfg").write_text(
         '<configuration><input><net-file value="net.xml"/><route-files value="cars.rou.xml,'
         'peds.rou.xml"/></input><time><end value="40"/></time>'
@@ -101,19 +114,23 @@ def test_geo_fcd_goes_through_the_nets_projection(tmp_path):
     """A UTM-projected net (nodes given in lon/lat): the geo FCD converted by read_fcd
     equals the same run's plain FCD (SUMO's own conversion) within the rounding of the
     written digits (10 geo decimals: ~1e-5 m; plain: 2 decimals)."""
-    (tmp_path / "n.nod.xml").write_text('<nodes><node id="a" x="13.400" y="52.500"/>'
-                                        '<node id="b" x="13.404" y="52.5005"/></nodes>')
+    (tmp_path / "n.nod.xml").write_text(
+        '<nodes><node id="a" x="13.400" y="52.500"/><node id="b" x="13.404" y="52.5005"/></nodes>'
+    )
     (tmp_path / "e.edg.xml").write_text('<edges><edge id="ab" from="a" to="b" numLanes="1" '
                                         'speed="13.9"/></edges>')  # fmt: skip
     (tmp_path / "r.rou.xml").write_text(
         '<routes><vehicle id="v" depart="0"><route edges="ab"/></vehicle>'
-        '<person id="p" depart="0"><walk edges="ab"/></person></routes>')
+        '<person id="p" depart="0"><walk edges="ab"/></person></routes>'
+    )
     net = tmp_path / "geo.net.xml"
     subprocess.run([str(BIN / "netconvert"), "-n", "n.nod.xml", "-e", "e.edg.xml",
                     "--proj.utm", "-o", str(net)], cwd=tmp_path, check=True,
                    capture_output=True)  # fmt: skip
-    for name, extra in (("plain.xml", []), ("geo.xml", ["--fcd-output.geo",
-                                                        "--precision.geo", "10"])):
+    for name, extra in (
+        ("plain.xml", []),
+        ("geo.xml", ["--fcd-output.geo", "--precision.geo", "10"]),
+    ):
         subprocess.run([str(BIN / "sumo"), "-n", str(net), "-r", str(tmp_path / "r.rou.xml"),
                         "--end", "20", "--fcd-output", str(tmp_path / name), *extra],
                        check=True, capture_output=True)  # fmt: skip
@@ -131,8 +148,11 @@ def test_builtin_types_and_vclass_defaults_have_sumos_sizes(tmp_path):
     subprocess.run([str(BIN / "netgenerate"), "--grid", "--grid.number", "2", "-o", str(net)],
                    check=True, capture_output=True)  # fmt: skip
     types = tmp_path / "t.add.xml"
-    types.write_text("<additional>" + "".join(
-        f'<vType id="vc_{c}" vClass="{c}"/>' for c in fcd.VCLASS_SIZES) + "</additional>")
+    types.write_text(
+        "<additional>"
+        + "".join(f'<vType id="vc_{c}" vClass="{c}"/>' for c in fcd.VCLASS_SIZES)
+        + "</additional>"
+    )
     names = sorted(fcd.BUILTIN_TYPES) + [f"vc_{c}" for c in fcd.VCLASS_SIZES]
     code = (
         "import json, sys, libsumo\n"

@@ -48,11 +48,19 @@ def test_invariant_under_rotation_translation_and_galilean_boost():
     s = random_input(n=7, k=2)
     x = _x(s)
     theta, shift = 0.7, torch.tensor([1234.5, -987.0], dtype=torch.float64)
-    rot = type(s)(**{**s.__dict__, **{k: _rotate(getattr(s, k), theta)
-                     for k in ("r", "v", "heading", "dest", "sensed_r", "sensed_v")}})
+    rot = type(s)(
+        **{
+            **s.__dict__,
+            **{
+                k: _rotate(getattr(s, k), theta)
+                for k in ("r", "v", "heading", "dest", "sensed_r", "sensed_v")
+            },
+        }
+    )
     assert torch.allclose(_x(rot), x, rtol=1e-11, atol=1e-12)
-    moved = type(s)(**{**s.__dict__, "r": s.r + shift, "dest": s.dest + shift,
-                       "sensed_r": s.sensed_r + shift})
+    moved = type(s)(
+        **{**s.__dict__, "r": s.r + shift, "dest": s.dest + shift, "sensed_r": s.sensed_r + shift}
+    )
     assert torch.allclose(_x(moved), x, rtol=1e-11, atol=1e-12)
     # phi1, phi2 depend on relative velocities only (phi3, phi4 use v w.r.t. the
     # destination's rest frame, V = 0, so they change under a boost by design)
@@ -66,9 +74,17 @@ def test_permutation_of_particles_permutes_invariants():
     x = _x(s)
     p = torch.tensor([3, 0, 5, 1, 4, 2])
     q = torch.tensor([1, 0])
-    perm = type(s)(**{**s.__dict__, "r": s.r[p], "v": s.v[p], "dest": s.dest[p],
-                      "heading": s.heading[p], "sensed_r": s.sensed_r[q],
-                      "sensed_v": s.sensed_v[q]})
+    perm = type(s)(
+        **{
+            **s.__dict__,
+            "r": s.r[p],
+            "v": s.v[p],
+            "dest": s.dest[p],
+            "heading": s.heading[p],
+            "sensed_r": s.sensed_r[q],
+            "sensed_v": s.sensed_v[q],
+        }
+    )
     assert torch.allclose(_x(perm), x[p], rtol=1e-12, atol=0)
 
 

@@ -315,8 +315,9 @@ def test_equation_bodies_estimates(order):
     s = as_numpy(random_input(n=5, k=3, seed=40))
     cfg = ModelConfig(order=order, eps=0.6)
     bod = _kernel_args(s, cfg)[2]
-    rho, u = kinematics.estimate_others(_t(np.concatenate((s.r, s.sensed_r))),
-                                        _t(np.concatenate((s.v, s.sensed_v))), 0.6, order)
+    rho, u = kinematics.estimate_others(
+        _t(np.concatenate((s.r, s.sensed_r))), _t(np.concatenate((s.v, s.sensed_v))), 0.6, order
+    )
     _close(np.stack((bod.ex, bod.ey), 1), rho, rtol=1e-15)
     _close(np.stack((bod.vx, bod.vy), 1), u, rtol=0)
 

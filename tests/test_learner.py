@@ -16,8 +16,9 @@ MODES = ["elman", "sync", "settle-2"]
 
 def _x_net(s, cfg):
     br, bv = bodies(s)
-    x = activation_invariants(s.r, s.v, s.dest, br, bv, cfg.lambda1, cfg.lambda2,
-                              cfg.distance_floor)
+    x = activation_invariants(
+        s.r, s.v, s.dest, br, bv, cfg.lambda1, cfg.lambda2, cfg.distance_floor
+    )
     return transform_inputs(x, cfg.inputs)
 
 
@@ -93,8 +94,9 @@ def test_step_is_equivariant_under_rotation_translation_permutation(mode):
     assert torch.allclose(o2.r_next, _rot(out.r_next, th) + shift, rtol=1e-10, atol=1e-9)
     assert torch.allclose(o2.W, out.W, rtol=1e-9, atol=1e-12)
     p = torch.tensor([2, 5, 0, 1, 4, 3])
-    perm = dataclasses.replace(s, **{k: getattr(s, k)[p] for k in
-                                     ("W", "b", "h", "r", "v", "heading", "dest")})
+    perm = dataclasses.replace(
+        s, **{k: getattr(s, k)[p] for k in ("W", "b", "h", "r", "v", "heading", "dest")}
+    )
     o3 = step(perm, cfg)
     assert torch.allclose(o3.loss, out.loss[p], rtol=1e-12, atol=0)
     assert torch.allclose(o3.v_next, out.v_next[p], rtol=1e-12, atol=0)

@@ -128,8 +128,9 @@ def run_cli(args):
     return main(["kinematic", "--n", "6", "--size", "1500", "--quiet", *args])
 
 
-@pytest.mark.parametrize("name, extra", [("straight", []), ("orca", []),
-                                         ("orca", ["--set", "orca.perturb=0.01"])])
+@pytest.mark.parametrize(
+    "name, extra", [("straight", []), ("orca", []), ("orca", ["--set", "orca.perturb=0.01"])]
+)
 def test_same_seed_same_trace_and_resume_is_exact(tmp_path, name, extra):
     full, part, again = tmp_path / "full", tmp_path / "part", tmp_path / "again"
     common = ["--policy", name, "--seed", "4", "--evaluate", *extra]

@@ -67,7 +67,8 @@ def write_variant(tmp_path: Path, old: str, new: str) -> Path:
     for f in ROOT.joinpath("scenarios").glob("mixed.*"):
         (tmp_path / f.name).write_text(f.read_text())
     (tmp_path / "mixed.sumocfg").write_text(
-        (tmp_path / "mixed.sumocfg").read_text().replace("../nets/", f"{ROOT}/nets/"))
+        (tmp_path / "mixed.sumocfg").read_text().replace("../nets/", f"{ROOT}/nets/")
+    )
     add = (tmp_path / "mixed.add.xml").read_text()
     assert old in add
     (tmp_path / "mixed.add.xml").write_text(add.replace(old, new))

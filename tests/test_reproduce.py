@@ -58,8 +58,16 @@ def test_markdown_table_mean_sd_and_failures():
 def test_full_grid_and_bad_flags(capsys):
     g = R.full_grid()
     assert len(g) == 13 and "stabilised" in g
-    assert g["paper"] == ["--recurrence", "elman", "--lambda1", "1e6", "--lambda2", "1e6",
-                          "--order", "1"]  # the paper's cell is the one the figure shows
+    assert g["paper"] == [
+        "--recurrence",
+        "elman",
+        "--lambda1",
+        "1e6",
+        "--lambda2",
+        "1e6",
+        "--order",
+        "1",
+    ]  # the paper's cell is the one the figure shows
     assert set(R.BAND_VARIANTS) <= set(g)
     assert main(["reproduce", "--variants", "nope", "--seeds", "1"]) == 2
     assert "unknown variant" in capsys.readouterr().err

@@ -215,8 +215,10 @@ def test_no_driving_polygon(tmp_path, capsys):
         ("0,0 100,100 100,0 0,100", r"poly 'driving' is self-intersecting \(edges 1 and 3 cross"),
         ("0,0 100,0 0,100 100,90", r"poly 'driving' is self-intersecting \(edges 2 and 4 cross"),
         # 5 km off the net (its boundary: -5000..5000 x -1000..1100)
-        ("0,5000 100,5000 100,5100 0,5100",
-         r"poly 'driving': point 1 \(0, 5000\) lies outside the net's boundary \(-5000, -1000\)"),
+        (
+            "0,5000 100,5000 100,5100 0,5100",
+            r"poly 'driving': point 1 \(0, 5000\) lies outside the net's boundary \(-5000, -1000\)",
+        ),
         ("0,0 100,0 x,5", r"polygon\.add\.xml: poly 'driving': bad shape point 'x,5'"),
     ],
 )
@@ -269,8 +271,13 @@ def test_unreadable_sumo_checkpoint(tmp_path, capsys):
 
 def test_set_cannot_change_a_resumed_run(tmp_path, capsys):
     cfg = ROOT / "scenarios" / "polygon.sumocfg"
-    expect_usage_error(cfg, capsys, tmp_path, r"--set cannot change a resumed run",
-                       ["--resume", str(tmp_path / "checkpoint-3.npz"), "--set", "eta=1"])
+    expect_usage_error(
+        cfg,
+        capsys,
+        tmp_path,
+        r"--set cannot change a resumed run",
+        ["--resume", str(tmp_path / "checkpoint-3.npz"), "--set", "eta=1"],
+    )
 
 
 # -- checks at load (issue 12): each one line, exit 2, before SUMO starts ----------------
@@ -292,8 +299,12 @@ def test_an_unsorted_flow_among_vehicles_is_found(tmp_path, capsys):
     text = text.replace("</routes>", '    <vehicle id="late" route="depot" depart="10"/>\n'
                         "</routes>")  # fmt: skip
     (cfg.parent / "plaza.rou.xml").write_text(text)
-    expect_usage_error(cfg, capsys, tmp_path,
-                       r"vehicle 'late' \(depart 10 s\) follows flow 'visitor' \(depart 20 s\)")
+    expect_usage_error(
+        cfg,
+        capsys,
+        tmp_path,
+        r"vehicle 'late' \(depart 10 s\) follows flow 'visitor' \(depart 20 s\)",
+    )
 
 
 def test_a_learning_vtype_with_no_vehicles(tmp_path, capsys):
@@ -303,8 +314,9 @@ def test_a_learning_vtype_with_no_vehicles(tmp_path, capsys):
     text = text.replace("</additional>", second.replace('id="autonomous"', 'id="idle"')
                         + "\n</additional>")  # fmt: skip
     (cfg.parent / "polygon.add.xml").write_text(text)
-    expect_usage_error(cfg, capsys, tmp_path,
-                       r"polygon\.add\.xml: learning vType 'idle' has no vehicles")
+    expect_usage_error(
+        cfg, capsys, tmp_path, r"polygon\.add\.xml: learning vType 'idle' has no vehicles"
+    )
 
 
 @pytest.mark.parametrize(
@@ -330,8 +342,12 @@ def test_a_bridge_param_on_a_vehicle_that_does_not_learn(tmp_path, capsys):
          'depart="0" departPos="10" departSpeed="max"/>', '<vehicle id="car_east.0" type="car" '
          'route="eastward" depart="0" departPos="10" departSpeed="max"><param key="bridge.stay" '
          'value="5"/></vehicle>')  # fmt: skip
-    expect_usage_error(cfg, capsys, tmp_path,
-                       r"vehicle 'car_east\.0': bridge\.stay on a vehicle that does not learn")
+    expect_usage_error(
+        cfg,
+        capsys,
+        tmp_path,
+        r"vehicle 'car_east\.0': bridge\.stay on a vehicle that does not learn",
+    )
 
 
 def test_lambda_in_the_papers_units_is_rescaled_by_the_car_length(tmp_path):
@@ -344,8 +360,11 @@ def test_lambda_in_the_papers_units_is_rescaled_by_the_car_length(tmp_path):
     assert run.lambdas["given"] == [3e7, 1e6] and run.warnings == ()
     same = resolve(scn, ["lambda1=3e7"])  # model units: taken as given, and warned about
     assert same.config.model.lambda1 == 3e7 and same.lambdas is None
-    assert len(same.warnings) == 1 and "lambda1 = 3e+07 gives a passing distance" in (
-        same.warnings[0]) and "--set lambda_units=paper" in same.warnings[0]
+    assert (
+        len(same.warnings) == 1
+        and "lambda1 = 3e+07 gives a passing distance" in (same.warnings[0])
+        and "--set lambda_units=paper" in same.warnings[0]
+    )
     with pytest.raises(ConfigError, match=r"--set lambda_units: 'metric' is not one of"):
         resolve(scn, ["lambda_units=metric"])
 
@@ -363,8 +382,15 @@ def test_a_vehicle_of_a_distribution_holding_the_learning_vtype(tmp_path, capsys
     (cfg.parent / "polygon.add.xml").write_text(text)
     edit(cfg.parent / "polygon.rou.xml", '<vehicle id="7" type="autonomous"',
          '<vehicle id="7" type="mix"')  # fmt: skip
-    expect_usage_error(cfg, capsys, tmp_path, r"polygon\.rou\.xml: vehicle '7' has type 'mix', "
-                       r"a vTypeDistribution holding the learning vType 'autonomous'")
+    expect_usage_error(
+        cfg,
+        capsys,
+        tmp_path,
+        r"polygon\.rou\.xml: vehicle '7' has type 'mix', "
+        r"a vTypeDistribution holding the learning vType 'autonomous'",
+    )
+
+
 @pytest.fixture(scope="module")
 def sumo_checkpoint(tmp_path_factory):
     """A 4-step SUMO run of the one-car scenario and its last checkpoint."""

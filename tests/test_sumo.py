@@ -192,8 +192,10 @@ def test_cars_are_sensed_and_collisions_with_them_counted_apart(tmp_path):
     assert m["sensed_collision_events"] > 0  # learners spawned onto the cars
     assert m["collision_events"] + m["sensed_collision_events"] > 0
     assert m["sensed_collision_events"] == c.metrics.collisions.sensed_events
-    assert m["vehicle_collision_events"] + m["person_collision_events"] == (
-        m["sensed_collision_events"])
+    assert (
+        m["vehicle_collision_events"] + m["person_collision_events"]
+        == (m["sensed_collision_events"])
+    )
 
 
 # -- flows -----------------------------------------------------------------------------
@@ -323,9 +325,13 @@ def test_a_sumo_error_mid_run_keeps_what_was_written(tmp_path, capsys, monkeypat
     assert main(["run", str(cfg), "--steps", "2", "--quiet", "--out", str(tmp_path / "o2")]) == 0
 
 
-SNAPPED = pytest.mark.xfail(strict=True, reason=(
-    "learners 32 and 36 spawn ~6 m from the road at y = 50 m and SUMO's moveToXY "
-    "(keepRoute=2) reads them back off the model's motion (v = 0 at step 1, 0.26 off)"))
+SNAPPED = pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "learners 32 and 36 spawn ~6 m from the road at y = 50 m and SUMO's moveToXY "
+        "(keepRoute=2) reads them back off the model's motion (v = 0 at step 1, 0.26 off)"
+    ),
+)
 
 
 @pytest.mark.parametrize("name", ["polygon", pytest.param("crossing", marks=SNAPPED), "plaza"])

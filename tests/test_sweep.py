@@ -44,8 +44,20 @@ def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys, spec
                  "--quiet"]) == 0  # fmt: skip
     df = pd.read_parquet(out / "results.parquet")
     assert len(df) == 8 and set(df["status"]) == {"completed"}
-    assert {"lambda1", "inputs", "seed", "eta", "trace_every", "status", "message", "tau",
-            "collision_events_per_1000", "wall_time_s", "steps_per_s", "version"} <= set(df)
+    assert {
+        "lambda1",
+        "inputs",
+        "seed",
+        "eta",
+        "trace_every",
+        "status",
+        "message",
+        "tau",
+        "collision_events_per_1000",
+        "wall_time_s",
+        "steps_per_s",
+        "version",
+    } <= set(df)
     assert set(map(tuple, df[["lambda1", "inputs", "seed"]].to_numpy())) == {
         (la, i, s) for la in (1e6, 3e7) for i in ("raw", "log1p") for s in (0, 1)}  # fmt: skip
     for _, row in df.iterrows():
@@ -65,7 +77,8 @@ def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys, spec
                 assert same(float(row[k]), float("nan") if v is None else float(v)), k
         # the same trajectories, bit for bit
         assert pq.read_table(ref / "trace.parquet").equals(
-            pq.read_table(Path(row["dir"]) / "trace.parquet"))
+            pq.read_table(Path(row["dir"]) / "trace.parquet")
+        )
     table = (out / "table.md").read_text()
     lines = [line for line in table.splitlines() if line.startswith("| `")]
     assert len(lines) == 4  # one line per configuration (seeds averaged)
@@ -84,8 +97,10 @@ def _session_processes(sid: int) -> list[int]:
 
 
 def test_killed_sweep_loses_only_running_trials(tmp_path, ray_local, spec_file):
-    spec = spec_file("[base]\nsteps = 3000\nn = 30\ntrace_every = 10\ninputs = \"log1p\"\n"
-                 "grad_clip = 1.0\n[grid]\nseeds = 8\n")  # stabilised: no seed diverges
+    spec = spec_file(
+        '[base]\nsteps = 3000\nn = 30\ntrace_every = 10\ninputs = "log1p"\n'
+        "grad_clip = 1.0\n[grid]\nseeds = 8\n"
+    )  # stabilised: no seed diverges
     out = tmp_path / "sweep"
     proc = subprocess.Popen([sys.executable, "-m", "bridge", "sweep", str(spec), "--out",
                              str(out), "--cpus", "2", "--quiet"], start_new_session=True,
@@ -156,7 +171,8 @@ def test_search_of_six_trials_with_a_pareto_front(tmp_path, ray_local, spec_file
                         for j in range(len(v)))}  # fmt: skip
     assert set(pts.loc[pts["best"], "point"]) == front
     assert (out / "pareto.png").is_file() and "## Search (tpe, 6 points" in (
-        out / "table.md").read_text()
+        out / "table.md"
+    ).read_text()
     # rerun: the same seed asks the same points, each found finished in its folder
     stamps = {p: os.stat(p).st_mtime_ns for p in glob.glob(str(out / "*" / "summary.json"))}
     assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 0

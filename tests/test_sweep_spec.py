@@ -138,9 +138,14 @@ def test_pareto_front_against_brute_force():
     rng = np.random.default_rng(1)
     v = rng.integers(0, 6, (40, 2)).astype(float)
     got = set(S_pareto(v, ("min", "max")))
-    want = {i for i in range(len(v))
-            if not any(v[j, 0] <= v[i, 0] and v[j, 1] >= v[i, 1]
-                       and (v[j, 0] < v[i, 0] or v[j, 1] > v[i, 1]) for j in range(len(v)))}
+    want = {
+        i
+        for i in range(len(v))
+        if not any(
+            v[j, 0] <= v[i, 0] and v[j, 1] >= v[i, 1] and (v[j, 0] < v[i, 0] or v[j, 1] > v[i, 1])
+            for j in range(len(v))
+        )
+    }
     assert got == want and want
 
 
@@ -157,50 +162,82 @@ BAD = [
     ("[grid]\nlambda1 = []\n", "grid: lambda1 must be a non-empty list"),
     ("[grid]\nlambda1 = [1, 1]\n", "grid: lambda1 repeats a value"),
     ("[grid]\neta = [0.5, -1]\n", "trial eta=-1: eta must be > 0, got -1.0"),
-    ("[base]\nlambda1 = \"big\"\n", "lambda1 = 'big'"),
-    ("[base]\ninputs = \"log2\"\n", "inputs = 'log2' is not one of raw, log1p"),
-    ("[base]\nrecurrence = \"settle-0\"\n", "recurrence = 'settle-0'"),
+    ('[base]\nlambda1 = "big"\n', "lambda1 = 'big'"),
+    ('[base]\ninputs = "log2"\n', "inputs = 'log2' is not one of raw, log1p"),
+    ('[base]\nrecurrence = "settle-0"\n', "recurrence = 'settle-0'"),
     ("[base]\nsteps = -3\n", "steps = -3"),
     ("[base]\nquiet = true\n", "unknown key 'quiet'"),
-    ("[base]\nout = \"x\"\n", "unknown key 'out'"),
-    ("[base]\npreset = \"four-way\"\n", "preset = 'four-way' is not one of"),
+    ('[base]\nout = "x"\n', "unknown key 'out'"),
+    ('[base]\npreset = "four-way"\n', "preset = 'four-way' is not one of"),
     ("[base]\nlambda1 = 1e6\n[grid]\nlambda1 = [1e7]\n", "grid: lambda1 is also given in base"),
     ("[grid]\nseeds = 0\n", "seeds = 0 must be >= 1"),
     ("[grids]\nlambda1 = [1]\n", "unknown section or key(s) grids"),
     ("timeout_s = -1\n", "timeout_s must be a number > 0"),
-    ("[random]\nsamples = 3\n[random.space]\neta = {low = 0.9, high = 0.1}\n",
-     "eta: low must be < high"),
-    ("[random]\nsamples = 3\n[random.space]\nlambda1 = {low = 0, high = 1e7, log = true}\n",
-     "lambda1: a log range needs low > 0"),
-    ("[random]\nsamples = 3\n[random.space]\neta = {low = -0.5, high = 0.5}\n",
-     "eta must be > 0, got -0.5"),
-    ("[random]\nsamples = 3\n[random.space]\ninputs = {choices = [\"raw\", \"x\"]}\n",
-     "inputs = 'x' is not one of"),
-    ("[random]\nsamples = 3\n[random.space]\neta = {lo = 0.1, high = 0.5}\n",
-     "eta: unknown field(s) lo"),
-    ("[random]\nsamples = 0\n[random.space]\neta = {low = 0.1, high = 0.5}\n",
-     "random: samples must be an integer >= 1"),
+    (
+        "[random]\nsamples = 3\n[random.space]\neta = {low = 0.9, high = 0.1}\n",
+        "eta: low must be < high",
+    ),
+    (
+        "[random]\nsamples = 3\n[random.space]\nlambda1 = {low = 0, high = 1e7, log = true}\n",
+        "lambda1: a log range needs low > 0",
+    ),
+    (
+        "[random]\nsamples = 3\n[random.space]\neta = {low = -0.5, high = 0.5}\n",
+        "eta must be > 0, got -0.5",
+    ),
+    (
+        '[random]\nsamples = 3\n[random.space]\ninputs = {choices = ["raw", "x"]}\n',
+        "inputs = 'x' is not one of",
+    ),
+    (
+        "[random]\nsamples = 3\n[random.space]\neta = {lo = 0.1, high = 0.5}\n",
+        "eta: unknown field(s) lo",
+    ),
+    (
+        "[random]\nsamples = 0\n[random.space]\neta = {low = 0.1, high = 0.5}\n",
+        "random: samples must be an integer >= 1",
+    ),
     ("[random]\n[random.space]\neta = {low = 0.1, high = 0.5}\n", "random: samples"),
     ("[random]\nsamples = 2\n", "random: needs a non-empty [random.space]"),
-    ("[search]\nmetric = \"collisions\"\ntrials = 3\n[search.space]\neta = {low = 0.1, high = 1}\n",
-     "metric 'collisions' is not a summary metric"),
-    ("[search]\nmetric = \"tau\"\nmode = \"least\"\ntrials = 3\n[search.space]\n"
-     "eta = {low = 0.1, high = 1}\n", "mode must be min or max"),
-    ("[search]\nmetric = \"tau\"\ntrials = 0\n[search.space]\neta = {low = 0.1, high = 1}\n",
-     "trials must be an integer >= 1"),
-    ("[search]\nmetric = \"tau\"\ntrials = 2\nconstraints = [\"tau < 3\"]\n[search.space]\n"
-     "eta = {low = 0.1, high = 1}\n", "constraint 'tau < 3' is not"),
-    ("[search]\nmetric = \"tau\"\ntrials = 2\n[search.space]\norder = {low = 0, high = 3}\n",
-     "order = 3 is not one of 0, 1"),
-    ("[search]\nmetric = \"tau\"\ntrials = 2\nsampler = \"grid\"\n[search.space]\n"
-     "eta = {low = 0.1, high = 1}\n", "sampler must be tpe, random or nsga2"),
-    ("[search]\nmetric = \"tau\"\ntrials = 2\n[search.space]\neta = {low = 0.1, high = 1}\n"
-     "[random]\nsamples = 2\n[random.space]\nlambda1 = {low = 1, high = 2}\n",
-     "random and search exclude each other"),
-    ("[base]\nscenario = \"scenarios/nowhere.sumocfg\"\n", "nowhere.sumocfg"),
-    ("[base]\nscenario = \"scenarios/polygon.sumocfg\"\nsize = 300\n",
-     "unknown key 'size' for a SUMO scenario"),
-    ("[base]\nscenario = \"scenarios/polygon.sumocfg\"\nrecurrence = \"x\"\n", "recurrence"),
+    (
+        '[search]\nmetric = "collisions"\ntrials = 3\n'
+        "[search.space]\neta = {low = 0.1, high = 1}\n",
+        "metric 'collisions' is not a summary metric",
+    ),
+    (
+        '[search]\nmetric = "tau"\nmode = "least"\ntrials = 3\n[search.space]\n'
+        "eta = {low = 0.1, high = 1}\n",
+        "mode must be min or max",
+    ),
+    (
+        '[search]\nmetric = "tau"\ntrials = 0\n[search.space]\neta = {low = 0.1, high = 1}\n',
+        "trials must be an integer >= 1",
+    ),
+    (
+        '[search]\nmetric = "tau"\ntrials = 2\nconstraints = ["tau < 3"]\n[search.space]\n'
+        "eta = {low = 0.1, high = 1}\n",
+        "constraint 'tau < 3' is not",
+    ),
+    (
+        '[search]\nmetric = "tau"\ntrials = 2\n[search.space]\norder = {low = 0, high = 3}\n',
+        "order = 3 is not one of 0, 1",
+    ),
+    (
+        '[search]\nmetric = "tau"\ntrials = 2\nsampler = "grid"\n[search.space]\n'
+        "eta = {low = 0.1, high = 1}\n",
+        "sampler must be tpe, random or nsga2",
+    ),
+    (
+        '[search]\nmetric = "tau"\ntrials = 2\n[search.space]\neta = {low = 0.1, high = 1}\n'
+        "[random]\nsamples = 2\n[random.space]\nlambda1 = {low = 1, high = 2}\n",
+        "random and search exclude each other",
+    ),
+    ('[base]\nscenario = "scenarios/nowhere.sumocfg"\n', "nowhere.sumocfg"),
+    (
+        '[base]\nscenario = "scenarios/polygon.sumocfg"\nsize = 300\n',
+        "unknown key 'size' for a SUMO scenario",
+    ),
+    ('[base]\nscenario = "scenarios/polygon.sumocfg"\nrecurrence = "x"\n', "recurrence"),
     ("[base\n", "is not valid TOML"),
 ]
 
@@ -225,8 +262,9 @@ def test_missing_spec_and_bad_flags(tmp_path, capsys, spec_file):
     assert main(["sweep", str(spec_file(GOOD)), "--timeout", "-1"]) == 2
 
 
-@pytest.mark.parametrize("name", ["stabilisers", "random-lambda", "search", "polygon-sumo",
-                                  "reproduce"])
+@pytest.mark.parametrize(
+    "name", ["stabilisers", "random-lambda", "search", "polygon-sumo", "reproduce"]
+)
 def test_the_example_specs_are_valid(name):
     spec = S.load_spec(f"scenarios/sweeps/{name}.toml")
     assert spec.axes

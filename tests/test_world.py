@@ -26,8 +26,10 @@ def test_sampling_is_uniform_inside_a_concave_polygon():
 
 @pytest.mark.parametrize(
     "pts, msg",
-    [([(0, 0), (1, 1)], "polygon needs at least 3 points, got 2"),
-     ([(0, 0), (1, 1), (2, 2)], "polygon has zero area")],
+    [
+        ([(0, 0), (1, 1)], "polygon needs at least 3 points, got 2"),
+        ([(0, 0), (1, 1), (2, 2)], "polygon has zero area"),
+    ],
 )
 def test_degenerate_polygons_are_rejected(pts, msg):
     with pytest.raises(ConfigError) as e:
