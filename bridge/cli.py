@@ -497,33 +497,13 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
 
 
 def cmd_run(a: argparse.Namespace) -> int:
-    from bridge.coupling import Coupling
-    from bridge.runner import default_out, execute, prepare_out, summary_table
-    from bridge.scenario import load_scenario, resolve
-    from bridge.sumo import SumoBackend, SumoError
+    from bridge.runner import execute, prepare_out, summary_table
+    from bridge.sumo import SumoError
 
     if a.gui and not os.environ.get("DISPLAY"):
         raise ConfigError("--gui needs a display and $DISPLAY is not set (e.g. run under "
                           "xvfb-run, or drop --gui)")  # fmt: skip
-    output = output_config(a)
-    resume = None
-    if a.resume is not None:
-        resume = load_sumo_checkpoint(Path(a.resume), a)
-        saved = resume["config"]
-        run = resolve(load_scenario(a.config), [], seed=saved.seed, steps=a.steps, output=output)
-        if run.config.world != saved.world:
-            raise ConfigError(f"checkpoint {a.resume} is not from a run of {a.config} "
-                              "(its world differs)")  # fmt: skip
-        run = dataclasses.replace(run, config=RunConfig(
-            saved.model, saved.world, output, steps=run.config.steps, seed=saved.seed))  # fmt: skip
-        if run.config.steps < resume["step"]:
-            raise ConfigError(f"--steps {run.config.steps} is before the checkpoint's step "
-                              f"{resume['step']}")  # fmt: skip
-        target = Path(a.out) if a.out else Path(a.resume).parent
-    else:
-        run = resolve(load_scenario(a.config), a.overrides, seed=a.seed, steps=a.steps,
-                      output=output)  # fmt: skip
-        target = Path(a.out) if a.out else default_out()
+    run, resume, target = sumo_run_config(a)
     config = run.config
     existed = target.exists()
     out = prepare_out(target, resuming=resume is not None)
@@ -532,6 +512,69 @@ def cmd_run(a: argparse.Namespace) -> int:
     fcd_before = out / "fcd.before-resume.parquet"
     if resume is not None and (out / "fcd.parquet").exists():
         os.replace(out / "fcd.parquet", fcd_before)
+    started = []
+
+    def make(trace):
+        coupling = sumo_coupling(run, resume, out, trace, a)
+        started.append(True)
+        return coupling
+
+    def discard():
+        """A run that never started leaves no outputs (execute drops its trace)."""
+        (out / "fcd.parquet").unlink(missing_ok=True)
+        if fcd_before.exists():
+            os.replace(fcd_before, out / "fcd.parquet")
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+
+    start = 0 if resume is None else resume["step"]
+    try:
+        result = execute(make, config, out, start_step=start, backend_name="sumo",
+                         extra_summary=sumo_run_summary(a, run))  # fmt: skip
+    except SumoError as e:  # SUMO failed while starting: nothing ran
+        if not started:
+            discard()
+            raise ConfigError(str(e)) from None
+        raise
+    except BaseException:
+        if not started:
+            discard()
+        raise
+    finally:
+        if started and fcd_before.exists():  # SUMO has closed: its FCD is complete
+            join_fcd(fcd_before, out / "fcd.parquet", resume["time"])
+    return report(result, config.output.quiet, summary_table)
+
+
+def sumo_run_config(a: argparse.Namespace):
+    """``bridge run``'s resolved scenario, the checkpoint to resume (or None) and the
+    output folder; ConfigError for a checkpoint that does not fit the scenario."""
+    from bridge.runner import default_out
+    from bridge.scenario import load_scenario, resolve
+
+    output = output_config(a)
+    if a.resume is None:
+        run = resolve(load_scenario(a.config), a.overrides, seed=a.seed, steps=a.steps,
+                      output=output)  # fmt: skip
+        return run, None, Path(a.out) if a.out else default_out()
+    resume = load_sumo_checkpoint(Path(a.resume), a)
+    saved = resume["config"]
+    run = resolve(load_scenario(a.config), [], seed=saved.seed, steps=a.steps, output=output)
+    if run.config.world != saved.world:
+        raise ConfigError(f"checkpoint {a.resume} is not from a run of {a.config} "
+                          "(its world differs)")  # fmt: skip
+    run = dataclasses.replace(run, config=RunConfig(
+        saved.model, saved.world, output, steps=run.config.steps, seed=saved.seed,
+        policy=saved.policy))  # fmt: skip
+    if run.config.steps < resume["step"]:
+        raise ConfigError(f"--steps {run.config.steps} is before the checkpoint's step "
+                          f"{resume['step']}")  # fmt: skip
+    return run, resume, Path(a.out) if a.out else Path(a.resume).parent
+
+
+def sumo_run_summary(a: argparse.Namespace, run) -> dict:
+    """What ``summary.json`` records of the scenario beyond the run's configuration (and
+    the scenario's warnings, said on stderr once)."""
     extra = {
         "scenario": str(Path(a.config)),
         "sumo_args": list(a.sumo_args),
@@ -549,59 +592,35 @@ def cmd_run(a: argparse.Namespace) -> int:
         print(f"bridge run: warning: {note}", file=sys.stderr)
     if run.policy_of_type:
         extra["policy_of_type"] = run.policy_of_type
+    return extra
 
-    started = []
 
-    def make(trace):
-        backend = None
-        try:
-            backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args, gui=a.gui,
-                                  fcd_begin=None if resume is None else resume["time"])  # fmt: skip
-            show = backend.show_destinations if a.gui else None
-            assign = run.assign(backend.type_of)
-            if resume is None:
-                coupling = Coupling(backend, config, trace=trace, initial=run.initial,
-                                    on_destinations=show, assign=assign,
-                                    evaluate=a.evaluate)  # fmt: skip
-            else:
-                arr = resume["arrays"]
-                backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"],
-                                  arr["heading"], resume["pending"])  # fmt: skip
-                coupling = Coupling(backend, config, trace=trace, on_destinations=show,
-                                    state=Coupling.restored_state(arr, resume["meta"], config),
-                                    assign=assign)  # fmt: skip
-        except BaseException:
-            if backend is not None:
-                backend.close()
-            raise
-        started.append(True)
-        return coupling
+def sumo_coupling(run, resume: dict | None, out: Path, trace, a: argparse.Namespace):
+    """SUMO started on the scenario (or stepped on to the checkpoint and the learners put
+    back) and the loop around it; SUMO is closed again if anything fails."""
+    from bridge.coupling import Coupling
+    from bridge.sumo import SumoBackend
 
-    def discard():
-        """A run that never started leaves no outputs (execute drops its trace)."""
-        (out / "fcd.parquet").unlink(missing_ok=True)
-        if fcd_before.exists():
-            os.replace(fcd_before, out / "fcd.parquet")
-        if not existed and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
-
-    start = 0 if resume is None else resume["step"]
+    config = run.config
+    backend = None
     try:
-        result = execute(make, config, out, start_step=start, backend_name="sumo",
-                         extra_summary=extra)  # fmt: skip
-    except SumoError as e:  # SUMO failed while starting: nothing ran
-        if not started:
-            discard()
-            raise ConfigError(str(e)) from None
-        raise
+        backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args, gui=a.gui,
+                              fcd_begin=None if resume is None else resume["time"])  # fmt: skip
+        show = backend.show_destinations if a.gui else None
+        assign = run.assign(backend.type_of)
+        if resume is None:
+            return Coupling(backend, config, trace=trace, initial=run.initial,
+                            on_destinations=show, assign=assign, evaluate=a.evaluate)  # fmt: skip
+        arr = resume["arrays"]
+        backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"], arr["heading"],
+                          resume["pending"])  # fmt: skip
+        return Coupling(backend, config, trace=trace, on_destinations=show,
+                        state=Coupling.restored_state(arr, resume["meta"], config),
+                        assign=assign)  # fmt: skip
     except BaseException:
-        if not started:
-            discard()
+        if backend is not None:
+            backend.close()
         raise
-    finally:
-        if started and fcd_before.exists():  # SUMO has closed: its FCD is complete
-            join_fcd(fcd_before, out / "fcd.parquet", resume["time"])
-    return report(result, config.output.quiet, summary_table)
 
 
 def load_sumo_checkpoint(path: Path, a: argparse.Namespace) -> dict:

@@ -145,3 +145,19 @@ def test_set_variant_in_sumo(tmp_path, capsys):
     assert main(["run", str(cfg), "--set", "variant=stabilised", "--set", "lambda2=1e6",
                  "--steps", "3", "--quiet", "--out", str(tmp_path / "w")]) == 2  # fmt: skip
     assert "contradicts --variant stabilised" in capsys.readouterr().err
+
+
+def test_a_resumed_run_keeps_the_policy_parameters_it_was_given(tmp_path):
+    """`--set orca.*` of the first part holds after `--resume` (which takes no --set)."""
+    full, part = tmp_path / "full", tmp_path / "part"
+    given = ["--set", "orca.time_horizon=7", "--quiet"]
+    assert main(["run", str(MIXED), "--steps", "60", *given, "--out", str(full)]) == 0
+    assert main(["run", str(MIXED), "--steps", "30", *given, "--out", str(part)]) == 0
+    assert main(["run", str(MIXED), "--resume", str(part / "checkpoint-30.npz"), "--steps",
+                 "60", "--quiet"]) == 0  # fmt: skip
+    policy = json.loads((part / "summary.json").read_text())["config"]["policy"]
+    assert policy == json.loads((full / "summary.json").read_text())["config"]["policy"]
+    a, b = (pd.read_parquet(d / "trace.parquet") for d in (full, part))
+    m = a.merge(b, on=["step", "id"])
+    assert len(m) == len(a) == len(b)
+    assert np.abs(m["x_x"] - m["x_y"]).max() < 1e-9 and np.abs(m["vx_x"] - m["vx_y"]).max() < 1e-9
