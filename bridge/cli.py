@@ -214,7 +214,15 @@ def build_parser() -> Parser:
         "head-on, head-on-opposite-rules, three-way; benchmarks circle-12, circle-24, cross-2x5 "
         "(sets --n and --size; try --steps 2500)",
     )  # fmt: skip
-    k.set_defaults(handler=cmd_kinematic)
+    k.add_argument(
+        "--scenario", default=None, metavar="CFG",
+        help="run a SUMO scenario's learners and driving polygon here, without SUMO traffic: "
+        "model, world, layouts (bridge.start/heading/goals/on_arrival per vehicle), steps "
+        "and seed from its files as in bridge run; --set KEY=VALUE overrides bridge.* "
+        "params; every learner is placed at step 0 (departure times are SUMO's)",
+    )  # fmt: skip
+    # defaults a --scenario replaces by its own (its <end> and <seed>) unless given
+    k.set_defaults(handler=cmd_kinematic, steps=Default(10000), seed=Default(0))
     add_run_parser(sub)
     add_analysis_parsers(sub)
     add_bench_parser(sub)
@@ -434,6 +442,8 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
 
     output = output_config(a)
     initial, extra = None, {}
+    if a.scenario is not None:
+        config, initial, extra = kinematic_scenario(a, output)
     if a.resume is not None and (a.policy != "learned" or a.variant or a.overrides):
         raise ConfigError("--policy, --variant and --set cannot change a resumed run (it keeps "
                           "the checkpoint's configuration)")  # fmt: skip
@@ -457,6 +467,9 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         if config.steps < start:
             raise ConfigError(f"--steps {config.steps} is before the checkpoint's step {start}")
         out = prepare_out(Path(a.out) if a.out else ckpt.parent, resuming=True)
+    elif a.scenario is not None:
+        start = 0
+        out = prepare_out(Path(a.out) if a.out else default_out(), resuming=False)
     else:
         world = WorldConfig(
             n=a.n, size=a.size, car_length=a.car_length, car_width=a.car_width,
@@ -494,6 +507,54 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         make, config, out, start_step=start, backend_name="kinematic", extra_summary=extra
     )
     return report(result, o.quiet, summary_table)
+
+
+class Default(int):
+    """A flag's default value, told apart from the same value given on the command line."""
+
+
+# flags whose values a scenario gives (its vType's bridge.* params, its polygon, its car)
+SCENARIO_GIVES = (
+    "n", "size", "car_length", "car_width", "arrival_radius", "preset", "resume", "variant",
+    "policy", "lambda1", "lambda2", "eta", "eps", "recurrence", "order", "inputs", "grad_clip",
+    "dtype", "device", "kernel", "cutoff",
+)  # fmt: skip
+
+
+def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
+    """``bridge kinematic --scenario CFG``: the scenario's learners and polygon in the
+    standalone world. Returns ``(config, layout or None, summary extras)``."""
+    from bridge.scenario import load_scenario, resolve
+
+    defaults = vars(build_parser().parse_args(["kinematic"]))
+    for name in SCENARIO_GIVES:
+        if getattr(a, name) != defaults[name]:
+            flag = "--" + name.replace("_", "-")
+            raise ConfigError(f"{flag} cannot be combined with --scenario (its files give "
+                              "it; override a bridge.* param with --set KEY=VALUE)")  # fmt: skip
+    scenario = load_scenario(a.scenario)
+    given = {k: None if isinstance(getattr(a, k), Default) else getattr(a, k)
+             for k in ("seed", "steps")}  # fmt: skip
+    run = resolve(scenario, a.overrides, **given, output=output, backend="kinematic")
+    if len(set((run.policy_of_type or {}).values())) > 1:
+        raise ConfigError(f"{a.scenario}: learning vTypes with different bridge.policy run "
+                          "only in bridge run (the standalone world has no vTypes)")  # fmt: skip
+    extra = {"scenario": str(Path(a.scenario)), "scale_m": run.scale.metres,
+             "scale_s": run.scale.seconds}  # fmt: skip
+    if scenario.layouts:
+        extra["scenario_ids"] = [lay.id for lay in scenario.layouts]
+    if run.preset is not None:
+        extra["preset"] = run.preset
+    if run.lambdas is not None:
+        extra["lambdas"] = run.lambdas
+    notes = list(run.warnings)
+    if run.stay is not None:
+        notes.append("bridge.stay is ignored here (learners stay; it is bridge run's)")
+    if notes:
+        extra["warnings"] = notes
+    for note in notes:
+        print(f"bridge kinematic: warning: {note}", file=sys.stderr)
+    return run.config, run.initial, extra
 
 
 def cmd_run(a: argparse.Namespace) -> int:

@@ -1,7 +1,9 @@
 """Per-body layouts: given starts, goal lists and what a body does on its last arrival.
 
 A :class:`Layout` replaces the random first spawn of a run (the encounter presets, the
-circle benchmark; later per-vehicle definitions in SUMO scenario files). Each body starts
+circle benchmark, and a SUMO scenario's per-vehicle ``bridge.start``, ``bridge.heading``,
+``bridge.goals``, ``bridge.on_arrival`` params: :func:`bridge.scenario.scenario_layout`,
+the same in ``bridge run`` and ``bridge kinematic --scenario``). Each body starts
 at a given centre and heading, drives to its goals in order, and when it reaches its last
 goal does what ``on_arrival`` says:
 
@@ -9,7 +11,8 @@ goal does what ``on_arrival`` says:
   paper's rule, the default), and from then on redrawn at every arrival;
 - ``next``: the goal list again from its first goal (a patrol);
 - ``stop``: the body parks where it arrived, at rest; it is no longer driven but stays
-  sensed (an obstacle) until the run ends (standalone world only);
+  sensed (an obstacle) until the run ends (standalone world only: the SUMO adapter cannot
+  park a learner, so ``bridge run`` refuses it at load);
 - ``leave``: the body leaves the world.
 """
 
@@ -36,6 +39,14 @@ def _points(value, name: str, n: int | None) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ConfigError(f"layout {name} has non-finite coordinates")
     return a
+
+
+def _empty(value) -> bool:
+    """An empty goal list (``[]``, ``()``, a ``[0, 2]`` array); non-sequences are not."""
+    try:
+        return len(value) == 0
+    except TypeError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -83,7 +94,10 @@ class Layout:
         if (self.W is None) != (self.b is None):
             raise ConfigError("layout W and b must be given together")
         if self.W is not None:
-            W, b = np.asarray(self.W, np.float64), np.asarray(self.b, np.float64)
+            try:
+                W, b = np.asarray(self.W, np.float64), np.asarray(self.b, np.float64)
+            except (TypeError, ValueError):
+                raise ConfigError("layout W, b must be numbers") from None
             if W.shape != (n, N_RECEIVERS, N_SENDERS) or b.shape != (n, N_RECEIVERS):
                 raise ConfigError(f"layout W, b must have shapes [{n}, {N_RECEIVERS}, "
                                   f"{N_SENDERS}], [{n}, {N_RECEIVERS}]")  # fmt: skip
@@ -92,14 +106,22 @@ class Layout:
         goals = self.goals
         if goals is None:
             goals = tuple(np.zeros((0, 2)) for _ in range(n))
-        elif len(goals) != n:
+        elif isinstance(goals, np.ndarray) and goals.ndim == 3:
+            goals = tuple(goals)  # [n, k, 2]: the same number of goals for every body
+        elif not isinstance(goals, (list, tuple)):
+            raise ConfigError("layout goals must be a list of one [k, 2] array per body, "
+                              f"got {type(goals).__name__}")  # fmt: skip
+        if len(goals) != n:
             raise ConfigError(f"layout goals needs one list per body ({n}), got {len(goals)}")
         goals = tuple(
-            np.zeros((0, 2)) if len(np.asarray(g)) == 0 else _points(g, f"goals[{i}]", None)
+            np.zeros((0, 2)) if _empty(g) else _points(g, f"goals[{i}]", None)
             for i, g in enumerate(goals)
         )
         set_(self, "goals", goals)
         on = self.on_arrival
+        if not isinstance(on, (str, list, tuple)):
+            raise ConfigError("layout on_arrival must be one of "
+                              f"{', '.join(ON_ARRIVAL)} or one per body, got {on!r}")  # fmt: skip
         on = (on,) * n if isinstance(on, str) else tuple(on)
         if len(on) != n:
             raise ConfigError(f"layout on_arrival needs one entry per body ({n}), got {len(on)}")

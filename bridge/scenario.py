@@ -36,6 +36,7 @@ from bridge.config import (
     RunConfig,
     WorldConfig,
 )
+from bridge.layout import ON_ARRIVAL, Layout
 from bridge.units import (
     PASSING_DISTANCE_FACTOR,
     Scale,
@@ -135,6 +136,9 @@ class Scenario:
         net_location: the net's ``<location>`` attributes ``((name, value), ...)``.
         net_boundary: its ``convBoundary`` (xmin, ymin, xmax, ymax), m.
         net_edges: its (non-internal) edge ids.
+        learners: every learning type.
+        layouts: the learners' own layouts (``bridge.start``, ``heading``, ``goals``,
+            ``on_arrival`` per vehicle), in file order; empty: random first spawns.
     """
 
     config_file: Path
@@ -154,6 +158,7 @@ class Scenario:
     net_boundary: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     net_edges: frozenset[str] = frozenset()
     learners: tuple[LearnerType, ...] = ()
+    layouts: tuple[LearnerLayout, ...] = ()
 
     @property
     def scale(self) -> Scale:
@@ -332,7 +337,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 f"{t.file}: learning vType '{t.id}' has no vehicles (no <vehicle>, <trip> or "
                 f'<flow> with type="{t.id}" in the route files)'
             )
-    _check_vehicle_params(trees, set(ids))
+    layouts = _check_vehicle_params(trees, set(ids))
     return Scenario(
         config_file=cfg,
         net_file=nets[0],
@@ -353,6 +358,7 @@ def load_scenario(path: str | Path) -> Scenario:
             e.get("id", "") for e in net_root.iter("edge") if e.get("function") != "internal"
         ),
         learners=tuple(types),
+        layouts=layouts,
     )
 
 
@@ -500,8 +506,80 @@ def _learning_types(trees) -> list[LearnerType]:
 
 ROUTE_TAGS = ("vehicle", "trip", "flow", "person", "personFlow", "container", "containerFlow")
 VEHICLE_TAGS = ("vehicle", "trip", "flow")
-# bridge.* params a learning vehicle or flow may carry itself: key -> (check, what it needs)
-VEHICLE_KEYS = {"stay": (lambda v: math.isfinite(v) and v > 0, "a number of seconds > 0")}
+
+
+def _seconds(text: str) -> float:
+    v = float(text)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError
+    return v
+
+
+def _xy_list(text: str) -> tuple[tuple[float, float], ...]:
+    """SUMO shape syntax ``"x,y x,y ..."`` -> finite points (at least one)."""
+    points = []
+    for token in text.split():
+        x, y = (float(c) for c in token.split(","))  # ValueError unless exactly two
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError
+        points.append((x, y))
+    if not points:
+        raise ValueError
+    return tuple(points)
+
+
+def _xy(text: str) -> tuple[float, float]:
+    points = _xy_list(text)
+    if len(points) != 1:
+        raise ValueError
+    return points[0]
+
+
+def _heading(text: str) -> tuple[float, float]:
+    x, y = _xy(text)
+    if x == 0.0 and y == 0.0:
+        raise ValueError
+    return x, y
+
+
+def _on_arrival(text: str) -> str:
+    if text not in ON_ARRIVAL:
+        raise ValueError
+    return text
+
+
+# bridge.* params a learning vehicle or flow may carry itself: key -> (parse, what it
+# needs). The layout keys (model units, the driving polygon's frame) give the learner's
+# first placement and route (bridge.layout); the parsers raise ValueError on bad text.
+VEHICLE_KEYS = {
+    "stay": (_seconds, "a number of seconds > 0"),
+    "start": (_xy, "one point x,y (model units)"),
+    "heading": (_heading, "a non-zero direction x,y"),
+    "goals": (_xy_list, "one or more points x,y separated by spaces (model units)"),
+    "on_arrival": (_on_arrival, "one of " + ", ".join(ON_ARRIVAL)),
+}
+LAYOUT_KEYS = ("start", "heading", "goals", "on_arrival")
+
+
+@dataclass(frozen=True)
+class LearnerLayout:
+    """One learning vehicle's own placement and route (``bridge.start`` etc.).
+
+    Attributes:
+        id: the vehicle id. where: ``"<file>: vehicle '<id>'"`` for messages.
+        depart: its departure time, s.
+        start: ``(x, y)`` model units. heading: ``(x, y)``, not zero.
+        goals: ``((x, y), ...)`` model units, at least one.
+        on_arrival: one of :data:`bridge.layout.ON_ARRIVAL`.
+    """
+
+    id: str
+    where: str
+    depart: float | None
+    start: tuple[float, float]
+    heading: tuple[float, float]
+    goals: tuple[tuple[float, float], ...]
+    on_arrival: str = "redraw"
 
 
 def _departure(el: ET.Element) -> float | None:
@@ -560,15 +638,22 @@ def _check_distributions(trees, learner_types: set[str]) -> None:
         )
 
 
-def _check_vehicle_params(trees, learner_types: set[str]) -> None:
+def _check_vehicle_params(trees, learner_types: set[str]) -> tuple[LearnerLayout, ...]:
     """Per-vehicle and per-flow ``bridge.*`` params: known keys, valid values, and only on
     learners (SUMO loads a flow's vehicles as they depart, so a bad value would otherwise
-    surface mid-run)."""
+    surface mid-run).
+
+    Returns:
+        The learners' own layouts (``bridge.start`` ...), in file order; empty when no
+        learner has one. Either every learner gives start, heading and goals, or none.
+    """
+    layouts, plain = [], []
     for path, root in trees:
         for el in root:
             if el.tag not in VEHICLE_TAGS:
                 continue
             where = f"{path}: {el.tag} '{el.get('id')}'"
+            values = {}
             for p in el.iter("param"):
                 key = p.get("key", "")
                 if not key.startswith(PARAM_PREFIX):
@@ -585,13 +670,47 @@ def _check_vehicle_params(trees, learner_types: set[str]) -> None:
                         + ", ".join(PARAM_PREFIX + k for k in VEHICLE_KEYS)
                         + ")"
                     )
-                ok, needs = VEHICLE_KEYS[name]
+                parse, needs = VEHICLE_KEYS[name]
                 try:
-                    value = float(text)
+                    values[name] = parse(text.strip())
                 except ValueError:
-                    value = math.nan
-                if not ok(value):
-                    raise ConfigError(f"{where}: {key}={text!r} must be {needs}")
+                    raise ConfigError(f"{where}: {key}={text!r} must be {needs}") from None
+            if el.get("type") not in learner_types:
+                continue
+            given = [k for k in LAYOUT_KEYS if k in values]
+            if not given:
+                plain.append(where)
+                continue
+            if el.tag == "flow":
+                # one start for vehicles departing one after the other would stack them
+                raise ConfigError(
+                    f"{where}: {PARAM_PREFIX}{given[0]} on a flow is not supported (a "
+                    "layout places single vehicles: give each learner its own <vehicle>)"
+                )
+            for k in ("start", "heading", "goals"):
+                if k not in values:
+                    raise ConfigError(
+                        f"{where}: {PARAM_PREFIX}{given[0]} needs {PARAM_PREFIX}{k} too "
+                        f"(a learner's layout is {PARAM_PREFIX}start, heading, goals and "
+                        "optionally on_arrival)"
+                    )
+            layouts.append(LearnerLayout(
+                el.get("id", ""), where, _departure(el), values["start"], values["heading"],
+                values["goals"], values.get("on_arrival", "redraw")))  # fmt: skip
+    if layouts and plain:
+        raise ConfigError(
+            f"{plain[0]}: has no {PARAM_PREFIX}start while {layouts[0].where} has one: give "
+            "every learner its layout or none (the others are placed at random)"
+        )
+    departs = {lay.depart for lay in layouts}
+    if len(departs) > 1:
+        late = next(lay for lay in layouts if lay.depart != layouts[0].depart)
+        raise ConfigError(
+            f"{late.where}: departs at {late.depart} s, {layouts[0].where} at "
+            f"{layouts[0].depart} s: learners with a {PARAM_PREFIX}start must all depart "
+            "at the same time (they are placed together)"
+        )
+    return tuple(layouts)
 
 
 def _count_learners(trees, type_ids: set[str]) -> int:
@@ -653,6 +772,7 @@ def resolve(
     seed: int | None = None,
     steps: int | None = None,
     output: OutputConfig | None = None,
+    backend: str = "sumo",
 ) -> SumoRun:
     """The run configuration: vType params, then ``--set`` overrides, then the defaults.
 
@@ -662,6 +782,8 @@ def resolve(
         seed: ``--seed`` (default: the sumocfg's seed, else 0).
         steps: ``--steps`` (default: (end - begin) / step-length, else 10000).
         output: output settings.
+        backend: ``"sumo"`` (``bridge run``) or ``"kinematic"`` (``bridge kinematic
+            --scenario``): on-arrival ``stop`` is refused for SUMO, which cannot park.
     """
     lt = scenario.learner
     origin_of = {k: f"{lt.file}: vType '{lt.id}' param {PARAM_PREFIX}{k}" for k, _ in lt.params}
@@ -735,7 +857,12 @@ def resolve(
     )  # fmt: skip
     initial, preset = None, None
     if "preset" in chosen:
+        if scenario.layouts:
+            raise ConfigError(f"{scenario.layouts[0].where}: {PARAM_PREFIX}start and "
+                              f"{chosen['preset'][1]} exclude each other")  # fmt: skip
         initial, preset = _preset(scenario, config, *chosen["preset"])
+    elif scenario.layouts:
+        initial = scenario_layout(scenario, config, backend)
     return SumoRun(
         scenario,
         config,
@@ -803,6 +930,54 @@ def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):
             "maxSpeed x step-length = 0.02 m)"
         )
     return initial, {"name": name, **info}
+
+
+def scenario_layout(scenario: Scenario, config: RunConfig, backend: str = "sumo") -> Layout:
+    """The :class:`~bridge.layout.Layout` of a scenario's per-vehicle ``bridge.start``,
+    ``heading``, ``goals`` and ``on_arrival`` (model units), in file order (the order in
+    which SUMO departs vehicles of one departure time, and the kinematic world's ids
+    ``0..n-1``).
+
+    Raises:
+        ConfigError: naming the file, vehicle and param of a start or goal outside the
+            driving polygon, or of ``on_arrival=stop`` where ``backend`` is ``"sumo"``.
+    """
+    polygon = Polygon.from_points(config.world.vertices)
+    for lay in scenario.layouts:
+        if lay.on_arrival == "stop" and backend == "sumo":
+            # parking needs SumoBackend.park (a learner held still, still sensed), which
+            # the SUMO adapter does not have; the standalone world parks
+            raise ConfigError(
+                f"{lay.where}: {PARAM_PREFIX}on_arrival=stop is not supported by bridge run "
+                "(the SUMO adapter cannot park a learner yet): use leave or next, or run it "
+                "with bridge kinematic --scenario"
+            )
+        for key, points in (("start", [lay.start]), ("goals", lay.goals)):
+            inside = polygon.contains(np.array(points, dtype=np.float64))
+            if not inside.all():
+                x, y = points[int(np.argmin(inside))]
+                raise ConfigError(
+                    f"{lay.where}: {PARAM_PREFIX}{key} point ({x:g}, {y:g}) lies outside "
+                    f"{scenario.polygon_source} (model units: the polygon is "
+                    f"{_extent(config.world.vertices)})"
+                )
+    if scenario.n_learners != len(scenario.layouts):
+        raise ConfigError(f"{scenario.layouts[0].where}: {len(scenario.layouts)} layouts for "
+                          f"{scenario.n_learners} learning vehicles")  # fmt: skip
+    lays = scenario.layouts
+    return Layout(
+        np.array([lay.start for lay in lays], dtype=np.float64),
+        np.array([lay.heading for lay in lays], dtype=np.float64),
+        np.array([lay.goals[0] for lay in lays], dtype=np.float64),
+        goals=tuple(np.array(lay.goals[1:], dtype=np.float64).reshape(-1, 2) for lay in lays),
+        on_arrival=tuple(lay.on_arrival for lay in lays),
+    )
+
+
+def _extent(vertices) -> str:
+    v = np.asarray(vertices, dtype=np.float64)
+    (x0, y0), (x1, y1) = v.min(0), v.max(0)
+    return f"({x0:g}, {y0:g}) - ({x1:g}, {y1:g})"
 
 
 def _check(build, origin: str):

@@ -15,6 +15,9 @@ from bridge.scenario import load_scenario, resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 300
+# pre-trained networks, which no per-vehicle param gives: this scenario keeps bridge.preset;
+# the others give each vehicle's bridge.start, heading and goals
+BY_PRESET = {"head-on-opposite-rules"}
 
 
 def scenario(name: str) -> Path:
@@ -52,7 +55,10 @@ def test_scenario_resolves_to_the_presets_placement(name):
     for f in ("r", "heading", "dest", "W", "b"):
         a, b = getattr(run.initial, f), getattr(init, f)
         assert (a is None and b is None) or np.array_equal(a, b), f
-    assert run.preset == {"name": name, **info}
+    if name in BY_PRESET:
+        assert run.preset == {"name": name, **info}
+    else:
+        assert run.preset is None and run.initial.plain  # the paper's redraw after the goal
 
 
 @pytest.mark.parametrize("name", list(P.PRESETS))
@@ -83,14 +89,15 @@ def test_sumo_preset_run_equals_the_kinematic_preset(tmp_path, name):
     assert np.array_equal(a[["dest_x", "dest_y"]].to_numpy(), b[["dest_x", "dest_y"]].to_numpy())
     s = json.loads((s_out / "summary.json").read_text())
     k = json.loads((k_out / "summary.json").read_text())
-    assert s["preset"] == k["preset"]  # opposite rules: the same pre-training offset and seed
+    if name in BY_PRESET:  # the same pre-training offset and seed
+        assert s["preset"] == k["preset"]
     assert s["config"]["model"] == k["config"]["model"]
     assert s["config"]["seed"] == k["config"]["seed"]
 
 
 def test_preset_needs_as_many_learners_as_cars(tmp_path, capsys):
-    cfg = copy_preset(tmp_path, "head-on")
-    rou = cfg.parent / "head-on.rou.xml"
+    cfg = copy_preset(tmp_path, "head-on-opposite-rules")
+    rou = cfg.parent / "head-on-opposite-rules.rou.xml"
     edit(rou, '<vehicle id="1"', '<vehicle id="2" type="autonomous" route="depot" depart="0" '
               'departSpeed="0" departPos="free"/>\n    <vehicle id="1"')  # fmt: skip
     out = tmp_path / "out"
@@ -101,14 +108,18 @@ def test_preset_needs_as_many_learners_as_cars(tmp_path, capsys):
 
 
 def test_unknown_preset_and_a_world_too_small(tmp_path, capsys):
-    cfg = copy_preset(tmp_path, "alone")
+    cfg = copy_preset(tmp_path, "head-on-opposite-rules")
     out = tmp_path / "out"
     assert main(["run", str(cfg), "--set", "preset=nope", "--quiet", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown preset 'nope'" in err[0] and not out.exists()
-    # 50 m square = 2500 units: the preset's positions lie outside
+    # 50 m square = 2500 units: the preset's positions lie outside (checked for the
+    # per-vehicle starts, before any pre-training)
+    (tmp_path / "alone").mkdir()
+    cfg = copy_preset(tmp_path / "alone", "alone")
     edit(cfg.parent / "alone.add.xml", 'shape="0,0 100,0 100,100 0,100"',
          'shape="0,0 50,0 50,50 0,50"')  # fmt: skip
     assert main(["run", str(cfg), "--quiet", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "outside" in err[0] and not out.exists()
+    assert len(err) == 1 and not out.exists()
+    assert "alone.rou.xml: vehicle '0': bridge.start point (1750, 2500) lies outside" in err[0]
