@@ -2,6 +2,10 @@
 
 Notebook entry points: :func:`kinematic_world` builds the standalone world as a
 :class:`Coupling`; its :meth:`Coupling.step` returns a :class:`StepRecord` of arrays.
+A :class:`Layout` gives the bodies' starts, headings, goal lists and on-arrival behaviour
+(:data:`ON_ARRIVAL`); :func:`load_scenario` and :func:`resolve_scenario` read a SUMO
+scenario (its per-vehicle layouts: :func:`scenario_layout`) into a run configuration for
+either backend.
 """
 
 __version__ = "0.1.0"
@@ -15,12 +19,15 @@ from bridge.config import (  # noqa: E402
     WorldConfig,
 )
 from bridge.coupling import Coupling, ModelDiverged, StepRecord, kinematic_world  # noqa: E402
-from bridge.layout import Layout  # noqa: E402
+from bridge.layout import ON_ARRIVAL, Layout  # noqa: E402
+from bridge.scenario import load_scenario, scenario_layout  # noqa: E402
+from bridge.scenario import resolve as resolve_scenario  # noqa: E402
 
 __all__ = [
     "ConfigError",
     "Coupling",
     "Layout",
+    "ON_ARRIVAL",
     "ModelConfig",
     "ModelDiverged",
     "OutputConfig",
@@ -29,4 +36,7 @@ __all__ = [
     "StepRecord",
     "WorldConfig",
     "kinematic_world",
+    "load_scenario",
+    "resolve_scenario",
+    "scenario_layout",
 ]

@@ -24,6 +24,11 @@ D = np.array([[500.0, 2000.0], [1500.0, 2000.0]])
     (dict(goals=([[1.0, np.inf]], [])), "layout goals[0] has non-finite"),
     (dict(on_arrival="park"), "layout on_arrival[0] must be one of redraw, next, stop, leave"),
     (dict(on_arrival=("stop",)), "layout on_arrival needs one entry per body (2)"),
+    (dict(on_arrival=None), "layout on_arrival must be one of redraw, next, stop, leave or one"),
+    (dict(W=[["a"]], b=[["b"]]), "layout W, b must be numbers"),
+    (dict(goals=5), "layout goals must be a list of one [k, 2] array per body, got int"),
+    (dict(goals=(5, [])), "layout goals[0] must have shape [k, 2], got []"),
+    (dict(r="ab"), "layout r must be numbers"),
 ])  # fmt: skip
 def test_every_field_is_validated_by_name(kwargs, words):
     args = {"r": R, "heading": H, "dest": D, **kwargs}
@@ -89,3 +94,19 @@ def test_stop_is_refused_up_front_where_the_backend_cannot_park():
 
     with pytest.raises(ConfigError, match="on_arrival stop needs a backend that can park"):
         Coupling(NoPark(), RunConfig(world=WorldConfig(n=2)), initial=lay)
+
+
+def test_goals_as_one_array_of_equal_lists():
+    lay = Layout(R, H, D, goals=np.array([[[1.0, 2.0]], [[3.0, 4.0]]]))
+    assert lay.route(1).tolist() == [[1500.0, 2000.0], [3.0, 4.0]]
+
+
+def test_the_python_api_is_exported():
+    import bridge
+    from bridge.scenario import load_scenario, resolve, scenario_layout
+
+    assert bridge.Layout is Layout and bridge.ON_ARRIVAL == ("redraw", "next", "stop", "leave")
+    assert (bridge.load_scenario, bridge.resolve_scenario, bridge.scenario_layout) == (
+        load_scenario, resolve, scenario_layout)  # fmt: skip
+    assert set(bridge.__all__) >= {"Layout", "ON_ARRIVAL", "load_scenario",
+                                   "resolve_scenario", "scenario_layout"}  # fmt: skip

@@ -1,10 +1,12 @@
 """Scenario parsing (no SUMO started), the committed nets, and every bad input of `run`."""
 
+import json
 import re
 import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bridge.cli import main
@@ -415,3 +417,168 @@ def test_sumo_checkpoint_of_another_scenario(tmp_path, capsys, sumo_checkpoint):
                              ["--resume", str(sumo_checkpoint), "--steps", "8"])  # fmt: skip
     assert err == (f"bridge run: error: checkpoint {sumo_checkpoint} is not from a run of "
                    f"{cfg} (its world differs)")  # fmt: skip
+
+
+# -- per-vehicle layouts (bridge.start, heading, goals, on_arrival) ---------------------
+
+HEAD_ON_START = '<param key="bridge.start" value="1900.0,2500.0"/>'
+
+
+def copy_head_on(tmp_path: Path) -> Path:
+    """The head-on scenario: two vehicles, each with its own layout."""
+    return copy_scenario(tmp_path, "head-on")
+
+
+@pytest.mark.parametrize(
+    "old, new, pattern",
+    [
+        (HEAD_ON_START, '<param key="bridge.start" value="abc"/>',
+         r"head-on\.rou\.xml: vehicle '0': bridge\.start='abc' must be one point x,y"),
+        (HEAD_ON_START, '<param key="bridge.start" value="1,2 3,4"/>',
+         r"vehicle '0': bridge\.start='1,2 3,4' must be one point"),
+        (HEAD_ON_START, '<param key="bridge.start" value="nan,2"/>',
+         r"vehicle '0': bridge\.start='nan,2' must be one point"),
+        ('<param key="bridge.heading" value="1.0,0.0"/>',
+         '<param key="bridge.heading" value="0,0"/>',
+         r"vehicle '0': bridge\.heading='0,0' must be a non-zero direction"),
+        ('<param key="bridge.goals" value="4000.0,2500.0"/>',
+         '<param key="bridge.goals" value=""/>',
+         r"vehicle '0': bridge\.goals='' must be one or more points"),
+        ('<param key="bridge.goals" value="4000.0,2500.0"/>',
+         '<param key="bridge.goals" value="4000,2500 1,2,3"/>',
+         r"vehicle '0': bridge\.goals='4000,2500 1,2,3' must be one or more points"),
+        ('<param key="bridge.on_arrival" value="redraw"/>',
+         '<param key="bridge.on_arrival" value="park"/>',
+         r"vehicle '0': bridge\.on_arrival='park' must be one of redraw, next, stop, leave"),
+        ('<param key="bridge.heading" value="1.0,0.0"/>', "",
+         r"vehicle '0': bridge\.start needs bridge\.heading too"),
+        (HEAD_ON_START + "\n        " + '<param key="bridge.heading" value="1.0,0.0"/>\n'
+         '        <param key="bridge.goals" value="4000.0,2500.0"/>\n'
+         '        <param key="bridge.on_arrival" value="redraw"/>', "",
+         r"vehicle '0': has no bridge\.start while .*vehicle '1' has one"),
+        ('<vehicle id="1" type="autonomous" route="depot" depart="0"',
+         '<vehicle id="1" type="autonomous" route="depot" depart="5"',
+         r"vehicle '1': departs at 5\.0 s, .*vehicle '0' at 0\.0 s: learners with a "
+         r"bridge\.start must all depart at the same time"),
+        (HEAD_ON_START, '<param key="bridge.start" value="6000,2500"/>',
+         r"vehicle '0': bridge\.start point \(6000, 2500\) lies outside .*head-on\.add\.xml: "
+         r"poly 'driving' \(model units: the polygon is \(0, 0\) - \(5000, 5000\)\)"),
+        ('<param key="bridge.goals" value="4000.0,2500.0"/>',
+         '<param key="bridge.goals" value="4000,2500 2500,-1"/>',
+         r"vehicle '0': bridge\.goals point \(2500, -1\) lies outside"),
+        ('<param key="bridge.on_arrival" value="redraw"/>',
+         '<param key="bridge.on_arrival" value="stop"/>',
+         r"vehicle '0': bridge\.on_arrival=stop is not supported by bridge run \(the SUMO "
+         r"adapter cannot park a learner yet\)"),
+    ],
+)  # fmt: skip
+def test_bad_per_vehicle_layouts_are_refused_at_load(tmp_path, capsys, old, new, pattern):
+    cfg = copy_head_on(tmp_path)
+    rou = cfg.parent / "head-on.rou.xml"
+    text = rou.read_text()
+    assert old in text, old
+    rou.write_text(text.replace(old, new, 1))  # vehicle 0's only
+    expect_usage_error(cfg, capsys, tmp_path, pattern)
+
+
+def test_a_layout_on_a_flow_is_refused(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path, "plaza")
+    edit(cfg.parent / "plaza.rou.xml", '<param key="bridge.stay" value="60"/>',
+         '<param key="bridge.start" value="100,100"/>')  # fmt: skip
+    expect_usage_error(cfg, capsys, tmp_path,
+                       r"plaza\.rou\.xml: flow 'visitor': bridge\.start on a flow is not "
+                       r"supported")  # fmt: skip
+
+
+def test_a_layout_and_bridge_preset_exclude_each_other(tmp_path, capsys):
+    cfg = copy_head_on(tmp_path)
+    expect_usage_error(cfg, capsys, tmp_path,
+                       r"vehicle '0': bridge\.start and --set preset exclude each other",
+                       extra=("--set", "preset=head-on"))  # fmt: skip
+
+
+def test_the_layout_is_the_files_values_in_file_order(tmp_path):
+    cfg = copy_head_on(tmp_path)
+    edit(cfg.parent / "head-on.rou.xml", '<param key="bridge.goals" value="4000.0,2500.0"/>',
+         '<param key="bridge.goals" value="4000,2500 3000,3000 2500,1000"/>')  # fmt: skip
+    rou = cfg.parent / "head-on.rou.xml"
+    rou.write_text(rou.read_text().replace('value="redraw"', 'value="next"', 1))  # vehicle 0
+    run = resolve(load_scenario(cfg))
+    lay = run.initial
+    assert lay.r.tolist() == [[1900.0, 2500.0], [3100.0, 2500.0]]
+    assert lay.heading.tolist() == [[1.0, 0.0], [-1.0, 0.0]]
+    assert lay.route(0).tolist() == [[4000.0, 2500.0], [3000.0, 3000.0], [2500.0, 1000.0]]
+    assert lay.route(1).tolist() == [[1000.0, 2500.0]]
+    assert lay.on_arrival == ("next", "redraw")
+    # stop is the standalone world's: accepted for it
+    edit(rou, 'value="next"', 'value="stop"')
+    run = resolve(load_scenario(cfg), backend="kinematic")
+    assert run.initial.on_arrival == ("stop", "redraw")
+
+
+def test_kinematic_scenario_drives_the_goal_list_and_stops(tmp_path):
+    """One learner alone (no other body to learn from: it drives straight at its goal
+    once turned): goals in order, then parked where it arrived."""
+    cfg = copy_scenario(tmp_path, "alone")
+    edit(cfg.parent / "alone.rou.xml", '<param key="bridge.goals" value="3250.0,2500.0"/>',
+         '<param key="bridge.goals" value="3250,2500 3250,2900"/>')  # fmt: skip
+    edit(cfg.parent / "alone.rou.xml", 'value="redraw"', 'value="stop"')
+    out = tmp_path / "out"
+    assert main(["kinematic", "--scenario", str(cfg), "--steps", "4000", "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    import pandas as pd
+
+    t = pd.read_parquet(out / "trace.parquet")
+    goals = [tuple(g) for g in t[["dest_x", "dest_y"]].drop_duplicates().to_numpy().tolist()]
+    assert goals == [(3250.0, 2500.0), (3250.0, 2900.0)]
+    final = t.iloc[-1]
+    # parked once within the arrival radius (130) of its last goal: no longer driven,
+    # so no longer traced (the run goes on to step 4000 with it as an obstacle)
+    step = final["step"] + 1
+    r_next = np.array([final["x"], final["y"]]) + [final["vx"], final["vy"]]  # eps = 1
+    assert np.hypot(*(r_next - [3250.0, 2900.0])) <= 130.0
+    assert step < 4000
+    s = json.loads((out / "summary.json").read_text())
+    assert s["steps_done"] == 4000 and s["metrics"]["arrivals"] == 2
+    assert s["scenario_ids"] == ["0"]
+
+
+@pytest.mark.parametrize("flags, pattern", [
+    (["--lambda1", "5"], r"--lambda1 cannot be combined with --scenario"),
+    (["--n", "3"], r"--n cannot be combined with --scenario"),
+    (["--preset", "alone"], r"--preset cannot be combined with --scenario"),
+    (["--set", "lambda1=abc"], r"--set lambda1: cannot parse 'abc'"),
+])  # fmt: skip
+def test_kinematic_scenario_bad_flags(tmp_path, capsys, flags, pattern):
+    cfg = copy_head_on(tmp_path)
+    out = tmp_path / "out"
+    code = main(["kinematic", "--scenario", str(cfg), "--quiet", "--out", str(out), *flags])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and re.search(pattern, err), err
+    assert not out.exists()
+
+
+def test_kinematic_scenario_errors_are_the_loads(tmp_path, capsys):
+    """The same checks at load as bridge run: one line, exit 2, no outputs."""
+    cfg = copy_head_on(tmp_path)
+    edit(cfg.parent / "head-on.rou.xml", HEAD_ON_START, '<param key="bridge.start" value="x"/>')
+    out = tmp_path / "out"
+    assert main(["kinematic", "--scenario", str(cfg), "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "vehicle '0': bridge.start='x' must be" in err
+    assert not out.exists()
+
+
+def test_kinematic_scenario_seed_and_steps_are_the_sumocfgs_unless_given(tmp_path):
+    cfg = copy_head_on(tmp_path)
+    edit(cfg, '<seed value="0"/>', '<seed value="7"/>')
+    edit(cfg, '<end value="200"/>', '<end value="1"/>')
+    out = tmp_path / "a"
+    assert main(["kinematic", "--scenario", str(cfg), "--quiet", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["config"]["seed"], s["steps_done"]) == (7, 10)  # end 1 s at step-length 0.1
+    out = tmp_path / "b"
+    assert main(["kinematic", "--scenario", str(cfg), "--seed", "0", "--steps", "10000",
+                 "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["config"]["seed"], s["steps_done"]) == (0, 10000)

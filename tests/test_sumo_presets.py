@@ -123,3 +123,24 @@ def test_unknown_preset_and_a_world_too_small(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and not out.exists()
     assert "alone.rou.xml: vehicle '0': bridge.start point (1750, 2500) lies outside" in err[0]
+
+
+@pytest.mark.parametrize("name", list(P.PRESETS))
+def test_the_preset_scenario_files_in_the_standalone_world_equal_the_preset(tmp_path, name):
+    """``bridge kinematic --scenario scenarios/NAME.sumocfg`` is ``--preset NAME`` bit for
+    bit: the per-vehicle layouts (or bridge.preset) and the vType's model params give the
+    same run, and the sumocfg's <end> gives the preset's length."""
+    s_out, k_out = tmp_path / "scenario", tmp_path / "preset"
+    assert main(["kinematic", "--scenario", str(scenario(name)), "--quiet",
+                 "--out", str(s_out)]) == 0  # fmt: skip
+    assert main(["kinematic", "--preset", name, "--steps", str(P.get_preset(name).steps),
+                 "--quiet", "--out", str(k_out)]) == 0  # fmt: skip
+    a = pd.read_parquet(s_out / "trace.parquet")
+    b = pd.read_parquet(k_out / "trace.parquet")
+    assert len(a) == P.get_preset(name).steps * P.get_preset(name).n
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    s = json.loads((s_out / "summary.json").read_text())
+    k = json.loads((k_out / "summary.json").read_text())
+    assert s["config"]["model"] == k["config"]["model"]
+    assert s["config"]["seed"] == k["config"]["seed"] == 0
+    assert s["scenario"] == str(scenario(name))
