@@ -15,7 +15,16 @@ Conventions (all SUMO-native, so ``sumo-gui -c`` opens the same files):
 - the seed is the sumocfg's ``<seed>`` unless ``--seed`` is given;
 - ``<param key="bridge.preset" value="NAME"/>`` on the learning vType replaces the random
   first spawn by the encounter preset NAME of :mod:`bridge.presets` (same positions,
-  headings, destinations and networks as ``bridge kinematic --preset NAME``).
+  headings, destinations and networks as ``bridge kinematic --preset NAME``);
+- per learning ``<vehicle>`` (or ``<trip>``), its own layout (:class:`LearnerLayout`, a
+  :class:`~bridge.layout.Layout` row): ``bridge.start`` ``"x,y"``, ``bridge.heading``
+  ``"x,y"`` (any non-zero length), ``bridge.goals`` ``"x,y x,y ..."`` (model units, the
+  polygon's frame divided by the unit) and optionally ``bridge.on_arrival`` (``redraw``
+  the default, ``next``, ``stop``, ``leave``). Every learner has one or none does; they
+  depart at one time; starts and goals lie in the driving polygon; ``stop`` only in the
+  standalone world (``bridge kinematic --scenario``). A flow cannot carry one (its
+  vehicles depart one after the other);
+- ``bridge.stay`` per vehicle or flow: seconds before the learner leaves (SUMO only).
 """
 
 from __future__ import annotations

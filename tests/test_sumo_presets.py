@@ -144,3 +144,33 @@ def test_the_preset_scenario_files_in_the_standalone_world_equal_the_preset(tmp_
     assert s["config"]["model"] == k["config"]["model"]
     assert s["config"]["seed"] == k["config"]["seed"] == 0
     assert s["scenario"] == str(scenario(name))
+
+
+def test_one_scenario_file_serves_both_backends_with_goal_lists(tmp_path):
+    """A goal list driven with ``next`` and a ``leave``: bridge run and bridge kinematic
+    --scenario of the same files give the same trajectories and destinations."""
+    cfg = copy_preset(tmp_path, "head-on")
+    rou = cfg.parent / "head-on.rou.xml"
+    text = rou.read_text().replace('value="4000.0,2500.0"', 'value="2200.0,2500.0 2200.0,2600.0"')
+    text = text.replace('value="1000.0,2500.0"', 'value="2800.0,2500.0"')
+    text = text.replace('value="redraw"', 'value="next"', 1)  # vehicle 0 patrols
+    rou.write_text(text.replace('value="redraw"', 'value="leave"', 1))  # vehicle 1 leaves
+    s_out, k_out = tmp_path / "sumo", tmp_path / "kin"
+    steps = ["--steps", "700", "--quiet"]
+    assert main(["run", str(cfg), *steps, "--out", str(s_out)]) == 0
+    assert main(["kinematic", "--scenario", str(cfg), *steps, "--out", str(k_out)]) == 0
+    a = pd.read_parquet(s_out / "trace.parquet")
+    b = pd.read_parquet(k_out / "trace.parquet")
+    assert (a["id"].to_numpy() == b["id"].to_numpy()).all() and len(a) == len(b)
+    # vehicle 0 reached its first goal and turned to the second (the list, in order)
+    goals0 = b.loc[b["id"] == "0", ["dest_x", "dest_y"]].drop_duplicates().to_numpy().tolist()
+    assert goals0[:2] == [[2200.0, 2500.0], [2200.0, 2600.0]]
+    # vehicle 1 reached its only goal and left (in SUMO: removed), in both the same step
+    left = [(t["id"] == "1").sum() for t in (a, b)]
+    assert left[0] == left[1] < 700
+    assert np.array_equal(a[["dest_x", "dest_y"]].to_numpy(), b[["dest_x", "dest_y"]].to_numpy())
+    cols = ["x", "y", "vx", "vy"]
+    rel = np.abs(a[cols].to_numpy() - b[cols].to_numpy()) / np.maximum(
+        np.abs(b[cols].to_numpy()), 1.0
+    )
+    assert rel.max() < 1e-6, rel.max()
