@@ -547,7 +547,7 @@ def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
         extra["preset"] = run.preset
     if run.lambdas is not None:
         extra["lambdas"] = run.lambdas
-    notes = list(run.warnings)
+    notes = list(run.warnings) + list(scenario.sumo_only)
     if run.stay is not None:
         notes.append("bridge.stay is ignored here (learners stay; it is bridge run's)")
     if notes:

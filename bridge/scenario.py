@@ -148,6 +148,8 @@ class Scenario:
         learners: every learning type.
         layouts: the learners' own layouts (``bridge.start``, ``heading``, ``goals``,
             ``on_arrival`` per vehicle), in file order; empty: random first spawns.
+        sumo_only: what of the learners only SUMO honours (staggered departures, flows,
+            per-vehicle ``bridge.stay``), one line each, for ``bridge kinematic --scenario``.
     """
 
     config_file: Path
@@ -168,6 +170,7 @@ class Scenario:
     net_edges: frozenset[str] = frozenset()
     learners: tuple[LearnerType, ...] = ()
     layouts: tuple[LearnerLayout, ...] = ()
+    sumo_only: tuple[str, ...] = ()
 
     @property
     def scale(self) -> Scale:
@@ -368,6 +371,7 @@ def load_scenario(path: str | Path) -> Scenario:
         ),
         learners=tuple(types),
         layouts=layouts,
+        sumo_only=_sumo_only(trees, set(ids)),
     )
 
 
@@ -720,6 +724,25 @@ def _check_vehicle_params(trees, learner_types: set[str]) -> tuple[LearnerLayout
             "at the same time (they are placed together)"
         )
     return tuple(layouts)
+
+
+def _sumo_only(trees, learner_types: set[str]) -> tuple[str, ...]:
+    """What the standalone world does not model of the learners: it places them all at
+    step 0 and never removes them after a stay."""
+    notes, departs, flows, stays = [], set(), [], []
+    for path, el in _vehicles(trees, learner_types):
+        departs.add(_departure(el))
+        if el.tag == "flow":
+            flows.append(f"{path}: flow '{el.get('id')}'")
+        if any(p.get("key") == PARAM_PREFIX + "stay" for p in el.iter("param")):
+            stays.append(f"{path}: {el.tag} '{el.get('id')}'")
+    if len(departs) > 1 or flows:
+        first = f" ({flows[0]})" if flows else ""
+        notes.append(f"learners depart at different times in SUMO{first}; here all are "
+                     "placed at step 0")  # fmt: skip
+    if stays:
+        notes.append(f"{PARAM_PREFIX}stay is ignored here ({stays[0]}): learners stay")
+    return tuple(notes)
 
 
 def _count_learners(trees, type_ids: set[str]) -> int:

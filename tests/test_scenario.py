@@ -582,3 +582,16 @@ def test_kinematic_scenario_seed_and_steps_are_the_sumocfgs_unless_given(tmp_pat
                  "--quiet", "--out", str(out)]) == 0  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
     assert (s["config"]["seed"], s["steps_done"]) == (0, 10000)
+
+
+def test_kinematic_scenario_says_what_only_sumo_honours(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path, "plaza")
+    out = tmp_path / "out"
+    assert main(["kinematic", "--scenario", str(cfg), "--steps", "5", "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2, err
+    assert "learners depart at different times in SUMO" in err[0] and "flow 'visitor'" in err[0]
+    assert "bridge.stay is ignored here" in err[1]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["warnings"] == [line.removeprefix("bridge kinematic: warning: ") for line in err]
