@@ -174,3 +174,16 @@ def test_one_scenario_file_serves_both_backends_with_goal_lists(tmp_path):
         np.abs(b[cols].to_numpy()), 1.0
     )
     assert rel.max() < 1e-6, rel.max()
+
+
+@pytest.mark.parametrize("name", ["circle-12", "cross-2x5"])
+def test_the_benchmark_scenario_files_in_the_standalone_world_equal_the_preset(tmp_path, name):
+    """The benchmarks' scenario files (bridge.preset, leave on arrival) likewise."""
+    runs = {}
+    for how in ("--scenario", "--preset"):
+        what = str(scenario(name)) if how == "--scenario" else name
+        out = tmp_path / how.strip("-")
+        assert main(["kinematic", how, what, "--steps", "500", "--quiet", "--out", str(out)]) == 0
+        runs[how] = pd.read_parquet(out / "trace.parquet")
+    assert len(runs["--preset"]) == 500 * P.get_preset(name).n
+    pd.testing.assert_frame_equal(runs["--scenario"], runs["--preset"], check_exact=True)
