@@ -40,18 +40,15 @@ from bridge.metrics import PERSON_PREFIX
 from bridge.scenario import SumoRun
 from bridge.units import model_to_sumo, sumo_to_model
 
-VARIABLES = (
-    libsumo.VAR_POSITION,
-    libsumo.VAR_ANGLE,
-    libsumo.VAR_SPEED,
-    libsumo.VAR_TYPE,
-    libsumo.VAR_LENGTH,
-    libsumo.VAR_WIDTH,
-)
-POS, ANGLE, SPEED, TYPE, LENGTH, WIDTH = VARIABLES
+VARIABLES = (libsumo.VAR_POSITION, libsumo.VAR_ANGLE, libsumo.VAR_SPEED)
+POS, ANGLE, SPEED = VARIABLES
+# Type, length and width do not change while a vehicle drives (the bridge never calls
+# setType/setLength): they are read once, when it departs, and each step's subscription
+# carries only what moves (half the variables: getAllSubscriptionResults builds one
+# Python dict entry per vehicle and variable, the larger part of its cost).
 # A person subscription answers length and width for its *type* (keyed by the type id),
 # so persons subscribe to the rest and their size is read once, when they depart.
-PERSON_VARIABLES = VARIABLES[:4]
+PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
 # moveToXY: keepRoute=2 lets the vehicle leave the road network; any lane may be used.
 FREE_PLACEMENT = 2
 SPEED_MODE_NONE = 0  # no safety checks: setSpeed is obeyed and read back exactly
@@ -200,7 +197,10 @@ class SumoBackend:
         self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
         self._results: dict = {}
-        self._ids: np.ndarray | None = None  # see _learner_ids
+        self._ids: np.ndarray | None = None  # see _learner_ids; None: _placed changed
+        self._ids_size: np.ndarray | None = None  # [n, 2] length, width (m) of _ids
+        self._type: dict[str, str] = {}  # vehicle id -> vType id, read when it departs
+        self._size: dict[str, tuple[float, float]] = {}  # vehicle id -> length, width (m)
         self._person_size: dict[str, tuple[float, float]] = {}
         self._person_results: dict = {}
         self._vehicles_seen = self._persons_seen = 0  # sensed bodies that departed
@@ -247,15 +247,16 @@ class SumoBackend:
     def read(self) -> Snapshot:
         """The state after the last step (no side effects: safe to call twice)."""
         res = self._results
-        learners = self._bodies(self._placed, res, self._learner_ids())
-        sensed = self._bodies([i for i in self._sensed if i in res], res)
+        ids = self._learner_ids()
+        learners = self._bodies(self._placed, res, self._ids_size, ids)
+        sensed = self._bodies([i for i in self._sensed if i in res], res, self._size)
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
             # prefixed: a person may share its id with a vehicle, and the metrics count
             # collisions with persons apart
             named = np.array([PERSON_PREFIX + i for i in ids], dtype=object)
-            sensed = _concat(sensed, self._bodies(ids, pres, named))
+            sensed = _concat(sensed, self._bodies(ids, pres, self._person_size, named))
         return Snapshot(self._time, learners, sensed, tuple(self._pending))
 
     def place(self, ids, r, heading) -> None:
@@ -263,7 +264,7 @@ class SumoBackend:
         ids = list(ids)
         if not ids:
             return
-        length = np.array([self._results[i][LENGTH] for i in ids])
+        length = np.array([self._size[i][0] for i in ids])
         zero = np.zeros((len(ids), 2))
         front, angle, speed = model_to_sumo(r, zero, heading, length, self.scale)
         with _guard("placing learners"):
@@ -277,7 +278,8 @@ class SumoBackend:
                     self.api.vehicle.setColor(vid, colour)
         placed = set(ids)
         self._pending = [i for i in self._pending if i not in placed]
-        self._placed.extend(ids)
+        self._placed = self._placed + ids
+        self._ids = None
         for vid in ids:
             stay = self._stay.pop(vid, None)
             if stay is not None:
@@ -310,7 +312,7 @@ class SumoBackend:
         if missing:
             raise SumoError(f"the checkpoint's learner {missing[0]!r} is not in this scenario")
         keep = set(ids) | {str(i) for i in pending}
-        length = np.array([self._results[i][LENGTH] for i in ids])
+        length = np.array([self._size[i][0] for i in ids])
         front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
         with _guard("restoring learners"):
             for vid in [i for i in self._pending if i not in keep]:
@@ -324,16 +326,18 @@ class SumoBackend:
                 if stay is not None:  # as place() would have set it when it was admitted
                     self._leave_at[vid] = self._seen_pending[vid] + self.step_length + stay
         self._pending = [i for i in self._pending if i in keep and i not in set(ids)]
-        self._placed = list(ids)
+        self._placed, self._ids = list(ids), None
         self.advance()
 
     def write(self, ids, r, v, heading) -> None:
         """The model's motion of this step; learners whose stay is over leave instead."""
+        if ids is self._ids:  # the array read() gave: its sizes are at hand
+            length = self._ids_size[:, 0]
+        else:
+            length = np.array([self._size[i][0] for i in ids])
         ids = list(ids)
         if not ids:
             return
-        res = self._results
-        length = np.array([res[i][LENGTH] for i in ids])
         front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
         # A learner leaves after `stay` seconds from its first visible step, counted
         # against the time of the state this step moves it to.
@@ -348,9 +352,10 @@ class SumoBackend:
                 self.api.vehicle.unsubscribe(vid)
                 self.api.vehicle.remove(vid)
         if leaving:
-            self._placed = [i for i in self._placed if i not in gone]
+            self._placed, self._ids = [i for i in self._placed if i not in gone], None
             for vid in leaving:
                 self._leave_at.pop(vid, None)
+                self._forget(vid)
 
     def remove(self, ids) -> None:
         """Learners leave now (on-arrival ``leave`` of a layout): removed from SUMO."""
@@ -359,13 +364,14 @@ class SumoBackend:
             for vid in ids:
                 self.api.vehicle.unsubscribe(vid)  # before remove (see write)
                 self.api.vehicle.remove(vid)
-        self._placed = [i for i in self._placed if i not in gone]
+        self._placed, self._ids = [i for i in self._placed if i not in gone], None
         for vid in gone:
             self._leave_at.pop(vid, None)
+            self._forget(vid)
 
     def type_of(self, ids) -> list[str]:
         """The vType id of each learner (pending or placed)."""
-        return [str(self._results[i][TYPE]) for i in ids]
+        return [self._type[i] for i in ids]
 
     def advance(self) -> None:
         """One SUMO step; then register departures and arrivals and read everything."""
@@ -374,8 +380,9 @@ class SumoBackend:
             self._time = self.api.simulation.getTime()
             departed = self.api.simulation.getDepartedIDList()
             arrived = self.api.simulation.getArrivedIDList()
+            vehicle = self.api.vehicle
             for vid in departed:
-                self.api.vehicle.subscribe(vid, VARIABLES)
+                vehicle.subscribe(vid, VARIABLES)
             persons_in = self.api.simulation.getDepartedPersonIDList()
             persons_out = self.api.simulation.getArrivedPersonIDList()
             for pid in persons_in:
@@ -384,19 +391,15 @@ class SumoBackend:
                     self.api.person.getLength(pid),
                     self.api.person.getWidth(pid),
                 )
-            self._results = self.api.vehicle.getAllSubscriptionResults()
+            self._results = vehicle.getAllSubscriptionResults()
             if self._persons or persons_in:
-                size = self._person_size
-                self._person_results = {
-                    pid: {**row, LENGTH: size[pid][0], WIDTH: size[pid][1]}
-                    for pid, row in self.api.person.getAllSubscriptionResults().items()
-                    if pid in size
-                }
+                self._person_results = self.api.person.getAllSubscriptionResults()
             for vid in departed:
-                row = self._results.get(vid)
-                if row is None:
+                if vid not in self._results:
                     continue  # departed and gone within the same step
-                if row[TYPE] in self.learning_types:
+                kind = self._type[vid] = str(vehicle.getTypeID(vid))
+                self._size[vid] = (vehicle.getLength(vid), vehicle.getWidth(vid))
+                if kind in self.learning_types:
                     self._pending.append(vid)
                     self._seen_pending[vid] = self._time
                     self._stay[vid] = self._stay_of(vid)
@@ -409,6 +412,7 @@ class SumoBackend:
         for vid in arrived:
             self._sensed.pop(vid, None)
             self._leave_at.pop(vid, None)
+            self._forget(vid)
         for pid in persons_out:
             self._persons.pop(pid, None)
             self._person_size.pop(pid, None)
@@ -416,8 +420,11 @@ class SumoBackend:
         # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
         # it teleports; `read` reports whoever SUMO reports now.
         res = self._results
-        self._placed = [i for i in self._placed if i in res]
-        self._pending = [i for i in self._pending if i in res]
+        # all(map(...)) runs in C: the lists are rebuilt only when someone left
+        if not all(map(res.__contains__, self._placed)):
+            self._placed, self._ids = [i for i in self._placed if i in res], None
+        if not all(map(res.__contains__, self._pending)):
+            self._pending = [i for i in self._pending if i in res]
 
     def end_report(self) -> dict:
         """For the summary, before :meth:`close`: the sensed bodies that departed, by kind,
@@ -493,7 +500,7 @@ class SumoBackend:
         for vid in self._placed:
             row = res[vid]
             x, y = row[POS]
-            self.api.vehicle.moveToXY(vid, "", -1, x, y, row[ANGLE], keepRoute=FREE_PLACEMENT)
+            self.api.vehicle.moveToXY(vid, "", -1, x, y, row[ANGLE], FREE_PLACEMENT)
             self.api.vehicle.setSpeed(vid, row[SPEED])
         self._step()
         self._time = self.api.simulation.getTime()
@@ -517,10 +524,17 @@ class SumoBackend:
             _RemoteControl.pending = True  # before the first move: it may fail half-way
         rows = zip(ids, front[:, 0].tolist(), front[:, 1].tolist(), np.asarray(angle).tolist(),
                    np.asarray(speed).tolist(), strict=True)  # fmt: skip
+        if skip:
+            rows = [row for row in rows if row[0] not in skip]
+        # keepRoute passed by position: SWIG's keyword parsing costs 0.15 us a call
         for vid, x, y, a, sp in rows:
-            if vid not in skip:
-                move(vid, "", -1, x, y, a, keepRoute=FREE_PLACEMENT)
-                set_speed(vid, sp)
+            move(vid, "", -1, x, y, a, FREE_PLACEMENT)
+            set_speed(vid, sp)
+
+    def _forget(self, vid: str) -> None:
+        """Drop what was read of a vehicle when it departed (it has left)."""
+        self._type.pop(vid, None)
+        self._size.pop(vid, None)
 
     def _stay_of(self, vid: str) -> float | None:
         """A vehicle's own ``bridge.stay`` param (s), else the scenario's, else None."""
@@ -538,19 +552,29 @@ class SumoBackend:
     def _learner_ids(self) -> np.ndarray:
         """The placed learners' ids, one array object while they stay the same (the loop
         keys its slot lookup on that identity, as for the standalone world)."""
-        if self._ids is None or self._ids.tolist() != self._placed:
+        if self._ids is None:
             self._ids = np.array(self._placed, dtype=object)
+            size = self._size
+            self._ids_size = np.array([size[i] for i in self._placed], np.float64).reshape(-1, 2)
         return self._ids
 
-    def _bodies(self, ids: list[str], res: dict, id_array: np.ndarray | None = None) -> Bodies:
-        """``ids`` as read from ``res``; ``id_array``: ``ids`` as an array, if at hand."""
+    def _bodies(self, ids: list[str], res: dict, size, id_array: np.ndarray | None = None
+                ) -> Bodies:  # fmt: skip
+        """``ids`` as read from ``res``.
+
+        Args:
+            size: ``[n, 2]`` length, width (m) of ``ids``, or a dict id -> (length, width).
+            id_array: ``ids`` as an array, if at hand.
+        """
         if not ids:
             return Bodies.empty()
-        # one table in one pass (x, y, angle, speed, length, width)
-        tab = np.array([(*row[POS][:2], row[ANGLE], row[SPEED], row[LENGTH], row[WIDTH])
-                        for row in map(res.__getitem__, ids)], dtype=np.float64)  # fmt: skip
+        # one table in one pass (x, y, angle, speed)
+        tab = np.array([(*row[POS], row[ANGLE], row[SPEED]) for row in map(res.__getitem__, ids)],
+                       dtype=np.float64)  # fmt: skip
+        if isinstance(size, dict):
+            size = np.array([size[i] for i in ids], dtype=np.float64)
         r, v, heading, length_u, width_u = sumo_to_model(
-            tab[:, :2], tab[:, 2], tab[:, 3], tab[:, 4], tab[:, 5], self.scale
+            tab[:, :2], tab[:, 2], tab[:, 3], size[:, 0], size[:, 1], self.scale
         )
         if id_array is None:
             id_array = np.array(ids, dtype=object)
