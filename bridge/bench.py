@@ -7,6 +7,16 @@ to 1.7x within minutes) slows every case alike and the ratios stay fair. The wor
 paper's density (50 cars on a 5000 x 5000 square), scaled in side to N. Timings are
 wall-clock on this machine and vary with its load; compare ratios within one run, never
 across machines.
+
+The baseline column is the torch reference (:func:`bridge.learner.step` with
+``kernel="torch"``: chunked all-pairs autograd in float64), kept because every other path
+is checked against it; it is slower than a straightforward batched autograd step (the
+README gives ~570 steps/s at N = 50 and ~11 at N = 1000 for one), so its ratio is labelled
+as a speed-up against the reference, not against autograd as such.
+
+Beyond N = 20 000 only the cut-off paths run (the exact ones are O(N^2)); each N's rows
+end with the process's peak resident memory so far (``ru_maxrss``: it includes the
+earlier N of the same run, so give the largest N last, or alone, to read its own peak).
 """
 
 from __future__ import annotations
@@ -32,6 +42,8 @@ from bridge.neighbours import NeighbourList, pair_bounds
 PAPER_DENSITY_SIDE = 5000.0 / np.sqrt(50.0)  # side per sqrt(car)
 BENCH_CUTOFF = 1000.0  # per omitted pair: phi1 <= 1e-3 at lambda = 1e6
 BASELINE_MAX_N = 2000  # the autograd all-pairs baseline beyond this takes seconds a step
+EXACT_MAX_N = 20000  # the compiled exact step beyond this takes seconds a step
+BASELINE = "baseline: torch reference autograd step"
 
 
 def world_for(n: int, model: ModelConfig, seed: int = 0) -> Coupling:
@@ -193,7 +205,8 @@ def policy_cases(n: int) -> list[Case | tuple[str, str]]:
 def cases_for(n: int, repeats: int) -> list[dict]:
     """Every case at N = n, interleaved; each row: name, n, timing (or a note why skipped)."""
     exact = ModelConfig()
-    sim = world_for(n, exact)
+    cut = dataclasses.replace(exact, cutoff=BENCH_CUTOFF)
+    sim = world_for(n, exact if n <= EXACT_MAX_N else cut)
     for _ in range(3):
         sim.step()  # leave the rest state: moving cars, h != 0
     s = snapshot_input(sim)
@@ -202,14 +215,12 @@ def cases_for(n: int, repeats: int) -> list[dict]:
         ts = StepInput(**{f.name: torch.as_tensor(getattr(s, f.name))
                           for f in dataclasses.fields(s)})  # fmt: skip
         ref = dataclasses.replace(exact, kernel="torch")
-        entries.append(Case("baseline: torch autograd step", lambda: step(ts, ref),
+        entries.append(Case(BASELINE, lambda: step(ts, ref),
                             max(3, repeats // 4) if n > 200 else None))  # fmt: skip
     else:
-        entries.append(("baseline: torch autograd step",
-                        f"skipped above N = {BASELINE_MAX_N} (seconds per step)"))  # fmt: skip
-    if n <= 20000:
+        entries.append((BASELINE, f"skipped above N = {BASELINE_MAX_N} (seconds per step)"))
+    if n <= EXACT_MAX_N:
         entries.append(Case("fast exact: numba kernel", lambda: step_arrays(s, exact)))
-    cut = dataclasses.replace(exact, cutoff=BENCH_CUTOFF)
     nl = NeighbourList(BENCH_CUTOFF, cut.skin, cut.eps, cut.v_max)
     entries.append(Case(f"cut-off {BENCH_CUTOFF:g}: numba + neighbour list",
                         lambda: step_arrays(s, cut, nl)))  # fmt: skip
@@ -226,8 +237,19 @@ def cases_for(n: int, repeats: int) -> list[dict]:
             entries += sumo_cases(n, stack)
         cases = [e for e in entries if isinstance(e, Case)]
         timing = dict(zip([c.name for c in cases], interleaved(cases, repeats), strict=True))
-    return [{"case": e.name, "n": n, "t": timing[e.name]} if isinstance(e, Case) else
+    rows = [{"case": e.name, "n": n, "t": timing[e.name]} if isinstance(e, Case) else
             {"case": e[0], "n": n, "note": e[1]} for e in entries]  # fmt: skip
+    return rows + [{"case": PEAK_MEMORY, "n": n, "peak_mb": peak_memory_mb()}]
+
+
+PEAK_MEMORY = "peak resident memory of the bench process so far"
+
+
+def peak_memory_mb() -> float:
+    """The process's peak resident set size so far (MB, 10^6 bytes; Linux reports KiB)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e6
 
 
 def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
@@ -246,15 +268,23 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
         full, sumo = get("full loop step"), get("SUMO-coupled step")
         bare = get("bare libsumo move-and-step loop")
         pairs = [
-            (f"N={n}: baseline / fast exact", base, fast),
+            (
+                f"N={n}: speed-up against the torch reference (not a straightforward autograd "
+                "step: see README) = baseline / fast exact",
+                base,
+                fast,
+            ),
             (f"N={n}: fast exact / cut-off", fast, cut),
             (f"N={n}: cut-off / ORCA (target <= 2)", cut, orca),
         ]
+        if n == 50:
+            pairs.append((f"N={n}: full loop / ORCA (target <= 0.55)", full, orca))
         for name, a, b in pairs:
             if a and b:
                 out.append((name, a[0] / b[0], a[1] / b[1]))
         if full and sumo and bare:
-            out.append((f"N={n}: SUMO-coupled / (full loop + bare libsumo) (target <= 1.5)",
+            target = " (target <= 1.25)" if n == 50 else " (target <= 1.15)" if n == 1000 else ""
+            out.append((f"N={n}: SUMO-coupled / (full loop + bare libsumo){target}",
                         sumo[0] / (full[0] + bare[0]), sumo[1] / (full[1] + bare[1])))  # fmt: skip
     return out
 
@@ -265,7 +295,9 @@ def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
         "|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        if "t" in r:
+        if "peak_mb" in r:
+            lines.append(f"| {r['case']} | {r['n']} | {r['peak_mb']:.0f} MB | | | |")
+        elif "t" in r:
             t = r["t"]
             lines.append(
                 f"| {r['case']} | {r['n']} | {t['median'] * 1e3:.3f} | "

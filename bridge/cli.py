@@ -310,10 +310,12 @@ def add_bench_parser(sub) -> None:
     b = sub.add_parser(
         "bench",
         help="step times of every path with ratios (baseline in the same run)",
-        description="Time the autograd baseline, the compiled exact step, the cut-off step, "
-        "the full loop, ORCA (pyrvo, if installed) and the SUMO-coupled step.",
+        description="Time the torch reference (autograd) baseline, the compiled exact step, "
+        "the cut-off step, the full loop, ORCA (pyrvo, if installed) and the SUMO-coupled "
+        "step, with the process's peak memory after each N (beyond N = 20000 only the "
+        "cut-off paths run).",
     )
-    b.add_argument("--n", default="50,1000,10000", help="comma-separated particle counts")
+    b.add_argument("--n", default="50,1000,10000,100000", help="comma-separated particle counts")
     b.add_argument("--quick", action="store_true", help="fewer repeats")
     b.add_argument("--json", default=None, metavar="FILE", help="also write the results here")
     b.set_defaults(handler=cmd_bench)

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from bridge.bench import Case, interleaved, run_bench
+from bridge.bench import PEAK_MEMORY, Case, cases_for, interleaved, run_bench
 from bridge.cli import main
 
 
@@ -24,7 +24,9 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
     assert {"baseline", "fast exact", "cut-off 1000", "full loop step", "ORCA",
             "SUMO-coupled step", "bare libsumo move-and-step loop"} <= cases  # fmt: skip
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
-    assert "N=8: SUMO-coupled / (full loop + bare libsumo) (target <= 1.5)" in got["ratios"]
+    assert "N=8: SUMO-coupled / (full loop + bare libsumo)" in got["ratios"]
+    (peak,) = [r for r in got["rows"] if r["case"] == PEAK_MEMORY]
+    assert peak["n"] == 8 and peak["peak_mb"] > 50  # python + numpy + torch alone exceed it
     assert "| full loop step (exact, with metrics, no trace) | 8 |" in text
     for name in (
         "straight",
@@ -34,6 +36,19 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
         "anticipation-velocity",
     ):  # one row per baseline policy
         assert f"| full loop step, policy {name} | 8 |" in text
+
+
+def test_beyond_the_exact_limit_only_the_cut_off_paths_run(monkeypatch):
+    import bridge.bench as bench
+
+    monkeypatch.setattr(bench, "EXACT_MAX_N", 4)
+    monkeypatch.setattr(bench, "BASELINE_MAX_N", 4)
+    monkeypatch.setattr(bench, "sumo_cases", lambda n, stack: [])
+    rows = cases_for(8, repeats=2)
+    timed = {r["case"].split(":")[0].split(" (")[0] for r in rows if "t" in r}
+    assert "fast exact" not in timed and "baseline" not in timed
+    assert {"cut-off 1000", "full loop step"} <= timed
+    assert f"| {PEAK_MEMORY} | 8 |" in bench.table(rows, [])
 
 
 @pytest.mark.parametrize("n, message", [
