@@ -132,6 +132,8 @@ def test_values_come_from_sumo(tmp_path):
         r, v, h, L, W = sumo_to_model(front, angle, speed, length, width, run.scale)
         assert np.array_equal(snap.learners.r, r) and np.array_equal(snap.learners.v, v)
         assert np.array_equal(snap.learners.heading, h) and np.all(L == 260.0)
+        # sizes are read once, at departure: still SUMO's, bit for bit
+        assert np.array_equal(snap.learners.length, L) and np.array_equal(snap.learners.width, W)
         # SUMO moves nobody: a vehicle moved by hand is read where it was put.
         libsumo.vehicle.moveToXY(ids[0], "", -1, 50.0, 60.0, 90.0, keepRoute=2)
         libsumo.vehicle.setSpeed(ids[0], 0.1)
@@ -139,6 +141,32 @@ def test_values_come_from_sumo(tmp_path):
         moved = backend.read().learners
         assert np.allclose(moved.r[0], [(50.0 - 2.6) / 0.02, 3000.0])
         assert np.allclose(moved.v[0], [0.5, 0.0])
+    finally:
+        backend.close()
+
+
+def test_a_learner_sumo_drops_by_itself_leaves_the_snapshot(tmp_path):
+    """A learner that vanishes from SUMO without the bridge removing it (e.g. SUMO's own
+    collision handling) leaves the next snapshot; the others keep their values and sizes."""
+    run = resolve(load_scenario(small_polygon(tmp_path, n=5)), steps=5)
+    backend = SumoBackend(run)
+    try:
+        c = Coupling(backend, run.config)
+        c.step()
+        ids = list(backend.read().learners.ids)
+        libsumo.vehicle.unsubscribe(ids[1])
+        libsumo.vehicle.remove(ids[1])
+        backend.advance()
+        snap = backend.read()
+        assert list(snap.learners.ids) == ids[:1] + ids[2:]
+        length = np.array([libsumo.vehicle.getLength(i) for i in snap.learners.ids])
+        front = np.array([libsumo.vehicle.getPosition(i) for i in snap.learners.ids])
+        angle = np.array([libsumo.vehicle.getAngle(i) for i in snap.learners.ids])
+        speed = np.array([libsumo.vehicle.getSpeed(i) for i in snap.learners.ids])
+        r, _, _, L, _ = sumo_to_model(front, angle, speed, length, length, run.scale)
+        assert np.array_equal(snap.learners.r, r) and np.array_equal(snap.learners.length, L)
+        c.step()  # the loop goes on without it
+        assert list(backend.read().learners.ids) == ids[:1] + ids[2:]
     finally:
         backend.close()
 
