@@ -28,6 +28,7 @@ import math
 import os
 import shutil
 import tempfile
+from itertools import chain
 from pathlib import Path
 
 import libsumo
@@ -568,9 +569,10 @@ class SumoBackend:
         """
         if not ids:
             return Bodies.empty()
-        # one table in one pass (x, y, angle, speed)
-        tab = np.array([(*row[POS], row[ANGLE], row[SPEED]) for row in map(res.__getitem__, ids)],
-                       dtype=np.float64)  # fmt: skip
+        # one table in one pass (x, y, angle, speed); fromiter skips np.array's per-row
+        # sequence checks (15 % of the read at N = 50)
+        rows = ((*row[POS], row[ANGLE], row[SPEED]) for row in map(res.__getitem__, ids))
+        tab = np.fromiter(chain.from_iterable(rows), np.float64, 4 * len(ids)).reshape(-1, 4)
         if isinstance(size, dict):
             size = np.array([size[i] for i in ids], dtype=np.float64)
         r, v, heading, length_u, width_u = sumo_to_model(
