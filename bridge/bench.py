@@ -301,7 +301,7 @@ def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
             t = r["t"]
             lines.append(
                 f"| {r['case']} | {r['n']} | {t['median'] * 1e3:.3f} | "
-                f"{t['min'] * 1e3:.3f} | {t['max'] * 1e3:.3f} | {1 / t['median']:.0f} |"
+                f"{t['min'] * 1e3:.3f} | {t['max'] * 1e3:.3f} | {_rate(1 / t['median'])} |"
             )
         else:
             lines.append(f"| {r['case']} | {r['n']} | {r['note']} | | | |")
@@ -327,6 +327,11 @@ def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
         ratio_json = {k: {"of_medians": v, "of_minima": w} for k, v, w in rat}
         out.write_text(json.dumps({"meta": meta, "rows": rows, "ratios": ratio_json}, indent=2))
     return table(rows, rat)
+
+
+def _rate(per_s: float) -> str:
+    """Steps per second, with decimals where few (0.85, not 1)."""
+    return f"{per_s:.0f}" if per_s >= 10 else f"{per_s:.2f}"
 
 
 def _cpus() -> int:
