@@ -301,3 +301,22 @@ def test_the_readme_spec_is_valid(tmp_path, spec_file):
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
     spec = S.load_spec(spec_file(block))
     assert len(S.expand(spec)) == 2 * 2 * 3 * 2 * 8  # lambda1, inputs, seeds, setting, samples
+
+
+def test_the_study_specs_expand_to_the_runs_the_notes_report():
+    # issue 11: faithful and stabilised over seeds 0-4 at 10^4 steps; nine tau settings x 3
+    from bridge.variants import get_variant
+
+    rule = S.expand(S.load_spec("scenarios/sweeps/study-rule.toml"))
+    assert len(rule) == 10
+    stab = [t.resolved for t in rule if t.resolved["variant"] == "stabilised"]
+    faithful = [t.resolved for t in rule if t.resolved["variant"] is None]
+    assert sorted(r["seed"] for r in stab) == sorted(r["seed"] for r in faithful) == [0, 1, 2, 3, 4]
+    assert dict(get_variant("stabilised").options) == {
+        "inputs": "log1p", "grad_clip": 1.0, "lambda1": 3e7, "lambda2": 3e7,
+    }  # fmt: skip
+    assert {(r["inputs"], r["lambda1"], r["n"], r["size"], r["steps"]) for r in faithful} == {
+        ("raw", 1e6, 50, 5000.0, 10000)
+    }
+    tau = S.expand(S.load_spec("scenarios/sweeps/study-tau.toml"))
+    assert len(tau) == 27 and {t.resolved["steps"] for t in tau} == {2000}
