@@ -703,10 +703,12 @@ def rule_test(table: pd.DataFrame, simulations: int = RULE_SIMULATIONS,
         return RuleTest(0, 0, nan, nan, nan, nan, 0, nan, nan, nan, nan, nan, nan, nan)
     x2 = float(((2 * k - n) ** 2 / n).sum())
     rng = np.random.default_rng(seed)
-    ks = rng.binomial(n, 0.5, size=(simulations, len(n)))
-    sims = ((2 * ks - n) ** 2 / n).sum(1)
-    # X² is a sum of rationals: compare with a tolerance, so a tie counts as >=
-    hits = int((sims >= x2 * (1.0 - 1e-12) - 1e-12).sum())
+    hits, block = 0, max(1, 2**20 // len(n))  # draws per block: memory bounded for many cars
+    for start in range(0, simulations, block):
+        ks = rng.binomial(n, 0.5, size=(min(block, simulations - start), len(n)))
+        sims = ((2 * ks - n) ** 2 / n).sum(1)
+        # X² is a sum of rationals: compare with a tolerance, so a tie counts as >=
+        hits += int((sims >= x2 * (1.0 - 1e-12) - 1e-12).sum())
     third = max(1, m // 3)
     z, p_trend = cochran_armitage(left, t["time"].to_numpy())
     return RuleTest(
