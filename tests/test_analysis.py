@@ -346,12 +346,14 @@ def test_analyse_command_end_to_end(small_run, tmp_path, capsys):
     assert main(["analyse", str(small_run), "--out", str(out), "--animate", "--stride", "5"]) == 0
     text = capsys.readouterr().out
     assert "collision events" in text and "tau" in text
+    assert "passes within reach" in text and "p, exact by simulation" in text
     for name in ("loss.png", "encounters.png", "sides.png", "animation.gif", "metrics.json",
                  "encounters.csv", "collisions.csv"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
     m = json.loads((out / "metrics.json").read_text())
     assert m["collision_events"] == json.loads((small_run / "summary.json").read_text())[
         "metrics"]["collision_events"]  # fmt: skip
+    assert m["rule_passes"] == len(A.passes(A.analyse(A.read_run(small_run).states()).encounters))
     # an FCD file alone works as well
     assert main(["analyse", str(small_run / "fcd.parquet"), "--out", str(tmp_path / "f")]) == 0
     assert (tmp_path / "f" / "encounters.png").is_file()
