@@ -214,6 +214,13 @@ def build_parser() -> Parser:
         "head-on, head-on-opposite-rules, three-way; benchmarks circle-12, circle-24, cross-2x5 "
         "(sets --n and --size; try --steps 2500)",
     )  # fmt: skip
+    from bridge.layout import ON_ARRIVAL
+
+    k.add_argument(
+        "--on-arrival", default=None, choices=ON_ARRIVAL,
+        help="with --preset: what every car does at its last goal (default: the preset's "
+        "own; bridge compare runs the encounter presets with leave)",
+    )  # fmt: skip
     k.set_defaults(handler=cmd_kinematic)
     add_run_parser(sub)
     add_analysis_parsers(sub)
@@ -266,8 +273,25 @@ def add_compare_parser(sub) -> None:
         default=None,
         help="total steps of every run (default: each scenario's own length)",
     )
-    c.add_argument("--out", default=None, help="output folder (default: runs/compare-<time>)")
-    c.add_argument("--quiet", action="store_true", help="no progress lines")
+    c.add_argument("--out", default=None,
+                   help="comparison folder (default: runs/compare-<time>); rerunning into "
+                   "the same folder runs only the trials not finished there")  # fmt: skip
+    c.add_argument(
+        "--address",
+        default=None,
+        help="join a Ray cluster (auto, ray://host:10001); default: a local Ray",
+    )
+    c.add_argument("--cpus", type=positive_int, default=None,
+                   help="size of the local Ray (default: this machine's CPUs), or the most "
+                   "CPUs used on a cluster")  # fmt: skip
+    c.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="per-trial timeout in seconds (a trial past it is a timeout row)",
+    )
+    c.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     c.set_defaults(handler=cmd_compare)
 
 
@@ -278,31 +302,29 @@ def cmd_compare(a: argparse.Namespace) -> int:
     def items(text):
         return [x.strip() for x in text.split(",") if x.strip()]
 
+    if a.timeout is not None and not a.timeout > 0:
+        raise ConfigError(f"--timeout must be > 0 seconds, got {a.timeout}")
     trials = compare.expand(items(a.policies), items(a.scenarios), list(range(a.seeds)),
                             a.steps)  # fmt: skip
     stamp = default_out()
     out = Path(a.out) if a.out else stamp.with_name("compare-" + stamp.name)
-    if out.exists() and (out / "results.parquet").exists():
-        raise ConfigError(f"output folder {out} already holds a comparison; choose another --out")
-    for t in trials:  # every policy's library before the first run, not after an hour
-        from bridge.policy import build
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a folder")
+    compare.check_libraries(items(a.policies))  # before the first run, not after an hour
+    try:
+        rows = compare.compare(trials, out, a.address, a.cpus, a.timeout, a.quiet)
+    except KeyboardInterrupt:
+        print(f"bridge compare: interrupted; finished trials are kept in {out} (rerun the "
+              "same command to continue)", file=sys.stderr)  # fmt: skip
+        return 130
+    from bridge.sweep import STATUSES
 
-        build(t.setup()[0])
-
-    def progress(k, n, row):
-        if not a.quiet:
-            print(
-                f"[{k}/{n}] {row['scenario']} {row['policy']} seed {row['seed']}: "
-                f"{row['status']}, {row['wall_time_s']:.1f} s",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    compare.compare(trials, out, progress)
+    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     if not a.quiet:
         print((out / "table.md").read_text())
-        print(f"outputs in {out}")
-    return 0
+        print(f"{len(rows)} trials: " + ", ".join(f"{v} {k}" for k, v in counts.items())
+              + f"; outputs in {out}")  # fmt: skip
+    return 1 if counts["failed"] else 0  # as bridge sweep: a timeout is a result
 
 
 def add_bench_parser(sub) -> None:
@@ -439,6 +461,8 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
                           "the checkpoint's configuration)")  # fmt: skip
     if a.resume is not None and a.preset is not None:
         raise ConfigError("--preset and --resume exclude each other (a checkpoint has its state)")
+    if a.on_arrival is not None and a.preset is None:
+        raise ConfigError("--on-arrival needs --preset (the random spawn redraws destinations)")
     if a.resume is not None:
         ckpt = Path(a.resume)
         try:
@@ -471,6 +495,9 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
             from bridge.presets import preset_run
 
             config, initial, info = preset_run(a.preset, config)
+            if a.on_arrival is not None:
+                initial = dataclasses.replace(initial, on_arrival=a.on_arrival)
+                info["preset"]["on_arrival"] = a.on_arrival
             extra.update(info)
         start = 0
         out = prepare_out(Path(a.out) if a.out else default_out(), resuming=False)

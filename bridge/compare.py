@@ -1,17 +1,21 @@
 """``python -m bridge compare``: policies x scenarios x seeds on paired worlds, one table.
 
-Two pieces, so that a sweep engine can run the grid: :func:`expand` turns the grid into
-:class:`Trial` configurations, and :func:`run_trial` runs one of them in-process and
-returns its summary dict. :func:`compare` runs the trials serially and writes
-``results.parquet`` (one row per trial), ``table.md`` (mean +- sd over seeds per scenario
-x policy) and ``compare.png``.
+Compare is a front end on the sweep engine (:func:`bridge.sweep.run_trials`): :func:`expand`
+turns the grid into :class:`Trial` points, each point is one ``bridge kinematic`` run whose
+flags are :meth:`Trial.keys` (:func:`engine_trial` makes it an engine trial), and the
+engine runs them in Ray workers, one folder per trial under ``--out``, resumable (a rerun
+into the same ``--out`` skips finished trials; a crashed trial is a ``failed`` row and the
+rest goes on). :func:`compare` then writes, from the engine's rows, ``results.parquet``
+(the engine's: one row per trial), ``table.md`` (mean +- sd over seeds per scenario x
+policy) and ``compare.png``.
 
 Scenarios (model units, the paper's car and arrival radius):
 
 - ``polygon``: the paper's world (N = 50, square of side 5000, random spawn and redrawn
   destinations from the seed), 3000 steps.
 - ``head-on``, ``three-way``, ``alone``: the encounter presets of Fig. 1, each car leaving at
-  its first destination, for twice the free-flow time of the longest trip.
+  its first destination (``--on-arrival leave``), for twice the free-flow time of the
+  longest trip.
 - ``circle-12``, ``circle-24``, ``cross-2x5``: :mod:`bridge.benchmarks`.
 
 A policy entry is a policy (:data:`bridge.policy.POLICIES`) or a learned-model variant
@@ -21,21 +25,23 @@ destinations under every policy (the world stream does not depend on the policy)
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from bridge.config import ConfigError, ModelConfig, PolicyConfig, RunConfig, WorldConfig
-from bridge.layout import Layout
+
+if TYPE_CHECKING:
+    from bridge.sweep_spec import Trial as SweepTrial
 
 DEFAULT_POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,straight"
 DEFAULT_SCENARIOS = "polygon,head-on,three-way,circle-12,circle-24"
 LEAVING_PRESETS = ("alone", "head-on", "three-way")
 POLYGON_STEPS = 3000
+TRACE_EVERY = 10  # the runs' folders keep every 10th step (the table needs none)
 
 #: (column, summary key, format) of table.md, in order
 COLUMNS = (
@@ -68,26 +74,30 @@ class Trial:
     seed: int
     steps: int | None = None
 
-    def setup(self) -> tuple[RunConfig, Layout | None]:
-        """The run's configuration and layout (None: the random spawn)."""
-        model, policy = resolve_entry(self.policy)
-        if self.scenario == "polygon":
-            cfg = RunConfig(model, WorldConfig(), steps=self.steps or POLYGON_STEPS,
-                            seed=self.seed, policy=policy)  # fmt: skip
-            return cfg, None
-        from bridge.presets import get_preset
+    def keys(self) -> dict:
+        """The run as ``bridge kinematic`` keys (flag names with underscores): the entry
+        as ``policy`` or ``variant``, the scenario as ``preset`` (``on_arrival`` for the
+        encounter presets), ``steps``, ``seed``, ``evaluate`` and a thinned trace."""
+        from bridge.variants import VARIANTS
 
-        p = get_preset(self.scenario)
-        layout, _ = p.place(model, self.seed)
-        steps = p.steps
-        if self.scenario in LEAVING_PRESETS:
-            layout = dataclasses.replace(layout, on_arrival="leave")
-            from bridge.benchmarks import _steps
+        resolve_entry(self.policy)
+        keys = {"variant": self.policy} if self.policy in VARIANTS else {"policy": self.policy}
+        steps = POLYGON_STEPS
+        if self.scenario != "polygon":
+            from bridge.presets import get_preset
 
-            steps = _steps(float(np.max(np.hypot(*(layout.dest - layout.r).T))))
-        cfg = dataclasses.replace(p.config(model, steps=self.steps or steps, seed=self.seed),
-                                  policy=policy)  # fmt: skip
-        return cfg, layout
+            p = get_preset(self.scenario)
+            keys["preset"] = self.scenario
+            steps = p.steps
+            if self.scenario in LEAVING_PRESETS:
+                from bridge.benchmarks import _steps
+
+                keys["on_arrival"] = "leave"
+                layout, _ = p.place(resolve_entry(self.policy)[0], self.seed)
+                steps = _steps(float(np.max(np.hypot(*(layout.dest - layout.r).T))))
+        # the metrics are taken every step whatever the trace keeps (test_compare)
+        return {**keys, "steps": self.steps or steps, "seed": self.seed, "evaluate": True,
+                "trace_every": TRACE_EVERY}  # fmt: skip
 
 
 def resolve_entry(entry: str) -> tuple[ModelConfig, PolicyConfig]:
@@ -100,6 +110,16 @@ def resolve_entry(entry: str) -> tuple[ModelConfig, PolicyConfig]:
     if entry in POLICIES:
         return ModelConfig(), PolicyConfig(entry)
     raise ConfigError(f"unknown policy {entry!r} (valid: {', '.join([*POLICIES, *VARIANTS])})")
+
+
+def check_libraries(policies: list[str]) -> None:
+    """Build every entry's policy once, so that a policy whose library failed to import
+    is one line before any trial runs (ConfigError naming the package)."""
+    from bridge.policy import build
+
+    for entry in dict.fromkeys(policies):
+        model, policy = resolve_entry(entry)
+        build(RunConfig(model, WorldConfig(), policy=policy))
 
 
 def scenario_names() -> list[str]:
@@ -120,25 +140,19 @@ def expand(policies: list[str], scenarios: list[str], seeds: list[int],
     return [Trial(p, s, seed, steps) for s in scenarios for p in policies for seed in seeds]
 
 
-def run_trial(trial: Trial) -> dict:
-    """Run one trial in-process (no outputs written): its summary dict (the grid keys,
-    status, steps done, wall time and every metric of ``Coupling.summary``)."""
-    from bridge.coupling import ModelDiverged, kinematic_world
+def engine_trial(trial: Trial) -> SweepTrial:
+    """The sweep engine's trial for a grid point: ``bridge kinematic`` with
+    :meth:`Trial.keys`, validated as a spec's trial is; labelled with the entry and the
+    scenario (the results' ``policy`` and ``scenario`` columns)."""
+    from bridge.sweep_spec import Trial as SweepTrial
+    from bridge.sweep_spec import resolve_trial_keys, trial_name
 
-    config, layout = trial.setup()
-    coupling = kinematic_world(config, initial=layout, evaluate=True)
-    status, message = "completed", ""
-    t0 = time.perf_counter()
-    try:
-        coupling.run(config.steps - coupling.step_index)
-    except ModelDiverged as e:
-        status, message = "diverged", str(e)
-    finally:
-        wall = time.perf_counter() - t0
-        coupling.close()
-    return {"policy": trial.policy, "scenario": trial.scenario, "seed": trial.seed,
-            "status": status, "message": message, "steps_done": coupling.step_index,
-            "wall_time_s": wall, **coupling.summary()}  # fmt: skip
+    keys = trial.keys()
+    where = f"compare {trial.scenario} {trial.policy} seed {trial.seed}"
+    _, run_keys, resolved = resolve_trial_keys(keys, where)
+    labels = {"scenario": trial.scenario, "policy": trial.policy}
+    name = trial_name({**run_keys, **labels}, None, ("scenario", "policy", "seed"))
+    return SweepTrial(name, run_keys, None, resolved, labels)
 
 
 def mean_sd(values) -> tuple[float, float, int]:
@@ -150,8 +164,9 @@ def mean_sd(values) -> tuple[float, float, int]:
 
 
 def table(rows: list[dict]) -> str:
-    """``table.md``: per scenario, one line per policy, mean +- sd over seeds (n/k where
-    only k of n seeds have a value, e.g. no trip completed or the run diverged)."""
+    """``table.md``: per scenario, one line per policy, mean +- sd over seeds (k/n where
+    only k of n seeds have a value, e.g. no trip completed, or the run failed or timed
+    out: those are listed under the scenario's table with their message)."""
     lines = []
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         sub = [r for r in rows if r["scenario"] == scenario]
@@ -170,6 +185,12 @@ def table(rows: list[dict]) -> str:
             diverged = sum(r["status"] == "diverged" for r in rs)
             lines.append(f"| {policy} | {len(rs)} | {diverged} | " + " | ".join(cells) + " |")
         lines.append("")
+        # a crashed or timed-out run has no metrics: say which, and why, under its table
+        broken = [r for r in sub if r["status"] not in ("completed", "diverged")]
+        lines += [f"- {r['policy']} seed {r['seed']}: {r['status']} — {r['message']}"
+                  for r in broken]  # fmt: skip
+        if broken:
+            lines.append("")
     return "\n".join(lines)
 
 
@@ -190,8 +211,8 @@ def figure(rows: list[dict], path: Path) -> None:
     for ax, scenario in zip(axes.flat, scenarios, strict=False):
         for c, policy in enumerate(policies):
             rs = [r for r in rows if r["scenario"] == scenario and r["policy"] == policy]
-            x = np.array([r["trip_time_ratio"] for r in rs], float)
-            y = np.array([r["collision_events_per_1000"] for r in rs], float)
+            x = np.array([r.get("trip_time_ratio", math.nan) for r in rs], float)
+            y = np.array([r.get("collision_events_per_1000", math.nan) for r in rs], float)
             ax.scatter(x, y, s=10, alpha=0.4, color=f"C{c}")
             mx, sx, kx = mean_sd(x)
             my, sy, ky = mean_sd(y)
@@ -211,23 +232,26 @@ def figure(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def compare(trials: list[Trial], out: Path, progress=None) -> list[dict]:
-    """Run every trial serially, write ``results.parquet``, ``table.md``, ``compare.png``
-    into ``out`` (each written whole or not at all); return the rows."""
-    import pandas as pd
+def compare(trials: list[Trial], out: Path, address: str | None = None,
+            cpus: int | None = None, timeout_s: float | None = None,
+            quiet: bool = False) -> list[dict]:  # fmt: skip
+    """Run the trials on the sweep engine into ``out`` (the trials finished there by an
+    earlier run are reused), then write ``table.md`` and ``compare.png`` beside the
+    engine's ``results.parquet`` (each written whole or not at all); return the rows.
 
+    Args:
+        trials: from :func:`expand`.
+        out: the comparison folder: one run folder per trial and the three outputs.
+        address: a Ray cluster (``auto``, ``ray://host:10001``); None: a local Ray.
+        cpus: size of the local Ray, or the most CPUs used on a cluster.
+        timeout_s: a trial still running after this is a ``timeout`` row.
+        quiet: no progress bar.
+    """
     from bridge.recording import atomic_write_bytes
+    from bridge.sweep import run_trials
 
-    rows = []
-    for k, t in enumerate(trials):
-        rows.append(run_trial(t))
-        if progress is not None:
-            progress(k + 1, len(trials), rows[-1])
-    out.mkdir(parents=True, exist_ok=True)
-    frame = pd.DataFrame(rows)
-    tmp = out / "results.parquet.tmp"
-    frame.to_parquet(tmp, index=False)
-    tmp.replace(out / "results.parquet")
+    frame = run_trials([engine_trial(t) for t in trials], out, address, cpus, timeout_s, quiet)
+    rows = frame.to_dict("records")
     atomic_write_bytes(out / "table.md", table(rows).encode())
     tmp = out / "compare.tmp.png"
     figure(rows, tmp)

@@ -254,6 +254,7 @@ def resolve_kinematic(keys: Mapping, where: str = "spec") -> dict:
     Raises:
         ConfigError: naming the key (or the configuration field) that is wrong.
     """
+    from bridge.benchmarks import BENCHMARKS
     from bridge.cli import model_config
     from bridge.presets import PRESETS
 
@@ -266,8 +267,11 @@ def resolve_kinematic(keys: Mapping, where: str = "spec") -> dict:
             raise ConfigError(f"{where}: {named}") from None
     ns = _kinematic_namespace(keys, where)
     _config_of(ns, model_config, where)
-    if ns.preset is not None and ns.preset not in PRESETS:
-        raise ConfigError(f"{where}: preset = {ns.preset!r} is not one of {', '.join(PRESETS)}")
+    known = [*PRESETS, *BENCHMARKS]  # as ``bridge kinematic --preset``
+    if ns.preset is not None and ns.preset not in known:
+        raise ConfigError(f"{where}: preset = {ns.preset!r} is not one of {', '.join(known)}")
+    if ns.on_arrival is not None and ns.preset is None:
+        raise ConfigError(f"{where}: on_arrival needs a preset")
     return {k: getattr(ns, k) for k in kinematic_keys()}
 
 

@@ -1,26 +1,51 @@
-"""``bridge compare``: the grid, one trial = one run, the table's numbers = the runs'."""
+"""``bridge compare`` on the sweep engine: the grid, one trial = one ``bridge kinematic`` run
+in a Ray worker, the table's numbers = the runs', resumable into the same ``--out``."""
 
+import dataclasses
+import glob
 import json
+import math
+import os
+import signal
 import statistics
+import subprocess
+import sys
+import time
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from bridge import compare
 from bridge.cli import main
-from bridge.config import ConfigError
+from bridge.config import ConfigError, ModelConfig, PolicyConfig
+from bridge.policy import CRUISE
 
 STEPS = 150
+GRID = ["compare", "--policies", "stabilised,straight", "--scenarios", "polygon,circle-12",
+        "--seeds", "2", "--steps", str(STEPS), "--cpus", "2", "--quiet"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
-def grid(tmp_path_factory):
+def grid(tmp_path_factory, ray_local):
     out = tmp_path_factory.mktemp("cmp") / "c"
-    code = main(["compare", "--policies", "stabilised,straight", "--scenarios",
-                 "polygon,circle-12", "--seeds", "2", "--steps", str(STEPS), "--out", str(out),
-                 "--quiet"])  # fmt: skip
-    assert code == 0
+    assert main([*GRID, "--out", str(out)]) == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def leaving(tmp_path_factory, ray_local):
+    """head-on at its own length: long enough for the cars to arrive (and leave)."""
+    out = tmp_path_factory.mktemp("cmp") / "h"
+    assert main(["compare", "--policies", "stabilised,straight", "--scenarios", "head-on",
+                 "--seeds", "1", "--cpus", "2", "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    return out
+
+
+def twice_free_flow(layout) -> int:
+    """Twice the free-flow steps of the longest trip (arrival radius 130, cruising speed)."""
+    longest = max(math.dist(a, b) for a, b in zip(layout.r, layout.dest, strict=True))
+    return math.ceil(2 * (longest - 130.0) / CRUISE)
 
 
 def test_expand_is_the_full_grid_and_checks_names():
@@ -35,25 +60,80 @@ def test_expand_is_the_full_grid_and_checks_names():
         compare.expand(["orca"], ["ring"], [0])
 
 
+def test_a_trial_is_a_kinematic_command_line():
+    k = compare.Trial("stabilised", "head-on", 3).keys()
+    assert k["variant"] == "stabilised" and "policy" not in k
+    assert k["preset"] == "head-on" and k["on_arrival"] == "leave" and k["seed"] == 3
+    # twice the free-flow time of the longer trip, measured on the preset's own layout
+    from bridge.presets import get_preset
+
+    assert k["steps"] == twice_free_flow(get_preset("head-on").place(ModelConfig(), 3)[0])
+    k = compare.Trial("orca", "polygon", 0, steps=77).keys()
+    assert k["policy"] == "orca" and "preset" not in k and k["steps"] == 77
+    e = compare.engine_trial(compare.Trial("orca", "circle-12", 1))
+    assert e.labels == {"scenario": "circle-12", "policy": "orca"}
+    assert e.resolved["preset"] == "circle-12" and e.resolved["seed"] == 1
+
+
+def test_on_arrival_needs_a_preset(capsys):
+    assert main(["kinematic", "--on-arrival", "leave", "--steps", "1", "--quiet"]) == 2
+    assert "--on-arrival needs --preset" in capsys.readouterr().err
+
+
+def _same(value, got, key):
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        assert pd.isna(got), key
+    else:
+        assert got == value, key
+
+
+def _row(grid, policy, scenario, seed):
+    rows = pd.read_parquet(grid / "results.parquet")
+    row = rows[(rows.policy == policy) & (rows.scenario == scenario) & (rows.seed == seed)]
+    assert len(row) == 1
+    return row.iloc[0]
+
+
 @pytest.mark.parametrize("policy, scenario, seed, cli", [
     ("straight", "polygon", 1, ["--policy", "straight"]),
     ("stabilised", "circle-12", 0, ["--variant", "stabilised", "--preset", "circle-12"]),
 ])  # fmt: skip
 def test_a_row_equals_the_individual_run(grid, tmp_path, policy, scenario, seed, cli):
+    # the individual run keeps every step in its trace, the comparison's every 10th
     out = tmp_path / "one"
     assert main(["kinematic", *cli, "--seed", str(seed), "--steps", str(STEPS), "--evaluate",
                  "--quiet", "--out", str(out)]) == 0  # fmt: skip
     single = json.loads((out / "summary.json").read_text())["metrics"]
-    rows = pd.read_parquet(grid / "results.parquet")
-    row = rows[(rows.policy == policy) & (rows.scenario == scenario) & (rows.seed == seed)]
-    assert len(row) == 1
-    row = row.iloc[0]
+    row = _row(grid, policy, scenario, seed)
     for key, value in single.items():
-        got = row[key]
-        if value is None:
-            assert pd.isna(got), key
-        else:
-            assert got == value, key
+        _same(value, row[key], key)
+
+
+@pytest.mark.parametrize("policy", ["straight", "stabilised"])
+def test_a_leaving_preset_row_equals_an_in_process_run_of_its_layout(leaving, policy):
+    """head-on with every car leaving at its goal, built here from the preset's layout
+    (not from compare's command line) and run in this process for its own length."""
+    from bridge.coupling import kinematic_world
+    from bridge.presets import get_preset
+    from bridge.variants import VARIANTS
+
+    model = VARIANTS["stabilised"].apply(ModelConfig()) if policy == "stabilised" else ModelConfig()
+    p = get_preset("head-on")
+    layout, _ = p.place(model, 0)
+    layout = dataclasses.replace(layout, on_arrival="leave")
+    steps = twice_free_flow(layout)
+    name = "learned" if policy == "stabilised" else policy
+    config = dataclasses.replace(p.config(model, steps=steps, seed=0),
+                                 policy=PolicyConfig(name))  # fmt: skip
+    coupling = kinematic_world(config, initial=layout, evaluate=True)
+    coupling.run(steps)
+    coupling.close()
+    expected = coupling.summary()
+    assert expected["arrivals"] == 2  # each car arrived once, then left
+    row = _row(leaving, policy, "head-on", 0)
+    assert row["steps_done"] == coupling.step_index == steps
+    for key, value in expected.items():
+        _same(value, row[key], key)
 
 
 def test_the_table_is_mean_and_sd_of_the_rows(grid):
@@ -70,7 +150,81 @@ def test_the_table_is_mean_and_sd_of_the_rows(grid):
     assert (grid / "compare.png").stat().st_size > 10_000
 
 
-def test_an_existing_comparison_is_not_overwritten(grid, capsys):
-    assert main(["compare", "--policies", "straight", "--scenarios", "polygon", "--seeds", "1",
-                 "--steps", "2", "--out", str(grid), "--quiet"]) == 2  # fmt: skip
-    assert "already holds a comparison" in capsys.readouterr().err
+def test_rows_come_through_ray_workers(grid):
+    rows = pd.read_parquet(grid / "results.parquet")
+    assert len(rows) == 8 and set(rows["status"]) == {"completed"}
+    assert os.getpid() not in set(rows["pid"])  # run in Ray's worker processes, not here
+    for d in rows["dir"]:  # each a bridge kinematic run folder of its own
+        assert (grid / os.path.basename(d) / "summary.json").is_file()
+
+
+def test_a_rerun_into_the_same_out_runs_nothing_again(grid, capsys):
+    stamps = {p: os.stat(p).st_mtime_ns for p in glob.glob(str(grid / "*" / "summary.json"))}
+    assert len(stamps) == 8
+    before = pd.read_parquet(grid / "results.parquet")
+    assert main([*GRID, "--out", str(grid)]) == 0
+    assert {p: os.stat(p).st_mtime_ns for p in stamps} == stamps
+    after = pd.read_parquet(grid / "results.parquet")
+    cols = [c for c in before.columns if c not in ("trial_time_s", "host", "pid")]
+    pd.testing.assert_frame_equal(before[cols], after[cols])
+
+
+def _session_processes(sid: int) -> list[int]:
+    ps = subprocess.run(["ps", "-eo", "pid=,sid="], capture_output=True, text=True).stdout
+    return [int(p) for p, s in (line.split() for line in ps.splitlines()) if int(s) == sid]
+
+
+def test_a_killed_compare_rerun_repeats_no_finished_trial(tmp_path):
+    out = tmp_path / "killed"
+    argv = ["compare", "--policies", "stabilised,straight", "--scenarios", "polygon", "--seeds",
+            "4", "--steps", "1500", "--cpus", "2", "--quiet", "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "bridge", *argv], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        t0 = time.time()
+        while time.time() - t0 < 240 and proc.poll() is None:
+            if len(glob.glob(str(out / "*" / "summary.json"))) >= 2:
+                break
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)  # the driver and its local Ray, at once
+        proc.wait()
+    finally:
+        for pid in _session_processes(proc.pid):  # a Ray worker that outlived its raylet
+            with __import__("contextlib").suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+    finished = {p: os.stat(p).st_mtime_ns for p in glob.glob(str(out / "*" / "summary.json"))}
+    assert 2 <= len(finished) < 8, "the kill should land mid-comparison"
+    assert not (out / "table.md").exists()
+    assert main(argv) == 0
+    rows = pd.read_parquet(out / "results.parquet")
+    assert len(rows) == 8 and set(rows["status"]) == {"completed"}
+    for p, stamp in finished.items():  # no finished trial was run again
+        assert os.stat(p).st_mtime_ns == stamp
+    text = (out / "table.md").read_text()
+    assert text.count("| straight | 4 |") == 1 and text.count("| stabilised | 4 |") == 1
+
+
+def test_trials_past_their_timeout_are_rows_and_the_outputs_are_written(tmp_path, ray_local):
+    out = tmp_path / "t"
+    assert main(["compare", "--policies", "straight", "--scenarios", "polygon,circle-12",
+                 "--seeds", "1", "--steps", "2000000", "--timeout", "4", "--cpus", "2",
+                 "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    rows = pd.read_parquet(out / "results.parquet")
+    assert list(rows["status"]) == ["timeout", "timeout"]
+    text = (out / "table.md").read_text()
+    for scenario in ("polygon", "circle-12"):
+        part = text.split(f"### {scenario}")[1].split("###")[0]
+        assert "- straight seed 0: timeout — no result after 4 s" in part
+        assert "| straight | 1 | 0 | n/a |" in part
+    assert (out / "compare.png").is_file()
+
+
+def test_the_table_lists_a_failed_trial_and_leaves_its_cells_out():
+    ok = {"policy": "orca", "scenario": "circle-12", "seed": 0, "status": "completed",
+          "message": "", "arrivals": 12.0, "collision_events_per_1000": 0.0}  # fmt: skip
+    bad = {"policy": "orca", "scenario": "circle-12", "seed": 1, "status": "failed",
+           "message": "RuntimeError: boom", "arrivals": np.nan}  # fmt: skip
+    text = compare.table([ok, bad])
+    assert "- orca seed 1: failed — RuntimeError: boom" in text
+    line = next(ln for ln in text.splitlines() if ln.startswith("| orca |"))
+    assert "12.0 ± 0.0 (1/2)" in line and line.startswith("| orca | 2 | 0 |")
