@@ -260,7 +260,9 @@ def add_compare_parser(sub) -> None:
         help="policies x scenarios x seeds on paired worlds: table.md, results.parquet, figure",
         description="Run every policy on every scenario for every seed (the same spawns and "
         "destinations under every policy) and write table.md (mean +- sd over seeds), "
-        "results.parquet (one row per run) and compare.png. Policies: "
+        "results.parquet (one row per run) and compare.png. Every run is a bridge kinematic "
+        "run in a Ray worker (the bridge sweep engine), with its folder under --out; "
+        "rerunning into the same --out runs only the trials not finished there. Policies: "
         + policy.help_text() + ". Variants of the learned model: " + variants.help_text()
         + ". Scenarios: " + ", ".join(compare.scenario_names()) + ".",
     )  # fmt: skip
