@@ -254,6 +254,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 def add_compare_parser(sub) -> None:
     """``bridge compare`` (issue 9)."""
     from bridge import compare, policy, variants
+    from bridge.sweep import add_engine_flags
 
     c = sub.add_parser(
         "compare",
@@ -278,21 +279,7 @@ def add_compare_parser(sub) -> None:
     c.add_argument("--out", default=None,
                    help="comparison folder (default: runs/compare-<time>); rerunning into "
                    "the same folder runs only the trials not finished there")  # fmt: skip
-    c.add_argument(
-        "--address",
-        default=None,
-        help="join a Ray cluster (auto, ray://host:10001); default: a local Ray",
-    )
-    c.add_argument("--cpus", type=positive_int, default=None,
-                   help="size of the local Ray (default: this machine's CPUs), or the most "
-                   "CPUs used on a cluster")  # fmt: skip
-    c.add_argument(
-        "--timeout",
-        type=float,
-        default=None,
-        metavar="S",
-        help="per-trial timeout in seconds (a trial past it is a timeout row)",
-    )
+    add_engine_flags(c)
     c.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     c.set_defaults(handler=cmd_compare)
 
@@ -304,8 +291,9 @@ def cmd_compare(a: argparse.Namespace) -> int:
     def items(text):
         return [x.strip() for x in text.split(",") if x.strip()]
 
-    if a.timeout is not None and not a.timeout > 0:
-        raise ConfigError(f"--timeout must be > 0 seconds, got {a.timeout}")
+    from bridge.sweep import check_engine_flags
+
+    check_engine_flags(a)
     trials = compare.expand(items(a.policies), items(a.scenarios), list(range(a.seeds)),
                             a.steps)  # fmt: skip
     stamp = default_out()

@@ -715,9 +715,9 @@ def bench_report(r: dict) -> str:
 # -- the command -------------------------------------------------------------------------
 
 
-def add_sweep_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep specification")
-    p.add_argument("--out", default=None, help="sweep folder (default: runs/sweep-<spec>)")
+def add_engine_flags(p: argparse.ArgumentParser, timeout_note: str = "") -> None:
+    """``--address``, ``--cpus``, ``--timeout``: where and how the engine runs trials (the
+    flags of ``bridge sweep`` and ``bridge compare``)."""
     p.add_argument(
         "--address",
         default=None,
@@ -731,8 +731,22 @@ def add_sweep_flags(p: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="S",
-        help="per-trial timeout in seconds (overrides the spec's timeout_s)",
+        help="per-trial timeout in seconds, a trial past it is a timeout row" + timeout_note,
     )
+
+
+def check_engine_flags(a: argparse.Namespace) -> None:
+    """The engine flags' ranges (ConfigError naming the flag)."""
+    if a.cpus is not None and a.cpus < 1:
+        raise ConfigError(f"--cpus must be >= 1, got {a.cpus}")
+    if a.timeout is not None and not a.timeout > 0:
+        raise ConfigError(f"--timeout must be > 0 seconds, got {a.timeout}")
+
+
+def add_sweep_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep specification")
+    p.add_argument("--out", default=None, help="sweep folder (default: runs/sweep-<spec>)")
+    add_engine_flags(p, timeout_note=" (overrides the spec's timeout_s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.add_argument("--bench", action="store_true",
                    help="the speed case: 40 paper-world trials of 3000 steps, back to back "
@@ -742,10 +756,7 @@ def add_sweep_flags(p: argparse.ArgumentParser) -> None:
 
 
 def sweep_command(a: argparse.Namespace) -> int:
-    if a.cpus is not None and a.cpus < 1:
-        raise ConfigError(f"--cpus must be >= 1, got {a.cpus}")
-    if a.timeout is not None and not a.timeout > 0:
-        raise ConfigError(f"--timeout must be > 0 seconds, got {a.timeout}")
+    check_engine_flags(a)
     if a.bench:
         out = Path(a.out) if a.out else Path("runs") / time.strftime("sweep-bench-%Y%m%d-%H%M%S")
         if a.bench_trials < 1 or a.bench_steps < 1:

@@ -75,6 +75,20 @@ def test_a_trial_is_a_kinematic_command_line():
     assert e.resolved["preset"] == "circle-12" and e.resolved["seed"] == 1
 
 
+@pytest.mark.parametrize("flags, message", [
+    (["--cpus", "0"], "--cpus must be >= 1, got 0"),
+    (["--timeout", "0"], "--timeout must be > 0 seconds, got 0.0"),
+    (["--policies", "rvo"], "unknown policy 'rvo'"),
+])  # fmt: skip
+def test_bad_engine_flags_exit_2_before_anything_runs(tmp_path, capsys, flags, message):
+    out = tmp_path / "never"
+    assert main(["compare", "--scenarios", "polygon", "--seeds", "1", "--out", str(out),
+                 *flags]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
 def test_on_arrival_needs_a_preset(capsys):
     assert main(["kinematic", "--on-arrival", "leave", "--steps", "1", "--quiet"]) == 2
     assert "--on-arrival needs --preset" in capsys.readouterr().err
