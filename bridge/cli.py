@@ -221,6 +221,13 @@ def build_parser() -> Parser:
         "and seed from its files as in bridge run; --set KEY=VALUE overrides bridge.* "
         "params; every learner is placed at step 0 (departure times are SUMO's)",
     )  # fmt: skip
+    from bridge.layout import ON_ARRIVAL
+
+    k.add_argument(
+        "--on-arrival", default=None, choices=ON_ARRIVAL,
+        help="with --preset: what every car does at its last goal (default: the preset's "
+        "own; bridge compare runs the encounter presets with leave)",
+    )  # fmt: skip
     # defaults a --scenario replaces by its own (its <end> and <seed>) unless given
     k.set_defaults(handler=cmd_kinematic, steps=Default(10000), seed=Default(0))
     add_run_parser(sub)
@@ -255,13 +262,16 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 def add_compare_parser(sub) -> None:
     """``bridge compare`` (issue 9)."""
     from bridge import compare, policy, variants
+    from bridge.sweep import add_engine_flags
 
     c = sub.add_parser(
         "compare",
         help="policies x scenarios x seeds on paired worlds: table.md, results.parquet, figure",
         description="Run every policy on every scenario for every seed (the same spawns and "
         "destinations under every policy) and write table.md (mean +- sd over seeds), "
-        "results.parquet (one row per run) and compare.png. Policies: "
+        "results.parquet (one row per run) and compare.png. Every run is a bridge kinematic "
+        "run in a Ray worker (the bridge sweep engine), with its folder under --out; "
+        "rerunning into the same --out runs only the trials not finished there. Policies: "
         + policy.help_text() + ". Variants of the learned model: " + variants.help_text()
         + ". Scenarios: " + ", ".join(compare.scenario_names()) + ".",
     )  # fmt: skip
@@ -274,8 +284,11 @@ def add_compare_parser(sub) -> None:
         default=None,
         help="total steps of every run (default: each scenario's own length)",
     )
-    c.add_argument("--out", default=None, help="output folder (default: runs/compare-<time>)")
-    c.add_argument("--quiet", action="store_true", help="no progress lines")
+    c.add_argument("--out", default=None,
+                   help="comparison folder (default: runs/compare-<time>); rerunning into "
+                   "the same folder runs only the trials not finished there")  # fmt: skip
+    add_engine_flags(c)
+    c.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     c.set_defaults(handler=cmd_compare)
 
 
@@ -286,31 +299,30 @@ def cmd_compare(a: argparse.Namespace) -> int:
     def items(text):
         return [x.strip() for x in text.split(",") if x.strip()]
 
+    from bridge.sweep import check_engine_flags
+
+    check_engine_flags(a)
     trials = compare.expand(items(a.policies), items(a.scenarios), list(range(a.seeds)),
                             a.steps)  # fmt: skip
     stamp = default_out()
     out = Path(a.out) if a.out else stamp.with_name("compare-" + stamp.name)
-    if out.exists() and (out / "results.parquet").exists():
-        raise ConfigError(f"output folder {out} already holds a comparison; choose another --out")
-    for t in trials:  # every policy's library before the first run, not after an hour
-        from bridge.policy import build
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a folder")
+    compare.check_libraries(items(a.policies))  # before the first run, not after an hour
+    try:
+        rows = compare.compare(trials, out, a.address, a.cpus, a.timeout, a.quiet)
+    except KeyboardInterrupt:
+        print(f"bridge compare: interrupted; finished trials are kept in {out} (rerun the "
+              "same command to continue)", file=sys.stderr)  # fmt: skip
+        return 130
+    from bridge.sweep import STATUSES
 
-        build(t.setup()[0])
-
-    def progress(k, n, row):
-        if not a.quiet:
-            print(
-                f"[{k}/{n}] {row['scenario']} {row['policy']} seed {row['seed']}: "
-                f"{row['status']}, {row['wall_time_s']:.1f} s",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    compare.compare(trials, out, progress)
+    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     if not a.quiet:
         print((out / "table.md").read_text())
-        print(f"outputs in {out}")
-    return 0
+        print(f"{len(rows)} trials: " + ", ".join(f"{v} {k}" for k, v in counts.items())
+              + f"; outputs in {out}")  # fmt: skip
+    return 1 if counts["failed"] else 0  # as bridge sweep: a timeout is a result
 
 
 def add_bench_parser(sub) -> None:
@@ -451,6 +463,8 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
                           "the checkpoint's configuration)")  # fmt: skip
     if a.resume is not None and a.preset is not None:
         raise ConfigError("--preset and --resume exclude each other (a checkpoint has its state)")
+    if a.on_arrival is not None and a.preset is None:
+        raise ConfigError("--on-arrival needs --preset (the random spawn redraws destinations)")
     if a.resume is not None:
         ckpt = Path(a.resume)
         try:
@@ -486,6 +500,9 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
             from bridge.presets import preset_run
 
             config, initial, info = preset_run(a.preset, config)
+            if a.on_arrival is not None:
+                initial = dataclasses.replace(initial, on_arrival=a.on_arrival)
+                info["preset"]["on_arrival"] = a.on_arrival
             extra.update(info)
         start = 0
         out = prepare_out(Path(a.out) if a.out else default_out(), resuming=False)
