@@ -266,13 +266,20 @@ def resolve_kinematic(keys: Mapping, where: str = "spec") -> dict:
             named = text if text.startswith(key) else f"{key} = {value!r}: {text}"
             raise ConfigError(f"{where}: {named}") from None
     ns = _kinematic_namespace(keys, where)
-    _config_of(ns, model_config, where)
+    config = _config_of(ns, model_config, where)
     known = [*PRESETS, *BENCHMARKS]  # as ``bridge kinematic --preset``
     if ns.preset is not None and ns.preset not in known:
         raise ConfigError(f"{where}: preset = {ns.preset!r} is not one of {', '.join(known)}")
     if ns.on_arrival is not None and ns.preset is None:
         raise ConfigError(f"{where}: on_arrival needs a preset")
-    return {k: getattr(ns, k) for k in kinematic_keys()}
+    resolved = {k: getattr(ns, k) for k in kinematic_keys()}
+    # the columns say what the run uses: a variant sets model options, a preset its world
+    resolved.update({k: v for k, v in dataclasses.asdict(config.model).items() if k in resolved})
+    if ns.preset is not None:
+        from bridge.presets import SIZE, get_preset
+
+        resolved.update(n=get_preset(ns.preset).n, size=SIZE)
+    return resolved
 
 
 def _config_of(ns: argparse.Namespace, model_config, where: str) -> RunConfig:

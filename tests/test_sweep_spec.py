@@ -320,3 +320,13 @@ def test_the_study_specs_expand_to_the_runs_the_notes_report():
     }
     tau = S.expand(S.load_spec("scenarios/sweeps/study-tau.toml"))
     assert len(tau) == 27 and {t.resolved["steps"] for t in tau} == {2000}
+
+
+def test_the_resolved_keys_are_what_the_run_uses():
+    """A variant's options and a preset's world show in the results columns."""
+    got = S.resolve_kinematic({"variant": "stabilised"})
+    assert (got["inputs"], got["grad_clip"], got["lambda1"], got["lambda2"]) == (
+        "log1p", 1.0, 3e7, 3e7)  # fmt: skip
+    got = S.resolve_kinematic({"preset": "circle-24"})
+    assert (got["n"], got["size"]) == (24, 5000.0)
+    assert S.resolve_kinematic({})["inputs"] == "raw"
