@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 from scipy.spatial import cKDTree
 
 from bridge.config import ConfigError
@@ -91,8 +92,9 @@ class Run:
         summary: ``summary.json`` as a dict.
         trace: ``trace.parquet`` (model units, centres) or None.
         fcd: the FCD with centres (front-bumper -> centre by ``world.car_length``) or None.
-        mean_loss: ``[T, 4]`` mean (H, phi0, phi1, phi2) at every step, from the last
-            checkpoint (full resolution even when the trace keeps every K-th step), else
+        mean_loss: ``[T, 4]`` mean (H, phi0, phi1, phi2) at every step, from
+            ``loss.parquet`` (full resolution even when the trace keeps every K-th step),
+            else (a run written before that table) the last checkpoint's history, else
             averaged from the trace.
         loss_steps: ``[T]`` the steps of ``mean_loss``.
     """
@@ -138,15 +140,43 @@ def last_checkpoint(directory: Path) -> Path | None:
     return best
 
 
+def read_loss(path) -> tuple[np.ndarray, np.ndarray]:
+    """``loss.parquet`` of a run: ``(mean loss [T, 4] (H, phi0, phi1, phi2), steps [T])``."""
+    path = Path(path)
+    try:
+        t = pq.read_table(path, columns=["step", "H", "H0", "H1", "H2"])
+    except Exception as e:
+        raise ConfigError(f"cannot read loss table {path}: {type(e).__name__}: {e}") from None
+    steps = t["step"].to_numpy()
+    loss = np.column_stack([t[c].to_numpy() for c in ("H", "H0", "H1", "H2")])
+    return loss.astype(np.float64).reshape(-1, 4), steps.astype(np.int64)
+
+
 def checkpoint_mean_loss(path: Path) -> np.ndarray:
-    """``[T, 4]`` mean loss per step stored in a checkpoint's metrics."""
+    """``[T, 4]`` mean loss per step up to a checkpoint's step.
+
+    From the ``loss.parquet`` beside it (the rows before its step), else from the history
+    a checkpoint written before that table holds.
+    """
+    path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-        h = np.asarray(meta["metrics"]["mean_loss"], dtype=np.float64)
+            step = int(z["step"])
+        metrics = meta["metrics"]
     except (OSError, ValueError, KeyError) as e:
         raise ConfigError(f"cannot read checkpoint {path}: {e}") from None
-    return h.reshape(-1, 4)
+    if "mean_loss" in metrics:
+        h = np.asarray(metrics["mean_loss"], dtype=np.float64)
+        return h.reshape(-1, 4)
+    table = path.parent / "loss.parquet"
+    if not table.is_file():
+        raise ConfigError(f"checkpoint {path} keeps no loss history and there is no {table}")
+    loss, steps = read_loss(table)
+    keep = steps < step
+    if not np.array_equal(steps[keep], np.arange(step)):
+        raise ConfigError(f"{table} does not hold every step before {step} of checkpoint {path}")
+    return loss[keep]
 
 
 def read_run(directory) -> Run:
@@ -169,7 +199,9 @@ def read_run(directory) -> Run:
         fcd_path = None
     fcd = read_fcd(fcd_path, lengths=fcd_lengths(summary)) if fcd_path is not None else None
     ckpt = last_checkpoint(d)
-    if ckpt is not None:
+    if (d / "loss.parquet").is_file():
+        loss, steps = read_loss(d / "loss.parquet")
+    elif ckpt is not None:  # a run written before loss.parquet
         loss = checkpoint_mean_loss(ckpt)
         steps = np.arange(len(loss))
     elif trace is not None:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from bridge.metrics import rectangles_overlap
+from bridge.metrics import ExactSum, rectangles_overlap
 
 TTC_THRESHOLD = 50.0  # steps
 DEADLOCK_STEPS = 500
@@ -66,8 +66,9 @@ class Evaluation:
     near_events: int = 0
     near_pair_steps: int = 0
     body_steps: int = 0
-    trip_ratios: list = field(default_factory=list)
-    path_ratios: list = field(default_factory=list)
+    # exact running sums, not lists: the state stays O(1) in the run's length
+    trip_ratios: ExactSum = field(default_factory=ExactSum)
+    path_ratios: ExactSum = field(default_factory=ExactSum)
     deadlock_events: int = 0
     deadlocked_ids: set = field(default_factory=set)
     arrived_ids: set = field(default_factory=set)
@@ -119,8 +120,8 @@ class Evaluation:
             if arrived[j]:
                 straight = max(t[1] - self.arrival_radius, 1e-9)
                 taken = step + 1 - t[0]
-                self.trip_ratios.append(taken * self.eps / (straight / self.cruise))
-                self.path_ratios.append(t[2] / straight)
+                self.trip_ratios.add(taken * self.eps / (straight / self.cruise))
+                self.path_ratios.add(t[2] / straight)
                 self.arrived_ids.add(i)
                 t[0] = -1  # the next step starts a new trip
         if self.all_arrived_step is None and self.seen_ids and self.arrived_ids >= self.seen_ids:
@@ -170,9 +171,6 @@ class Evaluation:
         return sum(1 for i, t in self.trips.items() if t[5] and t[0] != -1 and i in self._present)
 
     def summary(self) -> dict:
-        def mean(x):
-            return float(np.mean(x)) if len(x) else math.nan
-
         ratio = math.nan
         if self.all_arrived_step is not None and self.first_free_flow > 0:
             ratio = self.all_arrived_step * self.eps / self.first_free_flow
@@ -182,8 +180,8 @@ class Evaluation:
             "near_miss_pair_steps_per_1000": (
                 1000.0 * self.near_pair_steps / self.body_steps if self.body_steps else math.nan
             ),
-            "trip_time_ratio": mean(self.trip_ratios),
-            "path_length_ratio": mean(self.path_ratios),
+            "trip_time_ratio": self.trip_ratios.mean(),
+            "path_length_ratio": self.path_ratios.mean(),
             "deadlock_events": self.deadlock_events,
             "deadlocked_bodies": len(self.deadlocked_ids),
             "deadlocked_at_end": self.deadlocked_at_end(),
@@ -198,7 +196,7 @@ class Evaluation:
         return {
             "near_events": self.near_events, "near_pair_steps": self.near_pair_steps,
             "body_steps": self.body_steps,
-            "trip_ratios": self.trip_ratios, "path_ratios": self.path_ratios,
+            "trip_ratios": self.trip_ratios.state(), "path_ratios": self.path_ratios.state(),
             "deadlock_events": self.deadlock_events,
             "deadlocked_ids": sorted(self.deadlocked_ids),
             "arrived_ids": sorted(self.arrived_ids), "seen_ids": sorted(self.seen_ids),
@@ -211,7 +209,7 @@ class Evaluation:
     def restore(self, d: dict) -> None:
         self.near_events, self.near_pair_steps = d["near_events"], d["near_pair_steps"]
         self.body_steps = d["body_steps"]
-        self.trip_ratios, self.path_ratios = list(d["trip_ratios"]), list(d["path_ratios"])
+        self.trip_ratios, self.path_ratios = (_exact(d[k]) for k in ("trip_ratios", "path_ratios"))
         self.deadlock_events = d["deadlock_events"]
         self.deadlocked_ids = set(d["deadlocked_ids"])
         self.arrived_ids, self.seen_ids = set(d["arrived_ids"]), set(d["seen_ids"])
@@ -221,3 +219,13 @@ class Evaluation:
         self._present = set(d["present"])
         self.by_kind = {k: list(v) for k, v in d["by_kind"].items()}
         self._overlap = {tuple(p) for p in d["overlap"]}
+
+
+def _exact(d) -> ExactSum:
+    """An exact sum from a checkpoint (a list of terms: one written before the sums)."""
+    if isinstance(d, dict):
+        return ExactSum.from_state(d)
+    acc = ExactSum()
+    for x in d:
+        acc.add(math.nan if x is None else x)
+    return acc

@@ -444,25 +444,122 @@ class CollisionCounter:
         return CollisionCounter(**d, _ids=ids, _pairs=pairs)
 
 
+class ExactSum:
+    """A sum of floats kept exactly (Shewchuk's partials, as :func:`math.fsum`), so that
+    a mean over a run of any length is the correctly rounded one, in O(1) memory (a few
+    partials) and the same after a resume.
+
+    Non-finite terms are summed apart (``special``), so a NaN or an infinity comes out as
+    it would from a plain sum.
+    """
+
+    __slots__ = ("partials", "special", "count")
+
+    def __init__(self, partials=(), special: float = 0.0, count: int = 0) -> None:
+        self.partials = [float(x) for x in partials]
+        self.special, self.count = float(special), int(count)
+
+    def add(self, x: float) -> None:
+        x = float(x)
+        self.count += 1
+        if not math.isfinite(x):
+            self.special += x
+            return
+        i, partials = 0, self.partials
+        for y in partials:
+            if abs(x) < abs(y):
+                x, y = y, x
+            hi = x + y
+            lo = y - (hi - x)
+            if lo:
+                partials[i] = lo
+                i += 1
+            x = hi
+        partials[i:] = [x]
+
+    @property
+    def total(self) -> float:
+        return self.special if self.special != 0.0 else math.fsum(self.partials)
+
+    def mean(self) -> float:
+        """The correctly rounded mean (NaN when empty)."""
+        if not self.count:
+            return math.nan
+        if self.special != 0.0:
+            return self.special
+        return math.fsum(self.partials) / self.count
+
+    def state(self) -> dict:
+        # the special sum as text: JSON has no NaN or infinity, and its sign matters
+        return {"partials": list(self.partials), "special": repr(self.special),
+                "count": self.count}  # fmt: skip
+
+    @staticmethod
+    def from_state(d: dict) -> ExactSum:
+        return ExactSum(d["partials"], float(d["special"]), d["count"])
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, ExactSum) and repr(self.state()) == repr(other.state())
+
+    def __repr__(self) -> str:
+        return f"ExactSum({self.total!r}, count={self.count})"
+
+
+def _row(x) -> list[float]:
+    """A mean-loss row from JSON (null: NaN)."""
+    return [math.nan if v is None else float(v) for v in x]
+
+
 @dataclass
 class RunMetrics:
     """Everything the summary reports, accumulated step by step (checkpointable).
 
+    The state is O(1) in the run's length: the first :data:`TAU_WINDOW` rows of the mean
+    loss (the tau fit's window), the last row, an exact running sum of H after the window
+    (the plateau) and of the trip times. The whole per-step history goes to ``loss.parquet``
+    (:class:`bridge.recording.LossWriter`).
+
     Attributes:
-        mean_loss: per step, (H, phi0, phi1, phi2) averaged over learning particles.
+        steps: steps recorded.
+        head: ``[<= TAU_WINDOW][4]`` the first rows of (H, phi0, phi1, phi2) averaged over
+            the learning particles; last: the latest row (None before the first step).
+        plateau: H summed over the steps from :data:`TAU_WINDOW` on.
         particle_steps: learning-particle steps simulated.
-        arrivals: arrivals counted; trip_times: steps from destination draw to arrival.
+        arrivals: arrivals counted; trip_steps: their trip times (steps from destination
+            draw to arrival) summed; last_trips: the trip times of the latest step.
         arrived_ids: ids that arrived at least once; seen_ids: every learning id.
     """
 
-    mean_loss: list = field(default_factory=list)
+    steps: int = 0
+    head: list = field(default_factory=list)
+    last: list | None = None
+    plateau: ExactSum = field(default_factory=ExactSum)
     particle_steps: int = 0
     arrivals: int = 0
-    trip_times: list = field(default_factory=list)
+    trip_steps: int = 0
     arrived_ids: set = field(default_factory=set)
     seen_ids: set = field(default_factory=set)
     collisions: CollisionCounter = field(default_factory=CollisionCounter)
+    last_trips: list = field(default_factory=list, compare=False)
     _last_ids: object = field(default=None, repr=False, compare=False)
+
+    def record_loss(self, row) -> None:
+        """One step's mean-loss row (H, phi0, phi1, phi2)."""
+        row = [float(x) for x in row]
+        if self.steps < TAU_WINDOW:
+            self.head.append(row)
+        else:
+            self.plateau.add(row[0])
+        self.last = row
+        self.steps += 1
+
+    @staticmethod
+    def from_mean_loss(rows) -> RunMetrics:
+        """Metrics of a mean-loss history ``[T, 4]`` alone (no particles, no arrivals)."""
+        m = RunMetrics()
+        for row in rows:
+            m.record_loss(row)
+        return m
 
     def record_step(self, ids, loss: np.ndarray, arrived: np.ndarray, trips,
                     scored: np.ndarray | None = None) -> None:  # fmt: skip
@@ -472,31 +569,33 @@ class RunMetrics:
         # (the loop checks the step is finite before it records it)
         if scored is not None:
             loss = loss[scored]
-        self.mean_loss.append(_column_means(loss).tolist() if len(loss) else [math.nan] * 4)
+        self.record_loss(_column_means(loss).tolist() if len(loss) else [math.nan] * 4)
         self.particle_steps += len(ids)
         if ids is not self._last_ids:  # the same id array while the set is unchanged
             self.seen_ids.update(map(str, ids.tolist() if isinstance(ids, np.ndarray) else ids))
             self._last_ids = ids
+        self.last_trips = []
         if trips is not None and arrived.any():
             self.arrivals += int(arrived.sum())
-            self.trip_times.extend(int(t) for t in trips[arrived])
+            self.last_trips = [int(t) for t in trips[arrived]]
+            self.trip_steps += sum(self.last_trips)
             self.arrived_ids.update(str(i) for i in np.asarray(ids)[arrived])
 
     def summary(self) -> dict:
-        h = np.asarray(self.mean_loss, dtype=np.float64).reshape(-1, 4)
+        head = np.asarray(self.head, dtype=np.float64).reshape(-1, 4)
         per_k = 1000.0 / self.particle_steps if self.particle_steps else math.nan
         c = self.collisions
-        plateau = h[TAU_WINDOW:, 0] if len(h) > TAU_WINDOW else h[:0, 0]
         return {
-            "steps": len(h),
+            "steps": self.steps,
             "particle_steps": self.particle_steps,
-            **_tau_entries(fit_decay(h[:, 0])),
-            "loss_initial": float(h[0, 0]) if len(h) else math.nan,
-            "loss_plateau": float(plateau.mean()) if len(plateau) else math.nan,
-            "loss_final": float(h[-1, 0]) if len(h) else math.nan,
+            **_tau_entries(fit_decay(head[:, 0])),
+            "loss_initial": float(head[0, 0]) if len(head) else math.nan,
+            "loss_plateau": self.plateau.mean(),
+            "loss_final": self.last[0] if self.last is not None else math.nan,
             "arrivals": self.arrivals,
             "share_arrived": len(self.arrived_ids) / len(self.seen_ids) if self.seen_ids else 0.0,
-            "mean_trip_time": float(np.mean(self.trip_times)) if self.trip_times else math.nan,
+            # an exact integer sum over a count: the correctly rounded mean
+            "mean_trip_time": self.trip_steps / self.arrivals if self.arrivals else math.nan,
             "collision_events": c.events,
             "collision_events_per_1000": c.events * per_k,
             "overlap_pair_steps": c.pair_steps,
@@ -512,10 +611,13 @@ class RunMetrics:
 
     def state(self) -> dict:
         return {
-            "mean_loss": self.mean_loss,
+            "steps": self.steps,
+            "head": self.head,
+            "last": self.last,
+            "plateau": self.plateau.state(),
             "particle_steps": self.particle_steps,
             "arrivals": self.arrivals,
-            "trip_times": self.trip_times,
+            "trip_steps": self.trip_steps,
             "arrived_ids": sorted(self.arrived_ids),
             "seen_ids": sorted(self.seen_ids),
             "collisions": self.collisions.state(),
@@ -523,14 +625,27 @@ class RunMetrics:
 
     @staticmethod
     def from_state(d: dict) -> RunMetrics:
+        common = {
+            "particle_steps": d["particle_steps"],
+            "arrivals": d["arrivals"],
+            "arrived_ids": set(d["arrived_ids"]),
+            "seen_ids": set(d["seen_ids"]),
+            "collisions": CollisionCounter.from_state(d["collisions"]),
+        }
+        if "mean_loss" in d:  # a checkpoint before loss.parquet: the whole history
+            m = RunMetrics.from_mean_loss(_row(x) for x in d["mean_loss"])
+            m.trip_steps = sum(int(t) for t in d["trip_times"])
+            for k, v in common.items():
+                setattr(m, k, v)
+            return m
+        last = d["last"]
         return RunMetrics(
-            mean_loss=[list(x) for x in d["mean_loss"]],
-            particle_steps=d["particle_steps"],
-            arrivals=d["arrivals"],
-            trip_times=list(d["trip_times"]),
-            arrived_ids=set(d["arrived_ids"]),
-            seen_ids=set(d["seen_ids"]),
-            collisions=CollisionCounter.from_state(d["collisions"]),
+            steps=d["steps"],
+            head=[_row(x) for x in d["head"]],
+            last=None if last is None else _row(last),
+            plateau=ExactSum.from_state(d["plateau"]),
+            trip_steps=d["trip_steps"],
+            **common,
         )
 
 

@@ -35,6 +35,9 @@ TRACE_SCHEMA = pa.schema(
     ]
     + [("arrived", pa.bool_())]
 )  # fmt: skip
+LOSS_SCHEMA = pa.schema(
+    [("step", pa.int64())] + [(c, pa.float64()) for c in ("H", "H0", "H1", "H2")]
+)
 FCD_SCHEMA = pa.schema(
     [
         ("timestep_time", pa.float64()),
@@ -265,6 +268,40 @@ class TraceWriter:
                 "id": np.concatenate([p[1] for p in parts])}  # fmt: skip
         cols.update({name: values[:, k] for k, name in enumerate(TRACE_FLOATS)})
         cols["arrived"] = np.concatenate([p[3] for p in parts])
+        return cols
+
+    def close(self) -> None:
+        self._buf.close()
+
+    def abandon(self) -> None:
+        self._buf.abandon()
+
+
+class LossWriter:
+    """``loss.parquet``: the mean loss (H, phi0, phi1, phi2) over the learning particles,
+    one row per step whatever ``--trace-every`` says (the history a checkpoint no longer
+    holds; :func:`bridge.analysis.read_run` reads it).
+
+    Args:
+        directory: output folder.
+        flush_every: rows buffered before a batch is flushed.
+        resume_step: on resume, the rows of steps before it are kept.
+    """
+
+    def __init__(self, directory: Path, flush_every: int, resume_step=None) -> None:
+        keep = None if resume_step is None else (lambda t: pc.less(t["step"], resume_step))
+        sink = TableSink(directory, "loss", LOSS_SCHEMA, keep)
+        self._buf = _Buffer(sink, flush_every, self._columns)
+
+    def write(self, step: int, row) -> None:
+        """``row``: (H, phi0, phi1, phi2) of ``step``."""
+        self._buf.add((step, row))
+
+    @staticmethod
+    def _columns(parts: list[tuple]) -> dict:
+        values = np.asarray([p[1] for p in parts], dtype=np.float64).reshape(-1, 4)
+        cols = {"step": np.array([p[0] for p in parts], dtype=np.int64)}
+        cols.update({name: values[:, k] for k, name in enumerate(LOSS_SCHEMA.names[1:])})
         return cols
 
     def close(self) -> None:

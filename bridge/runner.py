@@ -21,7 +21,7 @@ from bridge.backend import BackendError
 from bridge.config import ConfigError, RunConfig
 from bridge.coupling import Coupling, ModelDiverged
 from bridge.network import trainable_parameters
-from bridge.recording import TraceWriter, write_json
+from bridge.recording import LossWriter, TraceWriter, write_json
 
 
 @dataclass(frozen=True)
@@ -154,6 +154,18 @@ def execute(
         except BaseException:
             trace.abandon()
             raise
+        losses = LossWriter(out, o.flush_every, resume_step=resume)
+        written = coupling.metrics.steps
+
+        def record_loss() -> None:
+            # each step records at most one row; one that raised after recording it
+            # (a host error) still has it written
+            nonlocal written
+            m = coupling.metrics
+            if m.steps > written:
+                losses.write(m.steps - 1, m.last)
+                written = m.steps
+
         status, message = "completed", ""
         t0 = time.perf_counter()
         done0 = coupling.step_index
@@ -167,6 +179,7 @@ def execute(
                     status, message = "interrupted", f"interrupted at step {coupling.step_index}"
                     break
                 coupling.step()
+                record_loss()
                 bar.update(1)
                 k = coupling.step_index
                 if o.checkpoint_every and k % o.checkpoint_every == 0 and k < config.steps:
@@ -181,6 +194,8 @@ def execute(
             status, message = "error", str(e)
         finally:
             bar.close()
+            record_loss()
+            losses.close()
             wall = time.perf_counter() - t0
             end = {}
             # what the host knows at the end (e.g. SUMO: vehicles that never departed);

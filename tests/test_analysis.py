@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 
 from bridge import analysis as A
@@ -362,3 +363,29 @@ def test_the_metrics_table_says_no_fit_rather_than_a_tau():
                             "tau_fit": "no fit: R^2 = 0.10 < 0.5"})  # fmt: skip
     assert "no fit: R^2 = 0.10 < 0.5" in text and "nan" not in text
     assert "14.9 (R^2 0.88)" in A.metrics_table({"tau": 14.9, "tau_r2": 0.88, "tau_fit": "ok"})
+
+
+def test_read_run_takes_the_loss_history_from_loss_parquet(small_run):
+    run = A.read_run(small_run)
+    t = pq.read_table(small_run / "loss.parquet")
+    assert run.loss_steps.tolist() == t["step"].to_pylist() == list(range(60))
+    np.testing.assert_array_equal(run.mean_loss[:, 2], t["H1"].to_numpy())
+    ckpt = A.last_checkpoint(small_run)
+    np.testing.assert_array_equal(A.checkpoint_mean_loss(ckpt), run.mean_loss)
+
+
+def test_a_run_folder_from_before_loss_parquet_reads_its_checkpoint_s_history(small_run, tmp_path):
+    """An old folder: no loss.parquet, the history inside the checkpoint's metrics."""
+    old = tmp_path / "old"
+    shutil.copytree(small_run, old)
+    (old / "loss.parquet").unlink()
+    ckpt = A.last_checkpoint(old)
+    with np.load(ckpt) as z:
+        arrays = {k: z[k] for k in z.files if k != "meta"}
+        meta = json.loads(str(z["meta"]))
+    history = np.arange(240.0).reshape(60, 4) / 7.0
+    meta["metrics"] = {"mean_loss": history.tolist(), "trip_times": []}
+    np.savez(ckpt, meta=np.array(json.dumps(meta)), **arrays)
+    run = A.read_run(old)
+    np.testing.assert_array_equal(run.mean_loss, history)
+    assert run.loss_steps.tolist() == list(range(60))

@@ -22,18 +22,19 @@ def test_single_particle_drives_straight_to_its_destination_at_the_optimum():
 def test_arrival_redraws_destination_and_counts_trip():
     cfg = RunConfig(world=WorldConfig(n=1, size=600, arrival_radius=130), seed=1)
     sim = kinematic_world(cfg)
-    dests, arrived_at = [], []
+    dests, arrived_at, first_trip = [], [], None
     for k in range(3000):
         rec = sim.step()
         dests.append(rec.dest[0].copy())
         if rec.arrived[0]:
             arrived_at.append(k)
+            first_trip = sim.metrics.last_trips[0] if first_trip is None else first_trip
             assert np.hypot(*(rec.r_next[0] - rec.dest[0])) <= 130
     assert len(arrived_at) >= 2
     k = arrived_at[0]
     assert not np.array_equal(dests[k], dests[k + 1])
     assert sim.metrics.arrivals == len(arrived_at)
-    assert sim.metrics.trip_times[0] == arrived_at[0] + 1
+    assert first_trip == arrived_at[0] + 1
 
 
 def test_spawn_positions_never_overlap():
@@ -134,7 +135,10 @@ def _destination_runs(recs):
 def test_one_car_arrives_on_the_position_after_the_move_with_exact_trip_times():
     cfg = RunConfig(world=WorldConfig(n=1, size=500, arrival_radius=130), seed=1)
     sim = kinematic_world(cfg)
-    recs = [sim.step() for _ in range(4000)]
+    recs, trip_times = [], []
+    for _ in range(4000):
+        recs.append(sim.step())
+        trip_times += sim.metrics.last_trips
     # arrival is decided on r(t + eps): the step whose move ends within the radius, not
     # the step after it (whose r(t) is the same point)
     after = np.array([np.hypot(*(rec.r_next[0] - rec.dest[0])) for rec in recs])
@@ -145,9 +149,10 @@ def test_one_car_arrives_on_the_position_after_the_move_with_exact_trip_times():
     runs = _destination_runs(recs)
     assert [last for _, last in runs] == arrived_at[: len(runs)]
     # a trip time counts the steps that used the destination (spawn at step 0)
-    assert sim.metrics.trip_times == [last - first + 1 for first, last in runs]
-    assert sim.metrics.trip_times[0] == arrived_at[0] + 1
-    assert sim.metrics.trip_times[1:] == np.diff(arrived_at).tolist()
+    assert trip_times == [last - first + 1 for first, last in runs]
+    assert trip_times[0] == arrived_at[0] + 1
+    assert trip_times[1:] == np.diff(arrived_at).tolist()
+    assert sim.metrics.summary()["mean_trip_time"] == float(np.mean(trip_times))
 
 
 def test_kinematic_resume_across_arrivals_restores_trip_clocks_and_streams(tmp_path):
@@ -173,7 +178,8 @@ def test_kinematic_resume_across_arrivals_restores_trip_clocks_and_streams(tmp_p
     for a, b in zip(recs[cut:], rest, strict=True):
         for f in ("r", "v", "heading", "dest", "inputs", "loss", "r_next", "arrived"):
             assert np.array_equal(getattr(a, f), getattr(b, f)), (a.step, f)
-    assert resumed.metrics.trip_times == full.metrics.trip_times
+    assert resumed.metrics.trip_steps == full.metrics.trip_steps
+    assert resumed.metrics == full.metrics
     assert resumed.metrics.summary() == full.metrics.summary()
     assert np.array_equal(resumed.population.dest_step, full.population.dest_step)
     assert resumed.rng_world.bit_generator.state == full.rng_world.bit_generator.state

@@ -6,6 +6,7 @@ import numpy as np
 from bridge.metrics import (
     PERSON_PREFIX,
     CollisionCounter,
+    ExactSum,
     RunMetrics,
     contacts,
     exponential,
@@ -173,5 +174,81 @@ def test_tau_is_no_fit_where_the_exponential_does_not_describe_the_decay():
     # noise around a constant: whatever tau the fit finds, it explains nothing
     noise = fit_decay(0.9 + rng.normal(0, 0.01, 1000))
     assert not noise.ok
-    s = RunMetrics(mean_loss=[[y, 0, 0, 0] for y in 1.0 - 1e-4 * t]).summary()
+    s = RunMetrics.from_mean_loss([[y, 0, 0, 0] for y in 1.0 - 1e-4 * t]).summary()
     assert math.isnan(s["tau"]) and s["tau_fit"].startswith("no fit: tau = ")
+
+
+def _history(steps: int, seed: int = 0) -> np.ndarray:
+    """A mean-loss history ``[steps, 4]``: a decay to a noisy plateau (tau = 60 steps)."""
+    t = np.arange(steps, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    h = exponential(t, 0.5, 60.0, 0.7) + rng.normal(0, 1e-3, steps)
+    return np.column_stack([h, 0.1 * h, 0.2 * h, 0.3 * h])
+
+
+def test_summary_of_the_o1_state_is_the_whole_history_s_summary():
+    """Computed here from the whole history: the fit of its first 1000 steps, the exact
+    mean of H after them (math.fsum), the first and last rows, the mean trip time."""
+    h = _history(3000)
+    m = RunMetrics()
+    trips = []
+    for k, row in enumerate(h):
+        arrived = np.array([k % 7 == 3, k % 11 == 5])
+        trip = np.array([k % 13 + 1, k % 17 + 2])
+        trips += trip[arrived].tolist()
+        m.record_step(np.array(["a", "b"]), np.repeat(row[None], 2, 0), arrived, trip)
+        assert m.last_trips == trip[arrived].tolist()
+    s = m.summary()
+    want = fit_decay(h[:1000, 0])
+    assert want.ok and s["tau"] == want.tau and s["tau_r2"] == want.r2
+    assert s["loss_plateau"] == math.fsum(h[1000:, 0]) / 2000
+    assert abs(s["loss_plateau"] - h[1000:, 0].mean()) < 1e-15
+    assert s["loss_initial"] == h[0, 0] and s["loss_final"] == h[-1, 0]
+    assert s["steps"] == 3000 and s["arrivals"] == len(trips)
+    assert s["mean_trip_time"] == float(np.mean(trips))
+    assert m.head == h[:1000].tolist()
+
+
+def test_run_metrics_state_does_not_grow_with_the_run_s_length():
+    sizes = []
+    for steps in (1500, 15000):
+        m = RunMetrics.from_mean_loss(_history(steps))
+        again = RunMetrics.from_state(json.loads(json.dumps(m.state())))
+        assert again == m and again.summary()["loss_plateau"] == m.summary()["loss_plateau"]
+        sizes.append(len(json.dumps(m.state())))
+    # the history alone would add ~80 bytes per step: 10^6 bytes between the two
+    assert abs(sizes[1] - sizes[0]) < 200, sizes
+
+
+def test_a_state_written_with_the_whole_history_restores_to_the_same_summary():
+    h = _history(1500)
+    new = RunMetrics.from_mean_loss(h)
+    new.arrivals, new.trip_steps = 3, 4 + 5 + 9
+    old = {"mean_loss": h.tolist(), "trip_times": [4, 5, 9], "particle_steps": 0,
+           "arrivals": 3, "arrived_ids": [], "seen_ids": [],
+           "collisions": new.collisions.state()}  # fmt: skip
+    got, want = RunMetrics.from_state(old).summary(), new.summary()
+    assert json.dumps(got, sort_keys=True) == json.dumps(want, sort_keys=True)
+    assert got["mean_trip_time"] == 6.0 and got["loss_plateau"] == math.fsum(h[1000:, 0]) / 500
+
+
+def test_exact_sum_is_the_correctly_rounded_sum_and_survives_json():
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.normal(0, 1, 5000) * 10.0 ** rng.integers(-20, 20, 5000),
+                        [1e100, 1.0, -1e100]])  # fmt: skip
+    acc = ExactSum()
+    for v in x:
+        acc.add(v)
+    assert acc.total == math.fsum(x) and acc.count == len(x)
+    assert acc.mean() == math.fsum(x) / len(x)
+    assert len(acc.partials) < 50
+    again = ExactSum.from_state(json.loads(json.dumps(acc.state())))
+    again.add(0.5), acc.add(0.5)
+    assert again == acc and again.total == math.fsum([*x, 0.5])
+    nan = ExactSum()
+    for v in (1.0, math.inf, 2.0):
+        nan.add(v)
+    assert nan.mean() == math.inf
+    nan.add(-math.inf)
+    assert math.isnan(ExactSum.from_state(json.loads(json.dumps(nan.state()))).mean())
+    assert math.isnan(ExactSum().mean())

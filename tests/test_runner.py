@@ -70,3 +70,35 @@ def test_a_fresh_copy_will_compile_and_says_so(tmp_path):
     assert p.stdout.strip() == "True", p.stderr[-800:]
     assert main([*SMALL, "--steps", "2", "--out", str(tmp_path / "warm")]) == 0
     assert will_compile(RunConfig()) is False
+
+
+def test_checkpoint_size_does_not_grow_with_the_step_count(tmp_path):
+    """Two lengths past the tau window: the same N, checkpoints of the same size (the
+    per-step history alone took ~340 bytes a step: ~400 kB between these two)."""
+    sizes = {}
+    for steps in (1100, 2300):
+        out = tmp_path / str(steps)
+        assert main([*SMALL, "--steps", str(steps), "--trace-every", "100", "--out",
+                     str(out)]) == 0  # fmt: skip
+        with np.load(out / f"checkpoint-{steps}.npz") as z:
+            sizes[steps] = len(str(z["meta"]))
+    assert abs(sizes[2300] - sizes[1100]) < 300, sizes
+
+
+def test_loss_table_has_every_step_and_resumes_like_the_trace(tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    common = [*SMALL, "--trace-every", "7"]
+    assert main([*common, "--steps", "60", "--trace-every", "1", "--out", str(full)]) == 0
+    assert main([*common, "--steps", "30", "--checkpoint-every", "10", "--out", str(part)]) == 0
+    assert main(["kinematic", "--resume", str(part / "checkpoint-20.npz"), "--steps", "60",
+                 "--quiet"]) == 0  # fmt: skip
+    loss = pq.read_table(part / "loss.parquet")
+    assert loss.column_names == ["step", "H", "H0", "H1", "H2"]
+    assert loss["step"].to_pylist() == list(range(60))  # every step, whatever --trace-every
+    assert loss.equals(pq.read_table(full / "loss.parquet"))
+    # computed from the full trace: the mean over the cars of each step
+    tr = pq.read_table(full / "trace.parquet").to_pandas()
+    g = tr.groupby("step")[["H", "H0", "H1", "H2"]].mean()
+    got = loss.to_pandas().set_index("step")
+    np.testing.assert_allclose(got.to_numpy(), g.to_numpy(), rtol=1e-12, atol=0)
+    assert not list(part.glob("*.partial.arrows"))
