@@ -521,8 +521,9 @@ class RunMetrics:
 
     Attributes:
         steps: steps recorded.
-        head: ``[<= TAU_WINDOW][4]`` the first rows of (H, phi0, phi1, phi2) averaged over
-            the learning particles; last: the latest row (None before the first step).
+        head: ``[<= TAU_WINDOW]`` H of the first steps (the tau fit's window, and the
+            first step's loss), averaged over the learning particles.
+        last: the latest row (H, phi0, phi1, phi2) (None before the first step).
         plateau: H summed over the steps from :data:`TAU_WINDOW` on.
         particle_steps: learning-particle steps simulated.
         arrivals: arrivals counted; trip_steps: their trip times (steps from destination
@@ -547,7 +548,7 @@ class RunMetrics:
         """One step's mean-loss row (H, phi0, phi1, phi2)."""
         row = [float(x) for x in row]
         if self.steps < TAU_WINDOW:
-            self.head.append(row)
+            self.head.append(row[0])
         else:
             self.plateau.add(row[0])
         self.last = row
@@ -582,14 +583,14 @@ class RunMetrics:
             self.arrived_ids.update(str(i) for i in np.asarray(ids)[arrived])
 
     def summary(self) -> dict:
-        head = np.asarray(self.head, dtype=np.float64).reshape(-1, 4)
+        head = np.asarray(self.head, dtype=np.float64)
         per_k = 1000.0 / self.particle_steps if self.particle_steps else math.nan
         c = self.collisions
         return {
             "steps": self.steps,
             "particle_steps": self.particle_steps,
-            **_tau_entries(fit_decay(head[:, 0])),
-            "loss_initial": float(head[0, 0]) if len(head) else math.nan,
+            **_tau_entries(fit_decay(head)),
+            "loss_initial": float(head[0]) if len(head) else math.nan,
             "loss_plateau": self.plateau.mean(),
             "loss_final": self.last[0] if self.last is not None else math.nan,
             "arrivals": self.arrivals,
@@ -641,7 +642,7 @@ class RunMetrics:
         last = d["last"]
         return RunMetrics(
             steps=d["steps"],
-            head=[_row(x) for x in d["head"]],
+            head=_row(d["head"]),
             last=None if last is None else _row(last),
             plateau=ExactSum.from_state(d["plateau"]),
             trip_steps=d["trip_steps"],

@@ -206,7 +206,7 @@ def test_summary_of_the_o1_state_is_the_whole_history_s_summary():
     assert s["loss_initial"] == h[0, 0] and s["loss_final"] == h[-1, 0]
     assert s["steps"] == 3000 and s["arrivals"] == len(trips)
     assert s["mean_trip_time"] == float(np.mean(trips))
-    assert m.head == h[:1000].tolist()
+    assert m.head == h[:1000, 0].tolist()
 
 
 def test_run_metrics_state_does_not_grow_with_the_run_s_length():
