@@ -67,3 +67,28 @@ def test_a_near_miss_is_counted_once_per_approach():
     lo = (3000 - reach - 2 * CRUISE * TTC_THRESHOLD) / (2 * CRUISE)
     hi = (3000 + reach) / (2 * CRUISE)
     assert abs(s["near_miss_pair_steps"] - (hi - lo)) <= 3
+
+
+def test_trip_and_path_ratios_are_exact_means_and_their_state_survives_a_checkpoint():
+    import json
+
+    from bridge.evaluation import Evaluation
+
+    lay = Layout([[0.0, 0.0], [0.0, 1000.0]], [[1.0, 0.0], [1.0, 0.0]],
+                 [[3000.0, 0.0], [0.0, 3000.0]], on_arrival="leave")  # fmt: skip
+    cfg = RunConfig(world=WorldConfig(n=2, size=5000), seed=0, policy=PolicyConfig("straight"))
+    c = kinematic_world(cfg, initial=lay, evaluate=True)
+    c.run(6000)
+    ev = c.evaluation
+    state = json.loads(json.dumps(ev.state()))
+    again = Evaluation(ev.eps, ev.cruise, ev.arrival_radius, ev.car_length)
+    again.restore(state)
+    assert json.dumps(again.summary(), sort_keys=True) == json.dumps(ev.summary(), sort_keys=True)
+    # a checkpoint written when the ratios were lists of every trip's ratio
+    taken = [math.ceil((d - 130) / CRUISE) for d in (3000.0, 2000.0)]
+    ratios = [t / ((d - 130) / CRUISE) for t, d in zip(taken, (3000.0, 2000.0), strict=True)]
+    old = dict(state, trip_ratios=ratios, path_ratios=[1.0, 1.0])
+    again.restore(old)
+    assert again.summary()["trip_time_ratio"] == math.fsum(ratios) / 2
+    assert again.summary()["path_length_ratio"] == 1.0
+    c.close()
