@@ -297,6 +297,10 @@ class LossWriter:
         """``row``: (H, phi0, phi1, phi2) of ``step``."""
         self._buf.add((step, row))
 
+    def flush(self) -> None:
+        """Hand the buffered rows to the stream on disk."""
+        self._buf.flush()
+
     @staticmethod
     def _columns(parts: list[tuple]) -> dict:
         values = np.asarray([p[1] for p in parts], dtype=np.float64).reshape(-1, 4)

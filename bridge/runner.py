@@ -166,6 +166,12 @@ def execute(
                 losses.write(m.steps - 1, m.last)
                 written = m.steps
 
+        def checkpoint() -> None:
+            # the loss rows before the checkpoint's step reach the disk first: after a
+            # crash, the resumed run keeps them (they are nowhere else)
+            losses.flush()
+            write_checkpoint(coupling, out, o.keep_checkpoints)
+
         status, message = "completed", ""
         t0 = time.perf_counter()
         done0 = coupling.step_index
@@ -183,11 +189,11 @@ def execute(
                 bar.update(1)
                 k = coupling.step_index
                 if o.checkpoint_every and k % o.checkpoint_every == 0 and k < config.steps:
-                    write_checkpoint(coupling, out, o.keep_checkpoints)
-            write_checkpoint(coupling, out, o.keep_checkpoints)
+                    checkpoint()
+            checkpoint()
         except ModelDiverged as e:
             status, message = "diverged", str(e)
-            write_checkpoint(coupling, out, o.keep_checkpoints)
+            checkpoint()
         except BackendError as e:
             # the host failed mid-step: no checkpoint of a half-done step, but the summary
             # with the metrics so far

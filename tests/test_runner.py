@@ -102,3 +102,31 @@ def test_loss_table_has_every_step_and_resumes_like_the_trace(tmp_path):
     got = loss.to_pandas().set_index("step")
     np.testing.assert_allclose(got.to_numpy(), g.to_numpy(), rtol=1e-12, atol=0)
     assert not list(part.glob("*.partial.arrows"))
+
+
+def test_after_a_crash_the_resumed_loss_table_is_the_unbroken_run_s(tmp_path):
+    """A hard crash (no clean-up) after the checkpoint at step 20, rows buffered: the
+    resume from it must still find every loss row before step 20 on disk."""
+    import subprocess
+    import sys
+
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert main([*SMALL, "--steps", "40", "--out", str(full)]) == 0
+    crash = (
+        "import os, sys\n"
+        "from bridge import coupling\n"
+        "from bridge.cli import main\n"
+        "step = coupling.Coupling.step\n"
+        "def dying(self):\n"
+        "    if self.step_index == 25:\n"
+        "        os._exit(9)\n"
+        "    return step(self)\n"
+        "coupling.Coupling.step = dying\n"
+        "main(sys.argv[1:])\n"
+    )
+    p = subprocess.run([sys.executable, "-c", crash, *SMALL, "--steps", "40",
+                        "--checkpoint-every", "10", "--out", str(part)])  # fmt: skip
+    assert p.returncode == 9 and not (part / "loss.parquet").exists()
+    assert main(["kinematic", "--resume", str(part / "checkpoint-20.npz"), "--steps", "40",
+                 "--quiet"]) == 0  # fmt: skip
+    assert pq.read_table(part / "loss.parquet").equals(pq.read_table(full / "loss.parquet"))
