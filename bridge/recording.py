@@ -261,6 +261,10 @@ class TraceWriter:
         values = np.concatenate((r, v, heading, dest, inputs, loss), axis=1)  # [n, 16]
         self._buf.add((step, np.asarray(ids, dtype=object), values, np.asarray(arrived, bool)))
 
+    def flush(self) -> None:
+        """Hand the buffered rows to the stream on disk."""
+        self._buf.flush()
+
     @staticmethod
     def _columns(parts: list[tuple]) -> dict:
         values = np.concatenate([p[2] for p in parts])

@@ -167,9 +167,10 @@ def execute(
                 written = m.steps
 
         def checkpoint() -> None:
-            # the loss rows before the checkpoint's step reach the disk first: after a
-            # crash, the resumed run keeps them (they are nowhere else)
+            # the loss and trace rows before the checkpoint's step reach the disk first:
+            # after a crash, the resumed run keeps them (the loss rows are nowhere else)
             losses.flush()
+            trace.flush()
             write_checkpoint(coupling, out, o.keep_checkpoints)
 
         status, message = "completed", ""

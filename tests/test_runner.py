@@ -130,3 +130,4 @@ def test_after_a_crash_the_resumed_loss_table_is_the_unbroken_run_s(tmp_path):
     assert main(["kinematic", "--resume", str(part / "checkpoint-20.npz"), "--steps", "40",
                  "--quiet"]) == 0  # fmt: skip
     assert pq.read_table(part / "loss.parquet").equals(pq.read_table(full / "loss.parquet"))
+    assert pq.read_table(part / "trace.parquet").equals(pq.read_table(full / "trace.parquet"))
