@@ -1,3 +1,11 @@
+import contextlib
+import glob
+import os
+import signal
+import subprocess
+import sys
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -61,3 +69,32 @@ def spec_file(tmp_path):
         return p
 
     return write
+
+
+def kill_after_finished(argv: list[str], out, finished: int = 2) -> dict:
+    """Run ``python -m bridge *argv`` in a session of its own and SIGKILL the driver and
+    its local Ray together once ``finished`` trial folders under ``out`` hold a summary.
+
+    Returns:
+        the finished trials' ``summary.json`` paths and their modification times.
+    """
+    proc = subprocess.Popen([sys.executable, "-m", "bridge", *argv], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        t0 = time.time()
+        while time.time() - t0 < 240 and proc.poll() is None:
+            if len(glob.glob(str(out / "*" / "summary.json"))) >= finished:
+                break
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)  # the driver and its local Ray, at once
+        proc.wait()
+    finally:
+        for pid in _session_processes(proc.pid):  # a Ray worker that outlived its raylet
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+    return {p: os.stat(p).st_mtime_ns for p in glob.glob(str(out / "*" / "summary.json"))}
+
+
+def _session_processes(sid: int) -> list[int]:
+    ps = subprocess.run(["ps", "-eo", "pid=,sid="], capture_output=True, text=True).stdout
+    return [int(p) for p, s in (line.split() for line in ps.splitlines()) if int(s) == sid]

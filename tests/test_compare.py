@@ -6,15 +6,12 @@ import glob
 import json
 import math
 import os
-import signal
 import statistics
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import kill_after_finished
 
 from bridge import compare
 from bridge.cli import main
@@ -183,30 +180,11 @@ def test_a_rerun_into_the_same_out_runs_nothing_again(grid, capsys):
     pd.testing.assert_frame_equal(before[cols], after[cols])
 
 
-def _session_processes(sid: int) -> list[int]:
-    ps = subprocess.run(["ps", "-eo", "pid=,sid="], capture_output=True, text=True).stdout
-    return [int(p) for p, s in (line.split() for line in ps.splitlines()) if int(s) == sid]
-
-
 def test_a_killed_compare_rerun_repeats_no_finished_trial(tmp_path):
     out = tmp_path / "killed"
     argv = ["compare", "--policies", "stabilised,straight", "--scenarios", "polygon", "--seeds",
             "4", "--steps", "1500", "--cpus", "2", "--quiet", "--out", str(out)]  # fmt: skip
-    proc = subprocess.Popen([sys.executable, "-m", "bridge", *argv], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    try:
-        t0 = time.time()
-        while time.time() - t0 < 240 and proc.poll() is None:
-            if len(glob.glob(str(out / "*" / "summary.json"))) >= 2:
-                break
-            time.sleep(0.05)
-        os.killpg(proc.pid, signal.SIGKILL)  # the driver and its local Ray, at once
-        proc.wait()
-    finally:
-        for pid in _session_processes(proc.pid):  # a Ray worker that outlived its raylet
-            with __import__("contextlib").suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-    finished = {p: os.stat(p).st_mtime_ns for p in glob.glob(str(out / "*" / "summary.json"))}
+    finished = kill_after_finished(argv, out)
     assert 2 <= len(finished) < 8, "the kill should land mid-comparison"
     assert not (out / "table.md").exists()
     assert main(argv) == 0

@@ -7,15 +7,12 @@ import glob
 import json
 import math
 import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
+from conftest import kill_after_finished
 
 from bridge import sweep as W
 from bridge import sweep_spec as S
@@ -91,34 +88,14 @@ def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys, spec
     capsys.readouterr()
 
 
-def _session_processes(sid: int) -> list[int]:
-    ps = subprocess.run(["ps", "-eo", "pid=,sid="], capture_output=True, text=True).stdout
-    return [int(p) for p, s in (line.split() for line in ps.splitlines()) if int(s) == sid]
-
-
 def test_killed_sweep_loses_only_running_trials(tmp_path, ray_local, spec_file):
     spec = spec_file(
         '[base]\nsteps = 3000\nn = 30\ntrace_every = 10\ninputs = "log1p"\n'
         "grad_clip = 1.0\n[grid]\nseeds = 8\n"
     )  # stabilised: no seed diverges
     out = tmp_path / "sweep"
-    proc = subprocess.Popen([sys.executable, "-m", "bridge", "sweep", str(spec), "--out",
-                             str(out), "--cpus", "2", "--quiet"], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    try:
-        t0 = time.time()
-        while time.time() - t0 < 240 and proc.poll() is None:
-            done = glob.glob(str(out / "*" / "summary.json"))
-            if len(done) >= 2:
-                break
-            time.sleep(0.05)
-        os.killpg(proc.pid, signal.SIGKILL)  # the driver and its local Ray, at once
-        proc.wait()
-    finally:
-        for pid in _session_processes(proc.pid):  # a Ray worker that outlived its raylet
-            with __import__("contextlib").suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-    finished = {p: os.stat(p).st_mtime_ns for p in glob.glob(str(out / "*" / "summary.json"))}
+    argv = ["sweep", str(spec), "--out", str(out), "--cpus", "2", "--quiet"]
+    finished = kill_after_finished(argv, out)
     assert 2 <= len(finished) < 8, "the kill should land mid-sweep"
     before = pd.read_parquet(out / "results.parquet")  # written after every result
     assert set(before["status"]) == {"completed"} and len(before) <= len(finished)
