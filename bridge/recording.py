@@ -99,15 +99,6 @@ def stream_batches(path: Path):
     return reader.schema, batches()
 
 
-def read_stream(path: Path) -> pa.Table | None:
-    """Every whole batch of an IPC stream as one table, tolerating a cut-off tail."""
-    got = stream_batches(path)
-    if got is None:
-        return None
-    schema, batches = got
-    return pa.Table.from_batches(list(batches), schema=schema)
-
-
 def parquet_batches(path: Path):
     """``(schema, iterator of record batches)`` of a Parquet file, read a batch at a time."""
     f = pq.ParquetFile(path)
