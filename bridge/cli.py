@@ -89,6 +89,20 @@ def add_model_flags(p: argparse.ArgumentParser, defaults: ModelConfig) -> None:
         "--grad-clip", type=float, default=defaults.grad_clip,
         help="stabiliser: per-particle gradient 2-norm cap (off by default)",
     )  # fmt: skip
+    g.add_argument(
+        "--speed-floor", type=float, default=defaults.speed_floor,
+        help="study option: slowest speed as a share of v_max, in [0, 0.5] (0.5: the paper, "
+        "cars never slow below half speed; 0: they can stop)",
+    )  # fmt: skip
+    g.add_argument(
+        "--extent", type=float, default=defaults.extent,
+        help="study option: size-aware distance, pair terms use the gap |dr| - extent "
+        "(0: the paper's centre distances)",
+    )  # fmt: skip
+    g.add_argument(
+        "--grad-steps", type=positive_int, default=defaults.grad_steps,
+        help="study option: gradient steps per time step (1: the paper)",
+    )  # fmt: skip
     g.add_argument("--dtype", default=defaults.dtype, choices=("float64", "float32"))
     g.add_argument("--device", default=defaults.device, help="torch device")
     g.add_argument(
@@ -173,7 +187,8 @@ def add_output_flags(p: argparse.ArgumentParser) -> None:
 def model_config(a: argparse.Namespace) -> ModelConfig:
     return ModelConfig(
         lambda1=a.lambda1, lambda2=a.lambda2, eta=a.eta, eps=a.eps, recurrence=a.recurrence,
-        order=a.order, inputs=a.inputs, grad_clip=a.grad_clip, dtype=a.dtype, device=a.device,
+        order=a.order, inputs=a.inputs, grad_clip=a.grad_clip, speed_floor=a.speed_floor,
+        extent=a.extent, grad_steps=a.grad_steps, dtype=a.dtype, device=a.device,
         kernel=a.kernel, cutoff=a.cutoff,
     )  # fmt: skip
 
@@ -536,7 +551,7 @@ class Default(int):
 SCENARIO_GIVES = (
     "n", "size", "car_length", "car_width", "arrival_radius", "preset", "resume", "variant",
     "policy", "lambda1", "lambda2", "eta", "eps", "recurrence", "order", "inputs", "grad_clip",
-    "dtype", "device", "kernel", "cutoff",
+    "speed_floor", "extent", "grad_steps", "dtype", "device", "kernel", "cutoff",
 )  # fmt: skip
 
 

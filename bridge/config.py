@@ -36,6 +36,14 @@ class ModelConfig:
         grad_clip: per-particle gradient 2-norm cap, or None (the paper: no cap).
         distance_floor: pair distances below this are clamped, so that coincident
             particles give finite terms (model length units).
+        speed_floor: the activation's slowest speed as a share of v_max. 0.5 (the paper):
+            speed = sigma(|z|) in [0.5, sigma(sqrt 2)]; below it the sigmoid is mapped
+            affinely onto [speed_floor, sigma(sqrt 2)], so a car can slow to that (0: stop).
+        extent: size-aware distance (model length units): the pair terms use the gap
+            d = max(|dr| - extent, distance_floor) for 1/d^3 and -(dv.dr)/(|dr| d^3),
+            still Galilean and permutation invariant. 0 (the paper): centre distances.
+        grad_steps: gradient steps per time step (MODEL.md steps 2-3 repeated with the
+            same x and h_{t-1}); 1 is the paper.
         dtype: ``float64`` (default) or ``float32``.
         device: torch device string (the torch kernel runs there).
         kernel: ``auto`` (compiled numba kernel on the CPU, torch elsewhere), ``numba``
@@ -55,6 +63,9 @@ class ModelConfig:
     inputs: str = "raw"
     grad_clip: float | None = None
     distance_floor: float = 1e-3
+    speed_floor: float = 0.5
+    extent: float = 0.0
+    grad_steps: int = 1
     dtype: str = "float64"
     device: str = "cpu"
     kernel: str = "auto"
@@ -68,6 +79,21 @@ class ModelConfig:
         _check_number("eps", self.eps, exclusive_minimum=0.0)
         _check_number("v_max", self.v_max, exclusive_minimum=0.0)
         _check_number("distance_floor", self.distance_floor, exclusive_minimum=0.0)
+        _check_number("speed_floor", self.speed_floor, minimum=0.0)
+        if self.speed_floor > 0.5:
+            raise ConfigError(f"speed_floor must be in [0, 0.5], got {self.speed_floor!r}")
+        _check_number("extent", self.extent, minimum=0.0)
+        if (
+            not isinstance(self.grad_steps, int)
+            or isinstance(self.grad_steps, bool)
+            or self.grad_steps < 1
+        ):
+            raise ConfigError(f"grad_steps must be an integer >= 1, got {self.grad_steps!r}")
+        if self.extent > 0.0 and self.cutoff is not None:
+            raise ConfigError(
+                "extent cannot be combined with cutoff (the cut-off's error "
+                "bound is derived for centre distances)"
+            )
         if not RECURRENCE_PATTERN.match(self.recurrence):
             raise ConfigError(
                 f"unknown recurrence {self.recurrence!r} (expected elman, sync or settle-K)"

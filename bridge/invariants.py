@@ -31,22 +31,30 @@ def safe_norm(vec: Tensor, floor: float) -> Tensor:
     return torch.sqrt(torch.clamp((vec * vec).sum(-1), min=floor * floor))
 
 
-def pair_kernel(dr: Tensor, dv: Tensor, floor: float) -> tuple[Tensor, Tensor]:
+def pair_kernel(dr: Tensor, dv: Tensor, floor: float, extent: float = 0.0) -> tuple[Tensor, Tensor]:
     """The two pair terms psi1, psi2 (before the lambda weights).
 
-    psi1 = 1/|dr|^3 and psi2 = -(dv . dr)/|dr|^4, with ``|dr|`` clamped to ``floor``.
+    psi1 = 1/|dr|^3 and psi2 = -(dv . dr)/|dr|^4, with ``|dr|`` clamped to ``floor``. With
+    a size-aware ``extent`` c > 0 (an option; the paper has none) the gap
+    d = max(|dr| - c, floor) replaces the distance: psi1 = 1/d^3 and
+    psi2 = -(dv . dr)/(|dr| d^3), so the terms diverge where the gap closes.
 
     Args:
         dr: ``[..., 2]`` r_alpha - r_beta.
         dv: ``[..., 2]`` v_alpha - v_beta.
         floor: distance floor (model length units).
+        extent: subtracted from the centre distance (model length units).
 
     Returns:
         ``(psi1, psi2)``, each ``[...]``.
     """
     d = safe_norm(dr, floor)
-    d2 = d * d
-    return 1.0 / (d2 * d), -(dv * dr).sum(-1) / (d2 * d2)
+    if extent == 0.0:
+        d2 = d * d
+        return 1.0 / (d2 * d), -(dv * dr).sum(-1) / (d2 * d2)
+    gap = torch.clamp(d - extent, min=floor)
+    gap3 = gap * gap * gap
+    return 1.0 / gap3, -(dv * dr).sum(-1) / (d * gap3)
 
 
 CHUNK_PAIRS = 1 << 22  # pairs per block: exact mode never builds an n x m array at large n
@@ -59,6 +67,7 @@ def all_pairs(
     body_vel: Tensor,
     floor: float,
     cutoff: float | None = None,
+    extent: float = 0.0,
 ) -> tuple[Tensor, Tensor]:
     """Sum the pair kernel over all bodies except each particle itself.
 
@@ -73,6 +82,7 @@ def all_pairs(
         body_vel: ``[m, 2]`` their velocities.
         floor: distance floor.
         cutoff: pairs at distance >= cutoff are left out (None: none are).
+        extent: the pair kernel's size-aware extent.
 
     Returns:
         ``(S1, S2)``, each ``[n]``: sums of psi1 and psi2 over beta != alpha.
@@ -86,7 +96,7 @@ def all_pairs(
         hi = min(n, lo + rows)
         dr = pos[lo:hi, None, :] - body_pos[None, :, :]
         dv = vel[lo:hi, None, :] - body_vel[None, :, :]
-        psi1, psi2 = pair_kernel(dr, dv, floor)
+        psi1, psi2 = pair_kernel(dr, dv, floor, extent)
         keep = cols[None, :] != torch.arange(lo, hi, device=pos.device)[:, None]
         if cutoff is not None:
             keep = keep & ((dr * dr).sum(-1) < cutoff * cutoff)
@@ -106,6 +116,7 @@ def interaction_terms(
     lambda2: float,
     floor: float,
     cutoff: float | None = None,
+    extent: float = 0.0,
 ) -> tuple[Tensor, Tensor]:
     """phi1 = lambda1 sum 1/d^3 and phi2 = -lambda2 sum dv.dr/d^4 (MODEL.md).
 
@@ -114,7 +125,7 @@ def interaction_terms(
     Returns:
         ``(phi1, phi2)``, each ``[n]``.
     """
-    s1, s2 = all_pairs(pos, vel, body_pos, body_vel, floor, cutoff)
+    s1, s2 = all_pairs(pos, vel, body_pos, body_vel, floor, cutoff, extent)
     return lambda1 * s1, lambda2 * s2
 
 
@@ -145,6 +156,7 @@ def activation_invariants(
     lambda2: float,
     floor: float,
     cutoff: float | None = None,
+    extent: float = 0.0,
 ) -> Tensor:
     """The input vector x(t) = (phi1, phi2, phi3, phi4) of every learning particle.
 
@@ -155,6 +167,8 @@ def activation_invariants(
     Returns:
         ``[n, 4]``.
     """
-    phi1, phi2 = interaction_terms(r, v, body_pos, body_vel, lambda1, lambda2, floor, cutoff)
+    phi1, phi2 = interaction_terms(
+        r, v, body_pos, body_vel, lambda1, lambda2, floor, cutoff, extent
+    )
     phi3, phi4 = destination_terms(r, v, dest, floor)
     return torch.stack((phi1, phi2, phi3, phi4), dim=-1)

@@ -49,7 +49,7 @@ import numpy as np
 from numba import njit, prange
 
 from bridge.learner import StepOutput
-from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY
+from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, SIGMA_MAX, Z_TINY
 
 MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
 # Below this many pairs a step is too short for threads to pay (and on a loaded 2-core
@@ -60,12 +60,16 @@ _NO_OFFSETS, _NO_NEIGHBOURS = np.zeros(1, np.int64), np.zeros(0, np.int64)
 _NH, _NI, _NR, _NS = N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS
 assert _NS % 4 == 0  # _receivers sums the senders in four interleaved parts
 
-#: The step's scalars. lam1, lam2, eta, eps, v_max: MODEL.md's; floor2: squared distance
-#: floor; shift: eps for first-order estimates of the others, 0 for zeroth order; mode, K:
-#: from :func:`mode_code`; log_inputs: the log1p stabiliser; clip: gradient cap (<= 0:
-#: none); use_list: visit the neighbour list (else every body); cutoff2: its squared radius.
-Model = namedtuple("Model", ("lam1", "lam2", "eta", "eps", "v_max", "floor2", "shift", "mode",
-                             "K", "log_inputs", "clip", "use_list", "cutoff2"))  # fmt: skip
+#: The step's scalars. lam1, lam2, eta, eps, v_max: MODEL.md's; floor, floor2: the distance
+#: floor and its square; shift: eps for first-order estimates of the others, 0 for zeroth
+#: order; mode, K: from :func:`mode_code`; log_inputs: the log1p stabiliser; clip: gradient
+#: cap (<= 0: none); use_list: visit the neighbour list (else every body); cutoff2: its
+#: squared radius; the options (ModelConfig): speed_floor and speed_k, the slope of
+#: :func:`bridge.network.speed_of` (<= 0: the paper's sigma); extent (0: centre
+#: distances); grad_steps.
+Model = namedtuple("Model", ("lam1", "lam2", "eta", "eps", "v_max", "floor", "floor2", "shift",
+                             "mode", "K", "log_inputs", "clip", "use_list", "cutoff2",
+                             "speed_floor", "speed_k", "extent", "grad_steps"))  # fmt: skip
 #: Parameters and hidden state: W ``[n, 26, 28]``, b ``[n, 26]``, h ``[n, 24]``.
 Net = namedtuple("Net", ("W", "b", "h"))
 #: The learning particles at t: r, v, heading, dest ``[n, 2]``.
@@ -89,15 +93,19 @@ Scratch = namedtuple("Scratch", ("ys", "ss", "xn", "sums", "w", "rho", "u", "act
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def pair(dx, dy, dvx, dvy, floor2):
+def pair(dx, dy, dvx, dvy, floor2, extent, floor):
     """The pair kernel with its gradient; mirrors :func:`bridge.invariants.pair_kernel`.
 
     psi1 = 1/d^3, psi2 = -(dv.dr)/d^4 with d = max(|dr|, floor). Below the floor d is a
-    constant, so only psi2's numerator varies. Branch-free, so pair loops vectorise.
+    constant, so only psi2's numerator varies. Branch-free, so pair loops vectorise (the
+    one branch, on the run's constant ``extent``, is the same for every pair; > 0 gives
+    :func:`pair_gap`).
 
     Returns:
         (psi1, psi2, dpsi1/ddr x, y, dpsi2/ddr x, y, dpsi2/ddv x, y).
     """
+    if extent > 0.0:
+        return pair_gap(dx, dy, dvx, dvy, floor2, extent, floor)
     d2 = dx * dx + dy * dy
     free = 1.0 if d2 >= floor2 else 0.0
     inv2 = 1.0 / max(d2, floor2)
@@ -108,6 +116,30 @@ def pair(dx, dy, dvx, dvy, floor2):
     g2 = 4.0 * dot * inv4 * inv2 * free
     return (psi1, -dot * inv4, g1 * dx, g1 * dy, -dvx * inv4 + g2 * dx, -dvy * inv4 + g2 * dy,
             -dx * inv4, -dy * inv4)  # fmt: skip
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def pair_gap(dx, dy, dvx, dvy, floor2, extent, floor):
+    """The size-aware pair kernel with its gradient; mirrors
+    :func:`bridge.invariants.pair_kernel` with ``extent`` > 0.
+
+    n = max(|dr|, floor), g = max(n - extent, floor): psi1 = 1/g^3, psi2 = -(dv.dr)/(n g^3).
+    Where a clamp binds, its variable is a constant (zero gradient), as in the reference.
+    """
+    d2 = dx * dx + dy * dy
+    free = 1.0 if d2 >= floor2 else 0.0
+    nrm = math.sqrt(max(d2, floor2))
+    gap = nrm - extent
+    open_ = free if gap >= floor else 0.0
+    ig = 1.0 / max(gap, floor)
+    ig3 = ig * ig * ig
+    inrm = 1.0 / nrm
+    dot = dvx * dx + dvy * dy
+    g1 = -3.0 * ig3 * ig * open_ * inrm
+    g2 = dot * inrm * inrm * ig3 * (free * inrm + 3.0 * ig * open_)
+    c = inrm * ig3
+    return (ig3, -dot * c, g1 * dx, g1 * dy, -dvx * c + g2 * dx, -dvy * c + g2 * dy, -dx * c,
+            -dy * c)  # fmt: skip
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -126,9 +158,10 @@ def log_input(a):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def velocity(w1, w2, c, s, v_max):
+def velocity(w1, w2, c, s, v_max, speed_floor, speed_k):
     """The velocity activation at heading (c, s); mirrors
-    :func:`bridge.network.velocity_activation`.
+    :func:`bridge.network.velocity_activation` (speed_k <= 0: the paper's sigma, else
+    :func:`bridge.network.speed_of` with slope speed_k).
 
     Returns:
         (ux, uy, z1, z2, |z|, small), small: |z|^2 < Z_TINY (forward, zero gradient).
@@ -142,6 +175,8 @@ def velocity(w1, w2, c, s, v_max):
     else:
         e1, e2 = z1 / nrm, z2 / nrm
     sg = 1.0 / (1.0 + math.exp(-nrm))
+    if speed_k > 0.0:
+        sg = speed_floor + (sg - 0.5) * speed_k
     l1, l2 = sg * e1, sg * e2
     return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
 
@@ -191,7 +226,7 @@ def phi0_terms(ux, uy, ox, oy, v_max, floor2):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def velocity_backward(gux, guy, c, s, z1, z2, nrm, small, v_max):
+def velocity_backward(gux, guy, c, s, z1, z2, nrm, small, v_max, speed_floor, speed_k):
     """dH/dw from g_u = dH/du, back through :func:`velocity` (the module docstring's
     derivation); mirrors autograd through :func:`bridge.network.velocity_activation`.
 
@@ -207,6 +242,9 @@ def velocity_backward(gux, guy, c, s, z1, z2, nrm, small, v_max):
         sg = 1.0 / (1.0 + math.exp(-nrm))
         dot = e1 * gl1 + e2 * gl2
         a = sg * (1.0 - sg) * dot
+        if speed_k > 0.0:
+            a *= speed_k
+            sg = speed_floor + (sg - 0.5) * speed_k
         bq = sg / nrm
         gz1 = a * e1 + bq * (gl1 - dot * e1)
         gz2 = a * e2 + bq * (gl2 - dot * e2)
@@ -233,6 +271,7 @@ def input_sums(lo, hi, lrn, bod, nbr, model, out):
     bx, by, bvx, bvy = bod.x, bod.y, bod.vx, bod.vy
     offsets, neighbours = nbr.offsets, nbr.indices
     cutoff2, floor2 = model.cutoff2, model.floor2
+    extent, floor = model.extent, model.floor
     for i in range(lo, hi):
         x, y, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
         s1 = 0.0
@@ -242,14 +281,18 @@ def input_sums(lo, hi, lrn, bod, nbr, model, out):
                 j = neighbours[k]
                 dx, dy = x - bx[j], y - by[j]
                 if dx * dx + dy * dy < cutoff2:
-                    p1, p2, _, _, _, _, _, _ = pair(dx, dy, vx - bvx[j], vy - bvy[j], floor2)
+                    p1, p2, _, _, _, _, _, _ = pair(
+                        dx, dy, vx - bvx[j], vy - bvy[j], floor2, extent, floor
+                    )
                     s1 += p1
                     s2 += p2
         else:
             for j in range(bx.shape[0]):
                 dx, dy = x - bx[j], y - by[j]
                 keep = 0.0 if j == i else 1.0
-                p1, p2, _, _, _, _, _, _ = pair(dx, dy, vx - bvx[j], vy - bvy[j], floor2)
+                p1, p2, _, _, _, _, _, _ = pair(
+                    dx, dy, vx - bvx[j], vy - bvy[j], floor2, extent, floor
+                )
                 s1 += keep * p1
                 s2 += keep * p2
         out[i - lo, 0], out[i - lo, 1] = s1, s2
@@ -267,6 +310,7 @@ def loss_sums(lo, hi, rho, u, bod, nbr, model, out):
     ex, ey, bvx, bvy = bod.ex, bod.ey, bod.vx, bod.vy
     offsets, neighbours = nbr.offsets, nbr.indices
     cutoff2, floor2 = model.cutoff2, model.floor2
+    extent, floor = model.extent, model.floor
     for i in range(lo, hi):
         q = i - lo
         px, py, ux, uy = rho[q, 0], rho[q, 1], u[q, 0], u[q, 1]
@@ -277,7 +321,7 @@ def loss_sums(lo, hi, rho, u, bod, nbr, model, out):
                 dx, dy = px - ex[j], py - ey[j]
                 if dx * dx + dy * dy < cutoff2:
                     p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
-                        dx, dy, ux - bvx[j], uy - bvy[j], floor2
+                        dx, dy, ux - bvx[j], uy - bvy[j], floor2, extent, floor
                     )
                     t1 += p1
                     t2 += p2
@@ -292,7 +336,7 @@ def loss_sums(lo, hi, rho, u, bod, nbr, model, out):
                 dx, dy = px - ex[j], py - ey[j]
                 keep = 0.0 if j == i else 1.0
                 p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
-                    dx, dy, ux - bvx[j], uy - bvy[j], floor2
+                    dx, dy, ux - bvx[j], uy - bvy[j], floor2, extent, floor
                 )
                 t1 += keep * p1
                 t2 += keep * p2
@@ -479,35 +523,21 @@ def _settle_update(net, lo, hi, model, scr, out):
 
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def _particles(lo, hi, net, lrn, bod, nbr, model, out):
-    """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.learner.step`),
-    in MODEL.md's four steps over the block (the module docstring maps them)."""
-    n = hi - lo
-    K = model.K
-    scr = Scratch(np.empty((n, K + 1, _NR)), np.empty((n, K + 1, _NS)), np.empty((n, _NI)),
-                  np.empty((n, 8)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
-                  np.empty((n, 4)), np.empty((n, 2)))  # fmt: skip
+def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
+    """Steps 2 and 3 of MODEL.md for particles lo <= i < hi, from the network inputs scr.xn
+    and the parameters ``net``: pass 1, the estimated next state, the loss there (written
+    to out.loss when ``first``), dH/dw and the update into out.W, out.b, out.grad_norm
+    (in place when ``net`` holds out's arrays: each particle's gradient is complete
+    before its rows are written)."""
     r, v, hd, dest = lrn.r, lrn.v, lrn.heading, lrn.dest
-    xn, sums, w, rho, u, act, gw = scr.xn, scr.sums, scr.w, scr.rho, scr.u, scr.act, scr.gw
-    inputs, loss = out.inputs, out.loss
+    sums, w, rho, u, act, gw = scr.sums, scr.w, scr.rho, scr.u, scr.act, scr.gw
+    loss = out.loss
     lam1, lam2, eps, v_max, floor2 = model.lam1, model.lam2, model.eps, model.v_max, model.floor2
-    # step 1: the inputs x(t)
-    input_sums(lo, hi, lrn, bod, nbr, model, sums)
-    for i in range(lo, hi):
-        q = i - lo
-        x1, x2 = lam1 * sums[q, 0], lam2 * sums[q, 1]
-        x3, x4 = destination_inputs(r[i, 0] - dest[i, 0], r[i, 1] - dest[i, 1], v[i, 0],
-                                    v[i, 1], floor2)  # fmt: skip
-        inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = x1, x2, x3, x4
-        xn[q, 0], xn[q, 1], xn[q, 2], xn[q, 3] = x1, x2, x3, x4
-        if model.log_inputs:
-            for k in range(2):
-                xn[q, k] = log_input(xn[q, k])
-    # step 2: pass 1, the estimated next state, the loss there and dH/dw
+    sf, sk = model.speed_floor, model.speed_k
     _forward(net, lo, hi, model, scr)
     for i in range(lo, hi):
         q = i - lo
-        ux, uy, z1, z2, nrm, small = velocity(w[q, 0], w[q, 1], hd[i, 0], hd[i, 1], v_max)
+        ux, uy, z1, z2, nrm, small = velocity(w[q, 0], w[q, 1], hd[i, 0], hd[i, 1], v_max, sf, sk)
         u[q, 0], u[q, 1] = ux, uy
         act[q, 0], act[q, 1], act[q, 2], act[q, 3] = z1, z2, nrm, 1.0 if small else 0.0
         rho[q, 0] = trapezoid(r[i, 0], v[i, 0], ux, eps)
@@ -523,25 +553,61 @@ def _particles(lo, hi, net, lrn, bod, nbr, model, out):
         gry += lam1 * sums[q, 3] + lam2 * sums[q, 5]
         gux += lam2 * sums[q, 6]
         guy += lam2 * sums[q, 7]
-        loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
-        loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
+        if first:
+            loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
+            loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
         gux += 0.5 * eps * grx
         guy += 0.5 * eps * gry
         gw[q, 0], gw[q, 1] = velocity_backward(
-            gux, guy, hd[i, 0], hd[i, 1], act[q, 0], act[q, 1], act[q, 2], act[q, 3] != 0.0, v_max
-        )
-    # step 3: the update
+            gux, guy, hd[i, 0], hd[i, 1], act[q, 0], act[q, 1], act[q, 2], act[q, 3] != 0.0, v_max,
+            sf, sk,
+        )  # fmt: skip
     if model.mode == MODE_SETTLE:
         _settle_update(net, lo, hi, model, scr, out)
     else:
         _rank_one_update(net, lo, hi, model, scr, out)
+
+
+@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+def _particles(lo, hi, net, lrn, bod, nbr, model, out):
+    """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.learner.step`),
+    in MODEL.md's four steps over the block (the module docstring maps them)."""
+    n = hi - lo
+    K = model.K
+    scr = Scratch(np.empty((n, K + 1, _NR)), np.empty((n, K + 1, _NS)), np.empty((n, _NI)),
+                  np.empty((n, 8)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
+                  np.empty((n, 4)), np.empty((n, 2)))  # fmt: skip
+    r, v, hd, dest = lrn.r, lrn.v, lrn.heading, lrn.dest
+    xn, sums, w, inputs = scr.xn, scr.sums, scr.w, out.inputs
+    lam1, lam2, eps, v_max, floor2 = model.lam1, model.lam2, model.eps, model.v_max, model.floor2
+    # step 1: the inputs x(t)
+    input_sums(lo, hi, lrn, bod, nbr, model, sums)
+    for i in range(lo, hi):
+        q = i - lo
+        x1, x2 = lam1 * sums[q, 0], lam2 * sums[q, 1]
+        x3, x4 = destination_inputs(r[i, 0] - dest[i, 0], r[i, 1] - dest[i, 1], v[i, 0],
+                                    v[i, 1], floor2)  # fmt: skip
+        inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = x1, x2, x3, x4
+        xn[q, 0], xn[q, 1], xn[q, 2], xn[q, 3] = x1, x2, x3, x4
+        if model.log_inputs:
+            for k in range(2):
+                xn[q, k] = log_input(xn[q, k])
+    # steps 2 and 3: pass 1, the loss at the estimated next state, the update (repeated
+    # grad_steps times, each from the parameters the last left, updating out in place)
+    _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, True)
+    if model.grad_steps > 1:
+        later = Outputs(out.W, out.b, out.h, out.v_next, out.r_next, out.heading_next,
+                        out.inputs, out.loss, np.empty(hi, out.grad_norm.dtype))  # fmt: skip
+        for _ in range(1, model.grad_steps):
+            _learn(Net(out.W, out.b, net.h), lo, hi, lrn, bod, nbr, model, scr, later, False)
     # step 4: pass 2 with the updated parameters, the same x and h_prev; the kinematics
     hrow = _forward(Net(out.W, out.b, net.h), lo, hi, model, scr)
     ys, v_next, r_next, hd_next, h_out = scr.ys, out.v_next, out.r_next, out.heading_next, out.h
     for i in range(lo, hi):
         q = i - lo
         c, s = hd[i, 0], hd[i, 1]
-        nx, ny, _, _, _, _ = velocity(w[q, 0], w[q, 1], c, s, v_max)
+        nx, ny, _, _, _, _ = velocity(w[q, 0], w[q, 1], c, s, v_max, model.speed_floor,
+                                        model.speed_k)  # fmt: skip
         v_next[i, 0], v_next[i, 1] = nx, ny
         r_next[i, 0] = trapezoid(r[i, 0], v[i, 0], nx, eps)
         r_next[i, 1] = trapezoid(r[i, 1], v[i, 1], ny, eps)
@@ -623,13 +689,16 @@ def model_of(cfg, use_list: bool, cutoff2: float) -> Model:
     """The kernel's :class:`Model` from a :class:`bridge.config.ModelConfig`."""
     mode, K = mode_code(cfg.recurrence)
     floor = float(cfg.distance_floor)
+    paper_speed = cfg.speed_floor == 0.5
     return Model(
         lam1=float(cfg.lambda1), lam2=float(cfg.lambda2), eta=float(cfg.eta),
-        eps=float(cfg.eps), v_max=float(cfg.v_max), floor2=floor * floor,
+        eps=float(cfg.eps), v_max=float(cfg.v_max), floor=floor, floor2=floor * floor,
         shift=float(cfg.eps) if cfg.order == 1 else 0.0, mode=mode, K=K,
         log_inputs=cfg.inputs == "log1p",
         clip=-1.0 if cfg.grad_clip is None else float(cfg.grad_clip),
-        use_list=use_list, cutoff2=cutoff2,
+        use_list=use_list, cutoff2=cutoff2, speed_floor=float(cfg.speed_floor),
+        speed_k=-1.0 if paper_speed else (SIGMA_MAX - cfg.speed_floor) / (SIGMA_MAX - 0.5),
+        extent=float(cfg.extent), grad_steps=int(cfg.grad_steps),
     )  # fmt: skip
 
 

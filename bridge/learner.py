@@ -91,8 +91,9 @@ def loss_terms(u: Tensor, s: StepInput, cfg: ModelConfig) -> Tensor:
         1.0 - (u_rel * u_rel).sum(-1)
     )
     phi1, phi2 = interaction_terms(
-        rho, u, body_rho, body_u, cfg.lambda1, cfg.lambda2, cfg.distance_floor, cfg.cutoff
-    )
+        rho, u, body_rho, body_u, cfg.lambda1, cfg.lambda2, cfg.distance_floor, cfg.cutoff,
+        cfg.extent,
+    )  # fmt: skip
     return torch.stack((phi0 + phi1 + phi2, phi0, phi1, phi2), dim=-1)
 
 
@@ -101,7 +102,7 @@ def network_velocity(
 ) -> tuple[Tensor, Tensor]:
     """Forward pass: ``(v(t + eps) [n, 2], h_t [n, 24])``."""
     w, h = forward(W, b, x_net, s.h, cfg.recurrence, cfg.settle_steps)
-    return velocity_activation(w, s.heading, cfg.v_max), h
+    return velocity_activation(w, s.heading, cfg.v_max, cfg.speed_floor), h
 
 
 def clip_gradients(gW: Tensor, gb: Tensor, clip: float | None) -> tuple[Tensor, Tensor, Tensor]:
@@ -140,26 +141,26 @@ def step(s: StepInput, cfg: ModelConfig) -> StepOutput:
     """One step of MODEL.md for every learning particle.
 
     1. x from the state at t; 2. forward pass and loss at the estimated next state;
-    3. Q <- Q - eta dH/dQ per particle; 4. forward again with the new Q, the same x and
-    the same h_{t-1}; integrate r and carry h_t.
+    3. Q <- Q - eta dH/dQ per particle (2 and 3 ``cfg.grad_steps`` times, each from the
+    parameters the last one left, with the same x and h_{t-1}; the loss and gradient norm
+    reported are the first's); 4. forward again with the new Q, the same x and the same
+    h_{t-1}; integrate r and carry h_t.
     """
     body_r, body_v = bodies(s)
     x = activation_invariants(
-        s.r,
-        s.v,
-        s.dest,
-        body_r,
-        body_v,
-        cfg.lambda1,
-        cfg.lambda2,
-        cfg.distance_floor,
-        cfg.cutoff,
-    )
+        s.r, s.v, s.dest, body_r, body_v, cfg.lambda1, cfg.lambda2, cfg.distance_floor,
+        cfg.cutoff, cfg.extent,
+    )  # fmt: skip
     x_net = transform_inputs(x, cfg.inputs)
-    loss, gW, gb = gradients(s, x_net, cfg)
-    gW, gb, gnorm = clip_gradients(gW, gb, cfg.grad_clip)
-    W = s.W - cfg.eta * gW
-    b = s.b - cfg.eta * gb
+    W, b = s.W, s.b
+    for k in range(cfg.grad_steps):
+        at = s if k == 0 else dataclasses.replace(s, W=W, b=b)
+        terms, gW, gb = gradients(at, x_net, cfg)
+        gW, gb, norm = clip_gradients(gW, gb, cfg.grad_clip)
+        if k == 0:
+            loss, gnorm = terms, norm
+        W = W - cfg.eta * gW
+        b = b - cfg.eta * gb
     v_next, h = network_velocity(W, b, x_net, s, cfg)
     return StepOutput(
         W=W,

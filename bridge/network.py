@@ -6,6 +6,8 @@ Receivers are ordered (24 hidden, 2 outputs); senders (4 inputs, 24 hidden).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -156,17 +158,34 @@ def rotate(heading: Tensor, local: Tensor) -> Tensor:
     return torch.stack((c * a - s * d, s * a + c * d), dim=-1)
 
 
-def velocity_activation(w: Tensor, heading: Tensor, v_max: float) -> Tensor:
+SIGMA_MAX = 1.0 / (1.0 + math.exp(-math.sqrt(2.0)))  # sigma(sqrt 2): |z| <= sqrt 2
+
+
+def speed_of(sig: Tensor, speed_floor: float) -> Tensor:
+    """The speed (share of v_max) from sigma(|z|): sigma itself at the paper's floor 0.5,
+    else sigma's range [0.5, sigma(sqrt 2)] mapped affinely onto [speed_floor, sigma(sqrt 2)].
+    """
+    if speed_floor == 0.5:
+        return sig
+    return speed_floor + (sig - 0.5) * ((SIGMA_MAX - speed_floor) / (SIGMA_MAX - 0.5))
+
+
+def velocity_activation(
+    w: Tensor, heading: Tensor, v_max: float, speed_floor: float = 0.5
+) -> Tensor:
     """v = v_max Rot(o) sigma(|z|) z/|z| with z = tanh(w/5) (MODEL.md).
 
-    At |z| = 0, z/|z| is the local forward direction (1, 0), with zero gradient.
+    At |z| = 0, z/|z| is the local forward direction (1, 0), with zero gradient. With
+    ``speed_floor`` below 0.5 (an option) sigma(|z|) is replaced by :func:`speed_of`.
 
     Args:
         w: ``[n, 2]`` output pre-activations.
         heading: ``[n, 2]`` unit heading o(t).
+        v_max: maximum speed.
+        speed_floor: the slowest speed as a share of v_max (0.5: the paper).
 
     Returns:
-        ``[n, 2]`` velocity in the global frame; speed in [0.5, sigma(sqrt 2)] v_max.
+        ``[n, 2]`` velocity in the global frame; speed in [speed_floor, sigma(sqrt 2)] v_max.
     """
     z = torch.tanh(w / 5.0)
     n2 = (z * z).sum(-1)
@@ -175,4 +194,4 @@ def velocity_activation(w: Tensor, heading: Tensor, v_max: float) -> Tensor:
     forward_dir = torch.zeros_like(z)
     forward_dir[:, 0] = 1.0
     unit = torch.where(small[:, None], forward_dir, z / norm[:, None])
-    return v_max * rotate(heading, torch.sigmoid(norm)[:, None] * unit)
+    return v_max * rotate(heading, speed_of(torch.sigmoid(norm), speed_floor)[:, None] * unit)

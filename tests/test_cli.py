@@ -142,6 +142,15 @@ def test_divergence_stops_with_step_and_particle_and_keeps_outputs(tmp_path, cap
         (["--eta", "0"], "eta must be > 0, got 0.0"),
         (["--eta", "-0.5"], "eta must be > 0, got -0.5"),
         (["--recurrence", "lstm"], "unknown recurrence 'lstm' (expected elman, sync or settle-K)"),
+        (["--speed-floor", "0.6"], "speed_floor must be in [0, 0.5], got 0.6"),
+        (["--speed-floor", "-0.1"], "speed_floor must be >= 0, got -0.1"),
+        (["--extent", "-5"], "extent must be >= 0, got -5.0"),
+        (
+            ["--extent", "100", "--cutoff", "500"],
+            "extent cannot be combined with cutoff (the "
+            "cut-off's error bound is derived for centre distances)",
+        ),
+        (["--grad-steps", "0"], "argument --grad-steps: expected a positive integer, got '0'"),
         (["--resume", "/nonexistent/checkpoint-10.npz"], "cannot read checkpoint"),
         (["--steps", "-1"], "argument --steps: expected an integer >= 0, got '-1'"),
     ],

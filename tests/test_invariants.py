@@ -1,16 +1,17 @@
 import math
 
 import numpy as np
+import pytest
 import torch
 from conftest import random_input
 
 from bridge.invariants import activation_invariants, all_pairs, pair_kernel
 
 
-def _x(s, lam=1e6, floor=1e-3):
+def _x(s, lam=1e6, floor=1e-3, extent=0.0):
     body_r = torch.cat((s.r, s.sensed_r))
     body_v = torch.cat((s.v, s.sensed_v))
-    return activation_invariants(s.r, s.v, s.dest, body_r, body_v, lam, lam, floor)
+    return activation_invariants(s.r, s.v, s.dest, body_r, body_v, lam, lam, floor, None, extent)
 
 
 def _rotate(a, theta):
@@ -25,6 +26,19 @@ def test_pair_kernel_values():
     psi1, psi2 = pair_kernel(dr, dv, 1e-3)
     assert torch.allclose(psi1, torch.tensor([1 / 125.0], dtype=torch.float64))
     assert torch.allclose(psi2, torch.tensor([-3.0 / 625.0], dtype=torch.float64))
+
+
+def test_size_aware_pair_kernel_values():
+    """With extent c the gap |dr| - c replaces the distance: at |dr| = 5 + c, psi1 = 1/5^3;
+    psi2 = -(dv.dr)/(|dr| gap^3); a gap closed below the floor is clamped to it."""
+    for c in (0.5, 140.0):
+        dr = torch.tensor([[3.0 * (1 + c / 5), 4.0 * (1 + c / 5)], [0.3, 0.0]], dtype=torch.float64)
+        dv = torch.tensor([[1.0, 0.0], [1.0, 0.0]], dtype=torch.float64)
+        psi1, psi2 = pair_kernel(dr, dv, 1e-3, c)
+        assert math.isclose(psi1[0].item(), 1 / 125.0, rel_tol=1e-12)
+        assert math.isclose(psi2[0].item(), -0.6 / 125.0, rel_tol=1e-12)  # dv.dr/|dr| = 3/5
+        assert math.isclose(psi1[1].item(), 1e9, rel_tol=1e-12)  # centres 0.3 < c apart
+        assert math.isclose(psi2[1].item(), -1e9, rel_tol=1e-12)
 
 
 def test_all_pairs_excludes_self_and_matches_a_loop():
@@ -44,9 +58,10 @@ def test_all_pairs_excludes_self_and_matches_a_loop():
         assert math.isclose(s2[a].item(), e2, rel_tol=1e-12)
 
 
-def test_invariant_under_rotation_translation_and_galilean_boost():
+@pytest.mark.parametrize("extent", [0.0, 150.0])
+def test_invariant_under_rotation_translation_and_galilean_boost(extent):
     s = random_input(n=7, k=2)
-    x = _x(s)
+    x = _x(s, extent=extent)
     theta, shift = 0.7, torch.tensor([1234.5, -987.0], dtype=torch.float64)
     rot = type(s)(
         **{
@@ -57,16 +72,16 @@ def test_invariant_under_rotation_translation_and_galilean_boost():
             },
         }
     )
-    assert torch.allclose(_x(rot), x, rtol=1e-11, atol=1e-12)
+    assert torch.allclose(_x(rot, extent=extent), x, rtol=1e-11, atol=1e-12)
     moved = type(s)(
         **{**s.__dict__, "r": s.r + shift, "dest": s.dest + shift, "sensed_r": s.sensed_r + shift}
     )
-    assert torch.allclose(_x(moved), x, rtol=1e-11, atol=1e-12)
+    assert torch.allclose(_x(moved, extent=extent), x, rtol=1e-11, atol=1e-12)
     # phi1, phi2 depend on relative velocities only (phi3, phi4 use v w.r.t. the
     # destination's rest frame, V = 0, so they change under a boost by design)
     boost = torch.tensor([0.3, -0.2], dtype=torch.float64)
     boosted = type(s)(**{**s.__dict__, "v": s.v + boost, "sensed_v": s.sensed_v + boost})
-    assert torch.allclose(_x(boosted)[:, :2], x[:, :2], rtol=1e-11, atol=1e-12)
+    assert torch.allclose(_x(boosted, extent=extent)[:, :2], x[:, :2], rtol=1e-11, atol=1e-12)
 
 
 def test_permutation_of_particles_permutes_invariants():

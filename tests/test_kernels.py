@@ -40,6 +40,54 @@ def test_numba_equals_autograd_reference(mode, order, stabilised):
     assert_close(ref, fast)
 
 
+OPTIONS = {
+    "speed-floor-0": {"speed_floor": 0.0},
+    "speed-floor-0.2": {"speed_floor": 0.2},
+    "extent-150": {"extent": 150.0},
+    "grad-steps-3": {"grad_steps": 3},
+    "all, stabilised": {"speed_floor": 0.0, "extent": 260.0, "grad_steps": 2,
+                        "inputs": "log1p", "grad_clip": 1.0, "lambda1": 3e7, "lambda2": 3e7},
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("mode", ["elman", "sync", "settle-3"])
+@pytest.mark.parametrize("options", list(OPTIONS))
+def test_numba_equals_autograd_reference_with_the_study_options(mode, options):
+    """Every option a variant may set, in the compiled step as in the reference; one of the
+    pairs sits inside the 150/260 extent (its gap clamped to the floor)."""
+    s = as_numpy(random_input(n=9, k=4, seed=60 + len(mode), spread=1500))
+    s.r[1] = s.r[0] + [100.0, 40.0]
+    extra = OPTIONS[options]
+    ref = step_arrays(s, ModelConfig(recurrence=mode, kernel="torch", **extra))
+    fast = step_arrays(s, ModelConfig(recurrence=mode, kernel="numba", **extra))
+    assert_close(ref, fast)
+
+
+@pytest.mark.parametrize("kernel", ["numba", "torch"])
+def test_more_gradient_steps_descend_further_and_report_the_first_pass(kernel):
+    """With a small eta each gradient step lowers every particle's loss at the same inputs;
+    the reported loss and gradient norm stay those of the parameters at t."""
+    s = as_numpy(random_input(n=6, k=2, seed=61, spread=900))
+    outs = {k: step_arrays(s, ModelConfig(kernel=kernel, eta=1e-3, grad_steps=k)) for k in (1, 3)}
+
+    def loss_at(W, b):
+        ts = StepInput(
+            **{f.name: torch.as_tensor(getattr(s, f.name)) for f in dataclasses.fields(s)}
+        )
+        ts = dataclasses.replace(ts, W=torch.as_tensor(W), b=torch.as_tensor(b))
+        cfg = ModelConfig()
+        br, bv = bodies(ts)
+        x = invariants.activation_invariants(ts.r, ts.v, ts.dest, br, bv, 1e6, 1e6, 1e-3)
+        u, _ = network_velocity(ts.W, ts.b, transform_inputs(x, "raw"), ts, cfg)
+        return learner.loss_terms(u, ts, cfg)[:, 0].numpy()
+
+    h0, h1, h3 = loss_at(s.W, s.b), loss_at(outs[1].W, outs[1].b), loss_at(outs[3].W, outs[3].b)
+    assert (h1 < h0).all() and (h3 < h1).all()
+    assert np.array_equal(outs[3].loss, outs[1].loss)
+    assert np.array_equal(outs[3].grad_norm, outs[1].grad_norm)
+    _close(outs[1].loss[:, 0], h0)
+
+
 def test_numba_equals_reference_at_coincident_positions_and_on_destination():
     s = as_numpy(random_input(n=4, seed=1))
     s.r[1] = s.r[0]
@@ -213,9 +261,30 @@ def test_equation_pair_kernel_and_its_gradient():
     dr = rng.normal(0, 50, (40, 2))
     dr[:5] *= 1e-5  # below the distance floor 1e-3
     dv = rng.normal(0, 0.5, (40, 2))
-    got = np.array([K.pair(*a, *b, 1e-6) for a, b in zip(dr, dv, strict=True)])
+    got = np.array([K.pair(*a, *b, 1e-6, 0.0, 1e-3) for a, b in zip(dr, dv, strict=True)])
     tdr, tdv = _t(dr, True), _t(dv, True)
     p1, p2 = invariants.pair_kernel(tdr, tdv, 1e-3)
+    _close(got[:, 0], p1.detach())
+    _close(got[:, 1], p2.detach())
+    _close(got[:, 2:4], _grad(p1, tdr)[0])
+    g2r, g2v = _grad(p2, tdr, tdv)
+    _close(got[:, 4:6], g2r)
+    _close(got[:, 6:8], g2v)
+
+
+@pytest.mark.parametrize("extent", [140.0, 260.0])
+def test_equation_size_aware_pair_kernel_and_its_gradient(extent):
+    """pair() with an extent against invariants.pair_kernel: open gaps, gaps closed below
+    the floor (centres inside the extent) and centres below the floor themselves."""
+    rng = np.random.default_rng(RNG_SEED + 7)
+    radius = np.concatenate((rng.uniform(extent + 1.0, 900.0, 30), rng.uniform(1.0, extent, 6),
+                             [extent + 5e-4, extent - 5e-4, 1e-5, 0.0]))  # fmt: skip
+    angle = rng.uniform(0, 2 * np.pi, len(radius))
+    dr = radius[:, None] * np.stack((np.cos(angle), np.sin(angle)), 1)
+    dv = rng.normal(0, 0.5, dr.shape)
+    got = np.array([K.pair(*a, *b, 1e-6, extent, 1e-3) for a, b in zip(dr, dv, strict=True)])
+    tdr, tdv = _t(dr, True), _t(dv, True)
+    p1, p2 = invariants.pair_kernel(tdr, tdv, 1e-3, extent)
     _close(got[:, 0], p1.detach())
     _close(got[:, 1], p2.detach())
     _close(got[:, 2:4], _grad(p1, tdr)[0])
@@ -240,19 +309,22 @@ def test_equation_log_input():
     _close([[K.log_input(a) for a in row[:2]] for row in x], ref, rtol=1e-15)
 
 
-def test_equation_velocity_activation_and_its_backward():
+@pytest.mark.parametrize("speed_floor", [0.5, 0.3, 0.0])
+def test_equation_velocity_activation_and_its_backward(speed_floor):
+    model = K.model_of(ModelConfig(speed_floor=speed_floor), False, np.inf)
+    sf, sk = model.speed_floor, model.speed_k
     rng = np.random.default_rng(RNG_SEED + 2)
     w = rng.normal(0, 6, (40, 2))
     w[:3] = [[0.0, 0.0], [5e-16, -5e-16], [5e-14, 5e-14]]  # |z|^2: 0, < Z_TINY, just above
     a = rng.uniform(0, 2 * np.pi, 40)
     hd = np.stack((np.cos(a), np.sin(a)), 1)
     g_u = rng.normal(0, 1, (40, 2))
-    got = [K.velocity(*w[i], *hd[i], 1.3) for i in range(40)]
+    got = [K.velocity(*w[i], *hd[i], 1.3, sf, sk) for i in range(40)]
     tw = _t(w, True)
-    u = network.velocity_activation(tw, _t(hd), 1.3)
+    u = network.velocity_activation(tw, _t(hd), 1.3, speed_floor)
     _close([g[:2] for g in got], u.detach())
     (ref_gw,) = _grad((u * _t(g_u)).sum(-1), tw)
-    back = [K.velocity_backward(*g_u[i], *hd[i], *got[i][2:], 1.3) for i in range(40)]
+    back = [K.velocity_backward(*g_u[i], *hd[i], *got[i][2:], 1.3, sf, sk) for i in range(40)]
     _close(back, ref_gw, rtol=1e-10)
     assert back[0] == back[1] == (0.0, 0.0)
 
@@ -322,19 +394,19 @@ def test_equation_bodies_estimates(order):
     _close(np.stack((bod.vx, bod.vy), 1), u, rtol=0)
 
 
-@pytest.mark.parametrize("cutoff", [None, 250.0])
-def test_equation_input_and_loss_sums(cutoff):
+@pytest.mark.parametrize(("cutoff", "extent"), [(None, 0.0), (250.0, 0.0), (None, 120.0)])
+def test_equation_input_and_loss_sums(cutoff, extent):
     from bridge.neighbours import NeighbourList
 
     s = as_numpy(random_input(n=12, k=4, seed=41, spread=700))
-    cfg = ModelConfig(cutoff=cutoff, order=1)
+    cfg = ModelConfig(cutoff=cutoff, order=1, extent=extent)
     nl = None if cutoff is None else NeighbourList(cutoff, cfg.skin, cfg.eps, cfg.v_max)
     net, lrn, bod, nbr, model = _kernel_args(s, cfg, nl)
     n = len(s.r)
     got = np.empty((n, 8))
     K.input_sums(0, n, lrn, bod, nbr, model, got)
     br, bv = np.concatenate((s.r, s.sensed_r)), np.concatenate((s.v, s.sensed_v))
-    ref = invariants.all_pairs(_t(s.r), _t(s.v), _t(br), _t(bv), 1e-3, cutoff)
+    ref = invariants.all_pairs(_t(s.r), _t(s.v), _t(br), _t(bv), 1e-3, cutoff, extent)
     _close(got[:, 0], ref[0])
     _close(got[:, 1], ref[1])
     # the loss's sums at some (rho, u) over the others' first-order estimates
@@ -342,7 +414,7 @@ def test_equation_input_and_loss_sums(cutoff):
     rho, u = s.r + rng.normal(0, 1, (n, 2)), rng.normal(0, 0.5, (n, 2))
     K.loss_sums(0, n, rho, u, bod, nbr, model, got)
     trho, tu = _t(rho, True), _t(u, True)
-    p1, p2 = invariants.all_pairs(trho, tu, _t(br + bv), _t(bv), 1e-3, cutoff)
+    p1, p2 = invariants.all_pairs(trho, tu, _t(br + bv), _t(bv), 1e-3, cutoff, extent)
     _close(got[:, 0], p1.detach())
     _close(got[:, 1], p2.detach())
     _close(got[:, 2:4], _grad(p1, trho)[0])

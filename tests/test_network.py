@@ -43,6 +43,21 @@ def test_speed_always_between_half_and_sigma_sqrt2_of_vmax(scale):
         assert speed.max() <= 1 / (1 + np.exp(-np.sqrt(2))) + 1e-15
 
 
+@pytest.mark.parametrize("speed_floor", [0.0, 0.2])
+def test_a_speed_floor_maps_the_speed_range_onto_floor_to_sigma_sqrt2(speed_floor):
+    """|z| = 0 drives at the floor, |z| = sqrt 2 at sigma(sqrt 2), linearly in sigma(|z|)."""
+    sig_max = 1 / (1 + np.exp(-np.sqrt(2)))
+    w = torch.tensor([[0.0, 0.0], [1e4, 1e4], [5 * np.arctanh(0.6), 0.0]], dtype=torch.float64)
+    heading = torch.tensor([[1.0, 0.0]] * 3, dtype=torch.float64)
+    speed = velocity_activation(w, heading, 2.0, speed_floor).norm(dim=1) / 2.0
+    expected_mid = speed_floor + (1 / (1 + np.exp(-0.6)) - 0.5) / (sig_max - 0.5) * (
+        sig_max - speed_floor
+    )
+    assert speed[0].item() == pytest.approx(speed_floor, abs=1e-15)
+    assert speed[1].item() == pytest.approx(sig_max, rel=1e-12)
+    assert speed[2].item() == pytest.approx(expected_mid, rel=1e-12)
+
+
 def test_zero_output_drives_forward_at_half_speed_with_finite_gradient():
     w = torch.zeros(1, 2, dtype=torch.float64, requires_grad=True)
     heading = torch.tensor([[0.0, 1.0]], dtype=torch.float64)
