@@ -419,6 +419,8 @@ def point_values(rows: Sequence[dict], metrics: Sequence[str]) -> dict:
     done = [r for r in rows if r["status"] == "completed"]
     out = {DIVERGED_SHARE: sum(r["status"] == "diverged" for r in rows) / max(1, len(rows))}
     for m in metrics:
+        if m == DIVERGED_SHARE:  # a share of the point's trials, not a trial's metric
+            continue
         v = [float(r[m]) for r in done if r.get(m) is not None and np.isfinite(float(r[m]))]
         out[m] = float(np.mean(v)) if v else math.nan
     return out

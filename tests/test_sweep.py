@@ -121,7 +121,7 @@ mode = ["min", "max"]
 trials = 6
 seed = 3
 concurrency = 2
-constraints = ["share_arrived >= 0"]
+constraints = ["share_arrived >= 0", "diverged_share <= 0"]
 [search.space]
 lambda1 = {low = 1e5, high = 1e8, log = true}
 inputs = {choices = ["raw", "log1p"]}
@@ -136,6 +136,7 @@ def test_search_of_six_trials_with_a_pareto_front(tmp_path, ray_local, spec_file
     df = pd.read_parquet(out / "results.parquet")
     assert len(pts) == 6 and len(df) == 6 and set(df["status"]) == {"completed"}
     assert pts["lambda1"].between(1e5, 1e8).all() and set(pts["inputs"]) <= {"raw", "log1p"}
+    assert (pts["diverged_share"] == 0).all() and pts["feasible"].all()  # nothing diverged
     # each point's objectives are its trials' metrics (one seed: equal)
     for _, p in pts.iterrows():
         r = df[df["point"] == p["point"]]
@@ -243,3 +244,5 @@ def test_a_search_point_is_the_mean_over_its_completed_trials():
     v = W.point_values(rows, ["tau"])
     assert v == {"diverged_share": 0.25, "tau": 15.0}
     assert math.isnan(W.point_values(rows[2:], ["tau"])["tau"])  # nothing completed: failed
+    # a constraint on the diverged share asks for it by name among the metrics
+    assert W.point_values(rows, ["diverged_share", "tau"]) == {"diverged_share": 0.25, "tau": 15.0}
