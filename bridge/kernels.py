@@ -8,7 +8,8 @@ oracle. Each compiled equation names the reference function it mirrors, and
 relative, 1e-10 for gradients). The whole step is compared with the reference to 1e-10
 relative (scale max(1, |x|)) on 20 random inputs of 9 learners and 4 sensed bodies
 (5 recurrence modes x 2 estimate orders x with/without the stabilisers; closest pairs
-11-38 apart), on coincident particles and a particle on its destination, on pairs and
+11-38 apart), on 15 with the study's options (speed floor, extent, gradient steps, 3
+modes; one pair inside the extent), on coincident particles and a particle on its destination, on pairs and
 destinations below the distance floor (5e-4 apart), at and near |z| = 0, in float32
 (to 1e-4), and threaded blocks are bit-identical to the serial step.
 
@@ -36,7 +37,11 @@ Derivation of the backward pass (per particle; ``g_x`` is dH/dx):
     g_z = s(1-s)(g_loc.e) e + s/|z| (g_loc - (g_loc.e) e)   (loc = s e, s = sigmoid|z|,
                                                            e = z/|z|; 0 where |z| ~ 0)
     g_w = g_z (1 - z^2)/5                               (z = tanh(w/5))
-and then through the receivers of each recurrence mode (ReLU: mask a > 0).
+and then through the receivers of each recurrence mode (ReLU: mask a > 0). With a speed
+floor below 0.5 the speed is S = floor + k (s - 1/2) (:func:`bridge.network.speed_of`):
+s(1-s) becomes k s(1-s) and s/|z| becomes S/|z|. With ``grad_steps`` > 1, steps 2 and 3
+repeat (:func:`_learn`) from the parameters the last one wrote; the size-aware pair terms
+(``extent`` > 0) are :func:`pair_gap`.
 """
 
 from __future__ import annotations
