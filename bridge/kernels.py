@@ -9,9 +9,9 @@ relative, 1e-10 for gradients). The whole step is compared with the reference to
 relative (scale max(1, |x|)) on 20 random inputs of 9 learners and 4 sensed bodies
 (5 recurrence modes x 2 estimate orders x with/without the stabilisers; closest pairs
 11-38 apart), on 15 with the study's options (speed floor, extent, gradient steps, 3
-modes; one pair inside the extent), on coincident particles and a particle on its destination, on pairs and
-destinations below the distance floor (5e-4 apart), at and near |z| = 0, in float32
-(to 1e-4), and threaded blocks are bit-identical to the serial step.
+modes; one pair inside the extent), on coincident particles and a particle on its
+destination, on pairs and destinations below the distance floor (5e-4 apart), at and near
+|z| = 0, in float32 (to 1e-4), and threaded blocks are bit-identical to the serial step.
 
 One call computes, for every particle in parallel, MODEL.md's four steps:
 
