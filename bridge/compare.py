@@ -46,6 +46,8 @@ TRACE_EVERY = 10  # the runs' folders keep every 10th step (the table needs none
 #: (column, summary key, format) of table.md, in order
 COLUMNS = (
     ("collision events / 1000 car-steps", "collision_events_per_1000", "{:.3f}"),
+    ("events after spawn", "collision_events_after_spawn", "{:.1f}"),
+    ("overlap pair-steps after spawn", "overlap_pair_steps_after_spawn", "{:.1f}"),
     ("overlap pair-steps / 1000", "overlap_pair_steps_per_1000", "{:.1f}"),
     ("min distance", "min_centre_distance", "{:.0f}"),
     ("near-miss pair-steps / 1000", "near_miss_pair_steps_per_1000", "{:.1f}"),

@@ -350,6 +350,11 @@ class CollisionCounter:
     counted.
     The last step's pairs are kept as indices into its ids, so that a step with the
     same bodies compares integers only.
+
+    Learner pairs that already overlap at the first counted step (MODEL.md's spawn keeps
+    centres one car length apart, which lets two cars overlap at a corner, a start no
+    policy can avoid) are counted apart as well: ``spawn_events`` of them, and
+    ``spawn_pair_steps`` while that first overlap lasts.
     """
 
     events: int = 0
@@ -359,6 +364,10 @@ class CollisionCounter:
     person_events: int = 0
     person_pair_steps: int = 0
     min_distance: float = math.inf
+    counted: bool = False
+    spawn_events: int = 0
+    spawn_pair_steps: int = 0
+    spawn_live: set = field(default_factory=set)
     _ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object), repr=False)
     _pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64), repr=False)
 
@@ -415,13 +424,29 @@ class CollisionCounter:
         self.pair_steps += both
         self.sensed_pair_steps += sensed
         self._ids, self._pairs = ids, pairs
+        if not self.counted:
+            self.counted, self.spawn_events = True, new_both
+            self.spawn_live = self._learner_pairs(learner)
+        elif self.spawn_live:  # the spawn pairs still in their first overlap
+            self.spawn_live &= self._learner_pairs(learner)
+        self.spawn_pair_steps += len(self.spawn_live)
         if dmin == math.inf and self.min_distance > reach and learner.sum() >= 2:
             dmin = min_centre_distance(centres[learner])  # nobody within reach: look further
         self.min_distance = min(self.min_distance, dmin)
 
+    def _learner_pairs(self, learner: np.ndarray) -> set[tuple[str, str]]:
+        """The last step's overlapping learner-learner pairs as sorted id pairs."""
+        ids = self._ids
+        return {tuple(sorted((str(ids[i]), str(ids[j])))) for i, j in self._pairs.tolist()
+                if learner[i] and learner[j]}  # fmt: skip
+
     def state(self) -> dict:
         return {
             "overlapping": sorted([list(k) for k in self.overlapping]),
+            "counted": self.counted,
+            "spawn_events": self.spawn_events,
+            "spawn_pair_steps": self.spawn_pair_steps,
+            "spawn_live": sorted([list(k) for k in self.spawn_live]),
             "events": self.events,
             "pair_steps": self.pair_steps,
             "sensed_events": self.sensed_events,
@@ -438,6 +463,9 @@ class CollisionCounter:
     def from_state(d: dict) -> CollisionCounter:
         d = dict(d)
         keys = [tuple(k) for k in d.pop("overlapping")]
+        # a checkpoint from before the spawn counts: counted, with no spawn overlap known
+        d.setdefault("counted", True)
+        d["spawn_live"] = {tuple(k) for k in d.get("spawn_live", [])}
         ids = np.array(sorted({i for k in keys for i in k}), dtype=object)
         index = {i: k for k, i in enumerate(ids.tolist())}
         pairs = _sorted_pairs(np.array([(index[a], index[b]) for a, b in keys], np.int64))
@@ -601,6 +629,10 @@ class RunMetrics:
             "collision_events_per_1000": c.events * per_k,
             "overlap_pair_steps": c.pair_steps,
             "overlap_pair_steps_per_1000": c.pair_steps * per_k,
+            "spawn_overlaps": c.spawn_events,
+            "collision_events_after_spawn": c.events - c.spawn_events,
+            "collision_events_after_spawn_per_1000": (c.events - c.spawn_events) * per_k,
+            "overlap_pair_steps_after_spawn": c.pair_steps - c.spawn_pair_steps,
             "sensed_collision_events": c.sensed_events,
             "sensed_overlap_pair_steps": c.sensed_pair_steps,
             "vehicle_collision_events": c.sensed_events - c.person_events,

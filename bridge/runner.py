@@ -249,6 +249,7 @@ METRIC_ROWS = (
     ("share arrived at least once", "share_arrived", "{:.2f}"),
     ("mean trip time [steps]", "mean_trip_time", "{:.0f}"),
     ("collision events", "collision_events", "{:d}"),
+    ("  of them at spawn (cars placed overlapping)", "spawn_overlaps", "{:d}"),
     ("collision events / 1000 car-steps", "collision_events_per_1000", "{:.3f}"),
     ("overlap pair-steps / 1000 car-steps", "overlap_pair_steps_per_1000", "{:.3f}"),
     ("collisions with SUMO vehicles", "vehicle_collision_events", "{:d}"),

@@ -89,6 +89,32 @@ def test_run_metrics_summary_and_state_round_trip():
     assert json.dumps(again, sort_keys=True) == json.dumps(s, sort_keys=True)
 
 
+def test_spawn_overlaps_are_counted_apart_while_their_first_overlap_lasts():
+    """a-b overlap at the first counted step (2 steps, part, meet again: a new event that
+    is not a spawn overlap); b-c start to overlap at step 2 (not spawn); a-s (sensed) at
+    the first step is no learner pair. Counts by hand, across a JSON resume."""
+    ids = np.array(["a", "b", "c", "s"])
+    learner = np.array([True, True, True, False])
+    h, L, W = np.repeat(E, 4, 0), np.full(4, 260.0), np.full(4, 140.0)
+    xs = [  # x of a, b, c, s per step (all on y = 0 except c and s where noted)
+        ([0, 200, 5000, 100], [0, 0, 0, 0]),  # a-b, a-s, b-s overlap (spawn: a-b only)
+        ([0, 200, 300, 5000], [0, 0, 0, 0]),  # a-b goes on; b-c starts
+        ([0, 900, 1000, 5000], [0, 0, 0, 0]),  # a-b parted; b-c goes on
+        ([0, 200, 5000, 5000], [0, 0, 0, 0]),  # a-b again: an event after spawn
+    ]
+    cc = CollisionCounter()
+    for k, (x, y) in enumerate(xs):
+        if k == 2:
+            cc = CollisionCounter.from_state(json.loads(json.dumps(cc.state())))
+        cc.update(ids, learner, np.array([x, y], float).T, h, L, W)
+    assert (cc.events, cc.pair_steps) == (3, 5)  # a-b twice, b-c; 2 + 2 + 1 pair-steps
+    assert (cc.spawn_events, cc.spawn_pair_steps) == (1, 2)
+    s = RunMetrics(collisions=cc, particle_steps=12).summary()
+    assert (s["spawn_overlaps"], s["collision_events_after_spawn"]) == (1, 2)
+    assert s["overlap_pair_steps_after_spawn"] == 3
+    assert s["collision_events_after_spawn_per_1000"] == 2 * 1000 / 12
+
+
 def test_collision_overlap_goes_on_across_a_change_of_bodies_and_a_resume():
     cc = CollisionCounter()
     h, L, W = np.repeat(E, 3, 0), np.full(3, 260.0), np.full(3, 140.0)
