@@ -8,7 +8,6 @@ optional recorders; the backend holds positions and velocities.
 from __future__ import annotations
 
 import dataclasses
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -80,6 +79,11 @@ class StepRecord:
         r_next, v_next, heading_next: ``[n, 2]`` after the step.
         arrived: ``[n]`` bool.
         sensed: the other bodies at the start of the step.
+
+    A record is the caller's to keep: the coupling never writes into its arrays later (each
+    is new every step, or, for ``dest``, a read-only view of destinations that arrivals
+    replace rather than overwrite). It holds no network parameters: those are in
+    :attr:`Coupling.population`.
     """
 
     step: int
@@ -157,7 +161,7 @@ class Coupling:
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
         if state is None:
             self.rng_world, self.rng_net = make_streams(config.seed)
-            self.population = Population.empty(config.world.n, np_dtype)
+            self._pop = Population.empty(config.world.n, np_dtype)
             self.metrics = RunMetrics()
             self.step_index = 0
             self._admit(backend.read(), np.zeros((0, 2)))
@@ -165,12 +169,12 @@ class Coupling:
             backend.commit()
         else:
             self.rng_world, self.rng_net = state["rng_world"], state["rng_net"]
-            self.population, self.metrics = state["population"], state["metrics"]
+            self._pop, self.metrics = state["population"], state["metrics"]
             self.step_index = state["step"]
             self.policy_of = dict(state.get("policy_of", {}))
             self.routes = {k: [np.asarray(g, float).reshape(-1, 2), int(i), str(o)]
                            for k, (g, i, o) in state.get("routes", {}).items()}  # fmt: skip
-            ids = self.population.alive_ids
+            ids = self._pop.alive_ids
             for name in {self.policy_of.get(i, config.policy.name) for i in ids}:
                 if not policies.get_spec(name).resumable:
                     raise ConfigError(
@@ -179,6 +183,8 @@ class Coupling:
                     )
         self._closed = False
         self._slot_cache = None
+        # the caller built the population of a resume (it may hold it): not ours to reuse
+        self._owned = state is None
         self._spare: tuple | None = None
         self._learner_mask: np.ndarray | None = None
 
@@ -199,33 +205,52 @@ class Coupling:
             self._learner_mask = np.ones(n, bool)
         return self._learner_mask
 
-    def _recycled(self) -> tuple | None:
-        """The parameter arrays of two steps ago, if nothing outside holds them any more.
+    @property
+    def population(self) -> Population:
+        """The per-slot learning state (:class:`~bridge.population.Population`).
 
-        Reusing them spares the page faults of fresh [n, 26, 28] arrays (at n = 10^4 those
-        cost more than the step). A caller who kept a reference keeps its values: then the
-        arrays are not reused.
+        What this returns is the caller's to keep: the coupling never writes into its
+        arrays again (see :meth:`_buffers`).
         """
-        spare, self._spare = self._spare, None
-        # held by `spare` and by getrefcount's own argument: nobody else
-        if spare is not None and all(sys.getrefcount(a) <= 3 for a in spare):
-            return spare
-        return None
+        self._owned = False  # handed out: these W, b, h are no longer the coupling's to reuse
+        return self._pop
+
+    def _set_population(self, pop: Population, owned: bool) -> None:
+        """Replace the population; ``owned``: its W, b, h are arrays nobody outside holds."""
+        self._pop, self._owned = pop, owned
+
+    def _buffers(self) -> tuple:
+        """``(W, b, h)`` arrays shaped like the population's for the policy to write the
+        new parameters into: the spare set, else fresh ones.
+
+        Explicit ownership, a double buffer: the coupling holds the population's set and at
+        most one spare, and writes into a set only while nobody outside can see it. When the
+        policy has written the new parameters into the buffers, they become the
+        population's and the population's old set becomes the spare, unless it was handed
+        out through :attr:`population` (or came in with a resume's ``state``): then it is
+        the caller's, kept as it is, and the next buffers are fresh. Reusing the spare
+        spares the page faults of fresh [n, 26, 28] arrays (at n = 10^4 those cost more
+        than the step).
+        """
+        pop, spare, self._spare = self._pop, self._spare, None
+        if spare is None or spare[0].shape != pop.W.shape or spare[0].dtype != pop.W.dtype:
+            spare = (np.empty_like(pop.W), np.empty_like(pop.b), np.empty_like(pop.h))
+        return spare
 
     def _slots_cached(self, ids: np.ndarray) -> bool:
         """Neither the snapshot's learners nor the population changed since the last step."""
         c = self._slot_cache
-        return c is not None and c[0] is ids and c[1] is self.population.ids
+        return c is not None and c[0] is ids and c[1] is self._pop.ids
 
     def _slots(self, ids: np.ndarray) -> np.ndarray:
         """Slots of the snapshot's learners, cached while neither side changed."""
         if self._slots_cached(ids):
             return self._slot_cache[2]
-        slots = self.population.slots_of(ids)
-        contiguous = len(slots) == len(self.population.ids) and np.array_equal(
+        slots = self._pop.slots_of(ids)
+        contiguous = len(slots) == len(self._pop.ids) and np.array_equal(
             slots, np.arange(len(slots))
         )
-        self._slot_cache = (ids, self.population.ids, slots, contiguous)
+        self._slot_cache = (ids, self._pop.ids, slots, contiguous)
         return slots
 
     # -- the loop -------------------------------------------------------------------
@@ -235,9 +260,9 @@ class Coupling:
         snap = self.backend.read()
         lr = snap.learners
         if not self._slots_cached(lr.ids):
-            gone = sorted(set(self.population.alive_ids) - set(lr.ids.tolist()) - set(snap.pending))
+            gone = sorted(set(self._pop.alive_ids) - set(lr.ids.tolist()) - set(snap.pending))
             if gone:
-                self.population = self.population.remove(gone)
+                self._set_population(self._pop.remove(gone), owned=True)
                 for i in gone:
                     self.policy_of.pop(i, None)
                     self.routes.pop(i, None)
@@ -302,31 +327,21 @@ class Coupling:
 
     def _policy_step(self, snap: Snapshot, slots: np.ndarray) -> PolicyOutput:
         """Every policy's bodies over one step, from the same snapshot."""
-        pop, lr, s = self.population, snap.learners, snap.sensed
+        pop, lr, s = self._pop, snap.learners, snap.sensed
         groups, _ = self._groups(lr.ids)
         if groups[0][1] is None:  # one policy drives every body
             contiguous = self._slot_cache[3]  # the snapshot holds every slot, in slot order
             take = (lambda a: a) if contiguous else (lambda a: a[slots])
+            buffers = self._buffers() if contiguous else None
             pol = groups[0][0]
             inp = PolicyInput(
                 self.step_index, lr.ids, lr.r, lr.v, lr.heading, take(pop.dest),
                 take(pop.W), take(pop.b), take(pop.h), s.ids, s.r.reshape(-1, 2),
-                s.v.reshape(-1, 2), s.heading.reshape(-1, 2), s.length, s.width,
-                self._recycled(),
+                s.v.reshape(-1, 2), s.heading.reshape(-1, 2), s.length, s.width, buffers,
             )  # fmt: skip
             out = pol.step(inp)
-            del inp
             self._check_finite(out, lr.ids, pol.checked)
-            if out.W is pop.W or not contiguous:
-                W, b, h = pop.W, pop.b, pop.h
-                if out.W is not pop.W:
-                    W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
-                    W[slots], b[slots], h[slots] = out.W, out.b, out.h
-            else:
-                W, b, h = out.W, out.b, out.h
-                self._spare = (pop.W, pop.b, pop.h)
-            # direct construction: dataclasses.replace costs more than the rest of the step
-            self.population = Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step)
+            self._carry(out, slots, buffers)
             return out
         n = len(lr)
         r_next, v_next, h_next = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
@@ -352,8 +367,34 @@ class Coupling:
             r_next[rows], v_next[rows], h_next[rows] = out.r_next, out.v_next, out.heading_next
             inputs[rows], loss[rows] = out.inputs, out.loss
             W[k], b[k], h[k] = out.W, out.b, out.h
-        self.population = Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step)
+        self._set_population(Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step),
+                             owned=True)  # fmt: skip
         return PolicyOutput(r_next, v_next, h_next, inputs, loss, W[slots], b[slots], h[slots])
+
+    def _carry(self, out: PolicyOutput, slots: np.ndarray, buffers: tuple | None) -> None:
+        """The population after one policy's step of every body: its new W, b, h.
+
+        ``buffers``: what :meth:`_buffers` lent the policy (None: the snapshot is not in
+        slot order, so the output is scattered into copies).
+        """
+        pop = self._pop
+        W, b, h, owned = pop.W, pop.b, pop.h, self._owned
+        if buffers is None:
+            if out.W is not pop.W:
+                W, b, h, owned = pop.W.copy(), pop.b.copy(), pop.h.copy(), True
+                W[slots], b[slots], h[slots] = out.W, out.b, out.h
+        elif out.W is buffers[0] and out.b is buffers[1] and out.h is buffers[2]:
+            # the swap: the policy wrote into the buffers; the old set is the spare if it
+            # is still the coupling's alone
+            self._spare = (pop.W, pop.b, pop.h) if self._owned else None
+            W, b, h, owned = out.W, out.b, out.h, True
+        else:
+            self._spare = buffers  # unused: still nobody else's
+            if out.W is not pop.W:  # the policy's own new arrays (torch): not ours to reuse
+                W, b, h, owned = out.W, out.b, out.h, False
+        # direct construction: dataclasses.replace costs more than the rest of the step
+        self._set_population(Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step),
+                             owned)  # fmt: skip
 
     def _check_finite(self, out: PolicyOutput, ids, checked) -> None:
         if not len(ids):
@@ -367,7 +408,7 @@ class Coupling:
                 raise ModelDiverged(self.step_index, str(ids[int(np.flatnonzero(bad)[0])]), what)
 
     def _bookkeeping(self, snap, slots, out, r_next, v_next, h_next) -> StepRecord:
-        pop, lr, w = self.population, snap.learners, self.config.world
+        pop, lr, w = self._pop, snap.learners, self.config.world
         if self._slot_cache[3]:
             # no copy: arrivals below draw new destinations into a copy, never into
             # pop.dest; read-only, so that nobody changes it through the record either
@@ -402,7 +443,7 @@ class Coupling:
                     done[on].append(i)
                     continue
                 dest[k] = goals[route[1]]
-            self.population = dataclasses.replace(pop, dest=dest, dest_step=dest_step)
+            self._pop = dataclasses.replace(pop, dest=dest, dest_step=dest_step)  # same W, b, h
             if done["leave"]:
                 self.backend.remove(done["leave"])
             if done["stop"]:
@@ -446,7 +487,7 @@ class Coupling:
     def _show_destinations(self) -> None:
         """``on_destinations`` when the destinations array changed (drawn, joined, left:
         every such change replaces ``population.dest``)."""
-        pop = self.population
+        pop = self._pop
         if self._on_destinations is None or pop.dest is self._dest_shown:
             return
         self._dest_shown = pop.dest
@@ -470,7 +511,7 @@ class Coupling:
         W, b = init_parameters(self.rng_net, len(snap.pending))
         ids = list(snap.pending)
         self._assign_policies(ids)
-        self.population = self.population.add(ids, W, b, np.array(dest), self.step_index)
+        self._set_population(self._pop.add(ids, W, b, np.array(dest), self.step_index), True)
         self.backend.place(ids, np.array(pos), np.array(head))
 
     def _admit_initial(self, snap: Snapshot) -> None:
@@ -487,7 +528,7 @@ class Coupling:
         if not init.plain:
             for j, i in enumerate(ids):
                 self.routes[i] = [init.route(j), 0, init.on_arrival[j]]
-        self.population = self.population.add(ids, W, b, dest, self.step_index)
+        self._set_population(self._pop.add(ids, W, b, dest, self.step_index), True)
         self.backend.place(ids, np.asarray(init.r, float), np.asarray(init.heading, float))
 
     def _assign_policies(self, ids: list[str]) -> None:
@@ -512,7 +553,7 @@ class Coupling:
     def checkpoint(self, path: Path, extra: dict | None = None) -> None:
         """Everything an exact resume needs, as ``checkpoint-<step>.npz``."""
         snap = self.backend.read()
-        lr, pop = snap.learners, self.population
+        lr, pop = snap.learners, self._pop  # copies below (fancy indexing): nothing lent
         slots = pop.slots_of(lr.ids)
         arrays = {
             "W": pop.W[slots],

@@ -48,7 +48,12 @@ class PolicyInput:
             state ``[n, 24]`` (used by the learned model only).
         others_ids: ``[m]`` every other body; others_r, others_v, others_heading: ``[m, 2]``.
         others_length, others_width: ``[m]``.
-        spare: arrays a policy may reuse for its outputs (see ``Coupling._recycled``).
+        buffers: optional ``(W, b, h)`` arrays shaped like W, b, h that the policy may
+            write its new parameters into and return as its output's W, b, h, instead of
+            allocating (the learned model does). The coupling lends them for this call only:
+            nobody else holds them (see ``Coupling._buffers``).
+
+    A policy keeps no reference to the input's arrays after :meth:`Policy.step` returns.
     """
 
     step: int
@@ -66,7 +71,7 @@ class PolicyInput:
     others_heading: np.ndarray
     others_length: np.ndarray
     others_width: np.ndarray
-    spare: tuple | None = None
+    buffers: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -77,7 +82,9 @@ class PolicyOutput:
         r_next, v_next, heading_next: ``[n, 2]`` at t + eps.
         inputs: ``[n, 4]`` phi1..phi4 (NaN where the policy has none).
         loss: ``[n, 4]`` H, phi0, phi1, phi2 (NaN where the policy has none).
-        W, b, h: the parameters to carry (the input's where the policy does not learn).
+        W, b, h: the parameters to carry (the input's where the policy does not learn,
+            or the input's ``buffers`` written in place). They pass to the coupling: the
+            policy keeps no reference to them.
     """
 
     r_next: np.ndarray
@@ -386,6 +393,6 @@ class LearnedPolicy:
         key = None
         if self.neighbours is not None:
             key = np.concatenate((inp.ids, inp.others_ids))
-        out = learner.step_arrays(s, self.config.model, self.neighbours, key, inp.spare)
+        out = learner.step_arrays(s, self.config.model, self.neighbours, key, inp.buffers)
         return PolicyOutput(out.r_next, out.v_next, out.heading_next, out.inputs, out.loss,
                             out.W, out.b, out.h)  # fmt: skip

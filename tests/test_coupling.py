@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from bridge import ModelDiverged, RunConfig, WorldConfig, kinematic_world
-from bridge.backend import Bodies
+from bridge.backend import Bodies, KinematicBackend
 from bridge.config import ModelConfig
-from bridge.coupling import resume_kinematic
+from bridge.coupling import Coupling, resume_kinematic
 
 
 def test_single_particle_drives_straight_to_its_destination_at_the_optimum():
@@ -92,18 +92,44 @@ def test_divergence_names_step_and_particle():
     assert f"of particle {e.value.particle} is not finite" in str(e.value)
 
 
-def test_parameter_buffers_are_recycled_but_never_under_a_holder():
+def test_parameter_buffers_alternate_between_two_sets_the_coupling_owns():
     sim = kinematic_world(RunConfig(world=WorldConfig(n=6), seed=2))
-    sim.step()
-    first = id(sim.population.W)
-    sim.step()
-    sim.step()
-    assert id(sim.population.W) == first  # recycled: nobody held it
-    held = sim.population.W
-    kept = held.copy()
-    for _ in range(4):
+    seen = []
+    for _ in range(6):
         sim.step()
-    assert np.array_equal(held, kept)  # a reference the user keeps keeps its values
+        seen.append(sim._pop.W)  # the private name: reading sim.population would lend it
+    assert seen[1] is seen[3] is seen[5] and seen[2] is seen[4] and seen[1] is not seen[2]
+
+
+def test_no_array_that_someone_holds_is_written_again(tmp_path):
+    """Records, the population handed out mid-run and a resume's state keep their values
+    while the coupling goes on recycling its own buffers."""
+    cfg = RunConfig(world=WorldConfig(n=6), seed=2)
+    held = []  # (array someone holds, its values when taken)
+
+    def keep(*arrays):
+        held.extend((a, a.copy()) for a in arrays)
+
+    def run(sim, steps, lend_at):
+        for k in range(steps):
+            rec = sim.step()
+            keep(rec.r, rec.v, rec.heading, rec.dest, rec.inputs, rec.loss, rec.r_next,
+                 rec.v_next, rec.heading_next)  # fmt: skip
+            if k in lend_at:
+                pop = sim.population
+                keep(pop.W, pop.b, pop.h, pop.dest)
+
+    sim = kinematic_world(cfg)
+    run(sim, 9, lend_at=(1, 4))
+    sim.checkpoint(tmp_path / "checkpoint.npz")
+    arrays, meta, _ = Coupling.load_state(tmp_path / "checkpoint.npz")
+    state = Coupling.restored_state(arrays, meta, cfg)
+    keep(state["population"].W, state["population"].b, state["population"].h)
+    w = cfg.world
+    backend = KinematicBackend([], w.car_length, w.car_width, cfg.model.eps, frame=state["step"])
+    backend.restore([str(i) for i in arrays["ids"]], arrays["r"], arrays["v"], arrays["heading"])
+    run(Coupling(backend, cfg, state=state), 7, lend_at=(3,))
+    assert all(np.array_equal(a, values) for a, values in held)
 
 
 def test_step_record_destinations_are_the_step_s_and_cannot_change_the_state():
