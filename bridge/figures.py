@@ -254,7 +254,7 @@ def sides_figure(sides: pd.DataFrame, path, bins: int = 20, time_unit: str = "st
     """Share of passes keeping left / right per time bin, and the encounter count.
 
     Args:
-        sides: from :func:`bridge.analysis.passing_sides` (one row per car and encounter).
+        sides: from :func:`bridge.encounters.passing_sides` (one row per car and encounter).
         t_range: ``(t0, t1)`` of the bins (default: the span of the encounters).
     """
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True,

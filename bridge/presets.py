@@ -27,9 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from bridge.analysis import encounters, pair_steps, states_from_arrays
+from bridge.analysis import states_from_arrays
 from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
 from bridge.coupling import kinematic_world
+from bridge.encounters import encounters, pair_steps
 from bridge.layout import InitialPlacement
 from bridge.network import N_HIDDEN
 

@@ -252,6 +252,7 @@ def analyse_command(a: argparse.Namespace) -> int:
     """Metrics table and figures of a run folder or an FCD file."""
     from bridge import analysis as A
     from bridge import figures as F
+    from bridge.encounters import passing_sides
 
     path = Path(a.path)
     known = None  # SUMO FCD: (type -> length, type -> width) in m
@@ -340,7 +341,7 @@ def analyse_command(a: argparse.Namespace) -> int:
         written.append(F.scenario_figure(states, out / "trajectories.png", title, unit=unit,
                                          mark=mark))  # fmt: skip
     close = enc[enc["min_distance"] < float(states["length"].max())]
-    written.append(F.sides_figure(A.passing_sides(close), out / "sides.png",
+    written.append(F.sides_figure(passing_sides(close), out / "sides.png",
                                   time_unit=time_unit, t_range=states["time"].agg(["min", "max"]),
                                   title=f"Passing sides of close encounters, {label}"))  # fmt: skip
     if a.animate:

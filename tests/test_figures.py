@@ -10,6 +10,7 @@ import pytest
 from PIL import Image
 
 from bridge import analysis as A
+from bridge import encounters as E
 from bridge import figures as F
 
 
@@ -112,7 +113,7 @@ def test_encounter_scenario_and_sides_figures(tmp_path, states):
     _png(F.encounter_figure(states, an.encounters, tmp_path / "enc.png"), (620, 560))
     _png(F.encounter_figure(states, an.encounters.iloc[:0], tmp_path / "none.png"), (620, 560))
     _png(F.scenario_figure(states, tmp_path / "all.png", "three cars"), (700, 620))
-    sides = A.passing_sides(an.encounters)
+    sides = E.passing_sides(an.encounters)
     _png(F.sides_figure(sides, tmp_path / "sides.png", t_range=(0, 120)), (900, 650))
     _png(F.sides_figure(sides.iloc[:0], tmp_path / "empty.png"), (900, 650))
 

@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from bridge import analysis as A
+from bridge import encounters as E
 from bridge import presets as P
 from bridge.cli import main
 from bridge.config import ConfigError, ModelConfig, RunConfig, WorldConfig
@@ -101,8 +102,8 @@ def test_mirror_network_mirrors_the_motion():
     m, _ = P.simulate(cfg, InitialPlacement(r * flip, heading * flip, dest * flip, Wm, bm))
     np.testing.assert_allclose(m[["x", "y"]].to_numpy() * flip, a[["x", "y"]], atol=1e-6)
     assert a["y"].abs().max() > 1.0  # the cars did steer sideways
-    sa = A.encounters(A.pair_steps(a)).iloc[0]
-    sm = A.encounters(A.pair_steps(m)).iloc[0]
+    sa = E.encounters(E.pair_steps(a)).iloc[0]
+    sm = E.encounters(E.pair_steps(m)).iloc[0]
     other = {"left": "right", "right": "left", "none": "none"}
     assert (sm["side_a"], sm["side_b"]) == (other[sa["side_a"]], other[sa["side_b"]])
 
