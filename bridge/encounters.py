@@ -38,6 +38,14 @@ from bridge.metrics import rectangles_overlap
 
 SIDE_TOLERANCE = 1e-9
 STEER_TOLERANCE = 5.0  # sideways move (model units) below which a car went straight
+_ENCOUNTER_COLUMNS = {  # column -> dtype of an empty table, in the table's order
+    "a": str, "b": str, "t_start": np.float64, "t_end": np.float64,
+    "t_closest": np.float64, "min_distance": np.float64, "ttc_min": np.float64,
+    "side_a": str, "side_b": str, "same_rule": bool, "side_a_closest": str,
+    "side_b_closest": str, "abreast_a": bool, "abreast_b": bool, "swerve_a": np.float64,
+    "swerve_b": np.float64, "steer_a": str, "steer_b": str, "same_steer": bool,
+    "overlap_steps": np.int64, "complete": bool,
+}  # fmt: skip
 
 
 def time_to_collision(p: np.ndarray, w: np.ndarray, distance) -> np.ndarray:
@@ -206,29 +214,61 @@ def encounters(ps: pd.DataFrame, first_frame: int | None = None,
         ``complete`` (the pair came into reach and left it again inside the record:
         neither its first nor its last frame is the record's).
     """
-    cols = ["a", "b", "t_start", "t_end", "t_closest", "min_distance", "ttc_min",
-            "side_a", "side_b", "same_rule", "side_a_closest", "side_b_closest",
-            "abreast_a", "abreast_b", "swerve_a", "swerve_b", "steer_a", "steer_b",
-            "same_steer", "overlap_steps", "complete"]  # fmt: skip
     if len(ps) == 0:
-        kinds = {"a": str, "b": str, "side_a": str, "side_b": str, "same_rule": bool,
-                 "side_a_closest": str, "side_b_closest": str, "abreast_a": bool,
-                 "abreast_b": bool, "steer_a": str, "steer_b": str, "same_steer": bool,
-                 "overlap_steps": np.int64, "complete": bool}  # fmt: skip
-        return pd.DataFrame({c: np.zeros(0, dtype=kinds.get(c, np.float64)) for c in cols})
+        return pd.DataFrame({c: np.zeros(0, dtype=k) for c, k in _ENCOUNTER_COLUMNS.items()})
     run = _runs(ps)
     work = ps.assign(run=run)
     g = work.groupby("run", sort=True)
-    closest = g["distance"].idxmin().to_numpy()
-    c = ps.loc[closest]
-    # ttc over the approach: rows of the run at or before its closest frame
-    upto = work["frame"].to_numpy() <= c["frame"].to_numpy()[run]
-    ttc_min = work.loc[upto].groupby("run")["ttc"].min().reindex(g.size().index, fill_value=np.inf)
+    c = ps.loc[g["distance"].idxmin().to_numpy()]  # each encounter's closest approach
+    closest_frame = c["frame"].to_numpy()[run]  # per pair-step
     near_a = _side(c["cross_a"].to_numpy(), c["distance"].to_numpy())
     near_b = _side(c["cross_b"].to_numpy(), c["distance"].to_numpy())
-    # each car's direction of travel over the encounter: its own frame for the pass
-    # (robust to a car spinning on the spot in a stall, unlike the instant heading)
     first_row, last_row = g.head(1).index.to_numpy(), g.tail(1).index.to_numpy()
+    (side_a, abreast_a), (side_b, abreast_b) = _sides_when_abreast(
+        work, run, first_row, last_row, near_a, near_b
+    )
+    swerve_a, swerve_b = _swerves(work, run, first_row, closest_frame)
+    steer_a, steer_b = _steer(swerve_a), _steer(swerve_b)
+    return pd.DataFrame(
+        {
+            "a": c["a"].to_numpy(),
+            "b": c["b"].to_numpy(),
+            "t_start": g["time"].min().to_numpy(),
+            "t_end": g["time"].max().to_numpy(),
+            "t_closest": c["time"].to_numpy(),
+            "min_distance": c["distance"].to_numpy(),
+            "ttc_min": _ttc_of_approach(work, g, closest_frame),
+            "side_a": side_a,
+            "side_b": side_b,
+            "same_rule": (side_a == side_b) & (side_a != "none"),
+            "side_a_closest": near_a,
+            "side_b_closest": near_b,
+            "abreast_a": abreast_a,
+            "abreast_b": abreast_b,
+            "swerve_a": swerve_a,
+            "swerve_b": swerve_b,
+            "steer_a": steer_a,
+            "steer_b": steer_b,
+            "same_steer": (steer_a == steer_b) & (steer_a != "straight"),
+            "overlap_steps": g["overlap"].sum().to_numpy().astype(np.int64),
+            "complete": _complete(ps, g, first_frame, last_frame),
+        }
+    ).sort_values(["t_closest", "a", "b"], ignore_index=True)
+
+
+def _ttc_of_approach(work: pd.DataFrame, g, closest_frame: np.ndarray) -> np.ndarray:
+    """Per encounter, the smallest time-to-collision over its rows at or before its
+    closest approach (``closest_frame``: per pair-step)."""
+    upto = work["frame"].to_numpy() <= closest_frame
+    ttc = work.loc[upto].groupby("run")["ttc"].min()
+    return ttc.reindex(g.size().index, fill_value=np.inf).to_numpy()
+
+
+def _sides_when_abreast(work, run, first_row, last_row, near_a, near_b) -> list:
+    """``[(side_a, abreast_a), (side_b, abreast_b)]``: the side each car kept to when the
+    other came abreast (else ``near_*``, the side at closest approach), read in the car's
+    direction of travel over the encounter, its own frame for the pass (robust to a car
+    spinning on the spot in a stall, unlike the instant heading)."""
     d = work[["bx", "by"]].to_numpy() - work[["ax", "ay"]].to_numpy()
     dist = work["distance"].to_numpy()
     sides = []
@@ -240,16 +280,20 @@ def encounters(ps: pd.DataFrame, first_frame: int | None = None,
         along = sign * (u * d).sum(1)
         cross = sign * (u[:, 0] * d[:, 1] - u[:, 1] * d[:, 0])
         sides.append(_abreast_side(along, cross, dist, run, fallback))
-    (side_a, abreast_a), (side_b, abreast_b) = sides
-    # how each car moved sideways while approaching: its displacement from the start of
-    # the encounter to closest approach or first contact (whichever is first), across its
-    # heading at the start (positive: to its left). Robust to a car that spins on the spot
-    # (as cars do in an overlapping stall), unlike the net turn of its heading.
+    return sides
+
+
+def _swerves(work, run, first_row, closest_frame) -> list:
+    """``[swerve_a, swerve_b]``: how each car moved sideways while approaching, its
+    displacement from the start of the encounter to closest approach or first contact
+    (whichever is first) across its heading at the start (positive: to its left). Robust
+    to a car that spins on the spot (as cars do in an overlapping stall), unlike the net
+    turn of its heading."""
     frame = work["frame"].to_numpy()
-    touch = np.full(len(closest), np.iinfo(np.int64).max)
+    touch = np.full(len(first_row), np.iinfo(np.int64).max)
     ov = work["overlap"].to_numpy()
     np.minimum.at(touch, run[ov], frame[ov])
-    approach = frame <= np.minimum(c["frame"].to_numpy()[run], touch[run])
+    approach = frame <= np.minimum(closest_frame, touch[run])
     end_row = np.array(first_row)
     rows = np.flatnonzero(approach)
     np.maximum.at(end_row, run[rows], rows)  # the last approach row of each run
@@ -259,36 +303,14 @@ def encounters(ps: pd.DataFrame, first_frame: int | None = None,
         ang = work[f"angle_{who}"].to_numpy()[first_row]
         dx, dy = (pos[end_row] - pos[first_row]).T
         moves.append(np.cos(ang) * dy - np.sin(ang) * dx)
-    turn_a, turn_b = moves
-    steer_a, steer_b = _steer(turn_a), _steer(turn_b)
+    return moves
+
+
+def _complete(ps, g, first_frame, last_frame) -> np.ndarray:
+    """Per encounter: neither its first nor its last frame is the record's."""
     first = int(ps["frame"].min()) if first_frame is None else int(first_frame)
     last = int(ps["frame"].max()) if last_frame is None else int(last_frame)
-    f0, f1 = g["frame"].min().to_numpy(), g["frame"].max().to_numpy()
-    return pd.DataFrame(
-        {
-            "a": c["a"].to_numpy(),
-            "b": c["b"].to_numpy(),
-            "t_start": g["time"].min().to_numpy(),
-            "t_end": g["time"].max().to_numpy(),
-            "t_closest": c["time"].to_numpy(),
-            "min_distance": c["distance"].to_numpy(),
-            "ttc_min": ttc_min.to_numpy(),
-            "side_a": side_a,
-            "side_b": side_b,
-            "same_rule": (side_a == side_b) & (side_a != "none"),
-            "side_a_closest": near_a,
-            "side_b_closest": near_b,
-            "abreast_a": abreast_a,
-            "abreast_b": abreast_b,
-            "swerve_a": turn_a,
-            "swerve_b": turn_b,
-            "steer_a": steer_a,
-            "steer_b": steer_b,
-            "same_steer": (steer_a == steer_b) & (steer_a != "straight"),
-            "overlap_steps": g["overlap"].sum().to_numpy().astype(np.int64),
-            "complete": (f0 > first) & (f1 < last),
-        }
-    ).sort_values(["t_closest", "a", "b"], ignore_index=True)
+    return (g["frame"].min().to_numpy() > first) & (g["frame"].max().to_numpy() < last)
 
 
 def _steer(swerve: np.ndarray) -> np.ndarray:
