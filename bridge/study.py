@@ -20,32 +20,42 @@ import pandas as pd
 
 #: the search space of scenarios/sweeps/study-safe.toml, in its order
 SPACE = ("speed_floor", "extent", "lambda1", "lambda2", "eta", "inputs", "grad_clip", "grad_steps")
+#: the summary metrics the rule reads: (events, overlap pair-steps, events per 1000)
+AFTER_SPAWN = ("collision_events_after_spawn", "overlap_pair_steps_after_spawn",
+               "collision_events_after_spawn_per_1000")  # fmt: skip
+#: stage 1's rule as written (spawn overlaps included: seeds 101, 102 can never be clean)
+ALL_EVENTS = ("collision_events", "overlap_pair_steps", "collision_events_per_1000")
 
 
-def points_table(results: pd.DataFrame) -> pd.DataFrame:
+def points_table(results: pd.DataFrame, counts=AFTER_SPAWN) -> pd.DataFrame:
     """Per search point: ``trials``, ``completed`` (every trial completed: none diverged,
     failed or timed out), the worst seed's ``events`` and ``overlaps``, the means
-    ``events_per_1000`` and ``arrivals``; indexed by point."""
+    ``events_per_1000`` and ``arrivals``; indexed by point. ``counts`` names the three
+    summary metrics read as events, overlaps and events per 1000."""
+    events, overlaps, rate = counts
     g = results.groupby("point", sort=True)
     return pd.DataFrame({
         "trials": g.size(),
         "completed": g["status"].agg(lambda s: bool((s == "completed").all())),
-        "events": g["collision_events"].max(),
-        "overlaps": g["overlap_pair_steps"].max(),
-        "events_per_1000": g["collision_events_per_1000"].mean(),
+        "events": g[events].max(),
+        "overlaps": g[overlaps].max(),
+        "events_per_1000": g[rate].mean(),
         "arrivals": g["arrivals"].mean(),
     })  # fmt: skip
 
 
-def select(results: pd.DataFrame, space=SPACE) -> tuple[int, dict]:
+def select(results: pd.DataFrame, space=SPACE, counts=AFTER_SPAWN) -> tuple[int, dict]:
     """The study's pre-registered rule: among the points whose every trial completed with
-    zero collision events and zero overlap pair-steps, the most arrivals (mean over its
-    trials); if there is none, the fewest collision events per 1000 car-steps, then the
-    most arrivals. Ties go to the earlier point.
+    zero collision events and zero overlap pair-steps after spawn, the most arrivals (mean
+    over its trials); if there is none, the fewest collision events after spawn per 1000
+    car-steps, then the most arrivals. Ties go to the earlier point.
 
     Args:
-        results: a search's ``results.parquet`` (one row per trial, a ``point`` column).
+        results: a search's ``results.parquet`` (one row per trial, a ``point`` column;
+            several searches concatenated need distinct point numbers).
         space: the searched keys to return.
+        counts: the metrics read (:data:`AFTER_SPAWN`; :data:`ALL_EVENTS`: stage 1's rule
+            as first written).
 
     Returns:
         ``(point, {key: value})``.
@@ -53,7 +63,7 @@ def select(results: pd.DataFrame, space=SPACE) -> tuple[int, dict]:
     Raises:
         ValueError: no point has every trial completed.
     """
-    per = points_table(results)
+    per = points_table(results, counts)
     ok = per[per["completed"]]
     if ok.empty:
         raise ValueError("no search point has every trial completed")
@@ -70,8 +80,8 @@ def select(results: pd.DataFrame, space=SPACE) -> tuple[int, dict]:
 
 def pareto_figure(search: pd.DataFrame, evaluation: pd.DataFrame | None, path,
                   scenario: str = "polygon", chosen: int | None = None,
-                  title: str | None = None) -> Path:  # fmt: skip
-    """Collision events per 1000 car-steps (symlog) against arrivals.
+                  title: str | None = None, counts=AFTER_SPAWN) -> Path:  # fmt: skip
+    """Collision events after spawn per 1000 car-steps (symlog) against arrivals.
 
     Args:
         search: the search's ``results.parquet``: each point is a dot at its means (hollow
@@ -84,7 +94,8 @@ def pareto_figure(search: pd.DataFrame, evaluation: pd.DataFrame | None, path,
     from bridge.figures import COLOURS, _save, plt
     from bridge.sweep import pareto_front
 
-    per = points_table(search)
+    per = points_table(search, counts)
+    rate = counts[2]
     fig, ax = plt.subplots(figsize=(7, 5))
     done = per[per["completed"]]
     ax.scatter(done["events_per_1000"], done["arrivals"], s=14, color="0.55",
@@ -106,14 +117,14 @@ def pareto_figure(search: pd.DataFrame, evaluation: pd.DataFrame | None, path,
         ev = evaluation[evaluation["scenario"] == scenario]
         seeds = sorted(ev["seed"].unique())
         for k, (policy, rs) in enumerate(ev.groupby("policy", sort=False)):
-            x = rs["collision_events_per_1000"].to_numpy(float)
+            x = rs[rate].to_numpy(float)
             y = rs["arrivals"].to_numpy(float)
             ax.errorbar(np.nanmean(x), np.nanmean(y), xerr=np.nanstd(x, ddof=1),
                         yerr=np.nanstd(y, ddof=1), fmt="o", capsize=3, ms=7,
                         color=COLOURS[k % len(COLOURS)],
                         label=f"{policy} (seeds {seeds[0]}-{seeds[-1]})")  # fmt: skip
     ax.set_xscale("symlog", linthresh=0.01)
-    ax.set_xlabel("collision events / 1000 car-steps (symlog)")
+    ax.set_xlabel(rate.replace("_", " ").replace(" per 1000", " / 1000 car-steps") + " (symlog)")
     ax.set_ylabel("arrivals")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)

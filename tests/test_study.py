@@ -9,9 +9,11 @@ from bridge import study
 
 
 def _rows(point, seeds, events, overlaps, arrivals, status="completed", **space):
-    return [{"point": point, "seed": s, "status": st, "collision_events": e,
-             "overlap_pair_steps": o, "collision_events_per_1000": e / 500.0,
-             "arrivals": a, **space}
+    """Trials with these counts after spawn (and one spawn overlap more in every count)."""
+    return [{"point": point, "seed": s, "status": st, "collision_events_after_spawn": e,
+             "overlap_pair_steps_after_spawn": o, "collision_events_after_spawn_per_1000":
+             e / 500.0, "collision_events": e + 1, "overlap_pair_steps": o + 1,
+             "collision_events_per_1000": (e + 1) / 500.0, "arrivals": a, **space}
             for s, e, o, a, st in zip(seeds, events, overlaps, arrivals,
                                       [status] * len(seeds) if isinstance(status, str) else status,
                                       strict=True)]  # fmt: skip
@@ -44,6 +46,10 @@ def test_select_takes_the_clean_point_with_most_arrivals_over_a_busier_or_faster
     assert study.select(res, ("extent",)) == (5, {"extent": 6.0})
     # tie on arrivals between the clean points 0 and 2: the earlier point
     assert study.select(res[res["point"].isin([0, 1, 2])], ("extent",))[0] == 0
+    # counting the spawn overlaps too no point is clean: the fewest events, most arrivals
+    # (1 per seed everywhere but points 1 and 4: point 3's one overlap no longer matters)
+    assert study.select(res, ("extent",), study.ALL_EVENTS)[0] == 3
+    assert study.select(res[res["point"] != 3], ("extent",), study.ALL_EVENTS)[0] == 5
 
 
 def test_select_without_a_clean_point_takes_the_fewest_events_then_most_arrivals():
@@ -66,10 +72,11 @@ def test_pareto_figure_plots_each_point_at_its_means_and_each_policy_at_its_mean
         _rows(2, SEEDS, [0, 0, 0], [0, 0, 0], [1, 2, 3], ["completed", "diverged", "completed"]),
     )
     evaluation = pd.DataFrame([
-        {"scenario": "polygon", "policy": "orca", "seed": s, "collision_events_per_1000": 0.0,
+        {"scenario": "polygon", "policy": "orca", "seed": s,
+         "collision_events_after_spawn_per_1000": 0.0,
          "arrivals": 80 + s} for s in range(10)
     ] + [{"scenario": "circle-12", "policy": "orca", "seed": 0,
-          "collision_events_per_1000": 5.0, "arrivals": 1}])  # fmt: skip
+          "collision_events_after_spawn_per_1000": 5.0, "arrivals": 1}])  # fmt: skip
     import matplotlib.pyplot as plt
 
     from bridge import figures
