@@ -24,8 +24,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from bridge.config import ConfigError
-from bridge.encounters import (  # noqa: F401  (car_rules: named by the README's analysis API)
-    car_rules,
+from bridge.encounters import (
     collisions,
     encounters,
     pair_steps,
