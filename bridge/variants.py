@@ -56,6 +56,14 @@ VARIANTS: dict[str, Variant] = {
         Variant("stabilised", "MODEL.md's pinned stabilisers: log1p inputs, gradient clip 1, "
                 "lambda1 = lambda2 = 3e7",
                 (("inputs", "log1p"), ("grad_clip", 1.0), ("lambda1", 3e7), ("lambda2", 3e7))),
+        # point 15 of scenarios/sweeps/study-safe-2.toml, by the rule fixed there
+        # (bridge.study.select over both stages), its values as the search drew them
+        Variant("safe", "the study's pick (issue 11): the fewest collisions after spawn of "
+                "140 searched settings; not collision-free, fewer arrivals than ORCA",
+                (("speed_floor", 0.09659556110305732), ("extent", 214.54722575522936),
+                 ("lambda1", 71877202.75699088), ("lambda2", 3233447.022971614),
+                 ("eta", 0.05095195655954806), ("inputs", "log1p"),
+                 ("grad_clip", 1.136287979283468), ("grad_steps", 2))),
     )
 }  # fmt: skip
 

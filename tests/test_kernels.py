@@ -11,6 +11,7 @@ from bridge import RunConfig, WorldConfig, invariants, kinematic_world
 from bridge.config import ModelConfig
 from bridge.learner import StepInput, bodies, network_velocity, step_arrays
 from bridge.network import transform_inputs
+from bridge.variants import VARIANTS
 
 FIELDS = ("W", "b", "h", "v_next", "r_next", "heading_next", "inputs", "loss", "grad_norm")
 
@@ -47,6 +48,7 @@ OPTIONS = {
     "grad-steps-3": {"grad_steps": 3},
     "all, stabilised": {"speed_floor": 0.0, "extent": 260.0, "grad_steps": 2,
                         "inputs": "log1p", "grad_clip": 1.0, "lambda1": 3e7, "lambda2": 3e7},
+    "the safe variant": dict(VARIANTS["safe"].options),
 }  # fmt: skip
 
 
