@@ -94,6 +94,11 @@ class KinematicBackend:
         eps: time step.
         sensed: optional scripted bodies (they move r += eps v every step).
         fcd: optional writer with ``write(frame, time, ids, r, heading, speed, length, types)``.
+        later: ``[(step, id), ...]`` learners that depart later: each is pending from the
+            frame before ``step`` and so, admitted then, visible from frame ``step`` (as a
+            SUMO vehicle departing at that step), in this order within a step.
+        stays: ``{id: steps}``: a learner leaves that many steps after its first visible
+            step (instead of that step's move, as ``bridge.stay`` in SUMO).
     """
 
     def __init__(
@@ -105,6 +110,8 @@ class KinematicBackend:
         sensed: Bodies | None = None,
         fcd=None,
         frame: int = 0,
+        later=(),
+        stays: dict[str, int] | None = None,
     ) -> None:
         self.car_length, self.car_width, self.eps = car_length, car_width, eps
         self.frame = frame
@@ -117,6 +124,10 @@ class KinematicBackend:
         self.fcd = fcd
         self._recorded: int | None = None
         self._ids_array: np.ndarray | None = None
+        self._later = sorted(((int(k), str(i)) for k, i in later), key=lambda e: e[0])
+        self._stays = dict(stays or {})
+        self._leave_at: dict[str, int] = {}  # id -> frame whose move it leaves instead of
+        self._committed = frame > 0  # placements before commit() are visible at frame 0
 
     @property
     def time(self) -> float:
@@ -129,6 +140,24 @@ class KinematicBackend:
         self._ids_array = None
         self._r, self._v, self._h = (np.array(a, dtype=np.float64) for a in (r, v, heading))
         self._pending = []
+
+    def state(self) -> dict:
+        """What a checkpoint keeps beyond the bodies: departures to come, stays running."""
+        return {"later": [list(e) for e in self._later], "leave_at": dict(self._leave_at)}
+
+    def restore_state(self, state: dict) -> None:
+        self._later = [(int(k), str(i)) for k, i in state.get("later", [])]
+        self._leave_at = {str(i): int(f) for i, f in state.get("leave_at", {}).items()}
+
+    def _release(self) -> None:
+        """Learners departing at the next frame become pending (admitted this frame)."""
+        due = self.frame + 1
+        n = 0
+        while n < len(self._later) and self._later[n][0] <= due:
+            n += 1
+        if n:
+            self._pending.extend(i for _, i in self._later[:n])
+            del self._later[:n]
 
     def add(self, ids: list[str]) -> None:
         self._pending.extend(ids)
@@ -154,6 +183,8 @@ class KinematicBackend:
             np.concatenate((s.length, np.full(n, self.car_length))),
             np.concatenate((s.width, np.full(n, self.car_width))),
         )
+        for i in ids:
+            self._leave_at.pop(i, None)  # parked until the run ends
         self.remove(list(ids))
 
     def _learners(self) -> Bodies:
@@ -182,17 +213,29 @@ class KinematicBackend:
         self._r = np.concatenate((self._r, np.asarray(r, float).reshape(-1, 2)))
         self._v = np.concatenate((self._v, np.zeros((len(ids), 2))))
         self._h = np.concatenate((self._h, np.asarray(heading, float).reshape(-1, 2)))
+        if self._stays:
+            visible = self.frame + 1 if self._committed else self.frame
+            for i in ids:
+                if i in self._stays:
+                    self._leave_at[i] = visible + self._stays.pop(i)
 
     def commit(self) -> None:
-        pass
+        self._committed = True
+        self._release()
 
     def write(self, ids, r, v, heading) -> None:
         if ids is self._ids_array:
             self._r, self._v, self._h = (np.array(a, dtype=np.float64) for a in (r, v, heading))
-            return
-        index = {i: k for k, i in enumerate(self._ids)}
-        k = np.array([index[i] for i in ids], dtype=np.int64)
-        self._r[k], self._v[k], self._h[k] = r, v, heading
+        else:
+            index = {i: k for k, i in enumerate(self._ids)}
+            k = np.array([index[i] for i in ids], dtype=np.int64)
+            self._r[k], self._v[k], self._h[k] = r, v, heading
+        if self._leave_at:
+            leaving = [i for i in self._ids if self._leave_at.get(i, self.frame + 1) <= self.frame]
+            if leaving:
+                for i in leaving:
+                    del self._leave_at[i]
+                self.remove(leaving)
 
     def _record(self) -> None:
         """Write the state at the current time to the FCD, once per time (as SUMO does)."""
@@ -217,6 +260,8 @@ class KinematicBackend:
             s = self.sensed
             self.sensed = Bodies(s.ids, s.r + self.eps * s.v, s.v, s.heading, s.length, s.width)
         self.frame += 1
+        if self._later:
+            self._release()
 
     def close(self) -> None:
         if self.fcd is not None:

@@ -470,9 +470,9 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
     from bridge.runner import default_out, execute, prepare_out, summary_table
 
     output = output_config(a)
-    initial, extra = None, {}
+    initial, extra, entering = None, {}, {}
     if a.scenario is not None:
-        config, initial, extra = kinematic_scenario(a, output)
+        config, initial, extra, entering = kinematic_scenario(a, output)
     if a.resume is not None and (a.policy != "learned" or a.variant or a.overrides):
         raise ConfigError("--policy, --variant and --set cannot change a resumed run (it keeps "
                           "the checkpoint's configuration)")  # fmt: skip
@@ -532,7 +532,7 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
             if a.resume is not None:
                 return resume_kinematic(Path(a.resume), config, trace=trace, fcd=fcd)
             return kinematic_world(config, trace=trace, fcd=fcd, initial=initial,
-                                   evaluate=a.evaluate)  # fmt: skip
+                                   evaluate=a.evaluate, **entering)  # fmt: skip
         except BaseException:
             fcd.abandon()
             raise
@@ -557,8 +557,9 @@ SCENARIO_GIVES = (
 
 def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
     """``bridge kinematic --scenario CFG``: the scenario's learners and polygon in the
-    standalone world. Returns ``(config, layout or None, summary extras)``."""
-    from bridge.scenario import load_scenario, resolve
+    standalone world, entering as SUMO departs them. Returns ``(config, layout or None,
+    summary extras, kinematic_world's departures and stays)``."""
+    from bridge.scenario import kinematic_departures, load_scenario, resolve
 
     defaults = vars(build_parser().parse_args(["kinematic"]))
     for name in SCENARIO_GIVES:
@@ -569,7 +570,7 @@ def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
     scenario = load_scenario(a.scenario)
     given = {k: None if isinstance(getattr(a, k), Default) else getattr(a, k)
              for k in ("seed", "steps")}  # fmt: skip
-    run = resolve(scenario, a.overrides, **given, output=output, backend="kinematic")
+    run = resolve(scenario, a.overrides, **given, output=output)
     if len(set((run.policy_of_type or {}).values())) > 1:
         raise ConfigError(f"{a.scenario}: learning vTypes with different bridge.policy run "
                           "only in bridge run (the standalone world has no vTypes)")  # fmt: skip
@@ -581,14 +582,13 @@ def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
         extra["preset"] = run.preset
     if run.lambdas is not None:
         extra["lambdas"] = run.lambdas
-    notes = list(run.warnings) + list(scenario.sumo_only)
-    if run.stay is not None:
-        notes.append("bridge.stay is ignored here (learners stay; it is bridge run's)")
+    departures, stays = kinematic_departures(scenario, run.config.steps, run.stay)
+    notes = list(run.warnings)
     if notes:
         extra["warnings"] = notes
     for note in notes:
         print(f"bridge kinematic: warning: {note}", file=sys.stderr)
-    return run.config, run.initial, extra
+    return run.config, run.initial, extra, {"departures": departures, "stays": stays}
 
 
 def cmd_run(a: argparse.Namespace) -> int:
@@ -706,12 +706,13 @@ def sumo_coupling(run, resume: dict | None, out: Path, trace, a: argparse.Namesp
         if resume is None:
             return Coupling(backend, config, trace=trace, initial=run.initial,
                             on_destinations=show, assign=assign, evaluate=a.evaluate)  # fmt: skip
+        keyed = run.initial if getattr(run.initial, "ids", None) is not None else None
         arr = resume["arrays"]
         backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"], arr["heading"],
                           resume["pending"])  # fmt: skip
         return Coupling(backend, config, trace=trace, on_destinations=show,
                         state=Coupling.restored_state(arr, resume["meta"], config),
-                        assign=assign)  # fmt: skip
+                        assign=assign, initial=keyed)  # fmt: skip
     except BaseException:
         if backend is not None:
             backend.close()

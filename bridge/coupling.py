@@ -116,7 +116,8 @@ class Coupling:
         polygon: where spawns and destinations are drawn (default: from ``config.world``).
         trace: optional :class:`~bridge.recording.TraceWriter`.
         state: internal, used by :meth:`resume`.
-        initial: optional :class:`~bridge.layout.Layout` consumed by the first admission.
+        initial: optional :class:`~bridge.layout.Layout`: a positional one is consumed by
+            the first admission; a keyed one (``ids``) places each body as it is admitted.
         on_destinations: optional ``f(ids [n], dest [n, 2])`` of every live learner, called
             after the admission of a step whenever a destination was drawn or a learner
             joined or left (e.g. ``SumoBackend.show_destinations`` for the GUI).
@@ -149,7 +150,9 @@ class Coupling:
                                          w.arrival_radius, w.car_length)  # fmt: skip
             if state is not None and state.get("evaluation"):
                 self.evaluation.restore(state["evaluation"])
-        self._initial = initial
+        keyed = initial is not None and initial.ids is not None
+        self._initial = None if keyed else initial
+        self._layouts = initial if keyed else None  # for the whole run, resumed ones too
         self._on_destinations, self._dest_shown = on_destinations, None
         self._assign = assign
         self.model = config.model
@@ -500,6 +503,9 @@ class Coupling:
         if self._initial is not None:
             self._admit_initial(snap)
             return
+        if self._layouts is not None:
+            self._admit_keyed(snap, learner_positions)
+            return
         w = self.config.world
         grid = SpawnGrid(np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))),
                          w.clearance)  # fmt: skip
@@ -530,6 +536,36 @@ class Coupling:
                 self.routes[i] = [init.route(j), 0, init.on_arrival[j]]
         self._set_population(self._pop.add(ids, W, b, dest, self.step_index), True)
         self.backend.place(ids, np.asarray(init.r, float), np.asarray(init.heading, float))
+
+    def _admit_keyed(self, snap: Snapshot, learner_positions: np.ndarray) -> None:
+        """Pending learners from their rows of the keyed layout (no world-stream draws);
+        one whose start is taken waits, pending, for a later step."""
+        lay = self._layouts
+        grid = SpawnGrid(np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))),
+                         self.config.world.clearance)  # fmt: skip
+        ids, rows = [], []
+        for i in snap.pending:
+            k = lay.row(i)
+            if k is None:
+                raise ConfigError(f"learner {i!r} has no row in the layout (give every "
+                                  "learner one, or none)")  # fmt: skip
+            if grid.clear_of(lay.r[k]):
+                grid.add(lay.r[k])
+                ids.append(i)
+                rows.append(k)
+        if not ids:
+            return
+        rows = np.array(rows)
+        if lay.W is not None:
+            W, b = lay.W[rows], lay.b[rows]
+        else:
+            W, b = init_parameters(self.rng_net, len(ids))
+        self._assign_policies(ids)
+        for i, k in zip(ids, rows.tolist(), strict=True):
+            if lay.routed(k):
+                self.routes[i] = [lay.route(k), 0, lay.on_arrival[k]]
+        self.population = self.population.add(ids, W, b, lay.dest[rows], self.step_index)
+        self.backend.place(ids, lay.r[rows], lay.heading[rows])
 
     def _assign_policies(self, ids: list[str]) -> None:
         """Which policy drives each admitted body (checked here, once)."""
@@ -578,6 +614,7 @@ class Coupling:
             "policy_of": self.policy_of,
             "routes": {k: [g.tolist(), i, o] for k, (g, i, o) in self.routes.items()},
             "evaluation": None if self.evaluation is None else self.evaluation.state(),
+            "backend": self.backend.state() if hasattr(self.backend, "state") else {},
             **(extra or {}),
         }
         save_checkpoint(path, arrays, meta)
@@ -626,6 +663,8 @@ def kinematic_world(
     sensed: Bodies | None = None,
     initial: Layout | None = None,
     evaluate: bool = False,
+    departures=None,
+    stays: dict[str, int] | None = None,
 ) -> Coupling:
     """The standalone world of MODEL.md as a ready :class:`Coupling` (notebook entry point).
 
@@ -635,11 +674,17 @@ def kinematic_world(
         sensed: optional scripted bodies moving at constant velocity.
         initial: optional deterministic first placement (see :class:`~bridge.layout.Layout`).
         evaluate: also accumulate the comparison metrics (:mod:`bridge.evaluation`).
+        departures: optional ``[(step, id), ...]``: who enters when (a scenario's learners,
+            :func:`bridge.scenario.kinematic_departures`); default ids ``0..n-1`` at step 0.
+        stays: optional ``{id: steps}`` after which a learner leaves.
     """
     w = config.world
-    backend = KinematicBackend(
-        kinematic_ids(w.n), w.car_length, w.car_width, config.model.eps, sensed=sensed, fcd=fcd
-    )
+    ids, later = kinematic_ids(w.n), ()
+    if departures is not None:
+        ids = [i for k, i in departures if k <= 0]
+        later = [(k, i) for k, i in departures if k > 0]
+    backend = KinematicBackend(ids, w.car_length, w.car_width, config.model.eps,
+                               sensed=sensed, fcd=fcd, later=later, stays=stays)  # fmt: skip
     return Coupling(backend, config, trace=trace, initial=initial, evaluate=evaluate)
 
 
@@ -652,4 +697,5 @@ def resume_kinematic(path: Path, config: RunConfig, trace=None, fcd=None) -> Cou
                                frame=state["step"])  # fmt: skip
     backend.restore([str(i) for i in arrays["ids"]], arrays["r"], arrays["v"], arrays["heading"])
     backend.add(list(meta.get("pending", [])))
+    backend.restore_state(meta.get("backend", {}))
     return Coupling(backend, config, trace=trace, state=state)

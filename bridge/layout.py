@@ -10,10 +10,18 @@ goal does what ``on_arrival`` says:
 - ``redraw``: a new destination drawn uniformly in the polygon from the world stream (the
   paper's rule, the default), and from then on redrawn at every arrival;
 - ``next``: the goal list again from its first goal (a patrol);
-- ``stop``: the body parks where it arrived, at rest; it is no longer driven but stays
-  sensed (an obstacle) until the run ends (standalone world only: the SUMO adapter cannot
-  park a learner, so ``bridge run`` refuses it at load);
+- ``stop``: the body parks where it arrived, at rest; it is no longer driven and learns
+  no more but stays sensed (an obstacle) until the run ends (in SUMO the adapter writes it
+  to its place at speed 0 every step);
 - ``leave``: the body leaves the world.
+
+A layout is either *positional* (row ``k`` for the ``k``-th body of the first admission,
+the presets and benchmarks) or *keyed* (``ids`` given: row ``k`` for the body ``ids[k]``,
+or, when ``ids[k]`` is one of ``flows``, for every body ``ids[k].N`` of that flow, SUMO's
+flow vehicle ids). A keyed row applies whenever its body is admitted, at any step (a
+scenario's learners departing at different times); a keyed body whose start is taken (a
+body or another start of the same admission closer than the spawn clearance) waits,
+unplaced, until it is free, as SUMO holds back a vehicle whose departure position is taken.
 """
 
 from __future__ import annotations
@@ -63,6 +71,8 @@ class Layout:
         goals: optional per body the goals after the first, a tuple of ``n`` arrays
             ``[k_i, 2]`` (k_i may be 0); default none.
         on_arrival: one of :data:`ON_ARRIVAL` for every body, or a tuple of ``n``.
+        ids: optional, a keyed layout: the body (or flow) id of each row, distinct.
+        flows: the ids that name flows (each row of theirs serves every ``id.N``).
 
     Raises:
         ConfigError: naming the field, for any malformed or non-finite entry.
@@ -75,6 +85,8 @@ class Layout:
     b: np.ndarray | None = None
     goals: tuple | None = None
     on_arrival: str | tuple[str, ...] = "redraw"
+    ids: tuple[str, ...] | None = None
+    flows: frozenset[str] = frozenset()
 
     def __post_init__(self) -> None:
         r = _points(self.r, "r", None)
@@ -130,6 +142,39 @@ class Layout:
                 raise ConfigError(f"layout on_arrival[{i}] must be one of "
                                   f"{', '.join(ON_ARRIVAL)}, got {o!r}")  # fmt: skip
         set_(self, "on_arrival", on)
+        if self.ids is None:
+            if self.flows:
+                raise ConfigError("layout flows needs ids (a keyed layout)")
+            return
+        if isinstance(self.ids, str) or not all(isinstance(i, str) for i in self.ids):
+            raise ConfigError("layout ids must be a sequence of strings, one per body")
+        ids = tuple(self.ids)
+        if len(ids) != n:
+            raise ConfigError(f"layout ids needs one id per body ({n}), got {len(ids)}")
+        if len(set(ids)) != n:
+            raise ConfigError(f"layout ids repeats {next(i for i in ids if ids.count(i) > 1)!r}")
+        flows = frozenset(self.flows)
+        if not flows <= set(ids):
+            raise ConfigError(f"layout flows names {sorted(flows - set(ids))[0]!r}, not an id")
+        set_(self, "ids", ids)
+        set_(self, "flows", flows)
+
+    def row(self, vid: str) -> int | None:
+        """A keyed layout's row for body ``vid`` (its own, else its flow's), or None."""
+        index = self.__dict__.get("_index")
+        if index is None:
+            index = {i: k for k, i in enumerate(self.ids or ())}
+            object.__setattr__(self, "_index", index)
+        k = index.get(vid)
+        if k is None and self.flows:
+            flow, dot, number = vid.rpartition(".")
+            if dot and number.isdigit() and flow in self.flows:
+                k = index[flow]
+        return k
+
+    def routed(self, k: int) -> bool:
+        """Row ``k`` needs its goals tracked (more than one goal, or not ``redraw``)."""
+        return len(self.goals[k]) > 0 or self.on_arrival[k] != "redraw"
 
     def __len__(self) -> int:
         return len(self.r)

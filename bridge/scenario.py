@@ -16,15 +16,22 @@ Conventions (all SUMO-native, so ``sumo-gui -c`` opens the same files):
 - ``<param key="bridge.preset" value="NAME"/>`` on the learning vType replaces the random
   first spawn by the encounter preset NAME of :mod:`bridge.presets` (same positions,
   headings, destinations and networks as ``bridge kinematic --preset NAME``);
-- per learning ``<vehicle>`` (or ``<trip>``), its own layout (:class:`LearnerLayout`, a
-  :class:`~bridge.layout.Layout` row): ``bridge.start`` ``"x,y"``, ``bridge.heading``
-  ``"x,y"`` (any non-zero length), ``bridge.goals`` ``"x,y x,y ..."`` (model units, the
-  polygon's frame divided by the unit) and optionally ``bridge.on_arrival`` (``redraw``
-  the default, ``next``, ``stop``, ``leave``). Every learner has one or none does; they
-  depart at one time; starts and goals lie in the driving polygon; ``stop`` only in the
-  standalone world (``bridge kinematic --scenario``). A flow cannot carry one (its
-  vehicles depart one after the other);
-- ``bridge.stay`` per vehicle or flow: seconds before the learner leaves (SUMO only).
+- per learning ``<vehicle>``, ``<trip>`` or ``<flow>``, its own layout
+  (:class:`LearnerLayout`, a row of a keyed :class:`~bridge.layout.Layout`):
+  ``bridge.start`` ``"x,y"``, ``bridge.heading`` ``"x,y"`` (any non-zero length),
+  ``bridge.goals`` ``"x,y x,y ..."`` (model units, the polygon's frame divided by the
+  unit) and optionally ``bridge.on_arrival`` (``redraw`` the default, ``next``, ``stop``,
+  ``leave``). Every learner has one or none does; starts and goals lie in the driving
+  polygon. Each applies when its vehicle departs (every vehicle of a flow gets the
+  flow's); a learner whose start is taken waits on the depot until it is free;
+- ``bridge.stay`` per vehicle or flow: seconds before the learner leaves.
+
+The standalone world (``bridge kinematic --scenario``) replays the learners' departures
+(:func:`kinematic_departures`): a vehicle departing at ``depart`` s enters at step
+``ceil((depart - begin) / step-length)`` as in SUMO, a flow's vehicles at ``begin + k *
+period`` (``period``, ``vehsPerHour``/``perHour``, or ``number`` over ``end - begin``)
+while before ``end`` and within ``number``; random flows (``probability``, ``period="exp(..)"``)
+are refused there.
 """
 
 from __future__ import annotations
@@ -147,9 +154,8 @@ class Scenario:
         net_edges: its (non-internal) edge ids.
         learners: every learning type.
         layouts: the learners' own layouts (``bridge.start``, ``heading``, ``goals``,
-            ``on_arrival`` per vehicle), in file order; empty: random first spawns.
-        sumo_only: what of the learners only SUMO honours (staggered departures, flows,
-            per-vehicle ``bridge.stay``), one line each, for ``bridge kinematic --scenario``.
+            ``on_arrival`` per vehicle or flow), in file order; empty: random first spawns.
+        entries: every learning vehicle, trip and flow (departure and stay), in file order.
     """
 
     config_file: Path
@@ -170,7 +176,7 @@ class Scenario:
     net_edges: frozenset[str] = frozenset()
     learners: tuple[LearnerType, ...] = ()
     layouts: tuple[LearnerLayout, ...] = ()
-    sumo_only: tuple[str, ...] = ()
+    entries: tuple[LearnerEntry, ...] = ()
 
     @property
     def scale(self) -> Scale:
@@ -349,7 +355,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 f"{t.file}: learning vType '{t.id}' has no vehicles (no <vehicle>, <trip> or "
                 f'<flow> with type="{t.id}" in the route files)'
             )
-    layouts = _check_vehicle_params(trees, set(ids))
+    layouts, entries = _check_vehicle_params(trees, set(ids))
     return Scenario(
         config_file=cfg,
         net_file=nets[0],
@@ -371,7 +377,7 @@ def load_scenario(path: str | Path) -> Scenario:
         ),
         learners=tuple(types),
         layouts=layouts,
-        sumo_only=_sumo_only(trees, set(ids)),
+        entries=entries,
     )
 
 
@@ -579,8 +585,8 @@ class LearnerLayout:
     """One learning vehicle's own placement and route (``bridge.start`` etc.).
 
     Attributes:
-        id: the vehicle id. where: ``"<file>: vehicle '<id>'"`` for messages.
-        depart: its departure time, s.
+        id: the vehicle (or flow) id. where: ``"<file>: vehicle '<id>'"`` for messages.
+        depart: its departure time (a flow's begin), s.
         start: ``(x, y)`` model units. heading: ``(x, y)``, not zero.
         goals: ``((x, y), ...)`` model units, at least one.
         on_arrival: one of :data:`bridge.layout.ON_ARRIVAL`.
@@ -593,6 +599,28 @@ class LearnerLayout:
     heading: tuple[float, float]
     goals: tuple[tuple[float, float], ...]
     on_arrival: str = "redraw"
+    flow: bool = False
+
+
+@dataclass(frozen=True)
+class LearnerEntry:
+    """A learning ``<vehicle>``, ``<trip>`` or ``<flow>`` as the route file gives it.
+
+    Attributes:
+        id, where, tag: its id, ``"<file>: <tag> '<id>'"``, its tag.
+        attrs: its departure attributes (``depart`` or ``begin end number period
+            vehsPerHour perHour probability``) as given, ``((name, text), ...)``.
+        stay: its own ``bridge.stay`` (s), or None.
+    """
+
+    id: str
+    where: str
+    tag: str
+    attrs: tuple[tuple[str, str], ...]
+    stay: float | None = None
+
+
+FLOW_ATTRS = ("begin", "end", "number", "period", "vehsPerHour", "perHour", "probability")
 
 
 def _departure(el: ET.Element) -> float | None:
@@ -651,16 +679,17 @@ def _check_distributions(trees, learner_types: set[str]) -> None:
         )
 
 
-def _check_vehicle_params(trees, learner_types: set[str]) -> tuple[LearnerLayout, ...]:
+def _check_vehicle_params(trees, learner_types: set[str]):
     """Per-vehicle and per-flow ``bridge.*`` params: known keys, valid values, and only on
     learners (SUMO loads a flow's vehicles as they depart, so a bad value would otherwise
     surface mid-run).
 
     Returns:
-        The learners' own layouts (``bridge.start`` ...), in file order; empty when no
-        learner has one. Either every learner gives start, heading and goals, or none.
+        ``(layouts, entries)``: the learners' own layouts (``bridge.start`` ...), in file
+        order, empty when no learner has one (either every learner gives start, heading
+        and goals, or none); every learner's :class:`LearnerEntry`.
     """
-    layouts, plain = [], []
+    layouts, plain, entries = [], [], []
     for path, root in trees:
         for el in root:
             if el.tag not in VEHICLE_TAGS:
@@ -690,16 +719,15 @@ def _check_vehicle_params(trees, learner_types: set[str]) -> tuple[LearnerLayout
                     raise ConfigError(f"{where}: {key}={text!r} must be {needs}") from None
             if el.get("type") not in learner_types:
                 continue
+            names = FLOW_ATTRS if el.tag == "flow" else ("depart",)
+            entries.append(LearnerEntry(
+                el.get("id", ""), where, el.tag,
+                tuple((a, el.get(a)) for a in names if el.get(a) is not None),
+                values.get("stay")))  # fmt: skip
             given = [k for k in LAYOUT_KEYS if k in values]
             if not given:
                 plain.append(where)
                 continue
-            if el.tag == "flow":
-                # one start for vehicles departing one after the other would stack them
-                raise ConfigError(
-                    f"{where}: {PARAM_PREFIX}{given[0]} on a flow is not supported (a "
-                    "layout places single vehicles: give each learner its own <vehicle>)"
-                )
             for k in ("start", "heading", "goals"):
                 if k not in values:
                     raise ConfigError(
@@ -709,40 +737,13 @@ def _check_vehicle_params(trees, learner_types: set[str]) -> tuple[LearnerLayout
                     )
             layouts.append(LearnerLayout(
                 el.get("id", ""), where, _departure(el), values["start"], values["heading"],
-                values["goals"], values.get("on_arrival", "redraw")))  # fmt: skip
+                values["goals"], values.get("on_arrival", "redraw"), el.tag == "flow"))  # fmt: skip
     if layouts and plain:
         raise ConfigError(
             f"{plain[0]}: has no {PARAM_PREFIX}start while {layouts[0].where} has one: give "
             "every learner its layout or none (the others are placed at random)"
         )
-    departs = {lay.depart for lay in layouts}
-    if len(departs) > 1:
-        late = next(lay for lay in layouts if lay.depart != layouts[0].depart)
-        raise ConfigError(
-            f"{late.where}: departs at {late.depart} s, {layouts[0].where} at "
-            f"{layouts[0].depart} s: learners with a {PARAM_PREFIX}start must all depart "
-            "at the same time (they are placed together)"
-        )
-    return tuple(layouts)
-
-
-def _sumo_only(trees, learner_types: set[str]) -> tuple[str, ...]:
-    """What the standalone world does not model of the learners: it places them all at
-    step 0 and never removes them after a stay."""
-    notes, departs, flows, stays = [], set(), [], []
-    for path, el in _vehicles(trees, learner_types):
-        departs.add(_departure(el))
-        if el.tag == "flow":
-            flows.append(f"{path}: flow '{el.get('id')}'")
-        if any(p.get("key") == PARAM_PREFIX + "stay" for p in el.iter("param")):
-            stays.append(f"{path}: {el.tag} '{el.get('id')}'")
-    if len(departs) > 1 or flows:
-        first = f" ({flows[0]})" if flows else ""
-        notes.append(f"learners depart at different times in SUMO{first}; here all are "
-                     "placed at step 0")  # fmt: skip
-    if stays:
-        notes.append(f"{PARAM_PREFIX}stay is ignored here ({stays[0]}): learners stay")
-    return tuple(notes)
+    return tuple(layouts), tuple(entries)
 
 
 def _count_learners(trees, type_ids: set[str]) -> int:
@@ -804,7 +805,6 @@ def resolve(
     seed: int | None = None,
     steps: int | None = None,
     output: OutputConfig | None = None,
-    backend: str = "sumo",
 ) -> SumoRun:
     """The run configuration: vType params, then ``--set`` overrides, then the defaults.
 
@@ -814,8 +814,6 @@ def resolve(
         seed: ``--seed`` (default: the sumocfg's seed, else 0).
         steps: ``--steps`` (default: (end - begin) / step-length, else 10000).
         output: output settings.
-        backend: ``"sumo"`` (``bridge run``) or ``"kinematic"`` (``bridge kinematic
-            --scenario``): on-arrival ``stop`` is refused for SUMO, which cannot park.
     """
     lt = scenario.learner
     origin_of = {k: f"{lt.file}: vType '{lt.id}' param {PARAM_PREFIX}{k}" for k, _ in lt.params}
@@ -894,7 +892,7 @@ def resolve(
                               f"{chosen['preset'][1]} exclude each other")  # fmt: skip
         initial, preset = _preset(scenario, config, *chosen["preset"])
     elif scenario.layouts:
-        initial = scenario_layout(scenario, config, backend)
+        initial = scenario_layout(scenario, config)
     return SumoRun(
         scenario,
         config,
@@ -964,26 +962,18 @@ def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):
     return initial, {"name": name, **info}
 
 
-def scenario_layout(scenario: Scenario, config: RunConfig, backend: str = "sumo") -> Layout:
-    """The :class:`~bridge.layout.Layout` of a scenario's per-vehicle ``bridge.start``,
-    ``heading``, ``goals`` and ``on_arrival`` (model units), in file order (the order in
-    which SUMO departs vehicles of one departure time, and the kinematic world's ids
-    ``0..n-1``).
+def scenario_layout(scenario: Scenario, config: RunConfig) -> Layout:
+    """The keyed :class:`~bridge.layout.Layout` of a scenario's per-vehicle and per-flow
+    ``bridge.start``, ``heading``, ``goals`` and ``on_arrival`` (model units), one row per
+    vehicle or flow in file order: each row applies when its vehicle (every vehicle of its
+    flow) departs, in either backend.
 
     Raises:
         ConfigError: naming the file, vehicle and param of a start or goal outside the
-            driving polygon, or of ``on_arrival=stop`` where ``backend`` is ``"sumo"``.
+            driving polygon.
     """
     polygon = Polygon.from_points(config.world.vertices)
     for lay in scenario.layouts:
-        if lay.on_arrival == "stop" and backend == "sumo":
-            # parking needs SumoBackend.park (a learner held still, still sensed), which
-            # the SUMO adapter does not have; the standalone world parks
-            raise ConfigError(
-                f"{lay.where}: {PARAM_PREFIX}on_arrival=stop is not supported by bridge run "
-                "(the SUMO adapter cannot park a learner yet): use leave or next, or run it "
-                "with bridge kinematic --scenario"
-            )
         for key, points in (("start", [lay.start]), ("goals", lay.goals)):
             inside = polygon.contains(np.array(points, dtype=np.float64))
             if not inside.all():
@@ -993,9 +983,6 @@ def scenario_layout(scenario: Scenario, config: RunConfig, backend: str = "sumo"
                     f"{scenario.polygon_source} (model units: the polygon is "
                     f"{_extent(config.world.vertices)})"
                 )
-    if scenario.n_learners != len(scenario.layouts):
-        raise ConfigError(f"{scenario.layouts[0].where}: {len(scenario.layouts)} layouts for "
-                          f"{scenario.n_learners} learning vehicles")  # fmt: skip
     lays = scenario.layouts
     return Layout(
         np.array([lay.start for lay in lays], dtype=np.float64),
@@ -1003,7 +990,107 @@ def scenario_layout(scenario: Scenario, config: RunConfig, backend: str = "sumo"
         np.array([lay.goals[0] for lay in lays], dtype=np.float64),
         goals=tuple(np.array(lay.goals[1:], dtype=np.float64).reshape(-1, 2) for lay in lays),
         on_arrival=tuple(lay.on_arrival for lay in lays),
+        ids=tuple(lay.id for lay in lays),
+        flows=frozenset(lay.id for lay in lays if lay.flow),
     )
+
+
+MS = 1000  # SUMO keeps time in integer milliseconds
+
+
+def _ms(seconds: float) -> int:
+    return math.floor(seconds * MS + 0.5)  # SUMO's string2time rounding
+
+
+def kinematic_departures(scenario: Scenario, steps: int, stay: float | None = None):
+    """When each learner enters the standalone world, as SUMO departs it.
+
+    A vehicle departing at ``depart`` s is inserted by SUMO at the first step at or after
+    it and admitted (placed) one step later, so its first step in the trace is ``ceil((depart
+    - begin) / step-length)`` (0: placed with the first ones). A flow's ``k``-th vehicle
+    (SUMO's id ``<flow>.<k>``) departs at ``begin + k * period`` (``period``; ``3600 /
+    vehsPerHour`` or ``perHour``; ``(end - begin) / number`` when only ``number`` and
+    ``end`` are given) while before ``end`` and ``k < number``. Only departures before
+    step ``steps`` are listed.
+
+    Args:
+        stay: the scenario's ``bridge.stay`` (s), for learners without their own.
+
+    Returns:
+        ``([(step, id), ...] in order of entry, {id: stay in steps})``.
+
+    Raises:
+        ConfigError: naming the file, element and attribute of a departure the standalone
+            world cannot replay (``triggered``, a random flow, a flow without a rate).
+    """
+    step_ms = _ms(scenario.step_length)
+    begin_ms = _ms(scenario.begin)
+
+    def step_of(t_ms: int) -> int:
+        return max(0, -((begin_ms - t_ms) // step_ms))  # ceil, in whole milliseconds
+
+    found, stays = [], {}
+    for order, e in enumerate(scenario.entries):
+        for vid, t_ms in _entry_departures(e, begin_ms, step_ms, steps):
+            found.append((t_ms, order, step_of(t_ms), vid))
+            s = e.stay if e.stay is not None else stay
+            if s is not None:
+                stays[vid] = math.ceil((s - 1e-9) / scenario.step_length)
+    found.sort()
+    return [(k, vid) for _, _, k, vid in found if k < steps], stays
+
+
+def _entry_departures(e: LearnerEntry, begin_ms: int, step_ms: int, steps: int):
+    """``(id, depart ms)`` of a vehicle or each vehicle of a flow, up to step ``steps``."""
+    a = dict(e.attrs)
+
+    def seconds(name: str, positive: bool = False) -> float:
+        text = a[name]
+        try:
+            v = float(text)
+        except ValueError:
+            raise ConfigError(
+                f"{e.where}: {name}={text!r} cannot be replayed by bridge kinematic "
+                "--scenario (it needs a number of seconds)"
+            ) from None
+        if not math.isfinite(v) or (positive and v <= 0):
+            raise ConfigError(f"{e.where}: {name}={text!r} must be a finite positive number")
+        return v
+
+    if e.tag != "flow":
+        return [(e.id, _ms(seconds("depart")))] if "depart" in a else [(e.id, begin_ms)]
+    if "probability" in a:
+        raise ConfigError(f"{e.where}: probability={a['probability']!r} (a random flow) cannot "
+                          "be replayed by bridge kinematic --scenario: give period, "
+                          "vehsPerHour or number")  # fmt: skip
+    start = _ms(seconds("begin")) if "begin" in a else 0
+    end = _ms(seconds("end")) if "end" in a else None
+    number = None
+    if "number" in a:
+        try:
+            number = int(a["number"])
+        except ValueError:
+            raise ConfigError(f"{e.where}: number={a['number']!r} is not an integer") from None
+    rate = [k for k in ("period", "vehsPerHour", "perHour") if k in a]
+    if rate:
+        k = rate[0]
+        offset = _ms(seconds(k, True)) if k == "period" else _ms(3600.0 / seconds(k, True))
+    elif number is not None and end is not None:
+        offset = (end - start) // max(number, 1)
+    else:
+        raise ConfigError(f"{e.where}: a flow needs period, vehsPerHour or number and end to be "
+                          "replayed by bridge kinematic --scenario")  # fmt: skip
+    if offset <= 0:
+        raise ConfigError(f"{e.where}: its vehicles would all depart at once (period 0)")
+    last = begin_ms + steps * step_ms  # nothing departing after the run's end matters
+    out, k = [], 0
+    while (number is None or k < number) and (end is None or start + k * offset < end):
+        t = start + k * offset
+        if t > last:
+            break
+        out.append((f"{e.id}.{k}", t))
+        k += 1
+    return out
 
 
 def _extent(vertices) -> str:

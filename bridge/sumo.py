@@ -194,6 +194,10 @@ class SumoBackend:
         self._pending: list[str] = []  # learners on the depot, in order of departure
         self._sensed: dict[str, None] = {}  # other vehicles, in order of departure
         self._persons: dict[str, None] = {}
+        # learners parked by on-arrival stop: id -> (front x, y m, angle deg), written there
+        # at speed 0 every step, sensed like SUMO's vehicles
+        self._parked: dict[str, tuple[float, float, float]] = {}
+        self._written: tuple = ((), None, None)  # the last write's ids, front, angle
         self._leave_at: dict[str, float] = {}
         self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
@@ -250,7 +254,8 @@ class SumoBackend:
         res = self._results
         ids = self._learner_ids()
         learners = self._bodies(self._placed, res, self._ids_size, ids)
-        sensed = self._bodies([i for i in self._sensed if i in res], res, self._size)
+        sensed = self._bodies([i for i in chain(self._sensed, self._parked) if i in res], res,
+                              self._size)  # fmt: skip
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
@@ -337,9 +342,13 @@ class SumoBackend:
         else:
             length = np.array([self._size[i][0] for i in ids])
         ids = list(ids)
+        if self._parked:
+            with _guard("holding parked learners"):
+                self._hold()
         if not ids:
             return
         front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
+        self._written = (ids, front, angle)
         # A learner leaves after `stay` seconds from its first visible step, counted
         # against the time of the state this step moves it to.
         now, stays = self._time + 1e-9, self._leave_at
@@ -369,6 +378,33 @@ class SumoBackend:
         for vid in gone:
             self._leave_at.pop(vid, None)
             self._forget(vid)
+
+    def park(self, ids) -> None:
+        """Learners stop where this step's write put them (on-arrival ``stop``): no longer
+        driven, they are written to that place at speed 0 every step and sensed as SUMO's
+        vehicles are, until the run ends (their ``bridge.stay`` no longer applies)."""
+        written, front, angle = self._written
+        row = {vid: k for k, vid in enumerate(written)}
+        gone = [vid for vid in ids if vid in row and vid in self._placed]
+        with _guard("parking learners"):
+            for vid in gone:
+                k = row[vid]
+                self._parked[vid] = (float(front[k, 0]), float(front[k, 1]), float(angle[k]))
+                self.api.vehicle.setSpeed(vid, 0.0)  # this step's move ends at rest
+        stopped = set(gone)
+        self._placed, self._ids = [i for i in self._placed if i not in stopped], None
+        for vid in gone:
+            self._leave_at.pop(vid, None)
+
+    def _hold(self) -> None:
+        """Parked learners to their places at speed 0 (an off-road vehicle not moved for
+        one step turns invisible)."""
+        move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
+        if self.api is libsumo:
+            _RemoteControl.pending = True
+        for vid, (x, y, a) in self._parked.items():
+            move(vid, "", -1, x, y, a, FREE_PLACEMENT)
+            set_speed(vid, 0.0)
 
     def type_of(self, ids) -> list[str]:
         """The vType id of each learner (pending or placed)."""
@@ -426,6 +462,8 @@ class SumoBackend:
             self._placed, self._ids = [i for i in self._placed if i in res], None
         if not all(map(res.__contains__, self._pending)):
             self._pending = [i for i in self._pending if i in res]
+        if self._parked and not all(map(res.__contains__, self._parked)):
+            self._parked = {i: p for i, p in self._parked.items() if i in res}
 
     def end_report(self) -> dict:
         """For the summary, before :meth:`close`: the sensed bodies that departed, by kind,

@@ -456,20 +456,12 @@ def copy_head_on(tmp_path: Path) -> Path:
          '        <param key="bridge.goals" value="4000.0,2500.0"/>\n'
          '        <param key="bridge.on_arrival" value="redraw"/>', "",
          r"vehicle '0': has no bridge\.start while .*vehicle '1' has one"),
-        ('<vehicle id="1" type="autonomous" route="depot" depart="0"',
-         '<vehicle id="1" type="autonomous" route="depot" depart="5"',
-         r"vehicle '1': departs at 5\.0 s, .*vehicle '0' at 0\.0 s: learners with a "
-         r"bridge\.start must all depart at the same time"),
         (HEAD_ON_START, '<param key="bridge.start" value="6000,2500"/>',
          r"vehicle '0': bridge\.start point \(6000, 2500\) lies outside .*head-on\.add\.xml: "
          r"poly 'driving' \(model units: the polygon is \(0, 0\) - \(5000, 5000\)\)"),
         ('<param key="bridge.goals" value="4000.0,2500.0"/>',
          '<param key="bridge.goals" value="4000,2500 2500,-1"/>',
          r"vehicle '0': bridge\.goals point \(2500, -1\) lies outside"),
-        ('<param key="bridge.on_arrival" value="redraw"/>',
-         '<param key="bridge.on_arrival" value="stop"/>',
-         r"vehicle '0': bridge\.on_arrival=stop is not supported by bridge run \(the SUMO "
-         r"adapter cannot park a learner yet\)"),
     ],
 )  # fmt: skip
 def test_bad_per_vehicle_layouts_are_refused_at_load(tmp_path, capsys, old, new, pattern):
@@ -481,13 +473,42 @@ def test_bad_per_vehicle_layouts_are_refused_at_load(tmp_path, capsys, old, new,
     expect_usage_error(cfg, capsys, tmp_path, pattern)
 
 
-def test_a_layout_on_a_flow_is_refused(tmp_path, capsys):
-    cfg = copy_scenario(tmp_path, "plaza")
-    edit(cfg.parent / "plaza.rou.xml", '<param key="bridge.stay" value="60"/>',
-         '<param key="bridge.start" value="100,100"/>')  # fmt: skip
-    expect_usage_error(cfg, capsys, tmp_path,
-                       r"plaza\.rou\.xml: flow 'visitor': bridge\.start on a flow is not "
-                       r"supported")  # fmt: skip
+FLOW_LAYOUT = (
+    '<param key="bridge.start" value="2500,2500"/><param key="bridge.heading" '
+    'value="1,0"/><param key="bridge.goals" value="4000,2500"/>'
+)
+
+
+def head_on_with_a_flow(tmp_path: Path, layout: str = FLOW_LAYOUT) -> Path:
+    """head-on's two vehicles and a flow of three more learners with ``layout``."""
+    cfg = copy_head_on(tmp_path)
+    edit(cfg.parent / "head-on.rou.xml", "</routes>",
+         '<flow id="f" type="autonomous" route="depot" begin="1" end="4" period="1" '
+         f'departSpeed="0" departPos="free">{layout}</flow>\n</routes>')  # fmt: skip
+    return cfg
+
+
+@pytest.mark.parametrize("old, new, pattern", [
+    ('value="2500,2500"', 'value="2500"', r"head-on\.rou\.xml: flow 'f': bridge\.start='2500' "
+     r"must be one point x,y"),
+    ('value="1,0"', 'value="0,0"', r"flow 'f': bridge\.heading='0,0' must be a non-zero"),
+    ('value="4000,2500"', 'value="4000,9000"', r"flow 'f': bridge\.goals point \(4000, 9000\) "
+     r"lies outside"),
+    ('<param key="bridge.goals" value="4000,2500"/>', "",
+     r"flow 'f': bridge\.start needs bridge\.goals too"),
+])  # fmt: skip
+def test_bad_per_flow_layouts_are_refused_at_load(tmp_path, capsys, old, new, pattern):
+    cfg = head_on_with_a_flow(tmp_path, FLOW_LAYOUT.replace(old, new))
+    expect_usage_error(cfg, capsys, tmp_path, pattern)
+
+
+def test_a_flow_s_layout_is_every_vehicle_s(tmp_path):
+    run = resolve(load_scenario(head_on_with_a_flow(tmp_path)))
+    lay = run.initial
+    assert lay.ids == ("0", "1", "f") and lay.flows == {"f"}
+    assert [lay.row(i) for i in ("0", "1", "f.0", "f.2", "f", "f.x", "g.0")] == [
+        0, 1, 2, 2, 2, None, None]  # fmt: skip
+    assert lay.r[2].tolist() == [2500.0, 2500.0]
 
 
 def test_a_layout_and_bridge_preset_exclude_each_other(tmp_path, capsys):
@@ -510,9 +531,9 @@ def test_the_layout_is_the_files_values_in_file_order(tmp_path):
     assert lay.route(0).tolist() == [[4000.0, 2500.0], [3000.0, 3000.0], [2500.0, 1000.0]]
     assert lay.route(1).tolist() == [[1000.0, 2500.0]]
     assert lay.on_arrival == ("next", "redraw")
-    # stop is the standalone world's: accepted for it
+    # stop: accepted in both backends
     edit(rou, 'value="next"', 'value="stop"')
-    run = resolve(load_scenario(cfg), backend="kinematic")
+    run = resolve(load_scenario(cfg))
     assert run.initial.on_arrival == ("stop", "redraw")
 
 
@@ -584,14 +605,43 @@ def test_kinematic_scenario_seed_and_steps_are_the_sumocfgs_unless_given(tmp_pat
     assert (s["config"]["seed"], s["steps_done"]) == (0, 10000)
 
 
-def test_kinematic_scenario_says_what_only_sumo_honours(tmp_path, capsys):
+def test_kinematic_scenario_replays_departures_flows_and_stays(tmp_path, capsys):
+    """The plaza's flow enters as SUMO departs it (begin 20 s, every 5 s, ids visitor.K)
+    and each visitor leaves after its bridge.stay (here 2 s = 20 steps)."""
     cfg = copy_scenario(tmp_path, "plaza")
+    edit(
+        cfg.parent / "plaza.rou.xml", 'key="bridge.stay" value="60"', 'key="bridge.stay" value="2"'
+    )
+    out = tmp_path / "out"
+    assert main(["kinematic", "--scenario", str(cfg), "--steps", "260", "--quiet",
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert capsys.readouterr().err == ""  # nothing only SUMO honours any more
+    import pandas as pd
+
+    t = pd.read_parquet(out / "trace.parquet")
+    steps = t.groupby("id")["step"].agg(["min", "max", "count"])
+    assert set(steps.index) == {str(i) for i in range(30)} | {"visitor.0", "visitor.1"}
+    assert (steps.loc["visitor.0"].tolist(), steps.loc["visitor.1"].tolist()) == (
+        [200, 220, 21], [250, 259, 10])  # fmt: skip
+    assert (steps.loc["0"].tolist()) == [0, 259, 260]
+
+
+@pytest.mark.parametrize("attrs, pattern", [
+    ('begin="0" probability="0.1"', r"flow 'f': probability='0\.1' \(a random flow\) cannot "
+     r"be replayed by bridge kinematic --scenario"),
+    ('begin="0" period="exp(0.1)"', r"flow 'f': period='exp\(0\.1\)' cannot be replayed"),
+    ('begin="0" number="3"', r"flow 'f': a flow needs period, vehsPerHour or number and end"),
+])  # fmt: skip
+def test_kinematic_scenario_refuses_flows_it_cannot_replay(tmp_path, capsys, attrs, pattern):
+    cfg = copy_scenario(tmp_path, "plaza")
+    edit(
+        cfg.parent / "plaza.rou.xml",
+        '<flow id="visitor" type="plaza_car" route="depot" begin="20" end="200" period="5"',
+        f'<flow id="f" type="plaza_car" route="depot" {attrs}',
+    )
     out = tmp_path / "out"
     assert main(["kinematic", "--scenario", str(cfg), "--steps", "5", "--quiet",
-                 "--out", str(out)]) == 0  # fmt: skip
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2, err
-    assert "learners depart at different times in SUMO" in err[0] and "flow 'visitor'" in err[0]
-    assert "bridge.stay is ignored here" in err[1]
-    s = json.loads((out / "summary.json").read_text())
-    assert s["warnings"] == [line.removeprefix("bridge kinematic: warning: ") for line in err]
+                 "--out", str(out)]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and re.search(pattern, err), err
+    assert not out.exists()
