@@ -94,11 +94,11 @@ class KinematicBackend:
         eps: time step.
         sensed: optional scripted bodies (they move r += eps v every step).
         fcd: optional writer with ``write(frame, time, ids, r, heading, speed, length, types)``.
-        later: ``[(step, id), ...]`` learners that depart later: each is pending from the
-            frame before ``step`` and so, admitted then, visible from frame ``step`` (as a
-            SUMO vehicle departing at that step), in this order within a step.
-        stays: ``{id: steps}``: a learner leaves that many steps after its first visible
-            step (instead of that step's move, as ``bridge.stay`` in SUMO).
+        departures: optional, who enters when (:class:`bridge.scenario.Departures`:
+            ``due(step)`` gives ``(id, stay steps or None)``), instead of ``ids``: each is
+            pending from the frame before its step and so, admitted then, visible from that
+            step, as a SUMO vehicle departing then; with a stay it leaves that many steps
+            after its first visible step (instead of that step's move, as ``bridge.stay``).
     """
 
     def __init__(
@@ -110,8 +110,7 @@ class KinematicBackend:
         sensed: Bodies | None = None,
         fcd=None,
         frame: int = 0,
-        later=(),
-        stays: dict[str, int] | None = None,
+        departures=None,
     ) -> None:
         self.car_length, self.car_width, self.eps = car_length, car_width, eps
         self.frame = frame
@@ -124,10 +123,13 @@ class KinematicBackend:
         self.fcd = fcd
         self._recorded: int | None = None
         self._ids_array: np.ndarray | None = None
-        self._later = sorted(((int(k), str(i)) for k, i in later), key=lambda e: e[0])
-        self._stays = dict(stays or {})
+        self._departures = departures
+        self._stays: dict[str, int] = {}  # id -> stay steps, until placed
         self._leave_at: dict[str, int] = {}  # id -> frame whose move it leaves instead of
         self._committed = frame > 0  # placements before commit() are visible at frame 0
+        self._parked: list[str] = []  # the last of the sensed bodies: parked learners
+        if departures is not None and frame == 0:
+            self._release(0)
 
     @property
     def time(self) -> float:
@@ -142,22 +144,35 @@ class KinematicBackend:
         self._pending = []
 
     def state(self) -> dict:
-        """What a checkpoint keeps beyond the bodies: departures to come, stays running."""
-        return {"later": [list(e) for e in self._later], "leave_at": dict(self._leave_at)}
+        """What a checkpoint keeps beyond the learners: departures to come, stays running,
+        parked learners (``[id, x, y, hx, hy]``)."""
+        s, k = self.sensed, len(self.sensed) - len(self._parked)
+        parked = [[i, *r, *h] for i, r, h in zip(self._parked, s.r[k:].tolist(),
+                                                  s.heading[k:].tolist(), strict=True)]  # fmt: skip
+        d = self._departures
+        return {"departures": None if d is None else d.state(), "stays": dict(self._stays),
+                "leave_at": dict(self._leave_at), "parked": parked}  # fmt: skip
 
     def restore_state(self, state: dict) -> None:
-        self._later = [(int(k), str(i)) for k, i in state.get("later", [])]
-        self._leave_at = {str(i): int(f) for i, f in state.get("leave_at", {}).items()}
+        if state.get("departures") is not None:
+            from bridge.scenario import Departures
 
-    def _release(self) -> None:
-        """Learners departing at the next frame become pending (admitted this frame)."""
-        due = self.frame + 1
-        n = 0
-        while n < len(self._later) and self._later[n][0] <= due:
-            n += 1
-        if n:
-            self._pending.extend(i for _, i in self._later[:n])
-            del self._later[:n]
+            self._departures = Departures.from_state(state["departures"])
+        self._stays = {str(i): int(n) for i, n in state.get("stays", {}).items()}
+        self._leave_at = {str(i): int(f) for i, f in state.get("leave_at", {}).items()}
+        parked = state.get("parked", [])
+        if parked:
+            p = np.array([row[1:] for row in parked], dtype=np.float64)
+            self._add_parked([str(row[0]) for row in parked], p[:, :2], p[:, 2:])
+
+    def _release(self, step: int) -> None:
+        """Learners whose first step is ``step`` (or before) become pending."""
+        if self._departures is None:
+            return
+        for i, stay in self._departures.due(step):
+            self._pending.append(i)
+            if stay is not None:
+                self._stays[i] = stay
 
     def add(self, ids: list[str]) -> None:
         self._pending.extend(ids)
@@ -174,18 +189,23 @@ class KinematicBackend:
         (on-arrival ``stop``), keeping their id, heading and size."""
         gone = set(ids)
         k = np.array([i in gone for i in self._ids], dtype=bool)
-        s, n = self.sensed, int(k.sum())
-        self.sensed = Bodies(
-            np.concatenate((s.ids, np.array(self._ids, dtype=object)[k])),
-            np.concatenate((s.r.reshape(-1, 2), self._r[k])),
-            np.concatenate((s.v.reshape(-1, 2), np.zeros((n, 2)))),
-            np.concatenate((s.heading.reshape(-1, 2), self._h[k])),
-            np.concatenate((s.length, np.full(n, self.car_length))),
-            np.concatenate((s.width, np.full(n, self.car_width))),
-        )
+        self._add_parked(list(np.array(self._ids, dtype=object)[k]), self._r[k], self._h[k])
         for i in ids:
             self._leave_at.pop(i, None)  # parked until the run ends
         self.remove(list(ids))
+
+    def _add_parked(self, ids: list[str], r: np.ndarray, heading: np.ndarray) -> None:
+        """Bodies at rest appended to the sensed ones (parked learners come last)."""
+        s, n = self.sensed, len(ids)
+        self.sensed = Bodies(
+            np.concatenate((s.ids, np.array(ids, dtype=object))),
+            np.concatenate((s.r.reshape(-1, 2), r)),
+            np.concatenate((s.v.reshape(-1, 2), np.zeros((n, 2)))),
+            np.concatenate((s.heading.reshape(-1, 2), heading)),
+            np.concatenate((s.length, np.full(n, self.car_length))),
+            np.concatenate((s.width, np.full(n, self.car_width))),
+        )
+        self._parked += ids
 
     def _learners(self) -> Bodies:
         n = len(self._ids)
@@ -221,7 +241,7 @@ class KinematicBackend:
 
     def commit(self) -> None:
         self._committed = True
-        self._release()
+        self._release(self.frame + 1)
 
     def write(self, ids, r, v, heading) -> None:
         if ids is self._ids_array:
@@ -260,8 +280,7 @@ class KinematicBackend:
             s = self.sensed
             self.sensed = Bodies(s.ids, s.r + self.eps * s.v, s.v, s.heading, s.length, s.width)
         self.frame += 1
-        if self._later:
-            self._release()
+        self._release(self.frame + 1)
 
     def close(self) -> None:
         if self.fcd is not None:

@@ -559,7 +559,7 @@ def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
     """``bridge kinematic --scenario CFG``: the scenario's learners and polygon in the
     standalone world, entering as SUMO departs them. Returns ``(config, layout or None,
     summary extras, kinematic_world's departures and stays)``."""
-    from bridge.scenario import kinematic_departures, load_scenario, resolve
+    from bridge.scenario import Departures, load_scenario, resolve
 
     defaults = vars(build_parser().parse_args(["kinematic"]))
     for name in SCENARIO_GIVES:
@@ -582,13 +582,13 @@ def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
         extra["preset"] = run.preset
     if run.lambdas is not None:
         extra["lambdas"] = run.lambdas
-    departures, stays = kinematic_departures(scenario, run.config.steps, run.stay)
+    departures = Departures.of(scenario, run.stay)
     notes = list(run.warnings)
     if notes:
         extra["warnings"] = notes
     for note in notes:
         print(f"bridge kinematic: warning: {note}", file=sys.stderr)
-    return run.config, run.initial, extra, {"departures": departures, "stays": stays}
+    return run.config, run.initial, extra, {"departures": departures}
 
 
 def cmd_run(a: argparse.Namespace) -> int:
@@ -706,13 +706,13 @@ def sumo_coupling(run, resume: dict | None, out: Path, trace, a: argparse.Namesp
         if resume is None:
             return Coupling(backend, config, trace=trace, initial=run.initial,
                             on_destinations=show, assign=assign, evaluate=a.evaluate)  # fmt: skip
-        keyed = run.initial if getattr(run.initial, "ids", None) is not None else None
         arr = resume["arrays"]
+        parked = resume["meta"].get("backend", {}).get("parked")
         backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"], arr["heading"],
-                          resume["pending"])  # fmt: skip
+                          resume["pending"], parked)  # fmt: skip
         return Coupling(backend, config, trace=trace, on_destinations=show,
                         state=Coupling.restored_state(arr, resume["meta"], config),
-                        assign=assign, initial=keyed)  # fmt: skip
+                        assign=assign)  # fmt: skip
     except BaseException:
         if backend is not None:
             backend.close()

@@ -177,6 +177,8 @@ class Coupling:
             self.policy_of = dict(state.get("policy_of", {}))
             self.routes = {k: [np.asarray(g, float).reshape(-1, 2), int(i), str(o)]
                            for k, (g, i, o) in state.get("routes", {}).items()}  # fmt: skip
+            if self._layouts is None and state.get("layout"):
+                self._layouts = Layout.from_state(state["layout"])  # for departures to come
             ids = self._pop.alive_ids
             for name in {self.policy_of.get(i, config.policy.name) for i in ids}:
                 if not policies.get_spec(name).resumable:
@@ -564,7 +566,7 @@ class Coupling:
         for i, k in zip(ids, rows.tolist(), strict=True):
             if lay.routed(k):
                 self.routes[i] = [lay.route(k), 0, lay.on_arrival[k]]
-        self.population = self.population.add(ids, W, b, lay.dest[rows], self.step_index)
+        self._set_population(self._pop.add(ids, W, b, lay.dest[rows], self.step_index), True)
         self.backend.place(ids, lay.r[rows], lay.heading[rows])
 
     def _assign_policies(self, ids: list[str]) -> None:
@@ -615,6 +617,7 @@ class Coupling:
             "routes": {k: [g.tolist(), i, o] for k, (g, i, o) in self.routes.items()},
             "evaluation": None if self.evaluation is None else self.evaluation.state(),
             "backend": self.backend.state() if hasattr(self.backend, "state") else {},
+            "layout": None if self._layouts is None else self._layouts.to_state(),
             **(extra or {}),
         }
         save_checkpoint(path, arrays, meta)
@@ -649,6 +652,7 @@ class Coupling:
             "policy_of": meta.get("policy_of", {}),
             "routes": meta.get("routes", {}),
             "evaluation": meta.get("evaluation"),
+            "layout": meta.get("layout"),
         }
 
 
@@ -664,7 +668,6 @@ def kinematic_world(
     initial: Layout | None = None,
     evaluate: bool = False,
     departures=None,
-    stays: dict[str, int] | None = None,
 ) -> Coupling:
     """The standalone world of MODEL.md as a ready :class:`Coupling` (notebook entry point).
 
@@ -674,17 +677,13 @@ def kinematic_world(
         sensed: optional scripted bodies moving at constant velocity.
         initial: optional deterministic first placement (see :class:`~bridge.layout.Layout`).
         evaluate: also accumulate the comparison metrics (:mod:`bridge.evaluation`).
-        departures: optional ``[(step, id), ...]``: who enters when (a scenario's learners,
-            :func:`bridge.scenario.kinematic_departures`); default ids ``0..n-1`` at step 0.
-        stays: optional ``{id: steps}`` after which a learner leaves.
+        departures: optional, who enters when and stays how long (a scenario's learners,
+            :class:`bridge.scenario.Departures`); default ids ``0..n-1`` at step 0.
     """
     w = config.world
-    ids, later = kinematic_ids(w.n), ()
-    if departures is not None:
-        ids = [i for k, i in departures if k <= 0]
-        later = [(k, i) for k, i in departures if k > 0]
+    ids = kinematic_ids(w.n) if departures is None else []
     backend = KinematicBackend(ids, w.car_length, w.car_width, config.model.eps,
-                               sensed=sensed, fcd=fcd, later=later, stays=stays)  # fmt: skip
+                               sensed=sensed, fcd=fcd, departures=departures)  # fmt: skip
     return Coupling(backend, config, trace=trace, initial=initial, evaluate=evaluate)
 
 

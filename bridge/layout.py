@@ -172,6 +172,24 @@ class Layout:
                 k = index[flow]
         return k
 
+    def to_state(self) -> dict:
+        """The layout as JSON-able lists (a checkpoint's ``meta``); :meth:`from_state`."""
+        out = {"r": self.r.tolist(), "heading": self.heading.tolist(),
+               "dest": self.dest.tolist(), "goals": [g.tolist() for g in self.goals],
+               "on_arrival": list(self.on_arrival), "ids": self.ids,
+               "flows": sorted(self.flows)}  # fmt: skip
+        if self.W is not None:
+            out.update(W=self.W.tolist(), b=self.b.tolist())
+        return out
+
+    @staticmethod
+    def from_state(state: dict) -> Layout:
+        s = dict(state)
+        s["ids"] = None if s.get("ids") is None else tuple(s["ids"])
+        s["flows"] = frozenset(s.get("flows", ()))
+        s["goals"] = tuple(np.asarray(g, np.float64).reshape(-1, 2) for g in s["goals"])
+        return Layout(**s)
+
     def routed(self, k: int) -> bool:
         """Row ``k`` needs its goals tracked (more than one goal, or not ``redraw``)."""
         return len(self.goals[k]) > 0 or self.on_arrival[k] != "redraw"

@@ -27,7 +27,7 @@ Conventions (all SUMO-native, so ``sumo-gui -c`` opens the same files):
 - ``bridge.stay`` per vehicle or flow: seconds before the learner leaves.
 
 The standalone world (``bridge kinematic --scenario``) replays the learners' departures
-(:func:`kinematic_departures`): a vehicle departing at ``depart`` s enters at step
+(:class:`Departures`): a vehicle departing at ``depart`` s enters at step
 ``ceil((depart - begin) / step-length)`` as in SUMO, a flow's vehicles at ``begin + k *
 period`` (``period``, ``vehsPerHour``/``perHour``, or ``number`` over ``end - begin``)
 while before ``end`` and within ``number``; random flows (``probability``, ``period="exp(..)"``)
@@ -1002,46 +1002,78 @@ def _ms(seconds: float) -> int:
     return math.floor(seconds * MS + 0.5)  # SUMO's string2time rounding
 
 
-def kinematic_departures(scenario: Scenario, steps: int, stay: float | None = None):
-    """When each learner enters the standalone world, as SUMO departs it.
+class Departures:
+    """When each learner of a scenario enters the standalone world, as SUMO departs it,
+    released step by step (so a checkpoint holds the rules, not a list of every vehicle).
 
     A vehicle departing at ``depart`` s is inserted by SUMO at the first step at or after
-    it and admitted (placed) one step later, so its first step in the trace is ``ceil((depart
-    - begin) / step-length)`` (0: placed with the first ones). A flow's ``k``-th vehicle
-    (SUMO's id ``<flow>.<k>``) departs at ``begin + k * period`` (``period``; ``3600 /
-    vehsPerHour`` or ``perHour``; ``(end - begin) / number`` when only ``number`` and
-    ``end`` are given) while before ``end`` and ``k < number``. Only departures before
-    step ``steps`` are listed.
+    it (times in whole milliseconds, as SUMO keeps them) and placed one step later, so
+    its first step in the trace is ``ceil((depart - begin) / step-length)`` (0: placed with
+    the first ones). A flow's ``k``-th vehicle (SUMO's id ``<flow>.<k>``) departs at
+    ``begin + k * period`` (``period``; ``3600 / vehsPerHour`` or ``perHour``; ``(end -
+    begin) / number`` when only ``number`` and ``end`` are given) while before ``end`` and
+    ``k < number``. Within a step, in order of departure time, then of the files.
 
     Args:
-        stay: the scenario's ``bridge.stay`` (s), for learners without their own.
-
-    Returns:
-        ``([(step, id), ...] in order of entry, {id: stay in steps})``.
-
-    Raises:
-        ConfigError: naming the file, element and attribute of a departure the standalone
-            world cannot replay (``triggered``, a random flow, a flow without a rate).
+        streams: ``[id, is_flow, first ms, period ms, number or None, end ms or None,
+            stay steps or None, vehicles released]`` per vehicle or flow.
+        begin_ms, step_ms: the scenario's begin and step length, ms.
     """
-    step_ms = _ms(scenario.step_length)
-    begin_ms = _ms(scenario.begin)
 
-    def step_of(t_ms: int) -> int:
-        return max(0, -((begin_ms - t_ms) // step_ms))  # ceil, in whole milliseconds
+    def __init__(self, streams, begin_ms: int, step_ms: int) -> None:
+        self.streams = [list(st) for st in streams]
+        self.begin_ms, self.step_ms = int(begin_ms), int(step_ms)
 
-    found, stays = [], {}
-    for order, e in enumerate(scenario.entries):
-        for vid, t_ms in _entry_departures(e, begin_ms, step_ms, steps):
-            found.append((t_ms, order, step_of(t_ms), vid))
+    @staticmethod
+    def of(scenario: Scenario, stay: float | None = None) -> Departures:
+        """The scenario's learners; ``stay`` (s): the scenario's ``bridge.stay``, for those
+        without their own.
+
+        Raises:
+            ConfigError: naming the file, element and attribute of a departure the
+                standalone world cannot replay (``triggered``, a random flow, a flow
+                without a rate).
+        """
+        streams = []
+        for e in scenario.entries:
             s = e.stay if e.stay is not None else stay
-            if s is not None:
-                stays[vid] = math.ceil((s - 1e-9) / scenario.step_length)
-    found.sort()
-    return [(k, vid) for _, _, k, vid in found if k < steps], stays
+            steps = None if s is None else math.ceil((s - 1e-9) / scenario.step_length)
+            streams.append([e.id, e.tag == "flow", *_stream(e, _ms(scenario.begin)), steps, 0])
+        return Departures(streams, _ms(scenario.begin), _ms(scenario.step_length))
+
+    def state(self) -> dict:
+        return {"streams": self.streams, "begin_ms": self.begin_ms, "step_ms": self.step_ms}
+
+    @staticmethod
+    def from_state(state: dict) -> Departures:
+        return Departures(state["streams"], state["begin_ms"], state["step_ms"])
+
+    def due(self, step: int) -> list[tuple[str, int | None]]:
+        """``(id, stay steps or None)`` of every learner not yet released whose first step
+        is ``step`` or earlier, in order of entry; they count as released."""
+        found = []
+        for order, st in enumerate(self.streams):
+            vid, flow, first, period, number, end, stay, k = st
+            while (number is None or k < number) and (end is None or first + k * period < end):
+                t = first + k * period
+                if max(0, -((self.begin_ms - t) // self.step_ms)) > step:  # ceil, whole ms
+                    break
+                found.append((t, order, f"{vid}.{k}" if flow else vid, stay))
+                k += 1
+            st[7] = k
+        found.sort()
+        return [(vid, stay) for _, _, vid, stay in found]
 
 
-def _entry_departures(e: LearnerEntry, begin_ms: int, step_ms: int, steps: int):
-    """``(id, depart ms)`` of a vehicle or each vehicle of a flow, up to step ``steps``."""
+MS = 1000  # SUMO keeps time in integer milliseconds
+
+
+def _ms(seconds: float) -> int:
+    return math.floor(seconds * MS + 0.5)  # SUMO's string2time rounding
+
+
+def _stream(e: LearnerEntry, begin_ms: int) -> tuple[int, int, int | None, int | None]:
+    """``(first ms, period ms, number or None, end ms or None)`` of a vehicle or flow."""
     a = dict(e.attrs)
 
     def seconds(name: str, positive: bool = False) -> float:
@@ -1058,12 +1090,12 @@ def _entry_departures(e: LearnerEntry, begin_ms: int, step_ms: int, steps: int):
         return v
 
     if e.tag != "flow":
-        return [(e.id, _ms(seconds("depart")))] if "depart" in a else [(e.id, begin_ms)]
+        return (_ms(seconds("depart")) if "depart" in a else begin_ms), 1, 1, None
     if "probability" in a:
         raise ConfigError(f"{e.where}: probability={a['probability']!r} (a random flow) cannot "
                           "be replayed by bridge kinematic --scenario: give period, "
                           "vehsPerHour or number")  # fmt: skip
-    start = _ms(seconds("begin")) if "begin" in a else 0
+    first = _ms(seconds("begin")) if "begin" in a else 0
     end = _ms(seconds("end")) if "end" in a else None
     number = None
     if "number" in a:
@@ -1074,23 +1106,15 @@ def _entry_departures(e: LearnerEntry, begin_ms: int, step_ms: int, steps: int):
     rate = [k for k in ("period", "vehsPerHour", "perHour") if k in a]
     if rate:
         k = rate[0]
-        offset = _ms(seconds(k, True)) if k == "period" else _ms(3600.0 / seconds(k, True))
+        period = _ms(seconds(k, True)) if k == "period" else _ms(3600.0 / seconds(k, True))
     elif number is not None and end is not None:
-        offset = (end - start) // max(number, 1)
+        period = (end - first) // max(number, 1)
     else:
         raise ConfigError(f"{e.where}: a flow needs period, vehsPerHour or number and end to be "
                           "replayed by bridge kinematic --scenario")  # fmt: skip
-    if offset <= 0:
+    if period <= 0:
         raise ConfigError(f"{e.where}: its vehicles would all depart at once (period 0)")
-    last = begin_ms + steps * step_ms  # nothing departing after the run's end matters
-    out, k = [], 0
-    while (number is None or k < number) and (end is None or start + k * offset < end):
-        t = start + k * offset
-        if t > last:
-            break
-        out.append((f"{e.id}.{k}", t))
-        k += 1
-    return out
+    return first, period, number, end
 
 
 def _extent(vertices) -> str:

@@ -296,7 +296,11 @@ class SumoBackend:
         """The step that makes the initial placements visible."""
         self.advance()
 
-    def resume_at(self, time: float, ids, r, v, heading, pending) -> None:
+    def state(self) -> dict:
+        """What a checkpoint keeps beyond the learners: the parked ones' places."""
+        return {"parked": {i: list(p) for i, p in self._parked.items()}}
+
+    def resume_at(self, time: float, ids, r, v, heading, pending, parked=None) -> None:
         """Continue a run from its checkpoint, taken when SUMO's time was ``time``.
 
         SUMO restarts from the scenario: it is stepped on to one step before ``time``
@@ -306,9 +310,11 @@ class SumoBackend:
 
         Args:
             ids: the checkpoint's placed learners, in order; r, v, heading: ``[n, 2]``
-                model units; pending: learners that were waiting for their spawn.
+                model units; pending: learners that were waiting for their spawn;
+                parked: ``{id: (front x, y, angle)}`` of the parked learners (:meth:`state`).
         """
         ids = [str(i) for i in ids]
+        parked = {str(i): tuple(p) for i, p in (parked or {}).items()}
         with _guard("fast-forwarding to the checkpoint"):
             while self._time < time - 1.5 * self.step_length:
                 self.advance()
@@ -317,21 +323,23 @@ class SumoBackend:
         missing = [i for i in ids if i not in self._pending]
         if missing:
             raise SumoError(f"the checkpoint's learner {missing[0]!r} is not in this scenario")
-        keep = set(ids) | {str(i) for i in pending}
+        keep = set(ids) | {str(i) for i in pending} | set(parked)
         length = np.array([self._size[i][0] for i in ids])
         front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
         with _guard("restoring learners"):
             for vid in [i for i in self._pending if i not in keep]:
                 self.api.vehicle.unsubscribe(vid)  # it had left before the checkpoint
                 self.api.vehicle.remove(vid)
-            for vid in ids:
+            for vid in chain(ids, parked):
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
             self._move(ids, front, angle, speed)
+            self._parked = parked
+            self._hold()
             for vid in ids:
                 stay = self._stay.pop(vid, None)
                 if stay is not None:  # as place() would have set it when it was admitted
                     self._leave_at[vid] = self._seen_pending[vid] + self.step_length + stay
-        self._pending = [i for i in self._pending if i in keep and i not in set(ids)]
+        self._pending = [i for i in self._pending if i in keep and i not in set(ids) | set(parked)]
         self._placed, self._ids = list(ids), None
         self.advance()
 

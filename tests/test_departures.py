@@ -11,7 +11,7 @@ import pytest
 from test_scenario import copy_scenario
 
 from bridge.cli import main
-from bridge.scenario import kinematic_departures, load_scenario
+from bridge.scenario import Departures, load_scenario
 
 VEHICLE = ('<vehicle id="{id}" type="autonomous" route="depot" depart="{depart}" '
            'departSpeed="0" departPos="free">{params}</vehicle>')  # fmt: skip
@@ -153,15 +153,58 @@ MEASURED = [
 ]
 
 
+def entries(cfg: Path, steps: int = 100) -> list[tuple[int, str]]:
+    """``(first step, id)`` of every learner of ``cfg`` entering before ``steps``."""
+    d = Departures.of(load_scenario(cfg))
+    return [(k, i) for k in range(steps) for i, _ in d.due(k)]
+
+
 @pytest.mark.parametrize("attrs, steps", MEASURED)
 def test_flow_departures_are_sumo_s(tmp_path, attrs, steps):
     cfg = scenario(tmp_path, FLOW.format(id="f", attrs=attrs, params=""))
-    got, _ = kinematic_departures(load_scenario(cfg), 1000)
-    assert got == [(k, f"f.{n}") for n, k in enumerate(steps)]
+    assert entries(cfg) == [(k, f"f.{n}") for n, k in enumerate(steps)]
 
 
 def test_vehicle_departures_off_the_step_grid_round_up(tmp_path):
     departs = (("a", "0.05"), ("c", "0.3"), ("b", "0.31"))
     cfg = scenario(tmp_path, *(VEHICLE.format(id=i, depart=d, params="") for i, d in departs))
-    got, _ = kinematic_departures(load_scenario(cfg), 1000)
-    assert got == [(1, "a"), (3, "c"), (4, "b")]  # measured in SUMO: a 1, b 4
+    assert entries(cfg) == [(1, "a"), (3, "c"), (4, "b")]  # measured in SUMO: a 1, b 4
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "sumo"])
+def test_resume_keeps_parked_learners_and_departures_to_come(tmp_path, backend):
+    """A checkpoint at step 300 holds a parked learner (p, stopped at ~210), a flow
+    vehicle waiting for its start (f.1) and a vehicle still to depart (b, at 35 s): the
+    resumed run equals the unbroken one (standalone: bit for bit; SUMO: to the unit round
+    trip)."""
+    cfg = scenario(
+        tmp_path,
+        VEHICLE.format(id="p", depart="0", params=layout("2000,2500", "1,0", "2250,2500", "stop")),
+        FLOW.format(id="f", attrs='begin="0" period="10" number="2"',
+                    params=layout("2500,3000", "0,-1", "2500,2700")),
+        VEHICLE.format(id="b", depart="35", params=layout("2600,2200", "-1,0", "2300,2300")),
+    )  # fmt: skip
+    add = cfg.parent / "head-on.add.xml"  # f.1 enters once f.0 is 190 units away
+    add.write_text(add.read_text().replace(
+        "</vType>", '<param key="bridge.spawn_clearance" value="190"/></vType>'))  # fmt: skip
+    full, part = tmp_path / "full", tmp_path / "part"
+    cmd = ["run", str(cfg)] if backend == "sumo" else ["kinematic", "--scenario", str(cfg)]
+    assert main([*cmd, "--steps", "500", "--quiet", "--out", str(full)]) == 0
+    assert main([*cmd, "--steps", "300", "--quiet", "--out", str(part)]) == 0
+    again = ["run", str(cfg)] if backend == "sumo" else ["kinematic"]
+    assert main([*again, "--resume", str(part / "checkpoint-300.npz"), "--steps", "500",
+                 "--quiet"]) == 0  # fmt: skip
+    a = pd.read_parquet(part / "trace.parquet")
+    b = pd.read_parquet(full / "trace.parquet")
+    p = b[b["id"] == "p"]
+    assert p["step"].iloc[-1] < 299  # parked before the checkpoint
+    assert first_rows(b).loc[["b", "f.1"], "step"].gt(300).all()  # entered after it
+    if backend == "kinematic":
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
+        return
+    assert len(a) == len(b) and (a["id"].to_numpy() == b["id"].to_numpy()).all()
+    cols = ["x", "y", "vx", "vy", "phi1", "phi2"]
+    rel = np.abs(a[cols].to_numpy() - b[cols].to_numpy()) / np.maximum(
+        np.abs(b[cols].to_numpy()), 1.0
+    )
+    assert rel.max() < 1e-9, rel.max()
