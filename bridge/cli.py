@@ -232,9 +232,10 @@ def build_parser() -> Parser:
     k.add_argument(
         "--scenario", default=None, metavar="CFG",
         help="run a SUMO scenario's learners and driving polygon here, without SUMO traffic: "
-        "model, world, layouts (bridge.start/heading/goals/on_arrival per vehicle), steps "
-        "and seed from its files as in bridge run; --set KEY=VALUE overrides bridge.* "
-        "params; every learner is placed at step 0 (departure times are SUMO's)",
+        "model, world, layouts (bridge.start/heading/goals/on_arrival per vehicle or flow), "
+        "steps and seed from its files as in bridge run; --set KEY=VALUE overrides bridge.* "
+        "params; learners enter at their depart steps and flows' vehicles at theirs, and "
+        "leave after bridge.stay, as SUMO departs them",
     )  # fmt: skip
     from bridge.layout import ON_ARRIVAL
 

@@ -1095,7 +1095,7 @@ def _stream(e: LearnerEntry, begin_ms: int) -> tuple[int, int, int | None, int |
         raise ConfigError(f"{e.where}: probability={a['probability']!r} (a random flow) cannot "
                           "be replayed by bridge kinematic --scenario: give period, "
                           "vehsPerHour or number")  # fmt: skip
-    first = _ms(seconds("begin")) if "begin" in a else 0
+    first = _ms(seconds("begin")) if "begin" in a else begin_ms
     end = _ms(seconds("end")) if "end" in a else None
     number = None
     if "number" in a:

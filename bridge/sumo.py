@@ -6,7 +6,9 @@ area (a hidden one the bridge adds through SUMO's options, :mod:`bridge.depot`),
 are reported as pending, and are moved to their spawn one step later; from then on the
 bridge moves them off-road with ``moveToXY(keepRoute=2)`` every step. Why this order:
 a vehicle that has never been on a lane crashes SUMO (FCD output, road queries), and
-an off-road vehicle that is not moved for one step turns invisible (SUMO.md).
+an off-road vehicle that is not moved for one step turns invisible (SUMO.md). A learner
+parked by on-arrival ``stop`` (:meth:`SumoBackend.park`) is written to its place at speed 0
+every step and sensed like SUMO's own vehicles.
 
 Everything the model sees is read back from SUMO through subscriptions (position,
 angle, speed, type, length, width) and converted in :mod:`bridge.units`.
@@ -376,7 +378,10 @@ class SumoBackend:
                 self._forget(vid)
 
     def remove(self, ids) -> None:
-        """Learners leave now (on-arrival ``leave`` of a layout): removed from SUMO."""
+        """Learners leave now (on-arrival ``leave`` of a layout): removed from SUMO (those
+        already gone, e.g. at the end of their stay this step, are skipped)."""
+        placed = set(self._placed)
+        ids = [vid for vid in ids if vid in placed]
         gone = set(ids)
         with _guard("removing learners"):
             for vid in ids:

@@ -130,7 +130,9 @@ def test_stop_parks_a_learner_as_an_obstacle_in_both_backends(tmp_path):
     p = a[a["id"] == "p"]
     assert p["arrived"].iloc[-1] and p["step"].iloc[-1] < 500  # parked: no longer driven
     parked_at = p["step"].iloc[-1] + 1
-    assert (a[a["id"] == "q"]["step"] > parked_at + 50).any()  # q drives on past it
+    q = a[a["id"] == "q"]
+    assert q["step"].iloc[-1] == steps - 1  # q drives on towards it
+    assert q["phi1"].iloc[-1] > 10 * q["phi1"].iloc[0]  # p, the only other body, sensed
     fcd = pd.read_parquet(tmp_path / "sumo" / "fcd.parquet")
     held = fcd[(fcd["vehicle_id"] == "p") & (fcd["timestep_time"] > (parked_at + 3) * 0.1)]
     assert len(held) > 300  # still in SUMO, every step to the end
