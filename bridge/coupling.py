@@ -153,6 +153,7 @@ class Coupling:
         keyed = initial is not None and initial.ids is not None
         self._initial = None if keyed else initial
         self._layouts = initial if keyed else None  # for the whole run, resumed ones too
+        self._waiting: list[str] = []  # keyed learners whose start was taken at last look
         self._on_destinations, self._dest_shown = on_destinations, None
         self._assign = assign
         self.model = config.model
@@ -545,7 +546,7 @@ class Coupling:
         lay = self._layouts
         grid = SpawnGrid(np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))),
                          self.config.world.clearance)  # fmt: skip
-        ids, rows = [], []
+        ids, rows, self._waiting = [], [], []
         for i in snap.pending:
             k = lay.row(i)
             if k is None:
@@ -555,6 +556,8 @@ class Coupling:
                 grid.add(lay.r[k])
                 ids.append(i)
                 rows.append(k)
+            else:
+                self._waiting.append(i)
         if not ids:
             return
         rows = np.array(rows)
@@ -580,10 +583,13 @@ class Coupling:
 
     def summary(self) -> dict:
         """The summary's metrics: :class:`~bridge.metrics.RunMetrics`, plus the comparison
-        metrics when evaluating."""
+        metrics when evaluating; learners of a layout still waiting for their start to be
+        free, if any (``waiting_for_start``)."""
         out = self.metrics.summary()
         if self.evaluation is not None:
             out.update(self.evaluation.summary())
+        if self._waiting:
+            out["waiting_for_start"] = list(self._waiting)
         return out
 
     # -- checkpoints ----------------------------------------------------------------

@@ -283,11 +283,17 @@ def summary_table(summary: dict) -> str:
                      f"{sensed['persons']}"))  # fmt: skip
     never = summary.get("never_departed")
     if never is not None:
-        shown = ", ".join(never[:10]) + (f", ... ({len(never)} in all)" if len(never) > 10 else "")
-        rows.append(("never departed", shown if never else "none"))
+        rows.append(("never departed", _listed(never) if never else "none"))
+    if m.get("waiting_for_start"):
+        rows.append(("waiting for their start", _listed(m["waiting_for_start"])))
     width = max(len(k) for k, _ in rows)
     lines = [f"status: {summary['status']}"]
     if summary.get("status") == "error":
         lines.append(f"  {summary.get('message', '')}")
     lines += [f"  {k.ljust(width)}  {v}" for k, v in rows]
     return "\n".join(lines)
+
+
+def _listed(ids: list[str]) -> str:
+    """Up to ten ids, then how many in all."""
+    return ", ".join(ids[:10]) + (f", ... ({len(ids)} in all)" if len(ids) > 10 else "")

@@ -104,6 +104,9 @@ def test_a_flow_s_vehicles_share_its_layout_and_wait_for_a_free_start(tmp_path):
     first = first_rows(a)
     assert (first.loc["a", "step"], first.loc["f.0", "step"], first.loc["b", "step"]) == (0, 15, 50)
     assert set(first.index) == {"a", "b", "f.0", "f.1"}  # f.2 still waits at step 700
+    for out in ("sumo", "kin"):  # and the summary says so
+        s = json.loads((tmp_path / out / "summary.json").read_text())
+        assert s["metrics"]["waiting_for_start"] == ["f.2"]
     for i in ("f.0", "f.1"):
         assert first.loc[i, ["x", "y", "hx", "hy"]].tolist() == pytest.approx([2500, 2500, 1, 0])
     enter = first.loc["f.1", "step"]
