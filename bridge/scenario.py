@@ -586,15 +586,14 @@ class LearnerLayout:
 
     Attributes:
         id: the vehicle (or flow) id. where: ``"<file>: vehicle '<id>'"`` for messages.
-        depart: its departure time (a flow's begin), s.
         start: ``(x, y)`` model units. heading: ``(x, y)``, not zero.
         goals: ``((x, y), ...)`` model units, at least one.
         on_arrival: one of :data:`bridge.layout.ON_ARRIVAL`.
+        flow: the element is a flow (the layout serves each of its vehicles).
     """
 
     id: str
     where: str
-    depart: float | None
     start: tuple[float, float]
     heading: tuple[float, float]
     goals: tuple[tuple[float, float], ...]
@@ -736,7 +735,7 @@ def _check_vehicle_params(trees, learner_types: set[str]):
                         "optionally on_arrival)"
                     )
             layouts.append(LearnerLayout(
-                el.get("id", ""), where, _departure(el), values["start"], values["heading"],
+                el.get("id", ""), where, values["start"], values["heading"],
                 values["goals"], values.get("on_arrival", "redraw"), el.tag == "flow"))  # fmt: skip
     if layouts and plain:
         raise ConfigError(
