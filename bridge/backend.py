@@ -94,6 +94,11 @@ class KinematicBackend:
         eps: time step.
         sensed: optional scripted bodies (they move r += eps v every step).
         fcd: optional writer with ``write(frame, time, ids, r, heading, speed, length, types)``.
+        departures: optional, who enters when (:class:`bridge.scenario.Departures`:
+            ``due(step)`` gives ``(id, stay steps or None)``), instead of ``ids``: each is
+            pending from the frame before its step and so, admitted then, visible from that
+            step, as a SUMO vehicle departing then; with a stay it leaves that many steps
+            after its first visible step (instead of that step's move, as ``bridge.stay``).
     """
 
     def __init__(
@@ -105,6 +110,7 @@ class KinematicBackend:
         sensed: Bodies | None = None,
         fcd=None,
         frame: int = 0,
+        departures=None,
     ) -> None:
         self.car_length, self.car_width, self.eps = car_length, car_width, eps
         self.frame = frame
@@ -117,6 +123,13 @@ class KinematicBackend:
         self.fcd = fcd
         self._recorded: int | None = None
         self._ids_array: np.ndarray | None = None
+        self._departures = departures
+        self._stays: dict[str, int] = {}  # id -> stay steps, until placed
+        self._leave_at: dict[str, int] = {}  # id -> frame whose move it leaves instead of
+        self._committed = frame > 0  # placements before commit() are visible at frame 0
+        self._parked: list[str] = []  # the last of the sensed bodies: parked learners
+        if departures is not None and frame == 0:
+            self._release(0)
 
     @property
     def time(self) -> float:
@@ -129,6 +142,37 @@ class KinematicBackend:
         self._ids_array = None
         self._r, self._v, self._h = (np.array(a, dtype=np.float64) for a in (r, v, heading))
         self._pending = []
+
+    def state(self) -> dict:
+        """What a checkpoint keeps beyond the learners: departures to come, stays running,
+        parked learners (``[id, x, y, hx, hy]``)."""
+        s, k = self.sensed, len(self.sensed) - len(self._parked)
+        parked = [[i, *r, *h] for i, r, h in zip(self._parked, s.r[k:].tolist(),
+                                                  s.heading[k:].tolist(), strict=True)]  # fmt: skip
+        d = self._departures
+        return {"departures": None if d is None else d.state(), "stays": dict(self._stays),
+                "leave_at": dict(self._leave_at), "parked": parked}  # fmt: skip
+
+    def restore_state(self, state: dict) -> None:
+        if state.get("departures") is not None:
+            from bridge.scenario import Departures
+
+            self._departures = Departures.from_state(state["departures"])
+        self._stays = {str(i): int(n) for i, n in state.get("stays", {}).items()}
+        self._leave_at = {str(i): int(f) for i, f in state.get("leave_at", {}).items()}
+        parked = state.get("parked", [])
+        if parked:
+            p = np.array([row[1:] for row in parked], dtype=np.float64)
+            self._add_parked([str(row[0]) for row in parked], p[:, :2], p[:, 2:])
+
+    def _release(self, step: int) -> None:
+        """Learners whose first step is ``step`` (or before) become pending."""
+        if self._departures is None:
+            return
+        for i, stay in self._departures.due(step):
+            self._pending.append(i)
+            if stay is not None:
+                self._stays[i] = stay
 
     def add(self, ids: list[str]) -> None:
         self._pending.extend(ids)
@@ -145,16 +189,23 @@ class KinematicBackend:
         (on-arrival ``stop``), keeping their id, heading and size."""
         gone = set(ids)
         k = np.array([i in gone for i in self._ids], dtype=bool)
-        s, n = self.sensed, int(k.sum())
+        self._add_parked(list(np.array(self._ids, dtype=object)[k]), self._r[k], self._h[k])
+        for i in ids:
+            self._leave_at.pop(i, None)  # parked until the run ends
+        self.remove(list(ids))
+
+    def _add_parked(self, ids: list[str], r: np.ndarray, heading: np.ndarray) -> None:
+        """Bodies at rest appended to the sensed ones (parked learners come last)."""
+        s, n = self.sensed, len(ids)
         self.sensed = Bodies(
-            np.concatenate((s.ids, np.array(self._ids, dtype=object)[k])),
-            np.concatenate((s.r.reshape(-1, 2), self._r[k])),
+            np.concatenate((s.ids, np.array(ids, dtype=object))),
+            np.concatenate((s.r.reshape(-1, 2), r)),
             np.concatenate((s.v.reshape(-1, 2), np.zeros((n, 2)))),
-            np.concatenate((s.heading.reshape(-1, 2), self._h[k])),
+            np.concatenate((s.heading.reshape(-1, 2), heading)),
             np.concatenate((s.length, np.full(n, self.car_length))),
             np.concatenate((s.width, np.full(n, self.car_width))),
         )
-        self.remove(list(ids))
+        self._parked += ids
 
     def _learners(self) -> Bodies:
         n = len(self._ids)
@@ -182,17 +233,29 @@ class KinematicBackend:
         self._r = np.concatenate((self._r, np.asarray(r, float).reshape(-1, 2)))
         self._v = np.concatenate((self._v, np.zeros((len(ids), 2))))
         self._h = np.concatenate((self._h, np.asarray(heading, float).reshape(-1, 2)))
+        if self._stays:
+            visible = self.frame + 1 if self._committed else self.frame
+            for i in ids:
+                if i in self._stays:
+                    self._leave_at[i] = visible + self._stays.pop(i)
 
     def commit(self) -> None:
-        pass
+        self._committed = True
+        self._release(self.frame + 1)
 
     def write(self, ids, r, v, heading) -> None:
         if ids is self._ids_array:
             self._r, self._v, self._h = (np.array(a, dtype=np.float64) for a in (r, v, heading))
-            return
-        index = {i: k for k, i in enumerate(self._ids)}
-        k = np.array([index[i] for i in ids], dtype=np.int64)
-        self._r[k], self._v[k], self._h[k] = r, v, heading
+        else:
+            index = {i: k for k, i in enumerate(self._ids)}
+            k = np.array([index[i] for i in ids], dtype=np.int64)
+            self._r[k], self._v[k], self._h[k] = r, v, heading
+        if self._leave_at:
+            leaving = [i for i in self._ids if self._leave_at.get(i, self.frame + 1) <= self.frame]
+            if leaving:
+                for i in leaving:
+                    del self._leave_at[i]
+                self.remove(leaving)
 
     def _record(self) -> None:
         """Write the state at the current time to the FCD, once per time (as SUMO does)."""
@@ -217,6 +280,7 @@ class KinematicBackend:
             s = self.sensed
             self.sensed = Bodies(s.ids, s.r + self.eps * s.v, s.v, s.heading, s.length, s.width)
         self.frame += 1
+        self._release(self.frame + 1)
 
     def close(self) -> None:
         if self.fcd is not None:

@@ -232,9 +232,10 @@ def build_parser() -> Parser:
     k.add_argument(
         "--scenario", default=None, metavar="CFG",
         help="run a SUMO scenario's learners and driving polygon here, without SUMO traffic: "
-        "model, world, layouts (bridge.start/heading/goals/on_arrival per vehicle), steps "
-        "and seed from its files as in bridge run; --set KEY=VALUE overrides bridge.* "
-        "params; every learner is placed at step 0 (departure times are SUMO's)",
+        "model, world, layouts (bridge.start/heading/goals/on_arrival per vehicle or flow), "
+        "steps and seed from its files as in bridge run; --set KEY=VALUE overrides bridge.* "
+        "params; learners enter at their depart steps and flows' vehicles at theirs, and "
+        "leave after bridge.stay, as SUMO departs them",
     )  # fmt: skip
     from bridge.layout import ON_ARRIVAL
 
@@ -470,9 +471,9 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
     from bridge.runner import default_out, execute, prepare_out, summary_table
 
     output = output_config(a)
-    initial, extra = None, {}
+    initial, extra, entering = None, {}, {}
     if a.scenario is not None:
-        config, initial, extra = kinematic_scenario(a, output)
+        config, initial, extra, entering = kinematic_scenario(a, output)
     if a.resume is not None and (a.policy != "learned" or a.variant or a.overrides):
         raise ConfigError("--policy, --variant and --set cannot change a resumed run (it keeps "
                           "the checkpoint's configuration)")  # fmt: skip
@@ -532,7 +533,7 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
             if a.resume is not None:
                 return resume_kinematic(Path(a.resume), config, trace=trace, fcd=fcd)
             return kinematic_world(config, trace=trace, fcd=fcd, initial=initial,
-                                   evaluate=a.evaluate)  # fmt: skip
+                                   evaluate=a.evaluate, **entering)  # fmt: skip
         except BaseException:
             fcd.abandon()
             raise
@@ -557,8 +558,9 @@ SCENARIO_GIVES = (
 
 def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
     """``bridge kinematic --scenario CFG``: the scenario's learners and polygon in the
-    standalone world. Returns ``(config, layout or None, summary extras)``."""
-    from bridge.scenario import load_scenario, resolve
+    standalone world, entering as SUMO departs them. Returns ``(config, layout or None,
+    summary extras, kinematic_world's departures and stays)``."""
+    from bridge.scenario import Departures, load_scenario, resolve
 
     defaults = vars(build_parser().parse_args(["kinematic"]))
     for name in SCENARIO_GIVES:
@@ -569,7 +571,7 @@ def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
     scenario = load_scenario(a.scenario)
     given = {k: None if isinstance(getattr(a, k), Default) else getattr(a, k)
              for k in ("seed", "steps")}  # fmt: skip
-    run = resolve(scenario, a.overrides, **given, output=output, backend="kinematic")
+    run = resolve(scenario, a.overrides, **given, output=output)
     if len(set((run.policy_of_type or {}).values())) > 1:
         raise ConfigError(f"{a.scenario}: learning vTypes with different bridge.policy run "
                           "only in bridge run (the standalone world has no vTypes)")  # fmt: skip
@@ -581,14 +583,13 @@ def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
         extra["preset"] = run.preset
     if run.lambdas is not None:
         extra["lambdas"] = run.lambdas
-    notes = list(run.warnings) + list(scenario.sumo_only)
-    if run.stay is not None:
-        notes.append("bridge.stay is ignored here (learners stay; it is bridge run's)")
+    departures = Departures.of(scenario, run.stay)
+    notes = list(run.warnings)
     if notes:
         extra["warnings"] = notes
     for note in notes:
         print(f"bridge kinematic: warning: {note}", file=sys.stderr)
-    return run.config, run.initial, extra
+    return run.config, run.initial, extra, {"departures": departures}
 
 
 def cmd_run(a: argparse.Namespace) -> int:
@@ -707,8 +708,9 @@ def sumo_coupling(run, resume: dict | None, out: Path, trace, a: argparse.Namesp
             return Coupling(backend, config, trace=trace, initial=run.initial,
                             on_destinations=show, assign=assign, evaluate=a.evaluate)  # fmt: skip
         arr = resume["arrays"]
+        parked = resume["meta"].get("backend", {}).get("parked")
         backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"], arr["heading"],
-                          resume["pending"])  # fmt: skip
+                          resume["pending"], parked)  # fmt: skip
         return Coupling(backend, config, trace=trace, on_destinations=show,
                         state=Coupling.restored_state(arr, resume["meta"], config),
                         assign=assign)  # fmt: skip

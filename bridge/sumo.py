@@ -6,7 +6,9 @@ area (a hidden one the bridge adds through SUMO's options, :mod:`bridge.depot`),
 are reported as pending, and are moved to their spawn one step later; from then on the
 bridge moves them off-road with ``moveToXY(keepRoute=2)`` every step. Why this order:
 a vehicle that has never been on a lane crashes SUMO (FCD output, road queries), and
-an off-road vehicle that is not moved for one step turns invisible (SUMO.md).
+an off-road vehicle that is not moved for one step turns invisible (SUMO.md). A learner
+parked by on-arrival ``stop`` (:meth:`SumoBackend.park`) is written to its place at speed 0
+every step and sensed like SUMO's own vehicles.
 
 Everything the model sees is read back from SUMO through subscriptions (position,
 angle, speed, type, length, width) and converted in :mod:`bridge.units`.
@@ -194,6 +196,10 @@ class SumoBackend:
         self._pending: list[str] = []  # learners on the depot, in order of departure
         self._sensed: dict[str, None] = {}  # other vehicles, in order of departure
         self._persons: dict[str, None] = {}
+        # learners parked by on-arrival stop: id -> (front x, y m, angle deg), written there
+        # at speed 0 every step, sensed like SUMO's vehicles
+        self._parked: dict[str, tuple[float, float, float]] = {}
+        self._written: tuple = ((), None, None)  # the last write's ids, front, angle
         self._leave_at: dict[str, float] = {}
         self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
@@ -250,7 +256,8 @@ class SumoBackend:
         res = self._results
         ids = self._learner_ids()
         learners = self._bodies(self._placed, res, self._ids_size, ids)
-        sensed = self._bodies([i for i in self._sensed if i in res], res, self._size)
+        sensed = self._bodies([i for i in chain(self._sensed, self._parked) if i in res], res,
+                              self._size)  # fmt: skip
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
@@ -291,7 +298,11 @@ class SumoBackend:
         """The step that makes the initial placements visible."""
         self.advance()
 
-    def resume_at(self, time: float, ids, r, v, heading, pending) -> None:
+    def state(self) -> dict:
+        """What a checkpoint keeps beyond the learners: the parked ones' places."""
+        return {"parked": {i: list(p) for i, p in self._parked.items()}}
+
+    def resume_at(self, time: float, ids, r, v, heading, pending, parked=None) -> None:
         """Continue a run from its checkpoint, taken when SUMO's time was ``time``.
 
         SUMO restarts from the scenario: it is stepped on to one step before ``time``
@@ -301,9 +312,11 @@ class SumoBackend:
 
         Args:
             ids: the checkpoint's placed learners, in order; r, v, heading: ``[n, 2]``
-                model units; pending: learners that were waiting for their spawn.
+                model units; pending: learners that were waiting for their spawn;
+                parked: ``{id: (front x, y, angle)}`` of the parked learners (:meth:`state`).
         """
         ids = [str(i) for i in ids]
+        parked = {str(i): tuple(p) for i, p in (parked or {}).items()}
         with _guard("fast-forwarding to the checkpoint"):
             while self._time < time - 1.5 * self.step_length:
                 self.advance()
@@ -312,21 +325,23 @@ class SumoBackend:
         missing = [i for i in ids if i not in self._pending]
         if missing:
             raise SumoError(f"the checkpoint's learner {missing[0]!r} is not in this scenario")
-        keep = set(ids) | {str(i) for i in pending}
+        keep = set(ids) | {str(i) for i in pending} | set(parked)
         length = np.array([self._size[i][0] for i in ids])
         front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
         with _guard("restoring learners"):
             for vid in [i for i in self._pending if i not in keep]:
                 self.api.vehicle.unsubscribe(vid)  # it had left before the checkpoint
                 self.api.vehicle.remove(vid)
-            for vid in ids:
+            for vid in chain(ids, parked):
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
             self._move(ids, front, angle, speed)
+            self._parked = parked
+            self._hold()
             for vid in ids:
                 stay = self._stay.pop(vid, None)
                 if stay is not None:  # as place() would have set it when it was admitted
                     self._leave_at[vid] = self._seen_pending[vid] + self.step_length + stay
-        self._pending = [i for i in self._pending if i in keep and i not in set(ids)]
+        self._pending = [i for i in self._pending if i in keep and i not in set(ids) | set(parked)]
         self._placed, self._ids = list(ids), None
         self.advance()
 
@@ -337,9 +352,13 @@ class SumoBackend:
         else:
             length = np.array([self._size[i][0] for i in ids])
         ids = list(ids)
+        if self._parked:
+            with _guard("holding parked learners"):
+                self._hold()
         if not ids:
             return
         front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
+        self._written = (ids, front, angle)
         # A learner leaves after `stay` seconds from its first visible step, counted
         # against the time of the state this step moves it to.
         now, stays = self._time + 1e-9, self._leave_at
@@ -359,7 +378,10 @@ class SumoBackend:
                 self._forget(vid)
 
     def remove(self, ids) -> None:
-        """Learners leave now (on-arrival ``leave`` of a layout): removed from SUMO."""
+        """Learners leave now (on-arrival ``leave`` of a layout): removed from SUMO (those
+        already gone, e.g. at the end of their stay this step, are skipped)."""
+        placed = set(self._placed)
+        ids = [vid for vid in ids if vid in placed]
         gone = set(ids)
         with _guard("removing learners"):
             for vid in ids:
@@ -369,6 +391,33 @@ class SumoBackend:
         for vid in gone:
             self._leave_at.pop(vid, None)
             self._forget(vid)
+
+    def park(self, ids) -> None:
+        """Learners stop where this step's write put them (on-arrival ``stop``): no longer
+        driven, they are written to that place at speed 0 every step and sensed as SUMO's
+        vehicles are, until the run ends (their ``bridge.stay`` no longer applies)."""
+        written, front, angle = self._written
+        row = {vid: k for k, vid in enumerate(written)}
+        gone = [vid for vid in ids if vid in row and vid in self._placed]
+        with _guard("parking learners"):
+            for vid in gone:
+                k = row[vid]
+                self._parked[vid] = (float(front[k, 0]), float(front[k, 1]), float(angle[k]))
+                self.api.vehicle.setSpeed(vid, 0.0)  # this step's move ends at rest
+        stopped = set(gone)
+        self._placed, self._ids = [i for i in self._placed if i not in stopped], None
+        for vid in gone:
+            self._leave_at.pop(vid, None)
+
+    def _hold(self) -> None:
+        """Parked learners to their places at speed 0 (an off-road vehicle not moved for
+        one step turns invisible)."""
+        move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
+        if self.api is libsumo:
+            _RemoteControl.pending = True
+        for vid, (x, y, a) in self._parked.items():
+            move(vid, "", -1, x, y, a, FREE_PLACEMENT)
+            set_speed(vid, 0.0)
 
     def type_of(self, ids) -> list[str]:
         """The vType id of each learner (pending or placed)."""
@@ -426,6 +475,8 @@ class SumoBackend:
             self._placed, self._ids = [i for i in self._placed if i in res], None
         if not all(map(res.__contains__, self._pending)):
             self._pending = [i for i in self._pending if i in res]
+        if self._parked and not all(map(res.__contains__, self._parked)):
+            self._parked = {i: p for i, p in self._parked.items() if i in res}
 
     def end_report(self) -> dict:
         """For the summary, before :meth:`close`: the sensed bodies that departed, by kind,
