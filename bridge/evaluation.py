@@ -12,6 +12,8 @@ Definitions (fixed before any comparison was run):
   it, less the arrival radius) / the learned car's free cruising speed
   (:data:`bridge.policy.CRUISE` v_max). **trip-time ratio**: steps taken / free-flow time,
   per completed trip. **path-length ratio**: length driven / the same straight distance.
+  A trip whose destination was drawn within the arrival radius has neither (no free-flow
+  time: its ratio would be unbounded).
 - **deadlock**: a driven body whose distance to its current destination has not fallen
   below its best so far minus :data:`PROGRESS_SHARE` (a tenth of the car length, 26) for
   :data:`DEADLOCK_STEPS` = 500 consecutive steps (at cruising speed a free car covers 282
@@ -118,10 +120,11 @@ class Evaluation:
                 self.deadlock_events += 1
                 self.deadlocked_ids.add(i)
             if arrived[j]:
-                straight = max(t[1] - self.arrival_radius, 1e-9)
-                taken = step + 1 - t[0]
-                self.trip_ratios.add(taken * self.eps / (straight / self.cruise))
-                self.path_ratios.add(t[2] / straight)
+                straight = t[1] - self.arrival_radius
+                if straight > 0.0:  # a destination drawn within reach has no free-flow time
+                    taken = step + 1 - t[0]
+                    self.trip_ratios.add(taken * self.eps / (straight / self.cruise))
+                    self.path_ratios.add(t[2] / straight)
                 self.arrived_ids.add(i)
                 t[0] = -1  # the next step starts a new trip
         if self.all_arrived_step is None and self.seen_ids and self.arrived_ids >= self.seen_ids:

@@ -92,3 +92,24 @@ def test_trip_and_path_ratios_are_exact_means_and_their_state_survives_a_checkpo
     assert again.summary()["trip_time_ratio"] == math.fsum(ratios) / 2
     assert again.summary()["path_length_ratio"] == 1.0
     c.close()
+
+
+def test_a_destination_drawn_within_reach_enters_no_trip_ratio():
+    """A redraw within the arrival radius (free-flow time 0) once made the mean ratio ~1e9
+    (seen on the polygon at 10^4 steps); only the other trip counts."""
+    from bridge.evaluation import Evaluation
+
+    ev = Evaluation(1.0, CRUISE, 130.0, 260.0)
+    one = lambda a: np.array([a], float)  # noqa: E731
+    for step, (r, r_next, dest, arrived) in enumerate([
+        ([0.0, 0.0], [0.5, 0.0], [50.0, 0.0], True),  # drawn 50 away: arrives at once
+        ([0.5, 0.0], [1.0, 0.0], [1000.5, 0.0], False),
+        ([1.0, 0.0], [900.0, 0.0], [1000.5, 0.0], True),  # 2 steps for 1000 - 130
+    ]):  # fmt: skip
+        bodies = (np.array(["a"]), one(r), np.zeros((1, 2)), one([1.0, 0.0]), one(260.0),
+                  one(140.0), np.array([True]))  # fmt: skip
+        ev.update(step, ["a"], [0 if step == 0 else 1], one(r), one(r_next), one(dest),
+                  np.array([arrived]), bodies)  # fmt: skip
+    s = ev.summary()
+    assert s["trip_time_ratio"] == 2 / ((1000.0 - 130.0) / CRUISE)
+    assert s["path_length_ratio"] == (0.5 + 899.0) / (1000.0 - 130.0)
