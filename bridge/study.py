@@ -112,7 +112,7 @@ def pareto_figure(search: pd.DataFrame, evaluation: pd.DataFrame | None, path,
     if chosen is not None and chosen in per.index:
         c = per.loc[chosen]
         ax.scatter([c["events_per_1000"]], [c["arrivals"]], marker="*", s=180,
-                   color=COLOURS[3], zorder=5, label=f"chosen point {chosen} (safe)")  # fmt: skip
+                   color="k", zorder=5, label=f"chosen point {chosen} (safe)")  # fmt: skip
     if evaluation is not None:
         ev = evaluation[evaluation["scenario"] == scenario]
         seeds = sorted(ev["seed"].unique())
@@ -131,3 +131,25 @@ def pareto_figure(search: pd.DataFrame, evaluation: pd.DataFrame | None, path,
     ax.set_title(title or f"{scenario}: safety against progress")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def load_searches(directories) -> pd.DataFrame:
+    """The ``results.parquet`` of several searches as one table, the k-th search's points
+    numbered from 1000 k (so stage 2's point 15 is 1015)."""
+    frames = []
+    for k, d in enumerate(directories):
+        r = pd.read_parquet(Path(d) / "results.parquet").copy()
+        r["point"] = r["point"] + 1000 * k
+        frames.append(r)
+    return pd.concat(frames, ignore_index=True)
+
+
+def report(searches, evaluation, figure) -> tuple[int, dict]:
+    """Apply :func:`select` to the searches' trials and draw :func:`pareto_figure` with the
+    ``bridge compare`` folder ``evaluation``; returns the pick."""
+    results = load_searches(searches)
+    point, values = select(results)
+    ev = pd.read_parquet(Path(evaluation) / "results.parquet")
+    title = "polygon, N = 50, 10^4 steps: every searched setting, every baseline"
+    pareto_figure(results, ev, figure, chosen=point, title=title)
+    return point, values

@@ -101,3 +101,13 @@ def test_pareto_figure_plots_each_point_at_its_means_and_each_policy_at_its_mean
     assert np.allclose(orca.lines[0].get_xydata(), [[0.0, 84.5]])  # polygon rows only
     assert mpimg.imread(path).shape[:2] == (500, 700)
     plt.close("all")
+
+
+def test_searches_load_with_the_k_th_stage_numbered_from_1000_k(tmp_path):
+    for k, points in enumerate(([0, 1], [0, 5])):
+        (tmp_path / f"s{k}").mkdir()
+        pd.DataFrame({"point": points, "x": [k, k]}).to_parquet(
+            tmp_path / f"s{k}" / "results.parquet"
+        )
+    got = study.load_searches([tmp_path / "s0", tmp_path / "s1"])
+    assert got["point"].tolist() == [0, 1, 1000, 1005] and got["x"].tolist() == [0, 0, 1, 1]
