@@ -11,9 +11,10 @@ themselves first, then any other sensed bodies). Model units throughout.
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
 
-Tensor = torch.Tensor
+if TYPE_CHECKING:  # torch is imported inside the functions: the compiled path never loads it
+    from torch import Tensor
 
 
 def safe_norm(vec: Tensor, floor: float) -> Tensor:
@@ -28,6 +29,8 @@ def safe_norm(vec: Tensor, floor: float) -> Tensor:
     Returns:
         ``[...]``.
     """
+    import torch
+
     return torch.sqrt(torch.clamp((vec * vec).sum(-1), min=floor * floor))
 
 
@@ -48,6 +51,8 @@ def pair_kernel(dr: Tensor, dv: Tensor, floor: float, extent: float = 0.0) -> tu
     Returns:
         ``(psi1, psi2)``, each ``[...]``.
     """
+    import torch
+
     d = safe_norm(dr, floor)
     if extent == 0.0:
         d2 = d * d
@@ -87,6 +92,8 @@ def all_pairs(
     Returns:
         ``(S1, S2)``, each ``[n]``: sums of psi1 and psi2 over beta != alpha.
     """
+    import torch
+
     n, m = pos.shape[0], body_pos.shape[0]
     rows = max(1, CHUNK_PAIRS // max(m, 1))
     zero = torch.zeros((), dtype=pos.dtype, device=pos.device)
@@ -140,6 +147,8 @@ def destination_terms(r: Tensor, v: Tensor, dest: Tensor, floor: float) -> tuple
     Returns:
         ``(phi3, phi4)``, each ``[n]``.
     """
+    import torch
+
     to = r - dest
     phi3 = (v * to).sum(-1) / safe_norm(to, floor)
     phi4 = torch.sqrt((v * v).sum(-1))
@@ -167,6 +176,8 @@ def activation_invariants(
     Returns:
         ``[n, 4]``.
     """
+    import torch
+
     phi1, phi2 = interaction_terms(
         r, v, body_pos, body_vel, lambda1, lambda2, floor, cutoff, extent
     )

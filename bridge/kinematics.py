@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
-import torch
+from typing import TYPE_CHECKING
 
-Tensor = torch.Tensor
+import numpy as np
+
+if TYPE_CHECKING:  # torch is imported inside the functions: the compiled path never loads it
+    from torch import Tensor
 
 
 def integrate(r: Tensor, v: Tensor, v_next: Tensor, eps: float) -> Tensor:
@@ -32,6 +34,8 @@ def heading_of(v: Tensor, previous: Tensor) -> Tensor:
     Returns:
         ``[n, 2]`` unit vectors.
     """
+    import torch
+
     speed = torch.sqrt((v * v).sum(-1, keepdim=True))
     moving = speed > 0
     return torch.where(moving, v / torch.where(moving, speed, torch.ones_like(speed)), previous)

@@ -9,16 +9,17 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from bridge.config import ModelConfig
 from bridge.invariants import activation_invariants, interaction_terms, safe_norm
 from bridge.kinematics import estimate_others, heading_of, integrate
 from bridge.network import forward, transform_inputs, velocity_activation
 
-Tensor = torch.Tensor
+if TYPE_CHECKING:  # torch is imported inside the functions: the compiled path never loads it
+    from torch import Tensor
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,8 @@ class StepOutput:
 
 def bodies(s: StepInput) -> tuple[Tensor, Tensor]:
     """Every body the particles sense at t, learning particles first: ``[m, 2]`` each."""
+    import torch
+
     return torch.cat((s.r, s.sensed_r)), torch.cat((s.v, s.sensed_v))
 
 
@@ -82,6 +85,8 @@ def loss_terms(u: Tensor, s: StepInput, cfg: ModelConfig) -> Tensor:
     Returns:
         ``[n, 4]`` columns (H, phi0, phi1, phi2).
     """
+    import torch
+
     rho = integrate(s.r, s.v, u, cfg.eps)
     body_r, body_v = bodies(s)
     body_rho, body_u = estimate_others(body_r, body_v, cfg.eps, cfg.order)
@@ -111,6 +116,8 @@ def clip_gradients(gW: Tensor, gb: Tensor, clip: float | None) -> tuple[Tensor, 
     Returns:
         ``(gW, gb, norm [n])`` with norm measured before clipping.
     """
+    import torch
+
     norm = torch.sqrt((gW * gW).sum((1, 2)) + (gb * gb).sum(1))
     if clip is None:
         return gW, gb, norm
@@ -128,6 +135,8 @@ def gradients(s: StepInput, x_net: Tensor, cfg: ModelConfig) -> tuple[Tensor, Te
     Returns:
         ``(loss [n, 4], dW [n, 26, 28], db [n, 26])``.
     """
+    import torch
+
     with torch.enable_grad():
         W = s.W.detach().requires_grad_(True)
         b = s.b.detach().requires_grad_(True)
@@ -190,6 +199,8 @@ def step_arrays(
         from bridge import kernels
 
         return kernels.step(s, cfg, neighbours, key, buffers)
+    import torch
+
     dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
     dev = torch.device(cfg.device)
 

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
-from scipy.optimize import curve_fit
 from scipy.spatial import cKDTree
 
 from bridge.neighbours import build_csr
@@ -264,6 +263,8 @@ def fit_decay(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> DecayFit:
         return DecayFit(nan, nan, nan, nan, False, "too few finite steps")
     t = np.arange(len(y), dtype=np.float64)
     c0 = float(np.mean(y[-max(1, len(y) // 10) :]))
+    from scipy.optimize import curve_fit  # 0.35 s to import: only when fitting
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # an unestimable covariance is fine here

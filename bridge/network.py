@@ -7,11 +7,13 @@ Receivers are ordered (24 hidden, 2 outputs); senders (4 inputs, 24 hidden).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
-Tensor = torch.Tensor
+if TYPE_CHECKING:  # torch is imported inside the functions: the compiled path never loads it
+    from torch import Tensor
+
 
 N_INPUTS = 4
 N_HIDDEN = 24
@@ -93,6 +95,8 @@ def transform_inputs(x: Tensor, mode: str) -> Tensor:
     Args:
         x: ``[n, 4]``.
     """
+    import torch
+
     if mode == "raw":
         return x
     head = torch.sign(x[:, :2]) * torch.log1p(torch.abs(x[:, :2]))
@@ -101,6 +105,8 @@ def transform_inputs(x: Tensor, mode: str) -> Tensor:
 
 def _receive(W: Tensor, b: Tensor, x: Tensor, h: Tensor) -> Tensor:
     """One synchronous update of all receivers: W (x, h) + b, ``[n, 26]``."""
+    import torch
+
     s = torch.cat((x, h), dim=-1)
     return torch.einsum("nij,nj->ni", W, s) + b
 
@@ -127,6 +133,8 @@ def forward(
     Returns:
         ``(w [n, 2], h [n, 24])``.
     """
+    import torch
+
     if recurrence == "elman":
         hid = torch.relu(_receive(W[:, :N_HIDDEN], b[:, :N_HIDDEN], x, h_prev))
         w = _receive(W[:, N_HIDDEN:], b[:, N_HIDDEN:], x, hid)
@@ -153,6 +161,8 @@ def rotate(heading: Tensor, local: Tensor) -> Tensor:
     Returns:
         ``[n, 2]`` in the global frame.
     """
+    import torch
+
     c, s = heading[:, 0], heading[:, 1]
     a, d = local[:, 0], local[:, 1]
     return torch.stack((c * a - s * d, s * a + c * d), dim=-1)
@@ -187,6 +197,8 @@ def velocity_activation(
     Returns:
         ``[n, 2]`` velocity in the global frame; speed in [speed_floor, sigma(sqrt 2)] v_max.
     """
+    import torch
+
     z = torch.tanh(w / 5.0)
     n2 = (z * z).sum(-1)
     small = n2 < Z_TINY
