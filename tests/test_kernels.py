@@ -489,3 +489,19 @@ def test_structures_match_the_step_output_and_a_swap_fails_typing():
         assert np.array_equal(getattr(out, f), getattr(ref, f)), f
     with pytest.raises((TypingError, TypeError), match="positional arguments"):
         K.step_serial(tuple(lrn), tuple(net), s.r, s.v, tuple(nbr), tuple(model), tuple(out))
+
+
+def test_the_compiled_path_never_loads_torch():
+    """torch costs 1.4 s to import; the CLI and the numba kernel must run without it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import bridge.cli\n"
+        "from bridge import RunConfig, WorldConfig, kinematic_world\n"
+        "kinematic_world(RunConfig(world=WorldConfig(n=5, size=2000), seed=0)).run(3)\n"
+        "print('torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
