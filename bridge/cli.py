@@ -220,6 +220,11 @@ def build_parser() -> Parser:
     g.add_argument("--car-length", type=float, default=w.car_length)
     g.add_argument("--car-width", type=float, default=w.car_width)
     g.add_argument("--arrival-radius", type=float, default=w.arrival_radius)
+    g.add_argument(
+        "--spawn-clearance", type=float, default=None, metavar="D",
+        help="no two spawns closer than D (default: the car length, MODEL.md; cars may then "
+        "start overlapping at a corner: the car's diagonal, 297.3, prevents it)",
+    )  # fmt: skip
     add_model_flags(k, ModelConfig())
     add_output_flags(k)
     add_policy_flags(k)
@@ -505,7 +510,7 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
     else:
         world = WorldConfig(
             n=a.n, size=a.size, car_length=a.car_length, car_width=a.car_width,
-            arrival_radius=a.arrival_radius,
+            arrival_radius=a.arrival_radius, spawn_clearance=a.spawn_clearance,
         )  # fmt: skip
         model = apply_variant(model_config(a), a.variant)
         config = RunConfig(model, world, output, steps=a.steps, seed=a.seed,
@@ -550,7 +555,8 @@ class Default(int):
 
 # flags whose values a scenario gives (its vType's bridge.* params, its polygon, its car)
 SCENARIO_GIVES = (
-    "n", "size", "car_length", "car_width", "arrival_radius", "preset", "resume", "variant",
+    "n", "size", "car_length", "car_width", "arrival_radius", "spawn_clearance", "preset",
+    "resume", "variant",
     "policy", "lambda1", "lambda2", "eta", "eps", "recurrence", "order", "inputs", "grad_clip",
     "speed_floor", "extent", "grad_steps", "dtype", "device", "kernel", "cutoff",
 )  # fmt: skip

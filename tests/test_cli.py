@@ -51,6 +51,19 @@ def test_outputs_and_their_schemas(tmp_path):
     assert not list(out.glob("*.partial.arrows")) and not list(out.glob("*.tmp"))
 
 
+def test_spawn_clearance_flag_keeps_every_spawn_pair_that_far_apart(tmp_path):
+    import pandas as pd
+
+    out = tmp_path / "r"
+    assert run(["--n", "30", "--size", "3000", "--steps", "1", "--spawn-clearance", "400",
+                "--out", str(out), "--quiet"]) == 0  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert s["config"]["world"]["spawn_clearance"] == 400.0
+    r = pd.read_parquet(out / "trace.parquet").query("step == 0")[["x", "y"]].to_numpy()
+    d = np.hypot(*(r[:, None, :] - r[None, :, :]).transpose(2, 0, 1))
+    assert d[np.triu_indices(len(r), 1)].min() >= 400.0
+
+
 @pytest.mark.parametrize("mode, count", [("sync", 58), ("settle-2", 178)])
 def test_summary_and_help_state_the_trainable_parameters(tmp_path, mode, count):
     out = tmp_path / mode
@@ -145,6 +158,7 @@ def test_divergence_stops_with_step_and_particle_and_keeps_outputs(tmp_path, cap
         (["--speed-floor", "0.6"], "speed_floor must be in [0, 0.5], got 0.6"),
         (["--speed-floor", "-0.1"], "speed_floor must be >= 0, got -0.1"),
         (["--extent", "-5"], "extent must be >= 0, got -5.0"),
+        (["--spawn-clearance", "-1"], "spawn_clearance must be >= 0, got -1.0"),
         (
             ["--extent", "100", "--cutoff", "500"],
             "extent cannot be combined with cutoff (the "
