@@ -85,11 +85,13 @@ def run_trial(trial: Trial, directory: str) -> dict:
     A Python error is a ``failed`` row with its message, never an exception: the sweep
     goes on.
     """
-    import torch
-
     from bridge.cli import main
 
-    torch.set_num_threads(1)  # one CPU per trial: Ray schedules by CPUs
+    # one CPU per trial (Ray schedules by CPUs); torch (1.4 s to import) only if loaded:
+    # the compiled kernel never needs it, and a trial that does import it starts so
+    os.environ["OMP_NUM_THREADS"] = "1"
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
     d = Path(directory)
     if d.exists():
         shutil.rmtree(d)  # a run that was killed before it ended

@@ -246,3 +246,20 @@ def test_a_search_point_is_the_mean_over_its_completed_trials():
     assert math.isnan(W.point_values(rows[2:], ["tau"])["tau"])  # nothing completed: failed
     # a constraint on the diverged share asks for it by name among the metrics
     assert W.point_values(rows, ["diverged_share", "tau"]) == {"diverged_share": 0.25, "tau": 15.0}
+
+
+def test_a_kinematic_trial_runs_on_one_thread_without_loading_torch(tmp_path):
+    """A worker's trial: one CPU (OMP_NUM_THREADS for torch, should a trial load it) and
+    no torch import on the compiled path (1.4 s per worker)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, sys\n"
+        "from bridge import sweep as W, sweep_spec as S\n"
+        "t = S.expand(S.parse_spec({'base': {'steps': 5, 'n': 3}}))[0]\n"
+        f"row = W.run_trial(t, {str(tmp_path / 't')!r})\n"
+        "print(row['status'], 'torch' in sys.modules, os.environ['OMP_NUM_THREADS'])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["completed", "False", "1"]
