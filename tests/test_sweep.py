@@ -97,8 +97,11 @@ def test_killed_sweep_loses_only_running_trials(tmp_path, ray_local, spec_file):
     argv = ["sweep", str(spec), "--out", str(out), "--cpus", "2", "--quiet"]
     finished = kill_after_finished(argv, out)
     assert 2 <= len(finished) < 8, "the kill should land mid-sweep"
-    before = pd.read_parquet(out / "results.parquet")  # written after every result
-    assert set(before["status"]) == {"completed"} and len(before) <= len(finished)
+    # written after every result the driver received: the kill may land before the first
+    # (the trials' own folders hold their summaries, and the rerun takes them from there)
+    table = out / "results.parquet"
+    before = pd.read_parquet(table) if table.exists() else pd.DataFrame({"status": []})
+    assert set(before["status"]) <= {"completed"} and len(before) <= len(finished)
     assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 0
     df = pd.read_parquet(out / "results.parquet")
     assert len(df) == 8 and set(df["status"]) == {"completed"}
