@@ -380,8 +380,14 @@ class CollisionCounter:
     @property
     def overlapping(self) -> set[tuple[str, str]]:
         """The id pairs (sorted within the pair) overlapping at the last step."""
+        return self._id_pairs()
+
+    def _id_pairs(self, learner: np.ndarray | None = None) -> set[tuple[str, str]]:
+        """The last step's overlapping pairs as sorted id pairs (learner-learner pairs only
+        when ``learner`` ``[p]`` bool is given)."""
         ids = self._ids
-        return {tuple(sorted((str(ids[i]), str(ids[j])))) for i, j in self._pairs.tolist()}
+        return {tuple(sorted((str(ids[i]), str(ids[j])))) for i, j in self._pairs.tolist()
+                if learner is None or (learner[i] and learner[j])}  # fmt: skip
 
     def _before(self, ids: np.ndarray) -> np.ndarray:
         """The last step's pairs as sorted index pairs into ``ids`` (pairs with a body
@@ -427,19 +433,13 @@ class CollisionCounter:
         self._ids, self._pairs = ids, pairs
         if not self.counted:
             self.counted, self.spawn_events = True, new_both
-            self.spawn_live = self._learner_pairs(learner)
+            self.spawn_live = self._id_pairs(learner)
         elif self.spawn_live:  # the spawn pairs still in their first overlap
-            self.spawn_live &= self._learner_pairs(learner)
+            self.spawn_live &= self._id_pairs(learner)
         self.spawn_pair_steps += len(self.spawn_live)
         if dmin == math.inf and self.min_distance > reach and learner.sum() >= 2:
             dmin = min_centre_distance(centres[learner])  # nobody within reach: look further
         self.min_distance = min(self.min_distance, dmin)
-
-    def _learner_pairs(self, learner: np.ndarray) -> set[tuple[str, str]]:
-        """The last step's overlapping learner-learner pairs as sorted id pairs."""
-        ids = self._ids
-        return {tuple(sorted((str(ids[i]), str(ids[j])))) for i, j in self._pairs.tolist()
-                if learner[i] and learner[j]}  # fmt: skip
 
     def state(self) -> dict:
         return {
