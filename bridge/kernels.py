@@ -54,7 +54,7 @@ import numpy as np
 from numba import njit, prange
 
 from bridge.learner import StepOutput
-from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, SIGMA_MAX, Z_TINY
+from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY, speed_slope
 
 MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
 # Below this many pairs a step is too short for threads to pay (and on a loaded 2-core
@@ -702,7 +702,7 @@ def model_of(cfg, use_list: bool, cutoff2: float) -> Model:
         log_inputs=cfg.inputs == "log1p",
         clip=-1.0 if cfg.grad_clip is None else float(cfg.grad_clip),
         use_list=use_list, cutoff2=cutoff2, speed_floor=float(cfg.speed_floor),
-        speed_k=-1.0 if paper_speed else (SIGMA_MAX - cfg.speed_floor) / (SIGMA_MAX - 0.5),
+        speed_k=-1.0 if paper_speed else speed_slope(float(cfg.speed_floor)),
         extent=float(cfg.extent), grad_steps=int(cfg.grad_steps),
     )  # fmt: skip
 

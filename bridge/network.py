@@ -171,13 +171,19 @@ def rotate(heading: Tensor, local: Tensor) -> Tensor:
 SIGMA_MAX = 1.0 / (1.0 + math.exp(-math.sqrt(2.0)))  # sigma(sqrt 2): |z| <= sqrt 2
 
 
+def speed_slope(speed_floor: float) -> float:
+    """The slope k of :func:`speed_of` (the compiled kernel takes it as a number)."""
+    return (SIGMA_MAX - speed_floor) / (SIGMA_MAX - 0.5)
+
+
 def speed_of(sig: Tensor, speed_floor: float) -> Tensor:
     """The speed (share of v_max) from sigma(|z|): sigma itself at the paper's floor 0.5,
-    else sigma's range [0.5, sigma(sqrt 2)] mapped affinely onto [speed_floor, sigma(sqrt 2)].
+    else sigma's range [0.5, sigma(sqrt 2)] mapped affinely onto [speed_floor, sigma(sqrt 2)]:
+    speed_floor + (sigma - 1/2) k with k = :func:`speed_slope`.
     """
     if speed_floor == 0.5:
         return sig
-    return speed_floor + (sig - 0.5) * ((SIGMA_MAX - speed_floor) / (SIGMA_MAX - 0.5))
+    return speed_floor + (sig - 0.5) * speed_slope(speed_floor)
 
 
 def velocity_activation(
