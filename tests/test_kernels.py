@@ -258,20 +258,26 @@ def _close(a, b, rtol=1e-12):
     assert err.max(initial=0.0) <= rtol, (err.max(), np.unravel_index(err.argmax(), err.shape))
 
 
-def test_equation_pair_kernel_and_its_gradient():
-    rng = np.random.default_rng(RNG_SEED)
-    dr = rng.normal(0, 50, (40, 2))
-    dr[:5] *= 1e-5  # below the distance floor 1e-3
-    dv = rng.normal(0, 0.5, (40, 2))
-    got = np.array([K.pair(*a, *b, 1e-6, 0.0, 1e-3) for a, b in zip(dr, dv, strict=True)])
+def _assert_pair_matches_autograd(dr, dv, extent):
+    """K.pair (floor 1e-3) on each row of dr, dv ``[p, 2]`` against
+    invariants.pair_kernel and its autograd gradients."""
+    got = np.array([K.pair(*a, *b, 1e-6, extent, 1e-3) for a, b in zip(dr, dv, strict=True)])
     tdr, tdv = _t(dr, True), _t(dv, True)
-    p1, p2 = invariants.pair_kernel(tdr, tdv, 1e-3)
+    p1, p2 = invariants.pair_kernel(tdr, tdv, 1e-3, extent)
     _close(got[:, 0], p1.detach())
     _close(got[:, 1], p2.detach())
     _close(got[:, 2:4], _grad(p1, tdr)[0])
     g2r, g2v = _grad(p2, tdr, tdv)
     _close(got[:, 4:6], g2r)
     _close(got[:, 6:8], g2v)
+
+
+def test_equation_pair_kernel_and_its_gradient():
+    rng = np.random.default_rng(RNG_SEED)
+    dr = rng.normal(0, 50, (40, 2))
+    dr[:5] *= 1e-5  # below the distance floor 1e-3
+    dv = rng.normal(0, 0.5, (40, 2))
+    _assert_pair_matches_autograd(dr, dv, 0.0)
 
 
 @pytest.mark.parametrize("extent", [140.0, 260.0])
@@ -284,15 +290,7 @@ def test_equation_size_aware_pair_kernel_and_its_gradient(extent):
     angle = rng.uniform(0, 2 * np.pi, len(radius))
     dr = radius[:, None] * np.stack((np.cos(angle), np.sin(angle)), 1)
     dv = rng.normal(0, 0.5, dr.shape)
-    got = np.array([K.pair(*a, *b, 1e-6, extent, 1e-3) for a, b in zip(dr, dv, strict=True)])
-    tdr, tdv = _t(dr, True), _t(dv, True)
-    p1, p2 = invariants.pair_kernel(tdr, tdv, 1e-3, extent)
-    _close(got[:, 0], p1.detach())
-    _close(got[:, 1], p2.detach())
-    _close(got[:, 2:4], _grad(p1, tdr)[0])
-    g2r, g2v = _grad(p2, tdr, tdv)
-    _close(got[:, 4:6], g2r)
-    _close(got[:, 6:8], g2v)
+    _assert_pair_matches_autograd(dr, dv, extent)
 
 
 def test_equation_destination_inputs():
