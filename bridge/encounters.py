@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.spatial import cKDTree
 
 from bridge.metrics import rectangles_overlap
 
@@ -91,6 +90,8 @@ def pair_steps(states: pd.DataFrame, reach: float | None = None,
         likewise ``cross_b``, ``along_b`` with a and b swapped; ``ax, ay, bx, by`` the
         two centres (model units); ``angle_a, angle_b`` the headings (radians, from +x).
     """
+    from scipy.spatial import cKDTree  # (0.3 s to import: only when used)
+
     length, width = states["length"].to_numpy(), states["width"].to_numpy()
     if reach is None:
         reach = 2.0 * float(length.max()) if len(length) else 0.0

@@ -29,7 +29,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from bridge.metrics import ExactSum, rectangles_overlap
 
@@ -140,6 +139,8 @@ class Evaluation:
             radius = 0.5 * np.hypot(all_l, all_w)
             speed = np.hypot(all_v[:, 0], all_v[:, 1])
             reach = 2.0 * radius.max() + 2.0 * speed.max() * TTC_THRESHOLD * self.eps
+            from scipy.spatial import cKDTree  # (0.3 s to import: only when used)
+
             pairs = cKDTree(all_r).query_pairs(reach, output_type="ndarray")
             if len(pairs):
                 pairs = pairs[driven[pairs[:, 0]] | driven[pairs[:, 1]]]

@@ -399,6 +399,9 @@ def _forward(net, lo, hi, model, scr):
     h, mode, K = net.h, model.mode, model.K
     xn, ys, ss, w = scr.xn, scr.ys, scr.ss, scr.w
     n = hi - lo
+    # rows and bounds as int64, not constants: numba compiles a function once per
+    # distinct literal argument (four _receivers for four call sites)
+    _0, _1, _H, _R = np.int64(0), np.int64(1), np.int64(_NH), np.int64(_NR)
     if mode == MODE_SETTLE:
         for q in range(n):
             for j in range(_NI):
@@ -406,7 +409,7 @@ def _forward(net, lo, hi, model, scr):
             for j in range(_NH):
                 ss[q, 0, _NI + j] = 0.0
         for k in range(K):
-            _receivers(net, lo, hi, ss, k, 0, _NR, ys, k)
+            _receivers(net, lo, hi, ss, k, _0, _R, ys, k)
             _senders(lo, hi, xn, ys, k, ss, k + 1)
         out, hrow = K - 1, K - 1
     else:
@@ -416,12 +419,12 @@ def _forward(net, lo, hi, model, scr):
             for j in range(_NH):
                 ss[q, 0, _NI + j] = h[lo + q, j]
         if mode == MODE_ELMAN:
-            _receivers(net, lo, hi, ss, 0, 0, _NH, ys, 0)
-            _senders(lo, hi, xn, ys, 0, ss, 1)
-            _receivers(net, lo, hi, ss, 1, _NH, _NR, ys, 1)
+            _receivers(net, lo, hi, ss, _0, _0, _H, ys, _0)
+            _senders(lo, hi, xn, ys, _0, ss, _1)
+            _receivers(net, lo, hi, ss, _1, _H, _R, ys, _1)
             out, hrow = 1, 0
         else:
-            _receivers(net, lo, hi, ss, 0, 0, _NR, ys, 0)
+            _receivers(net, lo, hi, ss, _0, _0, _R, ys, _0)
             out, hrow = 0, 0
     for q in range(n):
         w[q, 0], w[q, 1] = ys[q, out, _NH], ys[q, out, _NH + 1]
@@ -489,9 +492,13 @@ def _settle_update(net, lo, hi, model, scr, out):
     nxt = np.empty(_NR)
     for i in range(lo, hi):
         q = i - lo
-        gW[:, :] = 0.0
-        gb[:] = 0.0
-        gy[:] = 0.0
+        # (loops, not slice assignment: numba's array-from-array slice assignment compiles
+        # a formatted shape-mismatch error, seconds of the first run's compile)
+        for r in range(_NR):
+            gb[r] = 0.0
+            gy[r] = 0.0
+            for j in range(_NS):
+                gW[r, j] = 0.0
         gy[_NH], gy[_NH + 1] = gw[q, 0], gw[q, 1]
         for k in range(K - 1, -1, -1):
             for r in range(_NR):
@@ -501,14 +508,16 @@ def _settle_update(net, lo, hi, model, scr, out):
                         gW[r, j] += gy[r] * ss[q, k, j]
             if k == 0:
                 break
-            nxt[:] = 0.0
+            for hj in range(_NR):
+                nxt[hj] = 0.0
             for hj in range(_NH):
                 if ys[q, k - 1, hj] > 0.0:
                     acc = 0.0
                     for r in range(_NR):
                         acc += W[i, r, _NI + hj] * gy[r]
                     nxt[hj] = acc
-            gy[:] = nxt
+            for r in range(_NR):
+                gy[r] = nxt[r]
         # |dH/dW|^2 + |dH/db|^2, re-associated: one serial chain of 754 adds is slow
         acc = 0.0
         for r in range(_NR):
@@ -528,12 +537,12 @@ def _settle_update(net, lo, hi, model, scr, out):
 
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
+def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out):
     """Steps 2 and 3 of MODEL.md for particles lo <= i < hi, from the network inputs scr.xn
-    and the parameters ``net``: pass 1, the estimated next state, the loss there (written
-    to out.loss when ``first``), dH/dw and the update into out.W, out.b, out.grad_norm
-    (in place when ``net`` holds out's arrays: each particle's gradient is complete
-    before its rows are written)."""
+    and the parameters ``net``: pass 1, the estimated next state, the loss there (into
+    out.loss), dH/dw and the update into out.W, out.b, out.grad_norm (in place when
+    ``net`` holds out's arrays: each particle's gradient is complete before its rows are
+    written)."""
     r, v, hd, dest = lrn.r, lrn.v, lrn.heading, lrn.dest
     sums, w, rho, u, act, gw = scr.sums, scr.w, scr.rho, scr.u, scr.act, scr.gw
     loss = out.loss
@@ -558,9 +567,8 @@ def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
         gry += lam1 * sums[q, 3] + lam2 * sums[q, 5]
         gux += lam2 * sums[q, 6]
         guy += lam2 * sums[q, 7]
-        if first:
-            loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
-            loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
+        loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
+        loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
         gux += 0.5 * eps * grx
         guy += 0.5 * eps * gry
         gw[q, 0], gw[q, 1] = velocity_backward(
@@ -598,13 +606,15 @@ def _particles(lo, hi, net, lrn, bod, nbr, model, out):
             for k in range(2):
                 xn[q, k] = log_input(xn[q, k])
     # steps 2 and 3: pass 1, the loss at the estimated next state, the update (repeated
-    # grad_steps times, each from the parameters the last left, updating out in place)
-    _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, True)
+    # grad_steps times, each from the parameters the last left, updating out in place;
+    # the later passes' loss and gradient norm go to scratch: the first pass's are kept)
+    _learn(net, lo, hi, lrn, bod, nbr, model, scr, out)
     if model.grad_steps > 1:
+        dt = out.grad_norm.dtype
         later = Outputs(out.W, out.b, out.h, out.v_next, out.r_next, out.heading_next,
-                        out.inputs, out.loss, np.empty(hi, out.grad_norm.dtype))  # fmt: skip
+                        out.inputs, np.empty((hi, 4), dt), np.empty(hi, dt))  # fmt: skip
         for _ in range(1, model.grad_steps):
-            _learn(Net(out.W, out.b, net.h), lo, hi, lrn, bod, nbr, model, scr, later, False)
+            _learn(Net(out.W, out.b, net.h), lo, hi, lrn, bod, nbr, model, scr, later)
     # step 4: pass 2 with the updated parameters, the same x and h_prev; the kinematics
     hrow = _forward(Net(out.W, out.b, net.h), lo, hi, model, scr)
     ys, v_next, r_next, hd_next, h_out = scr.ys, out.v_next, out.r_next, out.heading_next, out.h
@@ -659,7 +669,10 @@ def step_serial(net, lrn, br, bv, nbr, model, out):
     """
     net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
     bod = _bodies(br, bv, model.shift)
-    _particles(0, lrn.r.shape[0], net, lrn, bod, nbr, model, out)
+    n = lrn.r.shape[0]
+    # (lo as a variable: a literal 0 would compile _particles a second time)
+    for lo in range(0, n, BLOCK):
+        _particles(lo, min(n, lo + BLOCK), net, lrn, bod, nbr, model, out)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 from bridge.neighbours import build_csr
 
@@ -123,7 +122,8 @@ def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours, 
             ):  # fmt: skip
                 if count == res.shape[0]:
                     grown = np.empty((2 * count, 2), np.int64)
-                    grown[:count] = res
+                    for c in range(count):  # (a loop: see kernels._settle_update)
+                        grown[c, 0], grown[c, 1] = res[c, 0], res[c, 1]
                     res = grown
                 res[count, 0], res[count, 1] = i, j
                 count += 1
@@ -184,6 +184,8 @@ def min_centre_distance(centres: np.ndarray) -> float:
         return math.inf
     if len(centres) <= 256:  # a k-d tree costs more than all pairs below this
         return float(_min_distance_brute(np.ascontiguousarray(centres, dtype=np.float64)))
+    from scipy.spatial import cKDTree  # (0.3 s to import: only when used)
+
     d, _ = cKDTree(centres).query(centres, k=2)
     return float(d[:, 1].min())
 

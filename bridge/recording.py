@@ -22,7 +22,7 @@ from bridge.units import centre_to_front, heading_to_angle
 
 # Rows per Parquet row group when publishing a table: the most that is held in memory at
 # once (~20 MB of trace rows), so converting a run's stream costs the same at any length.
-ROW_GROUP = 1 << 17
+ROW_GROUP = 1 << 16
 
 TRACE_SCHEMA = pa.schema(
     [("step", pa.int64()), ("id", pa.string())]
