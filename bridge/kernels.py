@@ -537,12 +537,12 @@ def _settle_update(net, lo, hi, model, scr, out):
 
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out):
+def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
     """Steps 2 and 3 of MODEL.md for particles lo <= i < hi, from the network inputs scr.xn
-    and the parameters ``net``: pass 1, the estimated next state, the loss there (into
-    out.loss), dH/dw and the update into out.W, out.b, out.grad_norm (in place when
-    ``net`` holds out's arrays: each particle's gradient is complete before its rows are
-    written)."""
+    and the parameters ``net``: pass 1, the estimated next state, the loss there (written
+    to out.loss when ``first``), dH/dw and the update into out.W, out.b, out.grad_norm
+    (in place when ``net`` holds out's arrays: each particle's gradient is complete
+    before its rows are written)."""
     r, v, hd, dest = lrn.r, lrn.v, lrn.heading, lrn.dest
     sums, w, rho, u, act, gw = scr.sums, scr.w, scr.rho, scr.u, scr.act, scr.gw
     loss = out.loss
@@ -567,8 +567,9 @@ def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out):
         gry += lam1 * sums[q, 3] + lam2 * sums[q, 5]
         gux += lam2 * sums[q, 6]
         guy += lam2 * sums[q, 7]
-        loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
-        loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
+        if first:
+            loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
+            loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
         gux += 0.5 * eps * grx
         guy += 0.5 * eps * gry
         gw[q, 0], gw[q, 1] = velocity_backward(
@@ -582,9 +583,11 @@ def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out):
 
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def _particles(lo, hi, net, lrn, bod, nbr, model, out):
+def _particles(lo, hi, net, lrn, bod, nbr, model, out, later):
     """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.learner.step`),
-    in MODEL.md's four steps over the block (the module docstring maps them)."""
+    in MODEL.md's four steps over the block (the module docstring maps them). ``later``:
+    the outputs of gradient steps 2.. (out's arrays but for a scratch grad_norm), or None
+    with one gradient step: then numba prunes that code before compiling it."""
     n = hi - lo
     K = model.K
     scr = Scratch(np.empty((n, K + 1, _NR)), np.empty((n, K + 1, _NS)), np.empty((n, _NI)),
@@ -606,15 +609,12 @@ def _particles(lo, hi, net, lrn, bod, nbr, model, out):
             for k in range(2):
                 xn[q, k] = log_input(xn[q, k])
     # steps 2 and 3: pass 1, the loss at the estimated next state, the update (repeated
-    # grad_steps times, each from the parameters the last left, updating out in place;
-    # the later passes' loss and gradient norm go to scratch: the first pass's are kept)
-    _learn(net, lo, hi, lrn, bod, nbr, model, scr, out)
-    if model.grad_steps > 1:
-        dt = out.grad_norm.dtype
-        later = Outputs(out.W, out.b, out.h, out.v_next, out.r_next, out.heading_next,
-                        out.inputs, np.empty((hi, 4), dt), np.empty(hi, dt))  # fmt: skip
+    # grad_steps times, each from the parameters the last left, updating out in place)
+    _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, True)
+    if later is not None:
+        after = Outputs(*later)
         for _ in range(1, model.grad_steps):
-            _learn(Net(out.W, out.b, net.h), lo, hi, lrn, bod, nbr, model, scr, later)
+            _learn(Net(out.W, out.b, net.h), lo, hi, lrn, bod, nbr, model, scr, after, False)
     # step 4: pass 2 with the updated parameters, the same x and h_prev; the kinematics
     hrow = _forward(Net(out.W, out.b, net.h), lo, hi, model, scr)
     ys, v_next, r_next, hd_next, h_out = scr.ys, out.v_next, out.r_next, out.heading_next, out.h
@@ -658,7 +658,7 @@ def _named(net, lrn, nbr, model, out):
 
 
 @njit(cache=True, error_model="numpy")
-def step_serial(net, lrn, br, bv, nbr, model, out):
+def step_serial(net, lrn, br, bv, nbr, model, out, later=None):
     """All particles, one thread.
 
     Args:
@@ -666,31 +666,33 @@ def step_serial(net, lrn, br, bv, nbr, model, out):
             body (particles first); nbr: :class:`NeighbourCSR` (read when
             ``model.use_list``); model: :class:`Model`; out: :class:`Outputs` to write;
             each structure as ``tuple(structure)`` (see :func:`_named`).
+        later: with ``model.grad_steps`` > 1, :class:`Outputs` of the later gradient
+            steps (out's arrays, a scratch ``grad_norm`` ``[n]``); None otherwise.
     """
     net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
     bod = _bodies(br, bv, model.shift)
     n = lrn.r.shape[0]
     # (lo as a variable: a literal 0 would compile _particles a second time)
     for lo in range(0, n, BLOCK):
-        _particles(lo, min(n, lo + BLOCK), net, lrn, bod, nbr, model, out)
+        _particles(lo, min(n, lo + BLOCK), net, lrn, bod, nbr, model, out, later)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _blocks(net, lrn, bod, nbr, model, out):
+def _blocks(net, lrn, bod, nbr, model, out, later):
     n = lrn.r.shape[0]
     for c in prange((n + BLOCK - 1) // BLOCK):
-        _particles(c * BLOCK, min(n, (c + 1) * BLOCK), net, lrn, bod, nbr, model, out)
+        _particles(c * BLOCK, min(n, (c + 1) * BLOCK), net, lrn, bod, nbr, model, out, later)
 
 
 @njit(cache=True, error_model="numpy")
-def step_parallel(net, lrn, br, bv, nbr, model, out):
+def step_parallel(net, lrn, br, bv, nbr, model, out, later=None):
     """All particles over numba's threads, in blocks (particles are independent, so the
     result does not depend on the threads: deterministic). Arguments as
     :func:`step_serial`."""
     net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
     # (built here, not in the threaded loop's function: numba's parfor lowering cannot
     # name a namedtuple made inside the function it parallelises)
-    _blocks(net, lrn, _bodies(br, bv, model.shift), nbr, model, out)
+    _blocks(net, lrn, _bodies(br, bv, model.shift), nbr, model, out, later)
 
 
 def mode_code(recurrence: str) -> tuple[int, int]:
@@ -756,8 +758,11 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
         heading_next=np.empty((n, 2), dt), inputs=np.empty((n, 4), dt),
         loss=np.empty((n, 4), dt), grad_norm=np.empty(n, dt),
     )  # fmt: skip
+    later = None  # (one gradient step: the kernel compiled without the later ones)
+    if cfg.grad_steps > 1:
+        later = tuple(out._replace(grad_norm=np.empty(n, dt)))
     kernel = step_parallel if n * len(br) >= PARALLEL_PAIRS else step_serial
     kernel(tuple(Net(W, b, h)), tuple(Learners(r, v, hd, dest)), br, bv,
            tuple(NeighbourCSR(offsets, nbrs)), tuple(model_of(cfg, use_list, cutoff2)),
-           tuple(out))  # fmt: skip
+           tuple(out), later)  # fmt: skip
     return StepOutput(*out)  # the same fields in the same order (tested)

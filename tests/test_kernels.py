@@ -503,3 +503,30 @@ def test_the_compiled_path_never_loads_torch():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_helpers_are_compiled_once_whatever_the_mode_and_the_block():
+    """numba compiles a helper again for every distinct literal argument (the first run
+    compiled _receivers four times, _particles once more for lo = 0): the helpers get
+    no literal arguments. Only _learn's ``first`` is literal, and its second version
+    compiles only for runs with more than one gradient step."""
+    from numba.core import types
+
+    s = as_numpy(random_input(n=70, k=3, seed=9, spread=2000))  # two blocks
+    for mode in ("elman", "sync", "settle-2"):
+        step_arrays(s, ModelConfig(recurrence=mode))
+
+    def compiled(helper):
+        # what this process compiled, and what any process compiled from this source
+        # (numba's cache index; a helper loaded inside its caller's cache is not listed
+        # in its own dispatcher)
+        index = helper._cache._cache_file._load_index()
+        return set(helper.signatures) | {key[0] for key in index}
+
+    for helper in (K._receivers, K._senders, K._particles, K._forward, K.input_sums,
+                   K.loss_sums, K._rank_one_update, K._settle_update):  # fmt: skip
+        literal = [t for sig in compiled(helper) for t in sig if isinstance(t, types.Literal)]
+        assert not literal, (helper.py_func.__name__, literal)
+    firsts = {sig[-1] for sig in compiled(K._learn)}
+    assert types.literal(True) in firsts
+    assert firsts <= {types.literal(True), types.literal(False)}
