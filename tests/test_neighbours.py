@@ -13,9 +13,11 @@ from bridge.learner import step_arrays
 from bridge.neighbours import NeighbourList, build_csr, pair_bounds, phi1_tail_bound
 
 
-def test_csr_lists_match_brute_force():
+@pytest.mark.parametrize("side", [12000.0, 1500.0])  # rows of ~4 (insertion sort), ~270
+def test_csr_lists_match_brute_force(side):
     rng = np.random.default_rng(0)
-    pos = rng.uniform(-3000, 9000, (400, 2))
+    pos = rng.uniform(-3000, side - 3000, (400, 2))
+    pos[7] = pos[3]  # coincident points are neighbours
     offsets, nbrs = build_csr(pos, 300, 700.0)
     d = np.hypot(*(pos[:300, None] - pos[None]).transpose(2, 0, 1))
     for i in range(300):
