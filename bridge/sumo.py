@@ -30,7 +30,9 @@ import math
 import os
 import shutil
 import tempfile
-from itertools import chain
+from collections import deque
+from itertools import chain, repeat
+from operator import itemgetter
 from pathlib import Path
 
 import libsumo
@@ -236,6 +238,7 @@ class SumoBackend:
                 f"SUMO refused {run.scenario.config_file}: {e} (see its stderr)"
             ) from None
         self._open = True
+        self._bind_calls()
         try:
             if gui:
                 self._fit_view()
@@ -544,16 +547,19 @@ class SumoBackend:
 
         Moves every placed learner to where SUMO has it (moveToXY + setSpeed, from the
         last subscription results, with no conversion at all), steps and reads the
-        subscriptions.
+        subscriptions. The calls are the adapter's own (:meth:`_bind_calls`), mapped in C
+        as :meth:`_move` maps them, so the baseline is as cheap as the same calls get.
         """
-        res = self._results
+        res, ids = self._results, self._placed
         if self.api is libsumo:
             _RemoteControl.pending = True
-        for vid in self._placed:
-            row = res[vid]
-            x, y = row[POS]
-            self.api.vehicle.moveToXY(vid, "", -1, x, y, row[ANGLE], FREE_PLACEMENT)
-            self.api.vehicle.setSpeed(vid, row[SPEED])
+        if ids:
+            rows = itemgetter(*ids)(res) if len(ids) > 1 else (res[ids[0]],)
+            x, y = zip(*map(_GET_POS, rows), strict=True)
+            n = len(ids)
+            deque(map(self._move_to_xy, ids, repeat("", n), repeat(-1, n), x, y,
+                      map(_GET_ANGLE, rows), repeat(FREE_PLACEMENT, n)), 0)  # fmt: skip
+            deque(map(self._set_speed, ids, map(_GET_SPEED, rows)), 0)
         self._step()
         self._time = self.api.simulation.getTime()
         self._results = self.api.vehicle.getAllSubscriptionResults()
@@ -566,22 +572,41 @@ class SumoBackend:
         if self.api is libsumo:
             _RemoteControl.pending = False
 
+    def _bind_calls(self) -> None:
+        """The per-vehicle calls of every step, bound once.
+
+        With libsumo these are the extension's own functions (``libsumo._libsumo``), which
+        the ``libsumo.vehicle`` methods only forward to through a Python frame each
+        (~0.3 us a call, two calls per learner per step); through TraCI, the API's.
+        """
+        raw = getattr(self.api, "_libsumo", None)
+        vehicle = self.api.vehicle
+        if raw is not None:
+            self._move_to_xy, self._set_speed = raw.vehicle_moveToXY, raw.vehicle_setSpeed
+        else:
+            self._move_to_xy, self._set_speed = vehicle.moveToXY, vehicle.setSpeed
+
     def _move(self, ids, front, angle, speed, skip=frozenset()) -> None:
         """moveToXY + setSpeed of each vehicle not in ``skip`` (SUMO's frame: front ``[n,
         2]`` m, angle ``[n]`` degrees, speed ``[n]`` m/s)."""
-        # plain floats in one conversion per array, the two calls bound once: at N = 1000
-        # per-vehicle float() and attribute lookups cost about 1 ms a step
-        move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
         if self.api is libsumo:
             _RemoteControl.pending = True  # before the first move: it may fail half-way
-        rows = zip(ids, front[:, 0].tolist(), front[:, 1].tolist(), np.asarray(angle).tolist(),
-                   np.asarray(speed).tolist(), strict=True)  # fmt: skip
+        ids = list(ids)
+        # plain floats in one conversion per array; keepRoute passed by position (SWIG's
+        # keyword parsing costs 0.15 us a call); the calls mapped in C (no Python loop)
+        cols = [front[:, 0].tolist(), front[:, 1].tolist(), np.asarray(angle).tolist(),
+                np.asarray(speed).tolist()]  # fmt: skip
+        if any(len(c) != len(ids) for c in cols):
+            raise ValueError(f"{len(ids)} ids for {[len(c) for c in cols]} values")
         if skip:
-            rows = [row for row in rows if row[0] not in skip]
-        # keepRoute passed by position: SWIG's keyword parsing costs 0.15 us a call
-        for vid, x, y, a, sp in rows:
-            move(vid, "", -1, x, y, a, FREE_PLACEMENT)
-            set_speed(vid, sp)
+            keep = [k for k, vid in enumerate(ids) if vid not in skip]
+            ids = [ids[k] for k in keep]
+            cols = [[c[k] for k in keep] for c in cols]
+        x, y, a, sp = cols
+        n = len(ids)
+        deque(map(self._move_to_xy, ids, repeat("", n), repeat(-1, n), x, y, a,
+                  repeat(FREE_PLACEMENT, n)), 0)  # fmt: skip
+        deque(map(self._set_speed, ids, sp), 0)
 
     def _forget(self, vid: str) -> None:
         """Drop what was read of a vehicle when it departed (it has left)."""
@@ -620,18 +645,32 @@ class SumoBackend:
         """
         if not ids:
             return Bodies.empty()
-        # one table in one pass (x, y, angle, speed); fromiter skips np.array's per-row
-        # sequence checks (15 % of the read at N = 50)
-        rows = ((*row[POS], row[ANGLE], row[SPEED]) for row in map(res.__getitem__, ids))
-        tab = np.fromiter(chain.from_iterable(rows), np.float64, 4 * len(ids)).reshape(-1, 4)
+        front, angle, speed = _columns(res, ids)
         if isinstance(size, dict):
             size = np.array([size[i] for i in ids], dtype=np.float64)
         r, v, heading, length_u, width_u = sumo_to_model(
-            tab[:, :2], tab[:, 2], tab[:, 3], size[:, 0], size[:, 1], self.scale
+            front, angle, speed, size[:, 0], size[:, 1], self.scale
         )
         if id_array is None:
             id_array = np.array(ids, dtype=object)
         return Bodies(id_array, r, v, heading, length_u, width_u)
+
+
+_GET_POS, _GET_ANGLE, _GET_SPEED = itemgetter(POS), itemgetter(ANGLE), itemgetter(SPEED)
+
+
+def _columns(res: dict, ids: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Front ``[n, 2]``, angle ``[n]``, speed ``[n]`` of ``ids`` from subscription results.
+
+    Every per-vehicle step runs in C (itemgetter, map, fromiter): no Python frame per
+    vehicle (a generator building one row tuple each cost ~1.6x as much).
+    """
+    n = len(ids)
+    rows = itemgetter(*ids)(res) if n > 1 else (res[ids[0]],)
+    front = np.fromiter(chain.from_iterable(map(_GET_POS, rows)), np.float64, 2 * n)
+    angle = np.fromiter(map(_GET_ANGLE, rows), np.float64, n)
+    speed = np.fromiter(map(_GET_SPEED, rows), np.float64, n)
+    return front.reshape(n, 2), angle, speed
 
 
 def _traci():

@@ -103,3 +103,30 @@ def test_at_rest_keeps_the_heading():
     assert speed[0] == 0.0
     _, v, h2, _, _ = sumo_to_model(np.zeros((1, 2)), angle, speed, [5.0], [2.0], Scale())
     assert np.allclose(h2, h) and np.all(v == 0)
+
+
+@pytest.mark.parametrize("scale", [Scale.sumo(0.2, 0.1), Scale.sumo(10.0, 0.1), Scale(3.7, 0.3)])
+def test_the_fused_conversions_give_the_bits_of_the_elementary_ones(scale):
+    """model_to_sumo and sumo_to_model compute in fewer arrays what the elementary
+    conversions compute; a run's trace depends on every bit (same seed, same trace), so
+    they must agree exactly, not to round-off."""
+    r, v, h = random_state(seed=3)
+    h[:7] = [[0.0, 1.0], [0.0, -1.0], [1.0, 0.0], [-1.0, 0.0], [-0.0, 1.0], [-1e-300, 1.0],
+             [0.6, -0.8]]  # fmt: skip
+    length_m = np.random.default_rng(4).uniform(0.2, 20.0, len(r))
+    width_m = np.random.default_rng(5).uniform(0.2, 3.0, len(r))
+    front, angle, speed = model_to_sumo(r, v, h, length_m, scale)
+    np.testing.assert_array_equal(front, centre_to_front(to_metres(r, scale), h, length_m))
+    np.testing.assert_array_equal(angle, heading_to_angle(h))
+    np.testing.assert_array_equal(speed, to_mps(np.hypot(v[:, 0], v[:, 1]), scale))
+    got = sumo_to_model(front, angle, speed, length_m, width_m, scale)
+    heading = angle_to_heading(angle)
+    want = (
+        from_metres(front_to_centre(front, heading, length_m), scale),
+        from_mps(speed, scale)[:, None] * heading,
+        heading,
+        from_metres(length_m, scale),
+        from_metres(width_m, scale),
+    )
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
