@@ -25,6 +25,7 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
             "SUMO-coupled step", "bare libsumo move-and-step loop"} <= cases  # fmt: skip
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
     assert "N=8: SUMO-coupled / (full loop + bare libsumo)" in got["ratios"]
+    assert got["meta"]["omp_wait_policy"]  # the condition every case ran under
     (peak,) = [r for r in got["rows"] if r["case"] == PEAK_MEMORY]
     assert peak["n"] == 8 and peak["peak_mb"] > 50  # python + numpy + torch alone exceed it
     assert "| full loop step (exact, with metrics, no trace) | 8 |" in text

@@ -2,6 +2,7 @@
 back from SUMO, mixed traffic, flows, 1000-vehicle insertion, errors mid-run."""
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -261,18 +262,25 @@ def test_learners_join_and_leave_mid_run(tmp_path):
 
 def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
     """The crash pattern of SUMO.md (FCD on, many vehicles moved at once) in a
-    subprocess, so that a segfault fails this test instead of the whole session."""
+    subprocess, so that a segfault fails this test instead of the whole session.
+
+    1000 learners run the kernel's parallel step: libgomp, when it loads, must find the
+    passive wait policy that bridge.sumo sets (spin count 0; libgomp's own default, with
+    the policy unset, spins 300 000 times after each parallel region)."""
     cfg = copy_scenario(tmp_path)
     edit(cfg.parent / "polygon.add.xml", 'shape="0,0 100,0 100,100 0,100"',
          'shape="0,0 1000,0 1000,1000 0,1000"')  # fmt: skip
     write_routes(cfg, learners_xml(1000))
     out = tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMP_", "GOMP_"))}
+    env["OMP_DISPLAY_ENV"] = "verbose"  # libgomp prints its settings as it loads
     p = subprocess.run(
         [sys.executable, "-m", "bridge", "run", str(cfg), "--steps", "3", "--quiet",
          "--out", str(out)],
-        capture_output=True, text=True, cwd=ROOT, timeout=300,
+        capture_output=True, text=True, cwd=ROOT, timeout=300, env=env,
     )  # fmt: skip
     assert p.returncode == 0, p.stderr[-2000:]
+    assert "GOMP_SPINCOUNT = '0'" in p.stderr, p.stderr[-2000:]
     t = pd.read_parquet(out / "trace.parquet")
     assert len(t) == 3000 and t["id"].nunique() == 1000
     fcd = pd.read_parquet(out / "fcd.parquet")
