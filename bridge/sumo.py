@@ -219,6 +219,7 @@ class SumoBackend:
         self._results: dict = {}
         self._ids: np.ndarray | None = None  # see _learner_ids; None: _placed changed
         self._ids_size: np.ndarray | None = None  # [n, 2] length, width (m) of _ids
+        self._ids_rows = None  # itemgetter(*_placed) while _ids stands (None for < 2)
         self._type: dict[str, str] = {}  # vehicle id -> vType id, read when it departs
         self._size: dict[str, tuple[float, float]] = {}  # vehicle id -> length, width (m)
         self._person_size: dict[str, tuple[float, float]] = {}
@@ -269,9 +270,11 @@ class SumoBackend:
         """The state after the last step (no side effects: safe to call twice)."""
         res = self._results
         ids = self._learner_ids()
-        learners = self._bodies(self._placed, res, self._ids_size, ids)
-        sensed = self._bodies([i for i in chain(self._sensed, self._parked) if i in res], res,
-                              self._size)  # fmt: skip
+        learners = self._bodies(self._placed, res, self._ids_size, ids, self._ids_rows)
+        sensed = _EMPTY
+        if self._sensed or self._parked:
+            others = [i for i in chain(self._sensed, self._parked) if i in res]
+            sensed = self._bodies(others, res, self._size)
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
@@ -642,21 +645,23 @@ class SumoBackend:
         keys its slot lookup on that identity, as for the standalone world)."""
         if self._ids is None:
             self._ids = np.array(self._placed, dtype=object)
+            self._ids_rows = itemgetter(*self._placed) if len(self._placed) > 1 else None
             size = self._size
             self._ids_size = np.array([size[i] for i in self._placed], np.float64).reshape(-1, 2)
         return self._ids
 
-    def _bodies(self, ids: list[str], res: dict, size, id_array: np.ndarray | None = None
-                ) -> Bodies:  # fmt: skip
+    def _bodies(self, ids: list[str], res: dict, size, id_array: np.ndarray | None = None,
+                rows=None) -> Bodies:  # fmt: skip
         """``ids`` as read from ``res``.
 
         Args:
             size: ``[n, 2]`` length, width (m) of ``ids``, or a dict id -> (length, width).
             id_array: ``ids`` as an array, if at hand.
+            rows: ``itemgetter(*ids)``, if at hand.
         """
         if not ids:
-            return Bodies.empty()
-        front, angle, speed = _columns(res, ids)
+            return _EMPTY
+        front, angle, speed = _columns(res, ids, rows)
         if isinstance(size, dict):
             size = np.array([size[i] for i in ids], dtype=np.float64)
         r, v, heading, length_u, width_u = sumo_to_model(
@@ -668,16 +673,21 @@ class SumoBackend:
 
 
 _GET_POS, _GET_ANGLE, _GET_SPEED = itemgetter(POS), itemgetter(ANGLE), itemgetter(SPEED)
+_EMPTY = Bodies.empty()  # no bodies (0-length arrays: nothing in them to change)
 
 
-def _columns(res: dict, ids: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Front ``[n, 2]``, angle ``[n]``, speed ``[n]`` of ``ids`` from subscription results.
+def _columns(res: dict, ids: list[str], get=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Front ``[n, 2]``, angle ``[n]``, speed ``[n]`` of ``ids`` from subscription results
+    (``get``: ``itemgetter(*ids)``, if at hand).
 
     Every per-vehicle step runs in C (itemgetter, map, fromiter): no Python frame per
     vehicle (a generator building one row tuple each cost ~1.6x as much).
     """
     n = len(ids)
-    rows = itemgetter(*ids)(res) if n > 1 else (res[ids[0]],)
+    if n == 1:
+        rows = (res[ids[0]],)
+    else:
+        rows = (get or itemgetter(*ids))(res)
     front = np.fromiter(chain.from_iterable(map(_GET_POS, rows)), np.float64, 2 * n)
     angle = np.fromiter(map(_GET_ANGLE, rows), np.float64, n)
     speed = np.fromiter(map(_GET_SPEED, rows), np.float64, n)
