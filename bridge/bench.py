@@ -21,16 +21,10 @@ earlier N of the same run, so give the largest N last, or alone, to read its own
 
 from __future__ import annotations
 
-import os
-
-# libgomp (torch's and numba's OpenMP) reads its wait policy when it loads, here with
-# torch's import: the bench times every path under the one that `bridge run` sets
-# (bridge.sumo: passive; a policy set in the environment stands), and says which.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import contextlib
 import dataclasses
 import json
+import os
 import platform
 import statistics
 import time
@@ -328,7 +322,7 @@ def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
         rows += cases_for(n, repeats)
     rat = ratios(rows)
     meta = {"version": __version__, "machine": platform.machine(), "cpus": _cpus(),
-            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "unset: libgomp spins"),
             "torch_threads": torch.get_num_threads(), "cutoff": BENCH_CUTOFF,
             "cutoff_pair_bounds": pair_bounds(BENCH_CUTOFF, 1e6, 1e6, 2.0)}  # fmt: skip
     if out is not None:

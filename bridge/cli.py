@@ -776,7 +776,18 @@ def report(result, quiet: bool, table) -> int:
     return 0
 
 
+# The compiled kernel's parallel step (above 40 000 pairs: N > 200) runs on numba's OpenMP
+# layer, libgomp, which reads its wait policy once, when it loads. By default a worker
+# keeps spinning after each parallel region, competing for the core with the loop's
+# single-threaded work that follows (SUMO's step, write-back, bookkeeping): at N = 1000 the
+# SUMO-coupled step took 20 ms spinning and 12.5 ms waiting passively on the project's
+# 2-core machine (bench.md). It changes no result (the parallel step is bit-identical to
+# the serial one); a policy set in the environment stands.
+OMP_WAIT_POLICY = "PASSIVE"
+
+
 def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)  # before libgomp loads
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -45,17 +45,6 @@ from bridge.metrics import PERSON_PREFIX
 from bridge.scenario import SumoRun
 from bridge.units import model_to_sumo, sumo_to_model
 
-# The compiled kernel's parallel step (above 40 000 pairs: N > 200) runs on numba's OpenMP
-# layer, libgomp, which reads its wait policy once, when it loads (at the first parallel
-# call in a run). By default a worker keeps spinning after each parallel region; in this
-# loop a region is followed by milliseconds of single-threaded work (write-back, SUMO's
-# step, subscriptions) that the spinning worker competes with for the core: at N = 1000
-# the SUMO-coupled step took 20 ms with spinning and 12.5 ms with passive waiting on the
-# project's 2-core machine (bench.md). Passive waiting changes no result (the parallel
-# step is bit-identical to the serial one); a policy the user set stands.
-OMP_WAIT_POLICY = "PASSIVE"
-os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
-
 VARIABLES = (libsumo.VAR_POSITION, libsumo.VAR_ANGLE, libsumo.VAR_SPEED)
 POS, ANGLE, SPEED = VARIABLES
 # Type, length and width do not change while a vehicle drives (the bridge never calls

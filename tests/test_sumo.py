@@ -265,7 +265,7 @@ def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
     subprocess, so that a segfault fails this test instead of the whole session.
 
     1000 learners run the kernel's parallel step: libgomp, when it loads, must find the
-    passive wait policy that bridge.sumo sets (spin count 0; libgomp's own default, with
+    passive wait policy that bridge.cli sets (spin count 0; libgomp's own default, with
     the policy unset, spins 300 000 times after each parallel region)."""
     cfg = copy_scenario(tmp_path)
     edit(cfg.parent / "polygon.add.xml", 'shape="0,0 100,0 100,100 0,100"',
