@@ -346,7 +346,7 @@ class Coupling:
                 s.v.reshape(-1, 2), s.heading.reshape(-1, 2), s.length, s.width, buffers,
             )  # fmt: skip
             out = pol.step(inp)
-            self._check_finite(out, lr.ids, pol.checked)
+            self._check_finite(out, lr.ids, pol)
             self._carry(out, slots, buffers)
             return out
         n = len(lr)
@@ -369,7 +369,7 @@ class Coupling:
                 others(lr.length, s.length), others(lr.width, s.width),
             )  # fmt: skip
             out = pol.step(inp)
-            self._check_finite(out, lr.ids[rows], pol.checked)
+            self._check_finite(out, lr.ids[rows], pol)
             r_next[rows], v_next[rows], h_next[rows] = out.r_next, out.v_next, out.heading_next
             inputs[rows], loss[rows] = out.inputs, out.loss
             W[k], b[k], h[k] = out.W, out.b, out.h
@@ -402,13 +402,21 @@ class Coupling:
         self._set_population(Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step),
                              owned)  # fmt: skip
 
-    def _check_finite(self, out: PolicyOutput, ids, checked) -> None:
+    def _check_finite(self, out: PolicyOutput, ids, pol: Policy) -> None:
+        """Stop with :class:`ModelDiverged` if a field of ``pol.checked`` is not finite.
+
+        One compiled call over ``pol.quick_checked`` (or ``checked``) proves them finite;
+        only if it does not, the fields of ``checked`` are searched for the culprit (a
+        quick field such as grad_norm may fail where every checked one is finite).
+        """
         if not len(ids):
             return
-        arrays = [getattr(out, what) for what in checked]
-        if len(checked) == len(CHECKED) and _all_finite(*arrays):
-            return  # one compiled call; the search only once something is wrong
-        for what, a in zip(checked, arrays, strict=True):
+        checked = pol.checked
+        quick = getattr(pol, "quick_checked", None) or checked
+        if len(quick) == len(CHECKED) and _all_finite(*(getattr(out, q) for q in quick)):
+            return
+        for what in checked:
+            a = getattr(out, what)
             bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(1)
             if bad.any():
                 raise ModelDiverged(self.step_index, str(ids[int(np.flatnonzero(bad)[0])]), what)

@@ -23,7 +23,9 @@ One call computes, for every particle in parallel, MODEL.md's four steps:
 3. the update, back through the receivers: :func:`_rank_one_update` (elman, sync) or
    :func:`_settle_update` (settle-K), with the optional gradient clip;
 4. pass 2 (the forward pass with the updated parameters, the same x and h_{t-1}), the
-   kinematics (:func:`trapezoid`, :func:`heading`) and the hidden state to carry.
+   kinematics (:func:`trapezoid`, :func:`heading`) and the hidden state to carry;
+
+and it makes grad_norm the new parameters' finiteness certificate (:func:`_certify`).
 
 The pair kernel (:func:`pair`) is written once; the all-pairs and the neighbour-list
 mappers differ only in which body indices they visit. Nothing here allocates an N x M
@@ -536,6 +538,31 @@ def _settle_update(net, lo, hi, model, scr, out):
 # -- the step ----------------------------------------------------------------------------
 
 
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+def _certify(out, lo, hi):
+    """Make out.grad_norm the certificate of the new parameters of particles lo <= i < hi:
+    unchanged where W[i] and b[i] are finite, NaN where one is not. One flat pass over the
+    block's rows (x * 0 is 0 for finite x, NaN for inf and NaN; the sum vectorises), in
+    the step, while the rows are in cache: the loop then checks grad_norm, not all of W
+    again (at 10^5 cars that pass read 580 MB, 40 ms a step). Per particle only if the
+    block fails."""
+    W, b, gnorm = out.W[lo:hi].reshape(-1), out.b[lo:hi].reshape(-1), out.grad_norm
+    acc = 0.0
+    for k in range(W.size):
+        acc += W[k] * 0.0
+    for k in range(b.size):
+        acc += b[k] * 0.0
+    if acc == 0.0:
+        return
+    for i in range(lo, hi):
+        acc = 0.0
+        for k in range(_NR):
+            acc += out.b[i, k] * 0.0
+            for j in range(_NS):
+                acc += out.W[i, k, j] * 0.0
+        gnorm[i] += acc
+
+
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
 def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
     """Steps 2 and 3 of MODEL.md for particles lo <= i < hi, from the network inputs scr.xn
@@ -675,13 +702,16 @@ def step_serial(net, lrn, br, bv, nbr, model, out, later=None):
     # (lo as a variable: a literal 0 would compile _particles a second time)
     for lo in range(0, n, BLOCK):
         _particles(lo, min(n, lo + BLOCK), net, lrn, bod, nbr, model, out, later)
+    _certify(out, 0, n)  # one pass over every row: they are in cache at this n
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _blocks(net, lrn, bod, nbr, model, out, later):
     n = lrn.r.shape[0]
     for c in prange((n + BLOCK - 1) // BLOCK):
-        _particles(c * BLOCK, min(n, (c + 1) * BLOCK), net, lrn, bod, nbr, model, out, later)
+        lo, hi = c * BLOCK, min(n, (c + 1) * BLOCK)
+        _particles(lo, hi, net, lrn, bod, nbr, model, out, later)
+        _certify(out, lo, hi)
 
 
 @njit(cache=True, error_model="numpy")

@@ -53,7 +53,8 @@ class StepOutput:
         v_next, r_next, heading_next: ``[n, 2]`` state at t + eps.
         inputs: ``[n, 4]`` invariants x(t) (before any input transform).
         loss: ``[n, 4]`` (H, phi0, phi1, phi2) of the first forward pass.
-        grad_norm: ``[n]`` 2-norm of each particle's gradient (before clipping).
+        grad_norm: ``[n]`` 2-norm of each particle's gradient (before clipping); the
+            compiled kernel makes it NaN where the new W or b is not finite.
     """
 
     W: Tensor

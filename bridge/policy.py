@@ -85,6 +85,8 @@ class PolicyOutput:
         W, b, h: the parameters to carry (the input's where the policy does not learn,
             or the input's ``buffers`` written in place). They pass to the coupling: the
             policy keeps no reference to them.
+        grad_norm: ``[n]`` the learned model's gradient norms, NaN where the new W or b
+            is not finite (the compiled kernel's certificate), or None.
     """
 
     r_next: np.ndarray
@@ -95,6 +97,7 @@ class PolicyOutput:
     W: np.ndarray
     b: np.ndarray
     h: np.ndarray
+    grad_norm: np.ndarray | None = None
 
 
 class Policy(Protocol):
@@ -104,6 +107,8 @@ class Policy(Protocol):
         name: the registry name.
         checked: the output fields that must stay finite (the loop stops with
             :class:`~bridge.coupling.ModelDiverged` otherwise).
+        quick_checked: optional, six output fields whose finiteness implies checked's
+            (read in one compiled pass; see :class:`LearnedPolicy`).
     """
 
     name: str
@@ -375,11 +380,16 @@ class LearnedPolicy:
     name: str = "learned"
     checked: tuple[str, ...] = ("loss", "W", "b", "h", "v_next", "r_next")
     neighbours: Any = field(default=None, repr=False)
+    #: what proves ``checked`` finite in one cheap pass: the compiled kernel's grad_norm
+    #: certifies W (which is most of the state: 40 ms a step to read at 10^5 cars)
+    quick_checked: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         from bridge.neighbours import NeighbourList
 
         m = self.config.model
+        if m.resolved_kernel == "numba":
+            self.quick_checked = ("loss", "grad_norm", "b", "h", "v_next", "r_next")
         if m.cutoff is not None:
             self.neighbours = NeighbourList(m.cutoff, m.skin, m.eps, m.v_max)
 
@@ -395,4 +405,4 @@ class LearnedPolicy:
             key = np.concatenate((inp.ids, inp.others_ids))
         out = learner.step_arrays(s, self.config.model, self.neighbours, key, inp.buffers)
         return PolicyOutput(out.r_next, out.v_next, out.heading_next, out.inputs, out.loss,
-                            out.W, out.b, out.h)  # fmt: skip
+                            out.W, out.b, out.h, out.grad_norm)  # fmt: skip

@@ -239,3 +239,28 @@ def test_inputs_are_the_invariants_at_t_with_moving_sensed_bodies():
         np.testing.assert_allclose(rec.inputs, expect, rtol=1e-11, atol=1e-15)
         prev = rec
     assert np.abs(prev.inputs[:, 1]).min() > 1e-4  # phi2 really sees the relative motion
+
+
+def test_the_quick_finiteness_proof_falls_back_to_the_checked_fields():
+    """A policy's quick_checked fields prove its checked ones finite; where the proof
+    fails (grad_norm NaN), the checked fields decide: the run goes on if they are
+    finite, and stops naming the first that is not."""
+    from bridge.policy import LearnedPolicy, PolicyOutput
+
+    sim = kinematic_world(RunConfig(world=WorldConfig(n=4), seed=0))
+    n = 4
+    ok, nan_norm = np.zeros((n, 2)), np.array([0.0, np.nan, 0.0, 0.0])
+    out = PolicyOutput(ok, ok, ok, np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 26, 28)),
+                       np.zeros((n, 26)), np.zeros((n, 24)), nan_norm)  # fmt: skip
+
+    class Quick:
+        checked = ("loss", "W", "b", "h", "v_next", "r_next")
+        quick_checked = ("loss", "grad_norm", "b", "h", "v_next", "r_next")
+
+    ids = np.array(["a", "b", "c", "d"])
+    sim._check_finite(out, ids, Quick())  # the proof fails, W is finite: goes on
+    out.W[2, 3, 4] = np.nan
+    with pytest.raises(ModelDiverged, match="W of particle c is not finite"):
+        sim._check_finite(out, ids, Quick())
+    assert LearnedPolicy(RunConfig()).quick_checked[1] == "grad_norm"
+    assert LearnedPolicy(RunConfig(model=ModelConfig(kernel="torch"))).quick_checked is None

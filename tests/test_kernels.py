@@ -530,3 +530,29 @@ def test_helpers_are_compiled_once_whatever_the_mode_and_the_block():
     firsts = {sig[-1] for sig in compiled(K._learn)}
     assert types.literal(True) in firsts
     assert firsts <= {types.literal(True), types.literal(False)}
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+@pytest.mark.parametrize("mode, steps", [("elman", 1), ("settle-2", 1), ("elman", 2)])
+def test_grad_norm_certifies_the_new_parameters(monkeypatch, threaded, mode, steps):
+    """grad_norm is NaN where the new W or b is not finite and the norm elsewhere, in the
+    serial and the threaded step: the coupling proves W finite from it without reading W
+    again."""
+    from bridge import kernels
+
+    if threaded:
+        monkeypatch.setattr(kernels, "PARALLEL_PAIRS", 0)
+    s = as_numpy(random_input(n=5, k=2, seed=12, spread=800))
+    cfg = ModelConfig(recurrence=mode, grad_steps=steps)
+    clean = step_arrays(s, cfg)
+    ref = step_arrays(s, dataclasses.replace(cfg, kernel="torch"))
+    np.testing.assert_allclose(clean.grad_norm, ref.grad_norm, rtol=1e-10)
+    for field, where in (("W", (2, 25, 27)), ("b", (3, 25))):  # last updated entries
+        bad = dataclasses.replace(s, **{field: getattr(s, field).copy()})
+        getattr(bad, field)[where] = np.inf
+        out = step_arrays(bad, cfg)
+        k = where[0]
+        assert not np.isfinite(getattr(out, field)[k]).all()
+        assert np.isnan(out.grad_norm[k])
+        others = np.arange(5) != k
+        np.testing.assert_array_equal(out.grad_norm[others], clean.grad_norm[others])
