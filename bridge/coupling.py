@@ -19,6 +19,7 @@ from bridge import policy as policies
 from bridge.backend import Backend, Bodies, KinematicBackend, Snapshot
 from bridge.config import ConfigError, RunConfig
 from bridge.evaluation import Evaluation
+from bridge.kernels import finite
 from bridge.layout import InitialPlacement, Layout
 from bridge.metrics import RunMetrics
 from bridge.network import init_parameters
@@ -33,20 +34,10 @@ __all__ = ["Coupling", "InitialPlacement", "Layout", "ModelDiverged", "StepRecor
            "kinematic_world", "make_streams", "resume_kinematic"]  # fmt: skip
 
 
-@njit(cache=True, fastmath={"reassoc", "contract"})
-def _finite(a) -> bool:
-    # x * 0 is 0 for every finite x and NaN for inf or NaN; the sum vectorises
-    flat = a.reshape(-1)
-    acc = 0.0
-    for k in range(flat.size):
-        acc += flat[k] * 0.0
-    return acc == 0.0
-
-
 @njit(cache=True)
 def _all_finite(loss, W, b, h, v_next, r_next) -> bool:
-    return (_finite(loss) and _finite(W) and _finite(b) and _finite(h) and _finite(v_next)
-            and _finite(r_next))  # fmt: skip
+    return (finite(loss) and finite(W) and finite(b) and finite(h) and finite(v_next)
+            and finite(r_next))  # fmt: skip
 
 
 class ModelDiverged(RuntimeError):

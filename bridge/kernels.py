@@ -538,29 +538,31 @@ def _settle_update(net, lo, hi, model, scr, out):
 # -- the step ----------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def finite(a) -> bool:
+    """Every element of the contiguous array ``a`` is finite (the loop's check, and the
+    step's certificate)."""
+    # x * 0 is 0 for every finite x and NaN for inf or NaN; the sum vectorises
+    flat = a.reshape(-1)
+    acc = 0.0
+    for k in range(flat.size):
+        acc += flat[k] * 0.0
+    return acc == 0.0
+
+
+@njit(cache=True, error_model="numpy")
 def _certify(out, lo, hi):
     """Make out.grad_norm the certificate of the new parameters of particles lo <= i < hi:
-    unchanged where W[i] and b[i] are finite, NaN where one is not. One flat pass over the
-    block's rows (x * 0 is 0 for finite x, NaN for inf and NaN; the sum vectorises), in
-    the step, while the rows are in cache: the loop then checks grad_norm, not all of W
-    again (at 10^5 cars that pass read 580 MB, 40 ms a step). Per particle only if the
-    block fails."""
-    W, b, gnorm = out.W[lo:hi].reshape(-1), out.b[lo:hi].reshape(-1), out.grad_norm
-    acc = 0.0
-    for k in range(W.size):
-        acc += W[k] * 0.0
-    for k in range(b.size):
-        acc += b[k] * 0.0
-    if acc == 0.0:
+    unchanged where W[i] and b[i] are finite, NaN where one is not. One pass over the
+    block's rows in the step, while they are in cache: the loop then checks grad_norm,
+    not all of W again (at 10^5 cars that pass read 580 MB, 40 ms a step). Per particle
+    only if the block fails."""
+    W, b = out.W, out.b
+    if finite(W[lo:hi]) and finite(b[lo:hi]):
         return
     for i in range(lo, hi):
-        acc = 0.0
-        for k in range(_NR):
-            acc += out.b[i, k] * 0.0
-            for j in range(_NS):
-                acc += out.W[i, k, j] * 0.0
-        gnorm[i] += acc
+        if not (finite(W[i]) and finite(b[i])):
+            out.grad_norm[i] = math.nan
 
 
 @njit(cache=True, fastmath=_SUMS, error_model="numpy")
