@@ -104,22 +104,11 @@ def model_to_sumo(
 
     Returns:
         ``(front [n, 2] m, angle [n] navigational degrees, speed [n] m/s)``.
-
-    The same operations, in the same order, as :func:`centre_to_front`,
-    :func:`heading_to_angle`, :func:`to_metres` and :func:`to_mps` (so the same bits;
-    tested), with fewer intermediate arrays: it runs twice a step per learner set.
     """
-    f64 = np.float64
-    heading = np.asarray(heading, dtype=f64)
-    half = 0.5 * np.asarray(length_m, f64)
-    front = np.asarray(r, f64) * scale.metres
-    front += half[..., None] * heading
-    v = np.asarray(v, dtype=f64).reshape(-1, 2).T
-    speed = np.hypot(v[0], v[1])
-    speed *= scale.speed
-    angle = np.degrees(np.arctan2(heading[..., 0], heading[..., 1]))
-    angle[angle < 0.0] += 360.0
-    return front, angle, speed
+    heading = np.asarray(heading, dtype=np.float64)
+    front = centre_to_front(to_metres(r, scale), heading, np.asarray(length_m, np.float64))
+    speed = to_mps(np.hypot(*np.asarray(v, dtype=np.float64).reshape(-1, 2).T), scale)
+    return front, heading_to_angle(heading), speed
 
 
 def sumo_to_model(
@@ -136,22 +125,18 @@ def sumo_to_model(
 
     Returns:
         ``(r [n, 2], v [n, 2], heading [n, 2], length [n], width [n])`` in model units.
-
-    The same operations, in the same order, as :func:`angle_to_heading`,
-    :func:`front_to_centre`, :func:`from_mps` and :func:`from_metres` (the same bits;
-    tested), with fewer intermediate arrays.
     """
-    f64 = np.float64
-    a = np.radians(np.asarray(angle, dtype=f64)).reshape(-1)
-    heading = np.empty((len(a), 2))
-    heading[:, 0] = np.sin(a)
-    heading[:, 1] = np.cos(a)
-    length_m = np.asarray(length_m, dtype=f64)
-    metres = scale.metres
-    r = np.asarray(front, f64).reshape(-1, 2) - (0.5 * length_m)[..., None] * heading
-    r /= metres
-    v = (np.asarray(speed, dtype=f64) / scale.speed)[:, None] * heading
-    return r, v, heading, length_m / metres, np.asarray(width_m, dtype=f64) / metres
+    heading = angle_to_heading(angle).reshape(-1, 2)
+    length_m = np.asarray(length_m, dtype=np.float64)
+    centre = front_to_centre(np.asarray(front, np.float64).reshape(-1, 2), heading, length_m)
+    v = from_mps(np.asarray(speed, dtype=np.float64), scale)[:, None] * heading
+    return (
+        from_metres(centre, scale),
+        v,
+        heading,
+        from_metres(length_m, scale),
+        from_metres(np.asarray(width_m, dtype=np.float64), scale),
+    )
 
 
 # -- lambda across worlds of other sizes ----------------------------------------------
