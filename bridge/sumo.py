@@ -557,7 +557,7 @@ class SumoBackend:
         if self.api is libsumo:
             _RemoteControl.pending = True
         if ids:
-            rows = itemgetter(*ids)(res) if len(ids) > 1 else (res[ids[0]],)
+            rows = _rows(res, ids)
             x, y = zip(*map(_GET_POS, rows), strict=True)
             n = len(ids)
             deque(map(self._move_to_xy, ids, repeat("", n), repeat(-1, n), x, y,
@@ -665,6 +665,12 @@ _GET_POS, _GET_ANGLE, _GET_SPEED = itemgetter(POS), itemgetter(ANGLE), itemgette
 _EMPTY = Bodies.empty()  # no bodies (0-length arrays: nothing in them to change)
 
 
+def _rows(res: dict, ids: list[str], get=None) -> tuple:
+    """The subscription rows of ``ids`` (n >= 1) as a tuple (``get``: ``itemgetter(*ids)``,
+    if at hand; itemgetter of one key returns the row itself, not a tuple)."""
+    return (res[ids[0]],) if len(ids) == 1 else (get or itemgetter(*ids))(res)
+
+
 def _columns(res: dict, ids: list[str], get=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Front ``[n, 2]``, angle ``[n]``, speed ``[n]`` of ``ids`` from subscription results
     (``get``: ``itemgetter(*ids)``, if at hand).
@@ -673,10 +679,7 @@ def _columns(res: dict, ids: list[str], get=None) -> tuple[np.ndarray, np.ndarra
     vehicle (a generator building one row tuple each cost ~1.6x as much).
     """
     n = len(ids)
-    if n == 1:
-        rows = (res[ids[0]],)
-    else:
-        rows = (get or itemgetter(*ids))(res)
+    rows = _rows(res, ids, get)
     front = np.fromiter(chain.from_iterable(map(_GET_POS, rows)), np.float64, 2 * n)
     angle = np.fromiter(map(_GET_ANGLE, rows), np.float64, n)
     speed = np.fromiter(map(_GET_SPEED, rows), np.float64, n)
