@@ -55,6 +55,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
+from bridge import aot
 from bridge.learner import StepOutput
 from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY, speed_slope
 
@@ -782,7 +783,8 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
     else:
         offsets, nbrs = _NO_OFFSETS, _NO_NEIGHBOURS
         use_list, cutoff2 = False, math.inf
-    if buffers is None or buffers[0].shape != W.shape or buffers[0].dtype != W.dtype:
+    if (buffers is None or buffers[0].shape != W.shape or buffers[0].dtype != W.dtype
+            or not all(a.flags.c_contiguous for a in buffers)):  # fmt: skip
         buffers = (np.empty_like(W), np.empty_like(b), np.empty_like(h))
     out = Outputs(
         W=buffers[0], b=buffers[1], h=buffers[2],
@@ -793,8 +795,14 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
     later = None  # (one gradient step: the kernel compiled without the later ones)
     if cfg.grad_steps > 1:
         later = tuple(out._replace(grad_norm=np.empty(n, dt)))
-    kernel = step_parallel if n * len(br) >= PARALLEL_PAIRS else step_serial
-    kernel(tuple(Net(W, b, h)), tuple(Learners(r, v, hd, dest)), br, bv,
-           tuple(NeighbourCSR(offsets, nbrs)), tuple(model_of(cfg, use_list, cutoff2)),
-           tuple(out), later)  # fmt: skip
+    model = model_of(cfg, use_list, cutoff2)
+    serial = n * len(br) < PARALLEL_PAIRS
+    built = aot.compiled() if serial and later is None and dt is np.float64 else None
+    if built is not None:  # every argument float64 (int64 lists) and C-contiguous, as built
+        built.step_serial(W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, *model, *out)
+    else:
+        (step_serial if serial else step_parallel)(
+            tuple(Net(W, b, h)), tuple(Learners(r, v, hd, dest)), br, bv,
+            tuple(NeighbourCSR(offsets, nbrs)), tuple(model), tuple(out), later,
+        )  # fmt: skip
     return StepOutput(*out)  # the same fields in the same order (tested)

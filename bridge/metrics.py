@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from bridge import aot
 from bridge.neighbours import build_csr
 
 TAU_WINDOW = 1000
@@ -153,19 +154,26 @@ def contacts(
         reach)``.
     """
     centres = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 2)
-    lengths, widths = (np.ascontiguousarray(a, dtype=np.float64) for a in (lengths, widths))
+    lengths, widths = (
+        np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in (lengths, widths)
+    )
     if len(centres) < 2:
         return np.zeros((0, 2), dtype=np.int64), math.inf, 0.0
     headings = np.ascontiguousarray(headings, dtype=np.float64).reshape(-1, 2)
-    learner = np.ones(len(centres), bool) if learner is None else np.asarray(learner, bool)
+    learner = (
+        np.ones(len(centres), bool) if learner is None else np.ascontiguousarray(learner, bool)
+    )
     reach = _max_diagonal(lengths, widths)
     p = len(centres)
     if p <= SMALL:  # every pair is a candidate: cheaper than building a cell list
         offsets = neighbours = _NO_LIST
     else:
         offsets, neighbours = build_csr(centres, p, reach)
-    pairs, dmin = _contacts(centres, headings, lengths, widths, learner, offsets, neighbours,
-                            reach, p <= SMALL, with_learner)  # fmt: skip
+    built = aot.compiled()  # the arguments have its types: float64, int64, bool, contiguous
+    pairs, dmin = (built.contacts if built is not None else _contacts)(
+        centres, headings, lengths, widths, learner, offsets, neighbours, reach, p <= SMALL,
+        bool(with_learner),
+    )  # fmt: skip
     return pairs, float(dmin) if dmin < reach else math.inf, reach
 
 

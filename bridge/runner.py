@@ -88,10 +88,12 @@ def will_compile(config: RunConfig) -> bool:
     Reads numba's cache index through its (internal) ``_cache`` attribute; if that ever
     changes, it says False rather than fail.
     """
-    from bridge import kernels, metrics
+    from bridge import aot, kernels, metrics
 
-    dispatchers = [metrics._contacts]
-    if config.model.resolved_kernel == "numba":
+    built = aot.compiled() is not None  # at install: contacts, the serial float64 step
+    m = config.model
+    dispatchers = [] if built else [metrics._contacts]
+    if m.resolved_kernel == "numba" and not (built and m.dtype == "float64" and m.grad_steps == 1):
         dispatchers.append(kernels.step_serial)
     try:
         return any(not d.signatures and not d._cache._cache_file._load_index()

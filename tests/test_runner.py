@@ -2,6 +2,7 @@
 
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 
 from bridge.cli import main
 
@@ -46,9 +47,11 @@ def test_rotation_leaves_later_checkpoints_of_the_folder_alone(tmp_path):
     assert checkpoints(out) == [20, 30, 40]
 
 
-def test_a_fresh_copy_will_compile_and_says_so(tmp_path):
-    """A copy of the package has no numba cache beside it: the line is due; here, where
-    kernels ran, it is not."""
+@pytest.mark.parametrize("built", [False, True])
+def test_a_fresh_copy_will_compile_and_says_so(tmp_path, built):
+    """A copy of the package has no numba cache beside it: the line is due unless the
+    copy has the install's ahead-of-time build (bridge/aot.py); here, where kernels ran,
+    it is not."""
     import shutil
     import subprocess
     import sys
@@ -61,13 +64,14 @@ def test_a_fresh_copy_will_compile_and_says_so(tmp_path):
     src = Path(bridge.__file__).parent
     shutil.copytree(src, tmp_path / "bridge", ignore=shutil.ignore_patterns("__pycache__"))
     probe = (
-        "import bridge; from bridge.config import RunConfig; "
+        ("" if built else "import sys; sys.modules['bridge._aot'] = None; ")  # as if not built
+        + "import bridge; from bridge.config import RunConfig; "
         "from bridge.runner import will_compile; "
         f"assert bridge.__file__.startswith({str(tmp_path)!r}); print(will_compile(RunConfig()))"
     )
     p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                        cwd=tmp_path, env={"PYTHONPATH": str(tmp_path)}, timeout=120)  # fmt: skip
-    assert p.stdout.strip() == "True", p.stderr[-800:]
+    assert p.stdout.strip() == str(not built), p.stderr[-800:]
     assert main([*SMALL, "--steps", "2", "--out", str(tmp_path / "warm")]) == 0
     assert will_compile(RunConfig()) is False
 

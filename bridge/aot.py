@@ -1,0 +1,125 @@
+"""Ahead-of-time build of the kernels a default run calls first (numba.pycc), made at install.
+
+numba compiles a kernel on its first call and then caches it on disk. On a fresh install,
+that first call was most of the first run: the main job took 21 s longer cold than warm,
+and 18 s of it was the serial learning step. ``pip install`` runs setup.py, which builds
+the extension ``bridge._aot`` with :func:`build` for the install machine's CPU. Its
+exports call the same njit functions (:func:`bridge.kernels.step_serial`,
+:func:`bridge.metrics._contacts`), so nothing is written twice. A run uses the build when
+the arguments have the export's exact types: float64 and C-contiguous, the serial step,
+and zero or one later gradient step set. Anything else (float32, the threaded step, an
+install without a C compiler) compiles on first use as before.
+
+Against the JIT-compiled kernels the build is bit-identical on this machine (tested).
+pycc's wrappers do not check argument types: a float32 array passed for a float64 one
+crashed the process, as measured. So each export has one signature, and its single
+caller in bridge guarantees that signature by construction.
+
+The build embeds a digest of what it was built from: the sources of :data:`SOURCES`,
+numba's version and the CPU. A build whose digest differs from the running one is not
+used, e.g. an editable install whose kernels were edited since, or another CPU sharing
+the install.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+from pathlib import Path
+
+#: bridge's modules whose code or constants the build compiles, this one included (a test
+#: checks the list).
+SOURCES = ("aot", "config", "invariants", "kernels", "kinematics", "learner", "metrics",
+           "neighbours", "network")  # fmt: skip
+
+_F, _I = "f8", "i8"
+_A1, _A2, _A3 = "f8[::1]", "f8[:, ::1]", "f8[:, :, ::1]"
+# the step's flat arguments, in the order of kernels' structures: Net, Learners, br, bv,
+# NeighbourCSR, Model (its 18 scalars), Outputs (W, b, h, then six [n, k] and grad_norm)
+_MODEL = (_F,) * 8 + (_I, _I, "b1", _F, "b1", _F, _F, _F, _F, _I)
+_OUTPUTS = (_A3, _A2, _A2) + (_A2,) * 5 + (_A1,)
+_STEP = (_A3, _A2, _A2) + (_A2,) * 4 + (_A2, _A2) + ("i8[::1]", "i8[::1]") + _MODEL + _OUTPUTS
+_CONTACTS = "Tuple((i8[:, ::1], f8))(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], b1[::1], " \
+            "i8[::1], i8[::1], f8, b1, b1)"  # fmt: skip
+
+
+def digest(root: Path | None = None) -> int:
+    """What a build is valid for: the sources of :data:`SOURCES`, numba, the host CPU.
+
+    Args:
+        root: the folder of the sources (default: this package's).
+
+    Returns:
+        a 60-bit integer (pycc exports numbers, not strings).
+    """
+    import llvmlite.binding as llvm
+    import numba
+
+    h = hashlib.sha256(numba.__version__.encode())
+    h.update(llvm.get_host_cpu_name().encode())
+    h.update(llvm.get_host_cpu_features().flatten().encode())
+    root = Path(__file__).parent if root is None else root
+    for name in SOURCES:
+        h.update((root / f"{name}.py").read_bytes())
+    return int(h.hexdigest()[:15], 16)
+
+
+def build(target: Path) -> Path:
+    """Compile the exports into the extension module file ``target`` (setup.py's step).
+
+    Args:
+        target: the extension's path, e.g. ``bridge/_aot.cpython-311-x86_64-linux-gnu.so``.
+
+    Returns:
+        ``target``.
+    """
+    from numba.pycc import CC
+
+    from bridge import kernels, metrics
+
+    stamp = digest()
+    cc = CC(target.name.split(".")[0])
+    cc.output_dir, cc.output_file = str(target.parent), target.name
+    cc.target_cpu = "host"  # what the JIT compiles for, so the bits agree
+    cc.verbose = False
+
+    @cc.export("digest", "i8()")
+    def _digest():
+        return stamp
+
+    @cc.export("step_serial", f"void({', '.join(_STEP)})")
+    def _step(W, b, h, r, v, hd, dest, br, bv, off, idx, lam1, lam2, eta, eps, v_max, floor,
+              floor2, shift, mode, K, log_inputs, clip, use_list, cutoff2, speed_floor, speed_k,
+              extent, grad_steps, oW, ob, oh, vn, rn, hn, inp, loss, gn):  # fmt: skip
+        kernels.step_serial(
+            (W, b, h), (r, v, hd, dest), br, bv, (off, idx),
+            (lam1, lam2, eta, eps, v_max, floor, floor2, shift, mode, K, log_inputs, clip,
+             use_list, cutoff2, speed_floor, speed_k, extent, grad_steps),
+            (oW, ob, oh, vn, rn, hn, inp, loss, gn),
+        )  # fmt: skip
+
+    @cc.export("contacts", _CONTACTS)
+    def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours, reach, every,
+                  with_learner):  # fmt: skip
+        return metrics._contacts(centres, headings, lengths, widths, learner, offsets,
+                                 neighbours, reach, every, with_learner)  # fmt: skip
+
+    target.parent.mkdir(parents=True, exist_ok=True)
+    cc.compile()
+    return target
+
+
+@functools.cache
+def compiled():
+    """The installed build if it was made from what runs now, else None.
+
+    Returns:
+        the extension module, with ``step_serial(*flat arguments)`` (see
+        :func:`bridge.kernels.step`) and ``contacts(...)`` (:func:`bridge.metrics._contacts`'s
+        arguments, typed as ``_CONTACTS``).
+    """
+    try:
+        from bridge import _aot
+    except ImportError:
+        return None
+    return _aot if _aot.digest() == digest() else None

@@ -1,0 +1,136 @@
+"""The ahead-of-time build (bridge._aot) against the JIT-compiled kernels it is made of."""
+
+import dataclasses
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import random_input
+
+from bridge import aot, metrics
+from bridge.config import ModelConfig
+from bridge.learner import StepInput, step_arrays
+from bridge.neighbours import NeighbourList
+
+FIELDS = ("W", "b", "h", "v_next", "r_next", "heading_next", "inputs", "loss", "grad_norm")
+
+
+def as_numpy(s):
+    return StepInput(**{f.name: getattr(s, f.name).numpy() for f in dataclasses.fields(s)})
+
+
+@pytest.fixture
+def jit_only(monkeypatch):
+    """Runs the kernels as numba compiles them on first use, without the build."""
+
+    def use():
+        monkeypatch.setattr(aot, "compiled", lambda: None)
+
+    return use
+
+
+def test_the_install_built_the_kernels_from_these_sources():
+    """`pip install -e .` (the README's) built bridge._aot; after an edit of a source the
+    build is stale: install again."""
+    assert aot.compiled() is not None, "no current ahead-of-time build: pip install -e ."
+
+
+CASES = {
+    "elman": {},
+    "sync, zeroth order": {"recurrence": "sync", "order": 0},
+    "settle-3": {"recurrence": "settle-3"},
+    "stabilised": {"inputs": "log1p", "grad_clip": 1.0, "lambda1": 2e7, "lambda2": 5e7},
+    "other scalars": {"lambda1": 3e6, "lambda2": 2e5, "eta": 0.3, "eps": 0.7, "v_max": 1.3},
+    "study options": {"speed_floor": 0.2, "extent": 150.0},
+    "cut-off": {"cutoff": 400.0},
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_built_step_is_the_jit_step_bit_for_bit(case, jit_only, monkeypatch):
+    s = as_numpy(random_input(n=40, k=5, seed=len(case), spread=1500))
+    cfg = ModelConfig(**CASES[case])
+    calls = []
+    built = aot.compiled()
+    spy = type("Spy", (), {"step_serial": lambda self, *a: calls.append(built.step_serial(*a))})
+    monkeypatch.setattr(aot, "compiled", lambda: spy())
+    nl = NeighbourList(cfg.cutoff, 50.0, cfg.eps, cfg.v_max) if cfg.cutoff else None
+    fast = step_arrays(s, cfg, neighbours=nl)
+    assert len(calls) == 1  # the build ran it
+    jit_only()
+    nl = NeighbourList(cfg.cutoff, 50.0, cfg.eps, cfg.v_max) if cfg.cutoff else None
+    slow = step_arrays(s, cfg, neighbours=nl)
+    for f in FIELDS:
+        assert np.array_equal(getattr(fast, f), getattr(slow, f)), f
+
+
+@pytest.mark.parametrize("cfg", [ModelConfig(dtype="float32"), ModelConfig(grad_steps=2)])
+def test_what_the_build_has_no_signature_for_runs_compiled_on_first_use(cfg, monkeypatch):
+    built = aot.compiled()
+    spy = type("Spy", (), {"step_serial": lambda self, *a: pytest.fail("called the build")})
+    monkeypatch.setattr(aot, "compiled", lambda: spy())
+    s = as_numpy(random_input(n=8, k=2, seed=3))
+    if cfg.dtype == "float32":
+        s = StepInput(**{f.name: getattr(s, f.name).astype(np.float32)
+                         for f in dataclasses.fields(s)})  # fmt: skip
+    step_arrays(s, cfg)
+    assert built is not None
+
+
+def test_the_built_contacts_are_the_jit_contacts_for_any_input_types(jit_only):
+    """float32, lists, strided views and a strided learner mask reach the build converted
+    (its wrapper checks no types: a wrong one would crash)."""
+    rng = np.random.default_rng(5)
+    calls = []
+    for p in (30, 300):  # all pairs, and the cell list
+        c = rng.uniform(0, 12 * np.sqrt(p), (p, 2))
+        ang = rng.uniform(0, 2 * np.pi, p)
+        h = np.stack([np.cos(ang), np.sin(ang)], 1)
+        lengths, widths = rng.uniform(3, 6, p), rng.uniform(1.5, 2.5, p)
+        learner = np.repeat(rng.random(p) < 0.7, 2)[::2]
+        calls += [
+            (c, h, lengths, widths, learner, False),
+            (c.astype(np.float32), h.tolist(), lengths.astype(np.float32), list(widths),
+             learner, True),
+            (np.asfortranarray(c), h[::1], lengths, widths, None, False),
+        ]  # fmt: skip
+    built = [metrics.contacts(*a) for a in calls]
+    assert len(built[0][0]) > 3 and len(built[3][0]) > 3
+    jit_only()
+    for a, got in zip(calls, built, strict=True):
+        want = metrics.contacts(*a)
+        assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
+
+
+def test_a_build_from_other_sources_is_not_used(tmp_path, monkeypatch):
+    here = __import__("bridge").__path__[0]
+    for name in aot.SOURCES:
+        shutil.copy(f"{here}/{name}.py", tmp_path)
+    assert aot.digest(tmp_path) == aot.digest()
+    src = tmp_path / "kernels.py"
+    src.write_text(src.read_text().replace("BLOCK = 64", "BLOCK = 32"))
+    edited = aot.digest(tmp_path)
+    assert edited != aot.digest()
+    monkeypatch.setattr(aot, "digest", lambda: edited)
+    aot.compiled.cache_clear()
+    try:
+        assert aot.compiled() is None
+    finally:
+        monkeypatch.undo()
+        aot.compiled.cache_clear()
+    assert aot.compiled() is not None
+
+
+def test_sources_name_every_module_the_build_compiles():
+    """What setup.py imports to build, with bridge's package __init__ skipped as there."""
+    probe = (
+        "import sys, types; pkg = types.ModuleType('bridge'); "
+        f"pkg.__path__ = [{__import__('bridge').__path__[0]!r}]; sys.modules['bridge'] = pkg; "
+        "from bridge import aot, kernels, metrics; "
+        "print(' '.join(sorted(m[7:] for m in sys.modules if m.startswith('bridge.'))))"
+    )
+    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                       timeout=120, check=True)  # fmt: skip
+    assert set(p.stdout.split()) == set(aot.SOURCES)
