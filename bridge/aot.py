@@ -1,24 +1,25 @@
-"""Ahead-of-time build of the kernels a default run calls first (numba.pycc), made at install.
+"""Ahead-of-time build of the kernels a default run calls (numba.pycc), made at install.
 
 numba compiles a kernel on its first call and then caches it on disk. On a fresh install,
 that first call was most of the first run: the main job took 21 s longer cold than warm,
-and 18 s of it was the serial learning step. ``pip install`` runs setup.py, which builds
-the extension ``bridge._aot`` with :func:`build` for the install machine's CPU. Its
-exports call the same njit functions (:func:`bridge.kernels.step_serial`,
-:func:`bridge.metrics._contacts`), so nothing is written twice. A run uses the build when
-the arguments have the export's exact types: float64 and C-contiguous, the serial step,
-and zero or one later gradient step set. Anything else (float32, the threaded step, an
-install without a C compiler) compiles on first use as before.
+18 s of it the serial learning step; a warm run still spent 0.6 s loading numba's cache.
+``pip install`` runs setup.py, which builds the extension ``bridge._aot`` with
+:func:`build` for the install machine's CPU. Its exports are the same njit functions
+(:func:`bridge.kernels.step_serial`, :func:`bridge.metrics._contacts` and the loop's
+small kernels in ``_SMALL``), so nothing is written twice, and a default run (float64,
+one gradient step, the serial step) compiles nothing. Anything else (float32, the
+torch kernel, the threaded step, ``--grad-steps`` > 1, an install without a C compiler)
+compiles on first use as before.
 
 Against the JIT-compiled kernels the build is bit-identical on this machine (tested).
 pycc's wrappers do not check argument types: a float32 array passed for a float64 one
-crashed the process, as measured. So each export has one signature, and its single
-caller in bridge guarantees that signature by construction.
+crashed the process, as measured. So each export has one signature, and its caller in
+bridge guarantees it, by construction or with :func:`fits`.
 
 The build embeds a digest of what it was built from: the sources of :data:`SOURCES`,
 numba's version and the CPU. A build whose digest differs from the running one is not
-used, e.g. an editable install whose kernels were edited since, or another CPU sharing
-the install.
+used, e.g. an editable install whose kernels were edited since (install again), or
+another CPU sharing the install.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from __future__ import annotations
 import functools
 import hashlib
 from pathlib import Path
+
+import numpy as np
 
 #: bridge's modules whose code or constants the build compiles, this one included (a test
 #: checks the list).
@@ -41,6 +44,28 @@ _OUTPUTS = (_A3, _A2, _A2) + (_A2,) * 5 + (_A1,)
 _STEP = (_A3, _A2, _A2) + (_A2,) * 4 + (_A2, _A2) + ("i8[::1]", "i8[::1]") + _MODEL + _OUTPUTS
 _CONTACTS = "Tuple((i8[:, ::1], f8))(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], b1[::1], " \
             "i8[::1], i8[::1], f8, b1, b1)"  # fmt: skip
+# the loop's other kernels, all @njit with default flags: (module, function, signature)
+_SMALL = {
+    "all_finite": ("kernels", "all_finite", f"b1({_A2}, {_A1}, {_A2}, {_A2}, {_A2}, {_A2})"),
+    "arrived": ("metrics", "_arrived", f"Tuple((b1[::1], i8))({_A2}, {_A2}, f8)"),
+    "column_means": ("metrics", "_column_means", f"f8[::1]({_A2})"),
+    "max_diagonal": ("metrics", "_max_diagonal", f"f8({_A1}, {_A1})"),
+    "tally": ("metrics", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
+}
+_F8 = np.dtype(np.float64)
+
+
+def fits(arrays, ndims) -> bool:
+    """Whether ``arrays`` are C-contiguous float64 ndarrays of these ranks, as an export
+    taking them was built (its wrapper checks nothing).
+
+    Args:
+        arrays: the arrays; ndims: their ranks, in the same order.
+    """
+    for a, nd in zip(arrays, ndims, strict=True):
+        if type(a) is not np.ndarray or a.dtype != _F8 or a.ndim != nd or not a.flags.c_contiguous:
+            return False
+    return True
 
 
 def digest(root: Path | None = None) -> int:
@@ -104,6 +129,11 @@ def build(target: Path) -> Path:
         return metrics._contacts(centres, headings, lengths, widths, learner, offsets,
                                  neighbours, reach, every, with_learner)  # fmt: skip
 
+    for name, (module, function, sig) in _SMALL.items():
+        # (njit's default flags, as pycc's: the export compiles the same function)
+        cc.export(name, sig)(
+            getattr({"kernels": kernels, "metrics": metrics}[module], function).py_func
+        )
     target.parent.mkdir(parents=True, exist_ok=True)
     cc.compile()
     return target

@@ -12,14 +12,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
-from bridge import metrics
+from bridge import aot, metrics
 from bridge import policy as policies
 from bridge.backend import Backend, Bodies, KinematicBackend, Snapshot
 from bridge.config import ConfigError, RunConfig
 from bridge.evaluation import Evaluation
-from bridge.kernels import finite
+from bridge.kernels import all_finite
 from bridge.layout import InitialPlacement, Layout
 from bridge.metrics import RunMetrics
 from bridge.network import init_parameters
@@ -32,12 +31,6 @@ CHECKPOINT_VERSION = 1
 CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what the learned model keeps finite
 __all__ = ["Coupling", "InitialPlacement", "Layout", "ModelDiverged", "StepRecord",
            "kinematic_world", "make_streams", "resume_kinematic"]  # fmt: skip
-
-
-@njit(cache=True)
-def _all_finite(loss, W, b, h, v_next, r_next) -> bool:
-    return (finite(loss) and finite(W) and finite(b) and finite(h) and finite(v_next)
-            and finite(r_next))  # fmt: skip
 
 
 class ModelDiverged(RuntimeError):
@@ -404,8 +397,14 @@ class Coupling:
             return
         checked = pol.checked
         quick = getattr(pol, "quick_checked", None) or checked
-        if len(quick) == len(CHECKED) and _all_finite(*(getattr(out, q) for q in quick)):
-            return
+        if len(quick) == len(CHECKED):
+            fields = [getattr(out, q) for q in quick]
+            built = aot.compiled()
+            if built is not None and aot.fits(fields, (2, 1, 2, 2, 2, 2)):
+                if built.all_finite(*fields):
+                    return
+            elif all_finite(*fields):
+                return
         for what in checked:
             a = getattr(out, what)
             bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(1)

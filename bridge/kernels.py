@@ -551,6 +551,12 @@ def finite(a) -> bool:
     return acc == 0.0
 
 
+@njit(cache=True)
+def all_finite(a, b, c, d, e, f) -> bool:
+    """Every element of six contiguous arrays is finite (the loop's check of a step)."""
+    return finite(a) and finite(b) and finite(c) and finite(d) and finite(e) and finite(f)
+
+
 @njit(cache=True, error_model="numpy")
 def _certify(out, lo, hi):
     """Make out.grad_norm the certificate of the new parameters of particles lo <= i < hi:

@@ -163,13 +163,13 @@ def contacts(
     learner = (
         np.ones(len(centres), bool) if learner is None else np.ascontiguousarray(learner, bool)
     )
-    reach = _max_diagonal(lengths, widths)
+    built = aot.compiled()  # the arguments have its types: float64, int64, bool, contiguous
+    reach = (built.max_diagonal if built is not None else _max_diagonal)(lengths, widths)
     p = len(centres)
     if p <= SMALL:  # every pair is a candidate: cheaper than building a cell list
         offsets = neighbours = _NO_LIST
     else:
         offsets, neighbours = build_csr(centres, p, reach)
-    built = aot.compiled()  # the arguments have its types: float64, int64, bool, contiguous
     pairs, dmin = (built.contacts if built is not None else _contacts)(
         centres, headings, lengths, widths, learner, offsets, neighbours, reach, p <= SMALL,
         bool(with_learner),
@@ -217,6 +217,9 @@ def arrived(r: np.ndarray, dest: np.ndarray, radius: float) -> tuple[np.ndarray,
     Returns:
         ``([n] bool, how many)``.
     """
+    built = aot.compiled()
+    if built is not None and aot.fits((r, dest), (2, 2)):
+        return built.arrived(r, dest, float(radius))
     return _arrived(r, dest, float(radius))
 
 
@@ -427,7 +430,9 @@ class CollisionCounter:
         ids, learner = np.asarray(ids, dtype=object), np.asarray(learner, dtype=bool)
         pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner, True)
         before = self._before(ids)
-        new_both, new_sensed, both, sensed = _tally(pairs, before, learner)
+        built = aot.compiled()  # (pairs: contacts'; before: _sorted_pairs'; learner: bool)
+        tally = _tally if built is None else built.tally
+        new_both, new_sensed, both, sensed = tally(pairs, before, np.ascontiguousarray(learner))
         if sensed:  # few pairs: which of them involve a person
             old = set(map(tuple, before.tolist()))
             for i, j in pairs.tolist():
@@ -609,7 +614,11 @@ class RunMetrics:
         # (the loop checks the step is finite before it records it)
         if scored is not None:
             loss = loss[scored]
-        self.record_loss(_column_means(loss).tolist() if len(loss) else [math.nan] * 4)
+        built = aot.compiled()
+        means = (
+            built.column_means if built is not None and aot.fits((loss,), (2,)) else _column_means
+        )
+        self.record_loss(means(loss).tolist() if len(loss) else [math.nan] * 4)
         self.particle_steps += len(ids)
         if ids is not self._last_ids:  # the same id array while the set is unchanged
             self.seen_ids.update(map(str, ids.tolist() if isinstance(ids, np.ndarray) else ids))

@@ -134,3 +134,68 @@ def test_sources_name_every_module_the_build_compiles():
     p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                        timeout=120, check=True)  # fmt: skip
     assert set(p.stdout.split()) == set(aot.SOURCES)
+
+
+def test_the_built_loop_kernels_are_the_jit_ones():
+    """The loop's small kernels, built and JIT-compiled, on the same inputs (one with a
+    NaN planted where all_finite must find it)."""
+    from bridge import kernels
+
+    built = aot.compiled()
+    rng = np.random.default_rng(7)
+    n = 40
+    fields = [rng.normal(size=s) for s in ((n, 4), (n,), (n, 26), (n, 24), (n, 2), (n, 2))]
+    assert built.all_finite(*fields) is kernels.all_finite(*fields) is True
+    for k in range(6):
+        bad = [f.copy() for f in fields]
+        bad[k].flat[min(k * 7, bad[k].size - 1)] = np.nan if k % 2 else np.inf
+        assert built.all_finite(*bad) is kernels.all_finite(*bad) is False, k
+    r, dest = rng.uniform(0, 100, (n, 2)), rng.uniform(0, 100, (n, 2))
+    dest.flags.writeable = False  # as the loop passes it
+    got, want = built.arrived(r, dest, 30.0), metrics._arrived(r, dest, 30.0)
+    assert np.array_equal(got[0], want[0]) and got[1] == want[1] > 0
+    loss = rng.normal(size=(n, 4)) * 1e6
+    assert np.array_equal(built.column_means(loss), metrics._column_means(loss))
+    lengths, widths = rng.uniform(3, 6, n), rng.uniform(1, 3, n)
+    assert built.max_diagonal(lengths, widths) == metrics._max_diagonal(lengths, widths)
+    pairs = metrics._sorted_pairs(rng.integers(0, n, (60, 2)))
+    before = metrics._sorted_pairs(np.concatenate([pairs[::3], rng.integers(0, n, (9, 2))]))
+    learner = rng.random(n) < 0.6
+    assert built.tally(pairs, before, learner) == metrics._tally(pairs, before, learner)
+
+
+def test_fits_accepts_only_the_built_types():
+    a = np.zeros((4, 2))
+    assert aot.fits((a, a[:, 0].copy()), (2, 1))
+    for bad in (a.astype(np.float32), a[::2], a.T, a.tolist(), a.reshape(-1)):
+        assert not aot.fits((bad,), (2,))
+
+
+@pytest.mark.parametrize("model", [ModelConfig(dtype="float32"), ModelConfig(kernel="torch")])
+def test_runs_the_build_has_no_signature_for_take_the_jit_path_at_every_call(model):
+    """float32 arrays (and the torch kernel's) reach the loop's call sites: each checks
+    before it calls the build (a wrong type would crash the process)."""
+    from bridge import RunConfig, WorldConfig, kinematic_world
+
+    sim = kinematic_world(RunConfig(model=model, world=WorldConfig(n=12, size=1500), seed=2))
+    sim.run(30)
+    assert sim.metrics.steps == 30
+
+
+def test_the_public_metrics_take_any_float_arrays(jit_only):
+    rng = np.random.default_rng(1)
+    r, dest = rng.uniform(0, 100, (30, 2)), rng.uniform(0, 100, (30, 2))
+    loss = rng.normal(size=(30, 4))
+    calls = [(r.astype(np.float32), dest), (r[:, ::-1], dest), (r, dest.T.copy().T)]
+    got = [metrics.arrived(a, b, 40.0) for a, b in calls]
+    m = metrics.RunMetrics()
+    m.record_step(np.arange(30), loss.astype(np.float32), got[0][0], None)
+    m.record_step(np.arange(30), loss[:, ::-1], got[0][0], None)
+    jit_only()
+    for (a, b), g in zip(calls, got, strict=True):
+        want = metrics.arrived(a, b, 40.0)
+        assert np.array_equal(g[0], want[0]) and g[1] == want[1]
+    w = metrics.RunMetrics()
+    w.record_step(np.arange(30), loss.astype(np.float32), got[0][0], None)
+    w.record_step(np.arange(30), loss[:, ::-1], got[0][0], None)
+    assert m.last == w.last and m.summary() == w.summary()
