@@ -5,11 +5,11 @@ that first call was most of the first run: the main job took 21 s longer cold th
 18 s of it the serial learning step; a warm run still spent 0.6 s loading numba's cache.
 ``pip install`` runs setup.py, which builds the extension ``bridge._aot`` with
 :func:`build` for the install machine's CPU. Its exports are the same njit functions
-(:func:`bridge.kernels.step_serial`, :func:`bridge.metrics._contacts` and the loop's
-small kernels in ``_SMALL``), so nothing is written twice, and a default run (float64,
-one gradient step, the serial step) compiles nothing. Anything else (float32, the
-torch kernel, the threaded step, ``--grad-steps`` > 1, an install without a C compiler)
-compiles on first use as before.
+(:func:`bridge.kernels.step_serial`, :func:`bridge.metrics._contacts`, the loop's small
+kernels and the cell lists in ``_SMALL``), so nothing is written twice, and a default run
+(float64, one gradient step, the serial step) compiles nothing. Anything else (float32,
+the torch kernel, the threaded step, ``--grad-steps`` > 1, an install without a C
+compiler) compiles on first use as before.
 
 Against the JIT-compiled kernels the build is bit-identical on this machine (tested).
 pycc's wrappers do not check argument types: a float32 array passed for a float64 one
@@ -51,6 +51,7 @@ _SMALL = {
     "column_means": ("metrics", "_column_means", f"f8[::1]({_A2})"),
     "max_diagonal": ("metrics", "_max_diagonal", f"f8({_A1}, {_A1})"),
     "tally": ("metrics", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
+    "build_csr": ("neighbours", "build_csr", f"Tuple((i8[::1], i8[::1]))({_A2}, i8, f8)"),
 }
 _F8 = np.dtype(np.float64)
 
@@ -100,7 +101,7 @@ def build(target: Path) -> Path:
     """
     from numba.pycc import CC
 
-    from bridge import kernels, metrics
+    from bridge import kernels, metrics, neighbours
 
     stamp = digest()
     cc = CC(target.name.split(".")[0])
@@ -132,7 +133,9 @@ def build(target: Path) -> Path:
     for name, (module, function, sig) in _SMALL.items():
         # (njit's default flags, as pycc's: the export compiles the same function)
         cc.export(name, sig)(
-            getattr({"kernels": kernels, "metrics": metrics}[module], function).py_func
+            getattr(
+                {"kernels": kernels, "metrics": metrics, "neighbours": neighbours}[module], function
+            ).py_func
         )
     target.parent.mkdir(parents=True, exist_ok=True)
     cc.compile()

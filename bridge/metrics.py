@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from bridge import aot
-from bridge.neighbours import build_csr
+from bridge.neighbours import cell_lists
 
 TAU_WINDOW = 1000
 SMALL = 64  # up to this many cars, contacts test every pair directly
@@ -169,7 +169,7 @@ def contacts(
     if p <= SMALL:  # every pair is a candidate: cheaper than building a cell list
         offsets = neighbours = _NO_LIST
     else:
-        offsets, neighbours = build_csr(centres, p, reach)
+        offsets, neighbours = cell_lists(centres, p, reach)
     pairs, dmin = (built.contacts if built is not None else _contacts)(
         centres, headings, lengths, widths, learner, offsets, neighbours, reach, p <= SMALL,
         bool(with_learner),

@@ -24,6 +24,8 @@ import math
 import numpy as np
 from numba import njit
 
+from bridge import aot
+
 
 def phi1_tail_bound(cutoff: float, lambda1: float, density: float) -> float:
     """Bound on the phi1 left out beyond ``cutoff`` for bodies of area ``density``."""
@@ -119,6 +121,14 @@ def build_csr(pos, n, radius):
     return offsets, out
 
 
+def cell_lists(pos, n: int, radius: float):
+    """:func:`build_csr` of any ``[m, 2]`` positions, through the install's build when
+    there is one (:mod:`bridge.aot`: its types are made here)."""
+    pos = np.ascontiguousarray(pos, dtype=np.float64).reshape(-1, 2)
+    built = aot.compiled()
+    return (build_csr if built is None else built.build_csr)(pos, int(n), float(radius))
+
+
 class NeighbourList:
     """A Verlet list with a skin, rebuilt only when it could miss a pair.
 
@@ -153,9 +163,7 @@ class NeighbourList:
             + reach
             >= self.skin
         ):
-            self._offsets, self._nbrs = build_csr(
-                np.ascontiguousarray(body_pos, dtype=np.float64), n, self.cutoff + self.skin
-            )
+            self._offsets, self._nbrs = cell_lists(body_pos, n, self.cutoff + self.skin)
             self._built_at, self._n = body_pos.copy(), n
             self.rebuilds += 1
         return self._offsets, self._nbrs

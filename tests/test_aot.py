@@ -54,7 +54,14 @@ def test_the_built_step_is_the_jit_step_bit_for_bit(case, jit_only, monkeypatch)
     cfg = ModelConfig(**CASES[case])
     calls = []
     built = aot.compiled()
-    spy = type("Spy", (), {"step_serial": lambda self, *a: calls.append(built.step_serial(*a))})
+    spy = type(
+        "Spy",
+        (),
+        {
+            "step_serial": lambda self, *a: calls.append(built.step_serial(*a)),
+            "__getattr__": lambda self, name: getattr(built, name),  # the other exports
+        },
+    )
     monkeypatch.setattr(aot, "compiled", lambda: spy())
     nl = NeighbourList(cfg.cutoff, 50.0, cfg.eps, cfg.v_max) if cfg.cutoff else None
     fast = step_arrays(s, cfg, neighbours=nl)
@@ -199,3 +206,20 @@ def test_the_public_metrics_take_any_float_arrays(jit_only):
     w.record_step(np.arange(30), loss.astype(np.float32), got[0][0], None)
     w.record_step(np.arange(30), loss[:, ::-1], got[0][0], None)
     assert m.last == w.last and m.summary() == w.summary()
+
+
+def test_the_built_cell_lists_are_the_jit_ones_for_any_input_types(jit_only, monkeypatch):
+    from bridge.neighbours import cell_lists
+
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(0, 3000, (400, 2))
+    calls = [(pos, 300, 250.0), (pos.astype(np.float32), 400, 90), (pos.T.copy().T, 7, 1e4)]
+    built, used = aot.compiled(), []
+    spy = type("Spy", (), {"build_csr": lambda self, *a: used.append(1) or built.build_csr(*a)})
+    monkeypatch.setattr(aot, "compiled", lambda: spy())
+    got = [cell_lists(*a) for a in calls]
+    assert len(got[0][1]) > 400 and len(used) == 3
+    jit_only()
+    for a, g in zip(calls, got, strict=True):
+        want = cell_lists(*a)
+        assert np.array_equal(g[0], want[0]) and np.array_equal(g[1], want[1])
