@@ -244,6 +244,34 @@ def cases_for(n: int, repeats: int) -> list[dict]:
 
 
 PEAK_MEMORY = "peak resident memory of the bench process so far"
+FIRST_RUN = "main job, first run after install (fresh process, empty numba cache)"
+SECOND_RUN = "main job, second run (fresh process, numba cache from the first)"
+
+
+def first_run_rows(steps: int | None = None) -> list[dict]:
+    """`bridge run scenarios/polygon.sumocfg` twice in fresh processes, the first with an
+    empty numba cache: a user's first run after the install (which built bridge._aot,
+    if it could) and their second. One sample each, in seconds of wall time.
+
+    Args:
+        steps: ``--steps`` for both (default: the scenario's 3000).
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "NUMBA_CACHE_DIR": f"{tmp}/numba"}
+        extra = [] if steps is None else ["--steps", str(steps)]
+        for k, name in enumerate((FIRST_RUN, SECOND_RUN)):
+            argv = [sys.executable, "-m", "bridge", "run", str(SCENARIO / "polygon.sumocfg"),
+                    "--out", f"{tmp}/run{k}", "--quiet", *extra]  # fmt: skip
+            t = time.perf_counter()
+            subprocess.run(argv, env=env, check=True, capture_output=True, timeout=600)
+            wall = time.perf_counter() - t
+            rows.append({"case": name, "n": 50, "wall_s": wall})
+    return rows
 
 
 def peak_memory_mb() -> float:
@@ -287,6 +315,10 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
             target = " (target <= 1.25)" if n == 50 else " (target <= 1.15)" if n == 1000 else ""
             out.append((f"N={n}: SUMO-coupled / (full loop + bare libsumo){target}",
                         sumo[0] / (full[0] + bare[0]), sumo[1] / (full[1] + bare[1])))  # fmt: skip
+    wall = {r["case"]: r["wall_s"] for r in rows if "wall_s" in r}
+    if FIRST_RUN in wall and SECOND_RUN in wall:  # one sample each: both columns alike
+        d = wall[FIRST_RUN] - wall[SECOND_RUN]
+        out.append(("main job: first run - second run, seconds (target <= 4)", d, d))
     return out
 
 
@@ -298,6 +330,8 @@ def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
     for r in rows:
         if "peak_mb" in r:
             lines.append(f"| {r['case']} | {r['n']} | {r['peak_mb']:.0f} MB | | | |")
+        elif "wall_s" in r:
+            lines.append(f"| {r['case']} | {r['n']} | {r['wall_s']:.2f} s wall | | | |")
         elif "t" in r:
             t = r["t"]
             lines.append(
@@ -320,6 +354,8 @@ def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
         else:
             repeats = 200 if n <= 100 else 30 if n <= 2000 else 10
         rows += cases_for(n, repeats)
+    if 50 in ns:
+        rows += first_run_rows()
     rat = ratios(rows)
     meta = {"version": __version__, "machine": platform.machine(), "cpus": _cpus(),
             "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "unset: libgomp spins"),

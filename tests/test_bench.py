@@ -64,3 +64,14 @@ def test_bench_n_is_validated_before_anything_runs(tmp_path, capsys, n, message)
     captured = capsys.readouterr()
     assert captured.err.strip().splitlines() == [f"bridge bench: error: {message}"]
     assert captured.out == "" and not out.exists()
+
+
+def test_the_first_run_rows_time_two_fresh_runs_and_their_difference(monkeypatch):
+    import bridge.bench as bench
+
+    rows = bench.first_run_rows(steps=5)
+    assert [r["case"] for r in rows] == [bench.FIRST_RUN, bench.SECOND_RUN]
+    assert all(r["wall_s"] > 0.3 for r in rows)  # a python that imports bridge, SUMO
+    (diff,) = [r for r in bench.ratios(rows) if r[0].startswith("main job")]
+    assert diff[1] == rows[0]["wall_s"] - rows[1]["wall_s"]
+    assert f"| {bench.FIRST_RUN} | 50 | {rows[0]['wall_s']:.2f} s wall |" in bench.table(rows, [])
