@@ -4,6 +4,7 @@ import dataclasses
 import shutil
 import subprocess
 import sys
+import sysconfig
 
 import numpy as np
 import pytest
@@ -14,6 +15,9 @@ from bridge.config import ModelConfig
 from bridge.learner import StepInput, step_arrays
 from bridge.neighbours import NeighbourList
 
+# what compares the build with the JIT needs one (where none was made, the install test
+# says why: no C compiler is a skip, anything else a failure)
+needs_build = pytest.mark.skipif(aot.compiled() is None, reason="no ahead-of-time build")
 FIELDS = ("W", "b", "h", "v_next", "r_next", "heading_next", "inputs", "loss", "grad_norm")
 
 
@@ -33,8 +37,17 @@ def jit_only(monkeypatch):
 
 def test_the_install_built_the_kernels_from_these_sources():
     """`pip install -e .` (the README's) built bridge._aot; after an edit of a source the
-    build is stale: install again."""
-    assert aot.compiled() is not None, "no current ahead-of-time build: pip install -e ."
+    build is stale: install again. Without a C compiler there is no build (optional)."""
+    if aot.compiled() is None:
+        try:
+            import bridge._aot  # noqa: F401
+        except ImportError:
+            cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+            if shutil.which(cc) is None:
+                pytest.skip(f"no C compiler ({cc}): the kernels compile on first use")
+            pytest.fail("no ahead-of-time build: pip install -e .")
+        pytest.fail("the ahead-of-time build is stale (other sources, numba or CPU): "
+                    "pip install -e .")  # fmt: skip
 
 
 CASES = {
@@ -48,6 +61,7 @@ CASES = {
 }
 
 
+@needs_build
 @pytest.mark.parametrize("case", list(CASES))
 def test_the_built_step_is_the_jit_step_bit_for_bit(case, jit_only, monkeypatch):
     s = as_numpy(random_input(n=40, k=5, seed=len(case), spread=1500))
@@ -73,6 +87,7 @@ def test_the_built_step_is_the_jit_step_bit_for_bit(case, jit_only, monkeypatch)
         assert np.array_equal(getattr(fast, f), getattr(slow, f)), f
 
 
+@needs_build
 @pytest.mark.parametrize("cfg", [ModelConfig(dtype="float32"), ModelConfig(grad_steps=2)])
 def test_what_the_build_has_no_signature_for_runs_compiled_on_first_use(cfg, monkeypatch):
     built = aot.compiled()
@@ -111,6 +126,7 @@ def test_the_built_contacts_are_the_jit_contacts_for_any_input_types(jit_only):
         assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
 
 
+@needs_build
 def test_a_build_from_other_sources_is_not_used(tmp_path, monkeypatch):
     here = __import__("bridge").__path__[0]
     for name in aot.SOURCES:
@@ -143,6 +159,7 @@ def test_sources_name_every_module_the_build_compiles():
     assert set(p.stdout.split()) == set(aot.SOURCES)
 
 
+@needs_build
 def test_the_built_loop_kernels_are_the_jit_ones():
     """The loop's small kernels, built and JIT-compiled, on the same inputs (one with a
     NaN planted where all_finite must find it)."""
@@ -208,6 +225,7 @@ def test_the_public_metrics_take_any_float_arrays(jit_only):
     assert m.last == w.last and m.summary() == w.summary()
 
 
+@needs_build
 def test_the_built_cell_lists_are_the_jit_ones_for_any_input_types(jit_only, monkeypatch):
     from bridge.neighbours import cell_lists
 

@@ -4,6 +4,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from bridge import aot
 from bridge.cli import main
 
 SMALL = ["kinematic", "--n", "6", "--size", "1200", "--seed", "4", "--quiet"]
@@ -47,7 +48,11 @@ def test_rotation_leaves_later_checkpoints_of_the_folder_alone(tmp_path):
     assert checkpoints(out) == [20, 30, 40]
 
 
-@pytest.mark.parametrize("built", [False, True])
+@pytest.mark.parametrize(
+    "built",
+    [False, pytest.param(True, marks=pytest.mark.skipif(
+        aot.compiled() is None, reason="no ahead-of-time build"))],
+)  # fmt: skip
 def test_a_fresh_copy_will_compile_and_says_so(tmp_path, built):
     """A copy of the package has no numba cache beside it: the line is due unless the
     copy has the install's ahead-of-time build (bridge/aot.py); here, where kernels ran,
