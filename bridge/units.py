@@ -69,14 +69,16 @@ def from_mps(v: np.ndarray, scale: Scale) -> np.ndarray:
 def heading_to_angle(heading: np.ndarray) -> np.ndarray:
     """Unit heading ``[..., 2]`` -> navigational degrees ``[...]`` in [0, 360)."""
     h = np.asarray(heading, dtype=np.float64)
-    deg = np.degrees(np.arctan2(h[..., 0], h[..., 1]))
-    return np.where(deg < 0.0, deg + 360.0, deg)
+    deg = np.asarray(np.degrees(np.arctan2(h[..., 0], h[..., 1])))
+    return np.add(deg, 360.0, out=deg, where=deg < 0.0)  # in place: half np.where's cost
 
 
 def angle_to_heading(angle: np.ndarray) -> np.ndarray:
     """Navigational degrees ``[...]`` -> unit heading ``[..., 2]``."""
     a = np.radians(np.asarray(angle, dtype=np.float64))
-    return np.stack((np.sin(a), np.cos(a)), axis=-1)
+    out = np.empty(a.shape + (2,))  # filled by column: np.stack costs as much as sin and cos
+    out[..., 0], out[..., 1] = np.sin(a), np.cos(a)  # (contiguous: the same SIMD loops)
+    return out
 
 
 def centre_to_front(centre: np.ndarray, heading: np.ndarray, length) -> np.ndarray:
