@@ -66,7 +66,7 @@ def test_bench_n_is_validated_before_anything_runs(tmp_path, capsys, n, message)
     assert captured.out == "" and not out.exists()
 
 
-def test_the_first_run_rows_time_two_fresh_runs_and_their_difference(monkeypatch):
+def test_the_first_run_rows_time_two_fresh_runs_and_their_difference():
     import bridge.bench as bench
 
     rows = bench.first_run_rows(steps=5)
