@@ -14,7 +14,7 @@ compiler) compiles on first use as before.
 Against the JIT-compiled kernels the build is bit-identical on this machine (tested).
 pycc's wrappers do not check argument types: a float32 array passed for a float64 one
 crashed the process, as measured. So each export has one signature, and its caller in
-bridge guarantees it, by construction or with :func:`fits`.
+bridge guarantees it, by construction or with :func:`fits` (:func:`pick` chooses).
 
 The build embeds a digest of what it was built from: the sources of :data:`SOURCES`,
 numba's version and the CPU. A build whose digest differs from the running one is not
@@ -67,6 +67,22 @@ def fits(arrays, ndims) -> bool:
         if type(a) is not np.ndarray or a.dtype != _F8 or a.ndim != nd or not a.flags.c_contiguous:
             return False
     return True
+
+
+def pick(name: str, jit, arrays=(), ndims=()):
+    """The export ``name`` of the current build if there is one and ``arrays`` fit it
+    (:func:`fits`; none given: the caller typed every argument by construction), else
+    ``jit``, the njit function it was built from.
+
+    Args:
+        name: the export's name (a key of ``_SMALL``, or ``contacts``).
+        jit: the JIT-compiled twin, called instead.
+        arrays, ndims: the array arguments to check, and their ranks.
+    """
+    built = compiled()
+    if built is not None and fits(arrays, ndims):
+        return getattr(built, name)
+    return jit
 
 
 def digest(root: Path | None = None) -> int:

@@ -399,11 +399,7 @@ class Coupling:
         quick = getattr(pol, "quick_checked", None) or checked
         if len(quick) == len(CHECKED):
             fields = [getattr(out, q) for q in quick]
-            built = aot.compiled()
-            if built is not None and aot.fits(fields, (2, 1, 2, 2, 2, 2)):
-                if built.all_finite(*fields):
-                    return
-            elif all_finite(*fields):
+            if aot.pick("all_finite", all_finite, fields, (2, 1, 2, 2, 2, 2))(*fields):
                 return
         for what in checked:
             a = getattr(out, what)

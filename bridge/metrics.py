@@ -163,14 +163,14 @@ def contacts(
     learner = (
         np.ones(len(centres), bool) if learner is None else np.ascontiguousarray(learner, bool)
     )
-    built = aot.compiled()  # the arguments have its types: float64, int64, bool, contiguous
-    reach = (built.max_diagonal if built is not None else _max_diagonal)(lengths, widths)
+    # (the arguments have the build's types: float64, int64, bool, contiguous)
+    reach = aot.pick("max_diagonal", _max_diagonal)(lengths, widths)
     p = len(centres)
     if p <= SMALL:  # every pair is a candidate: cheaper than building a cell list
         offsets = neighbours = _NO_LIST
     else:
         offsets, neighbours = cell_lists(centres, p, reach)
-    pairs, dmin = (built.contacts if built is not None else _contacts)(
+    pairs, dmin = aot.pick("contacts", _contacts)(
         centres, headings, lengths, widths, learner, offsets, neighbours, reach, p <= SMALL,
         bool(with_learner),
     )  # fmt: skip
@@ -217,10 +217,7 @@ def arrived(r: np.ndarray, dest: np.ndarray, radius: float) -> tuple[np.ndarray,
     Returns:
         ``([n] bool, how many)``.
     """
-    built = aot.compiled()
-    if built is not None and aot.fits((r, dest), (2, 2)):
-        return built.arrived(r, dest, float(radius))
-    return _arrived(r, dest, float(radius))
+    return aot.pick("arrived", _arrived, (r, dest), (2, 2))(r, dest, float(radius))
 
 
 @njit(cache=True)
@@ -430,8 +427,7 @@ class CollisionCounter:
         ids, learner = np.asarray(ids, dtype=object), np.asarray(learner, dtype=bool)
         pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner, True)
         before = self._before(ids)
-        built = aot.compiled()  # (pairs: contacts'; before: _sorted_pairs'; learner: bool)
-        tally = _tally if built is None else built.tally
+        tally = aot.pick("tally", _tally)  # (pairs: contacts'; before: _sorted_pairs')
         new_both, new_sensed, both, sensed = tally(pairs, before, np.ascontiguousarray(learner))
         if sensed:  # few pairs: which of them involve a person
             old = set(map(tuple, before.tolist()))
@@ -614,10 +610,7 @@ class RunMetrics:
         # (the loop checks the step is finite before it records it)
         if scored is not None:
             loss = loss[scored]
-        built = aot.compiled()
-        means = (
-            built.column_means if built is not None and aot.fits((loss,), (2,)) else _column_means
-        )
+        means = aot.pick("column_means", _column_means, (loss,), (2,))
         self.record_loss(means(loss).tolist() if len(loss) else [math.nan] * 4)
         self.particle_steps += len(ids)
         if ids is not self._last_ids:  # the same id array while the set is unchanged

@@ -125,8 +125,7 @@ def cell_lists(pos, n: int, radius: float):
     """:func:`build_csr` of any ``[m, 2]`` positions, through the install's build when
     there is one (:mod:`bridge.aot`: its types are made here)."""
     pos = np.ascontiguousarray(pos, dtype=np.float64).reshape(-1, 2)
-    built = aot.compiled()
-    return (build_csr if built is None else built.build_csr)(pos, int(n), float(radius))
+    return aot.pick("build_csr", build_csr)(pos, int(n), float(radius))
 
 
 class NeighbourList:
