@@ -550,8 +550,9 @@ class SumoBackend:
 
         Moves every placed learner to where SUMO has it (moveToXY + setSpeed, from the
         last subscription results, with no conversion at all), steps and reads the
-        subscriptions. The calls are the adapter's own (:meth:`_bind_calls`), mapped in C
-        as :meth:`_move` maps them, so the baseline is as cheap as the same calls get.
+        subscriptions. The calls are the adapter's own (:meth:`_bind_calls`), sent by
+        :meth:`_send` as :meth:`_move` sends them, so the baseline is as cheap as the same
+        calls get.
         """
         res, ids = self._results, self._placed
         if self.api is libsumo:
@@ -559,10 +560,7 @@ class SumoBackend:
         if ids:
             rows = _rows(res, ids)
             x, y = zip(*map(_GET_POS, rows), strict=True)
-            n = len(ids)
-            deque(map(self._move_to_xy, ids, repeat("", n), repeat(-1, n), x, y,
-                      map(_GET_ANGLE, rows), repeat(FREE_PLACEMENT, n)), 0)  # fmt: skip
-            deque(map(self._set_speed, ids, map(_GET_SPEED, rows)), 0)
+            self._send(ids, x, y, map(_GET_ANGLE, rows), map(_GET_SPEED, rows))
         self._step()
         self._time = self.api.simulation.getTime()
         self._results = self.api.vehicle.getAllSubscriptionResults()
@@ -595,8 +593,7 @@ class SumoBackend:
         if self.api is libsumo:
             _RemoteControl.pending = True  # before the first move: it may fail half-way
         ids = list(ids)
-        # plain floats in one conversion per array; keepRoute passed by position (SWIG's
-        # keyword parsing costs 0.15 us a call); the calls mapped in C (no Python loop)
+        # plain floats in one conversion per array
         cols = [front[:, 0].tolist(), front[:, 1].tolist(), np.asarray(angle).tolist(),
                 np.asarray(speed).tolist()]  # fmt: skip
         if any(len(c) != len(ids) for c in cols):
@@ -605,11 +602,16 @@ class SumoBackend:
             keep = [k for k, vid in enumerate(ids) if vid not in skip]
             ids = [ids[k] for k in keep]
             cols = [[c[k] for k in keep] for c in cols]
-        x, y, a, sp = cols
+        self._send(ids, *cols)
+
+    def _send(self, ids: list[str], x, y, angle, speed) -> None:
+        """moveToXY + setSpeed of each of ``ids``, from iterables of plain floats in the
+        same order: the calls mapped in C (no Python loop), keepRoute passed by position
+        (SWIG's keyword parsing costs 0.15 us a call)."""
         n = len(ids)
-        deque(map(self._move_to_xy, ids, repeat("", n), repeat(-1, n), x, y, a,
+        deque(map(self._move_to_xy, ids, repeat("", n), repeat(-1, n), x, y, angle,
                   repeat(FREE_PLACEMENT, n)), 0)  # fmt: skip
-        deque(map(self._set_speed, ids, sp), 0)
+        deque(map(self._set_speed, ids, speed), 0)
 
     def _forget(self, vid: str) -> None:
         """Drop what was read of a vehicle when it departed (it has left)."""
