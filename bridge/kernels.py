@@ -761,6 +761,12 @@ def model_of(cfg, use_list: bool, cutoff2: float) -> Model:
     )  # fmt: skip
 
 
+def has_built_step(cfg) -> bool:
+    """Whether the install's build (:mod:`bridge.aot`) has the serial step of ``cfg``: a
+    float64 run of one gradient step (the threaded step is never built)."""
+    return cfg.dtype == "float64" and cfg.grad_steps == 1 and aot.compiled() is not None
+
+
 def step(s, cfg, neighbours=None, key=None, buffers=None):
     """Run the compiled step on numpy arrays; returns a :class:`bridge.learner.StepOutput`
     of numpy arrays.
@@ -803,9 +809,8 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
         later = tuple(out._replace(grad_norm=np.empty(n, dt)))
     model = model_of(cfg, use_list, cutoff2)
     serial = n * len(br) < PARALLEL_PAIRS
-    built = aot.compiled() if serial and later is None and dt is np.float64 else None
-    if built is not None:  # every argument float64 (int64 lists) and C-contiguous, as built
-        built.step_serial(W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, *model, *out)
+    if serial and has_built_step(cfg):  # every argument float64 (int64 lists), C-contiguous
+        aot.compiled().step_serial(W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, *model, *out)
     else:
         (step_serial if serial else step_parallel)(
             tuple(Net(W, b, h)), tuple(Learners(r, v, hd, dest)), br, bv,

@@ -90,10 +90,9 @@ def will_compile(config: RunConfig) -> bool:
     """
     from bridge import aot, kernels, metrics
 
-    built = aot.compiled() is not None  # at install: contacts, the serial float64 step
     m = config.model
-    dispatchers = [] if built else [metrics._contacts]
-    if m.resolved_kernel == "numba" and not (built and m.dtype == "float64" and m.grad_steps == 1):
+    dispatchers = [] if aot.compiled() is not None else [metrics._contacts]  # built: contacts
+    if m.resolved_kernel == "numba" and not kernels.has_built_step(m):
         dispatchers.append(kernels.step_serial)
     try:
         return any(not d.signatures and not d._cache._cache_file._load_index()
