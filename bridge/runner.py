@@ -85,8 +85,10 @@ def write_checkpoint(coupling: Coupling, out: Path, keep: int) -> None:
 def will_compile(config: RunConfig) -> bool:
     """Whether the run's compiled functions are neither loaded nor in numba's disk cache.
 
-    Reads numba's cache index through its (internal) ``_cache`` attribute; if that ever
-    changes, it says False rather than fail.
+    The threaded step (from ``kernels.PARALLEL_PAIRS`` pairs, ``config.world.n``² here;
+    never in the build) counts from the start: a run's learners are there by its first
+    steps. Reads numba's cache index through its (internal) ``_cache``
+    attribute; if that ever changes, it says False rather than fail.
     """
     from bridge import aot, kernels, metrics
 
@@ -94,6 +96,8 @@ def will_compile(config: RunConfig) -> bool:
     dispatchers = [] if aot.compiled() is not None else [metrics._contacts]  # built: contacts
     if m.resolved_kernel == "numba" and not kernels.has_built_step(m):
         dispatchers.append(kernels.step_serial)
+    if m.resolved_kernel == "numba" and config.world.n**2 >= kernels.PARALLEL_PAIRS:
+        dispatchers.append(kernels.step_parallel)
     try:
         return any(not d.signatures and not d._cache._cache_file._load_index()
                    for d in dispatchers)  # fmt: skip

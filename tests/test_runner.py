@@ -55,7 +55,8 @@ def test_rotation_leaves_later_checkpoints_of_the_folder_alone(tmp_path):
 )  # fmt: skip
 def test_a_fresh_copy_will_compile_and_says_so(tmp_path, built):
     """A copy of the package has no numba cache beside it: the line is due unless the
-    copy has the install's ahead-of-time build (bridge/aot.py); here, where kernels ran,
+    copy has the install's ahead-of-time build (bridge/aot.py), and due in any case for
+    N = 200, whose threaded step (200² pairs) is never built; here, where kernels ran,
     it is not."""
     import shutil
     import subprocess
@@ -71,12 +72,13 @@ def test_a_fresh_copy_will_compile_and_says_so(tmp_path, built):
     probe = (
         ("" if built else "import sys; sys.modules['bridge._aot'] = None; ")  # as if not built
         + "import bridge; from bridge.config import RunConfig; "
-        "from bridge.runner import will_compile; "
-        f"assert bridge.__file__.startswith({str(tmp_path)!r}); print(will_compile(RunConfig()))"
+        "from bridge.config import WorldConfig; from bridge.runner import will_compile; "
+        f"assert bridge.__file__.startswith({str(tmp_path)!r}); print(will_compile(RunConfig()), "
+        "will_compile(RunConfig(world=WorldConfig(n=200))))"
     )
     p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                        cwd=tmp_path, env={"PYTHONPATH": str(tmp_path)}, timeout=120)  # fmt: skip
-    assert p.stdout.strip() == str(not built), p.stderr[-800:]
+    assert p.stdout.split() == [str(not built), "True"], p.stderr[-800:]
     assert main([*SMALL, "--steps", "2", "--out", str(tmp_path / "warm")]) == 0
     assert will_compile(RunConfig()) is False
 
