@@ -6,6 +6,7 @@ destinations are drawn. Any simple polygon works, not only squares.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,19 +46,31 @@ class Polygon:
         x, y = self.vertices[:, 0], self.vertices[:, 1]
         return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
+    @functools.cached_property
+    def _edges(self) -> tuple[np.ndarray, ...]:
+        """``(x0, y0, x1 - x0, y1 - y0, y1)``, each ``[1, k]``: edge i runs from vertex i
+        to vertex i + 1 (worked out once: spawning 10^5 cars tests ~2.3 * 10^5 points)."""
+        x0, y0 = self.vertices[:, 0][None], self.vertices[:, 1][None]
+        x1, y1 = np.roll(x0, -1, axis=1), np.roll(y0, -1, axis=1)
+        return x0, y0, x1 - x0, y1 - y0, y1
+
+    @functools.cached_property
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bounding box's corners ``([2] lowest, [2] highest)``."""
+        return self.vertices.min(0), self.vertices.max(0)
+
     def contains(self, points: np.ndarray) -> np.ndarray:
         """Even-odd rule. ``points [p, 2]`` -> ``[p]`` bool."""
         px, py = points[:, 0][:, None], points[:, 1][:, None]
-        x0, y0 = self.vertices[:, 0][None], self.vertices[:, 1][None]
-        x1, y1 = np.roll(x0, -1, axis=1), np.roll(y0, -1, axis=1)
+        x0, y0, dx, dy, y1 = self._edges
         straddles = (y0 > py) != (y1 > py)
         with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+            x_cross = x0 + (py - y0) * dx / dy
         return (straddles & (px < x_cross)).sum(1) % 2 == 1
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         """One point uniform in the polygon (rejection from the bounding box): ``[2]``."""
-        lo, hi = self.vertices.min(0), self.vertices.max(0)
+        lo, hi = self._box
         for _ in range(MAX_REJECTIONS):
             p = lo + (hi - lo) * rng.random(2)
             if self.contains(p[None])[0]:
