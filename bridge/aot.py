@@ -63,7 +63,9 @@ def fits(arrays, ndims) -> bool:
     Args:
         arrays: the arrays; ndims: their ranks, in the same order.
     """
-    for a, nd in zip(arrays, ndims, strict=True):
+    if len(arrays) != len(ndims):  # (not zip's strict=True: its keyword costs 0.5 us a call)
+        raise ValueError(f"{len(arrays)} arrays for {len(ndims)} ranks")
+    for a, nd in zip(arrays, ndims):  # noqa: B905 - lengths checked above
         if type(a) is not np.ndarray or a.dtype != _F8 or a.ndim != nd or not a.flags.c_contiguous:
             return False
     return True

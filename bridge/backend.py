@@ -210,16 +210,14 @@ class KinematicBackend:
     def _learners(self) -> Bodies:
         n = len(self._ids)
         if self._ids_array is None or len(self._ids_array) != n:
-            # one array object while the set is unchanged, so ``write`` can skip the lookup
+            # one array object while the set is unchanged, so ``write`` can skip the lookup;
+            # the sizes with it (read-only: every snapshot of this set shares them)
             self._ids_array = np.array(self._ids, dtype=object)
-        return Bodies(
-            self._ids_array,
-            self._r.copy(),
-            self._v.copy(),
-            self._h.copy(),
-            np.full(n, self.car_length),
-            np.full(n, self.car_width),
-        )
+            self._sizes = tuple(np.full(n, x) for x in (self.car_length, self.car_width))
+            for a in self._sizes:
+                a.flags.writeable = False
+        return Bodies(self._ids_array, self._r.copy(), self._v.copy(), self._h.copy(),
+                      *self._sizes)  # fmt: skip
 
     def read(self) -> Snapshot:
         self._record()

@@ -796,7 +796,8 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
         offsets, nbrs = _NO_OFFSETS, _NO_NEIGHBOURS
         use_list, cutoff2 = False, math.inf
     if (buffers is None or buffers[0].shape != W.shape or buffers[0].dtype != W.dtype
-            or not all(a.flags.c_contiguous for a in buffers)):  # fmt: skip
+            or not (buffers[0].flags.c_contiguous and buffers[1].flags.c_contiguous
+                    and buffers[2].flags.c_contiguous)):  # fmt: skip
         buffers = (np.empty_like(W), np.empty_like(b), np.empty_like(h))
     out = Outputs(
         W=buffers[0], b=buffers[1], h=buffers[2],

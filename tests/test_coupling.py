@@ -132,6 +132,21 @@ def test_no_array_that_someone_holds_is_written_again(tmp_path):
     assert all(np.array_equal(a, values) for a, values in held)
 
 
+def test_snapshots_of_one_set_of_bodies_share_read_only_sizes():
+    """The standalone world hands every snapshot the same size arrays while nobody joins
+    or leaves, so none may be written through one snapshot into the next."""
+    w = WorldConfig(n=3)
+    sim = kinematic_world(RunConfig(world=w, seed=0))
+    first = sim.backend.read().learners
+    sim.step()
+    later = sim.backend.read().learners
+    assert later.length.tolist() == [w.car_length] * 3
+    assert later.width.tolist() == [w.car_width] * 3
+    for a in (first.length, first.width):
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 1.0
+
+
 def test_step_record_destinations_are_the_step_s_and_cannot_change_the_state():
     sim = kinematic_world(RunConfig(world=WorldConfig(n=6, size=1500), seed=2))
     for _ in range(5000):
