@@ -87,8 +87,8 @@ def will_compile(config: RunConfig) -> bool:
 
     The threaded step (from ``kernels.PARALLEL_PAIRS`` pairs, ``config.world.n``² here;
     never in the build) counts from the start: a run's learners are there by its first
-    steps. Reads numba's cache index through its (internal) ``_cache``
-    attribute; if that ever changes, it says False rather than fail.
+    steps. Reads numba's cache index through its (internal) ``_cache`` attribute; if that
+    ever changes, it says False rather than fail.
     """
     from bridge import aot, kernels, metrics
 

@@ -636,7 +636,10 @@ def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None 
     ``cpus`` plain Python processes started at once (same work, same load, no Ray), (c)
     through :func:`run_trials` on a fresh local Ray.
 
-    Ratios: ``issue`` = (c, with Ray's start-up and shut-down) / (a / cpus + start-up);
+    Ratios: ``issue`` = (c without Ray's start-up, with its shut-down) / (a / cpus), the
+    issue's "at most 1.3 × (back to back / 2) + Ray's start-up" as a ratio;
+    ``startup_scaled`` = (c, start-up included) / (a / cpus + start-up), which scales the
+    start-up too (laxer by 0.3 × start-up against 1.3; reported before round 5);
     ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
     processes on the same loaded machine. ``engine_s`` is the mean per-trial time outside
     the run loop (set-up, writing, dispatch) in (c), beside the same in (a). Faithful
@@ -689,7 +692,9 @@ def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None 
     return {"trials": count, "steps": steps, "cpus": cpus, "serial_s": serial,
             "processes_s": processes, "ray_start_s": start, "sweep_s": sweep,
             "ray_stop_s": stop, "total_s": total,
-            "ratio_issue": total / (serial / cpus + start), "ratio_processes": sweep / processes,
+            "ratio_issue": (total - start) / (serial / cpus),
+            "ratio_startup_scaled": total / (serial / cpus + start),
+            "ratio_processes": sweep / processes,
             "loop_serial_s": float(serial_df["wall_time_s"].sum()),
             "loop_sweep_s": float(rows["wall_time_s"].sum()),
             "engine_s": float((rows["trial_time_s"] - rows["wall_time_s"]).mean()),
@@ -709,7 +714,9 @@ def bench_report(r: dict) -> str:
         f"  bridge sweep on a fresh Ray      {r['total_s']:7.1f} s = start-up "
         f"{r['ray_start_s']:.1f} + trials {r['sweep_s']:.1f} + shut-down {r['ray_stop_s']:.1f} "
         f"(run loops {r['loop_sweep_s']:.1f} s)",
-        f"  sweep / (back to back / {r['cpus']} + start-up) = {r['ratio_issue']:.2f}",
+        f"  (sweep - start-up) / (back to back / {r['cpus']}) = {r['ratio_issue']:.2f} "
+        "(the issue's target: <= 1.3)",
+        f"  sweep / (back to back / {r['cpus']} + start-up) = {r['ratio_startup_scaled']:.2f}",
         f"  sweep trials / plain processes    = {r['ratio_processes']:.2f}",
         f"  per trial outside the run loop: {r['engine_s']:.3f} s in the sweep, "
         f"{r['engine_serial_s']:.3f} s back to back",

@@ -234,11 +234,14 @@ def test_metric_figure_and_table_with_spread(tmp_path):
 def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
     r = W.sweep_bench(tmp_path, count=2, steps=5, cpus=2)
     assert r["trials"] == 2 and r["cpus"] == 2
-    for k in ("serial_s", "processes_s", "sweep_s", "ratio_issue", "ratio_processes"):
+    for k in ("serial_s", "processes_s", "sweep_s", "ratio_issue", "ratio_startup_scaled",
+              "ratio_processes"):  # fmt: skip
         assert np.isfinite(r[k]) and r[k] > 0, k
+    # the issue: sweep <= 1.3 x (back to back / 2) + Ray's start-up, as a ratio to hold to 1.3
+    assert r["ratio_issue"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
     for variant in ("serial", "processes", "sweep"):  # the same trials, the same outputs
         assert len(glob.glob(str(tmp_path / variant / "*" / "summary.json"))) == 2
-    assert "sweep / (back to back / 2 + start-up)" in W.bench_report(r)
+    assert "(sweep - start-up) / (back to back / 2) = " in W.bench_report(r)
 
 
 def test_a_search_point_is_the_mean_over_its_completed_trials():
