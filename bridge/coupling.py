@@ -25,7 +25,7 @@ from bridge.network import init_parameters
 from bridge.policy import Policy, PolicyInput, PolicyOutput
 from bridge.population import Population
 from bridge.recording import TraceWriter, load_checkpoint, save_checkpoint
-from bridge.world import Polygon, SpawnGrid, draw_heading, draw_spawn
+from bridge.world import Polygon, SpawnGrid, draw_spawns
 
 CHECKPOINT_VERSION = 1
 CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what the learned model keeps finite
@@ -506,16 +506,12 @@ class Coupling:
         w = self.config.world
         grid = SpawnGrid(np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))),
                          w.clearance)  # fmt: skip
-        pos, head, dest = [], [], []
-        for _ in snap.pending:
-            pos.append(draw_spawn(self.polygon, self.rng_world, grid))
-            head.append(draw_heading(self.rng_world))
-            dest.append(self.polygon.sample(self.rng_world))
+        pos, head, dest = draw_spawns(self.polygon, self.rng_world, grid, len(snap.pending))
         W, b = init_parameters(self.rng_net, len(snap.pending))
         ids = list(snap.pending)
         self._assign_policies(ids)
-        self._set_population(self._pop.add(ids, W, b, np.array(dest), self.step_index), True)
-        self.backend.place(ids, np.array(pos), np.array(head))
+        self._set_population(self._pop.add(ids, W, b, dest, self.step_index), True)
+        self.backend.place(ids, pos, head)
 
     def _admit_initial(self, snap: Snapshot) -> None:
         """The first admission from ``self._initial`` (no world-stream draws)."""

@@ -14,6 +14,7 @@ import numpy as np
 from bridge.config import ConfigError
 
 MAX_REJECTIONS = 100_000
+NOT_INSIDE = "could not sample a point inside the driving polygon"
 
 
 @dataclass(frozen=True)
@@ -68,14 +69,18 @@ class Polygon:
             x_cross = x0 + (py - y0) * dx / dy
         return (straddles & (px < x_cross)).sum(1) % 2 == 1
 
+    def in_box(self, u: np.ndarray) -> np.ndarray:
+        """Points of the bounding box from unit coordinates ``u [..., 2]`` in [0, 1)."""
+        lo, hi = self._box
+        return lo + (hi - lo) * u
+
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         """One point uniform in the polygon (rejection from the bounding box): ``[2]``."""
-        lo, hi = self._box
         for _ in range(MAX_REJECTIONS):
-            p = lo + (hi - lo) * rng.random(2)
+            p = self.in_box(rng.random(2))
             if self.contains(p[None])[0]:
                 return p
-        raise ConfigError("could not sample a point inside the driving polygon")
+        raise ConfigError(NOT_INSIDE)
 
 
 class SpawnGrid:
@@ -118,14 +123,83 @@ def draw_spawn(polygon: Polygon, rng: np.random.Generator, grid: SpawnGrid) -> n
         if grid.clear_of(p):
             grid.add(p)
             return p
+    raise _crowded(grid)
+
+
+def _crowded(grid: SpawnGrid) -> ConfigError:
     n = sum(len(v) for v in grid.cells.values())
-    raise ConfigError(
-        f"no spawn position at least {grid.clearance:g} from {n} others: "
-        "the polygon is too small for this many cars"
-    )
+    return ConfigError(f"no spawn position at least {grid.clearance:g} from {n} others: "
+                       "the polygon is too small for this many cars")  # fmt: skip
+
+
+_TURN = 2.0 * np.pi
 
 
 def draw_heading(rng: np.random.Generator) -> np.ndarray:
     """A unit vector of angle uniform in [0, 2 pi): ``[2]``."""
-    a = rng.uniform(0.0, 2.0 * np.pi)
-    return np.array([np.cos(a), np.sin(a)])
+    return _unit(rng.uniform(0.0, _TURN))
+
+
+def _unit(angle: float) -> np.ndarray:
+    return np.array([np.cos(angle), np.sin(angle)])
+
+
+def draw_spawns(
+    polygon: Polygon, rng: np.random.Generator, grid: SpawnGrid, count: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``count`` cars' spawn, heading and destination, each car's in that order: the numbers
+    of :func:`draw_spawn`, :func:`draw_heading` and :meth:`Polygon.sample` called one car
+    after the other, and the stream left where they leave it.
+
+    Each of those calls takes one double of the stream per coordinate or angle
+    (``Generator.random``, ``uniform``). So the doubles are drawn ahead in blocks, every
+    candidate point a block can make is tested against the polygon at once (spawning 10^5
+    cars tests ~2.3 * 10^5 points), and the walk through them takes what the calls would
+    have taken. At the end the stream is reset and advanced by exactly the doubles used.
+
+    Returns:
+        ``(spawns [count, 2], headings [count, 2], destinations [count, 2])``.
+
+    Raises:
+        ConfigError: as :func:`draw_spawn` and :meth:`Polygon.sample` do.
+    """
+    start = rng.bit_generator.state
+    doubles, inside, points = np.zeros(0), np.zeros(0, bool), np.zeros((0, 2))
+    used = 0
+
+    def fetch(k: int) -> None:
+        """Doubles up to ``used + k`` at hand, with the candidate starting at each."""
+        nonlocal doubles, inside, points
+        if used + k <= len(doubles) - 1:  # (the candidate at i needs doubles i and i + 1)
+            return
+        doubles = np.concatenate((doubles, rng.random(max(len(doubles), 4 * count + 64))))
+        # the candidate starting at each double (as Polygon.sample makes it from two)
+        points = polygon.in_box(np.stack((doubles[:-1], doubles[1:]), axis=1))
+        inside = polygon.contains(points)
+
+    def sample() -> np.ndarray:
+        nonlocal used
+        for _ in range(MAX_REJECTIONS):
+            fetch(2)
+            at, used = used, used + 2
+            if inside[at]:
+                return points[at].copy()
+        raise ConfigError(NOT_INSIDE)
+
+    pos, head, dest = np.empty((count, 2)), np.empty((count, 2)), np.empty((count, 2))
+    for c in range(count):
+        for _ in range(MAX_REJECTIONS):
+            p = sample()
+            if grid.clear_of(p):
+                grid.add(p)
+                break
+        else:
+            raise _crowded(grid)
+        pos[c] = p
+        fetch(1)
+        head[c] = _unit(0.0 + _TURN * float(doubles[used]))  # as Generator.uniform(0, 2 pi)
+        used += 1
+        dest[c] = sample()
+    rng.bit_generator.state = start
+    rng.random(used)
+    return pos, head, dest

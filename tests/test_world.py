@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from bridge.config import ConfigError
-from bridge.world import Polygon, SpawnGrid, draw_spawn
+from bridge.world import Polygon, SpawnGrid, draw_heading, draw_spawn, draw_spawns
 
 
 def test_square_contains_and_area():
@@ -62,3 +62,37 @@ def test_grid_check_equals_a_full_scan():
     grid = SpawnGrid(occ, 260.0)
     for p in rng.uniform(-100, 3100, (2000, 2)):
         assert grid.clear_of(p) == (np.min(np.hypot(*(occ - p).T)) >= 260.0)
+
+
+@pytest.mark.parametrize(
+    "points, clearance, count, before",
+    [
+        ([(0, 0), (5000, 0), (5000, 5000), (0, 5000)], 260.0, 150, 0),  # clearance rejections
+        ([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)], 0.01, 200, 1),  # L: outside ones
+        ([(0, 0), (3000, 0), (0, 3000)], 200.0, 60, 3),
+    ],
+)
+def test_batched_spawns_are_the_one_by_one_draws_and_leave_the_stream_alike(
+    points, clearance, count, before
+):
+    """``before``: doubles taken from the stream first, so candidates start at odd offsets."""
+    poly = Polygon.from_points(points)
+    one, batch = np.random.default_rng(7), np.random.default_rng(7)
+    one.random(before), batch.random(before)
+    occupied = np.array([[points[0][0], points[0][1]]], float)
+    g1, g2 = SpawnGrid(occupied, clearance), SpawnGrid(occupied, clearance)
+    want = [(draw_spawn(poly, one, g1), draw_heading(one), poly.sample(one))
+            for _ in range(count)]  # fmt: skip
+    got = draw_spawns(poly, batch, g2, count)
+    for k, name in enumerate(("spawns", "headings", "destinations")):
+        expected = np.array([w[k] for w in want])
+        assert got[k].tobytes() == expected.tobytes(), name
+    assert batch.bit_generator.state == one.bit_generator.state
+    assert batch.random() == one.random()
+
+
+def test_batched_spawns_say_when_the_polygon_is_full():
+    p = Polygon.from_points([(0, 0), (100, 0), (100, 100), (0, 100)])
+    grid = SpawnGrid(np.zeros((0, 2)), 260.0)
+    with pytest.raises(ConfigError, match="from 1 others: the polygon is too small"):
+        draw_spawns(p, np.random.default_rng(0), grid, 2)
