@@ -50,7 +50,7 @@ class Polygon:
     @functools.cached_property
     def _edges(self) -> tuple[np.ndarray, ...]:
         """``(x0, y0, x1 - x0, y1 - y0, y1)``, each ``[1, k]``: edge i runs from vertex i
-        to vertex i + 1 (worked out once: spawning 10^5 cars tests ~2.3 * 10^5 points)."""
+        to vertex i + 1 (worked out once, not per call: arrivals test one point a call)."""
         x0, y0 = self.vertices[:, 0][None], self.vertices[:, 1][None]
         x1, y1 = np.roll(x0, -1, axis=1), np.roll(y0, -1, axis=1)
         return x0, y0, x1 - x0, y1 - y0, y1
