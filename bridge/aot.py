@@ -33,7 +33,7 @@ import numpy as np
 #: bridge's modules whose code or constants the build compiles, this one included (a test
 #: checks the list).
 SOURCES = ("aot", "config", "invariants", "kernels", "kinematics", "learner", "metrics",
-           "neighbours", "network")  # fmt: skip
+           "neighbours", "network", "units")  # fmt: skip
 
 _F, _I = "f8", "i8"
 _A1, _A2, _A3 = "f8[::1]", "f8[:, ::1]", "f8[:, :, ::1]"
@@ -52,6 +52,16 @@ _SMALL = {
     "max_diagonal": ("metrics", "_max_diagonal", f"f8({_A1}, {_A1})"),
     "tally": ("metrics", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
     "build_csr": ("neighbours", "build_csr", f"Tuple((i8[::1], i8[::1]))({_A2}, i8, f8)"),
+    "model_to_sumo": (
+        "units",
+        "_model_to_sumo",
+        f"void({_A2}, {_A2}, {_A2}, {_A1}, f8, f8, {_A2}, {_A1}, {_A1})",
+    ),
+    "sumo_to_model": (
+        "units",
+        "_sumo_to_model",
+        f"void({_A2}, {_A1}, {_A1}, {_A1}, {_A1}, f8, f8, {_A2}, {_A2}, {_A2}, {_A1}, {_A1})",
+    ),
 }
 _F8 = np.dtype(np.float64)
 
@@ -119,7 +129,7 @@ def build(target: Path) -> Path:
     """
     from numba.pycc import CC
 
-    from bridge import kernels, metrics, neighbours
+    from bridge import kernels, metrics, neighbours, units
 
     stamp = digest()
     cc = CC(target.name.split(".")[0])
@@ -148,13 +158,10 @@ def build(target: Path) -> Path:
         return metrics._contacts(centres, headings, lengths, widths, learner, offsets,
                                  neighbours, reach, every, with_learner)  # fmt: skip
 
+    modules = {"kernels": kernels, "metrics": metrics, "neighbours": neighbours, "units": units}
     for name, (module, function, sig) in _SMALL.items():
         # (njit's default flags, as pycc's: the export compiles the same function)
-        cc.export(name, sig)(
-            getattr(
-                {"kernels": kernels, "metrics": metrics, "neighbours": neighbours}[module], function
-            ).py_func
-        )
+        cc.export(name, sig)(getattr(modules[module], function).py_func)
     target.parent.mkdir(parents=True, exist_ok=True)
     cc.compile()
     return target

@@ -207,7 +207,7 @@ class SumoBackend:
         self._stay: dict[str, float | None] = {}
         self._results: dict = {}
         self._ids: np.ndarray | None = None  # see _learner_ids; None: _placed changed
-        self._ids_size: np.ndarray | None = None  # [n, 2] length, width (m) of _ids
+        self._ids_size: np.ndarray | None = None  # [2, n] lengths, widths (m) of _ids
         self._ids_rows = None  # itemgetter(*_placed) while _ids stands (None for < 2)
         self._type: dict[str, str] = {}  # vehicle id -> vType id, read when it departs
         self._size: dict[str, tuple[float, float]] = {}  # vehicle id -> length, width (m)
@@ -354,7 +354,7 @@ class SumoBackend:
     def write(self, ids, r, v, heading) -> None:
         """The model's motion of this step; learners whose stay is over leave instead."""
         if ids is self._ids:  # the array read() gave: its sizes are at hand
-            length = self._ids_size[:, 0]
+            length = self._ids_size[0]
         else:
             length = np.array([self._size[i][0] for i in ids])
         ids = list(ids)
@@ -638,7 +638,9 @@ class SumoBackend:
             self._ids = np.array(self._placed, dtype=object)
             self._ids_rows = itemgetter(*self._placed) if len(self._placed) > 1 else None
             size = self._size
+            # rows, not columns: each a contiguous array, as the conversions take them
             self._ids_size = np.array([size[i] for i in self._placed], np.float64).reshape(-1, 2)
+            self._ids_size = np.ascontiguousarray(self._ids_size.T)
         return self._ids
 
     def _bodies(self, ids: list[str], res: dict, size, id_array: np.ndarray | None = None,
@@ -646,7 +648,7 @@ class SumoBackend:
         """``ids`` as read from ``res``.
 
         Args:
-            size: ``[n, 2]`` length, width (m) of ``ids``, or a dict id -> (length, width).
+            size: ``[2, n]`` lengths, widths (m) of ``ids``, or a dict id -> (length, width).
             id_array: ``ids`` as an array, if at hand.
             rows: ``itemgetter(*ids)``, if at hand.
         """
@@ -654,9 +656,9 @@ class SumoBackend:
             return _EMPTY
         front, angle, speed = _columns(res, ids, rows)
         if isinstance(size, dict):
-            size = np.array([size[i] for i in ids], dtype=np.float64)
+            size = np.array([size[i] for i in ids], dtype=np.float64).T
         r, v, heading, length_u, width_u = sumo_to_model(
-            front, angle, speed, size[:, 0], size[:, 1], self.scale
+            front, angle, speed, size[0], size[1], self.scale
         )
         if id_array is None:
             id_array = np.array(ids, dtype=object)

@@ -7,10 +7,14 @@ clockwise, in [0, 360)), metres and seconds.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from decimal import Decimal
 
 import numpy as np
+from numba import njit
+
+from bridge import aot
 
 
 @dataclass(frozen=True)
@@ -91,10 +95,58 @@ def front_to_centre(front: np.ndarray, heading: np.ndarray, length) -> np.ndarra
     return np.asarray(front) - 0.5 * np.asarray(length)[..., None] * np.asarray(heading)
 
 
+# The two compound conversions run every SUMO step, where numpy's dozen calls on a few
+# cars cost ~60 us each with the caches cold after SUMO's step; compiled, they are one
+# pass. They are the elementary functions above composed, operation for operation (the
+# same products, sums and libm calls in the same order), and tests/test_units.py holds
+# them to those functions' bits.
+_DEGREES, _RADIANS = 180.0 / math.pi, math.pi / 180.0  # as np.degrees, np.radians
+_F8 = np.dtype(np.float64)
+
+
+@njit(cache=True)
+def _model_to_sumo(r, v, heading, length_m, metres, mps, front, angle, speed):
+    for i in range(r.shape[0]):
+        hx, hy = heading[i, 0], heading[i, 1]
+        half = 0.5 * length_m[i]
+        front[i, 0] = r[i, 0] * metres + half * hx  # centre_to_front(to_metres(r))
+        front[i, 1] = r[i, 1] * metres + half * hy
+        d = math.atan2(hx, hy) * _DEGREES  # heading_to_angle
+        angle[i] = d + 360.0 if d < 0.0 else d
+        speed[i] = math.hypot(v[i, 0], v[i, 1]) * mps  # to_mps(|v|)
+
+
+@njit(cache=True)
+def _sumo_to_model(front, angle, speed, length_m, width_m, metres, mps, r, v, heading,
+                   length, width):  # fmt: skip
+    for i in range(front.shape[0]):
+        a = angle[i] * _RADIANS  # angle_to_heading
+        hx, hy = math.sin(a), math.cos(a)
+        heading[i, 0], heading[i, 1] = hx, hy
+        half = 0.5 * length_m[i]
+        r[i, 0] = (front[i, 0] - half * hx) / metres  # from_metres(front_to_centre(front))
+        r[i, 1] = (front[i, 1] - half * hy) / metres
+        s = speed[i] / mps  # from_mps(speed) x heading
+        v[i, 0], v[i, 1] = s * hx, s * hy
+        length[i], width[i] = length_m[i] / metres, width_m[i] / metres
+
+
+def _rows(x, shape: tuple) -> np.ndarray:
+    """``x`` as a C-contiguous float64 array of ``shape`` (reshaped, or broadcast when it
+    is one value): the compiled conversions' (and the build's) argument types."""
+    if type(x) is np.ndarray and x.shape == shape and x.dtype == _F8 and x.flags.c_contiguous:
+        return x  # (the SUMO adapter's every call: the checks cost a third of the rest)
+    a = np.asarray(x, dtype=np.float64)
+    return np.ascontiguousarray(a.reshape(shape) if a.size == math.prod(shape)
+                                else np.broadcast_to(a, shape))  # fmt: skip
+
+
 def model_to_sumo(
     r: np.ndarray, v: np.ndarray, heading: np.ndarray, length_m, scale: Scale
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A learner's model state -> what ``moveToXY`` and ``setSpeed`` take.
+    """A learner's model state -> what ``moveToXY`` and ``setSpeed`` take:
+    :func:`centre_to_front` of :func:`to_metres`, :func:`heading_to_angle` and
+    :func:`to_mps` of the speed, in one compiled pass.
 
     Args:
         r: ``[n, 2]`` centres (model units).
@@ -107,16 +159,20 @@ def model_to_sumo(
     Returns:
         ``(front [n, 2] m, angle [n] navigational degrees, speed [n] m/s)``.
     """
-    heading = np.asarray(heading, dtype=np.float64)
-    front = centre_to_front(to_metres(r, scale), heading, np.asarray(length_m, np.float64))
-    speed = to_mps(np.hypot(*np.asarray(v, dtype=np.float64).reshape(-1, 2).T), scale)
-    return front, heading_to_angle(heading), speed
+    n = np.size(r) // 2
+    args = (_rows(r, (n, 2)), _rows(v, (n, 2)), _rows(heading, (n, 2)), _rows(length_m, (n,)))
+    front, angle, speed = np.empty((n, 2)), np.empty(n), np.empty(n)
+    aot.pick("model_to_sumo", _model_to_sumo)(*args, float(scale.metres), float(scale.speed),
+                                               front, angle, speed)  # fmt: skip
+    return front, angle, speed
 
 
 def sumo_to_model(
     front: np.ndarray, angle: np.ndarray, speed: np.ndarray, length_m, width_m, scale: Scale
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """What SUMO reports -> model state. Inverse of :func:`model_to_sumo`.
+    """What SUMO reports -> model state. Inverse of :func:`model_to_sumo`:
+    :func:`angle_to_heading`, :func:`from_metres` of :func:`front_to_centre`, and the
+    velocity :func:`from_mps` (speed) x heading, in one compiled pass.
 
     The velocity is speed x heading: SUMO has no 2-D velocity, and for learners the
     heading follows the velocity (MODEL.md), so nothing is lost.
@@ -128,17 +184,14 @@ def sumo_to_model(
     Returns:
         ``(r [n, 2], v [n, 2], heading [n, 2], length [n], width [n])`` in model units.
     """
-    heading = angle_to_heading(angle).reshape(-1, 2)
-    length_m = np.asarray(length_m, dtype=np.float64)
-    centre = front_to_centre(np.asarray(front, np.float64).reshape(-1, 2), heading, length_m)
-    v = from_mps(np.asarray(speed, dtype=np.float64), scale)[:, None] * heading
-    return (
-        from_metres(centre, scale),
-        v,
-        heading,
-        from_metres(length_m, scale),
-        from_metres(np.asarray(width_m, dtype=np.float64), scale),
-    )
+    n = np.size(front) // 2
+    args = (_rows(front, (n, 2)), _rows(angle, (n,)), _rows(speed, (n,)),
+            _rows(length_m, (n,)), _rows(width_m, (n,)))  # fmt: skip
+    r, v, heading, length, width = (np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
+                                    np.empty(n), np.empty(n))  # fmt: skip
+    aot.pick("sumo_to_model", _sumo_to_model)(*args, float(scale.metres), float(scale.speed),
+                                               r, v, heading, length, width)  # fmt: skip
+    return r, v, heading, length, width
 
 
 # -- lambda across worlds of other sizes ----------------------------------------------

@@ -151,7 +151,7 @@ def test_sources_name_every_module_the_build_compiles():
     probe = (
         "import sys, types; pkg = types.ModuleType('bridge'); "
         f"pkg.__path__ = [{__import__('bridge').__path__[0]!r}]; sys.modules['bridge'] = pkg; "
-        "from bridge import aot, kernels, metrics; "
+        "from bridge import aot, kernels, metrics, neighbours, units; "
         "print(' '.join(sorted(m[7:] for m in sys.modules if m.startswith('bridge.'))))"
     )
     p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
@@ -186,6 +186,18 @@ def test_the_built_loop_kernels_are_the_jit_ones():
     before = metrics._sorted_pairs(np.concatenate([pairs[::3], rng.integers(0, n, (9, 2))]))
     learner = rng.random(n) < 0.6
     assert built.tally(pairs, before, learner) == metrics._tally(pairs, before, learner)
+    from bridge import units
+
+    r, v, h = rng.normal(size=(n, 2)) * 1e3, rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    h[0], h[1] = (0.0, -1.0), np.nan
+    sumo = [[np.empty((n, 2)), np.empty(n), np.empty(n)] for _ in range(2)]
+    built.model_to_sumo(r, v, h, lengths, 0.02, 0.2, *sumo[0])
+    units._model_to_sumo(r, v, h, lengths, 0.02, 0.2, *sumo[1])
+    model = [[np.empty((n, 2)) for _ in range(3)] + [np.empty(n), np.empty(n)] for _ in range(2)]
+    built.sumo_to_model(*sumo[0], lengths, widths, 0.02, 0.2, *model[0])
+    units._sumo_to_model(*sumo[0], lengths, widths, 0.02, 0.2, *model[1])
+    for a, b in zip(sumo[0] + model[0], sumo[1] + model[1], strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_fits_accepts_only_the_built_types():

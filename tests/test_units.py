@@ -107,12 +107,13 @@ def test_at_rest_keeps_the_heading():
 
 @pytest.mark.parametrize("scale", [Scale.sumo(0.2, 0.1), Scale.sumo(10.0, 0.1), Scale(3.7, 0.3)])
 def test_the_compound_conversions_give_the_bits_of_the_elementary_ones(scale):
-    """model_to_sumo and sumo_to_model are the elementary conversions composed; a run's
-    trace depends on every bit (same seed, same trace), so a rewrite of either must agree
-    with them exactly, not to round-off."""
-    r, v, h = random_state(seed=3)
+    """model_to_sumo and sumo_to_model are the elementary conversions composed (compiled,
+    one pass); a run's trace depends on every bit (same seed, same trace), so they must
+    agree with them exactly, not to round-off."""
+    r, v, h = random_state(n=100_000, seed=3)
     h[:7] = [[0.0, 1.0], [0.0, -1.0], [1.0, 0.0], [-1.0, 0.0], [-0.0, 1.0], [-1e-300, 1.0],
              [0.6, -0.8]]  # fmt: skip
+    h[7], r[8], v[9] = np.nan, np.inf, -np.inf  # (a diverged state converts alike)
     length_m = np.random.default_rng(4).uniform(0.2, 20.0, len(r))
     width_m = np.random.default_rng(5).uniform(0.2, 3.0, len(r))
     front, angle, speed = model_to_sumo(r, v, h, length_m, scale)
