@@ -639,8 +639,8 @@ class SumoBackend:
             self._ids_rows = itemgetter(*self._placed) if len(self._placed) > 1 else None
             size = self._size
             # rows, not columns: each a contiguous array, as the conversions take them
-            self._ids_size = np.array([size[i] for i in self._placed], np.float64).reshape(-1, 2)
-            self._ids_size = np.ascontiguousarray(self._ids_size.T)
+            rows = np.array([size[i] for i in self._placed], np.float64).reshape(-1, 2)
+            self._ids_size = np.ascontiguousarray(rows.T)
         return self._ids
 
     def _bodies(self, ids: list[str], res: dict, size, id_array: np.ndarray | None = None,

@@ -135,7 +135,7 @@ def _rows(x, shape: tuple) -> np.ndarray:
     """``x`` as a C-contiguous float64 array of ``shape`` (reshaped, or broadcast when it
     is one value): the compiled conversions' (and the build's) argument types."""
     if type(x) is np.ndarray and x.shape == shape and x.dtype == _F8 and x.flags.c_contiguous:
-        return x  # (the SUMO adapter's every call: the checks cost a third of the rest)
+        return x  # the SUMO adapter's every call (aot.fits' test inline: 1.4 us less a call)
     a = np.asarray(x, dtype=np.float64)
     return np.ascontiguousarray(a.reshape(shape) if a.size == math.prod(shape)
                                 else np.broadcast_to(a, shape))  # fmt: skip
