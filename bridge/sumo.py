@@ -205,10 +205,11 @@ class SumoBackend:
         self._leave_at: dict[str, float] = {}
         self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
-        self._results: dict = {}
+        self._results: dict = {}  # subscriptions: pending learners, sensed bodies, parked
+        # the placed learners' (list read, front [n, 2], angle [n], speed [n]) after a step
+        self._placed_columns: tuple = ([], None, None, None)
         self._ids: np.ndarray | None = None  # see _learner_ids; None: _placed changed
         self._ids_size: np.ndarray | None = None  # [2, n] lengths, widths (m) of _ids
-        self._ids_rows = None  # itemgetter(*_placed) while _ids stands (None for < 2)
         self._type: dict[str, str] = {}  # vehicle id -> vType id, read when it departs
         self._size: dict[str, tuple[float, float]] = {}  # vehicle id -> length, width (m)
         self._person_size: dict[str, tuple[float, float]] = {}
@@ -259,18 +260,27 @@ class SumoBackend:
         """The state after the last step (no side effects: safe to call twice)."""
         res = self._results
         ids = self._learner_ids()
-        learners = self._bodies(self._placed, res, self._ids_size, ids, self._ids_rows)
+        learners = _EMPTY
+        if self._placed:
+            columns = self._placed_columns
+            if columns[0] is not self._placed:  # placed since the step: read them now
+                with _guard("reading the learners"):
+                    columns = self._learner_columns(self._placed)
+            learners = self._bodies(self._placed, columns[1:], self._ids_size, ids)
         sensed = _EMPTY
         if self._sensed or self._parked:
             others = [i for i in chain(self._sensed, self._parked) if i in res]
-            sensed = self._bodies(others, res, self._size)
+            if others:
+                sensed = self._bodies(others, _columns(res, others), self._size)
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
-            # prefixed: a person may share its id with a vehicle, and the metrics count
-            # collisions with persons apart
-            named = np.array([PERSON_PREFIX + i for i in ids], dtype=object)
-            sensed = _concat(sensed, self._bodies(ids, pres, self._person_size, named))
+            if ids:
+                # prefixed: a person may share its id with a vehicle, and the metrics
+                # count collisions with persons apart
+                named = np.array([PERSON_PREFIX + i for i in ids], dtype=object)
+                body = self._bodies(ids, _columns(pres, ids), self._person_size, named)
+                sensed = _concat(sensed, body)
         return Snapshot(self._time, learners, sensed, tuple(self._pending))
 
     def place(self, ids, r, heading) -> None:
@@ -284,6 +294,8 @@ class SumoBackend:
         with _guard("placing learners"):
             for vid in ids:
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
+                # placed learners are read by getters (see _learner_columns)
+                self.api.vehicle.unsubscribe(vid)
             self._move(ids, front, angle, speed)
             if self.gui:
                 for vid in ids:
@@ -340,6 +352,8 @@ class SumoBackend:
                 self.api.vehicle.remove(vid)
             for vid in chain(ids, parked):
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
+            for vid in ids:
+                self.api.vehicle.unsubscribe(vid)  # placed: read by getters, as in place()
             self._move(ids, front, angle, speed)
             self._parked = parked
             self._hold()
@@ -372,10 +386,7 @@ class SumoBackend:
         gone = set(leaving)
         with _guard("moving learners"):
             self._move(ids, front, angle, speed, skip=gone)
-            for vid in leaving:
-                # Unsubscribe first: a subscription outliving its vehicle makes the
-                # next simulationStep fail ("Vehicle ... is not known").
-                self.api.vehicle.unsubscribe(vid)
+            for vid in leaving:  # placed: it has no subscription to outlive it
                 self.api.vehicle.remove(vid)
         if leaving:
             self._placed, self._ids = [i for i in self._placed if i not in gone], None
@@ -390,8 +401,7 @@ class SumoBackend:
         ids = [vid for vid in ids if vid in placed]
         gone = set(ids)
         with _guard("removing learners"):
-            for vid in ids:
-                self.api.vehicle.unsubscribe(vid)  # before remove (see write)
+            for vid in ids:  # placed: no subscription (see write)
                 self.api.vehicle.remove(vid)
         self._placed, self._ids = [i for i in self._placed if i not in gone], None
         for vid in gone:
@@ -410,6 +420,7 @@ class SumoBackend:
                 k = row[vid]
                 self._parked[vid] = (float(front[k, 0]), float(front[k, 1]), float(angle[k]))
                 self.api.vehicle.setSpeed(vid, 0.0)  # this step's move ends at rest
+                self.api.vehicle.subscribe(vid, VARIABLES)  # sensed from now on
         stopped = set(gone)
         self._placed, self._ids = [i for i in self._placed if i not in stopped], None
         for vid in gone:
@@ -472,13 +483,11 @@ class SumoBackend:
         for pid in persons_out:
             self._persons.pop(pid, None)
             self._person_size.pop(pid, None)
-        # A learner SUMO no longer reports (arrived, removed) has left: its slot is freed.
+        self._read_placed()
         # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
         # it teleports; `read` reports whoever SUMO reports now.
         res = self._results
         # all(map(...)) runs in C: the lists are rebuilt only when someone left
-        if not all(map(res.__contains__, self._placed)):
-            self._placed, self._ids = [i for i in self._placed if i in res], None
         if not all(map(res.__contains__, self._pending)):
             self._pending = [i for i in self._pending if i in res]
         if self._parked and not all(map(res.__contains__, self._parked)):
@@ -548,22 +557,22 @@ class SumoBackend:
     def bare_step(self) -> None:
         """Benchmark baseline: the libsumo work of one step without the model.
 
-        Moves every placed learner to where SUMO has it (moveToXY + setSpeed, from the
-        last subscription results, with no conversion at all), steps and reads the
-        subscriptions. The calls are the adapter's own (:meth:`_bind_calls`), sent by
-        :meth:`_send` as :meth:`_move` sends them, so the baseline is as cheap as the same
-        calls get.
+        Reads every placed learner (the three getters of :meth:`_learner_columns`, as
+        plain floats, with no conversion at all), moves it to where SUMO has it
+        (moveToXY + setSpeed), steps and reads the subscriptions. The calls are the
+        adapter's own (:meth:`_bind_calls`), sent by :meth:`_send` as :meth:`_move` sends
+        them, so the baseline is as cheap as the same calls get.
         """
-        res, ids = self._results, self._placed
+        ids = self._placed
         if self.api is libsumo:
             _RemoteControl.pending = True
         if ids:
-            rows = _rows(res, ids)
-            x, y = zip(*map(_GET_POS, rows), strict=True)
-            self._send(ids, x, y, map(_GET_ANGLE, rows), map(_GET_SPEED, rows))
+            x, y = zip(*map(self._get_position, ids), strict=True)
+            self._send(ids, x, y, map(self._get_angle, ids), map(self._get_speed, ids))
         self._step()
         self._time = self.api.simulation.getTime()
         self._results = self.api.vehicle.getAllSubscriptionResults()
+        self._placed_columns = ([], None, None, None)  # read() reads them again
 
     # -- pieces ---------------------------------------------------------------------
 
@@ -581,11 +590,15 @@ class SumoBackend:
         (~0.3 us a call, two calls per learner per step); through TraCI, the API's.
         """
         raw = getattr(self.api, "_libsumo", None)
-        vehicle = self.api.vehicle
         if raw is not None:
             self._move_to_xy, self._set_speed = raw.vehicle_moveToXY, raw.vehicle_setSpeed
+            self._get_position, self._get_angle = raw.vehicle_getPosition, raw.vehicle_getAngle
+            self._get_speed = raw.vehicle_getSpeed
         else:
-            self._move_to_xy, self._set_speed = vehicle.moveToXY, vehicle.setSpeed
+            v = self.api.vehicle
+            self._move_to_xy, self._set_speed = v.moveToXY, v.setSpeed
+            self._get_position, self._get_angle, self._get_speed = (
+                v.getPosition, v.getAngle, v.getSpeed)  # fmt: skip
 
     def _move(self, ids, front, angle, speed, skip=frozenset()) -> None:
         """moveToXY + setSpeed of each vehicle not in ``skip`` (SUMO's frame: front ``[n,
@@ -631,30 +644,66 @@ class SumoBackend:
             raise SumoError(f"vehicle '{vid}': {STAY_PARAM}={text!r} must be a number > 0")
         return stay
 
+    def _learner_columns(self, ids: list[str]) -> tuple:
+        """``(ids, front [n, 2] m, angle [n] deg, speed [n] m/s)`` of placed learners, read
+        by getters.
+
+        Placed learners have no subscription: libsumo computes every subscription inside
+        ``simulationStep`` (~1.5 us a vehicle for these three variables, ~2 ms a step at
+        N = 1000) and then converts the results to dicts (~1.4 us a vehicle), while the
+        three getters cost ~1.7 us a vehicle in all. Each map runs in C. A vehicle SUMO
+        does not show gets ``INVALID_DOUBLE_VALUE``; one it does not know raises.
+        """
+        n = len(ids)
+        front = np.fromiter(chain.from_iterable(map(self._get_position, ids)), np.float64, 2 * n)
+        angle = np.fromiter(map(self._get_angle, ids), np.float64, n)
+        speed = np.fromiter(map(self._get_speed, ids), np.float64, n)
+        return ids, front.reshape(n, 2), angle, speed
+
+    def _read_placed(self) -> None:
+        """After a step: read the placed learners (:meth:`_learner_columns`).
+
+        A learner SUMO no longer knows (removed by its collision handling, or by someone
+        else's call) or no longer shows (not moved for a step) has left: it is dropped
+        from the placed, and the coupling frees its slot.
+        """
+        ids = self._placed
+        if not ids:
+            self._placed_columns = (ids, None, None, None)
+            return
+        try:
+            columns = self._learner_columns(ids)
+            hidden = columns[1].min() == libsumo.INVALID_DOUBLE_VALUE
+        except SUMO_ERRORS:
+            hidden = True
+        if hidden:
+            with _guard("reading the learners"):
+                shown = set(self.api.vehicle.getIDList())
+                self._placed, self._ids = [i for i in ids if i in shown], None
+                columns = self._learner_columns(self._placed)
+        self._placed_columns = columns
+
     def _learner_ids(self) -> np.ndarray:
         """The placed learners' ids, one array object while they stay the same (the loop
         keys its slot lookup on that identity, as for the standalone world)."""
         if self._ids is None:
             self._ids = np.array(self._placed, dtype=object)
-            self._ids_rows = itemgetter(*self._placed) if len(self._placed) > 1 else None
             size = self._size
             # rows, not columns: each a contiguous array, as the conversions take them
             rows = np.array([size[i] for i in self._placed], np.float64).reshape(-1, 2)
             self._ids_size = np.ascontiguousarray(rows.T)
         return self._ids
 
-    def _bodies(self, ids: list[str], res: dict, size, id_array: np.ndarray | None = None,
-                rows=None) -> Bodies:  # fmt: skip
-        """``ids`` as read from ``res``.
+    def _bodies(self, ids: list[str], columns: tuple, size,
+                id_array: np.ndarray | None = None) -> Bodies:  # fmt: skip
+        """``ids`` (n >= 1) in model units.
 
         Args:
+            columns: their front ``[n, 2]`` m, angle ``[n]`` deg, speed ``[n]`` m/s.
             size: ``[2, n]`` lengths, widths (m) of ``ids``, or a dict id -> (length, width).
             id_array: ``ids`` as an array, if at hand.
-            rows: ``itemgetter(*ids)``, if at hand.
         """
-        if not ids:
-            return _EMPTY
-        front, angle, speed = _columns(res, ids, rows)
+        front, angle, speed = columns
         if isinstance(size, dict):
             size = np.array([size[i] for i in ids], dtype=np.float64).T
         r, v, heading, length_u, width_u = sumo_to_model(
@@ -669,21 +718,16 @@ _GET_POS, _GET_ANGLE, _GET_SPEED = itemgetter(POS), itemgetter(ANGLE), itemgette
 _EMPTY = Bodies.empty()  # no bodies (0-length arrays: nothing in them to change)
 
 
-def _rows(res: dict, ids: list[str], get=None) -> tuple:
-    """The subscription rows of ``ids`` (n >= 1) as a tuple (``get``: ``itemgetter(*ids)``,
-    if at hand; itemgetter of one key returns the row itself, not a tuple)."""
-    return (res[ids[0]],) if len(ids) == 1 else (get or itemgetter(*ids))(res)
-
-
-def _columns(res: dict, ids: list[str], get=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Front ``[n, 2]``, angle ``[n]``, speed ``[n]`` of ``ids`` from subscription results
-    (``get``: ``itemgetter(*ids)``, if at hand).
+def _columns(res: dict, ids: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Front ``[n, 2]``, angle ``[n]``, speed ``[n]`` of ``ids`` (n >= 1) from subscription
+    results.
 
     Every per-vehicle step runs in C (itemgetter, map, fromiter): no Python frame per
-    vehicle (a generator building one row tuple each cost ~1.6x as much).
+    vehicle (a generator building one row tuple each cost ~1.6x as much). itemgetter of
+    one key returns the row itself, not a tuple.
     """
     n = len(ids)
-    rows = _rows(res, ids, get)
+    rows = (res[ids[0]],) if n == 1 else itemgetter(*ids)(res)
     front = np.fromiter(chain.from_iterable(map(_GET_POS, rows)), np.float64, 2 * n)
     angle = np.fromiter(map(_GET_ANGLE, rows), np.float64, n)
     speed = np.fromiter(map(_GET_SPEED, rows), np.float64, n)

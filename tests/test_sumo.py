@@ -146,6 +146,14 @@ def test_values_come_from_sumo(tmp_path):
         backend.close()
 
 
+def hold_all_but(backend, k: int) -> list[str]:
+    """Write every learner but the k-th where it is (as the loop writes them); their ids."""
+    lr = backend.read().learners
+    keep = np.arange(len(lr)) != k
+    backend.write(lr.ids[keep], lr.r[keep], lr.v[keep], lr.heading[keep])
+    return list(lr.ids)
+
+
 def test_a_learner_sumo_drops_by_itself_leaves_the_snapshot(tmp_path):
     """A learner that vanishes from SUMO without the bridge removing it (e.g. SUMO's own
     collision handling) leaves the next snapshot; the others keep their values and sizes."""
@@ -154,9 +162,8 @@ def test_a_learner_sumo_drops_by_itself_leaves_the_snapshot(tmp_path):
     try:
         c = Coupling(backend, run.config)
         c.step()
-        ids = list(backend.read().learners.ids)
-        libsumo.vehicle.unsubscribe(ids[1])
-        libsumo.vehicle.remove(ids[1])
+        ids = hold_all_but(backend, 1)
+        libsumo.vehicle.remove(ids[1])  # between steps: not among the step's arrived
         backend.advance()
         snap = backend.read()
         assert list(snap.learners.ids) == ids[:1] + ids[2:]
@@ -168,6 +175,35 @@ def test_a_learner_sumo_drops_by_itself_leaves_the_snapshot(tmp_path):
         assert np.array_equal(snap.learners.r, r) and np.array_equal(snap.learners.length, L)
         c.step()  # the loop goes on without it
         assert list(backend.read().learners.ids) == ids[:1] + ids[2:]
+    finally:
+        backend.close()
+
+
+def test_a_learner_not_moved_for_a_step_leaves_the_snapshot(tmp_path):
+    """SUMO hides an off-road vehicle that was not moved for a step, and its getters then
+    answer INVALID_DOUBLE_VALUE: such a learner has left the snapshot, never read at
+    -2^30 m; the others keep SUMO's values."""
+    run = resolve(load_scenario(small_polygon(tmp_path, n=5)), steps=5)
+    backend = SumoBackend(run)
+    try:
+        c = Coupling(backend, run.config)
+        c.step()
+        ids = hold_all_but(backend, 2)
+        backend.advance()
+        assert libsumo.vehicle.getPosition(ids[2])[0] == libsumo.INVALID_DOUBLE_VALUE
+        snap = backend.read()
+        assert list(snap.learners.ids) == ids[:2] + ids[3:]
+        lr = snap.learners
+        get = libsumo.vehicle
+        front = np.array([get.getPosition(i) for i in lr.ids])
+        angle = np.array([get.getAngle(i) for i in lr.ids])
+        speed = np.array([get.getSpeed(i) for i in lr.ids])
+        length = np.array([get.getLength(i) for i in lr.ids])
+        r, v, h, _, _ = sumo_to_model(front, angle, speed, length, length, run.scale)
+        assert np.array_equal(lr.r, r) and np.array_equal(lr.v, v)
+        assert np.array_equal(lr.heading, h)
+        c.step()  # the loop goes on without it
+        assert list(backend.read().learners.ids) == ids[:2] + ids[3:]
     finally:
         backend.close()
 
