@@ -271,15 +271,19 @@ class SumoBackend:
         if self._sensed or self._parked:
             others = [i for i in chain(self._sensed, self._parked) if i in res]
             if others:
-                sensed = self._bodies(others, _columns(res, others), self._size)
+                others, *columns = _columns(res, others)
+                if others:
+                    sensed = self._bodies(others, columns, self._size)
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
             if ids:
+                ids, *columns = _columns(pres, ids)
+            if ids:
                 # prefixed: a person may share its id with a vehicle, and the metrics
                 # count collisions with persons apart
                 named = np.array([PERSON_PREFIX + i for i in ids], dtype=object)
-                body = self._bodies(ids, _columns(pres, ids), self._person_size, named)
+                body = self._bodies(ids, columns, self._person_size, named)
                 sensed = _concat(sensed, body)
         return Snapshot(self._time, learners, sensed, tuple(self._pending))
 
@@ -485,7 +489,7 @@ class SumoBackend:
             self._person_size.pop(pid, None)
         self._read_placed()
         # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
-        # it teleports; `read` reports whoever SUMO reports now.
+        # it teleports; `read` reports whoever SUMO shows now (see _columns).
         res = self._results
         # all(map(...)) runs in C: the lists are rebuilt only when someone left
         if not all(map(res.__contains__, self._pending)):
@@ -718,20 +722,28 @@ _GET_POS, _GET_ANGLE, _GET_SPEED = itemgetter(POS), itemgetter(ANGLE), itemgette
 _EMPTY = Bodies.empty()  # no bodies (0-length arrays: nothing in them to change)
 
 
-def _columns(res: dict, ids: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Front ``[n, 2]``, angle ``[n]``, speed ``[n]`` of ``ids`` (n >= 1) from subscription
-    results.
+def _columns(res: dict, ids: list[str]) -> tuple:
+    """``(ids, front [m, 2], angle [m], speed [m])`` of those of ``ids`` (n >= 1) SUMO
+    shows now, from subscription results.
 
-    Every per-vehicle step runs in C (itemgetter, map, fromiter): no Python frame per
-    vehicle (a generator building one row tuple each cost ~1.6x as much). itemgetter of
-    one key returns the row itself, not a tuple.
+    SUMO keeps the subscription of a body it hides (one neither on the road, nor parked,
+    nor moved through TraCI this step: a car while it teleports, an off-road car left
+    alone) and answers ``INVALID_DOUBLE_VALUE`` for it: such a body is left out, never
+    read at -2^30 m. Every per-vehicle step runs in C (itemgetter, map,
+    fromiter): no Python frame per vehicle (a generator building one row tuple each cost
+    ~1.6x as much). itemgetter of one key returns the row itself, not a tuple.
     """
     n = len(ids)
     rows = (res[ids[0]],) if n == 1 else itemgetter(*ids)(res)
     front = np.fromiter(chain.from_iterable(map(_GET_POS, rows)), np.float64, 2 * n)
     angle = np.fromiter(map(_GET_ANGLE, rows), np.float64, n)
     speed = np.fromiter(map(_GET_SPEED, rows), np.float64, n)
-    return front.reshape(n, 2), angle, speed
+    front = front.reshape(n, 2)
+    shown = front[:, 0] != libsumo.INVALID_DOUBLE_VALUE
+    if shown.all():
+        return ids, front, angle, speed
+    return [i for i, k in zip(ids, shown.tolist(), strict=True) if k], front[shown], \
+        angle[shown], speed[shown]  # fmt: skip
 
 
 def _traci():
