@@ -205,7 +205,7 @@ class SumoBackend:
         self._leave_at: dict[str, float] = {}
         self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
-        self._results: dict = {}  # subscriptions: pending learners, sensed bodies, parked
+        self._results: dict = {}  # the subscriptions: learners on the depot, departures
         # the placed learners' (list read, front [n, 2], angle [n], speed [n]) after a step
         self._placed_columns: tuple = ([], None, None, None)
         self._ids: np.ndarray | None = None  # see _learner_ids; None: _placed changed
@@ -258,27 +258,25 @@ class SumoBackend:
 
     def read(self) -> Snapshot:
         """The state after the last step (no side effects: safe to call twice)."""
-        res = self._results
         ids = self._learner_ids()
         learners = _EMPTY
         if self._placed:
             columns = self._placed_columns
             if columns[0] is not self._placed:  # placed since the step: read them now
                 with _guard("reading the learners"):
-                    columns = self._learner_columns(self._placed)
+                    columns = self._vehicle_columns(self._placed)
             learners = self._bodies(self._placed, columns[1:], self._ids_size, ids)
         sensed = _EMPTY
         if self._sensed or self._parked:
-            others = [i for i in chain(self._sensed, self._parked) if i in res]
+            with _guard("reading the sensed vehicles"):
+                others, *columns = _shown(*self._others())
             if others:
-                others, *columns = _columns(res, others)
-                if others:
-                    sensed = self._bodies(others, columns, self._size)
+                sensed = self._bodies(others, columns, self._size)
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
             if ids:
-                ids, *columns = _columns(pres, ids)
+                ids, *columns = _shown(*_columns(pres, ids))
             if ids:
                 # prefixed: a person may share its id with a vehicle, and the metrics
                 # count collisions with persons apart
@@ -298,7 +296,7 @@ class SumoBackend:
         with _guard("placing learners"):
             for vid in ids:
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
-                # placed learners are read by getters (see _learner_columns)
+                # placed learners are read by getters (see _vehicle_columns)
                 self.api.vehicle.unsubscribe(vid)
             self._move(ids, front, angle, speed)
             if self.gui:
@@ -356,8 +354,8 @@ class SumoBackend:
                 self.api.vehicle.remove(vid)
             for vid in chain(ids, parked):
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
-            for vid in ids:
-                self.api.vehicle.unsubscribe(vid)  # placed: read by getters, as in place()
+            for vid in chain(ids, parked):
+                self.api.vehicle.unsubscribe(vid)  # read by getters, as in place()
             self._move(ids, front, angle, speed)
             self._parked = parked
             self._hold()
@@ -424,7 +422,6 @@ class SumoBackend:
                 k = row[vid]
                 self._parked[vid] = (float(front[k, 0]), float(front[k, 1]), float(angle[k]))
                 self.api.vehicle.setSpeed(vid, 0.0)  # this step's move ends at rest
-                self.api.vehicle.subscribe(vid, VARIABLES)  # sensed from now on
         stopped = set(gone)
         self._placed, self._ids = [i for i in self._placed if i not in stopped], None
         for vid in gone:
@@ -477,6 +474,7 @@ class SumoBackend:
                 else:
                     self._sensed[vid] = None
                     self._vehicles_seen += 1
+                    vehicle.unsubscribe(vid)  # read by getters, as the placed learners
         for pid in persons_in:
             self._persons[pid] = None
         self._persons_seen += len(persons_in)
@@ -489,13 +487,11 @@ class SumoBackend:
             self._person_size.pop(pid, None)
         self._read_placed()
         # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
-        # it teleports; `read` reports whoever SUMO shows now (see _columns).
-        res = self._results
-        # all(map(...)) runs in C: the lists are rebuilt only when someone left
+        # it teleports; `read` reports whoever SUMO shows now (see _others).
+        res = self._results  # now only the pending learners' subscriptions
+        # all(map(...)) runs in C: the list is rebuilt only when someone left
         if not all(map(res.__contains__, self._pending)):
             self._pending = [i for i in self._pending if i in res]
-        if self._parked and not all(map(res.__contains__, self._parked)):
-            self._parked = {i: p for i, p in self._parked.items() if i in res}
 
     def end_report(self) -> dict:
         """For the summary, before :meth:`close`: the sensed bodies that departed, by kind,
@@ -561,7 +557,7 @@ class SumoBackend:
     def bare_step(self) -> None:
         """Benchmark baseline: the libsumo work of one step without the model.
 
-        Reads every placed learner (the three getters of :meth:`_learner_columns`, as
+        Reads every placed learner (the three getters of :meth:`_vehicle_columns`, as
         plain floats, with no conversion at all), moves it to where SUMO has it
         (moveToXY + setSpeed), steps and reads the subscriptions. The calls are the
         adapter's own (:meth:`_bind_calls`), sent by :meth:`_send` as :meth:`_move` sends
@@ -648,15 +644,16 @@ class SumoBackend:
             raise SumoError(f"vehicle '{vid}': {STAY_PARAM}={text!r} must be a number > 0")
         return stay
 
-    def _learner_columns(self, ids: list[str]) -> tuple:
-        """``(ids, front [n, 2] m, angle [n] deg, speed [n] m/s)`` of placed learners, read
-        by getters.
+    def _vehicle_columns(self, ids: list[str]) -> tuple:
+        """``(ids, front [n, 2] m, angle [n] deg, speed [n] m/s)`` of vehicles, read by
+        getters.
 
-        Placed learners have no subscription: libsumo computes every subscription inside
-        ``simulationStep`` (~1.5 us a vehicle for these three variables, ~2 ms a step at
-        N = 1000) and then converts the results to dicts (~1.4 us a vehicle), while the
-        three getters cost ~1.7 us a vehicle in all. Each map runs in C. A vehicle SUMO
-        does not show gets ``INVALID_DOUBLE_VALUE``; one it does not know raises.
+        Placed learners, sensed vehicles and parked learners have no subscription:
+        libsumo computes every subscription inside ``simulationStep`` (~1.5 us a vehicle
+        for these three variables, ~2 ms a step at N = 1000) and then converts the
+        results to dicts (~1.4 us a vehicle), while the three getters cost ~1.7 us a
+        vehicle in all. Each map runs in C. A vehicle SUMO does not show gets
+        ``INVALID_DOUBLE_VALUE``; one it does not know raises.
         """
         n = len(ids)
         front = np.fromiter(chain.from_iterable(map(self._get_position, ids)), np.float64, 2 * n)
@@ -665,7 +662,7 @@ class SumoBackend:
         return ids, front.reshape(n, 2), angle, speed
 
     def _read_placed(self) -> None:
-        """After a step: read the placed learners (:meth:`_learner_columns`).
+        """After a step: read the placed learners (:meth:`_vehicle_columns`).
 
         A learner SUMO no longer knows (removed by its collision handling, or by someone
         else's call) or no longer shows (not moved for a step) has left: it is dropped
@@ -676,7 +673,7 @@ class SumoBackend:
             self._placed_columns = (ids, None, None, None)
             return
         try:
-            columns = self._learner_columns(ids)
+            columns = self._vehicle_columns(ids)
             hidden = columns[1].min() == libsumo.INVALID_DOUBLE_VALUE
         except SUMO_ERRORS:
             hidden = True
@@ -684,8 +681,28 @@ class SumoBackend:
             with _guard("reading the learners"):
                 shown = set(self.api.vehicle.getIDList())
                 self._placed, self._ids = [i for i in ids if i in shown], None
-                columns = self._learner_columns(self._placed)
+                columns = self._vehicle_columns(self._placed)
         self._placed_columns = columns
+
+    def _others(self) -> tuple:
+        """:meth:`_vehicle_columns` of the sensed vehicles and the parked learners.
+
+        One SUMO no longer knows (removed by someone else's call between steps; arrivals
+        were dropped in :meth:`advance`) is dropped; one SUMO hides stays registered
+        (:func:`_shown` leaves it out until it shows again).
+        """
+        ids = list(chain(self._sensed, self._parked))
+        try:
+            return self._vehicle_columns(ids)
+        except SUMO_ERRORS:
+            for vid in ids:
+                try:
+                    self.api.vehicle.getTypeID(vid)
+                except SUMO_ERRORS:
+                    self._sensed.pop(vid, None)
+                    self._parked.pop(vid, None)
+                    self._forget(vid)
+            return self._vehicle_columns(list(chain(self._sensed, self._parked)))
 
     def _learner_ids(self) -> np.ndarray:
         """The placed learners' ids, one array object while they stay the same (the loop
@@ -723,22 +740,29 @@ _EMPTY = Bodies.empty()  # no bodies (0-length arrays: nothing in them to change
 
 
 def _columns(res: dict, ids: list[str]) -> tuple:
-    """``(ids, front [m, 2], angle [m], speed [m])`` of those of ``ids`` (n >= 1) SUMO
-    shows now, from subscription results.
+    """``(ids, front [n, 2], angle [n], speed [n])`` of ``ids`` (n >= 1) from subscription
+    results (the persons').
 
-    SUMO keeps the subscription of a body it hides (one neither on the road, nor parked,
-    nor moved through TraCI this step: a car while it teleports, an off-road car left
-    alone) and answers ``INVALID_DOUBLE_VALUE`` for it: such a body is left out, never
-    read at -2^30 m. Every per-vehicle step runs in C (itemgetter, map,
-    fromiter): no Python frame per vehicle (a generator building one row tuple each cost
-    ~1.6x as much). itemgetter of one key returns the row itself, not a tuple.
+    Every per-body step runs in C (itemgetter, map, fromiter): no Python frame per body
+    (a generator building one row tuple each cost ~1.6x as much). itemgetter of one key
+    returns the row itself, not a tuple.
     """
     n = len(ids)
     rows = (res[ids[0]],) if n == 1 else itemgetter(*ids)(res)
     front = np.fromiter(chain.from_iterable(map(_GET_POS, rows)), np.float64, 2 * n)
     angle = np.fromiter(map(_GET_ANGLE, rows), np.float64, n)
     speed = np.fromiter(map(_GET_SPEED, rows), np.float64, n)
-    front = front.reshape(n, 2)
+    return ids, front.reshape(n, 2), angle, speed
+
+
+def _shown(ids: list[str], front, angle, speed) -> tuple:
+    """The bodies of ``(ids, front, angle, speed)`` SUMO shows now.
+
+    SUMO answers ``INVALID_DOUBLE_VALUE`` for a body it hides (one neither on the road,
+    nor parked, nor moved through TraCI this step: a car while it teleports, an
+    off-road car left alone), in its getters and subscriptions alike: such a body is
+    left out, never read at -2^30 m.
+    """
     shown = front[:, 0] != libsumo.INVALID_DOUBLE_VALUE
     if shown.all():
         return ids, front, angle, speed

@@ -264,9 +264,10 @@ def test_cars_are_sensed_and_collisions_with_them_counted_apart(tmp_path):
 
 
 def test_a_car_sumo_hides_is_not_sensed_until_it_shows_again(tmp_path):
-    """SUMO keeps the subscription of a car it hides (here: moved off-road and then left
-    alone, as a teleporting car is off the road) and answers INVALID_DOUBLE_VALUE for it:
-    it is left out of the snapshot (not sensed at -2^30 m), and back once shown."""
+    """SUMO answers INVALID_DOUBLE_VALUE for a car it hides (here: moved off-road and
+    then left alone; a teleporting car is off the road too): it is left out of the
+    snapshot (not sensed at -2^30 m), and back once shown. A car someone else removes
+    between steps (not among the step's arrivals) is dropped."""
     run = resolve(load_scenario(copy_scenario(tmp_path, "crossing")), steps=20)
     backend = SumoBackend(run)
     try:
@@ -279,9 +280,7 @@ def test_a_car_sumo_hides_is_not_sensed_until_it_shows_again(tmp_path):
         c.step()  # it is off-road now, where it was put
         assert car in backend.read().sensed.ids
         c.step()  # not moved since: hidden
-        assert libsumo.vehicle.getSubscriptionResults(car)[libsumo.VAR_POSITION][0] == (
-            libsumo.INVALID_DOUBLE_VALUE
-        )
+        assert libsumo.vehicle.getPosition(car)[0] == libsumo.INVALID_DOUBLE_VALUE
         s = backend.read().sensed
         assert list(s.ids) == [i for i in sensed if i != car]
         assert np.abs(s.r).max() < 1e6
@@ -290,6 +289,10 @@ def test_a_car_sumo_hides_is_not_sensed_until_it_shows_again(tmp_path):
         s = backend.read().sensed
         k = list(s.ids).index(car)
         assert np.allclose(s.r[k], [(10.0 - 2.6) / 0.02, 10.0 / 0.02])
+        gone = next(i for i in s.ids if i.startswith("car_") and i != car)
+        libsumo.vehicle.remove(gone)
+        c.step()  # (and `car`, left alone again, is hidden again)
+        assert set(backend.read().sensed.ids) == set(s.ids) - {gone, car}
     finally:
         backend.close()
 
