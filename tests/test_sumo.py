@@ -115,8 +115,17 @@ def test_run_equals_the_standalone_world(tmp_path):
     assert {"vehicle_id", "vehicle_x", "vehicle_y", "vehicle_angle"} <= set(fcd.columns)
 
 
+def sumo_values(ids, scale) -> tuple:
+    """``units.sumo_to_model`` of what libsumo's getters report for ``ids`` now."""
+    get = libsumo.vehicle
+    front = np.array([get.getPosition(i) for i in ids]).reshape(-1, 2)
+    angle, speed, length, width = (np.array([f(i) for i in ids], dtype=float) for f in (
+        get.getAngle, get.getSpeed, get.getLength, get.getWidth))  # fmt: skip
+    return sumo_to_model(front, angle, speed, length, width, scale)
+
+
 def test_values_come_from_sumo(tmp_path):
-    """What the model sees is what SUMO reports (subscriptions), converted in units.py."""
+    """What the model sees is what SUMO reports, converted in units.py."""
     run = resolve(load_scenario(small_polygon(tmp_path, n=5)), steps=5)
     backend = SumoBackend(run)
     try:
@@ -125,12 +134,7 @@ def test_values_come_from_sumo(tmp_path):
             c.step()
         snap = backend.read()
         ids = list(snap.learners.ids)
-        front = np.array([libsumo.vehicle.getPosition(i) for i in ids])
-        angle = np.array([libsumo.vehicle.getAngle(i) for i in ids])
-        speed = np.array([libsumo.vehicle.getSpeed(i) for i in ids])
-        length = np.array([libsumo.vehicle.getLength(i) for i in ids])
-        width = np.array([libsumo.vehicle.getWidth(i) for i in ids])
-        r, v, h, L, W = sumo_to_model(front, angle, speed, length, width, run.scale)
+        r, v, h, L, W = sumo_values(ids, run.scale)
         assert np.array_equal(snap.learners.r, r) and np.array_equal(snap.learners.v, v)
         assert np.array_equal(snap.learners.heading, h) and np.all(L == 260.0)
         # sizes are read once, at departure: still SUMO's, bit for bit
@@ -154,56 +158,31 @@ def hold_all_but(backend, k: int) -> list[str]:
     return list(lr.ids)
 
 
-def test_a_learner_sumo_drops_by_itself_leaves_the_snapshot(tmp_path):
-    """A learner that vanishes from SUMO without the bridge removing it (e.g. SUMO's own
-    collision handling) leaves the next snapshot; the others keep their values and sizes."""
+@pytest.mark.parametrize("how", ["removed", "not moved"])
+def test_a_learner_sumo_drops_or_hides_leaves_the_snapshot(tmp_path, how):
+    """A learner that SUMO no longer knows (removed without the bridge, e.g. by SUMO's own
+    collision handling or someone's call between steps, so not among the step's arrived)
+    or no longer shows (off-road and not moved for a step: its getters answer
+    INVALID_DOUBLE_VALUE) leaves the next snapshot, never read at -2^30 m; the others keep
+    SUMO's values and sizes, and the loop goes on."""
     run = resolve(load_scenario(small_polygon(tmp_path, n=5)), steps=5)
     backend = SumoBackend(run)
     try:
         c = Coupling(backend, run.config)
         c.step()
         ids = hold_all_but(backend, 1)
-        libsumo.vehicle.remove(ids[1])  # between steps: not among the step's arrived
+        if how == "removed":
+            libsumo.vehicle.remove(ids[1])
         backend.advance()
-        snap = backend.read()
-        assert list(snap.learners.ids) == ids[:1] + ids[2:]
-        length = np.array([libsumo.vehicle.getLength(i) for i in snap.learners.ids])
-        front = np.array([libsumo.vehicle.getPosition(i) for i in snap.learners.ids])
-        angle = np.array([libsumo.vehicle.getAngle(i) for i in snap.learners.ids])
-        speed = np.array([libsumo.vehicle.getSpeed(i) for i in snap.learners.ids])
-        r, _, _, L, _ = sumo_to_model(front, angle, speed, length, length, run.scale)
-        assert np.array_equal(snap.learners.r, r) and np.array_equal(snap.learners.length, L)
-        c.step()  # the loop goes on without it
-        assert list(backend.read().learners.ids) == ids[:1] + ids[2:]
-    finally:
-        backend.close()
-
-
-def test_a_learner_not_moved_for_a_step_leaves_the_snapshot(tmp_path):
-    """SUMO hides an off-road vehicle that was not moved for a step, and its getters then
-    answer INVALID_DOUBLE_VALUE: such a learner has left the snapshot, never read at
-    -2^30 m; the others keep SUMO's values."""
-    run = resolve(load_scenario(small_polygon(tmp_path, n=5)), steps=5)
-    backend = SumoBackend(run)
-    try:
-        c = Coupling(backend, run.config)
-        c.step()
-        ids = hold_all_but(backend, 2)
-        backend.advance()
-        assert libsumo.vehicle.getPosition(ids[2])[0] == libsumo.INVALID_DOUBLE_VALUE
-        snap = backend.read()
-        assert list(snap.learners.ids) == ids[:2] + ids[3:]
-        lr = snap.learners
-        get = libsumo.vehicle
-        front = np.array([get.getPosition(i) for i in lr.ids])
-        angle = np.array([get.getAngle(i) for i in lr.ids])
-        speed = np.array([get.getSpeed(i) for i in lr.ids])
-        length = np.array([get.getLength(i) for i in lr.ids])
-        r, v, h, _, _ = sumo_to_model(front, angle, speed, length, length, run.scale)
+        if how == "not moved":
+            assert libsumo.vehicle.getPosition(ids[1])[0] == libsumo.INVALID_DOUBLE_VALUE
+        lr = backend.read().learners
+        assert list(lr.ids) == ids[:1] + ids[2:]
+        r, v, h, L, _ = sumo_values(lr.ids, run.scale)
         assert np.array_equal(lr.r, r) and np.array_equal(lr.v, v)
-        assert np.array_equal(lr.heading, h)
-        c.step()  # the loop goes on without it
-        assert list(backend.read().learners.ids) == ids[:2] + ids[3:]
+        assert np.array_equal(lr.heading, h) and np.array_equal(lr.length, L)
+        c.step()
+        assert list(backend.read().learners.ids) == ids[:1] + ids[2:]
     finally:
         backend.close()
 
