@@ -354,7 +354,6 @@ class SumoBackend:
                 self.api.vehicle.remove(vid)
             for vid in chain(ids, parked):
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
-            for vid in chain(ids, parked):
                 self.api.vehicle.unsubscribe(vid)  # read by getters, as in place()
             self._move(ids, front, angle, speed)
             self._parked = parked
@@ -674,14 +673,12 @@ class SumoBackend:
             return
         try:
             columns = self._vehicle_columns(ids)
-            hidden = columns[1].min() == libsumo.INVALID_DOUBLE_VALUE
         except SUMO_ERRORS:
-            hidden = True
-        if hidden:
             with _guard("reading the learners"):
-                shown = set(self.api.vehicle.getIDList())
-                self._placed, self._ids = [i for i in ids if i in shown], None
-                columns = self._vehicle_columns(self._placed)
+                columns = self._vehicle_columns(self._known(ids))
+        columns = _shown(*columns)
+        if columns[0] is not ids:  # (_shown returns the same list when it drops no one)
+            self._placed, self._ids = columns[0], None
         self._placed_columns = columns
 
     def _others(self) -> tuple:
@@ -695,14 +692,24 @@ class SumoBackend:
         try:
             return self._vehicle_columns(ids)
         except SUMO_ERRORS:
-            for vid in ids:
-                try:
-                    self.api.vehicle.getTypeID(vid)
-                except SUMO_ERRORS:
-                    self._sensed.pop(vid, None)
-                    self._parked.pop(vid, None)
-                    self._forget(vid)
-            return self._vehicle_columns(list(chain(self._sensed, self._parked)))
+            known = self._known(ids)
+            for vid in set(ids).difference(known):
+                self._sensed.pop(vid, None)
+                self._parked.pop(vid, None)
+                self._forget(vid)
+            return self._vehicle_columns(known)
+
+    def _known(self, ids: list[str]) -> list[str]:
+        """Those of ``ids`` SUMO still knows (one removed by someone else's call between
+        steps is not among the step's arrived; its getters raise)."""
+        known = []
+        for vid in ids:
+            try:
+                self.api.vehicle.getTypeID(vid)
+            except SUMO_ERRORS:
+                continue
+            known.append(vid)
+        return known
 
     def _learner_ids(self) -> np.ndarray:
         """The placed learners' ids, one array object while they stay the same (the loop
