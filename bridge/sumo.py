@@ -651,13 +651,15 @@ class SumoBackend:
         libsumo computes every subscription inside ``simulationStep`` (~1.5 us a vehicle
         for these three variables, ~2 ms a step at N = 1000) and then converts the
         results to dicts (~1.4 us a vehicle), while the three getters cost ~1.7 us a
-        vehicle in all. Each map runs in C. A vehicle SUMO does not show gets
-        ``INVALID_DOUBLE_VALUE``; one it does not know raises.
+        vehicle in all. Each map runs in C; lists first, since ``fromiter`` over a list
+        costs less than over the getters' map (~10 us a step at N = 50). A vehicle SUMO
+        does not show gets ``INVALID_DOUBLE_VALUE``; one it does not know raises.
         """
         n = len(ids)
-        front = np.fromiter(chain.from_iterable(map(self._get_position, ids)), np.float64, 2 * n)
-        angle = np.fromiter(map(self._get_angle, ids), np.float64, n)
-        speed = np.fromiter(map(self._get_speed, ids), np.float64, n)
+        pos = list(map(self._get_position, ids))
+        front = np.fromiter(chain.from_iterable(pos), np.float64, 2 * n)
+        angle = np.fromiter(list(map(self._get_angle, ids)), np.float64, n)
+        speed = np.fromiter(list(map(self._get_speed, ids)), np.float64, n)
         return ids, front.reshape(n, 2), angle, speed
 
     def _read_placed(self) -> None:
