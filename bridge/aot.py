@@ -20,12 +20,17 @@ The build embeds a digest of what it was built from: the sources of :data:`SOURC
 numba's version and the CPU. A build whose digest differs from the running one is not
 used, e.g. an editable install whose kernels were edited since (install again), or
 another CPU sharing the install.
+
+bridge's njit functions are declared with :func:`njit` (here), which defers
+``numba.njit`` to their first call: numba costs ~0.25 s to import, and a default run with
+the build never needs it.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +69,68 @@ _SMALL = {
     ),
 }
 _F8 = np.dtype(np.float64)
+
+
+# -- njit on first use -----------------------------------------------------------------
+
+#: numba.prange in njit code: the builtin range until numba is loaded, then swapped in
+#: (:func:`load`), as numba recognises its own prange only
+prange = range
+_DEFERRED: list[Jit] = []  # every Jit made, in the order of their definitions
+
+
+class Jit:
+    """``numba.njit(**options)(py_func)``, made on first use.
+
+    Calling it, or reading an attribute numba's dispatcher has (``signatures``,
+    ``_cache``, ...), runs :func:`load`, which makes every Jit's dispatcher and puts them
+    in place of the Jits in bridge's modules: numba resolves an njit function's callees
+    among its module's globals when it compiles, so they must be dispatchers by then.
+    A reference taken before (``from bridge.kernels import all_finite``) stays a Jit and
+    forwards to its dispatcher.
+    """
+
+    def __init__(self, py_func, options: dict) -> None:
+        self.py_func, self.options, self.dispatcher = py_func, options, None
+        functools.update_wrapper(self, py_func)
+        _DEFERRED.append(self)
+
+    def __call__(self, *args, **kwargs):
+        return (self.dispatcher or load(self))(*args, **kwargs)
+
+    def __getattr__(self, name: str):
+        if name.startswith("__") or name in ("py_func", "options", "dispatcher"):
+            raise AttributeError(name)  # (copy and pickle probe before __init__ ran)
+        return getattr(self.dispatcher or load(self), name)
+
+
+def njit(**options):
+    """The decorator ``numba.njit(**options)``, deferred to first use (:class:`Jit`)."""
+    return lambda py_func: Jit(py_func, options)
+
+
+def load(jit: Jit | None = None):
+    """Import numba, make the dispatcher of every :class:`Jit` that has none, and put
+    each in place of its Jit (and numba's ``prange`` in place of :data:`prange`) in every
+    loaded bridge module. Idempotent.
+
+    Returns:
+        ``jit``'s dispatcher (None without ``jit``).
+    """
+    import numba
+
+    for j in _DEFERRED:
+        if j.dispatcher is None:
+            j.dispatcher = numba.njit(**j.options)(j.py_func)
+    for name, module in list(sys.modules.items()):
+        space = getattr(module, "__dict__", None)  # (None: an import blocked, as tests do)
+        if space is not None and (name == "bridge" or name.startswith("bridge.")):
+            for key, value in list(space.items()):
+                if type(value) is Jit:
+                    space[key] = value.dispatcher
+                elif key == "prange" and value is range and module is not sys.modules[__name__]:
+                    space[key] = numba.prange
+    return None if jit is None else jit.dispatcher
 
 
 def fits(arrays, ndims) -> bool:
@@ -106,10 +173,11 @@ def digest(root: Path | None = None) -> int:
     Returns:
         a 60-bit integer (pycc exports numbers, not strings).
     """
-    import llvmlite.binding as llvm
-    import numba
+    from importlib.metadata import version
 
-    h = hashlib.sha256(numba.__version__.encode())
+    import llvmlite.binding as llvm
+
+    h = hashlib.sha256(version("numba").encode())  # (not numba.__version__: no import)
     h.update(llvm.get_host_cpu_name().encode())
     h.update(llvm.get_host_cpu_features().flatten().encode())
     root = Path(__file__).parent if root is None else root
@@ -131,6 +199,7 @@ def build(target: Path) -> Path:
 
     from bridge import kernels, metrics, neighbours, units
 
+    load()  # pycc compiles the njit functions' Python code: their callees must be dispatchers
     stamp = digest()
     cc = CC(target.name.split(".")[0])
     cc.output_dir, cc.output_file = str(target.parent), target.name

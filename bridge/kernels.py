@@ -53,9 +53,9 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit, prange
 
 from bridge import aot
+from bridge.aot import njit, prange
 from bridge.learner import StepOutput
 from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY, speed_slope
 

@@ -11,9 +11,9 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from bridge import aot
+from bridge.aot import njit
 from bridge.neighbours import cell_lists
 
 TAU_WINDOW = 1000

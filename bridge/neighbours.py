@@ -22,9 +22,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from bridge import aot
+from bridge.aot import njit
 
 
 def phi1_tail_bound(cutoff: float, lambda1: float, density: float) -> float:

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from decimal import Decimal
 
 import numpy as np
-from numba import njit
 
 from bridge import aot
+from bridge.aot import njit
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,43 @@ def test_the_install_built_the_kernels_from_these_sources():
                     "pip install -e .")  # fmt: skip
 
 
+@needs_build
+def test_a_default_run_never_imports_numba(tmp_path):
+    """numba costs ~0.25 s to import: with the build, a default run, standalone or in
+    SUMO, calls only the build's exports, and bridge's njit functions wait for a first
+    call (aot.njit)."""
+    from pathlib import Path
+
+    cfg = Path(aot.__file__).parents[1] / "scenarios" / "polygon.sumocfg"
+    k, sumo = str(tmp_path / "k"), str(tmp_path / "s")
+    code = (
+        "import sys\n"
+        "from bridge.cli import main\n"
+        f"main(['kinematic', '--steps', '5', '--quiet', '--out', {k!r}])\n"
+        f"main(['run', {str(cfg)!r}, '--steps', '5', '--quiet', '--out', {sumo!r}])\n"
+        "print('numba' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_the_deferred_njit_functions_become_numba_dispatchers():
+    """On first use every aot.njit function of bridge is replaced, in its module, by its
+    dispatcher (numba resolves callees among a module's globals), and the threaded step's
+    prange by numba's: with the builtin range it would run serially, silently."""
+    import numba
+    from numba.core.registry import CPUDispatcher
+
+    from bridge import kernels, neighbours, units
+
+    aot.load()
+    assert kernels.prange is numba.prange
+    for f in (kernels.step_serial, kernels._blocks, kernels.pair, metrics._contacts,
+              metrics._tally, neighbours.build_csr, units._model_to_sumo):  # fmt: skip
+        assert isinstance(f, CPUDispatcher), f
+    assert kernels._blocks.targetoptions["parallel"] is True
+
+
 CASES = {
     "elman": {},
     "sync, zeroth order": {"recurrence": "sync", "order": 0},
