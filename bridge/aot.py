@@ -31,6 +31,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +78,7 @@ _F8 = np.dtype(np.float64)
 #: (:func:`load`), as numba recognises its own prange only
 prange = range
 _DEFERRED: list[Jit] = []  # every Jit made, in the order of their definitions
+_LOADING = threading.Lock()  # one load at a time (two threads' first calls)
 
 
 class Jit:
@@ -119,12 +121,14 @@ def load(jit: Jit | None = None):
     """
     import numba
 
-    for j in _DEFERRED:
-        if j.dispatcher is None:
-            j.dispatcher = numba.njit(**j.options)(j.py_func)
-    for name, module in list(sys.modules.items()):
-        space = getattr(module, "__dict__", None)  # (None: an import blocked, as tests do)
-        if space is not None and (name == "bridge" or name.startswith("bridge.")):
+    with _LOADING:
+        for j in _DEFERRED:
+            if j.dispatcher is None:
+                j.dispatcher = numba.njit(**j.options)(j.py_func)
+        for name, module in list(sys.modules.items()):
+            space = getattr(module, "__dict__", None)  # (None: an import blocked, as tests do)
+            if space is None or not (name == "bridge" or name.startswith("bridge.")):
+                continue
             for key, value in list(space.items()):
                 if type(value) is Jit:
                     space[key] = value.dispatcher
