@@ -10,8 +10,11 @@ an off-road vehicle that is not moved for one step turns invisible (SUMO.md). A 
 parked by on-arrival ``stop`` (:meth:`SumoBackend.park`) is written to its place at speed 0
 every step and sensed like SUMO's own vehicles.
 
-Everything the model sees is read back from SUMO through subscriptions (position,
-angle, speed, type, length, width) and converted in :mod:`bridge.units`.
+Everything the model sees is read back from SUMO after each step and converted in
+:mod:`bridge.units`: vehicles' position, angle and speed by getters (libsumo computes
+subscriptions inside ``simulationStep``, at a higher cost: :meth:`SumoBackend._vehicle_columns`),
+persons' by subscription; type, length and width once, when a body departs. A body SUMO
+hides (a car while it teleports) is not sensed (:func:`_shown`).
 
 With ``gui=True`` the same calls go through TraCI (``import traci``, the same API as
 libsumo) to a ``sumo-gui`` process instead; the view is fitted to the driving polygon,
@@ -47,10 +50,9 @@ from bridge.units import model_to_sumo, sumo_to_model
 
 VARIABLES = (libsumo.VAR_POSITION, libsumo.VAR_ANGLE, libsumo.VAR_SPEED)
 POS, ANGLE, SPEED = VARIABLES
-# Type, length and width do not change while a vehicle drives (the bridge never calls
-# setType/setLength): they are read once, when it departs, and each step's subscription
-# carries only what moves (half the variables: getAllSubscriptionResults builds one
-# Python dict entry per vehicle and variable, the larger part of its cost).
+# What moves, read every step (a departing vehicle's subscription; then getters). Type,
+# length and width do not change while a vehicle drives (the bridge never calls
+# setType/setLength): they are read once, when it departs.
 # A person subscription answers length and width for its *type* (keyed by the type id),
 # so persons subscribe to the rest and their size is read once, when they depart.
 PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
