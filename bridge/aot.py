@@ -88,8 +88,8 @@ class Jit:
     ``_cache``, ...), runs :func:`load`, which makes every Jit's dispatcher and puts them
     in place of the Jits in bridge's modules: numba resolves an njit function's callees
     among its module's globals when it compiles, so they must be dispatchers by then.
-    A reference taken before (``from bridge.kernels import all_finite``) stays a Jit and
-    forwards to its dispatcher.
+    A reference held outside bridge's modules (a test's ``from bridge.kernels import
+    step_serial``) stays a Jit and forwards to its dispatcher.
     """
 
     def __init__(self, py_func, options: dict) -> None:

@@ -489,7 +489,7 @@ class SumoBackend:
         self._read_placed()
         # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
         # it teleports; `read` reports whoever SUMO shows now (see _others).
-        res = self._results  # now only the pending learners' subscriptions
+        res = self._results  # the pending learners' subscriptions (and the step's departures)
         # all(map(...)) runs in C: the list is rebuilt only when someone left
         if not all(map(res.__contains__, self._pending)):
             self._pending = [i for i in self._pending if i in res]
