@@ -23,16 +23,17 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
-from bridge.analysis import states_from_arrays
 from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
 from bridge.coupling import kinematic_world
-from bridge.encounters import encounters, pair_steps
 from bridge.layout import InitialPlacement
 from bridge.network import N_HIDDEN
+
+if TYPE_CHECKING:  # the analysis (pandas, 0.3 s) is imported where used: the CLI imports
+    import pandas as pd  # the presets for their names, a run never needs it
 
 SIZE = 5000.0
 CENTRE = np.array([2500.0, 2500.0])
@@ -103,6 +104,8 @@ def place_three_way(model: ModelConfig, seed: int) -> tuple[InitialPlacement, di
 
 def simulate(config: RunConfig, initial: InitialPlacement, steps: int | None = None):
     """Run in memory: ``(states table with destinations, final coupling)``."""
+    from bridge.analysis import states_from_arrays
+
     coupling = kinematic_world(config, initial=initial)
     rows: list = []
     try:
@@ -119,6 +122,8 @@ def simulate(config: RunConfig, initial: InitialPlacement, steps: int | None = N
 
 def side_of(states: pd.DataFrame, car: str, other: str) -> str:
     """The side ``car`` kept to at its closest approach to ``other`` (or ``none``)."""
+    from bridge.encounters import encounters, pair_steps
+
     enc = encounters(pair_steps(states), 0, int(states["frame"].max()))
     a, b = sorted((car, other))
     e = enc[(enc["a"] == a) & (enc["b"] == b)]
@@ -229,6 +234,8 @@ def alignment(states: pd.DataFrame) -> pd.DataFrame:
     Returns:
         DataFrame ``time, id, angle_deg, distance`` (degrees in [0, 180]).
     """
+    import pandas as pd
+
     to = states[["dest_x", "dest_y"]].to_numpy() - states[["x", "y"]].to_numpy()
     v = states[["hx", "hy"]].to_numpy()
     cos = (to * v).sum(1) / np.maximum(np.hypot(*to.T) * np.hypot(*v.T), 1e-300)
@@ -338,6 +345,8 @@ def preset_figure(name: str, states: pd.DataFrame, path, label: str = "") -> Non
 
 
 def states_encounters(states: pd.DataFrame) -> pd.DataFrame:
+    from bridge.encounters import encounters, pair_steps
+
     return encounters(pair_steps(states), 0, int(states["frame"].max()))
 
 
@@ -368,6 +377,8 @@ def outcomes_over_seeds(name: str, seeds=range(5), model: ModelConfig | None = N
     """The preset over several seeds (fresh networks differ; the geometry does not):
     one row per seed and encounter (seed, pair, min_distance, sides, same_rule,
     overlap_steps, roundabout_like where defined)."""
+    import pandas as pd
+
     p, model = get_preset(name), model or ModelConfig()
     rows = []
     for seed in seeds:

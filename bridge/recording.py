@@ -131,6 +131,40 @@ def write_parquet(path: Path, schema: pa.Schema, batches, keep=None) -> None:
     os.replace(tmp, path)
 
 
+_NUMPY = {pa.int64(): np.int64, pa.float64(): np.float64}
+
+
+def arrow_array(values, type: pa.DataType) -> pa.Array:
+    """A column of the schemas here (int64, float64, bool, string) as an Arrow array, built
+    from its buffers.
+
+    ``pa.array`` imports pandas (0.3 s) on its first call, whatever it converts, to check
+    for pandas objects; built from buffers, a run never imports pandas.
+
+    Args:
+        values: ``[n]`` numbers or bools (array-like), or str for ``pa.string()``.
+        type: the column's Arrow type.
+    """
+    if type == pa.string():
+        strs = values.tolist() if isinstance(values, np.ndarray) else list(values)
+        n, text = len(strs), "".join(strs)
+        if text.isascii():  # as ids usually are: a character is a byte, one encode for all
+            data, sizes = text.encode(), map(len, strs)
+        else:
+            encoded = [s.encode() for s in strs]
+            data, sizes = b"".join(encoded), map(len, encoded)
+        offsets = np.zeros(n + 1, np.int32)
+        np.cumsum(np.fromiter(sizes, np.int32, n), out=offsets[1:])
+        buffers = [None, pa.py_buffer(offsets), pa.py_buffer(data)]
+        return pa.Array.from_buffers(type, n, buffers)
+    if type == pa.bool_():
+        bits = np.asarray(values, dtype=bool).reshape(-1)
+        packed = np.packbits(bits, bitorder="little")  # Arrow's bit order
+        return pa.Array.from_buffers(type, bits.size, [None, pa.py_buffer(packed)])
+    a = np.ascontiguousarray(values, dtype=_NUMPY[type]).reshape(-1)
+    return pa.Array.from_buffers(type, a.size, [None, pa.py_buffer(a)])
+
+
 class TableSink:
     """Streams record batches of one schema to ``<dir>/<name>.parquet``.
 
@@ -168,13 +202,8 @@ class TableSink:
         self._closed = False
 
     def write(self, columns: dict) -> None:
-        # string columns come as object arrays of str, handed over as lists (a numpy object
-        # array would make Arrow import pandas for the conversion)
-        batch = pa.record_batch(
-            [pa.array(columns[f.name].tolist() if f.type == pa.string() else columns[f.name],
-                      type=f.type) for f in self.schema],
-            schema=self.schema,
-        )  # fmt: skip
+        batch = pa.record_batch([arrow_array(columns[f.name], f.type) for f in self.schema],
+                                schema=self.schema)  # fmt: skip
         if batch.num_rows:
             self._writer.write_batch(batch)
             self._file.flush()

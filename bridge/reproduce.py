@@ -23,12 +23,15 @@ import subprocess
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from bridge.config import ConfigError
 from bridge.sweep import mean_sd
+
+if TYPE_CHECKING:  # (the CLI imports this module for its flags: pandas is not needed there)
+    import pandas as pd
 
 # One-at-a-time sweep around the paper's setting (elman, lambda 1e6, order 1).
 VARIANTS: dict[str, list[str]] = {

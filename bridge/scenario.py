@@ -941,7 +941,7 @@ def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):
     """``bridge.preset``: the preset's initial placement, built by :mod:`bridge.presets`
     from the resolved model and seed; its cars must match the scenario's learners and lie
     in its driving polygon (model units)."""
-    from bridge.presets import get_preset  # the presets pull in the analysis (pandas)
+    from bridge.presets import get_preset  # (only a preset scenario needs them)
 
     p = _check(lambda: get_preset(name), origin)
     if scenario.n_learners != p.n:

@@ -37,9 +37,9 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from bridge import __version__
 from bridge.config import ConfigError
@@ -53,6 +53,9 @@ from bridge.sweep_spec import (
     load_spec,
     sumo_keys,
 )
+
+if TYPE_CHECKING:  # imported where used: Ray's workers import this module for run_trial,
+    import pandas as pd  # and a trial never needs pandas (0.3 s a process)
 
 FINAL = ("completed", "diverged")
 STATUSES = ("completed", "diverged", "failed", "timeout")
@@ -293,6 +296,8 @@ class Progress:
 
 def read_results(out: Path) -> pd.DataFrame:
     """``results.parquet`` of a sweep folder (empty if there is none or it is unreadable)."""
+    import pandas as pd
+
     try:
         return pd.read_parquet(out / RESULTS)
     except (OSError, ValueError):
@@ -301,6 +306,8 @@ def read_results(out: Path) -> pd.DataFrame:
 
 def write_results(rows: Sequence[dict], out: Path) -> pd.DataFrame:
     """Every row so far into ``results.parquet``, replaced atomically."""
+    import pandas as pd
+
     df = pd.DataFrame(list(rows))
     for c in df.columns:  # a column of None and strings, or mixed numbers: one type
         if df[c].dtype == object and df[c].map(lambda v: isinstance(v, float | int)
@@ -393,6 +400,8 @@ def run_trials(trials: Sequence[Trial], out: Path, address: str | None = None,
     Returns:
         the rows (columns: trial, labels, resolved keys, status, message, metrics, times).
     """
+    import pandas as pd
+
     names = [t.name for t in trials]
     if len(set(names)) != len(names):
         raise ConfigError("two trials have the same folder name")
@@ -434,6 +443,7 @@ def run_search(spec: Spec, out: Path, address=None, cpus=None, timeout_s=None,
     trials, e.g. seeds); every batch is told in ask order, so the search is deterministic
     for its seed and a rerun replays the finished batches from their folders."""
     import optuna
+    import pandas as pd
 
     s = spec.search
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -519,6 +529,8 @@ def pareto_front(values: np.ndarray, modes: Sequence[str]) -> list[int]:
 
 def mean_sd(values, fmt: str) -> str:
     """``mean ± sd`` (sample sd) of the finite values, one value alone, or — for none."""
+    import pandas as pd
+
     v = pd.to_numeric(pd.Series(values), errors="coerce").dropna().astype(float)
     v = v[np.isfinite(v)]
     if len(v) == 0:
@@ -557,6 +569,8 @@ def configuration_table(df: pd.DataFrame, axes: Sequence[str], metrics: Sequence
 
 def write_report(df: pd.DataFrame, spec: Spec, out: Path, command: str = "") -> list[Path]:
     """``table.md`` and the figures of a finished sweep."""
+    import pandas as pd
+
     from bridge.figures import metric_axis_figure, pareto_figure
     from bridge.reproduce import git_commit
 
@@ -631,50 +645,31 @@ def bench_share(out: str, index: int, stride: int, count: int, steps: int) -> No
         run_trial(t, str(Path(out) / t.name))
 
 
-def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None = None) -> dict:
-    """The speed case: ``count`` trials (a) back to back in this process, (b) split over
-    ``cpus`` plain Python processes started at once (same work, same load, no Ray), (c)
-    through :func:`run_trials` on a fresh local Ray.
+def _bench_serial(trials: Sequence[Trial], out: Path) -> dict:
+    t0 = time.perf_counter()
+    rows = [run_trial(t, str(out / "serial" / t.name)) for t in trials]
+    serial = time.perf_counter() - t0
+    loops = np.array([r["wall_time_s"] for r in rows])
+    outside = np.array([r["trial_time_s"] for r in rows]) - loops
+    return {"serial_s": serial, "loop_serial_s": float(loops.sum()),
+            "engine_serial_s": float(outside.mean())}  # fmt: skip
 
-    Ratios: ``issue`` = (c without Ray's start-up, with its shut-down) / (a / cpus), the
-    issue's "at most 1.3 × (back to back / 2) + Ray's start-up" as a ratio;
-    ``startup_scaled`` = (c, start-up included) / (a / cpus + start-up), which scales the
-    start-up too (laxer by 0.3 × start-up against 1.3; reported before round 5);
-    ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
-    processes on the same loaded machine. ``engine_s`` is the mean per-trial time outside
-    the run loop (set-up, writing, dispatch) in (c), beside the same in (a). Faithful
-    trials that diverge stop early in every variant alike (the same seeds).
-    """
+
+def _bench_processes(out: Path, cpus: int, count: int, steps: int) -> dict:
     import subprocess
 
-    trials = bench_trials(count, steps)
-    cpus = cpus or os.cpu_count() or 1
-    warm = bench_trials(1, 10)[0]
-    run_trial(warm, str(out / "warm-up"))  # compile (numba cache) outside the timings
-    t0 = time.perf_counter()
-    serial_rows = [run_trial(t, str(out / "serial" / t.name)) for t in trials]
-    serial = time.perf_counter() - t0
-    t0 = time.perf_counter()
     code = "import sys; from bridge.sweep import bench_share; bench_share(*sys.argv[1:2], " \
         "*map(int, sys.argv[2:]))"  # fmt: skip
-    procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-c",
-                code,
-                str(out / "processes"),
-                str(i),
-                str(cpus),
-                str(count),
-                str(steps),
-            ]
-        )
-        for i in range(cpus)
-    ]
+    t0 = time.perf_counter()
+    args = [str(out / "processes"), str(cpus), str(count), str(steps)]
+    procs = [subprocess.Popen([sys.executable, "-c", code, args[0], str(i), *args[1:]])
+             for i in range(cpus)]  # fmt: skip
     if any(p.wait() for p in procs):
         raise RuntimeError("sweep bench: a baseline process failed")
-    processes = time.perf_counter() - t0
+    return {"processes_s": time.perf_counter() - t0}
+
+
+def _bench_sweep(trials: Sequence[Trial], out: Path, cpus: int) -> dict:
     t0 = time.perf_counter()
     with ray_session(None, cpus):
         start = time.perf_counter() - t0
@@ -687,40 +682,83 @@ def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None 
     if len(bad):  # the ratio would compare unequal work
         raise RuntimeError(f"sweep bench: {len(bad)} trials did not finish: "
                            f"{bad['message'].iloc[0]}")  # fmt: skip
-    total = start + sweep + stop
-    serial_df = pd.DataFrame(serial_rows)
-    return {"trials": count, "steps": steps, "cpus": cpus, "serial_s": serial,
-            "processes_s": processes, "ray_start_s": start, "sweep_s": sweep,
-            "ray_stop_s": stop, "total_s": total,
-            "ratio_issue": (total - start) / (serial / cpus),
-            "ratio_startup_scaled": total / (serial / cpus + start),
-            "ratio_processes": sweep / processes,
-            "loop_serial_s": float(serial_df["wall_time_s"].sum()),
+    return {"ray_start_s": start, "sweep_s": sweep, "ray_stop_s": stop,
+            "total_s": start + sweep + stop,
             "loop_sweep_s": float(rows["wall_time_s"].sum()),
             "engine_s": float((rows["trial_time_s"] - rows["wall_time_s"]).mean()),
-            "engine_serial_s": float((serial_df["trial_time_s"]
-                                      - serial_df["wall_time_s"]).mean()),
             "diverged": int((rows["status"] == "diverged").sum())}  # fmt: skip
 
 
-def bench_report(r: dict) -> str:
-    """The bench's lines."""
-    return "\n".join([
-        f"{r['trials']} paper-world trials x {r['steps']} steps, {r['cpus']} CPUs "
-        f"({r['diverged']} diverged, in every variant alike):",
-        f"  back to back in one process      {r['serial_s']:7.1f} s "
-        f"(run loops {r['loop_serial_s']:.1f} s)",
-        f"  {r['cpus']} plain processes at once       {r['processes_s']:7.1f} s",
-        f"  bridge sweep on a fresh Ray      {r['total_s']:7.1f} s = start-up "
-        f"{r['ray_start_s']:.1f} + trials {r['sweep_s']:.1f} + shut-down {r['ray_stop_s']:.1f} "
-        f"(run loops {r['loop_sweep_s']:.1f} s)",
-        f"  (sweep - start-up) / (back to back / {r['cpus']}) = {r['ratio_issue']:.2f} "
-        "(the issue's target: <= 1.3)",
-        f"  sweep / (back to back / {r['cpus']} + start-up) = {r['ratio_startup_scaled']:.2f}",
-        f"  sweep trials / plain processes    = {r['ratio_processes']:.2f}",
-        f"  per trial outside the run loop: {r['engine_s']:.3f} s in the sweep, "
-        f"{r['engine_serial_s']:.3f} s back to back",
-    ])  # fmt: skip
+RATIOS = ("ratio_issue", "ratio_startup_scaled", "ratio_processes")
+
+
+def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None = None,
+                rounds: int = 1) -> dict:  # fmt: skip
+    """The speed case: ``count`` trials (a) back to back in this process, (b) split over
+    ``cpus`` plain Python processes started at once (same work, same load, no Ray), (c)
+    through :func:`run_trials` on a fresh local Ray; ``rounds`` times, in the order a, b, c
+    and then c, b, a and so on, so that a slow phase of the machine does not fall on one
+    variant only.
+
+    Ratios, per round: ``issue`` = (c without Ray's start-up, with its shut-down) / (a /
+    cpus), the issue's "at most 1.3 × (back to back / 2) + Ray's start-up" as a ratio;
+    ``startup_scaled`` = (c, start-up included) / (a / cpus + start-up), which scales the
+    start-up too (laxer by 0.3 × start-up against 1.3; reported before round 5);
+    ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
+    processes on the same loaded machine. ``engine_s`` is the mean per-trial time outside
+    the run loop (set-up, writing, dispatch) in (c), beside the same in (a). Faithful
+    trials that diverge stop early in every variant alike (the same seeds).
+
+    Returns:
+        ``trials, steps, cpus, rounds`` (a dict of times and ratios per round) and each
+        ratio's median over the rounds.
+    """
+    trials = bench_trials(count, steps)
+    cpus = cpus or os.cpu_count() or 1
+    warm = bench_trials(1, 10)[0]
+    run_trial(warm, str(out / "warm-up"))  # compile (numba cache) outside the timings
+    variants = {"serial": lambda d: _bench_serial(trials, d),
+                "processes": lambda d: _bench_processes(d, cpus, count, steps),
+                "sweep": lambda d: _bench_sweep(trials, d, cpus)}  # fmt: skip
+    results = []
+    for k in range(rounds):
+        d = out / f"round-{k + 1}" if rounds > 1 else out
+        r: dict = {}
+        for name in list(variants)[:: 1 if k % 2 == 0 else -1]:
+            r.update(variants[name](d))
+        r["ratio_issue"] = (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / cpus)
+        r["ratio_startup_scaled"] = r["total_s"] / (r["serial_s"] / cpus + r["ray_start_s"])
+        r["ratio_processes"] = r["sweep_s"] / r["processes_s"]
+        results.append(r)
+    medians = {q: float(np.median([r[q] for r in results])) for q in RATIOS}
+    return {"trials": count, "steps": steps, "cpus": cpus, "rounds": results, **medians}
+
+
+def bench_report(b: dict) -> str:
+    """The bench's lines: each round's, then the medians."""
+    cpus = b["cpus"]
+    lines = [f"{b['trials']} paper-world trials x {b['steps']} steps, {cpus} CPUs, "
+             f"{len(b['rounds'])} round(s):"]  # fmt: skip
+    for k, r in enumerate(b["rounds"], 1):
+        lines += [
+            f"round {k} ({r['diverged']} diverged, in every variant alike):",
+            f"  back to back in one process      {r['serial_s']:7.1f} s "
+            f"(run loops {r['loop_serial_s']:.1f} s)",
+            f"  {cpus} plain processes at once       {r['processes_s']:7.1f} s",
+            f"  bridge sweep on a fresh Ray      {r['total_s']:7.1f} s = start-up "
+            f"{r['ray_start_s']:.1f} + trials {r['sweep_s']:.1f} + shut-down "
+            f"{r['ray_stop_s']:.1f} (run loops {r['loop_sweep_s']:.1f} s)",
+            f"  (sweep - start-up) / (back to back / {cpus}) = {r['ratio_issue']:.2f}",
+            f"  sweep / (back to back / {cpus} + start-up) = {r['ratio_startup_scaled']:.2f}",
+            f"  sweep trials / plain processes    = {r['ratio_processes']:.2f}",
+            f"  per trial outside the run loop: {r['engine_s']:.3f} s in the sweep, "
+            f"{r['engine_serial_s']:.3f} s back to back",
+        ]  # fmt: skip
+    each = ", ".join(f"{r['ratio_issue']:.2f}" for r in b["rounds"])
+    lines += [f"median over the rounds ({each}): (sweep - start-up) / (back to back / {cpus}) "
+              f"= {b['ratio_issue']:.2f} (the issue's target: <= 1.3); trials / plain "
+              f"processes = {b['ratio_processes']:.2f}"]  # fmt: skip
+    return "\n".join(lines)
 
 
 # -- the command -------------------------------------------------------------------------
@@ -762,6 +800,8 @@ def add_sweep_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bench", action="store_true",
                    help="the speed case: 40 paper-world trials of 3000 steps, back to back "
                    "against the sweep (no SPEC)")  # fmt: skip
+    p.add_argument("--bench-rounds", type=int, default=3,
+                   help="--bench: rounds, alternating the order of the variants")  # fmt: skip
     p.add_argument("--bench-trials", type=int, default=40, help=argparse.SUPPRESS)
     p.add_argument("--bench-steps", type=int, default=3000, help=argparse.SUPPRESS)
 
@@ -770,9 +810,9 @@ def sweep_command(a: argparse.Namespace) -> int:
     check_engine_flags(a)
     if a.bench:
         out = Path(a.out) if a.out else Path("runs") / time.strftime("sweep-bench-%Y%m%d-%H%M%S")
-        if a.bench_trials < 1 or a.bench_steps < 1:
-            raise ConfigError("--bench-trials and --bench-steps must be >= 1")
-        r = sweep_bench(out, a.bench_trials, a.bench_steps, a.cpus)
+        if min(a.bench_trials, a.bench_steps, a.bench_rounds) < 1:
+            raise ConfigError("--bench-rounds, --bench-trials and --bench-steps must be >= 1")
+        r = sweep_bench(out, a.bench_trials, a.bench_steps, a.cpus, a.bench_rounds)
         print(bench_report(r))
         from bridge.recording import write_json
 

@@ -1,7 +1,13 @@
 """Streamed tables: publishing and resuming hold one row group at a time, lose nothing."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
+import pytest
 
 import bridge.recording as recording
 from bridge.recording import TRACE_SCHEMA, TableSink
@@ -55,3 +61,45 @@ def test_resume_keeps_the_earlier_rows_of_a_stream_cut_short(tmp_path):
     assert t["step"].to_pylist() == list(np.repeat(np.arange(20), 10))
     np.testing.assert_array_equal(t["y"].to_numpy(), columns(0, 20)["y"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["trace.parquet"]
+
+
+@pytest.mark.parametrize(
+    "values, type",
+    [
+        (np.array(["learner.0", "car 12", ""], dtype=object), pa.string()),
+        (np.array(["é", "", "日本", "x"], dtype=object), pa.string()),  # bytes != characters
+        (np.array([], dtype=object), pa.string()),
+        ((np.arange(13) % 3) == 0, pa.bool_()),  # not a whole number of bytes
+        (np.zeros(0, bool), pa.bool_()),
+        (np.arange(-3, 9), pa.int64()),
+        (np.array([0.1, -2.5e300, np.nan, np.inf]), pa.float64()),
+        (np.arange(12.0).reshape(6, 2)[:, 1], pa.float64()),  # a strided view
+    ],
+)
+def test_arrow_arrays_from_buffers_equal_pyarrows_conversion(values, type):
+    got = recording.arrow_array(values, type)
+    got.validate(full=True)
+    want = pa.array(list(values), type=type)
+    assert got.type == type and got.null_count == 0 and len(got) == len(want)
+    if type == pa.float64():
+        np.testing.assert_array_equal(got.to_numpy(), want.to_numpy())  # (NaN equals NaN)
+    else:
+        assert got.equals(want)
+
+
+def test_a_run_never_imports_pandas(tmp_path):
+    """pandas costs 0.3 s a process: a run, standalone (with its trace: strings and bools)
+    or in SUMO, and a sweep's trial worker never import it (arrow_array, lazy imports)."""
+    cfg = Path(recording.__file__).parents[1] / "scenarios" / "polygon.sumocfg"
+    k, sumo = str(tmp_path / "k"), str(tmp_path / "s")
+    code = (
+        "import sys\n"
+        "from bridge.sweep import run_trial\n"
+        "from bridge.cli import main\n"
+        f"main(['kinematic', '--steps', '5', '--quiet', '--out', {k!r}])\n"
+        f"main(['run', {str(cfg)!r}, '--steps', '5', '--quiet', '--out', {sumo!r}])\n"
+        "print('pandas' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"
+    assert pq.read_table(tmp_path / "k" / "trace.parquet").num_rows == 5 * 50  # cars

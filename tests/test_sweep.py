@@ -232,16 +232,29 @@ def test_metric_figure_and_table_with_spread(tmp_path):
 
 
 def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
-    r = W.sweep_bench(tmp_path, count=2, steps=5, cpus=2)
-    assert r["trials"] == 2 and r["cpus"] == 2
-    for k in ("serial_s", "processes_s", "sweep_s", "ratio_issue", "ratio_startup_scaled",
-              "ratio_processes"):  # fmt: skip
-        assert np.isfinite(r[k]) and r[k] > 0, k
-    # the issue: sweep <= 1.3 x (back to back / 2) + Ray's start-up, as a ratio to hold to 1.3
-    assert r["ratio_issue"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
-    for variant in ("serial", "processes", "sweep"):  # the same trials, the same outputs
-        assert len(glob.glob(str(tmp_path / variant / "*" / "summary.json"))) == 2
-    assert "(sweep - start-up) / (back to back / 2) = " in W.bench_report(r)
+    b = W.sweep_bench(tmp_path, count=2, steps=5, cpus=2, rounds=2)
+    assert b["trials"] == 2 and b["cpus"] == 2 and len(b["rounds"]) == 2
+    for r in b["rounds"]:
+        for k in ("serial_s", "processes_s", "sweep_s", "ratio_issue", "ratio_startup_scaled",
+                  "ratio_processes"):  # fmt: skip
+            assert np.isfinite(r[k]) and r[k] > 0, k
+        # the issue: sweep <= 1.3 x (back to back / 2) + Ray's start-up, as a ratio to 1.3
+        assert r["ratio_issue"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
+    assert b["ratio_issue"] == sum(r["ratio_issue"] for r in b["rounds"]) / 2  # (median of 2)
+
+    def written(k, variant):  # the same trials, the same outputs; when
+        files = glob.glob(str(tmp_path / f"round-{k}" / variant / "*" / "summary.json"))
+        assert len(files) == 2
+        return [os.stat(f).st_mtime_ns for f in files]
+
+    # the order alternates: serial first in round 1, the sweep first in round 2
+    assert max(written(1, "serial")) < min(written(1, "processes"))
+    assert max(written(1, "processes")) < min(written(1, "sweep"))
+    assert max(written(2, "sweep")) < min(written(2, "processes"))
+    assert max(written(2, "processes")) < min(written(2, "serial"))
+    text = W.bench_report(b)
+    assert text.count("(sweep - start-up) / (back to back / 2) = ") == 3  # rounds, median
+    assert "median over the rounds (" in text
 
 
 def test_a_search_point_is_the_mean_over_its_completed_trials():
