@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +45,8 @@ from bridge.fcd import (  # noqa: F401  (re-exported: the readers lived here bef
     read_summary,
     vtype_lengths,
 )
-from bridge.metrics import TAU_WINDOW, exponential, fit_tau
+from bridge.metrics import TAU_WINDOW
+from bridge.metrics import fit_decay as judged_fit
 from bridge.rules import rule_test
 from bridge.units import angle_to_heading
 
@@ -322,23 +322,11 @@ def arrivals(trace: pd.DataFrame) -> pd.DataFrame:
 
 
 def fit_decay(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> tuple[float, float, float]:
-    """``(A, tau, C)`` of H(t) = A exp(-t/tau) + C over the first ``window`` steps.
-
-    The same fit as :func:`bridge.metrics.fit_tau` (same start values), keeping A and C
-    for drawing; NaNs where the fit fails.
-    """
-    from scipy.optimize import OptimizeWarning, curve_fit
-
-    y = np.asarray(mean_loss[:window], dtype=np.float64)
-    tau = fit_tau(y, window)
-    if not math.isfinite(tau):
-        return math.nan, math.nan, math.nan
-    t = np.arange(len(y), dtype=np.float64)
-    c0 = float(np.mean(y[-max(1, len(y) // 10) :]))
-    with warnings.catch_warnings():  # a flat series has no covariance; the fit stands
-        warnings.simplefilter("ignore", OptimizeWarning)
-        (a, tau, c), _ = curve_fit(exponential, t, y, p0=(y[0] - c0, 100.0, c0), maxfev=20000)
-    return float(a), float(tau), float(c)
+    """``(A, tau, C)`` of H(t) = A exp(-t/tau) + C over the first ``window`` steps, for
+    drawing: :func:`bridge.metrics.fit_decay`'s fit; NaNs where it fails or is rejected
+    (where :func:`bridge.metrics.fit_tau` is NaN)."""
+    f = judged_fit(mean_loss, window)
+    return (f.a, f.tau, f.c) if f.ok else (math.nan, math.nan, math.nan)
 
 
 # -- one table of everything -----------------------------------------------------------
