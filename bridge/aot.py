@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import logging
 import sys
 import threading
 from pathlib import Path
@@ -135,6 +136,31 @@ def load(jit: Jit | None = None):
                 elif key == "prange" and value is range and module is not sys.modules[__name__]:
                     space[key] = numba.prange
     return None if jit is None else jit.dispatcher
+
+
+#: bridge's logger; the CLI shows its INFO lines on stderr (none with ``--quiet``)
+LOG = logging.getLogger("bridge")
+#: what a run says while numba compiles (silently, for seconds: ~30 s for the threaded step)
+COMPILING = "compiling kernels, first run only ..."
+_announced = threading.Event()  # COMPILING said in this process (numba compiles per process)
+
+
+def compiles(dispatcher) -> bool:
+    """Whether calling numba's ``dispatcher`` now compiles it: it has no signature in this
+    process and none in numba's disk cache. Reads the cache index through numba's internal
+    ``_cache`` attribute; if that ever changes, it says False rather than fail."""
+    try:
+        return not dispatcher.signatures and not dispatcher._cache._cache_file._load_index()
+    except Exception:
+        return False
+
+
+def announce(dispatchers=()) -> None:
+    """Log :data:`COMPILING` (INFO), once per process, if calling any of ``dispatchers``
+    compiles (:func:`compiles`); with none given, unconditionally."""
+    if not _announced.is_set() and (not dispatchers or any(map(compiles, dispatchers))):
+        _announced.set()
+        LOG.info(COMPILING)
 
 
 def fits(arrays, ndims) -> bool:

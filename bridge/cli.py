@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import os
 import sys
 from pathlib import Path
@@ -786,10 +787,28 @@ def report(result, quiet: bool, table) -> int:
 OMP_WAIT_POLICY = "PASSIVE"
 
 
+class _Stderr(logging.Handler):
+    """Log lines, bare, on the ``sys.stderr`` of the moment (not the one at set-up)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(self.format(record), file=sys.stderr, flush=True)
+
+
+def show_log(quiet: bool) -> None:
+    """bridge's INFO lines (``bridge.aot.LOG``: "compiling kernels ...") on stderr, or
+    only its warnings with ``--quiet``."""
+    from bridge.aot import LOG as log
+
+    if not any(isinstance(h, _Stderr) for h in log.handlers):
+        log.addHandler(_Stderr())
+    log.setLevel(logging.WARNING if quiet else logging.INFO)
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)  # before libgomp loads
     parser = build_parser()
     args = parser.parse_args(argv)
+    show_log(bool(getattr(args, "quiet", False)))
     try:
         return args.handler(args)
     except ConfigError as e:

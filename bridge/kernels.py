@@ -813,7 +813,10 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
     if serial and has_built_step(cfg):  # every argument float64 (int64 lists), C-contiguous
         aot.compiled().step_serial(W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, *model, *out)
     else:
-        (step_serial if serial else step_parallel)(
+        kernel = step_serial if serial else step_parallel
+        if not kernel.signatures:  # its first call here: the threaded step may be taken
+            aot.announce([kernel])  # first when SUMO's cars join, past runner's forecast
+        kernel(
             tuple(Net(W, b, h)), tuple(Learners(r, v, hd, dest)), br, bv,
             tuple(NeighbourCSR(offsets, nbrs)), tuple(model), tuple(out), later,
         )  # fmt: skip

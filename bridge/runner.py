@@ -16,7 +16,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from bridge import __version__
+from bridge import __version__, aot
 from bridge.backend import BackendError
 from bridge.config import ConfigError, RunConfig
 from bridge.coupling import Coupling, ModelDiverged
@@ -83,12 +83,13 @@ def write_checkpoint(coupling: Coupling, out: Path, keep: int) -> None:
 
 
 def will_compile(config: RunConfig) -> bool:
-    """Whether the run's compiled functions are neither loaded nor in numba's disk cache.
+    """Whether the run's compiled functions are neither loaded nor in numba's disk cache
+    (:func:`bridge.aot.compiles`).
 
     The threaded step (from ``kernels.PARALLEL_PAIRS`` pairs, ``config.world.n``² here;
     never in the build) counts from the start: a run's learners are there by its first
-    steps. Reads numba's cache index through its (internal) ``_cache`` attribute; if that
-    ever changes, it says False rather than fail.
+    steps. SUMO's cars are not known ahead; when they tip a step into the threaded one,
+    :func:`bridge.kernels.step` says so then.
     """
     from bridge import aot, kernels, metrics
 
@@ -98,11 +99,7 @@ def will_compile(config: RunConfig) -> bool:
         dispatchers.append(kernels.step_serial)
     if m.resolved_kernel == "numba" and config.world.n**2 >= kernels.PARALLEL_PAIRS:
         dispatchers.append(kernels.step_parallel)
-    try:
-        return any(not d.signatures and not d._cache._cache_file._load_index()
-                   for d in dispatchers)  # fmt: skip
-    except Exception:
-        return False
+    return any(map(aot.compiles, dispatchers))
 
 
 class _StopFlag:
@@ -150,9 +147,8 @@ def execute(
     # Interrupts are caught from here on, so a Ctrl-C during start-up (SUMO, compiling)
     # still ends with closed outputs.
     with _StopFlag() as stop:
-        if not o.quiet and will_compile(config):
-            # numba compiles on the first step, silently, for ~15 s (then cached on disk)
-            print("compiling kernels, first run only ...", file=sys.stderr, flush=True)
+        if will_compile(config):  # numba compiles on the first step (then cached on disk)
+            aot.announce()
         trace = TraceWriter(out, o.flush_every, o.trace_every, resume_step=resume)
         try:
             coupling = make(trace)

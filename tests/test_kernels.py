@@ -151,6 +151,43 @@ def test_threaded_blocks_give_the_serial_result_bit_for_bit(monkeypatch, mode):
     assert_close(step_arrays(s, dataclasses.replace(cfg, kernel="torch")), threaded)
 
 
+def test_the_threaded_step_says_it_compiles_when_sensed_cars_first_tip_a_step_into_it(
+    monkeypatch, caplog
+):
+    """runner.will_compile forecasts from the learners alone; SUMO's cars can tip a later
+    step into the threaded one (learners x bodies >= PARALLEL_PAIRS), whose first compile
+    takes ~30 s: kernels.step says so then, once a process."""
+    import logging
+    import threading
+
+    from bridge import aot, kernels
+
+    class Uncompiled:  # as numba's dispatcher before its first call, with no disk cache
+        def __init__(self):
+            self.signatures, self.calls = [], 0
+
+        def __call__(self, *args):
+            self.calls += 1
+            self.signatures = ["(compiled)"]
+
+    fake = Uncompiled()
+    cfg = ModelConfig()
+    alone, among = as_numpy(random_input(n=6)), as_numpy(random_input(n=6, k=6))
+    step_arrays(alone, cfg)  # (warm: without the build, the serial step compiles here)
+    monkeypatch.setattr(kernels, "step_parallel", fake)
+    monkeypatch.setattr(kernels, "PARALLEL_PAIRS", 6 * 12)  # 36 pairs alone, 72 among cars
+    monkeypatch.setattr(aot, "compiles", lambda d: not d.signatures)
+    monkeypatch.setattr(aot, "_announced", threading.Event())
+    with caplog.at_level(logging.INFO, logger="bridge"):
+        step_arrays(alone, cfg)
+        assert caplog.messages == [] and fake.calls == 0  # serial: nothing to say
+        step_arrays(among, cfg)
+        step_arrays(among, cfg)
+        assert fake.calls == 2 and caplog.messages == [aot.COMPILING]
+        aot.announce()  # (the runner's forecast, had it been due: said already)
+    assert caplog.messages == [aot.COMPILING]
+
+
 @pytest.mark.parametrize("kernel", ["numba", "torch"])
 @pytest.mark.parametrize("mode", ["elman", "settle-2"])
 def test_a_gradient_clip_that_does_not_bind_changes_nothing(kernel, mode):

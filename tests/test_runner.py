@@ -142,3 +142,18 @@ def test_after_a_crash_the_resumed_loss_table_is_the_unbroken_run_s(tmp_path):
                  "--quiet"]) == 0  # fmt: skip
     assert pq.read_table(part / "loss.parquet").equals(pq.read_table(full / "loss.parquet"))
     assert pq.read_table(part / "trace.parquet").equals(pq.read_table(full / "trace.parquet"))
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_a_run_that_compiles_says_so_on_stderr_unless_quiet(tmp_path, capsys, monkeypatch,
+                                                            quiet):  # fmt: skip
+    import threading
+
+    import bridge.runner as runner
+
+    monkeypatch.setattr(runner, "will_compile", lambda config: True)  # as on a fresh copy
+    monkeypatch.setattr(aot, "_announced", threading.Event())
+    argv = [a for a in SMALL if quiet or a != "--quiet"]
+    assert main([*argv, "--steps", "2", "--out", str(tmp_path / "o")]) == 0
+    said = capsys.readouterr().err.splitlines().count(aot.COMPILING)
+    assert said == (0 if quiet else 1)
