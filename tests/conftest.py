@@ -71,6 +71,24 @@ def spec_file(tmp_path):
     return write
 
 
+def imported_by_default_runs(tmp_path, modules, before: str = "") -> list[bool]:
+    """Which of ``modules`` a fresh process has imported after a 5-step standalone run
+    and a 5-step SUMO run of the main scenario (default flags, ``--quiet``), with the
+    statement ``before`` run first."""
+    from pathlib import Path
+
+    cfg = Path(__file__).parents[1] / "scenarios" / "polygon.sumocfg"
+    k, sumo = str(tmp_path / "k"), str(tmp_path / "s")
+    code = (
+        f"import sys\n{before}\nfrom bridge.cli import main\n"
+        f"main(['kinematic', '--steps', '5', '--quiet', '--out', {k!r}])\n"
+        f"main(['run', {str(cfg)!r}, '--steps', '5', '--quiet', '--out', {sumo!r}])\n"
+        f"print(*[m in sys.modules for m in {list(modules)!r}])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return [w == "True" for w in out.stdout.strip().splitlines()[-1].split()]
+
+
 def kill_after_finished(argv: list[str], out, finished: int = 2) -> dict:
     """Run ``python -m bridge *argv`` in a session of its own and SIGKILL the driver and
     its local Ray together once ``finished`` trial folders under ``out`` hold a summary.

@@ -8,7 +8,7 @@ import sysconfig
 
 import numpy as np
 import pytest
-from conftest import random_input
+from conftest import imported_by_default_runs, random_input
 
 from bridge import aot, metrics
 from bridge.config import ModelConfig
@@ -55,19 +55,7 @@ def test_a_default_run_never_imports_numba(tmp_path):
     """numba costs ~0.25 s to import: with the build, a default run, standalone or in
     SUMO, calls only the build's exports, and bridge's njit functions wait for a first
     call (aot.njit)."""
-    from pathlib import Path
-
-    cfg = Path(aot.__file__).parents[1] / "scenarios" / "polygon.sumocfg"
-    k, sumo = str(tmp_path / "k"), str(tmp_path / "s")
-    code = (
-        "import sys\n"
-        "from bridge.cli import main\n"
-        f"main(['kinematic', '--steps', '5', '--quiet', '--out', {k!r}])\n"
-        f"main(['run', {str(cfg)!r}, '--steps', '5', '--quiet', '--out', {sumo!r}])\n"
-        "print('numba' in sys.modules)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "False"
+    assert imported_by_default_runs(tmp_path, ["numba"]) == [False]
 
 
 def test_the_deferred_njit_functions_become_numba_dispatchers():

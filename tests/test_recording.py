@@ -1,13 +1,10 @@
 """Streamed tables: publishing and resuming hold one row group at a time, lose nothing."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from conftest import imported_by_default_runs
 
 import bridge.recording as recording
 from bridge.recording import TRACE_SCHEMA, TableSink
@@ -90,16 +87,6 @@ def test_arrow_arrays_from_buffers_equal_pyarrows_conversion(values, type):
 def test_a_run_never_imports_pandas(tmp_path):
     """pandas costs 0.3 s a process: a run, standalone (with its trace: strings and bools)
     or in SUMO, and a sweep's trial worker never import it (arrow_array, lazy imports)."""
-    cfg = Path(recording.__file__).parents[1] / "scenarios" / "polygon.sumocfg"
-    k, sumo = str(tmp_path / "k"), str(tmp_path / "s")
-    code = (
-        "import sys\n"
-        "from bridge.sweep import run_trial\n"
-        "from bridge.cli import main\n"
-        f"main(['kinematic', '--steps', '5', '--quiet', '--out', {k!r}])\n"
-        f"main(['run', {str(cfg)!r}, '--steps', '5', '--quiet', '--out', {sumo!r}])\n"
-        "print('pandas' in sys.modules)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "False"
+    before = "from bridge.sweep import run_trial"  # (what a Ray worker imports first)
+    assert imported_by_default_runs(tmp_path, ["pandas"], before) == [False]
     assert pq.read_table(tmp_path / "k" / "trace.parquet").num_rows == 5 * 50  # cars
