@@ -814,8 +814,8 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
         aot.compiled().step_serial(W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, *model, *out)
     else:
         kernel = step_serial if serial else step_parallel
-        if not kernel.signatures:  # its first call here: the threaded step may be taken
-            aot.announce([kernel])  # first when SUMO's cars join, past runner's forecast
+        if not kernel.signatures:  # its first call in this process: it may compile now,
+            aot.announce([kernel])  # mid-run for the threaded step once SUMO's cars join
         kernel(
             tuple(Net(W, b, h)), tuple(Learners(r, v, hd, dest)), br, bv,
             tuple(NeighbourCSR(offsets, nbrs)), tuple(model), tuple(out), later,

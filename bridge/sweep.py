@@ -710,8 +710,8 @@ def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None 
     trials that diverge stop early in every variant alike (the same seeds).
 
     Returns:
-        ``trials, steps, cpus, rounds`` (a dict of times and ratios per round) and each
-        ratio's median over the rounds.
+        ``trials, steps, cpus``, ``rounds`` (a list: each round's times and ratios) and
+        each ratio's median over the rounds.
     """
     trials = bench_trials(count, steps)
     cpus = cpus or os.cpu_count() or 1
