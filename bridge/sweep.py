@@ -661,8 +661,8 @@ def _bench_processes(out: Path, cpus: int, count: int, steps: int) -> dict:
     code = "import sys; from bridge.sweep import bench_share; bench_share(*sys.argv[1:2], " \
         "*map(int, sys.argv[2:]))"  # fmt: skip
     t0 = time.perf_counter()
-    args = [str(out / "processes"), str(cpus), str(count), str(steps)]
-    procs = [subprocess.Popen([sys.executable, "-c", code, args[0], str(i), *args[1:]])
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(out / "processes"), str(i),
+                               str(cpus), str(count), str(steps)])
              for i in range(cpus)]  # fmt: skip
     if any(p.wait() for p in procs):
         raise RuntimeError("sweep bench: a baseline process failed")
