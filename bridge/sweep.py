@@ -59,6 +59,9 @@ if TYPE_CHECKING:  # imported where used: Ray's workers import this module for r
 
 FINAL = ("completed", "diverged")
 STATUSES = ("completed", "diverged", "failed", "timeout")
+#: the engine writes ``results.parquet`` at most this often while trials finish (at the
+#: end always); a killed sweep's rerun reads the rows it missed from the trials' folders
+SAVE_EVERY_S = 2.0
 RESULTS = "results.parquet"
 #: Metrics shown in ``table.md`` and the figures (a search's own metrics are added).
 TABLE_METRICS = ("tau", "loss_plateau", "arrivals", "share_arrived",
@@ -329,6 +332,8 @@ class Engine:
     progress: Progress
     rows: dict = field(default_factory=dict)  # name -> row
     order: list = field(default_factory=list)
+    # (when, seconds it took) of the last write
+    _saved: tuple = field(default=(-math.inf, 0.0), init=False, repr=False)
 
     def run(self, trials: Sequence[Trial]) -> list[dict]:
         """Run the trials not finished yet; the rows of all of them, in order."""
@@ -340,14 +345,29 @@ class Engine:
         while queue or self.dispatcher.busy:
             while queue and self.dispatcher.free > 0:
                 self.dispatcher.submit(queue.popleft())
-            for row in self.dispatcher.wait():
+            rows = self.dispatcher.wait()
+            for row in rows:
                 self.rows[row["trial"]] = row
                 self.progress.add(row)
-                self.save()
+            # the freed CPUs get their next trials before the table is written
+            while queue and self.dispatcher.free > 0:
+                self.dispatcher.submit(queue.popleft())
+            if rows:
+                # a timeout's row is in the table only (a rerun would run it again); any
+                # other row a rerun finds again from its trial's folder
+                self.save(force=any(r["status"] == "timeout" for r in rows))
         return [self.rows[n] for n in names]
 
-    def save(self) -> pd.DataFrame:
-        return write_results([self.rows[n] for n in self.order if n in self.rows], self.out)
+    def save(self, force: bool = True) -> pd.DataFrame | None:
+        """Every row so far into ``results.parquet``; unless ``force``, only if the last
+        write is older than :data:`SAVE_EVERY_S` or 20 times what that write took (each
+        write takes the CPU a trial runs on: ~15 ms for 40 rows here, O(rows) each)."""
+        now = time.perf_counter()
+        if not force and now - self._saved[0] < max(SAVE_EVERY_S, 20 * self._saved[1]):
+            return None
+        df = write_results([self.rows[n] for n in self.order if n in self.rows], self.out)
+        self._saved = (now, time.perf_counter() - now)
+        return df
 
 
 @contextlib.contextmanager
@@ -686,6 +706,9 @@ def _bench_sweep(trials: Sequence[Trial], out: Path, cpus: int) -> dict:
             "total_s": start + sweep + stop,
             "loop_sweep_s": float(rows["wall_time_s"].sum()),
             "engine_s": float((rows["trial_time_s"] - rows["wall_time_s"]).mean()),
+            # each CPU's time between trials: worker start and imports, dispatch, the wait
+            # for the last trial; per trial
+            "idle_s": float(sweep * cpus - rows["trial_time_s"].sum()) / len(rows),
             "diverged": int((rows["status"] == "diverged").sum())}  # fmt: skip
 
 
@@ -706,7 +729,9 @@ def sweep_bench(out: Path, count: int = 40, steps: int = 3000, cpus: int | None 
     start-up too (laxer by 0.3 × start-up against 1.3; reported before round 5);
     ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
     processes on the same loaded machine. ``engine_s`` is the mean per-trial time outside
-    the run loop (set-up, writing, dispatch) in (c), beside the same in (a). Faithful
+    the run loop (set-up, writing) in (c), beside the same in (a); ``idle_s`` is the CPUs'
+    time in (c) outside every trial (worker start, imports, dispatch, the wait for the
+    last trial), per trial. Faithful
     trials that diverge stop early in every variant alike (the same seeds).
 
     Returns:
@@ -752,7 +777,8 @@ def bench_report(b: dict) -> str:
             f"  sweep / (back to back / {cpus} + start-up) = {r['ratio_startup_scaled']:.2f}",
             f"  sweep trials / plain processes    = {r['ratio_processes']:.2f}",
             f"  per trial outside the run loop: {r['engine_s']:.3f} s in the sweep, "
-            f"{r['engine_serial_s']:.3f} s back to back",
+            f"{r['engine_serial_s']:.3f} s back to back; a CPU's time between trials "
+            f"{r['idle_s']:.3f} s a trial",
         ]  # fmt: skip
     each = ", ".join(f"{r['ratio_issue']:.2f}" for r in b["rounds"])
     lines += [f"median over the rounds ({each}): (sweep - start-up) / (back to back / {cpus}) "

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
+import pytest
 from conftest import kill_after_finished
 
 from bridge import sweep as W
@@ -97,8 +98,8 @@ def test_killed_sweep_loses_only_running_trials(tmp_path, ray_local, spec_file):
     argv = ["sweep", str(spec), "--out", str(out), "--cpus", "2", "--quiet"]
     finished = kill_after_finished(argv, out)
     assert 2 <= len(finished) < 8, "the kill should land mid-sweep"
-    # written after every result the driver received: the kill may land before the first
-    # (the trials' own folders hold their summaries, and the rerun takes them from there)
+    # written every few seconds while trials end: the kill may land before the first (the
+    # trials' own folders hold their summaries, and the rerun takes them from there)
     table = out / "results.parquet"
     before = pd.read_parquet(table) if table.exists() else pd.DataFrame({"status": []})
     assert set(before["status"]) <= {"completed"} and len(before) <= len(finished)
@@ -240,6 +241,9 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
             assert np.isfinite(r[k]) and r[k] > 0, k
         # the issue: sweep <= 1.3 x (back to back / 2) + Ray's start-up, as a ratio to 1.3
         assert r["ratio_issue"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
+    for k, r in enumerate(b["rounds"], 1):  # 2 CPUs' time outside the 2 trials, per trial
+        inside = pd.read_parquet(tmp_path / f"round-{k}" / "sweep" / W.RESULTS)["trial_time_s"]
+        assert 0 < r["idle_s"] == pytest.approx((2 * r["sweep_s"] - inside.sum()) / 2)
     assert b["ratio_issue"] == sum(r["ratio_issue"] for r in b["rounds"]) / 2  # (median of 2)
 
     def written(k, variant):  # the same trials, the same outputs; when
@@ -282,3 +286,63 @@ def test_a_kinematic_trial_runs_on_one_thread_without_loading_torch(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["completed", "False", "1"]
+
+
+class _Instant:
+    """A dispatcher whose trials end as soon as they are submitted, in that order."""
+
+    def __init__(self, out, statuses):
+        self.out, self.statuses, self.done = out, list(statuses), []
+
+    @property
+    def free(self) -> int:
+        return 2 - len(self.done)
+
+    @property
+    def busy(self) -> bool:
+        return bool(self.done)
+
+    def submit(self, trial) -> None:
+        self.done.append(W.trial_row(trial, self.out / trial.name, None,
+                                     status=self.statuses.pop(0)))  # fmt: skip
+
+    def wait(self) -> list[dict]:
+        rows, self.done = self.done, []
+        return rows
+
+
+def _engine_writes(tmp_path, monkeypatch, statuses) -> tuple[list[list[str]], list[int]]:
+    """The statuses in each results.parquet write of a sweep whose trials end at once, and
+    how many trials were running at each write."""
+    writes, running = [], []
+    real = W.write_results
+    dispatcher = _Instant(tmp_path, statuses)
+
+    def counted(rows, out):
+        writes.append([r["status"] for r in rows])
+        running.append(len(dispatcher.done))
+        return real(rows, out)
+
+    monkeypatch.setattr(W, "write_results", counted)
+    monkeypatch.setattr(W, "SAVE_EVERY_S", 3600.0)  # however slow the machine
+    trials = W.bench_trials(len(statuses), 5)
+    eng = W.Engine(tmp_path, dispatcher, W.Progress(len(trials), [], True))
+    eng.order = [t.name for t in trials]
+    eng.run(trials)
+    eng.save()  # as engine() does at the end
+    return writes, running
+
+
+def test_results_are_written_at_most_every_few_seconds_while_trials_end(tmp_path, monkeypatch):
+    writes, running = _engine_writes(tmp_path, monkeypatch, ["completed"] * 10)
+    # the first two rows, then the end's: 2 writes on the trials' CPUs, not 10
+    assert [len(w) for w in writes] == [2, 10]
+    assert running == [2, 0]  # the freed CPUs had their next trials before the first write
+    assert len(pd.read_parquet(tmp_path / W.RESULTS)) == 10
+
+
+def test_a_timeout_row_is_written_at_once(tmp_path, monkeypatch):
+    # a timed-out trial leaves no summary: its row is in the table or nowhere
+    writes, _ = _engine_writes(tmp_path, monkeypatch, ["completed"] * 4 + ["timeout", "completed"])
+    assert [len(w) for w in writes] == [2, 6, 6]
+    assert writes[1][4] == "timeout"
