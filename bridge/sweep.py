@@ -342,16 +342,18 @@ class Engine:
         known = set(self.order)
         self.order += [n for n in names if n not in known]
         queue = collections.deque(todo)
-        while queue or self.dispatcher.busy:
+
+        def fill() -> None:
             while queue and self.dispatcher.free > 0:
                 self.dispatcher.submit(queue.popleft())
+
+        fill()
+        while self.dispatcher.busy:
             rows = self.dispatcher.wait()
             for row in rows:
                 self.rows[row["trial"]] = row
                 self.progress.add(row)
-            # the freed CPUs get their next trials before the table is written
-            while queue and self.dispatcher.free > 0:
-                self.dispatcher.submit(queue.popleft())
+            fill()  # the freed CPUs get their next trials before the table is written
             if rows:
                 # a timeout's row is in the table only (a rerun would run it again); any
                 # other row a rerun finds again from its trial's folder
