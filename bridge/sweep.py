@@ -12,8 +12,10 @@ suggestions batch by batch; ``bridge reproduce`` is a front end on it too.
 - Nothing finished is lost: a trial is finished when its folder holds a ``summary.json``
   with status completed or diverged (or the last ``results.parquet`` says it timed out),
   and a rerun into the same ``--out`` reuses it. ``results.parquet`` is replaced
-  atomically after every result, so a sweep killed at any moment loses only the trials
-  that were running; their half-written folders are removed when they run again.
+  atomically every :data:`SAVE_EVERY_S` while trials end, at once after a timeout and at
+  the end, so a sweep killed at any moment loses only the trials that were running (a
+  rerun reads the rows the table missed from their folders); their half-written folders
+  are removed when they run again.
 - At most as many trials are submitted as there are CPUs for them (Ray's pattern for
   bounding pending tasks), so a trial's submission is its start and the per-trial
   timeout (``ray.cancel(force=True)``) measures its own run only.
