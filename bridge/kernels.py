@@ -449,6 +449,10 @@ def _rank_one_update(net, lo, hi, model, scr, out):
     W, b, mode, eta, clip = net.W, net.b, model.mode, model.eta, model.clip
     ys, ss, gw = scr.ys, scr.ss, scr.gw
     W_out, b_out, gnorm = out.W, out.b, out.grad_norm
+    # the rows' length as a runtime value: LLVM unrolls the loop over a row's 28 senders
+    # into scalar code when it knows that length, and vectorises it when it does not (a
+    # step at N = 50 ~10 us faster here, bench.md; numba leaves LLVM's SLP off)
+    ns = ss.shape[2]
     g = np.empty(_NR)
     for i in range(lo, hi):
         q = i - lo
@@ -474,10 +478,12 @@ def _rank_one_update(net, lo, hi, model, scr, out):
         scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
         for k in range(_NR):
             row = 1 if mode == MODE_ELMAN and k >= _NH else 0
-            gk = g[k]
-            b_out[i, k] = b[i, k] - eta * (gk * scale)
-            for j in range(_NS):
-                W_out[i, k, j] = W[i, k, j] - eta * ((gk * ss[q, row, j]) * scale)
+            # eta ((g_k x_j) scale) computed as (eta (g_k scale)) x_j, which is what LLVM
+            # made of the former (reassoc): the same bits, the scalar out of the loop
+            step = eta * (g[k] * scale)
+            b_out[i, k] = b[i, k] - step
+            for j in range(ns):
+                W_out[i, k, j] = W[i, k, j] - step * ss[q, row, j]
         gnorm[i] = norm
 
 
@@ -490,6 +496,7 @@ def _settle_update(net, lo, hi, model, scr, out):
     ys, ss, gw = scr.ys, scr.ss, scr.gw
     W_out, b_out, gnorm = out.W, out.b, out.grad_norm
     gW = np.empty((_NR, _NS))
+    ns = ss.shape[2]  # a runtime length: the loops over it vectorise (_rank_one_update)
     gb = np.empty(_NR)
     gy = np.empty(_NR)
     nxt = np.empty(_NR)
@@ -500,14 +507,14 @@ def _settle_update(net, lo, hi, model, scr, out):
         for r in range(_NR):
             gb[r] = 0.0
             gy[r] = 0.0
-            for j in range(_NS):
+            for j in range(ns):
                 gW[r, j] = 0.0
         gy[_NH], gy[_NH + 1] = gw[q, 0], gw[q, 1]
         for k in range(K - 1, -1, -1):
             for r in range(_NR):
                 if gy[r] != 0.0:
                     gb[r] += gy[r]
-                    for j in range(_NS):
+                    for j in range(ns):
                         gW[r, j] += gy[r] * ss[q, k, j]
             if k == 0:
                 break
@@ -531,7 +538,7 @@ def _settle_update(net, lo, hi, model, scr, out):
         scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
         for r in range(_NR):
             b_out[i, r] = b[i, r] - eta * (gb[r] * scale)
-            for j in range(_NS):
+            for j in range(ns):
                 W_out[i, r, j] = W[i, r, j] - eta * (gW[r, j] * scale)
         gnorm[i] = norm
 
