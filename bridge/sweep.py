@@ -362,16 +362,15 @@ class Engine:
                 self.save(force=any(r["status"] == "timeout" for r in rows))
         return [self.rows[n] for n in names]
 
-    def save(self, force: bool = True) -> pd.DataFrame | None:
+    def save(self, force: bool = True) -> None:
         """Every row so far into ``results.parquet``; unless ``force``, only if the last
         write is older than :data:`SAVE_EVERY_S` or 20 times what that write took (each
         write takes the CPU a trial runs on: ~15 ms for 40 rows here, O(rows) each)."""
         now = time.perf_counter()
         if not force and now - self._saved[0] < max(SAVE_EVERY_S, 20 * self._saved[1]):
-            return None
-        df = write_results([self.rows[n] for n in self.order if n in self.rows], self.out)
+            return
+        write_results([self.rows[n] for n in self.order if n in self.rows], self.out)
         self._saved = (now, time.perf_counter() - now)
-        return df
 
 
 @contextlib.contextmanager
