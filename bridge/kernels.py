@@ -480,10 +480,10 @@ def _rank_one_update(net, lo, hi, model, scr, out):
             row = 1 if mode == MODE_ELMAN and k >= _NH else 0
             # eta ((g_k x_j) scale) computed as (eta (g_k scale)) x_j, which is what LLVM
             # made of the former (reassoc): the same bits, the scalar out of the loop
-            step = eta * (g[k] * scale)
-            b_out[i, k] = b[i, k] - step
+            descent = eta * (g[k] * scale)
+            b_out[i, k] = b[i, k] - descent
             for j in range(ns):
-                W_out[i, k, j] = W[i, k, j] - step * ss[q, row, j]
+                W_out[i, k, j] = W[i, k, j] - descent * ss[q, row, j]
         gnorm[i] = norm
 
 
