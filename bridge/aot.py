@@ -54,8 +54,8 @@ _CONTACTS = "Tuple((i8[:, ::1], f8))(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], b
 # the loop's other kernels, all @njit with default flags: (module, function, signature)
 _SMALL = {
     "all_finite": ("kernels", "all_finite", f"b1({_A2}, {_A1}, {_A2}, {_A2}, {_A2}, {_A2})"),
-    "arrived": ("metrics", "_arrived", f"Tuple((b1[::1], i8))({_A2}, {_A2}, f8)"),
-    "column_means": ("metrics", "_column_means", f"f8[::1]({_A2})"),
+    "arrived": ("metrics", "_arrived", f"i8({_A2}, {_A2}, f8, b1[::1])"),
+    "column_means": ("metrics", "_column_means", f"void({_A2}, {_A1})"),
     "max_diagonal": ("metrics", "_max_diagonal", f"f8({_A1}, {_A1})"),
     "tally": ("metrics", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
     "build_csr": ("neighbours", "build_csr", f"Tuple((i8[::1], i8[::1]))({_A2}, i8, f8)"),
@@ -83,7 +83,8 @@ _LOADING = threading.Lock()  # one load at a time (two threads' first calls)
 
 
 class Jit:
-    """``numba.njit(**options)(py_func)``, made on first use.
+    """``numba.njit(**options)(py_func)``, made on first use (``options`` None:
+    ``numba.extending.intrinsic(py_func)``, see :func:`intrinsic`).
 
     Calling it, or reading an attribute numba's dispatcher has (``signatures``,
     ``_cache``, ...), runs :func:`load`, which makes every Jit's dispatcher and puts them
@@ -112,6 +113,12 @@ def njit(**options):
     return lambda py_func: Jit(py_func, options)
 
 
+def intrinsic(typer) -> Jit:
+    """The decorator ``numba.extending.intrinsic``, deferred as :func:`njit` is: an
+    intrinsic is callable from njit code only, so it is made when they are."""
+    return Jit(typer, None)
+
+
 def load(jit: Jit | None = None):
     """Import numba, make the dispatcher of every :class:`Jit` that has none, and put
     each in place of its Jit (and numba's ``prange`` in place of :data:`prange`) in every
@@ -121,11 +128,13 @@ def load(jit: Jit | None = None):
         ``jit``'s dispatcher (None without ``jit``).
     """
     import numba
+    from numba.extending import intrinsic as make_intrinsic
 
     with _LOADING:
         for j in _DEFERRED:
             if j.dispatcher is None:
-                j.dispatcher = numba.njit(**j.options)(j.py_func)
+                make = make_intrinsic if j.options is None else numba.njit(**j.options)
+                j.dispatcher = make(j.py_func)
         for name, module in list(sys.modules.items()):
             space = getattr(module, "__dict__", None)  # (None: an import blocked, as tests do)
             if space is None or not (name == "bridge" or name.startswith("bridge.")):

@@ -66,7 +66,7 @@ PARALLEL_PAIRS = 40_000
 BLOCK = 64  # particles per task of the threaded step (its scratch stays in cache)
 _NO_OFFSETS, _NO_NEIGHBOURS = np.zeros(1, np.int64), np.zeros(0, np.int64)
 _NH, _NI, _NR, _NS = N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS
-assert _NS % 4 == 0  # _receivers sums the senders in four interleaved parts
+assert _NS % 4 == 0  # _row_dot sums the senders in four interleaved parts
 
 #: The step's scalars. lam1, lam2, eta, eps, v_max: MODEL.md's; floor, floor2: the distance
 #: floor and its square; shift: eps for first-order estimates of the others, 0 for zeroth
@@ -358,6 +358,69 @@ def loss_sums(lo, hi, rho, u, bod, nbr, model, out):
         out[q, 4], out[q, 5], out[q, 6], out[q, 7] = a2x, a2y, a3x, a3y
 
 
+@aot.intrinsic
+def _row_dot(typingctx, W, i, k, ss, q, srow):
+    """W[i, k] . ss[q, srow] over the _NS senders in float64, as four partial sums, each a
+    chain of fused multiply-adds: a_l = fma(W[.., 4m + l], ss[.., 4m + l], a_l) for m = 0,
+    1, ... from a_l = 0, then (a0 + a1) + (a2 + a3).
+
+    That is the scalar loop this replaced (four interleaved sums: one 28-term chain is
+    latency-bound), operation for operation, so the bits are that loop's (tested); here
+    the four sums are the lanes of one vector. LLVM had kept that loop scalar, two loads
+    per multiply-add (numba leaves LLVM's SLP vectoriser off; turned on for everything, it
+    changes other kernels' bits): the built step at N = 50 took 139 us against 123 now.
+
+    Args:
+        W: ``[n, _NR, _NS]`` float64, or float32 (``--dtype float32``: widened, as the
+            scalar loop's products were); ss: ``[block, rows, _NS]`` float64 scratch; both
+            C-contiguous. i, k, q, srow: integer indices.
+    """
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.core.errors import TypingError
+
+    if not (
+        all(isinstance(a, types.Array) and a.layout == "C" and a.ndim == 3 for a in (W, ss))
+        and W.dtype in (types.float32, types.float64)
+        and ss.dtype == types.float64
+    ):
+        raise TypingError("_row_dot takes C-contiguous 3-d arrays: float32/64 W, float64 ss")
+
+    def codegen(context, builder, sig, args):
+        f8 = ir.VectorType(ir.DoubleType(), 4)
+        rows = []
+        for a, inds in ((0, (1, 2)), (3, (4, 5))):  # W[i, k, :] and ss[q, srow, :]
+            ty = sig.args[a]
+            at = [context.cast(builder, args[j], sig.args[j], types.intp) for j in inds]
+            first = cgutils.get_item_pointer(
+                context,
+                builder,
+                ty,
+                context.make_array(ty)(context, builder, args[a]),
+                [*at, context.get_constant(types.intp, 0)],
+            )
+            lanes = ir.VectorType(context.get_value_type(ty.dtype), 4)
+            # aligned to one element only: a row need not start on a 32-byte boundary
+            rows.append(
+                (builder.bitcast(first, lanes.as_pointer()), context.get_abi_sizeof(lanes.element))
+            )
+        fma = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(f8, [f8] * 3), "llvm.fma.v4f64"
+        )
+        acc = ir.Constant(f8, [0.0] * 4)
+        for m in range(_NS // 4):
+            at = [context.get_constant(types.intp, m)]
+            w, x = (builder.load(builder.gep(row, at), align=size) for row, size in rows)
+            if w.type != f8:  # float32 W
+                w = builder.fpext(w, f8)
+            acc = builder.call(fma, [w, x, acc])
+        a0, a1, a2, a3 = (builder.extract_element(acc, context.get_constant(types.int32, j))
+                          for j in range(4))  # fmt: skip
+        return builder.fadd(builder.fadd(a0, a1), builder.fadd(a2, a3))
+
+    return types.float64(W, i, k, ss, q, srow), codegen
+
+
 @njit(cache=True, error_model="numpy", fastmath=_SUMS)
 def _receivers(net, lo, hi, ss, srow, klo, khi, ys, yrow):
     """ys[q, yrow, k] = b[i, k] + W[i, k] . ss[q, srow] for klo <= k < khi, lo <= i < hi;
@@ -366,14 +429,7 @@ def _receivers(net, lo, hi, ss, srow, klo, khi, ys, yrow):
     for i in range(lo, hi):
         q = i - lo
         for k in range(klo, khi):
-            # four partial sums: LLVM leaves a 28-term reduction mostly scalar (1.4x, measured)
-            a0 = a1 = a2 = a3 = 0.0
-            for j in range(0, _NS, 4):
-                a0 += W[i, k, j] * ss[q, srow, j]
-                a1 += W[i, k, j + 1] * ss[q, srow, j + 1]
-                a2 += W[i, k, j + 2] * ss[q, srow, j + 2]
-                a3 += W[i, k, j + 3] * ss[q, srow, j + 3]
-            ys[q, yrow, k] = b[i, k] + ((a0 + a1) + (a2 + a3))
+            ys[q, yrow, k] = b[i, k] + _row_dot(W, i, k, ss, q, srow)
 
 
 @njit(cache=True, error_model="numpy")

@@ -198,14 +198,14 @@ def min_centre_distance(centres: np.ndarray) -> float:
     return float(d[:, 1].min())
 
 
+# (the caller's output arrays: an array the build's export returns costs ~3 us to box)
 @njit(cache=True)
-def _arrived(r, dest, radius):
-    out = np.empty(r.shape[0], np.bool_)
+def _arrived(r, dest, radius, out):
     count = 0
     for k in range(r.shape[0]):
         out[k] = math.hypot(r[k, 0] - dest[k, 0], r[k, 1] - dest[k, 1]) <= radius
         count += out[k]
-    return out, count
+    return count
 
 
 def arrived(r: np.ndarray, dest: np.ndarray, radius: float) -> tuple[np.ndarray, int]:
@@ -217,16 +217,19 @@ def arrived(r: np.ndarray, dest: np.ndarray, radius: float) -> tuple[np.ndarray,
     Returns:
         ``([n] bool, how many)``.
     """
-    return aot.pick("arrived", _arrived, (r, dest), (2, 2))(r, dest, float(radius))
+    out = np.empty(len(r), bool)
+    return out, aot.pick("arrived", _arrived, (r, dest), (2, 2))(r, dest, float(radius), out)
 
 
 @njit(cache=True)
-def _column_means(a):
-    out = np.zeros(a.shape[1])
+def _column_means(a, out):
+    for k in range(a.shape[1]):
+        out[k] = 0.0
     for i in range(a.shape[0]):
         for k in range(a.shape[1]):
             out[k] += a[i, k]
-    return out / a.shape[0]
+    for k in range(a.shape[1]):
+        out[k] /= a.shape[0]
 
 
 def exponential(t, a, tau, c):
@@ -610,8 +613,12 @@ class RunMetrics:
         # (the loop checks the step is finite before it records it)
         if scored is not None:
             loss = loss[scored]
-        means = aot.pick("column_means", _column_means, (loss,), (2,))
-        self.record_loss(means(loss).tolist() if len(loss) else [math.nan] * 4)
+        if len(loss):
+            means = np.empty(loss.shape[1])
+            aot.pick("column_means", _column_means, (loss,), (2,))(loss, means)
+            self.record_loss(means.tolist())
+        else:
+            self.record_loss([math.nan] * 4)
         self.particle_steps += len(ids)
         if ids is not self._last_ids:  # the same id array while the set is unchanged
             self.seen_ids.update(map(str, ids.tolist() if isinstance(ids, np.ndarray) else ids))

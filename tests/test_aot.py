@@ -60,9 +60,11 @@ def test_a_default_run_never_imports_numba(tmp_path):
 
 def test_the_deferred_njit_functions_become_numba_dispatchers():
     """On first use every aot.njit function of bridge is replaced, in its module, by its
-    dispatcher (numba resolves callees among a module's globals), and the threaded step's
-    prange by numba's: with the builtin range it would run serially, silently."""
+    dispatcher (numba resolves callees among a module's globals), an aot.intrinsic by
+    numba's intrinsic, and the threaded step's prange by numba's: with the builtin range
+    it would run serially, silently."""
     import numba
+    from numba.core.extending import _Intrinsic
     from numba.core.registry import CPUDispatcher
 
     from bridge import kernels, neighbours, units
@@ -72,6 +74,7 @@ def test_the_deferred_njit_functions_become_numba_dispatchers():
     for f in (kernels.step_serial, kernels._blocks, kernels.pair, metrics._contacts,
               metrics._tally, neighbours.build_csr, units._model_to_sumo):  # fmt: skip
         assert isinstance(f, CPUDispatcher), f
+    assert isinstance(kernels._row_dot, _Intrinsic)  # aot.intrinsic
     assert kernels._blocks.targetoptions["parallel"] is True
 
 
@@ -201,10 +204,14 @@ def test_the_built_loop_kernels_are_the_jit_ones():
         assert built.all_finite(*bad) is kernels.all_finite(*bad) is False, k
     r, dest = rng.uniform(0, 100, (n, 2)), rng.uniform(0, 100, (n, 2))
     dest.flags.writeable = False  # as the loop passes it
-    got, want = built.arrived(r, dest, 30.0), metrics._arrived(r, dest, 30.0)
-    assert np.array_equal(got[0], want[0]) and got[1] == want[1] > 0
+    got, want = np.ones(n, bool), np.zeros(n, bool)
+    assert built.arrived(r, dest, 30.0, got) == metrics._arrived(r, dest, 30.0, want) > 0
+    assert np.array_equal(got, want)
     loss = rng.normal(size=(n, 4)) * 1e6
-    assert np.array_equal(built.column_means(loss), metrics._column_means(loss))
+    got, want = np.full(4, np.nan), np.full(4, np.inf)
+    built.column_means(loss, got)
+    metrics._column_means(loss, want)
+    assert np.array_equal(got, want)
     lengths, widths = rng.uniform(3, 6, n), rng.uniform(1, 3, n)
     assert built.max_diagonal(lengths, widths) == metrics._max_diagonal(lengths, widths)
     pairs = metrics._sorted_pairs(rng.integers(0, n, (60, 2)))
