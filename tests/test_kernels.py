@@ -489,32 +489,32 @@ def _fma(a: float, b: float, c: float) -> float:
 def test_receivers_sum_in_four_chains_of_fused_multiply_adds_bit_for_bit(dtype):
     """The network passes' dot products keep the summation order the outputs were measured
     with (bench.md, round 9): a_l = fma(W[j], x[j], a_l) over j = l, l + 4, ... from 0,
-    then b + ((a0 + a1) + (a2 + a3)), computed here exactly and rounded once per step.
-    Magnitudes spread over 10^+-1, so that a plain multiply-then-add, or any other order,
-    gives other bits (checked below)."""
+    then b + ((a0 + a1) + (a2 + a3)), computed here exactly, rounded once per FMA. The
+    magnitudes spread over 10^+-1, so that unfused sums give other bits (checked)."""
     rng = np.random.default_rng(7)
-    n, rows = 3, 2
-    spread = lambda *shape: rng.normal(0, 1, shape) * 10.0 ** rng.uniform(-1, 1, shape)  # noqa: E731
+
+    def spread(*shape):
+        return rng.normal(0, 1, shape) * 10.0 ** rng.uniform(-1, 1, shape)
+
+    n, rows, klo = 3, 2, 3
     W = spread(n, 26, 28).astype(dtype)  # float32 W (--dtype float32), float64 scratch
     b, ss = spread(n, 26).astype(dtype), spread(n, rows, 28)
     ys = np.zeros((n, rows, 26))
-    net = K.Net(W, b, np.zeros((n, 24), dtype))
-    K._receivers(net, np.int64(0), np.int64(n), ss, np.int64(1), np.int64(3), np.int64(26),
-                 ys, np.int64(0))  # fmt: skip
+    K._receivers(K.Net(W, b, np.zeros((n, 24), dtype)), np.int64(0), np.int64(n), ss,
+                 np.int64(1), np.int64(klo), np.int64(26), ys, np.int64(0))  # fmt: skip
     unfused = 0
     for i in range(n):
-        for k in range(26):
+        for k in range(klo, 26):
             w, x = W[i, k].astype(np.float64).tolist(), ss[i, 1].tolist()
             a, p = [0.0] * 4, [0.0] * 4
             for j in range(28):
                 a[j % 4] = _fma(w[j], x[j], a[j % 4])
                 p[j % 4] = p[j % 4] + w[j] * x[j]
             want = float(b[i, k]) + ((a[0] + a[1]) + (a[2] + a[3]))
-            got = ys[i, 0, k] if k >= 3 else 0.0
-            assert k < 3 or got == want, (i, k, got, want)
+            assert ys[i, 0, k] == want, (i, k)
             unfused += want != float(b[i, k]) + ((p[0] + p[1]) + (p[2] + p[3]))
     assert unfused > 10  # the data tells a fused sum from an unfused one
-    assert (ys[:, 0, :3] == 0).all() and (ys[:, 1] == 0).all()  # only the rows asked for
+    assert (ys[:, 0, :klo] == 0).all() and (ys[:, 1] == 0).all()  # only the rows asked for
 
 
 @pytest.mark.parametrize("clip", [None, 0.05])
