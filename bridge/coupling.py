@@ -91,6 +91,15 @@ def make_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(world), np.random.default_rng(net)
 
 
+def _all_finite(out: PolicyOutput, names: tuple[str, ...]) -> bool:
+    """Whether the six fields ``names`` of ``out`` (``CHECKED``'s ranks, or ``[n]`` in the
+    second place: grad_norm) are finite, in one compiled call (W ``[n, 26, 28]`` in the
+    second place goes as a flat view)."""
+    fields = [getattr(out, q) for q in names]
+    fields[1] = fields[1].reshape(-1)
+    return aot.pick("all_finite", all_finite, fields, (2, 1, 2, 2, 2, 2))(*fields)
+
+
 class Coupling:
     """Owns the loop of one run.
 
@@ -389,18 +398,26 @@ class Coupling:
     def _check_finite(self, out: PolicyOutput, ids, pol: Policy) -> None:
         """Stop with :class:`ModelDiverged` if a field of ``pol.checked`` is not finite.
 
-        One compiled call over ``pol.quick_checked`` (or ``checked``) proves them finite;
-        only if it does not, the fields of ``checked`` are searched for the culprit (a
-        quick field such as grad_norm may fail where every checked one is finite).
+        One compiled call over ``pol.quick_checked`` (or ``checked``) proves them finite.
+        A quick field such as grad_norm may fail where every checked one is finite: a
+        particle whose state grows towards divergence makes its gradient norm NaN (0 x inf)
+        for thousands of steps while its W stays as it was. Then one compiled call over
+        ``checked`` decides, and only if that fails too are the fields searched for the
+        culprit (numpy, ~8x the cost of the compiled pass at N = 50).
         """
         if not len(ids):
             return
         checked = pol.checked
         quick = getattr(pol, "quick_checked", None) or checked
-        if len(quick) == len(CHECKED):
-            fields = [getattr(out, q) for q in quick]
-            if aot.pick("all_finite", all_finite, fields, (2, 1, 2, 2, 2, 2))(*fields):
-                return
+        if len(quick) == len(CHECKED) and _all_finite(out, quick):
+            return
+        if quick is not checked and len(checked) == len(CHECKED) and _all_finite(out, checked):
+            return
+        self._culprit(out, ids, checked)
+
+    def _culprit(self, out: PolicyOutput, ids, checked) -> None:
+        """Raise :class:`ModelDiverged` naming the first particle and field of ``checked``
+        that is not finite (none: return)."""
         for what in checked:
             a = getattr(out, what)
             bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(1)

@@ -274,6 +274,11 @@ def test_the_quick_finiteness_proof_falls_back_to_the_checked_fields():
 
     ids = np.array(["a", "b", "c", "d"])
     sim._check_finite(out, ids, Quick())  # the proof fails, W is finite: goes on
+    searched = []
+    sim._culprit = lambda *a: searched.append(a)  # the numpy search, ~8x the compiled pass
+    sim._check_finite(out, ids, Quick())
+    assert searched == []  # a compiled pass over the checked fields decided
+    del sim._culprit
     out.W[2, 3, 4] = np.nan
     with pytest.raises(ModelDiverged, match="W of particle c is not finite"):
         sim._check_finite(out, ids, Quick())
