@@ -831,26 +831,38 @@ def has_built_step(cfg) -> bool:
 
 
 def step(s, cfg, neighbours=None, key=None, buffers=None):
-    """Run the compiled step on numpy arrays; returns a :class:`bridge.learner.StepOutput`
-    of numpy arrays.
+    """:func:`step_outputs` of a :class:`bridge.learner.StepInput` of numpy arrays (one
+    float dtype), as a :class:`bridge.learner.StepOutput` of numpy arrays."""
+    return StepOutput(*step_outputs(s.W, s.b, s.h, s.r, s.v, s.heading, s.dest, s.sensed_r,
+                                    s.sensed_v, cfg, neighbours, key, buffers))  # fmt: skip
+
+
+def step_outputs(W, b, h, r, v, heading, dest, sensed_r, sensed_v, cfg, neighbours=None,
+                 key=None, buffers=None) -> Outputs:  # fmt: skip
+    """Run the compiled step on numpy arrays.
 
     Args:
-        s: a :class:`bridge.learner.StepInput` of numpy arrays (one float dtype).
+        W, b, h: ``[n, 26, 28]``, ``[n, 26]``, ``[n, 24]`` parameters and hidden state.
+        r, v, heading, dest: ``[n, 2]`` the learning particles at t (model units).
+        sensed_r, sensed_v: ``[m, 2]`` the other bodies they sense.
         cfg: the :class:`bridge.config.ModelConfig`.
         neighbours: a :class:`bridge.neighbours.NeighbourList` when ``cfg.cutoff`` is set.
         key: identity of the bodies (ids), so the list is rebuilt when they change.
         buffers: optional ``(W, b, h)`` arrays to write the new parameters into (the
             caller guarantees nobody else holds them); fresh arrays otherwise. At large n
             the page faults of fresh arrays cost more than the step itself.
+
+    Returns:
+        :data:`Outputs`: the fields of :class:`bridge.learner.StepOutput`, in its order.
     """
     dt = np.float64 if cfg.dtype == "float64" else np.float32
-    r, v, hd, dest = (np.ascontiguousarray(a, dtype=dt) for a in (s.r, s.v, s.heading, s.dest))
-    if len(s.sensed_r):
-        br = np.concatenate((r, np.asarray(s.sensed_r, dt).reshape(-1, 2)))
-        bv = np.concatenate((v, np.asarray(s.sensed_v, dt).reshape(-1, 2)))
+    r, v, hd, dest = (np.ascontiguousarray(a, dtype=dt) for a in (r, v, heading, dest))
+    if len(sensed_r):
+        br = np.concatenate((r, np.asarray(sensed_r, dt).reshape(-1, 2)))
+        bv = np.concatenate((v, np.asarray(sensed_v, dt).reshape(-1, 2)))
     else:
         br, bv = r, v
-    W, b, h = (np.ascontiguousarray(a, dtype=dt) for a in (s.W, s.b, s.h))
+    W, b, h = (np.ascontiguousarray(a, dtype=dt) for a in (W, b, h))
     n = len(r)
     if cfg.cutoff is not None:
         offsets, nbrs = neighbours.lists(br, bv, n, key)
@@ -883,4 +895,4 @@ def step(s, cfg, neighbours=None, key=None, buffers=None):
             tuple(Net(W, b, h)), tuple(Learners(r, v, hd, dest)), br, bv,
             tuple(NeighbourCSR(offsets, nbrs)), tuple(model), tuple(out), later,
         )  # fmt: skip
-    return StepOutput(*out)  # the same fields in the same order (tested)
+    return out

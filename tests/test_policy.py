@@ -223,3 +223,37 @@ def test_circle_benchmarks_are_rvo2_circles():
         ok = rectangles_overlap(layout.r[:-1], layout.heading[:-1], 260, 140,
                                 layout.r[1:], layout.heading[1:], 260, 140)  # fmt: skip
         assert not ok.any()
+
+
+@pytest.mark.parametrize("cutoff", [None, 1500.0])
+def test_the_learned_policy_is_the_compiled_step_bit_for_bit(cutoff):
+    """LearnedPolicy calls the compiled kernel without a StepInput and a StepOutput between:
+    its outputs are learner.step_arrays' on the same arrays, bit for bit, sensed bodies and
+    the cut-off's neighbour list included."""
+    from bridge.learner import StepInput, step_arrays
+    from bridge.neighbours import NeighbourList
+    from bridge.network import init_parameters
+
+    rng = np.random.default_rng(3)
+    n, m = 6, 3
+    W, b = init_parameters(rng, n)
+    h = rng.normal(size=(n, 24))
+    r, dest, sr = (rng.uniform(0.0, 3000.0, (k, 2)) for k in (n, n, m))
+    v, sv = rng.normal(size=(n, 2)) * 0.3, rng.normal(size=(m, 2)) * 0.3
+    heading = v / np.hypot(*v.T)[:, None]
+    model = ModelConfig(cutoff=cutoff)
+    pol = P.LearnedPolicy(RunConfig(model=model))
+    assert pol.compiled
+    ids = np.array([f"l{i}" for i in range(n)], dtype=object)
+    others = np.array([f"s{i}" for i in range(m)], dtype=object)
+    inp = P.PolicyInput(0, ids, r, v, heading, dest, W, b, h, others, sr, sv,
+                        np.ones((m, 2)) / 2**0.5, np.full(m, 260.0), np.full(m, 130.0))  # fmt: skip
+    out = pol.step(inp)
+    nl = None if cutoff is None else NeighbourList(cutoff, model.skin, model.eps, model.v_max)
+    key = None if cutoff is None else np.concatenate((ids, others))
+    ref = step_arrays(StepInput(W, b, h, r, v, heading, dest, sr, sv), model, nl, key)
+    for name in ("r_next", "v_next", "heading_next", "inputs", "loss", "W", "b", "h",
+                 "grad_norm"):  # fmt: skip
+        a, e = getattr(out, name), getattr(ref, name)
+        assert a.shape == e.shape and a.tobytes() == e.tobytes(), name
+    assert np.abs(out.inputs[:, 0]).min() > 0  # the sensed bodies were felt

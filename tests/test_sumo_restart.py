@@ -18,9 +18,9 @@ from test_sumo import copy_scenario, learners_xml, small_polygon, write_routes
 
 CHILD = textwrap.dedent(
     """
-    import dataclasses, signal, sys
+    import signal, sys
     import numpy as np
-    import bridge.learner as learner_module
+    import bridge.kernels as kernels_module
     import bridge.sumo as sumo_module
     from bridge.cli import main
     from bridge.coupling import Coupling
@@ -92,8 +92,9 @@ CHILD = textwrap.dedent(
             out = real(*args, **kwargs)
             v = np.array(out.v_next, dtype=np.float64)
             v[0] = np.nan
-            return dataclasses.replace(out, v_next=v)
-        undo = patched(learner_module, "step_arrays", on_call(4, nan))
+            return out._replace(v_next=v)
+        # (what the learned policy calls: a NaN in the kernel's output)
+        undo = patched(kernels_module, "step_outputs", on_call(4, nan))
         try:
             assert run("--steps", "20") == 1
         finally:
