@@ -384,7 +384,7 @@ class LearnedPolicy:
     #: certifies W (which is most of the state: 40 ms a step to read at 10^5 cars)
     quick_checked: tuple[str, ...] | None = None
     #: the compiled kernel (learner.step_arrays' numba branch), called without the
-    #: StepInput and StepOutput between (~8 us of a ~150 us loop step at N = 50)
+    #: StepInput and StepOutput between (~5 us of a ~150 us loop step at N = 50)
     compiled: bool = field(default=False, init=False, repr=False)
 
     def __post_init__(self) -> None:

@@ -256,4 +256,6 @@ def test_the_learned_policy_is_the_compiled_step_bit_for_bit(cutoff):
                  "grad_norm"):  # fmt: skip
         a, e = getattr(out, name), getattr(ref, name)
         assert a.shape == e.shape and a.tobytes() == e.tobytes(), name
-    assert np.abs(out.inputs[:, 0]).min() > 0  # the sensed bodies were felt
+    nl = None if cutoff is None else NeighbourList(cutoff, model.skin, model.eps, model.v_max)
+    alone = step_arrays(StepInput(W, b, h, r, v, heading, dest, sr[:0], sv[:0]), model, nl, ids)
+    assert not np.array_equal(alone.inputs, out.inputs)  # the sensed bodies count
