@@ -39,8 +39,7 @@ import numpy as np
 
 #: bridge's modules whose code or constants the build compiles, this one included (a test
 #: checks the list).
-SOURCES = ("aot", "config", "invariants", "kernels", "kinematics", "learner", "metrics",
-           "neighbours", "network", "units")  # fmt: skip
+SOURCES = ("aot", "kernels", "metrics", "neighbours", "network", "units")
 
 _F, _I = "f8", "i8"
 _A1, _A2, _A3 = "f8[::1]", "f8[:, ::1]", "f8[:, :, ::1]"
@@ -281,8 +280,8 @@ def compiled():
 
     Returns:
         the extension module, with ``step_serial(*flat arguments)`` (see
-        :func:`bridge.kernels.step`) and ``contacts(...)`` (:func:`bridge.metrics._contacts`'s
-        arguments, typed as ``_CONTACTS``).
+        :func:`bridge.kernels.step_outputs`) and ``contacts(...)``
+        (:func:`bridge.metrics._contacts`'s arguments, typed as ``_CONTACTS``).
     """
     try:
         from bridge import _aot

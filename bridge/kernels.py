@@ -56,7 +56,6 @@ import numpy as np
 
 from bridge import aot
 from bridge.aot import njit, prange
-from bridge.learner import StepOutput
 from bridge.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY, speed_slope
 
 MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
@@ -828,13 +827,6 @@ def has_built_step(cfg) -> bool:
     """Whether the install's build (:mod:`bridge.aot`) has the serial step of ``cfg``: a
     float64 run of one gradient step (the threaded step is never built)."""
     return cfg.dtype == "float64" and cfg.grad_steps == 1 and aot.compiled() is not None
-
-
-def step(s, cfg, neighbours=None, key=None, buffers=None):
-    """:func:`step_outputs` of a :class:`bridge.learner.StepInput` of numpy arrays (one
-    float dtype), as a :class:`bridge.learner.StepOutput` of numpy arrays."""
-    return StepOutput(*step_outputs(s.W, s.b, s.h, s.r, s.v, s.heading, s.dest, s.sensed_r,
-                                    s.sensed_v, cfg, neighbours, key, buffers))  # fmt: skip
 
 
 def step_outputs(W, b, h, r, v, heading, dest, sensed_r, sensed_v, cfg, neighbours=None,

@@ -190,7 +190,7 @@ def step_arrays(
 ) -> StepOutput:
     """:func:`step` on numpy arrays through the configured kernel; numpy out.
 
-    ``numba`` runs :func:`bridge.kernels.step`, a second implementation of the same
+    ``numba`` runs :func:`bridge.kernels.step_outputs`, a second implementation of the same
     equations with a hand-derived backward pass (its tests compare it with this module's
     autograd reference, equation by equation and on whole steps to 1e-10 relative: see
     that module's docstring for which inputs); ``torch`` runs :func:`step` on
@@ -199,7 +199,9 @@ def step_arrays(
     if cfg.resolved_kernel == "numba":
         from bridge import kernels
 
-        return kernels.step(s, cfg, neighbours, key, buffers)
+        return StepOutput(*kernels.step_outputs(s.W, s.b, s.h, s.r, s.v, s.heading, s.dest,
+                                                s.sensed_r, s.sensed_v, cfg, neighbours,
+                                                key, buffers))  # fmt: skip
     import torch
 
     dtype = torch.float64 if cfg.dtype == "float64" else torch.float32

@@ -89,7 +89,7 @@ def will_compile(config: RunConfig) -> bool:
     The threaded step (from ``kernels.PARALLEL_PAIRS`` pairs, ``config.world.n``² here;
     never in the build) counts from the start: a run's learners are there by its first
     steps. SUMO's cars are not known ahead; when they tip a step into the threaded one,
-    :func:`bridge.kernels.step` says so then.
+    :func:`bridge.kernels.step_outputs` says so then.
     """
     from bridge import aot, kernels, metrics
 

@@ -156,7 +156,7 @@ def test_the_threaded_step_says_it_compiles_when_sensed_cars_first_tip_a_step_in
 ):
     """runner.will_compile forecasts from the learners alone; SUMO's cars can tip a later
     step into the threaded one (learners x bodies >= PARALLEL_PAIRS), whose first compile
-    takes ~30 s: kernels.step says so then, once a process."""
+    takes ~30 s: kernels.step_outputs says so then, once a process."""
     import logging
     import threading
 
