@@ -1,4 +1,4 @@
-"""Builds bridge._aot, the kernels compiled ahead of time (see bridge/aot.py).
+"""Builds bridge._aot, the kernels compiled ahead of time (see bridge/core/jit.py).
 
 Optional: where it cannot be built (no C compiler, say), the install goes on and the
 kernels compile on their first call instead.
@@ -20,7 +20,7 @@ class BuildKernels(build_ext):
         package.__path__ = [str(Path(__file__).resolve().parent / "bridge")]
         sys.modules["bridge"] = package
         try:
-            from bridge import aot
+            from bridge.model import build as aot
 
             aot.build(Path(self.get_ext_fullpath(ext.name)).resolve())
         except Exception as e:  # the JIT path remains

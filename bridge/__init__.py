@@ -10,7 +10,7 @@ either backend.
 
 __version__ = "0.1.0"
 
-from bridge.config import (  # noqa: E402
+from bridge.core.config import (  # noqa: E402
     ConfigError,
     ModelConfig,
     OutputConfig,
@@ -18,10 +18,11 @@ from bridge.config import (  # noqa: E402
     RunConfig,
     WorldConfig,
 )
-from bridge.coupling import Coupling, ModelDiverged, StepRecord, kinematic_world  # noqa: E402
-from bridge.layout import ON_ARRIVAL, Layout  # noqa: E402
-from bridge.scenario import load_scenario, scenario_layout  # noqa: E402
-from bridge.scenario import resolve as resolve_scenario  # noqa: E402
+from bridge.core.errors import ModelDiverged
+from bridge.sim.coupling import Coupling, StepRecord, kinematic_world  # noqa: E402
+from bridge.sim.layout import ON_ARRIVAL, Layout  # noqa: E402
+from bridge.sumo.scenario import load_scenario, scenario_layout  # noqa: E402
+from bridge.sumo.scenario import resolve as resolve_scenario  # noqa: E402
 
 __all__ = [
     "ConfigError",

@@ -14,7 +14,8 @@ import os
 import sys
 from pathlib import Path
 
-from bridge.config import ConfigError, ModelConfig, OutputConfig, RunConfig, WorldConfig
+from bridge.core.config import ModelConfig, OutputConfig, RunConfig, WorldConfig
+from bridge.core.errors import ConfigError
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1
@@ -73,70 +74,100 @@ def add_model_flags(p: argparse.ArgumentParser, defaults: ModelConfig) -> None:
     g.add_argument("--eta", type=float, default=defaults.eta, help="learning rate")
     g.add_argument("--eps", type=float, default=defaults.eps, help="time step")
     g.add_argument(
-        "--recurrence", default=defaults.recurrence,
+        "--recurrence",
+        default=defaults.recurrence,
         help="elman, sync or settle-K. Parameters of the 754 that a one-step gradient can "
         "train: elman 754, sync 58 (output rows only), settle-1 10, settle-2 at most 178 "
         "(never W_hh), settle-K with K >= 3 754 (summary.json: trainable_parameters)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--order", type=int, default=defaults.order, choices=(0, 1),
+        "--order",
+        type=int,
+        default=defaults.order,
+        choices=(0, 1),
         help="estimate order of the others in the loss",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--inputs", default=defaults.inputs, choices=("raw", "log1p"),
+        "--inputs",
+        default=defaults.inputs,
+        choices=("raw", "log1p"),
         help="stabiliser: log1p feeds sign(phi) log(1+|phi|) of phi1, phi2 to the network",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--grad-clip", type=float, default=defaults.grad_clip,
+        "--grad-clip",
+        type=float,
+        default=defaults.grad_clip,
         help="stabiliser: per-particle gradient 2-norm cap (off by default)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--speed-floor", type=float, default=defaults.speed_floor,
+        "--speed-floor",
+        type=float,
+        default=defaults.speed_floor,
         help="study option: slowest speed as a share of v_max, in [0, 0.5] (0.5: the paper, "
         "cars never slow below half speed; 0: they can stop)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--extent", type=float, default=defaults.extent,
+        "--extent",
+        type=float,
+        default=defaults.extent,
         help="study option: size-aware distance, pair terms use the gap |dr| - extent "
         "(0: the paper's centre distances)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--grad-steps", type=positive_int, default=defaults.grad_steps,
+        "--grad-steps",
+        type=positive_int,
+        default=defaults.grad_steps,
         help="study option: gradient steps per time step (1: the paper)",
-    )  # fmt: skip
+    )
     g.add_argument("--dtype", default=defaults.dtype, choices=("float64", "float32"))
     g.add_argument("--device", default=defaults.device, help="torch device")
     g.add_argument(
-        "--kernel", default=defaults.kernel, choices=("auto", "numba", "torch"),
+        "--kernel",
+        default=defaults.kernel,
+        choices=("auto", "numba", "torch"),
         help="auto: compiled numba kernel on the CPU, torch (autograd reference) elsewhere",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--cutoff", type=float, default=defaults.cutoff,
+        "--cutoff",
+        type=float,
+        default=defaults.cutoff,
         help="neighbour cut-off radius (opt-in approximation; default: exact all-pairs)",
-    )  # fmt: skip
+    )
 
 
 def add_policy_flags(p: argparse.ArgumentParser) -> None:
-    from bridge import policy, variants
+    from bridge.core import variants
+    from bridge.policies import registry as policy
 
     g = p.add_argument_group("policy (what drives the cars)")
-    g.add_argument("--policy", default="learned", metavar="NAME",
-                   help="one of: " + policy.help_text())  # fmt: skip
-    g.add_argument("--variant", default=None, metavar="NAME",
-                   help="a named set of model options: " + variants.help_text())  # fmt: skip
     g.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        "--policy", default="learned", metavar="NAME", help="one of: " + policy.help_text()
+    )
+    g.add_argument(
+        "--variant",
+        default=None,
+        metavar="NAME",
+        help="a named set of model options: " + variants.help_text(),
+    )
+    g.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="a policy parameter, e.g. --set orca.time_horizon=50 (keys and defaults above)",
-    )  # fmt: skip
-    g.add_argument("--evaluate", action="store_true",
-                   help="also report near misses (TTC < 50 steps), trip-time and path-length "
-                   "ratios to free flow and deadlock (bridge.evaluation)")  # fmt: skip
+    )
+    g.add_argument(
+        "--evaluate",
+        action="store_true",
+        help="also report near misses (TTC < 50 steps), trip-time and path-length "
+        "ratios to free flow and deadlock (bridge.sim.evaluation)",
+    )
 
 
 def policy_config(name: str, overrides: list[str], origin: str = "--set"):
     """The policy section from ``--policy`` and ``--set KEY=VALUE`` items."""
-    from bridge.config import PolicyConfig
-    from bridge.policy import check_params
+    from bridge.policies.registry import policy_config as make
 
     params = {}
     for item in overrides:
@@ -144,11 +175,7 @@ def policy_config(name: str, overrides: list[str], origin: str = "--set"):
         if not sep:
             raise ConfigError(f"{origin} expects KEY=VALUE, got {item!r}")
         params[key.strip()] = value.strip()
-    check_params(params.items(), origin)
-    from bridge.policy import PARAMS
-
-    typed = tuple(sorted((k, PARAMS[k].parse(v, origin)) for k, v in params.items()))
-    return PolicyConfig(name, typed)
+    return make(name, params.items(), origin)
 
 
 def apply_variant(model: ModelConfig, name: str | None) -> ModelConfig:
@@ -156,11 +183,14 @@ def apply_variant(model: ModelConfig, name: str | None) -> ModelConfig:
     variant's is an error."""
     if name is None:
         return model
-    from bridge.variants import get_variant
+    from bridge.core.variants import get_variant
 
     defaults = ModelConfig()
-    explicit = {f.name: getattr(model, f.name) for f in dataclasses.fields(model)
-                if getattr(model, f.name) != getattr(defaults, f.name)}  # fmt: skip
+    explicit = {
+        f.name: getattr(model, f.name)
+        for f in dataclasses.fields(model)
+        if getattr(model, f.name) != getattr(defaults, f.name)
+    }
     return get_variant(name).apply(model, explicit)
 
 
@@ -170,14 +200,19 @@ def add_output_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=nonneg_int, default=0, help="random seed")
     g.add_argument("--out", default=None, help="output folder (default: runs/<timestamp>)")
     g.add_argument(
-        "--checkpoint-every", type=nonneg_int, default=0,
+        "--checkpoint-every",
+        type=nonneg_int,
+        default=0,
         help="write checkpoint-<step>.npz every K steps (always at the end)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--keep-checkpoints", type=nonneg_int, default=OutputConfig.keep_checkpoints,
-        metavar="K", help="keep the K newest checkpoints, remove older ones once a newer one "
+        "--keep-checkpoints",
+        type=nonneg_int,
+        default=OutputConfig.keep_checkpoints,
+        metavar="K",
+        help="keep the K newest checkpoints, remove older ones once a newer one "
         "is written (0: keep all; default %(default)s)",
-    )  # fmt: skip
+    )
     g.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue from it")
     g.add_argument(
         "--trace-every", type=positive_int, default=1, help="keep every K-th step in the trace"
@@ -187,18 +222,32 @@ def add_output_flags(p: argparse.ArgumentParser) -> None:
 
 def model_config(a: argparse.Namespace) -> ModelConfig:
     return ModelConfig(
-        lambda1=a.lambda1, lambda2=a.lambda2, eta=a.eta, eps=a.eps, recurrence=a.recurrence,
-        order=a.order, inputs=a.inputs, grad_clip=a.grad_clip, speed_floor=a.speed_floor,
-        extent=a.extent, grad_steps=a.grad_steps, dtype=a.dtype, device=a.device,
-        kernel=a.kernel, cutoff=a.cutoff,
-    )  # fmt: skip
+        lambda1=a.lambda1,
+        lambda2=a.lambda2,
+        eta=a.eta,
+        eps=a.eps,
+        recurrence=a.recurrence,
+        order=a.order,
+        inputs=a.inputs,
+        grad_clip=a.grad_clip,
+        speed_floor=a.speed_floor,
+        extent=a.extent,
+        grad_steps=a.grad_steps,
+        dtype=a.dtype,
+        device=a.device,
+        kernel=a.kernel,
+        cutoff=a.cutoff,
+    )
 
 
 def output_config(a: argparse.Namespace) -> OutputConfig:
     return OutputConfig(
-        out=a.out, checkpoint_every=a.checkpoint_every, keep_checkpoints=a.keep_checkpoints,
-        trace_every=a.trace_every, quiet=a.quiet,
-    )  # fmt: skip
+        out=a.out,
+        checkpoint_every=a.checkpoint_every,
+        keep_checkpoints=a.keep_checkpoints,
+        trace_every=a.trace_every,
+        quiet=a.quiet,
+    )
 
 
 def build_parser() -> Parser:
@@ -222,34 +271,43 @@ def build_parser() -> Parser:
     g.add_argument("--car-width", type=float, default=w.car_width)
     g.add_argument("--arrival-radius", type=float, default=w.arrival_radius)
     g.add_argument(
-        "--spawn-clearance", type=float, default=None, metavar="D",
+        "--spawn-clearance",
+        type=float,
+        default=None,
+        metavar="D",
         help="no two spawns closer than D (default: the car length, MODEL.md; cars may then "
         "start overlapping at a corner: the car's diagonal, 297.3, prevents it)",
-    )  # fmt: skip
+    )
     add_model_flags(k, ModelConfig())
     add_output_flags(k)
     add_policy_flags(k)
     k.add_argument(
-        "--preset", default=None, metavar="NAME",
+        "--preset",
+        default=None,
+        metavar="NAME",
         help="deterministic encounter set-up of Fig. 1 instead of the random spawn: alone, "
         "head-on, head-on-opposite-rules, three-way; benchmarks circle-12, circle-24, cross-2x5 "
         "(sets --n and --size; try --steps 2500)",
-    )  # fmt: skip
+    )
     k.add_argument(
-        "--scenario", default=None, metavar="CFG",
+        "--scenario",
+        default=None,
+        metavar="CFG",
         help="run a SUMO scenario's learners and driving polygon here, without SUMO traffic: "
         "model, world, layouts (bridge.start/heading/goals/on_arrival per vehicle or flow), "
         "steps and seed from its files as in bridge run; --set KEY=VALUE overrides bridge.* "
         "params; learners enter at their depart steps and flows' vehicles at theirs, and "
         "leave after bridge.stay, as SUMO departs them",
-    )  # fmt: skip
-    from bridge.layout import ON_ARRIVAL
+    )
+    from bridge.sim.layout import ON_ARRIVAL
 
     k.add_argument(
-        "--on-arrival", default=None, choices=ON_ARRIVAL,
+        "--on-arrival",
+        default=None,
+        choices=ON_ARRIVAL,
         help="with --preset: what every car does at its last goal (default: the preset's "
         "own; bridge compare runs the encounter presets with leave)",
-    )  # fmt: skip
+    )
     # defaults a --scenario replaces by its own (its <end> and <seed>) unless given
     k.set_defaults(handler=cmd_kinematic, steps=Default(10000), seed=Default(0))
     add_run_parser(sub)
@@ -262,7 +320,7 @@ def build_parser() -> Parser:
 
 def add_sweep_parser(sub) -> None:
     """``bridge sweep SPEC.toml`` (issue 10)."""
-    from bridge.sweep import add_sweep_flags
+    from bridge.experiments.sweep import add_sweep_flags
 
     s = sub.add_parser(
         "sweep",
@@ -276,15 +334,17 @@ def add_sweep_parser(sub) -> None:
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
-    from bridge.sweep import sweep_command
+    from bridge.experiments.sweep import sweep_command
 
     return sweep_command(a)
 
 
 def add_compare_parser(sub) -> None:
     """``bridge compare`` (issue 9)."""
-    from bridge import compare, policy, variants
-    from bridge.sweep import add_engine_flags
+    from bridge.core import variants
+    from bridge.experiments import compare
+    from bridge.experiments.sweep import add_engine_flags
+    from bridge.policies import registry as policy
 
     c = sub.add_parser(
         "compare",
@@ -294,9 +354,13 @@ def add_compare_parser(sub) -> None:
         "results.parquet (one row per run) and compare.png. Every run is a bridge kinematic "
         "run in a Ray worker (the bridge sweep engine), with its folder under --out; "
         "rerunning into the same --out runs only the trials not finished there. Policies: "
-        + policy.help_text() + ". Variants of the learned model: " + variants.help_text()
-        + ". Scenarios: " + ", ".join(compare.scenario_names()) + ".",
-    )  # fmt: skip
+        + policy.help_text()
+        + ". Variants of the learned model: "
+        + variants.help_text()
+        + ". Scenarios: "
+        + ", ".join(compare.scenario_names())
+        + ".",
+    )
     c.add_argument("--policies", default=compare.DEFAULT_POLICIES, help="comma-separated")
     c.add_argument("--scenarios", default=compare.DEFAULT_SCENARIOS, help="comma-separated")
     c.add_argument("--seeds", type=positive_int, default=5, help="seeds 0 .. N-1")
@@ -306,26 +370,28 @@ def add_compare_parser(sub) -> None:
         default=None,
         help="total steps of every run (default: each scenario's own length)",
     )
-    c.add_argument("--out", default=None,
-                   help="comparison folder (default: runs/compare-<time>); rerunning into "
-                   "the same folder runs only the trials not finished there")  # fmt: skip
+    c.add_argument(
+        "--out",
+        default=None,
+        help="comparison folder (default: runs/compare-<time>); rerunning into "
+        "the same folder runs only the trials not finished there",
+    )
     add_engine_flags(c)
     c.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     c.set_defaults(handler=cmd_compare)
 
 
 def cmd_compare(a: argparse.Namespace) -> int:
-    from bridge import compare
-    from bridge.runner import default_out
+    from bridge.experiments import compare
+    from bridge.sim.runner import default_out
 
     def items(text):
         return [x.strip() for x in text.split(",") if x.strip()]
 
-    from bridge.sweep import check_engine_flags
+    from bridge.experiments.sweep import check_engine_flags
 
     check_engine_flags(a)
-    trials = compare.expand(items(a.policies), items(a.scenarios), list(range(a.seeds)),
-                            a.steps)  # fmt: skip
+    trials = compare.expand(items(a.policies), items(a.scenarios), list(range(a.seeds)), a.steps)
     stamp = default_out()
     out = Path(a.out) if a.out else stamp.with_name("compare-" + stamp.name)
     if out.exists() and not out.is_dir():
@@ -334,16 +400,22 @@ def cmd_compare(a: argparse.Namespace) -> int:
     try:
         rows = compare.compare(trials, out, a.address, a.cpus, a.timeout, a.quiet)
     except KeyboardInterrupt:
-        print(f"bridge compare: interrupted; finished trials are kept in {out} (rerun the "
-              "same command to continue)", file=sys.stderr)  # fmt: skip
+        print(
+            f"bridge compare: interrupted; finished trials are kept in {out} (rerun the "
+            "same command to continue)",
+            file=sys.stderr,
+        )
         return 130
-    from bridge.sweep import STATUSES
+    from bridge.experiments.sweep import STATUSES
 
     counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     if not a.quiet:
         print((out / "table.md").read_text())
-        print(f"{len(rows)} trials: " + ", ".join(f"{v} {k}" for k, v in counts.items())
-              + f"; outputs in {out}")  # fmt: skip
+        print(
+            f"{len(rows)} trials: "
+            + ", ".join(f"{v} {k}" for k, v in counts.items())
+            + f"; outputs in {out}"
+        )
     return 1 if counts["failed"] else 0  # as bridge sweep: a timeout is a result
 
 
@@ -364,7 +436,7 @@ def add_bench_parser(sub) -> None:
 
 
 def cmd_bench(a: argparse.Namespace) -> int:
-    from bridge.bench import run_bench
+    from bridge.experiments.bench import run_bench
 
     try:
         ns = [int(x) for x in a.n.split(",") if x.strip()]
@@ -378,7 +450,7 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
 def add_analysis_parsers(sub) -> None:
     """``bridge analyse`` and ``bridge reproduce`` (issue 4)."""
-    from bridge.reproduce import add_reproduce_flags
+    from bridge.experiments.reproduce import add_reproduce_flags
 
     an = sub.add_parser(
         "analyse",
@@ -416,8 +488,12 @@ def add_analysis_parsers(sub) -> None:
         default=None,
         help="every vehicle's length in the FCD's units (default 260)",
     )
-    g.add_argument("--car-width", type=float, default=None,
-                   help="every vehicle's width in the FCD's units (default 140)")  # fmt: skip
+    g.add_argument(
+        "--car-width",
+        type=float,
+        default=None,
+        help="every vehicle's width in the FCD's units (default 140)",
+    )
     an.set_defaults(handler=cmd_analyse)
     rp = sub.add_parser(
         "reproduce",
@@ -430,13 +506,13 @@ def add_analysis_parsers(sub) -> None:
 
 
 def cmd_analyse(a: argparse.Namespace) -> int:
-    from bridge.reproduce import analyse_command
+    from bridge.experiments.reproduce import analyse_command
 
     return analyse_command(a)
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
-    from bridge.reproduce import reproduce_command
+    from bridge.experiments.reproduce import reproduce_command
 
     return reproduce_command(a)
 
@@ -452,19 +528,27 @@ def add_run_parser(sub) -> None:
     )
     r.add_argument("config", metavar="CFG", help="the scenario's .sumocfg")
     r.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="override a bridge.* parameter (model units), e.g. --set lambda1=3e7; "
         "--set policy=NAME drives every learning vType by that policy; policy parameters "
         "as in bridge kinematic --help (--set orca.time_horizon=50)",
-    )  # fmt: skip
-    r.add_argument("--evaluate", action="store_true",
-                   help="also report near misses, trip-time and path-length ratios and "
-                   "deadlock (bridge.evaluation)")  # fmt: skip
+    )
     r.add_argument(
-        "--gui", action="store_true",
+        "--evaluate",
+        action="store_true",
+        help="also report near misses, trip-time and path-length ratios and "
+        "deadlock (bridge.sim.evaluation)",
+    )
+    r.add_argument(
+        "--gui",
+        action="store_true",
         help="watch it live: the same run through TraCI in sumo-gui (needs a display), "
         "each learner's destination drawn as a disk in its colour",
-    )  # fmt: skip
+    )
     add_output_flags(r)
     # None: the sumocfg decides (its <seed>; its <end> - <begin> in steps).
     r.set_defaults(handler=cmd_run, seed=None, steps=None, sumo_args=[])
@@ -472,17 +556,19 @@ def add_run_parser(sub) -> None:
 
 
 def cmd_kinematic(a: argparse.Namespace) -> int:
-    from bridge.coupling import Coupling, kinematic_world, resume_kinematic
-    from bridge.recording import FcdWriter
-    from bridge.runner import default_out, execute, prepare_out, summary_table
+    from bridge.sim.coupling import Coupling, kinematic_world, resume_kinematic
+    from bridge.sim.recording import FcdWriter
+    from bridge.sim.runner import default_out, execute, prepare_out, summary_table
 
     output = output_config(a)
     initial, extra, entering = None, {}, {}
     if a.scenario is not None:
         config, initial, extra, entering = kinematic_scenario(a, output)
     if a.resume is not None and (a.policy != "learned" or a.variant or a.overrides):
-        raise ConfigError("--policy, --variant and --set cannot change a resumed run (it keeps "
-                          "the checkpoint's configuration)")  # fmt: skip
+        raise ConfigError(
+            "--policy, --variant and --set cannot change a resumed run (it keeps "
+            "the checkpoint's configuration)"
+        )
     if a.resume is not None and a.preset is not None:
         raise ConfigError("--preset and --resume exclude each other (a checkpoint has its state)")
     if a.on_arrival is not None and a.preset is None:
@@ -510,16 +596,26 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         out = prepare_out(Path(a.out) if a.out else default_out(), resuming=False)
     else:
         world = WorldConfig(
-            n=a.n, size=a.size, car_length=a.car_length, car_width=a.car_width,
-            arrival_radius=a.arrival_radius, spawn_clearance=a.spawn_clearance,
-        )  # fmt: skip
+            n=a.n,
+            size=a.size,
+            car_length=a.car_length,
+            car_width=a.car_width,
+            arrival_radius=a.arrival_radius,
+            spawn_clearance=a.spawn_clearance,
+        )
         model = apply_variant(model_config(a), a.variant)
-        config = RunConfig(model, world, output, steps=a.steps, seed=a.seed,
-                           policy=policy_config(a.policy, a.overrides))  # fmt: skip
+        config = RunConfig(
+            model,
+            world,
+            output,
+            steps=a.steps,
+            seed=a.seed,
+            policy=policy_config(a.policy, a.overrides),
+        )
         if a.variant is not None:
             extra["variant"] = a.variant
         if a.preset is not None:
-            from bridge.presets import preset_run
+            from bridge.sim.presets import preset_run
 
             config, initial, info = preset_run(a.preset, config)
             if a.on_arrival is not None:
@@ -530,16 +626,19 @@ def cmd_kinematic(a: argparse.Namespace) -> int:
         out = prepare_out(Path(a.out) if a.out else default_out(), resuming=False)
     o = config.output
     fcd = FcdWriter(
-        out, o.flush_every, o.trace_every,
+        out,
+        o.flush_every,
+        o.trace_every,
         resume_time=start * config.model.eps if start else None,
-    )  # fmt: skip
+    )
 
     def make(trace):
         try:
             if a.resume is not None:
                 return resume_kinematic(Path(a.resume), config, trace=trace, fcd=fcd)
-            return kinematic_world(config, trace=trace, fcd=fcd, initial=initial,
-                                   evaluate=a.evaluate, **entering)  # fmt: skip
+            return kinematic_world(
+                config, trace=trace, fcd=fcd, initial=initial, evaluate=a.evaluate, **entering
+            )
         except BaseException:
             fcd.abandon()
             raise
@@ -556,34 +655,63 @@ class Default(int):
 
 # flags whose values a scenario gives (its vType's bridge.* params, its polygon, its car)
 SCENARIO_GIVES = (
-    "n", "size", "car_length", "car_width", "arrival_radius", "spawn_clearance", "preset",
-    "resume", "variant",
-    "policy", "lambda1", "lambda2", "eta", "eps", "recurrence", "order", "inputs", "grad_clip",
-    "speed_floor", "extent", "grad_steps", "dtype", "device", "kernel", "cutoff",
-)  # fmt: skip
+    "n",
+    "size",
+    "car_length",
+    "car_width",
+    "arrival_radius",
+    "spawn_clearance",
+    "preset",
+    "resume",
+    "variant",
+    "policy",
+    "lambda1",
+    "lambda2",
+    "eta",
+    "eps",
+    "recurrence",
+    "order",
+    "inputs",
+    "grad_clip",
+    "speed_floor",
+    "extent",
+    "grad_steps",
+    "dtype",
+    "device",
+    "kernel",
+    "cutoff",
+)
 
 
 def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
     """``bridge kinematic --scenario CFG``: the scenario's learners and polygon in the
     standalone world, entering as SUMO departs them. Returns ``(config, layout or None,
     summary extras, kinematic_world's departures and stays)``."""
-    from bridge.scenario import Departures, load_scenario, resolve
+    from bridge.sumo.scenario import Departures, load_scenario, resolve
 
     defaults = vars(build_parser().parse_args(["kinematic"]))
     for name in SCENARIO_GIVES:
         if getattr(a, name) != defaults[name]:
             flag = "--" + name.replace("_", "-")
-            raise ConfigError(f"{flag} cannot be combined with --scenario (its files give "
-                              "it; override a bridge.* param with --set KEY=VALUE)")  # fmt: skip
+            raise ConfigError(
+                f"{flag} cannot be combined with --scenario (its files give "
+                "it; override a bridge.* param with --set KEY=VALUE)"
+            )
     scenario = load_scenario(a.scenario)
-    given = {k: None if isinstance(getattr(a, k), Default) else getattr(a, k)
-             for k in ("seed", "steps")}  # fmt: skip
+    given = {
+        k: None if isinstance(getattr(a, k), Default) else getattr(a, k) for k in ("seed", "steps")
+    }
     run = resolve(scenario, a.overrides, **given, output=output)
     if len(set((run.policy_of_type or {}).values())) > 1:
-        raise ConfigError(f"{a.scenario}: learning vTypes with different bridge.policy run "
-                          "only in bridge run (the standalone world has no vTypes)")  # fmt: skip
-    extra = {"scenario": str(Path(a.scenario)), "scale_m": run.scale.metres,
-             "scale_s": run.scale.seconds}  # fmt: skip
+        raise ConfigError(
+            f"{a.scenario}: learning vTypes with different bridge.policy run "
+            "only in bridge run (the standalone world has no vTypes)"
+        )
+    extra = {
+        "scenario": str(Path(a.scenario)),
+        "scale_m": run.scale.metres,
+        "scale_s": run.scale.seconds,
+    }
     if scenario.layouts:
         extra["scenario_ids"] = [lay.id for lay in scenario.layouts]
     if run.preset is not None:
@@ -600,12 +728,13 @@ def kinematic_scenario(a: argparse.Namespace, output: OutputConfig):
 
 
 def cmd_run(a: argparse.Namespace) -> int:
-    from bridge.runner import execute, prepare_out, summary_table
-    from bridge.sumo import SumoError
+    from bridge.sim.runner import execute, prepare_out, summary_table
+    from bridge.sumo.backend import SumoError
 
     if a.gui and not os.environ.get("DISPLAY"):
-        raise ConfigError("--gui needs a display and $DISPLAY is not set (e.g. run under "
-                          "xvfb-run, or drop --gui)")  # fmt: skip
+        raise ConfigError(
+            "--gui needs a display and $DISPLAY is not set (e.g. run under xvfb-run, or drop --gui)"
+        )
     run, resume, target = sumo_run_config(a)
     config = run.config
     existed = target.exists()
@@ -632,8 +761,14 @@ def cmd_run(a: argparse.Namespace) -> int:
 
     start = 0 if resume is None else resume["step"]
     try:
-        result = execute(make, config, out, start_step=start, backend_name="sumo",
-                         extra_summary=sumo_run_summary(a, run))  # fmt: skip
+        result = execute(
+            make,
+            config,
+            out,
+            start_step=start,
+            backend_name="sumo",
+            extra_summary=sumo_run_summary(a, run),
+        )
     except SumoError as e:  # SUMO failed while starting: nothing ran
         if not started:
             discard()
@@ -652,26 +787,37 @@ def cmd_run(a: argparse.Namespace) -> int:
 def sumo_run_config(a: argparse.Namespace):
     """``bridge run``'s resolved scenario, the checkpoint to resume (or None) and the
     output folder; ConfigError for a checkpoint that does not fit the scenario."""
-    from bridge.runner import default_out
-    from bridge.scenario import load_scenario, resolve
+    from bridge.sim.runner import default_out
+    from bridge.sumo.scenario import load_scenario, resolve
 
     output = output_config(a)
     if a.resume is None:
-        run = resolve(load_scenario(a.config), a.overrides, seed=a.seed, steps=a.steps,
-                      output=output)  # fmt: skip
+        run = resolve(
+            load_scenario(a.config), a.overrides, seed=a.seed, steps=a.steps, output=output
+        )
         return run, None, Path(a.out) if a.out else default_out()
     resume = load_sumo_checkpoint(Path(a.resume), a)
     saved = resume["config"]
     run = resolve(load_scenario(a.config), [], seed=saved.seed, steps=a.steps, output=output)
     if run.config.world != saved.world:
-        raise ConfigError(f"checkpoint {a.resume} is not from a run of {a.config} "
-                          "(its world differs)")  # fmt: skip
-    run = dataclasses.replace(run, config=RunConfig(
-        saved.model, saved.world, output, steps=run.config.steps, seed=saved.seed,
-        policy=saved.policy))  # fmt: skip
+        raise ConfigError(
+            f"checkpoint {a.resume} is not from a run of {a.config} (its world differs)"
+        )
+    run = dataclasses.replace(
+        run,
+        config=RunConfig(
+            saved.model,
+            saved.world,
+            output,
+            steps=run.config.steps,
+            seed=saved.seed,
+            policy=saved.policy,
+        ),
+    )
     if run.config.steps < resume["step"]:
-        raise ConfigError(f"--steps {run.config.steps} is before the checkpoint's step "
-                          f"{resume['step']}")  # fmt: skip
+        raise ConfigError(
+            f"--steps {run.config.steps} is before the checkpoint's step {resume['step']}"
+        )
     return run, resume, Path(a.out) if a.out else Path(a.resume).parent
 
 
@@ -701,26 +847,51 @@ def sumo_run_summary(a: argparse.Namespace, run) -> dict:
 def sumo_coupling(run, resume: dict | None, out: Path, trace, a: argparse.Namespace):
     """SUMO started on the scenario (or stepped on to the checkpoint and the learners put
     back) and the loop around it; SUMO is closed again if anything fails."""
-    from bridge.coupling import Coupling
-    from bridge.sumo import SumoBackend
+    from bridge.sim.coupling import Coupling
+    from bridge.sumo.backend import SumoBackend
 
     config = run.config
     backend = None
     try:
-        backend = SumoBackend(run, out, config.output.trace_every, a.sumo_args, gui=a.gui,
-                              fcd_begin=None if resume is None else resume["time"])  # fmt: skip
+        backend = SumoBackend(
+            run,
+            out,
+            config.output.trace_every,
+            a.sumo_args,
+            gui=a.gui,
+            fcd_begin=None if resume is None else resume["time"],
+        )
         show = backend.show_destinations if a.gui else None
         assign = run.assign(backend.type_of)
         if resume is None:
-            return Coupling(backend, config, trace=trace, initial=run.initial,
-                            on_destinations=show, assign=assign, evaluate=a.evaluate)  # fmt: skip
+            return Coupling(
+                backend,
+                config,
+                trace=trace,
+                initial=run.initial,
+                on_destinations=show,
+                assign=assign,
+                evaluate=a.evaluate,
+            )
         arr = resume["arrays"]
         parked = resume["meta"].get("backend", {}).get("parked")
-        backend.resume_at(resume["time"], arr["ids"], arr["r"], arr["v"], arr["heading"],
-                          resume["pending"], parked)  # fmt: skip
-        return Coupling(backend, config, trace=trace, on_destinations=show,
-                        state=Coupling.restored_state(arr, resume["meta"], config),
-                        assign=assign)  # fmt: skip
+        backend.resume_at(
+            resume["time"],
+            arr["ids"],
+            arr["r"],
+            arr["v"],
+            arr["heading"],
+            resume["pending"],
+            parked,
+        )
+        return Coupling(
+            backend,
+            config,
+            trace=trace,
+            on_destinations=show,
+            state=Coupling.restored_state(arr, resume["meta"], config),
+            assign=assign,
+        )
     except BaseException:
         if backend is not None:
             backend.close()
@@ -729,17 +900,24 @@ def sumo_coupling(run, resume: dict | None, out: Path, trace, a: argparse.Namesp
 
 def load_sumo_checkpoint(path: Path, a: argparse.Namespace) -> dict:
     """A ``bridge run`` checkpoint: arrays, meta, config, step, SUMO time, pending ids."""
-    from bridge.coupling import Coupling
+    from bridge.sim.coupling import Coupling
 
     if a.overrides:
-        raise ConfigError("--set cannot change a resumed run (it keeps the checkpoint's "
-                          "configuration)")  # fmt: skip
+        raise ConfigError(
+            "--set cannot change a resumed run (it keeps the checkpoint's configuration)"
+        )
     try:
         arrays, meta, saved = Coupling.load_state(path)
     except (OSError, ValueError, KeyError) as e:
         raise ConfigError(f"cannot read checkpoint {path}: {e}") from None
-    return {"arrays": arrays, "meta": meta, "config": saved, "step": int(arrays["step"]),
-            "time": float(meta["time"]), "pending": list(meta.get("pending", []))}  # fmt: skip
+    return {
+        "arrays": arrays,
+        "meta": meta,
+        "config": saved,
+        "step": int(arrays["step"]),
+        "time": float(meta["time"]),
+        "pending": list(meta.get("pending", [])),
+    }
 
 
 def join_fcd(before: Path, after: Path, time: float) -> None:
@@ -749,7 +927,7 @@ def join_fcd(before: Path, after: Path, time: float) -> None:
 
     import pyarrow.compute as pc
 
-    from bridge.recording import parquet_batches, write_parquet
+    from bridge.sim.recording import parquet_batches, write_parquet
 
     schema, old = parquet_batches(before)
     earlier = (b.filter(pc.less(b["timestep_time"], time - 1e-9)) for b in old)
@@ -763,16 +941,22 @@ def report(result, quiet: bool, table) -> int:
         print(table(result.summary))
         print(f"outputs in {result.out}")
     if result.status == "error":
-        print(f"bridge: error: {result.message} (outputs so far kept in {result.out})",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"bridge: error: {result.message} (outputs so far kept in {result.out})",
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     if result.status == "diverged":
-        print(f"bridge: error: {result.message} (outputs so far kept in {result.out})",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"bridge: error: {result.message} (outputs so far kept in {result.out})",
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     if result.status == "interrupted":
-        print(f"bridge: {result.message}; resume from the last checkpoint in {result.out}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"bridge: {result.message}; resume from the last checkpoint in {result.out}",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     return 0
 
@@ -795,9 +979,9 @@ class _Stderr(logging.Handler):
 
 
 def show_log(quiet: bool) -> None:
-    """bridge's INFO lines (``bridge.aot.LOG``: "compiling kernels ...") on stderr, or
+    """bridge's INFO lines (``bridge.core.jit.LOG``: "compiling kernels ...") on stderr, or
     only its warnings with ``--quiet``."""
-    from bridge.aot import LOG as log
+    from bridge.core.jit import LOG as log
 
     if not any(isinstance(h, _Stderr) for h in log.handlers):
         log.addHandler(_Stderr())

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from bridge.config import ModelConfig
-from bridge.learner import StepInput
-from bridge.network import init_parameters
+from bridge.core.config import ModelConfig
+from bridge.model.learner import StepInput
+from bridge.model.network import init_parameters
 
 
 def random_input(n=6, k=0, seed=0, spread=600.0, dtype=torch.float64, same_heading=False):
@@ -53,8 +53,14 @@ def ray_local():
 
     import ray
 
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
-             logging_level=logging.WARNING, object_store_memory=200 * 1024**2)  # fmt: skip
+    ray.init(
+        address="local",
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        logging_level=logging.WARNING,
+        object_store_memory=200 * 1024**2,
+    )
     yield ray
     ray.shutdown()
 
@@ -96,8 +102,12 @@ def kill_after_finished(argv: list[str], out, finished: int = 2) -> dict:
     Returns:
         the finished trials' ``summary.json`` paths and their modification times.
     """
-    proc = subprocess.Popen([sys.executable, "-m", "bridge", *argv], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bridge", *argv],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         t0 = time.time()
         while time.time() - t0 < 240 and proc.poll() is None:

@@ -1,4 +1,4 @@
-"""bridge.analysis: readers against real SUMO output, arrivals from a hand-made trace, and
+"""bridge.analysis.runs: readers against real SUMO output, arrivals from a hand-made trace, and
 a small real run end to end (hand-made encounters: test_encounters.py)."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from bridge import analysis as A
-from bridge import encounters as E
+from bridge.analysis import encounters as E
+from bridge.analysis import runs as A
 from bridge.cli import main
-from bridge.config import ConfigError
+from bridge.core.errors import ConfigError
 
 BIN = Path(sys.executable).parent
 NODES = '<nodes><node id="a" x="0" y="0"/><node id="b" x="300" y="100"/></nodes>'
@@ -50,14 +50,40 @@ def sumo_fcd(tmp_path_factory) -> dict[str, Path]:
     (d / "n.nod.xml").write_text(NODES)
     (d / "n.edg.xml").write_text(EDGES)
     (d / "r.rou.xml").write_text(ROUTES)
-    subprocess.run([_tool("netconvert"), "-n", "n.nod.xml", "-e", "n.edg.xml", "-o",
-                    "n.net.xml", "--offset.disable-normalization"], cwd=d, check=True,
-                   capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            _tool("netconvert"),
+            "-n",
+            "n.nod.xml",
+            "-e",
+            "n.edg.xml",
+            "-o",
+            "n.net.xml",
+            "--offset.disable-normalization",
+        ],
+        cwd=d,
+        check=True,
+        capture_output=True,
+    )
     out = {}
     for name in ("fcd.xml", "fcd.xml.gz", "fcd.csv", "fcd.parquet"):
-        subprocess.run([_tool("sumo"), "-n", "n.net.xml", "-r", "r.rou.xml", "--fcd-output",
-                        name, "--end", "40", "--no-step-log"], cwd=d, check=True,
-                       capture_output=True)  # fmt: skip
+        subprocess.run(
+            [
+                _tool("sumo"),
+                "-n",
+                "n.net.xml",
+                "-r",
+                "r.rou.xml",
+                "--fcd-output",
+                name,
+                "--end",
+                "40",
+                "--no-step-log",
+            ],
+            cwd=d,
+            check=True,
+            capture_output=True,
+        )
         out[name] = d / name
     out["routes"] = d / "r.rou.xml"
     return out
@@ -81,9 +107,15 @@ def test_readers_agree_on_one_sumo_run(sumo_fcd):
 def test_front_bumper_to_centre_by_vtype(sumo_fcd):
     lengths = A.vtype_lengths(sumo_fcd["routes"])
     # the file's vTypes and SUMO's built-in types (issue 12: lengths= knew only the first)
-    assert lengths == {"car": 4.5, "bus": 12.0, "DEFAULT_VEHTYPE": 5.0, "DEFAULT_PEDTYPE": 0.215,
-                       "DEFAULT_BIKETYPE": 1.6, "DEFAULT_TAXITYPE": 5.0,
-                       "DEFAULT_RAILTYPE": 135.0}  # fmt: skip
+    assert lengths == {
+        "car": 4.5,
+        "bus": 12.0,
+        "DEFAULT_VEHTYPE": 5.0,
+        "DEFAULT_PEDTYPE": 0.215,
+        "DEFAULT_BIKETYPE": 1.6,
+        "DEFAULT_TAXITYPE": 5.0,
+        "DEFAULT_RAILTYPE": 135.0,
+    }
     front = A.read_fcd(sumo_fcd["fcd.parquet"])
     centre = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
     by_map = A.read_fcd(sumo_fcd["fcd.xml"], lengths={"car": 4.5, "bus": 12.0})
@@ -102,10 +134,15 @@ def test_front_bumper_to_centre_by_vtype(sumo_fcd):
 def test_sumo_run_lengths_from_the_scenario_files(sumo_fcd, tmp_path):
     d = sumo_fcd["routes"].parent
     cfg = tmp_path / "s.sumocfg"
-    cfg.write_text(f'<configuration><input><route-files value="{d / "r.rou.xml"}"/>'
-                   "</input></configuration>")  # fmt: skip
-    summary = {"backend": "sumo", "scale_m": 0.02, "scenario": str(cfg),
-               "config": {"world": {"car_length": 260.0}}}  # fmt: skip
+    cfg.write_text(
+        f'<configuration><input><route-files value="{d / "r.rou.xml"}"/></input></configuration>'
+    )
+    summary = {
+        "backend": "sumo",
+        "scale_m": 0.02,
+        "scenario": str(cfg),
+        "config": {"world": {"car_length": 260.0}},
+    }
     table = A.fcd_lengths(summary)
     assert table["car"] == 4.5 and table["bus"] == 12.0 and table["other"] == 5.2
     fcd = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=table)
@@ -131,11 +168,17 @@ def test_bad_fcd_inputs_raise_config_error(tmp_path):
     assert main(["analyse", str(tmp_path / "missing")]) == 2
 
 
-@pytest.mark.parametrize("name, text", [
-    ("empty.xml", "<fcd-export>\n</fcd-export>\n"),
-    ("empty.csv", "timestep_time;vehicle_id;vehicle_x;vehicle_y;vehicle_angle;vehicle_speed;"
-                  "vehicle_type\n"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "name, text",
+    [
+        ("empty.xml", "<fcd-export>\n</fcd-export>\n"),
+        (
+            "empty.csv",
+            "timestep_time;vehicle_id;vehicle_x;vehicle_y;vehicle_angle;vehicle_speed;"
+            "vehicle_type\n",
+        ),
+    ],
+)
 def test_analyse_of_an_empty_fcd_is_one_line_and_exit_2(tmp_path, capsys, name, text):
     path = tmp_path / name
     path.write_text(text)
@@ -159,8 +202,10 @@ def test_arrivals_from_a_hand_made_trace():
     tr = pd.DataFrame(rows, columns=["id", "step", "dest_x", "arrived"]).assign(dest_y=0.0)
     arr = A.arrivals(tr)
     assert arr.sort_values(["id", "step"]).values.tolist() == [
-        ["a", 3, 4], ["a", 7, 4], ["b", 5, 4],
-    ]  # fmt: skip
+        ["a", 3, 4],
+        ["a", 7, 4],
+        ["b", 5, 4],
+    ]
     # every 2nd step kept: arrivals found from the destination change, to within 2 steps
     sub = A.arrivals(tr[tr["step"] % 2 == 0])
     assert sorted(sub["id"]) == ["a", "a", "b"]
@@ -172,8 +217,22 @@ def test_arrivals_from_a_hand_made_trace():
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("run") / "r"
-    rc = main(["kinematic", "--n", "8", "--size", "900", "--steps", "60", "--seed", "3",
-               "--out", str(out), "--quiet"])  # fmt: skip
+    rc = main(
+        [
+            "kinematic",
+            "--n",
+            "8",
+            "--size",
+            "900",
+            "--steps",
+            "60",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     return out
 
@@ -188,7 +247,7 @@ def test_read_run_fcd_centres_match_the_trace(small_run):
     # the raw fcd.parquet is front bumper + navigational degrees
     raw = A.read_fcd(small_run / "fcd.parquet")
     raw = raw[raw["time"] < 60].sort_values(["time", "id"]).reset_index(drop=True)
-    # computed here, not with bridge.units: 130 ahead along the heading; the angle
+    # computed here, not with bridge.core.units: 130 ahead along the heading; the angle
     # clockwise from north in degrees, in [0, 360)
     hx, hy = tr["hx"].to_numpy(), tr["hy"].to_numpy()
     np.testing.assert_allclose(raw["x"], tr["x"] + 130.0 * hx, rtol=1e-12)
@@ -218,12 +277,21 @@ def test_analyse_command_end_to_end(small_run, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "collision events" in text and "tau" in text
     assert "passes within reach" in text and "p, exact by simulation" in text
-    for name in ("loss.png", "encounters.png", "sides.png", "animation.gif", "metrics.json",
-                 "encounters.csv", "collisions.csv"):  # fmt: skip
+    for name in (
+        "loss.png",
+        "encounters.png",
+        "sides.png",
+        "animation.gif",
+        "metrics.json",
+        "encounters.csv",
+        "collisions.csv",
+    ):
         assert (out / name).stat().st_size > 0, name
     m = json.loads((out / "metrics.json").read_text())
-    assert m["collision_events"] == json.loads((small_run / "summary.json").read_text())[
-        "metrics"]["collision_events"]  # fmt: skip
+    assert (
+        m["collision_events"]
+        == json.loads((small_run / "summary.json").read_text())["metrics"]["collision_events"]
+    )
     assert m["rule_passes"] == len(E.passes(A.analyse(A.read_run(small_run).states()).encounters))
     # an FCD file alone works as well
     assert main(["analyse", str(small_run / "fcd.parquet"), "--out", str(tmp_path / "f")]) == 0
@@ -231,8 +299,9 @@ def test_analyse_command_end_to_end(small_run, tmp_path, capsys):
 
 
 def test_the_metrics_table_says_no_fit_rather_than_a_tau():
-    text = A.metrics_table({"tau": float("nan"), "tau_r2": 0.1,
-                            "tau_fit": "no fit: R^2 = 0.10 < 0.5"})  # fmt: skip
+    text = A.metrics_table(
+        {"tau": float("nan"), "tau_r2": 0.1, "tau_fit": "no fit: R^2 = 0.10 < 0.5"}
+    )
     assert "no fit: R^2 = 0.10 < 0.5" in text and "nan" not in text
     assert "14.9 (R^2 0.88)" in A.metrics_table({"tau": 14.9, "tau_r2": 0.88, "tau_fit": "ok"})
 

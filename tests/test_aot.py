@@ -6,14 +6,17 @@ import subprocess
 import sys
 import sysconfig
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import imported_by_default_runs, random_input
 
-from bridge import aot, metrics
-from bridge.config import ModelConfig
-from bridge.learner import StepInput, step_arrays
-from bridge.neighbours import NeighbourList
+from bridge.core import jit as aot
+from bridge.core.config import ModelConfig
+from bridge.model import metrics
+from bridge.model.learner import StepInput, step_arrays
+from bridge.model.neighbours import NeighbourList
 
 # what compares the build with the JIT needs one (where none was made, the install test
 # says why: no C compiler is a skip, anything else a failure)
@@ -46,8 +49,9 @@ def test_the_install_built_the_kernels_from_these_sources():
             if shutil.which(cc) is None:
                 pytest.skip(f"no C compiler ({cc}): the kernels compile on first use")
             pytest.fail("no ahead-of-time build: pip install -e .")
-        pytest.fail("the ahead-of-time build is stale (other sources, numba or CPU): "
-                    "pip install -e .")  # fmt: skip
+        pytest.fail(
+            "the ahead-of-time build is stale (other sources, numba or CPU): pip install -e ."
+        )
 
 
 @needs_build
@@ -67,12 +71,20 @@ def test_the_deferred_njit_functions_become_numba_dispatchers():
     from numba.core.extending import _Intrinsic
     from numba.core.registry import CPUDispatcher
 
-    from bridge import kernels, neighbours, units
+    from bridge.core import units
+    from bridge.model import kernels, neighbours
 
     aot.load()
     assert kernels.prange is numba.prange
-    for f in (kernels.step_serial, kernels._blocks, kernels.pair, metrics._contacts,
-              metrics._tally, neighbours.build_csr, units._model_to_sumo):  # fmt: skip
+    for f in (
+        kernels.step_serial,
+        kernels._blocks,
+        kernels.pair,
+        metrics._contacts,
+        metrics._tally,
+        neighbours.build_csr,
+        units._model_to_sumo,
+    ):
         assert isinstance(f, CPUDispatcher), f
     assert isinstance(kernels._row_dot, _Intrinsic)  # aot.intrinsic
     assert kernels._blocks.targetoptions["parallel"] is True
@@ -123,8 +135,9 @@ def test_what_the_build_has_no_signature_for_runs_compiled_on_first_use(cfg, mon
     monkeypatch.setattr(aot, "compiled", lambda: spy())
     s = as_numpy(random_input(n=8, k=2, seed=3))
     if cfg.dtype == "float32":
-        s = StepInput(**{f.name: getattr(s, f.name).astype(np.float32)
-                         for f in dataclasses.fields(s)})  # fmt: skip
+        s = StepInput(
+            **{f.name: getattr(s, f.name).astype(np.float32) for f in dataclasses.fields(s)}
+        )
     step_arrays(s, cfg)
     assert built is not None
 
@@ -142,10 +155,16 @@ def test_the_built_contacts_are_the_jit_contacts_for_any_input_types(jit_only):
         learner = np.repeat(rng.random(p) < 0.7, 2)[::2]
         calls += [
             (c, h, lengths, widths, learner, False),
-            (c.astype(np.float32), h.tolist(), lengths.astype(np.float32), list(widths),
-             learner, True),
+            (
+                c.astype(np.float32),
+                h.tolist(),
+                lengths.astype(np.float32),
+                list(widths),
+                learner,
+                True,
+            ),
             (np.asfortranarray(c), h[::1], lengths, widths, None, False),
-        ]  # fmt: skip
+        ]
     built = [metrics.contacts(*a) for a in calls]
     assert len(built[0][0]) > 3 and len(built[3][0]) > 3
     jit_only()
@@ -158,9 +177,10 @@ def test_the_built_contacts_are_the_jit_contacts_for_any_input_types(jit_only):
 def test_a_build_from_other_sources_is_not_used(tmp_path, monkeypatch):
     here = __import__("bridge").__path__[0]
     for name in aot.SOURCES:
-        shutil.copy(f"{here}/{name}.py", tmp_path)
+        (tmp_path / name).parent.mkdir(exist_ok=True)
+        shutil.copy(f"{here}/{name}", tmp_path / name)
     assert aot.digest(tmp_path) == aot.digest()
-    src = tmp_path / "kernels.py"
+    src = tmp_path / "model" / "kernels.py"
     src.write_text(src.read_text().replace("BLOCK = 64", "BLOCK = 32"))
     edited = aot.digest(tmp_path)
     assert edited != aot.digest()
@@ -179,19 +199,22 @@ def test_sources_name_every_module_the_build_compiles():
     probe = (
         "import sys, types; pkg = types.ModuleType('bridge'); "
         f"pkg.__path__ = [{__import__('bridge').__path__[0]!r}]; sys.modules['bridge'] = pkg; "
-        "from bridge import aot, kernels, metrics, neighbours, units; "
-        "print(' '.join(sorted(m[7:] for m in sys.modules if m.startswith('bridge.'))))"
+        "from bridge.model import build; "
+        "print(' '.join(sorted(m.__file__ for m in sys.modules.values() "
+        "if m.__name__.startswith('bridge.') and not m.__file__.endswith('__init__.py'))))"
     )
-    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                       timeout=120, check=True)  # fmt: skip
-    assert set(p.stdout.split()) == set(aot.SOURCES)
+    p = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
+    )
+    here = Path(__import__("bridge").__path__[0])
+    assert {str(Path(f).relative_to(here)) for f in p.stdout.split()} == set(aot.SOURCES)
 
 
 @needs_build
 def test_the_built_loop_kernels_are_the_jit_ones():
     """The loop's small kernels, built and JIT-compiled, on the same inputs (one with a
     NaN planted where all_finite must find it)."""
-    from bridge import kernels
+    from bridge.model import kernels
 
     built = aot.compiled()
     rng = np.random.default_rng(7)
@@ -218,7 +241,7 @@ def test_the_built_loop_kernels_are_the_jit_ones():
     before = metrics._sorted_pairs(np.concatenate([pairs[::3], rng.integers(0, n, (9, 2))]))
     learner = rng.random(n) < 0.6
     assert built.tally(pairs, before, learner) == metrics._tally(pairs, before, learner)
-    from bridge import units
+    from bridge.core import units
 
     r, v, h = rng.normal(size=(n, 2)) * 1e3, rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
     h[0], h[1] = (0.0, -1.0), np.nan
@@ -271,7 +294,7 @@ def test_the_public_metrics_take_any_float_arrays(jit_only):
 
 @needs_build
 def test_the_built_cell_lists_are_the_jit_ones_for_any_input_types(jit_only, monkeypatch):
-    from bridge.neighbours import cell_lists
+    from bridge.model.neighbours import cell_lists
 
     rng = np.random.default_rng(3)
     pos = rng.uniform(0, 3000, (400, 2))

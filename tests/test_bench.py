@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from bridge.bench import PEAK_MEMORY, Case, cases_for, interleaved, run_bench
 from bridge.cli import main
+from bridge.experiments.bench import PEAK_MEMORY, Case, cases_for, interleaved, run_bench
 
 
 def test_interleaved_runs_the_cases_in_turns_of_one_untimed_call_and_a_burst():
@@ -21,8 +21,15 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
     text = run_bench([8], quick=True, out=out)
     got = json.loads(out.read_text())
     cases = {r["case"].split(" (")[0].split(":")[0] for r in got["rows"]}
-    assert {"baseline", "fast exact", "cut-off 1000", "full loop step", "ORCA",
-            "SUMO-coupled step", "bare libsumo move-and-step loop"} <= cases  # fmt: skip
+    assert {
+        "baseline",
+        "fast exact",
+        "cut-off 1000",
+        "full loop step",
+        "ORCA",
+        "SUMO-coupled step",
+        "bare libsumo move-and-step loop",
+    } <= cases
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
     assert "N=8: SUMO-coupled / (full loop + bare libsumo)" in got["ratios"]
     assert got["meta"]["omp_wait_policy"]  # the condition every case ran under
@@ -40,7 +47,7 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
 
 
 def test_beyond_the_exact_limit_only_the_cut_off_paths_run(monkeypatch):
-    import bridge.bench as bench
+    import bridge.experiments.bench as bench
 
     monkeypatch.setattr(bench, "EXACT_MAX_N", 4)
     monkeypatch.setattr(bench, "BASELINE_MAX_N", 4)
@@ -52,12 +59,15 @@ def test_beyond_the_exact_limit_only_the_cut_off_paths_run(monkeypatch):
     assert f"| {PEAK_MEMORY} | 8 |" in bench.table(rows, [])
 
 
-@pytest.mark.parametrize("n, message", [
-    ("50,x", "--n takes comma-separated integers, got '50,x'"),
-    ("1", "--n needs particle counts >= 2, got '1'"),
-    ("50,-3", "--n needs particle counts >= 2, got '50,-3'"),
-    (",", "--n needs particle counts >= 2, got ','"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "n, message",
+    [
+        ("50,x", "--n takes comma-separated integers, got '50,x'"),
+        ("1", "--n needs particle counts >= 2, got '1'"),
+        ("50,-3", "--n needs particle counts >= 2, got '50,-3'"),
+        (",", "--n needs particle counts >= 2, got ','"),
+    ],
+)
 def test_bench_n_is_validated_before_anything_runs(tmp_path, capsys, n, message):
     out = tmp_path / "bench.json"
     assert main(["bench", "--n", n, "--json", str(out)]) == 2
@@ -67,7 +77,7 @@ def test_bench_n_is_validated_before_anything_runs(tmp_path, capsys, n, message)
 
 
 def test_the_first_run_rows_time_two_fresh_runs_and_their_difference():
-    import bridge.bench as bench
+    import bridge.experiments.bench as bench
 
     rows = bench.first_run_rows(steps=5)
     assert [r["case"] for r in rows] == [bench.FIRST_RUN, bench.SECOND_RUN]

@@ -8,7 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from bridge.cli import main
-from bridge.recording import FCD_SCHEMA, TRACE_SCHEMA
+from bridge.sim.recording import FCD_SCHEMA, TRACE_SCHEMA
 
 SMALL = ["--n", "8", "--size", "2000", "--quiet"]
 
@@ -55,8 +55,24 @@ def test_spawn_clearance_flag_keeps_every_spawn_pair_that_far_apart(tmp_path):
     import pandas as pd
 
     out = tmp_path / "r"
-    assert run(["--n", "30", "--size", "3000", "--steps", "1", "--spawn-clearance", "400",
-                "--out", str(out), "--quiet"]) == 0  # fmt: skip
+    assert (
+        run(
+            [
+                "--n",
+                "30",
+                "--size",
+                "3000",
+                "--steps",
+                "1",
+                "--spawn-clearance",
+                "400",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     assert s["config"]["world"]["spawn_clearance"] == 400.0
     r = pd.read_parquet(out / "trace.parquet").query("step == 0")[["x", "y"]].to_numpy()
@@ -69,8 +85,12 @@ def test_summary_and_help_state_the_trainable_parameters(tmp_path, mode, count):
     out = tmp_path / mode
     assert run([*SMALL, "--steps", "2", "--recurrence", mode, "--out", str(out)]) == 0
     assert json.loads((out / "summary.json").read_text())["trainable_parameters"] == count
-    text = subprocess.run([sys.executable, "-m", "bridge", "kinematic", "--help"],
-                          capture_output=True, text=True, check=True).stdout  # fmt: skip
+    text = subprocess.run(
+        [sys.executable, "-m", "bridge", "kinematic", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert f"{mode} {'at most ' if mode == 'settle-2' else ''}{count}" in " ".join(text.split())
 
 
@@ -287,11 +307,14 @@ def resume_error(args, capsys):
 
 def test_preset_with_resume_is_a_usage_error(checkpoint, capsys):
     before = listing(checkpoint.parent)
-    code, err = resume_error(["--preset", "head-on", "--resume", str(checkpoint), "--quiet"],
-                             capsys)  # fmt: skip
+    code, err = resume_error(
+        ["--preset", "head-on", "--resume", str(checkpoint), "--quiet"], capsys
+    )
     assert code == 2
-    assert err == ["bridge kinematic: error: --preset and --resume exclude each other "
-                   "(a checkpoint has its state)"]  # fmt: skip
+    assert err == [
+        "bridge kinematic: error: --preset and --resume exclude each other "
+        "(a checkpoint has its state)"
+    ]
     assert listing(checkpoint.parent) == before
 
 
@@ -312,6 +335,8 @@ def test_an_unsupported_checkpoint_version_is_a_usage_error(checkpoint, capsys, 
     np.savez(future, meta=np.array(json.dumps(meta)), **arrays)
     code, err = resume_error(["--resume", str(future), "--steps", "20", "--quiet"], capsys)
     assert code == 2
-    assert err == [f"bridge kinematic: error: cannot read checkpoint {future}: "
-                   "unsupported checkpoint version 99"]  # fmt: skip
+    assert err == [
+        f"bridge kinematic: error: cannot read checkpoint {future}: "
+        "unsupported checkpoint version 99"
+    ]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint-10.npz"]

@@ -13,14 +13,27 @@ import pandas as pd
 import pytest
 from conftest import kill_after_finished
 
-from bridge import compare
 from bridge.cli import main
-from bridge.config import ConfigError, ModelConfig, PolicyConfig
-from bridge.policy import CRUISE
+from bridge.core.config import ModelConfig, PolicyConfig
+from bridge.core.errors import ConfigError
+from bridge.experiments import compare
+from bridge.policies.base import CRUISE
 
 STEPS = 150
-GRID = ["compare", "--policies", "stabilised,straight", "--scenarios", "polygon,circle-12",
-        "--seeds", "2", "--steps", str(STEPS), "--cpus", "2", "--quiet"]  # fmt: skip
+GRID = [
+    "compare",
+    "--policies",
+    "stabilised,straight",
+    "--scenarios",
+    "polygon,circle-12",
+    "--seeds",
+    "2",
+    "--steps",
+    str(STEPS),
+    "--cpus",
+    "2",
+    "--quiet",
+]
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +47,25 @@ def grid(tmp_path_factory, ray_local):
 def leaving(tmp_path_factory, ray_local):
     """head-on at its own length: long enough for the cars to arrive (and leave)."""
     out = tmp_path_factory.mktemp("cmp") / "h"
-    assert main(["compare", "--policies", "stabilised,straight", "--scenarios", "head-on",
-                 "--seeds", "1", "--cpus", "2", "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                "--policies",
+                "stabilised,straight",
+                "--scenarios",
+                "head-on",
+                "--seeds",
+                "1",
+                "--cpus",
+                "2",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -62,7 +92,7 @@ def test_a_trial_is_a_kinematic_command_line():
     assert k["variant"] == "stabilised" and "policy" not in k
     assert k["preset"] == "head-on" and k["on_arrival"] == "leave" and k["seed"] == 3
     # twice the free-flow time of the longer trip, measured on the preset's own layout
-    from bridge.presets import get_preset
+    from bridge.sim.presets import get_preset
 
     assert k["steps"] == twice_free_flow(get_preset("head-on").place(ModelConfig(), 3)[0])
     k = compare.Trial("orca", "polygon", 0, steps=77).keys()
@@ -72,15 +102,19 @@ def test_a_trial_is_a_kinematic_command_line():
     assert e.resolved["preset"] == "circle-12" and e.resolved["seed"] == 1
 
 
-@pytest.mark.parametrize("flags, message", [
-    (["--cpus", "0"], "--cpus must be >= 1, got 0"),
-    (["--timeout", "0"], "--timeout must be > 0 seconds, got 0.0"),
-    (["--policies", "rvo"], "unknown policy 'rvo'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--cpus", "0"], "--cpus must be >= 1, got 0"),
+        (["--timeout", "0"], "--timeout must be > 0 seconds, got 0.0"),
+        (["--policies", "rvo"], "unknown policy 'rvo'"),
+    ],
+)
 def test_bad_engine_flags_exit_2_before_anything_runs(tmp_path, capsys, flags, message):
     out = tmp_path / "never"
-    assert main(["compare", "--scenarios", "polygon", "--seeds", "1", "--out", str(out),
-                 *flags]) == 2  # fmt: skip
+    assert (
+        main(["compare", "--scenarios", "polygon", "--seeds", "1", "--out", str(out), *flags]) == 2
+    )
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
@@ -105,15 +139,33 @@ def _row(grid, policy, scenario, seed):
     return row.iloc[0]
 
 
-@pytest.mark.parametrize("policy, scenario, seed, cli", [
-    ("straight", "polygon", 1, ["--policy", "straight"]),
-    ("stabilised", "circle-12", 0, ["--variant", "stabilised", "--preset", "circle-12"]),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "policy, scenario, seed, cli",
+    [
+        ("straight", "polygon", 1, ["--policy", "straight"]),
+        ("stabilised", "circle-12", 0, ["--variant", "stabilised", "--preset", "circle-12"]),
+    ],
+)
 def test_a_row_equals_the_individual_run(grid, tmp_path, policy, scenario, seed, cli):
     # the individual run keeps every step in its trace, the comparison's every 10th
     out = tmp_path / "one"
-    assert main(["kinematic", *cli, "--seed", str(seed), "--steps", str(STEPS), "--evaluate",
-                 "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "kinematic",
+                *cli,
+                "--seed",
+                str(seed),
+                "--steps",
+                str(STEPS),
+                "--evaluate",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     single = json.loads((out / "summary.json").read_text())["metrics"]
     row = _row(grid, policy, scenario, seed)
     for key, value in single.items():
@@ -124,9 +176,9 @@ def test_a_row_equals_the_individual_run(grid, tmp_path, policy, scenario, seed,
 def test_a_leaving_preset_row_equals_an_in_process_run_of_its_layout(leaving, policy):
     """head-on with every car leaving at its goal, built here from the preset's layout
     (not from compare's command line) and run in this process for its own length."""
-    from bridge.coupling import kinematic_world
-    from bridge.presets import get_preset
-    from bridge.variants import VARIANTS
+    from bridge.core.variants import VARIANTS
+    from bridge.sim.coupling import kinematic_world
+    from bridge.sim.presets import get_preset
 
     model = VARIANTS["stabilised"].apply(ModelConfig()) if policy == "stabilised" else ModelConfig()
     p = get_preset("head-on")
@@ -134,8 +186,7 @@ def test_a_leaving_preset_row_equals_an_in_process_run_of_its_layout(leaving, po
     layout = dataclasses.replace(layout, on_arrival="leave")
     steps = twice_free_flow(layout)
     name = "learned" if policy == "stabilised" else policy
-    config = dataclasses.replace(p.config(model, steps=steps, seed=0),
-                                 policy=PolicyConfig(name))  # fmt: skip
+    config = dataclasses.replace(p.config(model, steps=steps, seed=0), policy=PolicyConfig(name))
     coupling = kinematic_world(config, initial=layout, evaluate=True)
     coupling.run(steps)
     coupling.close()
@@ -153,8 +204,9 @@ def test_the_table_is_mean_and_sd_of_the_rows(grid):
     sub = rows[(rows.policy == "straight") & (rows.scenario == "polygon")]
     xs = sub["collision_events_per_1000"].tolist()
     cell = f"{statistics.mean(xs):.3f} ± {statistics.stdev(xs):.3f}"
-    line = next(ln for ln in text.split("### polygon")[1].splitlines()
-                if ln.startswith("| straight |"))  # fmt: skip
+    line = next(
+        ln for ln in text.split("### polygon")[1].splitlines() if ln.startswith("| straight |")
+    )
     assert cell in line.split("|")[4]
     arr = sub["arrivals"].tolist()
     assert f"{statistics.mean(arr):.1f} ± {statistics.stdev(arr):.1f}" in line
@@ -182,8 +234,22 @@ def test_a_rerun_into_the_same_out_runs_nothing_again(grid, capsys):
 
 def test_a_killed_compare_rerun_repeats_no_finished_trial(tmp_path):
     out = tmp_path / "killed"
-    argv = ["compare", "--policies", "stabilised,straight", "--scenarios", "polygon", "--seeds",
-            "4", "--steps", "1500", "--cpus", "2", "--quiet", "--out", str(out)]  # fmt: skip
+    argv = [
+        "compare",
+        "--policies",
+        "stabilised,straight",
+        "--scenarios",
+        "polygon",
+        "--seeds",
+        "4",
+        "--steps",
+        "1500",
+        "--cpus",
+        "2",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
     finished = kill_after_finished(argv, out)
     assert 2 <= len(finished) < 8, "the kill should land mid-comparison"
     assert not (out / "table.md").exists()
@@ -198,9 +264,29 @@ def test_a_killed_compare_rerun_repeats_no_finished_trial(tmp_path):
 
 def test_trials_past_their_timeout_are_rows_and_the_outputs_are_written(tmp_path, ray_local):
     out = tmp_path / "t"
-    assert main(["compare", "--policies", "straight", "--scenarios", "polygon,circle-12",
-                 "--seeds", "1", "--steps", "2000000", "--timeout", "4", "--cpus", "2",
-                 "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                "--policies",
+                "straight",
+                "--scenarios",
+                "polygon,circle-12",
+                "--seeds",
+                "1",
+                "--steps",
+                "2000000",
+                "--timeout",
+                "4",
+                "--cpus",
+                "2",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rows = pd.read_parquet(out / "results.parquet")
     assert list(rows["status"]) == ["timeout", "timeout"]
     text = (out / "table.md").read_text()
@@ -212,10 +298,23 @@ def test_trials_past_their_timeout_are_rows_and_the_outputs_are_written(tmp_path
 
 
 def test_the_table_lists_a_failed_trial_and_leaves_its_cells_out():
-    ok = {"policy": "orca", "scenario": "circle-12", "seed": 0, "status": "completed",
-          "message": "", "arrivals": 12.0, "collision_events_per_1000": 0.0}  # fmt: skip
-    bad = {"policy": "orca", "scenario": "circle-12", "seed": 1, "status": "failed",
-           "message": "RuntimeError: boom", "arrivals": np.nan}  # fmt: skip
+    ok = {
+        "policy": "orca",
+        "scenario": "circle-12",
+        "seed": 0,
+        "status": "completed",
+        "message": "",
+        "arrivals": 12.0,
+        "collision_events_per_1000": 0.0,
+    }
+    bad = {
+        "policy": "orca",
+        "scenario": "circle-12",
+        "seed": 1,
+        "status": "failed",
+        "message": "RuntimeError: boom",
+        "arrivals": np.nan,
+    }
     text = compare.table([ok, bad])
     assert "- orca seed 1: failed — RuntimeError: boom" in text
     line = next(ln for ln in text.splitlines() if ln.startswith("| orca |"))

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from bridge import ModelDiverged, RunConfig, WorldConfig, kinematic_world
-from bridge.backend import Bodies, KinematicBackend
-from bridge.config import ModelConfig
-from bridge.coupling import Coupling, resume_kinematic
+from bridge.core.config import ModelConfig
+from bridge.sim.backend import Bodies, KinematicBackend
+from bridge.sim.coupling import Coupling, resume_kinematic
 
 
 def test_single_particle_drives_straight_to_its_destination_at_the_optimum():
@@ -113,8 +113,17 @@ def test_no_array_that_someone_holds_is_written_again(tmp_path):
     def run(sim, steps, lend_at):
         for k in range(steps):
             rec = sim.step()
-            keep(rec.r, rec.v, rec.heading, rec.dest, rec.inputs, rec.loss, rec.r_next,
-                 rec.v_next, rec.heading_next)  # fmt: skip
+            keep(
+                rec.r,
+                rec.v,
+                rec.heading,
+                rec.dest,
+                rec.inputs,
+                rec.loss,
+                rec.r_next,
+                rec.v_next,
+                rec.heading_next,
+            )
             if k in lend_at:
                 pop = sim.population
                 keep(pop.W, pop.b, pop.h, pop.dest)
@@ -232,8 +241,14 @@ def test_inputs_are_the_invariants_at_t_with_moving_sensed_bodies():
     cfg = RunConfig(world=WorldConfig(n=2, size=1500), seed=5)
     s0 = np.array([[700.0, 750.0], [800.0, 600.0]])
     sv = np.array([[0.7, 0.1], [-0.2, 0.6]])
-    sensed = Bodies(np.array(["s0", "s1"], dtype=object), s0, sv, sv / np.hypot(*sv.T)[:, None],
-                    np.full(2, 260.0), np.full(2, 140.0))  # fmt: skip
+    sensed = Bodies(
+        np.array(["s0", "s1"], dtype=object),
+        s0,
+        sv,
+        sv / np.hypot(*sv.T)[:, None],
+        np.full(2, 260.0),
+        np.full(2, 140.0),
+    )
     sim = kinematic_world(cfg, sensed=sensed)
     prev = None
     for t in range(40):
@@ -249,8 +264,12 @@ def test_inputs_are_the_invariants_at_t_with_moving_sensed_bodies():
             dv = rec.v[i] - np.delete(bv, i, 0)
             d = np.hypot(*dr.T)
             to = rec.r[i] - rec.dest[i]
-            expect[i] = (1e6 * np.sum(d**-3.0), -1e6 * np.sum((dv * dr).sum(1) / d**4),
-                         rec.v[i] @ to / np.hypot(*to), np.hypot(*rec.v[i]))  # fmt: skip
+            expect[i] = (
+                1e6 * np.sum(d**-3.0),
+                -1e6 * np.sum((dv * dr).sum(1) / d**4),
+                rec.v[i] @ to / np.hypot(*to),
+                np.hypot(*rec.v[i]),
+            )
         np.testing.assert_allclose(rec.inputs, expect, rtol=1e-11, atol=1e-15)
         prev = rec
     assert np.abs(prev.inputs[:, 1]).min() > 1e-4  # phi2 really sees the relative motion
@@ -260,13 +279,23 @@ def test_the_quick_finiteness_proof_falls_back_to_the_checked_fields():
     """A policy's quick_checked fields prove its checked ones finite; where the proof
     fails (grad_norm NaN), the checked fields decide: the run goes on if they are
     finite, and stops naming the first that is not."""
-    from bridge.policy import LearnedPolicy, PolicyOutput
+    from bridge.policies.base import PolicyOutput
+    from bridge.policies.learned import LearnedPolicy
 
     sim = kinematic_world(RunConfig(world=WorldConfig(n=4), seed=0))
     n = 4
     ok, nan_norm = np.zeros((n, 2)), np.array([0.0, np.nan, 0.0, 0.0])
-    out = PolicyOutput(ok, ok, ok, np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 26, 28)),
-                       np.zeros((n, 26)), np.zeros((n, 24)), nan_norm)  # fmt: skip
+    out = PolicyOutput(
+        ok,
+        ok,
+        ok,
+        np.zeros((n, 4)),
+        np.zeros((n, 4)),
+        np.zeros((n, 26, 28)),
+        np.zeros((n, 26)),
+        np.zeros((n, 24)),
+        nan_norm,
+    )
 
     class Quick:
         checked = ("loss", "W", "b", "h", "v_next", "r_next")

@@ -11,12 +11,16 @@ import pytest
 from test_scenario import copy_scenario
 
 from bridge.cli import main
-from bridge.scenario import Departures, load_scenario
+from bridge.sumo.scenario import Departures, load_scenario
 
-VEHICLE = ('<vehicle id="{id}" type="autonomous" route="depot" depart="{depart}" '
-           'departSpeed="0" departPos="free">{params}</vehicle>')  # fmt: skip
-FLOW = ('<flow id="{id}" type="autonomous" route="depot" {attrs} departSpeed="0" '
-        'departPos="free">{params}</flow>')  # fmt: skip
+VEHICLE = (
+    '<vehicle id="{id}" type="autonomous" route="depot" depart="{depart}" '
+    'departSpeed="0" departPos="free">{params}</vehicle>'
+)
+FLOW = (
+    '<flow id="{id}" type="autonomous" route="depot" {attrs} departSpeed="0" '
+    'departPos="free">{params}</flow>'
+)
 
 
 def layout(start, heading, goals, on_arrival="redraw") -> str:
@@ -69,19 +73,20 @@ def test_learners_departing_at_different_times_enter_at_their_starts(tmp_path):
     standalone world replays the same run."""
     cfg = scenario(
         tmp_path,
-        VEHICLE.format(id="a", depart="0", params=layout(
-            "2000,2500", "1,0", "2250,2500 2250,2800", "leave")),
-        VEHICLE.format(id="b", depart="5", params=layout(
-            "3000,2000", "0,1", "3000,2250", "leave")),
-    )  # fmt: skip
+        VEHICLE.format(
+            id="a", depart="0", params=layout("2000,2500", "1,0", "2250,2500 2250,2800", "leave")
+        ),
+        VEHICLE.format(id="b", depart="5", params=layout("3000,2000", "0,1", "3000,2250", "leave")),
+    )
     a, _ = both(cfg, tmp_path, 900)
     first = first_rows(a)
     assert first.loc["a", "step"] == 0 and first.loc["b", "step"] == 50
     assert first.loc["a", ["x", "y", "hx", "hy"]].tolist() == pytest.approx([2000, 2500, 1, 0])
     assert first.loc["b", ["x", "y", "hx", "hy"]].tolist() == pytest.approx([3000, 2000, 0, 1])
     assert first.loc["b", ["vx", "vy"]].tolist() == [0.0, 0.0]  # at rest, as placed
-    goals = {i: t[["dest_x", "dest_y"]].drop_duplicates().to_numpy().tolist()
-             for i, t in a.groupby("id")}  # fmt: skip
+    goals = {
+        i: t[["dest_x", "dest_y"]].drop_duplicates().to_numpy().tolist() for i, t in a.groupby("id")
+    }
     assert goals == {"a": [[2250, 2500], [2250, 2800]], "b": [[3000, 2250]]}
     assert a[a["arrived"]]["id"].value_counts().to_dict() == {"a": 2, "b": 1}
     for i in ("a", "b"):  # left after its last goal: its last row is its arrival
@@ -96,10 +101,13 @@ def test_a_flow_s_vehicles_share_its_layout_and_wait_for_a_free_start(tmp_path):
     cfg = scenario(
         tmp_path,
         VEHICLE.format(id="a", depart="0", params=layout("1500,1500", "1,0", "1700,1500")),
-        FLOW.format(id="f", attrs='begin="1.5" period="3" number="3"',
-                    params=layout("2500,2500", "1,0", "3500,2500", "leave")),
+        FLOW.format(
+            id="f",
+            attrs='begin="1.5" period="3" number="3"',
+            params=layout("2500,2500", "1,0", "3500,2500", "leave"),
+        ),
         VEHICLE.format(id="b", depart="5", params=layout("2500,3500", "0,-1", "2500,3300")),
-    )  # fmt: skip
+    )
     a, _ = both(cfg, tmp_path, 700)
     first = first_rows(a)
     assert (first.loc["a", "step"], first.loc["f.0", "step"], first.loc["b", "step"]) == (0, 15, 50)
@@ -127,7 +135,7 @@ def test_stop_parks_a_learner_as_an_obstacle_in_both_backends(tmp_path):
         tmp_path,
         VEHICLE.format(id="p", depart="0", params=layout("2000,2500", "1,0", "2300,2500", "stop")),
         VEHICLE.format(id="q", depart="0", params=layout("2350,2000", "0,1", "2350,3200")),
-    )  # fmt: skip
+    )
     steps = 900
     a, _ = both(cfg, tmp_path, steps)
     p = a[a["id"] == "p"]
@@ -185,20 +193,28 @@ def test_resume_keeps_parked_learners_and_departures_to_come(tmp_path, backend):
     cfg = scenario(
         tmp_path,
         VEHICLE.format(id="p", depart="0", params=layout("2000,2500", "1,0", "2250,2500", "stop")),
-        FLOW.format(id="f", attrs='begin="0" period="10" number="2"',
-                    params=layout("2500,3000", "0,-1", "2500,2700")),
+        FLOW.format(
+            id="f",
+            attrs='begin="0" period="10" number="2"',
+            params=layout("2500,3000", "0,-1", "2500,2700"),
+        ),
         VEHICLE.format(id="b", depart="35", params=layout("2600,2200", "-1,0", "2300,2300")),
-    )  # fmt: skip
+    )
     add = cfg.parent / "head-on.add.xml"  # f.1 enters once f.0 is 190 units away
-    add.write_text(add.read_text().replace(
-        "</vType>", '<param key="bridge.spawn_clearance" value="190"/></vType>'))  # fmt: skip
+    add.write_text(
+        add.read_text().replace(
+            "</vType>", '<param key="bridge.spawn_clearance" value="190"/></vType>'
+        )
+    )
     full, part = tmp_path / "full", tmp_path / "part"
     cmd = ["run", str(cfg)] if backend == "sumo" else ["kinematic", "--scenario", str(cfg)]
     assert main([*cmd, "--steps", "500", "--quiet", "--out", str(full)]) == 0
     assert main([*cmd, "--steps", "300", "--quiet", "--out", str(part)]) == 0
     again = ["run", str(cfg)] if backend == "sumo" else ["kinematic"]
-    assert main([*again, "--resume", str(part / "checkpoint-300.npz"), "--steps", "500",
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main([*again, "--resume", str(part / "checkpoint-300.npz"), "--steps", "500", "--quiet"])
+        == 0
+    )
     a = pd.read_parquet(part / "trace.parquet")
     b = pd.read_parquet(full / "trace.parquet")
     p = b[b["id"] == "p"]

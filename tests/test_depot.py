@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from bridge import depot
 from bridge.cli import main
-from bridge.scenario import load_scenario
+from bridge.sumo import depot
+from bridge.sumo.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -67,20 +67,55 @@ def grid(tmp_path_factory) -> Path:
     """The scenario folder: grid.sumocfg (with learners) and plain.sumocfg (without)."""
     d = tmp_path_factory.mktemp("grid")
     subprocess.run(
-        [str(BIN / "netgenerate"), "--grid", "--grid.number", "4", "--grid.length", "100",
-         "--sidewalks.guess", "--tls.guess", "--offset.disable-normalization",
-         "-o", str(d / "grid.net.xml")],
-        check=True, capture_output=True,
-    )  # fmt: skip
-    for name, extra in (("cars", ["--seed", "1", "--period", "1.5", "--prefix", "c",
-                                  "--trip-attributes", 'departSpeed="max"']),
-                        ("peds", ["--seed", "2", "--period", "2", "--pedestrians",
-                                  "--prefix", "p"])):  # fmt: skip
+        [
+            str(BIN / "netgenerate"),
+            "--grid",
+            "--grid.number",
+            "4",
+            "--grid.length",
+            "100",
+            "--sidewalks.guess",
+            "--tls.guess",
+            "--offset.disable-normalization",
+            "-o",
+            str(d / "grid.net.xml"),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    for name, extra in (
+        (
+            "cars",
+            [
+                "--seed",
+                "1",
+                "--period",
+                "1.5",
+                "--prefix",
+                "c",
+                "--trip-attributes",
+                'departSpeed="max"',
+            ],
+        ),
+        ("peds", ["--seed", "2", "--period", "2", "--pedestrians", "--prefix", "p"]),
+    ):
         subprocess.run(
-            [sys.executable, str(random_trips()), "-n", str(d / "grid.net.xml"), "-o",
-             str(d / f"{name}.rou.xml"), "--end", "60", "--validate", *extra],
-            check=True, capture_output=True, cwd=d,  # it writes a routes.rou.xml of its own
-        )  # fmt: skip
+            [
+                sys.executable,
+                str(random_trips()),
+                "-n",
+                str(d / "grid.net.xml"),
+                "-o",
+                str(d / f"{name}.rou.xml"),
+                "--end",
+                "60",
+                "--validate",
+                *extra,
+            ],
+            check=True,
+            capture_output=True,
+            cwd=d,  # it writes a routes.rou.xml of its own
+        )
     # learners as a user would write them: ordinary trips on the grid, at t = 0 and 5 s
     trips = "\n".join(
         f'    <trip id="L{k}" type="learner" depart="{0 if k < 4 else 5}" from="A0A1" to="A1A2"/>'
@@ -117,8 +152,18 @@ def test_a_generated_grid_without_a_depot_runs_and_leaves_sumo_traffic_untouched
     shared streams even at sigma 0) two cars' timeLoss differ by 0.01-0.02 s.
     """
     out = tmp_path / "run"
-    code = main(["run", str(grid / "grid.sumocfg"), "--quiet", "--out", str(out), "--",
-                 "--tripinfo-output", str(tmp_path / "with.xml")])  # fmt: skip
+    code = main(
+        [
+            "run",
+            str(grid / "grid.sumocfg"),
+            "--quiet",
+            "--out",
+            str(out),
+            "--",
+            "--tripinfo-output",
+            str(tmp_path / "with.xml"),
+        ]
+    )
     assert code == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "completed" and s["steps_done"] == 1200
@@ -129,13 +174,22 @@ def test_a_generated_grid_without_a_depot_runs_and_leaves_sumo_traffic_untouched
     assert s["sensed"] == {"vehicles": len(cars), "persons": len(persons)}
     assert s["never_departed"] == []
     subprocess.run(  # with FCD, as the bridge's run (else the devices listed differ)
-        [str(BIN / "sumo"), "-c", str(grid / "plain.sumocfg"), "--tripinfo-output",
-         str(tmp_path / "without.xml"), "--fcd-output", str(tmp_path / "fcd.parquet")],
-        check=True, capture_output=True,
-    )  # fmt: skip
+        [
+            str(BIN / "sumo"),
+            "-c",
+            str(grid / "plain.sumocfg"),
+            "--tripinfo-output",
+            str(tmp_path / "without.xml"),
+            "--fcd-output",
+            str(tmp_path / "fcd.parquet"),
+        ],
+        check=True,
+        capture_output=True,
+    )
     alone = tripinfo(tmp_path / "without.xml")
-    with_learners = {k: v for k, v in tripinfo(tmp_path / "with.xml").items()
-                     if not k.startswith("L")}  # fmt: skip
+    with_learners = {
+        k: v for k, v in tripinfo(tmp_path / "with.xml").items() if not k.startswith("L")
+    }
     assert len(alone) > 40  # most cars and pedestrians arrived within the 120 s
     assert with_learners == alone
 

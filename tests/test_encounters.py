@@ -1,4 +1,4 @@
-"""bridge.encounters: hand-made encounters with known answers (passing sides, steering,
+"""bridge.analysis.encounters: hand-made encounters with known answers (passing sides, steering,
 collisions, time to collision, which passes count for the traffic rule)."""
 
 from __future__ import annotations
@@ -8,12 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from bridge import analysis as A
-from bridge import encounters as E
+from bridge.analysis import encounters as E
+from bridge.analysis import runs as A
 
 
-def straight_pair(offset: float, gap: float = 1200.0, steps: int = 121, speed: float = 10.0,
-                  rotate: float = 0.0):  # fmt: skip
+def straight_pair(
+    offset: float, gap: float = 1200.0, steps: int = 121, speed: float = 10.0, rotate: float = 0.0
+):
     """Car 'a' east along y = 0 and car 'b' west along y = offset, meeting at t = 60
     (with ``speed`` 10 each: they close 20 per step); everything turned by ``rotate``."""
     t = np.arange(steps, dtype=float)
@@ -24,8 +25,9 @@ def straight_pair(offset: float, gap: float = 1200.0, steps: int = 121, speed: f
     R = np.array([[c, -s], [s, c]])
     r = np.concatenate((ra, rb)) @ R.T
     h = np.concatenate((ha, hb)) @ R.T
-    return A.states_from_arrays(np.concatenate((t, t)), ["a"] * steps + ["b"] * steps, r, h,
-                                speed * h)  # fmt: skip
+    return A.states_from_arrays(
+        np.concatenate((t, t)), ["a"] * steps + ["b"] * steps, r, h, speed * h
+    )
 
 
 @pytest.mark.parametrize("rotate", [0.0, 1.0, -2.5])
@@ -69,11 +71,13 @@ def test_opposite_rules_when_one_car_crosses_over():
     t = np.arange(101.0)
     ra = np.stack((np.zeros_like(t), -500 + 10 * t), 1)
     rb = np.stack((500 - 10 * t, np.full_like(t, 300.0)), 1)
-    st = A.states_from_arrays(np.concatenate((t, t)), ["a"] * 101 + ["b"] * 101,
-                              np.concatenate((ra, rb)),
-                              np.concatenate((np.tile([0.0, 1.0], (101, 1)),
-                                              np.tile([-1.0, 0.0], (101, 1)))),
-                              np.zeros((202, 2)))  # fmt: skip
+    st = A.states_from_arrays(
+        np.concatenate((t, t)),
+        ["a"] * 101 + ["b"] * 101,
+        np.concatenate((ra, rb)),
+        np.concatenate((np.tile([0.0, 1.0], (101, 1)), np.tile([-1.0, 0.0], (101, 1)))),
+        np.zeros((202, 2)),
+    )
     e = A.analyse(st, reach=1000).encounters.iloc[0]
     # closest approach at t = 65: a at (0, 150), b at (-150, 300): b is ahead-left of a;
     # a is south-east of b, which heads west: a is on b's left as well
@@ -120,8 +124,13 @@ def test_touching_at_a_corner_is_no_collision():
     assert an.metrics["collision_events"] == 0 and an.metrics["overlap_pair_steps"] == 0
     assert an.encounters.iloc[0]["side_a"] == "right"
     # one frame with exact corner contact: centres (0, 0) and (260, 140), both heading east
-    st = A.states_from_arrays([0.0, 0.0], ["a", "b"], [[0.0, 0.0], [260.0, 140.0]],
-                              [[1.0, 0.0], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]])  # fmt: skip
+    st = A.states_from_arrays(
+        [0.0, 0.0],
+        ["a", "b"],
+        [[0.0, 0.0], [260.0, 140.0]],
+        [[1.0, 0.0], [1.0, 0.0]],
+        [[1.0, 0.0], [1.0, 0.0]],
+    )
     ps = E.pair_steps(st)
     assert len(ps) == 1 and not ps["overlap"].iloc[0]
     assert A.analyse(st).metrics["collision_events"] == 0

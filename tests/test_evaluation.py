@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 
-from bridge.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
-from bridge.coupling import kinematic_world
-from bridge.evaluation import DEADLOCK_STEPS, TTC_THRESHOLD, time_to_contact
-from bridge.layout import Layout
-from bridge.policy import CRUISE
-from bridge.presets import get_preset
+from bridge.core.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
+from bridge.policies.base import CRUISE
+from bridge.sim.coupling import kinematic_world
+from bridge.sim.evaluation import DEADLOCK_STEPS, TTC_THRESHOLD, time_to_contact
+from bridge.sim.layout import Layout
+from bridge.sim.presets import get_preset
 
 
 def test_time_to_contact_by_hand():
@@ -25,8 +25,9 @@ def test_time_to_contact_by_hand():
 
 
 def evaluated(layout, policy, steps, n=None):
-    cfg = RunConfig(world=WorldConfig(n=n or len(layout), size=5000), seed=0,
-                    policy=PolicyConfig(policy))  # fmt: skip
+    cfg = RunConfig(
+        world=WorldConfig(n=n or len(layout), size=5000), seed=0, policy=PolicyConfig(policy)
+    )
     c = kinematic_world(cfg, initial=layout, evaluate=True)
     c.run(steps)
     c.close()
@@ -34,8 +35,12 @@ def evaluated(layout, policy, steps, n=None):
 
 
 def test_straight_trips_are_free_flow():
-    lay = Layout([[0.0, 0.0], [0.0, 1000.0]], [[1.0, 0.0], [1.0, 0.0]],
-                 [[3000.0, 0.0], [0.0, 3000.0]], on_arrival="leave")  # fmt: skip
+    lay = Layout(
+        [[0.0, 0.0], [0.0, 1000.0]],
+        [[1.0, 0.0], [1.0, 0.0]],
+        [[3000.0, 0.0], [0.0, 3000.0]],
+        on_arrival="leave",
+    )
     s = evaluated(lay, "straight", 6000)
     # independent: a straight car needs ceil((d - 130) / cruise) steps for a trip of d
     taken = [math.ceil((d - 130) / CRUISE) for d in (3000.0, 2000.0)]
@@ -57,8 +62,12 @@ def test_orca_head_on_stalls_and_is_reported_as_deadlock():
 
 def test_a_near_miss_is_counted_once_per_approach():
     # two straight cars on parallel lanes 200 apart: discs of radius 147.6 touch in passing
-    lay = Layout([[0.0, 0.0], [3000.0, 200.0]], [[1.0, 0.0], [-1.0, 0.0]],
-                 [[6000.0, 0.0], [-3000.0, 200.0]], on_arrival="leave")  # fmt: skip
+    lay = Layout(
+        [[0.0, 0.0], [3000.0, 200.0]],
+        [[1.0, 0.0], [-1.0, 0.0]],
+        [[6000.0, 0.0], [-3000.0, 200.0]],
+        on_arrival="leave",
+    )
     s = evaluated(lay, "straight", 4000)
     assert s["collision_events"] == 0 and s["near_miss_events"] == 1
     # TTC < 50 from when the gap along x closes to within reach + 2 * 0.5636 * 50; until
@@ -72,10 +81,14 @@ def test_a_near_miss_is_counted_once_per_approach():
 def test_trip_and_path_ratios_are_exact_means_and_their_state_survives_a_checkpoint():
     import json
 
-    from bridge.evaluation import Evaluation
+    from bridge.sim.evaluation import Evaluation
 
-    lay = Layout([[0.0, 0.0], [0.0, 1000.0]], [[1.0, 0.0], [1.0, 0.0]],
-                 [[3000.0, 0.0], [0.0, 3000.0]], on_arrival="leave")  # fmt: skip
+    lay = Layout(
+        [[0.0, 0.0], [0.0, 1000.0]],
+        [[1.0, 0.0], [1.0, 0.0]],
+        [[3000.0, 0.0], [0.0, 3000.0]],
+        on_arrival="leave",
+    )
     cfg = RunConfig(world=WorldConfig(n=2, size=5000), seed=0, policy=PolicyConfig("straight"))
     c = kinematic_world(cfg, initial=lay, evaluate=True)
     c.run(6000)
@@ -97,19 +110,36 @@ def test_trip_and_path_ratios_are_exact_means_and_their_state_survives_a_checkpo
 def test_a_destination_drawn_within_reach_enters_no_trip_ratio():
     """A redraw within the arrival radius (free-flow time 0) once made the mean ratio ~1e9
     (seen on the polygon at 10^4 steps); only the other trip counts."""
-    from bridge.evaluation import Evaluation
+    from bridge.sim.evaluation import Evaluation
 
     ev = Evaluation(1.0, CRUISE, 130.0, 260.0)
     one = lambda a: np.array([a], float)  # noqa: E731
-    for step, (r, r_next, dest, arrived) in enumerate([
-        ([0.0, 0.0], [0.5, 0.0], [50.0, 0.0], True),  # drawn 50 away: arrives at once
-        ([0.5, 0.0], [1.0, 0.0], [1000.5, 0.0], False),
-        ([1.0, 0.0], [900.0, 0.0], [1000.5, 0.0], True),  # 2 steps for 1000 - 130
-    ]):  # fmt: skip
-        bodies = (np.array(["a"]), one(r), np.zeros((1, 2)), one([1.0, 0.0]), one(260.0),
-                  one(140.0), np.array([True]))  # fmt: skip
-        ev.update(step, ["a"], [0 if step == 0 else 1], one(r), one(r_next), one(dest),
-                  np.array([arrived]), bodies)  # fmt: skip
+    for step, (r, r_next, dest, arrived) in enumerate(
+        [
+            ([0.0, 0.0], [0.5, 0.0], [50.0, 0.0], True),  # drawn 50 away: arrives at once
+            ([0.5, 0.0], [1.0, 0.0], [1000.5, 0.0], False),
+            ([1.0, 0.0], [900.0, 0.0], [1000.5, 0.0], True),  # 2 steps for 1000 - 130
+        ]
+    ):
+        bodies = (
+            np.array(["a"]),
+            one(r),
+            np.zeros((1, 2)),
+            one([1.0, 0.0]),
+            one(260.0),
+            one(140.0),
+            np.array([True]),
+        )
+        ev.update(
+            step,
+            ["a"],
+            [0 if step == 0 else 1],
+            one(r),
+            one(r_next),
+            one(dest),
+            np.array([arrived]),
+            bodies,
+        )
     s = ev.summary()
     assert s["trip_time_ratio"] == 2 / ((1000.0 - 130.0) / CRUISE)
     assert s["path_length_ratio"] == (0.5 + 899.0) / (1000.0 - 130.0)

@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bridge import analysis as A
-from bridge import fcd
+from bridge.analysis import fcd
+from bridge.analysis import runs as A
 from bridge.cli import main
-from bridge.config import ConfigError
+from bridge.core.errors import ConfigError
 
 BIN = Path(sys.executable).parent
 
@@ -24,13 +24,26 @@ def town(tmp_path_factory) -> Path:
     import sumo
 
     d = tmp_path_factory.mktemp("town")
-    subprocess.run([str(BIN / "netgenerate"), "--grid", "--grid.number", "3",
-                    "--grid.length", "80", "--sidewalks.guess", "-o", str(d / "net.xml")],
-                   check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            str(BIN / "netgenerate"),
+            "--grid",
+            "--grid.number",
+            "3",
+            "--grid.length",
+            "80",
+            "--sidewalks.guess",
+            "-o",
+            str(d / "net.xml"),
+        ],
+        check=True,
+        capture_output=True,
+    )
     tool = Path(sumo.SUMO_HOME) / "tools" / "randomTrips.py"
-    for name, extra in (("cars", ["--period", "1", "--seed", "4"]),
-                        ("peds", ["--period", "1.3", "--seed", "5", "--pedestrians",
-                                  "--prefix", "p"])):  # fmt: skip
+    for name, extra in (
+        ("cars", ["--period", "1", "--seed", "4"]),
+        ("peds", ["--period", "1.3", "--seed", "5", "--pedestrians", "--prefix", "p"]),
+    ):
         subprocess.run(
             [
                 sys.executable,
@@ -46,7 +59,7 @@ def town(tmp_path_factory) -> Path:
             check=True,
             capture_output=True,
             cwd=d,
-        )  # fmt: skip  (its routes.rou.xml)
+        )  # (its routes.rou.xml)
     (d / "town.sumocfg").write_text(
         '<configuration><input><net-file value="net.xml"/><route-files value="cars.rou.xml,'
         'peds.rou.xml"/></input><time><end value="40"/></time>'
@@ -58,8 +71,18 @@ def town(tmp_path_factory) -> Path:
 def sumo_fcd(town: Path, name: str, *options: str) -> Path:
     out = town / name
     if not out.exists():
-        subprocess.run([str(BIN / "sumo"), "-c", str(town / "town.sumocfg"), "--fcd-output",
-                        str(out), *options], check=True, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [
+                str(BIN / "sumo"),
+                "-c",
+                str(town / "town.sumocfg"),
+                "--fcd-output",
+                str(out),
+                *options,
+            ],
+            check=True,
+            capture_output=True,
+        )
     return out
 
 
@@ -117,23 +140,49 @@ def test_geo_fcd_goes_through_the_nets_projection(tmp_path):
     (tmp_path / "n.nod.xml").write_text(
         '<nodes><node id="a" x="13.400" y="52.500"/><node id="b" x="13.404" y="52.5005"/></nodes>'
     )
-    (tmp_path / "e.edg.xml").write_text('<edges><edge id="ab" from="a" to="b" numLanes="1" '
-                                        'speed="13.9"/></edges>')  # fmt: skip
+    (tmp_path / "e.edg.xml").write_text(
+        '<edges><edge id="ab" from="a" to="b" numLanes="1" speed="13.9"/></edges>'
+    )
     (tmp_path / "r.rou.xml").write_text(
         '<routes><vehicle id="v" depart="0"><route edges="ab"/></vehicle>'
         '<person id="p" depart="0"><walk edges="ab"/></person></routes>'
     )
     net = tmp_path / "geo.net.xml"
-    subprocess.run([str(BIN / "netconvert"), "-n", "n.nod.xml", "-e", "e.edg.xml",
-                    "--proj.utm", "-o", str(net)], cwd=tmp_path, check=True,
-                   capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            str(BIN / "netconvert"),
+            "-n",
+            "n.nod.xml",
+            "-e",
+            "e.edg.xml",
+            "--proj.utm",
+            "-o",
+            str(net),
+        ],
+        cwd=tmp_path,
+        check=True,
+        capture_output=True,
+    )
     for name, extra in (
         ("plain.xml", []),
         ("geo.xml", ["--fcd-output.geo", "--precision.geo", "10"]),
     ):
-        subprocess.run([str(BIN / "sumo"), "-n", str(net), "-r", str(tmp_path / "r.rou.xml"),
-                        "--end", "20", "--fcd-output", str(tmp_path / name), *extra],
-                       check=True, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [
+                str(BIN / "sumo"),
+                "-n",
+                str(net),
+                "-r",
+                str(tmp_path / "r.rou.xml"),
+                "--end",
+                "20",
+                "--fcd-output",
+                str(tmp_path / name),
+                *extra,
+            ],
+            check=True,
+            capture_output=True,
+        )
     plain = fcd.read_fcd(tmp_path / "plain.xml")
     geo = fcd.read_fcd(tmp_path / "geo.xml", net=net)
     assert len(geo) == len(plain) > 20 and set(geo["id"]) == {"v", "p"}
@@ -145,8 +194,11 @@ def test_geo_fcd_goes_through_the_nets_projection(tmp_path):
 def test_builtin_types_and_vclass_defaults_have_sumos_sizes(tmp_path):
     """Against SUMO itself (in a subprocess: libsumo holds one simulation per process)."""
     net = tmp_path / "n.net.xml"
-    subprocess.run([str(BIN / "netgenerate"), "--grid", "--grid.number", "2", "-o", str(net)],
-                   check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [str(BIN / "netgenerate"), "--grid", "--grid.number", "2", "-o", str(net)],
+        check=True,
+        capture_output=True,
+    )
     types = tmp_path / "t.add.xml"
     types.write_text(
         "<additional>"
@@ -171,8 +223,10 @@ def test_builtin_types_and_vclass_defaults_have_sumos_sizes(tmp_path):
 
 def test_vtype_sizes_use_the_vclass_defaults(tmp_path):
     f = tmp_path / "t.add.xml"
-    f.write_text('<additional><vType id="b" vClass="bus"/><vType id="w" vClass="pedestrian" '
-                 'length="0.3"/><vType id="c" length="4.2" width="1.7"/></additional>')  # fmt: skip
+    f.write_text(
+        '<additional><vType id="b" vClass="bus"/><vType id="w" vClass="pedestrian" '
+        'length="0.3"/><vType id="c" length="4.2" width="1.7"/></additional>'
+    )
     assert fcd.vtype_sizes(f) == {"b": (12.0, 2.5), "w": (0.3, 0.478), "c": (4.2, 1.7)}
     assert fcd.vtype_lengths(f)["DEFAULT_PEDTYPE"] == 0.215
 
@@ -183,8 +237,21 @@ def test_analyse_reads_plain_sumo_fcd_in_metres_with_each_types_size(town, capsy
     path = sumo_fcd(town, "fcd.parquet")
     assert main(["analyse", str(path), "--out", str(town / "a1")]) == 0
     own = json.loads((town / "a1" / "metrics.json").read_text())
-    assert main(["analyse", str(path), "--out", str(town / "a2"), "--car-length", "260",
-                 "--car-width", "140"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "analyse",
+                str(path),
+                "--out",
+                str(town / "a2"),
+                "--car-length",
+                "260",
+                "--car-width",
+                "140",
+            ]
+        )
+        == 0
+    )
     model = json.loads((town / "a2" / "metrics.json").read_text())
     assert model["collision_events"] > 10 * max(own["collision_events"], 1)
     # the states the command analysed: centres from each type's own length

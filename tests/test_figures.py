@@ -1,4 +1,4 @@
-"""bridge.figures: every figure is written, non-empty, of the expected pixel size; the
+"""bridge.analysis.figures: every figure is written, non-empty, of the expected pixel size; the
 loss figures' plotted data are read back from their axes."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bridge import analysis as A
-from bridge import encounters as E
-from bridge import figures as F
+from bridge.analysis import encounters as E
+from bridge.analysis import figures as F
+from bridge.analysis import runs as A
 
 
 @pytest.fixture(scope="module")
@@ -22,12 +22,19 @@ def states():
     ra = np.stack((-600 + 10 * t, np.zeros(n)), 1)
     rb = np.stack((600 - 10 * t, np.full(n, 200.0)), 1)
     rc = np.stack((np.full(n, 3000.0), -2000 + 5 * t), 1)
-    h = np.concatenate((np.tile([1.0, 0.0], (n, 1)), np.tile([-1.0, 0.0], (n, 1)),
-                        np.tile([0.0, 1.0], (n, 1))))  # fmt: skip
+    h = np.concatenate(
+        (np.tile([1.0, 0.0], (n, 1)), np.tile([-1.0, 0.0], (n, 1)), np.tile([0.0, 1.0], (n, 1)))
+    )
     speed = np.repeat([10.0, 10.0, 5.0], n)[:, None]
     dest = np.repeat([[2000.0, 0.0], [-2000.0, 200.0], [3000.0, 2000.0]], n, axis=0)
-    return A.states_from_arrays(np.tile(t, 3), np.repeat(["a", "b", "c"], n),
-                                np.concatenate((ra, rb, rc)), h, speed * h, dest)  # fmt: skip
+    return A.states_from_arrays(
+        np.tile(t, 3),
+        np.repeat(["a", "b", "c"], n),
+        np.concatenate((ra, rb, rc)),
+        h,
+        speed * h,
+        dest,
+    )
 
 
 @pytest.fixture
@@ -78,8 +85,9 @@ def test_loss_figure_plots_the_mean_loss_h_and_its_fit(tmp_path, drawn):
     np.testing.assert_array_equal(axes[2].lines[0].get_ydata(), h)  # (c): the whole run
     assert axes[0].lines[0].get_xdata()[0] == 0  # (a) starts at the first step
     fit = axes[0].lines[1]  # the exponential fit of H: exact on an exact exponential
-    np.testing.assert_allclose(fit.get_ydata(), 0.8 * np.exp(-fit.get_xdata() / 100.0) + 0.65,
-                               rtol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        fit.get_ydata(), 0.8 * np.exp(-fit.get_xdata() / 100.0) + 0.65, rtol=1e-6
+    )
     assert "$\\tau$ = 100.0 steps" in fit.get_label()
 
 
@@ -132,6 +140,6 @@ def test_animation_gif(tmp_path, states):
 
 def test_car_corners():
     c = F.car_corners(np.array([[0.0, 0.0]]), np.array([[0.0, 1.0]]), 260.0, 140.0)[0]
-    np.testing.assert_allclose(sorted(map(tuple, c)),
-                               sorted([(70, 130), (-70, 130), (-70, -130), (70, -130)]),
-                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        sorted(map(tuple, c)), sorted([(70, 130), (-70, 130), (-70, -130), (70, -130)]), atol=1e-12
+    )

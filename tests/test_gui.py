@@ -14,9 +14,9 @@ import pytest
 from PIL import Image
 
 from bridge.cli import main
-from bridge.coupling import Coupling
-from bridge.scenario import load_scenario, resolve
-from bridge.sumo import DEST_SHAPE_PREFIX, SumoBackend
+from bridge.sim.coupling import Coupling
+from bridge.sumo.backend import DEST_SHAPE_PREFIX, SumoBackend
+from bridge.sumo.scenario import load_scenario, resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 THREE_WAY = ROOT / "scenarios" / "three-way.sumocfg"
@@ -31,8 +31,10 @@ def display():
     r, w = os.pipe()
     proc = subprocess.Popen(
         ["Xvfb", "-displayfd", str(w), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-        pass_fds=(w,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+        pass_fds=(w,),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     os.close(w)
     try:
         ready, _, _ = select.select([r], [], [], 20.0)
@@ -51,8 +53,10 @@ def test_gui_needs_a_display(tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
     assert main(["run", str(THREE_WAY), "--gui", "--steps", "3", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["bridge run: error: --gui needs a display and $DISPLAY is not set "
-                   "(e.g. run under xvfb-run, or drop --gui)"]  # fmt: skip
+    assert err == [
+        "bridge run: error: --gui needs a display and $DISPLAY is not set "
+        "(e.g. run under xvfb-run, or drop --gui)"
+    ]
     assert not out.exists()
 
 
@@ -76,8 +80,9 @@ def test_gui_shows_destinations_and_takes_a_screenshot(tmp_path, display, monkey
     backend = SumoBackend(run, gui=True)
     png = tmp_path / "gui.png"
     try:
-        c = Coupling(backend, run.config, initial=run.initial,
-                     on_destinations=backend.show_destinations)  # fmt: skip
+        c = Coupling(
+            backend, run.config, initial=run.initial, on_destinations=backend.show_destinations
+        )
         for _ in range(20):
             c.step()
         poly = backend.api.polygon
@@ -128,9 +133,9 @@ def test_the_destination_hook_follows_arrivals():
     arrival's redraw (no call on steps where nothing changed)."""
     import dataclasses
 
-    from bridge import presets as P
-    from bridge.backend import KinematicBackend
-    from bridge.config import ModelConfig
+    from bridge.core.config import ModelConfig
+    from bridge.sim import presets as P
+    from bridge.sim.backend import KinematicBackend
 
     p = P.get_preset("alone")
     config = p.config(ModelConfig(), steps=STEPS_HOOK)

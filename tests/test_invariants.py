@@ -5,7 +5,7 @@ import pytest
 import torch
 from conftest import random_input
 
-from bridge.invariants import activation_invariants, all_pairs, pair_kernel
+from bridge.model.invariants import activation_invariants, all_pairs, pair_kernel
 
 
 def _x(s, lam=1e6, floor=1e-3, extent=0.0):
@@ -118,8 +118,15 @@ def test_sensed_body_enters_like_a_particle():
     s = random_input(n=2, k=1)
     x = _x(s)
     # the same body as a third learner: particle 0 and 1 see the same sums
-    as_learner = type(s)(**{**s.__dict__,
-        "r": torch.cat((s.r, s.sensed_r)), "v": torch.cat((s.v, s.sensed_v)),
-        "dest": torch.cat((s.dest, s.dest[:1])), "heading": torch.cat((s.heading, s.heading[:1])),
-        "sensed_r": s.sensed_r[:0], "sensed_v": s.sensed_v[:0]})  # fmt: skip
+    as_learner = type(s)(
+        **{
+            **s.__dict__,
+            "r": torch.cat((s.r, s.sensed_r)),
+            "v": torch.cat((s.v, s.sensed_v)),
+            "dest": torch.cat((s.dest, s.dest[:1])),
+            "heading": torch.cat((s.heading, s.heading[:1])),
+            "sensed_r": s.sensed_r[:0],
+            "sensed_v": s.sensed_v[:0],
+        }
+    )
     assert torch.allclose(_x(as_learner)[:2], x, rtol=1e-13, atol=0)

@@ -7,11 +7,12 @@ import pytest
 import torch
 from conftest import random_input
 
-from bridge import RunConfig, WorldConfig, invariants, kinematic_world
-from bridge.config import ModelConfig
-from bridge.learner import StepInput, bodies, network_velocity, step_arrays
-from bridge.network import transform_inputs
-from bridge.variants import VARIANTS
+from bridge import RunConfig, WorldConfig, kinematic_world
+from bridge.core.config import ModelConfig
+from bridge.core.variants import VARIANTS
+from bridge.model import invariants
+from bridge.model.learner import StepInput, bodies, network_velocity, step_arrays
+from bridge.model.network import transform_inputs
 
 FIELDS = ("W", "b", "h", "v_next", "r_next", "heading_next", "inputs", "loss", "grad_norm")
 
@@ -46,10 +47,17 @@ OPTIONS = {
     "speed-floor-0.2": {"speed_floor": 0.2},
     "extent-150": {"extent": 150.0},
     "grad-steps-3": {"grad_steps": 3},
-    "all, stabilised": {"speed_floor": 0.0, "extent": 260.0, "grad_steps": 2,
-                        "inputs": "log1p", "grad_clip": 1.0, "lambda1": 3e7, "lambda2": 3e7},
+    "all, stabilised": {
+        "speed_floor": 0.0,
+        "extent": 260.0,
+        "grad_steps": 2,
+        "inputs": "log1p",
+        "grad_clip": 1.0,
+        "lambda1": 3e7,
+        "lambda2": 3e7,
+    },
     "the safe variant": dict(VARIANTS["safe"].options),
-}  # fmt: skip
+}
 
 
 @pytest.mark.parametrize("mode", ["elman", "sync", "settle-3"])
@@ -107,8 +115,9 @@ def test_numba_float32_option(mode):
     s = as_numpy(random_input(n=5, k=2, seed=2, dtype=torch.float32))
     fast = step_arrays(s, ModelConfig(kernel="numba", dtype="float32", recurrence=mode))
     ref32 = step_arrays(s, ModelConfig(kernel="torch", dtype="float32", recurrence=mode))
-    s64 = StepInput(**{f.name: getattr(s, f.name).astype(np.float64)
-                       for f in dataclasses.fields(s)})  # fmt: skip
+    s64 = StepInput(
+        **{f.name: getattr(s, f.name).astype(np.float64) for f in dataclasses.fields(s)}
+    )
     ref64 = step_arrays(s64, ModelConfig(kernel="torch", recurrence=mode))
     for f in FIELDS:
         a = getattr(fast, f)
@@ -129,8 +138,10 @@ def test_chunked_all_pairs_equals_unchunked(monkeypatch):
 
 def test_runs_with_either_kernel_agree_over_many_steps():
     base = RunConfig(world=WorldConfig(n=12, size=2500), seed=4)
-    sims = [kinematic_world(dataclasses.replace(base, model=ModelConfig(kernel=k)))
-            for k in ("numba", "torch")]  # fmt: skip
+    sims = [
+        kinematic_world(dataclasses.replace(base, model=ModelConfig(kernel=k)))
+        for k in ("numba", "torch")
+    ]
     for _ in range(100):
         a, b = (sim.step() for sim in sims)
     assert np.allclose(a.r_next, b.r_next, rtol=1e-8, atol=1e-8)
@@ -139,7 +150,7 @@ def test_runs_with_either_kernel_agree_over_many_steps():
 
 @pytest.mark.parametrize("mode", ["elman", "settle-2"])
 def test_threaded_blocks_give_the_serial_result_bit_for_bit(monkeypatch, mode):
-    from bridge import kernels
+    from bridge.model import kernels
 
     s = as_numpy(random_input(n=150, k=6, seed=8, spread=3000))  # 3 blocks, the last partial
     cfg = ModelConfig(recurrence=mode, order=1)
@@ -160,7 +171,8 @@ def test_the_threaded_step_says_it_compiles_when_sensed_cars_first_tip_a_step_in
     import logging
     import threading
 
-    from bridge import aot, kernels
+    from bridge.core import jit as aot
+    from bridge.model import kernels
 
     class Uncompiled:  # as numba's dispatcher before its first call, with no disk cache
         def __init__(self):
@@ -195,8 +207,9 @@ def test_a_gradient_clip_that_does_not_bind_changes_nothing(kernel, mode):
     free = step_arrays(s, ModelConfig(recurrence=mode, kernel=kernel))
     norms = free.grad_norm
     assert norms.max() > 3 * norms.min()  # a clip between them binds for some only
-    loose = step_arrays(s, ModelConfig(recurrence=mode, kernel=kernel,
-                                       grad_clip=2 * float(norms.max())))  # fmt: skip
+    loose = step_arrays(
+        s, ModelConfig(recurrence=mode, kernel=kernel, grad_clip=2 * float(norms.max()))
+    )
     for f in FIELDS:
         assert np.array_equal(getattr(loose, f), getattr(free, f)), f
     c = float(np.median(norms))
@@ -242,8 +255,9 @@ def _pass1_velocity(s, cfg):
     """u = v(t + eps) of pass 1, from the reference's functions: ``[n, 2]``."""
     ts = StepInput(**{f.name: torch.as_tensor(getattr(s, f.name)) for f in dataclasses.fields(s)})
     br, bv = bodies(ts)
-    x = invariants.activation_invariants(ts.r, ts.v, ts.dest, br, bv, cfg.lambda1, cfg.lambda2,
-                                         cfg.distance_floor, cfg.cutoff)  # fmt: skip
+    x = invariants.activation_invariants(
+        ts.r, ts.v, ts.dest, br, bv, cfg.lambda1, cfg.lambda2, cfg.distance_floor, cfg.cutoff
+    )
     return network_velocity(ts.W, ts.b, transform_inputs(x, cfg.inputs), ts, cfg)[0].numpy()
 
 
@@ -273,8 +287,8 @@ def test_kernel_below_the_distance_floor_equals_autograd(mode):
 
 # -- each compiled equation against the reference function it mirrors -------------------
 
-from bridge import kernels as K  # noqa: E402
-from bridge import kinematics, learner, network  # noqa: E402
+from bridge.model import kernels as K  # noqa: E402
+from bridge.model import kinematics, learner, network  # noqa: E402
 
 RNG_SEED = 31
 
@@ -322,8 +336,13 @@ def test_equation_size_aware_pair_kernel_and_its_gradient(extent):
     """pair() with an extent against invariants.pair_kernel: open gaps, gaps closed below
     the floor (centres inside the extent) and centres below the floor themselves."""
     rng = np.random.default_rng(RNG_SEED + 7)
-    radius = np.concatenate((rng.uniform(extent + 1.0, 900.0, 30), rng.uniform(1.0, extent, 6),
-                             [extent + 5e-4, extent - 5e-4, 1e-5, 0.0]))  # fmt: skip
+    radius = np.concatenate(
+        (
+            rng.uniform(extent + 1.0, 900.0, 30),
+            rng.uniform(1.0, extent, 6),
+            [extent + 5e-4, extent - 5e-4, 1e-5, 0.0],
+        )
+    )
     angle = rng.uniform(0, 2 * np.pi, len(radius))
     dr = radius[:, None] * np.stack((np.cos(angle), np.sin(angle)), 1)
     dv = rng.normal(0, 0.5, dr.shape)
@@ -379,7 +398,7 @@ def test_equation_kinematics():
 
 
 def test_equation_phi0_and_its_gradient():
-    """phi0 of :func:`bridge.learner.loss_terms` (one particle alone: phi1 = phi2 = 0);
+    """phi0 of :func:`bridge.model.learner.loss_terms` (one particle alone: phi1 = phi2 = 0);
     its gradient in rho is its gradient in r (rho = r + eps/2 (v + u))."""
     rng = np.random.default_rng(RNG_SEED + 4)
     cfg = ModelConfig(eps=0.8, v_max=1.5)
@@ -388,9 +407,17 @@ def test_equation_phi0_and_its_gradient():
         u = rng.normal(0, 0.5, (1, 2))
         dest = r + 0.4 * (v + u) + (rng.normal(0, 300, 2) if case > 2 else 1e-4 * case)
         tr, tu = _t(r, True), _t(u, True)
-        s = StepInput(W=_t(np.zeros((1, 26, 28))), b=_t(np.zeros((1, 26))), h=_t(np.zeros((1, 24))),
-                      r=tr, v=_t(v), heading=_t([[1.0, 0.0]]), dest=_t(dest),
-                      sensed_r=_t(np.zeros((0, 2))), sensed_v=_t(np.zeros((0, 2))))  # fmt: skip
+        s = StepInput(
+            W=_t(np.zeros((1, 26, 28))),
+            b=_t(np.zeros((1, 26))),
+            h=_t(np.zeros((1, 24))),
+            r=tr,
+            v=_t(v),
+            heading=_t([[1.0, 0.0]]),
+            dest=_t(dest),
+            sensed_r=_t(np.zeros((0, 2))),
+            sensed_v=_t(np.zeros((0, 2))),
+        )
         phi0 = learner.loss_terms(tu, s, cfg)[:, 1]
         g_r, g_u = _grad(phi0, tr, tu)
         rho = r + 0.5 * cfg.eps * (v + u)
@@ -409,14 +436,28 @@ def _kernel_args(s, cfg, nl=None):
     else:
         nbr = K.NeighbourCSR(*nl.lists(br, bv, len(s.r)))
         model = K.model_of(cfg, True, cfg.cutoff**2)
-    return (K.Net(s.W, s.b, s.h), K.Learners(s.r, s.v, s.heading, s.dest),
-            K._bodies(br, bv, model.shift), nbr, model)  # fmt: skip
+    return (
+        K.Net(s.W, s.b, s.h),
+        K.Learners(s.r, s.v, s.heading, s.dest),
+        K._bodies(br, bv, model.shift),
+        nbr,
+        model,
+    )
 
 
 def _scratch(n, k):
     e = np.empty
-    return K.Scratch(e((n, k + 1, 26)), e((n, k + 1, 28)), e((n, 4)), e((n, 8)), e((n, 2)),
-                     e((n, 2)), e((n, 2)), e((n, 4)), e((n, 2)))  # fmt: skip
+    return K.Scratch(
+        e((n, k + 1, 26)),
+        e((n, k + 1, 28)),
+        e((n, 4)),
+        e((n, 8)),
+        e((n, 2)),
+        e((n, 2)),
+        e((n, 2)),
+        e((n, 4)),
+        e((n, 2)),
+    )
 
 
 @pytest.mark.parametrize("order", [0, 1])
@@ -433,7 +474,7 @@ def test_equation_bodies_estimates(order):
 
 @pytest.mark.parametrize(("cutoff", "extent"), [(None, 0.0), (250.0, 0.0), (None, 120.0)])
 def test_equation_input_and_loss_sums(cutoff, extent):
-    from bridge.neighbours import NeighbourList
+    from bridge.model.neighbours import NeighbourList
 
     s = as_numpy(random_input(n=12, k=4, seed=41, spread=700))
     cfg = ModelConfig(cutoff=cutoff, order=1, extent=extent)
@@ -500,8 +541,17 @@ def test_receivers_sum_in_four_chains_of_fused_multiply_adds_bit_for_bit(dtype):
     W = spread(n, 26, 28).astype(dtype)  # float32 W (--dtype float32), float64 scratch
     b, ss = spread(n, 26).astype(dtype), spread(n, rows, 28)
     ys = np.zeros((n, rows, 26))
-    K._receivers(K.Net(W, b, np.zeros((n, 24), dtype)), np.int64(0), np.int64(n), ss,
-                 np.int64(1), np.int64(klo), np.int64(26), ys, np.int64(0))  # fmt: skip
+    K._receivers(
+        K.Net(W, b, np.zeros((n, 24), dtype)),
+        np.int64(0),
+        np.int64(n),
+        ss,
+        np.int64(1),
+        np.int64(klo),
+        np.int64(26),
+        ys,
+        np.int64(0),
+    )
     unfused = 0
     for i in range(n):
         for k in range(klo, 26):
@@ -552,9 +602,15 @@ def test_structures_match_the_step_output_and_a_swap_fails_typing():
     s = as_numpy(random_input(n=3, seed=47))
     cfg = ModelConfig()
     n = len(s.r)
-    out = K.Outputs(np.empty_like(s.W), np.empty_like(s.b), np.empty_like(s.h),
-                    *(np.empty((n, 2)) for _ in range(3)), np.empty((n, 4)), np.empty((n, 4)),
-                    np.empty(n))  # fmt: skip
+    out = K.Outputs(
+        np.empty_like(s.W),
+        np.empty_like(s.b),
+        np.empty_like(s.h),
+        *(np.empty((n, 2)) for _ in range(3)),
+        np.empty((n, 4)),
+        np.empty((n, 4)),
+        np.empty(n),
+    )
     net, lrn = K.Net(s.W, s.b, s.h), K.Learners(s.r, s.v, s.heading, s.dest)
     nbr, model = K.NeighbourCSR(K._NO_OFFSETS, K._NO_NEIGHBOURS), K.model_of(cfg, False, np.inf)
     K.step_serial(tuple(net), tuple(lrn), s.r, s.v, tuple(nbr), tuple(model), tuple(out))
@@ -599,8 +655,16 @@ def test_helpers_are_compiled_once_whatever_the_mode_and_the_block():
         index = helper._cache._cache_file._load_index()
         return set(helper.signatures) | {key[0] for key in index}
 
-    for helper in (K._receivers, K._senders, K._particles, K._forward, K.input_sums,
-                   K.loss_sums, K._rank_one_update, K._settle_update):  # fmt: skip
+    for helper in (
+        K._receivers,
+        K._senders,
+        K._particles,
+        K._forward,
+        K.input_sums,
+        K.loss_sums,
+        K._rank_one_update,
+        K._settle_update,
+    ):
         literal = [t for sig in compiled(helper) for t in sig if isinstance(t, types.Literal)]
         assert not literal, (helper.py_func.__name__, literal)
     firsts = {sig[-1] for sig in compiled(K._learn)}
@@ -614,7 +678,7 @@ def test_grad_norm_certifies_the_new_parameters(monkeypatch, threaded, mode, ste
     """grad_norm is NaN where the new W or b is not finite and the norm elsewhere, in the
     serial and the threaded step: the coupling proves W finite from it without reading W
     again."""
-    from bridge import kernels
+    from bridge.model import kernels
 
     if threaded:
         monkeypatch.setattr(kernels, "PARALLEL_PAIRS", 0)

@@ -1,6 +1,6 @@
 import torch
 
-from bridge.kinematics import estimate_others, heading_of, integrate
+from bridge.model.kinematics import estimate_others, heading_of, integrate
 
 T = lambda *a: torch.tensor(a, dtype=torch.float64)  # noqa: E731
 

@@ -6,10 +6,10 @@ import pytest
 import torch
 from conftest import random_input
 
-from bridge.config import ModelConfig
-from bridge.invariants import activation_invariants
-from bridge.learner import bodies, clip_gradients, gradients, loss_terms, step
-from bridge.network import transform_inputs
+from bridge.core.config import ModelConfig
+from bridge.model.invariants import activation_invariants
+from bridge.model.learner import bodies, clip_gradients, gradients, loss_terms, step
+from bridge.model.network import transform_inputs
 
 MODES = ["elman", "sync", "settle-2"]
 
@@ -26,11 +26,16 @@ def _one(s, a):
     """Particle a alone as the learner, every other particle a sensed body."""
     others = [i for i in range(s.r.shape[0]) if i != a]
     return type(s)(
-        W=s.W[a : a + 1], b=s.b[a : a + 1], h=s.h[a : a + 1], r=s.r[a : a + 1],
-        v=s.v[a : a + 1], heading=s.heading[a : a + 1], dest=s.dest[a : a + 1],
+        W=s.W[a : a + 1],
+        b=s.b[a : a + 1],
+        h=s.h[a : a + 1],
+        r=s.r[a : a + 1],
+        v=s.v[a : a + 1],
+        heading=s.heading[a : a + 1],
+        dest=s.dest[a : a + 1],
         sensed_r=torch.cat((s.r[others], s.sensed_r)),
         sensed_v=torch.cat((s.v[others], s.sensed_v)),
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -43,7 +48,7 @@ def test_batched_gradient_equals_each_particles_own_autograd(mode, order):
         one = _one(s, a)
         W = one.W.clone().requires_grad_(True)
         b = one.b.clone().requires_grad_(True)
-        from bridge.learner import network_velocity
+        from bridge.model.learner import network_velocity
 
         u, _ = network_velocity(W, b, _x_net(one, cfg), one, cfg)
         H = loss_terms(u, one, cfg)[0, 0]
@@ -84,9 +89,10 @@ def test_step_is_equivariant_under_rotation_translation_permutation(mode):
     th, shift = 1.1, torch.tensor([-300.0, 4000.0], dtype=torch.float64)
     vecs = ("v", "heading", "sensed_v")
     moved = dataclasses.replace(
-        s, **{k: _rot(getattr(s, k), th) for k in vecs},
+        s,
+        **{k: _rot(getattr(s, k), th) for k in vecs},
         **{k: _rot(getattr(s, k), th) + shift for k in ("r", "dest", "sensed_r")},
-    )  # fmt: skip
+    )
     o2 = step(moved, cfg)
     assert torch.allclose(o2.loss, out.loss, rtol=1e-10, atol=1e-12)
     assert torch.allclose(o2.inputs, out.inputs, rtol=1e-10, atol=1e-12)
@@ -109,7 +115,7 @@ def test_step_updates_parameters_by_eta_times_gradient_then_forwards_again():
     out = step(s, cfg)
     assert torch.allclose(out.W, s.W - 0.5 * gW, rtol=0, atol=1e-15)
     assert torch.allclose(out.b, s.b - 0.5 * gb, rtol=0, atol=1e-15)
-    from bridge.learner import network_velocity
+    from bridge.model.learner import network_velocity
 
     v2, h2 = network_velocity(out.W, out.b, _x_net(s, cfg), s, cfg)
     assert torch.equal(v2, out.v_next) and torch.equal(h2, out.h)

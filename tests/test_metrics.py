@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 
-from bridge.metrics import (
+from bridge.model.metrics import (
     PERSON_PREFIX,
     CollisionCounter,
     ExactSum,
@@ -118,8 +118,14 @@ def test_spawn_overlaps_are_counted_apart_while_their_first_overlap_lasts():
 def test_collision_overlap_goes_on_across_a_change_of_bodies_and_a_resume():
     cc = CollisionCounter()
     h, L, W = np.repeat(E, 3, 0), np.full(3, 260.0), np.full(3, 140.0)
-    cc.update(np.array(["a", "b"]), np.array([True, True]), np.array([[0, 0], [200, 0.0]]),
-              h[:2], L[:2], W[:2])  # fmt: skip
+    cc.update(
+        np.array(["a", "b"]),
+        np.array([True, True]),
+        np.array([[0, 0], [200, 0.0]]),
+        h[:2],
+        L[:2],
+        W[:2],
+    )
     # another car joins, in between in the order: a-b goes on overlapping, no new event
     ids = np.array(["a", "c", "b"])
     centres = np.array([[0, 0], [0, 3000], [200, 0.0]])
@@ -250,9 +256,15 @@ def test_a_state_written_with_the_whole_history_restores_to_the_same_summary():
     h = _history(1500)
     new = RunMetrics.from_mean_loss(h)
     new.arrivals, new.trip_steps = 3, 4 + 5 + 9
-    old = {"mean_loss": h.tolist(), "trip_times": [4, 5, 9], "particle_steps": 0,
-           "arrivals": 3, "arrived_ids": [], "seen_ids": [],
-           "collisions": new.collisions.state()}  # fmt: skip
+    old = {
+        "mean_loss": h.tolist(),
+        "trip_times": [4, 5, 9],
+        "particle_steps": 0,
+        "arrivals": 3,
+        "arrived_ids": [],
+        "seen_ids": [],
+        "collisions": new.collisions.state(),
+    }
     got, want = RunMetrics.from_state(old).summary(), new.summary()
     assert json.dumps(got, sort_keys=True) == json.dumps(want, sort_keys=True)
     assert got["mean_trip_time"] == 6.0 and got["loss_plateau"] == math.fsum(h[1000:, 0]) / 500
@@ -260,8 +272,9 @@ def test_a_state_written_with_the_whole_history_restores_to_the_same_summary():
 
 def test_exact_sum_is_the_correctly_rounded_sum_and_survives_json():
     rng = np.random.default_rng(3)
-    x = np.concatenate([rng.normal(0, 1, 5000) * 10.0 ** rng.integers(-20, 20, 5000),
-                        [1e100, 1.0, -1e100]])  # fmt: skip
+    x = np.concatenate(
+        [rng.normal(0, 1, 5000) * 10.0 ** rng.integers(-20, 20, 5000), [1e100, 1.0, -1e100]]
+    )
     acc = ExactSum()
     for v in x:
         acc.add(v)

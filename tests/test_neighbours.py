@@ -8,9 +8,9 @@ from conftest import random_input
 from test_kernels import as_numpy, assert_close
 
 from bridge import RunConfig, WorldConfig, kinematic_world
-from bridge.config import ModelConfig
-from bridge.learner import step_arrays
-from bridge.neighbours import NeighbourList, build_csr, pair_bounds, phi1_tail_bound
+from bridge.core.config import ModelConfig
+from bridge.model.learner import step_arrays
+from bridge.model.neighbours import NeighbourList, build_csr, pair_bounds, phi1_tail_bound
 
 
 @pytest.mark.parametrize("side", [12000.0, 1500.0])  # rows of ~4 (insertion sort), ~270

@@ -5,10 +5,10 @@ import pytest
 import torch
 from conftest import random_input
 
-from bridge.config import ModelConfig
-from bridge.invariants import activation_invariants
-from bridge.learner import StepInput, bodies, gradients, step_arrays
-from bridge.network import (
+from bridge.core.config import ModelConfig
+from bridge.model.invariants import activation_invariants
+from bridge.model.learner import StepInput, bodies, gradients, step_arrays
+from bridge.model.network import (
     N_PARAMETERS,
     forward,
     init_parameters,
@@ -117,8 +117,14 @@ def test_log1p_transforms_only_phi1_and_phi2():
     assert transform_inputs(x, "raw") is x
 
 
-TRAINABLE = {"elman": 754, "sync": 58, "settle-1": 10, "settle-2": 178, "settle-3": 754,
-             "settle-5": 754}  # fmt: skip
+TRAINABLE = {
+    "elman": 754,
+    "sync": 58,
+    "settle-1": 10,
+    "settle-2": 178,
+    "settle-3": 754,
+    "settle-5": 754,
+}
 
 
 def _reached(mode: str, seeds=range(8)):
@@ -130,8 +136,9 @@ def _reached(mode: str, seeds=range(8)):
     for seed in seeds:
         s = random_input(n=6, k=2, seed=100 + seed, spread=400)
         br, bv = bodies(s)
-        x = activation_invariants(s.r, s.v, s.dest, br, bv, cfg.lambda1, cfg.lambda2,
-                                  cfg.distance_floor, cfg.cutoff)  # fmt: skip
+        x = activation_invariants(
+            s.r, s.v, s.dest, br, bv, cfg.lambda1, cfg.lambda2, cfg.distance_floor, cfg.cutoff
+        )
         _, gW, gb = gradients(s, transform_inputs(x, cfg.inputs), cfg)
         by_autograd[0] |= (gW != 0).any(0).numpy()
         by_autograd[1] |= (gb != 0).any(0).numpy()

@@ -8,15 +8,18 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from bridge import policy as P
-from bridge.benchmarks import BENCHMARKS
 from bridge.cli import main
-from bridge.config import ConfigError, ModelConfig, PolicyConfig, RunConfig, WorldConfig
-from bridge.coupling import Coupling, kinematic_world, make_streams
-from bridge.metrics import RunMetrics, rectangles_overlap
-from bridge.presets import get_preset
-from bridge.variants import get_variant
-from bridge.world import Polygon, SpawnGrid, draw_heading, draw_spawn
+from bridge.core.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
+from bridge.core.errors import ConfigError
+from bridge.core.variants import get_variant
+from bridge.core.world import Polygon, SpawnGrid, draw_heading, draw_spawn
+from bridge.model.metrics import RunMetrics, rectangles_overlap
+from bridge.policies import registry as P
+from bridge.policies.base import CRUISE, TOP_SPEED, PolicyInput
+from bridge.policies.learned import LearnedPolicy
+from bridge.sim.benchmarks import BENCHMARKS
+from bridge.sim.coupling import Coupling, kinematic_world, make_streams
+from bridge.sim.presets import get_preset
 
 BASELINES = ["straight", "orca", "collision-free-speed"]
 
@@ -69,23 +72,24 @@ def test_orca_never_overlaps_where_straight_does(name, steps):
 
 
 def test_straight_heads_at_its_destination_at_cruising_speed():
-    c = kinematic_world(RunConfig(world=WorldConfig(n=5, size=3000), seed=3,
-                                  policy=PolicyConfig("straight")))  # fmt: skip
+    c = kinematic_world(
+        RunConfig(world=WorldConfig(n=5, size=3000), seed=3, policy=PolicyConfig("straight"))
+    )
     c.step()
     rec = c.step()
     c.close()
     to = rec.dest - rec.r
-    want = to / np.hypot(*to.T)[:, None] * P.CRUISE
+    want = to / np.hypot(*to.T)[:, None] * CRUISE
     np.testing.assert_allclose(rec.v_next, want, rtol=1e-12)
     np.testing.assert_allclose(rec.r_next, rec.r + want, rtol=1e-12)  # explicit Euler
-    np.testing.assert_allclose(rec.heading_next, want / P.CRUISE, rtol=1e-12)
+    np.testing.assert_allclose(rec.heading_next, want / CRUISE, rtol=1e-12)
 
 
 def test_cruise_is_the_minimum_of_phi0_alone():
     s = np.linspace(0.3, 0.8, 200001)
     phi0 = -s + 1.0 / np.sqrt(1.0 - s * s)  # moving straight at the destination
-    assert abs(s[np.argmin(phi0)] - P.CRUISE) < 1e-5
-    assert abs(P.TOP_SPEED - 1 / (1 + math.exp(-math.sqrt(2)))) < 1e-15
+    assert abs(s[np.argmin(phi0)] - CRUISE) < 1e-5
+    assert abs(TOP_SPEED - 1 / (1 + math.exp(-math.sqrt(2)))) < 1e-15
 
 
 def test_orca_defaults_are_derived_from_the_car():
@@ -104,7 +108,7 @@ def test_mixed_groups_sense_each_other():
     ref = c.step()
     c.close()
     backend_ids = [str(i) for i in range(6)]
-    from bridge.backend import KinematicBackend
+    from bridge.sim.backend import KinematicBackend
 
     kinds = {i: ("orca" if int(i) % 2 else "learned") for i in backend_ids}
     b = KinematicBackend(backend_ids, 260.0, 140.0)
@@ -138,8 +142,10 @@ def test_same_seed_same_trace_and_resume_is_exact(tmp_path, name, extra):
     assert run_cli([*common, "--steps", "60", "--out", str(again)]) == 0
     assert same_table(full, again, "trace.parquet")
     assert run_cli([*common, "--steps", "30", "--out", str(part)]) == 0
-    assert main(["kinematic", "--resume", str(part / "checkpoint-30.npz"), "--steps", "60",
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(["kinematic", "--resume", str(part / "checkpoint-30.npz"), "--steps", "60", "--quiet"])
+        == 0
+    )
     assert same_table(full, part, "trace.parquet") and same_table(full, part, "fcd.parquet")
     a = json.loads((full / "summary.json").read_text())["metrics"]
     b = json.loads((part / "summary.json").read_text())["metrics"]
@@ -159,8 +165,7 @@ def test_jupedsim_runs_are_deterministic(tmp_path, name):
 def test_jupedsim_refuses_resume_in_one_line(tmp_path, capsys):
     out = tmp_path / "j"
     assert run_cli(["--policy", "social-force", "--steps", "5", "--out", str(out)]) == 0
-    code = main(["kinematic", "--resume", str(out / "checkpoint-5.npz"), "--steps", "9",
-                 "--quiet"])  # fmt: skip
+    code = main(["kinematic", "--resume", str(out / "checkpoint-5.npz"), "--steps", "9", "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "social-force cannot be resumed" in err[0]
 
@@ -172,11 +177,14 @@ def test_unknown_policy_lists_the_valid_names(tmp_path, capsys):
     assert "Traceback" not in err and not (tmp_path / "x").exists()
 
 
-@pytest.mark.parametrize("item, words", [
-    ("orca.time_horizont=5", "unknown policy parameter 'orca.time_horizont'"),
-    ("orca.time_horizon=soon", "orca.time_horizon must be a number"),
-    ("orca.max_neighbours=2.5", "orca.max_neighbours must be an integer"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "item, words",
+    [
+        ("orca.time_horizont=5", "unknown policy parameter 'orca.time_horizont'"),
+        ("orca.time_horizon=soon", "orca.time_horizon must be a number"),
+        ("orca.max_neighbours=2.5", "orca.max_neighbours must be an integer"),
+    ],
+)
 def test_bad_policy_parameter_names_it(tmp_path, capsys, item, words):
     assert run_cli(["--policy", "orca", "--set", item, "--out", str(tmp_path / "x")]) == 2
     assert words in capsys.readouterr().err
@@ -186,7 +194,7 @@ def test_a_missing_library_is_one_line_naming_the_package(tmp_path, capsys, monk
     import sys
 
     monkeypatch.setitem(sys.modules, "pyrvo", None)  # import pyrvo raises ImportError
-    monkeypatch.delitem(sys.modules, "bridge.orca", raising=False)
+    monkeypatch.delitem(sys.modules, "bridge.policies.orca", raising=False)
     assert run_cli(["--policy", "orca", "--steps", "3", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "needs the package pyrvo" in err[0]
@@ -201,16 +209,35 @@ def test_the_stabilised_variant_is_the_pinned_option_set(tmp_path):
         get_variant("stable")
     a, b = tmp_path / "a", tmp_path / "b"
     assert run_cli(["--variant", "stabilised", "--steps", "20", "--out", str(a)]) == 0
-    assert run_cli(["--inputs", "log1p", "--grad-clip", "1", "--lambda1", "3e7", "--lambda2",
-                    "3e7", "--steps", "20", "--out", str(b)]) == 0  # fmt: skip
+    assert (
+        run_cli(
+            [
+                "--inputs",
+                "log1p",
+                "--grad-clip",
+                "1",
+                "--lambda1",
+                "3e7",
+                "--lambda2",
+                "3e7",
+                "--steps",
+                "20",
+                "--out",
+                str(b),
+            ]
+        )
+        == 0
+    )
     assert same_table(a, b, "trace.parquet")
 
 
 def test_policy_config_is_validated():
     with pytest.raises(ConfigError, match="unknown policy"):
-        PolicyConfig("rvo")
+        P.policy_config("rvo")
     with pytest.raises(ConfigError, match="orca.radius must be a number > 0"):
-        PolicyConfig("orca", (("orca.radius", -1.0),))
+        P.policy_config("orca", (("orca.radius", -1.0),))
+    with pytest.raises(ConfigError, match="unknown policy"):  # a config made in code
+        P.build(RunConfig(policy=PolicyConfig("rvo")))
 
 
 def test_circle_benchmarks_are_rvo2_circles():
@@ -220,8 +247,9 @@ def test_circle_benchmarks_are_rvo2_circles():
         assert len(layout) == n and set(layout.on_arrival) == {"leave"}
         np.testing.assert_allclose(np.hypot(*(layout.r - c).T), radius)
         np.testing.assert_allclose(layout.dest, 2 * c - layout.r, atol=1e-9)  # antipodes
-        ok = rectangles_overlap(layout.r[:-1], layout.heading[:-1], 260, 140,
-                                layout.r[1:], layout.heading[1:], 260, 140)  # fmt: skip
+        ok = rectangles_overlap(
+            layout.r[:-1], layout.heading[:-1], 260, 140, layout.r[1:], layout.heading[1:], 260, 140
+        )
         assert not ok.any()
 
 
@@ -230,9 +258,9 @@ def test_the_learned_policy_is_the_compiled_step_bit_for_bit(cutoff):
     """LearnedPolicy calls the compiled kernel without a StepInput and a StepOutput between:
     its outputs are learner.step_arrays' on the same arrays, bit for bit, sensed bodies and
     the cut-off's neighbour list included."""
-    from bridge.learner import StepInput, step_arrays
-    from bridge.neighbours import NeighbourList
-    from bridge.network import init_parameters
+    from bridge.model.learner import StepInput, step_arrays
+    from bridge.model.neighbours import NeighbourList
+    from bridge.model.network import init_parameters
 
     rng = np.random.default_rng(3)
     n, m = 6, 3
@@ -242,18 +270,32 @@ def test_the_learned_policy_is_the_compiled_step_bit_for_bit(cutoff):
     v, sv = rng.normal(size=(n, 2)) * 0.3, rng.normal(size=(m, 2)) * 0.3
     heading = v / np.hypot(*v.T)[:, None]
     model = ModelConfig(cutoff=cutoff)
-    pol = P.LearnedPolicy(RunConfig(model=model))
+    pol = LearnedPolicy(RunConfig(model=model))
     assert pol.compiled
     ids = np.array([f"l{i}" for i in range(n)], dtype=object)
     others = np.array([f"s{i}" for i in range(m)], dtype=object)
-    inp = P.PolicyInput(0, ids, r, v, heading, dest, W, b, h, others, sr, sv,
-                        np.ones((m, 2)) / 2**0.5, np.full(m, 260.0), np.full(m, 130.0))  # fmt: skip
+    inp = PolicyInput(
+        0,
+        ids,
+        r,
+        v,
+        heading,
+        dest,
+        W,
+        b,
+        h,
+        others,
+        sr,
+        sv,
+        np.ones((m, 2)) / 2**0.5,
+        np.full(m, 260.0),
+        np.full(m, 130.0),
+    )
     out = pol.step(inp)
     nl = None if cutoff is None else NeighbourList(cutoff, model.skin, model.eps, model.v_max)
     key = None if cutoff is None else np.concatenate((ids, others))
     ref = step_arrays(StepInput(W, b, h, r, v, heading, dest, sr, sv), model, nl, key)
-    for name in ("r_next", "v_next", "heading_next", "inputs", "loss", "W", "b", "h",
-                 "grad_norm"):  # fmt: skip
+    for name in ("r_next", "v_next", "heading_next", "inputs", "loss", "W", "b", "h", "grad_norm"):
         a, e = getattr(out, name), getattr(ref, name)
         assert a.shape == e.shape and a.tobytes() == e.tobytes(), name
     nl = None if cutoff is None else NeighbourList(cutoff, model.skin, model.eps, model.v_max)

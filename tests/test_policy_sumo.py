@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from bridge.cli import main
-from bridge.evaluation import Evaluation
+from bridge.sim.evaluation import Evaluation
 
 ROOT = Path(__file__).resolve().parents[1]
 MIXED = ROOT / "scenarios" / "mixed.sumocfg"
@@ -18,8 +18,10 @@ MIXED = ROOT / "scenarios" / "mixed.sumocfg"
 @pytest.fixture(scope="module")
 def mixed(tmp_path_factory):
     out = tmp_path_factory.mktemp("mixed") / "run"
-    assert main(["run", str(MIXED), "--steps", "1000", "--evaluate", "--quiet", "--out",
-                 str(out)]) == 0  # fmt: skip
+    assert (
+        main(["run", str(MIXED), "--steps", "1000", "--evaluate", "--quiet", "--out", str(out)])
+        == 0
+    )
     return out
 
 
@@ -39,8 +41,11 @@ def test_a_mixed_scenario_drives_each_vtype_by_its_policy(mixed):
 
 def test_a_mixed_scenario_counts_each_kind_apart(mixed):
     m = json.loads((mixed / "summary.json").read_text())["metrics"]
-    kinds = {k[len("collision_events["):-1]: v for k, v in m.items()
-             if k.startswith("collision_events[")}  # fmt: skip
+    kinds = {
+        k[len("collision_events[") : -1]: v
+        for k, v in m.items()
+        if k.startswith("collision_events[")
+    }
     assert kinds, "no collision at all in 1000 steps: the test sees nothing"
     # two independent counters: the run's learner-learner / learner-sensed totals and the
     # per-kind tally must agree
@@ -75,13 +80,22 @@ def write_variant(tmp_path: Path, old: str, new: str) -> Path:
     return tmp_path / "mixed.sumocfg"
 
 
-@pytest.mark.parametrize("old, new, words", [
-    ('value="orca"/>', 'value="rvo"/>', "unknown policy 'rvo' (valid: learned, straight"),
-    ('"bridge.orca.time_horizon" value="100"', '"bridge.orca.time_horizon" value="-1"',
-     "param bridge.orca.time_horizon: policy parameter orca.time_horizon must be a number"),
-    ('"bridge.orca.time_horizon"', '"bridge.orca.horizon"',
-     "unknown parameter bridge.orca.horizon"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "old, new, words",
+    [
+        ('value="orca"/>', 'value="rvo"/>', "unknown policy 'rvo' (valid: learned, straight"),
+        (
+            '"bridge.orca.time_horizon" value="100"',
+            '"bridge.orca.time_horizon" value="-1"',
+            "param bridge.orca.time_horizon: policy parameter orca.time_horizon must be a number",
+        ),
+        (
+            '"bridge.orca.time_horizon"',
+            '"bridge.orca.horizon"',
+            "unknown parameter bridge.orca.horizon",
+        ),
+    ],
+)
 def test_bad_policy_settings_name_the_key_and_the_file(tmp_path, capsys, old, new, words):
     cfg = write_variant(tmp_path, old, new)
     assert main(["run", str(cfg), "--steps", "2", "--quiet", "--out", str(tmp_path / "o")]) == 2
@@ -92,8 +106,22 @@ def test_bad_policy_settings_name_the_key_and_the_file(tmp_path, capsys, old, ne
 
 def test_set_policy_drives_every_learning_type(tmp_path):
     out = tmp_path / "s"
-    assert main(["run", str(MIXED), "--steps", "20", "--set", "policy=straight", "--quiet",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(MIXED),
+                "--steps",
+                "20",
+                "--set",
+                "policy=straight",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     assert s["config"]["policy"]["name"] == "straight"
     assert set(s["policy_of_type"].values()) == {"straight"}
@@ -104,10 +132,41 @@ def test_circle_in_sumo_leaves_as_in_the_standalone_world(tmp_path):
     step as the standalone world."""
     a, b = tmp_path / "sumo", tmp_path / "kin"
     cfg = ROOT / "scenarios" / "circle-12.sumocfg"
-    assert main(["run", str(cfg), "--set", "policy=straight", "--steps", "5100", "--evaluate",
-                 "--quiet", "--out", str(a)]) == 0  # fmt: skip
-    assert main(["kinematic", "--preset", "circle-12", "--policy", "straight", "--steps",
-                 "5100", "--evaluate", "--quiet", "--out", str(b)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(cfg),
+                "--set",
+                "policy=straight",
+                "--steps",
+                "5100",
+                "--evaluate",
+                "--quiet",
+                "--out",
+                str(a),
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "kinematic",
+                "--preset",
+                "circle-12",
+                "--policy",
+                "straight",
+                "--steps",
+                "5100",
+                "--evaluate",
+                "--quiet",
+                "--out",
+                str(b),
+            ]
+        )
+        == 0
+    )
     sa, sb = (json.loads((d / "summary.json").read_text())["metrics"] for d in (a, b))
     assert sa["arrivals"] == sb["arrivals"] == 12
     assert sa["all_arrived_step"] == sb["all_arrived_step"] == 5093  # ceil(2870 / cruise)
@@ -122,8 +181,20 @@ def test_a_mixed_scenario_resumes_with_each_car_on_its_policy(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
     assert main(["run", str(MIXED), "--steps", "200", "--quiet", "--out", str(full)]) == 0
     assert main(["run", str(MIXED), "--steps", "100", "--quiet", "--out", str(part)]) == 0
-    assert main(["run", str(MIXED), "--resume", str(part / "checkpoint-100.npz"), "--steps",
-                 "200", "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(MIXED),
+                "--resume",
+                str(part / "checkpoint-100.npz"),
+                "--steps",
+                "200",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     a, b = (pd.read_parquet(d / "trace.parquet") for d in (full, part))
     m = a.merge(b, on=["step", "id"])
     assert len(m) == len(a) == len(b) == 20 * 200
@@ -138,12 +209,42 @@ def test_a_mixed_scenario_resumes_with_each_car_on_its_policy(tmp_path):
 def test_set_variant_in_sumo(tmp_path, capsys):
     cfg = ROOT / "scenarios" / "three-way.sumocfg"
     out = tmp_path / "v"
-    assert main(["run", str(cfg), "--set", "variant=stabilised", "--steps", "3", "--quiet",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(cfg),
+                "--set",
+                "variant=stabilised",
+                "--steps",
+                "3",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     m = json.loads((out / "summary.json").read_text())["config"]["model"]
     assert (m["inputs"], m["grad_clip"], m["lambda1"], m["lambda2"]) == ("log1p", 1.0, 3e7, 3e7)
-    assert main(["run", str(cfg), "--set", "variant=stabilised", "--set", "lambda2=1e6",
-                 "--steps", "3", "--quiet", "--out", str(tmp_path / "w")]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(cfg),
+                "--set",
+                "variant=stabilised",
+                "--set",
+                "lambda2=1e6",
+                "--steps",
+                "3",
+                "--quiet",
+                "--out",
+                str(tmp_path / "w"),
+            ]
+        )
+        == 2
+    )
     assert "contradicts --variant stabilised" in capsys.readouterr().err
 
 
@@ -153,8 +254,20 @@ def test_a_resumed_run_keeps_the_policy_parameters_it_was_given(tmp_path):
     given = ["--set", "orca.time_horizon=7", "--quiet"]
     assert main(["run", str(MIXED), "--steps", "60", *given, "--out", str(full)]) == 0
     assert main(["run", str(MIXED), "--steps", "30", *given, "--out", str(part)]) == 0
-    assert main(["run", str(MIXED), "--resume", str(part / "checkpoint-30.npz"), "--steps",
-                 "60", "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(MIXED),
+                "--resume",
+                str(part / "checkpoint-30.npz"),
+                "--steps",
+                "60",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     policy = json.loads((part / "summary.json").read_text())["config"]["policy"]
     assert policy == json.loads((full / "summary.json").read_text())["config"]["policy"]
     a, b = (pd.read_parquet(d / "trace.parquet") for d in (full, part))

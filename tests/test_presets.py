@@ -1,4 +1,4 @@
-"""bridge.presets and the deterministic first placement of bridge.coupling."""
+"""bridge.sim.presets and the deterministic first placement of bridge.sim.coupling."""
 
 from __future__ import annotations
 
@@ -8,13 +8,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bridge import analysis as A
-from bridge import encounters as E
-from bridge import presets as P
+from bridge.analysis import encounters as E
+from bridge.analysis import runs as A
 from bridge.cli import main
-from bridge.config import ConfigError, ModelConfig, RunConfig, WorldConfig
-from bridge.coupling import InitialPlacement, kinematic_world, make_streams
-from bridge.network import init_parameters
+from bridge.core.config import ModelConfig, RunConfig, WorldConfig
+from bridge.core.errors import ConfigError
+from bridge.model.network import init_parameters
+from bridge.sim import presets as P
+from bridge.sim.coupling import kinematic_world, make_streams
+from bridge.sim.layout import InitialPlacement
 
 
 @pytest.mark.parametrize("name", ["alone", "head-on", "three-way"])
@@ -143,8 +145,9 @@ def test_opposite_rule_networks():
 
 def test_cli_preset_run(tmp_path):
     out = tmp_path / "alone"
-    assert main(["kinematic", "--preset", "alone", "--steps", "30", "--out", str(out),
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(["kinematic", "--preset", "alone", "--steps", "30", "--out", str(out), "--quiet"]) == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     assert s["preset"]["name"] == "alone" and s["config"]["world"]["n"] == 1
     tr = pd.read_parquet(out / "trace.parquet")

@@ -6,8 +6,8 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import imported_by_default_runs
 
-import bridge.recording as recording
-from bridge.recording import TRACE_SCHEMA, TableSink
+import bridge.sim.recording as recording
+from bridge.sim.recording import TRACE_SCHEMA, TableSink
 
 
 def columns(step0: int, steps: int, n: int = 10) -> dict:
@@ -87,6 +87,6 @@ def test_arrow_arrays_from_buffers_equal_pyarrows_conversion(values, type):
 def test_a_run_never_imports_pandas(tmp_path):
     """pandas costs 0.3 s a process: a run, standalone (with its trace: strings and bools)
     or in SUMO, and a sweep's trial worker never import it (arrow_array, lazy imports)."""
-    before = "from bridge.sweep import run_trial"  # (what a Ray worker imports first)
+    before = "from bridge.experiments.sweep import run_trial"  # (what a Ray worker imports first)
     assert imported_by_default_runs(tmp_path, ["pandas"], before) == [False]
     assert pq.read_table(tmp_path / "k" / "trace.parquet").num_rows == 5 * 50  # cars

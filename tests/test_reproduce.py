@@ -1,4 +1,5 @@
-"""bridge.reproduce: the sweep in parallel subprocesses, a diverged run kept in the table."""
+"""bridge.experiments.reproduce: the sweep in parallel subprocesses, a diverged run kept in the
+table."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from bridge import reproduce as R
 from bridge.cli import main
+from bridge.experiments import reproduce as R
 
 # A run that overflows within a few steps: a huge learning rate in a crowded world.
 BOOM = ["--eta", "1e300", "--lambda1", "1e12", "--lambda2", "1e12", "--size", "600"]
@@ -39,15 +40,31 @@ def test_sweep_with_a_diverged_variant(tmp_path, ray_local):
 def test_markdown_table_mean_sd_and_failures():
     rows = pd.DataFrame(
         [
-            {"variant": "v", "seed": 0, "status": "completed", "message": "", "tau": 100.0,
-             "loss_plateau": 0.7, "arrivals": 10, "share_arrived": 0.5,
-             "collision_events_per_1000": 1.0},
-            {"variant": "v", "seed": 1, "status": "completed", "message": "", "tau": 120.0,
-             "loss_plateau": 0.9, "arrivals": 20, "share_arrived": 0.7,
-             "collision_events_per_1000": 3.0},
+            {
+                "variant": "v",
+                "seed": 0,
+                "status": "completed",
+                "message": "",
+                "tau": 100.0,
+                "loss_plateau": 0.7,
+                "arrivals": 10,
+                "share_arrived": 0.5,
+                "collision_events_per_1000": 1.0,
+            },
+            {
+                "variant": "v",
+                "seed": 1,
+                "status": "completed",
+                "message": "",
+                "tau": 120.0,
+                "loss_plateau": 0.9,
+                "arrivals": 20,
+                "share_arrived": 0.7,
+                "collision_events_per_1000": 3.0,
+            },
             {"variant": "v", "seed": 2, "status": "failed", "message": "exit 3: boom"},
         ]
-    )  # fmt: skip
+    )
     text = R.markdown_table(rows, ["v"])
     row = text.splitlines()[2]
     assert "110 ± 14" in row and "0.800 ± 0.141" in row and "2.00 ± 1.41" in row

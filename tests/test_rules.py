@@ -1,4 +1,4 @@
-"""The traffic-rule statistics of bridge.rules (RuleTest): synthetic passes tables whose
+"""The traffic-rule statistics of bridge.analysis.rules (RuleTest): synthetic passes tables whose
 answers are computed here by hand (math only, no scipy). Which passes count:
 test_encounters.py."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bridge import rules as R
+from bridge.analysis import rules as R
 
 
 def table(sides_per_car: dict[str, str]) -> pd.DataFrame:
@@ -19,8 +19,14 @@ def table(sides_per_car: dict[str, str]) -> pd.DataFrame:
     rows = []
     for c, (car, sides) in enumerate(sides_per_car.items()):
         for j, s in enumerate(sides):
-            rows.append({"time": 100.0 * j + c, "car": car, "other": "x",
-                         "side": {"L": "left", "R": "right"}[s]})  # fmt: skip
+            rows.append(
+                {
+                    "time": 100.0 * j + c,
+                    "car": car,
+                    "other": "x",
+                    "side": {"L": "left", "R": "right"}[s],
+                }
+            )
     return pd.DataFrame(rows)
 
 

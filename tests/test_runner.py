@@ -4,8 +4,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from bridge import aot
 from bridge.cli import main
+from bridge.core import jit as aot
 
 SMALL = ["kinematic", "--n", "6", "--size", "1200", "--seed", "4", "--quiet"]
 
@@ -17,8 +17,22 @@ def checkpoints(out) -> list[int]:
 def test_rotation_keeps_the_newest_and_resume_after_it_is_exact(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
     assert main([*SMALL, "--steps", "70", "--out", str(full)]) == 0
-    assert main([*SMALL, "--steps", "50", "--checkpoint-every", "10", "--keep-checkpoints",
-                 "2", "--out", str(part)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                *SMALL,
+                "--steps",
+                "50",
+                "--checkpoint-every",
+                "10",
+                "--keep-checkpoints",
+                "2",
+                "--out",
+                str(part),
+            ]
+        )
+        == 0
+    )
     assert checkpoints(part) == [40, 50]
     resume = ["kinematic", "--resume", str(part / "checkpoint-40.npz"), "--steps", "70"]
     assert main([*resume, "--checkpoint-every", "10", "--keep-checkpoints", "2", "--quiet"]) == 0
@@ -33,29 +47,74 @@ def test_default_keeps_three_zero_keeps_all(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     assert main([*SMALL, "--steps", "50", "--checkpoint-every", "10", "--out", str(a)]) == 0
     assert checkpoints(a) == [30, 40, 50]
-    assert main([*SMALL, "--steps", "50", "--checkpoint-every", "10", "--keep-checkpoints",
-                 "0", "--out", str(b)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                *SMALL,
+                "--steps",
+                "50",
+                "--checkpoint-every",
+                "10",
+                "--keep-checkpoints",
+                "0",
+                "--out",
+                str(b),
+            ]
+        )
+        == 0
+    )
     assert checkpoints(b) == [10, 20, 30, 40, 50]
 
 
 def test_rotation_leaves_later_checkpoints_of_the_folder_alone(tmp_path):
     out = tmp_path / "o"
-    assert main([*SMALL, "--steps", "40", "--checkpoint-every", "10", "--keep-checkpoints",
-                 "0", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                *SMALL,
+                "--steps",
+                "40",
+                "--checkpoint-every",
+                "10",
+                "--keep-checkpoints",
+                "0",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     # resumed from step 10 and ended at 20: 30 and 40 are of the earlier run, newer steps
-    assert main(["kinematic", "--resume", str(out / "checkpoint-10.npz"), "--steps", "20",
-                 "--keep-checkpoints", "1", "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "kinematic",
+                "--resume",
+                str(out / "checkpoint-10.npz"),
+                "--steps",
+                "20",
+                "--keep-checkpoints",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert checkpoints(out) == [20, 30, 40]
 
 
 @pytest.mark.parametrize(
     "built",
-    [False, pytest.param(True, marks=pytest.mark.skipif(
-        aot.compiled() is None, reason="no ahead-of-time build"))],
-)  # fmt: skip
+    [
+        False,
+        pytest.param(
+            True, marks=pytest.mark.skipif(aot.compiled() is None, reason="no ahead-of-time build")
+        ),
+    ],
+)
 def test_a_fresh_copy_will_compile_and_says_so(tmp_path, built):
     """A copy of the package has no numba cache beside it: the line is due unless the
-    copy has the install's ahead-of-time build (bridge/aot.py), and due in any case for
+    copy has the install's ahead-of-time build (bridge/core/jit.py), and due in any case for
     N = 200, whose threaded step (200² pairs) is never built; here, where kernels ran,
     it is not."""
     import shutil
@@ -64,20 +123,26 @@ def test_a_fresh_copy_will_compile_and_says_so(tmp_path, built):
     from pathlib import Path
 
     import bridge
-    from bridge.config import RunConfig
-    from bridge.runner import will_compile
+    from bridge.core.config import RunConfig
+    from bridge.sim.runner import will_compile
 
     src = Path(bridge.__file__).parent
     shutil.copytree(src, tmp_path / "bridge", ignore=shutil.ignore_patterns("__pycache__"))
     probe = (
         ("" if built else "import sys; sys.modules['bridge._aot'] = None; ")  # as if not built
-        + "import bridge; from bridge.config import RunConfig; "
-        "from bridge.config import WorldConfig; from bridge.runner import will_compile; "
+        + "import bridge; from bridge.core.config import RunConfig; "
+        "from bridge.core.config import WorldConfig; from bridge.sim.runner import will_compile; "
         f"assert bridge.__file__.startswith({str(tmp_path)!r}); print(will_compile(RunConfig()), "
         "will_compile(RunConfig(world=WorldConfig(n=200))))"
     )
-    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                       cwd=tmp_path, env={"PYTHONPATH": str(tmp_path)}, timeout=120)  # fmt: skip
+    p = subprocess.run(
+        [sys.executable, "-c", probe],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(tmp_path)},
+        timeout=120,
+    )
     assert p.stdout.split() == [str(not built), "True"], p.stderr[-800:]
     assert main([*SMALL, "--steps", "2", "--out", str(tmp_path / "warm")]) == 0
     assert will_compile(RunConfig()) is False
@@ -89,8 +154,7 @@ def test_checkpoint_size_does_not_grow_with_the_step_count(tmp_path):
     sizes = {}
     for steps in (1100, 2300):
         out = tmp_path / str(steps)
-        assert main([*SMALL, "--steps", str(steps), "--trace-every", "100", "--out",
-                     str(out)]) == 0  # fmt: skip
+        assert main([*SMALL, "--steps", str(steps), "--trace-every", "100", "--out", str(out)]) == 0
         with np.load(out / f"checkpoint-{steps}.npz") as z:
             sizes[steps] = len(str(z["meta"]))
     assert abs(sizes[2300] - sizes[1100]) < 300, sizes
@@ -101,8 +165,10 @@ def test_loss_table_has_every_step_and_resumes_like_the_trace(tmp_path):
     common = [*SMALL, "--trace-every", "7"]
     assert main([*common, "--steps", "60", "--trace-every", "1", "--out", str(full)]) == 0
     assert main([*common, "--steps", "30", "--checkpoint-every", "10", "--out", str(part)]) == 0
-    assert main(["kinematic", "--resume", str(part / "checkpoint-20.npz"), "--steps", "60",
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(["kinematic", "--resume", str(part / "checkpoint-20.npz"), "--steps", "60", "--quiet"])
+        == 0
+    )
     loss = pq.read_table(part / "loss.parquet")
     assert loss.column_names == ["step", "H", "H0", "H1", "H2"]
     assert loss["step"].to_pylist() == list(range(60))  # every step, whatever --trace-every
@@ -125,7 +191,7 @@ def test_after_a_crash_the_resumed_loss_table_is_the_unbroken_run_s(tmp_path):
     assert main([*SMALL, "--steps", "40", "--out", str(full)]) == 0
     crash = (
         "import os, sys\n"
-        "from bridge import coupling\n"
+        "from bridge.sim import coupling\n"
         "from bridge.cli import main\n"
         "step = coupling.Coupling.step\n"
         "def dying(self):\n"
@@ -135,21 +201,34 @@ def test_after_a_crash_the_resumed_loss_table_is_the_unbroken_run_s(tmp_path):
         "coupling.Coupling.step = dying\n"
         "main(sys.argv[1:])\n"
     )
-    p = subprocess.run([sys.executable, "-c", crash, *SMALL, "--steps", "40",
-                        "--checkpoint-every", "10", "--out", str(part)])  # fmt: skip
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            crash,
+            *SMALL,
+            "--steps",
+            "40",
+            "--checkpoint-every",
+            "10",
+            "--out",
+            str(part),
+        ]
+    )
     assert p.returncode == 9 and not (part / "loss.parquet").exists()
-    assert main(["kinematic", "--resume", str(part / "checkpoint-20.npz"), "--steps", "40",
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(["kinematic", "--resume", str(part / "checkpoint-20.npz"), "--steps", "40", "--quiet"])
+        == 0
+    )
     assert pq.read_table(part / "loss.parquet").equals(pq.read_table(full / "loss.parquet"))
     assert pq.read_table(part / "trace.parquet").equals(pq.read_table(full / "trace.parquet"))
 
 
 @pytest.mark.parametrize("quiet", [False, True])
-def test_a_run_that_compiles_says_so_on_stderr_unless_quiet(tmp_path, capsys, monkeypatch,
-                                                            quiet):  # fmt: skip
+def test_a_run_that_compiles_says_so_on_stderr_unless_quiet(tmp_path, capsys, monkeypatch, quiet):
     import threading
 
-    import bridge.runner as runner
+    import bridge.sim.runner as runner
 
     monkeypatch.setattr(runner, "will_compile", lambda config: True)  # as on a fresh copy
     monkeypatch.setattr(aot, "_announced", threading.Event())

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from bridge.cli import main
-from bridge.config import ConfigError, ModelConfig
-from bridge.scenario import load_scenario, parse_overrides, resolve
+from bridge.core.config import ModelConfig
+from bridge.core.errors import ConfigError
+from bridge.sim.settings import parse_sets
+from bridge.sumo.scenario import load_scenario, resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 NETCONVERT = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "netconvert"
@@ -57,8 +59,9 @@ def test_every_scenario_parses():
 
 def test_overrides_seed_and_steps():
     scn = load_scenario(ROOT / "scenarios" / "polygon.sumocfg")
-    run = resolve(scn, ["lambda1=3e7", "bridge.inputs=log1p", "grad_clip=1", "stay=5"],
-                  seed=7, steps=12)  # fmt: skip
+    run = resolve(
+        scn, ["lambda1=3e7", "bridge.inputs=log1p", "grad_clip=1", "stay=5"], seed=7, steps=12
+    )
     m = run.config.model
     assert m.lambda1 == 3e7 and m.lambda2 == 1e6 and m.inputs == "log1p" and m.grad_clip == 1.0
     assert run.config.seed == 7 and run.config.steps == 12 and run.stay == 5.0
@@ -88,13 +91,16 @@ def test_bad_overrides(item, message):
 
 
 def test_parse_overrides_keeps_order():
-    assert [k for k, _, _ in parse_overrides(["eta=1", "bridge.eta=2"])] == ["eta", "eta"]
+    assert [k for k, _, _ in parse_sets(["eta=1", "bridge.eta=2"])] == ["eta", "eta"]
 
 
 def test_any_simple_polygon(tmp_path):
     cfg = copy_scenario(tmp_path)
-    edit(cfg.parent / "polygon.add.xml", 'shape="0,0 100,0 100,100 0,100"',
-         'shape="0,0 100,0 100,100 50,40 0,100 0,0"')  # fmt: skip
+    edit(
+        cfg.parent / "polygon.add.xml",
+        'shape="0,0 100,0 100,100 0,100"',
+        'shape="0,0 100,0 100,100 50,40 0,100 0,0"',
+    )
     w = resolve(load_scenario(cfg)).config.world
     assert w.vertices[3] == (2500.0, 2000.0) and len(w.vertices) == 6  # closed, as SUMO writes
 
@@ -111,8 +117,9 @@ def test_committed_net_is_what_netconvert_makes(tmp_path, name):
     out = tmp_path / f"{name}.net.xml"
     subprocess.run(
         [str(NETCONVERT), "-c", str(ROOT / "nets" / f"{name}.netccfg"), "-o", str(out)],
-        check=True, capture_output=True,
-    )  # fmt: skip
+        check=True,
+        capture_output=True,
+    )
     committed = (ROOT / "nets" / f"{name}.net.xml").read_text()
     assert strip_comments(out.read_text()) == strip_comments(committed)
 
@@ -240,18 +247,30 @@ def test_no_learning_type(tmp_path, capsys):
 @pytest.mark.parametrize(
     "old, new, pattern",
     [
-        ('key="bridge.lambda1" value="1e6"', 'key="bridge.lambda1" value="lots"',
-         r"polygon\.add\.xml: vType 'autonomous' param bridge\.lambda1: cannot parse 'lots'"),
-        ('key="bridge.eta" value="0.5"', 'key="bridge.eta" value="-0.5"',
-         r"polygon\.add\.xml: vType 'autonomous' param bridge\.eta: eta must be > 0"),
-        ('key="bridge.order" value="1"', 'key="bridge.order" value="one"',
-         r"param bridge\.order: cannot parse 'one'"),
-        ('key="bridge.eta"', 'key="bridge.etta"',
-         r"polygon\.add\.xml: vType 'autonomous': unknown parameter bridge\.etta"),
+        (
+            'key="bridge.lambda1" value="1e6"',
+            'key="bridge.lambda1" value="lots"',
+            r"polygon\.add\.xml: vType 'autonomous' param bridge\.lambda1: cannot parse 'lots'",
+        ),
+        (
+            'key="bridge.eta" value="0.5"',
+            'key="bridge.eta" value="-0.5"',
+            r"polygon\.add\.xml: vType 'autonomous' param bridge\.eta: eta must be > 0",
+        ),
+        (
+            'key="bridge.order" value="1"',
+            'key="bridge.order" value="one"',
+            r"param bridge\.order: cannot parse 'one'",
+        ),
+        (
+            'key="bridge.eta"',
+            'key="bridge.etta"',
+            r"polygon\.add\.xml: vType 'autonomous': unknown parameter bridge\.etta",
+        ),
         ('maxSpeed="0.2"', "", r"vType 'autonomous': a learning vType needs maxSpeed"),
         ('maxSpeed="0.2"', 'maxSpeed="-1"', r"vType 'autonomous': maxSpeed must be > 0"),
     ],
-)  # fmt: skip
+)
 def test_bad_bridge_params(tmp_path, capsys, old, new, pattern):
     cfg = copy_scenario(tmp_path)
     edit(cfg.parent / "polygon.add.xml", old, new)
@@ -267,8 +286,9 @@ def test_unreadable_sumo_checkpoint(tmp_path, capsys):
     cfg = ROOT / "scenarios" / "polygon.sumocfg"
     bad = tmp_path / "checkpoint-3.npz"
     bad.write_bytes(b"not a checkpoint")
-    expect_usage_error(cfg, capsys, tmp_path, r"cannot read checkpoint .*checkpoint-3.npz",
-                       ["--resume", str(bad)])  # fmt: skip
+    expect_usage_error(
+        cfg, capsys, tmp_path, r"cannot read checkpoint .*checkpoint-3.npz", ["--resume", str(bad)]
+    )
 
 
 def test_set_cannot_change_a_resumed_run(tmp_path, capsys):
@@ -287,10 +307,15 @@ def test_set_cannot_change_a_resumed_run(tmp_path, capsys):
 
 def test_an_unsorted_route_file_names_the_file_and_the_first_entry_out_of_order(tmp_path, capsys):
     cfg = copy_scenario(tmp_path)
-    edit(cfg.parent / "polygon.rou.xml", '<vehicle id="7" type="autonomous" route="depot" '
-         'depart="0"', '<vehicle id="7" type="autonomous" route="depot" depart="30"')  # fmt: skip
-    pattern = (r"route-file .*polygon\.rou\.xml: not sorted by departure: vehicle '8' "
-               r"\(depart 0 s\) follows vehicle '7' \(depart 30 s\)")  # fmt: skip
+    edit(
+        cfg.parent / "polygon.rou.xml",
+        '<vehicle id="7" type="autonomous" route="depot" depart="0"',
+        '<vehicle id="7" type="autonomous" route="depot" depart="30"',
+    )
+    pattern = (
+        r"route-file .*polygon\.rou\.xml: not sorted by departure: vehicle '8' "
+        r"\(depart 0 s\) follows vehicle '7' \(depart 30 s\)"
+    )
     expect_usage_error(cfg, capsys, tmp_path, pattern)
 
 
@@ -298,8 +323,9 @@ def test_an_unsorted_flow_among_vehicles_is_found(tmp_path, capsys):
     cfg = copy_scenario(tmp_path, "plaza")
     text = (cfg.parent / "plaza.rou.xml").read_text()
     # a car of SUMO's default type departing at 10 s after the flow that begins at 20 s
-    text = text.replace("</routes>", '    <vehicle id="late" route="depot" depart="10"/>\n'
-                        "</routes>")  # fmt: skip
+    text = text.replace(
+        "</routes>", '    <vehicle id="late" route="depot" depart="10"/>\n</routes>'
+    )
     (cfg.parent / "plaza.rou.xml").write_text(text)
     expect_usage_error(
         cfg,
@@ -313,8 +339,9 @@ def test_a_learning_vtype_with_no_vehicles(tmp_path, capsys):
     cfg = copy_scenario(tmp_path)
     text = (cfg.parent / "polygon.add.xml").read_text()
     second = re.search(r"<vType id=\"autonomous\".*?</vType>", text, re.S).group(0)
-    text = text.replace("</additional>", second.replace('id="autonomous"', 'id="idle"')
-                        + "\n</additional>")  # fmt: skip
+    text = text.replace(
+        "</additional>", second.replace('id="autonomous"', 'id="idle"') + "\n</additional>"
+    )
     (cfg.parent / "polygon.add.xml").write_text(text)
     expect_usage_error(
         cfg, capsys, tmp_path, r"polygon\.add\.xml: learning vType 'idle' has no vehicles"
@@ -324,14 +351,18 @@ def test_a_learning_vtype_with_no_vehicles(tmp_path, capsys):
 @pytest.mark.parametrize(
     "param, pattern",
     [
-        ('<param key="bridge.stay" value="abc"/>',
-         r"plaza\.rou\.xml: flow 'visitor': bridge\.stay='abc' must be a number of seconds > 0"),
+        (
+            '<param key="bridge.stay" value="abc"/>',
+            r"plaza\.rou\.xml: flow 'visitor': bridge\.stay='abc' must be a number of seconds > 0",
+        ),
         ('<param key="bridge.stay" value="-5"/>', r"flow 'visitor': bridge\.stay='-5' must be"),
         ('<param key="bridge.stay" value="inf"/>', r"flow 'visitor': bridge\.stay='inf' must be"),
-        ('<param key="bridge.lambda1" value="5"/>',
-         r"flow 'visitor': unknown per-vehicle parameter bridge\.lambda1"),
+        (
+            '<param key="bridge.lambda1" value="5"/>',
+            r"flow 'visitor': unknown per-vehicle parameter bridge\.lambda1",
+        ),
     ],
-)  # fmt: skip
+)
 def test_bad_per_flow_bridge_values_are_refused_at_load(tmp_path, capsys, param, pattern):
     cfg = copy_scenario(tmp_path, "plaza")
     edit(cfg.parent / "plaza.rou.xml", '<param key="bridge.stay" value="60"/>', param)
@@ -340,10 +371,14 @@ def test_bad_per_flow_bridge_values_are_refused_at_load(tmp_path, capsys, param,
 
 def test_a_bridge_param_on_a_vehicle_that_does_not_learn(tmp_path, capsys):
     cfg = copy_scenario(tmp_path, "crossing")
-    edit(cfg.parent / "crossing.rou.xml", '<vehicle id="car_east.0" type="car" route="eastward" '
-         'depart="0" departPos="10" departSpeed="max"/>', '<vehicle id="car_east.0" type="car" '
-         'route="eastward" depart="0" departPos="10" departSpeed="max"><param key="bridge.stay" '
-         'value="5"/></vehicle>')  # fmt: skip
+    edit(
+        cfg.parent / "crossing.rou.xml",
+        '<vehicle id="car_east.0" type="car" route="eastward" '
+        'depart="0" departPos="10" departSpeed="max"/>',
+        '<vehicle id="car_east.0" type="car" '
+        'route="eastward" depart="0" departPos="10" departSpeed="max"><param key="bridge.stay" '
+        'value="5"/></vehicle>',
+    )
     expect_usage_error(
         cfg,
         capsys,
@@ -379,11 +414,15 @@ def test_the_paper_scenario_draws_no_lambda_warning():
 def test_a_vehicle_of_a_distribution_holding_the_learning_vtype(tmp_path, capsys):
     cfg = copy_scenario(tmp_path)
     text = (cfg.parent / "polygon.add.xml").read_text()
-    text = text.replace("</additional>", '<vTypeDistribution id="mix" vTypes="autonomous"/>'
-                        "\n</additional>")  # fmt: skip
+    text = text.replace(
+        "</additional>", '<vTypeDistribution id="mix" vTypes="autonomous"/>\n</additional>'
+    )
     (cfg.parent / "polygon.add.xml").write_text(text)
-    edit(cfg.parent / "polygon.rou.xml", '<vehicle id="7" type="autonomous"',
-         '<vehicle id="7" type="mix"')  # fmt: skip
+    edit(
+        cfg.parent / "polygon.rou.xml",
+        '<vehicle id="7" type="autonomous"',
+        '<vehicle id="7" type="mix"',
+    )
     expect_usage_error(
         cfg,
         capsys,
@@ -397,26 +436,50 @@ def test_a_vehicle_of_a_distribution_holding_the_learning_vtype(tmp_path, capsys
 def sumo_checkpoint(tmp_path_factory):
     """A 4-step SUMO run of the one-car scenario and its last checkpoint."""
     out = tmp_path_factory.mktemp("sumo-ckpt") / "run"
-    assert main(["run", str(ROOT / "scenarios" / "alone.sumocfg"), "--steps", "4", "--quiet",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(ROOT / "scenarios" / "alone.sumocfg"),
+                "--steps",
+                "4",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     return out / "checkpoint-4.npz"
 
 
 def test_sumo_steps_below_the_checkpoint_s_step(tmp_path, capsys, sumo_checkpoint):
     cfg = ROOT / "scenarios" / "alone.sumocfg"
     before = sorted(p.name for p in sumo_checkpoint.parent.iterdir())
-    err = expect_usage_error(cfg, capsys, tmp_path, "^bridge run: error: ",
-                             ["--resume", str(sumo_checkpoint), "--steps", "3"])  # fmt: skip
+    err = expect_usage_error(
+        cfg,
+        capsys,
+        tmp_path,
+        "^bridge run: error: ",
+        ["--resume", str(sumo_checkpoint), "--steps", "3"],
+    )
     assert err == "bridge run: error: --steps 3 is before the checkpoint's step 4"
     assert sorted(p.name for p in sumo_checkpoint.parent.iterdir()) == before
 
 
 def test_sumo_checkpoint_of_another_scenario(tmp_path, capsys, sumo_checkpoint):
     cfg = ROOT / "scenarios" / "head-on.sumocfg"
-    err = expect_usage_error(cfg, capsys, tmp_path, "^bridge run: error: ",
-                             ["--resume", str(sumo_checkpoint), "--steps", "8"])  # fmt: skip
-    assert err == (f"bridge run: error: checkpoint {sumo_checkpoint} is not from a run of "
-                   f"{cfg} (its world differs)")  # fmt: skip
+    err = expect_usage_error(
+        cfg,
+        capsys,
+        tmp_path,
+        "^bridge run: error: ",
+        ["--resume", str(sumo_checkpoint), "--steps", "8"],
+    )
+    assert err == (
+        f"bridge run: error: checkpoint {sumo_checkpoint} is not from a run of "
+        f"{cfg} (its world differs)"
+    )
 
 
 # -- per-vehicle layouts (bridge.start, heading, goals, on_arrival) ---------------------
@@ -432,38 +495,66 @@ def copy_head_on(tmp_path: Path) -> Path:
 @pytest.mark.parametrize(
     "old, new, pattern",
     [
-        (HEAD_ON_START, '<param key="bridge.start" value="abc"/>',
-         r"head-on\.rou\.xml: vehicle '0': bridge\.start='abc' must be one point x,y"),
-        (HEAD_ON_START, '<param key="bridge.start" value="1,2 3,4"/>',
-         r"vehicle '0': bridge\.start='1,2 3,4' must be one point"),
-        (HEAD_ON_START, '<param key="bridge.start" value="nan,2"/>',
-         r"vehicle '0': bridge\.start='nan,2' must be one point"),
-        ('<param key="bridge.heading" value="1.0,0.0"/>',
-         '<param key="bridge.heading" value="0,0"/>',
-         r"vehicle '0': bridge\.heading='0,0' must be a non-zero direction"),
-        ('<param key="bridge.goals" value="4000.0,2500.0"/>',
-         '<param key="bridge.goals" value=""/>',
-         r"vehicle '0': bridge\.goals='' must be one or more points"),
-        ('<param key="bridge.goals" value="4000.0,2500.0"/>',
-         '<param key="bridge.goals" value="4000,2500 1,2,3"/>',
-         r"vehicle '0': bridge\.goals='4000,2500 1,2,3' must be one or more points"),
-        ('<param key="bridge.on_arrival" value="redraw"/>',
-         '<param key="bridge.on_arrival" value="park"/>',
-         r"vehicle '0': bridge\.on_arrival='park' must be one of redraw, next, stop, leave"),
-        ('<param key="bridge.heading" value="1.0,0.0"/>', "",
-         r"vehicle '0': bridge\.start needs bridge\.heading too"),
-        (HEAD_ON_START + "\n        " + '<param key="bridge.heading" value="1.0,0.0"/>\n'
-         '        <param key="bridge.goals" value="4000.0,2500.0"/>\n'
-         '        <param key="bridge.on_arrival" value="redraw"/>', "",
-         r"vehicle '0': has no bridge\.start while .*vehicle '1' has one"),
-        (HEAD_ON_START, '<param key="bridge.start" value="6000,2500"/>',
-         r"vehicle '0': bridge\.start point \(6000, 2500\) lies outside .*head-on\.add\.xml: "
-         r"poly 'driving' \(model units: the polygon is \(0, 0\) - \(5000, 5000\)\)"),
-        ('<param key="bridge.goals" value="4000.0,2500.0"/>',
-         '<param key="bridge.goals" value="4000,2500 2500,-1"/>',
-         r"vehicle '0': bridge\.goals point \(2500, -1\) lies outside"),
+        (
+            HEAD_ON_START,
+            '<param key="bridge.start" value="abc"/>',
+            r"head-on\.rou\.xml: vehicle '0': bridge\.start='abc' must be one point x,y",
+        ),
+        (
+            HEAD_ON_START,
+            '<param key="bridge.start" value="1,2 3,4"/>',
+            r"vehicle '0': bridge\.start='1,2 3,4' must be one point",
+        ),
+        (
+            HEAD_ON_START,
+            '<param key="bridge.start" value="nan,2"/>',
+            r"vehicle '0': bridge\.start='nan,2' must be one point",
+        ),
+        (
+            '<param key="bridge.heading" value="1.0,0.0"/>',
+            '<param key="bridge.heading" value="0,0"/>',
+            r"vehicle '0': bridge\.heading='0,0' must be a non-zero direction",
+        ),
+        (
+            '<param key="bridge.goals" value="4000.0,2500.0"/>',
+            '<param key="bridge.goals" value=""/>',
+            r"vehicle '0': bridge\.goals='' must be one or more points",
+        ),
+        (
+            '<param key="bridge.goals" value="4000.0,2500.0"/>',
+            '<param key="bridge.goals" value="4000,2500 1,2,3"/>',
+            r"vehicle '0': bridge\.goals='4000,2500 1,2,3' must be one or more points",
+        ),
+        (
+            '<param key="bridge.on_arrival" value="redraw"/>',
+            '<param key="bridge.on_arrival" value="park"/>',
+            r"vehicle '0': bridge\.on_arrival='park' must be one of redraw, next, stop, leave",
+        ),
+        (
+            '<param key="bridge.heading" value="1.0,0.0"/>',
+            "",
+            r"vehicle '0': bridge\.start needs bridge\.heading too",
+        ),
+        (
+            HEAD_ON_START + "\n        " + '<param key="bridge.heading" value="1.0,0.0"/>\n'
+            '        <param key="bridge.goals" value="4000.0,2500.0"/>\n'
+            '        <param key="bridge.on_arrival" value="redraw"/>',
+            "",
+            r"vehicle '0': has no bridge\.start while .*vehicle '1' has one",
+        ),
+        (
+            HEAD_ON_START,
+            '<param key="bridge.start" value="6000,2500"/>',
+            r"vehicle '0': bridge\.start point \(6000, 2500\) lies outside .*head-on\.add\.xml: "
+            r"poly 'driving' \(model units: the polygon is \(0, 0\) - \(5000, 5000\)\)",
+        ),
+        (
+            '<param key="bridge.goals" value="4000.0,2500.0"/>',
+            '<param key="bridge.goals" value="4000,2500 2500,-1"/>',
+            r"vehicle '0': bridge\.goals point \(2500, -1\) lies outside",
+        ),
     ],
-)  # fmt: skip
+)
 def test_bad_per_vehicle_layouts_are_refused_at_load(tmp_path, capsys, old, new, pattern):
     cfg = copy_head_on(tmp_path)
     rou = cfg.parent / "head-on.rou.xml"
@@ -482,21 +573,38 @@ FLOW_LAYOUT = (
 def head_on_with_a_flow(tmp_path: Path, layout: str = FLOW_LAYOUT) -> Path:
     """head-on's two vehicles and a flow of three more learners with ``layout``."""
     cfg = copy_head_on(tmp_path)
-    edit(cfg.parent / "head-on.rou.xml", "</routes>",
-         '<flow id="f" type="autonomous" route="depot" begin="1" end="4" period="1" '
-         f'departSpeed="0" departPos="free">{layout}</flow>\n</routes>')  # fmt: skip
+    edit(
+        cfg.parent / "head-on.rou.xml",
+        "</routes>",
+        '<flow id="f" type="autonomous" route="depot" begin="1" end="4" period="1" '
+        f'departSpeed="0" departPos="free">{layout}</flow>\n</routes>',
+    )
     return cfg
 
 
-@pytest.mark.parametrize("old, new, pattern", [
-    ('value="2500,2500"', 'value="2500"', r"head-on\.rou\.xml: flow 'f': bridge\.start='2500' "
-     r"must be one point x,y"),
-    ('value="1,0"', 'value="0,0"', r"flow 'f': bridge\.heading='0,0' must be a non-zero"),
-    ('value="4000,2500"', 'value="4000,9000"', r"flow 'f': bridge\.goals point \(4000, 9000\) "
-     r"lies outside"),
-    ('<param key="bridge.goals" value="4000,2500"/>', "",
-     r"flow 'f': bridge\.start needs bridge\.goals too"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "old, new, pattern",
+    [
+        (
+            'value="2500,2500"',
+            'value="2500"',
+            r"head-on\.rou\.xml: flow 'f': bridge\.start='2500' "
+            r"must be one point x,y",
+        ),
+        ('value="1,0"', 'value="0,0"', r"flow 'f': bridge\.heading='0,0' must be a non-zero"),
+        (
+            'value="4000,2500"',
+            'value="4000,9000"',
+            r"flow 'f': bridge\.goals point \(4000, 9000\) "
+            r"lies outside",
+        ),
+        (
+            '<param key="bridge.goals" value="4000,2500"/>',
+            "",
+            r"flow 'f': bridge\.start needs bridge\.goals too",
+        ),
+    ],
+)
 def test_bad_per_flow_layouts_are_refused_at_load(tmp_path, capsys, old, new, pattern):
     cfg = head_on_with_a_flow(tmp_path, FLOW_LAYOUT.replace(old, new))
     expect_usage_error(cfg, capsys, tmp_path, pattern)
@@ -507,21 +615,35 @@ def test_a_flow_s_layout_is_every_vehicle_s(tmp_path):
     lay = run.initial
     assert lay.ids == ("0", "1", "f") and lay.flows == {"f"}
     assert [lay.row(i) for i in ("0", "1", "f.0", "f.2", "f", "f.x", "g.0")] == [
-        0, 1, 2, 2, 2, None, None]  # fmt: skip
+        0,
+        1,
+        2,
+        2,
+        2,
+        None,
+        None,
+    ]
     assert lay.r[2].tolist() == [2500.0, 2500.0]
 
 
 def test_a_layout_and_bridge_preset_exclude_each_other(tmp_path, capsys):
     cfg = copy_head_on(tmp_path)
-    expect_usage_error(cfg, capsys, tmp_path,
-                       r"vehicle '0': bridge\.start and --set preset exclude each other",
-                       extra=("--set", "preset=head-on"))  # fmt: skip
+    expect_usage_error(
+        cfg,
+        capsys,
+        tmp_path,
+        r"vehicle '0': bridge\.start and --set preset exclude each other",
+        extra=("--set", "preset=head-on"),
+    )
 
 
 def test_the_layout_is_the_files_values_in_file_order(tmp_path):
     cfg = copy_head_on(tmp_path)
-    edit(cfg.parent / "head-on.rou.xml", '<param key="bridge.goals" value="4000.0,2500.0"/>',
-         '<param key="bridge.goals" value="4000,2500 3000,3000 2500,1000"/>')  # fmt: skip
+    edit(
+        cfg.parent / "head-on.rou.xml",
+        '<param key="bridge.goals" value="4000.0,2500.0"/>',
+        '<param key="bridge.goals" value="4000,2500 3000,3000 2500,1000"/>',
+    )
     rou = cfg.parent / "head-on.rou.xml"
     rou.write_text(rou.read_text().replace('value="redraw"', 'value="next"', 1))  # vehicle 0
     run = resolve(load_scenario(cfg))
@@ -541,12 +663,17 @@ def test_kinematic_scenario_drives_the_goal_list_and_stops(tmp_path):
     """One learner alone (no other body to learn from: it drives straight at its goal
     once turned): goals in order, then parked where it arrived."""
     cfg = copy_scenario(tmp_path, "alone")
-    edit(cfg.parent / "alone.rou.xml", '<param key="bridge.goals" value="3250.0,2500.0"/>',
-         '<param key="bridge.goals" value="3250,2500 3250,2900"/>')  # fmt: skip
+    edit(
+        cfg.parent / "alone.rou.xml",
+        '<param key="bridge.goals" value="3250.0,2500.0"/>',
+        '<param key="bridge.goals" value="3250,2500 3250,2900"/>',
+    )
     edit(cfg.parent / "alone.rou.xml", 'value="redraw"', 'value="stop"')
     out = tmp_path / "out"
-    assert main(["kinematic", "--scenario", str(cfg), "--steps", "4000", "--quiet",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(["kinematic", "--scenario", str(cfg), "--steps", "4000", "--quiet", "--out", str(out)])
+        == 0
+    )
     import pandas as pd
 
     t = pd.read_parquet(out / "trace.parquet")
@@ -564,12 +691,15 @@ def test_kinematic_scenario_drives_the_goal_list_and_stops(tmp_path):
     assert s["scenario_ids"] == ["0"]
 
 
-@pytest.mark.parametrize("flags, pattern", [
-    (["--lambda1", "5"], r"--lambda1 cannot be combined with --scenario"),
-    (["--n", "3"], r"--n cannot be combined with --scenario"),
-    (["--preset", "alone"], r"--preset cannot be combined with --scenario"),
-    (["--set", "lambda1=abc"], r"--set lambda1: cannot parse 'abc'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "flags, pattern",
+    [
+        (["--lambda1", "5"], r"--lambda1 cannot be combined with --scenario"),
+        (["--n", "3"], r"--n cannot be combined with --scenario"),
+        (["--preset", "alone"], r"--preset cannot be combined with --scenario"),
+        (["--set", "lambda1=abc"], r"--set lambda1: cannot parse 'abc'"),
+    ],
+)
 def test_kinematic_scenario_bad_flags(tmp_path, capsys, flags, pattern):
     cfg = copy_head_on(tmp_path)
     out = tmp_path / "out"
@@ -599,8 +729,23 @@ def test_kinematic_scenario_seed_and_steps_are_the_sumocfgs_unless_given(tmp_pat
     s = json.loads((out / "summary.json").read_text())
     assert (s["config"]["seed"], s["steps_done"]) == (7, 10)  # end 1 s at step-length 0.1
     out = tmp_path / "b"
-    assert main(["kinematic", "--scenario", str(cfg), "--seed", "0", "--steps", "10000",
-                 "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "kinematic",
+                "--scenario",
+                str(cfg),
+                "--seed",
+                "0",
+                "--steps",
+                "10000",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     s = json.loads((out / "summary.json").read_text())
     assert (s["config"]["seed"], s["steps_done"]) == (0, 10000)
 
@@ -613,8 +758,10 @@ def test_kinematic_scenario_replays_departures_flows_and_stays(tmp_path, capsys)
         cfg.parent / "plaza.rou.xml", 'key="bridge.stay" value="60"', 'key="bridge.stay" value="2"'
     )
     out = tmp_path / "out"
-    assert main(["kinematic", "--scenario", str(cfg), "--steps", "260", "--quiet",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(["kinematic", "--scenario", str(cfg), "--steps", "260", "--quiet", "--out", str(out)])
+        == 0
+    )
     assert capsys.readouterr().err == ""  # nothing only SUMO honours any more
     import pandas as pd
 
@@ -622,16 +769,24 @@ def test_kinematic_scenario_replays_departures_flows_and_stays(tmp_path, capsys)
     steps = t.groupby("id")["step"].agg(["min", "max", "count"])
     assert set(steps.index) == {str(i) for i in range(30)} | {"visitor.0", "visitor.1"}
     assert (steps.loc["visitor.0"].tolist(), steps.loc["visitor.1"].tolist()) == (
-        [200, 220, 21], [250, 259, 10])  # fmt: skip
+        [200, 220, 21],
+        [250, 259, 10],
+    )
     assert (steps.loc["0"].tolist()) == [0, 259, 260]
 
 
-@pytest.mark.parametrize("attrs, pattern", [
-    ('begin="0" probability="0.1"', r"flow 'f': probability='0\.1' \(a random flow\) cannot "
-     r"be replayed by bridge kinematic --scenario"),
-    ('begin="0" period="exp(0.1)"', r"flow 'f': period='exp\(0\.1\)' cannot be replayed"),
-    ('begin="0" number="3"', r"flow 'f': a flow needs period, vehsPerHour or number and end"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "attrs, pattern",
+    [
+        (
+            'begin="0" probability="0.1"',
+            r"flow 'f': probability='0\.1' \(a random flow\) cannot "
+            r"be replayed by bridge kinematic --scenario",
+        ),
+        ('begin="0" period="exp(0.1)"', r"flow 'f': period='exp\(0\.1\)' cannot be replayed"),
+        ('begin="0" number="3"', r"flow 'f': a flow needs period, vehsPerHour or number and end"),
+    ],
+)
 def test_kinematic_scenario_refuses_flows_it_cannot_replay(tmp_path, capsys, attrs, pattern):
     cfg = copy_scenario(tmp_path, "plaza")
     edit(
@@ -640,8 +795,10 @@ def test_kinematic_scenario_refuses_flows_it_cannot_replay(tmp_path, capsys, att
         f'<flow id="f" type="plaza_car" route="depot" {attrs}',
     )
     out = tmp_path / "out"
-    assert main(["kinematic", "--scenario", str(cfg), "--steps", "5", "--quiet",
-                 "--out", str(out)]) == 2  # fmt: skip
+    assert (
+        main(["kinematic", "--scenario", str(cfg), "--steps", "5", "--quiet", "--out", str(out)])
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and re.search(pattern, err), err
     assert not out.exists()

@@ -1,22 +1,38 @@
-"""The study's selection rule and figure (bridge.study)."""
+"""The study's selection rule and figure (bridge.experiments.study)."""
 
 import matplotlib.image as mpimg
 import numpy as np
 import pandas as pd
 import pytest
 
-from bridge import study
+from bridge.experiments import study
 
 
 def _rows(point, seeds, events, overlaps, arrivals, status="completed", **space):
     """Trials with these counts after spawn (and one spawn overlap more in every count)."""
-    return [{"point": point, "seed": s, "status": st, "collision_events_after_spawn": e,
-             "overlap_pair_steps_after_spawn": o, "collision_events_after_spawn_per_1000":
-             e / 500.0, "collision_events": e + 1, "overlap_pair_steps": o + 1,
-             "collision_events_per_1000": (e + 1) / 500.0, "arrivals": a, **space}
-            for s, e, o, a, st in zip(seeds, events, overlaps, arrivals,
-                                      [status] * len(seeds) if isinstance(status, str) else status,
-                                      strict=True)]  # fmt: skip
+    return [
+        {
+            "point": point,
+            "seed": s,
+            "status": st,
+            "collision_events_after_spawn": e,
+            "overlap_pair_steps_after_spawn": o,
+            "collision_events_after_spawn_per_1000": e / 500.0,
+            "collision_events": e + 1,
+            "overlap_pair_steps": o + 1,
+            "collision_events_per_1000": (e + 1) / 500.0,
+            "arrivals": a,
+            **space,
+        }
+        for s, e, o, a, st in zip(
+            seeds,
+            events,
+            overlaps,
+            arrivals,
+            [status] * len(seeds) if isinstance(status, str) else status,
+            strict=True,
+        )
+    ]
 
 
 def _results(*groups):
@@ -40,7 +56,7 @@ def test_select_takes_the_clean_point_with_most_arrivals_over_a_busier_or_faster
             [95, 95, 95],
             ["completed", "diverged", "completed"],
             extent=5.0,
-        ),  # fmt: skip
+        ),
         _rows(5, SEEDS, [0, 0, 0], [0, 0, 0], [61, 62, 60], extent=6.0),  # clean, mean 61
     )
     assert study.select(res, ("extent",)) == (5, {"extent": 6.0})
@@ -71,15 +87,30 @@ def test_pareto_figure_plots_each_point_at_its_means_and_each_policy_at_its_mean
         _rows(1, SEEDS, [3, 6, 9], [5, 5, 5], [90, 91, 92]),
         _rows(2, SEEDS, [0, 0, 0], [0, 0, 0], [1, 2, 3], ["completed", "diverged", "completed"]),
     )
-    evaluation = pd.DataFrame([
-        {"scenario": "polygon", "policy": "orca", "seed": s,
-         "collision_events_after_spawn_per_1000": 0.0,
-         "arrivals": 80 + s} for s in range(10)
-    ] + [{"scenario": "circle-12", "policy": "orca", "seed": 0,
-          "collision_events_after_spawn_per_1000": 5.0, "arrivals": 1}])  # fmt: skip
+    evaluation = pd.DataFrame(
+        [
+            {
+                "scenario": "polygon",
+                "policy": "orca",
+                "seed": s,
+                "collision_events_after_spawn_per_1000": 0.0,
+                "arrivals": 80 + s,
+            }
+            for s in range(10)
+        ]
+        + [
+            {
+                "scenario": "circle-12",
+                "policy": "orca",
+                "seed": 0,
+                "collision_events_after_spawn_per_1000": 5.0,
+                "arrivals": 1,
+            }
+        ]
+    )
     import matplotlib.pyplot as plt
 
-    from bridge import figures
+    from bridge.analysis import figures
 
     captured, save = {}, figures._save
 

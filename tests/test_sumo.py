@@ -13,13 +13,13 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-import bridge.sumo as sumo_module
+import bridge.sumo.backend as sumo_module
 from bridge.cli import main
-from bridge.coupling import Coupling
-from bridge.recording import TRACE_SCHEMA
-from bridge.scenario import load_scenario, resolve
-from bridge.sumo import SumoBackend
-from bridge.units import sumo_to_model
+from bridge.core.units import sumo_to_model
+from bridge.sim.coupling import Coupling
+from bridge.sim.recording import TRACE_SCHEMA
+from bridge.sumo.backend import SumoBackend
+from bridge.sumo.scenario import load_scenario, resolve
 
 libsumo = sumo_module.libsumo  # the tests look at SUMO directly, through the adapter's import
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,8 +119,10 @@ def sumo_values(ids, scale) -> tuple:
     """``units.sumo_to_model`` of what libsumo's getters report for ``ids`` now."""
     get = libsumo.vehicle
     front = np.array([get.getPosition(i) for i in ids]).reshape(-1, 2)
-    angle, speed, length, width = (np.array([f(i) for i in ids], dtype=float) for f in (
-        get.getAngle, get.getSpeed, get.getLength, get.getWidth))  # fmt: skip
+    angle, speed, length, width = (
+        np.array([f(i) for i in ids], dtype=float)
+        for f in (get.getAngle, get.getSpeed, get.getLength, get.getWidth)
+    )
     return sumo_to_model(front, angle, speed, length, width, scale)
 
 
@@ -207,12 +209,18 @@ def test_initial_vehicles_are_at_rest_at_their_spawn(tmp_path):
 def test_cars_are_sensed_and_collisions_with_them_counted_apart(tmp_path):
     cfg = copy_scenario(tmp_path, "crossing")
     # A strip along the road, so that the learners spawn among the cars.
-    edit(cfg.parent / "crossing.add.xml", 'shape="0,0 100,0 100,100 0,100"',
-         'shape="0,45 100,45 100,52 0,52"')  # fmt: skip
+    edit(
+        cfg.parent / "crossing.add.xml",
+        'shape="0,0 100,0 100,100 0,100"',
+        'shape="0,45 100,45 100,52 0,52"',
+    )
     # A pedestrian on the road: persons are sensed too.
-    edit(cfg.parent / "crossing.rou.xml", '    <flow id="east"',
-         '    <person id="walker" depart="0" departPos="60"><walk edges="road_east"/></person>\n'
-         '    <flow id="east"')  # fmt: skip
+    edit(
+        cfg.parent / "crossing.rou.xml",
+        '    <flow id="east"',
+        '    <person id="walker" depart="0" departPos="60"><walk edges="road_east"/></person>\n'
+        '    <flow id="east"',
+    )
     run = resolve(load_scenario(cfg), ["spawn_clearance=0"], steps=40)
     c, records = coupled_steps(run, 40)
     s = records[0].sensed
@@ -281,11 +289,15 @@ def test_a_car_sumo_hides_is_not_sensed_until_it_shows_again(tmp_path):
 
 def test_learners_join_and_leave_mid_run(tmp_path):
     cfg = copy_scenario(tmp_path)
-    write_routes(cfg, learners_xml(3) + """
+    write_routes(
+        cfg,
+        learners_xml(3)
+        + """
     <flow id="late" type="autonomous" route="depot" begin="1" period="0.5" number="4"
           departSpeed="0" departPos="free">
         <param key="bridge.stay" value="2"/>
-    </flow>""")  # fmt: skip
+    </flow>""",
+    )
     run = resolve(load_scenario(cfg), steps=80)
     c, records = coupled_steps(run, 80)
     first, last = {}, {}
@@ -317,17 +329,34 @@ def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
     passive wait policy that bridge.cli sets (spin count 0; libgomp's own default, with
     the policy unset, spins 300 000 times after each parallel region)."""
     cfg = copy_scenario(tmp_path)
-    edit(cfg.parent / "polygon.add.xml", 'shape="0,0 100,0 100,100 0,100"',
-         'shape="0,0 1000,0 1000,1000 0,1000"')  # fmt: skip
+    edit(
+        cfg.parent / "polygon.add.xml",
+        'shape="0,0 100,0 100,100 0,100"',
+        'shape="0,0 1000,0 1000,1000 0,1000"',
+    )
     write_routes(cfg, learners_xml(1000))
     out = tmp_path / "out"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMP_", "GOMP_"))}
     env["OMP_DISPLAY_ENV"] = "verbose"  # libgomp prints its settings as it loads
     p = subprocess.run(
-        [sys.executable, "-m", "bridge", "run", str(cfg), "--steps", "3", "--quiet",
-         "--out", str(out)],
-        capture_output=True, text=True, cwd=ROOT, timeout=300, env=env,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "bridge",
+            "run",
+            str(cfg),
+            "--steps",
+            "3",
+            "--quiet",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+        env=env,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     assert "GOMP_SPINCOUNT = '0'" in p.stderr, p.stderr[-2000:]
     t = pd.read_parquet(out / "trace.parquet")
@@ -340,18 +369,41 @@ def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
 
 
 def test_help():
-    p = subprocess.run([sys.executable, "-m", "bridge", "run", "--help"], capture_output=True,
-                       text=True, check=True, cwd=ROOT)  # fmt: skip
+    p = subprocess.run(
+        [sys.executable, "-m", "bridge", "run", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
+    )
     assert "CFG" in p.stdout and "--set KEY=VALUE" in p.stdout and "--trace-every" in p.stdout
 
 
 def test_trace_every_sets_the_fcd_period(tmp_path):
     cfg = small_polygon(tmp_path, n=3)
     out = tmp_path / "out"
-    assert main(["run", str(cfg), "--steps", "20", "--trace-every", "5", "--quiet",
-                 "--checkpoint-every", "10", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(cfg),
+                "--steps",
+                "20",
+                "--trace-every",
+                "5",
+                "--quiet",
+                "--checkpoint-every",
+                "10",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in out.glob("checkpoint-*.npz")) == [
-        "checkpoint-10.npz", "checkpoint-20.npz"]  # fmt: skip
+        "checkpoint-10.npz",
+        "checkpoint-20.npz",
+    ]
     assert sorted(pd.read_parquet(out / "trace.parquet")["step"].unique()) == [0, 5, 10, 15]
     times = np.unique(pd.read_parquet(out / "fcd.parquet")["timestep_time"].to_numpy())
     assert np.allclose(np.diff(times), 0.5)
@@ -360,8 +412,25 @@ def test_trace_every_sets_the_fcd_period(tmp_path):
 def test_seed_and_sumo_options_pass_through(tmp_path):
     cfg = small_polygon(tmp_path, n=3)
     a, b = tmp_path / "a", tmp_path / "b"
-    assert main(["run", str(cfg), "--steps", "5", "--seed", "3", "--quiet", "--out", str(a),
-                 "--", "--step-log.period", "1000"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(cfg),
+                "--steps",
+                "5",
+                "--seed",
+                "3",
+                "--quiet",
+                "--out",
+                str(a),
+                "--",
+                "--step-log.period",
+                "1000",
+            ]
+        )
+        == 0
+    )
     assert main(["run", str(cfg), "--steps", "5", "--quiet", "--out", str(b)]) == 0
     sa = json.loads((a / "summary.json").read_text())
     assert sa["seed"] == 3 and sa["sumo_args"] == ["--step-log.period", "1000"]
@@ -372,8 +441,19 @@ def test_seed_and_sumo_options_pass_through(tmp_path):
 
 def test_an_unknown_sumo_option_is_a_usage_error(tmp_path, capsys):
     out = tmp_path / "out"
-    code = main(["run", str(small_polygon(tmp_path, 2)), "--steps", "2", "--quiet",
-                 "--out", str(out), "--", "--no-such-option"])  # fmt: skip
+    code = main(
+        [
+            "run",
+            str(small_polygon(tmp_path, 2)),
+            "--steps",
+            "2",
+            "--quiet",
+            "--out",
+            str(out),
+            "--",
+            "--no-such-option",
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) >= 1
     assert "SUMO refused" in err[-1] and not out.exists()
@@ -435,8 +515,9 @@ def test_every_scenario_runs_the_model(tmp_path, name):
     nxt = t.groupby("id")[["step", "x", "y", "vx", "vy"]].shift(-1)
     pair = (nxt["step"] == t["step"] + 1).to_numpy()
     assert pair.sum() >= 5 * s["config"]["world"]["n"]
-    moved = t[["x", "y"]].to_numpy() + 0.5 * (t[["vx", "vy"]].to_numpy()
-                                               + nxt[["vx", "vy"]].to_numpy())  # fmt: skip
+    moved = t[["x", "y"]].to_numpy() + 0.5 * (
+        t[["vx", "vy"]].to_numpy() + nxt[["vx", "vy"]].to_numpy()
+    )
     np.testing.assert_allclose(moved[pair], nxt[["x", "y"]].to_numpy()[pair], atol=1e-9)
     # spawned at rest; then the network's speed, in [0.5, sigma(sqrt 2)] v_max
     first = t.groupby("id")["step"].transform("min") == t["step"]
@@ -461,8 +542,20 @@ def test_resume_continues_the_run(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
     assert main(["run", str(cfg), "--steps", "60", "--quiet", "--out", str(full)]) == 0
     assert main(["run", str(cfg), "--steps", "30", "--quiet", "--out", str(part)]) == 0
-    assert main(["run", str(cfg), "--resume", str(part / "checkpoint-30.npz"), "--steps",
-                 "60", "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(cfg),
+                "--resume",
+                str(part / "checkpoint-30.npz"),
+                "--steps",
+                "60",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     a = pd.read_parquet(part / "trace.parquet")
     b = pd.read_parquet(full / "trace.parquet")
     assert len(a) == len(b) == 60 * 10
@@ -482,10 +575,36 @@ def test_resume_with_flows_keeps_who_is_there(tmp_path):
     cfg = ROOT / "scenarios" / "plaza.sumocfg"
     full, part = tmp_path / "full", tmp_path / "part"
     assert main(["run", str(cfg), "--steps", "1100", "--quiet", "--out", str(full)]) == 0
-    assert main(["run", str(cfg), "--steps", "1020", "--checkpoint-every", "1000", "--quiet",
-                 "--out", str(part)]) == 0  # fmt: skip
-    assert main(["run", str(cfg), "--resume", str(part / "checkpoint-1000.npz"), "--steps",
-                 "1100", "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                str(cfg),
+                "--steps",
+                "1020",
+                "--checkpoint-every",
+                "1000",
+                "--quiet",
+                "--out",
+                str(part),
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "run",
+                str(cfg),
+                "--resume",
+                str(part / "checkpoint-1000.npz"),
+                "--steps",
+                "1100",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     a = pd.read_parquet(part / "trace.parquet")
     b = pd.read_parquet(full / "trace.parquet")
     ids_a = a.groupby("step").id.apply(lambda s: sorted(s))
@@ -506,11 +625,16 @@ def test_vehicles_that_never_departed_are_listed(tmp_path, capsys):
     comes after the other cars of t = 0: SUMO inserts an edge's vehicles in order, so it
     would hold back those behind it too.)"""
     cfg = copy_scenario(tmp_path, "crossing")
-    last = ('<vehicle id="car_west.4" type="car" route="westward" depart="0" departPos="190" '
-            'departSpeed="max"/>')  # fmt: skip
-    edit(cfg.parent / "crossing.rou.xml", last,
-         last + '\n    <vehicle id="blocked" type="car" route="eastward" depart="0" '
-         'departPos="10" departSpeed="max"/>')  # fmt: skip
+    last = (
+        '<vehicle id="car_west.4" type="car" route="westward" depart="0" departPos="190" '
+        'departSpeed="max"/>'
+    )
+    edit(
+        cfg.parent / "crossing.rou.xml",
+        last,
+        last + '\n    <vehicle id="blocked" type="car" route="eastward" depart="0" '
+        'departPos="10" departSpeed="max"/>',
+    )
     out = tmp_path / "out"
     assert main(["run", str(cfg), "--steps", "10", "--out", str(out)]) == 0
     screen = capsys.readouterr().out

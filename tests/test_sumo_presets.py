@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bridge import presets as P
 from bridge.cli import main
-from bridge.config import ModelConfig
-from bridge.scenario import load_scenario, resolve
+from bridge.core.config import ModelConfig
+from bridge.sim import presets as P
+from bridge.sumo.scenario import load_scenario, resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 300
@@ -49,8 +49,11 @@ def test_scenario_resolves_to_the_presets_placement(name):
     assert run.config.world.n == p.n and run.config.steps == p.steps
     assert run.config.world.vertices == p.world().vertices  # the 5000-unit square, 1:1
     w, k = run.config.world, p.config().world
-    assert (w.car_length, w.car_width, w.arrival_radius) == (k.car_length, k.car_width,
-                                                             k.arrival_radius)  # fmt: skip
+    assert (w.car_length, w.car_width, w.arrival_radius) == (
+        k.car_length,
+        k.car_width,
+        k.arrival_radius,
+    )
     assert run.config.model == ModelConfig()  # the kinematic CLI's defaults
     for f in ("r", "heading", "dest", "W", "b"):
         a, b = getattr(run.initial, f), getattr(init, f)
@@ -72,8 +75,9 @@ def test_sumo_preset_run_equals_the_kinematic_preset(tmp_path, name):
     s_out, k_out = tmp_path / "sumo", tmp_path / "kin"
     steps = str(STEPS)
     assert main(["run", str(scenario(name)), "--steps", steps, "--quiet", "--out", str(s_out)]) == 0
-    assert main(["kinematic", "--preset", name, "--steps", steps, "--quiet",
-                 "--out", str(k_out)]) == 0  # fmt: skip
+    assert (
+        main(["kinematic", "--preset", name, "--steps", steps, "--quiet", "--out", str(k_out)]) == 0
+    )
     a = pd.read_parquet(s_out / "trace.parquet")
     b = pd.read_parquet(k_out / "trace.parquet")
     n = P.get_preset(name).n
@@ -98,8 +102,12 @@ def test_sumo_preset_run_equals_the_kinematic_preset(tmp_path, name):
 def test_preset_needs_as_many_learners_as_cars(tmp_path, capsys):
     cfg = copy_preset(tmp_path, "head-on-opposite-rules")
     rou = cfg.parent / "head-on-opposite-rules.rou.xml"
-    edit(rou, '<vehicle id="1"', '<vehicle id="2" type="autonomous" route="depot" depart="0" '
-              'departSpeed="0" departPos="free"/>\n    <vehicle id="1"')  # fmt: skip
+    edit(
+        rou,
+        '<vehicle id="1"',
+        '<vehicle id="2" type="autonomous" route="depot" depart="0" '
+        'departSpeed="0" departPos="free"/>\n    <vehicle id="1"',
+    )
     out = tmp_path / "out"
     assert main(["run", str(cfg), "--steps", "2", "--quiet", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -117,8 +125,11 @@ def test_unknown_preset_and_a_world_too_small(tmp_path, capsys):
     # per-vehicle starts, before any pre-training)
     (tmp_path / "alone").mkdir()
     cfg = copy_preset(tmp_path / "alone", "alone")
-    edit(cfg.parent / "alone.add.xml", 'shape="0,0 100,0 100,100 0,100"',
-         'shape="0,0 50,0 50,50 0,50"')  # fmt: skip
+    edit(
+        cfg.parent / "alone.add.xml",
+        'shape="0,0 100,0 100,100 0,100"',
+        'shape="0,0 50,0 50,50 0,50"',
+    )
     assert main(["run", str(cfg), "--quiet", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and not out.exists()
@@ -131,10 +142,24 @@ def test_the_preset_scenario_files_in_the_standalone_world_equal_the_preset(tmp_
     bit: the per-vehicle layouts (or bridge.preset) and the vType's model params give the
     same run, and the sumocfg's <end> gives the preset's length."""
     s_out, k_out = tmp_path / "scenario", tmp_path / "preset"
-    assert main(["kinematic", "--scenario", str(scenario(name)), "--quiet",
-                 "--out", str(s_out)]) == 0  # fmt: skip
-    assert main(["kinematic", "--preset", name, "--steps", str(P.get_preset(name).steps),
-                 "--quiet", "--out", str(k_out)]) == 0  # fmt: skip
+    assert (
+        main(["kinematic", "--scenario", str(scenario(name)), "--quiet", "--out", str(s_out)]) == 0
+    )
+    assert (
+        main(
+            [
+                "kinematic",
+                "--preset",
+                name,
+                "--steps",
+                str(P.get_preset(name).steps),
+                "--quiet",
+                "--out",
+                str(k_out),
+            ]
+        )
+        == 0
+    )
     a = pd.read_parquet(s_out / "trace.parquet")
     b = pd.read_parquet(k_out / "trace.parquet")
     assert len(a) == P.get_preset(name).steps * P.get_preset(name).n

@@ -20,12 +20,12 @@ CHILD = textwrap.dedent(
     """
     import signal, sys
     import numpy as np
-    import bridge.kernels as kernels_module
-    import bridge.sumo as sumo_module
+    import bridge.model.kernels as kernels_module
+    import bridge.sumo.backend as sumo_module
     from bridge.cli import main
-    from bridge.coupling import Coupling
-    from bridge.scenario import load_scenario, resolve
-    from bridge.sumo import SumoBackend
+    from bridge.sim.coupling import Coupling
+    from bridge.sumo.scenario import load_scenario, resolve
+    from bridge.sumo.backend import SumoBackend
 
     libsumo = sumo_module.libsumo
     cfg, renamed, out = sys.argv[1], sys.argv[2], sys.argv[3]
@@ -120,8 +120,10 @@ def test_every_ending_leaves_the_process_fit_for_the_next_run(tmp_path):
     write_routes(renamed, learners_xml(10, prefix="other-"))
     p = subprocess.run(
         [sys.executable, "-c", CHILD, str(cfg), str(renamed), str(tmp_path / "runs")],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     done = p.stdout.splitlines()
     assert p.returncode == 0, (p.returncode, done[-1:] or "nothing done", p.stderr[-2000:])
     assert len(done) == 15

@@ -1,4 +1,4 @@
-"""bridge.sweep: trials on a small local Ray (2 CPUs, started once for the suite)."""
+"""bridge.experiments.sweep: trials on a small local Ray (2 CPUs, started once for the suite)."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import kill_after_finished
 
-from bridge import sweep as W
-from bridge import sweep_spec as S
 from bridge.cli import main
+from bridge.experiments import spec as S
+from bridge.experiments import sweep as W
 
 GRID = """
 [base]
@@ -38,8 +38,7 @@ def same(a, b) -> bool:
 
 def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys, spec_file):
     out = tmp_path / "sweep"
-    assert main(["sweep", str(spec_file(GRID)), "--out", str(out), "--cpus", "2",
-                 "--quiet"]) == 0  # fmt: skip
+    assert main(["sweep", str(spec_file(GRID)), "--out", str(out), "--cpus", "2", "--quiet"]) == 0
     df = pd.read_parquet(out / "results.parquet")
     assert len(df) == 8 and set(df["status"]) == {"completed"}
     assert {
@@ -57,17 +56,30 @@ def test_grid_rows_equal_bridge_kinematic_runs(tmp_path, ray_local, capsys, spec
         "version",
     } <= set(df)
     assert set(map(tuple, df[["lambda1", "inputs", "seed"]].to_numpy())) == {
-        (la, i, s) for la in (1e6, 3e7) for i in ("raw", "log1p") for s in (0, 1)}  # fmt: skip
+        (la, i, s) for la in (1e6, 3e7) for i in ("raw", "log1p") for s in (0, 1)
+    }
     for _, row in df.iterrows():
         ref = tmp_path / f"ref-{row['trial']}"
-        argv = ["kinematic", "--steps", "25", "--n", "4", "--lambda1", repr(row["lambda1"]),
-                "--inputs", row["inputs"], "--seed", str(row["seed"]), "--quiet",
-                "--out", str(ref)]  # fmt: skip
+        argv = [
+            "kinematic",
+            "--steps",
+            "25",
+            "--n",
+            "4",
+            "--lambda1",
+            repr(row["lambda1"]),
+            "--inputs",
+            row["inputs"],
+            "--seed",
+            str(row["seed"]),
+            "--quiet",
+            "--out",
+            str(ref),
+        ]
         assert main(argv) == 0
         s = json.loads((ref / "summary.json").read_text())
         swept = json.loads((Path(row["dir"]) / "summary.json").read_text())
-        assert swept["metrics"] == s["metrics"] and swept["config"]["model"] == \
-            s["config"]["model"]  # fmt: skip
+        assert swept["metrics"] == s["metrics"] and swept["config"]["model"] == s["config"]["model"]
         for k, v in s["metrics"].items():  # the row carries the summary's metrics
             if isinstance(v, str):  # e.g. tau_fit: the fit's verdict
                 assert row[k] == v, k
@@ -148,9 +160,14 @@ def test_search_of_six_trials_with_a_pareto_front(tmp_path, ray_local, spec_file
         assert r["lambda1"].iloc[0] == p["lambda1"]
     # the front, by brute force: no other point is at least as good in both and better in one
     v = pts[["loss_final", "min_centre_distance"]].to_numpy()
-    front = {int(pts["point"].iloc[i]) for i in range(len(v))
-             if not any(v[j, 0] <= v[i, 0] and v[j, 1] >= v[i, 1] and (v[j] != v[i]).any()
-                        for j in range(len(v)))}  # fmt: skip
+    front = {
+        int(pts["point"].iloc[i])
+        for i in range(len(v))
+        if not any(
+            v[j, 0] <= v[i, 0] and v[j, 1] >= v[i, 1] and (v[j] != v[i]).any()
+            for j in range(len(v))
+        )
+    }
     assert set(pts.loc[pts["best"], "point"]) == front
     assert (out / "pareto.png").is_file() and "## Search (tpe, 6 points" in (
         out / "table.md"
@@ -165,8 +182,14 @@ def test_search_of_six_trials_with_a_pareto_front(tmp_path, ray_local, spec_file
 
 def test_diverged_failed_and_timeout_are_rows_and_the_sweep_goes_on(tmp_path, ray_local):
     ok = dataclasses.replace(S.expand(S.parse_spec({"base": {"steps": 10, "n": 3}}))[0], name="ok")
-    boom_keys = {"steps": 200, "n": 4, "eta": 1e300, "lambda1": 1e12, "lambda2": 1e12,
-                 "size": 600.0}  # fmt: skip
+    boom_keys = {
+        "steps": 200,
+        "n": 4,
+        "eta": 1e300,
+        "lambda1": 1e12,
+        "lambda2": 1e12,
+        "size": 600.0,
+    }
     boom = S.Trial("boom", boom_keys, resolved=S.resolve_kinematic(boom_keys))
     slow_keys = {"steps": 10**7, "n": 3}
     slow = S.Trial("slow", slow_keys, resolved=S.resolve_kinematic(slow_keys))
@@ -181,8 +204,7 @@ def test_diverged_failed_and_timeout_are_rows_and_the_sweep_goes_on(tmp_path, ra
     assert "no result after 8 s" in msg["slow"]
     # rerun: diverged and timeout are results (kept); the failed trial is tried again
     stamp = os.stat(tmp_path / "s" / "boom" / "summary.json").st_mtime_ns
-    again = W.run_trials([slow, boom, bad, ok], tmp_path / "s", cpus=2, timeout_s=8,
-                         quiet=True)  # fmt: skip
+    again = W.run_trials([slow, boom, bad, ok], tmp_path / "s", cpus=2, timeout_s=8, quiet=True)
     assert list(again["status"]) == ["timeout", "diverged", "failed", "completed"]
     assert os.stat(tmp_path / "s" / "boom" / "summary.json").st_mtime_ns == stamp
 
@@ -194,15 +216,29 @@ scenario = "scenarios/polygon.sumocfg"
 steps = 8
 [grid]
 lambda1 = [1e6, 3e7]
-""")  # fmt: skip
+""")
     out = tmp_path / "sumo"
     assert main(["sweep", str(spec), "--out", str(out), "--cpus", "1", "--quiet"]) == 0
     df = pd.read_parquet(out / "results.parquet")
     assert list(df["status"]) == ["completed", "completed"] and set(df["backend"]) == {"sumo"}
     assert df["pid"].nunique() == 2  # max_calls=1: a fresh worker process per SUMO trial
     ref = tmp_path / "ref"
-    assert main(["run", "scenarios/polygon.sumocfg", "--steps", "8", "--set", "lambda1=3e7",
-                 "--quiet", "--out", str(ref)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                "scenarios/polygon.sumocfg",
+                "--steps",
+                "8",
+                "--set",
+                "lambda1=3e7",
+                "--quiet",
+                "--out",
+                str(ref),
+            ]
+        )
+        == 0
+    )
     s = json.loads((ref / "summary.json").read_text())
     row = df[df["lambda1"] == 3e7].iloc[0]
     swept = json.loads((Path(row["dir"]) / "summary.json").read_text())
@@ -217,16 +253,22 @@ def test_kinematic_trials_reuse_worker_processes(tmp_path, ray_local):
 
 
 def test_metric_figure_and_table_with_spread(tmp_path):
-    rows = pd.DataFrame({"trial": list("abcdef"), "lambda1": [1e6, 1e6, 1e7, 1e7, 1e8, 1e8],
-                         "seed": [0, 1] * 3, "status": ["completed"] * 5 + ["diverged"],
-                         "tau": [10.0, 14.0, 20.0, 20.0, 30.0, np.nan],
-                         "message": [""] * 5 + ["model diverged at step 3"]})  # fmt: skip
+    rows = pd.DataFrame(
+        {
+            "trial": list("abcdef"),
+            "lambda1": [1e6, 1e6, 1e7, 1e7, 1e8, 1e8],
+            "seed": [0, 1] * 3,
+            "status": ["completed"] * 5 + ["diverged"],
+            "tau": [10.0, 14.0, 20.0, 20.0, 30.0, np.nan],
+            "message": [""] * 5 + ["model diverged at step 3"],
+        }
+    )
     text = W.configuration_table(rows, ["lambda1", "seed"], ["tau"])
     lines = text.splitlines()
     assert lines[2].startswith("| `1000000.0` | 2 | 12 ± 3 |")
     assert lines[4].startswith("| `100000000.0` | 2 | 30 |") and "1/2" in lines[4]
     assert "- `f`: diverged — model diverged at step 3" in text
-    from bridge.figures import metric_axis_figure
+    from bridge.analysis.figures import metric_axis_figure
 
     p = metric_axis_figure(rows, "lambda1", ["tau"], tmp_path / "f.png")
     assert p.is_file() and p.stat().st_size > 1000
@@ -236,8 +278,14 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
     b = W.sweep_bench(tmp_path, count=2, steps=5, cpus=2, rounds=2)
     assert b["trials"] == 2 and b["cpus"] == 2 and len(b["rounds"]) == 2
     for r in b["rounds"]:
-        for k in ("serial_s", "processes_s", "sweep_s", "ratio_issue", "ratio_startup_scaled",
-                  "ratio_processes"):  # fmt: skip
+        for k in (
+            "serial_s",
+            "processes_s",
+            "sweep_s",
+            "ratio_issue",
+            "ratio_startup_scaled",
+            "ratio_processes",
+        ):
             assert np.isfinite(r[k]) and r[k] > 0, k
         # the issue: sweep <= 1.3 x (back to back / 2) + Ray's start-up, as a ratio to 1.3
         assert r["ratio_issue"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
@@ -262,8 +310,12 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
 
 
 def test_a_search_point_is_the_mean_over_its_completed_trials():
-    rows = [{"status": "completed", "tau": 10.0}, {"status": "completed", "tau": 20.0},
-            {"status": "diverged", "tau": 999.0}, {"status": "failed", "tau": None}]  # fmt: skip
+    rows = [
+        {"status": "completed", "tau": 10.0},
+        {"status": "completed", "tau": 20.0},
+        {"status": "diverged", "tau": 999.0},
+        {"status": "failed", "tau": None},
+    ]
     v = W.point_values(rows, ["tau"])
     assert v == {"diverged_share": 0.25, "tau": 15.0}
     assert math.isnan(W.point_values(rows[2:], ["tau"])["tau"])  # nothing completed: failed
@@ -279,7 +331,7 @@ def test_a_kinematic_trial_runs_on_one_thread_without_loading_torch(tmp_path):
 
     code = (
         "import os, sys\n"
-        "from bridge import sweep as W, sweep_spec as S\n"
+        "from bridge.experiments import sweep as W, spec as S\n"
         "t = S.expand(S.parse_spec({'base': {'steps': 5, 'n': 3}}))[0]\n"
         f"row = W.run_trial(t, {str(tmp_path / 't')!r})\n"
         "print(row['status'], 'torch' in sys.modules, os.environ['OMP_NUM_THREADS'])\n"
@@ -303,8 +355,9 @@ class _Instant:
         return bool(self.done)
 
     def submit(self, trial) -> None:
-        self.done.append(W.trial_row(trial, self.out / trial.name, None,
-                                     status=self.statuses.pop(0)))  # fmt: skip
+        self.done.append(
+            W.trial_row(trial, self.out / trial.name, None, status=self.statuses.pop(0))
+        )
 
     def wait(self) -> list[dict]:
         rows, self.done = self.done, []

@@ -1,4 +1,4 @@
-"""bridge.sweep_spec: keys read off the CLI, every bad spec refused before a trial starts."""
+"""bridge.experiments.spec: keys read off the CLI, every bad spec refused before a trial starts."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from bridge import sweep_spec as S
 from bridge.cli import main
-from bridge.config import ConfigError
+from bridge.core.errors import ConfigError
+from bridge.experiments import spec as S
 
 GOOD = """
 [grid]
@@ -37,8 +37,17 @@ def test_grid_expands_to_the_cartesian_product(tmp_path, spec_file):
 
 def test_keys_are_the_kinematic_flags_with_underscores():
     keys = S.kinematic_keys()
-    for k in ("lambda1", "trace_every", "grad_clip", "arrival_radius", "seed", "steps",
-              "checkpoint_every", "preset", "recurrence"):  # fmt: skip
+    for k in (
+        "lambda1",
+        "trace_every",
+        "grad_clip",
+        "arrival_radius",
+        "seed",
+        "steps",
+        "checkpoint_every",
+        "preset",
+        "recurrence",
+    ):
         assert k in keys
     for k in ("out", "resume", "quiet"):  # set by the sweep itself
         assert k not in keys
@@ -75,14 +84,16 @@ def test_policy_and_variant_are_sweep_keys():
 
 
 def test_flags_round_trip():
-    from bridge.reproduce import full_grid
+    from bridge.experiments.reproduce import full_grid
 
     actions = S.kinematic_keys()
     for flags in full_grid().values():
         keys = S.flags_to_keys(flags)
         assert S.flags_to_keys(S.keys_to_flags(keys, actions)) == keys
     assert S.flags_to_keys(["--lambda1", "3e7", "--grad-clip", "1"]) == {
-        "lambda1": 3e7, "grad_clip": 1.0}  # fmt: skip
+        "lambda1": 3e7,
+        "grad_clip": 1.0,
+    }
     # floats travel by repr: bit-exact through the command line
     x = 0.1 + 0.2
     assert S.flags_to_keys(S.keys_to_flags({"eta": x}, actions))["eta"] == x
@@ -109,8 +120,9 @@ inputs = {choices = ["raw", "log1p"]}
     assert np.log10(lam).std() > 0.5  # log-uniform: spread over decades, not near 1e8
     assert all(isinstance(p["n"], int) and 2 <= p["n"] <= 5 for p in a)
     assert {p["inputs"] for p in a} == {"raw", "log1p"}
-    other = S.random_points(S.parse_spec({**_toml(text), "random": {
-        **_toml(text)["random"], "seed": 5}}))  # fmt: skip
+    other = S.random_points(
+        S.parse_spec({**_toml(text), "random": {**_toml(text)["random"], "seed": 5}})
+    )
     assert other != a
 
 
@@ -121,13 +133,15 @@ def _toml(text):
 
 
 def test_sumo_trial_keys_are_the_scenario_keys(tmp_path, spec_file):
-    spec = S.load_spec(spec_file("""
+    spec = S.load_spec(
+        spec_file("""
 [base]
 scenario = "scenarios/polygon.sumocfg"
 steps = 10
 [grid]
 lambda1 = [1e6, 3e7]
-"""))  # fmt: skip
+""")
+    )
     trials = S.expand(spec)
     assert [t.kind for t in trials] == ["sumo", "sumo"]
     assert trials[1].resolved["lambda1"] == 3e7 and trials[1].resolved["steps"] == 10
@@ -150,7 +164,7 @@ def test_pareto_front_against_brute_force():
 
 
 def S_pareto(v, modes):
-    from bridge.sweep import pareto_front
+    from bridge.experiments.sweep import pareto_front
 
     return pareto_front(v, modes)
 
@@ -272,7 +286,7 @@ def test_the_example_specs_are_valid(name):
 
 def test_bundle_axis_sets_keys_together_and_reproduce_is_a_spec():
     """scenarios/sweeps/reproduce.toml is `bridge reproduce --full-grid --seeds 5 --steps 10000`."""
-    from bridge.reproduce import full_grid, plan
+    from bridge.experiments.reproduce import full_grid, plan
 
     trials = S.expand(S.load_spec("scenarios/sweeps/reproduce.toml"))
     want = plan(5, 10000, 50, full_grid())
@@ -284,13 +298,16 @@ def test_bundle_axis_sets_keys_together_and_reproduce_is_a_spec():
     assert stab.keys["lambda1"] == stab.keys["lambda2"] == 3e7 and stab.keys["inputs"] == "log1p"
 
 
-@pytest.mark.parametrize(("grid", "message"), [
-    ({"lambda1": [{"lambda2": 1.0}]}, "lambda1 is a key; a bundle axis"),
-    ({"setting": [{"label": "a", "eta": 0.5}, 1.0]}, "setting mixes tables and values"),
-    ({"setting": [{"label": "a", "eta": 0.5}, {"label": "a", "eta": 0.4}]}, "repeats a label"),
-    ({"setting": [{"eta": -1.0}]}, "eta must be > 0"),
-    ({"setting": [{"eta": 0.5}], "eta": [0.1]}, "eta is also given in grid"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("grid", "message"),
+    [
+        ({"lambda1": [{"lambda2": 1.0}]}, "lambda1 is a key; a bundle axis"),
+        ({"setting": [{"label": "a", "eta": 0.5}, 1.0]}, "setting mixes tables and values"),
+        ({"setting": [{"label": "a", "eta": 0.5}, {"label": "a", "eta": 0.4}]}, "repeats a label"),
+        ({"setting": [{"eta": -1.0}]}, "eta must be > 0"),
+        ({"setting": [{"eta": 0.5}], "eta": [0.1]}, "eta is also given in grid"),
+    ],
+)
 def test_bad_bundles(grid, message):
     with pytest.raises(ConfigError, match=message):
         S.expand(S.parse_spec({"base": {"steps": 5}, "grid": grid}))
@@ -305,7 +322,7 @@ def test_the_readme_spec_is_valid(tmp_path, spec_file):
 
 def test_the_study_specs_expand_to_the_runs_the_notes_report():
     # issue 11: faithful and stabilised over seeds 0-4 at 10^4 steps; nine tau settings x 3
-    from bridge.variants import get_variant
+    from bridge.core.variants import get_variant
 
     rule = S.expand(S.load_spec("scenarios/sweeps/study-rule.toml"))
     assert len(rule) == 10
@@ -313,8 +330,11 @@ def test_the_study_specs_expand_to_the_runs_the_notes_report():
     faithful = [t.resolved for t in rule if t.resolved["variant"] is None]
     assert sorted(r["seed"] for r in stab) == sorted(r["seed"] for r in faithful) == [0, 1, 2, 3, 4]
     assert dict(get_variant("stabilised").options) == {
-        "inputs": "log1p", "grad_clip": 1.0, "lambda1": 3e7, "lambda2": 3e7,
-    }  # fmt: skip
+        "inputs": "log1p",
+        "grad_clip": 1.0,
+        "lambda1": 3e7,
+        "lambda2": 3e7,
+    }
     assert {(r["inputs"], r["lambda1"], r["n"], r["size"], r["steps"]) for r in faithful} == {
         ("raw", 1e6, 50, 5000.0, 10000)
     }
@@ -326,7 +346,11 @@ def test_the_resolved_keys_are_what_the_run_uses():
     """A variant's options and a preset's world show in the results columns."""
     got = S.resolve_kinematic({"variant": "stabilised"})
     assert (got["inputs"], got["grad_clip"], got["lambda1"], got["lambda2"]) == (
-        "log1p", 1.0, 3e7, 3e7)  # fmt: skip
+        "log1p",
+        1.0,
+        3e7,
+        3e7,
+    )
     got = S.resolve_kinematic({"preset": "circle-24"})
     assert (got["n"], got["size"]) == (24, 5000.0)
     assert S.resolve_kinematic({})["inputs"] == "raw"

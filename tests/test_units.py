@@ -1,9 +1,11 @@
-"""Round trips of every model <-> SUMO conversion in bridge/units.py."""
+"""Round trips of every model <-> SUMO conversion in bridge/core/units.py."""
+
+import math
 
 import numpy as np
 import pytest
 
-from bridge.units import (
+from bridge.core.units import (
     Scale,
     angle_to_heading,
     centre_to_front,
@@ -49,8 +51,11 @@ def test_length_and_speed_round_trips(scale):
 def test_navigational_angles():
     east, north, west, south = ((1, 0), (0, 1), (-1, 0), (0, -1))
     assert np.allclose(heading_to_angle(np.array([north, east, south, west])), [0, 90, 180, 270])
-    assert np.allclose(angle_to_heading(np.array([0.0, 90.0, 180.0, 270.0, -90.0])),
-                       [north, east, south, west, west], atol=1e-15)  # fmt: skip
+    assert np.allclose(
+        angle_to_heading(np.array([0.0, 90.0, 180.0, 270.0, -90.0])),
+        [north, east, south, west, west],
+        atol=1e-15,
+    )
     a = heading_to_angle(random_state()[2])
     assert a.min() >= 0 and a.max() < 360
 
@@ -91,8 +96,9 @@ def test_model_sumo_round_trip(scale):
 def test_velocity_is_speed_along_the_heading():
     front = np.array([[10.0, 20.0]])
     one = np.ones(1)
-    r, v, h, length, _ = sumo_to_model(front, 90 * one, 0.1 * one, 5.2 * one, 2.8 * one,
-                                       Scale.sumo(0.2, 0.1))  # fmt: skip
+    r, v, h, length, _ = sumo_to_model(
+        front, 90 * one, 0.1 * one, 5.2 * one, 2.8 * one, Scale.sumo(0.2, 0.1)
+    )
     assert np.allclose(h, [[1.0, 0.0]]) and np.allclose(v, [[0.5, 0.0]])
     assert np.allclose(r, [[(10.0 - 2.6) / 0.02, 20.0 / 0.02]]) and np.allclose(length, 260)
 
@@ -111,14 +117,26 @@ def test_the_compound_conversions_give_the_bits_of_the_elementary_ones(scale):
     one pass); a run's trace depends on every bit (same seed, same trace), so they must
     agree with them exactly, not to round-off."""
     r, v, h = random_state(n=100_000, seed=3)
-    h[:7] = [[0.0, 1.0], [0.0, -1.0], [1.0, 0.0], [-1.0, 0.0], [-0.0, 1.0], [-1e-300, 1.0],
-             [0.6, -0.8]]  # fmt: skip
+    h[:7] = [
+        [0.0, 1.0],
+        [0.0, -1.0],
+        [1.0, 0.0],
+        [-1.0, 0.0],
+        [-0.0, 1.0],
+        [-1e-300, 1.0],
+        [0.6, -0.8],
+    ]
     h[7], r[8], v[9] = np.nan, np.inf, -np.inf  # (a diverged state converts alike)
     length_m = np.random.default_rng(4).uniform(0.2, 20.0, len(r))
     width_m = np.random.default_rng(5).uniform(0.2, 3.0, len(r))
     front, angle, speed = model_to_sumo(r, v, h, length_m, scale)
     np.testing.assert_array_equal(front, centre_to_front(to_metres(r, scale), h, length_m))
-    np.testing.assert_array_equal(angle, heading_to_angle(h))
+    # the compiled code calls libm's atan2; numpy's vectorised arctan2 (SVML on AVX-512
+    # CPUs) can differ from it by an ulp (two in degrees), so the elementary formula is evaluated with libm
+    libm = np.degrees([math.atan2(x, y) for x, y in h])
+    np.testing.assert_array_equal(angle, np.where(libm < 0.0, libm + 360.0, libm))
+    finite = np.isfinite(angle)
+    np.testing.assert_array_max_ulp(angle[finite], heading_to_angle(h)[finite], maxulp=2)
     np.testing.assert_array_equal(speed, to_mps(np.hypot(v[:, 0], v[:, 1]), scale))
     got = sumo_to_model(front, angle, speed, length_m, width_m, scale)
     heading = angle_to_heading(angle)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from bridge.config import ConfigError
-from bridge.world import Polygon, SpawnGrid, draw_heading, draw_spawn, draw_spawns
+from bridge.core.errors import ConfigError
+from bridge.core.world import Polygon, SpawnGrid, draw_heading, draw_spawn, draw_spawns
 
 
 def test_square_contains_and_area():
@@ -81,8 +81,7 @@ def test_batched_spawns_are_the_one_by_one_draws_and_leave_the_stream_alike(
     one.random(before), batch.random(before)
     occupied = np.array([[points[0][0], points[0][1]]], float)
     g1, g2 = SpawnGrid(occupied, clearance), SpawnGrid(occupied, clearance)
-    want = [(draw_spawn(poly, one, g1), draw_heading(one), poly.sample(one))
-            for _ in range(count)]  # fmt: skip
+    want = [(draw_spawn(poly, one, g1), draw_heading(one), poly.sample(one)) for _ in range(count)]
     got = draw_spawns(poly, batch, g2, count)
     for k, name in enumerate(("spawns", "headings", "destinations")):
         expected = np.array([w[k] for w in want])

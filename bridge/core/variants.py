@@ -1,0 +1,95 @@
+"""Named variants of the learned model: documented, validated sets of model options.
+
+``--variant NAME`` (and ``compare --policies NAME``) applies one of them on top of the
+defaults; giving a flag that the variant also sets, with another value, is an error. Each
+variant is a plain set of :class:`~bridge.core.config.ModelConfig` fields, so a run's summary
+holds its full resolved configuration as for any other run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from bridge.core.config import ModelConfig
+from bridge.core.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A named set of model options.
+
+    Attributes:
+        name: what ``--variant`` takes.
+        description: one line for ``--help``.
+        options: ``((ModelConfig field, value), ...)``.
+    """
+
+    name: str
+    description: str
+    options: tuple[tuple[str, object], ...]
+
+    def __post_init__(self) -> None:
+        names = {f.name for f in dataclasses.fields(ModelConfig)}
+        for key, _ in self.options:
+            if key not in names:
+                raise ConfigError(f"variant {self.name}: {key!r} is not a model option")
+        ModelConfig(**dict(self.options))  # every value valid
+
+    def apply(self, model: ModelConfig, explicit: dict | None = None) -> ModelConfig:
+        """``model`` with the variant's options; ``explicit`` (option -> value the user
+        gave) must not contradict them."""
+        for key, value in self.options:
+            if explicit and key in explicit and explicit[key] != value:
+                raise ConfigError(
+                    f"{key} = {explicit[key]!r} contradicts --variant "
+                    f"{self.name} ({key} = {value!r})"
+                )
+        return dataclasses.replace(model, **dict(self.options))
+
+    def text(self) -> str:
+        opts = " ".join(
+            f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in self.options
+        )
+        return f"{self.name} ({opts}): {self.description}"
+
+
+VARIANTS: dict[str, Variant] = {
+    v.name: v
+    for v in (
+        Variant(
+            "stabilised",
+            "MODEL.md's pinned stabilisers: log1p inputs, gradient clip 1, lambda1 = lambda2 = 3e7",
+            (("inputs", "log1p"), ("grad_clip", 1.0), ("lambda1", 3e7), ("lambda2", 3e7)),
+        ),
+        # point 15 of scenarios/sweeps/study-safe-2.toml, by the rule fixed there
+        # (bridge.experiments.study.select over both stages), its values as the search drew them
+        Variant(
+            "safe",
+            "the study's pick (issue 11): the fewest collisions after spawn of "
+            "140 searched settings; not collision-free, fewer arrivals than ORCA",
+            (
+                ("speed_floor", 0.09659556110305732),
+                ("extent", 214.54722575522936),
+                ("lambda1", 71877202.75699088),
+                ("lambda2", 3233447.022971614),
+                ("eta", 0.05095195655954806),
+                ("inputs", "log1p"),
+                ("grad_clip", 1.136287979283468),
+                ("grad_steps", 2),
+            ),
+        ),
+    )
+}
+
+
+def get_variant(name: str) -> Variant:
+    """The variant ``name``; ConfigError listing the known ones otherwise."""
+    try:
+        return VARIANTS[name]
+    except KeyError:
+        raise ConfigError(f"unknown variant {name!r} (known: {', '.join(VARIANTS)})") from None
+
+
+def help_text() -> str:
+    return "; ".join(v.text() for v in VARIANTS.values())

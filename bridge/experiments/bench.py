@@ -1,0 +1,425 @@
+"""``python -m bridge bench``: step times of every path, with ratios in the same run.
+
+Each case is timed over repeats after a warm-up (so numba compilation is excluded); the
+table gives median, min and max per step. The cases of one N are interleaved, a burst
+of calls of each per round, so that a machine whose speed drifts (this VM's does, by up
+to 1.7x within minutes) slows every case alike and the ratios stay fair. The worlds are the
+paper's density (50 cars on a 5000 x 5000 square), scaled in side to N. Timings are
+wall-clock on this machine and vary with its load; compare ratios within one run, never
+across machines.
+
+The baseline column is the torch reference (:func:`bridge.model.learner.step` with
+``kernel="torch"``: chunked all-pairs autograd in float64), kept because every other path
+is checked against it; it is slower than a straightforward batched autograd step (the
+README gives ~570 steps/s at N = 50 and ~11 at N = 1000 for one), so its ratio is labelled
+as a speed-up against the reference, not against autograd as such.
+
+Beyond N = 20 000 only the cut-off paths run (the exact ones are O(N^2)); each N's rows
+end with the process's peak resident memory so far (``ru_maxrss``: it includes the
+earlier N of the same run, so give the largest N last, or alone, to read its own peak).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from bridge import __version__
+from bridge.core.config import ModelConfig, RunConfig, WorldConfig
+from bridge.model.learner import StepInput, step, step_arrays
+from bridge.model.neighbours import NeighbourList, pair_bounds
+from bridge.sim.coupling import Coupling, kinematic_world
+
+PAPER_DENSITY_SIDE = 5000.0 / np.sqrt(50.0)  # side per sqrt(car)
+BENCH_CUTOFF = 1000.0  # per omitted pair: phi1 <= 1e-3 at lambda = 1e6
+BASELINE_MAX_N = 2000  # the autograd all-pairs baseline beyond this takes seconds a step
+EXACT_MAX_N = 20000  # the compiled exact step beyond this takes seconds a step
+BASELINE = "baseline: torch reference autograd step"
+
+
+def world_for(n: int, model: ModelConfig, seed: int = 0) -> Coupling:
+    side = PAPER_DENSITY_SIDE * np.sqrt(n)
+    return kinematic_world(RunConfig(model=model, world=WorldConfig(n=n, size=side), seed=seed))
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One timed path: ``fn`` does one step; ``repeats`` caps its calls (slow cases)."""
+
+    name: str
+    fn: Callable[[], object]
+    repeats: int | None = None
+
+
+def interleaved(cases: list[Case], repeats: int, rounds: int = 10, warmup: int = 2) -> list[dict]:
+    """Median, min, max wall time in seconds of each case's calls, the cases interleaved.
+
+    Each of ``rounds`` rounds gives every case one untimed call (its data back in the
+    caches, as in a run of steps) and then a burst of timed calls, up to ``repeats`` (or
+    the case's own cap) in all.
+
+    Returns:
+        one ``{"median", "min", "max", "repeats"}`` per case, in order.
+    """
+    for c in cases:
+        for _ in range(warmup):
+            c.fn()
+    caps = [repeats if c.repeats is None else c.repeats for c in cases]
+    bursts = [-(-cap // rounds) for cap in caps]
+    times: list[list[float]] = [[] for _ in cases]
+    for _ in range(rounds):
+        for c, cap, burst, t in zip(cases, caps, bursts, times, strict=True):
+            todo = min(burst, cap - len(t))
+            if todo <= 0:
+                continue
+            c.fn()
+            for _ in range(todo):
+                t0 = time.perf_counter()
+                c.fn()
+                t.append(time.perf_counter() - t0)
+    return [
+        {"median": statistics.median(t), "min": min(t), "max": max(t), "repeats": len(t)}
+        for t in times
+    ]
+
+
+def snapshot_input(sim: Coupling) -> StepInput:
+    """The model's input at the world's current state (numpy)."""
+    snap = sim.backend.read()
+    pop = sim.population
+    k = pop.slots_of(snap.learners.ids)
+    lr = snap.learners
+    return StepInput(
+        W=pop.W[k],
+        b=pop.b[k],
+        h=pop.h[k],
+        r=lr.r,
+        v=lr.v,
+        heading=lr.heading,
+        dest=pop.dest[k],
+        sensed_r=np.zeros((0, 2)),
+        sensed_v=np.zeros((0, 2)),
+    )
+
+
+def orca_step(s: StepInput) -> Callable[[], None] | None:
+    """ORCA (pyrvo, C++) on the same positions and goals: one pref-velocity update +
+    do_step per call (None if pyrvo is not installed)."""
+    try:
+        import pyrvo
+    except ImportError:
+        return None
+    sim = pyrvo.RVOSimulator()
+    sim.set_time_step(1.0)
+    # neighbour distance 15 car-widths, 10 neighbours, horizon 10 steps, radius: half length
+    sim.set_agent_defaults(2000.0, 10, 10.0, 10.0, 130.0, 1.0)
+    for p in s.r:
+        sim.add_agent((float(p[0]), float(p[1])))
+    goals = [(float(g[0]), float(g[1])) for g in s.dest]
+
+    def one():
+        for i, (gx, gy) in enumerate(goals):
+            p = sim.get_agent_position(i)
+            dx, dy = gx - p.x, gy - p.y
+            d = max((dx * dx + dy * dy) ** 0.5, 1e-9)
+            sim.set_agent_pref_velocity(i, (dx / d, dy / d))
+        sim.do_step()
+
+    return one
+
+
+SCENARIO = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def sumo_scenario(n: int, folder: Path) -> Path:
+    """The polygon scenario with n learners on a square of the paper's density."""
+    import re
+
+    side_m = 100.0 * np.sqrt(n / 50.0)
+    add = (SCENARIO / "polygon.add.xml").read_text()
+    add = re.sub(
+        r'shape="[^"]*"',
+        f'shape="0,0 {side_m:g},0 {side_m:g},{side_m:g} 0,{side_m:g}"',
+        add,
+        count=1,
+    )
+    (folder / "bench.add.xml").write_text(add)
+    cars = "\n".join(
+        f'    <vehicle id="{i}" type="autonomous" route="depot" depart="0" '
+        'departSpeed="0" departPos="free"/>'
+        for i in range(n)
+    )
+    (folder / "bench.rou.xml").write_text(
+        f'<routes>\n    <route id="depot" edges="depot"/>\n{cars}\n</routes>\n'
+    )
+    cfg = (SCENARIO / "polygon.sumocfg").read_text()
+    cfg = cfg.replace("../nets/polygon.net.xml", str(SCENARIO.parent / "nets/polygon.net.xml"))
+    cfg = cfg.replace("polygon.rou.xml", "bench.rou.xml").replace(
+        "polygon.add.xml", "bench.add.xml"
+    )
+    path = folder / "bench.sumocfg"
+    path.write_text(cfg)
+    return path
+
+
+def sumo_cases(n: int, stack: contextlib.ExitStack) -> list[Case]:
+    """The SUMO-coupled step and a bare libsumo move-and-step of the same cars (one
+    embedded SUMO serves both: libsumo runs one simulation per process)."""
+    import tempfile
+
+    from bridge.sumo.backend import SumoBackend
+    from bridge.sumo.scenario import load_scenario, resolve
+
+    tmp = Path(stack.enter_context(tempfile.TemporaryDirectory()))
+    run = resolve(load_scenario(sumo_scenario(n, tmp)), [])
+    backend = SumoBackend(run, out=None)
+    stack.callback(backend.close)
+    coupling = Coupling(backend, run.config)
+    return [
+        Case("SUMO-coupled step (bridge run, no outputs)", coupling.step),
+        Case("bare libsumo move-and-step loop", backend.bare_step),
+    ]
+
+
+def policy_cases(n: int) -> list[Case | tuple[str, str]]:
+    """The whole loop step (with metrics, no trace) driven by each baseline policy, on the
+    same world as the learned model's full loop step."""
+    from bridge.core.config import PolicyConfig
+    from bridge.core.errors import ConfigError
+    from bridge.policies.registry import POLICIES
+
+    out: list[Case | tuple[str, str]] = []
+    for name in POLICIES:
+        if name == "learned":
+            continue
+        label = f"full loop step, policy {name}"
+        side = PAPER_DENSITY_SIDE * np.sqrt(n)
+        cfg = RunConfig(world=WorldConfig(n=n, size=side), policy=PolicyConfig(name))
+        try:
+            sim = kinematic_world(cfg)
+            sim.step()
+        except ConfigError as e:  # its library is missing
+            out.append((label, str(e)))
+            continue
+        out.append(Case(label, sim.step))
+    return out
+
+
+def cases_for(n: int, repeats: int) -> list[dict]:
+    """Every case at N = n, interleaved; each row: name, n, timing (or a note why skipped)."""
+    exact = ModelConfig()
+    cut = dataclasses.replace(exact, cutoff=BENCH_CUTOFF)
+    sim = world_for(n, exact if n <= EXACT_MAX_N else cut)
+    for _ in range(3):
+        sim.step()  # leave the rest state: moving cars, h != 0
+    s = snapshot_input(sim)
+    entries: list[Case | tuple[str, str]] = []  # a case, or (name, why it is skipped)
+    if n <= BASELINE_MAX_N:
+        ts = StepInput(
+            **{f.name: torch.as_tensor(getattr(s, f.name)) for f in dataclasses.fields(s)}
+        )
+        ref = dataclasses.replace(exact, kernel="torch")
+        entries.append(
+            Case(BASELINE, lambda: step(ts, ref), max(3, repeats // 4) if n > 200 else None)
+        )
+    else:
+        entries.append((BASELINE, f"skipped above N = {BASELINE_MAX_N} (seconds per step)"))
+    if n <= EXACT_MAX_N:
+        entries.append(Case("fast exact: numba kernel", lambda: step_arrays(s, exact)))
+    nl = NeighbourList(BENCH_CUTOFF, cut.skin, cut.eps, cut.v_max)
+    entries.append(
+        Case(f"cut-off {BENCH_CUTOFF:g}: numba + neighbour list", lambda: step_arrays(s, cut, nl))
+    )
+    full = world_for(n, exact if n <= 2000 else cut)
+    entries.append(
+        Case(
+            "full loop step ("
+            + ("exact" if n <= 2000 else "cut-off")
+            + ", with metrics, no trace)",
+            full.step,
+        )
+    )
+    if n <= 2000:
+        entries += policy_cases(n)
+    orca = orca_step(s)
+    entries.append(
+        Case("ORCA (pyrvo)", orca)
+        if orca is not None
+        else ("ORCA (pyrvo)", "pyrvo not installed (pip install pyrvo)")
+    )
+    with contextlib.ExitStack() as stack:
+        if n <= 2000:
+            entries += sumo_cases(n, stack)
+        cases = [e for e in entries if isinstance(e, Case)]
+        timing = dict(zip([c.name for c in cases], interleaved(cases, repeats), strict=True))
+    rows = [
+        {"case": e.name, "n": n, "t": timing[e.name]}
+        if isinstance(e, Case)
+        else {"case": e[0], "n": n, "note": e[1]}
+        for e in entries
+    ]
+    return rows + [{"case": PEAK_MEMORY, "n": n, "peak_mb": peak_memory_mb()}]
+
+
+PEAK_MEMORY = "peak resident memory of the bench process so far"
+FIRST_RUN = "main job, first run after install (fresh process, empty numba cache)"
+SECOND_RUN = "main job, second run (fresh process, numba cache from the first)"
+
+
+def first_run_rows(steps: int | None = None) -> list[dict]:
+    """`bridge run scenarios/polygon.sumocfg` twice in fresh processes, the first with an
+    empty numba cache: a user's first run after the install (which built bridge._aot,
+    if it could) and their second. One sample each, in seconds of wall time.
+
+    Args:
+        steps: ``--steps`` for both (default: the scenario's 3000).
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "NUMBA_CACHE_DIR": f"{tmp}/numba"}
+        extra = [] if steps is None else ["--steps", str(steps)]
+        for k, name in enumerate((FIRST_RUN, SECOND_RUN)):
+            argv = [
+                sys.executable,
+                "-m",
+                "bridge",
+                "run",
+                str(SCENARIO / "polygon.sumocfg"),
+                "--out",
+                f"{tmp}/run{k}",
+                "--quiet",
+                *extra,
+            ]
+            t = time.perf_counter()
+            subprocess.run(argv, env=env, check=True, capture_output=True, timeout=600)
+            wall = time.perf_counter() - t
+            rows.append({"case": name, "n": 50, "wall_s": wall})
+    return rows
+
+
+def peak_memory_mb() -> float:
+    """The process's peak resident set size so far (MB, 10^6 bytes; Linux reports KiB)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e6
+
+
+def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
+    """Ratios between cases at the same N, of the medians and of the minima (the minima
+    are less sensitive to a loaded or noisy machine)."""
+    by = {(r["n"], r["case"].split(":")[0].split(" (")[0]): r for r in rows if "t" in r}
+    out = []
+    for n in sorted({r["n"] for r in rows}):
+
+        def get(key, n=n):
+            r = by.get((n, key))
+            return (r["t"]["median"], r["t"]["min"]) if r else None
+
+        base, fast = get("baseline"), get("fast exact")
+        cut, orca = get(f"cut-off {BENCH_CUTOFF:g}"), get("ORCA")
+        full, sumo = get("full loop step"), get("SUMO-coupled step")
+        bare = get("bare libsumo move-and-step loop")
+        pairs = [
+            (
+                f"N={n}: speed-up against the torch reference (not a straightforward autograd "
+                "step: see README) = baseline / fast exact",
+                base,
+                fast,
+            ),
+            (f"N={n}: fast exact / cut-off", fast, cut),
+            (f"N={n}: cut-off / ORCA (target <= 2)", cut, orca),
+        ]
+        if n == 50:
+            pairs.append((f"N={n}: full loop / ORCA (target <= 0.55)", full, orca))
+        for name, a, b in pairs:
+            if a and b:
+                out.append((name, a[0] / b[0], a[1] / b[1]))
+        if full and sumo and bare:
+            target = " (target <= 1.25)" if n == 50 else " (target <= 1.15)" if n == 1000 else ""
+            out.append(
+                (
+                    f"N={n}: SUMO-coupled / (full loop + bare libsumo){target}",
+                    sumo[0] / (full[0] + bare[0]),
+                    sumo[1] / (full[1] + bare[1]),
+                )
+            )
+    wall = {r["case"]: r["wall_s"] for r in rows if "wall_s" in r}
+    if FIRST_RUN in wall and SECOND_RUN in wall:  # one sample each: both columns alike
+        d = wall[FIRST_RUN] - wall[SECOND_RUN]
+        out.append(("main job: first run - second run, seconds (target <= 4)", d, d))
+    return out
+
+
+def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
+    lines = [
+        "| case | N | median ms | min ms | max ms | steps/s |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        if "peak_mb" in r:
+            lines.append(f"| {r['case']} | {r['n']} | {r['peak_mb']:.0f} MB | | | |")
+        elif "wall_s" in r:
+            lines.append(f"| {r['case']} | {r['n']} | {r['wall_s']:.2f} s wall | | | |")
+        elif "t" in r:
+            t = r["t"]
+            lines.append(
+                f"| {r['case']} | {r['n']} | {t['median'] * 1e3:.3f} | "
+                f"{t['min'] * 1e3:.3f} | {t['max'] * 1e3:.3f} | {_rate(1 / t['median'])} |"
+            )
+        else:
+            lines.append(f"| {r['case']} | {r['n']} | {r['note']} | | | |")
+    lines += ["", "| ratio | of medians | of minima |", "|---|---:|---:|"]
+    lines += [f"| {k} | {v:.2f} | {w:.2f} |" for k, v, w in rat]
+    return "\n".join(lines)
+
+
+def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
+    """Run every case for each N; print and (optionally) write JSON."""
+    rows = []
+    for n in ns:
+        if quick:
+            repeats = 20 if n <= 1000 else 5
+        else:
+            repeats = 200 if n <= 100 else 30 if n <= 2000 else 10
+        rows += cases_for(n, repeats)
+    if 50 in ns:
+        rows += first_run_rows()
+    rat = ratios(rows)
+    meta = {
+        "version": __version__,
+        "machine": platform.machine(),
+        "cpus": _cpus(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "unset: libgomp spins"),
+        "torch_threads": torch.get_num_threads(),
+        "cutoff": BENCH_CUTOFF,
+        "cutoff_pair_bounds": pair_bounds(BENCH_CUTOFF, 1e6, 1e6, 2.0),
+    }
+    if out is not None:
+        ratio_json = {k: {"of_medians": v, "of_minima": w} for k, v, w in rat}
+        out.write_text(json.dumps({"meta": meta, "rows": rows, "ratios": ratio_json}, indent=2))
+    return table(rows, rat)
+
+
+def _rate(per_s: float) -> str:
+    """Steps per second, with decimals where few (0.85, not 1)."""
+    return f"{per_s:.0f}" if per_s >= 10 else f"{per_s:.2f}"
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0))

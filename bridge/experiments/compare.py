@@ -1,0 +1,280 @@
+"""``python -m bridge compare``: policies x scenarios x seeds on paired worlds, one table.
+
+Compare is a front end on the sweep engine (:func:`bridge.experiments.sweep.run_trials`):
+:func:`expand`
+turns the grid into :class:`Trial` points, each point is one ``bridge kinematic`` run whose
+flags are :meth:`Trial.keys` (:func:`engine_trial` makes it an engine trial), and the
+engine runs them in Ray workers, one folder per trial under ``--out``, resumable (a rerun
+into the same ``--out`` skips finished trials; a crashed trial is a ``failed`` row and the
+rest goes on). :func:`compare` then writes, from the engine's rows, ``results.parquet``
+(the engine's: one row per trial), ``table.md`` (mean +- sd over seeds per scenario x
+policy) and ``compare.png``.
+
+Scenarios (model units, the paper's car and arrival radius):
+
+- ``polygon``: the paper's world (N = 50, square of side 5000, random spawn and redrawn
+  destinations from the seed), 3000 steps.
+- ``head-on``, ``three-way``, ``alone``: the encounter presets of Fig. 1, each car leaving at
+  its first destination (``--on-arrival leave``), for twice the free-flow time of the
+  longest trip.
+- ``circle-12``, ``circle-24``, ``cross-2x5``: :mod:`bridge.sim.benchmarks`.
+
+A policy entry is a policy (:data:`bridge.policies.registry.POLICIES`) or a learned-model variant
+(:data:`bridge.core.variants.VARIANTS`, e.g. ``stabilised``). Seed s gives the same spawns and
+destinations under every policy (the world stream does not depend on the policy).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from bridge.core.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
+from bridge.core.errors import ConfigError
+
+if TYPE_CHECKING:
+    from bridge.experiments.spec import Trial as SweepTrial
+
+DEFAULT_POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,straight"
+DEFAULT_SCENARIOS = "polygon,head-on,three-way,circle-12,circle-24"
+LEAVING_PRESETS = ("alone", "head-on", "three-way")
+POLYGON_STEPS = 3000
+TRACE_EVERY = 10  # the runs' folders keep every 10th step (the table needs none)
+
+#: (column, summary key, format) of table.md, in order
+COLUMNS = (
+    ("collision events / 1000 car-steps", "collision_events_per_1000", "{:.3f}"),
+    ("events after spawn", "collision_events_after_spawn", "{:.1f}"),
+    ("overlap pair-steps after spawn", "overlap_pair_steps_after_spawn", "{:.1f}"),
+    ("overlap pair-steps / 1000", "overlap_pair_steps_per_1000", "{:.1f}"),
+    ("min distance", "min_centre_distance", "{:.0f}"),
+    ("near-miss pair-steps / 1000", "near_miss_pair_steps_per_1000", "{:.1f}"),
+    ("arrivals", "arrivals", "{:.1f}"),
+    ("trip-time ratio", "trip_time_ratio", "{:.2f}"),
+    ("path-length ratio", "path_length_ratio", "{:.2f}"),
+    ("deadlocked bodies (ever)", "deadlocked_bodies", "{:.1f}"),
+    ("deadlocked at end", "deadlocked_at_end", "{:.1f}"),
+    ("all-arrived ratio", "all_arrived_ratio", "{:.2f}"),
+)
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One run of the grid.
+
+    Attributes:
+        policy: the entry as listed (a policy name or a variant name).
+        scenario: a scenario name (module docstring).
+        seed: the run's seed.
+        steps: total steps, or None for the scenario's own length.
+    """
+
+    policy: str
+    scenario: str
+    seed: int
+    steps: int | None = None
+
+    def keys(self) -> dict:
+        """The run as ``bridge kinematic`` keys (flag names with underscores): the entry
+        as ``policy`` or ``variant``, the scenario as ``preset`` (``on_arrival`` for the
+        encounter presets), ``steps``, ``seed``, ``evaluate`` and a thinned trace."""
+        from bridge.core.variants import VARIANTS
+
+        resolve_entry(self.policy)
+        keys = {"variant": self.policy} if self.policy in VARIANTS else {"policy": self.policy}
+        steps = POLYGON_STEPS
+        if self.scenario != "polygon":
+            from bridge.sim.presets import get_preset
+
+            p = get_preset(self.scenario)
+            keys["preset"] = self.scenario
+            steps = p.steps
+            if self.scenario in LEAVING_PRESETS:
+                from bridge.sim.benchmarks import _steps
+
+                keys["on_arrival"] = "leave"
+                layout, _ = p.place(resolve_entry(self.policy)[0], self.seed)
+                steps = _steps(float(np.max(np.hypot(*(layout.dest - layout.r).T))))
+        # the metrics are taken every step whatever the trace keeps (test_compare)
+        return {
+            **keys,
+            "steps": self.steps or steps,
+            "seed": self.seed,
+            "evaluate": True,
+            "trace_every": TRACE_EVERY,
+        }
+
+
+def resolve_entry(entry: str) -> tuple[ModelConfig, PolicyConfig]:
+    """A ``--policies`` entry: a variant (learned with its options) or a policy."""
+    from bridge.core.variants import VARIANTS
+    from bridge.policies.registry import POLICIES
+
+    if entry in VARIANTS:
+        return VARIANTS[entry].apply(ModelConfig()), PolicyConfig("learned")
+    if entry in POLICIES:
+        return ModelConfig(), PolicyConfig(entry)
+    raise ConfigError(f"unknown policy {entry!r} (valid: {', '.join([*POLICIES, *VARIANTS])})")
+
+
+def check_libraries(policies: list[str]) -> None:
+    """Build every entry's policy once, so that a policy whose library failed to import
+    is one line before any trial runs (ConfigError naming the package)."""
+    from bridge.policies.registry import build
+
+    for entry in dict.fromkeys(policies):
+        model, policy = resolve_entry(entry)
+        build(RunConfig(model, WorldConfig(), policy=policy))
+
+
+def scenario_names() -> list[str]:
+    from bridge.sim.benchmarks import BENCHMARKS
+
+    return ["polygon", *LEAVING_PRESETS, *BENCHMARKS]
+
+
+def expand(
+    policies: list[str], scenarios: list[str], seeds: list[int], steps: int | None = None
+) -> list[Trial]:
+    """The grid as trials (scenario-major, then policy, then seed), every entry checked."""
+    for p in policies:
+        resolve_entry(p)
+    known = scenario_names()
+    for s in scenarios:
+        if s not in known:
+            raise ConfigError(f"unknown scenario {s!r} (valid: {', '.join(known)})")
+    return [Trial(p, s, seed, steps) for s in scenarios for p in policies for seed in seeds]
+
+
+def engine_trial(trial: Trial) -> SweepTrial:
+    """The sweep engine's trial for a grid point: ``bridge kinematic`` with
+    :meth:`Trial.keys`, validated as a spec's trial is; labelled with the entry and the
+    scenario (the results' ``policy`` and ``scenario`` columns)."""
+    from bridge.experiments.spec import Trial as SweepTrial
+    from bridge.experiments.spec import resolve_trial_keys, trial_name
+
+    keys = trial.keys()
+    where = f"compare {trial.scenario} {trial.policy} seed {trial.seed}"
+    _, run_keys, resolved = resolve_trial_keys(keys, where)
+    labels = {"scenario": trial.scenario, "policy": trial.policy}
+    name = trial_name({**run_keys, **labels}, None, ("scenario", "policy", "seed"))
+    return SweepTrial(name, run_keys, None, resolved, labels)
+
+
+def mean_sd(values) -> tuple[float, float, int]:
+    """Mean and sample sd over the finite values, and how many were finite."""
+    x = np.array([v for v in values if v is not None and math.isfinite(float(v))], float)
+    if not len(x):
+        return math.nan, math.nan, 0
+    return float(x.mean()), float(x.std(ddof=1)) if len(x) > 1 else 0.0, len(x)
+
+
+def table(rows: list[dict]) -> str:
+    """``table.md``: per scenario, one line per policy, mean +- sd over seeds (k/n where
+    only k of n seeds have a value, e.g. no trip completed, or the run failed or timed
+    out: those are listed under the scenario's table with their message)."""
+    lines = []
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        sub = [r for r in rows if r["scenario"] == scenario]
+        lines += [
+            f"### {scenario}",
+            "",
+            "| policy | seeds | diverged | " + " | ".join(c for c, _, _ in COLUMNS) + " |",
+            "|---|---:|---:|" + "---:|" * len(COLUMNS),
+        ]
+        for policy in dict.fromkeys(r["policy"] for r in sub):
+            rs = [r for r in sub if r["policy"] == policy]
+            cells = []
+            for _, key, f in COLUMNS:
+                m, sd, k = mean_sd(r.get(key) for r in rs)
+                cell = "n/a" if k == 0 else f"{f.format(m)} ± {f.format(sd)}"
+                if 0 < k < len(rs):
+                    cell += f" ({k}/{len(rs)})"
+                cells.append(cell)
+            diverged = sum(r["status"] == "diverged" for r in rs)
+            lines.append(f"| {policy} | {len(rs)} | {diverged} | " + " | ".join(cells) + " |")
+        lines.append("")
+        # a crashed or timed-out run has no metrics: say which, and why, under its table
+        broken = [r for r in sub if r["status"] not in ("completed", "diverged")]
+        lines += [
+            f"- {r['policy']} seed {r['seed']}: {r['status']} — {r['message']}" for r in broken
+        ]
+        if broken:
+            lines.append("")
+    return "\n".join(lines)
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    """Collision events per 1000 car-steps against the trip-time ratio, per scenario;
+    every seed a dot, the mean a marker with sd bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    cols = min(3, len(scenarios))
+    nrows = math.ceil(len(scenarios) / cols)
+    fig, axes = plt.subplots(
+        nrows, cols, figsize=(5 * cols, 4.2 * nrows), squeeze=False, layout="constrained"
+    )
+    for ax, scenario in zip(axes.flat, scenarios, strict=False):
+        for c, policy in enumerate(policies):
+            rs = [r for r in rows if r["scenario"] == scenario and r["policy"] == policy]
+            x = np.array([r.get("trip_time_ratio", math.nan) for r in rs], float)
+            y = np.array([r.get("collision_events_per_1000", math.nan) for r in rs], float)
+            ax.scatter(x, y, s=10, alpha=0.4, color=f"C{c}")
+            mx, sx, kx = mean_sd(x)
+            my, sy, ky = mean_sd(y)
+            if kx and ky:
+                ax.errorbar(
+                    mx, my, xerr=sx, yerr=sy, fmt="o", color=f"C{c}", capsize=3, label=policy
+                )
+            else:
+                ax.plot([], [], "o", color=f"C{c}", label=f"{policy} (no trip completed)")
+        ax.set_title(scenario)
+        ax.set_xlabel("trip time / free-flow time")
+        ax.set_ylabel("collision events / 1000 car-steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(scenarios) :]:
+        ax.axis("off")
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def compare(
+    trials: list[Trial],
+    out: Path,
+    address: str | None = None,
+    cpus: int | None = None,
+    timeout_s: float | None = None,
+    quiet: bool = False,
+) -> list[dict]:
+    """Run the trials on the sweep engine into ``out`` (the trials finished there by an
+    earlier run are reused), then write ``table.md`` and ``compare.png`` beside the
+    engine's ``results.parquet`` (each written whole or not at all); return the rows.
+
+    Args:
+        trials: from :func:`expand`.
+        out: the comparison folder: one run folder per trial and the three outputs.
+        address: a Ray cluster (``auto``, ``ray://host:10001``); None: a local Ray.
+        cpus: size of the local Ray, or the most CPUs used on a cluster.
+        timeout_s: a trial still running after this is a ``timeout`` row.
+        quiet: no progress bar.
+    """
+    from bridge.experiments.sweep import run_trials
+    from bridge.sim.recording import atomic_write_bytes
+
+    frame = run_trials([engine_trial(t) for t in trials], out, address, cpus, timeout_s, quiet)
+    rows = frame.to_dict("records")
+    atomic_write_bytes(out / "table.md", table(rows).encode())
+    tmp = out / "compare.tmp.png"
+    figure(rows, tmp)
+    tmp.replace(out / "compare.png")
+    return rows

@@ -1,0 +1,198 @@
+"""The study of issue 11: is there a learned variant that drives as safely as ORCA?
+
+Two pieces of the study that are code, so they are tested and rerunnable:
+
+- :func:`select`: the selection rule that ``scenarios/sweeps/study-safe.toml`` fixes in
+  advance, applied to that search's ``results.parquet`` (the ``safe`` variant is its pick);
+- :func:`pareto_figure`: collisions against arrivals, every search point and every policy
+  or variant of an evaluation (``bridge compare``'s ``results.parquet``) in one plot.
+
+The search and the evaluation themselves are ``bridge sweep`` and ``bridge compare`` runs
+(the commands are in ``scenarios/README.md``, section Study).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+#: the search space of scenarios/sweeps/study-safe.toml, in its order
+SPACE = ("speed_floor", "extent", "lambda1", "lambda2", "eta", "inputs", "grad_clip", "grad_steps")
+#: the summary metrics the rule reads: (events, overlap pair-steps, events per 1000)
+AFTER_SPAWN = (
+    "collision_events_after_spawn",
+    "overlap_pair_steps_after_spawn",
+    "collision_events_after_spawn_per_1000",
+)
+#: stage 1's rule as written (spawn overlaps included: seeds 101, 102 can never be clean)
+ALL_EVENTS = ("collision_events", "overlap_pair_steps", "collision_events_per_1000")
+
+
+def points_table(results: pd.DataFrame, counts=AFTER_SPAWN) -> pd.DataFrame:
+    """Per search point: ``trials``, ``completed`` (every trial completed: none diverged,
+    failed or timed out), the worst seed's ``events`` and ``overlaps``, the means
+    ``events_per_1000`` and ``arrivals``; indexed by point. ``counts`` names the three
+    summary metrics read as events, overlaps and events per 1000."""
+    events, overlaps, rate = counts
+    g = results.groupby("point", sort=True)
+    return pd.DataFrame(
+        {
+            "trials": g.size(),
+            "completed": g["status"].agg(lambda s: bool((s == "completed").all())),
+            "events": g[events].max(),
+            "overlaps": g[overlaps].max(),
+            "events_per_1000": g[rate].mean(),
+            "arrivals": g["arrivals"].mean(),
+        }
+    )
+
+
+def select(results: pd.DataFrame, space=SPACE, counts=AFTER_SPAWN) -> tuple[int, dict]:
+    """The study's pre-registered rule: among the points whose every trial completed with
+    zero collision events and zero overlap pair-steps after spawn, the most arrivals (mean
+    over its trials); if there is none, the fewest collision events after spawn per 1000
+    car-steps, then the most arrivals. Ties go to the earlier point.
+
+    Args:
+        results: a search's ``results.parquet`` (one row per trial, a ``point`` column;
+            several searches concatenated need distinct point numbers).
+        space: the searched keys to return.
+        counts: the metrics read (:data:`AFTER_SPAWN`; :data:`ALL_EVENTS`: stage 1's rule
+            as first written).
+
+    Returns:
+        ``(point, {key: value})``.
+
+    Raises:
+        ValueError: no point has every trial completed.
+    """
+    per = points_table(results, counts)
+    ok = per[per["completed"]]
+    if ok.empty:
+        raise ValueError("no search point has every trial completed")
+    clean = ok[(ok["events"] == 0) & (ok["overlaps"] == 0)]
+    if len(clean):
+        pick = clean.sort_values("arrivals", ascending=False, kind="stable")
+    else:
+        pick = ok.sort_values(
+            ["events_per_1000", "arrivals"], ascending=[True, False], kind="stable"
+        )
+    point = int(pick.index[0])
+    row = results[results["point"] == point].iloc[0]
+    return point, {k: row[k].item() if hasattr(row[k], "item") else row[k] for k in space}
+
+
+def pareto_figure(
+    search: pd.DataFrame,
+    evaluation: pd.DataFrame | None,
+    path,
+    scenario: str = "polygon",
+    chosen: int | None = None,
+    title: str | None = None,
+    counts=AFTER_SPAWN,
+) -> Path:
+    """Collision events after spawn per 1000 car-steps (symlog) against arrivals.
+
+    Args:
+        search: the search's ``results.parquet``: each point is a dot at its means (hollow
+            where a trial did not complete), its Pareto front (of the completed points:
+            fewer events, more arrivals) joined by a line, ``chosen`` starred.
+        evaluation: a ``bridge compare`` ``results.parquet`` or None: each policy or
+            variant on ``scenario`` is a labelled marker at its mean, with +-1 sd bars.
+        path: the PNG to write.
+    """
+    from bridge.analysis.figures import COLOURS, _save, plt
+    from bridge.experiments.sweep import pareto_front
+
+    per = points_table(search, counts)
+    rate = counts[2]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    done = per[per["completed"]]
+    ax.scatter(
+        done["events_per_1000"],
+        done["arrivals"],
+        s=14,
+        color="0.55",
+        label=f"search points ({len(per)}, means over their seeds)",
+    )
+    broken = per[~per["completed"]]
+    if len(broken):
+        ax.scatter(
+            broken["events_per_1000"],
+            broken["arrivals"],
+            s=14,
+            facecolors="none",
+            edgecolors="0.55",
+            label="a seed diverged or failed",
+        )
+    if len(done):
+        ys = done[["events_per_1000", "arrivals"]].to_numpy(float)
+        front = done.iloc[pareto_front(ys, ("min", "max"))].sort_values("events_per_1000")
+        ax.plot(
+            front["events_per_1000"],
+            front["arrivals"],
+            "-",
+            color="0.3",
+            lw=1,
+            label="Pareto front of the search",
+        )
+    if chosen is not None and chosen in per.index:
+        c = per.loc[chosen]
+        ax.scatter(
+            [c["events_per_1000"]],
+            [c["arrivals"]],
+            marker="*",
+            s=180,
+            color="k",
+            zorder=5,
+            label=f"chosen point {chosen} (safe)",
+        )
+    if evaluation is not None:
+        ev = evaluation[evaluation["scenario"] == scenario]
+        seeds = sorted(ev["seed"].unique())
+        for k, (policy, rs) in enumerate(ev.groupby("policy", sort=False)):
+            x = rs[rate].to_numpy(float)
+            y = rs["arrivals"].to_numpy(float)
+            ax.errorbar(
+                np.nanmean(x),
+                np.nanmean(y),
+                xerr=np.nanstd(x, ddof=1),
+                yerr=np.nanstd(y, ddof=1),
+                fmt="o",
+                capsize=3,
+                ms=7,
+                color=COLOURS[k % len(COLOURS)],
+                label=f"{policy} (seeds {seeds[0]}-{seeds[-1]})",
+            )
+    ax.set_xscale("symlog", linthresh=0.01)
+    ax.set_xlabel(rate.replace("_", " ").replace(" per 1000", " / 1000 car-steps") + " (symlog)")
+    ax.set_ylabel("arrivals")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title or f"{scenario}: safety against progress")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def load_searches(directories) -> pd.DataFrame:
+    """The ``results.parquet`` of several searches as one table, the k-th search's points
+    numbered from 1000 k (so stage 2's point 15 is 1015)."""
+    frames = []
+    for k, d in enumerate(directories):
+        r = pd.read_parquet(Path(d) / "results.parquet").copy()
+        r["point"] = r["point"] + 1000 * k
+        frames.append(r)
+    return pd.concat(frames, ignore_index=True)
+
+
+def report(searches, evaluation, figure) -> tuple[int, dict]:
+    """Apply :func:`select` to the searches' trials and draw :func:`pareto_figure` with the
+    ``bridge compare`` folder ``evaluation``; returns the pick."""
+    results = load_searches(searches)
+    point, values = select(results)
+    ev = pd.read_parquet(Path(evaluation) / "results.parquet")
+    title = "polygon, N = 50, 10^4 steps: every searched setting, every baseline"
+    pareto_figure(results, ev, figure, chosen=point, title=title)
+    return point, values

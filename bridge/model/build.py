@@ -1,0 +1,167 @@
+"""Ahead-of-time build of the kernels a default run calls (numba.pycc), made at install.
+
+setup.py calls :func:`build`, which compiles the extension ``bridge._aot`` for the install
+machine's CPU. Its exports are the same njit functions (:func:`bridge.model.kernels.step_serial`,
+:func:`bridge.model.metrics._contacts`, the loop's small kernels and the cell lists in
+``_SMALL``), so nothing is written twice, and a default run (float64, one gradient step,
+the serial step) compiles nothing. Anything else (float32, the torch kernel, the threaded
+step, ``--grad-steps`` > 1, an install without a C compiler) compiles on first use.
+:mod:`bridge.core.jit` loads the build and checks it was made from what runs now. Against
+the JIT-compiled kernels the build is bit-identical (tested).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bridge.core import jit, units
+from bridge.model import kernels, metrics, neighbours
+
+_F, _I = "f8", "i8"
+_A1, _A2, _A3 = "f8[::1]", "f8[:, ::1]", "f8[:, :, ::1]"
+# the step's flat arguments, in the order of kernels' structures: Net, Learners, br, bv,
+# NeighbourCSR, Model (its 18 scalars), Outputs (W, b, h, then six [n, k] and grad_norm)
+_MODEL = (_F,) * 8 + (_I, _I, "b1", _F, "b1", _F, _F, _F, _F, _I)
+_OUTPUTS = (_A3, _A2, _A2) + (_A2,) * 5 + (_A1,)
+_STEP = (_A3, _A2, _A2) + (_A2,) * 4 + (_A2, _A2) + ("i8[::1]", "i8[::1]") + _MODEL + _OUTPUTS
+_CONTACTS = (
+    "Tuple((i8[:, ::1], f8))(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], b1[::1], "
+    "i8[::1], i8[::1], f8, b1, b1)"
+)
+# the loop's other kernels, all @njit with default flags: (module, function, signature)
+_SMALL = {
+    "all_finite": ("kernels", "all_finite", f"b1({_A2}, {_A1}, {_A2}, {_A2}, {_A2}, {_A2})"),
+    "arrived": ("metrics", "_arrived", f"i8({_A2}, {_A2}, f8, b1[::1])"),
+    "column_means": ("metrics", "_column_means", f"void({_A2}, {_A1})"),
+    "max_diagonal": ("metrics", "_max_diagonal", f"f8({_A1}, {_A1})"),
+    "tally": ("metrics", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
+    "build_csr": ("neighbours", "build_csr", f"Tuple((i8[::1], i8[::1]))({_A2}, i8, f8)"),
+    "model_to_sumo": (
+        "units",
+        "_model_to_sumo",
+        f"void({_A2}, {_A2}, {_A2}, {_A1}, f8, f8, {_A2}, {_A1}, {_A1})",
+    ),
+    "sumo_to_model": (
+        "units",
+        "_sumo_to_model",
+        f"void({_A2}, {_A1}, {_A1}, {_A1}, {_A1}, f8, f8, {_A2}, {_A2}, {_A2}, {_A1}, {_A1})",
+    ),
+}
+
+
+def build(target: Path) -> Path:
+    """Compile the exports into the extension module file ``target`` (setup.py's step).
+
+    Args:
+        target: the extension's path, e.g. ``bridge/_aot.cpython-311-x86_64-linux-gnu.so``.
+
+    Returns:
+        ``target``.
+    """
+    from numba.pycc import CC
+
+    jit.load()  # pycc compiles the njit functions' Python code: their callees must be dispatchers
+    stamp = jit.digest()
+    cc = CC(target.name.split(".")[0])
+    cc.output_dir, cc.output_file = str(target.parent), target.name
+    cc.target_cpu = "host"  # what the JIT compiles for, so the bits agree
+    cc.verbose = False
+
+    @cc.export("digest", "i8()")
+    def _digest():
+        return stamp
+
+    @cc.export("step_serial", f"void({', '.join(_STEP)})")
+    def _step(
+        W,
+        b,
+        h,
+        r,
+        v,
+        hd,
+        dest,
+        br,
+        bv,
+        off,
+        idx,
+        lam1,
+        lam2,
+        eta,
+        eps,
+        v_max,
+        floor,
+        floor2,
+        shift,
+        mode,
+        K,
+        log_inputs,
+        clip,
+        use_list,
+        cutoff2,
+        speed_floor,
+        speed_k,
+        extent,
+        grad_steps,
+        oW,
+        ob,
+        oh,
+        vn,
+        rn,
+        hn,
+        inp,
+        loss,
+        gn,
+    ):
+        kernels.step_serial(
+            (W, b, h),
+            (r, v, hd, dest),
+            br,
+            bv,
+            (off, idx),
+            (
+                lam1,
+                lam2,
+                eta,
+                eps,
+                v_max,
+                floor,
+                floor2,
+                shift,
+                mode,
+                K,
+                log_inputs,
+                clip,
+                use_list,
+                cutoff2,
+                speed_floor,
+                speed_k,
+                extent,
+                grad_steps,
+            ),
+            (oW, ob, oh, vn, rn, hn, inp, loss, gn),
+        )
+
+    @cc.export("contacts", _CONTACTS)
+    def _contacts(
+        centres, headings, lengths, widths, learner, offsets, neighbours, reach, every, with_learner
+    ):
+        return metrics._contacts(
+            centres,
+            headings,
+            lengths,
+            widths,
+            learner,
+            offsets,
+            neighbours,
+            reach,
+            every,
+            with_learner,
+        )
+
+    modules = {"kernels": kernels, "metrics": metrics, "neighbours": neighbours, "units": units}
+    for name, (module, function, sig) in _SMALL.items():
+        # (njit's default flags, as pycc's: the export compiles the same function)
+        cc.export(name, sig)(getattr(modules[module], function).py_func)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    cc.compile()
+    return target

@@ -1,0 +1,978 @@
+"""Compiled fast path of the learning step (numba), with a hand-derived backward pass.
+
+This module re-implements every equation of MODEL.md a second time: the torch modules
+(:mod:`bridge.model.invariants`, :mod:`bridge.model.network`, :mod:`bridge.model.kinematics`,
+:mod:`bridge.model.learner`) are the reference, differentiated by autograd and kept as the test
+oracle. Each compiled equation names the reference function it mirrors, and
+``tests/test_kernels.py`` compares each one with it (``test_equation_*``, to 1e-12
+relative, 1e-10 for gradients). The whole step is compared with the reference to 1e-10
+relative (scale max(1, |x|)) on 20 random inputs of 9 learners and 4 sensed bodies
+(5 recurrence modes x 2 estimate orders x with/without the stabilisers; closest pairs
+11-38 apart), on 15 with the study's options (speed floor, extent, gradient steps, 3
+modes; one pair inside the extent), on coincident particles and a particle on its
+destination, on pairs and destinations below the distance floor (5e-4 apart), at and near
+|z| = 0, in float32 (to 1e-4), and threaded blocks are bit-identical to the serial step.
+
+One call computes, for every particle in parallel, MODEL.md's four steps:
+
+1. the inputs x(t): :func:`input_sums`, :func:`destination_inputs`, :func:`log_input`;
+2. pass 1 (the forward pass with the parameters at t: :func:`_forward`,
+   :func:`velocity`), the estimated next state (:func:`trapezoid`), the loss there
+   (:func:`loss_sums`, :func:`phi0_terms`) and its gradient back to the outputs w
+   (:func:`velocity_backward`);
+3. the update, back through the receivers: :func:`_rank_one_update` (elman, sync) or
+   :func:`_settle_update` (settle-K), with the optional gradient clip;
+4. pass 2 (the forward pass with the updated parameters, the same x and h_{t-1}), the
+   kinematics (:func:`trapezoid`, :func:`heading`) and the hidden state to carry;
+
+and it makes grad_norm the new parameters' finiteness certificate (:func:`_certify`).
+
+The pair kernel (:func:`pair`) is written once; the all-pairs and the neighbour-list
+mappers differ only in which body indices they visit. Nothing here allocates an N x M
+array. Arguments travel in named structures (:class:`Model`, :class:`Net`,
+:class:`Learners`, :class:`Bodies`, :class:`NeighbourCSR`, :class:`Outputs`,
+:class:`Scratch`), so a swapped argument fails numba's typing instead of computing.
+
+Derivation of the backward pass (per particle; ``g_x`` is dH/dx):
+    g_u = dH/du + eps/2 dH/drho                        (rho = r + eps/2 (v + u))
+    g_loc = v_max Rot(o)^T g_u                          (u = v_max Rot(o) loc)
+    g_z = s(1-s)(g_loc.e) e + s/|z| (g_loc - (g_loc.e) e)   (loc = s e, s = sigmoid|z|,
+                                                           e = z/|z|; 0 where |z| ~ 0)
+    g_w = g_z (1 - z^2)/5                               (z = tanh(w/5))
+and then through the receivers of each recurrence mode (ReLU: mask a > 0). With a speed
+floor below 0.5 the speed is S = floor + k (s - 1/2) (:func:`bridge.model.network.speed_of`):
+s(1-s) becomes k s(1-s) and s/|z| becomes S/|z|. With ``grad_steps`` > 1, steps 2 and 3
+repeat (:func:`_learn`) from the parameters the last one wrote; the size-aware pair terms
+(``extent`` > 0) are :func:`pair_gap`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections import namedtuple
+
+import numpy as np
+
+from bridge.core import jit as aot
+from bridge.core.jit import njit, prange
+from bridge.model.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY, speed_slope
+
+MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
+# Below this many pairs a step is too short for threads to pay (and on a loaded 2-core
+# machine their spin-waits made N = 50 twenty times slower than one thread, measured).
+PARALLEL_PAIRS = 40_000
+BLOCK = 64  # particles per task of the threaded step (its scratch stays in cache)
+_NO_OFFSETS, _NO_NEIGHBOURS = np.zeros(1, np.int64), np.zeros(0, np.int64)
+_NH, _NI, _NR, _NS = N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS
+assert _NS % 4 == 0  # _row_dot sums the senders in four interleaved parts
+
+#: The step's scalars. lam1, lam2, eta, eps, v_max: MODEL.md's; floor, floor2: the distance
+#: floor and its square; shift: eps for first-order estimates of the others, 0 for zeroth
+#: order; mode, K: from :func:`mode_code`; log_inputs: the log1p stabiliser; clip: gradient
+#: cap (<= 0: none); use_list: visit the neighbour list (else every body); cutoff2: its
+#: squared radius; the options (ModelConfig): speed_floor and speed_k, the slope of
+#: :func:`bridge.model.network.speed_of` (<= 0: the paper's sigma); extent (0: centre
+#: distances); grad_steps.
+Model = namedtuple(
+    "Model",
+    (
+        "lam1",
+        "lam2",
+        "eta",
+        "eps",
+        "v_max",
+        "floor",
+        "floor2",
+        "shift",
+        "mode",
+        "K",
+        "log_inputs",
+        "clip",
+        "use_list",
+        "cutoff2",
+        "speed_floor",
+        "speed_k",
+        "extent",
+        "grad_steps",
+    ),
+)
+#: Parameters and hidden state: W ``[n, 26, 28]``, b ``[n, 26]``, h ``[n, 24]``.
+Net = namedtuple("Net", ("W", "b", "h"))
+#: The learning particles at t: r, v, heading, dest ``[n, 2]``.
+Learners = namedtuple("Learners", ("r", "v", "heading", "dest"))
+#: Every body (particles first) as contiguous ``[m]`` arrays, so the pair loops vectorise:
+#: positions x, y and velocities vx, vy at t, the loss's estimates ex, ey of the positions.
+Bodies = namedtuple("Bodies", ("x", "y", "vx", "vy", "ex", "ey"))
+#: The neighbour list in CSR form: particle i's bodies are indices[offsets[i]:offsets[i+1]].
+NeighbourCSR = namedtuple("NeighbourCSR", ("offsets", "indices"))
+#: What the step writes, the fields of :class:`bridge.model.learner.StepOutput`.
+Outputs = namedtuple(
+    "Outputs", ("W", "b", "h", "v_next", "r_next", "heading_next", "inputs", "loss", "grad_norm")
+)
+#: Per-block work arrays, indexed by the particle's place in the block q = i - lo:
+#: ys ``[block, K+1, 26]`` receiver pre-activations and ss ``[block, K+1, 28]`` senders of
+#: each update; xn ``[block, 4]`` the network's inputs; sums ``[block, 8]`` pair sums;
+#: w, rho, u, gw ``[block, 2]``; act ``[block, 4]`` (z1, z2, |z|, small) of pass 1.
+Scratch = namedtuple("Scratch", ("ys", "ss", "xn", "sums", "w", "rho", "u", "act", "gw"))
+
+
+# -- the equations, per particle (scalars) ----------------------------------------------
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def pair(dx, dy, dvx, dvy, floor2, extent, floor):
+    """The pair kernel with its gradient; mirrors :func:`bridge.model.invariants.pair_kernel`.
+
+    psi1 = 1/d^3, psi2 = -(dv.dr)/d^4 with d = max(|dr|, floor). Below the floor d is a
+    constant, so only psi2's numerator varies. Branch-free, so pair loops vectorise (the
+    one branch, on the run's constant ``extent``, is the same for every pair; > 0 gives
+    :func:`pair_gap`).
+
+    Returns:
+        (psi1, psi2, dpsi1/ddr x, y, dpsi2/ddr x, y, dpsi2/ddv x, y).
+    """
+    if extent > 0.0:
+        return pair_gap(dx, dy, dvx, dvy, floor2, extent, floor)
+    d2 = dx * dx + dy * dy
+    free = 1.0 if d2 >= floor2 else 0.0
+    inv2 = 1.0 / max(d2, floor2)
+    inv4 = inv2 * inv2
+    psi1 = inv2 * math.sqrt(inv2)
+    dot = dvx * dx + dvy * dy
+    g1 = -3.0 * psi1 * inv2 * free
+    g2 = 4.0 * dot * inv4 * inv2 * free
+    return (
+        psi1,
+        -dot * inv4,
+        g1 * dx,
+        g1 * dy,
+        -dvx * inv4 + g2 * dx,
+        -dvy * inv4 + g2 * dy,
+        -dx * inv4,
+        -dy * inv4,
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def pair_gap(dx, dy, dvx, dvy, floor2, extent, floor):
+    """The size-aware pair kernel with its gradient; mirrors
+    :func:`bridge.model.invariants.pair_kernel` with ``extent`` > 0.
+
+    n = max(|dr|, floor), g = max(n - extent, floor): psi1 = 1/g^3, psi2 = -(dv.dr)/(n g^3).
+    Where a clamp binds, its variable is a constant (zero gradient), as in the reference.
+    """
+    d2 = dx * dx + dy * dy
+    free = 1.0 if d2 >= floor2 else 0.0
+    nrm = math.sqrt(max(d2, floor2))
+    gap = nrm - extent
+    open_ = free if gap >= floor else 0.0
+    ig = 1.0 / max(gap, floor)
+    ig3 = ig * ig * ig
+    inrm = 1.0 / nrm
+    dot = dvx * dx + dvy * dy
+    g1 = -3.0 * ig3 * ig * open_ * inrm
+    g2 = dot * inrm * inrm * ig3 * (free * inrm + 3.0 * ig * open_)
+    c = inrm * ig3
+    return (
+        ig3,
+        -dot * c,
+        g1 * dx,
+        g1 * dy,
+        -dvx * c + g2 * dx,
+        -dvy * c + g2 * dy,
+        -dx * c,
+        -dy * c,
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def destination_inputs(tx, ty, vx, vy, floor2):
+    """(phi3, phi4) from t = r - R and v; mirrors
+    :func:`bridge.model.invariants.destination_terms`."""
+    x3 = (vx * tx + vy * ty) / math.sqrt(max(tx * tx + ty * ty, floor2))
+    x4 = math.sqrt(vx * vx + vy * vy)
+    return x3, x4
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def log_input(a):
+    """sign(a) log(1 + |a|); mirrors :func:`bridge.model.network.transform_inputs` (``log1p``)."""
+    return math.copysign(math.log1p(abs(a)), a) if a != 0.0 else 0.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def velocity(w1, w2, c, s, v_max, speed_floor, speed_k):
+    """The velocity activation at heading (c, s); mirrors
+    :func:`bridge.model.network.velocity_activation` (speed_k <= 0: the paper's sigma, else
+    :func:`bridge.model.network.speed_of` with slope speed_k).
+
+    Returns:
+        (ux, uy, z1, z2, |z|, small), small: |z|^2 < Z_TINY (forward, zero gradient).
+    """
+    z1, z2 = math.tanh(w1 / 5.0), math.tanh(w2 / 5.0)
+    n2 = z1 * z1 + z2 * z2
+    small = n2 < Z_TINY
+    nrm = math.sqrt(max(n2, Z_TINY))
+    if small:
+        e1, e2 = 1.0, 0.0
+    else:
+        e1, e2 = z1 / nrm, z2 / nrm
+    sg = 1.0 / (1.0 + math.exp(-nrm))
+    if speed_k > 0.0:
+        sg = speed_floor + (sg - 0.5) * speed_k
+    l1, l2 = sg * e1, sg * e2
+    return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def trapezoid(x, v, v_next, eps):
+    """x + eps/2 (v + v_next), one coordinate; mirrors :func:`bridge.model.kinematics.integrate`
+    (the move, and the own estimate rho of the loss)."""
+    return x + 0.5 * eps * (v + v_next)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def heading(vx, vy, c, s):
+    """v/|v|, or the previous heading (c, s) at v = 0; mirrors
+    :func:`bridge.model.kinematics.heading_of`."""
+    sp = math.sqrt(vx * vx + vy * vy)
+    if sp > 0.0:
+        return vx / sp, vy / sp
+    return c, s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def phi0_terms(ux, uy, ox, oy, v_max, floor2):
+    """phi0 at the own estimate and its gradient; mirrors the phi0 line of
+    :func:`bridge.model.learner.loss_terms` (its gradient: autograd of it).
+
+    Args:
+        ux, uy: u = v(t + eps) of pass 1; ox, oy: rho - R.
+
+    Returns:
+        (phi0, dphi0/du x, y, dphi0/drho x, y).
+    """
+    o2 = ox * ox + oy * oy
+    D = math.sqrt(max(o2, floor2))
+    qx, qy = ux / v_max, uy / v_max
+    one_minus = 1.0 - (qx * qx + qy * qy)
+    phi0 = (qx * ox + qy * oy) / D + 1.0 / math.sqrt(one_minus)
+    gam3 = one_minus**-1.5
+    gux = ox / D / v_max + gam3 * qx / v_max
+    guy = oy / D / v_max + gam3 * qy / v_max
+    if o2 < floor2:
+        grx, gry = qx / D, qy / D
+    else:
+        proj = (qx * ox + qy * oy) / (D * D * D)
+        grx, gry = qx / D - proj * ox, qy / D - proj * oy
+    return phi0, gux, guy, grx, gry
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def velocity_backward(gux, guy, c, s, z1, z2, nrm, small, v_max, speed_floor, speed_k):
+    """dH/dw from g_u = dH/du, back through :func:`velocity` (the module docstring's
+    derivation); mirrors autograd through :func:`bridge.model.network.velocity_activation`.
+
+    Returns:
+        (dH/dw1, dH/dw2).
+    """
+    gl1 = v_max * (c * gux + s * guy)
+    gl2 = v_max * (-s * gux + c * guy)
+    if small:
+        gz1, gz2 = 0.0, 0.0
+    else:
+        e1, e2 = z1 / nrm, z2 / nrm
+        sg = 1.0 / (1.0 + math.exp(-nrm))
+        dot = e1 * gl1 + e2 * gl2
+        a = sg * (1.0 - sg) * dot
+        if speed_k > 0.0:
+            a *= speed_k
+            sg = speed_floor + (sg - 0.5) * speed_k
+        bq = sg / nrm
+        gz1 = a * e1 + bq * (gl1 - dot * e1)
+        gz2 = a * e2 + bq * (gl2 - dot * e2)
+    return gz1 * (1.0 - z1 * z1) / 5.0, gz2 * (1.0 - z2 * z2) / 5.0
+
+
+# -- the equations over a block of particles (arrays) ------------------------------------
+
+# Re-association lets LLVM vectorise the pair sums; NaN and inf keep their meaning.
+_SUMS = {"reassoc", "contract", "arcp"}
+
+# Every function here that takes arrays loops over a block of particles itself: numba
+# makes two atomic reference-count updates per array argument per call, even when it
+# inlines the call, and with per-particle calls these were a quarter of the step at
+# N = 50 (measured with perf). Scratch arrays are indexed by the particle's place in the
+# block, q = i - lo; the per-particle code in between takes scalars only.
+
+
+@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+def input_sums(lo, hi, lrn, bod, nbr, model, out):
+    """out[i - lo] = (sum psi1, sum psi2) of particle i over the bodies at t, lo <= i < hi;
+    mirrors :func:`bridge.model.invariants.all_pairs` (the inputs' sums, at t)."""
+    r, v = lrn.r, lrn.v
+    bx, by, bvx, bvy = bod.x, bod.y, bod.vx, bod.vy
+    offsets, neighbours = nbr.offsets, nbr.indices
+    cutoff2, floor2 = model.cutoff2, model.floor2
+    extent, floor = model.extent, model.floor
+    for i in range(lo, hi):
+        x, y, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
+        s1 = 0.0
+        s2 = 0.0
+        if model.use_list:
+            for k in range(offsets[i], offsets[i + 1]):
+                j = neighbours[k]
+                dx, dy = x - bx[j], y - by[j]
+                if dx * dx + dy * dy < cutoff2:
+                    p1, p2, _, _, _, _, _, _ = pair(
+                        dx, dy, vx - bvx[j], vy - bvy[j], floor2, extent, floor
+                    )
+                    s1 += p1
+                    s2 += p2
+        else:
+            for j in range(bx.shape[0]):
+                dx, dy = x - bx[j], y - by[j]
+                keep = 0.0 if j == i else 1.0
+                p1, p2, _, _, _, _, _, _ = pair(
+                    dx, dy, vx - bvx[j], vy - bvy[j], floor2, extent, floor
+                )
+                s1 += keep * p1
+                s2 += keep * p2
+        out[i - lo, 0], out[i - lo, 1] = s1, s2
+
+
+@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+def loss_sums(lo, hi, rho, u, bod, nbr, model, out):
+    """Pair sums of the loss of particle i at (rho, u) ``[block, 2]`` over the bodies'
+    estimates (ex, ey), lo <= i < hi; mirrors :func:`bridge.model.invariants.all_pairs` as
+    :func:`bridge.model.learner.loss_terms` calls it (and its gradient).
+
+    out[i - lo] = (sum psi1, sum psi2, then their gradients: d/drho of sum psi1 (x, y),
+    d/drho of sum psi2 (x, y), d/du of sum psi2 (x, y)).
+    """
+    ex, ey, bvx, bvy = bod.ex, bod.ey, bod.vx, bod.vy
+    offsets, neighbours = nbr.offsets, nbr.indices
+    cutoff2, floor2 = model.cutoff2, model.floor2
+    extent, floor = model.extent, model.floor
+    for i in range(lo, hi):
+        q = i - lo
+        px, py, ux, uy = rho[q, 0], rho[q, 1], u[q, 0], u[q, 1]
+        t1 = t2 = a1x = a1y = a2x = a2y = a3x = a3y = 0.0
+        if model.use_list:
+            for k in range(offsets[i], offsets[i + 1]):
+                j = neighbours[k]
+                dx, dy = px - ex[j], py - ey[j]
+                if dx * dx + dy * dy < cutoff2:
+                    p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
+                        dx, dy, ux - bvx[j], uy - bvy[j], floor2, extent, floor
+                    )
+                    t1 += p1
+                    t2 += p2
+                    a1x += g1x
+                    a1y += g1y
+                    a2x += g2x
+                    a2y += g2y
+                    a3x += g3x
+                    a3y += g3y
+        else:
+            for j in range(ex.shape[0]):
+                dx, dy = px - ex[j], py - ey[j]
+                keep = 0.0 if j == i else 1.0
+                p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
+                    dx, dy, ux - bvx[j], uy - bvy[j], floor2, extent, floor
+                )
+                t1 += keep * p1
+                t2 += keep * p2
+                a1x += keep * g1x
+                a1y += keep * g1y
+                a2x += keep * g2x
+                a2y += keep * g2y
+                a3x += keep * g3x
+                a3y += keep * g3y
+        out[q, 0], out[q, 1], out[q, 2], out[q, 3] = t1, t2, a1x, a1y
+        out[q, 4], out[q, 5], out[q, 6], out[q, 7] = a2x, a2y, a3x, a3y
+
+
+@aot.intrinsic
+def _row_dot(typingctx, W, i, k, ss, q, srow):
+    """W[i, k] . ss[q, srow] over the _NS senders in float64, as four partial sums, each a
+    chain of fused multiply-adds: a_l = fma(W[.., 4m + l], ss[.., 4m + l], a_l) for m = 0,
+    1, ... from a_l = 0, then (a0 + a1) + (a2 + a3).
+
+    That is the scalar loop this replaced (four interleaved sums: one 28-term chain is
+    latency-bound), operation for operation, so the bits are that loop's (tested); here
+    the four sums are the lanes of one vector. LLVM had kept that loop scalar, two loads
+    per multiply-add (numba leaves LLVM's SLP vectoriser off; turned on for everything, it
+    changes other kernels' bits): the built step at N = 50 took 139 us against 123 now.
+
+    Args:
+        W: ``[n, _NR, _NS]`` float64, or float32 (``--dtype float32``: widened, as the
+            scalar loop's products were); ss: ``[block, rows, _NS]`` float64 scratch; both
+            C-contiguous. i, k, q, srow: integer indices.
+    """
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.core.errors import TypingError
+
+    if not (
+        all(isinstance(a, types.Array) and a.layout == "C" and a.ndim == 3 for a in (W, ss))
+        and W.dtype in (types.float32, types.float64)
+        and ss.dtype == types.float64
+    ):
+        raise TypingError("_row_dot takes C-contiguous 3-d arrays: float32/64 W, float64 ss")
+
+    def codegen(context, builder, sig, args):
+        f8 = ir.VectorType(ir.DoubleType(), 4)
+        rows = []
+        for a, inds in ((0, (1, 2)), (3, (4, 5))):  # W[i, k, :] and ss[q, srow, :]
+            ty = sig.args[a]
+            at = [context.cast(builder, args[j], sig.args[j], types.intp) for j in inds]
+            first = cgutils.get_item_pointer(
+                context,
+                builder,
+                ty,
+                context.make_array(ty)(context, builder, args[a]),
+                [*at, context.get_constant(types.intp, 0)],
+            )
+            lanes = ir.VectorType(context.get_value_type(ty.dtype), 4)
+            # aligned to one element only: a row need not start on a 32-byte boundary
+            rows.append(
+                (builder.bitcast(first, lanes.as_pointer()), context.get_abi_sizeof(lanes.element))
+            )
+        fma = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(f8, [f8] * 3), "llvm.fma.v4f64"
+        )
+        acc = ir.Constant(f8, [0.0] * 4)
+        for m in range(_NS // 4):
+            at = [context.get_constant(types.intp, m)]
+            w, x = (builder.load(builder.gep(row, at), align=size) for row, size in rows)
+            if w.type != f8:  # float32 W
+                w = builder.fpext(w, f8)
+            acc = builder.call(fma, [w, x, acc])
+        a0, a1, a2, a3 = (
+            builder.extract_element(acc, context.get_constant(types.int32, j)) for j in range(4)
+        )
+        return builder.fadd(builder.fadd(a0, a1), builder.fadd(a2, a3))
+
+    return types.float64(W, i, k, ss, q, srow), codegen
+
+
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _receivers(net, lo, hi, ss, srow, klo, khi, ys, yrow):
+    """ys[q, yrow, k] = b[i, k] + W[i, k] . ss[q, srow] for klo <= k < khi, lo <= i < hi;
+    mirrors ``bridge.model.network._receive`` (one synchronous update of receivers)."""
+    W, b = net.W, net.b
+    for i in range(lo, hi):
+        q = i - lo
+        for k in range(klo, khi):
+            ys[q, yrow, k] = b[i, k] + _row_dot(W, i, k, ss, q, srow)
+
+
+@njit(cache=True, error_model="numpy")
+def _senders(lo, hi, xn, ys, yrow, ss, srow):
+    """ss[q, srow] = (x, h) with the hidden state h = ReLU(ys[q, yrow, :24])."""
+    for q in range(hi - lo):
+        for j in range(_NI):
+            ss[q, srow, j] = xn[q, j]
+        for j in range(_NH):
+            ss[q, srow, _NI + j] = max(ys[q, yrow, j], 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _forward(net, lo, hi, model, scr):
+    """Forward pass of particles lo <= i < hi from the inputs scr.xn and h_prev = net.h:
+    the outputs w into scr.w; mirrors :func:`bridge.model.network.forward`. Fills the caches
+    scr.ys and scr.ss the update reads:
+
+    elman: ss[0] = (x, h_prev) -> ys[0][:24] hidden pre-activation; ss[1] = (x, h) ->
+    ys[1][24:] outputs. sync: ss[0] = (x, h_prev) -> ys[0]. settle-K: ss[k] = (x, h^k),
+    h^0 = 0, ys[k] = W ss[k] + b, k < K.
+
+    Returns:
+        the cache row holding the new hidden pre-activation.
+    """
+    h, mode, K = net.h, model.mode, model.K
+    xn, ys, ss, w = scr.xn, scr.ys, scr.ss, scr.w
+    n = hi - lo
+    # rows and bounds as int64, not constants: numba compiles a function once per
+    # distinct literal argument (four _receivers for four call sites)
+    _0, _1, _H, _R = np.int64(0), np.int64(1), np.int64(_NH), np.int64(_NR)
+    if mode == MODE_SETTLE:
+        for q in range(n):
+            for j in range(_NI):
+                ss[q, 0, j] = xn[q, j]
+            for j in range(_NH):
+                ss[q, 0, _NI + j] = 0.0
+        for k in range(K):
+            _receivers(net, lo, hi, ss, k, _0, _R, ys, k)
+            _senders(lo, hi, xn, ys, k, ss, k + 1)
+        out, hrow = K - 1, K - 1
+    else:
+        for q in range(n):
+            for j in range(_NI):
+                ss[q, 0, j] = xn[q, j]
+            for j in range(_NH):
+                ss[q, 0, _NI + j] = h[lo + q, j]
+        if mode == MODE_ELMAN:
+            _receivers(net, lo, hi, ss, _0, _0, _H, ys, _0)
+            _senders(lo, hi, xn, ys, _0, ss, _1)
+            _receivers(net, lo, hi, ss, _1, _H, _R, ys, _1)
+            out, hrow = 1, 0
+        else:
+            _receivers(net, lo, hi, ss, _0, _0, _R, ys, _0)
+            out, hrow = 0, 0
+    for q in range(n):
+        w[q, 0], w[q, 1] = ys[q, out, _NH], ys[q, out, _NH + 1]
+    return hrow
+
+
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _rank_one_update(net, lo, hi, model, scr, out):
+    """Gradient step of elman and sync particles, given scr.gw = dH/dw ``[block, 2]``;
+    mirrors autograd of :func:`bridge.model.network.forward` in
+    :func:`bridge.model.learner.gradients`,
+    then :func:`bridge.model.learner.clip_gradients` and Q - eta dH/dQ of
+    :func:`bridge.model.learner.step`. Writes out.W, out.b, out.grad_norm.
+
+    Every row of dH/dW is rank one: g_k times the senders the row saw (ss[0], or ss[1]
+    for elman's outputs), with g_k = dH/d(pre-activation) = dH/db_k: outputs gw;
+    elman hidden k: (W_oh^T gw)_k where its pre-activation ys[0, k] > 0; sync hidden: 0
+    (they do not reach this step's outputs). So dH/dW is never built.
+    """
+    W, b, mode, eta, clip = net.W, net.b, model.mode, model.eta, model.clip
+    ys, ss, gw = scr.ys, scr.ss, scr.gw
+    W_out, b_out, gnorm = out.W, out.b, out.grad_norm
+    # the rows' length as a runtime value: LLVM unrolls the loop over a row's 28 senders
+    # into scalar code when it knows that length, and vectorises it when it does not (a
+    # step at N = 50 ~10 us faster here, bench.md; numba leaves LLVM's SLP off)
+    ns = ss.shape[2]
+    g = np.empty(_NR)
+    for i in range(lo, hi):
+        q = i - lo
+        g_w1, g_w2 = gw[q, 0], gw[q, 1]
+        g[_NH], g[_NH + 1] = g_w1, g_w2
+        for k in range(_NH):
+            if mode == MODE_ELMAN and ys[q, 0, k] > 0.0:
+                g[k] = W[i, _NH, _NI + k] * g_w1 + W[i, _NH + 1, _NI + k] * g_w2
+            else:
+                g[k] = 0.0
+        hid2 = 0.0
+        for j in range(_NS):
+            hid2 += ss[q, 0, j] * ss[q, 0, j]
+        out2 = hid2
+        if mode == MODE_ELMAN:
+            out2 = 0.0
+            for j in range(_NS):
+                out2 += ss[q, 1, j] * ss[q, 1, j]
+        norm2 = 0.0
+        for k in range(_NR):
+            norm2 += g[k] * g[k] * (1.0 + (hid2 if k < _NH else out2))
+        norm = math.sqrt(norm2)
+        scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
+        for k in range(_NR):
+            row = 1 if mode == MODE_ELMAN and k >= _NH else 0
+            # eta ((g_k x_j) scale) computed as (eta (g_k scale)) x_j, which is what LLVM
+            # made of the former (reassoc): the same bits, the scalar out of the loop
+            descent = eta * (g[k] * scale)
+            b_out[i, k] = b[i, k] - descent
+            for j in range(ns):
+                W_out[i, k, j] = W[i, k, j] - descent * ss[q, row, j]
+        gnorm[i] = norm
+
+
+@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+def _settle_update(net, lo, hi, model, scr, out):
+    """Gradient step of settle-K particles, given scr.gw = dH/dw ``[block, 2]``: dH/dW and
+    dH/db back through the K updates; mirrors what :func:`_rank_one_update` does for the
+    carried-state modes. Writes out.W, out.b, out.grad_norm."""
+    W, b, K, eta, clip = net.W, net.b, model.K, model.eta, model.clip
+    ys, ss, gw = scr.ys, scr.ss, scr.gw
+    W_out, b_out, gnorm = out.W, out.b, out.grad_norm
+    gW = np.empty((_NR, _NS))
+    ns = ss.shape[2]  # a runtime length: the loops over it vectorise (_rank_one_update)
+    gb = np.empty(_NR)
+    gy = np.empty(_NR)
+    nxt = np.empty(_NR)
+    for i in range(lo, hi):
+        q = i - lo
+        # (loops, not slice assignment: numba's array-from-array slice assignment compiles
+        # a formatted shape-mismatch error, seconds of the first run's compile)
+        for r in range(_NR):
+            gb[r] = 0.0
+            gy[r] = 0.0
+            for j in range(ns):
+                gW[r, j] = 0.0
+        gy[_NH], gy[_NH + 1] = gw[q, 0], gw[q, 1]
+        for k in range(K - 1, -1, -1):
+            for r in range(_NR):
+                if gy[r] != 0.0:
+                    gb[r] += gy[r]
+                    for j in range(ns):
+                        gW[r, j] += gy[r] * ss[q, k, j]
+            if k == 0:
+                break
+            for hj in range(_NR):
+                nxt[hj] = 0.0
+            for hj in range(_NH):
+                if ys[q, k - 1, hj] > 0.0:
+                    acc = 0.0
+                    for r in range(_NR):
+                        acc += W[i, r, _NI + hj] * gy[r]
+                    nxt[hj] = acc
+            for r in range(_NR):
+                gy[r] = nxt[r]
+        # |dH/dW|^2 + |dH/db|^2, re-associated: one serial chain of 754 adds is slow
+        acc = 0.0
+        for r in range(_NR):
+            acc += gb[r] * gb[r]
+            for j in range(_NS):
+                acc += gW[r, j] * gW[r, j]
+        norm = math.sqrt(acc)
+        scale = min(1.0, clip / norm) if clip > 0.0 and norm > clip else 1.0
+        for r in range(_NR):
+            b_out[i, r] = b[i, r] - eta * (gb[r] * scale)
+            for j in range(ns):
+                W_out[i, r, j] = W[i, r, j] - eta * (gW[r, j] * scale)
+        gnorm[i] = norm
+
+
+# -- the step ----------------------------------------------------------------------------
+
+
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def finite(a) -> bool:
+    """Every element of the contiguous array ``a`` is finite (the loop's check, and the
+    step's certificate)."""
+    # x * 0 is 0 for every finite x and NaN for inf or NaN; the sum vectorises
+    flat = a.reshape(-1)
+    acc = 0.0
+    for k in range(flat.size):
+        acc += flat[k] * 0.0
+    return acc == 0.0
+
+
+@njit(cache=True)
+def all_finite(a, b, c, d, e, f) -> bool:
+    """Every element of six contiguous arrays is finite (the loop's check of a step)."""
+    return finite(a) and finite(b) and finite(c) and finite(d) and finite(e) and finite(f)
+
+
+@njit(cache=True, error_model="numpy")
+def _certify(out, lo, hi):
+    """Make out.grad_norm the certificate of the new parameters of particles lo <= i < hi:
+    unchanged where W[i] and b[i] are finite, NaN where one is not. One pass over the
+    block's rows in the step, while they are in cache: the loop then checks grad_norm,
+    not all of W again (at 10^5 cars that pass read 580 MB, 40 ms a step). Per particle
+    only if the block fails."""
+    W, b = out.W, out.b
+    if finite(W[lo:hi]) and finite(b[lo:hi]):
+        return
+    for i in range(lo, hi):
+        if not (finite(W[i]) and finite(b[i])):
+            out.grad_norm[i] = math.nan
+
+
+@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
+    """Steps 2 and 3 of MODEL.md for particles lo <= i < hi, from the network inputs scr.xn
+    and the parameters ``net``: pass 1, the estimated next state, the loss there (written
+    to out.loss when ``first``), dH/dw and the update into out.W, out.b, out.grad_norm
+    (in place when ``net`` holds out's arrays: each particle's gradient is complete
+    before its rows are written)."""
+    r, v, hd, dest = lrn.r, lrn.v, lrn.heading, lrn.dest
+    sums, w, rho, u, act, gw = scr.sums, scr.w, scr.rho, scr.u, scr.act, scr.gw
+    loss = out.loss
+    lam1, lam2, eps, v_max, floor2 = model.lam1, model.lam2, model.eps, model.v_max, model.floor2
+    sf, sk = model.speed_floor, model.speed_k
+    _forward(net, lo, hi, model, scr)
+    for i in range(lo, hi):
+        q = i - lo
+        ux, uy, z1, z2, nrm, small = velocity(w[q, 0], w[q, 1], hd[i, 0], hd[i, 1], v_max, sf, sk)
+        u[q, 0], u[q, 1] = ux, uy
+        act[q, 0], act[q, 1], act[q, 2], act[q, 3] = z1, z2, nrm, 1.0 if small else 0.0
+        rho[q, 0] = trapezoid(r[i, 0], v[i, 0], ux, eps)
+        rho[q, 1] = trapezoid(r[i, 1], v[i, 1], uy, eps)
+    loss_sums(lo, hi, rho, u, bod, nbr, model, sums)
+    for i in range(lo, hi):
+        q = i - lo
+        ux, uy = u[q, 0], u[q, 1]
+        phi0, gux, guy, grx, gry = phi0_terms(
+            ux, uy, rho[q, 0] - dest[i, 0], rho[q, 1] - dest[i, 1], v_max, floor2
+        )
+        t1, t2 = sums[q, 0], sums[q, 1]
+        grx += lam1 * sums[q, 2] + lam2 * sums[q, 4]
+        gry += lam1 * sums[q, 3] + lam2 * sums[q, 5]
+        gux += lam2 * sums[q, 6]
+        guy += lam2 * sums[q, 7]
+        if first:
+            loss[i, 1], loss[i, 2], loss[i, 3] = phi0, lam1 * t1, lam2 * t2
+            loss[i, 0] = phi0 + lam1 * t1 + lam2 * t2
+        gux += 0.5 * eps * grx
+        guy += 0.5 * eps * gry
+        gw[q, 0], gw[q, 1] = velocity_backward(
+            gux,
+            guy,
+            hd[i, 0],
+            hd[i, 1],
+            act[q, 0],
+            act[q, 1],
+            act[q, 2],
+            act[q, 3] != 0.0,
+            v_max,
+            sf,
+            sk,
+        )
+    if model.mode == MODE_SETTLE:
+        _settle_update(net, lo, hi, model, scr, out)
+    else:
+        _rank_one_update(net, lo, hi, model, scr, out)
+
+
+@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+def _particles(lo, hi, net, lrn, bod, nbr, model, out, later):
+    """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.model.learner.step`),
+    in MODEL.md's four steps over the block (the module docstring maps them). ``later``:
+    the outputs of gradient steps 2.. (out's arrays but for a scratch grad_norm), or None
+    with one gradient step: then numba prunes that code before compiling it."""
+    n = hi - lo
+    K = model.K
+    scr = Scratch(
+        np.empty((n, K + 1, _NR)),
+        np.empty((n, K + 1, _NS)),
+        np.empty((n, _NI)),
+        np.empty((n, 8)),
+        np.empty((n, 2)),
+        np.empty((n, 2)),
+        np.empty((n, 2)),
+        np.empty((n, 4)),
+        np.empty((n, 2)),
+    )
+    r, v, hd, dest = lrn.r, lrn.v, lrn.heading, lrn.dest
+    xn, sums, w, inputs = scr.xn, scr.sums, scr.w, out.inputs
+    lam1, lam2, eps, v_max, floor2 = model.lam1, model.lam2, model.eps, model.v_max, model.floor2
+    # step 1: the inputs x(t)
+    input_sums(lo, hi, lrn, bod, nbr, model, sums)
+    for i in range(lo, hi):
+        q = i - lo
+        x1, x2 = lam1 * sums[q, 0], lam2 * sums[q, 1]
+        x3, x4 = destination_inputs(
+            r[i, 0] - dest[i, 0], r[i, 1] - dest[i, 1], v[i, 0], v[i, 1], floor2
+        )
+        inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = x1, x2, x3, x4
+        xn[q, 0], xn[q, 1], xn[q, 2], xn[q, 3] = x1, x2, x3, x4
+        if model.log_inputs:
+            for k in range(2):
+                xn[q, k] = log_input(xn[q, k])
+    # steps 2 and 3: pass 1, the loss at the estimated next state, the update (repeated
+    # grad_steps times, each from the parameters the last left, updating out in place)
+    _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, True)
+    if later is not None:
+        after = Outputs(*later)
+        for _ in range(1, model.grad_steps):
+            _learn(Net(out.W, out.b, net.h), lo, hi, lrn, bod, nbr, model, scr, after, False)
+    # step 4: pass 2 with the updated parameters, the same x and h_prev; the kinematics
+    hrow = _forward(Net(out.W, out.b, net.h), lo, hi, model, scr)
+    ys, v_next, r_next, hd_next, h_out = scr.ys, out.v_next, out.r_next, out.heading_next, out.h
+    for i in range(lo, hi):
+        q = i - lo
+        c, s = hd[i, 0], hd[i, 1]
+        nx, ny, _, _, _, _ = velocity(
+            w[q, 0], w[q, 1], c, s, v_max, model.speed_floor, model.speed_k
+        )
+        v_next[i, 0], v_next[i, 1] = nx, ny
+        r_next[i, 0] = trapezoid(r[i, 0], v[i, 0], nx, eps)
+        r_next[i, 1] = trapezoid(r[i, 1], v[i, 1], ny, eps)
+        hd_next[i, 0], hd_next[i, 1] = heading(nx, ny, c, s)
+        for j in range(_NH):
+            h_out[i, j] = max(ys[q, hrow, j], 0.0) if model.mode != MODE_SETTLE else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _bodies(br, bv, shift):
+    """Every body as contiguous coordinate arrays and the loss's estimates of the others'
+    positions x + shift vx, y + shift vy; mirrors :func:`bridge.model.kinematics.estimate_others`
+    (shift = eps: first order; 0: zeroth order)."""
+    m, dt = br.shape[0], br.dtype
+    bx, by, bvx, bvy = np.empty(m, dt), np.empty(m, dt), np.empty(m, dt), np.empty(m, dt)
+    for j in range(m):
+        bx[j], by[j], bvx[j], bvy[j] = br[j, 0], br[j, 1], bv[j, 0], bv[j, 1]
+    if shift == 0.0:
+        return Bodies(bx, by, bvx, bvy, bx, by)
+    ex, ey = np.empty(m, dt), np.empty(m, dt)
+    for j in range(m):
+        ex[j], ey[j] = bx[j] + shift * bvx[j], by[j] + shift * bvy[j]
+    return Bodies(bx, by, bvx, bvy, ex, ey)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _named(net, lrn, nbr, model, out):
+    """The structures from plain tuples in the order of their fields. numba types a plain
+    tuple of arrays and numbers in C but a named one in Python (2 us a call, 3% of a step
+    at N = 50, measured); a structure passed in another's place fails here on its field
+    count (3, 4, 2, 13, 9)."""
+    return Net(*net), Learners(*lrn), NeighbourCSR(*nbr), Model(*model), Outputs(*out)
+
+
+@njit(cache=True, error_model="numpy")
+def step_serial(net, lrn, br, bv, nbr, model, out, later=None):
+    """All particles, one thread.
+
+    Args:
+        net: :class:`Net` at t; lrn: :class:`Learners` ``[n, 2]``; br, bv ``[m, 2]`` every
+            body (particles first); nbr: :class:`NeighbourCSR` (read when
+            ``model.use_list``); model: :class:`Model`; out: :class:`Outputs` to write;
+            each structure as ``tuple(structure)`` (see :func:`_named`).
+        later: with ``model.grad_steps`` > 1, :class:`Outputs` of the later gradient
+            steps (out's arrays, a scratch ``grad_norm`` ``[n]``); None otherwise.
+    """
+    net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
+    bod = _bodies(br, bv, model.shift)
+    n = lrn.r.shape[0]
+    # (lo as a variable: a literal 0 would compile _particles a second time)
+    for lo in range(0, n, BLOCK):
+        _particles(lo, min(n, lo + BLOCK), net, lrn, bod, nbr, model, out, later)
+    _certify(out, 0, n)  # one pass over every row: they are in cache at this n
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _blocks(net, lrn, bod, nbr, model, out, later):
+    n = lrn.r.shape[0]
+    for c in prange((n + BLOCK - 1) // BLOCK):
+        lo, hi = c * BLOCK, min(n, (c + 1) * BLOCK)
+        _particles(lo, hi, net, lrn, bod, nbr, model, out, later)
+        _certify(out, lo, hi)
+
+
+@njit(cache=True, error_model="numpy")
+def step_parallel(net, lrn, br, bv, nbr, model, out, later=None):
+    """All particles over numba's threads, in blocks (particles are independent, so the
+    result does not depend on the threads: deterministic). Arguments as
+    :func:`step_serial`."""
+    net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
+    # (built here, not in the threaded loop's function: numba's parfor lowering cannot
+    # name a namedtuple made inside the function it parallelises)
+    _blocks(net, lrn, _bodies(br, bv, model.shift), nbr, model, out, later)
+
+
+def mode_code(recurrence: str) -> tuple[int, int]:
+    """(mode, K) for the kernel; elman and sync use K = 1 (cache rows 0..1)."""
+    if recurrence == "elman":
+        return MODE_ELMAN, 1
+    if recurrence == "sync":
+        return MODE_SYNC, 1
+    return MODE_SETTLE, int(recurrence.split("-")[1])
+
+
+@functools.lru_cache(maxsize=64)  # a run asks for the same one every step: 3 us saved
+def model_of(cfg, use_list: bool, cutoff2: float) -> Model:
+    """The kernel's :class:`Model` from a :class:`bridge.core.config.ModelConfig`."""
+    mode, K = mode_code(cfg.recurrence)
+    floor = float(cfg.distance_floor)
+    paper_speed = cfg.speed_floor == 0.5
+    return Model(
+        lam1=float(cfg.lambda1),
+        lam2=float(cfg.lambda2),
+        eta=float(cfg.eta),
+        eps=float(cfg.eps),
+        v_max=float(cfg.v_max),
+        floor=floor,
+        floor2=floor * floor,
+        shift=float(cfg.eps) if cfg.order == 1 else 0.0,
+        mode=mode,
+        K=K,
+        log_inputs=cfg.inputs == "log1p",
+        clip=-1.0 if cfg.grad_clip is None else float(cfg.grad_clip),
+        use_list=use_list,
+        cutoff2=cutoff2,
+        speed_floor=float(cfg.speed_floor),
+        speed_k=-1.0 if paper_speed else speed_slope(float(cfg.speed_floor)),
+        extent=float(cfg.extent),
+        grad_steps=int(cfg.grad_steps),
+    )
+
+
+def has_built_step(cfg) -> bool:
+    """Whether the install's build (:mod:`bridge.core.jit`) has the serial step of ``cfg``: a
+    float64 run of one gradient step (the threaded step is never built)."""
+    return cfg.dtype == "float64" and cfg.grad_steps == 1 and aot.compiled() is not None
+
+
+def step_outputs(
+    W, b, h, r, v, heading, dest, sensed_r, sensed_v, cfg, neighbours=None, key=None, buffers=None
+) -> Outputs:
+    """Run the compiled step on numpy arrays.
+
+    Args:
+        W, b, h: ``[n, 26, 28]``, ``[n, 26]``, ``[n, 24]`` parameters and hidden state.
+        r, v, heading, dest: ``[n, 2]`` the learning particles at t (model units).
+        sensed_r, sensed_v: ``[m, 2]`` the other bodies they sense.
+        cfg: the :class:`bridge.core.config.ModelConfig`.
+        neighbours: a :class:`bridge.model.neighbours.NeighbourList` when ``cfg.cutoff`` is set.
+        key: identity of the bodies (ids), so the list is rebuilt when they change.
+        buffers: optional ``(W, b, h)`` arrays to write the new parameters into (the
+            caller guarantees nobody else holds them); fresh arrays otherwise. At large n
+            the page faults of fresh arrays cost more than the step itself.
+
+    Returns:
+        :data:`Outputs`: the fields of :class:`bridge.model.learner.StepOutput`, in its order.
+    """
+    dt = np.float64 if cfg.dtype == "float64" else np.float32
+    r, v, hd, dest = (np.ascontiguousarray(a, dtype=dt) for a in (r, v, heading, dest))
+    if len(sensed_r):
+        br = np.concatenate((r, np.asarray(sensed_r, dt).reshape(-1, 2)))
+        bv = np.concatenate((v, np.asarray(sensed_v, dt).reshape(-1, 2)))
+    else:
+        br, bv = r, v
+    W, b, h = (np.ascontiguousarray(a, dtype=dt) for a in (W, b, h))
+    n = len(r)
+    if cfg.cutoff is not None:
+        offsets, nbrs = neighbours.lists(br, bv, n, key)
+        use_list, cutoff2 = True, float(cfg.cutoff) ** 2
+    else:
+        offsets, nbrs = _NO_OFFSETS, _NO_NEIGHBOURS
+        use_list, cutoff2 = False, math.inf
+    if (
+        buffers is None
+        or buffers[0].shape != W.shape
+        or buffers[0].dtype != W.dtype
+        or not (
+            buffers[0].flags.c_contiguous
+            and buffers[1].flags.c_contiguous
+            and buffers[2].flags.c_contiguous
+        )
+    ):
+        buffers = (np.empty_like(W), np.empty_like(b), np.empty_like(h))
+    out = Outputs(
+        W=buffers[0],
+        b=buffers[1],
+        h=buffers[2],
+        v_next=np.empty((n, 2), dt),
+        r_next=np.empty((n, 2), dt),
+        heading_next=np.empty((n, 2), dt),
+        inputs=np.empty((n, 4), dt),
+        loss=np.empty((n, 4), dt),
+        grad_norm=np.empty(n, dt),
+    )
+    later = None  # (one gradient step: the kernel compiled without the later ones)
+    if cfg.grad_steps > 1:
+        later = tuple(out._replace(grad_norm=np.empty(n, dt)))
+    model = model_of(cfg, use_list, cutoff2)
+    serial = n * len(br) < PARALLEL_PAIRS
+    if serial and has_built_step(cfg):  # every argument float64 (int64 lists), C-contiguous
+        aot.compiled().step_serial(W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, *model, *out)
+    else:
+        kernel = step_serial if serial else step_parallel
+        if not kernel.signatures:  # its first call in this process: it may compile now,
+            aot.announce([kernel])  # mid-run for the threaded step once SUMO's cars join
+        kernel(
+            tuple(Net(W, b, h)),
+            tuple(Learners(r, v, hd, dest)),
+            br,
+            bv,
+            tuple(NeighbourCSR(offsets, nbrs)),
+            tuple(model),
+            tuple(out),
+            later,
+        )
+    return out

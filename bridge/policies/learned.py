@@ -1,0 +1,88 @@
+"""The ``learned`` policy: the paper's model (MODEL.md), one network per car."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bridge.core.config import RunConfig
+from bridge.model import kernels, learner
+from bridge.model.neighbours import NeighbourList
+from bridge.policies.base import PolicyInput, PolicyOutput
+
+
+@dataclass
+class LearnedPolicy:
+    """The paper's model: invariants, loss, one gradient step, second pass, trapezoid."""
+
+    config: RunConfig
+    name: str = "learned"
+    checked: tuple[str, ...] = ("loss", "W", "b", "h", "v_next", "r_next")
+    neighbours: Any = field(default=None, repr=False)
+    #: what proves ``checked`` finite in one cheap pass: the compiled kernel's grad_norm
+    #: certifies W (which is most of the state: 40 ms a step to read at 10^5 cars)
+    quick_checked: tuple[str, ...] | None = None
+    #: the compiled kernel (learner.step_arrays' numba branch), called without the
+    #: StepInput and StepOutput between (~5 us of a ~150 us loop step at N = 50)
+    compiled: bool = field(default=False, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        m = self.config.model
+        self.compiled = m.resolved_kernel == "numba"
+        if self.compiled:
+            self.quick_checked = ("loss", "grad_norm", "b", "h", "v_next", "r_next")
+        if m.cutoff is not None:
+            self.neighbours = NeighbourList(m.cutoff, m.skin, m.eps, m.v_max)
+
+    @classmethod
+    def from_config(cls, name: str, config: RunConfig, params: dict) -> LearnedPolicy:
+        return cls(config)
+
+    def step(self, inp: PolicyInput) -> PolicyOutput:
+        m = self.config.model
+        sensed_r, sensed_v = inp.others_r.reshape(-1, 2), inp.others_v.reshape(-1, 2)
+        key = None
+        if self.neighbours is not None:
+            key = np.concatenate((inp.ids, inp.others_ids))
+        if self.compiled:
+            out = kernels.step_outputs(
+                inp.W,
+                inp.b,
+                inp.h,
+                inp.r,
+                inp.v,
+                inp.heading,
+                inp.dest,
+                sensed_r,
+                sensed_v,
+                m,
+                self.neighbours,
+                key,
+                inp.buffers,
+            )
+        else:
+            s = learner.StepInput(
+                W=inp.W,
+                b=inp.b,
+                h=inp.h,
+                r=inp.r,
+                v=inp.v,
+                heading=inp.heading,
+                dest=inp.dest,
+                sensed_r=sensed_r,
+                sensed_v=sensed_v,
+            )
+            out = learner.step_arrays(s, m, self.neighbours, key, inp.buffers)
+        return PolicyOutput(
+            out.r_next,
+            out.v_next,
+            out.heading_next,
+            out.inputs,
+            out.loss,
+            out.W,
+            out.b,
+            out.h,
+            out.grad_norm,
+        )

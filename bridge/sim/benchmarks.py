@@ -1,0 +1,93 @@
+"""Benchmarks from the crowd-simulation literature as layouts (:class:`~bridge.sim.layout.Layout`),
+run like the encounter presets (``--preset NAME``, ``bridge compare --scenarios NAME``).
+
+- ``circle-12``, ``circle-24``: RVO2's Circle example. N cars evenly on a circle round the
+  world's centre (radius 1500 for 12, 2500 for 24, model units), each heading for the
+  antipodal point; a car that arrives leaves. The measure is the time until all have
+  arrived, against the free-flow time (diameter less the arrival radius, at cruising
+  speed). Every car meets every other near the centre at once: the densest symmetric
+  conflict, where ORCA is known to stall.
+- ``cross-2x5``: two platoons of 5 cars in columns 500 apart (the first 900 before the
+  crossing point) meet at right angles in the centre; each car's goal is 1200 beyond the
+  crossing point, where it leaves. Why this one: it is the traffic case (an unsignalled
+  intersection of two streams) that neither the circle nor the head-on presets contain,
+  and it is asymmetric, so a policy cannot pass it by symmetry alone.
+
+The geometry is fixed; a seed changes only the learned cars' networks (the deterministic
+baselines give the same run for every seed). Steps: twice the free-flow time of the
+longest trip (a run stops early once every car has left).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bridge.core.config import ModelConfig
+from bridge.policies.base import CRUISE
+from bridge.sim.layout import Layout
+from bridge.sim.presets import CENTRE, Preset
+
+ARRIVAL = 130.0  # the paper's arrival radius (WorldConfig default)
+SLACK = 2.0
+
+
+def _steps(longest: float) -> int:
+    return int(math.ceil(SLACK * (longest - ARRIVAL) / CRUISE))
+
+
+def circle(n: int, radius: float) -> Layout:
+    """``n`` cars on a circle of ``radius`` round the centre, facing it, each going to the
+    antipodal point and leaving there."""
+    a = 2.0 * np.pi * np.arange(n) / n
+    out = np.stack((np.cos(a), np.sin(a)), 1)
+    return Layout(CENTRE + radius * out, -out, CENTRE - radius * out, on_arrival="leave")
+
+
+def cross(k: int = 5, gap: float = 500.0, start: float = 900.0, beyond: float = 1200.0) -> Layout:
+    """Platoon A from the west heading east, platoon B from the south heading north, each
+    car ``start + gap * i`` before the crossing point; goals ``beyond`` past it; leave."""
+    i = np.arange(k, dtype=np.float64)
+    d = start + gap * i
+    ra = np.stack((CENTRE[0] - d, np.full(k, CENTRE[1])), 1)
+    rb = np.stack((np.full(k, CENTRE[0]), CENTRE[1] - d), 1)
+    ga = np.stack((np.full(k, CENTRE[0] + beyond), np.full(k, CENTRE[1])), 1)
+    gb = np.stack((np.full(k, CENTRE[0]), np.full(k, CENTRE[1] + beyond)), 1)
+    east, north = np.tile([1.0, 0.0], (k, 1)), np.tile([0.0, 1.0], (k, 1))
+    return Layout(
+        np.concatenate((ra, rb)),
+        np.concatenate((east, north)),
+        np.concatenate((ga, gb)),
+        on_arrival="leave",
+    )
+
+
+def _placer(layout: Layout):
+    def place(model: ModelConfig, seed: int):
+        return layout, {}
+
+    return place
+
+
+def _preset(name: str, description: str, layout: Layout) -> Preset:
+    longest = float(np.max(np.hypot(*(layout.dest - layout.r).T)))
+    return Preset(name, description, len(layout), _steps(longest), _placer(layout))
+
+
+BENCHMARKS: dict[str, Preset] = {
+    p.name: p
+    for p in (
+        _preset(
+            "circle-12",
+            "RVO2's Circle: 12 cars on radius 1500 to the antipodes, leave",
+            circle(12, 1500.0),
+        ),
+        _preset(
+            "circle-24",
+            "RVO2's Circle: 24 cars on radius 2500 to the antipodes, leave",
+            circle(24, 2500.0),
+        ),
+        _preset("cross-2x5", "two platoons of 5 crossing at right angles, leave", cross()),
+    )
+}

@@ -1,0 +1,765 @@
+"""The lock-step loop: read backend -> model step -> write back -> bookkeeping -> advance.
+
+One :class:`Coupling` owns one run, for either backend. It holds the learning state
+(:class:`~bridge.model.population.Population`), the random streams, the metrics and the
+optional recorders; the backend holds positions and velocities.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bridge.core import jit as aot
+from bridge.core.config import RunConfig
+from bridge.core.errors import ConfigError, ModelDiverged
+from bridge.core.world import Polygon, SpawnGrid, draw_spawns
+from bridge.model import metrics
+from bridge.model.kernels import all_finite
+from bridge.model.metrics import RunMetrics
+from bridge.model.network import init_parameters
+from bridge.model.population import Population
+from bridge.policies import registry as policies
+from bridge.policies.base import Policy, PolicyInput, PolicyOutput
+from bridge.sim.backend import Backend, Bodies, KinematicBackend, Snapshot
+from bridge.sim.evaluation import Evaluation
+from bridge.sim.layout import Layout
+from bridge.sim.recording import TraceWriter, load_checkpoint, save_checkpoint
+
+CHECKPOINT_VERSION = 1
+CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what the learned model keeps finite
+__all__ = [
+    "Coupling",
+    "StepRecord",
+    "kinematic_world",
+    "make_streams",
+    "resume_kinematic",
+]
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one step saw and computed (numpy, model units).
+
+    Attributes:
+        step: index of the step (state at its start).
+        ids: ``[n]`` learning particles in backend order.
+        r, v, heading, dest: ``[n, 2]`` at the start of the step (dest: R used).
+        inputs: ``[n, 4]`` (phi1..phi4); loss: ``[n, 4]`` (H, phi0, phi1, phi2).
+        r_next, v_next, heading_next: ``[n, 2]`` after the step.
+        arrived: ``[n]`` bool.
+        sensed: the other bodies at the start of the step.
+
+    A record is the caller's to keep: the coupling never writes into its arrays later (each
+    is new every step, or, for ``dest``, a read-only view of destinations that arrivals
+    replace rather than overwrite). It holds no network parameters: those are in
+    :attr:`Coupling.population`.
+    """
+
+    step: int
+    ids: np.ndarray
+    r: np.ndarray
+    v: np.ndarray
+    heading: np.ndarray
+    dest: np.ndarray
+    inputs: np.ndarray
+    loss: np.ndarray
+    r_next: np.ndarray
+    v_next: np.ndarray
+    heading_next: np.ndarray
+    arrived: np.ndarray
+    sensed: Bodies
+
+
+def make_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The world stream (spawns, headings, destinations) and the network stream."""
+    world, net = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(world), np.random.default_rng(net)
+
+
+def _all_finite(out: PolicyOutput, names: tuple[str, ...]) -> bool:
+    """Whether the six fields ``names`` of ``out`` (``CHECKED``'s ranks, or ``[n]`` in the
+    second place: grad_norm) are finite, in one compiled call (W ``[n, 26, 28]`` in the
+    second place goes as a flat view)."""
+    fields = [getattr(out, q) for q in names]
+    fields[1] = fields[1].reshape(-1)
+    return aot.pick("all_finite", all_finite, fields, (2, 1, 2, 2, 2, 2))(*fields)
+
+
+class Coupling:
+    """Owns the loop of one run.
+
+    Args:
+        backend: the host world.
+        config: the run's configuration (model, world geometry, seed, policy).
+        polygon: where spawns and destinations are drawn (default: from ``config.world``).
+        trace: optional :class:`~bridge.sim.recording.TraceWriter`.
+        state: internal, used by :meth:`resume`.
+        initial: optional :class:`~bridge.sim.layout.Layout`: a positional one is consumed by
+            the first admission; a keyed one (``ids``) places each body as it is admitted.
+        on_destinations: optional ``f(ids [n], dest [n, 2])`` of every live learner, called
+            after the admission of a step whenever a destination was drawn or a learner
+            joined or left (e.g. ``SumoBackend.show_destinations`` for the GUI).
+        assign: optional ``f(ids) -> policy names`` for bodies being admitted (a SUMO
+            scenario's per-vType ``bridge.policy``); default: ``config.policy.name``.
+        evaluate: also accumulate :class:`~bridge.sim.evaluation.Evaluation` (near misses,
+            trip and path ratios, deadlock), reported by :meth:`summary`.
+    """
+
+    def __init__(
+        self,
+        backend: Backend,
+        config: RunConfig,
+        polygon: Polygon | None = None,
+        trace: TraceWriter | None = None,
+        state: dict | None = None,
+        initial: Layout | None = None,
+        on_destinations=None,
+        assign=None,
+        evaluate: bool = False,
+    ) -> None:
+        self.backend, self.config, self.trace = backend, config, trace
+        if initial is not None and "stop" in initial.on_arrival and not hasattr(backend, "park"):
+            raise ConfigError(
+                "layout on_arrival stop needs a backend that can park bodies "
+                "(the standalone world; use leave in SUMO)"
+            )
+        self.evaluation = None
+        if evaluate or (state is not None and state.get("evaluation")):
+            w = config.world
+            self.evaluation = Evaluation(
+                config.model.eps, policies.cruise_speed(config), w.arrival_radius, w.car_length
+            )
+            if state is not None and state.get("evaluation"):
+                self.evaluation.restore(state["evaluation"])
+        keyed = initial is not None and initial.ids is not None
+        self._initial = None if keyed else initial
+        self._layouts = initial if keyed else None  # for the whole run, resumed ones too
+        self._waiting: list[str] = []  # keyed learners whose start was taken at last look
+        self._on_destinations, self._dest_shown = on_destinations, None
+        self._assign = assign
+        self.model = config.model
+        self.polygon = polygon or Polygon.from_points(config.world.vertices)
+        self.policies: dict[str, Policy] = {}
+        self.policy_of: dict[str, str] = {}  # driven body id -> policy name
+        self.routes: dict[str, list] = {}  # id -> [goals [k, 2], index, on_arrival]
+        self._group_cache = None
+        np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
+        if state is None:
+            self.rng_world, self.rng_net = make_streams(config.seed)
+            self._pop = Population.empty(config.world.n, np_dtype)
+            self.metrics = RunMetrics()
+            self.step_index = 0
+            self._admit(backend.read(), np.zeros((0, 2)))
+            self._show_destinations()
+            backend.commit()
+        else:
+            self.rng_world, self.rng_net = state["rng_world"], state["rng_net"]
+            self._pop, self.metrics = state["population"], state["metrics"]
+            self.step_index = state["step"]
+            self.policy_of = dict(state.get("policy_of", {}))
+            self.routes = {
+                k: [np.asarray(g, float).reshape(-1, 2), int(i), str(o)]
+                for k, (g, i, o) in state.get("routes", {}).items()
+            }
+            if self._layouts is None and state.get("layout"):
+                self._layouts = Layout.from_state(state["layout"])  # for departures to come
+            ids = self._pop.alive_ids
+            for name in {self.policy_of.get(i, config.policy.name) for i in ids}:
+                if not policies.get_spec(name).resumable:
+                    raise ConfigError(
+                        f"policy {name} cannot be resumed: its library's state "
+                        "is not saved in a checkpoint (rerun from the start)"
+                    )
+        self._closed = False
+        self._slot_cache = None
+        # the caller built the population of a resume (it may hold it): not ours to reuse
+        self._owned = state is None
+        self._spare: tuple | None = None
+        self._learner_mask: np.ndarray | None = None
+
+    @property
+    def neighbours(self):
+        """The learned policy's neighbour list (None without a cut-off or a learner)."""
+        return getattr(self.policies.get("learned"), "neighbours", None)
+
+    def policy(self, name: str) -> Policy:
+        """The policy ``name`` of this run (built on first use)."""
+        p = self.policies.get(name)
+        if p is None:
+            p = self.policies[name] = policies.build(self.config, name)
+        return p
+
+    def _all_learners(self, n: int) -> np.ndarray:
+        if self._learner_mask is None or len(self._learner_mask) != n:
+            self._learner_mask = np.ones(n, bool)
+        return self._learner_mask
+
+    @property
+    def population(self) -> Population:
+        """The per-slot learning state (:class:`~bridge.model.population.Population`).
+
+        What this returns is the caller's to keep: the coupling never writes into its
+        arrays again (see :meth:`_buffers`).
+        """
+        self._owned = False  # handed out: these W, b, h are no longer the coupling's to reuse
+        return self._pop
+
+    def _set_population(self, pop: Population, owned: bool) -> None:
+        """Replace the population; ``owned``: its W, b, h are arrays nobody outside holds."""
+        self._pop, self._owned = pop, owned
+
+    def _buffers(self) -> tuple:
+        """``(W, b, h)`` arrays shaped like the population's for the policy to write the
+        new parameters into: the spare set, else fresh ones.
+
+        Explicit ownership, a double buffer: the coupling holds the population's set and at
+        most one spare, and writes into a set only while nobody outside can see it. When the
+        policy has written the new parameters into the buffers, they become the
+        population's and the population's old set becomes the spare, unless it was handed
+        out through :attr:`population` (or came in with a resume's ``state``): then it is
+        the caller's, kept as it is, and the next buffers are fresh. Reusing the spare
+        spares the page faults of fresh [n, 26, 28] arrays (at n = 10^4 those cost more
+        than the step).
+        """
+        pop, spare, self._spare = self._pop, self._spare, None
+        if spare is None or spare[0].shape != pop.W.shape or spare[0].dtype != pop.W.dtype:
+            spare = (np.empty_like(pop.W), np.empty_like(pop.b), np.empty_like(pop.h))
+        return spare
+
+    def _slots_cached(self, ids: np.ndarray) -> bool:
+        """Neither the snapshot's learners nor the population changed since the last step."""
+        c = self._slot_cache
+        return c is not None and c[0] is ids and c[1] is self._pop.ids
+
+    def _slots(self, ids: np.ndarray) -> np.ndarray:
+        """Slots of the snapshot's learners, cached while neither side changed."""
+        if self._slots_cached(ids):
+            return self._slot_cache[2]
+        slots = self._pop.slots_of(ids)
+        contiguous = len(slots) == len(self._pop.ids) and np.array_equal(
+            slots, np.arange(len(slots))
+        )
+        self._slot_cache = (ids, self._pop.ids, slots, contiguous)
+        return slots
+
+    # -- the loop -------------------------------------------------------------------
+
+    def step(self) -> StepRecord:
+        """One lock-step: read, model step, write back, bookkeeping, advance."""
+        snap = self.backend.read()
+        lr = snap.learners
+        if not self._slots_cached(lr.ids):
+            gone = sorted(set(self._pop.alive_ids) - set(lr.ids.tolist()) - set(snap.pending))
+            if gone:
+                self._set_population(self._pop.remove(gone), owned=True)
+                for i in gone:
+                    self.policy_of.pop(i, None)
+                    self.routes.pop(i, None)
+        slots = self._slots(lr.ids)
+        out = self._policy_step(snap, slots)
+        r_next, v_next, h_next = (
+            np.asarray(a, dtype=np.float64) for a in (out.r_next, out.v_next, out.heading_next)
+        )
+        self.backend.write(lr.ids, r_next, v_next, h_next)
+        record = self._bookkeeping(snap, slots, out, r_next, v_next, h_next)
+        self._admit(snap, r_next)
+        self._show_destinations()
+        self.backend.advance()
+        self.step_index += 1
+        return record
+
+    def run(self, steps: int, on_step=None) -> None:
+        """Run ``steps`` steps; ``on_step(record)`` after each."""
+        for _ in range(steps):
+            rec = self.step()
+            if on_step is not None:
+                on_step(rec)
+
+    def close(self) -> None:
+        """Close the trace and the backend (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.trace is not None:
+                self.trace.close()
+        finally:
+            self.backend.close()
+
+    # -- pieces ---------------------------------------------------------------------
+
+    def _groups(self, ids: np.ndarray) -> tuple[list, np.ndarray | None]:
+        """``([(policy, rows or None for all)], rows whose loss is scored or None for
+        all)``, cached while the snapshot's ids are the same array."""
+        c = self._group_cache
+        if c is not None and c[0] is ids:
+            return c[1], c[2]
+        default = self.config.policy.name
+        names = np.array([self.policy_of.get(i, default) for i in ids.tolist()], dtype=object)
+        kinds = list(dict.fromkeys(names.tolist())) or [default]
+        if len(kinds) == 1:
+            groups = [(self.policy(kinds[0]), None)]
+            scored = None
+        else:
+            groups = [(self.policy(k), np.flatnonzero(names == k)) for k in kinds]
+            scored = np.zeros(len(ids), bool)
+            for p, rows in groups:
+                scored[rows] = "loss" in p.checked
+        self._group_cache = (ids, groups, scored)
+        return groups, scored
+
+    def _kinds(self, ids: np.ndarray, sensed: int) -> np.ndarray:
+        """Each body's kind for the collision tally: its policy's name, then ``sensed``."""
+        default = self.config.policy.name
+        driven = [self.policy_of.get(i, default) for i in ids.tolist()]
+        return np.array(driven + ["sensed"] * sensed, dtype=object)
+
+    def _policy_step(self, snap: Snapshot, slots: np.ndarray) -> PolicyOutput:
+        """Every policy's bodies over one step, from the same snapshot."""
+        pop, lr, s = self._pop, snap.learners, snap.sensed
+        groups, _ = self._groups(lr.ids)
+        if groups[0][1] is None:  # one policy drives every body
+            contiguous = self._slot_cache[3]  # the snapshot holds every slot, in slot order
+            take = (lambda a: a) if contiguous else (lambda a: a[slots])
+            buffers = self._buffers() if contiguous else None
+            pol = groups[0][0]
+            inp = PolicyInput(
+                self.step_index,
+                lr.ids,
+                lr.r,
+                lr.v,
+                lr.heading,
+                take(pop.dest),
+                take(pop.W),
+                take(pop.b),
+                take(pop.h),
+                s.ids,
+                s.r.reshape(-1, 2),
+                s.v.reshape(-1, 2),
+                s.heading.reshape(-1, 2),
+                s.length,
+                s.width,
+                buffers,
+            )
+            out = pol.step(inp)
+            self._check_finite(out, lr.ids, pol)
+            self._carry(out, slots, buffers)
+            return out
+        n = len(lr)
+        r_next, v_next, h_next = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+        inputs, loss = np.full((n, 4), np.nan), np.full((n, 4), np.nan)
+        W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
+        for pol, rows in groups:
+            rest = np.ones(n, bool)
+            rest[rows] = False
+            k = slots[rows]
+
+            def others(a, c, rest=rest):
+                return np.concatenate((a[rest], c))
+
+            inp = PolicyInput(
+                self.step_index,
+                lr.ids[rows],
+                lr.r[rows],
+                lr.v[rows],
+                lr.heading[rows],
+                pop.dest[k],
+                pop.W[k],
+                pop.b[k],
+                pop.h[k],
+                others(lr.ids, s.ids),
+                others(lr.r, s.r.reshape(-1, 2)),
+                others(lr.v, s.v.reshape(-1, 2)),
+                others(lr.heading, s.heading.reshape(-1, 2)),
+                others(lr.length, s.length),
+                others(lr.width, s.width),
+            )
+            out = pol.step(inp)
+            self._check_finite(out, lr.ids[rows], pol)
+            r_next[rows], v_next[rows], h_next[rows] = out.r_next, out.v_next, out.heading_next
+            inputs[rows], loss[rows] = out.inputs, out.loss
+            W[k], b[k], h[k] = out.W, out.b, out.h
+        self._set_population(
+            Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step), owned=True
+        )
+        return PolicyOutput(r_next, v_next, h_next, inputs, loss, W[slots], b[slots], h[slots])
+
+    def _carry(self, out: PolicyOutput, slots: np.ndarray, buffers: tuple | None) -> None:
+        """The population after one policy's step of every body: its new W, b, h.
+
+        ``buffers``: what :meth:`_buffers` lent the policy (None: the snapshot is not in
+        slot order, so the output is scattered into copies).
+        """
+        pop = self._pop
+        W, b, h, owned = pop.W, pop.b, pop.h, self._owned
+        if buffers is None:
+            if out.W is not pop.W:
+                W, b, h, owned = pop.W.copy(), pop.b.copy(), pop.h.copy(), True
+                W[slots], b[slots], h[slots] = out.W, out.b, out.h
+        elif out.W is buffers[0] and out.b is buffers[1] and out.h is buffers[2]:
+            # the swap: the policy wrote into the buffers; the old set is the spare if it
+            # is still the coupling's alone
+            self._spare = (pop.W, pop.b, pop.h) if self._owned else None
+            W, b, h, owned = out.W, out.b, out.h, True
+        else:
+            self._spare = buffers  # unused: still nobody else's
+            if out.W is not pop.W:  # the policy's own new arrays (torch): not ours to reuse
+                W, b, h, owned = out.W, out.b, out.h, False
+        # direct construction: dataclasses.replace costs more than the rest of the step
+        self._set_population(
+            Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step), owned
+        )
+
+    def _check_finite(self, out: PolicyOutput, ids, pol: Policy) -> None:
+        """Stop with :class:`ModelDiverged` if a field of ``pol.checked`` is not finite.
+
+        One compiled call over ``pol.quick_checked`` (or ``checked``) proves them finite.
+        A quick field such as grad_norm may fail where every checked one is finite: a
+        particle whose state grows towards divergence makes its gradient norm NaN (0 x inf)
+        for thousands of steps while its W stays as it was. Then one compiled call over
+        ``checked`` decides, and only if that fails too are the fields searched for the
+        culprit (numpy, ~8x the cost of the compiled pass at N = 50).
+        """
+        if not len(ids):
+            return
+        checked = pol.checked
+        quick = getattr(pol, "quick_checked", None) or checked
+        if len(quick) == len(CHECKED) and _all_finite(out, quick):
+            return
+        if quick is not checked and len(checked) == len(CHECKED) and _all_finite(out, checked):
+            return
+        self._culprit(out, ids, checked)
+
+    def _culprit(self, out: PolicyOutput, ids, checked) -> None:
+        """Raise :class:`ModelDiverged` naming the first particle and field of ``checked``
+        that is not finite (none: return)."""
+        for what in checked:
+            a = getattr(out, what)
+            bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(1)
+            if bad.any():
+                raise ModelDiverged(self.step_index, str(ids[int(np.flatnonzero(bad)[0])]), what)
+
+    def _bookkeeping(self, snap, slots, out, r_next, v_next, h_next) -> StepRecord:
+        pop, lr, w = self._pop, snap.learners, self.config.world
+        if self._slot_cache[3]:
+            # no copy: arrivals below draw new destinations into a copy, never into
+            # pop.dest; read-only, so that nobody changes it through the record either
+            dest_used = pop.dest.view()
+            dest_used.flags.writeable = False
+        else:
+            dest_used = pop.dest[slots]
+        arrived, count = metrics.arrived(r_next, dest_used, w.arrival_radius)
+        dest_step_used = pop.dest_step[slots] if self.evaluation is not None else None
+        trips = None
+        if count:
+            trips = self.step_index + 1 - pop.dest_step[slots]
+            dest, dest_step = pop.dest.copy(), pop.dest_step.copy()
+            done: dict[str, list] = {"stop": [], "leave": []}
+            for j in np.flatnonzero(arrived):
+                k, i = slots[j], lr.ids[j]
+                route = self.routes.get(i) if self.routes else None
+                dest_step[k] = self.step_index + 1
+                if route is None:  # the paper's rule
+                    dest[k] = self.polygon.sample(self.rng_world)
+                    continue
+                goals, index, on = route
+                if index + 1 < len(goals):
+                    route[1] = index + 1
+                elif on == "next":
+                    route[1] = 0
+                elif on == "redraw":
+                    del self.routes[i]
+                    dest[k] = self.polygon.sample(self.rng_world)
+                    continue
+                else:
+                    done[on].append(i)
+                    continue
+                dest[k] = goals[route[1]]
+            self._pop = dataclasses.replace(pop, dest=dest, dest_step=dest_step)  # same W, b, h
+            if done["leave"]:
+                self.backend.remove(done["leave"])
+            if done["stop"]:
+                park = getattr(self.backend, "park", None)
+                if park is None:
+                    raise ConfigError(
+                        "on-arrival stop needs a backend that can park bodies "
+                        "(the standalone world)"
+                    )
+                park(done["stop"])
+        inputs, loss = (np.asarray(a, dtype=np.float64) for a in (out.inputs, out.loss))
+        _, scored = self._groups(lr.ids)
+        if scored is None:
+            self.metrics.record_step(lr.ids, loss, arrived, trips)
+        else:  # the mean loss over the bodies that have one
+            self.metrics.record_step(lr.ids, loss, arrived, trips, scored)
+        s = snap.sensed
+        if len(s):
+            bodies = [
+                np.concatenate((a, b))
+                for a, b in (
+                    (lr.ids, s.ids),
+                    (np.ones(len(lr), bool), np.zeros(len(s), bool)),
+                    (lr.r, s.r.reshape(-1, 2)),
+                    (lr.heading, s.heading.reshape(-1, 2)),
+                    (lr.length, s.length),
+                    (lr.width, s.width),
+                )
+            ]
+        else:
+            bodies = [lr.ids, self._all_learners(len(lr)), lr.r, lr.heading, lr.length, lr.width]
+        self.metrics.collisions.update(*bodies)
+        if self.evaluation is not None:
+            v_all = np.concatenate((lr.v, s.v.reshape(-1, 2))) if len(s) else lr.v
+            every = (bodies[0], bodies[2], v_all, bodies[3], bodies[4], bodies[5], bodies[1])
+            self.evaluation.update(
+                self.step_index, lr.ids, dest_step_used, lr.r, r_next, dest_used, arrived, every
+            )
+            self.evaluation.count_kinds(
+                bodies[0], self._kinds(lr.ids, len(s)), self.metrics.collisions.last_pairs
+            )
+        if self.trace is not None:
+            self.trace.write(
+                self.step_index, lr.ids, lr.r, lr.v, lr.heading, dest_used, inputs, loss, arrived
+            )
+        return StepRecord(
+            self.step_index,
+            lr.ids,
+            lr.r,
+            lr.v,
+            lr.heading,
+            dest_used,
+            inputs,
+            loss,
+            r_next,
+            v_next,
+            h_next,
+            arrived,
+            s,
+        )
+
+    def _show_destinations(self) -> None:
+        """``on_destinations`` when the destinations array changed (drawn, joined, left:
+        every such change replaces ``population.dest``)."""
+        pop = self._pop
+        if self._on_destinations is None or pop.dest is self._dest_shown:
+            return
+        self._dest_shown = pop.dest
+        self._on_destinations(pop.ids[pop.alive], pop.dest[pop.alive])
+
+    def _admit(self, snap: Snapshot, learner_positions: np.ndarray) -> None:
+        """Spawn every pending learner: position, heading, destination, fresh network."""
+        if not snap.pending:
+            return
+        if self._initial is not None:
+            self._admit_initial(snap)
+            return
+        if self._layouts is not None:
+            self._admit_keyed(snap, learner_positions)
+            return
+        w = self.config.world
+        grid = SpawnGrid(
+            np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))), w.clearance
+        )
+        pos, head, dest = draw_spawns(self.polygon, self.rng_world, grid, len(snap.pending))
+        W, b = init_parameters(self.rng_net, len(snap.pending))
+        ids = list(snap.pending)
+        self._assign_policies(ids)
+        self._set_population(self._pop.add(ids, W, b, dest, self.step_index), True)
+        self.backend.place(ids, pos, head)
+
+    def _admit_initial(self, snap: Snapshot) -> None:
+        """The first admission from ``self._initial`` (no world-stream draws)."""
+        init, self._initial = self._initial, None
+        ids = list(snap.pending)
+        if len(init.r) != len(ids):
+            raise ConfigError(f"layout has {len(init.r)} cars for {len(ids)} pending")
+        W, b = init.W, init.b
+        if W is None or b is None:
+            W, b = init_parameters(self.rng_net, len(ids))
+        dest = np.asarray(init.dest, dtype=np.float64).reshape(-1, 2)
+        self._assign_policies(ids)
+        if not init.plain:
+            for j, i in enumerate(ids):
+                self.routes[i] = [init.route(j), 0, init.on_arrival[j]]
+        self._set_population(self._pop.add(ids, W, b, dest, self.step_index), True)
+        self.backend.place(ids, np.asarray(init.r, float), np.asarray(init.heading, float))
+
+    def _admit_keyed(self, snap: Snapshot, learner_positions: np.ndarray) -> None:
+        """Pending learners from their rows of the keyed layout (no world-stream draws);
+        one whose start is taken waits, pending, for a later step."""
+        lay = self._layouts
+        grid = SpawnGrid(
+            np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))),
+            self.config.world.clearance,
+        )
+        ids, rows, self._waiting = [], [], []
+        for i in snap.pending:
+            k = lay.row(i)
+            if k is None:
+                raise ConfigError(
+                    f"learner {i!r} has no row in the layout (give every learner one, or none)"
+                )
+            if grid.clear_of(lay.r[k]):
+                grid.add(lay.r[k])
+                ids.append(i)
+                rows.append(k)
+            else:
+                self._waiting.append(i)
+        if not ids:
+            return
+        rows = np.array(rows)
+        if lay.W is not None:
+            W, b = lay.W[rows], lay.b[rows]
+        else:
+            W, b = init_parameters(self.rng_net, len(ids))
+        self._assign_policies(ids)
+        for i, k in zip(ids, rows.tolist(), strict=True):
+            if lay.routed(k):
+                self.routes[i] = [lay.route(k), 0, lay.on_arrival[k]]
+        self._set_population(self._pop.add(ids, W, b, lay.dest[rows], self.step_index), True)
+        self.backend.place(ids, lay.r[rows], lay.heading[rows])
+
+    def _assign_policies(self, ids: list[str]) -> None:
+        """Which policy drives each admitted body (checked here, once)."""
+        if self._assign is None:
+            return  # config.policy.name: nothing to store
+        for i, name in zip(ids, self._assign(ids), strict=True):
+            self.policy(name)
+            if name != self.config.policy.name:
+                self.policy_of[i] = name
+
+    def summary(self) -> dict:
+        """The summary's metrics: :class:`~bridge.model.metrics.RunMetrics`, plus the comparison
+        metrics when evaluating; learners of a layout still waiting for their start to be
+        free, if any (``waiting_for_start``)."""
+        out = self.metrics.summary()
+        if self.evaluation is not None:
+            out.update(self.evaluation.summary())
+        if self._waiting:
+            out["waiting_for_start"] = list(self._waiting)
+        return out
+
+    # -- checkpoints ----------------------------------------------------------------
+
+    def checkpoint(self, path: Path, extra: dict | None = None) -> None:
+        """Everything an exact resume needs, as ``checkpoint-<step>.npz``."""
+        snap = self.backend.read()
+        lr, pop = snap.learners, self._pop  # copies below (fancy indexing): nothing lent
+        slots = pop.slots_of(lr.ids)
+        arrays = {
+            "W": pop.W[slots],
+            "b": pop.b[slots],
+            "h": pop.h[slots],
+            "r": lr.r,
+            "v": lr.v,
+            "heading": lr.heading,
+            "dest": pop.dest[slots],
+            "dest_step": pop.dest_step[slots],
+            "ids": lr.ids.astype(str),
+            "step": np.array(self.step_index),
+        }
+        meta = {
+            "version": CHECKPOINT_VERSION,
+            "config": self.config.to_dict(),
+            "rng_world": self.rng_world.bit_generator.state,
+            "rng_net": self.rng_net.bit_generator.state,
+            "metrics": self.metrics.state(),
+            "pending": list(snap.pending),
+            "time": snap.time,
+            "policy_of": self.policy_of,
+            "routes": {k: [g.tolist(), i, o] for k, (g, i, o) in self.routes.items()},
+            "evaluation": None if self.evaluation is None else self.evaluation.state(),
+            "backend": self.backend.state() if hasattr(self.backend, "state") else {},
+            "layout": None if self._layouts is None else self._layouts.to_state(),
+            **(extra or {}),
+        }
+        save_checkpoint(path, arrays, meta)
+
+    @staticmethod
+    def load_state(path: Path) -> tuple[dict, dict, RunConfig]:
+        """Read a checkpoint: ``(arrays, meta, config)``; raises OSError, ValueError, KeyError."""
+        arrays, meta = load_checkpoint(path)
+        if meta.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"unsupported checkpoint version {meta.get('version')!r}")
+        return arrays, meta, RunConfig.from_dict(meta["config"])
+
+    @staticmethod
+    def restored_state(arrays: dict, meta: dict, config: RunConfig) -> dict:
+        """The ``state`` argument of the constructor, from a loaded checkpoint."""
+        np_dtype = np.float64 if config.model.dtype == "float64" else np.float32
+        ids = [str(i) for i in arrays["ids"]]
+        pop = Population.empty(max(len(ids), 1), np_dtype).add(
+            ids, arrays["W"], arrays["b"], arrays["dest"], 0
+        )
+        k = pop.slots_of(ids)  # add() made fresh arrays: fill the rest of the state in place
+        pop.h[k], pop.dest_step[k] = arrays["h"], arrays["dest_step"]
+        rng_world, rng_net = np.random.default_rng(), np.random.default_rng()
+        rng_world.bit_generator.state = meta["rng_world"]
+        rng_net.bit_generator.state = meta["rng_net"]
+        return {
+            "population": pop,
+            "metrics": RunMetrics.from_state(meta["metrics"]),
+            "rng_world": rng_world,
+            "rng_net": rng_net,
+            "step": int(arrays["step"]),
+            "policy_of": meta.get("policy_of", {}),
+            "routes": meta.get("routes", {}),
+            "evaluation": meta.get("evaluation"),
+            "layout": meta.get("layout"),
+        }
+
+
+def kinematic_ids(n: int) -> list[str]:
+    return [str(i) for i in range(n)]
+
+
+def kinematic_world(
+    config: RunConfig,
+    trace: TraceWriter | None = None,
+    fcd=None,
+    sensed: Bodies | None = None,
+    initial: Layout | None = None,
+    evaluate: bool = False,
+    departures=None,
+) -> Coupling:
+    """The standalone world of MODEL.md as a ready :class:`Coupling` (notebook entry point).
+
+    Args:
+        config: the run configuration (``config.world.n`` particles, ``config.seed``).
+        trace: optional trace writer; fcd: optional FCD writer.
+        sensed: optional scripted bodies moving at constant velocity.
+        initial: optional deterministic first placement (see :class:`~bridge.sim.layout.Layout`).
+        evaluate: also accumulate the comparison metrics (:mod:`bridge.sim.evaluation`).
+        departures: optional, who enters when and stays how long (a scenario's learners,
+            :class:`bridge.sumo.scenario.Departures`); default ids ``0..n-1`` at step 0.
+    """
+    w = config.world
+    ids = kinematic_ids(w.n) if departures is None else []
+    backend = KinematicBackend(
+        ids,
+        w.car_length,
+        w.car_width,
+        config.model.eps,
+        sensed=sensed,
+        fcd=fcd,
+        departures=departures,
+    )
+    return Coupling(backend, config, trace=trace, initial=initial, evaluate=evaluate)
+
+
+def resume_kinematic(path: Path, config: RunConfig, trace=None, fcd=None) -> Coupling:
+    """Continue a standalone run from a checkpoint (bit-identical to the unbroken run)."""
+    arrays, meta, _ = Coupling.load_state(path)
+    state = Coupling.restored_state(arrays, meta, config)
+    w = config.world
+    backend = KinematicBackend(
+        [], w.car_length, w.car_width, config.model.eps, fcd=fcd, frame=state["step"]
+    )
+    backend.restore([str(i) for i in arrays["ids"]], arrays["r"], arrays["v"], arrays["heading"])
+    backend.add(list(meta.get("pending", [])))
+    backend.restore_state(meta.get("backend", {}))
+    return Coupling(backend, config, trace=trace, state=state)

@@ -1,0 +1,309 @@
+"""A run with outputs: progress, checkpoints, summary, and a clean end whatever happens.
+
+Shared by ``bridge kinematic`` and ``bridge run`` (SUMO). Interrupts (Ctrl-C, SIGTERM)
+are honoured between steps, so the state written at the end is always consistent.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+from tqdm import tqdm
+
+from bridge import __version__
+from bridge.core import jit as aot
+from bridge.core.config import RunConfig
+from bridge.core.errors import BackendError, ConfigError, ModelDiverged
+from bridge.model.network import trainable_parameters
+from bridge.sim.coupling import Coupling
+from bridge.sim.recording import LossWriter, TraceWriter, write_json
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """How a run ended: ``status`` is completed, interrupted, diverged or error."""
+
+    out: Path
+    status: str
+    summary: dict
+    message: str = ""
+
+
+def default_out() -> Path:
+    return Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+
+
+def prepare_out(out: Path, resuming: bool) -> Path:
+    """Create the output folder; refuse one that already holds another run."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"output path {out} exists and is not a folder")
+    if (
+        not resuming
+        and out.is_dir()
+        and any(
+            (out / f).exists() for f in ("summary.json", "trace.parquet", "trace.partial.arrows")
+        )
+    ):
+        raise ConfigError(f"output folder {out} already holds a run; choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"cannot create output folder {out}: {e.strerror}") from None
+    return out
+
+
+def checkpoint_step(path: Path) -> int | None:
+    """The step of ``checkpoint-<step>.npz``, else None."""
+    stem = path.name.removeprefix("checkpoint-").removesuffix(".npz")
+    if path.name.startswith("checkpoint-") and path.name.endswith(".npz") and stem.isdigit():
+        return int(stem)
+    return None
+
+
+def write_checkpoint(coupling: Coupling, out: Path, keep: int) -> None:
+    """``checkpoint-<step>.npz`` of the coupling's state, then the rotation.
+
+    Once the new checkpoint is in place (written atomically), only the ``keep`` newest of
+    those up to its step stay (0: all). Checkpoints of later steps, from an earlier run
+    of the folder that this one resumed before its end, are left alone.
+    """
+    step = coupling.step_index
+    coupling.checkpoint(out / f"checkpoint-{step}.npz")
+    if not keep:
+        return
+    steps = sorted(
+        k for k in map(checkpoint_step, out.glob("checkpoint-*.npz")) if k is not None and k <= step
+    )
+    for k in steps[:-keep]:
+        (out / f"checkpoint-{k}.npz").unlink(missing_ok=True)
+
+
+def will_compile(config: RunConfig) -> bool:
+    """Whether the run's compiled functions are neither loaded nor in numba's disk cache
+    (:func:`bridge.core.jit.compiles`).
+
+    The threaded step (from ``kernels.PARALLEL_PAIRS`` pairs, ``config.world.n``² here;
+    never in the build) counts from the start: a run's learners are there by its first
+    steps. SUMO's cars are not known ahead; when they tip a step into the threaded one,
+    :func:`bridge.model.kernels.step_outputs` says so then.
+    """
+    from bridge.core import jit as aot
+    from bridge.model import kernels, metrics
+
+    m = config.model
+    dispatchers = [] if aot.compiled() is not None else [metrics._contacts]  # built: contacts
+    if m.resolved_kernel == "numba" and not kernels.has_built_step(m):
+        dispatchers.append(kernels.step_serial)
+    if m.resolved_kernel == "numba" and config.world.n**2 >= kernels.PARALLEL_PAIRS:
+        dispatchers.append(kernels.step_parallel)
+    return any(map(aot.compiles, dispatchers))
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM set a flag; the loop stops between two steps."""
+
+    def __init__(self) -> None:
+        self.raised = False
+        self._old = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread
+                pass
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        self.raised = True
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def execute(
+    make: Callable[[TraceWriter], Coupling],
+    config: RunConfig,
+    out: Path,
+    start_step: int = 0,
+    backend_name: str = "kinematic",
+    extra_summary: dict | None = None,
+) -> RunResult:
+    """Build the coupling with its trace, run to ``config.steps``, write the summary.
+
+    Args:
+        make: builds the coupling given the trace writer (so a failed build leaves no
+            half-written trace behind: the writer is closed and removed).
+        config: the run's configuration (``config.steps`` is the total step count).
+        out: prepared output folder.
+        start_step: first step (non-zero on resume).
+    """
+    o = config.output
+    resume = start_step if start_step > 0 else None
+    # Interrupts are caught from here on, so a Ctrl-C during start-up (SUMO, compiling)
+    # still ends with closed outputs.
+    with _StopFlag() as stop:
+        if will_compile(config):  # numba compiles on the first step (then cached on disk)
+            aot.announce()
+        trace = TraceWriter(out, o.flush_every, o.trace_every, resume_step=resume)
+        try:
+            coupling = make(trace)
+        except BaseException:
+            trace.abandon()
+            raise
+        losses = LossWriter(out, o.flush_every, resume_step=resume)
+        written = coupling.metrics.steps
+
+        def record_loss() -> None:
+            # each step records at most one row; one that raised after recording it
+            # (a host error) still has it written
+            nonlocal written
+            m = coupling.metrics
+            if m.steps > written:
+                losses.write(m.steps - 1, m.last)
+                written = m.steps
+
+        def checkpoint() -> None:
+            # the loss and trace rows before the checkpoint's step reach the disk first:
+            # after a crash, the resumed run keeps them (the loss rows are nowhere else)
+            losses.flush()
+            trace.flush()
+            write_checkpoint(coupling, out, o.keep_checkpoints)
+
+        status, message = "completed", ""
+        t0 = time.perf_counter()
+        done0 = coupling.step_index
+        bar = tqdm(
+            total=config.steps,
+            initial=done0,
+            disable=o.quiet or not sys.stderr.isatty(),
+            unit="step",
+            dynamic_ncols=True,
+        )
+        try:
+            while coupling.step_index < config.steps:
+                if stop.raised:
+                    status, message = "interrupted", f"interrupted at step {coupling.step_index}"
+                    break
+                coupling.step()
+                record_loss()
+                bar.update(1)
+                k = coupling.step_index
+                if o.checkpoint_every and k % o.checkpoint_every == 0 and k < config.steps:
+                    checkpoint()
+            checkpoint()
+        except ModelDiverged as e:
+            status, message = "diverged", str(e)
+            checkpoint()
+        except BackendError as e:
+            # the host failed mid-step: no checkpoint of a half-done step, but the summary
+            # with the metrics so far
+            status, message = "error", str(e)
+        finally:
+            bar.close()
+            record_loss()
+            losses.close()
+            wall = time.perf_counter() - t0
+            end = {}
+            # what the host knows at the end (e.g. SUMO: vehicles that never departed);
+            # not asked after a host error, which may have left it unusable
+            if status != "error" and hasattr(coupling.backend, "end_report"):
+                try:
+                    end = coupling.backend.end_report()
+                except BackendError as e:
+                    status, message = "error", str(e)
+            coupling.close()
+    steps_run = coupling.step_index - done0
+    summary = {
+        "status": status,
+        "message": message,
+        "backend": backend_name,
+        "version": __version__,
+        "seed": config.seed,
+        "config": config.to_dict(),
+        # of the 754: what a one-step gradient can reach in this recurrence mode
+        "trainable_parameters": trainable_parameters(
+            config.model.recurrence, config.model.settle_steps
+        ),
+        "steps_done": coupling.step_index,
+        "wall_time_s": wall,
+        "steps_per_s": steps_run / wall if wall > 0 else None,
+        "metrics": coupling.summary(),
+        **(extra_summary or {}),
+        **end,
+    }
+    write_json(out / "summary.json", summary)
+    return RunResult(out, status, summary, message)
+
+
+SUMMARY_ROWS = (
+    ("steps", "steps_done", "{:d}"),
+    ("wall time [s]", "wall_time_s", "{:.1f}"),
+    ("steps/s", "steps_per_s", "{:.0f}"),
+)
+METRIC_ROWS = (
+    ("tau [steps]", "tau", "{:.1f}"),
+    ("mean loss, first step", "loss_initial", "{:.4f}"),
+    ("mean loss, plateau (1000-end)", "loss_plateau", "{:.4f}"),
+    ("arrivals", "arrivals", "{:d}"),
+    ("share arrived at least once", "share_arrived", "{:.2f}"),
+    ("mean trip time [steps]", "mean_trip_time", "{:.0f}"),
+    ("collision events", "collision_events", "{:d}"),
+    ("  of them at spawn (cars placed overlapping)", "spawn_overlaps", "{:d}"),
+    ("collision events / 1000 car-steps", "collision_events_per_1000", "{:.3f}"),
+    ("overlap pair-steps / 1000 car-steps", "overlap_pair_steps_per_1000", "{:.3f}"),
+    ("collisions with SUMO vehicles", "vehicle_collision_events", "{:d}"),
+    ("collisions with persons", "person_collision_events", "{:d}"),
+    ("min centre distance", "min_centre_distance", "{:.1f}"),
+)
+
+
+def summary_table(summary: dict) -> str:
+    """The short end-of-run table."""
+
+    def fmt(f, v):
+        if v is None:
+            return "n/a"
+        try:
+            return f.format(v)
+        except (ValueError, TypeError):
+            return str(v)
+
+    rows = [(k, fmt(f, summary.get(key))) for k, key, f in SUMMARY_ROWS]
+    m = summary["metrics"]
+    rows += [(k, fmt(f, m.get(key))) for k, key, f in METRIC_ROWS]
+    if m.get("tau_fit", "ok") != "ok":  # say so rather than print a meaningless number
+        rows[len(SUMMARY_ROWS)] = ("tau [steps]", m["tau_fit"])
+    elif m.get("tau_r2") is not None:
+        rows[len(SUMMARY_ROWS)] = (
+            "tau [steps]",
+            f"{fmt('{:.1f}', m.get('tau'))} (R^2 {fmt('{:.2f}', m['tau_r2'])})",
+        )
+    sensed = summary.get("sensed")
+    if sensed is not None:
+        rows.append(
+            ("sensed SUMO vehicles / persons", f"{sensed['vehicles']} / {sensed['persons']}")
+        )
+    never = summary.get("never_departed")
+    if never is not None:
+        rows.append(("never departed", _listed(never) if never else "none"))
+    if m.get("waiting_for_start"):
+        rows.append(("waiting for their start", _listed(m["waiting_for_start"])))
+    width = max(len(k) for k, _ in rows)
+    lines = [f"status: {summary['status']}"]
+    if summary.get("status") == "error":
+        lines.append(f"  {summary.get('message', '')}")
+    lines += [f"  {k.ljust(width)}  {v}" for k, v in rows]
+    return "\n".join(lines)
+
+
+def _listed(ids: list[str]) -> str:
+    """Up to ten ids, then how many in all."""
+    return ", ".join(ids[:10]) + (f", ... ({len(ids)} in all)" if len(ids) > 10 else "")

@@ -1,0 +1,882 @@
+"""The SUMO backend: the only module that imports libsumo (and, for --gui, traci).
+
+SUMO (embedded through libsumo, one simulation per process) hosts every vehicle. The
+learning vehicles depart normally onto a *depot* lane far outside the net and the driving
+area (a hidden one the bridge adds through SUMO's options, :mod:`bridge.sumo.depot`),
+are reported as pending, and are moved to their spawn one step later; from then on the
+bridge moves them off-road with ``moveToXY(keepRoute=2)`` every step. Why this order:
+a vehicle that has never been on a lane crashes SUMO (FCD output, road queries), and
+an off-road vehicle that is not moved for one step turns invisible (SUMO.md). A learner
+parked by on-arrival ``stop`` (:meth:`SumoBackend.park`) is written to its place at speed 0
+every step and sensed like SUMO's own vehicles.
+
+Everything the model sees is read back from SUMO after each step and converted in
+:mod:`bridge.core.units`: vehicles' position, angle and speed by getters (libsumo computes
+subscriptions inside ``simulationStep``, at a higher cost: :meth:`SumoBackend._vehicle_columns`),
+persons' by subscription; type, length and width once, when a body departs. A body SUMO
+hides (a car while it teleports) is not sensed (:func:`_shown`).
+
+With ``gui=True`` the same calls go through TraCI (``import traci``, the same API as
+libsumo) to a ``sumo-gui`` process instead; the view is fitted to the driving polygon,
+each learner gets its own colour and its destination is drawn as a disk of the arrival
+radius in that colour (:meth:`SumoBackend.show_destinations`, called by the coupling).
+
+libsumo keeps process-wide state across ``close()``: the vehicles moved since the last
+``simulationStep`` (see :class:`_RemoteControl`). A run that ends between its moves and the
+next step (a SUMO error, an exception, Ctrl-C in a notebook) would leave dangling pointers
+that crash the next simulation in the same process; ``close()`` clears them.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+from collections import deque
+from itertools import chain, repeat
+from operator import itemgetter
+from pathlib import Path
+
+import libsumo
+import numpy as np
+
+from bridge.core.errors import BackendError, ConfigError
+from bridge.core.units import model_to_sumo, sumo_to_model
+from bridge.model.metrics import PERSON_PREFIX
+from bridge.sim.backend import Bodies, Snapshot
+from bridge.sumo import depot
+from bridge.sumo.scenario import SumoRun
+
+VARIABLES = (libsumo.VAR_POSITION, libsumo.VAR_ANGLE, libsumo.VAR_SPEED)
+POS, ANGLE, SPEED = VARIABLES
+# What moves, read every step (a departing vehicle's subscription; then getters). Type,
+# length and width do not change while a vehicle drives (the bridge never calls
+# setType/setLength): they are read once, when it departs.
+# A person subscription answers length and width for its *type* (keyed by the type id),
+# so persons subscribe to the rest and their size is read once, when they depart.
+PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
+# moveToXY: keepRoute=2 lets the vehicle leave the road network; any lane may be used.
+FREE_PLACEMENT = 2
+SPEED_MODE_NONE = 0  # no safety checks: setSpeed is obeyed and read back exactly
+STAY_PARAM = "bridge.stay"
+# What libsumo raises: TraCIException for a refused call, FatalTraCIError when the
+# simulation itself cannot go on (e.g. a flow reusing an existing vehicle id).
+SUMO_ERRORS = (libsumo.TraCIException, libsumo.FatalTraCIError)
+# --gui: sumo-gui starts playing at once, closes with the run, in a window of this size
+# (each unless the pass-through options set it themselves).
+GUI_ARGS = (("--start",), ("--quit-on-end",), ("--window-size", "1000,1000"))
+DEST_SHAPE_TYPE = "bridge.destination"
+DEST_SHAPE_PREFIX = "dest:"
+# learner colours (tab10), each learner's destination disk drawn in its colour
+PALETTE = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
+
+
+# A one-edge net for the throwaway simulation of _RemoteControl.clear (netconvert output).
+EMPTY_NET = """<?xml version="1.0" encoding="UTF-8"?>
+<net version="1.20" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance">
+    <location netOffset="0.00,0.00" convBoundary="0.00,0.00,10.00,0.00"
+              origBoundary="0.00,0.00,10.00,0.00" projParameter="!"/>
+    <edge id="e" from="a" to="b" priority="-1">
+        <lane id="e_0" index="0" speed="13.89" length="10.00" shape="0.00,-1.60 10.00,-1.60"/>
+    </edge>
+    <junction id="a" type="dead_end" x="0.00" y="0.00" incLanes="" intLanes=""
+              shape="0.00,0.00 0.00,-3.20"/>
+    <junction id="b" type="dead_end" x="10.00" y="0.00" incLanes="e_0" intLanes=""
+              shape="10.00,-3.20 10.00,0.00"/>
+</net>
+"""
+
+
+class _RemoteControl:
+    """Mirrors the one piece of libsumo's process-wide state that outlives ``close()``.
+
+    ``moveToXY`` registers the vehicle in libsumo's static
+    ``Helper::myRemoteControlledVehicles`` (vehicle id -> ``MSVehicle*``), which only the
+    next ``simulationStep`` empties (``Helper::postProcessRemoteControl``); ``close()``
+    leaves it as it is. If a simulation is closed after moves and before its next step,
+    the next simulation's first step looks each stale id up among *its* vehicles and, for
+    a vehicle of the same name (the same scenario run again), calls into the freed
+    vehicle of the closed one: a segmentation fault (issue 15; with other names SUMO
+    warns "Vehicle 'X' was removed though being controlled by TraCI" instead).
+
+    The remedy keeps the closed run's outputs exact: a throwaway simulation on a one-edge
+    net with no vehicles takes one step, in which every stale id is not found and the
+    map is emptied.
+    """
+
+    pending = False  # moves issued since the last completed simulationStep (libsumo only)
+
+    @classmethod
+    def clear(cls) -> None:
+        """Empty libsumo's remote-control map if moves are pending (no simulation open).
+
+        A failure here must not hide the error that ended the run: the moves stay
+        pending and the next :class:`SumoBackend` clears them before it starts.
+        """
+        if not cls.pending:
+            return
+        with tempfile.TemporaryDirectory(prefix="bridge-") as tmp:
+            net = Path(tmp) / "empty.net.xml"
+            net.write_text(EMPTY_NET)
+            try:
+                # --no-warnings: one "was removed though being controlled" line per stale id
+                libsumo.start(["sumo", "-n", str(net), "--no-warnings", "--no-step-log"])
+                try:
+                    libsumo.simulationStep()
+                finally:
+                    libsumo.close()
+            except SUMO_ERRORS:
+                return
+        cls.pending = False
+
+
+class SumoError(BackendError):
+    """SUMO failed while running (libsumo's TraCIException, with what the bridge did)."""
+
+
+def start_args(
+    run: SumoRun,
+    out: Path | None,
+    trace_every: int,
+    extra: list[str],
+    fcd_begin: float | None = None,
+    inputs: Path = Path("."),
+) -> list[str]:
+    """SUMO's command line for a run.
+
+    Args:
+        run: the resolved scenario.
+        out: output folder for SUMO's own FCD (``fcd.parquet``), or None for none.
+        trace_every: FCD period in steps (``--trace-every``).
+        extra: pass-through options (after ``--`` on the bridge's command line).
+        fcd_begin: first FCD time (s) when resuming (the earlier frames exist already).
+        inputs: the folder for the hidden depot's files (:mod:`bridge.sumo.depot`); it must
+            live as long as SUMO runs.
+    """
+    scn = run.scenario
+    args = ["sumo", "-c", str(scn.config_file), "--seed", str(run.config.seed)]
+    args += depot.sumo_options(scn, inputs)
+    if out is not None:
+        args += ["--fcd-output", str((out / "fcd.parquet").resolve())]
+        if trace_every > 1:
+            args += ["--device.fcd.period", repr(trace_every * scn.step_length)]
+        if fcd_begin is not None:
+            args += ["--device.fcd.begin", repr(fcd_begin)]
+    return args + list(extra)
+
+
+class SumoBackend:
+    """A :class:`~bridge.sim.backend.Backend` on a running SUMO simulation.
+
+    Args:
+        run: the resolved scenario (learning types, scale, stay).
+        out: where SUMO writes ``fcd.parquet`` (None: no FCD).
+        trace_every: FCD period in steps.
+        extra_args: more SUMO options.
+        gui: run ``sumo-gui`` through TraCI instead of libsumo (needs a display).
+
+    Raises:
+        ConfigError: SUMO refused the scenario or an option (nothing is left running).
+    """
+
+    def __init__(
+        self,
+        run: SumoRun,
+        out: Path | None = None,
+        trace_every: int = 1,
+        extra_args: list[str] = (),
+        gui: bool = False,
+        fcd_begin: float | None = None,
+    ) -> None:
+        self.run = run
+        self.scale = run.scale
+        self.learning_types = set(run.scenario.learner_type_ids)
+        self.step_length = run.scenario.step_length
+        self._placed: list[str] = []  # learners moved by the bridge, in placement order
+        self._pending: list[str] = []  # learners on the depot, in order of departure
+        self._sensed: dict[str, None] = {}  # other vehicles, in order of departure
+        self._persons: dict[str, None] = {}
+        # learners parked by on-arrival stop: id -> (front x, y m, angle deg), written there
+        # at speed 0 every step, sensed like SUMO's vehicles
+        self._parked: dict[str, tuple[float, float, float]] = {}
+        self._written: tuple = ((), None, None)  # the last write's ids, front, angle
+        self._leave_at: dict[str, float] = {}
+        self._seen_pending: dict[str, float] = {}  # when each learner was first pending
+        self._stay: dict[str, float | None] = {}
+        self._results: dict = {}  # the subscriptions: learners on the depot, departures
+        # the placed learners' (list read, front [n, 2], angle [n], speed [n]) after a step
+        self._placed_columns: tuple = ([], None, None, None)
+        self._ids: np.ndarray | None = None  # see _learner_ids; None: _placed changed
+        self._ids_size: np.ndarray | None = None  # [2, n] lengths, widths (m) of _ids
+        self._type: dict[str, str] = {}  # vehicle id -> vType id, read when it departs
+        self._size: dict[str, tuple[float, float]] = {}  # vehicle id -> length, width (m)
+        self._person_size: dict[str, tuple[float, float]] = {}
+        self._person_results: dict = {}
+        self._vehicles_seen = self._persons_seen = 0  # sensed bodies that departed
+        self._open = False
+        self.gui = gui
+        self._dest_shown: dict[str, tuple[float, float]] = {}
+        self._colour: dict[str, tuple[int, int, int, int]] = {}
+        # the hidden depot's files, removed with this object (SUMO reads them as it runs)
+        self._inputs = tempfile.TemporaryDirectory(prefix="bridge-sumo-")
+        args = start_args(
+            run, out, trace_every, list(extra_args), fcd_begin, Path(self._inputs.name)
+        )
+        self.api = libsumo  # or traci: the same API
+        try:
+            if gui:
+                self.api = _traci()
+                own = [a for opt in GUI_ARGS if opt[0] not in extra_args for a in opt]
+                # A fixed port: traci.start tries once (else it relaunches a failing
+                # sumo-gui up to 60 times).
+                port = _free_port()
+                self.api.start([_gui_binary()] + own + args[1:], port=port)
+            else:
+                _RemoteControl.clear()
+                self.api.start(args)
+        except SUMO_ERRORS as e:
+            raise ConfigError(
+                f"SUMO refused {run.scenario.config_file}: {e} (see its stderr)"
+            ) from None
+        self._open = True
+        self._bind_calls()
+        try:
+            if gui:
+                self._fit_view()
+            # The first step departs the learners of time `begin` onto the depot.
+            self.advance()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- the protocol ---------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        return self._time
+
+    def read(self) -> Snapshot:
+        """The state after the last step (no side effects: safe to call twice)."""
+        ids = self._learner_ids()
+        learners = _EMPTY
+        if self._placed:
+            columns = self._placed_columns
+            if columns[0] is not self._placed:  # placed since the step: read them now
+                with _guard("reading the learners"):
+                    columns = self._vehicle_columns(self._placed)
+            learners = self._bodies(self._placed, columns[1:], self._ids_size, ids)
+        sensed = _EMPTY
+        if self._sensed or self._parked:
+            with _guard("reading the sensed vehicles"):
+                others, *columns = _shown(*self._others())
+            if others:
+                sensed = self._bodies(others, columns, self._size)
+        if self._persons:
+            pres = self._person_results
+            ids = [i for i in self._persons if i in pres]
+            if ids:
+                ids, *columns = _shown(*_columns(pres, ids))
+            if ids:
+                # prefixed: a person may share its id with a vehicle, and the metrics
+                # count collisions with persons apart
+                named = np.array([PERSON_PREFIX + i for i in ids], dtype=object)
+                body = self._bodies(ids, columns, self._person_size, named)
+                sensed = _concat(sensed, body)
+        return Snapshot(self._time, learners, sensed, tuple(self._pending))
+
+    def place(self, ids, r, heading) -> None:
+        """Move pending learners from the depot to their spawn, at rest."""
+        ids = list(ids)
+        if not ids:
+            return
+        length = np.array([self._size[i][0] for i in ids])
+        zero = np.zeros((len(ids), 2))
+        front, angle, speed = model_to_sumo(r, zero, heading, length, self.scale)
+        with _guard("placing learners"):
+            for vid in ids:
+                self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
+                # placed learners are read by getters (see _vehicle_columns)
+                self.api.vehicle.unsubscribe(vid)
+            self._move(ids, front, angle, speed)
+            if self.gui:
+                for vid in ids:
+                    colour = (*PALETTE[len(self._colour) % len(PALETTE)], 255)
+                    self._colour[vid] = colour
+                    self.api.vehicle.setColor(vid, colour)
+        placed = set(ids)
+        self._pending = [i for i in self._pending if i not in placed]
+        self._placed = self._placed + ids
+        self._ids = None
+        for vid in ids:
+            stay = self._stay.pop(vid, None)
+            if stay is not None:
+                # Placed now, visible from the next step: it stays `stay` seconds from then.
+                self._leave_at[vid] = self._time + self.step_length + stay
+
+    def commit(self) -> None:
+        """The step that makes the initial placements visible."""
+        self.advance()
+
+    def state(self) -> dict:
+        """What a checkpoint keeps beyond the learners: the parked ones' places."""
+        return {"parked": {i: list(p) for i, p in self._parked.items()}}
+
+    def resume_at(self, time: float, ids, r, v, heading, pending, parked=None) -> None:
+        """Continue a run from its checkpoint, taken when SUMO's time was ``time``.
+
+        SUMO restarts from the scenario: it is stepped on to one step before ``time``
+        (SUMO-driven traffic replays from the same seed; departing learners wait on the
+        depot), the checkpoint's learners are put back where they were, at their speed,
+        and one more step makes them visible. Learners that had left by then are removed.
+
+        Args:
+            ids: the checkpoint's placed learners, in order; r, v, heading: ``[n, 2]``
+                model units; pending: learners that were waiting for their spawn;
+                parked: ``{id: (front x, y, angle)}`` of the parked learners (:meth:`state`).
+        """
+        ids = [str(i) for i in ids]
+        parked = {str(i): tuple(p) for i, p in (parked or {}).items()}
+        with _guard("fast-forwarding to the checkpoint"):
+            while self._time < time - 1.5 * self.step_length:
+                self.advance()
+        if abs(self._time + self.step_length - time) > 0.5 * self.step_length:
+            raise SumoError(f"the checkpoint's time {time:g} s is not a step of this scenario")
+        missing = [i for i in ids if i not in self._pending]
+        if missing:
+            raise SumoError(f"the checkpoint's learner {missing[0]!r} is not in this scenario")
+        keep = set(ids) | {str(i) for i in pending} | set(parked)
+        length = np.array([self._size[i][0] for i in ids])
+        front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
+        with _guard("restoring learners"):
+            for vid in [i for i in self._pending if i not in keep]:
+                self.api.vehicle.unsubscribe(vid)  # it had left before the checkpoint
+                self.api.vehicle.remove(vid)
+            for vid in chain(ids, parked):
+                self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
+                self.api.vehicle.unsubscribe(vid)  # read by getters, as in place()
+            self._move(ids, front, angle, speed)
+            self._parked = parked
+            self._hold()
+            for vid in ids:
+                stay = self._stay.pop(vid, None)
+                if stay is not None:  # as place() would have set it when it was admitted
+                    self._leave_at[vid] = self._seen_pending[vid] + self.step_length + stay
+        self._pending = [i for i in self._pending if i in keep and i not in set(ids) | set(parked)]
+        self._placed, self._ids = list(ids), None
+        self.advance()
+
+    def write(self, ids, r, v, heading) -> None:
+        """The model's motion of this step; learners whose stay is over leave instead."""
+        if ids is self._ids:  # the array read() gave: its sizes are at hand
+            length = self._ids_size[0]
+        else:
+            length = np.array([self._size[i][0] for i in ids])
+        ids = list(ids)
+        if self._parked:
+            with _guard("holding parked learners"):
+                self._hold()
+        if not ids:
+            return
+        front, angle, speed = model_to_sumo(r, v, heading, length, self.scale)
+        self._written = (ids, front, angle)
+        # A learner leaves after `stay` seconds from its first visible step, counted
+        # against the time of the state this step moves it to.
+        now, stays = self._time + 1e-9, self._leave_at
+        leaving = [i for i in ids if stays.get(i, math.inf) <= now] if stays else []
+        gone = set(leaving)
+        with _guard("moving learners"):
+            self._move(ids, front, angle, speed, skip=gone)
+            for vid in leaving:  # placed: it has no subscription to outlive it
+                self.api.vehicle.remove(vid)
+        if leaving:
+            self._placed, self._ids = [i for i in self._placed if i not in gone], None
+            for vid in leaving:
+                self._leave_at.pop(vid, None)
+                self._forget(vid)
+
+    def remove(self, ids) -> None:
+        """Learners leave now (on-arrival ``leave`` of a layout): removed from SUMO (those
+        already gone, e.g. at the end of their stay this step, are skipped)."""
+        placed = set(self._placed)
+        ids = [vid for vid in ids if vid in placed]
+        gone = set(ids)
+        with _guard("removing learners"):
+            for vid in ids:  # placed: no subscription (see write)
+                self.api.vehicle.remove(vid)
+        self._placed, self._ids = [i for i in self._placed if i not in gone], None
+        for vid in gone:
+            self._leave_at.pop(vid, None)
+            self._forget(vid)
+
+    def park(self, ids) -> None:
+        """Learners stop where this step's write put them (on-arrival ``stop``): no longer
+        driven, they are written to that place at speed 0 every step and sensed as SUMO's
+        vehicles are, until the run ends (their ``bridge.stay`` no longer applies)."""
+        written, front, angle = self._written
+        row = {vid: k for k, vid in enumerate(written)}
+        gone = [vid for vid in ids if vid in row and vid in self._placed]
+        with _guard("parking learners"):
+            for vid in gone:
+                k = row[vid]
+                self._parked[vid] = (float(front[k, 0]), float(front[k, 1]), float(angle[k]))
+                self.api.vehicle.setSpeed(vid, 0.0)  # this step's move ends at rest
+        stopped = set(gone)
+        self._placed, self._ids = [i for i in self._placed if i not in stopped], None
+        for vid in gone:
+            self._leave_at.pop(vid, None)
+
+    def _hold(self) -> None:
+        """Parked learners to their places at speed 0 (an off-road vehicle not moved for
+        one step turns invisible)."""
+        move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
+        if self.api is libsumo:
+            _RemoteControl.pending = True
+        for vid, (x, y, a) in self._parked.items():
+            move(vid, "", -1, x, y, a, FREE_PLACEMENT)
+            set_speed(vid, 0.0)
+
+    def type_of(self, ids) -> list[str]:
+        """The vType id of each learner (pending or placed)."""
+        return [self._type[i] for i in ids]
+
+    def advance(self) -> None:
+        """One SUMO step; then register departures and arrivals and read everything."""
+        with _guard("simulationStep"):
+            self._step()
+            self._time = self.api.simulation.getTime()
+            departed = self.api.simulation.getDepartedIDList()
+            arrived = self.api.simulation.getArrivedIDList()
+            vehicle = self.api.vehicle
+            for vid in departed:
+                vehicle.subscribe(vid, VARIABLES)
+            persons_in = self.api.simulation.getDepartedPersonIDList()
+            persons_out = self.api.simulation.getArrivedPersonIDList()
+            for pid in persons_in:
+                self.api.person.subscribe(pid, PERSON_VARIABLES)
+                self._person_size[pid] = (
+                    self.api.person.getLength(pid),
+                    self.api.person.getWidth(pid),
+                )
+            self._results = vehicle.getAllSubscriptionResults()
+            if self._persons or persons_in:
+                self._person_results = self.api.person.getAllSubscriptionResults()
+            for vid in departed:
+                if vid not in self._results:
+                    continue  # departed and gone within the same step
+                kind = self._type[vid] = str(vehicle.getTypeID(vid))
+                self._size[vid] = (vehicle.getLength(vid), vehicle.getWidth(vid))
+                if kind in self.learning_types:
+                    self._pending.append(vid)
+                    self._seen_pending[vid] = self._time
+                    self._stay[vid] = self._stay_of(vid)
+                else:
+                    self._sensed[vid] = None
+                    self._vehicles_seen += 1
+                    vehicle.unsubscribe(vid)  # read by getters, as the placed learners
+        for pid in persons_in:
+            self._persons[pid] = None
+        self._persons_seen += len(persons_in)
+        for vid in arrived:
+            self._sensed.pop(vid, None)
+            self._leave_at.pop(vid, None)
+            self._forget(vid)
+        for pid in persons_out:
+            self._persons.pop(pid, None)
+            self._person_size.pop(pid, None)
+        self._read_placed()
+        # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
+        # it teleports; `read` reports whoever SUMO shows now (see _others).
+        res = self._results  # the pending learners' subscriptions (and the step's departures)
+        # all(map(...)) runs in C: the list is rebuilt only when someone left
+        if not all(map(res.__contains__, self._pending)):
+            self._pending = [i for i in self._pending if i in res]
+
+    def end_report(self) -> dict:
+        """For the summary, before :meth:`close`: the sensed bodies that departed, by kind,
+        and the vehicles SUMO could not insert by now (their depart time passed)."""
+        with _guard("listing the vehicles that never departed"):
+            waiting = [str(v) for v in self.api.simulation.getPendingVehicles()]
+        return {
+            "sensed": {"vehicles": self._vehicles_seen, "persons": self._persons_seen},
+            "never_departed": waiting,
+        }
+
+    def close(self) -> None:
+        """Close SUMO (writes its outputs); idempotent."""
+        if not self._open:
+            return
+        self._open = False
+        try:
+            self.api.close()
+        except SUMO_ERRORS:
+            pass  # already closed by SUMO itself (an error or the end of the simulation)
+        if self.api is libsumo:
+            _RemoteControl.clear()
+
+    def show_destinations(self, ids, dest) -> None:
+        """GUI: draw each learner's destination (model units ``[n, 2]``) as a disk of the
+        arrival radius in the learner's colour; move redrawn ones, drop those of learners
+        gone. The coupling calls this whenever the destinations changed
+        (``Coupling(on_destinations=...)``); without the GUI it does nothing."""
+        if not self.gui:
+            return
+        radius = self.run.config.world.arrival_radius * self.scale.metres
+        ring = [
+            (radius * math.cos(a), radius * math.sin(a))
+            for a in np.linspace(0.0, 2 * math.pi, 16, endpoint=False)
+        ]
+        poly = self.api.polygon
+        keep = set()
+        with _guard("drawing destinations"):
+            for vid, (x, y) in zip(ids, np.asarray(dest, float) * self.scale.metres, strict=True):
+                vid, xy = str(vid), (float(x), float(y))
+                keep.add(vid)
+                if self._dest_shown.get(vid) == xy:
+                    continue
+                shape = [(xy[0] + dx, xy[1] + dy) for dx, dy in ring]
+                if vid in self._dest_shown:
+                    poly.setShape(DEST_SHAPE_PREFIX + vid, shape)
+                else:
+                    colour = self._colour.get(vid, (255, 0, 0, 255))
+                    poly.add(
+                        DEST_SHAPE_PREFIX + vid,
+                        shape,
+                        colour,
+                        fill=True,
+                        polygonType=DEST_SHAPE_TYPE,
+                        layer=5,
+                    )
+                self._dest_shown[vid] = xy
+            for vid in [v for v in self._dest_shown if v not in keep]:
+                poly.remove(DEST_SHAPE_PREFIX + vid)
+                del self._dest_shown[vid]
+
+    def _fit_view(self) -> None:
+        """GUI: show the driving polygon (with a margin) in every view."""
+        xy = np.array(self.run.scenario.polygon_m, dtype=np.float64)
+        lo, hi = xy.min(0), xy.max(0)
+        pad = 0.05 * float((hi - lo).max())
+        with _guard("fitting the view"):
+            for view in self.api.gui.getIDList():
+                self.api.gui.setBoundary(view, lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
+
+    def bare_step(self) -> None:
+        """Benchmark baseline: the libsumo work of one step without the model.
+
+        Reads every placed learner (the three getters of :meth:`_vehicle_columns`, as
+        plain floats, with no conversion at all), moves it to where SUMO has it
+        (moveToXY + setSpeed), steps and reads the subscriptions. The calls are the
+        adapter's own (:meth:`_bind_calls`), sent by :meth:`_send` as :meth:`_move` sends
+        them, so the baseline is as cheap as the same calls get.
+        """
+        ids = self._placed
+        if self.api is libsumo:
+            _RemoteControl.pending = True
+        if ids:
+            x, y = zip(*map(self._get_position, ids), strict=True)
+            self._send(ids, x, y, map(self._get_angle, ids), map(self._get_speed, ids))
+        self._step()
+        self._time = self.api.simulation.getTime()
+        self._results = self.api.vehicle.getAllSubscriptionResults()
+        self._placed_columns = ([], None, None, None)  # read() reads them again
+
+    # -- pieces ---------------------------------------------------------------------
+
+    def _step(self) -> None:
+        """``simulationStep``: it processes (and so forgets) every move issued before it."""
+        self.api.simulationStep()
+        if self.api is libsumo:
+            _RemoteControl.pending = False
+
+    def _bind_calls(self) -> None:
+        """The per-vehicle calls of every step, bound once.
+
+        With libsumo these are the extension's own functions (``libsumo._libsumo``), which
+        the ``libsumo.vehicle`` methods only forward to through a Python frame each
+        (~0.3 us a call, two calls per learner per step); through TraCI, the API's.
+        """
+        raw = getattr(self.api, "_libsumo", None)
+        if raw is not None:
+            self._move_to_xy, self._set_speed = raw.vehicle_moveToXY, raw.vehicle_setSpeed
+            self._get_position, self._get_angle = raw.vehicle_getPosition, raw.vehicle_getAngle
+            self._get_speed = raw.vehicle_getSpeed
+        else:
+            v = self.api.vehicle
+            self._move_to_xy, self._set_speed = v.moveToXY, v.setSpeed
+            self._get_position, self._get_angle, self._get_speed = (
+                v.getPosition,
+                v.getAngle,
+                v.getSpeed,
+            )
+
+    def _move(self, ids, front, angle, speed, skip=frozenset()) -> None:
+        """moveToXY + setSpeed of each vehicle not in ``skip`` (SUMO's frame: front ``[n,
+        2]`` m, angle ``[n]`` degrees, speed ``[n]`` m/s)."""
+        if self.api is libsumo:
+            _RemoteControl.pending = True  # before the first move: it may fail half-way
+        ids = list(ids)
+        # plain floats in one conversion per array
+        cols = [
+            front[:, 0].tolist(),
+            front[:, 1].tolist(),
+            np.asarray(angle).tolist(),
+            np.asarray(speed).tolist(),
+        ]
+        if any(len(c) != len(ids) for c in cols):
+            raise ValueError(f"{len(ids)} ids for {[len(c) for c in cols]} values")
+        if skip:
+            keep = [k for k, vid in enumerate(ids) if vid not in skip]
+            ids = [ids[k] for k in keep]
+            cols = [[c[k] for k in keep] for c in cols]
+        self._send(ids, *cols)
+
+    def _send(self, ids: list[str], x, y, angle, speed) -> None:
+        """moveToXY + setSpeed of each of ``ids``, from iterables of plain floats in the
+        same order: the calls mapped in C (no Python loop), keepRoute passed by position
+        (SWIG's keyword parsing costs 0.15 us a call)."""
+        n = len(ids)
+        deque(
+            map(
+                self._move_to_xy,
+                ids,
+                repeat("", n),
+                repeat(-1, n),
+                x,
+                y,
+                angle,
+                repeat(FREE_PLACEMENT, n),
+            ),
+            0,
+        )
+        deque(map(self._set_speed, ids, speed), 0)
+
+    def _forget(self, vid: str) -> None:
+        """Drop what was read of a vehicle when it departed (it has left)."""
+        self._type.pop(vid, None)
+        self._size.pop(vid, None)
+
+    def _stay_of(self, vid: str) -> float | None:
+        """A vehicle's own ``bridge.stay`` param (s), else the scenario's, else None."""
+        text = self.api.vehicle.getParameter(vid, STAY_PARAM)
+        if not text:
+            return self.run.stay
+        try:
+            stay = float(text)
+        except ValueError:
+            stay = math.nan
+        if not (math.isfinite(stay) and stay > 0):
+            raise SumoError(f"vehicle '{vid}': {STAY_PARAM}={text!r} must be a number > 0")
+        return stay
+
+    def _vehicle_columns(self, ids: list[str]) -> tuple:
+        """``(ids, front [n, 2] m, angle [n] deg, speed [n] m/s)`` of vehicles, read by
+        getters.
+
+        Placed learners, sensed vehicles and parked learners have no subscription:
+        libsumo computes every subscription inside ``simulationStep`` (~1.5 us a vehicle
+        for these three variables, ~2 ms a step at N = 1000) and then converts the
+        results to dicts (~1.4 us a vehicle), while the three getters cost ~1.7 us a
+        vehicle in all. Each map runs in C; lists first, since ``fromiter`` over a list
+        costs less than over the getters' map (~10 us a step at N = 50). A vehicle SUMO
+        does not show gets ``INVALID_DOUBLE_VALUE``; one it does not know raises.
+        """
+        n = len(ids)
+        pos = list(map(self._get_position, ids))
+        front = np.fromiter(chain.from_iterable(pos), np.float64, 2 * n)
+        angle = np.fromiter(list(map(self._get_angle, ids)), np.float64, n)
+        speed = np.fromiter(list(map(self._get_speed, ids)), np.float64, n)
+        return ids, front.reshape(n, 2), angle, speed
+
+    def _read_placed(self) -> None:
+        """After a step: read the placed learners (:meth:`_vehicle_columns`).
+
+        A learner SUMO no longer knows (removed by its collision handling, or by someone
+        else's call) or no longer shows (not moved for a step) has left: it is dropped
+        from the placed, and the coupling frees its slot.
+        """
+        ids = self._placed
+        if not ids:
+            self._placed_columns = (ids, None, None, None)
+            return
+        try:
+            columns = self._vehicle_columns(ids)
+        except SUMO_ERRORS:
+            with _guard("reading the learners"):
+                columns = self._vehicle_columns(self._known(ids))
+        columns = _shown(*columns)
+        if columns[0] is not ids:  # (_shown returns the same list when it drops no one)
+            self._placed, self._ids = columns[0], None
+        self._placed_columns = columns
+
+    def _others(self) -> tuple:
+        """:meth:`_vehicle_columns` of the sensed vehicles and the parked learners.
+
+        One SUMO no longer knows (removed by someone else's call between steps; arrivals
+        were dropped in :meth:`advance`) is dropped; one SUMO hides stays registered
+        (:func:`_shown` leaves it out until it shows again).
+        """
+        ids = list(chain(self._sensed, self._parked))
+        try:
+            return self._vehicle_columns(ids)
+        except SUMO_ERRORS:
+            known = self._known(ids)
+            for vid in set(ids).difference(known):
+                self._sensed.pop(vid, None)
+                self._parked.pop(vid, None)
+                self._forget(vid)
+            return self._vehicle_columns(known)
+
+    def _known(self, ids: list[str]) -> list[str]:
+        """Those of ``ids`` SUMO still knows (one removed by someone else's call between
+        steps is not among the step's arrived; its getters raise)."""
+        known = []
+        for vid in ids:
+            try:
+                self.api.vehicle.getTypeID(vid)
+            except SUMO_ERRORS:
+                continue
+            known.append(vid)
+        return known
+
+    def _learner_ids(self) -> np.ndarray:
+        """The placed learners' ids, one array object while they stay the same (the loop
+        keys its slot lookup on that identity, as for the standalone world)."""
+        if self._ids is None:
+            self._ids = np.array(self._placed, dtype=object)
+            size = self._size
+            # rows, not columns: each a contiguous array, as the conversions take them
+            rows = np.array([size[i] for i in self._placed], np.float64).reshape(-1, 2)
+            self._ids_size = np.ascontiguousarray(rows.T)
+        return self._ids
+
+    def _bodies(
+        self, ids: list[str], columns: tuple, size, id_array: np.ndarray | None = None
+    ) -> Bodies:
+        """``ids`` (n >= 1) in model units.
+
+        Args:
+            columns: their front ``[n, 2]`` m, angle ``[n]`` deg, speed ``[n]`` m/s.
+            size: ``[2, n]`` lengths, widths (m) of ``ids``, or a dict id -> (length, width).
+            id_array: ``ids`` as an array, if at hand.
+        """
+        front, angle, speed = columns
+        if isinstance(size, dict):
+            size = np.array([size[i] for i in ids], dtype=np.float64).T
+        r, v, heading, length_u, width_u = sumo_to_model(
+            front, angle, speed, size[0], size[1], self.scale
+        )
+        if id_array is None:
+            id_array = np.array(ids, dtype=object)
+        return Bodies(id_array, r, v, heading, length_u, width_u)
+
+
+_GET_POS, _GET_ANGLE, _GET_SPEED = itemgetter(POS), itemgetter(ANGLE), itemgetter(SPEED)
+_EMPTY = Bodies.empty()  # no bodies (0-length arrays: nothing in them to change)
+
+
+def _columns(res: dict, ids: list[str]) -> tuple:
+    """``(ids, front [n, 2], angle [n], speed [n])`` of ``ids`` (n >= 1) from subscription
+    results (the persons').
+
+    Every per-body step runs in C (itemgetter, map, fromiter): no Python frame per body
+    (a generator building one row tuple each cost ~1.6x as much). itemgetter of one key
+    returns the row itself, not a tuple.
+    """
+    n = len(ids)
+    rows = (res[ids[0]],) if n == 1 else itemgetter(*ids)(res)
+    front = np.fromiter(chain.from_iterable(map(_GET_POS, rows)), np.float64, 2 * n)
+    angle = np.fromiter(map(_GET_ANGLE, rows), np.float64, n)
+    speed = np.fromiter(map(_GET_SPEED, rows), np.float64, n)
+    return ids, front.reshape(n, 2), angle, speed
+
+
+def _shown(ids: list[str], front, angle, speed) -> tuple:
+    """The bodies of ``(ids, front, angle, speed)`` SUMO shows now.
+
+    SUMO answers ``INVALID_DOUBLE_VALUE`` for a body it hides (one neither on the road,
+    nor parked, nor moved through TraCI this step: a car while it teleports, an
+    off-road car left alone), in its getters and subscriptions alike: such a body is
+    left out, never read at -2^30 m.
+    """
+    shown = front[:, 0] != libsumo.INVALID_DOUBLE_VALUE
+    if shown.all():
+        return ids, front, angle, speed
+    return (
+        [i for i, k in zip(ids, shown.tolist(), strict=True) if k],
+        front[shown],
+        angle[shown],
+        speed[shown],
+    )
+
+
+def _traci():
+    """The TraCI client (same API as libsumo), its exceptions added to SUMO_ERRORS."""
+    global SUMO_ERRORS
+    try:
+        import traci
+    except ImportError:
+        raise ConfigError("--gui needs the traci package (pip install traci)") from None
+    SUMO_ERRORS = tuple(dict.fromkeys(SUMO_ERRORS + (traci.TraCIException, traci.FatalTraCIError)))
+    return traci
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        return sock.getsockname()[1]
+
+
+def _gui_binary() -> str:
+    """The sumo-gui executable: the eclipse-sumo wheel's, else the one on PATH."""
+    try:
+        import sumo  # the eclipse-sumo wheel (also sets SUMO_HOME)
+
+        path = os.path.join(sumo.SUMO_HOME, "bin", "sumo-gui")
+        if os.access(path, os.X_OK):
+            return path
+    except ImportError:
+        pass
+    path = shutil.which("sumo-gui")
+    if path is None:
+        raise ConfigError("--gui needs sumo-gui (pip install eclipse-sumo, or put it on PATH)")
+    return path
+
+
+def _concat(a: Bodies, b: Bodies) -> Bodies:
+    if not len(a):
+        return b
+    return Bodies(
+        *(
+            np.concatenate((getattr(a, f), getattr(b, f)))
+            for f in ("ids", "r", "v", "heading", "length", "width")
+        )
+    )
+
+
+class _guard:
+    """Turns libsumo's exceptions into :class:`SumoError`, naming what was done."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, tb) -> bool:
+        if kind is not None and issubclass(kind, SUMO_ERRORS):
+            raise SumoError(f"SUMO failed while {self.what}: {error}") from None
+        return False

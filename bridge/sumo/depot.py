@@ -1,0 +1,219 @@
+"""The hidden depot: where learning vehicles depart, on any net, without the user's help.
+
+A vehicle that has never been on a lane crashes SUMO (FCD output, road queries; SUMO.md),
+so a learner must first depart onto a lane and be moved off-road one step later. No lane
+of the user's net will do: a learner departing there would share it with SUMO's traffic
+for a step. So the bridge gives SUMO, through its own command-line options, files the user
+never writes:
+
+- a second net file (SUMO accepts ``--net-file a.net.xml,b.net.xml``) with one 10 km edge
+  ``bridge.depot`` 1 km below both the net's boundary and the driving polygon, so no
+  free-moving vehicle is ever captured onto it;
+- an additional file defining the route ``bridge.depot`` on it;
+- copies of the route (and additional) files that define learners or a learning vType,
+  in which every learning vehicle, trip or flow departs on that route at rest
+  (``departPos="free"``, ``departSpeed="0"``) whatever routing it had, and draws no random
+  number from the streams SUMO's own traffic uses: ``speedFactor="1"`` (else SUMO draws it
+  from the vType's ``speedDev``, out of the stream every car's factor comes from), and the
+  learning vType follows IDM (Krauss dawdles, drawing from the lane's random stream at
+  every step, even with ``sigma="0"``, and lanes share 64 streams: one step on the depot
+  changed the time losses of SUMO cars elsewhere, measured). Neither matters to a
+  learner: the bridge sets its position and speed every step.
+
+Other files are passed on unchanged; in a copy, relative ``file`` attributes (detector
+outputs) are made absolute. Pure functions of the parsed scenario; nothing here imports
+libsumo.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from bridge.core.errors import ConfigError
+
+EDGE_ID = "bridge.depot"
+ROUTE_ID = "bridge.depot"
+DEPOT_LENGTH_M = 10_000.0  # 1,000+ learners (length + minGap 7.7 m each) depart in one step
+DEPOT_DISTANCE_M = 1_000.0  # below the net and the polygon
+LANE_OFFSET_M = 1.6  # the lane centre lies half a (3.2 m) lane right of the edge's axis
+VEHICLE_TAGS = ("vehicle", "trip", "flow")
+# a learner's own routing and departure, replaced by the depot's
+ROUTING_ATTRS = (
+    "route",
+    "from",
+    "to",
+    "via",
+    "fromJunction",
+    "toJunction",
+    "viaJunctions",
+    "fromTaz",
+    "toTaz",
+    "fromXY",
+    "toXY",
+    "viaXY",
+    "fromLonLat",
+    "toLonLat",
+    "viaLonLat",
+    "departEdge",
+    "arrivalEdge",
+    "departLane",
+    "departPos",
+    "departSpeed",
+    "departPosLat",
+    "arrivalLane",
+    "arrivalPos",
+    "arrivalSpeed",
+    "arrivalPosLat",
+    "speedFactor",
+)
+ROUTING_CHILDREN = ("route", "routeDistribution", "stop")
+# the learning vType's car-following model: one that draws no random numbers
+LEARNING_TYPE = (("carFollowModel", "IDM"),)
+DEPARTURE = (
+    ("route", ROUTE_ID),
+    ("departLane", "0"),
+    ("departPos", "free"),
+    ("departSpeed", "0"),
+    ("speedFactor", "1"),
+)
+
+
+def depot_y(boundary: tuple[float, float, float, float], polygon) -> float:
+    """The depot's axis (m): 1 km below the lowest of the net's boundary and the polygon."""
+    low = min([boundary[1]] + [y for _, y in polygon])
+    return low - DEPOT_DISTANCE_M
+
+
+def net_xml(location: dict[str, str], boundary, polygon) -> str:
+    """The depot's net file, in the user's net's coordinates (its ``<location>`` copied, so
+    SUMO combines both nets with the same offset and projection)."""
+    y = depot_y(boundary, polygon)
+    x0 = 0.5 * (boundary[0] + boundary[2]) - 0.5 * DEPOT_LENGTH_M
+    x1 = x0 + DEPOT_LENGTH_M
+    lane_y = y - LANE_OFFSET_M
+    loc = " ".join(f'{k}="{_esc(v)}"' for k, v in location.items())
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<!-- written by bridge (bridge/sumo/depot.py): learners depart here and are moved off-road -->
+<net version="1.20" junctionCornerDetail="5" limitTurnSpeed="5.50">
+    <location {loc}/>
+    <edge id="{EDGE_ID}" from="{EDGE_ID}.start" to="{EDGE_ID}.end" priority="-1">
+        <lane id="{EDGE_ID}_0" index="0" speed="13.89" length="{DEPOT_LENGTH_M:.2f}" \
+shape="{x0:.2f},{lane_y:.2f} {x1:.2f},{lane_y:.2f}"/>
+    </edge>
+    <junction id="{EDGE_ID}.end" type="dead_end" x="{x1:.2f}" y="{y:.2f}" \
+incLanes="{EDGE_ID}_0" intLanes="" shape="{x1:.2f},{y - 3.2:.2f} {x1:.2f},{y:.2f}"/>
+    <junction id="{EDGE_ID}.start" type="dead_end" x="{x0:.2f}" y="{y:.2f}" \
+incLanes="" intLanes="" shape="{x0:.2f},{y:.2f} {x0:.2f},{y - 3.2:.2f}"/>
+</net>
+"""
+
+
+ROUTE_XML = f"""<?xml version="1.0" encoding="UTF-8"?>
+<!-- written by bridge (bridge/sumo/depot.py): the learners' route -->
+<additional>
+    <route id="{ROUTE_ID}" edges="{EDGE_ID}"/>
+</additional>
+"""
+
+
+def _is_learner(el: ET.Element, learner_types: set[str]) -> bool:
+    return el.tag in VEHICLE_TAGS and el.get("type") in learner_types
+
+
+def _is_learning_type(el: ET.Element, learner_types: set[str]) -> bool:
+    return el.tag == "vType" and el.get("id") in learner_types
+
+
+def has_learners(root: ET.Element, learner_types: set[str]) -> bool:
+    """Whether a file defines learners or a learning vType (then it is copied)."""
+    return any(_is_learner(el, learner_types) for el in root) or any(
+        _is_learning_type(el, learner_types) for el in root.iter("vType")
+    )
+
+
+def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | None = None):
+    """A route or additional file's root in which every learner departs at rest on the
+    depot and every learning vType follows IDM.
+
+    A new root element holding the input's elements, which are changed in place (learning
+    vTypes, ``file`` attributes): give it a freshly parsed tree.
+
+    Args:
+        base: the original file's folder: relative ``file`` attributes are resolved
+            against it (the copy lives elsewhere).
+    """
+    out = ET.Element(root.tag, dict(root.attrib))
+    out.text, out.tail = root.text, root.tail
+    for el in root:
+        if base is not None:
+            for sub in el.iter():
+                f = sub.get("file")
+                if f and not Path(f).is_absolute():
+                    sub.set("file", str((base / f).resolve()))
+        # learning vTypes, also inside a vTypeDistribution
+        for vt in [v for v in el.iter("vType") if _is_learning_type(v, learner_types)]:
+            for k, v in LEARNING_TYPE:
+                vt.set(k, v)
+            for child in [c for c in vt if c.tag.startswith("carFollowing-")]:
+                vt.remove(child)
+        if _is_learner(el, learner_types):
+            attrs = {k: v for k, v in el.attrib.items() if k not in ROUTING_ATTRS}
+            tag = "vehicle" if el.tag == "trip" else el.tag
+            new = ET.SubElement(out, tag, {**attrs, **dict(DEPARTURE)})
+            new.text, new.tail = el.text, el.tail
+            for child in el:
+                if child.tag not in ROUTING_CHILDREN:
+                    new.append(child)
+        else:
+            out.append(el)
+    return out
+
+
+def sumo_options(scenario, folder: Path) -> list[str]:
+    """Write the depot's files into ``folder``; SUMO's options that load them with the
+    scenario (they replace the sumocfg's net, route and additional file lists).
+
+    Args:
+        scenario: a :class:`bridge.sumo.scenario.Scenario`.
+        folder: an existing folder that lives as long as the SUMO run (SUMO reads route
+            files as the simulation goes).
+    """
+    if EDGE_ID in scenario.net_edges:
+        raise ConfigError(
+            f"net-file {scenario.net_file}: has an edge '{EDGE_ID}', the id the "
+            "bridge keeps for its depot; rename it"
+        )
+    folder = Path(folder)
+    net = folder / "bridge.depot.net.xml"
+    net.write_text(net_xml(dict(scenario.net_location), scenario.net_boundary, scenario.polygon_m))
+    route = folder / "bridge.depot.add.xml"
+    route.write_text(ROUTE_XML)
+    types = set(scenario.learner_type_ids)
+
+    def copied(paths, kind):
+        files = []
+        for k, path in enumerate(paths):
+            root = ET.parse(path).getroot()
+            if has_learners(root, types):
+                target = folder / f"{kind}-{k}-{path.name}"
+                ET.ElementTree(rewrite_learners(root, types, path.parent)).write(
+                    target, encoding="UTF-8", xml_declaration=True
+                )
+                path = target
+            files.append(str(Path(path).resolve()))
+        return files
+
+    args = ["--net-file", ",".join((str(scenario.net_file.resolve()), str(net.resolve())))]
+    args += [
+        "--additional-files",
+        ",".join([str(route.resolve())] + copied(scenario.additional_files, "add")),
+    ]
+    routes = copied(scenario.route_files, "routes")
+    if routes:
+        args += ["--route-files", ",".join(routes)]
+    return args
+
+
+def _esc(text: str) -> str:
+    return text.replace("&", "&amp;").replace('"', "&quot;").replace("<", "&lt;")
