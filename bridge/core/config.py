@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass, field
 
 from bridge.core.errors import ConfigError
+from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH
 
 RECURRENCE_PATTERN = re.compile(r"^(elman|sync|settle-([1-9][0-9]*))$")
 
@@ -145,8 +146,8 @@ class WorldConfig:
     n: int = 50
     size: float = 5000.0
     polygon: tuple[tuple[float, float], ...] | None = None
-    car_length: float = 260.0
-    car_width: float = 140.0
+    car_length: float = PAPER_CAR_LENGTH
+    car_width: float = PAPER_CAR_WIDTH
     arrival_radius: float = 130.0
     spawn_clearance: float | None = None
 

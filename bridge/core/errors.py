@@ -12,6 +12,20 @@ class ConfigError(ValueError):
     """A configuration or usage error: reported as one line, exit status 2."""
 
 
+def checked(build, origin: str):
+    """``build()``, with any ConfigError (or a TypeError or ValueError a parser let
+    through) re-raised as one ConfigError that names ``origin`` first.
+
+    Args:
+        build: a callable of no arguments, e.g. ``lambda: ModelConfig(**values)``.
+        origin: where the values came from (``"--set eta"``, ``"spec: trial 3"``).
+    """
+    try:
+        return build()
+    except (ConfigError, TypeError, ValueError) as e:
+        raise ConfigError(f"{origin}: {e}") from None
+
+
 class ModelDiverged(RuntimeError):
     """The state turned NaN or infinite."""
 

@@ -210,8 +210,9 @@ def sumo_to_model(
 
 # -- lambda across worlds of other sizes ----------------------------------------------
 
-#: the paper's car length (MODEL.md), in its own model units
-PAPER_CAR_LENGTH = 260.0
+#: the paper's car (bridge/model/MODEL.md), length x width in its own model units: the
+#: standalone world's car, and the size lambda is given for (``lambda_units=paper``)
+PAPER_CAR_LENGTH, PAPER_CAR_WIDTH = 260.0, 140.0
 #: lambda^(1/3) (the distance where phi1 = 1) more than this factor off the car's length
 #: draws a warning: cars then pass far apart or overlap before they feel each other
 PASSING_DISTANCE_FACTOR = 4.0
