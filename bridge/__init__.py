@@ -8,22 +8,22 @@ scenario (its per-vehicle layouts: :func:`scenario_layout`) into a run configura
 either backend.
 """
 
-__version__ = "0.1.0"
-
-from bridge.core.config import (  # noqa: E402
-    ConfigError,
+from bridge.core.config import (
+    VERSION,
     ModelConfig,
     OutputConfig,
     PolicyConfig,
     RunConfig,
     WorldConfig,
 )
-from bridge.core.errors import ModelDiverged
-from bridge.sim.coupling import Coupling, StepRecord, kinematic_world  # noqa: E402
-from bridge.sim.layout import ON_ARRIVAL, Layout  # noqa: E402
-from bridge.sumo.scenario import load_scenario, scenario_layout  # noqa: E402
-from bridge.sumo.scenario import resolve as resolve_scenario  # noqa: E402
+from bridge.core.errors import ConfigError, ModelDiverged
+from bridge.sim.coupling import Coupling, StepRecord
+from bridge.sim.layout import ON_ARRIVAL, Layout
+from bridge.sim.standalone import kinematic_world
+from bridge.sumo.scenario import load_scenario, scenario_layout
+from bridge.sumo.scenario import resolve as resolve_scenario
 
+__version__ = VERSION
 __all__ = [
     "ConfigError",
     "Coupling",

@@ -15,6 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from bridge.analysis import encounters as E
+from bridge.analysis import fcd as F
 from bridge.analysis import runs as A
 from bridge.cli import main
 from bridge.core.errors import ConfigError
@@ -90,12 +91,12 @@ def sumo_fcd(tmp_path_factory) -> dict[str, Path]:
 
 
 def test_readers_agree_on_one_sumo_run(sumo_fcd):
-    frames = {k: A.read_fcd(p) for k, p in sumo_fcd.items() if k != "routes"}
+    frames = {k: F.read_fcd(p) for k, p in sumo_fcd.items() if k != "routes"}
     ref = frames["fcd.parquet"]
-    assert list(ref.columns) == list(A.FCD_COLUMNS)
+    assert list(ref.columns) == list(F.FCD_COLUMNS)
     assert len(ref) > 50 and set(ref["id"]) == {"v0", "v1", "v2"}
     for name, df in frames.items():
-        assert list(df.columns) == list(A.FCD_COLUMNS), name
+        assert list(df.columns) == list(F.FCD_COLUMNS), name
         assert df["id"].tolist() == ref["id"].tolist(), name
         assert df["type"].tolist() == ref["type"].tolist(), name
         np.testing.assert_array_equal(df["time"], ref["time"])
@@ -105,7 +106,7 @@ def test_readers_agree_on_one_sumo_run(sumo_fcd):
 
 
 def test_front_bumper_to_centre_by_vtype(sumo_fcd):
-    lengths = A.vtype_lengths(sumo_fcd["routes"])
+    lengths = F.vtype_lengths(sumo_fcd["routes"])
     # the file's vTypes and SUMO's built-in types (issue 12: lengths= knew only the first)
     assert lengths == {
         "car": 4.5,
@@ -116,9 +117,9 @@ def test_front_bumper_to_centre_by_vtype(sumo_fcd):
         "DEFAULT_TAXITYPE": 5.0,
         "DEFAULT_RAILTYPE": 135.0,
     }
-    front = A.read_fcd(sumo_fcd["fcd.parquet"])
-    centre = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
-    by_map = A.read_fcd(sumo_fcd["fcd.xml"], lengths={"car": 4.5, "bus": 12.0})
+    front = F.read_fcd(sumo_fcd["fcd.parquet"])
+    centre = F.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
+    by_map = F.read_fcd(sumo_fcd["fcd.xml"], lengths={"car": 4.5, "bus": 12.0})
     # every car drives along the straight edge a -> b, so its front bumper is half its
     # length ahead of its centre along (300, 100) / |(300, 100)|: the centre lies behind
     along = np.array([300.0, 100.0]) / np.hypot(300.0, 100.0)
@@ -128,7 +129,7 @@ def test_front_bumper_to_centre_by_vtype(sumo_fcd):
     assert (front.groupby("id")["x"].diff().dropna() >= 0).all()  # they drive a -> b
     np.testing.assert_allclose(by_map[["x", "y"]], centre[["x", "y"]], atol=0.01)
     with pytest.raises(ConfigError, match="bus"):
-        A.read_fcd(sumo_fcd["fcd.csv"], lengths={"car": 4.5})
+        F.read_fcd(sumo_fcd["fcd.csv"], lengths={"car": 4.5})
 
 
 def test_sumo_run_lengths_from_the_scenario_files(sumo_fcd, tmp_path):
@@ -143,26 +144,26 @@ def test_sumo_run_lengths_from_the_scenario_files(sumo_fcd, tmp_path):
         "scenario": str(cfg),
         "config": {"world": {"car_length": 260.0}},
     }
-    table = A.fcd_lengths(summary)
+    table = F.fcd_lengths(summary)
     assert table["car"] == 4.5 and table["bus"] == 12.0 and table["other"] == 5.2
-    fcd = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=table)
-    ref = A.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
+    fcd = F.read_fcd(sumo_fcd["fcd.parquet"], lengths=table)
+    ref = F.read_fcd(sumo_fcd["fcd.parquet"], lengths=sumo_fcd["routes"])
     np.testing.assert_allclose(fcd[["x", "y"]], ref[["x", "y"]])
     summary["scenario"] = str(tmp_path / "missing.sumocfg")
-    assert A.fcd_lengths(summary) == pytest.approx(5.2)
-    assert A.fcd_lengths({"config": {"world": {"car_length": 260.0}}}) == 260.0
+    assert F.fcd_lengths(summary) == pytest.approx(5.2)
+    assert F.fcd_lengths({"config": {"world": {"car_length": 260.0}}}) == 260.0
 
 
 def test_bad_fcd_inputs_raise_config_error(tmp_path):
     with pytest.raises(ConfigError, match="nope.parquet"):
-        A.read_fcd(tmp_path / "nope.parquet")
+        F.read_fcd(tmp_path / "nope.parquet")
     bad = tmp_path / "bad.parquet"
     bad.write_bytes(b"not parquet")
     with pytest.raises(ConfigError, match="bad.parquet"):
-        A.read_fcd(bad)
+        F.read_fcd(bad)
     with pytest.raises(ConfigError, match="unknown FCD format"):
         (tmp_path / "x.txt").write_text("x")
-        A.read_fcd(tmp_path / "x.txt")
+        F.read_fcd(tmp_path / "x.txt")
     with pytest.raises(ConfigError, match="no run folder"):
         A.read_run(tmp_path / "missing")
     assert main(["analyse", str(tmp_path / "missing")]) == 2
@@ -245,7 +246,7 @@ def test_read_run_fcd_centres_match_the_trace(small_run):
     np.testing.assert_allclose(fcd[["x", "y"]], tr[["x", "y"]], atol=1e-9)
     np.testing.assert_allclose(run.mean_loss[:, 0], tr.groupby("step")["H"].mean(), rtol=1e-12)
     # the raw fcd.parquet is front bumper + navigational degrees
-    raw = A.read_fcd(small_run / "fcd.parquet")
+    raw = F.read_fcd(small_run / "fcd.parquet")
     raw = raw[raw["time"] < 60].sort_values(["time", "id"]).reset_index(drop=True)
     # computed here, not with bridge.core.units: 130 ahead along the heading; the angle
     # clockwise from north in degrees, in [0, 360)

@@ -5,7 +5,6 @@ import shutil
 import subprocess
 import sys
 import sysconfig
-
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +13,7 @@ from conftest import imported_by_default_runs, random_input
 
 from bridge.core import jit as aot
 from bridge.core.config import ModelConfig
-from bridge.model import metrics
+from bridge.model import contacts, metrics
 from bridge.model.learner import StepInput, step_arrays
 from bridge.model.neighbours import NeighbourList
 
@@ -72,6 +71,7 @@ def test_the_deferred_njit_functions_become_numba_dispatchers():
     from numba.core.registry import CPUDispatcher
 
     from bridge.core import units
+    from bridge.model import equations as E
     from bridge.model import kernels, neighbours
 
     aot.load()
@@ -79,9 +79,9 @@ def test_the_deferred_njit_functions_become_numba_dispatchers():
     for f in (
         kernels.step_serial,
         kernels._blocks,
-        kernels.pair,
-        metrics._contacts,
-        metrics._tally,
+        E.pair,
+        contacts._contacts,
+        contacts._tally,
         neighbours.build_csr,
         units._model_to_sumo,
     ):
@@ -165,11 +165,11 @@ def test_the_built_contacts_are_the_jit_contacts_for_any_input_types(jit_only):
             ),
             (np.asfortranarray(c), h[::1], lengths, widths, None, False),
         ]
-    built = [metrics.contacts(*a) for a in calls]
+    built = [contacts.contacts(*a) for a in calls]
     assert len(built[0][0]) > 3 and len(built[3][0]) > 3
     jit_only()
     for a, got in zip(calls, built, strict=True):
-        want = metrics.contacts(*a)
+        want = contacts.contacts(*a)
         assert np.array_equal(got[0], want[0]) and got[1:] == want[1:]
 
 
@@ -236,11 +236,11 @@ def test_the_built_loop_kernels_are_the_jit_ones():
     metrics._column_means(loss, want)
     assert np.array_equal(got, want)
     lengths, widths = rng.uniform(3, 6, n), rng.uniform(1, 3, n)
-    assert built.max_diagonal(lengths, widths) == metrics._max_diagonal(lengths, widths)
-    pairs = metrics._sorted_pairs(rng.integers(0, n, (60, 2)))
-    before = metrics._sorted_pairs(np.concatenate([pairs[::3], rng.integers(0, n, (9, 2))]))
+    assert built.max_diagonal(lengths, widths) == contacts._max_diagonal(lengths, widths)
+    pairs = contacts._sorted_pairs(rng.integers(0, n, (60, 2)))
+    before = contacts._sorted_pairs(np.concatenate([pairs[::3], rng.integers(0, n, (9, 2))]))
     learner = rng.random(n) < 0.6
-    assert built.tally(pairs, before, learner) == metrics._tally(pairs, before, learner)
+    assert built.tally(pairs, before, learner) == contacts._tally(pairs, before, learner)
     from bridge.core import units
 
     r, v, h = rng.normal(size=(n, 2)) * 1e3, rng.normal(size=(n, 2)), rng.normal(size=(n, 2))

@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+import bridge.experiments.bench as bench
 from bridge.cli import main
 from bridge.experiments.bench import PEAK_MEMORY, Case, cases_for, interleaved, run_bench
 
@@ -47,8 +48,6 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
 
 
 def test_beyond_the_exact_limit_only_the_cut_off_paths_run(monkeypatch):
-    import bridge.experiments.bench as bench
-
     monkeypatch.setattr(bench, "EXACT_MAX_N", 4)
     monkeypatch.setattr(bench, "BASELINE_MAX_N", 4)
     monkeypatch.setattr(bench, "sumo_cases", lambda n, stack: [])
@@ -77,8 +76,6 @@ def test_bench_n_is_validated_before_anything_runs(tmp_path, capsys, n, message)
 
 
 def test_the_first_run_rows_time_two_fresh_runs_and_their_difference():
-    import bridge.experiments.bench as bench
-
     rows = bench.first_run_rows(steps=5)
     assert [r["case"] for r in rows] == [bench.FIRST_RUN, bench.SECOND_RUN]
     assert all(r["wall_s"] > 0.3 for r in rows)  # a python that imports bridge, SUMO

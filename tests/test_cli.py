@@ -1,13 +1,20 @@
+import argparse
 import json
+import re
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from conftest import imported_by_default_runs
 
-from bridge.cli import main
+from bridge.cli import HANDLERS, build_parser, handler, main
+from bridge.core.errors import ConfigError
+from bridge.experiments.flags import COMMANDS, HelpFormatter, parse_command
 from bridge.sim.recording import FCD_SCHEMA, TRACE_SCHEMA
 
 SMALL = ["--n", "8", "--size", "2000", "--quiet"]
@@ -52,8 +59,6 @@ def test_outputs_and_their_schemas(tmp_path):
 
 
 def test_spawn_clearance_flag_keeps_every_spawn_pair_that_far_apart(tmp_path):
-    import pandas as pd
-
     out = tmp_path / "r"
     assert (
         run(
@@ -235,9 +240,6 @@ def test_refuses_to_overwrite_another_run(tmp_path):
 
 
 def test_interrupt_keeps_outputs_and_resumes_to_the_unbroken_run(tmp_path):
-    import signal
-    import time
-
     part, full = tmp_path / "part", tmp_path / "full"
     args = ["--n", "8", "--size", "2000", "--seed", "9", "--quiet"]
     p = subprocess.Popen(
@@ -340,3 +342,165 @@ def test_an_unsupported_checkpoint_version_is_a_usage_error(checkpoint, capsys, 
         "unsupported checkpoint version 99"
     ]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint-10.npz"]
+
+
+# -- the command line as a new user meets it ---------------------------------------------
+
+
+def parsers() -> list[argparse.ArgumentParser]:
+    """``bridge``'s parser and every subcommand's."""
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return [parser, *sub.choices.values()]
+
+
+def help_text(command: str) -> str:
+    return subprocess.run(
+        [sys.executable, "-m", "bridge", command, "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+
+
+def test_every_command_has_a_handler_imported_when_it_runs(tmp_path):
+    assert list(HANDLERS) == list(COMMANDS)
+    for command in HANDLERS:
+        assert callable(handler(command)), command
+    # a run imports its own body only: none of the analysis' or the sweeps' libraries
+    heavy = ["pandas", "ray", "matplotlib", "optuna", "bridge.experiments.sweep"]
+    assert imported_by_default_runs(tmp_path, heavy) == [False] * len(heavy)
+
+
+def test_no_option_is_taken_by_an_abbreviation(capsys):
+    assert all(not p.allow_abbrev for p in parsers())
+    with pytest.raises(SystemExit) as stop:
+        main(["kinematic", "--step", "100", "--quiet"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unrecognized arguments: --step 100" in err[0]
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_every_option_has_a_help_with_its_default_at_most_once(command):
+    text = " ".join(help_text(command).split())
+    assert "(default: None)" not in text and "(default: [])" not in text
+    p = next(q for q in parsers() if q.prog == f"bridge {command}")
+    formatter = HelpFormatter(p.prog)
+    for action in p._actions:
+        if not action.option_strings or action.dest == "help":
+            continue
+        assert action.help and action.help != argparse.SUPPRESS, action.dest
+        shown = formatter._expand_help(action)
+        written = action.help % {**vars(action), "prog": p.prog}
+        # the formatter adds one default to a help that says none itself, or nothing
+        assert shown == written or ("default" not in written and shown.count("default") == 1)
+        assert "(default: None)" not in shown, shown
+
+
+def test_analyse_says_where_its_outputs_go():
+    text = " ".join(help_text("analyse").split())
+    assert "default: <run>/analysis for a run folder, <name>-analysis beside an FCD file" in text
+
+
+def strict_json(text: str):
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_a_run_of_no_steps_shows_and_writes_no_inf_or_nan(tmp_path, capsys):
+    out = tmp_path / "zero"
+    assert main(["kinematic", "--n", "8", "--size", "2000", "--steps", "0", "--out", str(out)]) == 0
+    shown = capsys.readouterr().out
+    assert "status: completed" in shown
+    assert not re.search(r"\b(nan|inf)\b", shown, re.IGNORECASE), shown
+    s = strict_json((out / "summary.json").read_text())
+    assert s["steps_done"] == 0 and s["steps_per_s"] == 0
+
+
+def test_evaluate_shows_the_comparison_metrics_on_screen(tmp_path, capsys):
+    args = ["kinematic", "--n", "8", "--size", "2000", "--steps", "30"]
+    assert main([*args, "--out", str(tmp_path / "plain")]) == 0
+    assert "near-miss" not in capsys.readouterr().out
+    assert main([*args, "--evaluate", "--out", str(tmp_path / "evaluated")]) == 0
+    shown = capsys.readouterr().out
+    for row in ("near-miss pair-steps / 1000 car-steps", "trip-time ratio", "deadlocked bodies"):
+        assert row in shown, shown
+
+
+# -- --set: one grammar, an option given once --------------------------------------------
+
+
+def test_set_items_give_the_same_run_as_the_variant(tmp_path):
+    common = ["--n", "8", "--size", "2000", "--steps", "40", "--quiet"]
+    a, b = tmp_path / "set", tmp_path / "variant"
+    items = ["--set", "lambda1=3e7", "--set", "lambda2=3e7"]
+    items += ["--inputs", "log1p", "--grad-clip", "1"]
+    assert main(["kinematic", *common, *items, "--out", str(a)]) == 0
+    assert main(["kinematic", *common, "--variant", "stabilised", "--out", str(b)]) == 0
+    assert pq.read_table(a / "trace.parquet").equals(pq.read_table(b / "trace.parquet"))
+    ca, cb = (json.loads((d / "summary.json").read_text())["config"] for d in (a, b))
+    assert ca["model"] == cb["model"]
+
+
+@pytest.mark.parametrize(
+    "flag, item",
+    [
+        (["--lambda1", "3e7"], "lambda1=3e7"),
+        (["--grad-clip", "1"], "grad_clip=1"),
+        (["--order", "0"], "order=0"),
+        (["--recurrence", "settle-2"], "recurrence=settle-2"),
+        (["--arrival-radius", "100"], "arrival_radius=100"),
+        (["--spawn-clearance", "300"], "spawn_clearance=300"),
+        (["--policy", "orca"], "policy=orca"),
+        (["--variant", "stabilised"], "variant=stabilised"),
+    ],
+)
+def test_every_standalone_set_key_is_its_flag(flag, item):
+    by_flag, by_set = parse_command("kinematic", flag), parse_command("kinematic", ["--set", item])
+    assert by_flag.config == by_set.config and by_flag.variant == by_set.variant
+
+
+def test_set_takes_policy_parameters_and_model_keys_without_a_flag():
+    o = parse_command(
+        "kinematic", ["--policy", "orca", "--set", "orca.time_horizon=50", "--set", "skin=50"]
+    )
+    assert o.config.policy.params == (("orca.time_horizon", 50.0),)
+    assert o.config.model.skin == 50.0
+
+
+@pytest.mark.parametrize("key", ["stay", "preset", "lambda_units"])
+def test_set_refuses_a_scenario_key_in_one_line(key, tmp_path, capsys):
+    out = tmp_path / "x"
+    assert main(["kinematic", "--set", f"{key}=1", "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"bridge kinematic: error: --set {key}: only a scenario's run takes it"]
+    assert not out.exists()
+
+
+def test_a_key_given_as_a_flag_and_a_set_item_is_refused():
+    with pytest.raises(ConfigError, match="--set lambda1: --lambda1 gives it too"):
+        parse_command("kinematic", ["--lambda1", "3e7", "--set", "lambda1=3e7"])
+
+
+def test_a_given_option_counts_whatever_its_value(tmp_path, capsys):
+    """An option written with its default value is given: a variant it contradicts
+    refuses it, and a scenario takes the written --steps and --seed."""
+    out = tmp_path / "x"
+    for given in (["--lambda1", "1e6"], ["--set", "lambda1=1e6"]):
+        argv = ["kinematic", "--variant", "stabilised", *given, "--quiet", "--out", str(out)]
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [
+            "bridge kinematic: error: lambda1 = 1000000.0 contradicts --variant stabilised "
+            "(lambda1 = 30000000.0)"
+        ]
+    assert parse_command("kinematic", ["--variant", "stabilised", "--lambda1", "3e7"]).config
+    cfg = ["--scenario", "scenarios/head-on.sumocfg"]
+    assert parse_command("kinematic", cfg).steps is None
+    written = parse_command("kinematic", [*cfg, "--steps", "10000", "--seed", "0"])
+    assert (written.steps, written.seed) == (10000, 0)
+    with pytest.raises(ConfigError, match="--policy cannot be combined with --scenario"):
+        parse_command("kinematic", [*cfg, "--policy", "learned"])

@@ -16,8 +16,11 @@ from conftest import kill_after_finished
 from bridge.cli import main
 from bridge.core.config import ModelConfig, PolicyConfig
 from bridge.core.errors import ConfigError
+from bridge.core.variants import VARIANTS
 from bridge.experiments import compare
 from bridge.policies.base import CRUISE
+from bridge.sim.presets import get_preset
+from bridge.sim.standalone import kinematic_world
 
 STEPS = 150
 GRID = [
@@ -92,8 +95,6 @@ def test_a_trial_is_a_kinematic_command_line():
     assert k["variant"] == "stabilised" and "policy" not in k
     assert k["preset"] == "head-on" and k["on_arrival"] == "leave" and k["seed"] == 3
     # twice the free-flow time of the longer trip, measured on the preset's own layout
-    from bridge.sim.presets import get_preset
-
     assert k["steps"] == twice_free_flow(get_preset("head-on").place(ModelConfig(), 3)[0])
     k = compare.Trial("orca", "polygon", 0, steps=77).keys()
     assert k["policy"] == "orca" and "preset" not in k and k["steps"] == 77
@@ -176,10 +177,6 @@ def test_a_row_equals_the_individual_run(grid, tmp_path, policy, scenario, seed,
 def test_a_leaving_preset_row_equals_an_in_process_run_of_its_layout(leaving, policy):
     """head-on with every car leaving at its goal, built here from the preset's layout
     (not from compare's command line) and run in this process for its own length."""
-    from bridge.core.variants import VARIANTS
-    from bridge.sim.coupling import kinematic_world
-    from bridge.sim.presets import get_preset
-
     model = VARIANTS["stabilised"].apply(ModelConfig()) if policy == "stabilised" else ModelConfig()
     p = get_preset("head-on")
     layout, _ = p.place(model, 0)

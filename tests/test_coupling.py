@@ -3,8 +3,10 @@ import pytest
 
 from bridge import ModelDiverged, RunConfig, WorldConfig, kinematic_world
 from bridge.core.config import ModelConfig
+from bridge.sim import checkpoint
 from bridge.sim.backend import Bodies, KinematicBackend
-from bridge.sim.coupling import Coupling, resume_kinematic
+from bridge.sim.coupling import Coupling
+from bridge.sim.standalone import resume_kinematic
 
 
 def test_single_particle_drives_straight_to_its_destination_at_the_optimum():
@@ -131,8 +133,8 @@ def test_no_array_that_someone_holds_is_written_again(tmp_path):
     sim = kinematic_world(cfg)
     run(sim, 9, lend_at=(1, 4))
     sim.checkpoint(tmp_path / "checkpoint.npz")
-    arrays, meta, _ = Coupling.load_state(tmp_path / "checkpoint.npz")
-    state = Coupling.restored_state(arrays, meta, cfg)
+    arrays, meta, _ = checkpoint.load_state(tmp_path / "checkpoint.npz")
+    state = checkpoint.restored_state(arrays, meta, cfg)
     keep(state["population"].W, state["population"].b, state["population"].h)
     w = cfg.world
     backend = KinematicBackend([], w.car_length, w.car_width, cfg.model.eps, frame=state["step"])

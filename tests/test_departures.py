@@ -11,7 +11,7 @@ import pytest
 from test_scenario import copy_scenario
 
 from bridge.cli import main
-from bridge.sumo.scenario import Departures, load_scenario
+from bridge.sumo.scenario import load_scenario, scenario_departures
 
 VEHICLE = (
     '<vehicle id="{id}" type="autonomous" route="depot" depart="{depart}" '
@@ -168,7 +168,7 @@ MEASURED = [
 
 def entries(cfg: Path, steps: int = 100) -> list[tuple[int, str]]:
     """``(first step, id)`` of every learner of ``cfg`` entering before ``steps``."""
-    d = Departures.of(load_scenario(cfg))
+    d = scenario_departures(load_scenario(cfg))
     return [(k, i) for k in range(steps) for i, _ in d.due(k)]
 
 

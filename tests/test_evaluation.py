@@ -6,10 +6,10 @@ import numpy as np
 
 from bridge.core.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.policies.base import CRUISE
-from bridge.sim.coupling import kinematic_world
 from bridge.sim.evaluation import DEADLOCK_STEPS, TTC_THRESHOLD, time_to_contact
 from bridge.sim.layout import Layout
 from bridge.sim.presets import get_preset
+from bridge.sim.standalone import kinematic_world
 
 
 def test_time_to_contact_by_hand():

@@ -7,13 +7,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from bridge.analysis import fcd
 from bridge.analysis import runs as A
 from bridge.cli import main
 from bridge.core.errors import ConfigError
+from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH
+from bridge.sumo import files
 
 BIN = Path(sys.executable).parent
 
@@ -269,6 +270,9 @@ def test_analyse_reads_plain_sumo_fcd_in_metres_with_each_types_size(town, capsy
     assert "persons in the FCD" in capsys.readouterr().out
 
 
-def test_the_readers_still_live_in_the_analysis_module():
-    assert A.read_fcd is fcd.read_fcd and A.FCD_COLUMNS == fcd.FCD_COLUMNS
-    assert isinstance(pd.DataFrame(columns=list(A.FCD_COLUMNS)), pd.DataFrame)
+def test_the_default_sizes_are_the_single_definitions():
+    """SUMO's passenger car (held to SUMO's own above) is the one of bridge.sumo.files, the
+    standalone car the paper's of bridge.core.units."""
+    car = (files.PASSENGER_LENGTH_M, files.PASSENGER_WIDTH_M)
+    assert fcd.VCLASS_SIZES["passenger"] == fcd.BUILTIN_TYPES["DEFAULT_VEHTYPE"] == car
+    assert (fcd.DEFAULT_LENGTH, fcd.DEFAULT_WIDTH) == (PAPER_CAR_LENGTH, PAPER_CAR_WIDTH)

@@ -39,18 +39,18 @@ def states():
 
 @pytest.fixture
 def drawn(monkeypatch):
-    """The figures as drawn: each figure handed to ``_save`` is kept open here."""
+    """The figures as drawn: each figure handed to ``save`` is kept open here."""
     figures = []
-    save = F._save
+    save = F.save
 
     def keep(fig, path):
         figures.append(fig)
         fig.savefig(path, dpi=F.DPI)
         return Path(path)
 
-    monkeypatch.setattr(F, "_save", keep)
+    monkeypatch.setattr(F, "save", keep)
     yield figures
-    monkeypatch.setattr(F, "_save", save)
+    monkeypatch.setattr(F, "save", save)
     for fig in figures:
         F.plt.close(fig)
 
@@ -68,7 +68,7 @@ def test_loss_figure(tmp_path):
     h = 0.8 * np.exp(-t / 100.0) + 0.65 + 0.01 * np.sin(t / 30.0) + 0.002 * rng.normal(size=1500)
     p = F.loss_figure(np.stack((h, h, 0 * h, 0 * h), 1), tmp_path / "loss.png")
     _png(p, (1100, 750))
-    assert abs(A.fit_decay(h)[1] - 100.0) < 10.0
+    assert abs(A.decay_curve(h)[1] - 100.0) < 10.0
 
 
 def test_loss_figure_plots_the_mean_loss_h_and_its_fit(tmp_path, drawn):

@@ -2,6 +2,7 @@
 Xvfb is not installed), the destinations drawn, a screenshot read back pixel by pixel, and
 the no-display error."""
 
+import dataclasses
 import os
 import select
 import shutil
@@ -14,9 +15,13 @@ import pytest
 from PIL import Image
 
 from bridge.cli import main
+from bridge.core.config import ModelConfig
+from bridge.sim import presets as P
+from bridge.sim.backend import KinematicBackend
 from bridge.sim.coupling import Coupling
-from bridge.sumo.backend import DEST_SHAPE_PREFIX, SumoBackend
+from bridge.sumo.backend import SumoBackend
 from bridge.sumo.scenario import load_scenario, resolve
+from bridge.sumo.view import DEST_SHAPE_PREFIX
 
 ROOT = Path(__file__).resolve().parents[1]
 THREE_WAY = ROOT / "scenarios" / "three-way.sumocfg"
@@ -131,12 +136,6 @@ def test_gui_shows_destinations_and_takes_a_screenshot(tmp_path, display, monkey
 def test_the_destination_hook_follows_arrivals():
     """``Coupling(on_destinations=f)``: f(ids, dest) once at the spawn and after each
     arrival's redraw (no call on steps where nothing changed)."""
-    import dataclasses
-
-    from bridge.core.config import ModelConfig
-    from bridge.sim import presets as P
-    from bridge.sim.backend import KinematicBackend
-
     p = P.get_preset("alone")
     config = p.config(ModelConfig(), steps=STEPS_HOOK)
     world = dataclasses.replace(config.world, arrival_radius=1400.0)  # arrive soon

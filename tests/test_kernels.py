@@ -287,6 +287,7 @@ def test_kernel_below_the_distance_floor_equals_autograd(mode):
 
 # -- each compiled equation against the reference function it mirrors -------------------
 
+from bridge.model import equations as E  # noqa: E402
 from bridge.model import kernels as K  # noqa: E402
 from bridge.model import kinematics, learner, network  # noqa: E402
 
@@ -310,9 +311,9 @@ def _close(a, b, rtol=1e-12):
 
 
 def _assert_pair_matches_autograd(dr, dv, extent):
-    """K.pair (floor 1e-3) on each row of dr, dv ``[p, 2]`` against
+    """E.pair (floor 1e-3) on each row of dr, dv ``[p, 2]`` against
     invariants.pair_kernel and its autograd gradients."""
-    got = np.array([K.pair(*a, *b, 1e-6, extent, 1e-3) for a, b in zip(dr, dv, strict=True)])
+    got = np.array([E.pair(*a, *b, 1e-6, extent, 1e-3) for a, b in zip(dr, dv, strict=True)])
     tdr, tdv = _t(dr, True), _t(dv, True)
     p1, p2 = invariants.pair_kernel(tdr, tdv, 1e-3, extent)
     _close(got[:, 0], p1.detach())
@@ -353,7 +354,7 @@ def test_equation_destination_inputs():
     rng = np.random.default_rng(RNG_SEED + 1)
     to, v = rng.normal(0, 300, (30, 2)), rng.normal(0, 0.5, (30, 2))
     to[:3] *= 1e-7  # on the destination, within the floor
-    got = np.array([K.destination_inputs(*a, *b, 1e-6) for a, b in zip(to, v, strict=True)])
+    got = np.array([E.destination_inputs(*a, *b, 1e-6) for a, b in zip(to, v, strict=True)])
     phi3, phi4 = invariants.destination_terms(_t(to), _t(v), _t(np.zeros_like(to)), 1e-3)
     _close(got[:, 0], phi3)
     _close(got[:, 1], phi4)
@@ -362,7 +363,7 @@ def test_equation_destination_inputs():
 def test_equation_log_input():
     x = np.array([[0.0, -0.0, 1.0, 2.0], [1e-300, -3.5, 5.0, 6.0], [1e4, -1e15, 0.0, 0.0]])
     ref = network.transform_inputs(_t(x), "log1p")[:, :2].numpy()
-    _close([[K.log_input(a) for a in row[:2]] for row in x], ref, rtol=1e-15)
+    _close([[E.log_input(a) for a in row[:2]] for row in x], ref, rtol=1e-15)
 
 
 @pytest.mark.parametrize("speed_floor", [0.5, 0.3, 0.0])
@@ -375,12 +376,12 @@ def test_equation_velocity_activation_and_its_backward(speed_floor):
     a = rng.uniform(0, 2 * np.pi, 40)
     hd = np.stack((np.cos(a), np.sin(a)), 1)
     g_u = rng.normal(0, 1, (40, 2))
-    got = [K.velocity(*w[i], *hd[i], 1.3, sf, sk) for i in range(40)]
+    got = [E.velocity(*w[i], *hd[i], 1.3, sf, sk) for i in range(40)]
     tw = _t(w, True)
     u = network.velocity_activation(tw, _t(hd), 1.3, speed_floor)
     _close([g[:2] for g in got], u.detach())
     (ref_gw,) = _grad((u * _t(g_u)).sum(-1), tw)
-    back = [K.velocity_backward(*g_u[i], *hd[i], *got[i][2:], 1.3, sf, sk) for i in range(40)]
+    back = [E.velocity_backward(*g_u[i], *hd[i], *got[i][2:], 1.3, sf, sk) for i in range(40)]
     _close(back, ref_gw, rtol=1e-10)
     assert back[0] == back[1] == (0.0, 0.0)
 
@@ -391,9 +392,9 @@ def test_equation_kinematics():
     vn[:2] = 0.0  # at rest: the previous heading is kept
     prev = rng.normal(0, 1, (20, 2))
     prev /= np.hypot(*prev.T)[:, None]
-    moved = [[K.trapezoid(r[i, k], v[i, k], vn[i, k], 0.7) for k in range(2)] for i in range(20)]
+    moved = [[E.trapezoid(r[i, k], v[i, k], vn[i, k], 0.7) for k in range(2)] for i in range(20)]
     _close(moved, kinematics.integrate(_t(r), _t(v), _t(vn), 0.7), rtol=1e-15)
-    head = [K.heading(*vn[i], *prev[i]) for i in range(20)]
+    head = [E.heading(*vn[i], *prev[i]) for i in range(20)]
     _close(head, kinematics.heading_of(_t(vn), _t(prev)), rtol=1e-15)
 
 
@@ -421,7 +422,7 @@ def test_equation_phi0_and_its_gradient():
         phi0 = learner.loss_terms(tu, s, cfg)[:, 1]
         g_r, g_u = _grad(phi0, tr, tu)
         rho = r + 0.5 * cfg.eps * (v + u)
-        got = K.phi0_terms(*u[0], *(rho - dest)[0], cfg.v_max, cfg.distance_floor**2)
+        got = E.phi0_terms(*u[0], *(rho - dest)[0], cfg.v_max, cfg.distance_floor**2)
         _close(got[0], phi0.detach()[0])
         _close(got[3:], g_r[0], rtol=1e-10)
         _close(np.array(got[1:3]) + 0.5 * cfg.eps * np.array(got[3:]), g_u[0], rtol=1e-10)
@@ -482,7 +483,7 @@ def test_equation_input_and_loss_sums(cutoff, extent):
     net, lrn, bod, nbr, model = _kernel_args(s, cfg, nl)
     n = len(s.r)
     got = np.empty((n, 8))
-    K.input_sums(0, n, lrn, bod, nbr, model, got)
+    E.input_sums(0, n, lrn, bod, nbr, model, got)
     br, bv = np.concatenate((s.r, s.sensed_r)), np.concatenate((s.v, s.sensed_v))
     ref = invariants.all_pairs(_t(s.r), _t(s.v), _t(br), _t(bv), 1e-3, cutoff, extent)
     _close(got[:, 0], ref[0])
@@ -490,7 +491,7 @@ def test_equation_input_and_loss_sums(cutoff, extent):
     # the loss's sums at some (rho, u) over the others' first-order estimates
     rng = np.random.default_rng(42)
     rho, u = s.r + rng.normal(0, 1, (n, 2)), rng.normal(0, 0.5, (n, 2))
-    K.loss_sums(0, n, rho, u, bod, nbr, model, got)
+    E.loss_sums(0, n, rho, u, bod, nbr, model, got)
     trho, tu = _t(rho, True), _t(u, True)
     p1, p2 = invariants.all_pairs(trho, tu, _t(br + bv), _t(bv), 1e-3, cutoff, extent)
     _close(got[:, 0], p1.detach())
@@ -660,8 +661,8 @@ def test_helpers_are_compiled_once_whatever_the_mode_and_the_block():
         K._senders,
         K._particles,
         K._forward,
-        K.input_sums,
-        K.loss_sums,
+        E.input_sums,
+        E.loss_sums,
         K._rank_one_update,
         K._settle_update,
     ):

@@ -5,8 +5,8 @@ import pytest
 
 from bridge.core.config import PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
-from bridge.sim.coupling import kinematic_world
 from bridge.sim.layout import Layout
+from bridge.sim.standalone import kinematic_world
 
 R = np.array([[0.0, 0.0], [1000.0, 0.0]])
 H = np.array([[1.0, 0.0], [-1.0, 0.0]])

@@ -3,17 +3,8 @@ import math
 
 import numpy as np
 
-from bridge.model.metrics import (
-    PERSON_PREFIX,
-    CollisionCounter,
-    ExactSum,
-    RunMetrics,
-    contacts,
-    exponential,
-    fit_decay,
-    fit_tau,
-    rectangles_overlap,
-)
+from bridge.model.contacts import PERSON_PREFIX, CollisionCounter, contacts, rectangles_overlap
+from bridge.model.metrics import ExactSum, RunMetrics, exponential, fit_decay, fit_tau
 
 E = np.array([[1.0, 0.0]])
 N = np.array([[0.0, 1.0]])

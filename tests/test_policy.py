@@ -13,13 +13,14 @@ from bridge.core.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
 from bridge.core.variants import get_variant
 from bridge.core.world import Polygon, SpawnGrid, draw_heading, draw_spawn
-from bridge.model.metrics import RunMetrics, rectangles_overlap
+from bridge.model.contacts import rectangles_overlap
+from bridge.model.metrics import RunMetrics
 from bridge.policies import registry as P
 from bridge.policies.base import CRUISE, TOP_SPEED, PolicyInput
 from bridge.policies.learned import LearnedPolicy
-from bridge.sim.benchmarks import BENCHMARKS
-from bridge.sim.coupling import Coupling, kinematic_world, make_streams
-from bridge.sim.presets import get_preset
+from bridge.sim.coupling import Coupling, make_streams
+from bridge.sim.presets import BENCHMARKS, get_preset
+from bridge.sim.standalone import kinematic_world
 
 BASELINES = ["straight", "orca", "collision-free-speed"]
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pandas as pd
@@ -13,10 +15,13 @@ from bridge.analysis import runs as A
 from bridge.cli import main
 from bridge.core.config import ModelConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
+from bridge.experiments import presets as XP
 from bridge.model.network import init_parameters
+from bridge.sim import benchmarks
 from bridge.sim import presets as P
-from bridge.sim.coupling import kinematic_world, make_streams
+from bridge.sim.coupling import make_streams
 from bridge.sim.layout import InitialPlacement
+from bridge.sim.standalone import kinematic_world
 
 
 @pytest.mark.parametrize("name", ["alone", "head-on", "three-way"])
@@ -100,8 +105,8 @@ def test_mirror_network_mirrors_the_motion():
     flip = np.array([1.0, -1.0])
     Wm, bm = P.mirror_network(W, b)
     cfg = RunConfig(world=WorldConfig(n=2), steps=250, seed=0)
-    a, _ = P.simulate(cfg, InitialPlacement(r, heading, dest, W, b))
-    m, _ = P.simulate(cfg, InitialPlacement(r * flip, heading * flip, dest * flip, Wm, bm))
+    a, _ = XP.simulate(cfg, InitialPlacement(r, heading, dest, W, b))
+    m, _ = XP.simulate(cfg, InitialPlacement(r * flip, heading * flip, dest * flip, Wm, bm))
     np.testing.assert_allclose(m[["x", "y"]].to_numpy() * flip, a[["x", "y"]], atol=1e-6)
     assert a["y"].abs().max() > 1.0  # the cars did steer sideways
     sa = E.encounters(E.pair_steps(a)).iloc[0]
@@ -129,7 +134,7 @@ def test_outcome_and_roundabout_detection():
         rows.append((t, np.full(len(t), str(k)), r, h, 3.0 * h, np.zeros_like(r)))
     cols = [np.concatenate(c) for c in zip(*rows, strict=True)]
     st = A.states_from_arrays(*cols)
-    out = P.outcome("three-way", st)
+    out = XP.outcome("three-way", st)
     assert out["roundabout_like"] is True
     assert all(v > 0 for v in out["swept_deg"].values())
     json.dumps(out)  # reportable as it is
@@ -141,6 +146,8 @@ def test_opposite_rule_networks():
     np.testing.assert_array_equal(W[1], Wm)
     np.testing.assert_array_equal(b[1], bm)
     assert info["pretrain_offset"] in P.PRETRAIN_OFFSET
+    # as before the presets were split from their measurement (the side read in numpy)
+    assert info == {"pretrain_offset": 80.0, "pretrain_seed": 1000, "pretrain_steps": 1400}
 
 
 def test_cli_preset_run(tmp_path):
@@ -153,8 +160,69 @@ def test_cli_preset_run(tmp_path):
     tr = pd.read_parquet(out / "trace.parquet")
     init, _ = P.get_preset("alone").place(ModelConfig(), 0)
     np.testing.assert_array_equal(tr.loc[tr["step"] == 0, ["x", "y"]].to_numpy(), init.r)
-    assert main(["kinematic", "--preset", "nope", "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(SystemExit) as exit:  # argparse: not one of the choices
+        main(["kinematic", "--preset", "nope", "--out", str(tmp_path / "x")])
+    assert exit.value.code == 2
     assert main(["analyse", str(out), "--out", str(tmp_path / "an")]) == 0
     m = json.loads((tmp_path / "an" / "metrics.json").read_text())
     assert m["preset_outcome"]["preset"] == "alone"
     assert m["preset_outcome"]["angle_deg_t0"] == pytest.approx(90.0)
+
+
+def _side_of(states: pd.DataFrame, car: str, other: str) -> str:
+    """The passing side by the analysis: the pair's encounter of the closest approach."""
+    enc = E.encounters(E.pair_steps(states), 0, int(states["frame"].max()))
+    a, b = sorted((car, other))
+    e = enc[(enc["a"] == a) & (enc["b"] == b)]
+    if e.empty:
+        return "none"
+    e = e.loc[e["min_distance"].idxmin()]
+    return str(e["side_a"] if car == a else e["side_b"])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_pre_training_side_is_the_analysis_side(seed):
+    """side_kept (numpy, what the pre-training reads) gives the analysis' passing side on
+    the same numbers: head-on pairs offset either way, and every pair of a crowded world."""
+    seen = set()
+    for offset in (-150.0, -80.0, 0.0, 80.0, 150.0):
+        r, heading, dest = P._head_on(offset)
+        cfg = RunConfig(world=WorldConfig(n=2, size=P.SIZE), steps=800, seed=seed)
+        initial = InitialPlacement(r, heading, dest)
+        arrays, _ = P.simulate_arrays(cfg, initial)
+        states, _ = XP.simulate(cfg, initial)
+        for car, other in (("0", "1"), ("1", "0")):
+            side = P.side_kept(arrays, car, other, cfg.world)
+            assert side == _side_of(states, car, other), (offset, car)
+            seen.add(side)
+    assert {"left", "right"} <= seen
+    cfg = RunConfig(world=WorldConfig(n=5, size=1500.0), steps=300, seed=seed)
+    arrays, _ = P.simulate_arrays(cfg, None)  # the random spawn: pairs meet every which way
+    states, _ = XP.simulate(cfg, None)
+    for car in "01234":
+        for other in "01234".replace(car, ""):
+            assert P.side_kept(arrays, car, other, cfg.world) == _side_of(states, car, other)
+
+
+def test_the_presets_build_worlds_without_the_analysis():
+    """bridge.sim.presets builds worlds only: it imports no pandas (the measuring half is
+    bridge.experiments.presets)."""
+    code = (
+        "import sys\n"
+        "from bridge.sim import presets\n"
+        "presets.opposite_rule_networks.__name__\n"
+        "print('pandas' in sys.modules, 'bridge.analysis' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+
+
+def test_the_benchmarks_are_presets():
+    for name, (description, layout) in benchmarks.layouts(P.CENTRE).items():
+        p = P.get_preset(name)
+        assert p is P.BENCHMARKS[name] and p.description == description and p.n == len(layout)
+        longest = float(np.max(np.hypot(*(layout.dest - layout.r).T)))
+        assert p.steps == benchmarks.steps_for(longest)
+        placed, info = p.place(ModelConfig(), 3)
+        np.testing.assert_array_equal(placed.r, layout.r)
+        assert info == {}

@@ -8,14 +8,18 @@ import pytest
 from PIL import Image
 
 from bridge.cli import main
+from bridge.core.variants import get_variant
+from bridge.experiments import catalogue as C
 from bridge.experiments import reproduce as R
+from bridge.experiments.flags import parse_command
+from bridge.experiments.spec import keys_to_flags, kinematic_keys
 
 # A run that overflows within a few steps: a huge learning rate in a crowded world.
-BOOM = ["--eta", "1e300", "--lambda1", "1e12", "--lambda2", "1e12", "--size", "600"]
+BOOM = {"eta": 1e300, "lambda1": 1e12, "lambda2": 1e12, "size": 600.0}
 
 
 def test_sweep_with_a_diverged_variant(tmp_path, ray_local):
-    variants = {"paper": [], "stabilised": R.VARIANTS["stabilised"], "boom": BOOM}
+    variants = {"paper": {}, "stabilised": C.ONE_AT_A_TIME["stabilised"], "boom": BOOM}
     out = tmp_path / "rep"
     df = R.reproduce(2, 25, 4, variants, out, jobs=2, quiet=True, command="test")
     assert len(df) == 6
@@ -33,7 +37,7 @@ def test_sweep_with_a_diverged_variant(tmp_path, ray_local):
         assert im.size == (1100, 750)
     # repeating reuses the finished runs (no new subprocess would change the mtimes)
     stamp = (out / "paper" / "seed-0" / "summary.json").stat().st_mtime_ns
-    R.reproduce(2, 25, 4, {"paper": []}, out, jobs=1, quiet=True)
+    R.reproduce(2, 25, 4, {"paper": {}}, out, jobs=1, quiet=True)
     assert (out / "paper" / "seed-0" / "summary.json").stat().st_mtime_ns == stamp
 
 
@@ -73,27 +77,26 @@ def test_markdown_table_mean_sd_and_failures():
 
 
 def test_full_grid_and_bad_flags(capsys):
-    g = R.full_grid()
+    g = C.full_grid()
     assert len(g) == 13 and "stabilised" in g
-    assert g["paper"] == [
-        "--recurrence",
-        "elman",
-        "--lambda1",
-        "1e6",
-        "--lambda2",
-        "1e6",
-        "--order",
-        "1",
-    ]  # the paper's cell is the one the figure shows
-    assert set(R.BAND_VARIANTS) <= set(g)
+    # the paper's cell is the one the figure shows
+    assert g["paper"] == {"recurrence": "elman", "lambda1": 1e6, "lambda2": 1e6, "order": 1}
+    assert set(C.BAND_SETTINGS) <= set(g)
     assert main(["reproduce", "--variants", "nope", "--seeds", "1"]) == 2
     assert "unknown variant" in capsys.readouterr().err
     assert main(["reproduce", "--seeds", "0"]) == 2
 
 
-@pytest.mark.parametrize("name", list(R.VARIANTS))
-def test_variant_flags_parse(name):
-    from bridge.cli import build_parser, model_config
+@pytest.mark.parametrize("name", list(C.ONE_AT_A_TIME))
+def test_every_setting_is_a_valid_kinematic_run(name):
+    flags = keys_to_flags(C.ONE_AT_A_TIME[name], kinematic_keys())
+    config = parse_command("kinematic", flags).config  # valid options, valid ModelConfig
+    for key, value in C.ONE_AT_A_TIME[name].items():
+        assert getattr(config.model, key) == value
 
-    a = build_parser().parse_args(["kinematic", *R.VARIANTS[name]])
-    model_config(a)  # valid ModelConfig
+
+def test_the_stabilised_setting_is_the_variant():
+    """One definition: reproduce's stabilised setting is bridge.core.variants' variant."""
+    stabilised = get_variant("stabilised")
+    assert C.ONE_AT_A_TIME["stabilised"] == dict(stabilised.options)
+    assert C.full_grid()["stabilised"] == dict(stabilised.options)

@@ -1,11 +1,21 @@
 """Checkpoint rotation (--keep-checkpoints) and resuming after it."""
 
+import shutil
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+import bridge
+import bridge.sim.runner as runner
 from bridge.cli import main
 from bridge.core import jit as aot
+from bridge.core.config import RunConfig
+from bridge.sim.runner import will_compile
 
 SMALL = ["kinematic", "--n", "6", "--size", "1200", "--seed", "4", "--quiet"]
 
@@ -117,15 +127,6 @@ def test_a_fresh_copy_will_compile_and_says_so(tmp_path, built):
     copy has the install's ahead-of-time build (bridge/core/jit.py), and due in any case for
     N = 200, whose threaded step (200² pairs) is never built; here, where kernels ran,
     it is not."""
-    import shutil
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    import bridge
-    from bridge.core.config import RunConfig
-    from bridge.sim.runner import will_compile
-
     src = Path(bridge.__file__).parent
     shutil.copytree(src, tmp_path / "bridge", ignore=shutil.ignore_patterns("__pycache__"))
     probe = (
@@ -184,9 +185,6 @@ def test_loss_table_has_every_step_and_resumes_like_the_trace(tmp_path):
 def test_after_a_crash_the_resumed_loss_table_is_the_unbroken_run_s(tmp_path):
     """A hard crash (no clean-up) after the checkpoint at step 20, rows buffered: the
     resume from it must still find every loss row before step 20 on disk."""
-    import subprocess
-    import sys
-
     full, part = tmp_path / "full", tmp_path / "part"
     assert main([*SMALL, "--steps", "40", "--out", str(full)]) == 0
     crash = (
@@ -226,10 +224,6 @@ def test_after_a_crash_the_resumed_loss_table_is_the_unbroken_run_s(tmp_path):
 
 @pytest.mark.parametrize("quiet", [False, True])
 def test_a_run_that_compiles_says_so_on_stderr_unless_quiet(tmp_path, capsys, monkeypatch, quiet):
-    import threading
-
-    import bridge.sim.runner as runner
-
     monkeypatch.setattr(runner, "will_compile", lambda config: True)  # as on a fresh copy
     monkeypatch.setattr(aot, "_announced", threading.Event())
     argv = [a for a in SMALL if quiet or a != "--quiet"]

@@ -1,10 +1,12 @@
 """The study's selection rule and figure (bridge.experiments.study)."""
 
 import matplotlib.image as mpimg
+import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
 
+from bridge.analysis import figures
 from bridge.experiments import study
 
 
@@ -108,17 +110,13 @@ def test_pareto_figure_plots_each_point_at_its_means_and_each_policy_at_its_mean
             }
         ]
     )
-    import matplotlib.pyplot as plt
-
-    from bridge.analysis import figures
-
-    captured, save = {}, figures._save
+    captured, save = {}, figures.save
 
     def keep(fig, path):
         captured["ax"] = fig.axes[0]
         return save(fig, path)
 
-    monkeypatch.setattr(figures, "_save", keep)
+    monkeypatch.setattr(figures, "save", keep)
     path = study.pareto_figure(search, evaluation, tmp_path / "p.png", chosen=0)
     ax = captured["ax"]
     dots = [c.get_offsets() for c in ax.collections if len(c.get_offsets())]

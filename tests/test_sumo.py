@@ -322,7 +322,7 @@ def test_learners_join_and_leave_mid_run(tmp_path):
 
 
 def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
-    """The crash pattern of SUMO.md (FCD on, many vehicles moved at once) in a
+    """The crash pattern of bridge/sumo/SUMO.md (FCD on, many vehicles moved at once) in a
     subprocess, so that a segfault fails this test instead of the whole session.
 
     1000 learners run the kernel's parallel step: libgomp, when it loads, must find the

@@ -7,6 +7,8 @@ import glob
 import json
 import math
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +17,13 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import kill_after_finished
 
+from bridge.analysis.figures import metric_axis_figure
 from bridge.cli import main
+from bridge.experiments import report as REP
+from bridge.experiments import search as Q
 from bridge.experiments import spec as S
 from bridge.experiments import sweep as W
+from bridge.experiments import sweep_bench as SB
 
 GRID = """
 [base]
@@ -263,19 +269,17 @@ def test_metric_figure_and_table_with_spread(tmp_path):
             "message": [""] * 5 + ["model diverged at step 3"],
         }
     )
-    text = W.configuration_table(rows, ["lambda1", "seed"], ["tau"])
+    text = REP.configuration_table(rows, ["lambda1", "seed"], ["tau"])
     lines = text.splitlines()
     assert lines[2].startswith("| `1000000.0` | 2 | 12 ± 3 |")
     assert lines[4].startswith("| `100000000.0` | 2 | 30 |") and "1/2" in lines[4]
     assert "- `f`: diverged — model diverged at step 3" in text
-    from bridge.analysis.figures import metric_axis_figure
-
     p = metric_axis_figure(rows, "lambda1", ["tau"], tmp_path / "f.png")
     assert p.is_file() and p.stat().st_size > 1000
 
 
 def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
-    b = W.sweep_bench(tmp_path, count=2, steps=5, cpus=2, rounds=2)
+    b = SB.sweep_bench(tmp_path, count=2, steps=5, cpus=2, rounds=2)
     assert b["trials"] == 2 and b["cpus"] == 2 and len(b["rounds"]) == 2
     for r in b["rounds"]:
         for k in (
@@ -287,7 +291,7 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
             "ratio_processes",
         ):
             assert np.isfinite(r[k]) and r[k] > 0, k
-        # the issue: sweep <= 1.3 x (back to back / 2) + Ray's start-up, as a ratio to 1.3
+        # the target: sweep <= 1.3 x (back to back / 2) + Ray's start-up, as a ratio to 1.3
         assert r["ratio_issue"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
     for k, r in enumerate(b["rounds"], 1):  # 2 CPUs' time outside the 2 trials, per trial
         inside = pd.read_parquet(tmp_path / f"round-{k}" / "sweep" / W.RESULTS)["trial_time_s"]
@@ -304,7 +308,7 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
     assert max(written(1, "processes")) < min(written(1, "sweep"))
     assert max(written(2, "sweep")) < min(written(2, "processes"))
     assert max(written(2, "processes")) < min(written(2, "serial"))
-    text = W.bench_report(b)
+    text = SB.bench_report(b)
     assert text.count("(sweep - start-up) / (back to back / 2) = ") == 3  # rounds, median
     assert "median over the rounds (" in text
 
@@ -316,28 +320,27 @@ def test_a_search_point_is_the_mean_over_its_completed_trials():
         {"status": "diverged", "tau": 999.0},
         {"status": "failed", "tau": None},
     ]
-    v = W.point_values(rows, ["tau"])
+    v = Q.point_values(rows, ["tau"])
     assert v == {"diverged_share": 0.25, "tau": 15.0}
-    assert math.isnan(W.point_values(rows[2:], ["tau"])["tau"])  # nothing completed: failed
+    assert math.isnan(Q.point_values(rows[2:], ["tau"])["tau"])  # nothing completed: failed
     # a constraint on the diverged share asks for it by name among the metrics
-    assert W.point_values(rows, ["diverged_share", "tau"]) == {"diverged_share": 0.25, "tau": 15.0}
+    assert Q.point_values(rows, ["diverged_share", "tau"]) == {"diverged_share": 0.25, "tau": 15.0}
 
 
 def test_a_kinematic_trial_runs_on_one_thread_without_loading_torch(tmp_path):
     """A worker's trial: one CPU (OMP_NUM_THREADS for torch, should a trial load it) and
     no torch import on the compiled path (1.4 s per worker)."""
-    import subprocess
-    import sys
-
     code = (
         "import os, sys\n"
         "from bridge.experiments import sweep as W, spec as S\n"
         "t = S.expand(S.parse_spec({'base': {'steps': 5, 'n': 3}}))[0]\n"
         f"row = W.run_trial(t, {str(tmp_path / 't')!r})\n"
-        "print(row['status'], 'torch' in sys.modules, os.environ['OMP_NUM_THREADS'])\n"
+        "print(row['status'], 'torch' in sys.modules, os.environ['OMP_NUM_THREADS'],\n"
+        "      'bridge.cli' in sys.modules)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["completed", "False", "1"]
+    # the trial runs the command's body itself, not the command line
+    assert out.stdout.split() == ["completed", "False", "1", "False"]
 
 
 class _Instant:
@@ -378,7 +381,7 @@ def _engine_writes(tmp_path, monkeypatch, statuses) -> tuple[list[list[str]], li
 
     monkeypatch.setattr(W, "write_results", counted)
     monkeypatch.setattr(W, "SAVE_EVERY_S", 3600.0)  # however slow the machine
-    trials = W.bench_trials(len(statuses), 5)
+    trials = SB.bench_trials(len(statuses), 5)
     eng = W.Engine(tmp_path, dispatcher, W.Progress(len(trials), [], True))
     eng.order = [t.name for t in trials]
     eng.run(trials)

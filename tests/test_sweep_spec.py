@@ -1,15 +1,22 @@
-"""bridge.experiments.spec: keys read off the CLI, every bad spec refused before a trial starts."""
+"""bridge.experiments.spec: keys read off the flags, every bad spec refused before a trial
+starts."""
 
 from __future__ import annotations
 
 import itertools
+import tomllib
 
 import numpy as np
 import pytest
 
 from bridge.cli import main
 from bridge.core.errors import ConfigError
+from bridge.core.variants import get_variant
+from bridge.experiments import flags
 from bridge.experiments import spec as S
+from bridge.experiments.catalogue import full_grid
+from bridge.experiments.reproduce import plan
+from bridge.experiments.search import pareto_front
 
 GOOD = """
 [grid]
@@ -55,16 +62,14 @@ def test_keys_are_the_kinematic_flags_with_underscores():
 
 def test_a_new_kinematic_flag_is_a_sweep_key_without_edits_here(monkeypatch):
     """A flag added to `bridge kinematic` becomes a spec key by itself."""
-    import bridge.cli as cli
-
-    original = cli.add_model_flags
+    original = flags.add_model_flags
 
     def with_knob(p, defaults):
         original(p, defaults)
-        p.add_argument("--brand-new-knob", default="off", choices=("off", "on"))
+        p.add_argument("--brand-new-knob", default="off", choices=("off", "on"), help="knob")
 
-    monkeypatch.setattr(cli, "add_model_flags", with_knob)
-    S._subparser.cache_clear()
+    monkeypatch.setattr(flags, "add_model_flags", with_knob)
+    flags.command_parser.cache_clear()
     try:
         assert "brand_new_knob" in S.kinematic_keys()
         assert S.resolve_kinematic({"brand_new_knob": "on"})["brand_new_knob"] == "on"
@@ -72,7 +77,7 @@ def test_a_new_kinematic_flag_is_a_sweep_key_without_edits_here(monkeypatch):
             S.resolve_kinematic({"brand_new_knob": "nope"})
     finally:
         monkeypatch.undo()
-        S._subparser.cache_clear()
+        flags.command_parser.cache_clear()
     assert "brand_new_knob" not in S.kinematic_keys()
 
 
@@ -84,11 +89,8 @@ def test_policy_and_variant_are_sweep_keys():
 
 
 def test_flags_round_trip():
-    from bridge.experiments.reproduce import full_grid
-
     actions = S.kinematic_keys()
-    for flags in full_grid().values():
-        keys = S.flags_to_keys(flags)
+    for keys in full_grid().values():
         assert S.flags_to_keys(S.keys_to_flags(keys, actions)) == keys
     assert S.flags_to_keys(["--lambda1", "3e7", "--grad-clip", "1"]) == {
         "lambda1": 3e7,
@@ -127,8 +129,6 @@ inputs = {choices = ["raw", "log1p"]}
 
 
 def _toml(text):
-    import tomllib
-
     return tomllib.loads(text)
 
 
@@ -164,8 +164,6 @@ def test_pareto_front_against_brute_force():
 
 
 def S_pareto(v, modes):
-    from bridge.experiments.sweep import pareto_front
-
     return pareto_front(v, modes)
 
 
@@ -286,8 +284,6 @@ def test_the_example_specs_are_valid(name):
 
 def test_bundle_axis_sets_keys_together_and_reproduce_is_a_spec():
     """scenarios/sweeps/reproduce.toml is `bridge reproduce --full-grid --seeds 5 --steps 10000`."""
-    from bridge.experiments.reproduce import full_grid, plan
-
     trials = S.expand(S.load_spec("scenarios/sweeps/reproduce.toml"))
     want = plan(5, 10000, 50, full_grid())
     assert len(trials) == len(want) == 65
@@ -321,9 +317,7 @@ def test_the_readme_spec_is_valid(tmp_path, spec_file):
 
 
 def test_the_study_specs_expand_to_the_runs_the_notes_report():
-    # issue 11: faithful and stabilised over seeds 0-4 at 10^4 steps; nine tau settings x 3
-    from bridge.core.variants import get_variant
-
+    # the study: faithful and stabilised over seeds 0-4 at 10^4 steps; nine tau settings x 3
     rule = S.expand(S.load_spec("scenarios/sweeps/study-rule.toml"))
     assert len(rule) == 10
     stab = [t.resolved for t in rule if t.resolved["variant"] == "stabilised"]

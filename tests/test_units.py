@@ -132,7 +132,7 @@ def test_the_compound_conversions_give_the_bits_of_the_elementary_ones(scale):
     front, angle, speed = model_to_sumo(r, v, h, length_m, scale)
     np.testing.assert_array_equal(front, centre_to_front(to_metres(r, scale), h, length_m))
     # the compiled code calls libm's atan2; numpy's vectorised arctan2 (SVML on AVX-512
-    # CPUs) can differ from it by an ulp (two in degrees), so the elementary formula is evaluated with libm
+    # CPUs) can differ from it by an ulp (two in degrees): the elementary formula with libm
     libm = np.degrees([math.atan2(x, y) for x, y in h])
     np.testing.assert_array_equal(angle, np.where(libm < 0.0, libm + 360.0, libm))
     finite = np.isfinite(angle)

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from bridge.model.metrics import rectangles_overlap
+from bridge.model.contacts import rectangles_overlap
 
 SIDE_TOLERANCE = 1e-9
 STEER_TOLERANCE = 5.0  # sideways move (model units) below which a car went straight

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import re
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -29,7 +30,8 @@ import numpy as np
 import pandas as pd
 
 from bridge.core.errors import ConfigError
-from bridge.core.units import angle_to_heading, front_to_centre
+from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH, angle_to_heading, front_to_centre
+from bridge.sumo.files import PASSENGER_LENGTH_M, PASSENGER_WIDTH_M, read_sumocfg
 
 FCD_COLUMNS = ("time", "id", "type", "x", "y", "angle", "speed")
 # SUMO's tabular names of the columns the readers keep (CSV and Parquet alike).
@@ -51,12 +53,13 @@ DEFAULT_TYPE = {
     "person": "DEFAULT_PEDTYPE",
     "container": "DEFAULT_CONTAINERTYPE",
 }
-# (length, width) in m of SUMO 1.28's vClass defaults (checked against SUMO by the tests)
-# a vType without length or width gets its vClass's (default: passenger)
+_PASSENGER = (PASSENGER_LENGTH_M, PASSENGER_WIDTH_M)
+# (length, width) in m of SUMO 1.28's vClass defaults (tests/test_fcd.py holds them to
+# SUMO's): a vType without length or width gets its vClass's (default: passenger)
 VCLASS_SIZES = {
-    "passenger": (5.0, 1.8),
-    "private": (5.0, 1.8),
-    "taxi": (5.0, 1.8),
+    "passenger": _PASSENGER,
+    "private": _PASSENGER,
+    "taxi": _PASSENGER,
     "pedestrian": (0.215, 0.478),
     "bicycle": (1.6, 0.65),
     "moped": (2.1, 0.78),
@@ -67,7 +70,7 @@ VCLASS_SIZES = {
     "trailer": (16.5, 2.55),
     "delivery": (6.5, 2.16),
     "emergency": (6.5, 2.16),
-    "evehicle": (5.0, 1.8),
+    "evehicle": _PASSENGER,
     "tram": (22.0, 2.4),
     "rail": (135.0, 2.84),
 }
@@ -79,7 +82,7 @@ BUILTIN_TYPES = {
     "DEFAULT_TAXITYPE": VCLASS_SIZES["taxi"],
     "DEFAULT_RAILTYPE": VCLASS_SIZES["rail"],
 }
-DEFAULT_LENGTH, DEFAULT_WIDTH = 260.0, 140.0  # the standalone world's car (model units)
+DEFAULT_LENGTH, DEFAULT_WIDTH = PAPER_CAR_LENGTH, PAPER_CAR_WIDTH  # the standalone car
 
 
 # -- readers ----------------------------------------------------------------------------
@@ -277,7 +280,7 @@ def read_fcd(path, lengths=None, net=None) -> pd.DataFrame:
     """
     path = Path(path)
     if path.is_dir():
-        path = _find_fcd(path)
+        path = find_fcd(path)
     if not path.is_file():
         raise ConfigError(f"no FCD file {path}")
     kind = _fcd_format(path)
@@ -303,7 +306,13 @@ def read_fcd(path, lengths=None, net=None) -> pd.DataFrame:
     return df
 
 
-def _find_fcd(directory: Path) -> Path:
+def find_fcd(directory: Path) -> Path:
+    """The FCD file of a run folder (the first of ``fcd.parquet``, ``fcd.xml``,
+    ``fcd.xml.gz``, ``fcd.csv``).
+
+    Raises:
+        ConfigError: the folder holds none of them.
+    """
     for name in ("fcd.parquet", "fcd.xml", "fcd.xml.gz", "fcd.csv"):
         if (directory / name).is_file():
             return directory / name
@@ -316,8 +325,6 @@ def vtype_sizes(path) -> dict[str, tuple[float, float]]:
     A vType without ``length`` or ``width`` gets SUMO's default of its vClass
     (:data:`VCLASS_SIZES`; no vClass: passenger).
     """
-    import xml.etree.ElementTree as ET
-
     path = Path(path)
     out: dict[str, tuple[float, float]] = {}
     try:
@@ -342,19 +349,9 @@ def vtype_lengths(path) -> dict[str, float]:
     }
 
 
-def vtype_widths(path) -> dict[str, float]:
-    """``vType id -> width`` (m) from a SUMO file, SUMO's built-in types included."""
-    return {
-        **{k: v[1] for k, v in BUILTIN_TYPES.items()},
-        **{k: v[1] for k, v in vtype_sizes(path).items()},
-    }
-
-
 def person_types(vtype_files=()) -> set[str]:
     """The types whose bodies are persons: SUMO's ``DEFAULT_PEDTYPE`` and every vType of
     vClass ``pedestrian`` in the files."""
-    import xml.etree.ElementTree as ET
-
     out = {"DEFAULT_PEDTYPE"}
     for f in vtype_files:
         try:
@@ -385,7 +382,7 @@ def _length_table(lengths):
         return {str(k): float(v) for k, v in lengths.items()}
     p = Path(lengths)
     if p.name.endswith(".json"):
-        return float(_summary_world(read_summary(p))["car_length"])
+        return float(summary_world(read_summary(p))["car_length"])
     return vtype_lengths(p)
 
 
@@ -396,7 +393,7 @@ def fcd_centres(fcd: pd.DataFrame, lengths) -> pd.DataFrame:
         fcd: as from :func:`read_fcd` without ``lengths``.
         lengths: a number or a mapping ``type -> length`` (FCD units).
     """
-    length = _per_row(fcd, lengths, "length")
+    length = per_row(fcd, lengths, "length")
     heading = angle_to_heading(fcd["angle"].to_numpy())
     c = front_to_centre(fcd[["x", "y"]].to_numpy(), heading, length)
     out = fcd.copy()
@@ -404,7 +401,18 @@ def fcd_centres(fcd: pd.DataFrame, lengths) -> pd.DataFrame:
     return out
 
 
-def _per_row(fcd: pd.DataFrame, table, what: str) -> np.ndarray:
+def per_row(fcd: pd.DataFrame, table, what: str) -> np.ndarray:
+    """``[n]`` one value per FCD row by its type.
+
+    Args:
+        fcd: a table with a ``type`` column.
+        table: a number for every row, or a mapping ``type -> value`` (one with a
+            ``default`` attribute answers every type).
+        what: what the values are, for the error.
+
+    Raises:
+        ConfigError: naming the types the mapping lacks.
+    """
     if not isinstance(table, Mapping):
         return np.full(len(fcd), float(table))
     values = fcd["type"].map(
@@ -417,6 +425,7 @@ def _per_row(fcd: pd.DataFrame, table, what: str) -> np.ndarray:
 
 
 def read_summary(path) -> dict:
+    """A run's ``summary.json``."""
     path = Path(path)
     try:
         return json.loads(path.read_text())
@@ -424,7 +433,8 @@ def read_summary(path) -> dict:
         raise ConfigError(f"cannot read summary {path}: {e}") from None
 
 
-def _summary_world(summary: dict) -> dict:
+def summary_world(summary: dict) -> dict:
+    """The ``config.world`` section of a run's summary."""
     try:
         return summary["config"]["world"]
     except (KeyError, TypeError):
@@ -439,21 +449,16 @@ def fcd_lengths(summary: dict):
     types (metres; a type without ``length`` gets its vClass's), else ``car_length x
     scale_m`` for every vehicle.
     """
-    length = float(_summary_world(summary).get("car_length", DEFAULT_LENGTH))
+    length = float(summary_world(summary).get("car_length", DEFAULT_LENGTH))
     if summary.get("backend") != "sumo":
         return length
     scaled = length * float(summary.get("scale_m", 1.0))
-    cfg = Path(str(summary.get("scenario", "")))
     table: dict[str, float] = {}
     try:
-        import xml.etree.ElementTree as ET
-
-        root = ET.parse(cfg).getroot()
-        for tag in ("route-files", "additional-files"):
-            for el in root.iter(tag):
-                for name in el.get("value", "").replace(",", " ").split():
-                    table.update(vtype_lengths(cfg.parent / name))
-    except (OSError, ValueError, ConfigError, ET.ParseError):
+        cfg = read_sumocfg(str(summary.get("scenario", "")))
+        for path in cfg.route_files + cfg.additional_files:
+            table.update(vtype_lengths(path))
+    except (OSError, ValueError):  # ConfigError included: no readable scenario
         return scaled
     return _TypeLengths(table, scaled) if table else scaled
 

@@ -26,14 +26,15 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from bridge.analysis.runs import fit_decay  # noqa: E402
+from bridge.analysis.runs import decay_curve  # noqa: E402
 from bridge.model.metrics import TAU_WINDOW, exponential  # noqa: E402
 
 DPI = 100
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
-def _save(fig, path) -> Path:
+def save(fig, path) -> Path:
+    """Write ``fig`` to ``path`` (PNG, :data:`DPI`; folders made) and close it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
@@ -73,7 +74,7 @@ def loss_figure(mean_loss: np.ndarray, path, title: str = "Mean loss", time_unit
     h = np.asarray(mean_loss, dtype=np.float64)
     y = h[:, 0] if h.ndim == 2 else h
     t = np.arange(len(y))
-    a, tau, c = fit_decay(y)
+    a, tau, c = decay_curve(y)
     (a0, a1), (b0, b1) = _windows(len(y), tau)
     fig = plt.figure(figsize=(11, 7.5), layout="constrained")
     grid = fig.add_gridspec(2, 2)
@@ -110,7 +111,7 @@ def loss_figure(mean_loss: np.ndarray, path, title: str = "Mean loss", time_unit
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def loss_band_figure(series: dict, path, title: str = "Mean loss over seeds"):
@@ -138,11 +139,11 @@ def loss_band_figure(series: dict, path, title: str = "Mean loss over seeds"):
             mean, sd = np.nanmean(m, 0), np.nanstd(m, 0)
             count = np.sum(np.isfinite(m), 0)
         if windows is None:
-            tau = fit_decay(mean)[1]
+            tau = decay_curve(mean)[1]
             windows = _windows(n, tau)
         t = np.arange(n)
         colour = COLOURS[k % len(COLOURS)]
-        tau_text = ", ".join(f"{fit_decay(r)[1]:.0f}" for r in runs)
+        tau_text = ", ".join(f"{decay_curve(r)[1]:.0f}" for r in runs)
         for ax, (lo, hi) in zip(axes, (*windows, (0, n)), strict=True):
             ax.plot(
                 t[lo:hi],
@@ -167,7 +168,7 @@ def loss_band_figure(series: dict, path, title: str = "Mean loss over seeds"):
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     fig.suptitle(title)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 # -- Fig. 1 ----------------------------------------------------------------------------
@@ -305,7 +306,7 @@ def encounter_figure(
     if rows.empty:
         axes.flat[0].text(0.5, 0.5, "no encounter", ha="center", transform=axes.flat[0].transAxes)
     fig.suptitle(title)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def scenario_figure(
@@ -319,7 +320,7 @@ def scenario_figure(
         loc="best", fontsize=8, title="dot: start; x: destination; box: car", title_fontsize=7
     )
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 # -- passing sides ---------------------------------------------------------------------
@@ -375,7 +376,7 @@ def sides_figure(
         bottom.legend(loc="upper right", fontsize=8)
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 # -- animation -------------------------------------------------------------------------
@@ -491,7 +492,7 @@ def metric_axis_figure(rows: pd.DataFrame, axis: str, metrics, path, title: str 
     axs.ravel()[0].legend(fontsize=8)
     fig.suptitle(title or f"metrics against {axis} (completed trials; mean over the rest)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def pareto_figure(points: pd.DataFrame, metrics, modes, path, title: str | None = None):
@@ -518,4 +519,4 @@ def pareto_figure(points: pd.DataFrame, metrics, modes, path, title: str | None 
     ax.legend(fontsize=8)
     ax.set_title(title or "search points (means over each point's trials)")
     fig.tight_layout()
-    return _save(fig, path)
+    return save(fig, path)

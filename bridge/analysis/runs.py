@@ -5,7 +5,7 @@
 - a *states* table (:func:`states_from_trace`, :func:`states_from_fcd`,
   :func:`states_from_arrays`): one row per car per recorded frame with centre, unit
   heading, velocity, length, width (:data:`STATE_COLUMNS`);
-- :func:`arrivals` and trip times from a trace; :func:`fit_decay` of the mean loss;
+- :func:`arrivals` and trip times from a trace; :func:`decay_curve` of the mean loss;
 - :func:`analyse`: collisions, encounters and passing sides (:mod:`bridge.analysis.encounters`), the
   traffic-rule statistics (:mod:`bridge.analysis.rules`) and arrivals of one run in one
   :class:`Analysis`; :func:`metrics_table` prints its metrics.
@@ -29,26 +29,20 @@ from bridge.analysis.encounters import (
     passes,
     passing_sides,
 )
-from bridge.analysis.fcd import (  # noqa: F401  (re-exported: the readers lived here before)
+from bridge.analysis.fcd import (
     DEFAULT_LENGTH,
     DEFAULT_WIDTH,
-    FCD_COLUMNS,
-    TABULAR,
-    XML_ATTRS,
-    _find_fcd,
-    _per_row,
-    _summary_world,
     fcd_centres,
     fcd_lengths,
+    find_fcd,
+    per_row,
     read_fcd,
     read_summary,
-    vtype_lengths,
 )
 from bridge.analysis.rules import rule_test
 from bridge.core.errors import ConfigError
 from bridge.core.units import angle_to_heading
-from bridge.model.metrics import TAU_WINDOW
-from bridge.model.metrics import fit_decay as judged_fit
+from bridge.model.metrics import TAU_WINDOW, fit_decay
 
 STATE_COLUMNS = ("time", "frame", "id", "x", "y", "hx", "hy", "vx", "vy", "length", "width")
 
@@ -78,8 +72,8 @@ class Run:
         fcd: the FCD with centres (front-bumper -> centre by ``world.car_length``) or None.
         mean_loss: ``[T, 4]`` mean (H, phi0, phi1, phi2) at every step, from
             ``loss.parquet`` (full resolution even when the trace keeps every K-th step),
-            else (a run written before that table) the last checkpoint's history, else
-            averaged from the trace.
+            else (a run folder without that table) the history its last checkpoint keeps,
+            else averaged from the trace.
         loss_steps: ``[T]`` the steps of ``mean_loss``.
     """
 
@@ -92,11 +86,13 @@ class Run:
 
     @property
     def car_length(self) -> float:
-        return float(self.summary.get("config", {}).get("world", {}).get("car_length", 260.0))
+        world = self.summary.get("config", {}).get("world", {})
+        return float(world.get("car_length", DEFAULT_LENGTH))
 
     @property
     def car_width(self) -> float:
-        return float(self.summary.get("config", {}).get("world", {}).get("car_width", 140.0))
+        world = self.summary.get("config", {}).get("world", {})
+        return float(world.get("car_width", DEFAULT_WIDTH))
 
     @property
     def eps(self) -> float:
@@ -139,8 +135,8 @@ def read_loss(path) -> tuple[np.ndarray, np.ndarray]:
 def checkpoint_mean_loss(path: Path) -> np.ndarray:
     """``[T, 4]`` mean loss per step up to a checkpoint's step.
 
-    From the ``loss.parquet`` beside it (the rows before its step), else from the history
-    a checkpoint written before that table holds.
+    From the history the checkpoint keeps, if it keeps one, else from the rows before its
+    step of the ``loss.parquet`` beside it.
     """
     path = Path(path)
     try:
@@ -178,14 +174,14 @@ def read_run(directory) -> Run:
     summary = read_summary(summary_path)
     trace = read_trace(d / "trace.parquet") if (d / "trace.parquet").is_file() else None
     try:
-        fcd_path = _find_fcd(d)
+        fcd_path = find_fcd(d)
     except ConfigError:
         fcd_path = None
     fcd = read_fcd(fcd_path, lengths=fcd_lengths(summary)) if fcd_path is not None else None
     ckpt = last_checkpoint(d)
     if (d / "loss.parquet").is_file():
         loss, steps = read_loss(d / "loss.parquet")
-    elif ckpt is not None:  # a run written before loss.parquet
+    elif ckpt is not None:  # no loss.parquet: the checkpoint's history
         loss = checkpoint_mean_loss(ckpt)
         steps = np.arange(len(loss))
     elif trace is not None:
@@ -264,8 +260,8 @@ def states_from_fcd(
             "hy": h[:, 1],
             "vx": speed * h[:, 0],
             "vy": speed * h[:, 1],
-            "length": _per_row(f, lengths, "length"),
-            "width": _per_row(f, widths, "width"),
+            "length": per_row(f, lengths, "length"),
+            "width": per_row(f, widths, "width"),
         }
     )
 
@@ -339,11 +335,15 @@ def arrivals(trace: pd.DataFrame) -> pd.DataFrame:
     return a[["id", "step", "trip_time"]].astype({"trip_time": np.int64}).reset_index(drop=True)
 
 
-def fit_decay(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> tuple[float, float, float]:
+def decay_curve(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> tuple[float, float, float]:
     """``(A, tau, C)`` of H(t) = A exp(-t/tau) + C over the first ``window`` steps, for
     drawing: :func:`bridge.model.metrics.fit_decay`'s fit; NaNs where it fails or is rejected
-    (where :func:`bridge.model.metrics.fit_tau` is NaN)."""
-    f = judged_fit(mean_loss, window)
+    (where :func:`bridge.model.metrics.fit_tau` is NaN).
+
+    Args:
+        mean_loss: ``[T]`` mean loss per step (steps 0, 1, ...).
+    """
+    f = fit_decay(mean_loss, window)
     return (f.a, f.tau, f.c) if f.ok else (math.nan, math.nan, math.nan)
 
 

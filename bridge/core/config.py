@@ -10,10 +10,13 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass, field
+from importlib.metadata import version
 
 from bridge.core.errors import ConfigError
 from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH
 
+#: the installed package's version (pyproject.toml is its one definition)
+VERSION = version("bridge")
 RECURRENCE_PATTERN = re.compile(r"^(elman|sync|settle-([1-9][0-9]*))$")
 
 
@@ -253,7 +256,7 @@ class RunConfig:
         world = dict(d["world"])
         if world.get("polygon") is not None:
             world["polygon"] = tuple(tuple(float(c) for c in p) for p in world["polygon"])
-        policy = d.get("policy") or {}  # checkpoints from before policies: learned
+        policy = d.get("policy") or {}  # a checkpoint without a policy section: learned
         return RunConfig(
             model=ModelConfig(**d["model"]),
             world=WorldConfig(**world),

@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib
 import logging
 import sys
 import threading
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +28,8 @@ SOURCES = (
     "core/jit.py",
     "core/units.py",
     "model/build.py",
+    "model/contacts.py",
+    "model/equations.py",
     "model/kernels.py",
     "model/metrics.py",
     "model/neighbours.py",
@@ -174,8 +178,6 @@ def digest(root: Path | None = None) -> int:
     Returns:
         a 60-bit integer (pycc exports numbers, not strings).
     """
-    from importlib.metadata import version
-
     import llvmlite.binding as llvm
 
     h = hashlib.sha256(version("numba").encode())  # (not numba.__version__: no import)
@@ -194,11 +196,11 @@ def compiled():
     Returns:
         the extension module, with ``step_serial(*flat arguments)`` (see
         :func:`bridge.model.kernels.step_outputs`) and ``contacts(...)``
-        (:func:`bridge.model.metrics._contacts`'s arguments, typed as
+        (:func:`bridge.model.contacts._contacts`'s arguments, typed as
         ``bridge.model.build._CONTACTS``).
     """
-    try:
-        from bridge import _aot
+    try:  # (by name: the extension is no module of the source tree)
+        _aot = importlib.import_module("bridge._aot")
     except ImportError:
         return None
     return _aot if _aot.digest() == digest() else None

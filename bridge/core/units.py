@@ -95,11 +95,11 @@ def front_to_centre(front: np.ndarray, heading: np.ndarray, length) -> np.ndarra
     return np.asarray(front) - 0.5 * np.asarray(length)[..., None] * np.asarray(heading)
 
 
-# The two compound conversions run every SUMO step, where numpy's dozen calls on a few
-# cars cost ~60 us each with the caches cold after SUMO's step; compiled, they are one
-# pass. They are the elementary functions above composed, operation for operation (the
-# same products, sums and libm calls in the same order), and tests/test_units.py holds
-# them to those functions' bits.
+# The two compound conversions run every SUMO step, where numpy's dozen small calls on a
+# few cars cost more than the arithmetic; compiled, they are one pass. They are the
+# elementary functions above composed, operation for operation (the same products, sums
+# and libm calls in the same order), and tests/test_units.py holds them to those
+# functions' bits (with libm's atan2, which numpy's vectorised arctan2 can miss by an ulp).
 _DEGREES, _RADIANS = 180.0 / math.pi, math.pi / 180.0  # as np.degrees, np.radians
 _F8 = np.dtype(np.float64)
 
@@ -136,7 +136,7 @@ def _rows(x, shape: tuple) -> np.ndarray:
     """``x`` as a C-contiguous float64 array of ``shape`` (reshaped, or broadcast when it
     is one value): the compiled conversions' (and the build's) argument types."""
     if type(x) is np.ndarray and x.shape == shape and x.dtype == _F8 and x.flags.c_contiguous:
-        return x  # the SUMO adapter's every call (aot.fits' test inline: 1.4 us less a call)
+        return x  # the SUMO adapter's every call: the check inline, not through jit.fits
     a = np.asarray(x, dtype=np.float64)
     return np.ascontiguousarray(
         a.reshape(shape) if a.size == math.prod(shape) else np.broadcast_to(a, shape)

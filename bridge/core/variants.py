@@ -59,14 +59,15 @@ VARIANTS: dict[str, Variant] = {
     for v in (
         Variant(
             "stabilised",
-            "MODEL.md's pinned stabilisers: log1p inputs, gradient clip 1, lambda1 = lambda2 = 3e7",
+            "the pinned stabilisers (bridge/model/MODEL.md): log1p inputs, gradient clip 1, "
+            "lambda1 = lambda2 = 3e7",
             (("inputs", "log1p"), ("grad_clip", 1.0), ("lambda1", 3e7), ("lambda2", 3e7)),
         ),
         # point 15 of scenarios/sweeps/study-safe-2.toml, by the rule fixed there
         # (bridge.experiments.study.select over both stages), its values as the search drew them
         Variant(
             "safe",
-            "the study's pick (issue 11): the fewest collisions after spawn of "
+            "the study's pick: the fewest collisions after spawn of "
             "140 searched settings; not collision-free, fewer arrivals than ORCA",
             (
                 ("speed_floor", 0.09659556110305732),

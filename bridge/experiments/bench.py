@@ -26,7 +26,12 @@ import dataclasses
 import json
 import os
 import platform
+import re
+import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -34,11 +39,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bridge import __version__
-from bridge.core.config import ModelConfig, RunConfig, WorldConfig
+from bridge.core.config import VERSION, ModelConfig, PolicyConfig, RunConfig, WorldConfig
+from bridge.core.errors import ConfigError
+from bridge.experiments.options import BenchOptions
 from bridge.model.learner import StepInput, step, step_arrays
 from bridge.model.neighbours import NeighbourList, pair_bounds
-from bridge.sim.coupling import Coupling, kinematic_world
+from bridge.policies import registry
+from bridge.sim.coupling import Coupling
+from bridge.sim.standalone import kinematic_world
+from bridge.sumo.backend import SumoBackend
+from bridge.sumo.scenario import load_scenario, resolve
 
 PAPER_DENSITY_SIDE = 5000.0 / np.sqrt(50.0)  # side per sqrt(car)
 BENCH_CUTOFF = 1000.0  # per omitted pair: phi1 <= 1e-3 at lambda = 1e6
@@ -113,8 +123,9 @@ def snapshot_input(sim: Coupling) -> StepInput:
 
 
 def orca_step(s: StepInput) -> Callable[[], None] | None:
-    """ORCA (pyrvo, C++) on the same positions and goals: one pref-velocity update +
-    do_step per call (None if pyrvo is not installed)."""
+    """ORCA's bare step (pyrvo, C++) on the same positions and goals, one pref-velocity
+    update + do_step per call: the baseline the loop's speed is measured against, so it
+    calls the library itself, not the ``orca`` policy (None if pyrvo is not installed)."""
     try:
         import pyrvo
     except ImportError:
@@ -143,8 +154,6 @@ SCENARIO = Path(__file__).resolve().parents[2] / "scenarios"
 
 def sumo_scenario(n: int, folder: Path) -> Path:
     """The polygon scenario with n learners on a square of the paper's density."""
-    import re
-
     side_m = 100.0 * np.sqrt(n / 50.0)
     add = (SCENARIO / "polygon.add.xml").read_text()
     add = re.sub(
@@ -175,11 +184,6 @@ def sumo_scenario(n: int, folder: Path) -> Path:
 def sumo_cases(n: int, stack: contextlib.ExitStack) -> list[Case]:
     """The SUMO-coupled step and a bare libsumo move-and-step of the same cars (one
     embedded SUMO serves both: libsumo runs one simulation per process)."""
-    import tempfile
-
-    from bridge.sumo.backend import SumoBackend
-    from bridge.sumo.scenario import load_scenario, resolve
-
     tmp = Path(stack.enter_context(tempfile.TemporaryDirectory()))
     run = resolve(load_scenario(sumo_scenario(n, tmp)), [])
     backend = SumoBackend(run, out=None)
@@ -194,12 +198,8 @@ def sumo_cases(n: int, stack: contextlib.ExitStack) -> list[Case]:
 def policy_cases(n: int) -> list[Case | tuple[str, str]]:
     """The whole loop step (with metrics, no trace) driven by each baseline policy, on the
     same world as the learned model's full loop step."""
-    from bridge.core.config import PolicyConfig
-    from bridge.core.errors import ConfigError
-    from bridge.policies.registry import POLICIES
-
     out: list[Case | tuple[str, str]] = []
-    for name in POLICIES:
+    for name in registry.POLICIES:
         if name == "learned":
             continue
         label = f"full loop step, policy {name}"
@@ -284,10 +284,6 @@ def first_run_rows(steps: int | None = None) -> list[dict]:
     Args:
         steps: ``--steps`` for both (default: the scenario's 3000).
     """
-    import subprocess
-    import sys
-    import tempfile
-
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "NUMBA_CACHE_DIR": f"{tmp}/numba"}
@@ -313,8 +309,6 @@ def first_run_rows(steps: int | None = None) -> list[dict]:
 
 def peak_memory_mb() -> float:
     """The process's peak resident set size so far (MB, 10^6 bytes; Linux reports KiB)."""
-    import resource
-
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e6
 
 
@@ -400,7 +394,7 @@ def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
         rows += first_run_rows()
     rat = ratios(rows)
     meta = {
-        "version": __version__,
+        "version": VERSION,
         "machine": platform.machine(),
         "cpus": _cpus(),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "unset: libgomp spins"),
@@ -420,6 +414,10 @@ def _rate(per_s: float) -> str:
 
 
 def _cpus() -> int:
-    import os
-
     return len(os.sched_getaffinity(0))
+
+
+def bench_command(o: BenchOptions) -> int:
+    """``bridge bench``: every case for each N, the table printed (and ``--json``)."""
+    print(run_bench(list(o.ns), o.quick, o.json))
+    return 0

@@ -27,21 +27,28 @@ destinations under every policy (the world stream does not depend on the policy)
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from bridge.analysis.figures import plt
 from bridge.core.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
+from bridge.core.variants import VARIANTS
+from bridge.experiments.catalogue import LEAVING_PRESETS, compare_scenarios
+from bridge.experiments.flags import EXIT_FAILED, EXIT_INTERRUPTED
+from bridge.experiments.options import CompareOptions
+from bridge.experiments.spec import Trial as SweepTrial
+from bridge.experiments.spec import resolve_trial_keys, trial_name
+from bridge.experiments.sweep import STATUSES, run_trials
+from bridge.policies.registry import POLICIES, build
+from bridge.sim.benchmarks import steps_for
+from bridge.sim.presets import get_preset
+from bridge.sim.recording import atomic_write_bytes
+from bridge.sim.runner import default_out
 
-if TYPE_CHECKING:
-    from bridge.experiments.spec import Trial as SweepTrial
-
-DEFAULT_POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,straight"
-DEFAULT_SCENARIOS = "polygon,head-on,three-way,circle-12,circle-24"
-LEAVING_PRESETS = ("alone", "head-on", "three-way")
 POLYGON_STEPS = 3000
 TRACE_EVERY = 10  # the runs' folders keep every 10th step (the table needs none)
 
@@ -82,23 +89,17 @@ class Trial:
         """The run as ``bridge kinematic`` keys (flag names with underscores): the entry
         as ``policy`` or ``variant``, the scenario as ``preset`` (``on_arrival`` for the
         encounter presets), ``steps``, ``seed``, ``evaluate`` and a thinned trace."""
-        from bridge.core.variants import VARIANTS
-
         resolve_entry(self.policy)
         keys = {"variant": self.policy} if self.policy in VARIANTS else {"policy": self.policy}
         steps = POLYGON_STEPS
         if self.scenario != "polygon":
-            from bridge.sim.presets import get_preset
-
             p = get_preset(self.scenario)
             keys["preset"] = self.scenario
             steps = p.steps
             if self.scenario in LEAVING_PRESETS:
-                from bridge.sim.benchmarks import _steps
-
                 keys["on_arrival"] = "leave"
                 layout, _ = p.place(resolve_entry(self.policy)[0], self.seed)
-                steps = _steps(float(np.max(np.hypot(*(layout.dest - layout.r).T))))
+                steps = steps_for(float(np.max(np.hypot(*(layout.dest - layout.r).T))))
         # the metrics are taken every step whatever the trace keeps (test_compare)
         return {
             **keys,
@@ -111,9 +112,6 @@ class Trial:
 
 def resolve_entry(entry: str) -> tuple[ModelConfig, PolicyConfig]:
     """A ``--policies`` entry: a variant (learned with its options) or a policy."""
-    from bridge.core.variants import VARIANTS
-    from bridge.policies.registry import POLICIES
-
     if entry in VARIANTS:
         return VARIANTS[entry].apply(ModelConfig()), PolicyConfig("learned")
     if entry in POLICIES:
@@ -124,17 +122,9 @@ def resolve_entry(entry: str) -> tuple[ModelConfig, PolicyConfig]:
 def check_libraries(policies: list[str]) -> None:
     """Build every entry's policy once, so that a policy whose library failed to import
     is one line before any trial runs (ConfigError naming the package)."""
-    from bridge.policies.registry import build
-
     for entry in dict.fromkeys(policies):
         model, policy = resolve_entry(entry)
         build(RunConfig(model, WorldConfig(), policy=policy))
-
-
-def scenario_names() -> list[str]:
-    from bridge.sim.benchmarks import BENCHMARKS
-
-    return ["polygon", *LEAVING_PRESETS, *BENCHMARKS]
 
 
 def expand(
@@ -143,7 +133,7 @@ def expand(
     """The grid as trials (scenario-major, then policy, then seed), every entry checked."""
     for p in policies:
         resolve_entry(p)
-    known = scenario_names()
+    known = compare_scenarios()
     for s in scenarios:
         if s not in known:
             raise ConfigError(f"unknown scenario {s!r} (valid: {', '.join(known)})")
@@ -154,9 +144,6 @@ def engine_trial(trial: Trial) -> SweepTrial:
     """The sweep engine's trial for a grid point: ``bridge kinematic`` with
     :meth:`Trial.keys`, validated as a spec's trial is; labelled with the entry and the
     scenario (the results' ``policy`` and ``scenario`` columns)."""
-    from bridge.experiments.spec import Trial as SweepTrial
-    from bridge.experiments.spec import resolve_trial_keys, trial_name
-
     keys = trial.keys()
     where = f"compare {trial.scenario} {trial.policy} seed {trial.seed}"
     _, run_keys, resolved = resolve_trial_keys(keys, where)
@@ -211,11 +198,6 @@ def table(rows: list[dict]) -> str:
 def figure(rows: list[dict], path: Path) -> None:
     """Collision events per 1000 car-steps against the trip-time ratio, per scenario;
     every seed a dot, the mean a marker with sd bars."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     policies = list(dict.fromkeys(r["policy"] for r in rows))
     cols = min(3, len(scenarios))
@@ -268,9 +250,6 @@ def compare(
         timeout_s: a trial still running after this is a ``timeout`` row.
         quiet: no progress bar.
     """
-    from bridge.experiments.sweep import run_trials
-    from bridge.sim.recording import atomic_write_bytes
-
     frame = run_trials([engine_trial(t) for t in trials], out, address, cpus, timeout_s, quiet)
     rows = frame.to_dict("records")
     atomic_write_bytes(out / "table.md", table(rows).encode())
@@ -278,3 +257,33 @@ def compare(
     figure(rows, tmp)
     tmp.replace(out / "compare.png")
     return rows
+
+
+def compare_command(o: CompareOptions) -> int:
+    """``bridge compare``: the grid on the sweep engine, its table printed (unless
+    ``--quiet``); exit 1 if a trial failed (a timeout is a result)."""
+    trials = expand(list(o.policies), list(o.scenarios), list(range(o.seeds)), o.steps)
+    stamp = default_out()
+    out = Path(o.out) if o.out else stamp.with_name("compare-" + stamp.name)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} exists and is not a folder")
+    check_libraries(list(o.policies))  # before the first run, not after an hour
+    e = o.engine
+    try:
+        rows = compare(trials, out, e.address, e.cpus, e.timeout, o.quiet)
+    except KeyboardInterrupt:
+        print(
+            f"bridge compare: interrupted; finished trials are kept in {out} (rerun the "
+            "same command to continue)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+    if not o.quiet:
+        print((out / "table.md").read_text())
+        print(
+            f"{len(rows)} trials: "
+            + ", ".join(f"{v} {k}" for k, v in counts.items())
+            + f"; outputs in {out}"
+        )
+    return EXIT_FAILED if counts["failed"] else 0

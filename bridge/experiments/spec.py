@@ -1,23 +1,22 @@
 """The sweep specification (``bridge sweep SPEC.toml``): parsed and validated once, expanded
 into trials before any trial starts.
 
-The valid keys are not listed here: they are read off the command-line definitions, so a
-flag added to ``bridge kinematic`` (or a key added to a scenario's ``bridge.*`` params) is
-a sweep key at once. A kinematic trial's keys are the ``bridge kinematic`` flags with
-underscores (``trace_every``); a SUMO trial (``scenario = "....sumocfg"``) takes the
-scenario keys (``bridge.sumo.scenario.KEYS``) and ``bridge run``'s run flags (``steps``,
-``seed``, ``trace_every``, ``checkpoint_every``). Every value is checked the way the
-command would check it (its argparse type and choices, then the configuration
-dataclasses), one key at a time so that the message names it.
+The valid keys are not listed here: they are read off the command-line definitions
+(:mod:`bridge.experiments.flags`), so a flag added to ``bridge kinematic`` (or a key added
+to :mod:`bridge.sim.settings`) is a sweep key at once. A kinematic trial's keys are the
+``bridge kinematic`` flags with underscores (``trace_every``); a SUMO trial (``scenario =
+"....sumocfg"``) takes the scenario keys (:data:`bridge.sim.settings.KEYS`) and ``bridge
+run``'s run flags (``steps``, ``seed``, ``trace_every``, ``checkpoint_every``). Every
+value is checked the way the command would check it (its argparse type and choices, then
+the command's options and their configuration dataclasses), one key at a time so that
+the message names it.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import hashlib
-import io
 import itertools
 import json
 import math
@@ -30,8 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.core.config import OutputConfig, RunConfig, WorldConfig
-from bridge.core.errors import ConfigError
+from bridge.core.config import OutputConfig
+from bridge.core.errors import ConfigError, checked
+from bridge.experiments import flags
+from bridge.experiments.options import KinematicOptions
+from bridge.model.metrics import RunMetrics
+from bridge.sim.presets import SIZE, get_preset
+from bridge.sim.settings import KEYS
+from bridge.sumo.scenario import load_scenario, resolve
 
 #: Flags of the commands that a sweep sets itself, never a spec key.
 RESERVED = frozenset(
@@ -39,7 +44,6 @@ RESERVED = frozenset(
         "out",
         "resume",
         "quiet",
-        "handler",
         "command",
         "gui",
         "config",
@@ -57,20 +61,11 @@ DIVERGED_SHARE = "diverged_share"
 CONSTRAINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=)\s*(\S+)\s*$")
 
 
-@cache
-def _subparser(command: str) -> argparse.ArgumentParser:
-    from bridge.cli import build_parser
-
-    parser = build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    return sub.choices[command]
-
-
 def command_actions(command: str) -> dict[str, argparse.Action]:
     """``dest -> action`` of a subcommand's flags, less the ones a sweep sets itself."""
     return {
         a.dest: a
-        for a in _subparser(command)._actions
+        for a in flags.command_parser(command)._actions
         if a.dest not in RESERVED and a.option_strings
     }
 
@@ -82,15 +77,11 @@ def kinematic_keys() -> dict[str, argparse.Action]:
 
 def sumo_keys() -> tuple[dict[str, argparse.Action], frozenset[str]]:
     """The keys of a SUMO trial: ``bridge run``'s run flags and the scenario keys."""
-    from bridge.sim.settings import KEYS
-
     return command_actions("run"), frozenset(KEYS)
 
 
 def metric_names() -> tuple[str, ...]:
     """The summary metrics (``RunMetrics.summary()``'s keys) a search may name."""
-    from bridge.model.metrics import RunMetrics
-
     return tuple(RunMetrics().summary())
 
 
@@ -238,16 +229,13 @@ def keys_to_flags(keys: Mapping, actions: Mapping[str, argparse.Action]) -> list
     return argv
 
 
-def _check_config(build, where: str):
-    try:
-        return build()
-    except ConfigError as e:
-        raise ConfigError(f"{where}: {e}") from None
-    except (TypeError, ValueError) as e:
-        raise ConfigError(f"{where}: {e}") from None
+def kinematic_options(keys: Mapping, where: str, check: bool = True) -> KinematicOptions:
+    """A kinematic trial's keys as ``bridge kinematic``'s options, each value through its
+    flag's type and choices first (``check``: the combinations the command refuses too).
 
-
-def _kinematic_namespace(keys: Mapping, where: str) -> argparse.Namespace:
+    Raises:
+        ConfigError: ``where: ...`` naming the key or the configuration field.
+    """
     actions = kinematic_keys()
     for key, value in keys.items():
         if key not in actions:
@@ -256,13 +244,8 @@ def _kinematic_namespace(keys: Mapping, where: str) -> argparse.Namespace:
                 f"{', '.join(sorted(actions))}; or scenario)"
             )
         _coerce(key, value, actions[key], where)
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err):
-        try:
-            return _subparser("kinematic").parse_args(keys_to_flags(keys, actions))
-        except SystemExit:
-            line = (err.getvalue().strip().splitlines() or ["invalid flags"])[-1]
-            raise ConfigError(f"{where}: {line}") from None
+    argv = keys_to_flags(keys, actions)
+    return checked(lambda: flags.parse_command("kinematic", argv, check), where)
 
 
 def resolve_kinematic(keys: Mapping, where: str = "spec") -> dict:
@@ -272,71 +255,21 @@ def resolve_kinematic(keys: Mapping, where: str = "spec") -> dict:
     Raises:
         ConfigError: naming the key (or the configuration field) that is wrong.
     """
-    from bridge.cli import model_config
-    from bridge.sim.benchmarks import BENCHMARKS
-    from bridge.sim.presets import PRESETS
-
     for key, value in keys.items():  # one at a time: the message names the key
         try:
-            _config_of(_kinematic_namespace({key: value}, where), model_config, key)
+            kinematic_options({key: value}, key, check=False)
         except ConfigError as e:
             text = str(e).removeprefix(f"{key}: ")
             named = text if text.startswith(key) else f"{key} = {value!r}: {text}"
             raise ConfigError(f"{where}: {named}") from None
-    ns = _kinematic_namespace(keys, where)
-    config = _config_of(ns, model_config, where)
-    known = [*PRESETS, *BENCHMARKS]  # as ``bridge kinematic --preset``
-    if ns.preset is not None and ns.preset not in known:
-        raise ConfigError(f"{where}: preset = {ns.preset!r} is not one of {', '.join(known)}")
-    if ns.on_arrival is not None and ns.preset is None:
-        raise ConfigError(f"{where}: on_arrival needs a preset")
-    resolved = {k: getattr(ns, k) for k in kinematic_keys()}
+    o = kinematic_options(keys, where)
+    resolved = {k: o.values[k] for k in kinematic_keys()}
     # the columns say what the run uses: a variant sets model options, a preset its world
-    resolved.update({k: v for k, v in dataclasses.asdict(config.model).items() if k in resolved})
-    if ns.preset is not None:
-        from bridge.sim.presets import SIZE, get_preset
-
-        resolved.update(n=get_preset(ns.preset).n, size=SIZE)
+    model = dataclasses.asdict(o.config.model)
+    resolved.update({k: v for k, v in model.items() if k in resolved})
+    if o.preset is not None:
+        resolved.update(n=get_preset(o.preset).n, size=SIZE)
     return resolved
-
-
-def _config_of(ns: argparse.Namespace, model_config, where: str) -> RunConfig:
-    world = {
-        f.name: getattr(ns, f.name) for f in dataclasses.fields(WorldConfig) if hasattr(ns, f.name)
-    }
-    output = {
-        f.name: getattr(ns, f.name)
-        for f in dataclasses.fields(OutputConfig)
-        if hasattr(ns, f.name) and f.name not in RESERVED
-    }
-    return _check_config(
-        lambda: RunConfig(
-            _model_of(ns, model_config),
-            WorldConfig(**world),
-            OutputConfig(**output),
-            steps=ns.steps,
-            seed=ns.seed,
-            policy=_policy_of(ns),
-        ),
-        where,
-    )
-
-
-def _model_of(ns: argparse.Namespace, model_config):
-    """The model flags with ``variant`` applied, as ``bridge kinematic`` does."""
-    from bridge.cli import apply_variant
-
-    return apply_variant(model_config(ns), getattr(ns, "variant", None))
-
-
-def _policy_of(ns: argparse.Namespace):
-    """The policy section as ``bridge kinematic`` builds it, its name checked too."""
-    from bridge.cli import policy_config
-    from bridge.policies.registry import get_spec
-
-    policy = policy_config(ns.policy, list(ns.overrides or []), "set")
-    get_spec(policy.name, "policy")
-    return policy
 
 
 def resolve_sumo(scenario: str, keys: Mapping, where: str = "spec") -> dict:
@@ -346,8 +279,6 @@ def resolve_sumo(scenario: str, keys: Mapping, where: str = "spec") -> dict:
     Raises:
         ConfigError: naming the key, or the scenario file that cannot be read.
     """
-    from bridge.sumo.scenario import resolve
-
     run_actions, scenario_keys = sumo_keys()
     run_flags, overrides = {}, []
     for key, value in keys.items():
@@ -366,7 +297,7 @@ def resolve_sumo(scenario: str, keys: Mapping, where: str = "spec") -> dict:
         trace_every=run_flags.get("trace_every", 1),
         checkpoint_every=run_flags.get("checkpoint_every", 0),
     )
-    run = _check_config(
+    run = checked(
         lambda: resolve(
             _load_scenario(scenario),
             overrides,
@@ -397,8 +328,6 @@ def resolve_sumo(scenario: str, keys: Mapping, where: str = "spec") -> dict:
 
 @cache
 def _load_scenario(path: str):
-    from bridge.sumo.scenario import load_scenario
-
     return load_scenario(path)
 
 
@@ -650,8 +579,6 @@ class Bundle:
 
 def _bundles(axis: str, values: list) -> list[Bundle]:
     """``[{label = "paper"}, {label = "stabilised", inputs = "log1p", ...}]`` -> bundles."""
-    from bridge.sim.settings import KEYS
-
     if axis in kinematic_keys() or axis in KEYS or axis == "scenario":
         raise ConfigError(
             f"grid: {axis} is a key; a bundle axis (a list of tables) needs a "

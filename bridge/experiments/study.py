@@ -1,4 +1,4 @@
-"""The study of issue 11: is there a learned variant that drives as safely as ORCA?
+"""The safety study: is there a learned variant that drives as safely as ORCA?
 
 Two pieces of the study that are code, so they are tested and rerunnable:
 
@@ -17,6 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from bridge.analysis import figures
+from bridge.analysis.figures import COLOURS, plt
+from bridge.experiments.search import pareto_front
 
 #: the search space of scenarios/sweeps/study-safe.toml, in its order
 SPACE = ("speed_floor", "extent", "lambda1", "lambda2", "eta", "inputs", "grad_clip", "grad_steps")
@@ -103,12 +107,25 @@ def pareto_figure(
             variant on ``scenario`` is a labelled marker at its mean, with +-1 sd bars.
         path: the PNG to write.
     """
-    from bridge.analysis.figures import COLOURS, _save, plt
-    from bridge.experiments.sweep import pareto_front
-
     per = points_table(search, counts)
     rate = counts[2]
     fig, ax = plt.subplots(figsize=(7, 5))
+    _draw_search(ax, per, chosen)
+    if evaluation is not None:
+        _draw_evaluation(ax, evaluation[evaluation["scenario"] == scenario], rate)
+    ax.set_xscale("symlog", linthresh=0.01)
+    ax.set_xlabel(rate.replace("_", " ").replace(" per 1000", " / 1000 car-steps") + " (symlog)")
+    ax.set_ylabel("arrivals")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title or f"{scenario}: safety against progress")
+    fig.tight_layout()
+    return figures.save(fig, path)
+
+
+def _draw_search(ax, per: pd.DataFrame, chosen: int | None) -> None:
+    """The search points of :func:`points_table` at their means, their Pareto front and
+    the chosen point."""
     done = per[per["completed"]]
     ax.scatter(
         done["events_per_1000"],
@@ -149,31 +166,25 @@ def pareto_figure(
             zorder=5,
             label=f"chosen point {chosen} (safe)",
         )
-    if evaluation is not None:
-        ev = evaluation[evaluation["scenario"] == scenario]
-        seeds = sorted(ev["seed"].unique())
-        for k, (policy, rs) in enumerate(ev.groupby("policy", sort=False)):
-            x = rs[rate].to_numpy(float)
-            y = rs["arrivals"].to_numpy(float)
-            ax.errorbar(
-                np.nanmean(x),
-                np.nanmean(y),
-                xerr=np.nanstd(x, ddof=1),
-                yerr=np.nanstd(y, ddof=1),
-                fmt="o",
-                capsize=3,
-                ms=7,
-                color=COLOURS[k % len(COLOURS)],
-                label=f"{policy} (seeds {seeds[0]}-{seeds[-1]})",
-            )
-    ax.set_xscale("symlog", linthresh=0.01)
-    ax.set_xlabel(rate.replace("_", " ").replace(" per 1000", " / 1000 car-steps") + " (symlog)")
-    ax.set_ylabel("arrivals")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title(title or f"{scenario}: safety against progress")
-    fig.tight_layout()
-    return _save(fig, path)
+
+
+def _draw_evaluation(ax, ev: pd.DataFrame, rate: str) -> None:
+    """Each policy or variant of an evaluation's scenario at its mean, +-1 sd bars."""
+    seeds = sorted(ev["seed"].unique())
+    for k, (policy, rs) in enumerate(ev.groupby("policy", sort=False)):
+        x = rs[rate].to_numpy(float)
+        y = rs["arrivals"].to_numpy(float)
+        ax.errorbar(
+            np.nanmean(x),
+            np.nanmean(y),
+            xerr=np.nanstd(x, ddof=1),
+            yerr=np.nanstd(y, ddof=1),
+            fmt="o",
+            capsize=3,
+            ms=7,
+            color=COLOURS[k % len(COLOURS)],
+            label=f"{policy} (seeds {seeds[0]}-{seeds[-1]})",
+        )
 
 
 def load_searches(directories) -> pd.DataFrame:

@@ -2,7 +2,7 @@
 
 setup.py calls :func:`build`, which compiles the extension ``bridge._aot`` for the install
 machine's CPU. Its exports are the same njit functions (:func:`bridge.model.kernels.step_serial`,
-:func:`bridge.model.metrics._contacts`, the loop's small kernels and the cell lists in
+:func:`bridge.model.contacts._contacts`, the loop's small kernels and the cell lists in
 ``_SMALL``), so nothing is written twice, and a default run (float64, one gradient step,
 the serial step) compiles nothing. Anything else (float32, the torch kernel, the threaded
 step, ``--grad-steps`` > 1, an install without a C compiler) compiles on first use.
@@ -15,7 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from bridge.core import jit, units
-from bridge.model import kernels, metrics, neighbours
+from bridge.model import contacts, kernels, metrics, neighbours
 
 _F, _I = "f8", "i8"
 _A1, _A2, _A3 = "f8[::1]", "f8[:, ::1]", "f8[:, :, ::1]"
@@ -33,8 +33,8 @@ _SMALL = {
     "all_finite": ("kernels", "all_finite", f"b1({_A2}, {_A1}, {_A2}, {_A2}, {_A2}, {_A2})"),
     "arrived": ("metrics", "_arrived", f"i8({_A2}, {_A2}, f8, b1[::1])"),
     "column_means": ("metrics", "_column_means", f"void({_A2}, {_A1})"),
-    "max_diagonal": ("metrics", "_max_diagonal", f"f8({_A1}, {_A1})"),
-    "tally": ("metrics", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
+    "max_diagonal": ("contacts", "_max_diagonal", f"f8({_A1}, {_A1})"),
+    "tally": ("contacts", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
     "build_csr": ("neighbours", "build_csr", f"Tuple((i8[::1], i8[::1]))({_A2}, i8, f8)"),
     "model_to_sumo": (
         "units",
@@ -71,94 +71,33 @@ def build(target: Path) -> Path:
     def _digest():
         return stamp
 
+    # fmt: off
+    # The exports' flat parameters, one line per structure of kernels.step_serial, in the
+    # order of _STEP: Net, Learners, the bodies, NeighbourCSR, Model's 18 scalars, Outputs.
     @cc.export("step_serial", f"void({', '.join(_STEP)})")
-    def _step(
-        W,
-        b,
-        h,
-        r,
-        v,
-        hd,
-        dest,
-        br,
-        bv,
-        off,
-        idx,
-        lam1,
-        lam2,
-        eta,
-        eps,
-        v_max,
-        floor,
-        floor2,
-        shift,
-        mode,
-        K,
-        log_inputs,
-        clip,
-        use_list,
-        cutoff2,
-        speed_floor,
-        speed_k,
-        extent,
-        grad_steps,
-        oW,
-        ob,
-        oh,
-        vn,
-        rn,
-        hn,
-        inp,
-        loss,
-        gn,
-    ):
+    def _step(W, b, h,
+              r, v, hd, dest,
+              br, bv,
+              off, idx,
+              lam1, lam2, eta, eps, v_max, floor, floor2, shift, mode, K, log_inputs, clip,
+              use_list, cutoff2, speed_floor, speed_k, extent, grad_steps,
+              oW, ob, oh, vn, rn, hn, inp, loss, gn):
         kernels.step_serial(
-            (W, b, h),
-            (r, v, hd, dest),
-            br,
-            bv,
-            (off, idx),
-            (
-                lam1,
-                lam2,
-                eta,
-                eps,
-                v_max,
-                floor,
-                floor2,
-                shift,
-                mode,
-                K,
-                log_inputs,
-                clip,
-                use_list,
-                cutoff2,
-                speed_floor,
-                speed_k,
-                extent,
-                grad_steps,
-            ),
+            (W, b, h), (r, v, hd, dest), br, bv, (off, idx),
+            (lam1, lam2, eta, eps, v_max, floor, floor2, shift, mode, K, log_inputs, clip,
+             use_list, cutoff2, speed_floor, speed_k, extent, grad_steps),
             (oW, ob, oh, vn, rn, hn, inp, loss, gn),
         )
 
     @cc.export("contacts", _CONTACTS)
-    def _contacts(
-        centres, headings, lengths, widths, learner, offsets, neighbours, reach, every, with_learner
-    ):
-        return metrics._contacts(
-            centres,
-            headings,
-            lengths,
-            widths,
-            learner,
-            offsets,
-            neighbours,
-            reach,
-            every,
-            with_learner,
-        )
+    def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours, reach,
+                  every, with_learner):
+        return contacts._contacts(centres, headings, lengths, widths, learner, offsets,
+                                  neighbours, reach, every, with_learner)
+    # fmt: on
 
-    modules = {"kernels": kernels, "metrics": metrics, "neighbours": neighbours, "units": units}
+    modules = {m.__name__.rsplit(".", 1)[1]: m for m in (contacts, kernels, metrics, neighbours)}
+    modules["units"] = units
     for name, (module, function, sig) in _SMALL.items():
         # (njit's default flags, as pycc's: the export compiles the same function)
         cc.export(name, sig)(getattr(modules[module], function).py_func)

@@ -1,6 +1,7 @@
 """Compiled fast path of the learning step (numba), with a hand-derived backward pass.
 
-This module re-implements every equation of MODEL.md a second time: the torch modules
+This module and :mod:`bridge.model.equations` re-implement every equation of
+bridge/model/MODEL.md a second time: the torch modules
 (:mod:`bridge.model.invariants`, :mod:`bridge.model.network`, :mod:`bridge.model.kinematics`,
 :mod:`bridge.model.learner`) are the reference, differentiated by autograd and kept as the test
 oracle. Each compiled equation names the reference function it mirrors, and
@@ -13,21 +14,21 @@ modes; one pair inside the extent), on coincident particles and a particle on it
 destination, on pairs and destinations below the distance floor (5e-4 apart), at and near
 |z| = 0, in float32 (to 1e-4), and threaded blocks are bit-identical to the serial step.
 
-One call computes, for every particle in parallel, MODEL.md's four steps:
+One call computes, for every particle in parallel, MODEL.md's four steps (the functions
+without a module are :mod:`bridge.model.equations`'):
 
-1. the inputs x(t): :func:`input_sums`, :func:`destination_inputs`, :func:`log_input`;
-2. pass 1 (the forward pass with the parameters at t: :func:`_forward`,
-   :func:`velocity`), the estimated next state (:func:`trapezoid`), the loss there
-   (:func:`loss_sums`, :func:`phi0_terms`) and its gradient back to the outputs w
-   (:func:`velocity_backward`);
+1. the inputs x(t): ``input_sums``, ``destination_inputs``, ``log_input``;
+2. pass 1 (the forward pass with the parameters at t: :func:`_forward`, ``velocity``), the
+   estimated next state (``trapezoid``), the loss there (``loss_sums``, ``phi0_terms``)
+   and its gradient back to the outputs w (``velocity_backward``);
 3. the update, back through the receivers: :func:`_rank_one_update` (elman, sync) or
    :func:`_settle_update` (settle-K), with the optional gradient clip;
 4. pass 2 (the forward pass with the updated parameters, the same x and h_{t-1}), the
-   kinematics (:func:`trapezoid`, :func:`heading`) and the hidden state to carry;
+   kinematics (``trapezoid``, ``heading``) and the hidden state to carry;
 
 and it makes grad_norm the new parameters' finiteness certificate (:func:`_certify`).
 
-The pair kernel (:func:`pair`) is written once; the all-pairs and the neighbour-list
+The pair kernel (``equations.pair``) is written once; the all-pairs and the neighbour-list
 mappers differ only in which body indices they visit. Nothing here allocates an N x M
 array. Arguments travel in named structures (:class:`Model`, :class:`Net`,
 :class:`Learners`, :class:`Bodies`, :class:`NeighbourCSR`, :class:`Outputs`,
@@ -43,7 +44,7 @@ and then through the receivers of each recurrence mode (ReLU: mask a > 0). With 
 floor below 0.5 the speed is S = floor + k (s - 1/2) (:func:`bridge.model.network.speed_of`):
 s(1-s) becomes k s(1-s) and s/|z| becomes S/|z|. With ``grad_steps`` > 1, steps 2 and 3
 repeat (:func:`_learn`) from the parameters the last one wrote; the size-aware pair terms
-(``extent`` > 0) are :func:`pair_gap`.
+(``extent`` > 0) are :func:`~bridge.model.equations.pair_gap`.
 """
 
 from __future__ import annotations
@@ -56,11 +57,23 @@ import numpy as np
 
 from bridge.core import jit as aot
 from bridge.core.jit import njit, prange
-from bridge.model.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, Z_TINY, speed_slope
+from bridge.model.equations import (
+    SUMS,
+    destination_inputs,
+    heading,
+    input_sums,
+    log_input,
+    loss_sums,
+    phi0_terms,
+    trapezoid,
+    velocity,
+    velocity_backward,
+)
+from bridge.model.network import N_HIDDEN, N_INPUTS, N_RECEIVERS, N_SENDERS, speed_slope
 
 MODE_ELMAN, MODE_SYNC, MODE_SETTLE = 0, 1, 2
-# Below this many pairs a step is too short for threads to pay (and on a loaded 2-core
-# machine their spin-waits made N = 50 twenty times slower than one thread, measured).
+# Below this many pairs a step is too short for threads to pay, and on a loaded machine
+# their spin-waits cost more than the step.
 PARALLEL_PAIRS = 40_000
 BLOCK = 64  # particles per task of the threaded step (its scratch stays in cache)
 _NO_OFFSETS, _NO_NEIGHBOURS = np.zeros(1, np.int64), np.zeros(0, np.int64)
@@ -76,26 +89,8 @@ assert _NS % 4 == 0  # _row_dot sums the senders in four interleaved parts
 #: distances); grad_steps.
 Model = namedtuple(
     "Model",
-    (
-        "lam1",
-        "lam2",
-        "eta",
-        "eps",
-        "v_max",
-        "floor",
-        "floor2",
-        "shift",
-        "mode",
-        "K",
-        "log_inputs",
-        "clip",
-        "use_list",
-        "cutoff2",
-        "speed_floor",
-        "speed_k",
-        "extent",
-        "grad_steps",
-    ),
+    "lam1 lam2 eta eps v_max floor floor2 shift mode K log_inputs clip use_list cutoff2 "
+    "speed_floor speed_k extent grad_steps",
 )
 #: Parameters and hidden state: W ``[n, 26, 28]``, b ``[n, 26]``, h ``[n, 24]``.
 Net = namedtuple("Net", ("W", "b", "h"))
@@ -117,294 +112,17 @@ Outputs = namedtuple(
 Scratch = namedtuple("Scratch", ("ys", "ss", "xn", "sums", "w", "rho", "u", "act", "gw"))
 
 
-# -- the equations, per particle (scalars) ----------------------------------------------
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def pair(dx, dy, dvx, dvy, floor2, extent, floor):
-    """The pair kernel with its gradient; mirrors :func:`bridge.model.invariants.pair_kernel`.
-
-    psi1 = 1/d^3, psi2 = -(dv.dr)/d^4 with d = max(|dr|, floor). Below the floor d is a
-    constant, so only psi2's numerator varies. Branch-free, so pair loops vectorise (the
-    one branch, on the run's constant ``extent``, is the same for every pair; > 0 gives
-    :func:`pair_gap`).
-
-    Returns:
-        (psi1, psi2, dpsi1/ddr x, y, dpsi2/ddr x, y, dpsi2/ddv x, y).
-    """
-    if extent > 0.0:
-        return pair_gap(dx, dy, dvx, dvy, floor2, extent, floor)
-    d2 = dx * dx + dy * dy
-    free = 1.0 if d2 >= floor2 else 0.0
-    inv2 = 1.0 / max(d2, floor2)
-    inv4 = inv2 * inv2
-    psi1 = inv2 * math.sqrt(inv2)
-    dot = dvx * dx + dvy * dy
-    g1 = -3.0 * psi1 * inv2 * free
-    g2 = 4.0 * dot * inv4 * inv2 * free
-    return (
-        psi1,
-        -dot * inv4,
-        g1 * dx,
-        g1 * dy,
-        -dvx * inv4 + g2 * dx,
-        -dvy * inv4 + g2 * dy,
-        -dx * inv4,
-        -dy * inv4,
-    )
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def pair_gap(dx, dy, dvx, dvy, floor2, extent, floor):
-    """The size-aware pair kernel with its gradient; mirrors
-    :func:`bridge.model.invariants.pair_kernel` with ``extent`` > 0.
-
-    n = max(|dr|, floor), g = max(n - extent, floor): psi1 = 1/g^3, psi2 = -(dv.dr)/(n g^3).
-    Where a clamp binds, its variable is a constant (zero gradient), as in the reference.
-    """
-    d2 = dx * dx + dy * dy
-    free = 1.0 if d2 >= floor2 else 0.0
-    nrm = math.sqrt(max(d2, floor2))
-    gap = nrm - extent
-    open_ = free if gap >= floor else 0.0
-    ig = 1.0 / max(gap, floor)
-    ig3 = ig * ig * ig
-    inrm = 1.0 / nrm
-    dot = dvx * dx + dvy * dy
-    g1 = -3.0 * ig3 * ig * open_ * inrm
-    g2 = dot * inrm * inrm * ig3 * (free * inrm + 3.0 * ig * open_)
-    c = inrm * ig3
-    return (
-        ig3,
-        -dot * c,
-        g1 * dx,
-        g1 * dy,
-        -dvx * c + g2 * dx,
-        -dvy * c + g2 * dy,
-        -dx * c,
-        -dy * c,
-    )
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def destination_inputs(tx, ty, vx, vy, floor2):
-    """(phi3, phi4) from t = r - R and v; mirrors
-    :func:`bridge.model.invariants.destination_terms`."""
-    x3 = (vx * tx + vy * ty) / math.sqrt(max(tx * tx + ty * ty, floor2))
-    x4 = math.sqrt(vx * vx + vy * vy)
-    return x3, x4
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def log_input(a):
-    """sign(a) log(1 + |a|); mirrors :func:`bridge.model.network.transform_inputs` (``log1p``)."""
-    return math.copysign(math.log1p(abs(a)), a) if a != 0.0 else 0.0
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def velocity(w1, w2, c, s, v_max, speed_floor, speed_k):
-    """The velocity activation at heading (c, s); mirrors
-    :func:`bridge.model.network.velocity_activation` (speed_k <= 0: the paper's sigma, else
-    :func:`bridge.model.network.speed_of` with slope speed_k).
-
-    Returns:
-        (ux, uy, z1, z2, |z|, small), small: |z|^2 < Z_TINY (forward, zero gradient).
-    """
-    z1, z2 = math.tanh(w1 / 5.0), math.tanh(w2 / 5.0)
-    n2 = z1 * z1 + z2 * z2
-    small = n2 < Z_TINY
-    nrm = math.sqrt(max(n2, Z_TINY))
-    if small:
-        e1, e2 = 1.0, 0.0
-    else:
-        e1, e2 = z1 / nrm, z2 / nrm
-    sg = 1.0 / (1.0 + math.exp(-nrm))
-    if speed_k > 0.0:
-        sg = speed_floor + (sg - 0.5) * speed_k
-    l1, l2 = sg * e1, sg * e2
-    return v_max * (c * l1 - s * l2), v_max * (s * l1 + c * l2), z1, z2, nrm, small
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def trapezoid(x, v, v_next, eps):
-    """x + eps/2 (v + v_next), one coordinate; mirrors :func:`bridge.model.kinematics.integrate`
-    (the move, and the own estimate rho of the loss)."""
-    return x + 0.5 * eps * (v + v_next)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def heading(vx, vy, c, s):
-    """v/|v|, or the previous heading (c, s) at v = 0; mirrors
-    :func:`bridge.model.kinematics.heading_of`."""
-    sp = math.sqrt(vx * vx + vy * vy)
-    if sp > 0.0:
-        return vx / sp, vy / sp
-    return c, s
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def phi0_terms(ux, uy, ox, oy, v_max, floor2):
-    """phi0 at the own estimate and its gradient; mirrors the phi0 line of
-    :func:`bridge.model.learner.loss_terms` (its gradient: autograd of it).
-
-    Args:
-        ux, uy: u = v(t + eps) of pass 1; ox, oy: rho - R.
-
-    Returns:
-        (phi0, dphi0/du x, y, dphi0/drho x, y).
-    """
-    o2 = ox * ox + oy * oy
-    D = math.sqrt(max(o2, floor2))
-    qx, qy = ux / v_max, uy / v_max
-    one_minus = 1.0 - (qx * qx + qy * qy)
-    phi0 = (qx * ox + qy * oy) / D + 1.0 / math.sqrt(one_minus)
-    gam3 = one_minus**-1.5
-    gux = ox / D / v_max + gam3 * qx / v_max
-    guy = oy / D / v_max + gam3 * qy / v_max
-    if o2 < floor2:
-        grx, gry = qx / D, qy / D
-    else:
-        proj = (qx * ox + qy * oy) / (D * D * D)
-        grx, gry = qx / D - proj * ox, qy / D - proj * oy
-    return phi0, gux, guy, grx, gry
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def velocity_backward(gux, guy, c, s, z1, z2, nrm, small, v_max, speed_floor, speed_k):
-    """dH/dw from g_u = dH/du, back through :func:`velocity` (the module docstring's
-    derivation); mirrors autograd through :func:`bridge.model.network.velocity_activation`.
-
-    Returns:
-        (dH/dw1, dH/dw2).
-    """
-    gl1 = v_max * (c * gux + s * guy)
-    gl2 = v_max * (-s * gux + c * guy)
-    if small:
-        gz1, gz2 = 0.0, 0.0
-    else:
-        e1, e2 = z1 / nrm, z2 / nrm
-        sg = 1.0 / (1.0 + math.exp(-nrm))
-        dot = e1 * gl1 + e2 * gl2
-        a = sg * (1.0 - sg) * dot
-        if speed_k > 0.0:
-            a *= speed_k
-            sg = speed_floor + (sg - 0.5) * speed_k
-        bq = sg / nrm
-        gz1 = a * e1 + bq * (gl1 - dot * e1)
-        gz2 = a * e2 + bq * (gl2 - dot * e2)
-    return gz1 * (1.0 - z1 * z1) / 5.0, gz2 * (1.0 - z2 * z2) / 5.0
-
-
-# -- the equations over a block of particles (arrays) ------------------------------------
-
-# Re-association lets LLVM vectorise the pair sums; NaN and inf keep their meaning.
-_SUMS = {"reassoc", "contract", "arcp"}
-
-# Every function here that takes arrays loops over a block of particles itself: numba
-# makes two atomic reference-count updates per array argument per call, even when it
-# inlines the call, and with per-particle calls these were a quarter of the step at
-# N = 50 (measured with perf). Scratch arrays are indexed by the particle's place in the
-# block, q = i - lo; the per-particle code in between takes scalars only.
-
-
-@njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def input_sums(lo, hi, lrn, bod, nbr, model, out):
-    """out[i - lo] = (sum psi1, sum psi2) of particle i over the bodies at t, lo <= i < hi;
-    mirrors :func:`bridge.model.invariants.all_pairs` (the inputs' sums, at t)."""
-    r, v = lrn.r, lrn.v
-    bx, by, bvx, bvy = bod.x, bod.y, bod.vx, bod.vy
-    offsets, neighbours = nbr.offsets, nbr.indices
-    cutoff2, floor2 = model.cutoff2, model.floor2
-    extent, floor = model.extent, model.floor
-    for i in range(lo, hi):
-        x, y, vx, vy = r[i, 0], r[i, 1], v[i, 0], v[i, 1]
-        s1 = 0.0
-        s2 = 0.0
-        if model.use_list:
-            for k in range(offsets[i], offsets[i + 1]):
-                j = neighbours[k]
-                dx, dy = x - bx[j], y - by[j]
-                if dx * dx + dy * dy < cutoff2:
-                    p1, p2, _, _, _, _, _, _ = pair(
-                        dx, dy, vx - bvx[j], vy - bvy[j], floor2, extent, floor
-                    )
-                    s1 += p1
-                    s2 += p2
-        else:
-            for j in range(bx.shape[0]):
-                dx, dy = x - bx[j], y - by[j]
-                keep = 0.0 if j == i else 1.0
-                p1, p2, _, _, _, _, _, _ = pair(
-                    dx, dy, vx - bvx[j], vy - bvy[j], floor2, extent, floor
-                )
-                s1 += keep * p1
-                s2 += keep * p2
-        out[i - lo, 0], out[i - lo, 1] = s1, s2
-
-
-@njit(cache=True, fastmath=_SUMS, error_model="numpy")
-def loss_sums(lo, hi, rho, u, bod, nbr, model, out):
-    """Pair sums of the loss of particle i at (rho, u) ``[block, 2]`` over the bodies'
-    estimates (ex, ey), lo <= i < hi; mirrors :func:`bridge.model.invariants.all_pairs` as
-    :func:`bridge.model.learner.loss_terms` calls it (and its gradient).
-
-    out[i - lo] = (sum psi1, sum psi2, then their gradients: d/drho of sum psi1 (x, y),
-    d/drho of sum psi2 (x, y), d/du of sum psi2 (x, y)).
-    """
-    ex, ey, bvx, bvy = bod.ex, bod.ey, bod.vx, bod.vy
-    offsets, neighbours = nbr.offsets, nbr.indices
-    cutoff2, floor2 = model.cutoff2, model.floor2
-    extent, floor = model.extent, model.floor
-    for i in range(lo, hi):
-        q = i - lo
-        px, py, ux, uy = rho[q, 0], rho[q, 1], u[q, 0], u[q, 1]
-        t1 = t2 = a1x = a1y = a2x = a2y = a3x = a3y = 0.0
-        if model.use_list:
-            for k in range(offsets[i], offsets[i + 1]):
-                j = neighbours[k]
-                dx, dy = px - ex[j], py - ey[j]
-                if dx * dx + dy * dy < cutoff2:
-                    p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
-                        dx, dy, ux - bvx[j], uy - bvy[j], floor2, extent, floor
-                    )
-                    t1 += p1
-                    t2 += p2
-                    a1x += g1x
-                    a1y += g1y
-                    a2x += g2x
-                    a2y += g2y
-                    a3x += g3x
-                    a3y += g3y
-        else:
-            for j in range(ex.shape[0]):
-                dx, dy = px - ex[j], py - ey[j]
-                keep = 0.0 if j == i else 1.0
-                p1, p2, g1x, g1y, g2x, g2y, g3x, g3y = pair(
-                    dx, dy, ux - bvx[j], uy - bvy[j], floor2, extent, floor
-                )
-                t1 += keep * p1
-                t2 += keep * p2
-                a1x += keep * g1x
-                a1y += keep * g1y
-                a2x += keep * g2x
-                a2y += keep * g2y
-                a3x += keep * g3x
-                a3y += keep * g3y
-        out[q, 0], out[q, 1], out[q, 2], out[q, 3] = t1, t2, a1x, a1y
-        out[q, 4], out[q, 5], out[q, 6], out[q, 7] = a2x, a2y, a3x, a3y
-
-
 @aot.intrinsic
 def _row_dot(typingctx, W, i, k, ss, q, srow):
     """W[i, k] . ss[q, srow] over the _NS senders in float64, as four partial sums, each a
     chain of fused multiply-adds: a_l = fma(W[.., 4m + l], ss[.., 4m + l], a_l) for m = 0,
     1, ... from a_l = 0, then (a0 + a1) + (a2 + a3).
 
-    That is the scalar loop this replaced (four interleaved sums: one 28-term chain is
-    latency-bound), operation for operation, so the bits are that loop's (tested); here
-    the four sums are the lanes of one vector. LLVM had kept that loop scalar, two loads
-    per multiply-add (numba leaves LLVM's SLP vectoriser off; turned on for everything, it
-    changes other kernels' bits): the built step at N = 50 took 139 us against 123 now.
+    Operation for operation that is a scalar loop of four interleaved sums (one 28-term
+    chain is latency-bound), so the bits are that loop's (tested); here the four sums are
+    the lanes of one vector, where LLVM keeps the loop scalar with two loads per
+    multiply-add (numba leaves LLVM's SLP vectoriser off; turned on for everything, it
+    changes other kernels' bits).
 
     Args:
         W: ``[n, _NR, _NS]`` float64, or float32 (``--dtype float32``: widened, as the
@@ -458,7 +176,7 @@ def _row_dot(typingctx, W, i, k, ss, q, srow):
     return types.float64(W, i, k, ss, q, srow), codegen
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+@njit(cache=True, error_model="numpy", fastmath=SUMS)
 def _receivers(net, lo, hi, ss, srow, klo, khi, ys, yrow):
     """ys[q, yrow, k] = b[i, k] + W[i, k] . ss[q, srow] for klo <= k < khi, lo <= i < hi;
     mirrors ``bridge.model.network._receive`` (one synchronous update of receivers)."""
@@ -527,7 +245,7 @@ def _forward(net, lo, hi, model, scr):
     return hrow
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+@njit(cache=True, error_model="numpy", fastmath=SUMS)
 def _rank_one_update(net, lo, hi, model, scr, out):
     """Gradient step of elman and sync particles, given scr.gw = dH/dw ``[block, 2]``;
     mirrors autograd of :func:`bridge.model.network.forward` in
@@ -544,8 +262,8 @@ def _rank_one_update(net, lo, hi, model, scr, out):
     ys, ss, gw = scr.ys, scr.ss, scr.gw
     W_out, b_out, gnorm = out.W, out.b, out.grad_norm
     # the rows' length as a runtime value: LLVM unrolls the loop over a row's 28 senders
-    # into scalar code when it knows that length, and vectorises it when it does not (a
-    # step at N = 50 ~10 us faster here, bench.md; numba leaves LLVM's SLP off)
+    # into scalar code when it knows that length, and vectorises it when it does not
+    # (numba leaves LLVM's SLP vectoriser off)
     ns = ss.shape[2]
     g = np.empty(_NR)
     for i in range(lo, hi):
@@ -581,7 +299,7 @@ def _rank_one_update(net, lo, hi, model, scr, out):
         gnorm[i] = norm
 
 
-@njit(cache=True, error_model="numpy", fastmath=_SUMS)
+@njit(cache=True, error_model="numpy", fastmath=SUMS)
 def _settle_update(net, lo, hi, model, scr, out):
     """Gradient step of settle-K particles, given scr.gw = dH/dw ``[block, 2]``: dH/dW and
     dH/db back through the K updates; mirrors what :func:`_rank_one_update` does for the
@@ -663,7 +381,7 @@ def _certify(out, lo, hi):
     """Make out.grad_norm the certificate of the new parameters of particles lo <= i < hi:
     unchanged where W[i] and b[i] are finite, NaN where one is not. One pass over the
     block's rows in the step, while they are in cache: the loop then checks grad_norm,
-    not all of W again (at 10^5 cars that pass read 580 MB, 40 ms a step). Per particle
+    not all of W again (most of the state: at 10^5 cars, hundreds of MB). Per particle
     only if the block fails."""
     W, b = out.W, out.b
     if finite(W[lo:hi]) and finite(b[lo:hi]):
@@ -673,7 +391,7 @@ def _certify(out, lo, hi):
             out.grad_norm[i] = math.nan
 
 
-@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+@njit(cache=True, fastmath=SUMS, error_model="numpy")
 def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
     """Steps 2 and 3 of MODEL.md for particles lo <= i < hi, from the network inputs scr.xn
     and the parameters ``net``: pass 1, the estimated next state, the loss there (written
@@ -729,7 +447,7 @@ def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
         _rank_one_update(net, lo, hi, model, scr, out)
 
 
-@njit(cache=True, fastmath=_SUMS, error_model="numpy")
+@njit(cache=True, fastmath=SUMS, error_model="numpy")
 def _particles(lo, hi, net, lrn, bod, nbr, model, out, later):
     """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.model.learner.step`),
     in MODEL.md's four steps over the block (the module docstring maps them). ``later``:
@@ -808,8 +526,8 @@ def _bodies(br, bv, shift):
 @njit(cache=True, inline="always", error_model="numpy")
 def _named(net, lrn, nbr, model, out):
     """The structures from plain tuples in the order of their fields. numba types a plain
-    tuple of arrays and numbers in C but a named one in Python (2 us a call, 3% of a step
-    at N = 50, measured); a structure passed in another's place fails here on its field
+    tuple of arrays and numbers in C but a named one in Python (a cost on every call); a
+    structure passed in another's place fails here on its field
     count (3, 4, 2, 13, 9)."""
     return Net(*net), Learners(*lrn), NeighbourCSR(*nbr), Model(*model), Outputs(*out)
 
@@ -864,7 +582,7 @@ def mode_code(recurrence: str) -> tuple[int, int]:
     return MODE_SETTLE, int(recurrence.split("-")[1])
 
 
-@functools.lru_cache(maxsize=64)  # a run asks for the same one every step: 3 us saved
+@functools.lru_cache(maxsize=64)  # a run asks for the same one every step
 def model_of(cfg, use_list: bool, cutoff2: float) -> Model:
     """The kernel's :class:`Model` from a :class:`bridge.core.config.ModelConfig`."""
     mode, K = mode_code(cfg.recurrence)

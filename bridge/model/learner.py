@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from bridge.core.config import ModelConfig
+from bridge.model import kernels
 from bridge.model.invariants import activation_invariants, interaction_terms, safe_norm
 from bridge.model.kinematics import estimate_others, heading_of, integrate
 from bridge.model.network import forward, transform_inputs, velocity_activation
@@ -205,15 +206,13 @@ def step_arrays(
 ) -> StepOutput:
     """:func:`step` on numpy arrays through the configured kernel; numpy out.
 
-    ``numba`` runs :func:`bridge.model.kernels.step_outputs`, a second implementation of the same
-    equations with a hand-derived backward pass (its tests compare it with this module's
+    ``numba`` runs :func:`bridge.model.kernels.step_outputs`, a second implementation of the
+    same equations with a hand-derived backward pass (its tests compare it with this module's
     autograd reference, equation by equation and on whole steps to 1e-10 relative: see
     that module's docstring for which inputs); ``torch`` runs :func:`step` on
     ``cfg.device``.
     """
     if cfg.resolved_kernel == "numba":
-        from bridge.model import kernels
-
         return StepOutput(
             *kernels.step_outputs(
                 s.W,

@@ -55,7 +55,7 @@ def build_csr(pos, n, radius):
     A cell list of cell size ``radius`` (grown where the box would need too many cells).
     The points are counting-sorted by cell, x-major, so a particle's candidates (the 3 x 3
     cells around its own) are three contiguous runs of the sorted coordinates: no random
-    reads per candidate (10^5 cars: 61 -> 13 ms, measured).
+    reads per candidate.
 
     Args:
         pos: ``[m, 2]`` bodies (the n particles first).

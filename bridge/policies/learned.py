@@ -22,10 +22,10 @@ class LearnedPolicy:
     checked: tuple[str, ...] = ("loss", "W", "b", "h", "v_next", "r_next")
     neighbours: Any = field(default=None, repr=False)
     #: what proves ``checked`` finite in one cheap pass: the compiled kernel's grad_norm
-    #: certifies W (which is most of the state: 40 ms a step to read at 10^5 cars)
+    #: certifies W (most of the state, too large to read again every step)
     quick_checked: tuple[str, ...] | None = None
-    #: the compiled kernel (learner.step_arrays' numba branch), called without the
-    #: StepInput and StepOutput between (~5 us of a ~150 us loop step at N = 50)
+    #: the compiled kernel (learner.step_arrays' numba branch), called directly on the
+    #: arrays, without a StepInput and a StepOutput between
     compiled: bool = field(default=False, init=False, repr=False)
 
     def __post_init__(self) -> None:

@@ -146,7 +146,7 @@ POLICIES: dict[str, PolicySpec] = {
     for s in (
         PolicySpec(
             "learned",
-            "the paper's model (MODEL.md), one network per car",
+            "the paper's model (bridge/model/MODEL.md), one network per car",
             "bridge.policies.learned:LearnedPolicy",
         ),
         PolicySpec(

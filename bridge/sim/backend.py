@@ -12,6 +12,8 @@ from typing import Protocol
 
 import numpy as np
 
+from bridge.sim.departures import Departures
+
 
 @dataclass(frozen=True)
 class Bodies:
@@ -90,7 +92,7 @@ class KinematicBackend:
         eps: time step.
         sensed: optional scripted bodies (they move r += eps v every step).
         fcd: optional writer with ``write(frame, time, ids, r, heading, speed, length, types)``.
-        departures: optional, who enters when (:class:`bridge.sumo.scenario.Departures`:
+        departures: optional, who enters when (:class:`bridge.sim.departures.Departures`:
             ``due(step)`` gives ``(id, stay steps or None)``), instead of ``ids``: each is
             pending from the frame before its step and so, admitted then, visible from that
             step, as a SUMO vehicle departing then; with a stay it leaves that many steps
@@ -106,7 +108,7 @@ class KinematicBackend:
         sensed: Bodies | None = None,
         fcd=None,
         frame: int = 0,
-        departures=None,
+        departures: Departures | None = None,
     ) -> None:
         self.car_length, self.car_width, self.eps = car_length, car_width, eps
         self.frame = frame
@@ -157,8 +159,6 @@ class KinematicBackend:
 
     def restore_state(self, state: dict) -> None:
         if state.get("departures") is not None:
-            from bridge.sumo.scenario import Departures
-
             self._departures = Departures.from_state(state["departures"])
         self._stays = {str(i): int(n) for i, n in state.get("stays", {}).items()}
         self._leave_at = {str(i): int(f) for i, f in state.get("leave_at", {}).items()}

@@ -1,5 +1,6 @@
 """Benchmarks from the crowd-simulation literature as layouts (:class:`~bridge.sim.layout.Layout`),
-run like the encounter presets (``--preset NAME``, ``bridge compare --scenarios NAME``).
+run like the encounter presets (``--preset NAME``, ``bridge compare --scenarios NAME``;
+:data:`bridge.sim.presets.BENCHMARKS` makes them presets).
 
 - ``circle-12``, ``circle-24``: RVO2's Circle example. N cars evenly on a circle round the
   world's centre (radius 1500 for 12, 2500 for 24, model units), each heading for the
@@ -24,36 +25,39 @@ import math
 
 import numpy as np
 
-from bridge.core.config import ModelConfig
 from bridge.policies.base import CRUISE
 from bridge.sim.layout import Layout
-from bridge.sim.presets import CENTRE, Preset
 
 ARRIVAL = 130.0  # the paper's arrival radius (WorldConfig default)
 SLACK = 2.0
 
 
-def _steps(longest: float) -> int:
+def steps_for(longest: float) -> int:
+    """A run length for a layout whose longest trip is ``longest`` (model units): twice the
+    free-flow time at cruising speed, less the arrival radius (steps of eps = 1)."""
     return int(math.ceil(SLACK * (longest - ARRIVAL) / CRUISE))
 
 
-def circle(n: int, radius: float) -> Layout:
-    """``n`` cars on a circle of ``radius`` round the centre, facing it, each going to the
-    antipodal point and leaving there."""
+def circle(n: int, radius: float, centre: np.ndarray) -> Layout:
+    """``n`` cars on a circle of ``radius`` round ``centre`` ``[2]``, facing it, each going
+    to the antipodal point and leaving there."""
     a = 2.0 * np.pi * np.arange(n) / n
     out = np.stack((np.cos(a), np.sin(a)), 1)
-    return Layout(CENTRE + radius * out, -out, CENTRE - radius * out, on_arrival="leave")
+    return Layout(centre + radius * out, -out, centre - radius * out, on_arrival="leave")
 
 
-def cross(k: int = 5, gap: float = 500.0, start: float = 900.0, beyond: float = 1200.0) -> Layout:
+def cross(
+    centre: np.ndarray, k: int = 5, gap: float = 500.0, start: float = 900.0, beyond: float = 1200.0
+) -> Layout:
     """Platoon A from the west heading east, platoon B from the south heading north, each
-    car ``start + gap * i`` before the crossing point; goals ``beyond`` past it; leave."""
+    car ``start + gap * i`` before the crossing point ``centre`` ``[2]``; goals ``beyond``
+    past it; leave."""
     i = np.arange(k, dtype=np.float64)
     d = start + gap * i
-    ra = np.stack((CENTRE[0] - d, np.full(k, CENTRE[1])), 1)
-    rb = np.stack((np.full(k, CENTRE[0]), CENTRE[1] - d), 1)
-    ga = np.stack((np.full(k, CENTRE[0] + beyond), np.full(k, CENTRE[1])), 1)
-    gb = np.stack((np.full(k, CENTRE[0]), np.full(k, CENTRE[1] + beyond)), 1)
+    ra = np.stack((centre[0] - d, np.full(k, centre[1])), 1)
+    rb = np.stack((np.full(k, centre[0]), centre[1] - d), 1)
+    ga = np.stack((np.full(k, centre[0] + beyond), np.full(k, centre[1])), 1)
+    gb = np.stack((np.full(k, centre[0]), np.full(k, centre[1] + beyond)), 1)
     east, north = np.tile([1.0, 0.0], (k, 1)), np.tile([0.0, 1.0], (k, 1))
     return Layout(
         np.concatenate((ra, rb)),
@@ -63,31 +67,16 @@ def cross(k: int = 5, gap: float = 500.0, start: float = 900.0, beyond: float = 
     )
 
 
-def _placer(layout: Layout):
-    def place(model: ModelConfig, seed: int):
-        return layout, {}
-
-    return place
-
-
-def _preset(name: str, description: str, layout: Layout) -> Preset:
-    longest = float(np.max(np.hypot(*(layout.dest - layout.r).T)))
-    return Preset(name, description, len(layout), _steps(longest), _placer(layout))
-
-
-BENCHMARKS: dict[str, Preset] = {
-    p.name: p
-    for p in (
-        _preset(
-            "circle-12",
+def layouts(centre: np.ndarray) -> dict[str, tuple[str, Layout]]:
+    """Every benchmark round ``centre`` ``[2]``: ``name -> (description, layout)``."""
+    return {
+        "circle-12": (
             "RVO2's Circle: 12 cars on radius 1500 to the antipodes, leave",
-            circle(12, 1500.0),
+            circle(12, 1500.0, centre),
         ),
-        _preset(
-            "circle-24",
+        "circle-24": (
             "RVO2's Circle: 24 cars on radius 2500 to the antipodes, leave",
-            circle(24, 2500.0),
+            circle(24, 2500.0, centre),
         ),
-        _preset("cross-2x5", "two platoons of 5 crossing at right angles, leave", cross()),
-    )
-}
+        "cross-2x5": ("two platoons of 5 crossing at right angles, leave", cross(centre)),
+    }

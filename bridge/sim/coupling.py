@@ -24,20 +24,13 @@ from bridge.model.network import init_parameters
 from bridge.model.population import Population
 from bridge.policies import registry as policies
 from bridge.policies.base import Policy, PolicyInput, PolicyOutput
-from bridge.sim.backend import Backend, Bodies, KinematicBackend, Snapshot
+from bridge.sim.backend import Backend, Bodies, Snapshot
+from bridge.sim.checkpoint import CHECKPOINT_VERSION
 from bridge.sim.evaluation import Evaluation
 from bridge.sim.layout import Layout
-from bridge.sim.recording import TraceWriter, load_checkpoint, save_checkpoint
+from bridge.sim.recording import TraceWriter, save_checkpoint
 
-CHECKPOINT_VERSION = 1
 CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what the learned model keeps finite
-__all__ = [
-    "Coupling",
-    "StepRecord",
-    "kinematic_world",
-    "make_streams",
-    "resume_kinematic",
-]
 
 
 @dataclass(frozen=True)
@@ -454,42 +447,7 @@ class Coupling:
             dest_used = pop.dest[slots]
         arrived, count = metrics.arrived(r_next, dest_used, w.arrival_radius)
         dest_step_used = pop.dest_step[slots] if self.evaluation is not None else None
-        trips = None
-        if count:
-            trips = self.step_index + 1 - pop.dest_step[slots]
-            dest, dest_step = pop.dest.copy(), pop.dest_step.copy()
-            done: dict[str, list] = {"stop": [], "leave": []}
-            for j in np.flatnonzero(arrived):
-                k, i = slots[j], lr.ids[j]
-                route = self.routes.get(i) if self.routes else None
-                dest_step[k] = self.step_index + 1
-                if route is None:  # the paper's rule
-                    dest[k] = self.polygon.sample(self.rng_world)
-                    continue
-                goals, index, on = route
-                if index + 1 < len(goals):
-                    route[1] = index + 1
-                elif on == "next":
-                    route[1] = 0
-                elif on == "redraw":
-                    del self.routes[i]
-                    dest[k] = self.polygon.sample(self.rng_world)
-                    continue
-                else:
-                    done[on].append(i)
-                    continue
-                dest[k] = goals[route[1]]
-            self._pop = dataclasses.replace(pop, dest=dest, dest_step=dest_step)  # same W, b, h
-            if done["leave"]:
-                self.backend.remove(done["leave"])
-            if done["stop"]:
-                park = getattr(self.backend, "park", None)
-                if park is None:
-                    raise ConfigError(
-                        "on-arrival stop needs a backend that can park bodies "
-                        "(the standalone world)"
-                    )
-                park(done["stop"])
+        trips = self._arrivals(slots, lr.ids, arrived) if count else None
         inputs, loss = (np.asarray(a, dtype=np.float64) for a in (out.inputs, out.loss))
         _, scored = self._groups(lr.ids)
         if scored is None:
@@ -497,20 +455,7 @@ class Coupling:
         else:  # the mean loss over the bodies that have one
             self.metrics.record_step(lr.ids, loss, arrived, trips, scored)
         s = snap.sensed
-        if len(s):
-            bodies = [
-                np.concatenate((a, b))
-                for a, b in (
-                    (lr.ids, s.ids),
-                    (np.ones(len(lr), bool), np.zeros(len(s), bool)),
-                    (lr.r, s.r.reshape(-1, 2)),
-                    (lr.heading, s.heading.reshape(-1, 2)),
-                    (lr.length, s.length),
-                    (lr.width, s.width),
-                )
-            ]
-        else:
-            bodies = [lr.ids, self._all_learners(len(lr)), lr.r, lr.heading, lr.length, lr.width]
+        bodies = self._all_bodies(lr, s)
         self.metrics.collisions.update(*bodies)
         if self.evaluation is not None:
             v_all = np.concatenate((lr.v, s.v.reshape(-1, 2))) if len(s) else lr.v
@@ -540,6 +485,60 @@ class Coupling:
             arrived,
             s,
         )
+
+    def _arrivals(self, slots: np.ndarray, ids: np.ndarray, arrived: np.ndarray) -> np.ndarray:
+        """Each arrived body's next goal (drawn, the next of its route, or none: it parks or
+        leaves), in a new destinations array; returns every body's trip time ``[n]``."""
+        pop = self._pop
+        trips = self.step_index + 1 - pop.dest_step[slots]
+        dest, dest_step = pop.dest.copy(), pop.dest_step.copy()
+        done: dict[str, list] = {"stop": [], "leave": []}
+        for j in np.flatnonzero(arrived):
+            k, i = slots[j], ids[j]
+            route = self.routes.get(i) if self.routes else None
+            dest_step[k] = self.step_index + 1
+            if route is None:  # the paper's rule
+                dest[k] = self.polygon.sample(self.rng_world)
+                continue
+            goals, index, on = route
+            if index + 1 < len(goals):
+                route[1] = index + 1
+            elif on == "next":
+                route[1] = 0
+            elif on == "redraw":
+                del self.routes[i]
+                dest[k] = self.polygon.sample(self.rng_world)
+                continue
+            else:
+                done[on].append(i)
+                continue
+            dest[k] = goals[route[1]]
+        self._pop = dataclasses.replace(pop, dest=dest, dest_step=dest_step)  # same W, b, h
+        if done["leave"]:
+            self.backend.remove(done["leave"])
+        if done["stop"]:
+            park = getattr(self.backend, "park", None)
+            if park is None:
+                raise ConfigError(
+                    "on-arrival stop needs a backend that can park bodies (the standalone world)"
+                )
+            park(done["stop"])
+        return trips
+
+    def _all_bodies(self, lr: Bodies, s: Bodies) -> list:
+        """Learners then sensed bodies, as the collision tally reads them: ``[ids, is
+        learner, r, heading, length, width]``."""
+        if not len(s):
+            return [lr.ids, self._all_learners(len(lr)), lr.r, lr.heading, lr.length, lr.width]
+        pairs = (
+            (lr.ids, s.ids),
+            (np.ones(len(lr), bool), np.zeros(len(s), bool)),
+            (lr.r, s.r.reshape(-1, 2)),
+            (lr.heading, s.heading.reshape(-1, 2)),
+            (lr.length, s.length),
+            (lr.width, s.width),
+        )
+        return [np.concatenate((a, b)) for a, b in pairs]
 
     def _show_destinations(self) -> None:
         """``on_destinations`` when the destinations array changed (drawn, joined, left:
@@ -678,88 +677,3 @@ class Coupling:
             **(extra or {}),
         }
         save_checkpoint(path, arrays, meta)
-
-    @staticmethod
-    def load_state(path: Path) -> tuple[dict, dict, RunConfig]:
-        """Read a checkpoint: ``(arrays, meta, config)``; raises OSError, ValueError, KeyError."""
-        arrays, meta = load_checkpoint(path)
-        if meta.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"unsupported checkpoint version {meta.get('version')!r}")
-        return arrays, meta, RunConfig.from_dict(meta["config"])
-
-    @staticmethod
-    def restored_state(arrays: dict, meta: dict, config: RunConfig) -> dict:
-        """The ``state`` argument of the constructor, from a loaded checkpoint."""
-        np_dtype = np.float64 if config.model.dtype == "float64" else np.float32
-        ids = [str(i) for i in arrays["ids"]]
-        pop = Population.empty(max(len(ids), 1), np_dtype).add(
-            ids, arrays["W"], arrays["b"], arrays["dest"], 0
-        )
-        k = pop.slots_of(ids)  # add() made fresh arrays: fill the rest of the state in place
-        pop.h[k], pop.dest_step[k] = arrays["h"], arrays["dest_step"]
-        rng_world, rng_net = np.random.default_rng(), np.random.default_rng()
-        rng_world.bit_generator.state = meta["rng_world"]
-        rng_net.bit_generator.state = meta["rng_net"]
-        return {
-            "population": pop,
-            "metrics": RunMetrics.from_state(meta["metrics"]),
-            "rng_world": rng_world,
-            "rng_net": rng_net,
-            "step": int(arrays["step"]),
-            "policy_of": meta.get("policy_of", {}),
-            "routes": meta.get("routes", {}),
-            "evaluation": meta.get("evaluation"),
-            "layout": meta.get("layout"),
-        }
-
-
-def kinematic_ids(n: int) -> list[str]:
-    return [str(i) for i in range(n)]
-
-
-def kinematic_world(
-    config: RunConfig,
-    trace: TraceWriter | None = None,
-    fcd=None,
-    sensed: Bodies | None = None,
-    initial: Layout | None = None,
-    evaluate: bool = False,
-    departures=None,
-) -> Coupling:
-    """The standalone world of MODEL.md as a ready :class:`Coupling` (notebook entry point).
-
-    Args:
-        config: the run configuration (``config.world.n`` particles, ``config.seed``).
-        trace: optional trace writer; fcd: optional FCD writer.
-        sensed: optional scripted bodies moving at constant velocity.
-        initial: optional deterministic first placement (see :class:`~bridge.sim.layout.Layout`).
-        evaluate: also accumulate the comparison metrics (:mod:`bridge.sim.evaluation`).
-        departures: optional, who enters when and stays how long (a scenario's learners,
-            :class:`bridge.sumo.scenario.Departures`); default ids ``0..n-1`` at step 0.
-    """
-    w = config.world
-    ids = kinematic_ids(w.n) if departures is None else []
-    backend = KinematicBackend(
-        ids,
-        w.car_length,
-        w.car_width,
-        config.model.eps,
-        sensed=sensed,
-        fcd=fcd,
-        departures=departures,
-    )
-    return Coupling(backend, config, trace=trace, initial=initial, evaluate=evaluate)
-
-
-def resume_kinematic(path: Path, config: RunConfig, trace=None, fcd=None) -> Coupling:
-    """Continue a standalone run from a checkpoint (bit-identical to the unbroken run)."""
-    arrays, meta, _ = Coupling.load_state(path)
-    state = Coupling.restored_state(arrays, meta, config)
-    w = config.world
-    backend = KinematicBackend(
-        [], w.car_length, w.car_width, config.model.eps, fcd=fcd, frame=state["step"]
-    )
-    backend.restore([str(i) for i in arrays["ids"]], arrays["r"], arrays["v"], arrays["heading"])
-    backend.add(list(meta.get("pending", [])))
-    backend.restore_state(meta.get("backend", {}))
-    return Coupling(backend, config, trace=trace, state=state)

@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bridge.model.metrics import ExactSum, rectangles_overlap
+from bridge.model.contacts import rectangles_overlap
+from bridge.model.metrics import ExactSum
 
 TTC_THRESHOLD = 50.0  # steps
 DEADLOCK_STEPS = 500

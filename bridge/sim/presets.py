@@ -16,6 +16,10 @@ cars 260 x 140, model units throughout.
   opposite sides (Fig. 1 c).
 - ``three-way``: three cars 700 from a common point at 120 degrees, each heading through
   it to a destination 700 beyond (Fig. 1 d).
+
+The benchmarks of :mod:`bridge.sim.benchmarks` are presets too (:data:`BENCHMARKS`).
+This module builds worlds only; what a preset run shows (its outcome, its figure) is
+measured by :mod:`bridge.experiments.presets`.
 """
 
 from __future__ import annotations
@@ -23,18 +27,16 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from bridge.core.config import ModelConfig, OutputConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
 from bridge.model.network import N_HIDDEN
-from bridge.sim.coupling import kinematic_world
-from bridge.sim.layout import InitialPlacement
-
-if TYPE_CHECKING:  # the analysis (pandas, 0.3 s) is imported where used: the CLI imports
-    import pandas as pd  # the presets for their names, a run never needs it
+from bridge.sim import benchmarks
+from bridge.sim.coupling import Coupling
+from bridge.sim.layout import InitialPlacement, Layout
+from bridge.sim.standalone import kinematic_world
 
 SIZE = 5000.0
 CENTRE = np.array([2500.0, 2500.0])
@@ -43,6 +45,9 @@ BEYOND = 1500.0  # head-on: destinations this far past the meeting point
 PRETRAIN_OFFSET = (80.0, 120.0, 160.0, 200.0)  # lateral offsets tried when pre-training
 PRETRAIN_STEPS = 1400
 OUTPUT_ROW = N_HIDDEN + 1  # receiver of w2, the lateral output in the car's frame
+#: a lateral offset within this share of the distance (at least 1) is no side: the
+#: tolerance of the passing side in :mod:`bridge.analysis.encounters`
+SIDE_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -113,10 +118,16 @@ def place_three_way(model: ModelConfig, seed: int) -> tuple[InitialPlacement, di
     return InitialPlacement(r, _unit(-out), CENTRE - 700.0 * out), {}
 
 
-def simulate(config: RunConfig, initial: InitialPlacement, steps: int | None = None):
-    """Run in memory: ``(states table with destinations, final coupling)``."""
-    from bridge.analysis.runs import states_from_arrays
+def simulate_arrays(
+    config: RunConfig, initial: InitialPlacement, steps: int | None = None
+) -> tuple[dict[str, np.ndarray], Coupling]:
+    """Run in memory, every step recorded.
 
+    Returns:
+        ``(arrays, final coupling)``; arrays ``step`` ``[m]`` (int), ``ids`` ``[m]``
+        (str), ``r, heading, v, dest`` ``[m, 2]`` (model units), one row per car and
+        step, in step order.
+    """
     coupling = kinematic_world(config, initial=initial)
     rows: list = []
     try:
@@ -135,21 +146,58 @@ def simulate(config: RunConfig, initial: InitialPlacement, steps: int | None = N
     finally:
         coupling.close()
     cols = [np.concatenate(c) for c in zip(*rows, strict=True)]
-    w = config.world
-    return states_from_arrays(*cols, length=w.car_length, width=w.car_width), coupling
+    return dict(zip(("step", "ids", "r", "heading", "v", "dest"), cols, strict=True)), coupling
 
 
-def side_of(states: pd.DataFrame, car: str, other: str) -> str:
-    """The side ``car`` kept to at its closest approach to ``other`` (or ``none``)."""
-    from bridge.analysis.encounters import encounters, pair_steps
-
-    enc = encounters(pair_steps(states), 0, int(states["frame"].max()))
-    a, b = sorted((car, other))
-    e = enc[(enc["a"] == a) & (enc["b"] == b)]
-    if e.empty:
+def _side(cross: float, distance: float) -> str:
+    if abs(cross) <= SIDE_TOLERANCE * max(distance, 1.0):
         return "none"
-    e = e.loc[e["min_distance"].idxmin()]
-    return str(e["side_a"] if car == a else e["side_b"])
+    return "left" if cross < 0 else "right"
+
+
+def side_kept(arrays: dict[str, np.ndarray], car: str, other: str, world: WorldConfig) -> str:
+    """The side ``car`` kept to at its closest approach to ``other`` (or ``none``), from
+    :func:`simulate_arrays`' arrays: the passing side of :mod:`bridge.analysis.encounters`
+    for that one pair, computed the same way on the same numbers.
+
+    Of the pair's encounters (runs of consecutive steps with the centres within reach, two
+    car lengths, at least the car's diagonal), the one of the closest approach; the side is
+    read in the car's direction of travel over the encounter when the other comes
+    abreast, else with its heading at closest approach.
+    """
+    a, b = sorted((car, other))
+    sign = 1.0 if car == a else -1.0  # the pair's geometry is read from a to b
+    _, frame = np.unique(arrays["step"], return_inverse=True)
+    ids, r, heading = arrays["ids"], arrays["r"], arrays["heading"]
+    ia, ib = np.flatnonzero(ids == a), np.flatnonzero(ids == b)
+    _, ka, kb = np.intersect1d(frame[ia], frame[ib], assume_unique=True, return_indices=True)
+    ia, ib = ia[ka], ib[kb]
+    d = r[ib] - r[ia]
+    reach = max(2.0 * world.car_length, float(np.hypot(world.car_length, world.car_width)))
+    near = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= reach * reach
+    if not near.any():
+        return "none"
+    ia, ib, d, frame = ia[near], ib[near], d[near], frame[ia[near]]
+    dist = np.hypot(d[:, 0], d[:, 1])
+    j = int(np.argmin(dist))  # the first closest row: the encounter of the closest approach
+    gap = np.flatnonzero(np.diff(frame) > 1)
+    lo = int(gap[gap < j][-1] + 1) if (gap < j).any() else 0
+    hi = int(gap[gap >= j][0]) if (gap >= j).any() else len(frame) - 1
+    own = ia if car == a else ib
+    h = heading[own[j]]
+    near_side = _side(sign * (h[0] * d[j, 1] - h[1] * d[j, 0]), dist[j])
+    u = r[own[hi]] - r[own[lo]]
+    u = u / max(float(np.hypot(u[0], u[1])), 1e-300)
+    rows = slice(lo, hi + 1)
+    along = sign * (u * d[rows]).sum(1)
+    cross = sign * (u[0] * d[rows, 1] - u[1] * d[rows, 0])
+    ahead = along > 0
+    flips = np.flatnonzero(ahead[1:] != ahead[:-1]) + 1
+    if not len(flips):
+        return near_side
+    k = int(flips[0])
+    pick = k - 1 if abs(along[k - 1]) < abs(along[k]) else k
+    return _side(cross[pick], dist[lo + pick])
 
 
 def mirror_network(W: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -175,10 +223,10 @@ def opposite_rule_networks(model: ModelConfig, seed: int) -> tuple[np.ndarray, n
     shifted by ``PRETRAIN_OFFSET`` to the trainee's right, so that evading it means
     keeping left; the run is the head-on geometry otherwise, for ``PRETRAIN_STEPS``
     steps. The trainee's parameters after the encounter (W, b; the hidden state is
-    reset at every spawn) are the "left" network if it was measured to keep left; else
-    the next offset is tried (then the next network seed). The "right" network is its
-    mirror image (:func:`mirror_network`), i.e. exactly what the mirrored pre-training
-    encounter would have taught.
+    reset at every spawn) are the "left" network if it was measured to keep left
+    (:func:`side_kept`); else the next offset is tried (then the next network seed). The
+    "right" network is its mirror image (:func:`mirror_network`), i.e. exactly what the
+    mirrored pre-training encounter would have taught.
 
     Returns:
         ``(W [2, 26, 28], b [2, 26], info)``: car 0 keeps left, car 1 keeps right; info
@@ -190,8 +238,8 @@ def opposite_rule_networks(model: ModelConfig, seed: int) -> tuple[np.ndarray, n
             cfg = RunConfig(
                 model, WorldConfig(n=2, size=SIZE), steps=PRETRAIN_STEPS, seed=seed + 1000 + k
             )
-            states, coupling = simulate(cfg, InitialPlacement(r, heading, dest))
-            if side_of(states, "0", "1") != "left":
+            arrays, coupling = simulate_arrays(cfg, InitialPlacement(r, heading, dest))
+            if side_kept(arrays, "0", "1", cfg.world) != "left":
                 continue
             slot = coupling.population.slots_of(["0"])
             W0, b0 = coupling.population.W[slot][0], coupling.population.b[slot][0]
@@ -227,10 +275,27 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-def get_preset(name: str) -> Preset:
-    """The preset called ``name``; ConfigError naming the known ones otherwise."""
-    from bridge.sim.benchmarks import BENCHMARKS  # the literature's layouts, run the same way
+def _benchmark(name: str, description: str, layout: Layout) -> Preset:
+    """A benchmark layout as a preset: the same layout for every model and seed, run for
+    :func:`bridge.sim.benchmarks.steps_for` its longest trip."""
+    longest = float(np.max(np.hypot(*(layout.dest - layout.r).T)))
 
+    def place(model: ModelConfig, seed: int) -> tuple[Layout, dict]:
+        return layout, {}
+
+    return Preset(name, description, len(layout), benchmarks.steps_for(longest), place)
+
+
+#: the literature's layouts (:mod:`bridge.sim.benchmarks`) round the world's centre
+BENCHMARKS: dict[str, Preset] = {
+    name: _benchmark(name, description, layout)
+    for name, (description, layout) in benchmarks.layouts(CENTRE).items()
+}
+
+
+def get_preset(name: str) -> Preset:
+    """The preset (or benchmark) called ``name``; ConfigError naming the known ones
+    otherwise."""
     known = {**PRESETS, **BENCHMARKS}
     try:
         return known[name]
@@ -246,195 +311,3 @@ def preset_run(name: str, config: RunConfig) -> tuple[RunConfig, InitialPlacemen
     config = dataclasses.replace(config, world=world)
     initial, info = p.place(config.model, config.seed)
     return config, initial, {"preset": {"name": name, **info}}
-
-
-def alignment(states: pd.DataFrame) -> pd.DataFrame:
-    """Angle between each car's heading (the direction of its velocity whenever it moves)
-    and the direction to its destination.
-
-    Returns:
-        DataFrame ``time, id, angle_deg, distance`` (degrees in [0, 180]).
-    """
-    import pandas as pd
-
-    to = states[["dest_x", "dest_y"]].to_numpy() - states[["x", "y"]].to_numpy()
-    v = states[["hx", "hy"]].to_numpy()
-    cos = (to * v).sum(1) / np.maximum(np.hypot(*to.T) * np.hypot(*v.T), 1e-300)
-    return pd.DataFrame(
-        {
-            "time": states["time"],
-            "id": states["id"],
-            "angle_deg": np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))),
-            "distance": np.hypot(*to.T),
-        }
-    )
-
-
-def outcome(name: str, states: pd.DataFrame) -> dict:
-    """The measured outcome of a preset run (what the README reports).
-
-    Keys: ``encounters`` (per pair: closest distance and time, sides, same rule,
-    overlapping pair-steps), ``min_distance``, ``collision_events``,
-    ``overlap_pair_steps``; ``alone``: the alignment angle at a few times and the first
-    arrival; ``three-way``: the angle each car swept around the crossing point during
-    the encounters and ``roundabout_like`` = every car went round the point in the same
-    sense (all swept angles of one sign) without crossing it (closest > half a width).
-    """
-    from bridge.analysis.runs import analyse, circulation
-
-    an = analyse(states)
-    enc = an.encounters
-    out = {
-        "preset": name,
-        "min_distance": an.metrics["min_centre_distance"],
-        "collision_events": an.metrics["collision_events"],
-        "overlap_pair_steps": an.metrics["overlap_pair_steps"],
-        "encounters": [
-            {
-                "pair": f"{e.a}-{e.b}",
-                "t_closest": float(e.t_closest),
-                "min_distance": round(float(e.min_distance), 1),
-                "side_a": e.side_a,
-                "side_b": e.side_b,
-                "same_rule": bool(e.same_rule),
-                "swerve_a": round(float(e.swerve_a), 1),
-                "swerve_b": round(float(e.swerve_b), 1),
-                "steer_a": e.steer_a,
-                "steer_b": e.steer_b,
-                "overlap_steps": int(e.overlap_steps),
-            }
-            for e in enc.itertuples()
-        ],
-    }
-    if "dest_x" in states and name == "alone":
-        al = alignment(states)
-        for t in (0, 25, 50, 100, 500):
-            row = al[al["time"] == t]
-            if len(row):
-                out[f"angle_deg_t{t}"] = round(float(row["angle_deg"].iloc[0]), 2)
-        hit = al[al["distance"] <= WorldConfig().arrival_radius + 1.0]
-        out["first_arrival_time"] = float(hit["time"].iloc[0]) if len(hit) else None
-    if name == "three-way" and len(enc):
-        c = circulation(states, CENTRE, enc["t_start"].min(), enc["t_end"].max())
-        swept = c["swept"].to_numpy()
-        out["swept_deg"] = {i: round(float(np.degrees(v)), 1) for i, v in c["swept"].items()}
-        out["closest_to_crossing"] = {i: round(float(v), 1) for i, v in c["closest"].items()}
-        out["roundabout_like"] = bool(
-            (np.all(swept > 0) or np.all(swept < 0))
-            and np.all(c["closest"] > 0.5 * WorldConfig().car_width)
-        )
-    return out
-
-
-def preset_figure(name: str, states: pd.DataFrame, path, label: str = "") -> None:
-    """The README figure of a preset run (Fig. 1 style), with its measured outcome.
-
-    ``alone``: the first 300 steps (the turn towards the destination) and the angle
-    between heading and destination direction over time; the others: every car from the
-    start to 200 steps after the last encounter, rectangles at the closest approach.
-    """
-    import matplotlib.pyplot as plt
-
-    from bridge.analysis.figures import draw_trajectories
-
-    out = outcome(name, states)
-    ids = list(dict.fromkeys(states["id"]))
-    if name == "alone":
-        fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 5), layout="constrained")
-        draw_trajectories(ax, states, ids, t1=300, arrows=12)
-        ax.set_title("first 300 steps: the car turns from north to its destination (x)")
-        ax.legend(
-            loc="upper left",
-            fontsize=8,
-            title="arrows: velocity; dashed: to destination",
-            title_fontsize=7,
-        )
-        al = alignment(states)
-        al = al[al["time"] <= 300]
-        bx.plot(al["time"], al["angle_deg"], color="C0", label="car 0")
-        bx.set_xlabel("time [steps]")
-        bx.set_ylabel("angle(heading, direction to destination) [degrees]")
-        bx.set_title(f"alignment; first arrival at t = {out['first_arrival_time']:g}")
-        bx.grid(alpha=0.3)
-        bx.legend()
-    else:
-        enc = states_encounters(states)
-        t1 = float(enc["t_end"].max()) + 200 if len(enc) else None
-        fig, ax = plt.subplots(figsize=(7.5, 7), layout="constrained")
-        mark = float(enc.loc[enc["min_distance"].idxmin(), "t_closest"]) if len(enc) else None
-        draw_trajectories(ax, states, ids, t1=t1, mark=mark, arrows=10)
-        lines = [
-            f"{e['pair']}: d_min = {e['min_distance']:.0f}, steered {e['steer_a']} / "
-            f"{e['steer_b']} before contact, passed keeping {e['side_a']} / "
-            f"{e['side_b']}, overlap {e['overlap_steps']} steps"
-            for e in out["encounters"]
-        ]
-        extra = ""
-        if "roundabout_like" in out:
-            swept = ", ".join(f"{v:.0f}°" for v in out["swept_deg"].values())
-            extra = f"\nswept round the crossing point: {swept}; roundabout-like: " + (
-                "yes" if out["roundabout_like"] else "no"
-            )
-        ax.set_title(
-            f"{name}{label} (boxes at t = {mark:g})\n" + "\n".join(lines) + extra, fontsize=9
-        )
-        ax.legend(
-            loc="upper left", fontsize=8, title="dot: start; x: destination", title_fontsize=7
-        )
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def states_encounters(states: pd.DataFrame) -> pd.DataFrame:
-    from bridge.analysis.encounters import encounters, pair_steps
-
-    return encounters(pair_steps(states), 0, int(states["frame"].max()))
-
-
-STABILISED = ModelConfig(inputs="log1p", grad_clip=1.0, lambda1=3e7, lambda2=3e7)
-
-
-def readme_figures(directory, seed: int = 0) -> dict:
-    """Run the four presets (their own lengths) with the paper's model and with the
-    stabilised variant (MODEL.md), write ``preset-<name>.png`` and
-    ``preset-<name>-stabilised.png`` into ``directory``; returns the outcomes."""
-    from pathlib import Path
-
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    outcomes = {}
-    for tag, model in (("", ModelConfig()), ("-stabilised", STABILISED)):
-        for name, p in PRESETS.items():
-            initial, _ = p.place(model, seed)
-            states, _ = simulate(p.config(model, seed=seed), initial)
-            label = ", stabilised" if tag else ", paper's model"
-            preset_figure(name, states, d / f"preset-{name}{tag}.png", label=label)
-            outcomes[name + tag] = outcome(name, states)
-    return outcomes
-
-
-def outcomes_over_seeds(
-    name: str, seeds=range(5), model: ModelConfig | None = None, steps: int | None = None
-) -> pd.DataFrame:
-    """The preset over several seeds (fresh networks differ; the geometry does not):
-    one row per seed and encounter (seed, pair, min_distance, sides, same_rule,
-    overlap_steps, roundabout_like where defined)."""
-    import pandas as pd
-
-    p, model = get_preset(name), model or ModelConfig()
-    rows = []
-    for seed in seeds:
-        initial, _ = p.place(model, seed)
-        states, _ = simulate(p.config(model, steps=steps, seed=seed), initial)
-        out = outcome(name, states)
-        for e in out["encounters"] or [{}]:
-            rows.append(
-                {
-                    "seed": seed,
-                    **e,
-                    "roundabout_like": out.get("roundabout_like"),
-                    "angle_deg_t100": out.get("angle_deg_t100"),
-                    "first_arrival_time": out.get("first_arrival_time"),
-                }
-            )
-    return pd.DataFrame(rows)

@@ -21,8 +21,7 @@ import pyarrow.parquet as pq
 from bridge.core.units import centre_to_front, heading_to_angle
 
 # Rows per Parquet row group when publishing a table: the most that is held in memory at
-# once, so converting a run's stream costs the same at any length (converting a trace
-# stream held +29 MB at 2^16 rows, +78 MB at 2^17: bench.md, issue 14 round 3).
+# once, so converting a run's stream costs the same memory at any length (bench.md).
 ROW_GROUP = 1 << 16
 
 TRACE_SCHEMA = pa.schema(

@@ -6,6 +6,7 @@ are honoured between steps, so the state written at the end is always consistent
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import time
@@ -16,13 +17,15 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from bridge import __version__
 from bridge.core import jit as aot
-from bridge.core.config import RunConfig
+from bridge.core.config import VERSION, RunConfig
 from bridge.core.errors import BackendError, ConfigError, ModelDiverged
+from bridge.model import contacts, kernels
 from bridge.model.network import trainable_parameters
 from bridge.sim.coupling import Coupling
 from bridge.sim.recording import LossWriter, TraceWriter, write_json
+
+#: the package's version, as installed (``summary.json``: version)
 
 
 @dataclass(frozen=True)
@@ -93,11 +96,8 @@ def will_compile(config: RunConfig) -> bool:
     steps. SUMO's cars are not known ahead; when they tip a step into the threaded one,
     :func:`bridge.model.kernels.step_outputs` says so then.
     """
-    from bridge.core import jit as aot
-    from bridge.model import kernels, metrics
-
     m = config.model
-    dispatchers = [] if aot.compiled() is not None else [metrics._contacts]  # built: contacts
+    dispatchers = [] if aot.compiled() is not None else [contacts._contacts]  # built: contacts
     if m.resolved_kernel == "numba" and not kernels.has_built_step(m):
         dispatchers.append(kernels.step_serial)
     if m.resolved_kernel == "numba" and config.world.n**2 >= kernels.PARALLEL_PAIRS:
@@ -144,6 +144,8 @@ def execute(
         config: the run's configuration (``config.steps`` is the total step count).
         out: prepared output folder.
         start_step: first step (non-zero on resume).
+        backend_name, extra_summary: what ``summary.json`` says of the run beyond its
+            configuration and metrics.
     """
     o = config.output
     resume = start_step if start_step > 0 else None
@@ -158,26 +160,7 @@ def execute(
         except BaseException:
             trace.abandon()
             raise
-        losses = LossWriter(out, o.flush_every, resume_step=resume)
-        written = coupling.metrics.steps
-
-        def record_loss() -> None:
-            # each step records at most one row; one that raised after recording it
-            # (a host error) still has it written
-            nonlocal written
-            m = coupling.metrics
-            if m.steps > written:
-                losses.write(m.steps - 1, m.last)
-                written = m.steps
-
-        def checkpoint() -> None:
-            # the loss and trace rows before the checkpoint's step reach the disk first:
-            # after a crash, the resumed run keeps them (the loss rows are nowhere else)
-            losses.flush()
-            trace.flush()
-            write_checkpoint(coupling, out, o.keep_checkpoints)
-
-        status, message = "completed", ""
+        books = _Books(coupling, out, o.keep_checkpoints, trace, o.flush_every, resume)
         t0 = time.perf_counter()
         done0 = coupling.step_index
         bar = tqdm(
@@ -187,45 +170,20 @@ def execute(
             unit="step",
             dynamic_ncols=True,
         )
+        status, message = "completed", ""
         try:
-            while coupling.step_index < config.steps:
-                if stop.raised:
-                    status, message = "interrupted", f"interrupted at step {coupling.step_index}"
-                    break
-                coupling.step()
-                record_loss()
-                bar.update(1)
-                k = coupling.step_index
-                if o.checkpoint_every and k % o.checkpoint_every == 0 and k < config.steps:
-                    checkpoint()
-            checkpoint()
-        except ModelDiverged as e:
-            status, message = "diverged", str(e)
-            checkpoint()
-        except BackendError as e:
-            # the host failed mid-step: no checkpoint of a half-done step, but the summary
-            # with the metrics so far
-            status, message = "error", str(e)
+            status, message = _steps(coupling, config, stop, books, bar)
         finally:
             bar.close()
-            record_loss()
-            losses.close()
+            books.close()
             wall = time.perf_counter() - t0
-            end = {}
-            # what the host knows at the end (e.g. SUMO: vehicles that never departed);
-            # not asked after a host error, which may have left it unusable
-            if status != "error" and hasattr(coupling.backend, "end_report"):
-                try:
-                    end = coupling.backend.end_report()
-                except BackendError as e:
-                    status, message = "error", str(e)
-            coupling.close()
+            status, message, end = _end(coupling, status, message)
     steps_run = coupling.step_index - done0
     summary = {
         "status": status,
         "message": message,
         "backend": backend_name,
-        "version": __version__,
+        "version": VERSION,
         "seed": config.seed,
         "config": config.to_dict(),
         # of the 754: what a one-step gradient can reach in this recurrence mode
@@ -243,10 +201,97 @@ def execute(
     return RunResult(out, status, summary, message)
 
 
+class _Books:
+    """A running run's loss rows and checkpoints."""
+
+    def __init__(
+        self,
+        coupling: Coupling,
+        out: Path,
+        keep: int,
+        trace: TraceWriter,
+        flush_every: int,
+        resume: int | None,
+    ) -> None:
+        self.coupling, self.out, self.keep, self.trace = coupling, out, keep, trace
+        self.losses = LossWriter(out, flush_every, resume_step=resume)
+        self.written = coupling.metrics.steps
+
+    def record_loss(self) -> None:
+        # each step records at most one row; one that raised after recording it (a host
+        # error) still has it written
+        m = self.coupling.metrics
+        if m.steps > self.written:
+            self.losses.write(m.steps - 1, m.last)
+            self.written = m.steps
+
+    def checkpoint(self) -> None:
+        # the loss and trace rows before the checkpoint's step reach the disk first:
+        # after a crash, the resumed run keeps them (the loss rows are nowhere else)
+        self.losses.flush()
+        self.trace.flush()
+        write_checkpoint(self.coupling, self.out, self.keep)
+
+    def close(self) -> None:
+        self.record_loss()
+        self.losses.close()
+
+
+def _steps(coupling: Coupling, config: RunConfig, stop: _StopFlag, books: _Books, bar):
+    """Step to ``config.steps`` (or to an interrupt), checkpointing as asked and at the end;
+    ``(status, message)`` of how it ended (diverged: a checkpoint of the last finite
+    state; a host error: none of a half-done step)."""
+    every = config.output.checkpoint_every
+    status, message = "completed", ""
+    try:
+        while coupling.step_index < config.steps:
+            if stop.raised:
+                status, message = "interrupted", f"interrupted at step {coupling.step_index}"
+                break
+            coupling.step()
+            books.record_loss()
+            bar.update(1)
+            k = coupling.step_index
+            if every and k % every == 0 and k < config.steps:
+                books.checkpoint()
+        books.checkpoint()
+    except ModelDiverged as e:
+        status, message = "diverged", str(e)
+        books.checkpoint()
+    except BackendError as e:
+        status, message = "error", str(e)
+    return status, message
+
+
+def _end(coupling: Coupling, status: str, message: str) -> tuple[str, str, dict]:
+    """What the host knows at the end (e.g. SUMO: vehicles that never departed), not asked
+    after a host error, which may have left it unusable; the coupling closed."""
+    end = {}
+    if status != "error" and hasattr(coupling.backend, "end_report"):
+        try:
+            end = coupling.backend.end_report()
+        except BackendError as e:
+            status, message = "error", str(e)
+    coupling.close()
+    return status, message, end
+
+
 SUMMARY_ROWS = (
     ("steps", "steps_done", "{:d}"),
     ("wall time [s]", "wall_time_s", "{:.1f}"),
     ("steps/s", "steps_per_s", "{:.0f}"),
+)
+#: the comparison metrics of ``--evaluate`` (:mod:`bridge.sim.evaluation`), when present
+EVALUATION_ROWS = (
+    ("near-miss events", "near_miss_events", "{:d}"),
+    ("near-miss pair-steps / 1000 car-steps", "near_miss_pair_steps_per_1000", "{:.3f}"),
+    ("trip-time ratio to free flow", "trip_time_ratio", "{:.2f}"),
+    ("path-length ratio to free flow", "path_length_ratio", "{:.2f}"),
+    ("deadlock events", "deadlock_events", "{:d}"),
+    ("deadlocked bodies", "deadlocked_bodies", "{:d}"),
+    ("deadlocked at the end", "deadlocked_at_end", "{:d}"),
+    ("all arrived at step", "all_arrived_step", "{:d}"),
+    ("all-arrived ratio to free flow", "all_arrived_ratio", "{:.2f}"),
 )
 METRIC_ROWS = (
     ("tau [steps]", "tau", "{:.1f}"),
@@ -266,26 +311,20 @@ METRIC_ROWS = (
 
 
 def summary_table(summary: dict) -> str:
-    """The short end-of-run table."""
-
-    def fmt(f, v):
-        if v is None:
-            return "n/a"
-        try:
-            return f.format(v)
-        except (ValueError, TypeError):
-            return str(v)
-
-    rows = [(k, fmt(f, summary.get(key))) for k, key, f in SUMMARY_ROWS]
+    """The short end-of-run table (a value that is missing or not finite: ``n/a``), with
+    the evaluation metrics when the run evaluated."""
+    rows = [(k, _shown(f, summary.get(key))) for k, key, f in SUMMARY_ROWS]
     m = summary["metrics"]
-    rows += [(k, fmt(f, m.get(key))) for k, key, f in METRIC_ROWS]
+    rows += [(k, _shown(f, m.get(key))) for k, key, f in METRIC_ROWS]
     if m.get("tau_fit", "ok") != "ok":  # say so rather than print a meaningless number
         rows[len(SUMMARY_ROWS)] = ("tau [steps]", m["tau_fit"])
     elif m.get("tau_r2") is not None:
         rows[len(SUMMARY_ROWS)] = (
             "tau [steps]",
-            f"{fmt('{:.1f}', m.get('tau'))} (R^2 {fmt('{:.2f}', m['tau_r2'])})",
+            f"{_shown('{:.1f}', m.get('tau'))} (R^2 {_shown('{:.2f}', m['tau_r2'])})",
         )
+    if any(key in m for _, key, _ in EVALUATION_ROWS):
+        rows += [(k, _shown(f, m.get(key))) for k, key, f in EVALUATION_ROWS]
     sensed = summary.get("sensed")
     if sensed is not None:
         rows.append(
@@ -302,6 +341,16 @@ def summary_table(summary: dict) -> str:
         lines.append(f"  {summary.get('message', '')}")
     lines += [f"  {k.ljust(width)}  {v}" for k, v in rows]
     return "\n".join(lines)
+
+
+def _shown(f: str, v) -> str:
+    """``v`` in the format ``f``; ``n/a`` for a missing or non-finite number."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    try:
+        return f.format(v)
+    except (ValueError, TypeError):
+        return str(v)
 
 
 def _listed(ids: list[str]) -> str:

@@ -6,20 +6,22 @@ area (a hidden one the bridge adds through SUMO's options, :mod:`bridge.sumo.dep
 are reported as pending, and are moved to their spawn one step later; from then on the
 bridge moves them off-road with ``moveToXY(keepRoute=2)`` every step. Why this order:
 a vehicle that has never been on a lane crashes SUMO (FCD output, road queries), and
-an off-road vehicle that is not moved for one step turns invisible (SUMO.md). A learner
-parked by on-arrival ``stop`` (:meth:`SumoBackend.park`) is written to its place at speed 0
-every step and sensed like SUMO's own vehicles.
+an off-road vehicle that is not moved for one step turns invisible (bridge/sumo/SUMO.md).
+A learner parked by on-arrival ``stop`` (:meth:`SumoBackend.park`) is written to its
+place at speed 0 every step and sensed like SUMO's own vehicles.
 
 Everything the model sees is read back from SUMO after each step and converted in
-:mod:`bridge.core.units`: vehicles' position, angle and speed by getters (libsumo computes
-subscriptions inside ``simulationStep``, at a higher cost: :meth:`SumoBackend._vehicle_columns`),
-persons' by subscription; type, length and width once, when a body departs. A body SUMO
-hides (a car while it teleports) is not sensed (:func:`_shown`).
+:mod:`bridge.core.units` (:mod:`bridge.sumo.reading`): vehicles' position, angle and speed
+by getters (libsumo computes subscriptions inside ``simulationStep``, at a higher cost:
+:func:`bridge.sumo.reading.getter_columns`), persons' by subscription; type, length and
+width once, when a body departs. A body SUMO hides (a car while it teleports) is not
+sensed (:func:`_shown`).
 
 With ``gui=True`` the same calls go through TraCI (``import traci``, the same API as
 libsumo) to a ``sumo-gui`` process instead; the view is fitted to the driving polygon,
 each learner gets its own colour and its destination is drawn as a disk of the arrival
-radius in that colour (:meth:`SumoBackend.show_destinations`, called by the coupling).
+radius in that colour (:mod:`bridge.sumo.view`; :meth:`SumoBackend.show_destinations`,
+called by the coupling). Every command line SUMO starts with: :mod:`bridge.sumo.launch`.
 
 libsumo keeps process-wide state across ``close()``: the vehicles moved since the last
 ``simulationStep`` (see :class:`_RemoteControl`). A run that ends between its moves and the
@@ -30,8 +32,6 @@ that crash the next simulation in the same process; ``close()`` clears them.
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import tempfile
 from collections import deque
 from itertools import chain, repeat
@@ -42,11 +42,13 @@ import libsumo
 import numpy as np
 
 from bridge.core.errors import BackendError, ConfigError
-from bridge.core.units import model_to_sumo, sumo_to_model
-from bridge.model.metrics import PERSON_PREFIX
-from bridge.sim.backend import Bodies, Snapshot
-from bridge.sumo import depot
+from bridge.core.units import model_to_sumo
+from bridge.model.contacts import PERSON_PREFIX
+from bridge.sim.backend import Snapshot
+from bridge.sumo.launch import empty_args, free_port, gui_args, start_args
+from bridge.sumo.reading import EMPTY, concat, getter_columns, to_bodies
 from bridge.sumo.scenario import SumoRun
+from bridge.sumo.view import GuiView
 
 VARIABLES = (libsumo.VAR_POSITION, libsumo.VAR_ANGLE, libsumo.VAR_SPEED)
 POS, ANGLE, SPEED = VARIABLES
@@ -63,40 +65,6 @@ STAY_PARAM = "bridge.stay"
 # What libsumo raises: TraCIException for a refused call, FatalTraCIError when the
 # simulation itself cannot go on (e.g. a flow reusing an existing vehicle id).
 SUMO_ERRORS = (libsumo.TraCIException, libsumo.FatalTraCIError)
-# --gui: sumo-gui starts playing at once, closes with the run, in a window of this size
-# (each unless the pass-through options set it themselves).
-GUI_ARGS = (("--start",), ("--quit-on-end",), ("--window-size", "1000,1000"))
-DEST_SHAPE_TYPE = "bridge.destination"
-DEST_SHAPE_PREFIX = "dest:"
-# learner colours (tab10), each learner's destination disk drawn in its colour
-PALETTE = (
-    (31, 119, 180),
-    (255, 127, 14),
-    (44, 160, 44),
-    (214, 39, 40),
-    (148, 103, 189),
-    (140, 86, 75),
-    (227, 119, 194),
-    (127, 127, 127),
-    (188, 189, 34),
-    (23, 190, 207),
-)
-
-
-# A one-edge net for the throwaway simulation of _RemoteControl.clear (netconvert output).
-EMPTY_NET = """<?xml version="1.0" encoding="UTF-8"?>
-<net version="1.20" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance">
-    <location netOffset="0.00,0.00" convBoundary="0.00,0.00,10.00,0.00"
-              origBoundary="0.00,0.00,10.00,0.00" projParameter="!"/>
-    <edge id="e" from="a" to="b" priority="-1">
-        <lane id="e_0" index="0" speed="13.89" length="10.00" shape="0.00,-1.60 10.00,-1.60"/>
-    </edge>
-    <junction id="a" type="dead_end" x="0.00" y="0.00" incLanes="" intLanes=""
-              shape="0.00,0.00 0.00,-3.20"/>
-    <junction id="b" type="dead_end" x="10.00" y="0.00" incLanes="e_0" intLanes=""
-              shape="10.00,-3.20 10.00,0.00"/>
-</net>
-"""
 
 
 class _RemoteControl:
@@ -108,8 +76,8 @@ class _RemoteControl:
     leaves it as it is. If a simulation is closed after moves and before its next step,
     the next simulation's first step looks each stale id up among *its* vehicles and, for
     a vehicle of the same name (the same scenario run again), calls into the freed
-    vehicle of the closed one: a segmentation fault (issue 15; with other names SUMO
-    warns "Vehicle 'X' was removed though being controlled by TraCI" instead).
+    vehicle of the closed one: a segmentation fault (with other names SUMO warns
+    "Vehicle 'X' was removed though being controlled by TraCI" instead).
 
     The remedy keeps the closed run's outputs exact: a throwaway simulation on a one-edge
     net with no vehicles takes one step, in which every stale id is not found and the
@@ -128,11 +96,8 @@ class _RemoteControl:
         if not cls.pending:
             return
         with tempfile.TemporaryDirectory(prefix="bridge-") as tmp:
-            net = Path(tmp) / "empty.net.xml"
-            net.write_text(EMPTY_NET)
             try:
-                # --no-warnings: one "was removed though being controlled" line per stale id
-                libsumo.start(["sumo", "-n", str(net), "--no-warnings", "--no-step-log"])
+                libsumo.start(empty_args(Path(tmp)))
                 try:
                     libsumo.simulationStep()
                 finally:
@@ -144,37 +109,6 @@ class _RemoteControl:
 
 class SumoError(BackendError):
     """SUMO failed while running (libsumo's TraCIException, with what the bridge did)."""
-
-
-def start_args(
-    run: SumoRun,
-    out: Path | None,
-    trace_every: int,
-    extra: list[str],
-    fcd_begin: float | None = None,
-    inputs: Path = Path("."),
-) -> list[str]:
-    """SUMO's command line for a run.
-
-    Args:
-        run: the resolved scenario.
-        out: output folder for SUMO's own FCD (``fcd.parquet``), or None for none.
-        trace_every: FCD period in steps (``--trace-every``).
-        extra: pass-through options (after ``--`` on the bridge's command line).
-        fcd_begin: first FCD time (s) when resuming (the earlier frames exist already).
-        inputs: the folder for the hidden depot's files (:mod:`bridge.sumo.depot`); it must
-            live as long as SUMO runs.
-    """
-    scn = run.scenario
-    args = ["sumo", "-c", str(scn.config_file), "--seed", str(run.config.seed)]
-    args += depot.sumo_options(scn, inputs)
-    if out is not None:
-        args += ["--fcd-output", str((out / "fcd.parquet").resolve())]
-        if trace_every > 1:
-            args += ["--device.fcd.period", repr(trace_every * scn.step_length)]
-        if fcd_begin is not None:
-            args += ["--device.fcd.begin", repr(fcd_begin)]
-    return args + list(extra)
 
 
 class SumoBackend:
@@ -227,8 +161,7 @@ class SumoBackend:
         self._vehicles_seen = self._persons_seen = 0  # sensed bodies that departed
         self._open = False
         self.gui = gui
-        self._dest_shown: dict[str, tuple[float, float]] = {}
-        self._colour: dict[str, tuple[int, int, int, int]] = {}
+        self._view = GuiView()
         # the hidden depot's files, removed with this object (SUMO reads them as it runs)
         self._inputs = tempfile.TemporaryDirectory(prefix="bridge-sumo-")
         args = start_args(
@@ -238,11 +171,7 @@ class SumoBackend:
         try:
             if gui:
                 self.api = _traci()
-                own = [a for opt in GUI_ARGS if opt[0] not in extra_args for a in opt]
-                # A fixed port: traci.start tries once (else it relaunches a failing
-                # sumo-gui up to 60 times).
-                port = _free_port()
-                self.api.start([_gui_binary()] + own + args[1:], port=port)
+                self.api.start(gui_args(args, list(extra_args)), port=free_port())
             else:
                 _RemoteControl.clear()
                 self.api.start(args)
@@ -254,7 +183,8 @@ class SumoBackend:
         self._bind_calls()
         try:
             if gui:
-                self._fit_view()
+                with _guard("fitting the view"):
+                    self._view.fit(self.api, run.scenario.polygon_m)
             # The first step departs the learners of time `begin` onto the depot.
             self.advance()
         except BaseException:
@@ -270,19 +200,19 @@ class SumoBackend:
     def read(self) -> Snapshot:
         """The state after the last step (no side effects: safe to call twice)."""
         ids = self._learner_ids()
-        learners = _EMPTY
+        learners = EMPTY
         if self._placed:
             columns = self._placed_columns
             if columns[0] is not self._placed:  # placed since the step: read them now
                 with _guard("reading the learners"):
                     columns = self._vehicle_columns(self._placed)
-            learners = self._bodies(self._placed, columns[1:], self._ids_size, ids)
-        sensed = _EMPTY
+            learners = to_bodies(self._placed, columns[1:], self._ids_size, self.scale, ids)
+        sensed = EMPTY
         if self._sensed or self._parked:
             with _guard("reading the sensed vehicles"):
                 others, *columns = _shown(*self._others())
             if others:
-                sensed = self._bodies(others, columns, self._size)
+                sensed = to_bodies(others, columns, self._size, self.scale)
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
@@ -292,8 +222,8 @@ class SumoBackend:
                 # prefixed: a person may share its id with a vehicle, and the metrics
                 # count collisions with persons apart
                 named = np.array([PERSON_PREFIX + i for i in ids], dtype=object)
-                body = self._bodies(ids, columns, self._person_size, named)
-                sensed = _concat(sensed, body)
+                body = to_bodies(ids, columns, self._person_size, self.scale, named)
+                sensed = concat(sensed, body)
         return Snapshot(self._time, learners, sensed, tuple(self._pending))
 
     def place(self, ids, r, heading) -> None:
@@ -311,10 +241,7 @@ class SumoBackend:
                 self.api.vehicle.unsubscribe(vid)
             self._move(ids, front, angle, speed)
             if self.gui:
-                for vid in ids:
-                    colour = (*PALETTE[len(self._colour) % len(PALETTE)], 255)
-                    self._colour[vid] = colour
-                    self.api.vehicle.setColor(vid, colour)
+                self._view.paint(self.api, ids)
         placed = set(ids)
         self._pending = [i for i in self._pending if i not in placed]
         self._placed = self._placed + ids
@@ -527,50 +454,15 @@ class SumoBackend:
 
     def show_destinations(self, ids, dest) -> None:
         """GUI: draw each learner's destination (model units ``[n, 2]``) as a disk of the
-        arrival radius in the learner's colour; move redrawn ones, drop those of learners
-        gone. The coupling calls this whenever the destinations changed
+        arrival radius in the learner's colour (:meth:`bridge.sumo.view.GuiView.show`).
+        The coupling calls this whenever the destinations changed
         (``Coupling(on_destinations=...)``); without the GUI it does nothing."""
         if not self.gui:
             return
         radius = self.run.config.world.arrival_radius * self.scale.metres
-        ring = [
-            (radius * math.cos(a), radius * math.sin(a))
-            for a in np.linspace(0.0, 2 * math.pi, 16, endpoint=False)
-        ]
-        poly = self.api.polygon
-        keep = set()
+        dest_m = np.asarray(dest, float) * self.scale.metres
         with _guard("drawing destinations"):
-            for vid, (x, y) in zip(ids, np.asarray(dest, float) * self.scale.metres, strict=True):
-                vid, xy = str(vid), (float(x), float(y))
-                keep.add(vid)
-                if self._dest_shown.get(vid) == xy:
-                    continue
-                shape = [(xy[0] + dx, xy[1] + dy) for dx, dy in ring]
-                if vid in self._dest_shown:
-                    poly.setShape(DEST_SHAPE_PREFIX + vid, shape)
-                else:
-                    colour = self._colour.get(vid, (255, 0, 0, 255))
-                    poly.add(
-                        DEST_SHAPE_PREFIX + vid,
-                        shape,
-                        colour,
-                        fill=True,
-                        polygonType=DEST_SHAPE_TYPE,
-                        layer=5,
-                    )
-                self._dest_shown[vid] = xy
-            for vid in [v for v in self._dest_shown if v not in keep]:
-                poly.remove(DEST_SHAPE_PREFIX + vid)
-                del self._dest_shown[vid]
-
-    def _fit_view(self) -> None:
-        """GUI: show the driving polygon (with a margin) in every view."""
-        xy = np.array(self.run.scenario.polygon_m, dtype=np.float64)
-        lo, hi = xy.min(0), xy.max(0)
-        pad = 0.05 * float((hi - lo).max())
-        with _guard("fitting the view"):
-            for view in self.api.gui.getIDList():
-                self.api.gui.setBoundary(view, lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
+            self._view.show(self.api, ids, dest_m, radius)
 
     def bare_step(self) -> None:
         """Benchmark baseline: the libsumo work of one step without the model.
@@ -604,8 +496,8 @@ class SumoBackend:
         """The per-vehicle calls of every step, bound once.
 
         With libsumo these are the extension's own functions (``libsumo._libsumo``), which
-        the ``libsumo.vehicle`` methods only forward to through a Python frame each
-        (~0.3 us a call, two calls per learner per step); through TraCI, the API's.
+        the ``libsumo.vehicle`` methods only forward to through a Python frame each (two
+        calls per learner per step); through TraCI, the API's.
         """
         raw = getattr(self.api, "_libsumo", None)
         if raw is not None:
@@ -615,11 +507,8 @@ class SumoBackend:
         else:
             v = self.api.vehicle
             self._move_to_xy, self._set_speed = v.moveToXY, v.setSpeed
-            self._get_position, self._get_angle, self._get_speed = (
-                v.getPosition,
-                v.getAngle,
-                v.getSpeed,
-            )
+            self._get_position, self._get_angle = v.getPosition, v.getAngle
+            self._get_speed = v.getSpeed
 
     def _move(self, ids, front, angle, speed, skip=frozenset()) -> None:
         """moveToXY + setSpeed of each vehicle not in ``skip`` (SUMO's frame: front ``[n,
@@ -645,21 +534,10 @@ class SumoBackend:
     def _send(self, ids: list[str], x, y, angle, speed) -> None:
         """moveToXY + setSpeed of each of ``ids``, from iterables of plain floats in the
         same order: the calls mapped in C (no Python loop), keepRoute passed by position
-        (SWIG's keyword parsing costs 0.15 us a call)."""
+        (SWIG parses keywords at a cost on every call)."""
         n = len(ids)
-        deque(
-            map(
-                self._move_to_xy,
-                ids,
-                repeat("", n),
-                repeat(-1, n),
-                x,
-                y,
-                angle,
-                repeat(FREE_PLACEMENT, n),
-            ),
-            0,
-        )
+        route, lane, keep_route = repeat("", n), repeat(-1, n), repeat(FREE_PLACEMENT, n)
+        deque(map(self._move_to_xy, ids, route, lane, x, y, angle, keep_route), 0)
         deque(map(self._set_speed, ids, speed), 0)
 
     def _forget(self, vid: str) -> None:
@@ -681,23 +559,9 @@ class SumoBackend:
         return stay
 
     def _vehicle_columns(self, ids: list[str]) -> tuple:
-        """``(ids, front [n, 2] m, angle [n] deg, speed [n] m/s)`` of vehicles, read by
-        getters.
-
-        Placed learners, sensed vehicles and parked learners have no subscription:
-        libsumo computes every subscription inside ``simulationStep`` (~1.5 us a vehicle
-        for these three variables, ~2 ms a step at N = 1000) and then converts the
-        results to dicts (~1.4 us a vehicle), while the three getters cost ~1.7 us a
-        vehicle in all. Each map runs in C; lists first, since ``fromiter`` over a list
-        costs less than over the getters' map (~10 us a step at N = 50). A vehicle SUMO
-        does not show gets ``INVALID_DOUBLE_VALUE``; one it does not know raises.
-        """
-        n = len(ids)
-        pos = list(map(self._get_position, ids))
-        front = np.fromiter(chain.from_iterable(pos), np.float64, 2 * n)
-        angle = np.fromiter(list(map(self._get_angle, ids)), np.float64, n)
-        speed = np.fromiter(list(map(self._get_speed, ids)), np.float64, n)
-        return ids, front.reshape(n, 2), angle, speed
+        """``(ids, front, angle, speed)`` of vehicles by getters
+        (:func:`bridge.sumo.reading.getter_columns`)."""
+        return getter_columns(ids, self._get_position, self._get_angle, self._get_speed)
 
     def _read_placed(self) -> None:
         """After a step: read the placed learners (:meth:`_vehicle_columns`).
@@ -761,38 +625,16 @@ class SumoBackend:
             self._ids_size = np.ascontiguousarray(rows.T)
         return self._ids
 
-    def _bodies(
-        self, ids: list[str], columns: tuple, size, id_array: np.ndarray | None = None
-    ) -> Bodies:
-        """``ids`` (n >= 1) in model units.
-
-        Args:
-            columns: their front ``[n, 2]`` m, angle ``[n]`` deg, speed ``[n]`` m/s.
-            size: ``[2, n]`` lengths, widths (m) of ``ids``, or a dict id -> (length, width).
-            id_array: ``ids`` as an array, if at hand.
-        """
-        front, angle, speed = columns
-        if isinstance(size, dict):
-            size = np.array([size[i] for i in ids], dtype=np.float64).T
-        r, v, heading, length_u, width_u = sumo_to_model(
-            front, angle, speed, size[0], size[1], self.scale
-        )
-        if id_array is None:
-            id_array = np.array(ids, dtype=object)
-        return Bodies(id_array, r, v, heading, length_u, width_u)
-
 
 _GET_POS, _GET_ANGLE, _GET_SPEED = itemgetter(POS), itemgetter(ANGLE), itemgetter(SPEED)
-_EMPTY = Bodies.empty()  # no bodies (0-length arrays: nothing in them to change)
 
 
 def _columns(res: dict, ids: list[str]) -> tuple:
     """``(ids, front [n, 2], angle [n], speed [n])`` of ``ids`` (n >= 1) from subscription
     results (the persons').
 
-    Every per-body step runs in C (itemgetter, map, fromiter): no Python frame per body
-    (a generator building one row tuple each cost ~1.6x as much). itemgetter of one key
-    returns the row itself, not a tuple.
+    Every per-body step runs in C (itemgetter, map, fromiter): no Python frame per body.
+    itemgetter of one key returns the row itself, not a tuple.
     """
     n = len(ids)
     rows = (res[ids[0]],) if n == 1 else itemgetter(*ids)(res)
@@ -830,41 +672,6 @@ def _traci():
         raise ConfigError("--gui needs the traci package (pip install traci)") from None
     SUMO_ERRORS = tuple(dict.fromkeys(SUMO_ERRORS + (traci.TraCIException, traci.FatalTraCIError)))
     return traci
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("localhost", 0))
-        return sock.getsockname()[1]
-
-
-def _gui_binary() -> str:
-    """The sumo-gui executable: the eclipse-sumo wheel's, else the one on PATH."""
-    try:
-        import sumo  # the eclipse-sumo wheel (also sets SUMO_HOME)
-
-        path = os.path.join(sumo.SUMO_HOME, "bin", "sumo-gui")
-        if os.access(path, os.X_OK):
-            return path
-    except ImportError:
-        pass
-    path = shutil.which("sumo-gui")
-    if path is None:
-        raise ConfigError("--gui needs sumo-gui (pip install eclipse-sumo, or put it on PATH)")
-    return path
-
-
-def _concat(a: Bodies, b: Bodies) -> Bodies:
-    if not len(a):
-        return b
-    return Bodies(
-        *(
-            np.concatenate((getattr(a, f), getattr(b, f)))
-            for f in ("ids", "r", "v", "heading", "length", "width")
-        )
-    )
 
 
 class _guard:

@@ -1,10 +1,10 @@
 """The hidden depot: where learning vehicles depart, on any net, without the user's help.
 
-A vehicle that has never been on a lane crashes SUMO (FCD output, road queries; SUMO.md),
-so a learner must first depart onto a lane and be moved off-road one step later. No lane
-of the user's net will do: a learner departing there would share it with SUMO's traffic
-for a step. So the bridge gives SUMO, through its own command-line options, files the user
-never writes:
+A vehicle that has never been on a lane crashes SUMO (FCD output, road queries:
+bridge/sumo/SUMO.md), so a learner must first depart onto a lane and be moved off-road
+one step later. No lane of the user's net will do: a learner departing there would share
+it with SUMO's traffic for a step. So the bridge gives SUMO, through its own command-line
+options, files the user never writes:
 
 - a second net file (SUMO accepts ``--net-file a.net.xml,b.net.xml``) with one 10 km edge
   ``bridge.depot`` 1 km below both the net's boundary and the driving polygon, so no
@@ -17,8 +17,8 @@ never writes:
   from the vType's ``speedDev``, out of the stream every car's factor comes from), and the
   learning vType follows IDM (Krauss dawdles, drawing from the lane's random stream at
   every step, even with ``sigma="0"``, and lanes share 64 streams: one step on the depot
-  changed the time losses of SUMO cars elsewhere, measured). Neither matters to a
-  learner: the bridge sets its position and speed every step.
+  would change the time losses of SUMO cars elsewhere). Neither matters to a learner:
+  the bridge sets its position and speed every step.
 
 Other files are passed on unchanged; in a copy, relative ``file`` attributes (detector
 outputs) are made absolute. Pure functions of the parsed scenario; nothing here imports
@@ -31,13 +31,13 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from bridge.core.errors import ConfigError
+from bridge.sumo.files import VEHICLE_TAGS
 
 EDGE_ID = "bridge.depot"
 ROUTE_ID = "bridge.depot"
 DEPOT_LENGTH_M = 10_000.0  # 1,000+ learners (length + minGap 7.7 m each) depart in one step
 DEPOT_DISTANCE_M = 1_000.0  # below the net and the polygon
 LANE_OFFSET_M = 1.6  # the lane centre lies half a (3.2 m) lane right of the edge's axis
-VEHICLE_TAGS = ("vehicle", "trip", "flow")
 # a learner's own routing and departure, replaced by the depot's
 ROUTING_ATTRS = (
     "route",

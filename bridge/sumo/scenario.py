@@ -1,6 +1,7 @@
 """A SUMO scenario (``.sumocfg`` + net, route and additional files) -> the run's config.
 
-Pure parsing with ``xml.etree`` (no libsumo): every bad input is found here, before
+Pure parsing with ``xml.etree`` (no libsumo; the files through :mod:`bridge.sumo.files`,
+the learners through :mod:`bridge.sumo.learners`): every bad input is found here, before
 SUMO starts or an output is created, and reported as a :class:`ConfigError` naming the
 file or the key.
 
@@ -17,51 +18,65 @@ Conventions (all SUMO-native, so ``sumo-gui -c`` opens the same files):
   first spawn by the encounter preset NAME of :mod:`bridge.sim.presets` (same positions,
   headings, destinations and networks as ``bridge kinematic --preset NAME``);
 - per learning ``<vehicle>``, ``<trip>`` or ``<flow>``, its own layout
-  (:class:`LearnerLayout`, a row of a keyed :class:`~bridge.sim.layout.Layout`):
-  ``bridge.start`` ``"x,y"``, ``bridge.heading`` ``"x,y"`` (any non-zero length),
-  ``bridge.goals`` ``"x,y x,y ..."`` (model units, the polygon's frame divided by the
-  unit) and optionally ``bridge.on_arrival`` (``redraw`` the default, ``next``, ``stop``,
-  ``leave``). Every learner has one or none does; starts and goals lie in the driving
-  polygon. Each applies when its vehicle departs (every vehicle of a flow gets the
-  flow's); a learner whose start is taken waits on the depot until it is free;
+  (:class:`~bridge.sumo.learners.LearnerLayout`, a row of a keyed
+  :class:`~bridge.sim.layout.Layout`): ``bridge.start`` ``"x,y"``, ``bridge.heading``
+  ``"x,y"`` (any non-zero length), ``bridge.goals`` ``"x,y x,y ..."`` (model units, the
+  polygon's frame divided by the unit) and optionally ``bridge.on_arrival`` (``redraw``
+  the default, ``next``, ``stop``, ``leave``). Every learner has one or none does; starts
+  and goals lie in the driving polygon. Each applies when its vehicle departs (every
+  vehicle of a flow gets the flow's); a learner whose start is taken waits on the depot
+  until it is free;
 - ``bridge.stay`` per vehicle or flow: seconds before the learner leaves.
 
 The standalone world (``bridge kinematic --scenario``) replays the learners' departures
-(:class:`Departures`): a vehicle departing at ``depart`` s enters at step
-``ceil((depart - begin) / step-length)`` as in SUMO, a flow's vehicles at ``begin + k *
-period`` (``period``, ``vehsPerHour``/``perHour``, or ``number`` over ``end - begin``)
-while before ``end`` and within ``number``; random flows (``probability``, ``period="exp(..)"``)
-are refused there.
+(:func:`scenario_departures`, :class:`bridge.sim.departures.Departures`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from bridge.core.config import ModelConfig, OutputConfig, PolicyConfig, RunConfig, WorldConfig
-from bridge.core.errors import ConfigError
+from bridge.core.errors import ConfigError, checked
 from bridge.core.units import (
+    PAPER_CAR_LENGTH,
     PASSING_DISTANCE_FACTOR,
     Scale,
     lambda_from_paper,
     passing_distance,
 )
+from bridge.core.variants import get_variant
 from bridge.core.world import Polygon
-from bridge.sim.layout import ON_ARRIVAL, Layout
-from bridge.sim.settings import KEYS, PREFIX, convert, is_key, known, parse_sets
+from bridge.policies.registry import get_spec
+from bridge.sim.departures import Departures, LearnerEntry
+from bridge.sim.layout import Layout
+from bridge.sim.presets import get_preset
+from bridge.sim.settings import KEYS, PREFIX, convert, parse_sets, section
+from bridge.sumo.files import (
+    SumoConfig,
+    check_sorted,
+    net_location,
+    parse_shape,
+    parse_xml,
+    read_sumocfg,
+    vehicles,
+)
+from bridge.sumo.learners import (
+    LearnerLayout,
+    LearnerType,
+    check_distributions,
+    count_learners,
+    learning_types,
+    vehicle_params,
+)
 
 DRIVING_POLY_TYPE = "bridge.driving"
 DEFAULT_STEPS = 10000
-# SUMO's passenger-car defaults, used where a learning vType leaves them out.
-DEFAULT_LENGTH_M = 5.0
-DEFAULT_WIDTH_M = 1.8
-
 
 # lambda_units: "model" (lambda1, lambda2 as given) or "paper" (given for the paper's
 # 260-unit car, rescaled by this scenario's car length, x k^3)
@@ -71,26 +86,6 @@ LAMBDA_UNITS = ("model", "paper")
 def _policy_key(key: str) -> bool:
     """Keys that may differ between learning types (each type its own policy)."""
     return key == "policy" or key not in KEYS
-
-
-@dataclass(frozen=True)
-class LearnerType:
-    """A learning ``<vType>``.
-
-    Attributes:
-        id: the vType id.
-        file: where it is defined.
-        max_speed: m/s (defines the unit of length with the step length).
-        length, width: m.
-        params: ``((key, value text), ...)`` of its ``bridge.*`` params, prefix removed.
-    """
-
-    id: str
-    file: str
-    max_speed: float
-    length: float
-    width: float
-    params: tuple[tuple[str, str], ...]
 
 
 @dataclass(frozen=True)
@@ -183,69 +178,6 @@ class SumoRun:
         return lambda ids: [of[t] for t in type_of(ids)]
 
 
-# -- XML helpers -----------------------------------------------------------------------
-
-
-def _parse_xml(path: Path, what: str) -> ET.Element:
-    if not path.exists():
-        raise ConfigError(f"{what} {path} does not exist")
-    if not path.is_file():
-        raise ConfigError(f"{what} {path} is not a file")
-    try:
-        return ET.parse(path).getroot()
-    except ET.ParseError as e:
-        raise ConfigError(f"{what} {path} is malformed XML: {e}") from None
-    except OSError as e:
-        raise ConfigError(f"cannot read {what} {path}: {e.strerror}") from None
-
-
-def _float_attr(el: ET.Element, name: str, where: str, default: float | None = None) -> float:
-    text = el.get(name)
-    if text is None:
-        if default is None:
-            raise ConfigError(f"{where}: missing attribute {name}")
-        return default
-    try:
-        v = float(text)
-    except ValueError:
-        raise ConfigError(f"{where}: {name}={text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ConfigError(f"{where}: {name}={text!r} is not finite")
-    return v
-
-
-def _config_values(root: ET.Element) -> dict[str, str]:
-    """Option name -> value of a sumocfg (sections or flat; short aliases mapped)."""
-    aliases = {"n": "net-file", "r": "route-files", "a": "additional-files"}
-    values = {}
-    for el in root.iter():
-        if el is root or "value" not in el.attrib:
-            continue
-        values[aliases.get(el.tag, el.tag)] = el.get("value")
-    return values
-
-
-def _file_list(text: str | None, base: Path) -> tuple[Path, ...]:
-    if not text:
-        return ()
-    names = [s for part in text.split(",") for s in part.split()]
-    return tuple((base / n) if not Path(n).is_absolute() else Path(n) for n in names)
-
-
-def _parse_shape(text: str, where: str) -> tuple[tuple[float, float], ...]:
-    points = []
-    for token in text.split():
-        parts = token.split(",")
-        try:
-            if len(parts) not in (2, 3):
-                raise ValueError
-            x, y = float(parts[0]), float(parts[1])
-        except ValueError:
-            raise ConfigError(f"{where}: bad shape point {token!r}") from None
-        points.append((x, y))
-    return tuple(points)
-
-
 # -- the scenario ----------------------------------------------------------------------
 
 
@@ -255,41 +187,68 @@ def load_scenario(path: str | Path) -> Scenario:
     Raises:
         ConfigError: naming the file (and element or key) of any bad input.
     """
-    cfg = Path(path)
-    root = _parse_xml(cfg, "sumocfg")
-    if root.tag not in ("configuration", "sumoConfiguration"):
-        raise ConfigError(f"sumocfg {cfg}: root element is <{root.tag}>, not <configuration>")
-    values = _config_values(root)
-    base = cfg.parent
-    nets = _file_list(values.get("net-file"), base)
-    if len(nets) != 1:
-        raise ConfigError(f"sumocfg {cfg}: needs exactly one net-file")
-    net_root = _parse_xml(nets[0], "net-file")
-    if net_root.tag != "net":
-        raise ConfigError(f"net-file {nets[0]}: root element is <{net_root.tag}>, not <net>")
-    location, boundary = _net_location(net_root, nets[0])
-    routes = _file_list(values.get("route-files"), base)
-    additionals = _file_list(values.get("additional-files"), base)
-    trees = [(p, _parse_xml(p, "route-file")) for p in routes]
+    cfg = read_sumocfg(path)
+    net, net_root = _read_net(cfg)
+    location, boundary = net_location(net_root, net)
+    trees = _read_trees(cfg)
+    step_length = cfg.number("step-length", 1.0, positive=True)
+    begin = cfg.number("begin", 0.0)
+    end = cfg.number("end", None)
+    seed = cfg.seed()
+    polygon, source = _driving_polygon(trees, cfg.path)
+    _check_inside(polygon, source, boundary, net)
+    types = _learning_types(trees, cfg.path)
+    ids = tuple(t.id for t in types)
+    layouts, entries = vehicle_params(trees, set(ids))
+    return Scenario(
+        config_file=cfg.path,
+        net_file=net,
+        route_files=cfg.route_files,
+        additional_files=cfg.additional_files,
+        step_length=step_length,
+        begin=begin,
+        end=end,
+        seed=seed,
+        polygon_m=polygon,
+        polygon_source=source,
+        learner=types[0],
+        learner_type_ids=ids,
+        n_learners=count_learners(trees, set(ids)),
+        net_location=tuple(location.items()),
+        net_boundary=boundary,
+        net_edges=frozenset(
+            e.get("id", "") for e in net_root.iter("edge") if e.get("function") != "internal"
+        ),
+        learners=tuple(types),
+        layouts=layouts,
+        entries=entries,
+    )
+
+
+def _read_net(cfg: SumoConfig):
+    """``(path, root element)`` of the scenario's one net file."""
+    if len(cfg.net_files) != 1:
+        raise ConfigError(f"sumocfg {cfg.path}: needs exactly one net-file")
+    net = cfg.net_files[0]
+    root = parse_xml(net, "net-file")
+    if root.tag != "net":
+        raise ConfigError(f"net-file {net}: root element is <{root.tag}>, not <net>")
+    return net, root
+
+
+def _read_trees(cfg: SumoConfig) -> list:
+    """``[(path, root element)]`` of the route files (each sorted by departure), then the
+    additional files."""
+    trees = [(p, parse_xml(p, "route-file")) for p in cfg.route_files]
     for path, root in trees:
-        _check_sorted(path, root)
-    trees += [(p, _parse_xml(p, "additional-file")) for p in additionals]
+        check_sorted(path, root)
+    return trees + [(p, parse_xml(p, "additional-file")) for p in cfg.additional_files]
 
-    step_length = _number(values, "step-length", cfg, 1.0, positive=True)
-    begin = _number(values, "begin", cfg, 0.0)
-    end = _number(values, "end", cfg, None) if "end" in values else None
-    seed = None
-    if "seed" in values:
-        try:
-            seed = int(values["seed"])
-        except ValueError:
-            raise ConfigError(f"sumocfg {cfg}: seed {values['seed']!r} is not an integer") from None
-        if seed < 0:
-            raise ConfigError(f"sumocfg {cfg}: seed must be >= 0, got {seed}")
 
-    polygon, source = _driving_polygon(trees, cfg)
-    _check_inside(polygon, source, boundary, nets[0])
-    types = _learning_types(trees)
+def _learning_types(trees, cfg: Path) -> list[LearnerType]:
+    """The learning vTypes, at least one, each with vehicles; all with the same maxSpeed
+    and model params (one model per run: only their policies may differ)."""
+    types = learning_types(trees)
     if not types:
         raise ConfigError(
             f"sumocfg {cfg}: no learning vehicle type (a <vType> with a "
@@ -306,53 +265,21 @@ def load_scenario(path: str | Path) -> Scenario:
                 f"{other.file}: learning vType '{other.id}' differs from '{first.id}' in "
                 "maxSpeed or bridge.* params other than the policy's (one model per run)"
             )
-    ids = tuple(t.id for t in types)
-    _check_distributions(trees, set(ids))
+    check_distributions(trees, {t.id for t in types})
     for t in types:
-        if not any(_vehicles(trees, {t.id})):
+        if not any(vehicles(trees, {t.id})):
             raise ConfigError(
                 f"{t.file}: learning vType '{t.id}' has no vehicles (no <vehicle>, <trip> or "
                 f'<flow> with type="{t.id}" in the route files)'
             )
-    layouts, entries = _check_vehicle_params(trees, set(ids))
-    return Scenario(
-        config_file=cfg,
-        net_file=nets[0],
-        route_files=routes,
-        additional_files=additionals,
-        step_length=step_length,
-        begin=begin,
-        end=end,
-        seed=seed,
-        polygon_m=polygon,
-        polygon_source=source,
-        learner=first,
-        learner_type_ids=ids,
-        n_learners=_count_learners(trees, set(ids)),
-        net_location=tuple(location.items()),
-        net_boundary=boundary,
-        net_edges=frozenset(
-            e.get("id", "") for e in net_root.iter("edge") if e.get("function") != "internal"
-        ),
-        learners=tuple(types),
-        layouts=layouts,
-        entries=entries,
-    )
+    return types
 
 
-def _number(values: dict, key: str, cfg: Path, default, positive: bool = False) -> float:
-    if key not in values:
-        return default
-    try:
-        v = float(values[key])
-    except ValueError:
-        raise ConfigError(f"sumocfg {cfg}: {key} {values[key]!r} is not a number") from None
-    if not math.isfinite(v) or (positive and v <= 0):
-        raise ConfigError(f"sumocfg {cfg}: {key} must be a finite positive number")
-    return v
+# -- the driving polygon ---------------------------------------------------------------
 
 
 def _driving_polygon(trees, cfg: Path) -> tuple[tuple[tuple[float, float], ...], str]:
+    """The one ``<poly type="bridge.driving">`` (m) and ``"<file>: poly '<id>'"``."""
     found = [
         (path, el)
         for path, root in trees
@@ -374,7 +301,7 @@ def _driving_polygon(trees, cfg: Path) -> tuple[tuple[tuple[float, float], ...],
     where = f"{path}: poly '{el.get('id')}'"
     if el.get("geo", "false").lower() in ("1", "true", "yes", "on"):
         raise ConfigError(f"{where}: geo shapes are not supported; give net coordinates")
-    points = _parse_shape(el.get("shape", ""), where)
+    points = parse_shape(el.get("shape", ""), where)
     _check_simple(points, where)
     Polygon.from_points(points, what=where)  # < 3 points, non-finite, zero area
     return points, where
@@ -423,20 +350,6 @@ def _first_crossing(pts) -> tuple[int, int] | None:
     return None
 
 
-def _net_location(net_root: ET.Element, net: Path):
-    """The net's ``<location>`` attributes and its convBoundary (m)."""
-    loc = net_root.find("location")
-    if loc is None or loc.get("convBoundary") is None:
-        raise ConfigError(f"net-file {net}: no <location convBoundary=...> (not a SUMO net?)")
-    try:
-        boundary = tuple(float(v) for v in loc.get("convBoundary").split(","))
-    except ValueError:
-        boundary = ()
-    if len(boundary) != 4 or not all(map(math.isfinite, boundary)):
-        raise ConfigError(f"net-file {net}: bad convBoundary {loc.get('convBoundary')!r}")
-    return dict(loc.attrib), boundary
-
-
 def _check_inside(points, where: str, boundary, net: Path) -> None:
     """The driving polygon must lie within the net's boundary: a polygon drawn in other
     coordinates (netconvert shifts a net unless offset.disable-normalization) would
@@ -449,290 +362,6 @@ def _check_inside(points, where: str, boundary, net: Path) -> None:
                 f"{where}: point {k + 1} ({x:g}, {y:g}) lies outside the net's boundary "
                 f"({x0:g}, {y0:g}) - ({x1:g}, {y1:g}) of {net}; give net coordinates"
             )
-
-
-def _learning_types(trees) -> list[LearnerType]:
-    types = []
-    for path, root in trees:
-        for el in root.iter("vType"):
-            params = tuple(
-                (p.get("key", "")[len(PREFIX) :], p.get("value", ""))
-                for p in el.iter("param")
-                if p.get("key", "").startswith(PREFIX)
-            )
-            if not params:
-                continue
-            where = f"{path}: vType '{el.get('id')}'"
-            for key, _ in params:
-                if not is_key(key):
-                    raise ConfigError(
-                        f"{where}: unknown parameter {PREFIX}{key} "
-                        f"(known: {known()})"
-                        "of bridge kinematic --help)"
-                    )
-            if el.get("maxSpeed") is None:
-                raise ConfigError(
-                    f"{where}: a learning vType needs maxSpeed (it defines the model's units)"
-                )
-            max_speed = _float_attr(el, "maxSpeed", where)
-            length = _float_attr(el, "length", where, DEFAULT_LENGTH_M)
-            width = _float_attr(el, "width", where, DEFAULT_WIDTH_M)
-            for name, v in (("maxSpeed", max_speed), ("length", length), ("width", width)):
-                if v <= 0:
-                    raise ConfigError(f"{where}: {name} must be > 0, got {v:g}")
-            types.append(LearnerType(el.get("id", ""), str(path), max_speed, length, width, params))
-    return types
-
-
-ROUTE_TAGS = ("vehicle", "trip", "flow", "person", "personFlow", "container", "containerFlow")
-VEHICLE_TAGS = ("vehicle", "trip", "flow")
-
-
-def _seconds(text: str) -> float:
-    v = float(text)
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError
-    return v
-
-
-def _xy_list(text: str) -> tuple[tuple[float, float], ...]:
-    """SUMO shape syntax ``"x,y x,y ..."`` -> finite points (at least one)."""
-    points = []
-    for token in text.split():
-        x, y = (float(c) for c in token.split(","))  # ValueError unless exactly two
-        if not (math.isfinite(x) and math.isfinite(y)):
-            raise ValueError
-        points.append((x, y))
-    if not points:
-        raise ValueError
-    return tuple(points)
-
-
-def _xy(text: str) -> tuple[float, float]:
-    points = _xy_list(text)
-    if len(points) != 1:
-        raise ValueError
-    return points[0]
-
-
-def _heading(text: str) -> tuple[float, float]:
-    x, y = _xy(text)
-    if x == 0.0 and y == 0.0:
-        raise ValueError
-    return x, y
-
-
-def _on_arrival(text: str) -> str:
-    if text not in ON_ARRIVAL:
-        raise ValueError
-    return text
-
-
-# bridge.* params a learning vehicle or flow may carry itself: key -> (parse, what it
-# needs). The layout keys (model units, the driving polygon's frame) give the learner's
-# first placement and route (bridge.sim.layout); the parsers raise ValueError on bad text.
-VEHICLE_KEYS = {
-    "stay": (_seconds, "a number of seconds > 0"),
-    "start": (_xy, "one point x,y (model units)"),
-    "heading": (_heading, "a non-zero direction x,y"),
-    "goals": (_xy_list, "one or more points x,y separated by spaces (model units)"),
-    "on_arrival": (_on_arrival, "one of " + ", ".join(ON_ARRIVAL)),
-}
-LAYOUT_KEYS = ("start", "heading", "goals", "on_arrival")
-
-
-@dataclass(frozen=True)
-class LearnerLayout:
-    """One learning vehicle's own placement and route (``bridge.start`` etc.).
-
-    Attributes:
-        id: the vehicle (or flow) id. where: ``"<file>: vehicle '<id>'"`` for messages.
-        start: ``(x, y)`` model units. heading: ``(x, y)``, not zero.
-        goals: ``((x, y), ...)`` model units, at least one.
-        on_arrival: one of :data:`bridge.sim.layout.ON_ARRIVAL`.
-        flow: the element is a flow (the layout serves each of its vehicles).
-    """
-
-    id: str
-    where: str
-    start: tuple[float, float]
-    heading: tuple[float, float]
-    goals: tuple[tuple[float, float], ...]
-    on_arrival: str = "redraw"
-    flow: bool = False
-
-
-@dataclass(frozen=True)
-class LearnerEntry:
-    """A learning ``<vehicle>``, ``<trip>`` or ``<flow>`` as the route file gives it.
-
-    Attributes:
-        id, where, tag: its id, ``"<file>: <tag> '<id>'"``, its tag.
-        attrs: its departure attributes (``depart`` or ``begin end number period
-            vehsPerHour perHour probability``) as given, ``((name, text), ...)``.
-        stay: its own ``bridge.stay`` (s), or None.
-    """
-
-    id: str
-    where: str
-    tag: str
-    attrs: tuple[tuple[str, str], ...]
-    stay: float | None = None
-
-
-FLOW_ATTRS = ("begin", "end", "number", "period", "vehsPerHour", "perHour", "probability")
-
-
-def _departure(el: ET.Element) -> float | None:
-    """An entry's departure time (s), or None for one SUMO does not sort ('triggered')."""
-    flow = el.tag in ("flow", "personFlow", "containerFlow")
-    text = el.get("begin", "0") if flow else el.get("depart")
-    try:
-        return float(text)
-    except (TypeError, ValueError):
-        return None
-
-
-def _check_sorted(path: Path, root: ET.Element) -> None:
-    """SUMO silently drops the entries of a route file that depart before one above them."""
-    last, last_el = -math.inf, None
-    for el in root:
-        if el.tag not in ROUTE_TAGS:
-            continue
-        t = _departure(el)
-        if t is None:
-            continue
-        if t < last:
-            raise ConfigError(
-                f"route-file {path}: not sorted by departure: {el.tag} '{el.get('id')}' "
-                f"(depart {t:g} s) follows {last_el.tag} '{last_el.get('id')}' (depart "
-                f"{last:g} s); SUMO would silently drop it: sort the file by depart"
-            )
-        last, last_el = t, el
-
-
-def _vehicles(trees, type_ids: set[str]):
-    """``(path, element)`` of every vehicle, trip and flow of the given types."""
-    for path, root in trees:
-        for el in root:
-            if el.tag in VEHICLE_TAGS and el.get("type") in type_ids:
-                yield path, el
-
-
-def _check_distributions(trees, learner_types: set[str]) -> None:
-    """A vehicle of a vTypeDistribution holding a learning vType would learn or not by a
-    random draw, departing on the road: refused."""
-    mixed = {}
-    for _, root in trees:
-        for d in root.iter("vTypeDistribution"):
-            members = {v.get("id") for v in d.iter("vType")} | set(d.get("vTypes", "").split())
-            hit = sorted(members & learner_types)
-            if hit:
-                mixed[d.get("id")] = hit[0]
-    if not mixed:
-        return
-    for path, el in _vehicles(trees, set(mixed)):
-        dist = el.get("type")
-        raise ConfigError(
-            f"{path}: {el.tag} '{el.get('id')}' has type '{dist}', a vTypeDistribution holding "
-            f"the learning vType '{mixed[dist]}': give learners their learning vType itself"
-        )
-
-
-def _check_vehicle_params(trees, learner_types: set[str]):
-    """Per-vehicle and per-flow ``bridge.*`` params: known keys, valid values, and only on
-    learners (SUMO loads a flow's vehicles as they depart, so a bad value would otherwise
-    surface mid-run).
-
-    Returns:
-        ``(layouts, entries)``: the learners' own layouts (``bridge.start`` ...), in file
-        order, empty when no learner has one (either every learner gives start, heading
-        and goals, or none); every learner's :class:`LearnerEntry`.
-    """
-    layouts, plain, entries = [], [], []
-    for path, root in trees:
-        for el in root:
-            if el.tag not in VEHICLE_TAGS:
-                continue
-            where = f"{path}: {el.tag} '{el.get('id')}'"
-            values = {}
-            for p in el.iter("param"):
-                key = p.get("key", "")
-                if not key.startswith(PREFIX):
-                    continue
-                name, text = key[len(PREFIX) :], p.get("value", "")
-                if el.get("type") not in learner_types:
-                    raise ConfigError(
-                        f"{where}: {key} on a vehicle that does not learn (its "
-                        f"type {el.get('type')!r} is not a learning vType)"
-                    )
-                if name not in VEHICLE_KEYS:
-                    raise ConfigError(
-                        f"{where}: unknown per-vehicle parameter {key} (known: "
-                        + ", ".join(PREFIX + k for k in VEHICLE_KEYS)
-                        + ")"
-                    )
-                parse, needs = VEHICLE_KEYS[name]
-                try:
-                    values[name] = parse(text.strip())
-                except ValueError:
-                    raise ConfigError(f"{where}: {key}={text!r} must be {needs}") from None
-            if el.get("type") not in learner_types:
-                continue
-            names = FLOW_ATTRS if el.tag == "flow" else ("depart",)
-            entries.append(
-                LearnerEntry(
-                    el.get("id", ""),
-                    where,
-                    el.tag,
-                    tuple((a, el.get(a)) for a in names if el.get(a) is not None),
-                    values.get("stay"),
-                )
-            )
-            given = [k for k in LAYOUT_KEYS if k in values]
-            if not given:
-                plain.append(where)
-                continue
-            for k in ("start", "heading", "goals"):
-                if k not in values:
-                    raise ConfigError(
-                        f"{where}: {PREFIX}{given[0]} needs {PREFIX}{k} too "
-                        f"(a learner's layout is {PREFIX}start, heading, goals and "
-                        "optionally on_arrival)"
-                    )
-            layouts.append(
-                LearnerLayout(
-                    el.get("id", ""),
-                    where,
-                    values["start"],
-                    values["heading"],
-                    values["goals"],
-                    values.get("on_arrival", "redraw"),
-                    el.tag == "flow",
-                )
-            )
-    if layouts and plain:
-        raise ConfigError(
-            f"{plain[0]}: has no {PREFIX}start while {layouts[0].where} has one: give "
-            "every learner its layout or none (the others are placed at random)"
-        )
-    return tuple(layouts), tuple(entries)
-
-
-def _count_learners(trees, type_ids: set[str]) -> int:
-    n = 0
-    for _, root in trees:
-        for el in root:
-            if el.get("type") not in type_ids:
-                continue
-            if el.tag in ("vehicle", "trip"):
-                n += 1
-            elif el.tag == "flow" and el.get("number") is not None:
-                try:
-                    n += int(el.get("number"))
-                except ValueError:
-                    pass  # SUMO itself reports a bad number when it loads the file
-    return n
 
 
 # -- the run configuration -------------------------------------------------------------
@@ -754,73 +383,17 @@ def resolve(
         steps: ``--steps`` (default: (end - begin) / step-length, else 10000).
         output: output settings.
     """
-    lt = scenario.learner
-    origin_of = {k: f"{lt.file}: vType '{lt.id}' param {PREFIX}{k}" for k, _ in lt.params}
-    items = [(k, v, origin_of[k]) for k, v in lt.params] + parse_sets(list(overrides))
-    chosen: dict[str, tuple[object, str]] = {}
-    for key, text, origin in items:
-        chosen[key] = (convert(key, text, origin), origin)
-
-    model_kw = {k: v for k, (v, _) in chosen.items() if KEYS.get(k, ("",))[0] == "model"}
-    for key, (value, origin) in chosen.items():  # one at a time, so the message names it
-        if KEYS.get(key, ("",))[0] == "model":
-            _check(lambda k=key, v=value: ModelConfig(**{k: v}), origin)
-    model = _check(lambda: ModelConfig(**model_kw), "model parameters")
-    if "variant" in chosen:
-        # a named option set (bridge.core.variants) over the vType's values; --set values of
-        # the same options must agree with it
-        from bridge.core.variants import get_variant
-
-        name, origin = chosen["variant"]
-        given = {
-            k: v
-            for k, (v, o) in chosen.items()
-            if o.startswith("--set") and KEYS.get(k, ("",))[0] == "model"
-        }
-        model = _check(lambda: get_variant(name).apply(model, given), origin)
+    chosen = _chosen(scenario.learner, overrides)
+    model = _model(chosen)
     scale = scenario.scale_for(model.eps)
-
-    length = lt.length / scale.metres
-    width = lt.width / scale.metres
-    units, units_origin = chosen.get("lambda_units", ("model", ""))
-    if units not in LAMBDA_UNITS:
-        raise ConfigError(f"{units_origin}: {units!r} is not one of {', '.join(LAMBDA_UNITS)}")
-    lambdas = None
-    if units == "paper":
-        given = [model.lambda1, model.lambda2]
-        model = dataclasses.replace(
-            model,
-            lambda1=lambda_from_paper(model.lambda1, length),
-            lambda2=lambda_from_paper(model.lambda2, length),
-        )
-        lambdas = {"units": "paper", "factor": lambda_from_paper(1.0, length), "given": given}
-    notes, hint = [], ""
-    if units != "paper":
-        hint = (
-            "; for the paper's lambda in this scenario's units use --set lambda_units=paper "
-            f"(x (car length / 260)^3 = {lambda_from_paper(1.0, length):.3g})"
-        )
-    for name in ("lambda1", "lambda2"):
-        d = passing_distance(getattr(model, name))
-        if d > 0 and not length / PASSING_DISTANCE_FACTOR <= d <= length * PASSING_DISTANCE_FACTOR:
-            notes.append(
-                f"{name} = {getattr(model, name):.3g} gives a passing distance {name}^(1/3) = "
-                f"{d:.3g} units against a car {length:.3g} units long (more than "
-                f"{PASSING_DISTANCE_FACTOR:g}x off)" + hint
-            )
-    world_kw = {k: v for k, (v, _) in chosen.items() if KEYS.get(k, ("",))[0] == "world"}
-    world_kw.setdefault("arrival_radius", 0.5 * length)  # MODEL.md: half a car length
-    polygon = tuple((x / scale.metres, y / scale.metres) for x, y in scenario.polygon_m)
-    base = dict(n=max(1, scenario.n_learners), polygon=polygon, car_length=length, car_width=width)
-    for key, value in world_kw.items():
-        origin = chosen[key][1] if key in chosen else f"default {key}"
-        _check(lambda k=key, v=value: WorldConfig(**{**base, k: v}), origin)
-    world = _check(lambda: WorldConfig(**base, **world_kw), "world parameters")
-
+    length = scenario.learner.length / scale.metres
+    width = scenario.learner.width / scale.metres
+    model, lambdas = _lambda_units(model, chosen, length)
+    notes = _passing_notes(model, length, paper=lambdas is not None)
+    world = _world(scenario, chosen, scale.metres, length, width)
     stay = chosen.get("stay", (None, ""))[0]
     if stay is not None and stay <= 0:
         raise ConfigError(f"{chosen['stay'][1]}: must be > 0 seconds, got {stay:g}")
-
     if seed is None:
         seed = scenario.seed if scenario.seed is not None else 0
     if steps is None:
@@ -828,22 +401,13 @@ def resolve(
         if scenario.end is not None:
             steps = max(0, int(round((scenario.end - scenario.begin) / scenario.step_length)))
     policy, policy_of_type = _policies(scenario, overrides)
-    config = _check(
+    config = checked(
         lambda: RunConfig(
             model, world, output or OutputConfig(), steps=steps, seed=seed, policy=policy
         ),
         "run",
     )
-    initial, preset = None, None
-    if "preset" in chosen:
-        if scenario.layouts:
-            raise ConfigError(
-                f"{scenario.layouts[0].where}: {PREFIX}start and "
-                f"{chosen['preset'][1]} exclude each other"
-            )
-        initial, preset = _preset(scenario, config, *chosen["preset"])
-    elif scenario.layouts:
-        initial = scenario_layout(scenario, config)
+    initial, preset = _initial(scenario, config, chosen)
     return SumoRun(
         scenario,
         config,
@@ -857,12 +421,105 @@ def resolve(
     )
 
 
+def _chosen(lt: LearnerType, overrides) -> dict[str, tuple[object, str]]:
+    """key -> (typed value, origin): the learning vType's params, then ``--set``'s."""
+    origin_of = {k: f"{lt.file}: vType '{lt.id}' param {PREFIX}{k}" for k, _ in lt.params}
+    items = [(k, v, origin_of[k]) for k, v in lt.params] + parse_sets(list(overrides))
+    chosen: dict[str, tuple[object, str]] = {}
+    for key, text, origin in items:
+        chosen[key] = (convert(key, text, origin), origin)
+    return chosen
+
+
+def _model(chosen: dict) -> ModelConfig:
+    """The model section: each chosen model value checked alone (so the message names
+    its origin), then all together, then the variant (``bridge.variant``) over them."""
+    model_kw = {k: v for k, (v, _) in chosen.items() if section(k) == "model"}
+    for key, (value, origin) in chosen.items():
+        if section(key) == "model":
+            checked(lambda k=key, v=value: ModelConfig(**{k: v}), origin)
+    model = checked(lambda: ModelConfig(**model_kw), "model parameters")
+    if "variant" in chosen:
+        # a named option set (bridge.core.variants) over the vType's values; --set values of
+        # the same options must agree with it
+        name, origin = chosen["variant"]
+        given = {
+            k: v for k, (v, o) in chosen.items() if o.startswith("--set") and section(k) == "model"
+        }
+        model = checked(lambda: get_variant(name).apply(model, given), origin)
+    return model
+
+
+def _lambda_units(model: ModelConfig, chosen: dict, length: float):
+    """``(model, lambdas)``: with ``lambda_units=paper`` lambda1, lambda2 rescaled from the
+    paper's car to one ``length`` units long, and what the summary records of it (else
+    the model as given and None)."""
+    units, units_origin = chosen.get("lambda_units", ("model", ""))
+    if units not in LAMBDA_UNITS:
+        raise ConfigError(f"{units_origin}: {units!r} is not one of {', '.join(LAMBDA_UNITS)}")
+    if units != "paper":
+        return model, None
+    given = [model.lambda1, model.lambda2]
+    model = dataclasses.replace(
+        model,
+        lambda1=lambda_from_paper(model.lambda1, length),
+        lambda2=lambda_from_paper(model.lambda2, length),
+    )
+    return model, {"units": "paper", "factor": lambda_from_paper(1.0, length), "given": given}
+
+
+def _passing_notes(model: ModelConfig, length: float, paper: bool) -> list[str]:
+    """A warning per lambda whose passing distance is far from the car's length."""
+    hint = ""
+    if not paper:
+        hint = (
+            "; for the paper's lambda in this scenario's units use --set lambda_units=paper "
+            f"(x (car length / {PAPER_CAR_LENGTH:g})^3 = {lambda_from_paper(1.0, length):.3g})"
+        )
+    notes = []
+    for name in ("lambda1", "lambda2"):
+        d = passing_distance(getattr(model, name))
+        if d > 0 and not length / PASSING_DISTANCE_FACTOR <= d <= length * PASSING_DISTANCE_FACTOR:
+            notes.append(
+                f"{name} = {getattr(model, name):.3g} gives a passing distance {name}^(1/3) = "
+                f"{d:.3g} units against a car {length:.3g} units long (more than "
+                f"{PASSING_DISTANCE_FACTOR:g}x off)" + hint
+            )
+    return notes
+
+
+def _world(scenario: Scenario, chosen: dict, metres: float, length: float, width: float):
+    """The world section in model units (``metres``: one unit in m): the polygon, the
+    learners' size and count, the chosen world values, each checked alone first."""
+    world_kw = {k: v for k, (v, _) in chosen.items() if section(k) == "world"}
+    world_kw.setdefault("arrival_radius", 0.5 * length)  # bridge/model/MODEL.md: half a car
+    polygon = tuple((x / metres, y / metres) for x, y in scenario.polygon_m)
+    base = dict(n=max(1, scenario.n_learners), polygon=polygon, car_length=length, car_width=width)
+    for key, value in world_kw.items():
+        origin = chosen[key][1] if key in chosen else f"default {key}"
+        checked(lambda k=key, v=value: WorldConfig(**{**base, k: v}), origin)
+    return checked(lambda: WorldConfig(**base, **world_kw), "world parameters")
+
+
+def _initial(scenario: Scenario, config: RunConfig, chosen: dict):
+    """``(initial placement, preset summary)``: the preset's (``bridge.preset``), else the
+    learners' layouts, else ``(None, None)`` (random spawns)."""
+    if "preset" in chosen:
+        if scenario.layouts:
+            raise ConfigError(
+                f"{scenario.layouts[0].where}: {PREFIX}start and "
+                f"{chosen['preset'][1]} exclude each other"
+            )
+        return _preset(scenario, config, *chosen["preset"])
+    if scenario.layouts:
+        return scenario_layout(scenario, config), None
+    return None, None
+
+
 def _policies(scenario: Scenario, overrides) -> tuple[PolicyConfig, dict[str, str]]:
     """The run's policy section and each learning vType's policy: ``bridge.policy`` per
     vType (default ``learned``), ``--set policy=NAME`` for every type; policy parameters
     from every type and ``--set``, which must agree where two types give one."""
-    from bridge.policies.registry import get_spec
-
     over = {k: (v, o) for k, v, o in parse_sets(list(overrides))}
     of_type, params = {}, {}
     for t in scenario.learners:
@@ -894,9 +551,7 @@ def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):
     """``bridge.preset``: the preset's initial placement, built by :mod:`bridge.sim.presets`
     from the resolved model and seed; its cars must match the scenario's learners and lie
     in its driving polygon (model units)."""
-    from bridge.sim.presets import get_preset  # (only a preset scenario needs them)
-
-    p = _check(lambda: get_preset(name), origin)
+    p = checked(lambda: get_preset(name), origin)
     if scenario.n_learners != p.n:
         raise ConfigError(
             f"{origin}: preset {name!r} has {p.n} cars, the route files define "
@@ -912,6 +567,9 @@ def _preset(scenario: Scenario, config: RunConfig, name: str, origin: str):
             "maxSpeed x step-length = 0.02 m)"
         )
     return initial, {"name": name, **info}
+
+
+# -- layouts and departures ------------------------------------------------------------
 
 
 def scenario_layout(scenario: Scenario, config: RunConfig) -> Layout:
@@ -947,142 +605,22 @@ def scenario_layout(scenario: Scenario, config: RunConfig) -> Layout:
     )
 
 
-MS = 1000  # SUMO keeps time in integer milliseconds
-
-
-def _ms(seconds: float) -> int:
-    return math.floor(seconds * MS + 0.5)  # SUMO's string2time rounding
-
-
-class Departures:
-    """When each learner of a scenario enters the standalone world, as SUMO departs it,
-    released step by step (so a checkpoint holds the rules, not a list of every vehicle).
-
-    A vehicle departing at ``depart`` s is inserted by SUMO at the first step at or after
-    it (times in whole milliseconds, as SUMO keeps them) and placed one step later, so
-    its first step in the trace is ``ceil((depart - begin) / step-length)`` (0: placed with
-    the first ones). A flow's ``k``-th vehicle (SUMO's id ``<flow>.<k>``) departs at
-    ``begin + k * period`` (``period``; ``3600 / vehsPerHour`` or ``perHour``; ``(end -
-    begin) / number`` when only ``number`` and ``end`` are given) while before ``end`` and
-    ``k < number``. Within a step, in order of departure time, then of the files.
+def scenario_departures(scenario: Scenario, stay: float | None = None) -> Departures:
+    """When the scenario's learners enter the standalone world, as SUMO departs them.
 
     Args:
-        streams: ``[id, is_flow, first ms, period ms, number or None, end ms or None,
-            stay steps or None, vehicles released]`` per vehicle or flow.
-        begin_ms, step_ms: the scenario's begin and step length, ms.
+        scenario: from :func:`load_scenario`.
+        stay: the run's ``bridge.stay`` (s, :attr:`SumoRun.stay`), for the learners
+            without their own.
+
+    Raises:
+        ConfigError: a departure the standalone world cannot replay
+            (:meth:`bridge.sim.departures.Departures.of`).
     """
-
-    def __init__(self, streams, begin_ms: int, step_ms: int) -> None:
-        self.streams = [list(st) for st in streams]
-        self.begin_ms, self.step_ms = int(begin_ms), int(step_ms)
-
-    @staticmethod
-    def of(scenario: Scenario, stay: float | None = None) -> Departures:
-        """The scenario's learners; ``stay`` (s): the scenario's ``bridge.stay``, for those
-        without their own.
-
-        Raises:
-            ConfigError: naming the file, element and attribute of a departure the
-                standalone world cannot replay (``triggered``, a random flow, a flow
-                without a rate).
-        """
-        streams = []
-        for e in scenario.entries:
-            s = e.stay if e.stay is not None else stay
-            steps = None if s is None else math.ceil((s - 1e-9) / scenario.step_length)
-            streams.append([e.id, e.tag == "flow", *_stream(e, _ms(scenario.begin)), steps, 0])
-        return Departures(streams, _ms(scenario.begin), _ms(scenario.step_length))
-
-    def state(self) -> dict:
-        return {"streams": self.streams, "begin_ms": self.begin_ms, "step_ms": self.step_ms}
-
-    @staticmethod
-    def from_state(state: dict) -> Departures:
-        return Departures(state["streams"], state["begin_ms"], state["step_ms"])
-
-    def due(self, step: int) -> list[tuple[str, int | None]]:
-        """``(id, stay steps or None)`` of every learner not yet released whose first step
-        is ``step`` or earlier, in order of entry; they count as released."""
-        found = []
-        for order, st in enumerate(self.streams):
-            vid, flow, first, period, number, end, stay, k = st
-            while (number is None or k < number) and (end is None or first + k * period < end):
-                t = first + k * period
-                if max(0, -((self.begin_ms - t) // self.step_ms)) > step:  # ceil, whole ms
-                    break
-                found.append((t, order, f"{vid}.{k}" if flow else vid, stay))
-                k += 1
-            st[7] = k
-        found.sort()
-        return [(vid, stay) for _, _, vid, stay in found]
-
-
-MS = 1000  # SUMO keeps time in integer milliseconds
-
-
-def _ms(seconds: float) -> int:
-    return math.floor(seconds * MS + 0.5)  # SUMO's string2time rounding
-
-
-def _stream(e: LearnerEntry, begin_ms: int) -> tuple[int, int, int | None, int | None]:
-    """``(first ms, period ms, number or None, end ms or None)`` of a vehicle or flow."""
-    a = dict(e.attrs)
-
-    def seconds(name: str, positive: bool = False) -> float:
-        text = a[name]
-        try:
-            v = float(text)
-        except ValueError:
-            raise ConfigError(
-                f"{e.where}: {name}={text!r} cannot be replayed by bridge kinematic "
-                "--scenario (it needs a number of seconds)"
-            ) from None
-        if not math.isfinite(v) or (positive and v <= 0):
-            raise ConfigError(f"{e.where}: {name}={text!r} must be a finite positive number")
-        return v
-
-    if e.tag != "flow":
-        return (_ms(seconds("depart")) if "depart" in a else begin_ms), 1, 1, None
-    if "probability" in a:
-        raise ConfigError(
-            f"{e.where}: probability={a['probability']!r} (a random flow) cannot "
-            "be replayed by bridge kinematic --scenario: give period, "
-            "vehsPerHour or number"
-        )
-    first = _ms(seconds("begin")) if "begin" in a else begin_ms
-    end = _ms(seconds("end")) if "end" in a else None
-    number = None
-    if "number" in a:
-        try:
-            number = int(a["number"])
-        except ValueError:
-            raise ConfigError(f"{e.where}: number={a['number']!r} is not an integer") from None
-    rate = [k for k in ("period", "vehsPerHour", "perHour") if k in a]
-    if rate:
-        k = rate[0]
-        period = _ms(seconds(k, True)) if k == "period" else _ms(3600.0 / seconds(k, True))
-    elif number is not None and end is not None:
-        period = (end - first) // max(number, 1)
-    else:
-        raise ConfigError(
-            f"{e.where}: a flow needs period, vehsPerHour or number and end to be "
-            "replayed by bridge kinematic --scenario"
-        )
-    if period <= 0:
-        raise ConfigError(f"{e.where}: its vehicles would all depart at once (period 0)")
-    return first, period, number, end
+    return Departures.of(scenario.entries, scenario.begin, scenario.step_length, stay)
 
 
 def _extent(vertices) -> str:
     v = np.asarray(vertices, dtype=np.float64)
     (x0, y0), (x1, y1) = v.min(0), v.max(0)
     return f"({x0:g}, {y0:g}) - ({x1:g}, {y1:g})"
-
-
-def _check(build, origin: str):
-    try:
-        return build()
-    except ConfigError as e:
-        raise ConfigError(f"{origin}: {e}") from None
-    except TypeError as e:  # a wrong type slipped through a parser
-        raise ConfigError(f"{origin}: {e}") from None

@@ -1,0 +1,18 @@
+"""Where a report comes from: the commit of the code that wrote it."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+
+def git_commit(cwd: Path) -> str:
+    """The short commit of the git work tree at ``cwd`` (``" (with uncommitted changes)"``
+    added when tracked files differ from it), or ``unknown`` outside git."""
+    try:
+        git = {"cwd": cwd, "capture_output": True, "text": True}
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], check=True, **git)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], **git)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + (" (with uncommitted changes)" if dirty.stdout.strip() else "")

@@ -1,0 +1,357 @@
+"""The bodies of ``bridge kinematic`` and ``bridge run``: one run with its outputs.
+
+Each takes the command's frozen options (:mod:`bridge.experiments.options`) and returns
+the exit status; the command line (:mod:`bridge.cli`) and a sweep's trial
+(:func:`bridge.experiments.sweep.run_trial`) call them alike. Neither imports pandas, Ray
+or matplotlib.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+import sys
+from pathlib import Path
+
+import pyarrow.compute as pc
+
+from bridge.core.config import RunConfig
+from bridge.core.errors import ConfigError
+from bridge.experiments.flags import EXIT_FAILED, EXIT_INTERRUPTED
+from bridge.experiments.options import KinematicOptions, RunOptions
+from bridge.sim import checkpoint
+from bridge.sim.coupling import Coupling
+from bridge.sim.layout import InitialPlacement
+from bridge.sim.presets import preset_run
+from bridge.sim.recording import FcdWriter, parquet_batches, write_parquet
+from bridge.sim.runner import RunResult, default_out, execute, prepare_out, summary_table
+from bridge.sim.standalone import kinematic_world, resume_kinematic
+from bridge.sumo.backend import SumoBackend, SumoError
+from bridge.sumo.scenario import SumoRun, load_scenario, resolve, scenario_departures
+
+
+def report(result: RunResult, quiet: bool) -> int:
+    """The end of a run on screen (unless ``quiet``) and its exit status: 0 completed,
+    1 diverged or failed, 130 interrupted."""
+    if not quiet:
+        print(summary_table(result.summary))
+        print(f"outputs in {result.out}")
+    if result.status in ("error", "diverged"):
+        print(
+            f"bridge: error: {result.message} (outputs so far kept in {result.out})",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+    if result.status == "interrupted":
+        print(
+            f"bridge: {result.message}; resume from the last checkpoint in {result.out}",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def load_checkpoint(path: Path) -> tuple[dict, dict, RunConfig]:
+    """A checkpoint's ``(arrays, meta, config)``; ConfigError if it cannot be read."""
+    try:
+        return checkpoint.load_state(path)
+    except (OSError, ValueError, KeyError) as e:
+        raise ConfigError(f"cannot read checkpoint {path}: {e}") from None
+
+
+# -- bridge kinematic ------------------------------------------------------------------
+
+
+def kinematic_command(o: KinematicOptions) -> int:
+    """``bridge kinematic``: the standalone world (a fresh run, a preset, a scenario's
+    learners, or a resumed checkpoint) with its trace, FCD, checkpoints and summary."""
+    initial, extra, entering, start = None, {}, {}, 0
+    if o.resume is not None:
+        config, start, out = kinematic_resume(o)
+    elif o.scenario is not None:
+        config, initial, extra, entering = kinematic_scenario(o)
+        out = prepare_out(Path(o.output.out) if o.output.out else default_out(), resuming=False)
+    else:
+        config, initial, extra = kinematic_fresh(o)
+        out = prepare_out(Path(o.output.out) if o.output.out else default_out(), resuming=False)
+    fcd = FcdWriter(
+        out,
+        config.output.flush_every,
+        config.output.trace_every,
+        resume_time=start * config.model.eps if start else None,
+    )
+
+    def make(trace):
+        try:
+            if o.resume is not None:
+                return resume_kinematic(Path(o.resume), config, trace=trace, fcd=fcd)
+            return kinematic_world(
+                config, trace=trace, fcd=fcd, initial=initial, evaluate=o.evaluate, **entering
+            )
+        except BaseException:
+            fcd.abandon()
+            raise
+
+    result = execute(
+        make, config, out, start_step=start, backend_name="kinematic", extra_summary=extra
+    )
+    return report(result, config.output.quiet)
+
+
+def kinematic_fresh(o: KinematicOptions) -> tuple[RunConfig, InitialPlacement | None, dict]:
+    """A new standalone run: the options' configuration, a preset's world and placement
+    where one is given; ``(config, initial placement or None, summary extras)``."""
+    config, initial, extra = o.config, None, {}
+    if o.variant is not None:
+        extra["variant"] = o.variant
+    if o.preset is not None:
+        config, initial, info = preset_run(o.preset, config)
+        if o.on_arrival is not None:
+            initial = dataclasses.replace(initial, on_arrival=o.on_arrival)
+            info["preset"]["on_arrival"] = o.on_arrival
+        extra.update(info)
+    return config, initial, extra
+
+
+def kinematic_resume(o: KinematicOptions) -> tuple[RunConfig, int, Path]:
+    """A checkpoint's run continued to the options' steps: ``(config, start step, output
+    folder)``, the folder the checkpoint's unless ``--out`` says otherwise."""
+    ckpt = Path(o.resume)
+    arrays, _, saved = load_checkpoint(ckpt)
+    config = RunConfig(
+        model=saved.model,
+        world=saved.world,
+        output=o.output,
+        steps=o.config.steps,
+        seed=saved.seed,
+        policy=saved.policy,
+    )
+    start = int(arrays["step"])
+    if config.steps < start:
+        raise ConfigError(f"--steps {config.steps} is before the checkpoint's step {start}")
+    return config, start, prepare_out(Path(o.output.out) if o.output.out else ckpt.parent, True)
+
+
+def kinematic_scenario(
+    o: KinematicOptions,
+) -> tuple[RunConfig, InitialPlacement | None, dict, dict]:
+    """``bridge kinematic --scenario CFG``: the scenario's learners and polygon in the
+    standalone world, entering as SUMO departs them. Returns ``(config, layout or None,
+    summary extras, kinematic_world's departures and stays)``."""
+    scenario = load_scenario(o.scenario)
+    run = resolve(scenario, list(o.sets), seed=o.seed, steps=o.steps, output=o.output)
+    if len(set((run.policy_of_type or {}).values())) > 1:
+        raise ConfigError(
+            f"{o.scenario}: learning vTypes with different bridge.policy run "
+            "only in bridge run (the standalone world has no vTypes)"
+        )
+    extra = {
+        "scenario": str(Path(o.scenario)),
+        "scale_m": run.scale.metres,
+        "scale_s": run.scale.seconds,
+    }
+    if scenario.layouts:
+        extra["scenario_ids"] = [lay.id for lay in scenario.layouts]
+    extra.update(scenario_extras(run, "bridge kinematic"))
+    return run.config, run.initial, extra, {"departures": scenario_departures(scenario, run.stay)}
+
+
+def scenario_extras(run: SumoRun, command: str) -> dict:
+    """What ``summary.json`` records of a resolved scenario's preset, lambdas and warnings;
+    each warning also said once on stderr."""
+    extra = {}
+    if run.preset is not None:
+        extra["preset"] = run.preset
+    if run.lambdas is not None:
+        extra["lambdas"] = run.lambdas
+    if run.warnings:
+        extra["warnings"] = list(run.warnings)
+    for note in run.warnings:
+        print(f"{command}: warning: {note}", file=sys.stderr)
+    return extra
+
+
+# -- bridge run --------------------------------------------------------------------------
+
+
+def run_command(o: RunOptions) -> int:
+    """``bridge run``: the SUMO co-simulation of a scenario with its outputs; a run that
+    never started leaves none (and SUMO's start-up error is a usage error)."""
+    if o.gui and not os.environ.get("DISPLAY"):
+        raise ConfigError(
+            "--gui needs a display and $DISPLAY is not set (e.g. run under xvfb-run, or drop --gui)"
+        )
+    run, resume, target = sumo_run_config(o)
+    existed = target.exists()
+    out = prepare_out(target, resuming=resume is not None)
+    # SUMO restarts and writes its FCD from the checkpoint's time on: keep the earlier
+    # frames aside and join both when the run ends.
+    fcd_before = out / "fcd.before-resume.parquet"
+    if resume is not None and (out / "fcd.parquet").exists():
+        os.replace(out / "fcd.parquet", fcd_before)
+    started = []
+
+    def make(trace):
+        coupling = sumo_coupling(run, resume, out, trace, o)
+        started.append(True)
+        return coupling
+
+    def discard():
+        """A run that never started leaves no outputs (execute drops its trace)."""
+        (out / "fcd.parquet").unlink(missing_ok=True)
+        if fcd_before.exists():
+            os.replace(fcd_before, out / "fcd.parquet")
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+
+    start = 0 if resume is None else resume["step"]
+    try:
+        result = execute(
+            make,
+            run.config,
+            out,
+            start_step=start,
+            backend_name="sumo",
+            extra_summary=sumo_run_summary(o, run),
+        )
+    except SumoError as e:  # SUMO failed while starting: nothing ran
+        if not started:
+            discard()
+            raise ConfigError(str(e)) from None
+        raise
+    except BaseException:
+        if not started:
+            discard()
+        raise
+    finally:
+        if started and fcd_before.exists():  # SUMO has closed: its FCD is complete
+            join_fcd(fcd_before, out / "fcd.parquet", resume["time"])
+    return report(result, run.config.output.quiet)
+
+
+def sumo_run_config(o: RunOptions) -> tuple[SumoRun, dict | None, Path]:
+    """``bridge run``'s resolved scenario, the checkpoint to resume (or None) and the
+    output folder; ConfigError for a checkpoint that does not fit the scenario."""
+    if o.resume is None:
+        run = resolve(
+            load_scenario(o.scenario), list(o.sets), seed=o.seed, steps=o.steps, output=o.output
+        )
+        return run, None, Path(o.output.out) if o.output.out else default_out()
+    resume = load_sumo_checkpoint(Path(o.resume), o)
+    saved = resume["config"]
+    run = resolve(load_scenario(o.scenario), [], seed=saved.seed, steps=o.steps, output=o.output)
+    if run.config.world != saved.world:
+        raise ConfigError(
+            f"checkpoint {o.resume} is not from a run of {o.scenario} (its world differs)"
+        )
+    run = dataclasses.replace(
+        run,
+        config=RunConfig(
+            saved.model,
+            saved.world,
+            o.output,
+            steps=run.config.steps,
+            seed=saved.seed,
+            policy=saved.policy,
+        ),
+    )
+    if run.config.steps < resume["step"]:
+        raise ConfigError(
+            f"--steps {run.config.steps} is before the checkpoint's step {resume['step']}"
+        )
+    return run, resume, Path(o.output.out) if o.output.out else Path(o.resume).parent
+
+
+def sumo_run_summary(o: RunOptions, run: SumoRun) -> dict:
+    """What ``summary.json`` records of the scenario beyond the run's configuration (and
+    the scenario's warnings, said on stderr once)."""
+    extra = {
+        "scenario": str(Path(o.scenario)),
+        "sumo_args": list(o.sumo_args),
+        "scale_m": run.scale.metres,
+        "scale_s": run.scale.seconds,
+        "stay_s": run.stay,
+        **scenario_extras(run, "bridge run"),
+    }
+    if run.policy_of_type:
+        extra["policy_of_type"] = run.policy_of_type
+    return extra
+
+
+def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOptions) -> Coupling:
+    """SUMO started on the scenario (or stepped on to the checkpoint and the learners put
+    back) and the loop around it; SUMO is closed again if anything fails."""
+    config = run.config
+    backend = None
+    try:
+        backend = SumoBackend(
+            run,
+            out,
+            config.output.trace_every,
+            list(o.sumo_args),
+            gui=o.gui,
+            fcd_begin=None if resume is None else resume["time"],
+        )
+        show = backend.show_destinations if o.gui else None
+        assign = run.assign(backend.type_of)
+        if resume is None:
+            return Coupling(
+                backend,
+                config,
+                trace=trace,
+                initial=run.initial,
+                on_destinations=show,
+                assign=assign,
+                evaluate=o.evaluate,
+            )
+        arr = resume["arrays"]
+        parked = resume["meta"].get("backend", {}).get("parked")
+        backend.resume_at(
+            resume["time"],
+            arr["ids"],
+            arr["r"],
+            arr["v"],
+            arr["heading"],
+            resume["pending"],
+            parked,
+        )
+        return Coupling(
+            backend,
+            config,
+            trace=trace,
+            on_destinations=show,
+            state=checkpoint.restored_state(arr, resume["meta"], config),
+            assign=assign,
+        )
+    except BaseException:
+        if backend is not None:
+            backend.close()
+        raise
+
+
+def load_sumo_checkpoint(path: Path, o: RunOptions) -> dict:
+    """A ``bridge run`` checkpoint: arrays, meta, config, step, SUMO time, pending ids."""
+    if o.sets:
+        raise ConfigError(
+            "--set cannot change a resumed run (it keeps the checkpoint's configuration)"
+        )
+    arrays, meta, saved = load_checkpoint(path)
+    return {
+        "arrays": arrays,
+        "meta": meta,
+        "config": saved,
+        "step": int(arrays["step"]),
+        "time": float(meta["time"]),
+        "pending": list(meta.get("pending", [])),
+    }
+
+
+def join_fcd(before: Path, after: Path, time: float) -> None:
+    """SUMO's FCD of a resumed run: the earlier run's frames before ``time``, then the
+    resumed run's, written atomically; ``before`` is removed."""
+    schema, old = parquet_batches(before)
+    earlier = (b.filter(pc.less(b["timestep_time"], time - 1e-9)) for b in old)
+    later = parquet_batches(after)[1] if after.exists() else ()
+    write_parquet(after, schema, itertools.chain(earlier, later))
+    before.unlink()

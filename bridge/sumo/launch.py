@@ -1,0 +1,111 @@
+"""Every command line the SUMO backend starts SUMO with: the run's (libsumo or, for
+``--gui``, ``sumo-gui`` through TraCI) and the throwaway simulation that empties libsumo's
+process-wide state (:class:`bridge.sumo.backend.SumoBackend`).
+
+Pure functions of the resolved run; nothing here imports libsumo or traci.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+import socket
+from pathlib import Path
+
+from bridge.core.errors import ConfigError
+from bridge.sumo import depot
+from bridge.sumo.scenario import SumoRun
+
+#: --gui: sumo-gui starts playing at once, closes with the run, in a window of this size
+#: (each unless the pass-through options set it themselves)
+GUI_ARGS = (("--start",), ("--quit-on-end",), ("--window-size", "1000,1000"))
+
+#: a one-edge net with no vehicles for the throwaway simulation (netconvert output)
+EMPTY_NET = """<?xml version="1.0" encoding="UTF-8"?>
+<net version="1.20" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance">
+    <location netOffset="0.00,0.00" convBoundary="0.00,0.00,10.00,0.00"
+              origBoundary="0.00,0.00,10.00,0.00" projParameter="!"/>
+    <edge id="e" from="a" to="b" priority="-1">
+        <lane id="e_0" index="0" speed="13.89" length="10.00" shape="0.00,-1.60 10.00,-1.60"/>
+    </edge>
+    <junction id="a" type="dead_end" x="0.00" y="0.00" incLanes="" intLanes=""
+              shape="0.00,0.00 0.00,-3.20"/>
+    <junction id="b" type="dead_end" x="10.00" y="0.00" incLanes="e_0" intLanes=""
+              shape="10.00,-3.20 10.00,0.00"/>
+</net>
+"""
+
+
+def start_args(
+    run: SumoRun,
+    out: Path | None,
+    trace_every: int,
+    extra: list[str],
+    fcd_begin: float | None = None,
+    inputs: Path = Path("."),
+) -> list[str]:
+    """SUMO's command line for a run.
+
+    Args:
+        run: the resolved scenario.
+        out: output folder for SUMO's own FCD (``fcd.parquet``), or None for none.
+        trace_every: FCD period in steps (``--trace-every``).
+        extra: pass-through options (after ``--`` on the bridge's command line).
+        fcd_begin: first FCD time (s) when resuming (the earlier frames exist already).
+        inputs: the folder for the hidden depot's files (:mod:`bridge.sumo.depot`); it must
+            live as long as SUMO runs.
+    """
+    scn = run.scenario
+    args = ["sumo", "-c", str(scn.config_file), "--seed", str(run.config.seed)]
+    args += depot.sumo_options(scn, inputs)
+    if out is not None:
+        args += ["--fcd-output", str((out / "fcd.parquet").resolve())]
+        if trace_every > 1:
+            args += ["--device.fcd.period", repr(trace_every * scn.step_length)]
+        if fcd_begin is not None:
+            args += ["--device.fcd.begin", repr(fcd_begin)]
+    return args + list(extra)
+
+
+def gui_args(args: list[str], extra: list[str]) -> list[str]:
+    """``sumo-gui``'s command line for the run's ``args`` (:func:`start_args`): the
+    binary, then :data:`GUI_ARGS` the pass-through options ``extra`` leave unset."""
+    own = [a for opt in GUI_ARGS if opt[0] not in extra for a in opt]
+    return [gui_binary()] + own + args[1:]
+
+
+def gui_binary() -> str:
+    """The sumo-gui executable: the eclipse-sumo wheel's, else the one on PATH.
+
+    Raises:
+        ConfigError: neither is there.
+    """
+    wheel = importlib.util.find_spec("sumo")  # the eclipse-sumo wheel, found, not imported
+    if wheel is not None and wheel.origin:
+        path = os.path.join(os.path.dirname(wheel.origin), "bin", "sumo-gui")
+        if os.access(path, os.X_OK):
+            return path
+    path = shutil.which("sumo-gui")
+    if path is None:
+        raise ConfigError("--gui needs sumo-gui (pip install eclipse-sumo, or put it on PATH)")
+    return path
+
+
+def free_port() -> int:
+    """A local TCP port free now: traci.start is given a fixed port so that it tries once
+    (left to choose, it relaunches a failing sumo-gui up to 60 times)."""
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        return sock.getsockname()[1]
+
+
+def empty_args(folder: Path) -> list[str]:
+    """The throwaway simulation's command line; its net is written into ``folder``.
+
+    ``--no-warnings``: it would warn once per stale id ("was removed though being
+    controlled").
+    """
+    net = Path(folder) / "empty.net.xml"
+    net.write_text(EMPTY_NET)
+    return ["sumo", "-n", str(net), "--no-warnings", "--no-step-log"]
