@@ -42,7 +42,7 @@ from bridge.experiments.flags import EXIT_FAILED, EXIT_INTERRUPTED
 from bridge.experiments.options import CompareOptions
 from bridge.experiments.spec import Trial as SweepTrial
 from bridge.experiments.spec import resolve_trial_keys, trial_name
-from bridge.experiments.sweep import STATUSES, run_trials
+from bridge.experiments.sweep import counts_line, interrupted, run_trials, status_counts
 from bridge.policies.registry import POLICIES, build
 from bridge.sim.benchmarks import steps_for
 from bridge.sim.presets import get_preset
@@ -272,18 +272,10 @@ def compare_command(o: CompareOptions) -> int:
     try:
         rows = compare(trials, out, e.address, e.cpus, e.timeout, o.quiet)
     except KeyboardInterrupt:
-        print(
-            f"bridge compare: interrupted; finished trials are kept in {out} (rerun the "
-            "same command to continue)",
-            file=sys.stderr,
-        )
+        print(interrupted("compare", out), file=sys.stderr)
         return EXIT_INTERRUPTED
-    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+    counts = status_counts(r["status"] for r in rows)
     if not o.quiet:
         print((out / "table.md").read_text())
-        print(
-            f"{len(rows)} trials: "
-            + ", ".join(f"{v} {k}" for k, v in counts.items())
-            + f"; outputs in {out}"
-        )
+        print(counts_line(counts, out))
     return EXIT_FAILED if counts["failed"] else 0

@@ -117,101 +117,65 @@ class Parser(argparse.ArgumentParser):
         return super().parse_known_args(args, namespace)
 
 
-def positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
+def int_at_least(minimum: int, expected: str):
+    """An argparse ``type``: an integer >= ``minimum``, else one line saying ``expected``."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            v = None
+        if v is None or v < minimum:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return v
+
+    return parse
 
 
-def nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
+positive_int = int_at_least(1, "a positive integer")
+nonneg_int = int_at_least(0, "an integer >= 0")
 
 
 # -- flag groups shared by several commands ----------------------------------------------
 
 
+#: the model's flags, one per ModelConfig field: (field, argparse options, help)
+MODEL_FLAGS = (
+    ("lambda1", {"type": float}, "phi1 weight"),
+    ("lambda2", {"type": float}, "phi2 weight"),
+    ("eta", {"type": float}, "learning rate"),
+    ("eps", {"type": float}, "time step"),
+    ("recurrence", {}, "elman, sync or settle-K. Parameters of the 754 that a one-step "
+     "gradient can train: elman 754, sync 58 (output rows only), settle-1 10, settle-2 at "
+     "most 178 (never W_hh), settle-K with K >= 3 754 (summary.json: trainable_parameters)"),
+    ("order", {"type": int, "choices": (0, 1)}, "estimate order of the others in the loss"),
+    ("inputs", {"choices": ("raw", "log1p")}, "stabiliser: log1p feeds sign(phi) "
+     "log(1+|phi|) of phi1, phi2 to the network"),
+    ("grad_clip", {"type": float}, "stabiliser: per-particle gradient 2-norm cap (off by "
+     "default)"),
+    ("speed_floor", {"type": float}, "study option: slowest speed as a share of v_max, in "
+     "[0, 0.5] (0.5: the paper, cars never slow below half speed; 0: they can stop)"),
+    ("extent", {"type": float}, "study option: size-aware distance, pair terms use the gap "
+     "|dr| - extent (0: the paper's centre distances)"),
+    ("grad_steps", {"type": positive_int}, "study option: gradient steps per time step (1: "
+     "the paper)"),
+    ("dtype", {"choices": ("float64", "float32")}, "floating-point type of the model's "
+     "arithmetic"),
+    ("device", {}, "torch device"),
+    ("kernel", {"choices": ("auto", "numba", "torch")}, "auto: compiled numba kernel on the "
+     "CPU, torch (autograd reference) elsewhere"),
+    ("cutoff", {"type": float}, "neighbour cut-off radius (opt-in approximation; by default "
+     "exact all-pairs)"),
+)  # fmt: skip
+
+
 def add_model_flags(p: argparse.ArgumentParser, defaults: ModelConfig) -> None:
-    """The learning model's options (MODEL.md), one flag per ModelConfig field."""
+    """The learning model's options (bridge/model/MODEL.md), one flag per ModelConfig field
+    (:data:`MODEL_FLAGS`)."""
     g = p.add_argument_group("model (bridge/model/MODEL.md)")
-    g.add_argument("--lambda1", type=float, default=defaults.lambda1, help="phi1 weight")
-    g.add_argument("--lambda2", type=float, default=defaults.lambda2, help="phi2 weight")
-    g.add_argument("--eta", type=float, default=defaults.eta, help="learning rate")
-    g.add_argument("--eps", type=float, default=defaults.eps, help="time step")
-    g.add_argument(
-        "--recurrence",
-        default=defaults.recurrence,
-        help="elman, sync or settle-K. Parameters of the 754 that a one-step gradient can "
-        "train: elman 754, sync 58 (output rows only), settle-1 10, settle-2 at most 178 "
-        "(never W_hh), settle-K with K >= 3 754 (summary.json: trainable_parameters)",
-    )
-    g.add_argument(
-        "--order",
-        type=int,
-        default=defaults.order,
-        choices=(0, 1),
-        help="estimate order of the others in the loss",
-    )
-    g.add_argument(
-        "--inputs",
-        default=defaults.inputs,
-        choices=("raw", "log1p"),
-        help="stabiliser: log1p feeds sign(phi) log(1+|phi|) of phi1, phi2 to the network",
-    )
-    g.add_argument(
-        "--grad-clip",
-        type=float,
-        default=defaults.grad_clip,
-        help="stabiliser: per-particle gradient 2-norm cap (off by default)",
-    )
-    g.add_argument(
-        "--speed-floor",
-        type=float,
-        default=defaults.speed_floor,
-        help="study option: slowest speed as a share of v_max, in [0, 0.5] (0.5: the paper, "
-        "cars never slow below half speed; 0: they can stop)",
-    )
-    g.add_argument(
-        "--extent",
-        type=float,
-        default=defaults.extent,
-        help="study option: size-aware distance, pair terms use the gap |dr| - extent "
-        "(0: the paper's centre distances)",
-    )
-    g.add_argument(
-        "--grad-steps",
-        type=positive_int,
-        default=defaults.grad_steps,
-        help="study option: gradient steps per time step (1: the paper)",
-    )
-    g.add_argument(
-        "--dtype",
-        default=defaults.dtype,
-        choices=("float64", "float32"),
-        help="floating-point type of the model's arithmetic",
-    )
-    g.add_argument("--device", default=defaults.device, help="torch device")
-    g.add_argument(
-        "--kernel",
-        default=defaults.kernel,
-        choices=("auto", "numba", "torch"),
-        help="auto: compiled numba kernel on the CPU, torch (autograd reference) elsewhere",
-    )
-    g.add_argument(
-        "--cutoff",
-        type=float,
-        default=defaults.cutoff,
-        help="neighbour cut-off radius (opt-in approximation; by default exact all-pairs)",
-    )
+    for name, options, text in MODEL_FLAGS:
+        flag = "--" + name.replace("_", "-")
+        g.add_argument(flag, default=getattr(defaults, name), help=text, **options)
 
 
 def add_policy_flags(p: argparse.ArgumentParser) -> None:

@@ -62,6 +62,29 @@ RESULTS = "results.parquet"
 RAY_RETRIES = 1  # a worker process that dies (not a Python error) is retried once by Ray
 
 
+# -- what the commands say at the end -------------------------------------------------
+
+
+def status_counts(statuses) -> dict[str, int]:
+    """How many trials ended in each of :data:`STATUSES`."""
+    statuses = list(statuses)
+    return {s: statuses.count(s) for s in STATUSES}
+
+
+def counts_line(counts: dict[str, int], out: Path) -> str:
+    """``"40 trials: 38 completed, 2 diverged, 0 failed, 0 timeout; outputs in OUT"``."""
+    every = ", ".join(f"{v} {k}" for k, v in counts.items())
+    return f"{sum(counts.values())} trials: {every}; outputs in {out}"
+
+
+def interrupted(command: str, out: Path) -> str:
+    """What a sweep or comparison stopped by Ctrl-C says: its finished trials are kept."""
+    return (
+        f"bridge {command}: interrupted; finished trials are kept in {out} (rerun the same "
+        "command to continue)"
+    )
+
+
 # -- one trial, in a worker --------------------------------------------------------------
 
 

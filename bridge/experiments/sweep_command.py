@@ -14,7 +14,7 @@ from bridge.experiments.options import SweepOptions
 from bridge.experiments.report import write_report
 from bridge.experiments.search import run_search
 from bridge.experiments.spec import expand, load_spec
-from bridge.experiments.sweep import STATUSES, run_trials
+from bridge.experiments.sweep import counts_line, interrupted, run_trials, status_counts
 from bridge.experiments.sweep_bench import bench_report, sweep_bench
 from bridge.sim.recording import write_json
 
@@ -36,21 +36,13 @@ def sweep_command(o: SweepOptions) -> int:
         else:
             df = run_trials(expand(spec), out, e.address, e.cpus, timeout, o.quiet)
     except KeyboardInterrupt:
-        print(
-            f"bridge sweep: interrupted; finished trials are kept in {out} (rerun the same "
-            "command to continue)",
-            file=sys.stderr,
-        )
+        print(interrupted("sweep", out), file=sys.stderr)
         return EXIT_INTERRUPTED
     write_report(df, spec, out, command_line(o))
-    counts = {s: int((df["status"] == s).sum()) for s in STATUSES}
+    counts = status_counts(df["status"])
     if not o.quiet:
         print((out / "table.md").read_text())
-    print(
-        f"{len(df)} trials: "
-        + ", ".join(f"{v} {k}" for k, v in counts.items())
-        + f"; outputs in {out}"
-    )
+    print(counts_line(counts, out))
     return EXIT_FAILED if counts["failed"] else 0
 
 

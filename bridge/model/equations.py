@@ -36,16 +36,12 @@ def pair(dx, dy, dvx, dvy, floor2, extent, floor):
     dot = dvx * dx + dvy * dy
     g1 = -3.0 * psi1 * inv2 * free
     g2 = 4.0 * dot * inv4 * inv2 * free
-    return (
-        psi1,
-        -dot * inv4,
-        g1 * dx,
-        g1 * dy,
-        -dvx * inv4 + g2 * dx,
-        -dvy * inv4 + g2 * dy,
-        -dx * inv4,
-        -dy * inv4,
-    )
+    # fmt: off
+    return (psi1, -dot * inv4,                              # psi1, psi2
+            g1 * dx, g1 * dy,                               # d psi1 / d dr
+            -dvx * inv4 + g2 * dx, -dvy * inv4 + g2 * dy,   # d psi2 / d dr
+            -dx * inv4, -dy * inv4)                         # d psi2 / d dv
+    # fmt: on
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -68,16 +64,12 @@ def pair_gap(dx, dy, dvx, dvy, floor2, extent, floor):
     g1 = -3.0 * ig3 * ig * open_ * inrm
     g2 = dot * inrm * inrm * ig3 * (free * inrm + 3.0 * ig * open_)
     c = inrm * ig3
-    return (
-        ig3,
-        -dot * c,
-        g1 * dx,
-        g1 * dy,
-        -dvx * c + g2 * dx,
-        -dvy * c + g2 * dy,
-        -dx * c,
-        -dy * c,
-    )
+    # fmt: off
+    return (ig3, -dot * c,                          # psi1, psi2
+            g1 * dx, g1 * dy,                       # d psi1 / d dr
+            -dvx * c + g2 * dx, -dvy * c + g2 * dy, # d psi2 / d dr
+            -dx * c, -dy * c)                       # d psi2 / d dv
+    # fmt: on
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -277,10 +277,28 @@ class _Buffer:
         self.sink.abandon()
 
 
+class _Writer:
+    """A table written in batches through its :class:`_Buffer` (``self._buf``)."""
+
+    _buf: _Buffer
+
+    def flush(self) -> None:
+        """Hand the buffered rows to the stream on disk."""
+        self._buf.flush()
+
+    def close(self) -> None:
+        """Flush and publish the table (an atomic rename)."""
+        self._buf.close()
+
+    def abandon(self) -> None:
+        """Drop the stream: the table is not published."""
+        self._buf.abandon()
+
+
 TRACE_FLOATS = TRACE_SCHEMA.names[2:-1]  # x .. H2, in schema order
 
 
-class TraceWriter:
+class TraceWriter(_Writer):
     """``trace.parquet``: one row per learning particle per recorded step (model units)."""
 
     def __init__(self, directory: Path, flush_every: int, every: int, resume_step=None) -> None:
@@ -296,10 +314,6 @@ class TraceWriter:
         values = np.concatenate((r, v, heading, dest, inputs, loss), axis=1)  # [n, 16]
         self._buf.add((step, np.asarray(ids, dtype=object), values, np.asarray(arrived, bool)))
 
-    def flush(self) -> None:
-        """Hand the buffered rows to the stream on disk."""
-        self._buf.flush()
-
     @staticmethod
     def _columns(parts: list[tuple]) -> dict:
         values = np.concatenate([p[2] for p in parts])
@@ -311,14 +325,8 @@ class TraceWriter:
         cols["arrived"] = np.concatenate([p[3] for p in parts])
         return cols
 
-    def close(self) -> None:
-        self._buf.close()
 
-    def abandon(self) -> None:
-        self._buf.abandon()
-
-
-class LossWriter:
+class LossWriter(_Writer):
     """``loss.parquet``: the mean loss (H, phi0, phi1, phi2) over the learning particles,
     one row per step whatever ``--trace-every`` says (the history a checkpoint no longer
     holds; :func:`bridge.analysis.runs.read_run` reads it).
@@ -338,10 +346,6 @@ class LossWriter:
         """``row``: (H, phi0, phi1, phi2) of ``step``."""
         self._buf.add((step, row))
 
-    def flush(self) -> None:
-        """Hand the buffered rows to the stream on disk."""
-        self._buf.flush()
-
     @staticmethod
     def _columns(parts: list[tuple]) -> dict:
         values = np.asarray([p[1] for p in parts], dtype=np.float64).reshape(-1, 4)
@@ -349,14 +353,8 @@ class LossWriter:
         cols.update({name: values[:, k] for k, name in enumerate(LOSS_SCHEMA.names[1:])})
         return cols
 
-    def close(self) -> None:
-        self._buf.close()
 
-    def abandon(self) -> None:
-        self._buf.abandon()
-
-
-class FcdWriter:
+class FcdWriter(_Writer):
     """``fcd.parquet`` in SUMO's tabular FCD layout: front-bumper position, navigational
     degrees. Units are those of the backend (model units for the kinematic world)."""
 
@@ -407,12 +405,6 @@ class FcdWriter:
             "vehicle_speed": speed,
             "vehicle_type": np.concatenate([p[6] for p in parts]),
         }
-
-    def close(self) -> None:
-        self._buf.close()
-
-    def abandon(self) -> None:
-        self._buf.abandon()
 
 
 def save_checkpoint(path: Path, arrays: dict, meta: dict) -> None:
