@@ -1,4 +1,4 @@
-"""Builds bridge._aot, the kernels compiled ahead of time (see bridge/core/jit.py).
+"""Builds bridge._aot, the kernels compiled ahead of time (see bridge/model/build.py).
 
 Optional: where it cannot be built (no C compiler, say), the install goes on and the
 kernels compile on their first call instead.

@@ -152,3 +152,22 @@ def test_the_readme_s_picture_is_the_package():
 def test_the_picture_reader_sees_a_missing_module():
     text = "## The code\n\n```text\nbridge/  cli, __main__\ncore/  role: errors, config\n```\n"
     assert readme_tree(text) == {"bridge": {"cli", "__main__"}, "core": {"errors", "config"}}
+
+
+#: what ``from bridge import ...`` gave before the package was split into layers
+FLAT_EXPORTS = (
+    "ConfigError Coupling Layout ON_ARRIVAL ModelConfig ModelDiverged OutputConfig PolicyConfig "
+    "RunConfig StepRecord WorldConfig kinematic_world load_scenario resolve_scenario "
+    "scenario_layout __version__"
+).split()
+
+
+def test_the_package_s_own_names_and_entry_points_still_work():
+    import bridge
+
+    missing = [name for name in FLAT_EXPORTS if not hasattr(bridge, name)]
+    assert missing == [] and set(bridge.__all__) >= set(FLAT_EXPORTS) - {"__version__"}
+    script = Path(sys.executable).with_name("bridge")
+    for argv in ([str(script), "--help"], [sys.executable, "-m", "bridge", "--help"]):
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0 and "kinematic" in done.stdout
