@@ -230,14 +230,7 @@ def figure(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def compare(
-    trials: list[Trial],
-    out: Path,
-    address: str | None = None,
-    cpus: int | None = None,
-    timeout_s: float | None = None,
-    quiet: bool = False,
-) -> list[dict]:
+def compare(trials: list[Trial], out: Path, **where) -> list[dict]:
     """Run the trials on the sweep engine into ``out`` (the trials finished there by an
     earlier run are reused), then write ``table.md`` and ``compare.png`` beside the
     engine's ``results.parquet`` (each written whole or not at all); return the rows.
@@ -245,12 +238,10 @@ def compare(
     Args:
         trials: from :func:`expand`.
         out: the comparison folder: one run folder per trial and the three outputs.
-        address: a Ray cluster (``auto``, ``ray://host:10001``); None: a local Ray.
-        cpus: size of the local Ray, or the most CPUs used on a cluster.
-        timeout_s: a trial still running after this is a ``timeout`` row.
-        quiet: no progress bar.
+        where: the sweep engine's ``address``, ``cpus``, ``timeout_s`` and ``quiet``
+            (:func:`bridge.experiments.sweep.engine`).
     """
-    frame = run_trials([engine_trial(t) for t in trials], out, address, cpus, timeout_s, quiet)
+    frame = run_trials([engine_trial(t) for t in trials], out, **where)
     rows = frame.to_dict("records")
     atomic_write_bytes(out / "table.md", table(rows).encode())
     tmp = out / "compare.tmp.png"
@@ -270,7 +261,9 @@ def compare_command(o: CompareOptions) -> int:
     check_libraries(list(o.policies))  # before the first run, not after an hour
     e = o.engine
     try:
-        rows = compare(trials, out, e.address, e.cpus, e.timeout, o.quiet)
+        rows = compare(
+            trials, out, address=e.address, cpus=e.cpus, timeout_s=e.timeout, quiet=o.quiet
+        )
     except KeyboardInterrupt:
         print(interrupted("compare", out), file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -482,22 +482,14 @@ def engine(
             eng.save()
 
 
-def run_trials(
-    trials: Sequence[Trial],
-    out: Path,
-    address: str | None = None,
-    cpus: int | None = None,
-    timeout_s: float | None = None,
-    quiet: bool = False,
-) -> pd.DataFrame:
+def run_trials(trials: Sequence[Trial], out: Path, **where) -> pd.DataFrame:
     """Run every trial not finished in ``out`` yet; one row per trial, in order.
 
     Args:
         trials: from :func:`bridge.experiments.spec.expand` (or built by a front end).
         out: the sweep folder: ``<out>/<trial.name>/`` per trial and ``results.parquet``.
-        address: a Ray cluster (``auto``, ``ray://host:10001``); None: a local Ray.
-        cpus: size of the local Ray, or the most CPUs used on a cluster.
-        timeout_s: a trial still running after this is cancelled (status ``timeout``).
+        where: :func:`engine`'s ``address``, ``cpus``, ``timeout_s`` (a trial still running
+            after this is cancelled: status ``timeout``) and ``quiet``.
 
     Returns:
         the rows (columns: trial, labels, resolved keys, status, message, metrics, times).
@@ -507,7 +499,7 @@ def run_trials(
     names = [t.name for t in trials]
     if len(set(names)) != len(names):
         raise ConfigError("two trials have the same folder name")
-    with engine(trials, out, address, cpus, timeout_s, quiet) as eng:
+    with engine(trials, out, **where) as eng:
         if eng.dispatcher is not None:
             eng.run(trials)
     return pd.DataFrame([eng.rows[n] for n in names])

@@ -34,7 +34,9 @@ def sweep_command(o: SweepOptions) -> int:
         if spec.search is not None:
             df = run_search(spec, out, e.address, e.cpus, timeout, o.quiet)
         else:
-            df = run_trials(expand(spec), out, e.address, e.cpus, timeout, o.quiet)
+            df = run_trials(
+                expand(spec), out, address=e.address, cpus=e.cpus, timeout_s=timeout, quiet=o.quiet
+            )
     except KeyboardInterrupt:
         print(interrupted("sweep", out), file=sys.stderr)
         return EXIT_INTERRUPTED

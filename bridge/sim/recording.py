@@ -222,22 +222,24 @@ class TableSink:
             self._writer.write_batch(batch)
             self._file.flush()
 
-    def abandon(self) -> None:
-        """Drop what this sink wrote (an earlier run's ``.parquet`` stays as it was)."""
+    def _end(self) -> bool:
+        """Close the stream's file, once; False when it was closed already."""
         if self._closed:
-            return
+            return False
         self._closed = True
         self._writer.close()
         self._file.close()
-        self.partial.unlink(missing_ok=True)
+        return True
+
+    def abandon(self) -> None:
+        """Drop what this sink wrote (an earlier run's ``.parquet`` stays as it was)."""
+        if self._end():
+            self.partial.unlink(missing_ok=True)
 
     def close(self) -> None:
         """Finish the stream and publish it as Parquet atomically (idempotent)."""
-        if self._closed:
+        if not self._end():
             return
-        self._closed = True
-        self._writer.close()
-        self._file.close()
         got = stream_batches(self.partial)
         write_parquet(self.final, self.schema, got[1] if got else ())
         self.partial.unlink()
