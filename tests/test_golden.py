@@ -29,111 +29,46 @@ SCENARIOS = ROOT / "scenarios"
 
 #: name -> command line (the output folder is appended)
 CASES = {
-    "kinematic": ["kinematic", "--n", "20", "--size", "2000", "--steps", "150"],
-    "kinematic-seed3-trace-every": [
-        "kinematic",
-        "--seed",
-        "3",
-        "--n",
-        "12",
-        "--size",
-        "1500",
-        "--steps",
-        "120",
-        "--trace-every",
-        "7",
-    ],
-    "stabilised": [
-        "kinematic",
-        "--variant",
-        "stabilised",
-        "--n",
-        "20",
-        "--size",
-        "2000",
-        "--steps",
-        "150",
-    ],
-    "study-options": [
-        "kinematic",
-        "--n",
-        "16",
-        "--size",
-        "1500",
-        "--steps",
-        "100",
-        "--speed-floor",
-        "0.1",
-        "--extent",
-        "120",
-        "--grad-steps",
-        "2",
-    ],
-    "recurrence-sync-order0": [
-        "kinematic",
-        "--n",
-        "10",
-        "--size",
-        "1200",
-        "--steps",
-        "100",
-        "--recurrence",
-        "sync",
-        "--order",
-        "0",
-        "--inputs",
-        "log1p",
-        "--grad-clip",
-        "1",
-    ],
-    "cutoff": ["kinematic", "--n", "60", "--size", "3000", "--steps", "100", "--cutoff", "800"],
-    "orca-evaluate": [
-        "kinematic",
-        "--policy",
-        "orca",
-        "--n",
-        "20",
-        "--size",
-        "2000",
-        "--steps",
-        "150",
-        "--evaluate",
-    ],
-    "straight": [
-        "kinematic",
-        "--policy",
-        "straight",
-        "--n",
-        "20",
-        "--size",
-        "2000",
-        "--steps",
-        "100",
-    ],
-    "preset-head-on": ["kinematic", "--preset", "head-on", "--steps", "200"],
-    "kinematic-scenario": [
-        "kinematic",
-        "--scenario",
-        str(SCENARIOS / "crossing.sumocfg"),
-        "--steps",
-        "100",
-    ],
+    "kinematic": "kinematic --n 20 --size 2000 --steps 150".split(),
+    "kinematic-seed3-trace-every": (
+        "kinematic --seed 3 --n 12 --size 1500 --steps 120 --trace-every 7".split()
+    ),
+    "stabilised": "kinematic --variant stabilised --n 20 --size 2000 --steps 150".split(),
+    "study-options": (
+        "kinematic --n 16 --size 1500 --steps 100 --speed-floor 0.1 --extent 120 "
+        "--grad-steps 2".split()
+    ),
+    "recurrence-sync-order0": (
+        "kinematic --n 10 --size 1200 --steps 100 --recurrence sync --order 0 --inputs log1p "
+        "--grad-clip 1".split()
+    ),
+    "cutoff": "kinematic --n 60 --size 3000 --steps 100 --cutoff 800".split(),
+    "orca-evaluate": "kinematic --policy orca --n 20 --size 2000 --steps 150 --evaluate".split(),
+    "straight": "kinematic --policy straight --n 20 --size 2000 --steps 100".split(),
+    "preset-head-on": "kinematic --preset head-on --steps 200".split(),
+    "kinematic-scenario": ["kinematic", "--scenario", str(SCENARIOS / "crossing.sumocfg"),
+                           "--steps", "100"],
     "sumo-polygon": ["run", str(SCENARIOS / "polygon.sumocfg"), "--steps", "80"],
     "sumo-mixed": ["run", str(SCENARIOS / "mixed.sumocfg"), "--steps", "80", "--evaluate"],
-}
+}  # fmt: skip
 
 #: summary metrics that measure the machine, not the run
 _TIMINGS = ("wall", "steps_per_s", "time", "elapsed")
 
 
-def _numeric_digest(table) -> str:
+def _arrays_digest(named) -> str:
+    """The digest of the numeric arrays among ``(name, array)`` pairs, names included."""
     h = hashlib.sha256()
-    for name in table.column_names:
-        col = table.column(name).to_numpy(zero_copy_only=False)
-        if col.dtype.kind in "fiub":
+    for name, a in named:
+        if a.dtype.kind in "fiub":
             h.update(name.encode())
-            h.update(np.ascontiguousarray(col).tobytes())
+            h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()[:16]
+
+
+def _numeric_digest(table) -> str:
+    columns = table.column_names
+    return _arrays_digest((n, table.column(n).to_numpy(zero_copy_only=False)) for n in columns)
 
 
 def _metrics_digest(summary: dict) -> str:
@@ -159,13 +94,8 @@ def digests(out: Path) -> dict:
             found[name] = _numeric_digest(pq.read_table(path))
     checkpoints = sorted(out.glob("checkpoint-*.npz"), key=lambda p: int(p.stem.split("-")[1]))
     if checkpoints:
-        h = hashlib.sha256()
         with np.load(checkpoints[-1]) as saved:
-            for key in sorted(saved.files):
-                if saved[key].dtype.kind in "fiub":
-                    h.update(key.encode())
-                    h.update(np.ascontiguousarray(saved[key]).tobytes())
-        found["checkpoint"] = h.hexdigest()[:16]
+            found["checkpoint"] = _arrays_digest((k, saved[k]) for k in sorted(saved.files))
     summary = json.loads((out / "summary.json").read_text())
     found["status"] = summary["status"]
     found["metrics"] = _metrics_digest(summary)

@@ -174,8 +174,7 @@ def add_model_flags(p: argparse.ArgumentParser, defaults: ModelConfig) -> None:
     (:data:`MODEL_FLAGS`)."""
     g = p.add_argument_group("model (bridge/model/MODEL.md)")
     for name, options, text in MODEL_FLAGS:
-        flag = "--" + name.replace("_", "-")
-        g.add_argument(flag, default=getattr(defaults, name), help=text, **options)
+        g.add_argument(O.flag(name), default=getattr(defaults, name), help=text, **options)
 
 
 def add_policy_flags(p: argparse.ArgumentParser) -> None:

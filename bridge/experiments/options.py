@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bridge.core.config import ModelConfig, OutputConfig, PolicyConfig, RunConfig, WorldConfig
-from bridge.core.errors import ConfigError, checked
+from bridge.core.errors import ConfigError
 from bridge.core.variants import get_variant
 from bridge.policies import registry
 from bridge.sim import settings
@@ -156,16 +156,11 @@ def standalone_sets(items, given: frozenset) -> dict[str, tuple[object, str]]:
         ConfigError: a key of a scenario only, an unknown key or value, or a key also
             given as a flag.
     """
-    for item in items:
-        key = item.partition("=")[0].strip().removeprefix(settings.PREFIX)
-        if "." in key and not settings.is_key(key):  # a policy parameter misspelt
-            registry.check_params([(key, "")], "--set")
-    chosen = {}
-    for key, text, origin in settings.parse_sets(items, settings.STANDALONE):
+    items = settings.parse_sets(items, settings.STANDALONE)
+    for key, _, origin in items:
         if key in given:
             raise ConfigError(f"{origin}: {flag(key)} gives it too; give it once")
-        chosen[key] = (settings.convert(key, text, origin), origin)
-    return chosen
+    return settings.typed(items)
 
 
 def standalone_config(values: Mapping, given: frozenset, sets=()) -> tuple[RunConfig, str | None]:
@@ -176,23 +171,18 @@ def standalone_config(values: Mapping, given: frozenset, sets=()) -> tuple[RunCo
     parameters.
     """
     chosen = standalone_sets(sets, given)
-    section = {k: settings.section(k) for k in chosen}
     model_kw = {f.name: values[f.name] for f in dataclasses.fields(ModelConfig) if f.name in values}
-    for key, (value, origin) in chosen.items():
-        if section[key] == "model":  # one at a time, so that the message names it
-            checked(lambda k=key, v=value: ModelConfig(**{k: v}), origin)
-            model_kw[key] = value
+    model_kw.update(settings.checked_section(chosen, "model", lambda k, v: ModelConfig(**{k: v})))
     model = ModelConfig(**model_kw)
     variant = chosen["variant"][0] if "variant" in chosen else values["variant"]
     explicit = {k: v for k, v in model_kw.items() if k in given or k in chosen}
     model = apply_variant(model, variant, explicit)
     world_kw = {f.name: values[f.name] for f in dataclasses.fields(WorldConfig) if f.name in values}
-    for key, (value, origin) in chosen.items():
-        if section[key] == "world":
-            checked(lambda k=key, v=value: WorldConfig(**{**world_kw, k: v}), origin)
-            world_kw[key] = value
+    world_kw.update(
+        settings.checked_section(chosen, "world", lambda k, v: WorldConfig(**{**world_kw, k: v}))
+    )
     name = chosen["policy"][0] if "policy" in chosen else values["policy"]
-    params = [(k, v) for k, (v, _) in chosen.items() if section[k] == "param"]
+    params = [(k, v) for k, (v, _) in chosen.items() if settings.section(k) == "param"]
     config = RunConfig(
         model,
         WorldConfig(**world_kw),

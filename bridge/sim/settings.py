@@ -15,8 +15,8 @@ import dataclasses
 import math
 
 from bridge.core.config import ModelConfig
-from bridge.core.errors import ConfigError
-from bridge.policies.registry import PARAMS
+from bridge.core.errors import ConfigError, checked
+from bridge.policies.registry import PARAMS, check_params
 
 PREFIX = "bridge."
 
@@ -79,7 +79,8 @@ def parse_sets(items, sections=None, origin: str = "--set") -> list[tuple[str, s
         origin: what the items are called in an error.
 
     Raises:
-        ConfigError: an item without ``=``, an unknown key, a key of another section.
+        ConfigError: an item without ``=``, an unknown key (a dotted one as an unknown
+            policy parameter), a key of another section.
     """
     out = []
     for item in items:
@@ -87,6 +88,8 @@ def parse_sets(items, sections=None, origin: str = "--set") -> list[tuple[str, s
         key = key.strip().removeprefix(PREFIX)
         if not sep or not key:
             raise ConfigError(f"{origin} {item!r}: expected key=value")
+        if "." in key and not is_key(key):  # a policy parameter, misspelt: say which are
+            check_params([(key, value)], origin)
         if not is_key(key):
             raise ConfigError(f"{origin}: unknown key {key!r} (known: {known()})")
         if sections is not None and section(key) not in sections:
@@ -106,3 +109,25 @@ def convert(key: str, text: str, origin: str):
     if isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"{origin}: {text!r} is not finite")
     return value
+
+
+def typed(items) -> dict[str, tuple[object, str]]:
+    """``[(key, value text, origin)]`` -> ``key -> (typed value, origin)``; a later item
+    of the same key wins."""
+    return {key: (convert(key, text, origin), origin) for key, text, origin in items}
+
+
+def checked_section(chosen: dict, name: str, make) -> dict:
+    """The values of section ``name`` among ``chosen`` (``key -> (value, origin)``), each
+    checked alone by ``make(key, value)`` first, so that an error names its origin.
+
+    Args:
+        make: builds the config that validates one value, e.g.
+            ``lambda k, v: ModelConfig(**{k: v})``.
+    """
+    values = {}
+    for key, (value, origin) in chosen.items():
+        if section(key) == name:
+            checked(lambda k=key, v=value: make(k, v), origin)
+            values[key] = value
+    return values

@@ -56,7 +56,15 @@ from bridge.policies.registry import get_spec
 from bridge.sim.departures import Departures, LearnerEntry
 from bridge.sim.layout import Layout
 from bridge.sim.presets import get_preset
-from bridge.sim.settings import KEYS, PREFIX, convert, parse_sets, section
+from bridge.sim.settings import (
+    KEYS,
+    PREFIX,
+    checked_section,
+    convert,
+    parse_sets,
+    section,
+    typed,
+)
 from bridge.sumo.files import (
     SumoConfig,
     check_sorted,
@@ -424,20 +432,13 @@ def resolve(
 def _chosen(lt: LearnerType, overrides) -> dict[str, tuple[object, str]]:
     """key -> (typed value, origin): the learning vType's params, then ``--set``'s."""
     origin_of = {k: f"{lt.file}: vType '{lt.id}' param {PREFIX}{k}" for k, _ in lt.params}
-    items = [(k, v, origin_of[k]) for k, v in lt.params] + parse_sets(list(overrides))
-    chosen: dict[str, tuple[object, str]] = {}
-    for key, text, origin in items:
-        chosen[key] = (convert(key, text, origin), origin)
-    return chosen
+    return typed([(k, v, origin_of[k]) for k, v in lt.params] + parse_sets(list(overrides)))
 
 
 def _model(chosen: dict) -> ModelConfig:
     """The model section: each chosen model value checked alone (so the message names
     its origin), then all together, then the variant (``bridge.variant``) over them."""
-    model_kw = {k: v for k, (v, _) in chosen.items() if section(k) == "model"}
-    for key, (value, origin) in chosen.items():
-        if section(key) == "model":
-            checked(lambda k=key, v=value: ModelConfig(**{k: v}), origin)
+    model_kw = checked_section(chosen, "model", lambda k, v: ModelConfig(**{k: v}))
     model = checked(lambda: ModelConfig(**model_kw), "model parameters")
     if "variant" in chosen:
         # a named option set (bridge.core.variants) over the vType's values; --set values of
@@ -491,13 +492,12 @@ def _passing_notes(model: ModelConfig, length: float, paper: bool) -> list[str]:
 def _world(scenario: Scenario, chosen: dict, metres: float, length: float, width: float):
     """The world section in model units (``metres``: one unit in m): the polygon, the
     learners' size and count, the chosen world values, each checked alone first."""
-    world_kw = {k: v for k, (v, _) in chosen.items() if section(k) == "world"}
-    world_kw.setdefault("arrival_radius", 0.5 * length)  # bridge/model/MODEL.md: half a car
     polygon = tuple((x / metres, y / metres) for x, y in scenario.polygon_m)
     base = dict(n=max(1, scenario.n_learners), polygon=polygon, car_length=length, car_width=width)
-    for key, value in world_kw.items():
-        origin = chosen[key][1] if key in chosen else f"default {key}"
-        checked(lambda k=key, v=value: WorldConfig(**{**base, k: v}), origin)
+    given = dict(chosen)
+    radius = 0.5 * length  # bridge/model/MODEL.md: half a car length
+    given.setdefault("arrival_radius", (radius, "default arrival_radius"))
+    world_kw = checked_section(given, "world", lambda k, v: WorldConfig(**{**base, k: v}))
     return checked(lambda: WorldConfig(**base, **world_kw), "world parameters")
 
 
