@@ -1,5 +1,6 @@
 import contextlib
 import glob
+import importlib.util
 import os
 import signal
 import subprocess
@@ -13,6 +14,15 @@ import torch
 from bridge.core.config import ModelConfig
 from bridge.model.learner import StepInput
 from bridge.model.network import init_parameters
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``pedestrians`` need JuPedSim, bridge's extra: skipped without it."""
+    if importlib.util.find_spec("jupedsim") is None:
+        skip = pytest.mark.skip(reason="needs JuPedSim: pip install -e '.[pedestrians]'")
+        for item in items:
+            if "pedestrians" in item.keywords:
+                item.add_marker(skip)
 
 
 def random_input(n=6, k=0, seed=0, spread=600.0, dtype=torch.float64, same_heading=False):

@@ -33,6 +33,8 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
     } <= cases
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
     assert "N=8: SUMO-coupled / (full loop + bare libsumo)" in got["ratios"]
+    assert "N=8: the portable target's cost = x86-64-v3 / this CPU's" in got["ratios"]
+    assert got["meta"]["target"] == "x86-64-v3" and got["meta"]["cpu"]
     assert got["meta"]["omp_wait_policy"]  # the condition every case ran under
     (peak,) = [r for r in got["rows"] if r["case"] == PEAK_MEMORY]
     assert peak["n"] == 8 and peak["peak_mb"] > 50  # python + numpy + torch alone exceed it

@@ -6,7 +6,7 @@ import numpy as np
 
 from bridge.core.config import ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.policies.base import CRUISE
-from bridge.sim.evaluation import DEADLOCK_STEPS, TTC_THRESHOLD, time_to_contact
+from bridge.sim.evaluation import DEADLOCK_STEPS, TTC_THRESHOLD, Evaluation, time_to_contact
 from bridge.sim.layout import Layout
 from bridge.sim.presets import get_preset
 from bridge.sim.standalone import kinematic_world
@@ -143,3 +143,28 @@ def test_a_destination_drawn_within_reach_enters_no_trip_ratio():
     s = ev.summary()
     assert s["trip_time_ratio"] == 2 / ((1000.0 - 130.0) / CRUISE)
     assert s["path_length_ratio"] == (0.5 + 899.0) / (1000.0 - 130.0)
+
+
+def _bodies(r, v, driven):
+    """Two 260 x 140 bodies heading along their velocities' x, in Evaluation's tuple."""
+    r, v = np.asarray(r, float), np.asarray(v, float)
+    h = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    return (np.array(["a", "b"]), r, v, h, np.full(2, 260.0), np.full(2, 140.0), driven)
+
+
+def test_a_driven_car_meeting_a_sensed_car_head_on_is_a_near_miss():
+    """Near misses need one driven body in the pair, not two: a car meeting a body it
+    only senses (a SUMO car, another policy's) counts."""
+    ev = Evaluation(eps=1.0, cruise=CRUISE, arrival_radius=130.0, car_length=260.0)
+    # head on along parallel lines 200 apart (no overlap), 300 apart along them, closing at
+    # 2 a step: the discs (radius 147.6 each) touch in (300 - sqrt(295.3^2 - 200^2)) / 2
+    # = 41 steps, under TTC_THRESHOLD
+    r, v = [[0.0, 0.0], [300.0, 200.0]], [[1.0, 0.0], [-1.0, 0.0]]
+    one = np.array([True, False])
+    ev.update(0, ["a"], [0], np.array(r[:1]), np.array(r[:1]), np.array([[5e3, 0.0]]), [False],
+              _bodies(r, v, one))  # fmt: skip
+    assert ev.near_events == 1 and ev.near_pair_steps == 1
+    none = Evaluation(eps=1.0, cruise=CRUISE, arrival_radius=130.0, car_length=260.0)
+    none.update(0, [], [], np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), [],
+                _bodies(r, v, np.array([False, False])))  # fmt: skip
+    assert none.near_events == 0  # two sensed bodies: not the run's business

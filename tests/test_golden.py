@@ -9,12 +9,16 @@ that is meant to move outputs regenerates them deliberately:
 
     BRIDGE_GOLDEN=update python -m pytest tests/test_golden.py
 
-The bits hold on the CPU that made them (the compiled kernels target the host CPU).
+The bits hold on every x86-64 CPU with AVX2 and FMA (x86-64-v3): the kernels are compiled for
+that CPU whatever the host's (bridge.core.jit.target) and transcendental functions are
+libm's (bridge.core.libm). An AVX-512 host is checked also as an AVX2 one would run it.
 """
 
 import hashlib
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -133,3 +137,31 @@ def test_the_digest_sees_one_ulp(tmp_path):
     b = pa.table({"x": y, "id": np.arange(50)})
     assert _numeric_digest(a) != _numeric_digest(b)
     assert _numeric_digest(a) == _numeric_digest(pa.table({"x": x.copy(), "id": np.arange(50)}))
+
+
+#: what an AVX2-only x86-64-v3 machine's libraries do, made to happen on an AVX-512 one:
+#: numpy's, glibc's, OpenBLAS's and torch's run-time dispatch told to skip AVX-512 (numba
+#: needs no telling: bridge fixes its target)
+AVX2_MACHINE = {
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+    "GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX512F,-AVX512DQ,-AVX512BW,-AVX512VL,-AVX512CD",
+    "OPENBLAS_CORETYPE": "Haswell",
+    "ATEN_CPU_CAPABILITY": "avx2",
+}
+
+
+@pytest.mark.skipif(os.environ.get("BRIDGE_GOLDEN") == "update", reason="writing digests")
+def test_an_avx2_machine_gives_the_same_digests():
+    """The golden cases (those of the kinematic world, its cut-off, a baseline and SUMO)
+    give the same digests with the AVX-512 paths of every library turned off: the bits do
+    not follow the CPU's vector width (before bridge fixed its kernels' target and took
+    atan2 and exp from libm, every case but the SUMO ones differed here)."""
+    env = {k: v for k, v in os.environ.items() if k != "BRIDGE_GOLDEN"} | AVX2_MACHINE
+    cases = ("kinematic", "stabilised", "cutoff", "orca-evaluate", "sumo-mixed")
+    ids = [f"{__file__}::test_outputs_match_the_golden_digests[{c}]" for c in cases]
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", *ids, "-o", "addopts=", "-p", "no:cacheprovider"],
+        env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout[-3000:]
+    assert f"{len(cases)} passed" in done.stdout, done.stdout[-3000:]

@@ -1,6 +1,7 @@
 """Policies in the loop: paired worlds, ORCA against straight on the encounters, mixed
 groups, determinism and resume per policy, bad input, variants."""
 
+import dataclasses
 import json
 import math
 
@@ -22,7 +23,11 @@ from bridge.sim.coupling import Coupling, make_streams
 from bridge.sim.presets import BENCHMARKS, get_preset
 from bridge.sim.standalone import kinematic_world
 
-BASELINES = ["straight", "orca", "collision-free-speed"]
+BASELINES = [
+    "straight",
+    "orca",
+    pytest.param("collision-free-speed", marks=pytest.mark.pedestrians),
+]
 
 
 def first_record(policy: str, seed: int, n: int = 12):
@@ -33,8 +38,9 @@ def first_record(policy: str, seed: int, n: int = 12):
     return rec
 
 
+@pytest.mark.parametrize("name", ["learned", *BASELINES])
 @pytest.mark.parametrize("seed", [0, 7])
-def test_the_world_stream_does_not_depend_on_the_policy(seed):
+def test_the_world_stream_does_not_depend_on_the_policy(seed, name):
     # expectation drawn here from the world stream, as MODEL.md's spawn says
     world, _ = make_streams(seed)
     poly = Polygon.from_points(WorldConfig(size=3000).vertices)
@@ -44,11 +50,10 @@ def test_the_world_stream_does_not_depend_on_the_policy(seed):
         want_r.append(draw_spawn(poly, world, grid))
         want_h.append(draw_heading(world))
         want_d.append(poly.sample(world))
-    for name in ["learned", *BASELINES]:
-        rec = first_record(name, seed)
-        np.testing.assert_array_equal(rec.r, np.array(want_r), err_msg=name)
-        np.testing.assert_array_equal(rec.heading, np.array(want_h), err_msg=name)
-        np.testing.assert_array_equal(rec.dest, np.array(want_d), err_msg=name)
+    rec = first_record(name, seed)
+    np.testing.assert_array_equal(rec.r, np.array(want_r))
+    np.testing.assert_array_equal(rec.heading, np.array(want_h))
+    np.testing.assert_array_equal(rec.dest, np.array(want_d))
 
 
 def encounter(name: str, policy: str, steps: int) -> RunMetrics:
@@ -153,6 +158,7 @@ def test_same_seed_same_trace_and_resume_is_exact(tmp_path, name, extra):
     assert a == b and "deadlock_events" in a
 
 
+@pytest.mark.pedestrians
 @pytest.mark.parametrize("name", ["social-force", "anticipation-velocity"])
 def test_jupedsim_runs_are_deterministic(tmp_path, name):
     a, b = tmp_path / "a", tmp_path / "b"
@@ -163,6 +169,7 @@ def test_jupedsim_runs_are_deterministic(tmp_path, name):
     assert np.hypot(t["vx"], t["vy"]).iloc[-6:].min() > 0.01  # they do move (from rest)
 
 
+@pytest.mark.pedestrians
 def test_jupedsim_refuses_resume_in_one_line(tmp_path, capsys):
     out = tmp_path / "j"
     assert run_cli(["--policy", "social-force", "--steps", "5", "--out", str(out)]) == 0
@@ -199,6 +206,16 @@ def test_a_missing_library_is_one_line_naming_the_package(tmp_path, capsys, monk
     assert run_cli(["--policy", "orca", "--steps", "3", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "needs the package pyrvo" in err[0]
+
+
+def test_a_missing_extra_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "jupedsim", None)
+    monkeypatch.delitem(sys.modules, "bridge.policies.pedestrian", raising=False)
+    assert run_cli(["--policy", "social-force", "--steps", "3", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install -e '.[pedestrians]'" in err[0]
 
 
 def test_the_stabilised_variant_is_the_pinned_option_set(tmp_path):
@@ -302,3 +319,32 @@ def test_the_learned_policy_is_the_compiled_step_bit_for_bit(cutoff):
     nl = None if cutoff is None else NeighbourList(cutoff, model.skin, model.eps, model.v_max)
     alone = step_arrays(StepInput(W, b, h, r, v, heading, dest, sr[:0], sv[:0]), model, nl, ids)
     assert not np.array_equal(alone.inputs, out.inputs)  # the sensed bodies count
+
+
+def _orca_past_a_parked_body(offset: float) -> float:
+    """ORCA's largest lateral speed while one car drives along x past a stationary
+    260 x 140 body whose centre is ``offset`` beside its line."""
+    orca = P.build(dataclasses.replace(RunConfig(), policy=PolicyConfig("orca")))
+    assert orca.perturb == 0.0
+    r, v = np.array([[0.0, 0.0]]), np.array([[orca.speed, 0.0]])
+    dest = np.array([[4000.0, 0.0]])
+    lateral = 0.0
+    for step in range(0, 3000, 100):  # the car at x = step * speed (straight, as expected)
+        x = step * orca.speed
+        inp = PolicyInput(
+            step, np.array(["car"], dtype=object), r + [[x, 0.0]], v, np.array([[1.0, 0.0]]),
+            dest, *(np.zeros((1, 0)),) * 3, np.array(["parked"], dtype=object),
+            np.array([[1500.0, offset]]), np.zeros((1, 2)), np.array([[1.0, 0.0]]),
+            np.array([260.0]), np.array([140.0]),
+        )  # fmt: skip
+        lateral = max(lateral, abs(float(orca.velocities(inp)[0, 1])))
+    return lateral
+
+
+def test_orca_gives_a_sensed_body_the_disc_of_its_own_size():
+    """A sensed 260 x 140 body is a disc of radius hypot(260, 140) / 2 = 147.6 to ORCA: a
+    car (radius 147.6) passing 310 beside its centre (more than 295.3, the two radii) keeps
+    its line; at 280 (less) it swerves. (A radius of hypot(260, 260) / 2 = 183.8 would make
+    it swerve at 310 too.)"""
+    assert _orca_past_a_parked_body(310.0) == 0.0
+    assert _orca_past_a_parked_body(280.0) > 1e-3

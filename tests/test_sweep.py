@@ -402,3 +402,22 @@ def test_a_timeout_row_is_written_at_once(tmp_path, monkeypatch):
     writes, _ = _engine_writes(tmp_path, monkeypatch, ["completed"] * 4 + ["timeout", "completed"])
     assert [len(w) for w in writes] == [2, 6, 6]
     assert writes[1][4] == "timeout"
+
+
+@pytest.mark.parametrize(
+    "status, kept", [("completed", True), ("diverged", True), ("interrupted", False),
+                     ("error", False), ("failed", False)]
+)  # fmt: skip
+def test_a_rerun_keeps_only_finished_trials(tmp_path, status, kept):
+    """A trial folder left by an earlier sweep is reused only where its run ended (completed
+    or diverged): one interrupted, or stopped by an error, runs again."""
+    trial = S.expand(S.parse_spec({"base": {"steps": 10, "n": 3}}))[0]
+    d = tmp_path / trial.name
+    d.mkdir()
+    summary = {"status": status, "config": {"steps": 10, "seed": trial.resolved["seed"]},
+               "metrics": {}}  # fmt: skip
+    (d / "summary.json").write_text(json.dumps(summary))
+    row = W.finished_row(trial, d, None)
+    assert (row is not None) is kept
+    if kept:
+        assert row["status"] == status

@@ -131,12 +131,11 @@ def test_the_compound_conversions_give_the_bits_of_the_elementary_ones(scale):
     width_m = np.random.default_rng(5).uniform(0.2, 3.0, len(r))
     front, angle, speed = model_to_sumo(r, v, h, length_m, scale)
     np.testing.assert_array_equal(front, centre_to_front(to_metres(r, scale), h, length_m))
-    # the compiled code calls libm's atan2; numpy's vectorised arctan2 (SVML on AVX-512
-    # CPUs) can differ from it by an ulp (two in degrees): the elementary formula with libm
+    # both call libm's atan2 (numpy's vectorised arctan2, SVML on AVX-512 CPUs, can
+    # differ from it by an ulp): the elementary formula, written here with math.atan2
     libm = np.degrees([math.atan2(x, y) for x, y in h])
     np.testing.assert_array_equal(angle, np.where(libm < 0.0, libm + 360.0, libm))
-    finite = np.isfinite(angle)
-    np.testing.assert_array_max_ulp(angle[finite], heading_to_angle(h)[finite], maxulp=2)
+    np.testing.assert_array_equal(angle, heading_to_angle(h))
     np.testing.assert_array_equal(speed, to_mps(np.hypot(v[:, 0], v[:, 1]), scale))
     got = sumo_to_model(front, angle, speed, length_m, width_m, scale)
     heading = angle_to_heading(angle)

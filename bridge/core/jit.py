@@ -6,7 +6,12 @@ needs it. ``pip install`` runs setup.py, which builds the extension ``bridge._ao
 (:mod:`bridge.model.build`) from the same njit functions; :func:`pick` takes its export
 where the arguments fit its one signature (pycc's wrappers check no types), else the JIT
 twin. The build embeds a digest of what it was built from (:data:`SOURCES`, numba's
-version, the CPU); a build whose digest differs from the running one is not used.
+version, the target CPU); a build whose digest differs from the running one is not used.
+
+Both compile for one fixed CPU, :func:`target`: on every x86-64 machine with AVX2 and FMA
+(x86-64-v3) the code, and so every bit of every output, is the same, whatever the
+machine's own CPU (an AVX-512 one included: host-tuned code would use its vector width,
+FMA contraction and summation order, and the chaotic model amplifies one ulp).
 """
 
 from __future__ import annotations
@@ -15,6 +20,8 @@ import functools
 import hashlib
 import importlib
 import logging
+import os
+import platform
 import sys
 import threading
 from importlib.metadata import version
@@ -26,6 +33,7 @@ import numpy as np
 #: included (a test checks the list)
 SOURCES = (
     "core/jit.py",
+    "core/libm.py",
     "core/units.py",
     "model/build.py",
     "model/contacts.py",
@@ -37,6 +45,34 @@ SOURCES = (
 )
 
 _F8 = np.dtype(np.float64)
+
+#: the CPU the kernels are compiled for on any x86-64 machine that runs its code
+PORTABLE_CPU = "x86-64-v3"
+#: what x86-64-v3 adds to x86-64-v2, as llvmlite names the host's features
+_V3_FEATURES = ("avx", "avx2", "bmi", "bmi2", "f16c", "fma", "lzcnt", "movbe", "xsave")
+
+
+@functools.cache
+def target() -> tuple[str, str]:
+    """The CPU name and feature string numba compiles bridge's kernels for.
+
+    :data:`PORTABLE_CPU` with its own features (none added) on an x86-64 host that has
+    them all; else the host's own (an older x86-64 or another architecture: bits then
+    hold on that CPU only, and the golden digests do not apply). The environment
+    variable ``BRIDGE_CPU=host`` asks for the host's own anywhere: faster where the host
+    has wider vectors (AVX-512: ``bridge bench`` measures it), its bits its own.
+
+    Returns:
+        ``(cpu_name, features)`` as numba's ``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES`` take
+        them.
+    """
+    import llvmlite.binding as llvm
+
+    host = llvm.get_host_cpu_features()
+    x86 = platform.machine().lower() in ("x86_64", "amd64")
+    if os.environ.get("BRIDGE_CPU") != "host" and x86 and all(host.get(f) for f in _V3_FEATURES):
+        return PORTABLE_CPU, ""
+    return llvm.get_host_cpu_name(), host.flatten()
 
 
 # -- njit on first use -----------------------------------------------------------------
@@ -93,9 +129,12 @@ def load(jit: Jit | None = None):
     Returns:
         ``jit``'s dispatcher (None without ``jit``).
     """
+    # numba reads its target from the environment when its compiler first runs
+    os.environ["NUMBA_CPU_NAME"], os.environ["NUMBA_CPU_FEATURES"] = target()
     import numba
     from numba.extending import intrinsic as make_intrinsic
 
+    numba.core.config.reload_config()  # (numba imported before: its config re-read)
     with _LOADING:
         for j in _DEFERRED:
             if j.dispatcher is None:
@@ -170,7 +209,7 @@ def pick(name: str, jit, arrays=(), ndims=()):
 
 
 def digest(root: Path | None = None) -> int:
-    """What a build is valid for: the sources of :data:`SOURCES`, numba, the host CPU.
+    """What a build is valid for: the sources of :data:`SOURCES`, numba, the target CPU.
 
     Args:
         root: the folder holding :data:`SOURCES` (default: the ``bridge`` package's).
@@ -178,11 +217,9 @@ def digest(root: Path | None = None) -> int:
     Returns:
         a 60-bit integer (pycc exports numbers, not strings).
     """
-    import llvmlite.binding as llvm
-
     h = hashlib.sha256(version("numba").encode())  # (not numba.__version__: no import)
-    h.update(llvm.get_host_cpu_name().encode())
-    h.update(llvm.get_host_cpu_features().flatten().encode())
+    for part in target():
+        h.update(part.encode())
     root = Path(__file__).parents[1] if root is None else root
     for name in SOURCES:
         h.update((root / name).read_bytes())

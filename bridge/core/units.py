@@ -14,6 +14,7 @@ from decimal import Decimal
 import numpy as np
 
 from bridge.core import jit as aot
+from bridge.core import libm
 from bridge.core.jit import njit
 
 
@@ -73,7 +74,7 @@ def from_mps(v: np.ndarray, scale: Scale) -> np.ndarray:
 def heading_to_angle(heading: np.ndarray) -> np.ndarray:
     """Unit heading ``[..., 2]`` -> navigational degrees ``[...]`` in [0, 360)."""
     h = np.asarray(heading, dtype=np.float64)
-    deg = np.asarray(np.degrees(np.arctan2(h[..., 0], h[..., 1])))
+    deg = np.asarray(np.degrees(libm.atan2(h[..., 0], h[..., 1])))
     return np.add(deg, 360.0, out=deg, where=deg < 0.0)  # in place: half np.where's cost
 
 
@@ -81,7 +82,7 @@ def angle_to_heading(angle: np.ndarray) -> np.ndarray:
     """Navigational degrees ``[...]`` -> unit heading ``[..., 2]``."""
     a = np.radians(np.asarray(angle, dtype=np.float64))
     out = np.empty(a.shape + (2,))  # filled by column: np.stack costs as much as sin and cos
-    out[..., 0], out[..., 1] = np.sin(a), np.cos(a)  # (contiguous: the same SIMD loops)
+    out[..., 0], out[..., 1] = libm.sin_cos(a)
     return out
 
 
@@ -98,8 +99,8 @@ def front_to_centre(front: np.ndarray, heading: np.ndarray, length) -> np.ndarra
 # The two compound conversions run every SUMO step, where numpy's dozen small calls on a
 # few cars cost more than the arithmetic; compiled, they are one pass. They are the
 # elementary functions above composed, operation for operation (the same products, sums
-# and libm calls in the same order), and tests/test_units.py holds them to those
-# functions' bits (with libm's atan2, which numpy's vectorised arctan2 can miss by an ulp).
+# and libm calls in the same order: :mod:`bridge.core.libm`), and tests/test_units.py
+# holds them to those functions' bits.
 _DEGREES, _RADIANS = 180.0 / math.pi, math.pi / 180.0  # as np.degrees, np.radians
 _F8 = np.dtype(np.float64)
 

@@ -7,6 +7,7 @@ destinations are drawn. Any simple polygon works, not only squares.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,7 +148,7 @@ def draw_heading(rng: np.random.Generator) -> np.ndarray:
 
 
 def _unit(angle: float) -> np.ndarray:
-    return np.array([np.cos(angle), np.sin(angle)])
+    return np.array([math.cos(angle), math.sin(angle)])
 
 
 def draw_spawns(

@@ -39,9 +39,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bridge.core import jit
 from bridge.core.config import VERSION, ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
 from bridge.experiments.options import BenchOptions
+from bridge.experiments.provenance import cpu_name
 from bridge.model.learner import StepInput, step, step_arrays
 from bridge.model.neighbours import NeighbourList, pair_bounds
 from bridge.policies import registry
@@ -55,6 +57,7 @@ BENCH_CUTOFF = 1000.0  # per omitted pair: phi1 <= 1e-3 at lambda = 1e6
 BASELINE_MAX_N = 2000  # the autograd all-pairs baseline beyond this takes seconds a step
 EXACT_MAX_N = 20000  # the compiled exact step beyond this takes seconds a step
 BASELINE = "baseline: torch reference autograd step"
+TARGET_MAX_N = 2000  # the portable target's cost, measured in child processes up to here
 
 
 def world_for(n: int, model: ModelConfig, seed: int = 0) -> Coupling:
@@ -271,6 +274,53 @@ def cases_for(n: int, repeats: int) -> list[dict]:
     return rows + [{"case": PEAK_MEMORY, "n": n, "peak_mb": peak_memory_mb()}]
 
 
+PORTABLE = "fast exact, x86-64-v3 (the default: the same bits on any such CPU)"
+HOST = "fast exact, compiled for this CPU (BRIDGE_CPU=host: its bits its own)"
+
+
+def kernel_timing(n: int, repeats: int) -> dict:
+    """The fast exact kernel's time per step at N = ``n`` in this process, compiled for
+    whatever :func:`bridge.core.jit.target` gives here (a child of :func:`target_rows`).
+
+    Returns:
+        :func:`interleaved`'s ``{"median", "min", "max", "repeats"}`` in seconds.
+    """
+    exact = ModelConfig()
+    sim = world_for(n, exact)
+    for _ in range(3):
+        sim.step()
+    s = snapshot_input(sim)
+    return interleaved([Case("kernel", lambda: step_arrays(s, exact))], repeats)[0]
+
+
+def target_rows(n: int, repeats: int, rounds: int = 3) -> list[dict]:
+    """What the portable target costs: the fast exact kernel at N = ``n`` in fresh
+    processes, compiled for x86-64-v3 and for the host (``BRIDGE_CPU=host``), one of each
+    per round in turn (a drifting machine slows both alike); medians and minima over all.
+    """
+    code = (
+        "import json, sys; from bridge.experiments.bench import kernel_timing; "
+        "print(json.dumps(kernel_timing(int(sys.argv[1]), int(sys.argv[2]))))"
+    )
+    runs: dict[str, list[dict]] = {PORTABLE: [], HOST: []}
+    for _ in range(rounds):
+        for name, extra in ((PORTABLE, {}), (HOST, {"BRIDGE_CPU": "host"})):
+            env = {k: v for k, v in os.environ.items() if k != "BRIDGE_CPU"} | extra
+            argv = [sys.executable, "-c", code, str(n), str(max(3, repeats // rounds))]
+            done = subprocess.run(argv, env=env, check=True, capture_output=True, text=True)
+            runs[name].append(json.loads(done.stdout.splitlines()[-1]))
+    rows = []
+    for name, parts in runs.items():
+        t = {
+            "median": statistics.median(p["median"] for p in parts),
+            "min": min(p["min"] for p in parts),
+            "max": max(p["max"] for p in parts),
+            "repeats": sum(p["repeats"] for p in parts),
+        }
+        rows.append({"case": name, "n": n, "t": t})
+    return rows
+
+
 PEAK_MEMORY = "peak resident memory of the bench process so far"
 FIRST_RUN = "main job, first run after install (fresh process, empty numba cache)"
 SECOND_RUN = "main job, second run (fresh process, numba cache from the first)"
@@ -324,6 +374,7 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
             return (r["t"]["median"], r["t"]["min"]) if r else None
 
         base, fast = get("baseline"), get("fast exact")
+        portable, host = get(PORTABLE.split(" (")[0]), get(HOST.split(" (")[0])
         cut, orca = get(f"cut-off {BENCH_CUTOFF:g}"), get("ORCA")
         full, sumo = get("full loop step"), get("SUMO-coupled step")
         bare = get("bare libsumo move-and-step loop")
@@ -335,6 +386,7 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
                 fast,
             ),
             (f"N={n}: fast exact / cut-off", fast, cut),
+            (f"N={n}: the portable target's cost = x86-64-v3 / this CPU's", portable, host),
             (f"N={n}: cut-off / ORCA (target <= 2)", cut, orca),
         ]
         if n == 50:
@@ -390,12 +442,16 @@ def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
         else:
             repeats = 200 if n <= 100 else 30 if n <= 2000 else 10
         rows += cases_for(n, repeats)
+        if n <= TARGET_MAX_N:
+            rows += target_rows(n, repeats)
     if 50 in ns:
         rows += first_run_rows()
     rat = ratios(rows)
     meta = {
         "version": VERSION,
         "machine": platform.machine(),
+        "cpu": cpu_name(),
+        "target": jit.target()[0],  # (the CPU the kernels are compiled for)
         "cpus": _cpus(),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "unset: libgomp spins"),
         "torch_threads": torch.get_num_threads(),

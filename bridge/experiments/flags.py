@@ -482,6 +482,14 @@ def reproduce_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", default=None, help="output folder (default: runs/reproduce-<time>)")
     p.add_argument("--quiet", action="store_true", help="no line per finished run")
+    p.add_argument(
+        "--docs",
+        action="store_true",
+        help="instead: run the commands behind every generated table of README.md and "
+        "scenarios/README.md and write the tables back, stamped (runs in --out, default "
+        "runs/docs; finished runs reused)",
+    )
+    p.add_argument("--only", default=None, help="with --docs: comma-separated block names")
 
 
 # -- the commands ------------------------------------------------------------------------

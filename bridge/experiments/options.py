@@ -344,6 +344,8 @@ class ReproduceOptions:
     address: str | None
     out: str | None
     quiet: bool
+    docs: bool = False
+    only: tuple[str, ...] | None = None
 
 
 def reproduce_options(values: Mapping, given: frozenset) -> ReproduceOptions:
@@ -359,6 +361,8 @@ def reproduce_options(values: Mapping, given: frozenset) -> ReproduceOptions:
         address=values["address"],
         out=values["out"],
         quiet=values["quiet"],
+        docs=values["docs"],
+        only=_items(values["only"]) if values["only"] else None,
     )
 
 

@@ -12,6 +12,7 @@ import pandas as pd
 from bridge.analysis.encounters import encounters, pair_steps
 from bridge.analysis.figures import draw_trajectories, plt
 from bridge.analysis.runs import analyse, circulation, states_from_arrays
+from bridge.core import libm
 from bridge.core.config import ModelConfig, RunConfig, WorldConfig
 from bridge.core.variants import get_variant
 from bridge.sim.coupling import Coupling
@@ -46,7 +47,7 @@ def alignment(states: pd.DataFrame) -> pd.DataFrame:
         {
             "time": states["time"],
             "id": states["id"],
-            "angle_deg": np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))),
+            "angle_deg": np.degrees(libm.acos(np.clip(cos, -1.0, 1.0))),
             "distance": np.hypot(*to.T),
         }
     )

@@ -1,7 +1,9 @@
-"""Where a report comes from: the commit of the code that wrote it."""
+"""Where a report comes from: the commit of the code that wrote it, and the CPU."""
 
 from __future__ import annotations
 
+import contextlib
+import platform
 import subprocess
 from pathlib import Path
 
@@ -16,3 +18,12 @@ def git_commit(cwd: Path) -> str:
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head.stdout.strip() + (" (with uncommitted changes)" if dirty.stdout.strip() else "")
+
+
+def cpu_name() -> str:
+    """The CPU's model name (Linux's /proc/cpuinfo; else what platform says)."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()

@@ -25,6 +25,7 @@ import pandas as pd
 from bridge.analysis.figures import loss_band_figure
 from bridge.analysis.runs import checkpoint_mean_loss, last_checkpoint
 from bridge.core.errors import ConfigError
+from bridge.experiments import docs
 from bridge.experiments.catalogue import BAND_SETTINGS, ONE_AT_A_TIME, full_grid
 from bridge.experiments.flags import EXIT_FAILED
 from bridge.experiments.options import ReproduceOptions
@@ -184,7 +185,14 @@ def report_text(
 
 def reproduce_command(o: ReproduceOptions) -> int:
     """``bridge reproduce``: the settings over seeds into ``--out``, the table printed; exit
-    1 if a run failed (a diverged run is a result)."""
+    1 if a run failed (a diverged run is a result). With ``--docs``: the READMEs' generated
+    tables instead (:mod:`bridge.experiments.docs`)."""
+    if o.docs:
+        names = list(o.only) if o.only else list(docs.BLOCKS)
+        docs.regenerate(names, Path(o.out or "runs/docs").resolve())
+        return 0
+    if o.only:
+        raise ConfigError("--only goes with --docs")
     variants = full_grid() if o.full_grid else dict(ONE_AT_A_TIME)
     if o.variants:
         unknown = [v for v in o.variants if v not in variants]

@@ -1,7 +1,8 @@
 """Ahead-of-time build of the kernels a default run calls (numba.pycc), made at install.
 
-setup.py calls :func:`build`, which compiles the extension ``bridge._aot`` for the install
-machine's CPU. Its exports are the same njit functions (:func:`bridge.model.kernels.step_serial`,
+setup.py calls :func:`build`, which compiles the extension ``bridge._aot`` for
+:func:`bridge.core.jit.target` (x86-64-v3 on any machine that runs it). Its exports are the
+same njit functions (:func:`bridge.model.kernels.step_serial`,
 :func:`bridge.model.contacts._contacts`, the loop's small kernels and the cell lists in
 ``_SMALL``), so nothing is written twice, and a default run (float64, one gradient step,
 the serial step) compiles nothing. Anything else (float32, the torch kernel, the threaded
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bridge.core import jit, units
+from bridge.core import jit, libm, units
 from bridge.model import contacts, kernels, metrics, neighbours
 
 _F, _I = "f8", "i8"
@@ -36,6 +37,9 @@ _SMALL = {
     "max_diagonal": ("contacts", "_max_diagonal", f"f8({_A1}, {_A1})"),
     "tally": ("contacts", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
     "build_csr": ("neighbours", "build_csr", f"Tuple((i8[::1], i8[::1]))({_A2}, i8, f8)"),
+    "atan2": ("libm", "_atan2", f"void({_A1}, {_A1}, {_A1})"),
+    "exp": ("libm", "_exp", f"void({_A1}, {_A1})"),
+    "sin_cos": ("libm", "_sin_cos", f"void({_A1}, {_A1}, {_A1})"),
     "model_to_sumo": (
         "units",
         "_model_to_sumo",
@@ -64,7 +68,7 @@ def build(target: Path) -> Path:
     stamp = jit.digest()
     cc = CC(target.name.split(".")[0])
     cc.output_dir, cc.output_file = str(target.parent), target.name
-    cc.target_cpu = "host"  # what the JIT compiles for, so the bits agree
+    cc.target_cpu = jit.target()[0]  # what the JIT compiles for, so the bits agree
     cc.verbose = False
 
     @cc.export("digest", "i8()")
@@ -97,7 +101,7 @@ def build(target: Path) -> Path:
     # fmt: on
 
     modules = {m.__name__.rsplit(".", 1)[1]: m for m in (contacts, kernels, metrics, neighbours)}
-    modules["units"] = units
+    modules["units"], modules["libm"] = units, libm
     for name, (module, function, sig) in _SMALL.items():
         # (njit's default flags, as pycc's: the export compiles the same function)
         cc.export(name, sig)(getattr(modules[module], function).py_func)

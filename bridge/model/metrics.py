@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bridge.core import jit as aot
+from bridge.core import libm
 from bridge.core.jit import njit
 from bridge.model.contacts import CollisionCounter
 
@@ -52,7 +53,7 @@ def _column_means(a, out):
 
 
 def exponential(t, a, tau, c):
-    return a * np.exp(-t / tau) + c
+    return a * libm.exp(-t / tau) + c
 
 
 # When the exponential describes the decay: its time constant is resolved inside the

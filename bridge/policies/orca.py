@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 import pyrvo
 
+from bridge.core import libm
 from bridge.core.config import RunConfig
 from bridge.policies.base import PolicyInput, PolicyOutput, baseline_output, towards
 
@@ -73,7 +74,7 @@ class OrcaPolicy:
             rng = np.random.default_rng([self.seed, inp.step])
             angle = rng.uniform(0.0, 2.0 * np.pi, len(pref))
             size = rng.uniform(0.0, self.perturb * self.speed, len(pref))
-            pref = pref + size[:, None] * np.stack((np.cos(angle), np.sin(angle)), 1)
+            pref = pref + size[:, None] * libm.unit(angle)
         for p, v, u in zip(inp.r.tolist(), inp.v.tolist(), pref.tolist(), strict=True):
             k = sim.add_agent(tuple(p))
             sim.set_agent_velocity(k, tuple(v))

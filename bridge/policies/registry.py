@@ -67,6 +67,8 @@ class PolicySpec:
         entry: ``"module:Class"`` of the policy's class (imported when built).
         params: its parameters.
         package: the library it needs (None: none), named when it fails to import.
+        extra: bridge's optional dependency group that installs ``package`` (None: a
+            dependency of bridge itself).
         resumable: its state is saved by a checkpoint (stateless policies are).
     """
 
@@ -76,6 +78,7 @@ class PolicySpec:
     params: tuple[Param, ...] = ()
     package: str | None = None
     resumable: bool = True
+    extra: str | None = None
 
     def resolve(self, config: RunConfig, given: dict, origin: str) -> dict:
         """Every parameter's value: given ones validated, the rest defaulted."""
@@ -169,6 +172,7 @@ POLICIES: dict[str, PolicySpec] = {
             JPS_PARAMS,
             "jupedsim",
             resumable=False,
+            extra="pedestrians",
         ),
         PolicySpec(
             "collision-free-speed",
@@ -177,6 +181,7 @@ POLICIES: dict[str, PolicySpec] = {
             JPS_PARAMS,
             "jupedsim",
             resumable=False,
+            extra="pedestrians",
         ),
         PolicySpec(
             "anticipation-velocity",
@@ -185,6 +190,7 @@ POLICIES: dict[str, PolicySpec] = {
             JPS_PARAMS,
             "jupedsim",
             resumable=False,
+            extra="pedestrians",
         ),
     )
 }
@@ -239,8 +245,11 @@ def build(config: RunConfig, name: str | None = None) -> Policy:
     try:
         cls = getattr(importlib.import_module(module), name)
     except ImportError as e:
+        how = f"pip install {spec.package}"
+        if spec.extra:  # (a checkout installs its extras with -e '.[extra]')
+            how = f"bridge's extra [{spec.extra}]: pip install -e '.[{spec.extra}]'"
         raise ConfigError(
-            f"policy {spec.name} needs the package {spec.package} (pip install {spec.package}): {e}"
+            f"policy {spec.name} needs the package {spec.package} ({how}): {e}"
         ) from None
     return cls.from_config(spec.name, config, values)
 

@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from bridge.core import libm
 from bridge.policies.base import CRUISE
 from bridge.sim.layout import Layout
 
@@ -42,7 +43,7 @@ def circle(n: int, radius: float, centre: np.ndarray) -> Layout:
     """``n`` cars on a circle of ``radius`` round ``centre`` ``[2]``, facing it, each going
     to the antipodal point and leaving there."""
     a = 2.0 * np.pi * np.arange(n) / n
-    out = np.stack((np.cos(a), np.sin(a)), 1)
+    out = libm.unit(a)
     return Layout(centre + radius * out, -out, centre - radius * out, on_arrival="leave")
 
 

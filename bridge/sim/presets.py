@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bridge.core import libm
 from bridge.core.config import ModelConfig, OutputConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
 from bridge.model.network import N_HIDDEN
@@ -113,7 +114,7 @@ def place_head_on(model: ModelConfig, seed: int) -> tuple[InitialPlacement, dict
 
 def place_three_way(model: ModelConfig, seed: int) -> tuple[InitialPlacement, dict]:
     angles = np.radians([90.0, 210.0, 330.0])
-    out = np.stack((np.cos(angles), np.sin(angles)), 1)
+    out = libm.unit(angles)
     r = CENTRE + 700.0 * out
     return InitialPlacement(r, _unit(-out), CENTRE - 700.0 * out), {}
 
