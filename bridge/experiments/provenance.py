@@ -8,13 +8,15 @@ import subprocess
 from pathlib import Path
 
 
-def git_commit(cwd: Path) -> str:
+def git_commit(cwd: Path, ignore: tuple[str, ...] = ()) -> str:
     """The short commit of the git work tree at ``cwd`` (``" (with uncommitted changes)"``
-    added when tracked files differ from it), or ``unknown`` outside git."""
+    added when tracked files differ from it, those in ``ignore`` aside), or ``unknown``
+    outside git."""
     try:
         git = {"cwd": cwd, "capture_output": True, "text": True}
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], check=True, **git)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], **git)
+        status = ["git", "status", "--porcelain", "--untracked-files=no", "--", "."]
+        dirty = subprocess.run(status + [f":(exclude){p}" for p in ignore], **git)
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head.stdout.strip() + (" (with uncommitted changes)" if dirty.stdout.strip() else "")
