@@ -113,7 +113,7 @@ def stamp(name: str, block: Block, runs: int, seconds: float) -> str:
 def make(name: str, runs: Path) -> str:
     """Run block ``name``'s commands into ``runs/name/<k>`` and return its new body."""
     block = BLOCKS[name]
-    parts, runs, seconds = [], 0, 0.0
+    parts, count, seconds = [], 0, 0.0
     for k, command in enumerate(block.commands):
         out = runs / name / str(k)
         argv = [sys.executable, "-m", "bridge", *shlex.split(command), "--quiet", "--out", str(out)]
@@ -123,9 +123,9 @@ def make(name: str, runs: Path) -> str:
             raise ConfigError(f"--docs {name}: `{command}` failed: {tail[0]}")
         parts.append(tables((out / "table.md").read_text(), block.heading))
         results = pq.read_table(out / "results.parquet", columns=["wall_time_s"]).column(0)
-        runs += len(results)
+        count += len(results)
         seconds += float(np.nansum(results.to_numpy(zero_copy_only=False).astype(float)))
-    return stamp(name, block, runs, seconds) + "\n" + "\n".join(parts)
+    return stamp(name, block, count, seconds) + "\n" + "\n".join(parts)
 
 
 def blocks_in(text: str) -> list[str]:
