@@ -84,3 +84,16 @@ def test_the_first_run_rows_time_two_fresh_runs_and_their_difference():
     (diff,) = [r for r in bench.ratios(rows) if r[0].startswith("main job")]
     assert diff[1] == rows[0]["wall_s"] - rows[1]["wall_s"]
     assert f"| {bench.FIRST_RUN} | 50 | {rows[0]['wall_s']:.2f} s wall |" in bench.table(rows, [])
+
+
+def test_the_city_fcd_row_analyses_a_file_of_the_asked_size(tmp_path):
+    import pyarrow.parquet as pq
+
+    path = tmp_path / "city.parquet"
+    bench.city_fcd(path, 6000)
+    t = pq.read_table(path)
+    assert t.num_rows == 6000 and len(set(t.column("timestep_time").to_pylist())) == 3
+    assert sum(i.startswith("l") for i in set(t.column("vehicle_id").to_pylist())) == 20
+    (row,) = bench.fcd_rows([4000])
+    assert row["n"] == 4000 and row["wall_s"] > 0 and row["peak_mb"] > 50
+    assert "| 4000 rows |" in bench.table([row], [])

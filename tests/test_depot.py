@@ -173,15 +173,13 @@ def test_a_generated_grid_without_a_depot_runs_and_leaves_sumo_traffic_untouched
     assert len(cars) > 30 and len(persons) > 20
     assert s["sensed"] == {"vehicles": len(cars), "persons": len(persons)}
     assert s["never_departed"] == []
-    subprocess.run(  # with FCD, as the bridge's run (else the devices listed differ)
+    subprocess.run(  # plain: the bridge's FCD gives SUMO's vehicles no device
         [
             str(BIN / "sumo"),
             "-c",
             str(grid / "plain.sumocfg"),
             "--tripinfo-output",
             str(tmp_path / "without.xml"),
-            "--fcd-output",
-            str(tmp_path / "fcd.parquet"),
         ],
         check=True,
         capture_output=True,
@@ -235,6 +233,14 @@ def test_learning_vtypes_follow_idm_and_outputs_stay_where_they_were(tmp_path):
     types = {t.get("id"): t for t in out.iter("vType")}
     assert types["learner"].get("carFollowModel") == "IDM" == types["l2"].get("carFollowModel")
     assert types["car"].get("carFollowModel") is None  # SUMO's own traffic untouched
-    assert [c.tag for c in types["learner"]] == ["param"]
+    assert [c.tag for c in types["learner"]] == ["param", "param", "param"]
+    # out of SUMO's tripinfo and statistics; SUMO's own types untouched
+    assert [p.get("key") for p in types["l2"].iter("param")] == [
+        "has.tripinfo.device",
+        "has.fcd.device",
+    ]
+    assert types["learner"].find("param[@key='has.tripinfo.device']").get("value") == "false"
+    assert types["learner"].find("param[@key='has.fcd.device']").get("value") == "true"
+    assert types["car"].find("param") is None
     assert out.find("e1Detector").get("file") == str((tmp_path / "out" / "det.xml").resolve())
     assert depot.has_learners(root, {"l2"}) and not depot.has_learners(root, {"other"})

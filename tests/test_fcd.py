@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from bridge.analysis import runs as A
 from bridge.cli import main
 from bridge.core.errors import ConfigError
 from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH
+from bridge.experiments.analyse import analyse_command
 from bridge.sumo import files
 
 BIN = Path(sys.executable).parent
@@ -234,10 +236,19 @@ def test_vtype_sizes_use_the_vclass_defaults(tmp_path):
 
 def test_analyse_reads_plain_sumo_fcd_in_metres_with_each_types_size(town, capsys):
     """Ordinary traffic: with the types' own sizes (cars 5 x 1.8 m, pedestrians 0.215 x
-    0.478 m) far fewer 'collisions' than with the model's 260 x 140 car applied to metres."""
+    0.478 m) far fewer 'collisions' than with the model's 260 x 140 car applied to metres.
+    Without a learner in it, nothing is paired by default: SUMO's pairs on request."""
     path = sumo_fcd(town, "fcd.parquet")
     assert main(["analyse", str(path), "--out", str(town / "a1")]) == 0
-    own = json.loads((town / "a1" / "metrics.json").read_text())
+    assert "no learner in" in capsys.readouterr().out
+    mine = json.loads((town / "a1" / "metrics.json").read_text())
+    assert mine["learners"] == 0 and mine["collision_events"] == mine["encounters"] == 0
+    opts = SimpleNamespace(
+        path=path, out=town / "a0", encounters=4, animate=False, stride=10, vtypes=(),
+        net=None, car_length=None, car_width=None, pairs="all", sumocfg=None,
+    )  # fmt: skip
+    assert analyse_command(opts) == 0
+    own = json.loads((town / "a0" / "metrics.json").read_text())
     assert (
         main(
             [

@@ -23,7 +23,9 @@ def _values(n: int, seed: int = 0) -> np.ndarray:
 @pytest.mark.parametrize("n", [8, 1000])  # the Python path and the compiled one
 def test_each_function_is_libm_s_bit_for_bit(n):
     x, y = _values(n, 1), _values(n, 2)
-    np.testing.assert_array_equal(libm.atan2(y, x), [math.atan2(a, b) for a, b in zip(y, x)])
+    np.testing.assert_array_equal(
+        libm.atan2(y, x), [math.atan2(a, b) for a, b in zip(y, x, strict=True)]
+    )
     small = np.clip(x, -700.0, 700.0)
     np.testing.assert_array_equal(libm.exp(small), [math.exp(a) for a in small])
     finite = x[np.isfinite(x)]

@@ -1,5 +1,6 @@
 """Checkpoint rotation (--keep-checkpoints) and resuming after it."""
 
+import json
 import shutil
 import subprocess
 import sys
@@ -230,3 +231,19 @@ def test_a_run_that_compiles_says_so_on_stderr_unless_quiet(tmp_path, capsys, mo
     assert main([*argv, "--steps", "2", "--out", str(tmp_path / "o")]) == 0
     said = capsys.readouterr().err.splitlines().count(aot.COMPILING)
     assert said == (0 if quiet else 1)
+
+
+def test_a_run_shorter_than_the_plateau_says_why_it_has_no_plateau_loss(tmp_path, capsys):
+    """The plateau's mean loss is over steps 1000 to the end (bridge.model.metrics): a
+    shorter run has none, and its summary says so, on screen and in summary.json."""
+    out = tmp_path / "short"
+    assert main([*SMALL[:-1], "--steps", "40", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    row = next(line for line in printed.splitlines() if "plateau (1000-end)" in line)
+    assert row.endswith("  n/a (the plateau is steps 1000-end; this run has 40)")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["metrics"]["loss_plateau"] is None
+    assert s["loss_plateau_note"] == "the plateau is steps 1000-end; this run has 40"
+    assert s["learners"] == 6 and s["learner_steps"] == 6 * 40  # what the means are over
+    row = next(line for line in printed.splitlines() if "learners in the metrics" in line)
+    assert row.endswith("  6 (6 at the end, 240 learner-steps)")

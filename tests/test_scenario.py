@@ -1,5 +1,6 @@
 """Scenario parsing (no SUMO started), the committed nets, and every bad input of `run`."""
 
+import gzip
 import json
 import re
 import shutil
@@ -13,10 +14,11 @@ from bridge.cli import main
 from bridge.core.config import ModelConfig
 from bridge.core.errors import ConfigError
 from bridge.sim.settings import parse_sets
+from bridge.sumo.launch import binary
 from bridge.sumo.scenario import load_scenario, resolve
 
 ROOT = Path(__file__).resolve().parents[1]
-NETCONVERT = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "netconvert"
+NETCONVERT = binary("netconvert")  # found as the bridge finds SUMO's executables
 
 
 def copy_scenario(tmp_path: Path, name: str = "polygon") -> Path:
@@ -28,6 +30,14 @@ def copy_scenario(tmp_path: Path, name: str = "polygon") -> Path:
     net = "crossing" if name == "crossing" else "polygon"
     shutil.copy(ROOT / "nets" / f"{net}.net.xml", tmp_path / "nets")
     return tmp_path / "scenarios" / f"{name}.sumocfg"
+
+
+def without_regime_note(err: str) -> str:
+    """stderr without the load-time warning on the learners' units (the plaza's car is 5
+    units long)."""
+    return "".join(
+        line for line in err.splitlines(keepends=True) if "the learners' car is" not in line
+    )
 
 
 def edit(path: Path, old: str, new: str) -> None:
@@ -394,13 +404,15 @@ def test_lambda_in_the_papers_units_is_rescaled_by_the_car_length(tmp_path):
     run = resolve(scn, ["lambda_units=paper", "lambda1=3e7", "lambda2=1e6"])
     assert run.config.model.lambda1 == pytest.approx(213.3591260810196, rel=1e-12)
     assert run.config.model.lambda2 == pytest.approx(7.11197086936732, rel=1e-12)
-    assert run.lambdas["given"] == [3e7, 1e6] and run.warnings == ()
+    lambda_notes = [w for w in run.warnings if "passing distance" in w]
+    assert run.lambdas["given"] == [3e7, 1e6] and lambda_notes == []
     same = resolve(scn, ["lambda1=3e7"])  # model units: taken as given, and warned about
     assert same.config.model.lambda1 == 3e7 and same.lambdas is None
+    lambda_notes = [w for w in same.warnings if "passing distance" in w]
     assert (
-        len(same.warnings) == 1
-        and "lambda1 = 3e+07 gives a passing distance" in (same.warnings[0])
-        and "--set lambda_units=paper" in same.warnings[0]
+        len(lambda_notes) == 1
+        and "lambda1 = 3e+07 gives a passing distance" in (lambda_notes[0])
+        and "--set lambda_units=paper" in lambda_notes[0]
     )
     with pytest.raises(ConfigError, match=r"--set lambda_units: 'metric' is not one of"):
         resolve(scn, ["lambda_units=metric"])
@@ -762,7 +774,8 @@ def test_kinematic_scenario_replays_departures_flows_and_stays(tmp_path, capsys)
         main(["kinematic", "--scenario", str(cfg), "--steps", "260", "--quiet", "--out", str(out)])
         == 0
     )
-    assert capsys.readouterr().err == ""  # nothing only SUMO honours any more
+    # nothing only SUMO honours any more; the plaza's 5-unit car is far from the paper's
+    assert without_regime_note(capsys.readouterr().err) == ""
     import pandas as pd
 
     t = pd.read_parquet(out / "trace.parquet")
@@ -799,6 +812,100 @@ def test_kinematic_scenario_refuses_flows_it_cannot_replay(tmp_path, capsys, att
         main(["kinematic", "--scenario", str(cfg), "--steps", "5", "--quiet", "--out", str(out)])
         == 2
     )
-    err = capsys.readouterr().err.strip()
+    err = without_regime_note(capsys.readouterr().err).strip()
     assert len(err.splitlines()) == 1 and re.search(pattern, err), err
     assert not out.exists()
+
+
+# -- input forms SUMO reads (issue 28) ----------------------------------------------------
+
+
+def test_gzip_files_are_read_by_their_bytes_whatever_their_name(tmp_path, capsys):
+    """SUMO reads a gzip'd file named .xml and a plain one named .gz alike (measured)."""
+    cfg = copy_scenario(tmp_path)
+    net = tmp_path / "nets" / "polygon.net.xml"
+    net.write_bytes(gzip.compress(net.read_bytes()))  # gzip'd, still named .net.xml
+    rou = cfg.parent / "polygon.rou.xml"
+    rou.rename(cfg.parent / "polygon.rou.xml.gz")  # plain, named .gz
+    edit(cfg, "polygon.rou.xml", "polygon.rou.xml.gz")
+    scn = load_scenario(cfg)
+    assert scn.n_learners == 50 and len(scn.net_edges) > 0
+    (cfg.parent / "polygon.rou.xml.gz").write_bytes(gzip.compress(rou.name.encode())[:12])
+    expect_usage_error(
+        cfg, capsys, tmp_path, r"route-file .*polygon\.rou\.xml\.gz is a broken gzip file"
+    )
+
+
+def test_an_included_additional_file_is_read(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path)
+    add = cfg.parent / "polygon.add.xml"
+    (cfg.parent / "inner").mkdir()
+    shutil.move(add, cfg.parent / "inner" / "learners.xml")
+    add.write_text('<additional>\n    <include href="inner/learners.xml"/>\n</additional>\n')
+    assert load_scenario(cfg).polygon_source.endswith("poly 'driving'")
+    add.write_text('<additional><include href="inner/nope.xml"/></additional>')
+    expect_usage_error(
+        cfg, capsys, tmp_path, r"additional-file .*polygon\.add\.xml: included file .*nope\.xml"
+    )
+
+
+def test_file_lists_split_on_commas_only_as_sumo_does(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path)
+    edit(cfg, 'value="polygon.rou.xml"', 'value=" polygon.rou.xml , polygon.rou.xml"')
+    assert [p.name for p in load_scenario(cfg).route_files] == ["polygon.rou.xml"] * 2
+    # SUMO 1.28 reads "a b" as one file name (it reports "a b" as not accessible)
+    edit(cfg, 'value=" polygon.rou.xml , polygon.rou.xml"', 'value="polygon.rou.xml other.xml"')
+    expect_usage_error(cfg, capsys, tmp_path, r"route-file .*polygon\.rou\.xml other\.xml does not")
+
+
+def test_clock_format_times_are_seconds(tmp_path):
+    cfg = copy_scenario(tmp_path, "plaza")
+    edit(cfg, '<begin value="0"/>', '<begin value="0:00:01"/>')
+    edit(
+        cfg.parent / "plaza.rou.xml",
+        '<flow id="visitor" type="plaza_car" route="depot" begin="20" end="200" period="5"',
+        '<flow id="visitor" type="plaza_car" route="depot" begin="0:00:20" end="0:0:03:20" '
+        'period="5"',
+    )
+    edit(
+        cfg.parent / "plaza.rou.xml",
+        'key="bridge.stay" value="60"',
+        'key="bridge.stay" value="0:01:00"',
+    )
+    scn = load_scenario(cfg)
+    assert scn.begin == 1.0
+    visitor = [e for e in scn.entries if e.id == "visitor"][0]
+    assert dict(visitor.attrs)["begin"] == "20.0" and dict(visitor.attrs)["end"] == "200.0"
+    assert visitor.stay == 60.0
+
+
+def test_the_seed_is_given_then_the_sumocfg_s_then_sumo_s_default(tmp_path):
+    cfg = copy_scenario(tmp_path)
+    edit(cfg, '<seed value="0"/>', '<seed value="7"/>')
+    run = resolve(load_scenario(cfg))
+    assert (run.config.seed, run.seed_from) == (7, "sumocfg")
+    run = resolve(load_scenario(cfg), seed=3)
+    assert (run.config.seed, run.seed_from) == (3, "--seed")
+    edit(cfg, '<seed value="7"/>', "")
+    run = resolve(load_scenario(cfg))
+    assert (run.config.seed, run.seed_from) == (23423, "SUMO's default")  # sumo's own
+
+
+@pytest.mark.parametrize(
+    "max_speed, warned",
+    [("0.2", False), ("1.99", False), ("2.01", True), ("10", True)],
+)
+def test_a_car_far_outside_the_papers_regime_is_warned_of(tmp_path, max_speed, warned):
+    """The 5.2 m car at step-length 0.1 s: maxSpeed 0.2 m/s is the paper's 260 units
+    (1/260 car length per step); 2 m/s would be 26 units (1/26, the threshold): 1.99 m/s
+    (26.1 units) is not warned of, 2.01 m/s (25.9 units) is."""
+    cfg = copy_scenario(tmp_path)
+    edit(cfg.parent / "polygon.add.xml", 'maxSpeed="0.2"', f'maxSpeed="{max_speed}"')
+    run = resolve(load_scenario(cfg))
+    notes = [w for w in run.warnings if "the learners' car is" in w]
+    assert bool(notes) == warned, run.warnings
+    if warned:
+        units = 5.2 / (float(max_speed) * 0.1)
+        lengths = float(max_speed) * 0.1 / 5.2
+        assert f"is {units:.3g} units long and moves up to {lengths:.3g} car lengths" in notes[0]
+        assert "lower the learning vType's maxSpeed or SUMO's step-length" in notes[0]

@@ -162,11 +162,11 @@ def hold_all_but(backend, k: int) -> list[str]:
 
 @pytest.mark.parametrize("how", ["removed", "not moved"])
 def test_a_learner_sumo_drops_or_hides_leaves_the_snapshot(tmp_path, how):
-    """A learner that SUMO no longer knows (removed without the bridge, e.g. by SUMO's own
-    collision handling or someone's call between steps, so not among the step's arrived)
+    """A learner that SUMO no longer knows (removed without the bridge, by someone's call
+    between steps, so not among the step's arrived; SUMO's own handling: test_lost.py)
     or no longer shows (off-road and not moved for a step: its getters answer
-    INVALID_DOUBLE_VALUE) leaves the next snapshot, never read at -2^30 m; the others keep
-    SUMO's values and sizes, and the loop goes on."""
+    INVALID_DOUBLE_VALUE) leaves the next snapshot, never read at -2^30 m, and is recorded
+    as vanished; the others keep SUMO's values and sizes, and the loop goes on."""
     run = resolve(load_scenario(small_polygon(tmp_path, n=5)), steps=5)
     backend = SumoBackend(run)
     try:
@@ -180,6 +180,9 @@ def test_a_learner_sumo_drops_or_hides_leaves_the_snapshot(tmp_path, how):
             assert libsumo.vehicle.getPosition(ids[1])[0] == libsumo.INVALID_DOUBLE_VALUE
         lr = backend.read().learners
         assert list(lr.ids) == ids[:1] + ids[2:]
+        # not lost silently: recorded, with no SUMO teleport or removal behind it
+        (event,) = backend.new_losses()
+        assert event["id"] == ids[1] and event["kind"] == "vanished"
         r, v, h, L, _ = sumo_values(lr.ids, run.scale)
         assert np.array_equal(lr.r, r) and np.array_equal(lr.v, v)
         assert np.array_equal(lr.heading, h) and np.array_equal(lr.length, L)

@@ -33,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from bridge.core import libm
 from bridge.model.contacts import rectangles_overlap
 
 SIDE_TOLERANCE = 1e-9
@@ -82,21 +83,50 @@ def time_to_collision(p: np.ndarray, w: np.ndarray, distance) -> np.ndarray:
     return np.where(c <= 0, 0.0, np.maximum(t, 0.0))
 
 
-def pair_steps(
-    states: pd.DataFrame, reach: float | None = None, collision_distance: float | None = None
-) -> pd.DataFrame:
-    """Every pair of cars closer than ``reach`` at every frame, with geometry.
+def frame_pairs(r: np.ndarray, reach: float, learner: np.ndarray | None = None) -> np.ndarray:
+    """``[q, 2]`` row pairs ``i < j`` of one frame whose centres are at most ``reach`` apart.
 
-    The per-frame work is one k-d tree query (scipy's ``cKDTree.query_pairs``);
-    everything after runs vectorised over all pair-steps at once, the rectangle test
-    included (:func:`bridge.model.metrics.rectangles_overlap`).
+    Args:
+        r: ``[p, 2]`` the frame's centres.
+        reach: the largest centre distance kept.
+        learner: None (every pair) or ``[p]`` bool: only pairs with a learner in them,
+            found by querying the learners against all bodies (a k-d tree each), so the
+            work and memory grow with the learners' neighbours, not with all pairs.
+    """
+    from scipy.spatial import cKDTree  # (0.3 s to import: only when used)
+
+    if learner is None:
+        return cKDTree(r).query_pairs(reach, output_type="ndarray")
+    mine = np.flatnonzero(learner)
+    if len(mine) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    near = cKDTree(r[mine]).sparse_distance_matrix(cKDTree(r), reach, output_type="ndarray")
+    i, j = mine[near["i"]], near["j"].astype(np.int64)
+    # a learner with itself, and a learner pair found from both of its learners
+    keep = (i != j) & ~(learner[j] & (j < i))
+    return np.sort(np.column_stack((i[keep], j[keep])), axis=1)
+
+
+def pair_steps(
+    states: pd.DataFrame,
+    reach: float | None = None,
+    collision_distance: float | None = None,
+    learner: np.ndarray | None = None,
+) -> pd.DataFrame:
+    """Every pair of cars within reach at every frame, with geometry.
+
+    One k-d tree query per frame (:func:`frame_pairs`); the rest is vectorised over all
+    pair-steps, the rectangle test (:func:`bridge.model.metrics.rectangles_overlap`) too.
 
     Args:
         states: a states table (:data:`bridge.analysis.runs.STATE_COLUMNS`), sorted by time.
-        reach: centre distance below which a pair is kept (default: 2 car lengths; never
-            less than the largest two half-diagonals, so no overlap is missed).
+        reach: centre distance up to which a pair is kept (default: 2 car lengths); a
+            pair is also kept up to the sum of its two half-diagonals, so no overlap is
+            missed (a per-pair bound: the same whichever other bodies a frame holds).
         collision_distance: centre distance of the time-to-collision (default: the mean
             car width; two centres that close always mean overlapping rectangles).
+        learner: None (every pair) or ``[m]`` bool per row: only the pairs with at
+            least one learner row in them.
 
     Returns:
         DataFrame ``frame, time, a, b, distance, cross_a, cross_b, along_a, along_b, ttc,
@@ -106,26 +136,24 @@ def pair_steps(
         likewise ``cross_b``, ``along_b`` with a and b swapped; ``ax, ay, bx, by`` the
         two centres (model units); ``angle_a, angle_b`` the headings (radians, from +x).
     """
-    from scipy.spatial import cKDTree  # (0.3 s to import: only when used)
-
     length, width = states["length"].to_numpy(), states["width"].to_numpy()
     if reach is None:
         reach = 2.0 * float(length.max()) if len(length) else 0.0
-    reach = max(float(reach), float(np.max(np.hypot(length, width))) if len(length) else 0.0)
+    diag = np.hypot(length, width)
+    widest = float(diag.max()) if len(diag) else 0.0
     dc = float(width.mean()) if collision_distance is None and len(width) else collision_distance
     frame = states["frame"].to_numpy()
     r = states[["x", "y"]].to_numpy(np.float64)
-    starts = np.searchsorted(frame, np.arange(frame.max() + 1 if len(frame) else 0))
-    bounds = np.append(starts, len(frame))
     found = []
-    for k in range(len(starts)):
-        lo, hi = bounds[k], bounds[k + 1]
-        if hi - lo < 2:
-            continue
-        pq = cKDTree(r[lo:hi]).query_pairs(reach, output_type="ndarray")
-        if len(pq):
-            found.append(pq + lo)
+    for lo, hi in frame_bounds(frame):
+        if hi - lo >= 2:
+            mask = None if learner is None else np.asarray(learner[lo:hi], dtype=bool)
+            pq = frame_pairs(r[lo:hi], max(float(reach), widest), mask)
+            if len(pq):
+                found.append(pq + lo)
     rows = np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
+    gap = np.hypot(*(r[rows[:, 1]] - r[rows[:, 0]]).T)
+    rows = rows[gap <= np.maximum(float(reach), 0.5 * (diag[rows[:, 0]] + diag[rows[:, 1]]))]
     ids = states["id"].to_numpy().astype(str)
     swap = ids[rows[:, 0]] > ids[rows[:, 1]]
     rows[swap] = rows[swap][:, ::-1]
@@ -153,15 +181,24 @@ def pair_steps(
             "ay": r[i, 1],
             "bx": r[j, 0],
             "by": r[j, 1],
-            "angle_a": np.arctan2(h[i, 1], h[i, 0]),
-            "angle_b": np.arctan2(h[j, 1], h[j, 0]),
+            "angle_a": libm.atan2(h[i, 1], h[i, 0]),
+            "angle_b": libm.atan2(h[j, 1], h[j, 0]),
             "ttc": time_to_collision(d, v[j] - v[i], dc),
             "overlap": overlap,
         }
     ).sort_values(["a", "b", "frame"], kind="stable", ignore_index=True)
 
 
-def _runs(ps: pd.DataFrame, max_gap: int = 1) -> np.ndarray:
+def frame_bounds(frame: np.ndarray) -> list[tuple[int, int]]:
+    """``(first, end)`` row ranges of each frame of a table sorted by ``frame``."""
+    if len(frame) == 0:
+        return []
+    cut = np.flatnonzero(frame[1:] != frame[:-1]) + 1
+    edges = np.concatenate(([0], cut, [len(frame)]))
+    return list(zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True))
+
+
+def pair_runs(ps: pd.DataFrame, max_gap: int = 1) -> np.ndarray:
     """Run number of each row of pair-steps sorted by (a, b, frame): a new run starts
     at a new pair or after a frame gap larger than ``max_gap``."""
     if len(ps) == 0:
@@ -185,7 +222,7 @@ def collisions(ps: pd.DataFrame) -> pd.DataFrame:
         DataFrame ``a, b, t_start, t_end, pair_steps, min_distance``, one row per event.
     """
     ov = ps[ps["overlap"]].reset_index(drop=True)
-    run = _runs(ov)
+    run = pair_runs(ov)
     g = ov.groupby(run)
     return pd.DataFrame(
         {
@@ -237,7 +274,7 @@ def encounters(
     """
     if len(ps) == 0:
         return pd.DataFrame({c: np.zeros(0, dtype=k) for c, k in _ENCOUNTER_COLUMNS.items()})
-    run = _runs(ps)
+    run = pair_runs(ps)
     work = ps.assign(run=run)
     g = work.groupby("run", sort=True)
     c = ps.loc[g["distance"].idxmin().to_numpy()]  # each encounter's closest approach
@@ -323,7 +360,8 @@ def _swerves(work, run, first_row, closest_frame) -> list:
         pos = work[[f"{who}x", f"{who}y"]].to_numpy()
         ang = work[f"angle_{who}"].to_numpy()[first_row]
         dx, dy = (pos[end_row] - pos[first_row]).T
-        moves.append(np.cos(ang) * dy - np.sin(ang) * dx)
+        sin, cos = libm.sin_cos(ang)
+        moves.append(cos * dy - sin * dx)
     return moves
 
 

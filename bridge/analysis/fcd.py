@@ -20,6 +20,8 @@ The analysis (:mod:`bridge.analysis.runs`) builds its states tables from these.
 
 from __future__ import annotations
 
+import functools
+import gzip
 import json
 import re
 import xml.etree.ElementTree as ET
@@ -31,6 +33,7 @@ import pandas as pd
 
 from bridge.core.errors import ConfigError
 from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH, angle_to_heading, front_to_centre
+from bridge.sim.settings import PREFIX
 from bridge.sumo.files import PASSENGER_LENGTH_M, PASSENGER_WIDTH_M, read_sumocfg
 
 FCD_COLUMNS = ("time", "id", "type", "x", "y", "angle", "speed")
@@ -113,6 +116,7 @@ _XML_ATTR = re.compile(r'([\w.:-]+)="([^"]*)"')
 _GEO = re.compile(r'<fcd-output\.geo\s+value="(?:true|1|yes|on)"', re.I)
 XML_CHUNK = 1 << 24  # characters scanned per regex pass
 HEADER_CHARS = 1 << 16  # where SUMO writes its configuration comment
+BLOCK_ROWS = 1 << 18  # rows per batch of tabular FCD read by iter_fcd
 
 
 def _chunks(path: Path):
@@ -141,15 +145,21 @@ def _is_geo(path: Path) -> bool:
     return bool(_GEO.search(head))
 
 
-def lonlat_to_net(df: pd.DataFrame, net, path: Path) -> pd.DataFrame:
-    """x, y of geo FCD (lon, lat in degrees) -> the net's coordinates (m), through the
-    net's projection (sumolib; needs pyproj)."""
+@functools.lru_cache(maxsize=2)
+def _read_net(net: str):
+    """sumolib's net (read once for all the blocks of a streamed FCD)."""
     import sumolib
 
     try:
-        n = sumolib.net.readNet(str(net))
+        return sumolib.net.readNet(net)
     except Exception as e:  # sumolib raises whatever its parser meets
         raise ConfigError(f"cannot read net {net}: {type(e).__name__}: {e}") from None
+
+
+def lonlat_to_net(df: pd.DataFrame, net, path: Path) -> pd.DataFrame:
+    """x, y of geo FCD (lon, lat in degrees) -> the net's coordinates (m), through the
+    net's projection (sumolib; needs pyproj)."""
+    n = _read_net(str(net))
     if not n.hasGeoProj():
         raise ConfigError(
             f"FCD {path} holds lon/lat, and net {net} has no geo-projection to convert them with"
@@ -161,99 +171,189 @@ def lonlat_to_net(df: pd.DataFrame, net, path: Path) -> pd.DataFrame:
     return df.assign(x=np.asarray(x, np.float64), y=np.asarray(y, np.float64))
 
 
-def _read_fcd_xml(path: Path) -> pd.DataFrame:
-    """Stream ``<timestep time>`` with its ``<vehicle>``, ``<person>`` and ``<container>``
-    elements with one regex per chunk.
+def _xml_fast(text: str, now: float):
+    """The rows of one chunk of FCD XML with one regex (SUMO writes one element per line,
+    attributes in a fixed order), converted column-wise with numpy, or None if some
+    element lacks one of ``id x y angle type speed`` (an attribute subset).
 
-    The same idea as sumolib's ``parse_fast_nested`` (SUMO writes one element per line,
-    attributes in a fixed order), scanned chunk-wise with ``re.findall`` and converted
-    column-wise with numpy instead of a Python loop per line; the file is never loaded
-    as a DOM nor whole into memory. Comments (SUMO's header) hold no such elements. An
-    element without all of ``id x y angle type speed`` (an attribute subset) sends the
-    whole file to :func:`_read_fcd_xml_any`.
+    Returns:
+        ``(columns time, tag, id, x, y, angle, type, speed, the last <timestep> time)``.
     """
-    cols: dict[str, list] = {c: [] for c in ("time", "tag", *XML_ATTRS)}
+    found = _XML_ROW.findall(text)
+    bodies = sum(text.count(f"<{tag} ") for tag in XML_BODIES)
+    if sum(1 for f in found if f[1]) != bodies:
+        return None
+    if not found:
+        return {}, now
+    t, tag, *attrs = (np.array(c, dtype=object) for c in zip(*found, strict=True))
+    is_step = tag == ""
+    # time of each row: that of the last <timestep> at or before it (of an earlier
+    # chunk for the rows before this chunk's first <timestep>)
+    step_times = np.append(now, t[is_step].astype(np.float64))
+    when = step_times[np.cumsum(is_step)]
+    body = ~is_step
+    cols = {"time": when[body], "tag": tag[body]}
+    cols.update({name: values[body] for name, values in zip(XML_ATTRS, attrs, strict=True)})
+    return cols, float(step_times[-1])
+
+
+def _xml_any(text: str, now: float, path: Path):
+    """The rows of one chunk of FCD XML with any attribute subset: a Python loop per
+    element (slower); a missing type is SUMO's default type of the element."""
+    rows = []
+    for t, tag, attrs in _XML_ELEMENT.findall(text):
+        if not tag:
+            now = float(t)
+            continue
+        a = dict(_XML_ATTR.findall(attrs))
+        missing = [k for k in ("id", "x", "y", "angle", "speed") if k not in a]
+        if missing:
+            raise ConfigError(
+                f"FCD {path}: <{tag} id={a.get('id', '?')!r}> at time {now:g} has no "
+                f"{', '.join(missing)} (the analysis needs id, x, y, angle and speed; "
+                "--fcd-output.attributes dropped them?)"
+            )
+        rows.append(
+            (now, tag, a["id"], a["x"], a["y"], a["angle"], a.get("type", DEFAULT_TYPE[tag]))
+            + (a["speed"],)
+        )
+    if not rows:
+        return {}, now
+    names = ("time", "tag", *XML_ATTRS)
+    columns = zip(*rows, strict=True)
+    return {k: np.array(c, dtype=object) for k, c in zip(names, columns, strict=True)}, now
+
+
+def _xml_blocks(path: Path):
+    """Stream ``<timestep time>`` with its ``<vehicle>``, ``<person>`` and ``<container>``
+    elements: one DataFrame per chunk of the file (:data:`XML_CHUNK` characters).
+
+    The same idea as sumolib's ``parse_fast_nested``, scanned chunk-wise with
+    ``re.findall`` (:func:`_xml_fast`); a chunk with an element lacking an attribute is
+    read element by element (:func:`_xml_any`). The file is never loaded as a DOM nor
+    whole into memory. Comments (SUMO's header) hold no such elements.
+    """
     now = np.nan
     for text in _chunks(path):
-        found = _XML_ROW.findall(text)
-        bodies = sum(text.count(f"<{tag} ") for tag in XML_BODIES)
-        if sum(1 for f in found if f[1]) != bodies:  # some element lacks an attribute
-            return _read_fcd_xml_any(path)
-        if found:
-            t, tag, *attrs = (np.array(c, dtype=object) for c in zip(*found, strict=True))
-            is_step = tag == ""
-            # time of each row: that of the last <timestep> at or before it (of an
-            # earlier chunk for the rows before this chunk's first <timestep>)
-            step_times = np.append(now, t[is_step].astype(np.float64))
-            when = step_times[np.cumsum(is_step)]
-            now = step_times[-1]
-            body = ~is_step
-            cols["time"].append(when[body])
-            cols["tag"].append(tag[body])
-            for name, values in zip(XML_ATTRS, attrs, strict=True):
-                cols[name].append(values[body])
-    data = {k: (np.concatenate(v) if v else np.zeros(0, dtype=object)) for k, v in cols.items()}
-    df = pd.DataFrame(data)
-    for c in ("time", "x", "y", "angle", "speed"):
-        df[c] = df[c].astype(np.float64)
-    return df
+        fast = _xml_fast(text, now)
+        cols, now = fast if fast is not None else _xml_any(text, now, path)
+        if cols and len(cols["time"]):
+            df = pd.DataFrame(cols)
+            yield df.astype({c: np.float64 for c in ("time", "x", "y", "angle", "speed")})
 
 
-def _read_fcd_xml_any(path: Path) -> pd.DataFrame:
-    """FCD XML with any attribute subset: a Python loop per element (slower)."""
-    rows, now = [], np.nan
-    for text in _chunks(path):
-        for t, tag, attrs in _XML_ELEMENT.findall(text):
-            if not tag:
-                now = float(t)
-                continue
-            a = dict(_XML_ATTR.findall(attrs))
-            missing = [k for k in ("id", "x", "y", "angle", "speed") if k not in a]
-            if missing:
-                raise ConfigError(
-                    f"FCD {path}: <{tag} id={a.get('id', '?')!r}> at time {now:g} has no "
-                    f"{', '.join(missing)} (the analysis needs id, x, y, angle and speed; "
-                    "--fcd-output.attributes dropped them?)"
-                )
-            rows.append(
-                (
-                    now,
-                    tag,
-                    a["id"],
-                    a["x"],
-                    a["y"],
-                    a["angle"],
-                    a.get("type", DEFAULT_TYPE[tag]),
-                    a["speed"],
-                )
-            )
-    df = pd.DataFrame(rows, columns=["time", "tag", *XML_ATTRS])
-    for c in ("time", "x", "y", "angle", "speed"):
-        df[c] = df[c].astype(np.float64)
-    return df
+def _read_fcd_xml(path: Path) -> pd.DataFrame:
+    """FCD XML whole (the blocks of :func:`_xml_blocks`, joined)."""
+    blocks = list(_xml_blocks(path))
+    if not blocks:
+        return pd.DataFrame({c: np.zeros(0, dtype=object) for c in ("tag", *FCD_COLUMNS)})
+    return pd.concat(blocks, ignore_index=True)
 
 
-def _read_fcd_tabular(path: Path, kind: str) -> pd.DataFrame:
+def _tabular_blocks(path: Path, kind: str, rows: int):
+    """SUMO's tabular FCD (CSV or Parquet) in batches of ``rows`` rows (pandas chunks,
+    pyarrow record batches), the kept columns only."""
     if kind == "csv":
-        df = pd.read_csv(path, sep=";", usecols=lambda c: c in TABULAR)
+        names = set(pd.read_csv(path, sep=";", nrows=0).columns)
     else:
         import pyarrow.parquet as pq
 
-        names = set(pq.read_schema(path).names)
-        df = pd.read_parquet(path, columns=[c for c in TABULAR if c in names])
-    missing = [c for c in TABULAR if c not in df.columns and c != "vehicle_type"]
+        pf = pq.ParquetFile(path)
+        names = set(pf.schema_arrow.names)
+    missing = [c for c in TABULAR if c not in names and c != "vehicle_type"]
     if missing:
         raise ConfigError(
             f"FCD {path} lacks the columns {', '.join(missing)} (the analysis "
             "needs id, x, y, angle and speed)"
         )
-    df = df.rename(columns=TABULAR)
-    # SUMO writes a row with empty vehicle fields for a time step without vehicles.
-    df = df[df["id"].notna()]
-    if "type" not in df.columns:  # an attribute subset without type: SUMO's default
-        # (persons cannot be told from vehicles in such a file)
-        df = df.assign(type=DEFAULT_TYPE["vehicle"])
-    return df.astype({c: np.float64 for c in ("time", "x", "y", "angle", "speed")})
+    cols = [c for c in TABULAR if c in names]
+    if kind == "csv":
+        batches = pd.read_csv(path, sep=";", usecols=cols, chunksize=rows)
+    else:
+        batches = (b.to_pandas() for b in pf.iter_batches(batch_size=rows, columns=cols))
+    for df in batches:
+        df = df.rename(columns=TABULAR)
+        # SUMO writes a row with empty vehicle fields for a time step without vehicles.
+        df = df[df["id"].notna()]
+        if "type" not in df.columns:  # an attribute subset without type: SUMO's default
+            # (persons cannot be told from vehicles in such a file)
+            df = df.assign(type=DEFAULT_TYPE["vehicle"])
+        yield df.astype({c: np.float64 for c in ("time", "x", "y", "angle", "speed")})
+
+
+def _read_fcd_tabular(path: Path, kind: str) -> pd.DataFrame:
+    """SUMO's tabular FCD whole (the batches of :func:`_tabular_blocks`, joined)."""
+    blocks = list(_tabular_blocks(path, kind, BLOCK_ROWS))
+    return pd.concat(blocks, ignore_index=True) if blocks else pd.DataFrame(columns=FCD_COLUMNS)
+
+
+def _fcd_source(path, net):
+    """``(path, format, geo)`` of an FCD file or run folder, checked.
+
+    Raises:
+        ConfigError: missing file, unknown format, geo FCD without a net.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = find_fcd(path)
+    if not path.is_file():
+        raise ConfigError(f"no FCD file {path}")
+    kind = _fcd_format(path)
+    geo = kind == "xml" and _is_geo(path)
+    if geo and net is None:
+        raise ConfigError(
+            f"FCD {path} holds lon/lat, not metres (written with --fcd-output.geo): give the "
+            "net to convert them through its projection (net=..., bridge analyse --net)"
+        )
+    return path, kind, geo
+
+
+def _tidy(df: pd.DataFrame, geo: bool, net, path: Path) -> pd.DataFrame:
+    """Rows as :func:`read_fcd` returns them: geo converted, str ids and types."""
+    if geo:
+        df = lonlat_to_net(df, net, path)
+    df = df.assign(id=df["id"].astype(str), type=df["type"].fillna("").astype(str))
+    return df.loc[:, list(FCD_COLUMNS)].reset_index(drop=True)
+
+
+def iter_fcd(path, net=None, rows: int = BLOCK_ROWS):
+    """Floating-car data in blocks of whole time steps, streamed (memory: one block).
+
+    Args:
+        path, net: as for :func:`read_fcd`.
+        rows: rows per batch of a tabular file (an XML file is read in chunks of
+            :data:`XML_CHUNK` characters); a block holds the batch's whole time steps
+            (a step cut by a batch's end goes on in the next block).
+
+    Yields:
+        DataFrames as :func:`read_fcd` returns them (positions as written), in file
+        order; every time step in exactly one block, blocks in time order.
+
+    Raises:
+        ConfigError: as :func:`read_fcd`; an FCD not in time order (SUMO writes it so).
+    """
+    path, kind, geo = _fcd_source(path, net)
+    try:
+        raw = _xml_blocks(path) if kind == "xml" else _tabular_blocks(path, kind, rows)
+        carry, last = None, -np.inf
+        for df in raw:
+            if carry is not None:
+                df = pd.concat([carry, df], ignore_index=True)
+            t = df["time"].to_numpy()
+            if len(t) == 0:
+                continue
+            if t[0] < last or bool(np.any(t[1:] < t[:-1])):
+                raise ConfigError(f"FCD {path} is not in time order: sort its rows by time")
+            k = int(np.searchsorted(t, t[-1], "left"))  # the last step may go on
+            carry, last = df.iloc[k:], float(t[-1])
+            if k:
+                yield _tidy(df.iloc[:k], geo, net, path)
+        if carry is not None and len(carry):
+            yield _tidy(carry, geo, net, path)
+    except ConfigError:
+        raise
+    except Exception as e:  # pyarrow, pandas, gzip and parse errors alike
+        raise ConfigError(f"cannot read FCD {path}: {type(e).__name__}: {e}") from None
 
 
 def read_fcd(path, lengths=None, net=None) -> pd.DataFrame:
@@ -274,33 +374,19 @@ def read_fcd(path, lengths=None, net=None) -> pd.DataFrame:
     Returns:
         DataFrame ``time, id, type, x, y, angle, speed`` (float64 numbers, str ids),
         rows in file order (time-major). angle: navigational degrees (0 = +y, clockwise).
+        (:func:`iter_fcd` streams the same rows in blocks.)
 
     Raises:
         ConfigError: missing or unreadable file, unknown format, a type without length.
     """
-    path = Path(path)
-    if path.is_dir():
-        path = find_fcd(path)
-    if not path.is_file():
-        raise ConfigError(f"no FCD file {path}")
-    kind = _fcd_format(path)
-    geo = kind == "xml" and _is_geo(path)
-    if geo and net is None:
-        raise ConfigError(
-            f"FCD {path} holds lon/lat, not metres (written with --fcd-output.geo): give the "
-            "net to convert them through its projection (net=..., bridge analyse --net)"
-        )
+    path, kind, geo = _fcd_source(path, net)
     try:
         df = _read_fcd_xml(path) if kind == "xml" else _read_fcd_tabular(path, kind)
     except ConfigError:
         raise
     except Exception as e:  # pyarrow, pandas, gzip and parse errors alike
         raise ConfigError(f"cannot read FCD {path}: {type(e).__name__}: {e}") from None
-    if geo:
-        df = lonlat_to_net(df, net, path)
-    df["id"] = df["id"].astype(str)
-    df["type"] = df["type"].fillna("").astype(str)
-    df = df.loc[:, list(FCD_COLUMNS)].reset_index(drop=True)
+    df = _tidy(df, geo, net, path)
     if lengths is not None:
         df = fcd_centres(df, _length_table(lengths))
     return df
@@ -319,26 +405,48 @@ def find_fcd(directory: Path) -> Path:
     raise ConfigError(f"no fcd.parquet, fcd.xml(.gz) or fcd.csv in {directory}")
 
 
+def scan_vtypes(files) -> tuple[dict[str, tuple[float, float]], set[str], set[str]]:
+    """``(type -> (length, width) m, person types, learner types)`` of SUMO route or
+    additional files (streamed, ``.gz`` too).
+
+    A vType without ``length`` or ``width`` gets SUMO's default of its vClass
+    (:data:`VCLASS_SIZES`; no vClass: passenger); persons: vClass ``pedestrian``;
+    learners: a ``bridge.*`` parameter (:data:`bridge.sim.settings.PREFIX`).
+
+    Raises:
+        ConfigError: a file is missing or malformed.
+    """
+    sizes, persons, learners = {}, set(), set()
+    for f in files:
+        try:
+            with (gzip.open if str(f).endswith(".gz") else open)(f, "rb") as fh:
+                for _, el in ET.iterparse(fh, events=("end",)):
+                    if el.tag != "vType":
+                        continue
+                    vclass = el.get("vClass", "passenger")
+                    base = VCLASS_SIZES.get(vclass, VCLASS_SIZES["passenger"])
+                    name = el.get("id")
+                    sizes[name] = (
+                        float(el.get("length", base[0])),
+                        float(el.get("width", base[1])),
+                    )
+                    if vclass == "pedestrian":
+                        persons.add(name)
+                    if any(p.get("key", "").startswith(PREFIX) for p in el.iter("param")):
+                        learners.add(name)
+                    el.clear()
+        except (OSError, ET.ParseError, ValueError) as e:
+            raise ConfigError(f"cannot read vTypes from {f}: {e}") from None
+    return sizes, persons, learners
+
+
 def vtype_sizes(path) -> dict[str, tuple[float, float]]:
     """``vType id -> (length, width)`` (m) from a SUMO route or additional file (streamed).
 
     A vType without ``length`` or ``width`` gets SUMO's default of its vClass
     (:data:`VCLASS_SIZES`; no vClass: passenger).
     """
-    path = Path(path)
-    out: dict[str, tuple[float, float]] = {}
-    try:
-        for _, el in ET.iterparse(path, events=("end",)):
-            if el.tag == "vType":
-                base = VCLASS_SIZES.get(el.get("vClass", "passenger"), VCLASS_SIZES["passenger"])
-                out[el.get("id")] = (
-                    float(el.get("length", base[0])),
-                    float(el.get("width", base[1])),
-                )
-            el.clear()
-    except (OSError, ET.ParseError, ValueError) as e:
-        raise ConfigError(f"cannot read vTypes from {path}: {e}") from None
-    return out
+    return scan_vtypes([path])[0]
 
 
 def vtype_lengths(path) -> dict[str, float]:
@@ -347,29 +455,6 @@ def vtype_lengths(path) -> dict[str, float]:
         **{k: v[0] for k, v in BUILTIN_TYPES.items()},
         **{k: v[0] for k, v in vtype_sizes(path).items()},
     }
-
-
-def person_types(vtype_files=()) -> set[str]:
-    """The types whose bodies are persons: SUMO's ``DEFAULT_PEDTYPE`` and every vType of
-    vClass ``pedestrian`` in the files."""
-    out = {"DEFAULT_PEDTYPE"}
-    for f in vtype_files:
-        try:
-            for _, el in ET.iterparse(f, events=("end",)):
-                if el.tag == "vType" and el.get("vClass") == "pedestrian":
-                    out.add(el.get("id"))
-                el.clear()
-        except (OSError, ET.ParseError) as e:
-            raise ConfigError(f"cannot read vTypes from {f}: {e}") from None
-    return out
-
-
-def type_sizes(vtype_files=()) -> dict[str, tuple[float, float]]:
-    """``type -> (length, width)`` (m): SUMO's built-in types and the vTypes of the files."""
-    sizes = dict(BUILTIN_TYPES)
-    for f in vtype_files:
-        sizes.update(vtype_sizes(f))
-    return sizes
 
 
 def _length_table(lengths):

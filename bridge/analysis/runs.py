@@ -40,6 +40,7 @@ from bridge.analysis.fcd import (
     read_summary,
 )
 from bridge.analysis.rules import rule_test
+from bridge.core import libm
 from bridge.core.errors import ConfigError
 from bridge.core.units import angle_to_heading
 from bridge.model.metrics import TAU_WINDOW, fit_decay
@@ -381,29 +382,17 @@ def analyse(
     last = int(states["frame"].max()) if len(states) else 0
     enc = encounters(ps, 0, last)
     col = collisions(ps)
-    car_steps = len(states)
-    per_k = 1000.0 / car_steps if car_steps else math.nan
     if close is None:
         close = float(states["length"].max()) if len(states) else DEFAULT_LENGTH
-    near = enc[(enc["min_distance"] < close) & enc["complete"]]
-    sides = passing_sides(near)["side"]
-    decided = sides[sides != "none"]
-    m = {
-        "frames": last + 1 if len(states) else 0,
-        "cars": int(states["id"].nunique()),
-        "car_frames": car_steps,
-        "collision_events": len(col),
-        "overlap_pair_steps": int(ps["overlap"].sum()),
-        "collision_events_per_1000": len(col) * per_k,
-        "overlap_pair_steps_per_1000": int(ps["overlap"].sum()) * per_k,
-        "encounters": len(enc),
-        "close_encounters": len(near),
-        "min_centre_distance": float(enc["min_distance"].min()) if len(enc) else math.inf,
-        "median_close_distance": float(near["min_distance"].median()) if len(near) else math.nan,
-        "share_left": float((decided == "left").mean()) if len(decided) else math.nan,
-        "share_same_rule": float(near["same_rule"].mean()) if len(near) else math.nan,
-        **rule_test(passes(enc)).metrics(),
-    }
+    m = pair_metrics(
+        enc,
+        col,
+        overlap_steps=int(ps["overlap"].sum()),
+        car_frames=len(states),
+        cars=int(states["id"].nunique()),
+        frames=last + 1 if len(states) else 0,
+        close=close,
+    )
     arr = None
     if trace is not None:
         arr = arrivals(trace)
@@ -412,6 +401,51 @@ def analyse(
         m["share_arrived"] = arr["id"].nunique() / ids if ids else 0.0
         m["mean_trip_time"] = float(arr["trip_time"].mean()) if len(arr) else math.nan
     return Analysis(states, ps, col, enc, arr, m)
+
+
+def pair_metrics(
+    enc: pd.DataFrame,
+    col: pd.DataFrame,
+    overlap_steps: int,
+    car_frames: int,
+    cars: int,
+    frames: int,
+    close: float,
+    of=None,
+) -> dict:
+    """The metrics of a run's encounters and collisions (:data:`METRIC_LABELS`).
+
+    Args:
+        enc, col: from :func:`bridge.analysis.encounters.encounters` and ``collisions``.
+        overlap_steps: pair-frames with overlapping rectangles.
+        car_frames, cars, frames: rows, bodies and frames analysed.
+        close: closest approach below which an encounter is close.
+        of: None (every car's passes count) or the ids whose passes count (the sides
+            and the traffic-rule test of the learners only, not of their partners).
+    """
+    per_k = 1000.0 / car_frames if car_frames else math.nan
+    near = enc[(enc["min_distance"] < close) & enc["complete"]]
+    sides = passing_sides(near)
+    rule = passes(enc)
+    if of is not None:
+        sides, rule = sides[sides["car"].isin(of)], rule[rule["car"].isin(of)]
+    decided = sides["side"][sides["side"] != "none"]
+    return {
+        "frames": frames,
+        "cars": cars,
+        "car_frames": car_frames,
+        "collision_events": len(col),
+        "overlap_pair_steps": overlap_steps,
+        "collision_events_per_1000": len(col) * per_k,
+        "overlap_pair_steps_per_1000": overlap_steps * per_k,
+        "encounters": len(enc),
+        "close_encounters": len(near),
+        "min_centre_distance": float(enc["min_distance"].min()) if len(enc) else math.inf,
+        "median_close_distance": float(near["min_distance"].median()) if len(near) else math.nan,
+        "share_left": float((decided == "left").mean()) if len(decided) else math.nan,
+        "share_same_rule": float(near["same_rule"].mean()) if len(near) else math.nan,
+        **rule_test(rule).metrics(),
+    }
 
 
 METRIC_LABELS = {
@@ -427,6 +461,8 @@ METRIC_LABELS = {
     "collision_events_per_1000": ("collision events / 1000 car-frames", "{:.3f}"),
     "overlap_pair_steps": ("overlap pair-frames", "{:d}"),
     "overlap_pair_steps_per_1000": ("overlap pair-frames / 1000 car-frames", "{:.3f}"),
+    "pairs": ("pairs analysed (--pairs)", "{}"),
+    "learners": ("learners in the FCD", "{:d}"),
     "fcd_vehicles": ("vehicles in the FCD", "{:d}"),
     "fcd_persons": ("persons in the FCD", "{:d}"),
     "vehicle_vehicle_collision_events": ("collision events vehicle-vehicle", "{:d}"),
@@ -494,7 +530,7 @@ def circulation(states: pd.DataFrame, point, t0=None, t1=None) -> pd.DataFrame:
         s = s[s["time"] <= t1]
     s = s.sort_values(["id", "time"], kind="stable")
     d = s[["x", "y"]].to_numpy(np.float64) - np.asarray(point, dtype=np.float64)
-    ang = np.arctan2(d[:, 1], d[:, 0])
+    ang = libm.atan2(d[:, 1], d[:, 0])
     ids = s["id"].to_numpy()
     step = np.diff(ang, prepend=ang[:1])
     step = (step + np.pi) % (2 * np.pi) - np.pi  # unwrap per step

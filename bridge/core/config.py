@@ -188,6 +188,9 @@ class OutputConfig:
         trace_every: keep every K-th step in ``trace.parquet`` and ``fcd.parquet``.
         flush_every: steps buffered before a batch is flushed to disk.
         quiet: no progress bar and no summary table.
+        fcd_radius: SUMO runs: ``fcd.parquet`` holds the learners and every body within
+            this many metres of one (SUMO's ``--device.fcd.radius``); None: every body of
+            the scenario, as SUMO's own ``--fcd-output`` (which equips them all).
     """
 
     out: str | None = None
@@ -196,6 +199,7 @@ class OutputConfig:
     trace_every: int = 1
     flush_every: int = 200
     quiet: bool = False
+    fcd_radius: float | None = 100.0
 
     def __post_init__(self) -> None:
         for name in ("checkpoint_every", "keep_checkpoints"):
@@ -206,6 +210,9 @@ class OutputConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {v!r}")
+        r = self.fcd_radius
+        if r is not None and not (isinstance(r, int | float) and math.isfinite(r) and r >= 0):
+            raise ConfigError(f"fcd_radius must be a number of metres >= 0 or None, got {r!r}")
 
 
 @dataclass(frozen=True)

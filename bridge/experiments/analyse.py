@@ -18,21 +18,16 @@ import numpy as np
 import pandas as pd
 
 from bridge.analysis import figures as F
+from bridge.analysis.bodies import fcd_bodies
 from bridge.analysis.encounters import passing_sides
-from bridge.analysis.fcd import (
-    DEFAULT_LENGTH,
-    DEFAULT_WIDTH,
-    fcd_centres,
-    person_types,
-    read_fcd,
-    type_sizes,
-)
-from bridge.analysis.runs import Analysis, analyse, metrics_table, read_run, states_from_fcd
+from bridge.analysis.runs import STATE_COLUMNS, Analysis, analyse, metrics_table, read_run
+from bridge.analysis.stream import PAIRS, SUMO_PAIRS_NOTE, analyse_fcd, fcd_rows
 from bridge.core.errors import ConfigError
 from bridge.experiments.options import AnalyseOptions
 from bridge.experiments.presets import outcome
 from bridge.model.metrics import TAU_WINDOW, fit_decay
 from bridge.sim.recording import write_json
+from bridge.sumo.files import read_sumocfg
 
 
 @dataclass(frozen=True)
@@ -40,14 +35,16 @@ class Subject:
     """What is analysed.
 
     Attributes:
-        states: the states table (:data:`bridge.analysis.runs.STATE_COLUMNS`).
+        states: the states table (:data:`bridge.analysis.runs.STATE_COLUMNS`): a run's,
+            or for an FCD file the rows its figures draw.
         trace: a run's trace, None for an FCD file.
         loss: a run's mean loss ``[T, 4]``, None for an FCD file.
         out: the folder the outputs go to.
         unit, time_unit: the lengths' and times' units, for the figures.
         label: the path, for titles.
         summary: a run's ``summary.json`` (empty for an FCD file).
-        persons: SUMO FCD with the sizes of its vTypes: ``id -> is a person``; else None.
+        car_length: the reference car (close encounters are closer than it).
+        t_range: ``(first, last)`` time of the record.
     """
 
     states: pd.DataFrame
@@ -58,15 +55,19 @@ class Subject:
     time_unit: str
     label: str
     summary: dict
-    persons: pd.Series | None = None
+    car_length: float
+    t_range: tuple[float, float]
 
 
 def analyse_command(o: AnalyseOptions) -> int:
     """Print the metrics of a run folder or an FCD file and write its figures and tables."""
-    s = read_subject(o)
-    if s.states.empty:
-        raise ConfigError(f"{o.path} holds no vehicle positions")
-    an = analyse(s.states, s.trace)
+    if o.path.is_dir():
+        s = read_run_subject(o)
+        an = analyse(s.states, s.trace)
+    elif o.path.is_file():
+        s, an = analyse_fcd_file(o)
+    else:
+        raise ConfigError(f"no run folder or FCD file {o.path}")
     m = metrics(s, an)
     s.out.mkdir(parents=True, exist_ok=True)
     written = draw(s, an, o)
@@ -85,68 +86,91 @@ def analyse_command(o: AnalyseOptions) -> int:
     return 0
 
 
-def read_subject(o: AnalyseOptions) -> Subject:
-    """A run folder or an FCD file as a :class:`Subject`; ConfigError for neither."""
-    if o.path.is_dir():
-        run = read_run(o.path)
-        return Subject(
-            run.states(),
-            run.trace,
-            run.mean_loss,
-            o.out or o.path / "analysis",
-            "model units",
-            "steps",
-            str(o.path),
-            run.summary,
+def read_run_subject(o: AnalyseOptions) -> Subject:
+    """A run folder as a :class:`Subject`."""
+    run = read_run(o.path)
+    states = run.states()
+    if states.empty:
+        raise ConfigError(f"{o.path} holds no vehicle positions")
+    return Subject(
+        states,
+        run.trace,
+        run.mean_loss,
+        o.out or o.path / "analysis",
+        "model units",
+        "steps",
+        str(o.path),
+        run.summary,
+        float(states["length"].max()),
+        tuple(states["time"].agg(["min", "max"])),
+    )
+
+
+def fcd_of(o: AnalyseOptions) -> tuple[Path, Path | None]:
+    """``(FCD file, sumocfg or None)``: the path and ``--sumocfg``, or for a ``.sumocfg``
+    named as the path, the FCD its ``fcd-output`` writes."""
+    cfg = o.sumocfg
+    if not o.path.name.endswith(".sumocfg"):
+        return o.path, Path(cfg) if cfg else None
+    written = read_sumocfg(o.path).values.get("fcd-output")
+    if not written:
+        raise ConfigError(f"{o.path} writes no fcd-output: name the FCD file and --sumocfg CFG")
+    return o.path.parent / written, o.path
+
+
+def analyse_fcd_file(o: AnalyseOptions) -> tuple[Subject, Analysis]:
+    """An FCD file, streamed (:func:`bridge.analysis.stream.analyse_fcd`), with its sizes
+    (:func:`bridge.analysis.bodies.fcd_bodies`) and the rows its figures draw."""
+    pairs = o.pairs
+    if pairs not in PAIRS:
+        raise ConfigError(f"--pairs {pairs}: expected one of {', '.join(PAIRS)}")
+    path, cfg = fcd_of(o)
+    if not path.is_file():
+        raise ConfigError(f"no FCD file {path}")
+    bodies = fcd_bodies(path, cfg, o.vtypes, o.car_length, o.car_width)
+    fa = analyse_fcd(path, bodies, pairs, o.net)
+    if not fa.ids:
+        raise ConfigError(f"{o.path} holds no vehicle positions")
+    if pairs == "all":
+        print(SUMO_PAIRS_NOTE)
+    elif not fa.metrics["learners"]:
+        print(
+            f"note: no learner in {path} (learner types: "
+            f"{', '.join(sorted(bodies.learners or ())) or 'none known'}): collisions, "
+            "encounters and the rule test count only pairs with a learner; --pairs all "
+            "pairs SUMO's own bodies"
         )
-    if o.path.is_file():
-        return read_fcd_subject(o)
-    raise ConfigError(f"no run folder or FCD file {o.path}")
+    enc = fa.encounters
+    ids = set(picked(enc, o.encounters)[["a", "b"]].to_numpy().ravel())
+    small = len(fa.ids) <= 5
+
+    def keep(st):
+        k = st["id"].isin(ids).to_numpy() | small
+        if o.animate:  # the analysed bodies at every stride-th frame
+            k |= st["learner"].to_numpy() & (st["frame"].to_numpy() % o.stride == 0)
+        return k
+
+    states = fcd_rows(path, bodies, keep, o.net) if ids or small or o.animate else None
+    if states is None or states.empty:
+        states = pd.DataFrame(columns=list(STATE_COLUMNS)).astype({"id": str})
+    out = o.out or path.parent / f"{path.name.split('.')[0]}-analysis"
+    unit, label = bodies.unit, str(path)
+    s = Subject(states, None, None, out, unit, "FCD time", label, {}, bodies.car_length, fa.t_range)
+    return s, Analysis(states, pd.DataFrame(), fa.collisions, enc, None, fa.metrics)
 
 
-def read_fcd_subject(o: AnalyseOptions) -> Subject:
-    """An FCD file: SUMO's own FCD (every type a built-in one or one of ``--vtypes``) in
-    metres with each type's size, any other with ``--car-length`` x ``--car-width``."""
-    raw = read_fcd(o.path, net=o.net)
-    sizes = None  # SUMO FCD: (type -> length, type -> width) in m
-    if o.car_length is None and o.car_width is None:
-        table = type_sizes(o.vtypes)
-        unknown = sorted(set(raw["type"]) - set(table))
-        if not unknown and len(raw):
-            types = set(raw["type"])
-            sizes = ({t: table[t][0] for t in types}, {t: table[t][1] for t in types})
-        elif o.vtypes:
-            files = ",".join(map(str, o.vtypes))
-            raise ConfigError(
-                f"FCD {o.path}: no vType for type(s) {', '.join(unknown)} in --vtypes {files}"
-            )
-    persons = None
-    if sizes is not None:
-        length, width = sizes
-        unit = "m (SUMO FCD, sizes of the vTypes)"
-        persons = raw.drop_duplicates("id").set_index("id")["type"].isin(person_types(o.vtypes))
-    else:
-        length = o.car_length if o.car_length is not None else DEFAULT_LENGTH
-        width = o.car_width if o.car_width is not None else DEFAULT_WIDTH
-        unit = "FCD units"
-    states = states_from_fcd(fcd_centres(raw, length), length, width)
-    out = o.out or o.path.parent / f"{o.path.name.split('.')[0]}-analysis"
-    return Subject(states, None, None, out, unit, "FCD time", str(o.path), {}, persons)
+def picked(enc: pd.DataFrame, count: int) -> pd.DataFrame:
+    """The encounters the figure draws: the closest complete ones (else the closest)."""
+    pick = enc[enc["complete"]].sort_values("min_distance")
+    return (pick if len(pick) else enc.sort_values("min_distance")).head(count)
 
 
 def metrics(s: Subject, an: Analysis) -> dict:
-    """The analysis' metrics, with the collision events by kind of an FCD's bodies, the
-    contacts with SUMO's traffic a SUMO run counted, and the loss fit of a run."""
+    """The analysis' metrics, with the contacts with SUMO's traffic a SUMO run counted,
+    and the loss fit of a run."""
     m = dict(an.metrics)
-    if s.persons is not None:
-        kind = s.persons
-        m["fcd_vehicles"], m["fcd_persons"] = int((~kind).sum()), int(kind.sum())
-        col = an.collisions
-        n_person = col["a"].map(kind).astype(int) + col["b"].map(kind).astype(int)
-        for k, name in enumerate(("vehicle_vehicle", "vehicle_person", "person_person")):
-            m[f"{name}_collision_events"] = int((n_person == k).sum())
     if s.summary.get("backend") == "sumo":
-        # learner-SUMO contacts by kind, as the run counted them every step (the FCD
+        # learner-SUMO contacts by kind, as the run counted them every step (the trace
         # analysis above pairs the learners among themselves)
         sm = s.summary.get("metrics", {})
         for key in ("vehicle_collision_events", "person_collision_events"):
@@ -171,9 +195,7 @@ def draw(s: Subject, an: Analysis, o: AnalyseOptions) -> list[Path]:
     if s.loss is not None and len(s.loss) >= 10:
         written.append(F.loss_figure(s.loss, s.out / "loss.png", title=f"Mean loss of {s.label}"))
     enc = an.encounters
-    pick = enc[enc["complete"]].sort_values("min_distance")
-    if pick.empty:
-        pick = enc.sort_values("min_distance")
+    pick = picked(enc, len(enc))
     written.append(
         F.encounter_figure(
             s.states,
@@ -184,7 +206,7 @@ def draw(s: Subject, an: Analysis, o: AnalyseOptions) -> list[Path]:
             title=f"Closest encounters of {s.label}",
         )
     )
-    if s.states["id"].nunique() <= 5:
+    if 0 < s.states["id"].nunique() <= 5:
         title = f"All trajectories of {s.label}"
         if len(pick):
             title += f"\n(boxes at the closest approach, t = {pick['t_closest'].iloc[0]:g})"
@@ -192,13 +214,13 @@ def draw(s: Subject, an: Analysis, o: AnalyseOptions) -> list[Path]:
         written.append(
             F.scenario_figure(s.states, s.out / "trajectories.png", title, unit=s.unit, mark=mark)
         )
-    close = enc[enc["min_distance"] < float(s.states["length"].max())]
+    close = enc[enc["min_distance"] < s.car_length]
     written.append(
         F.sides_figure(
             passing_sides(close),
             s.out / "sides.png",
             time_unit=s.time_unit,
-            t_range=s.states["time"].agg(["min", "max"]),
+            t_range=s.t_range,
             title=f"Passing sides of close encounters, {s.label}",
         )
     )

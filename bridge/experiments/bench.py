@@ -37,9 +37,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import torch
 
-from bridge.core import jit
+from bridge.core import jit, libm
 from bridge.core.config import VERSION, ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
 from bridge.experiments.options import BenchOptions
@@ -416,7 +418,12 @@ def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
         "|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        if "peak_mb" in r:
+        if "wall_s" in r and "peak_mb" in r:  # (n: rows)
+            lines.append(
+                f"| {r['case']} | {r['n']} rows | {r['wall_s']:.1f} s wall | "
+                f"{r['peak_mb']:.0f} MB peak | | |"
+            )
+        elif "peak_mb" in r:
             lines.append(f"| {r['case']} | {r['n']} | {r['peak_mb']:.0f} MB | | | |")
         elif "wall_s" in r:
             lines.append(f"| {r['case']} | {r['n']} | {r['wall_s']:.2f} s wall | | | |")
@@ -433,8 +440,9 @@ def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
-    """Run every case for each N; print and (optionally) write JSON."""
+def run_bench(ns: list[int], quick: bool, out: Path | None, fcd: list[int] = ()) -> str:
+    """Run every case for each N (and :func:`fcd_rows` for ``fcd``); print and
+    (optionally) write JSON."""
     rows = []
     for n in ns:
         if quick:
@@ -446,6 +454,7 @@ def run_bench(ns: list[int], quick: bool, out: Path | None) -> str:
             rows += target_rows(n, repeats)
     if 50 in ns:
         rows += first_run_rows()
+    rows += fcd_rows(list(fcd))
     rat = ratios(rows)
     meta = {
         "version": VERSION,
@@ -473,7 +482,76 @@ def _cpus() -> int:
     return len(os.sched_getaffinity(0))
 
 
+#: the synthetic city's vTypes: a learning type (its bridge.* param marks it) and a car
+CITY_VTYPES = (
+    '<additional>\n  <vType id="learner" length="5.2" width="2.8" maxSpeed="3">\n'
+    '    <param key="bridge.eta" value="0.5"/>\n  </vType>\n'
+    '  <vType id="car" vClass="passenger"/>\n</additional>\n'
+)
+CITY_BODIES = 2000  # 20 learners, 990 cars, 990 pedestrians (DEFAULT_PEDTYPE)
+#: SUMO's tabular FCD columns (bridge/sumo/SUMO.md), as the city's file holds them
+CITY_SCHEMA = pa.schema(
+    [("timestep_time", pa.float64()), ("vehicle_id", pa.string()), ("vehicle_type", pa.string())]
+    + [(f"vehicle_{c}", pa.float64()) for c in ("x", "y", "angle", "speed")]
+)
+
+
+def city_fcd(path: Path, rows: int, seed: int = 0) -> None:
+    """A synthetic city's FCD in SUMO's Parquet layout: :data:`CITY_BODIES` bodies on a
+    1 km torus for ``rows / CITY_BODIES`` steps of 1 s, each turning by a few degrees a
+    step (cars 10 m/s, learners 3, pedestrians 1.3), written in batches of 250 steps."""
+    rng = np.random.default_rng(seed)
+    n, side = CITY_BODIES, 1000.0
+    kind = np.repeat([0, 1, 2], [20, (n - 20) // 2, n - 20 - (n - 20) // 2])
+    types = np.array(["learner", "car", "DEFAULT_PEDTYPE"], dtype=object)[kind]
+    ids = np.array([f"{'lvp'[k]}{i}" for i, k in enumerate(kind)], dtype=object)
+    speed = np.array([3.0, 10.0, 1.3])[kind]
+    pos, angle = rng.uniform(0.0, side, (n, 2)), rng.uniform(0.0, 360.0, n)
+    steps = rows // n
+    with pq.ParquetWriter(path, CITY_SCHEMA) as w:
+        for first in range(0, steps, 250):
+            cols: dict[str, list] = {k: [] for k in CITY_SCHEMA.names}
+            for k in range(first, min(steps, first + 250)):
+                angle = (angle + rng.normal(0.0, 5.0, n)) % 360.0
+                s, c = libm.sin_cos(np.deg2rad(angle))
+                pos = (pos + speed[:, None] * np.column_stack((s, c))) % side
+                for name, v in zip(
+                    CITY_SCHEMA.names,
+                    (np.full(n, float(k)), ids, types, pos[:, 0], pos[:, 1], angle, speed),
+                    strict=True,
+                ):
+                    cols[name].append(v)
+            w.write_table(pa.table({k: np.concatenate(v) for k, v in cols.items()}, CITY_SCHEMA))
+
+
+def fcd_rows(counts: list[int]) -> list[dict]:
+    """``bridge analyse`` of :func:`city_fcd` files of ``counts`` rows, each in a fresh
+    process: wall time and that process's peak resident memory."""
+    code = (
+        "import resource, sys; from bridge.cli import main; "
+        "code = main(['analyse', sys.argv[1], '--vtypes', sys.argv[2], '--out', sys.argv[3]]); "
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e6); "
+        "sys.exit(code)"
+    )
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        vtypes = Path(tmp) / "city.add.xml"
+        vtypes.write_text(CITY_VTYPES)
+        for count in counts:
+            fcd = Path(tmp) / f"city-{count}.parquet"
+            city_fcd(fcd, count)
+            t = time.perf_counter()
+            argv = [sys.executable, "-c", code, str(fcd), str(vtypes), f"{tmp}/a{count}"]
+            done = subprocess.run(argv, check=True, capture_output=True, text=True)
+            wall = time.perf_counter() - t
+            peak = float(done.stdout.strip().splitlines()[-1])
+            name = f"analyse a synthetic city FCD ({CITY_BODIES} bodies, Parquet)"
+            rows.append({"case": name, "n": count, "wall_s": wall, "peak_mb": peak})
+            fcd.unlink()
+    return rows
+
+
 def bench_command(o: BenchOptions) -> int:
     """``bridge bench``: every case for each N, the table printed (and ``--json``)."""
-    print(run_bench(list(o.ns), o.quick, o.json))
+    print(run_bench(list(o.ns), o.quick, o.json, list(o.fcd_rows)))
     return 0

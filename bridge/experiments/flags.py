@@ -12,6 +12,7 @@ frozen dataclasses (:mod:`bridge.experiments.options`), built once from the pars
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -21,7 +22,6 @@ from functools import cache
 from bridge.core import variants
 from bridge.core.config import ModelConfig, OutputConfig, WorldConfig
 from bridge.core.errors import ConfigError
-from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH
 from bridge.experiments import catalogue
 from bridge.experiments import options as O
 from bridge.policies import registry
@@ -360,8 +360,31 @@ def run_arguments(r: argparse.ArgumentParser) -> None:
         help="watch it live: the same run through TraCI in sumo-gui (needs a display), "
         "each learner's destination drawn as a disk in its colour",
     )
+    r.add_argument(
+        "--fcd-radius",
+        type=fcd_radius,
+        default=OutputConfig.fcd_radius,
+        metavar="M|all",
+        help="fcd.parquet holds the learners and every body within M metres of one "
+        f"(default {OutputConfig.fcd_radius:g}; SUMO's --device.fcd.radius, no FCD device on "
+        "SUMO's own vehicles, so their tripinfo stays theirs); all: every body of the "
+        "scenario, each equipped, as SUMO's own --fcd-output",
+    )
     add_output_flags(r, scenario=True)
     r.set_defaults(sumo_args=[])
+
+
+def fcd_radius(text: str) -> float | None:
+    """``--fcd-radius``: metres >= 0, or ``all`` (None)."""
+    if text == "all":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is neither metres nor all") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: metres must be >= 0")
+    return value
 
 
 def sweep_arguments(p: argparse.ArgumentParser) -> None:
@@ -408,10 +431,21 @@ def bench_arguments(b: argparse.ArgumentParser) -> None:
     b.add_argument("--n", default="50,1000,10000,100000", help="comma-separated particle counts")
     b.add_argument("--quick", action="store_true", help="fewer repeats")
     b.add_argument("--json", default=None, metavar="FILE", help="also write the results here")
+    b.add_argument(
+        "--fcd-rows",
+        default=None,
+        metavar="K[,K]",
+        help="also (only, without --n) time `bridge analyse` on a synthetic city FCD of K rows "
+        "(2000 bodies: 20 learners, cars, pedestrians; Parquet): wall time and peak memory",
+    )
 
 
 def analyse_arguments(an: argparse.ArgumentParser) -> None:
-    an.add_argument("path", metavar="RUN_DIR_OR_FCD", help="run folder or FCD .xml/.csv/.parquet")
+    an.add_argument(
+        "path",
+        metavar="RUN_DIR_OR_FCD",
+        help="run folder, FCD .xml/.csv/.parquet, or a .sumocfg (the FCD its fcd-output writes)",
+    )
     an.add_argument(
         "--out",
         default=None,
@@ -421,11 +455,27 @@ def analyse_arguments(an: argparse.ArgumentParser) -> None:
     an.add_argument("--encounters", type=positive_int, default=4, help="encounters to draw")
     an.add_argument("--animate", action="store_true", help="also write animation.gif")
     an.add_argument("--stride", type=positive_int, default=10, help="animation frame stride")
+    an.add_argument(
+        "--pairs",
+        choices=("learners", "all"),
+        default="learners",
+        help="pairs in collisions, encounters and the rule test: those with a learner in them "
+        "(default), or all: SUMO's own bodies among themselves too (SUMO lets vehicles on "
+        "overlapping junction lanes and pedestrians sharing a sidewalk stripe overlap: not "
+        "collisions in SUMO's sense)",
+    )
     g = an.add_argument_group(
         "geometry of an FCD file",
-        "SUMO FCD whose types are all SUMO's built-in ones (DEFAULT_VEHTYPE, DEFAULT_PEDTYPE, "
-        "...) or vTypes of --vtypes is analysed in metres with each type's length and width; "
-        "any other FCD (the standalone world's) with --car-length x --car-width",
+        "an FCD file is analysed in metres with each type's vType length and width, from the "
+        "scenario of the run folder it sits in, --sumocfg, --vtypes and SUMO's built-in types "
+        "(a type none defines is an error); --car-length and --car-width give every body one "
+        "size instead (the FCD's units)",
+    )
+    g.add_argument(
+        "--sumocfg",
+        default=None,
+        metavar="CFG",
+        help="the scenario whose route and additional files hold the FCD's vTypes",
     )
     g.add_argument(
         "--vtypes",
@@ -443,13 +493,13 @@ def analyse_arguments(an: argparse.ArgumentParser) -> None:
         "--car-length",
         type=float,
         default=None,
-        help=f"every vehicle's length in the FCD's units (default {PAPER_CAR_LENGTH:g})",
+        help="every body's length in the FCD's units (with --car-width)",
     )
     g.add_argument(
         "--car-width",
         type=float,
         default=None,
-        help=f"every vehicle's width in the FCD's units (default {PAPER_CAR_WIDTH:g})",
+        help="every body's width in the FCD's units (with --car-length)",
     )
 
 

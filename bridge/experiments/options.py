@@ -40,6 +40,7 @@ def output_config(values: Mapping) -> OutputConfig:
         keep_checkpoints=values["keep_checkpoints"],
         trace_every=values["trace_every"],
         quiet=values["quiet"],
+        fcd_radius=values.get("fcd_radius", OutputConfig.fcd_radius),
     )
 
 
@@ -376,6 +377,7 @@ class BenchOptions:
     ns: tuple[int, ...]
     quick: bool
     json: Path | None
+    fcd_rows: tuple[int, ...] = ()
 
 
 def bench_options(values: Mapping, given: frozenset) -> BenchOptions:
@@ -386,7 +388,17 @@ def bench_options(values: Mapping, given: frozenset) -> BenchOptions:
         raise ConfigError(f"--n takes comma-separated integers, got {text!r}") from None
     if not ns or min(ns) < 2:
         raise ConfigError(f"--n needs particle counts >= 2, got {text!r}")
-    return BenchOptions(ns, values["quick"], Path(values["json"]) if values["json"] else None)
+    rows = values["fcd_rows"]
+    try:
+        fcd_rows = tuple(int(float(x)) for x in rows.split(",") if x.strip()) if rows else ()
+    except ValueError:
+        raise ConfigError(f"--fcd-rows takes comma-separated counts, got {rows!r}") from None
+    if fcd_rows and min(fcd_rows) < 2000:
+        raise ConfigError(f"--fcd-rows needs counts >= 2000 (one step of the city), got {rows!r}")
+    if fcd_rows and "n" not in given:
+        ns = ()
+    json = Path(values["json"]) if values["json"] else None
+    return BenchOptions(ns, values["quick"], json, fcd_rows)
 
 
 @dataclass(frozen=True)
@@ -398,7 +410,9 @@ class AnalyseOptions:
         out: the figure folder, or None (``<run>/analysis``; beside an FCD file,
             ``<name>-analysis``).
         vtypes: SUMO files with the FCD's vTypes.
-        car_length, car_width: every vehicle's size in the FCD's units, or None.
+        car_length, car_width: every body's size in the FCD's units, or None.
+        pairs: ``learners`` (pairs with a learner in them) or ``all``.
+        sumocfg: the scenario whose files hold the FCD's vTypes, or None.
     """
 
     path: Path
@@ -410,6 +424,8 @@ class AnalyseOptions:
     net: str | None
     car_length: float | None
     car_width: float | None
+    pairs: str = "learners"
+    sumocfg: Path | None = None
 
 
 def analyse_options(values: Mapping, given: frozenset) -> AnalyseOptions:
@@ -421,6 +437,8 @@ def analyse_options(values: Mapping, given: frozenset) -> AnalyseOptions:
         stride=values["stride"],
         vtypes=tuple(Path(f) for f in (values["vtypes"] or "").split(",") if f),
         net=values["net"],
+        pairs=values["pairs"],
+        sumocfg=Path(values["sumocfg"]) if values["sumocfg"] else None,
         car_length=values["car_length"],
         car_width=values["car_width"],
     )

@@ -25,7 +25,14 @@ from bridge.sim.coupling import Coupling
 from bridge.sim.layout import InitialPlacement
 from bridge.sim.presets import preset_run
 from bridge.sim.recording import FcdWriter, parquet_batches, write_parquet
-from bridge.sim.runner import RunResult, default_out, execute, prepare_out, summary_table
+from bridge.sim.runner import (
+    RunResult,
+    default_out,
+    execute,
+    losses_warning,
+    prepare_out,
+    summary_table,
+)
 from bridge.sim.standalone import kinematic_world, resume_kinematic
 from bridge.sumo.backend import SumoBackend, SumoError
 from bridge.sumo.scenario import SumoRun, load_scenario, resolve, scenario_departures
@@ -33,10 +40,15 @@ from bridge.sumo.scenario import SumoRun, load_scenario, resolve, scenario_depar
 
 def report(result: RunResult, quiet: bool) -> int:
     """The end of a run on screen (unless ``quiet``) and its exit status: 0 completed,
-    1 diverged or failed, 130 interrupted."""
+    1 diverged or failed, 130 interrupted. A run whose host took learners away (SUMO:
+    ``lost_learners`` > 0, :mod:`bridge.sumo.losses`) says so on stderr, even when quiet;
+    it is still completed (exit 0): its outputs are whole, and each loss is listed."""
     if not quiet:
         print(summary_table(result.summary))
         print(f"outputs in {result.out}")
+    warning = losses_warning(result.summary)
+    if warning:
+        print(f"bridge: warning: {warning}", file=sys.stderr)
     if result.status in ("error", "diverged"):
         print(
             f"bridge: error: {result.message} (outputs so far kept in {result.out})",
@@ -160,7 +172,7 @@ def kinematic_scenario(
 def scenario_extras(run: SumoRun, command: str) -> dict:
     """What ``summary.json`` records of a resolved scenario's preset, lambdas and warnings;
     each warning also said once on stderr."""
-    extra = {}
+    extra = {"seed_from": run.seed_from}
     if run.preset is not None:
         extra["preset"] = run.preset
     if run.lambdas is not None:
@@ -306,7 +318,7 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
                 evaluate=o.evaluate,
             )
         arr = resume["arrays"]
-        parked = resume["meta"].get("backend", {}).get("parked")
+        saved = resume["meta"].get("backend", {})
         backend.resume_at(
             resume["time"],
             arr["ids"],
@@ -314,7 +326,8 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
             arr["v"],
             arr["heading"],
             resume["pending"],
-            parked,
+            saved.get("parked"),
+            saved.get("learner_losses"),
         )
         return Coupling(
             backend,

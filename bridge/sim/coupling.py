@@ -141,6 +141,8 @@ class Coupling:
         self.routes: dict[str, list] = {}  # id -> [goals [k, 2], index, on_arrival]
         self._group_cache = None
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
+        # the host's record of learners it took away (SUMO: bridge.sumo.losses), if any
+        self._new_losses = getattr(backend, "new_losses", None)
         if state is None:
             self.rng_world, self.rng_net = make_streams(config.seed)
             self._pop = Population.empty(config.world.n, np_dtype)
@@ -149,6 +151,7 @@ class Coupling:
             self._admit(backend.read(), np.zeros((0, 2)))
             self._show_destinations()
             backend.commit()
+            self._tag_losses()
         else:
             self.rng_world, self.rng_net = state["rng_world"], state["rng_net"]
             self._pop, self.metrics = state["population"], state["metrics"]
@@ -262,6 +265,7 @@ class Coupling:
         self._admit(snap, r_next)
         self._show_destinations()
         self.backend.advance()
+        self._tag_losses()
         self.step_index += 1
         return record
 
@@ -284,6 +288,12 @@ class Coupling:
             self.backend.close()
 
     # -- pieces ---------------------------------------------------------------------
+
+    def _tag_losses(self) -> None:
+        """Each learner loss the host recorded in the step just taken gets its step."""
+        if self._new_losses is not None:
+            for event in self._new_losses():
+                event["step"] = self.step_index
 
     def _groups(self, ids: np.ndarray) -> tuple[list, np.ndarray | None]:
         """``([(policy, rows or None for all)], rows whose loss is scored or None for
@@ -641,6 +651,16 @@ class Coupling:
         if self._waiting:
             out["waiting_for_start"] = list(self._waiting)
         return out
+
+    def headcount(self) -> dict:
+        """Over how many learners the metrics are taken: ``learners`` (every one they saw,
+        each counted from its first step until it left), ``learners_at_end`` (those still
+        driving) and ``learner_steps``."""
+        return {
+            "learners": len(self.metrics.seen_ids),
+            "learners_at_end": int(np.count_nonzero(self._pop.alive)),
+            "learner_steps": self.metrics.particle_steps,
+        }
 
     # -- checkpoints ----------------------------------------------------------------
 

@@ -409,6 +409,57 @@ class FcdWriter(_Writer):
         }
 
 
+#: the kinds of learner loss a host reports (:mod:`bridge.sumo.losses`) -> what the
+#: printed summary calls the learners of each
+LOSS_KINDS = {
+    "collision": "SUMO teleported or removed after a collision",
+    "teleport": "SUMO teleported (waited longer than --time-to-teleport)",
+    "removed": "SUMO removed",
+    "vanished": "that vanished from SUMO (not restored)",
+    "refused": "SUMO never inserted (not restored)",
+}
+
+
+def loss_summary(events: list[dict]) -> dict:
+    """``lost_learners`` (distinct learners with an event), ``restored_learners`` (those of
+    them back in the host after their latest event) and the events, for ``summary.json``."""
+    latest = {e["id"]: e for e in events}
+    return {
+        "lost_learners": len(latest),
+        "restored_learners": sum(bool(e["restored"]) for e in latest.values()),
+        "learner_losses": list(events),
+    }
+
+
+def loss_lines(events, shown: int = 3) -> list[tuple[str, str]]:
+    """One ``(label, text)`` row per kind of event for the printed summary: how many
+    events and learners, how many of those are back, and the first ``shown`` learners'
+    first event (id, step, reason)."""
+    rows = []
+    for kind, label in LOSS_KINDS.items():
+        these = [e for e in events if e["kind"] == kind]
+        if not these:
+            continue
+        first, latest = {}, {}
+        for e in these:
+            first.setdefault(e["id"], e)
+            latest[e["id"]] = e
+        back = sum(bool(e["restored"]) for e in latest.values())
+        listed = "; ".join(
+            f"{e['id']} at step {e.get('step', '?')}: {e['reason']}"
+            for e in list(first.values())[:shown]
+        )
+        more = f"; ... ({len(first)} learners)" if len(first) > shown else ""
+        n = len(first)
+        rows.append(
+            (
+                f"learners {label}",
+                f"{n} ({len(these)} times, {back} back): {listed}{more}",
+            )
+        )
+    return rows
+
+
 def save_checkpoint(path: Path, arrays: dict, meta: dict) -> None:
     """``checkpoint-<step>.npz``: arrays plus a JSON ``meta`` entry, written atomically."""
     tmp = path.with_name(path.name + ".tmp.npz")

@@ -21,9 +21,10 @@ from bridge.core import jit as aot
 from bridge.core.config import VERSION, RunConfig
 from bridge.core.errors import BackendError, ConfigError, ModelDiverged
 from bridge.model import contacts, kernels
+from bridge.model.metrics import TAU_WINDOW
 from bridge.model.network import trainable_parameters
 from bridge.sim.coupling import Coupling
-from bridge.sim.recording import LossWriter, TraceWriter, write_json
+from bridge.sim.recording import LossWriter, TraceWriter, loss_lines, write_json
 
 #: the package's version, as installed (``summary.json``: version)
 
@@ -194,9 +195,13 @@ def execute(
         "wall_time_s": wall,
         "steps_per_s": steps_run / wall if wall > 0 else None,
         "metrics": coupling.summary(),
+        **coupling.headcount(),
         **(extra_summary or {}),
         **end,
     }
+    note = plateau_note(summary["metrics"])
+    if note:
+        summary["loss_plateau_note"] = note
     write_json(out / "summary.json", summary)
     return RunResult(out, status, summary, message)
 
@@ -272,8 +277,33 @@ def _end(coupling: Coupling, status: str, message: str) -> tuple[str, str, dict]
             end = coupling.backend.end_report()
         except BackendError as e:
             status, message = "error", str(e)
+    for event in end.get("learner_losses", ()):  # those found at the end: its step
+        event.setdefault("step", coupling.step_index)
     coupling.close()
     return status, message, end
+
+
+def plateau_note(metrics: dict) -> str:
+    """Why the plateau's mean loss is missing ("" when it is there): the plateau is steps
+    :data:`~bridge.model.metrics.TAU_WINDOW` to the end."""
+    v, steps = metrics.get("loss_plateau"), metrics.get("steps", 0)
+    if v is not None and not (isinstance(v, float) and math.isnan(v)):
+        return ""
+    if steps <= TAU_WINDOW:
+        return f"the plateau is steps {TAU_WINDOW}-end; this run has {steps}"
+    return f"no finite mean loss in steps {TAU_WINDOW}-{steps - 1} (a policy without a loss?)"
+
+
+def losses_warning(summary: dict) -> str:
+    """The one-line warning of a run in which the host took learners away ("" if none)."""
+    n = summary.get("lost_learners") or 0
+    if not n:
+        return ""
+    back = summary.get("restored_learners", 0)
+    return (
+        f"SUMO teleported, removed or refused {n} learner{'s' * (n != 1)} ({back} restored, "
+        "each missing from SUMO for the steps it took); see learner_losses in summary.json"
+    )
 
 
 SUMMARY_ROWS = (
@@ -308,6 +338,7 @@ METRIC_ROWS = (
     ("collisions with persons", "person_collision_events", "{:d}"),
     ("min centre distance", "min_centre_distance", "{:.1f}"),
 )
+PLATEAU_ROW = 2  # METRIC_ROWS' mean loss over the plateau
 
 
 def summary_table(summary: dict) -> str:
@@ -323,8 +354,18 @@ def summary_table(summary: dict) -> str:
             "tau [steps]",
             f"{_shown('{:.1f}', m.get('tau'))} (R^2 {_shown('{:.2f}', m['tau_r2'])})",
         )
+    note = plateau_note(m)
+    if note:
+        k = len(SUMMARY_ROWS) + PLATEAU_ROW
+        rows[k] = (rows[k][0], f"n/a ({note})")
     if any(key in m for _, key, _ in EVALUATION_ROWS):
         rows += [(k, _shown(f, m.get(key))) for k, key, f in EVALUATION_ROWS]
+    if "learners" in summary:
+        seen, end = summary["learners"], summary.get("learners_at_end")
+        steps = summary.get("learner_steps")
+        rows.append(
+            ("learners in the metrics", f"{seen} ({end} at the end, {steps} learner-steps)")
+        )
     sensed = summary.get("sensed")
     if sensed is not None:
         rows.append(
@@ -335,10 +376,15 @@ def summary_table(summary: dict) -> str:
         rows.append(("never departed", _listed(never) if never else "none"))
     if m.get("waiting_for_start"):
         rows.append(("waiting for their start", _listed(m["waiting_for_start"])))
+    if "lost_learners" in summary:
+        rows += loss_lines(summary.get("learner_losses", ())) or [("learners lost", "none")]
     width = max(len(k) for k, _ in rows)
     lines = [f"status: {summary['status']}"]
     if summary.get("status") == "error":
         lines.append(f"  {summary.get('message', '')}")
+    warning = losses_warning(summary)
+    if warning:
+        lines.append(f"  warning: {warning}")
     lines += [f"  {k.ljust(width)}  {v}" for k, v in rows]
     return "\n".join(lines)
 

@@ -8,14 +8,17 @@ bridge moves them off-road with ``moveToXY(keepRoute=2)`` every step. Why this o
 a vehicle that has never been on a lane crashes SUMO (FCD output, road queries), and
 an off-road vehicle that is not moved for one step turns invisible (bridge/sumo/SUMO.md).
 A learner parked by on-arrival ``stop`` (:meth:`SumoBackend.park`) is written to its
-place at speed 0 every step and sensed like SUMO's own vehicles.
+place at speed 0 every step and sensed like SUMO's own vehicles. SUMO must not take a
+learner away: one its collision handling or ``--time-to-teleport`` teleports or removes is
+recorded (id, step, SUMO's reason), held at the model's state and re-added on the depot,
+back in SUMO two steps later; SUMO's options stay the user's (why: :mod:`bridge.sumo.losses`).
 
 Everything the model sees is read back from SUMO after each step and converted in
 :mod:`bridge.core.units` (:mod:`bridge.sumo.reading`): vehicles' position, angle and speed
 by getters (libsumo computes subscriptions inside ``simulationStep``, at a higher cost:
 :func:`bridge.sumo.reading.getter_columns`), persons' by subscription; type, length and
 width once, when a body departs. A body SUMO hides (a car while it teleports) is not
-sensed (:func:`_shown`).
+sensed (:func:`bridge.sumo.reading.shown`).
 
 With ``gui=True`` the same calls go through TraCI (``import traci``, the same API as
 libsumo) to a ``sumo-gui`` process instead; the view is fitted to the driving polygon,
@@ -35,7 +38,6 @@ import math
 import tempfile
 from collections import deque
 from itertools import chain, repeat
-from operator import itemgetter
 from pathlib import Path
 
 import libsumo
@@ -45,6 +47,10 @@ from bridge.core.errors import BackendError, ConfigError
 from bridge.core.units import model_to_sumo
 from bridge.model.contacts import PERSON_PREFIX
 from bridge.sim.backend import Snapshot
+from bridge.sim.recording import loss_summary
+from bridge.sumo import losses, reading
+from bridge.sumo.depot import ROUTE_ID
+from bridge.sumo.files import seconds
 from bridge.sumo.launch import empty_args, free_port, gui_args, start_args
 from bridge.sumo.reading import EMPTY, concat, getter_columns, to_bodies
 from bridge.sumo.scenario import SumoRun
@@ -60,7 +66,7 @@ POS, ANGLE, SPEED = VARIABLES
 PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
 # moveToXY: keepRoute=2 lets the vehicle leave the road network; any lane may be used.
 FREE_PLACEMENT = 2
-SPEED_MODE_NONE = 0  # no safety checks: setSpeed is obeyed and read back exactly
+SPEED_MODE_NONE = losses.SPEED_MODE_NONE  # no safety checks: setSpeed is obeyed exactly
 STAY_PARAM = "bridge.stay"
 # What libsumo raises: TraCIException for a refused call, FatalTraCIError when the
 # simulation itself cannot go on (e.g. a flow reusing an existing vehicle id).
@@ -111,7 +117,7 @@ class SumoError(BackendError):
     """SUMO failed while running (libsumo's TraCIException, with what the bridge did)."""
 
 
-class SumoBackend:
+class SumoBackend(losses.LossHandling):
     """A :class:`~bridge.sim.backend.Backend` on a running SUMO simulation.
 
     Args:
@@ -146,6 +152,7 @@ class SumoBackend:
         # at speed 0 every step, sensed like SUMO's vehicles
         self._parked: dict[str, tuple[float, float, float]] = {}
         self._written: tuple = ((), None, None)  # the last write's ids, front, angle
+        self._sent: list[tuple] = []  # the moves of this step: (ids, front, angle, speed)
         self._leave_at: dict[str, float] = {}
         self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
@@ -181,7 +188,10 @@ class SumoBackend:
             ) from None
         self._open = True
         self._bind_calls()
+        self._losses = losses.Losses(self.api, ROUTE_ID)
         try:
+            with _guard("preparing the learning vTypes"):
+                self._prepare_types()
             if gui:
                 with _guard("fitting the view"):
                     self._view.fit(self.api, run.scenario.polygon_m)
@@ -205,19 +215,21 @@ class SumoBackend:
             columns = self._placed_columns
             if columns[0] is not self._placed:  # placed since the step: read them now
                 with _guard("reading the learners"):
-                    columns = self._vehicle_columns(self._placed)
+                    columns = self._learner_columns(self._placed)
             learners = to_bodies(self._placed, columns[1:], self._ids_size, self.scale, ids)
         sensed = EMPTY
         if self._sensed or self._parked:
             with _guard("reading the sensed vehicles"):
-                others, *columns = _shown(*self._others())
+                others, *columns = reading.shown(*self._others())
             if others:
                 sensed = to_bodies(others, columns, self._size, self.scale)
         if self._persons:
             pres = self._person_results
             ids = [i for i in self._persons if i in pres]
             if ids:
-                ids, *columns = _shown(*_columns(pres, ids))
+                ids, *columns = reading.shown(
+                    *reading.subscription_columns(pres, ids, POS, ANGLE, SPEED)
+                )
             if ids:
                 # prefixed: a person may share its id with a vehicle, and the metrics
                 # count collisions with persons apart
@@ -258,9 +270,12 @@ class SumoBackend:
 
     def state(self) -> dict:
         """What a checkpoint keeps beyond the learners: the parked ones' places."""
-        return {"parked": {i: list(p) for i, p in self._parked.items()}}
+        return {
+            "parked": {i: list(p) for i, p in self._parked.items()},
+            "learner_losses": self._losses.state(),
+        }
 
-    def resume_at(self, time: float, ids, r, v, heading, pending, parked=None) -> None:
+    def resume_at(self, time: float, ids, r, v, heading, pending, parked=None, lost=None) -> None:
         """Continue a run from its checkpoint, taken when SUMO's time was ``time``.
 
         SUMO restarts from the scenario: it is stepped on to one step before ``time``
@@ -271,10 +286,12 @@ class SumoBackend:
         Args:
             ids: the checkpoint's placed learners, in order; r, v, heading: ``[n, 2]``
                 model units; pending: learners that were waiting for their spawn;
-                parked: ``{id: (front x, y, angle)}`` of the parked learners (:meth:`state`).
+                parked: ``{id: (front x, y, angle)}`` of the parked learners (:meth:`state`);
+                lost: the learner losses before the checkpoint (:meth:`state`).
         """
         ids = [str(i) for i in ids]
         parked = {str(i): tuple(p) for i, p in (parked or {}).items()}
+        self._losses.restore(lost, set(ids) | set(parked))
         with _guard("fast-forwarding to the checkpoint"):
             while self._time < time - 1.5 * self.step_length:
                 self.advance()
@@ -324,9 +341,10 @@ class SumoBackend:
         leaving = [i for i in ids if stays.get(i, math.inf) <= now] if stays else []
         gone = set(leaving)
         with _guard("moving learners"):
-            self._move(ids, front, angle, speed, skip=gone)
+            skip = gone | self._hold_back(ids, front, angle, speed) if self._losses.held else gone
+            self._move(ids, front, angle, speed, skip=skip)
             for vid in leaving:  # placed: it has no subscription to outlive it
-                self.api.vehicle.remove(vid)
+                self._remove_learner(vid)
         if leaving:
             self._placed, self._ids = [i for i in self._placed if i not in gone], None
             for vid in leaving:
@@ -341,7 +359,7 @@ class SumoBackend:
         gone = set(ids)
         with _guard("removing learners"):
             for vid in ids:  # placed: no subscription (see write)
-                self.api.vehicle.remove(vid)
+                self._remove_learner(vid)
         self._placed, self._ids = [i for i in self._placed if i not in gone], None
         for vid in gone:
             self._leave_at.pop(vid, None)
@@ -358,7 +376,11 @@ class SumoBackend:
             for vid in gone:
                 k = row[vid]
                 self._parked[vid] = (float(front[k, 0]), float(front[k, 1]), float(angle[k]))
-                self.api.vehicle.setSpeed(vid, 0.0)  # this step's move ends at rest
+                h = self._losses.held.get(vid)
+                if h is None:
+                    self.api.vehicle.setSpeed(vid, 0.0)  # this step's move ends at rest
+                else:  # held at that place until it is back
+                    h.role, h.state = "parked", (*self._parked[vid], 0.0)
         stopped = set(gone)
         self._placed, self._ids = [i for i in self._placed if i not in stopped], None
         for vid in gone:
@@ -370,7 +392,10 @@ class SumoBackend:
         move, set_speed = self.api.vehicle.moveToXY, self.api.vehicle.setSpeed
         if self.api is libsumo:
             _RemoteControl.pending = True
+        held = self._losses.held
         for vid, (x, y, a) in self._parked.items():
+            if held and vid in held and not self._back(vid):
+                continue  # not yet back in SUMO (bridge.sumo.losses)
             move(vid, "", -1, x, y, a, FREE_PLACEMENT)
             set_speed(vid, 0.0)
 
@@ -385,6 +410,10 @@ class SumoBackend:
             self._time = self.api.simulation.getTime()
             departed = self.api.simulation.getDepartedIDList()
             arrived = self.api.simulation.getArrivedIDList()
+            teleported = self.api.simulation.getStartingTeleportIDList()
+            learning, held = self.learning_types, self._losses.held
+            if teleported or held or any(self._type.get(v) in learning for v in arrived):
+                self._catch_losses(arrived, teleported)
             vehicle = self.api.vehicle
             for vid in departed:
                 vehicle.subscribe(vid, VARIABLES)
@@ -405,9 +434,14 @@ class SumoBackend:
                 kind = self._type[vid] = str(vehicle.getTypeID(vid))
                 self._size[vid] = (vehicle.getLength(vid), vehicle.getWidth(vid))
                 if kind in self.learning_types:
+                    h = held.get(vid)
+                    if h is not None and h.role != "pending":
+                        vehicle.unsubscribe(vid)  # read by getters once back
+                        h.stage = losses.READY  # re-added and departed: the next write moves it
+                        continue
                     self._pending.append(vid)
                     self._seen_pending[vid] = self._time
-                    self._stay[vid] = self._stay_of(vid)
+                    self._stay[vid] = self._stay_of(vid) if h is None else self._repend(vid)
                 else:
                     self._sensed[vid] = None
                     self._vehicles_seen += 1
@@ -416,12 +450,16 @@ class SumoBackend:
             self._persons[pid] = None
         self._persons_seen += len(persons_in)
         for vid in arrived:
+            if vid in held:
+                continue  # being re-added
             self._sensed.pop(vid, None)
             self._leave_at.pop(vid, None)
             self._forget(vid)
         for pid in persons_out:
             self._persons.pop(pid, None)
             self._person_size.pop(pid, None)
+        self._losses.settle()
+        self._sent = []
         self._read_placed()
         # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
         # it teleports; `read` reports whoever SUMO shows now (see _others).
@@ -435,9 +473,11 @@ class SumoBackend:
         and the vehicles SUMO could not insert by now (their depart time passed)."""
         with _guard("listing the vehicles that never departed"):
             waiting = [str(v) for v in self.api.simulation.getPendingVehicles()]
+            self._refused(waiting)
         return {
             "sensed": {"vehicles": self._vehicles_seen, "persons": self._persons_seen},
             "never_departed": waiting,
+            **loss_summary(self._losses.events),
         }
 
     def close(self) -> None:
@@ -525,6 +565,7 @@ class SumoBackend:
         ]
         if any(len(c) != len(ids) for c in cols):
             raise ValueError(f"{len(ids)} ids for {[len(c) for c in cols]} values")
+        self._sent.append((ids, cols))  # the state a learner SUMO loses in this step had
         if skip:
             keep = [k for k, vid in enumerate(ids) if vid not in skip]
             ids = [ids[k] for k in keep]
@@ -551,7 +592,7 @@ class SumoBackend:
         if not text:
             return self.run.stay
         try:
-            stay = float(text)
+            stay = seconds(text)  # (as SUMO reads times: clock format too)
         except ValueError:
             stay = math.nan
         if not (math.isfinite(stay) and stay > 0):
@@ -566,32 +607,33 @@ class SumoBackend:
     def _read_placed(self) -> None:
         """After a step: read the placed learners (:meth:`_vehicle_columns`).
 
-        A learner SUMO no longer knows (removed by its collision handling, or by someone
-        else's call) or no longer shows (not moved for a step) has left: it is dropped
-        from the placed, and the coupling frees its slot.
+        A held learner (:mod:`bridge.sumo.losses`) is read at the state the model last
+        gave it. One SUMO no longer knows without having teleported or removed it (someone
+        else's call) or no longer shows (not moved for a step) has left: it is dropped from
+        the placed, the coupling frees its slot, and the loss is recorded (``vanished``).
         """
         ids = self._placed
         if not ids:
             self._placed_columns = (ids, None, None, None)
             return
         try:
-            columns = self._vehicle_columns(ids)
+            columns = self._learner_columns(ids)
         except SUMO_ERRORS:
             with _guard("reading the learners"):
-                columns = self._vehicle_columns(self._known(ids))
-        columns = _shown(*columns)
-        if columns[0] is not ids:  # (_shown returns the same list when it drops no one)
+                columns = self._learner_columns(self._known(ids))
+        columns = reading.shown(*columns)
+        if columns[0] is not ids:  # (shown returns the same list when it drops no one)
+            kept = set(columns[0])
+            for vid in ids:
+                if vid not in kept:
+                    why = "SUMO no longer knows or shows it (not teleported, removed or arrived)"
+                    self._losses.record(vid, self._time, "vanished", why)
             self._placed, self._ids = columns[0], None
         self._placed_columns = columns
 
-    def _others(self) -> tuple:
-        """:meth:`_vehicle_columns` of the sensed vehicles and the parked learners.
-
-        One SUMO no longer knows (removed by someone else's call between steps; arrivals
-        were dropped in :meth:`advance`) is dropped; one SUMO hides stays registered
-        (:func:`_shown` leaves it out until it shows again).
-        """
-        ids = list(chain(self._sensed, self._parked))
+    def _others_known(self, ids: list[str]) -> tuple:
+        """:meth:`_vehicle_columns` of ``ids``, less (and forgetting) those SUMO no longer
+        knows."""
         try:
             return self._vehicle_columns(ids)
         except SUMO_ERRORS:
@@ -607,6 +649,9 @@ class SumoBackend:
         steps is not among the step's arrived; its getters raise)."""
         known = []
         for vid in ids:
+            if vid in self._losses.held:
+                known.append(vid)  # the bridge knows it: it is on its way back
+                continue
             try:
                 self.api.vehicle.getTypeID(vid)
             except SUMO_ERRORS:
@@ -624,43 +669,6 @@ class SumoBackend:
             rows = np.array([size[i] for i in self._placed], np.float64).reshape(-1, 2)
             self._ids_size = np.ascontiguousarray(rows.T)
         return self._ids
-
-
-_GET_POS, _GET_ANGLE, _GET_SPEED = itemgetter(POS), itemgetter(ANGLE), itemgetter(SPEED)
-
-
-def _columns(res: dict, ids: list[str]) -> tuple:
-    """``(ids, front [n, 2], angle [n], speed [n])`` of ``ids`` (n >= 1) from subscription
-    results (the persons').
-
-    Every per-body step runs in C (itemgetter, map, fromiter): no Python frame per body.
-    itemgetter of one key returns the row itself, not a tuple.
-    """
-    n = len(ids)
-    rows = (res[ids[0]],) if n == 1 else itemgetter(*ids)(res)
-    front = np.fromiter(chain.from_iterable(map(_GET_POS, rows)), np.float64, 2 * n)
-    angle = np.fromiter(map(_GET_ANGLE, rows), np.float64, n)
-    speed = np.fromiter(map(_GET_SPEED, rows), np.float64, n)
-    return ids, front.reshape(n, 2), angle, speed
-
-
-def _shown(ids: list[str], front, angle, speed) -> tuple:
-    """The bodies of ``(ids, front, angle, speed)`` SUMO shows now.
-
-    SUMO answers ``INVALID_DOUBLE_VALUE`` for a body it hides (one neither on the road,
-    nor parked, nor moved through TraCI this step: a car while it teleports, an
-    off-road car left alone), in its getters and subscriptions alike: such a body is
-    left out, never read at -2^30 m.
-    """
-    shown = front[:, 0] != libsumo.INVALID_DOUBLE_VALUE
-    if shown.all():
-        return ids, front, angle, speed
-    return (
-        [i for i, k in zip(ids, shown.tolist(), strict=True) if k],
-        front[shown],
-        angle[shown],
-        speed[shown],
-    )
 
 
 def _traci():

@@ -18,11 +18,19 @@ options, files the user never writes:
   learning vType follows IDM (Krauss dawdles, drawing from the lane's random stream at
   every step, even with ``sigma="0"``, and lanes share 64 streams: one step on the depot
   would change the time losses of SUMO cars elsewhere). Neither matters to a learner:
-  the bridge sets its position and speed every step.
+  the bridge sets its position and speed every step;
+- in those copies every learning vType gets ``<param key="has.tripinfo.device"
+  value="false"/>`` unless it sets that param itself: SUMO's tripinfo output and its
+  statistics (``--duration-log.statistics``, ``--statistic-output``), which average over
+  the tripinfo devices, leave the learners out. A user who wants them in writes
+  ``value="true"`` on the learning vType; and ``has.fcd.device`` ``"true"``, so that the
+  bridge's FCD can leave SUMO's own vehicles without a device
+  (:func:`bridge.sumo.launch.fcd_scope`).
 
-Other files are passed on unchanged; in a copy, relative ``file`` attributes (detector
-outputs) are made absolute. Pure functions of the parsed scenario; nothing here imports
-libsumo.
+Other files are passed on unchanged; a copy is written plain (a gzip'd input is read
+through :func:`bridge.sumo.files.parse_xml`), its ``<include>`` s inlined, and its
+relative ``file`` attributes (detector outputs) made absolute. Pure functions of the
+parsed scenario; nothing here imports libsumo.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from bridge.core.errors import ConfigError
-from bridge.sumo.files import VEHICLE_TAGS
+from bridge.sumo.files import VEHICLE_TAGS, parse_xml, seconds
 
 EDGE_ID = "bridge.depot"
 ROUTE_ID = "bridge.depot"
@@ -68,8 +76,14 @@ ROUTING_ATTRS = (
     "speedFactor",
 )
 ROUTING_CHILDREN = ("route", "routeDistribution", "stop")
+STAY_PARAM = "bridge.stay"
 # the learning vType's car-following model: one that draws no random numbers
 LEARNING_TYPE = (("carFollowModel", "IDM"),)
+#: the learning vType's param that keeps learners out of SUMO's tripinfo and statistics
+TRIPINFO_PARAM = "has.tripinfo.device"
+#: the learning vType's param that gives learners the FCD device (the bridge's FCD is
+#: theirs and their neighbours': bridge.sumo.launch.fcd_scope)
+FCD_PARAM = "has.fcd.device"
 DEPARTURE = (
     ("route", ROUTE_ID),
     ("departLane", "0"),
@@ -157,6 +171,9 @@ def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | Non
                 vt.set(k, v)
             for child in [c for c in vt if c.tag.startswith("carFollowing-")]:
                 vt.remove(child)
+            for key, value in ((TRIPINFO_PARAM, "false"), (FCD_PARAM, "true")):
+                if not any(p.get("key") == key for p in vt.iter("param")):
+                    ET.SubElement(vt, "param", {"key": key, "value": value})
         if _is_learner(el, learner_types):
             attrs = {k: v for k, v in el.attrib.items() if k not in ROUTING_ATTRS}
             tag = "vehicle" if el.tag == "trip" else el.tag
@@ -164,10 +181,22 @@ def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | Non
             new.text, new.tail = el.text, el.tail
             for child in el:
                 if child.tag not in ROUTING_CHILDREN:
-                    new.append(child)
+                    new.append(_plain_stay(child))
         else:
             out.append(el)
     return out
+
+
+def _plain_stay(el: ET.Element) -> ET.Element:
+    """A learner's child element, its ``bridge.stay`` param in plain seconds (the backend
+    reads it from SUMO as a number; the scenario accepts SUMO's clock format too)."""
+    value = el.get("value", "")
+    if el.tag == "param" and el.get("key") == STAY_PARAM and ":" in value:
+        try:
+            el.set("value", repr(seconds(value)))
+        except ValueError:
+            pass  # refused at load (bridge.sumo.learners)
+    return el
 
 
 def sumo_options(scenario, folder: Path) -> list[str]:
@@ -194,9 +223,10 @@ def sumo_options(scenario, folder: Path) -> list[str]:
     def copied(paths, kind):
         files = []
         for k, path in enumerate(paths):
-            root = ET.parse(path).getroot()
+            root = parse_xml(path, f"{kind} file")
             if has_learners(root, types):
-                target = folder / f"{kind}-{k}-{path.name}"
+                name = path.name[: -len(".gz")] if path.name.endswith(".gz") else path.name
+                target = folder / f"{kind}-{k}-{name}"
                 ET.ElementTree(rewrite_learners(root, types, path.parent)).write(
                     target, encoding="UTF-8", xml_declaration=True
                 )

@@ -1,6 +1,8 @@
-"""SUMO's input files as the bridge reads them: a ``.sumocfg`` with its net, route and
-additional file lists, XML, numbers and shapes in SUMO's syntax, and the SUMO defaults
-the bridge relies on.
+"""SUMO's input files as the bridge reads them, as SUMO 1.28 reads them: a ``.sumocfg``
+with its net, route and additional file lists (comma-separated), XML gzip'd or not with
+its ``<include>`` s, times in seconds or clock format, numbers and shapes in SUMO's
+syntax, SUMO's rule for the order of route files, and the SUMO defaults the bridge
+relies on.
 
 Pure parsing with ``xml.etree`` (no libsumo): every bad input is reported as a
 :class:`~bridge.core.errors.ConfigError` naming the file (and element or attribute).
@@ -10,8 +12,10 @@ read SUMO's files through this one reader.
 
 from __future__ import annotations
 
+import gzip
 import math
 import xml.etree.ElementTree as ET
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +31,14 @@ ROUTE_TAGS = ("vehicle", "trip", "flow", "person", "personFlow", "container", "c
 VEHICLE_TAGS = ("vehicle", "trip", "flow")
 #: a sumocfg's short option names of the file lists
 FILE_ALIASES = {"n": "net-file", "r": "route-files", "a": "additional-files"}
+#: SUMO's default ``--seed`` (1.28: a run without one draws from this seed)
+SUMO_DEFAULT_SEED = 23423
+#: SUMO's default ``--route-steps`` (s): route files are read this far ahead of the clock
+ROUTE_STEPS_S = 200.0
+#: the first bytes of a gzip stream: SUMO reads any input file gzip'd, whatever its name
+GZIP_MAGIC = b"\x1f\x8b"
+#: how deep ``<include href>`` may nest (a deeper chain is taken as a loop)
+MAX_INCLUDE_DEPTH = 16
 
 
 @dataclass(frozen=True)
@@ -46,16 +58,17 @@ class SumoConfig:
     additional_files: tuple[Path, ...]
 
     def number(self, key: str, default, positive: bool = False) -> float:
-        """Option ``key`` as a finite number (``default`` when not given).
+        """Time option ``key`` (begin, end, step-length, route-steps) in seconds, plain or
+        clock format (:func:`seconds`); ``default`` when not given.
 
         Raises:
-            ConfigError: not a number, not finite, or (``positive``) not > 0.
+            ConfigError: not a time, not finite, or (``positive``) not > 0.
         """
         if key not in self.values:
             return default
         text = self.values[key]
         try:
-            v = float(text)
+            v = seconds(text)
         except ValueError:
             raise ConfigError(f"sumocfg {self.path}: {key} {text!r} is not a number") from None
         if not math.isfinite(v) or (positive and v <= 0):
@@ -106,30 +119,68 @@ def read_sumocfg(path: str | Path) -> SumoConfig:
 
 
 def file_list(text: str | None, base: Path) -> tuple[Path, ...]:
-    """A SUMO file list (names separated by commas or spaces) -> paths; relative names
-    are taken from ``base``."""
+    """A SUMO file list -> paths; relative names are taken from ``base``.
+
+    As SUMO 1.28 splits it: on commas only, each name stripped of surrounding blanks (a
+    space inside a name is part of it: SUMO reads ``"a.rou.xml b.rou.xml"`` as one file).
+    """
     if not text:
         return ()
-    names = [s for part in text.split(",") for s in part.split()]
+    names = [part.strip() for part in text.split(",") if part.strip()]
     return tuple((base / n) if not Path(n).is_absolute() else Path(n) for n in names)
 
 
 def parse_xml(path: Path, what: str) -> ET.Element:
-    """The root element of an XML file; ``what`` names the file's role in errors.
+    """The root element of an XML file, as SUMO reads it: gzip'd or not (told by its first
+    bytes, not its name), each ``<include href="...">`` replaced by the included file's
+    elements (its ``href`` relative to the including file); ``what`` names the file's role
+    in errors.
 
     Raises:
-        ConfigError: missing, not a file, unreadable or malformed.
+        ConfigError: missing, not a file, unreadable, malformed, or a bad include.
     """
+    return _parse(Path(path), what, 0)
+
+
+def _parse(path: Path, what: str, depth: int) -> ET.Element:
     if not path.exists():
         raise ConfigError(f"{what} {path} does not exist")
     if not path.is_file():
         raise ConfigError(f"{what} {path} is not a file")
     try:
-        return ET.parse(path).getroot()
+        data = path.read_bytes()
+        if data[:2] == GZIP_MAGIC:
+            data = gzip.decompress(data)
+        root = ET.fromstring(data)
     except ET.ParseError as e:
         raise ConfigError(f"{what} {path} is malformed XML: {e}") from None
+    except (EOFError, gzip.BadGzipFile, zlib.error) as e:
+        raise ConfigError(f"{what} {path} is a broken gzip file: {e}") from None
     except OSError as e:
         raise ConfigError(f"cannot read {what} {path}: {e.strerror}") from None
+    _expand_includes(root, path, what, depth)
+    return root
+
+
+def _expand_includes(root: ET.Element, path: Path, what: str, depth: int) -> None:
+    """Replace each top-level ``<include href>`` of ``root`` by the included root's
+    children, in place."""
+    if not any(el.tag == "include" for el in root):
+        return
+    if depth >= MAX_INCLUDE_DEPTH:
+        raise ConfigError(f"{what} {path}: includes nest deeper than {MAX_INCLUDE_DEPTH}")
+    children = list(root)
+    for el in children:
+        root.remove(el)
+    for el in children:
+        if el.tag != "include":
+            root.append(el)
+            continue
+        href = el.get("href")
+        if not href:
+            raise ConfigError(f"{what} {path}: <include> without href")
+        target = Path(href) if Path(href).is_absolute() else path.parent / href
+        root.extend(list(_parse(target, f"{what} {path}: included file", depth + 1)))
 
 
 def float_attr(el: ET.Element, name: str, where: str, default: float | None = None) -> float:
@@ -208,38 +259,91 @@ def net_location(net_root: ET.Element, net: Path) -> tuple[dict[str, str], tuple
     return dict(loc.attrib), boundary
 
 
-def departure_time(el: ET.Element) -> float | None:
-    """A route file entry's departure time (s), or None for one SUMO does not sort
-    (``triggered`` and the like)."""
+def seconds(text: str) -> float:
+    """A SUMO time -> seconds: plain seconds (``"90.5"``) or clock format, ``"h:m:s"`` or
+    ``"d:h:m:s"`` (``"14:13:00"``, ``"1:02:03:04"``; the seconds may have decimals), as
+    SUMO 1.28 reads it (``"m:s"`` it refuses).
+
+    Raises:
+        ValueError: none of these, or not finite.
+    """
+    text = text.strip()
+    parts = text.split(":")
+    if len(parts) == 1:
+        v = float(text)
+    elif len(parts) in (3, 4):
+        sign = -1.0 if parts[0].startswith("-") else 1.0
+        whole = [abs(int(p)) for p in parts[:-1]]
+        factors = (86400, 3600, 60)[-len(whole) :]
+        v = sign * (sum(f * w for f, w in zip(factors, whole, strict=True)) + float(parts[-1]))
+    else:
+        raise ValueError(text)
+    if not math.isfinite(v):
+        raise ValueError(text)
+    return v
+
+
+def time_ms(t: float) -> int:
+    """Seconds -> SUMO's integer milliseconds (``string2time`` rounds half up)."""
+    return math.floor(t * 1000 + 0.5)
+
+
+def departure_time(el: ET.Element, begin: float = 0.0) -> float | None:
+    """A route file entry's departure time (s): a vehicle's, trip's, person's or
+    container's ``depart``, a flow's ``begin`` (``begin``, the simulation's, when absent);
+    None for one with no time (``triggered``, ``now``, ``begin`` and the like)."""
     flow = el.tag in ("flow", "personFlow", "containerFlow")
-    text = el.get("begin", "0") if flow else el.get("depart")
+    text = el.get("begin") if flow else el.get("depart")
+    if text is None:
+        return begin if flow else None
     try:
-        return float(text)
-    except (TypeError, ValueError):
+        return seconds(text)
+    except ValueError:
         return None
 
 
-def check_sorted(path: Path, root: ET.Element) -> None:
-    """Refuse a route file not sorted by departure: SUMO silently drops the entries that
-    depart before one above them (bridge/sumo/SUMO.md).
+def check_sorted(
+    path: Path, root: ET.Element, begin: float = 0.0, route_steps: float = ROUTE_STEPS_S
+) -> None:
+    """Refuse a route file of which SUMO 1.28 would drop an entry (bridge/sumo/SUMO.md,
+    measured with the ``sumo`` binary, tests/test_city.py).
+
+    SUMO's rule, per route file, in file order: every vehicle, trip, flow, person,
+    personFlow, container and containerFlow with a departure time (its ``depart``; a
+    flow's ``begin``) earlier, in integer ms, than the last one *kept* before it is
+    dropped with the warning "Route file should be sorted by departure time, ignoring
+    ...". An entry with a ``line`` (public transport) is checked but does not move that
+    mark, so bus lines may come in any order after the rest; entries without a time
+    (``triggered``) are neither. With ``--route-steps`` <= 0 SUMO reads the whole file at
+    once and drops nothing; additional files are read at once too and are not checked.
+    SUMO drops an entry only once its clock reaches it; a file is refused whatever the
+    run's end.
+
+    Args:
+        begin: the simulation's begin (s): a flow's ``begin`` default.
+        route_steps: the run's ``--route-steps`` (s).
 
     Raises:
-        ConfigError: naming the first entry out of order and the one it follows.
+        ConfigError: naming the first entry SUMO drops and the entry it follows.
     """
-    last, last_el = -math.inf, None
+    if route_steps <= 0:
+        return
+    last, last_el = None, None
     for el in root:
         if el.tag not in ROUTE_TAGS:
             continue
-        t = departure_time(el)
+        t = departure_time(el, begin)
         if t is None:
             continue
-        if t < last:
+        if last is not None and time_ms(t) < time_ms(last):
             raise ConfigError(
                 f"route-file {path}: not sorted by departure: {el.tag} '{el.get('id')}' "
                 f"(depart {t:g} s) follows {last_el.tag} '{last_el.get('id')}' (depart "
-                f"{last:g} s); SUMO would silently drop it: sort the file by depart"
+                f"{last:g} s); SUMO would drop it: sort the file by depart (entries with a "
+                "line, public transport, may come in any order)"
             )
-        last, last_el = t, el
+        if not el.get("line"):
+            last, last_el = t, el
 
 
 def vehicles(trees, type_ids: set[str]):

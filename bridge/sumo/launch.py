@@ -61,11 +61,32 @@ def start_args(
     args += depot.sumo_options(scn, inputs)
     if out is not None:
         args += ["--fcd-output", str((out / "fcd.parquet").resolve())]
+        args += fcd_scope(run.config.output.fcd_radius)
         if trace_every > 1:
             args += ["--device.fcd.period", repr(trace_every * scn.step_length)]
-        if fcd_begin is not None:
-            args += ["--device.fcd.begin", repr(fcd_begin)]
+        # the first frame is the learners' departure onto the depot, before the run's
+        # step 0 (their spawns); a resumed run's first is the checkpoint's next
+        first = scn.begin + scn.step_length if fcd_begin is None else fcd_begin
+        args += ["--device.fcd.begin", repr(first)]
     return args + list(extra)
+
+
+def fcd_scope(radius: float | None) -> list[str]:
+    """SUMO's options for the bodies the FCD holds (:attr:`OutputConfig.fcd_radius`).
+
+    Only the learners carry an FCD device (``has.fcd.device`` on their vType:
+    :mod:`bridge.sumo.depot`); SUMO writes every body within ``radius`` metres of one as
+    well, without a device of its own, so SUMO's vehicles keep the tripinfo (its
+    ``devices``) of a plain run. None: every vehicle and person carries one, as SUMO's
+    own ``--fcd-output`` gives them.
+    """
+    if radius is None:
+        return []
+    return [
+        "--device.fcd.probability", "0",
+        "--person-device.fcd.probability", "0",
+        "--device.fcd.radius", repr(float(radius)),
+    ]  # fmt: skip
 
 
 def gui_args(args: list[str], extra: list[str]) -> list[str]:
@@ -75,21 +96,32 @@ def gui_args(args: list[str], extra: list[str]) -> list[str]:
     return [gui_binary()] + own + args[1:]
 
 
-def gui_binary() -> str:
-    """The sumo-gui executable: the eclipse-sumo wheel's, else the one on PATH.
+def binary(name: str) -> str:
+    """A SUMO executable (``sumo``, ``sumo-gui``, ``netconvert``, ...): the eclipse-sumo
+    wheel's, else the one on PATH.
 
     Raises:
         ConfigError: neither is there.
     """
     wheel = importlib.util.find_spec("sumo")  # the eclipse-sumo wheel, found, not imported
     if wheel is not None and wheel.origin:
-        path = os.path.join(os.path.dirname(wheel.origin), "bin", "sumo-gui")
+        path = os.path.join(os.path.dirname(wheel.origin), "bin", name)
         if os.access(path, os.X_OK):
             return path
-    path = shutil.which("sumo-gui")
+    path = shutil.which(name)
     if path is None:
-        raise ConfigError("--gui needs sumo-gui (pip install eclipse-sumo, or put it on PATH)")
+        raise ConfigError(f"{name} not found (pip install eclipse-sumo, or put it on PATH)")
     return path
+
+
+def gui_binary() -> str:
+    """The sumo-gui executable (:func:`binary`; ConfigError naming --gui if missing)."""
+    try:
+        return binary("sumo-gui")
+    except ConfigError:
+        raise ConfigError(
+            "--gui needs sumo-gui (pip install eclipse-sumo, or put it on PATH)"
+        ) from None
 
 
 def free_port() -> int:

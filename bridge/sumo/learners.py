@@ -25,6 +25,7 @@ from bridge.sumo.files import (
     PASSENGER_WIDTH_M,
     VEHICLE_TAGS,
     float_attr,
+    seconds,
     vehicles,
     xy_list,
 )
@@ -150,7 +151,7 @@ def count_learners(trees, type_ids: set[str]) -> int:
 
 
 def _seconds(text: str) -> float:
-    v = float(text)
+    v = seconds(text)  # plain or clock format, as SUMO reads times
     if not (math.isfinite(v) and v > 0):
         raise ValueError
     return v
@@ -190,6 +191,19 @@ VEHICLE_KEYS = {
 LAYOUT_KEYS = ("start", "heading", "goals", "on_arrival")
 #: a flow's departure attributes (a vehicle's: ``depart``)
 FLOW_ATTRS = ("begin", "end", "number", "period", "vehsPerHour", "perHour", "probability")
+#: the departure attributes that are SUMO times (plain seconds or clock format)
+TIME_ATTRS = ("depart", "begin", "end", "period")
+
+
+def _plain_time(name: str, text: str) -> str:
+    """A departure attribute as the standalone world reads it: a clock-format time
+    (``"0:01:30"``) in plain seconds; anything else unchanged (SUMO reports it)."""
+    if name not in TIME_ATTRS or ":" not in text:
+        return text
+    try:
+        return repr(seconds(text))
+    except ValueError:
+        return text
 
 
 def vehicle_params(trees, learner_types: set[str]):
@@ -216,7 +230,7 @@ def vehicle_params(trees, learner_types: set[str]):
             if el.get("type") not in learner_types:
                 continue
             names = FLOW_ATTRS if el.tag == "flow" else ("depart",)
-            attrs = tuple((a, el.get(a)) for a in names if el.get(a) is not None)
+            attrs = tuple((a, _plain_time(a, el.get(a))) for a in names if el.get(a) is not None)
             entries.append(LearnerEntry(el.get("id", ""), where, el.tag, attrs, values.get("stay")))
             lay = _layout(el, where, values)
             if lay is None:

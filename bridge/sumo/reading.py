@@ -9,6 +9,7 @@ is :func:`bridge.core.units.sumo_to_model`.
 from __future__ import annotations
 
 from itertools import chain
+from operator import itemgetter
 
 import numpy as np
 
@@ -18,6 +19,8 @@ from bridge.sim.backend import Bodies
 #: no bodies (0-length arrays: nothing in them to change)
 EMPTY = Bodies.empty()
 FIELDS = ("ids", "r", "v", "heading", "length", "width")
+#: what SUMO answers for the position of a body it hides (libsumo.INVALID_DOUBLE_VALUE)
+INVALID_DOUBLE = -1073741824.0
 
 
 def getter_columns(ids: list[str], get_position, get_angle, get_speed) -> tuple:
@@ -69,3 +72,55 @@ def concat(a: Bodies, b: Bodies) -> Bodies:
     if not len(a):
         return b
     return Bodies(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in FIELDS))
+
+
+def shown(ids: list[str], front, angle, speed) -> tuple:
+    """The bodies of ``(ids, front, angle, speed)`` SUMO shows now.
+
+    SUMO answers :data:`INVALID_DOUBLE` for a body it hides (one neither on the road, nor
+    parked, nor moved through TraCI this step: a car while it teleports, an off-road car
+    left alone), in its getters and subscriptions alike: such a body is left out, never
+    read at -2^30 m. The same list comes back when nobody is left out.
+    """
+    keep = front[:, 0] != INVALID_DOUBLE
+    if keep.all():
+        return ids, front, angle, speed
+    return (
+        [i for i, k in zip(ids, keep.tolist(), strict=True) if k],
+        front[keep],
+        angle[keep],
+        speed[keep],
+    )
+
+
+def subscription_columns(res: dict, ids: list[str], pos, angle_key, speed_key) -> tuple:
+    """``(ids, front [n, 2], angle [n], speed [n])`` of ``ids`` (n >= 1) from subscription
+    results (the persons'), keyed by the variables ``pos``, ``angle_key``, ``speed_key``.
+
+    Every per-body step runs in C (itemgetter, map, fromiter): no Python frame per body.
+    itemgetter of one key returns the row itself, not a tuple.
+    """
+    n = len(ids)
+    rows = (res[ids[0]],) if n == 1 else itemgetter(*ids)(res)
+    front = np.fromiter(chain.from_iterable(map(itemgetter(pos), rows)), np.float64, 2 * n)
+    angle = np.fromiter(map(itemgetter(angle_key), rows), np.float64, n)
+    speed = np.fromiter(map(itemgetter(speed_key), rows), np.float64, n)
+    return ids, front.reshape(n, 2), angle, speed
+
+
+def with_held(ids: list[str], live: tuple, held: dict) -> tuple:
+    """``(ids, front, angle, speed)`` of ``ids`` in their order: the rows of ``live`` (the
+    columns of those not held, read from SUMO), and each held one's ``held[id]`` = (front
+    x, y m, angle deg, speed m/s), the state the model last gave it
+    (:mod:`bridge.sumo.losses`)."""
+    n = len(ids)
+    front, angle, speed = np.empty((n, 2)), np.empty(n), np.empty(n)
+    row = {vid: k for k, vid in enumerate(live[0])}
+    for k, vid in enumerate(ids):
+        j = row.get(vid)
+        if j is None:
+            x, y, a, v = held[vid]
+            front[k, 0], front[k, 1], angle[k], speed[k] = x, y, a, v
+        else:
+            front[k], angle[k], speed[k] = live[1][j], live[2][j], live[3][j]
+    return ids, front, angle, speed

@@ -13,7 +13,8 @@ Conventions (all SUMO-native, so ``sumo-gui -c`` opens the same files):
   type; every vehicle of it learns, every other vehicle and person is only sensed;
 - the learning type's ``maxSpeed`` x ``step-length`` is one model length unit
   (:meth:`bridge.core.units.Scale.sumo`); every ``bridge.*`` value is in model units;
-- the seed is the sumocfg's ``<seed>`` unless ``--seed`` is given;
+- the seed is ``--seed``, else the sumocfg's ``<seed>``, else SUMO's own default 23423
+  (so a plain ``sumo -c`` of the same files draws the same numbers);
 - ``<param key="bridge.preset" value="NAME"/>`` on the learning vType replaces the random
   first spawn by the encounter preset NAME of :mod:`bridge.sim.presets` (same positions,
   headings, destinations and networks as ``bridge kinematic --preset NAME``);
@@ -66,6 +67,8 @@ from bridge.sim.settings import (
     typed,
 )
 from bridge.sumo.files import (
+    ROUTE_STEPS_S,
+    SUMO_DEFAULT_SEED,
     SumoConfig,
     check_sorted,
     net_location,
@@ -85,6 +88,14 @@ from bridge.sumo.learners import (
 
 DRIVING_POLY_TYPE = "bridge.driving"
 DEFAULT_STEPS = 10000
+#: the learners' car is warned of when it moves more than this fraction of its length per
+#: step: 10x the paper's 1/260 (its 260-unit car moves at most 1 unit per step). Within a
+#: factor 10 the model's dynamics (step eps against the car's size and its passing
+#: distance) stay close to those it was trained and measured in; beyond it a learner may
+#: cross another's body in a few steps.
+REGIME_STEP_FRACTION = 1.0 / 26.0
+#: what :attr:`SumoRun.seed_from` says of each origin of the seed
+SEED_FROM = ("--seed", "sumocfg", "SUMO's default")
 
 # lambda_units: "model" (lambda1, lambda2 as given) or "paper" (given for the paper's
 # 260-unit car, rescaled by this scenario's car length, x k^3)
@@ -165,6 +176,7 @@ class SumoRun:
             "given": [l1, l2]}``), for the summary; None: as given, in model units.
         warnings: one line each, for the user (e.g. a passing distance far from the car).
         policy_of_type: each learning vType's policy (``bridge.policy``).
+        seed_from: where the seed came from, one of :data:`SEED_FROM`.
     """
 
     scenario: Scenario
@@ -176,6 +188,7 @@ class SumoRun:
     lambdas: dict | None = None
     warnings: tuple[str, ...] = ()
     policy_of_type: dict | None = None
+    seed_from: str = SEED_FROM[2]
 
     def assign(self, type_of):
         """``Coupling(assign=...)`` from ``type_of(ids) -> vType ids``, or None when one
@@ -245,11 +258,13 @@ def _read_net(cfg: SumoConfig):
 
 
 def _read_trees(cfg: SumoConfig) -> list:
-    """``[(path, root element)]`` of the route files (each sorted by departure), then the
-    additional files."""
+    """``[(path, root element)]`` of the route files (each sorted as SUMO needs it), then
+    the additional files."""
     trees = [(p, parse_xml(p, "route-file")) for p in cfg.route_files]
+    begin = cfg.number("begin", 0.0)
+    route_steps = cfg.number("route-steps", ROUTE_STEPS_S)
     for path, root in trees:
-        check_sorted(path, root)
+        check_sorted(path, root, begin, route_steps)
     return trees + [(p, parse_xml(p, "additional-file")) for p in cfg.additional_files]
 
 
@@ -387,7 +402,7 @@ def resolve(
     Args:
         scenario: from :func:`load_scenario`.
         overrides: ``key=value`` strings (``--set``).
-        seed: ``--seed`` (default: the sumocfg's seed, else 0).
+        seed: ``--seed`` (default: the sumocfg's seed, else SUMO's default 23423).
         steps: ``--steps`` (default: (end - begin) / step-length, else 10000).
         output: output settings.
     """
@@ -397,13 +412,14 @@ def resolve(
     length = scenario.learner.length / scale.metres
     width = scenario.learner.width / scale.metres
     model, lambdas = _lambda_units(model, chosen, length)
-    notes = _passing_notes(model, length, paper=lambdas is not None)
+    notes = _regime_notes(scenario, length) + _passing_notes(
+        model, length, paper=lambdas is not None
+    )
     world = _world(scenario, chosen, scale.metres, length, width)
     stay = chosen.get("stay", (None, ""))[0]
     if stay is not None and stay <= 0:
         raise ConfigError(f"{chosen['stay'][1]}: must be > 0 seconds, got {stay:g}")
-    if seed is None:
-        seed = scenario.seed if scenario.seed is not None else 0
+    seed, seed_from = _seed(scenario, seed)
     if steps is None:
         steps = DEFAULT_STEPS
         if scenario.end is not None:
@@ -426,7 +442,35 @@ def resolve(
         lambdas=lambdas,
         warnings=tuple(notes),
         policy_of_type=policy_of_type,
+        seed_from=seed_from,
     )
+
+
+def _seed(scenario: Scenario, seed: int | None) -> tuple[int, str]:
+    """``(seed, where it came from)``: ``--seed``, else the sumocfg's, else SUMO's own
+    default (a sumocfg without ``<seed>`` runs under it in plain SUMO)."""
+    if seed is not None:
+        return seed, SEED_FROM[0]
+    if scenario.seed is not None:
+        return scenario.seed, SEED_FROM[1]
+    return SUMO_DEFAULT_SEED, SEED_FROM[2]
+
+
+def _regime_notes(scenario: Scenario, length: float) -> list[str]:
+    """A warning when the learners move more than :data:`REGIME_STEP_FRACTION` of their
+    car's length per step (``length``: the car in model units)."""
+    lt = scenario.learner
+    per_step = lt.max_speed * scenario.step_length / lt.length  # car lengths per step
+    if per_step <= REGIME_STEP_FRACTION:
+        return []
+    return [
+        f"the learners' car is {length:.3g} units long and moves up to {per_step:.3g} car "
+        f"lengths per step (one unit = maxSpeed x step-length = {lt.max_speed:g} m/s x "
+        f"{scenario.step_length:g} s); the paper's car is {PAPER_CAR_LENGTH:g} units long "
+        f"and moves 1/{PAPER_CAR_LENGTH:g} = {1 / PAPER_CAR_LENGTH:.2g} of its length per "
+        "step, so the model runs far outside the regime it was built for: lower the "
+        f"learning vType's maxSpeed or SUMO's step-length (vType '{lt.id}' in {lt.file})"
+    ]
 
 
 def _chosen(lt: LearnerType, overrides) -> dict[str, tuple[object, str]]:
