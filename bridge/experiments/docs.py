@@ -16,6 +16,7 @@ machine writes the same tables; only the stamp differs.
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
@@ -48,11 +49,15 @@ class Block:
         file: the README holding it (one of :data:`FILES`).
         commands: ``bridge`` command lines (without ``python -m bridge`` and ``--out``).
         heading: the level given to ``table.md``'s ``### scenario`` headings (``####``).
+        runs: the commands are single runs (``bridge run``, ``bridge kinematic``): the
+            block is one table, a row of :data:`RUN_COLUMNS` per command (a diverged run
+            is a row, not a failure); else each command writes a ``table.md``.
     """
 
     file: str
     commands: tuple[str, ...]
     heading: str = "####"
+    runs: bool = False
 
 
 _POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,anticipation-velocity"
@@ -64,6 +69,18 @@ BLOCKS: dict[str, Block] = {
     "compare-cross": Block(
         "scenarios/README.md", (f"compare --policies {_POLICIES},straight --scenarios cross-2x5",)
     ),
+    "scenarios": Block(
+        "scenarios/README.md",
+        (
+            "run scenarios/polygon.sumocfg",
+            "run scenarios/polygon.sumocfg --steps 10000",
+            "run scenarios/crossing.sumocfg",
+            "run scenarios/crossing.sumocfg --set inputs=log1p --set grad_clip=1 "
+            "--set lambda1=3e7 --set lambda2=3e7",
+            "run scenarios/plaza.sumocfg",
+        ),
+        runs=True,
+    ),
     "study-polygon": Block(
         "scenarios/README.md",
         (
@@ -72,6 +89,40 @@ BLOCKS: dict[str, Block] = {
         ),
     ),
 }
+
+
+#: a run's row: (column, summary.json metric, format)
+RUN_COLUMNS = (
+    ("τ [steps]", "tau", "{:.1f}"),
+    ("plateau H̄", "loss_plateau", "{:.3f}"),
+    ("arrivals", "arrivals", "{:.0f}"),
+    ("share arrived", "share_arrived", "{:.2f}"),
+    ("collision events / 1000 car-steps", "collision_events_per_1000", "{:.3f}"),
+    ("with SUMO vehicles", "vehicle_collision_events", "{:.0f}"),
+    ("min centre distance", "min_centre_distance", "{:.1f}"),
+)
+
+
+def run_row(command: str, summary: dict) -> str:
+    """One run's row: its command, status (a divergence's step), :data:`RUN_COLUMNS`."""
+    m = summary.get("metrics", {})
+    status = summary["status"]
+    if status == "diverged":
+        step = re.search(r"step (\d+)", summary.get("message", ""))
+        status = f"diverged at step {step[1]}" if step else status
+    cells = []
+    for _, key, f in RUN_COLUMNS:
+        v = m.get(key)
+        cells.append("n/a" if v is None or v != v else f.format(v))  # (NaN: no fit, ...)
+    return f"| `{command}` | {status} | " + " | ".join(cells) + " |"
+
+
+def runs_table(commands, summaries) -> str:
+    """The table of single runs, one :func:`run_row` each."""
+    head = ["command", "status"] + [c for c, _, _ in RUN_COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * len(RUN_COLUMNS)]
+    lines += [run_row(c, s) for c, s in zip(commands, summaries, strict=True)]
+    return "\n".join(lines) + "\n"
 
 
 def tables(text: str, heading: str = "####") -> str:
@@ -113,18 +164,30 @@ def stamp(name: str, block: Block, runs: int, seconds: float) -> str:
 def make(name: str, runs: Path) -> str:
     """Run block ``name``'s commands into ``runs/name/<k>`` and return its new body."""
     block = BLOCKS[name]
-    parts, count, seconds = [], 0, 0.0
+    parts, summaries, count, seconds = [], [], 0, 0.0
     for k, command in enumerate(block.commands):
         out = runs / name / str(k)
+        if block.runs and (out / "summary.json").exists():
+            summaries.append(json.loads((out / "summary.json").read_text()))  # (a rerun)
+            seconds += summaries[-1]["wall_time_s"]
+            continue
         argv = [sys.executable, "-m", "bridge", *shlex.split(command), "--quiet", "--out", str(out)]
         done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
-        if done.returncode != 0:
+        summary = out / "summary.json"
+        diverged = summary.exists() and json.loads(summary.read_text())["status"] == "diverged"
+        if done.returncode != 0 and not (block.runs and diverged):
             tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["(no output)"]
             raise ConfigError(f"--docs {name}: `{command}` failed: {tail[0]}")
+        if block.runs:
+            summaries.append(json.loads(summary.read_text()))
+            seconds += summaries[-1]["wall_time_s"]
+            continue
         parts.append(tables((out / "table.md").read_text(), block.heading))
         results = pq.read_table(out / "results.parquet", columns=["wall_time_s"]).column(0)
         count += len(results)
         seconds += float(np.nansum(results.to_numpy(zero_copy_only=False).astype(float)))
+    if block.runs:
+        count, parts = len(summaries), [runs_table(block.commands, summaries)]
     return stamp(name, block, count, seconds) + "\n" + "\n".join(parts)
 
 
