@@ -1,0 +1,115 @@
+#!/usr/bin/env bash
+# Two public real-city scenarios of DLR-TS/sumo-scenarios (Bologna Acosta with pedestrians
+# and buses; Berlin Doerpfeldstr with trams, bikes and parking), copied byte for byte into
+# $ROOT/{bologna,doerpfeld}, and the learners added by extra files only: a route file of 20
+# learners, an additional file with the learning vType and a 40 m bridge.driving square (A:
+# an open block >= 12 m from any lane; B: over a street), a copy of their sumocfg naming both.
+#   git clone https://github.com/DLR-TS/sumo-scenarios && GITDIR=sumo-scenarios/.git ROOT=runs/cities bash scenarios/cities/setup.sh
+# then scenarios/cities/run.sh (scenarios/README.md, "Two real cities").
+set -euo pipefail
+GITDIR=${GITDIR:?the .git folder of a clone of https://github.com/DLR-TS/sumo-scenarios}
+COMMIT=629e34cb444db1c7c48c852760af7b4349248837
+ROOT=${ROOT:-runs/cities}
+mkdir -p "$ROOT/src"
+git --git-dir="$GITDIR" archive "$COMMIT" bologna/acosta_persontrips Doerpfeldstr | tar -x -C "$ROOT/src"
+for d in bologna doerpfeld; do [ -e "$ROOT/$d" ] && { echo "$ROOT/$d exists: set ROOT to a fresh folder" >&2; exit 1; }; done
+cp -r "$ROOT/src/bologna/acosta_persontrips" "$ROOT/bologna"
+cp -r "$ROOT/src/Doerpfeldstr" "$ROOT/doerpfeld"
+
+# learning vType: the README's scenarios/polygon.add.xml car (5.2 m x 2.8 m, maxSpeed 0.2 m/s),
+# lambdas given for the paper's 260-unit car and rescaled (bridge.lambda_units=paper);
+# with the cities' 1 s step one model unit = 0.2 m, the car is 26 x 14 units.
+vtype() { cat <<'X'
+    <vType id="learner" length="5.2" width="2.8" minGap="2.5" maxSpeed="0.2"
+           color="0,160,255" guiShape="passenger">
+        <param key="bridge.lambda1" value="1e6"/>
+        <param key="bridge.lambda2" value="1e6"/>
+        <param key="bridge.lambda_units" value="paper"/>
+        <param key="bridge.eta" value="0.5"/>
+        <param key="bridge.recurrence" value="elman"/>
+        <param key="bridge.order" value="1"/>
+        <param key="bridge.arrival_radius" value="13"/>
+    </vType>
+X
+}
+square() { # cx cy side -> shape
+  python3 -c "import sys; x,y,s=map(float,sys.argv[1:]); h=s/2; print(f'{x-h:.2f},{y-h:.2f} {x+h:.2f},{y-h:.2f} {x+h:.2f},{y+h:.2f} {x-h:.2f},{y+h:.2f}')" "$@"
+}
+addfile() { # out cx cy what
+  { echo '<?xml version="1.0" encoding="UTF-8"?>'
+    echo "<!-- learners for bridge: $4 -->"
+    echo '<additional>'; vtype
+    echo "    <poly id=\"bridge.area\" type=\"bridge.driving\" color=\"200,200,200\" fill=\"false\" layer=\"-1\" shape=\"$(square $2 $3 40)\"/>"
+    echo '</additional>'; } > "$1"
+}
+roufile() { # out depart
+  { echo '<?xml version="1.0" encoding="UTF-8"?>'
+    echo '<routes>'
+    for i in $(seq 0 19); do echo "    <vehicle id=\"learner.$i\" type=\"learner\" depart=\"$2\"/>"; done
+    echo '</routes>'; } > "$1"
+}
+# the squares' centres, found with sumolib: OPEN = a 40 m square >= 12 m from every lane's
+# edge (lane centre line minus half width, internal lanes included); STREET = the middle of
+# a passenger edge near the net's centre
+addfile "$ROOT/bologna/A.add.xml" 910.0 680.0 "open block, 40 m square >= 12.9 m from any lane"
+addfile "$ROOT/bologna/B.add.xml" 972.2 734.0 "street: 40 m square centred on edge 171"
+roufile "$ROOT/bologna/learners.rou.xml" 0
+addfile "$ROOT/doerpfeld/A.add.xml" 2844.7 935.0 "open block, 40 m square >= 12.0 m from any lane"
+addfile "$ROOT/doerpfeld/B.add.xml" 2853.7 992.0 "street: 40 m square centred on edge 25771472#2"
+roufile "$ROOT/doerpfeld/learners.rou.xml" 50300
+
+for V in A B; do
+cat > "$ROOT/bologna/$V.sumocfg" <<X
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- copy of bologna/acosta_persontrips/run.sumocfg; + learners.rou.xml, $V.add.xml; outputs renamed -->
+<sumoConfiguration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/sumoConfiguration.xsd">
+    <input>
+        <net-file value="acosta_peds.net.xml"/>
+        <route-files value="acosta.rou.xml,persontrips.rou.xml,acosta_busses.rou.xml,learners.rou.xml"/>
+        <additional-files value="acosta_vtypes.add.xml,acosta_bus_stops.add.xml,acosta_tls2.add.xml,$V.add.xml"/>
+    </input>
+    <output>
+        <tripinfo-output value="$V.trips.xml"/>
+        <stop-output value="$V.stops.xml"/>
+    </output>
+    <processing>
+        <pedestrian.striping.reserve-oncoming value="0.34"/>
+    </processing>
+    <report>
+        <log value="$V.log"/>
+        <no-step-log value="true"/>
+        <duration-log.statistics value="true"/>
+    </report>
+    <gui_only>
+        <gui-settings-file value="settings.gui.xml"/>
+    </gui_only>
+</sumoConfiguration>
+X
+cat > "$ROOT/doerpfeld/$V.sumocfg" <<X
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- copy of Doerpfeldstr/all_modes.sumocfg; + learners.rou.xml, $V.add.xml; + tripinfo/log -->
+<configuration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/sumoConfiguration.xsd">
+    <input>
+        <net-file value="net.net.xml.gz"/>
+        <route-files value="samplertrips.rou.xml,samplertrips_bike.rou.xml,parking_heavy.rou.xml,parking_vehicle.rou.xml,pt_lines.rou.xml,learners.rou.xml"/>
+        <additional-files value="vtypes.add.xml,additional_bike.add.xml,additional.add.xml,stops.add.xml,tram_tls.add.xml,$V.add.xml"/>
+    </input>
+    <output>
+        <tripinfo-output value="$V.trips.xml"/>
+    </output>
+    <time>
+        <begin value="50300"/>
+        <end value="54100"/>
+    </time>
+    <processing>
+        <time-to-teleport value="100"/>
+        <time-to-teleport.bidi value="70"/>
+    </processing>
+    <report>
+        <log value="$V.log"/>
+        <duration-log.statistics value="true"/>
+    </report>
+</configuration>
+X
+done
+echo "written: $ROOT/{bologna,doerpfeld}/{A,B}.{add.xml,sumocfg}, learners.rou.xml"
