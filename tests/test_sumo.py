@@ -646,3 +646,27 @@ def test_vehicles_that_never_departed_are_listed(tmp_path, capsys):
     assert re.search(r"never departed\s+blocked", screen), screen
     assert summary["sensed"] == {"vehicles": 10, "persons": 0}  # the ten cars of t = 0
     assert re.search(r"sensed SUMO vehicles / persons\s+10 / 0", screen), screen
+
+
+@pytest.mark.parametrize("radius, learners_only", [("0", True), ("all", False)])
+def test_the_fcd_holds_the_learners_and_the_bodies_near_them(tmp_path, radius, learners_only):
+    """``--fcd-radius 0``: only the learners (the SUMO cars of ``mixed`` drive on a road
+    beside the area, farther than 0 m from every learner); ``all``: SUMO's cars too. The
+    first frame is the learners' spawns (step 0), not their departure onto the depot."""
+    out = tmp_path / radius
+    cfg = str(ROOT / "scenarios" / "mixed.sumocfg")
+    assert (
+        main(["run", cfg, "--steps", "20", "--quiet", "--fcd-radius", radius, "--out", str(out)])
+        == 0
+    )
+    fcd = pd.read_parquet(out / "fcd.parquet")
+    trace = pq.read_table(out / "trace.parquet").to_pandas()
+    learners = set(trace["id"])
+    assert learners <= set(fcd["vehicle_id"])
+    assert (set(fcd["vehicle_id"]) == learners) is learners_only
+    first = fcd[fcd["timestep_time"] == fcd["timestep_time"].min()]
+    first = first[first["vehicle_id"].isin(learners)]
+    area = np.array(load_scenario(cfg).polygon_m)  # (the depot lies 1 km below the net)
+    assert len(first) == len(learners)
+    assert (first["vehicle_y"] > area[:, 1].min() - 10.0).all()  # (front bumpers: + 5.2 m)
+    assert sorted(fcd["timestep_time"].unique())[:2] == [0.1, 0.2]  # (0.0: the depot)
