@@ -348,3 +348,15 @@ def test_orca_gives_a_sensed_body_the_disc_of_its_own_size():
     it swerve at 310 too.)"""
     assert _orca_past_a_parked_body(310.0) == 0.0
     assert _orca_past_a_parked_body(280.0) > 1e-3
+
+
+def test_a_missing_extra_leaves_no_output(tmp_path, capsys, monkeypatch):
+    """The policies a run names are built before it writes anything: a missing library
+    is one line and no half-written folder."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "jupedsim", None)
+    monkeypatch.delitem(sys.modules, "bridge.policies.pedestrian", raising=False)
+    out = tmp_path / "x"
+    assert run_cli(["--policy", "social-force", "--steps", "3", "--out", str(out)]) == 2
+    assert not out.exists() or not any(out.iterdir())

@@ -307,6 +307,7 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
         )
         show = backend.show_destinations if o.gui else None
         assign = run.assign(backend.type_of)
+        uses = tuple(dict.fromkeys((run.policy_of_type or {}).values()))
         if resume is None:
             return Coupling(
                 backend,
@@ -316,6 +317,7 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
                 on_destinations=show,
                 assign=assign,
                 evaluate=o.evaluate,
+                uses=uses,
             )
         arr = resume["arrays"]
         saved = resume["meta"].get("backend", {})
@@ -336,6 +338,7 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
             on_destinations=show,
             state=checkpoint.restored_state(arr, resume["meta"], config),
             assign=assign,
+            uses=uses,
         )
     except BaseException:
         if backend is not None:

@@ -46,10 +46,9 @@ class StepRecord:
         arrived: ``[n]`` bool.
         sensed: the other bodies at the start of the step.
 
-    A record is the caller's to keep: the coupling never writes into its arrays later (each
-    is new every step, or, for ``dest``, a read-only view of destinations that arrivals
-    replace rather than overwrite). It holds no network parameters: those are in
-    :attr:`Coupling.population`.
+    A record is the caller's to keep: its arrays are never written later (each is new every
+    step; ``dest`` a read-only view of destinations that arrivals replace, not overwrite).
+    Network parameters are in :attr:`Coupling.population`.
     """
 
     step: int
@@ -74,9 +73,8 @@ def make_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
 
 
 def _all_finite(out: PolicyOutput, names: tuple[str, ...]) -> bool:
-    """Whether the six fields ``names`` of ``out`` (``CHECKED``'s ranks, or ``[n]`` in the
-    second place: grad_norm) are finite, in one compiled call (W ``[n, 26, 28]`` in the
-    second place goes as a flat view)."""
+    """Whether the six fields ``names`` of ``out`` (``CHECKED``'s ranks; W ``[n, 26, 28]``
+    or grad_norm ``[n]`` second, as a flat view) are finite, in one compiled call."""
     fields = [getattr(out, q) for q in names]
     fields[1] = fields[1].reshape(-1)
     return aot.pick("all_finite", all_finite, fields, (2, 1, 2, 2, 2, 2))(*fields)
@@ -100,6 +98,7 @@ class Coupling:
             scenario's per-vType ``bridge.policy``); default: ``config.policy.name``.
         evaluate: also accumulate :class:`~bridge.sim.evaluation.Evaluation` (near misses,
             trip and path ratios, deadlock), reported by :meth:`summary`.
+        uses: the policies ``assign`` may name, built here (a missing library: no output).
     """
 
     def __init__(
@@ -113,6 +112,7 @@ class Coupling:
         on_destinations=None,
         assign=None,
         evaluate: bool = False,
+        uses: tuple[str, ...] = (),
     ) -> None:
         self.backend, self.config, self.trace = backend, config, trace
         if initial is not None and "stop" in initial.on_arrival and not hasattr(backend, "park"):
@@ -176,6 +176,8 @@ class Coupling:
         self._owned = state is None
         self._spare: tuple | None = None
         self._learner_mask: np.ndarray | None = None
+        for name in dict.fromkeys((config.policy.name, *uses)):
+            self.policy(name)
 
     @property
     def neighbours(self):
@@ -184,10 +186,9 @@ class Coupling:
 
     def policy(self, name: str) -> Policy:
         """The policy ``name`` of this run (built on first use)."""
-        p = self.policies.get(name)
-        if p is None:
-            p = self.policies[name] = policies.build(self.config, name)
-        return p
+        if name not in self.policies:
+            self.policies[name] = policies.build(self.config, name)
+        return self.policies[name]
 
     def _all_learners(self, n: int) -> np.ndarray:
         if self._learner_mask is None or len(self._learner_mask) != n:
