@@ -81,6 +81,16 @@ BLOCKS: dict[str, Block] = {
         ),
         runs=True,
     ),
+    "study-encounters": Block(
+        "scenarios/README.md",
+        (
+            "compare --policies learned,stabilised,safe,orca --scenarios "
+            "head-on,three-way,circle-12,circle-24 --seeds 5",
+        ),
+    ),
+    "study-spawn-diagonal": Block(
+        "scenarios/README.md", ("sweep scenarios/sweeps/study-spawn-diagonal.toml",)
+    ),
     "study-polygon": Block(
         "scenarios/README.md",
         (
