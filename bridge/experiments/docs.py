@@ -51,7 +51,9 @@ class Block:
         heading: the level given to ``table.md``'s ``### scenario`` headings (``####``).
         runs: the commands are single runs (``bridge run``, ``bridge kinematic``): the
             block is one table, a row of :data:`RUN_COLUMNS` per command (a diverged run
-            is a row, not a failure); else each command writes a ``table.md``.
+            is a row, not a failure); else each command writes a ``table.md``, or, for
+            ``bridge analyse`` (given ``{k}``: the k-th command's output folder), the block
+            is what it prints.
     """
 
     file: str
@@ -80,6 +82,9 @@ BLOCKS: dict[str, Block] = {
             "run scenarios/plaza.sumocfg",
         ),
         runs=True,
+    ),
+    "one-run": Block(
+        "scenarios/README.md", ("kinematic --steps 10000 --seed 0", "analyse {0}"), runs=True
     ),
     "study-encounters": Block(
         "scenarios/README.md",
@@ -135,6 +140,12 @@ def runs_table(commands, summaries) -> str:
     return "\n".join(lines) + "\n"
 
 
+def printed(text: str) -> str:
+    """What ``bridge analyse`` printed, as a text block (its lines naming paths left out)."""
+    keep = [ln for ln in text.splitlines() if not ln.startswith(("metrics of ", "wrote "))]
+    return "```text\n" + "\n".join(keep).strip("\n") + "\n```\n"
+
+
 def tables(text: str, heading: str = "####") -> str:
     """The tables of a ``table.md`` (``compare``'s or ``reproduce``'s), with the headings
     and the lines listing failed runs between them; provenance and prose left out.
@@ -175,29 +186,34 @@ def make(name: str, runs: Path) -> str:
     """Run block ``name``'s commands into ``runs/name/<k>`` and return its new body."""
     block = BLOCKS[name]
     parts, summaries, count, seconds = [], [], 0, 0.0
-    for k, command in enumerate(block.commands):
-        out = runs / name / str(k)
-        if block.runs and (out / "summary.json").exists():
+    outs = [runs / name / str(k) for k in range(len(block.commands))]
+    for command, out in zip(block.commands, outs, strict=True):
+        analyse = command.startswith("analyse")
+        if block.runs and not analyse and (out / "summary.json").exists():
             summaries.append(json.loads((out / "summary.json").read_text()))  # (a rerun)
             seconds += summaries[-1]["wall_time_s"]
             continue
-        argv = [sys.executable, "-m", "bridge", *shlex.split(command), "--quiet", "--out", str(out)]
-        done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
+        words = shlex.split(command.format(*outs))
+        argv = [sys.executable, "-m", "bridge", *words, *([] if analyse else ["--quiet"])]
+        done = subprocess.run([*argv, "--out", str(out)], cwd=ROOT, capture_output=True, text=True)
         summary = out / "summary.json"
         diverged = summary.exists() and json.loads(summary.read_text())["status"] == "diverged"
         if done.returncode != 0 and not (block.runs and diverged):
             tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["(no output)"]
             raise ConfigError(f"--docs {name}: `{command}` failed: {tail[0]}")
-        if block.runs:
+        if analyse:
+            parts.append(printed(done.stdout))
+        elif block.runs:
             summaries.append(json.loads(summary.read_text()))
             seconds += summaries[-1]["wall_time_s"]
-            continue
-        parts.append(tables((out / "table.md").read_text(), block.heading))
-        results = pq.read_table(out / "results.parquet", columns=["wall_time_s"]).column(0)
-        count += len(results)
-        seconds += float(np.nansum(results.to_numpy(zero_copy_only=False).astype(float)))
+        else:
+            parts.append(tables((out / "table.md").read_text(), block.heading))
+            results = pq.read_table(out / "results.parquet", columns=["wall_time_s"]).column(0)
+            count += len(results)
+            seconds += float(np.nansum(results.to_numpy(zero_copy_only=False).astype(float)))
     if block.runs:
-        count, parts = len(summaries), [runs_table(block.commands, summaries)]
+        runs_only = [c for c in block.commands if not c.startswith("analyse")]
+        count, parts = len(summaries), [runs_table(runs_only, summaries), *parts]
     return stamp(name, block, count, seconds) + "\n" + "\n".join(parts)
 
 
