@@ -16,6 +16,7 @@ machine writes the same tables; only the stamp differs.
 
 from __future__ import annotations
 
+import importlib
 import json
 import re
 import shlex
@@ -54,12 +55,15 @@ class Block:
             is a row, not a failure); else each command writes a ``table.md``, or, for
             ``bridge analyse`` (given ``{k}``: the k-th command's output folder), the block
             is what it prints.
+        render: ``"module:function"`` that makes the block's tables instead, given the
+            commands' output folders (``[Path]``; they may be none).
     """
 
     file: str
     commands: tuple[str, ...]
     heading: str = "####"
     runs: bool = False
+    render: str | None = None
 
 
 _POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,anticipation-velocity"
@@ -85,6 +89,17 @@ BLOCKS: dict[str, Block] = {
     ),
     "one-run": Block(
         "scenarios/README.md", ("kinematic --steps 10000 --seed 0", "analyse {0}"), runs=True
+    ),
+    "presets": Block("scenarios/README.md", (), render="bridge.experiments.presets:outcomes_table"),
+    "study-rule": Block(
+        "scenarios/README.md",
+        ("sweep scenarios/sweeps/study-rule.toml",),
+        render="bridge.experiments.study:rule_table",
+    ),
+    "study-tau": Block(
+        "scenarios/README.md",
+        ("sweep scenarios/sweeps/study-tau.toml",),
+        render="bridge.experiments.study:tau_table",
     ),
     "study-encounters": Block(
         "scenarios/README.md",
@@ -201,16 +216,22 @@ def make(name: str, runs: Path) -> str:
         if done.returncode != 0 and not (block.runs and diverged):
             tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["(no output)"]
             raise ConfigError(f"--docs {name}: `{command}` failed: {tail[0]}")
-        if analyse:
+        if block.render:
+            pass  # (rendered from every folder below)
+        elif analyse:
             parts.append(printed(done.stdout))
         elif block.runs:
             summaries.append(json.loads(summary.read_text()))
             seconds += summaries[-1]["wall_time_s"]
         else:
             parts.append(tables((out / "table.md").read_text(), block.heading))
+        if (out / "results.parquet").exists():
             results = pq.read_table(out / "results.parquet", columns=["wall_time_s"]).column(0)
             count += len(results)
             seconds += float(np.nansum(results.to_numpy(zero_copy_only=False).astype(float)))
+    if block.render:
+        module, _, function = block.render.partition(":")
+        parts = [getattr(importlib.import_module(module), function)(outs)]
     if block.runs:
         runs_only = [c for c in block.commands if not c.startswith("analyse")]
         count, parts = len(summaries), [runs_table(runs_only, summaries), *parts]

@@ -208,3 +208,50 @@ def outcomes_over_seeds(
                 }
             )
     return pd.DataFrame(rows)
+
+
+#: the table's presets (Fig. 1's) and models: (label, variant or None for the paper's)
+TABLE_PRESETS = ("alone", "head-on", "head-on-opposite-rules", "three-way")
+TABLE_MODELS = (("paper", None), ("stabilised", "stabilised"))
+
+
+def _span(values, fmt: str = "{:.1f}") -> str:
+    """``lo–hi`` of finite values (one value alone; none: n/a)."""
+    v = [float(x) for x in values if x is not None and x == x]
+    if not v:
+        return "n/a"
+    lo, hi = fmt.format(min(v)), fmt.format(max(v))
+    return lo if lo == hi else f"{lo}–{hi}"
+
+
+def _counts(pairs) -> str:
+    """``a/b k×`` for each distinct pair of words, most frequent first."""
+    tally = pd.Series([f"{a}/{b}" for a, b in pairs]).value_counts()
+    return ", ".join(f"{k} {n}×" for k, n in tally.items())
+
+
+def outcomes_table(outs=(), seeds=range(5)) -> str:
+    """The Fig. 1 presets over ``seeds`` for the paper's model and the stabilised variant
+    (:func:`outcomes_over_seeds`): one row each, the spans over seeds (the README's table,
+    ``bridge reproduce --docs``; ``outs`` unused: nothing runs outside this process)."""
+    head = (
+        "| preset | model | closest | overlap steps | steer before closest | sides passed "
+        "| roundabout-like | first arrival (alone) |"
+    )
+    lines = [head, "|---|---|---:|---:|---|---|---|---:|"]
+    for name in TABLE_PRESETS:
+        for label, variant in TABLE_MODELS:
+            model = get_variant(variant).apply(ModelConfig()) if variant else ModelConfig()
+            d = outcomes_over_seeds(name, seeds, model)
+            enc = d.dropna(subset=["min_distance"]) if "min_distance" in d else d.iloc[:0]
+            ring = d.groupby("seed")["roundabout_like"].first()
+            cells = [
+                _span(enc.get("min_distance", [])),
+                _span(enc.get("overlap_steps", []), "{:.0f}"),
+                _counts(zip(enc["steer_a"], enc["steer_b"], strict=True)) if len(enc) else "",
+                _counts(zip(enc["side_a"], enc["side_b"], strict=True)) if len(enc) else "",
+                f"{int(ring.sum())}/{len(ring)}" if ring.notna().all() else "",
+                _span(d.get("first_arrival_time", []), "{:.0f}"),
+            ]
+            lines.append(f"| {name} | {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

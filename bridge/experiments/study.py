@@ -13,6 +13,9 @@ The search and the evaluation themselves are ``bridge sweep`` and ``bridge compa
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +23,9 @@ import pandas as pd
 
 from bridge.analysis import figures
 from bridge.analysis.figures import COLOURS, plt
+from bridge.analysis.runs import read_run
 from bridge.experiments.search import pareto_front
+from bridge.model.metrics import fit_decay
 
 #: the search space of scenarios/sweeps/study-safe.toml, in its order
 SPACE = ("speed_floor", "extent", "lambda1", "lambda2", "eta", "inputs", "grad_clip", "grad_steps")
@@ -207,3 +212,68 @@ def report(searches, evaluation, figure) -> tuple[int, dict]:
     title = "polygon, N = 50, 10^4 steps: every searched setting, every baseline"
     pareto_figure(results, ev, figure, chosen=point, title=title)
     return point, values
+
+
+def _trials(sweep: Path) -> pd.DataFrame:
+    """A finished sweep's trials in the spec's order: ``setting``, ``seed``, ``status``,
+    ``dir`` (each trial's run folder)."""
+    rows = pd.read_parquet(Path(sweep) / "results.parquet")
+    rows["dir"] = [str(Path(sweep) / Path(d).name) for d in rows["dir"]]
+    return rows
+
+
+#: the rule table's columns: (heading, metrics.json key of ``bridge analyse``, format)
+RULE_COLUMNS = (
+    ("frames", "frames", "{:.0f}"),
+    ("encounters", "encounters", "{:.0f}"),
+    ("close", "close_encounters", "{:.0f}"),
+    ("passes", "rule_passes", "{:.0f}"),
+    ("cars", "rule_cars", "{:.0f}"),
+    ("share left", "rule_share_left", "{:.3f}"),
+    ("majority share", "rule_majority_share", "{:.3f}"),
+    ("expected", "rule_majority_expected", "{:.3f}"),
+    ("X²", "rule_chi2", "{:.1f}"),
+    ("df", "rule_df", "{:.0f}"),
+    ("p sim", "rule_p_sim", "{:.4f}"),
+    ("p chi2", "rule_p_chi2", "{:.4f}"),
+    ("p population", "rule_p_population", "{:.3g}"),
+    ("left early", "rule_share_left_early", "{:.2f}"),
+    ("left late", "rule_share_left_late", "{:.2f}"),
+    ("trend z", "rule_trend_z", "{:.2f}"),
+    ("p trend", "rule_trend_p", "{:.3g}"),
+)
+
+
+def rule_table(outs) -> str:
+    """``bridge analyse`` of every trial of the traffic-rule sweep (``outs[0]``), one row
+    each: the rule test's numbers (README, *Traffic rule: is there one?*)."""
+    lines = ["| run | " + " | ".join(c for c, _, _ in RULE_COLUMNS) + " |"]
+    lines.append("|---|" + "---:|" * len(RULE_COLUMNS))
+    for t in _trials(outs[0]).itertuples():
+        done = Path(t.dir) / "analysis"
+        argv = [sys.executable, "-m", "bridge", "analyse", t.dir, "--out", str(done)]
+        subprocess.run(argv, check=True, capture_output=True)
+        m = json.loads((done / "metrics.json").read_text())
+        cells = ["n/a" if m.get(k) is None else f.format(m[k]) for _, k, f in RULE_COLUMNS]
+        lines.append(f"| {t.setting}_seed-{t.seed} ({t.status}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+#: the τ table's fit windows and the spans of steps whose mean loss it gives
+TAU_WINDOWS = (200, 1000, 2000)
+LOSS_SPANS = ((50, 100), (500, 1000), (1000, 2000))
+
+
+def tau_table(outs) -> str:
+    """τ over three fit windows and the mean loss over three spans of steps, per trial of
+    the τ sweep (``outs[0]``; README, *What sets tau?*)."""
+    head = [f"tau (window {w})" for w in TAU_WINDOWS] + [f"H̄ {a}–{b}" for a, b in LOSS_SPANS]
+    lines = ["| setting | seed | status | " + " | ".join(head) + " |"]
+    lines.append("|---|---|---|" + "---:|" * len(head))
+    for t in _trials(outs[0]).itertuples():
+        h = read_run(t.dir).mean_loss[:, 0]
+        fits = [fit_decay(h, w) for w in TAU_WINDOWS]
+        cells = [f"{f.tau:.1f}" if f.ok else f"no fit (R² {f.r2:.2f})" for f in fits]
+        cells += [f"{np.nanmean(h[a:b]):.3f}" if len(h) > a else "n/a" for a, b in LOSS_SPANS]
+        lines.append(f"| {t.setting} | {t.seed} | {t.status} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
