@@ -186,7 +186,7 @@ def stamp(name: str, block: Block, runs: int, seconds: float) -> str:
     Args:
         runs: how many runs the commands made; seconds: their summed wall time.
     """
-    cmds = "; ".join(f"`python -m bridge {c}`" for c in block.commands)
+    cmds = "; ".join(f"`python -m bridge {c}`" for c in block.commands) or f"`{block.render}`"
     date = datetime.now(UTC).strftime("%Y-%m-%d")
     commit = git_commit(ROOT, ignore=FILES)  # (the blocks being written are no change)
     minutes, rest = divmod(round(seconds), 60)
