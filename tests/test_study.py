@@ -140,3 +140,21 @@ def test_searches_load_with_the_k_th_stage_numbered_from_1000_k(tmp_path):
         )
     got = study.load_searches([tmp_path / "s0", tmp_path / "s1"])
     assert got["point"].tolist() == [0, 1, 1000, 1005] and got["x"].tolist() == [0, 0, 1, 1]
+
+
+def test_the_search_summary_counts_points_and_names_the_pick(tmp_path):
+    """Two stages: stage 1 has one clean point (0 events, 0 overlaps on every seed);
+    stage 2 a busier one. The rule picks the clean point (point 1 of stage 1), which is
+    not `safe`; the counts are the table's."""
+    space = {k: 0.5 for k in study.SPACE} | {"inputs": "log1p", "grad_steps": 1}
+    s1 = _results(
+        _rows(0, SEEDS, [3, 0, 1], [5, 0, 2], [60, 60, 60], **space),
+        _rows(1, SEEDS, [0, 0, 0], [0, 0, 0], [50, 51, 52], **space),
+    )
+    s2 = _results(_rows(0, SEEDS, [9, 9, 9], [9, 9, 9], [70, 70, 70], **space))
+    for k, r in enumerate((s1, s2)):
+        (tmp_path / str(k)).mkdir()
+        r.to_parquet(tmp_path / str(k) / "results.parquet")
+    text = study.search_summary([tmp_path / "0", tmp_path / "1"])
+    assert "| 3 | 9 | 3 | 1 | 4 | 1 | no |" in text  # 4 clean runs: point 1's three, one more
+    assert "| 101 | 0 | 51 | completed |" in text

@@ -16,6 +16,7 @@ import pytest
 import bridge.sumo.backend as sumo_module
 from bridge.cli import main
 from bridge.core.units import sumo_to_model
+from bridge.experiments.equivalence import relative_error
 from bridge.sim.coupling import Coupling
 from bridge.sim.recording import TRACE_SCHEMA
 from bridge.sumo.backend import SumoBackend
@@ -72,13 +73,6 @@ def coupled_steps(run, steps: int) -> tuple[Coupling, list]:
         return c, [c.step() for _ in range(steps)]
     finally:
         (c or backend).close()
-
-
-def relative_error(a: pd.DataFrame, b: pd.DataFrame) -> np.ndarray:
-    """Per step: max over rows of |a - b| / max(|b|, 1) for x, y, vx, vy (1 = v_max)."""
-    cols = ["x", "y", "vx", "vy"]
-    d = np.abs(a[cols].to_numpy() - b[cols].to_numpy()) / np.maximum(np.abs(b[cols].to_numpy()), 1)
-    return pd.Series(d.max(1)).groupby(a["step"].to_numpy()).max().to_numpy()
 
 
 # -- equivalence -----------------------------------------------------------------------

@@ -157,9 +157,10 @@ def orca_step(s: StepInput) -> Callable[[], None] | None:
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios"
 
 
-def sumo_scenario(n: int, folder: Path) -> Path:
-    """The polygon scenario with n learners on a square of the paper's density."""
-    side_m = 100.0 * np.sqrt(n / 50.0)
+def sumo_scenario(n: int, folder: Path, side_m: float | None = None) -> Path:
+    """The polygon scenario with n learners on a square of side ``side_m`` metres (default:
+    the paper's density, 100 m for 50 cars)."""
+    side_m = 100.0 * np.sqrt(n / 50.0) if side_m is None else side_m
     add = (SCENARIO / "polygon.add.xml").read_text()
     add = re.sub(
         r'shape="[^"]*"',

@@ -101,6 +101,14 @@ BLOCKS: dict[str, Block] = {
         ("sweep scenarios/sweeps/study-tau.toml",),
         render="bridge.experiments.study:tau_table",
     ),
+    "study-search": Block(
+        "scenarios/README.md",
+        ("sweep scenarios/sweeps/study-safe.toml", "sweep scenarios/sweeps/study-safe-2.toml"),
+        render="bridge.experiments.study:search_summary",
+    ),
+    "equivalence": Block(
+        "scenarios/README.md", (), render="bridge.experiments.equivalence:equivalence_table"
+    ),
     "study-encounters": Block(
         "scenarios/README.md",
         (

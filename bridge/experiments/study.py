@@ -24,6 +24,7 @@ import pandas as pd
 from bridge.analysis import figures
 from bridge.analysis.figures import COLOURS, plt
 from bridge.analysis.runs import read_run
+from bridge.core.variants import get_variant
 from bridge.experiments.search import pareto_front
 from bridge.model.metrics import fit_decay
 
@@ -276,4 +277,39 @@ def tau_table(outs) -> str:
         cells = [f"{f.tau:.1f}" if f.ok else f"no fit (R² {f.r2:.2f})" for f in fits]
         cells += [f"{np.nanmean(h[a:b]):.3f}" if len(h) > a else "n/a" for a, b in LOSS_SPANS]
         lines.append(f"| {t.setting} | {t.seed} | {t.status} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def search_summary(outs) -> str:
+    """What the two searches (``outs``: stage 1's and stage 2's folders) give under the
+    rule (:func:`select`): their points and runs, how many are clean, the rule's pick, its
+    seeds, and whether it is the ``safe`` variant as first chosen (README, *The search*)."""
+    results = load_searches(outs)
+    per = points_table(results)
+    point, values = select(results)
+    clean = per[per["completed"] & (per["events"] == 0) & (per["overlaps"] == 0)]
+    quiet = (results[AFTER_SPAWN[0]] == 0) & (results[AFTER_SPAWN[1]] == 0)
+    safe = dict(get_variant("safe").options)
+    same = all(
+        (abs(values[k] - v) <= 1e-12 * abs(v)) if isinstance(v, float) else values[k] == v
+        for k, v in safe.items()
+    )
+    lines = [
+        "| points | runs | points with every seed completed | points clean on every seed "
+        "| runs clean after spawn | the rule's pick | the pick is `safe` |",
+        "|---:|---:|---:|---:|---:|---:|---|",
+        f"| {len(per)} | {len(results)} | {int(per['completed'].sum())} | {len(clean)} "
+        f"| {int(quiet.sum())} | {point} | {'yes' if same else 'no'} |",
+        "",
+        "| the pick's " + " | ".join(SPACE) + " |",
+        "|" + "---:|" * len(SPACE),
+        "| " + " | ".join(f"{values[k]:.4g}" if isinstance(values[k], float) else str(values[k])
+                          for k in SPACE) + " |",
+        "",
+        "| the pick's seed | collision events after spawn | arrivals | status |",
+        "|---:|---:|---:|---|",
+    ]  # fmt: skip
+    for r in results[results["point"] == point].itertuples():
+        events = getattr(r, AFTER_SPAWN[0])
+        lines.append(f"| {r.seed} | {events:.0f} | {r.arrivals:.0f} | {r.status} |")
     return "\n".join(lines) + "\n"

@@ -1,0 +1,68 @@
+"""The two backends on one world: ``bridge run`` of the polygon scenario cut to N cars
+against ``bridge kinematic --n N`` (the same seed draws the same spawns, destinations and
+networks), step by step; the README's *Equivalence of the two backends* table.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bridge.experiments.bench import sumo_scenario
+
+STEPS = 2000
+CARS = (10, 50)
+COLUMNS = ["x", "y", "vx", "vy"]
+
+
+def relative_error(a: pd.DataFrame, b: pd.DataFrame) -> np.ndarray:
+    """Per step of two traces merged on ``step, id``: the largest |a - b| / max(|b|, 1)
+    over x, y, vx, vy and the cars (1 = v_max for the velocities): ``[steps]``."""
+    m = a.merge(b, on=["step", "id"], suffixes=("_a", "_b"))
+    xa = m[[f"{c}_a" for c in COLUMNS]].to_numpy()
+    xb = m[[f"{c}_b" for c in COLUMNS]].to_numpy()
+    d = (np.abs(xa - xb) / np.maximum(np.abs(xb), 1.0)).max(1)
+    return pd.Series(d).groupby(m["step"].to_numpy()).max().to_numpy()
+
+
+def _first_above(err: np.ndarray, level: float) -> str:
+    above = np.flatnonzero(err > level)
+    return str(int(above[0])) if len(above) else "never"
+
+
+def _run(argv: list[str]) -> dict:
+    subprocess.run([sys.executable, "-m", "bridge", *argv, "--quiet"], check=True)
+    return json.loads((Path(argv[argv.index("--out") + 1]) / "summary.json").read_text())
+
+
+def equivalence_table(outs=(), cars=CARS, steps: int = STEPS) -> str:
+    """For each N of ``cars``: the first steps at which the two backends' traces differ by
+    more than 10⁻⁹ and 10⁻⁶, the largest difference, and both runs' arrivals and
+    collision events (``outs`` unused: the runs live in a temporary folder)."""
+    lines = [
+        "| cars | at step 0 | first step above 10⁻⁹ | first step above 10⁻⁶ "
+        f"| max over {steps} steps | arrivals, SUMO / standalone | collision events |",
+        "|---:|---:|---:|---:|---:|---|---|",
+    ]
+    for n in cars:
+        with tempfile.TemporaryDirectory() as tmp:
+            cfg = sumo_scenario(n, Path(tmp), side_m=100.0)
+            a, b = Path(tmp) / "sumo", Path(tmp) / "kinematic"
+            sa = _run(["run", str(cfg), "--steps", str(steps), "--out", str(a)])
+            sb = _run(["kinematic", "--n", str(n), "--steps", str(steps), "--out", str(b)])
+            err = relative_error(
+                pd.read_parquet(a / "trace.parquet"), pd.read_parquet(b / "trace.parquet")
+            )
+        ma, mb = sa["metrics"], sb["metrics"]
+        lines.append(
+            f"| {n} | {err[0]:.1e} | {_first_above(err, 1e-9)} | {_first_above(err, 1e-6)} "
+            f"| {err.max():.2g} | {ma['arrivals']} / {mb['arrivals']} "
+            f"| {ma['collision_events']} / {mb['collision_events']} |"
+        )
+    return "\n".join(lines) + "\n"
