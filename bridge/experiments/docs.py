@@ -57,6 +57,7 @@ class Block:
             is what it prints.
         render: ``"module:function"`` that makes the block's tables instead, given the
             commands' output folders (``[Path]``; they may be none).
+        folder: another block whose run folders these commands share (its runs reused).
     """
 
     file: str
@@ -64,6 +65,7 @@ class Block:
     heading: str = "####"
     runs: bool = False
     render: str | None = None
+    folder: str | None = None
 
 
 _POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,anticipation-velocity"
@@ -118,6 +120,15 @@ BLOCKS: dict[str, Block] = {
     ),
     "study-spawn-diagonal": Block(
         "scenarios/README.md", ("sweep scenarios/sweeps/study-spawn-diagonal.toml",)
+    ),
+    "study-polygon-rule": Block(
+        "scenarios/README.md",
+        (
+            "compare --policies learned,stabilised,safe,orca,social-force --scenarios polygon "
+            "--seeds 10 --steps 10000",
+        ),
+        render="bridge.experiments.study:polygon_rule_table",
+        folder="study-polygon",
     ),
     "study-polygon": Block(
         "scenarios/README.md",
@@ -210,7 +221,7 @@ def make(name: str, runs: Path) -> str:
     """Run block ``name``'s commands into ``runs/name/<k>`` and return its new body."""
     block = BLOCKS[name]
     parts, summaries, count, seconds = [], [], 0, 0.0
-    outs = [runs / name / str(k) for k in range(len(block.commands))]
+    outs = [runs / (block.folder or name) / str(k) for k in range(len(block.commands))]
     for command, out in zip(block.commands, outs, strict=True):
         analyse = command.startswith("analyse")
         if block.runs and not analyse and (out / "summary.json").exists():

@@ -220,6 +220,8 @@ def _trials(sweep: Path) -> pd.DataFrame:
     ``dir`` (each trial's run folder)."""
     rows = pd.read_parquet(Path(sweep) / "results.parquet")
     rows["dir"] = [str(Path(sweep) / Path(d).name) for d in rows["dir"]]
+    if "setting" not in rows:  # (a comparison's trials: by policy)
+        rows["setting"] = rows["policy"]
     return rows
 
 
@@ -245,12 +247,16 @@ RULE_COLUMNS = (
 )
 
 
-def rule_table(outs) -> str:
-    """``bridge analyse`` of every trial of the traffic-rule sweep (``outs[0]``), one row
-    each: the rule test's numbers (README, *Traffic rule: is there one?*)."""
+def rule_table(outs, keep: tuple[str, ...] | None = None) -> str:
+    """``bridge analyse`` of every trial of the sweep or comparison in ``outs[0]`` (those
+    whose setting or policy is in ``keep``), one row each: the rule test's numbers (README,
+    *Traffic rule: is there one?*)."""
     lines = ["| run | " + " | ".join(c for c, _, _ in RULE_COLUMNS) + " |"]
     lines.append("|---|" + "---:|" * len(RULE_COLUMNS))
-    for t in _trials(outs[0]).itertuples():
+    trials = _trials(outs[0])
+    if keep is not None:
+        trials = trials[trials["setting"].isin(keep)]
+    for t in trials.itertuples():
         done = Path(t.dir) / "analysis"
         argv = [sys.executable, "-m", "bridge", "analyse", t.dir, "--out", str(done)]
         subprocess.run(argv, check=True, capture_output=True)
@@ -258,6 +264,12 @@ def rule_table(outs) -> str:
         cells = ["n/a" if m.get(k) is None else f.format(m[k]) for _, k, f in RULE_COLUMNS]
         lines.append(f"| {t.setting}_seed-{t.seed} ({t.status}) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def polygon_rule_table(outs) -> str:
+    """:func:`rule_table` of the study's evaluation (``bridge compare``) for ``safe`` and
+    ``stabilised``, seeds 0–9."""
+    return rule_table(outs, keep=("safe", "stabilised"))
 
 
 #: the τ table's fit windows and the spans of steps whose mean loss it gives
