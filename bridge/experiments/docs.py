@@ -114,6 +114,18 @@ BLOCKS: dict[str, Block] = {
     "study-tau-speed": Block(
         "scenarios/README.md", ("sweep scenarios/sweeps/study-tau-speed.toml",)
     ),
+    "study-safe-timing": Block(
+        "scenarios/README.md",
+        ("sweep scenarios/sweeps/study-safe-timing.toml",),
+        render="bridge.experiments.study:timing_table",
+    ),
+    "compare-anticipation": Block(
+        "scenarios/README.md",
+        (
+            "compare --policies anticipation-velocity --scenarios "
+            "head-on,three-way,circle-12,circle-24 --seeds 1",
+        ),
+    ),
     "study-encounters": Block(
         "scenarios/README.md",
         (

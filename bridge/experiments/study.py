@@ -325,3 +325,19 @@ def search_summary(outs) -> str:
         events = getattr(r, AFTER_SPAWN[0])
         lines.append(f"| {r.seed} | {events:.0f} | {r.arrivals:.0f} | {r.status} |")
     return "\n".join(lines) + "\n"
+
+
+def timing_table(outs) -> str:
+    """When the collisions of each run of a sweep (``outs[0]``) start, by ``bridge
+    analyse``'s ``collisions.csv`` (every step traced): events, the first and the last
+    start step, per seed (README, *After the evaluation*)."""
+    lines = ["| seed | collision events | first starts at step | last starts at step |"]
+    lines.append("|---:|---:|---:|---:|")
+    for t in _trials(outs[0]).itertuples():
+        done = Path(t.dir) / "analysis"
+        argv = [sys.executable, "-m", "bridge", "analyse", t.dir, "--out", str(done)]
+        subprocess.run(argv, check=True, capture_output=True)
+        starts = pd.read_csv(done / "collisions.csv")["t_start"]
+        first, last = (f"{starts.min():.0f}", f"{starts.max():.0f}") if len(starts) else ("", "")
+        lines.append(f"| {t.seed} | {len(starts)} | {first} | {last} |")
+    return "\n".join(lines) + "\n"
