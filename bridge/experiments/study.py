@@ -225,6 +225,14 @@ def _trials(sweep: Path) -> pd.DataFrame:
     return rows
 
 
+def analysed(run: str) -> Path:
+    """``bridge analyse RUN --out RUN/analysis``, as a user types it; the folder."""
+    out = Path(run) / "analysis"
+    argv = [sys.executable, "-m", "bridge", "analyse", run, "--out", str(out)]
+    subprocess.run(argv, check=True, capture_output=True)
+    return out
+
+
 #: the rule table's columns: (heading, metrics.json key of ``bridge analyse``, format)
 RULE_COLUMNS = (
     ("frames", "frames", "{:.0f}"),
@@ -257,10 +265,7 @@ def rule_table(outs, keep: tuple[str, ...] | None = None) -> str:
     if keep is not None:
         trials = trials[trials["setting"].isin(keep)]
     for t in trials.itertuples():
-        done = Path(t.dir) / "analysis"
-        argv = [sys.executable, "-m", "bridge", "analyse", t.dir, "--out", str(done)]
-        subprocess.run(argv, check=True, capture_output=True)
-        m = json.loads((done / "metrics.json").read_text())
+        m = json.loads((analysed(t.dir) / "metrics.json").read_text())
         cells = ["n/a" if m.get(k) is None else f.format(m[k]) for _, k, f in RULE_COLUMNS]
         lines.append(f"| {t.setting}_seed-{t.seed} ({t.status}) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -334,10 +339,7 @@ def timing_table(outs) -> str:
     lines = ["| seed | collision events | first starts at step | last starts at step |"]
     lines.append("|---:|---:|---:|---:|")
     for t in _trials(outs[0]).itertuples():
-        done = Path(t.dir) / "analysis"
-        argv = [sys.executable, "-m", "bridge", "analyse", t.dir, "--out", str(done)]
-        subprocess.run(argv, check=True, capture_output=True)
-        starts = pd.read_csv(done / "collisions.csv")["t_start"]
+        starts = pd.read_csv(analysed(t.dir) / "collisions.csv")["t_start"]
         first, last = (f"{starts.min():.0f}", f"{starts.max():.0f}") if len(starts) else ("", "")
         lines.append(f"| {t.seed} | {len(starts)} | {first} | {last} |")
     return "\n".join(lines) + "\n"
