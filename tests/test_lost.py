@@ -159,6 +159,7 @@ def test_a_learner_sumo_teleports_after_a_collision_is_restored_and_reported(tmp
     code, s = run(cfg, out, 150)
     assert code == 0 and s["status"] == "completed"
     assert s["lost_learners"] == 1 and s["restored_learners"] == 1
+    assert s["message"].startswith("SUMO teleported, removed or refused 1 learner")
     first = s["learner_losses"][0]
     assert first["id"] == "on_track" and first["kind"] == "collision"
     assert first["with"] == "tram.0" and first["collision_type"] == "frontal"
@@ -204,7 +205,7 @@ def test_learners_off_the_road_report_no_losses(tmp_path, capsys):
     )
     code, s = run(cfg, tmp_path / "out", 150)
     assert code == 0 and s["status"] == "completed"
-    assert s["lost_learners"] == 0 and s["learner_losses"] == []
+    assert s["lost_learners"] == 0 and s["learner_losses"] == [] and s["message"] == ""
     assert s["learners"] == 2 and s["learners_at_end"] == 2
     printed = capsys.readouterr()
     assert "learners lost" in printed.out and "bridge: warning" not in printed.err

@@ -202,6 +202,8 @@ def execute(
     note = plateau_note(summary["metrics"])
     if note:
         summary["loss_plateau_note"] = note
+    # a run that lost learners is no plain "completed": its message says so
+    message = summary["message"] = message or losses_warning(summary)
     write_json(out / "summary.json", summary)
     return RunResult(out, status, summary, message)
 
