@@ -232,44 +232,58 @@ def stamp(name: str, block: Block, runs: int, seconds: float) -> str:
     )
 
 
+def _run(name: str, command: str, out: Path, outs: list[Path], single: bool) -> str:
+    """Run one of block ``name``'s commands into ``out`` (``{k}`` in it: ``outs[k]``); its
+    stdout. A failure is a ConfigError, but for a single run that diverged (a row)."""
+    analyse = command.startswith("analyse")
+    words = shlex.split(command.format(*outs))
+    argv = [sys.executable, "-m", "bridge", *words, *([] if analyse else ["--quiet"])]
+    done = subprocess.run([*argv, "--out", str(out)], cwd=ROOT, capture_output=True, text=True)
+    diverged = single and _summary(out).get("status") == "diverged"
+    if done.returncode != 0 and not diverged:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["(no output)"]
+        raise ConfigError(f"--docs {name}: `{command}` failed: {tail[0]}")
+    return done.stdout
+
+
+def _summary(out: Path) -> dict:
+    """A single run's ``summary.json`` in ``out`` ({} if there is none)."""
+    path = out / "summary.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def _cost(out: Path) -> tuple[int, float]:
+    """How many runs a command's folder holds and their summed wall time (s): a sweep's
+    ``results.parquet``, else a single run's ``summary.json``, else none."""
+    if (out / "results.parquet").exists():
+        wall = pq.read_table(out / "results.parquet", columns=["wall_time_s"]).column(0)
+        return len(wall), float(np.nansum(wall.to_numpy(zero_copy_only=False).astype(float)))
+    summary = _summary(out)
+    return (1, summary["wall_time_s"]) if summary else (0, 0.0)
+
+
 def make(name: str, runs: Path) -> str:
     """Run block ``name``'s commands into ``runs/name/<k>`` and return its new body."""
     block = BLOCKS[name]
-    parts, summaries, count, seconds = [], [], 0, 0.0
     outs = [runs / (block.folder or name) / str(k) for k in range(len(block.commands))]
+    shown = []  # what bridge analyse printed
     for command, out in zip(block.commands, outs, strict=True):
-        analyse = command.startswith("analyse")
-        if block.runs and not analyse and (out / "summary.json").exists():
-            summaries.append(json.loads((out / "summary.json").read_text()))  # (a rerun)
-            seconds += summaries[-1]["wall_time_s"]
-            continue
-        words = shlex.split(command.format(*outs))
-        argv = [sys.executable, "-m", "bridge", *words, *([] if analyse else ["--quiet"])]
-        done = subprocess.run([*argv, "--out", str(out)], cwd=ROOT, capture_output=True, text=True)
-        summary = out / "summary.json"
-        diverged = summary.exists() and json.loads(summary.read_text())["status"] == "diverged"
-        if done.returncode != 0 and not (block.runs and diverged):
-            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["(no output)"]
-            raise ConfigError(f"--docs {name}: `{command}` failed: {tail[0]}")
-        if block.render:
-            pass  # (rendered from every folder below)
-        elif analyse:
-            parts.append(printed(done.stdout))
-        elif block.runs:
-            summaries.append(json.loads(summary.read_text()))
-            seconds += summaries[-1]["wall_time_s"]
-        else:
-            parts.append(tables((out / "table.md").read_text(), block.heading))
-        if (out / "results.parquet").exists():
-            results = pq.read_table(out / "results.parquet", columns=["wall_time_s"]).column(0)
-            count += len(results)
-            seconds += float(np.nansum(results.to_numpy(zero_copy_only=False).astype(float)))
+        single = block.runs and not command.startswith("analyse")
+        if single and _summary(out):
+            continue  # a single run finished before: reused, as sweeps reuse their trials
+        stdout = _run(name, command, out, outs, single)
+        if command.startswith("analyse"):
+            shown.append(printed(stdout))
+    costs = [_cost(out) for out in outs]
+    count, seconds = sum(c for c, _ in costs), sum(s for _, s in costs)
     if block.render:
         module, _, function = block.render.partition(":")
         parts = [getattr(importlib.import_module(module), function)(outs)]
-    if block.runs:
-        runs_only = [c for c in block.commands if not c.startswith("analyse")]
-        count, parts = len(summaries), [runs_table(runs_only, summaries), *parts]
+    elif block.runs:
+        singles = [(c, o) for c, o in zip(block.commands, outs, strict=True) if _summary(o)]
+        parts = [runs_table([c for c, _ in singles], [_summary(o) for _, o in singles]), *shown]
+    else:
+        parts = [tables((out / "table.md").read_text(), block.heading) for out in outs]
     return stamp(name, block, count, seconds) + "\n" + "\n".join(parts)
 
 
