@@ -165,33 +165,22 @@ POLICIES: dict[str, PolicySpec] = {
             ORCA_PARAMS,
             "pyrvo",
         ),
+    )
+    + tuple(
         PolicySpec(
-            "social-force",
-            "JuPedSim's social force model",
+            name,
+            f"JuPedSim's {model} model",
             "bridge.policies.pedestrian:JuPedSimPolicy",
             JPS_PARAMS,
             "jupedsim",
             resumable=False,
             extra="pedestrians",
-        ),
-        PolicySpec(
-            "collision-free-speed",
-            "JuPedSim's collision-free speed model",
-            "bridge.policies.pedestrian:JuPedSimPolicy",
-            JPS_PARAMS,
-            "jupedsim",
-            resumable=False,
-            extra="pedestrians",
-        ),
-        PolicySpec(
-            "anticipation-velocity",
-            "JuPedSim's anticipation velocity model",
-            "bridge.policies.pedestrian:JuPedSimPolicy",
-            JPS_PARAMS,
-            "jupedsim",
-            resumable=False,
-            extra="pedestrians",
-        ),
+        )
+        for name, model in (
+            ("social-force", "social force"),
+            ("collision-free-speed", "collision-free speed"),
+            ("anticipation-velocity", "anticipation velocity"),
+        )
     )
 }
 PARAMS: dict[str, Param] = {p.key: p for s in POLICIES.values() for p in s.params}
