@@ -252,7 +252,7 @@ def test_a_car_sumo_hides_is_not_sensed_until_it_shows_again(tmp_path):
     then left alone; a teleporting car is off the road too): it is left out of the
     snapshot (not sensed at -2^30 m), and back once shown. A car someone else removes
     between steps (not among the step's arrivals) is dropped."""
-    run = resolve(load_scenario(copy_scenario(tmp_path, "crossing")), steps=20)
+    run = resolve(load_scenario(copy_scenario(tmp_path, "crossing")), ["sense=all"], steps=20)
     backend = SumoBackend(run)
     try:
         c = Coupling(backend, run.config)

@@ -191,6 +191,9 @@ class OutputConfig:
         fcd_radius: SUMO runs: ``fcd.parquet`` holds the learners and every body within
             this many metres of one (SUMO's ``--device.fcd.radius``); None: every body of
             the scenario, as SUMO's own ``--fcd-output`` (which equips them all).
+        on_diverge: a particle whose network overflows: ``stop`` the run (the default,
+            :class:`~bridge.core.errors.ModelDiverged`) or ``restore`` its initial network
+            and go on, each restore reported (:mod:`bridge.sim.divergence`).
     """
 
     out: str | None = None
@@ -200,6 +203,7 @@ class OutputConfig:
     flush_every: int = 200
     quiet: bool = False
     fcd_radius: float | None = 100.0
+    on_diverge: str = "stop"
 
     def __post_init__(self) -> None:
         for name in ("checkpoint_every", "keep_checkpoints"):
@@ -213,6 +217,8 @@ class OutputConfig:
         r = self.fcd_radius
         if r is not None and not (isinstance(r, int | float) and math.isfinite(r) and r >= 0):
             raise ConfigError(f"fcd_radius must be a number of metres >= 0 or None, got {r!r}")
+        if self.on_diverge not in ("stop", "restore"):
+            raise ConfigError(f"on_diverge must be stop or restore, got {self.on_diverge!r}")
 
 
 @dataclass(frozen=True)

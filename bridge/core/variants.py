@@ -63,6 +63,21 @@ VARIANTS: dict[str, Variant] = {
             "lambda1 = lambda2 = 3e7",
             (("inputs", "log1p"), ("grad_clip", 1.0), ("lambda1", 3e7), ("lambda2", 3e7)),
         ),
+        # the pick of bridge.experiments.lasting's screen, by the rule fixed there
+        # (RULE): the stabilisers with no hidden state carried from step to step
+        Variant(
+            "lasting",
+            "stabilised with recurrence settle-3 (h = 0 each step, all 754 parameters "
+            "train): stays finite for 10^7 steps on the paper's world, seeds 0-2 "
+            "(bridge.experiments.lasting)",
+            (
+                ("inputs", "log1p"),
+                ("grad_clip", 1.0),
+                ("lambda1", 3e7),
+                ("lambda2", 3e7),
+                ("recurrence", "settle-3"),
+            ),
+        ),
         # point 15 of scenarios/sweeps/study-safe-2.toml, by the rule fixed there
         # (bridge.experiments.study.select over both stages), its values as the search drew them
         Variant(

@@ -44,6 +44,7 @@ import torch
 from bridge.core import jit, libm
 from bridge.core.config import VERSION, ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
+from bridge.experiments.bench_city import city_rows, city_table
 from bridge.experiments.options import BenchOptions
 from bridge.experiments.provenance import cpu_name
 from bridge.model.learner import StepInput, step, step_arrays
@@ -554,5 +555,11 @@ def fcd_rows(counts: list[int]) -> list[dict]:
 
 def bench_command(o: BenchOptions) -> int:
     """``bridge bench``: every case for each N, the table printed (and ``--json``)."""
-    print(run_bench(list(o.ns), o.quick, o.json, list(o.fcd_rows)))
+    if o.ns or o.fcd_rows:
+        print(run_bench(list(o.ns), o.quick, o.json if not o.city else None, list(o.fcd_rows)))
+    if o.city:
+        rows = city_rows(steps=300 if o.quick else 600, rounds=1 if o.quick else 3)
+        print(city_table(rows))
+        if o.json is not None:
+            o.json.write_text(json.dumps({"city": rows}, indent=2))
     return 0

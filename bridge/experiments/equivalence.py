@@ -66,3 +66,32 @@ def equivalence_table(outs=(), cars=CARS, steps: int = STEPS) -> str:
             f"| {ma['collision_events']} / {mb['collision_events']} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def substep_error(n: int, substeps: int, steps: int, folder: Path) -> np.ndarray:
+    """Per model step, the relative error (:func:`relative_error`) between ``bridge run``
+    of the polygon cut to ``n`` cars with ``substeps`` model steps per SUMO step for
+    ``steps`` SUMO steps, and the standalone world of the same layout for ``substeps x
+    steps`` steps (``bridge kinematic --scenario`` of the same file): ``[substeps x steps]``."""
+    cfg = sumo_scenario(n, folder, side_m=100.0)
+    sets = ["--set", f"substeps={substeps}", "--set", "trace_substeps=on"]
+    a, b = folder / f"sumo-{substeps}", folder / f"kinematic-{substeps}"
+    _run(["run", str(cfg), "--steps", str(steps), "--out", str(a), *sets])
+    _run(["kinematic", "--scenario", str(cfg), "--steps", str(steps), "--out", str(b), *sets])
+    return relative_error(
+        pd.read_parquet(a / "trace.parquet"), pd.read_parquet(b / "trace.parquet")
+    )
+
+
+def substeps_table(cars: int = 10, substeps=(1, 3, 10), steps: int = 200) -> str:
+    """For each K of ``substeps``: ``bridge run`` with K model steps per SUMO step against
+    the standalone world of K x the steps on the same layout (:func:`substep_error`)."""
+    lines = [
+        f"| K | model steps | first step above 10⁻⁹ | max over {steps} SUMO steps ({cars} cars) |",
+        "|---:|---:|---:|---:|",
+    ]
+    for k in substeps:
+        with tempfile.TemporaryDirectory() as tmp:
+            err = substep_error(cars, k, steps, Path(tmp))
+        lines.append(f"| {k} | {len(err)} | {_first_above(err, 1e-9)} | {err.max():.2g} |")
+    return "\n".join(lines) + "\n"

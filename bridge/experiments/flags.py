@@ -252,6 +252,14 @@ def add_output_flags(p: argparse.ArgumentParser, scenario: bool = False) -> None
         "--trace-every", type=positive_int, default=1, help="keep every K-th step in the trace"
     )
     g.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
+    g.add_argument(
+        "--on-diverge",
+        choices=("stop", "restore"),
+        default=OutputConfig.on_diverge,
+        help="a particle whose network overflows: stop the run (default), or restore its "
+        "initial network (W, b it was admitted with, h = 0) and go on, each restore said "
+        "on stderr and listed in summary.json (restores: id, step, field, count)",
+    )
 
 
 def add_engine_flags(p: argparse.ArgumentParser, timeout_note: str = "") -> None:
@@ -431,6 +439,7 @@ def bench_arguments(b: argparse.ArgumentParser) -> None:
     b.add_argument("--n", default="50,1000,10000,100000", help="comma-separated particle counts")
     b.add_argument("--quick", action="store_true", help="fewer repeats")
     b.add_argument("--json", default=None, metavar="FILE", help="also write the results here")
+    b.add_argument("--city", action="store_true", help="bridge vs libsumo on a city (bench_city)")
     b.add_argument(
         "--fcd-rows",
         default=None,

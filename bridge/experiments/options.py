@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bridge.core.config import ModelConfig, OutputConfig, PolicyConfig, RunConfig, WorldConfig
-from bridge.core.errors import ConfigError
+from bridge.core.errors import ConfigError, checked
 from bridge.core.variants import get_variant
 from bridge.policies import registry
 from bridge.sim import settings
@@ -32,8 +32,16 @@ def flag(dest: str) -> str:
     return "--" + dest.replace("_", "-")
 
 
-def output_config(values: Mapping) -> OutputConfig:
-    """The run-and-outputs flags (``out``, ``checkpoint_every``, ...) as an OutputConfig."""
+def output_config(values: Mapping, sets=()) -> OutputConfig:
+    """The run-and-outputs flags (``out``, ``checkpoint_every``, ...) as an OutputConfig;
+    a ``--set on_diverge=`` item among ``sets`` (the items as written) wins over the flag."""
+    chosen = settings.typed(
+        [i for i in settings.parse_sets(sets) if settings.section(i[0]) == "output"]
+    )
+    if "on_diverge" in chosen:
+        value, origin = chosen["on_diverge"]
+        checked(lambda: OutputConfig(on_diverge=value), origin)
+        values = {**values, "on_diverge": value}
     return OutputConfig(
         out=values["out"],
         checkpoint_every=values["checkpoint_every"],
@@ -41,6 +49,7 @@ def output_config(values: Mapping) -> OutputConfig:
         trace_every=values["trace_every"],
         quiet=values["quiet"],
         fcd_radius=values.get("fcd_radius", OutputConfig.fcd_radius),
+        on_diverge=values.get("on_diverge", OutputConfig.on_diverge),
     )
 
 
@@ -135,7 +144,7 @@ def kinematic_options(values: Mapping, given: frozenset) -> KinematicOptions:
         config, variant = standalone_config(values, given, sets)
     return KinematicOptions(
         config=config,
-        output=output_config(values),
+        output=output_config(values, sets),
         steps=values["steps"] if "steps" in given else None,
         seed=values["seed"] if "seed" in given else None,
         variant=variant,
@@ -187,7 +196,7 @@ def standalone_config(values: Mapping, given: frozenset, sets=()) -> tuple[RunCo
     config = RunConfig(
         model,
         WorldConfig(**world_kw),
-        output_config(values),
+        output_config(values, sets),
         steps=values["steps"],
         seed=values["seed"],
         policy=policy_config(name, params),
@@ -228,7 +237,7 @@ def run_options(values: Mapping, given: frozenset) -> RunOptions:
         sets=tuple(values["overrides"]),
         evaluate=values["evaluate"],
         gui=values["gui"],
-        output=output_config(values),
+        output=output_config(values, values["overrides"]),
         steps=values["steps"] if "steps" in given else None,
         seed=values["seed"] if "seed" in given else None,
         resume=values["resume"],
@@ -378,6 +387,7 @@ class BenchOptions:
     quick: bool
     json: Path | None
     fcd_rows: tuple[int, ...] = ()
+    city: bool = False
 
 
 def bench_options(values: Mapping, given: frozenset) -> BenchOptions:
@@ -395,10 +405,11 @@ def bench_options(values: Mapping, given: frozenset) -> BenchOptions:
         raise ConfigError(f"--fcd-rows takes comma-separated counts, got {rows!r}") from None
     if fcd_rows and min(fcd_rows) < 2000:
         raise ConfigError(f"--fcd-rows needs counts >= 2000 (one step of the city), got {rows!r}")
-    if fcd_rows and "n" not in given:
+    city = bool(values.get("city"))
+    if (fcd_rows or city) and "n" not in given:
         ns = ()
     json = Path(values["json"]) if values["json"] else None
-    return BenchOptions(ns, values["quick"], json, fcd_rows)
+    return BenchOptions(ns, values["quick"], json, fcd_rows, city)
 
 
 @dataclass(frozen=True)

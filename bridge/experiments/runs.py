@@ -14,9 +14,10 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
 import pyarrow.compute as pc
 
-from bridge.core.config import RunConfig
+from bridge.core.config import OutputConfig, RunConfig
 from bridge.core.errors import ConfigError
 from bridge.experiments.flags import EXIT_FAILED, EXIT_INTERRUPTED
 from bridge.experiments.options import KinematicOptions, RunOptions
@@ -34,6 +35,7 @@ from bridge.sim.runner import (
     summary_table,
 )
 from bridge.sim.standalone import kinematic_world, resume_kinematic
+from bridge.sim.substeps import SubstepBackend, SubstepDepartures, resumed_sets
 from bridge.sumo.backend import SumoBackend, SumoError
 from bridge.sumo.scenario import SumoRun, load_scenario, resolve, scenario_departures
 
@@ -134,7 +136,7 @@ def kinematic_resume(o: KinematicOptions) -> tuple[RunConfig, int, Path]:
     config = RunConfig(
         model=saved.model,
         world=saved.world,
-        output=o.output,
+        output=resumed_output(o.output, saved, o.given),
         steps=o.config.steps,
         seed=saved.seed,
         policy=saved.policy,
@@ -143,6 +145,14 @@ def kinematic_resume(o: KinematicOptions) -> tuple[RunConfig, int, Path]:
     if config.steps < start:
         raise ConfigError(f"--steps {config.steps} is before the checkpoint's step {start}")
     return config, start, prepare_out(Path(o.output.out) if o.output.out else ckpt.parent, True)
+
+
+def resumed_output(output: OutputConfig, saved: RunConfig, given) -> OutputConfig:
+    """A resumed run's outputs: the command line's, and the checkpoint's on_diverge
+    unless ``--on-diverge`` is given (a restoring run goes on restoring)."""
+    if "on_diverge" in given:
+        return output
+    return dataclasses.replace(output, on_diverge=saved.output.on_diverge)
 
 
 def kinematic_scenario(
@@ -166,13 +176,24 @@ def kinematic_scenario(
     if scenario.layouts:
         extra["scenario_ids"] = [lay.id for lay in scenario.layouts]
     extra.update(scenario_extras(run, "bridge kinematic"))
-    return run.config, run.initial, extra, {"departures": scenario_departures(scenario, run.stay)}
+    departures = scenario_departures(scenario, run.stay)
+    if run.substeps > 1:
+        departures = SubstepDepartures(departures, run.substeps)
+    return run.config, run.initial, extra, {"departures": departures}
 
 
 def scenario_extras(run: SumoRun, command: str) -> dict:
     """What ``summary.json`` records of a resolved scenario's preset, lambdas and warnings;
     each warning also said once on stderr."""
-    extra = {"seed_from": run.seed_from}
+    step = run.scenario.step_length
+    extra = {
+        "seed_from": run.seed_from,
+        "substeps": run.substeps,
+        "substeps_auto": run.substeps_auto,
+        "step_length_s": step,
+        "model_step_s": step / run.substeps,
+        "trace_per": "model step" if run.trace_substeps else "SUMO step",
+    }
     if run.preset is not None:
         extra["preset"] = run.preset
     if run.lambdas is not None:
@@ -252,7 +273,8 @@ def sumo_run_config(o: RunOptions) -> tuple[SumoRun, dict | None, Path]:
         return run, None, Path(o.output.out) if o.output.out else default_out()
     resume = load_sumo_checkpoint(Path(o.resume), o)
     saved = resume["config"]
-    run = resolve(load_scenario(o.scenario), [], seed=saved.seed, steps=o.steps, output=o.output)
+    sets = resumed_sets(resume["meta"].get("backend", {}))
+    run = resolve(load_scenario(o.scenario), sets, seed=saved.seed, steps=o.steps, output=o.output)
     if run.config.world != saved.world:
         raise ConfigError(
             f"checkpoint {o.resume} is not from a run of {o.scenario} (its world differs)"
@@ -262,15 +284,17 @@ def sumo_run_config(o: RunOptions) -> tuple[SumoRun, dict | None, Path]:
         config=RunConfig(
             saved.model,
             saved.world,
-            o.output,
+            resumed_output(run.config.output, saved, o.given),
             steps=run.config.steps,
             seed=saved.seed,
             policy=saved.policy,
         ),
     )
     if run.config.steps < resume["step"]:
+        k = run.substeps  # --steps counts SUMO steps
         raise ConfigError(
-            f"--steps {run.config.steps} is before the checkpoint's step {resume['step']}"
+            f"--steps {run.config.steps // k} is before the checkpoint's step "
+            f"{resume['step'] / k:g}"
         )
     return run, resume, Path(o.output.out) if o.output.out else Path(o.resume).parent
 
@@ -284,6 +308,7 @@ def sumo_run_summary(o: RunOptions, run: SumoRun) -> dict:
         "scale_m": run.scale.metres,
         "scale_s": run.scale.seconds,
         "stay_s": run.stay,
+        "sense_m": "all" if run.sense_m is None else run.sense_m,
         **scenario_extras(run, "bridge run"),
     }
     if run.policy_of_type:
@@ -297,19 +322,20 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
     config = run.config
     backend = None
     try:
-        backend = SumoBackend(
+        host = SumoBackend(
             run,
             out,
-            config.output.trace_every,
+            max(1, config.output.trace_every // run.substeps),  # FCD: every K SUMO steps
             list(o.sumo_args),
             gui=o.gui,
             fcd_begin=None if resume is None else resume["time"],
         )
+        backend = substep_backend(host, run)
         show = backend.show_destinations if o.gui else None
         assign = run.assign(backend.type_of)
         uses = tuple(dict.fromkeys((run.policy_of_type or {}).values()))
         if resume is None:
-            return Coupling(
+            coupling = Coupling(
                 backend,
                 config,
                 trace=trace,
@@ -319,6 +345,8 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
                 evaluate=o.evaluate,
                 uses=uses,
             )
+            backend.watch(lambda: coupling.metrics.collisions)
+            return coupling
         arr = resume["arrays"]
         saved = resume["meta"].get("backend", {})
         backend.resume_at(
@@ -330,8 +358,10 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
             resume["pending"],
             saved.get("parked"),
             saved.get("learner_losses"),
+            substep=int(saved.get("substep", 0)),
+            host_time=saved.get("host_time"),
         )
-        return Coupling(
+        coupling = Coupling(
             backend,
             config,
             trace=trace,
@@ -340,10 +370,29 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
             assign=assign,
             uses=uses,
         )
+        backend.watch(lambda: coupling.metrics.collisions)
+        return coupling
     except BaseException:
         if backend is not None:
             backend.close()
         raise
+
+
+def substep_backend(host: SumoBackend, run: SumoRun) -> SubstepBackend:
+    """The SUMO backend behind :class:`~bridge.sim.substeps.SubstepBackend`, ``run.substeps``
+    model steps per SUMO step (1: the host itself, bit for bit)."""
+    metres = run.scale.metres
+    size = {t.id: (t.length / metres, t.width / metres) for t in run.scenario.learners}
+
+    def size_of(ids):
+        rows = np.array([size[t] for t in host.type_of(ids)], dtype=np.float64).reshape(-1, 2)
+        return rows[:, 0].copy(), rows[:, 1].copy()
+
+    record = {"substeps_auto": run.substeps_auto, "trace_substeps": run.trace_substeps}
+    return SubstepBackend(
+        host, run.substeps, run.scenario.step_length, run.config.model.eps, size_of,
+        run.scale.speed, record,
+    )  # fmt: skip
 
 
 def load_sumo_checkpoint(path: Path, o: RunOptions) -> dict:

@@ -47,4 +47,5 @@ def restored_state(arrays: dict, meta: dict, config: RunConfig) -> dict:
         "routes": meta.get("routes", {}),
         "evaluation": meta.get("evaluation"),
         "layout": meta.get("layout"),
+        "divergence": meta.get("divergence"),
     }

@@ -13,12 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.core import jit as aot
 from bridge.core.config import RunConfig
-from bridge.core.errors import ConfigError, ModelDiverged
+from bridge.core.errors import ConfigError
 from bridge.core.world import Polygon, SpawnGrid, draw_spawns
 from bridge.model import metrics
-from bridge.model.kernels import all_finite
 from bridge.model.metrics import RunMetrics
 from bridge.model.network import init_parameters
 from bridge.model.population import Population
@@ -26,11 +24,10 @@ from bridge.policies import registry as policies
 from bridge.policies.base import Policy, PolicyInput, PolicyOutput
 from bridge.sim.backend import Backend, Bodies, Snapshot
 from bridge.sim.checkpoint import CHECKPOINT_VERSION
+from bridge.sim.divergence import Divergence, proven_finite
 from bridge.sim.evaluation import Evaluation
 from bridge.sim.layout import Layout
 from bridge.sim.recording import TraceWriter, save_checkpoint
-
-CHECKED = ("loss", "W", "b", "h", "v_next", "r_next")  # what the learned model keeps finite
 
 
 @dataclass(frozen=True)
@@ -70,14 +67,6 @@ def make_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     """The world stream (spawns, headings, destinations) and the network stream."""
     world, net = np.random.SeedSequence(seed).spawn(2)
     return np.random.default_rng(world), np.random.default_rng(net)
-
-
-def _all_finite(out: PolicyOutput, names: tuple[str, ...]) -> bool:
-    """Whether the six fields ``names`` of ``out`` (``CHECKED``'s ranks; W ``[n, 26, 28]``
-    or grad_norm ``[n]`` second, as a flat view) are finite, in one compiled call."""
-    fields = [getattr(out, q) for q in names]
-    fields[1] = fields[1].reshape(-1)
-    return aot.pick("all_finite", all_finite, fields, (2, 1, 2, 2, 2, 2))(*fields)
 
 
 class Coupling:
@@ -143,6 +132,9 @@ class Coupling:
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
         # the host's record of learners it took away (SUMO: bridge.sumo.losses), if any
         self._new_losses = getattr(backend, "new_losses", None)
+        resumed = {} if state is None else state.get("divergence") or {}
+        self.divergence = Divergence(config.output.on_diverge, resumed, resuming=bool(state))
+        self._restored = None  # rows restored in this step (left out of its mean loss)
         if state is None:
             self.rng_world, self.rng_net = make_streams(config.seed)
             self._pop = Population.empty(config.world.n, np_dtype)
@@ -253,6 +245,8 @@ class Coupling:
             gone = sorted(set(self._pop.alive_ids) - set(lr.ids.tolist()) - set(snap.pending))
             if gone:
                 self._set_population(self._pop.remove(gone), owned=True)
+                if self.divergence.restoring:
+                    self.divergence.origins.forget(gone)
                 for i in gone:
                     self.policy_of.pop(i, None)
                     self.routes.pop(i, None)
@@ -349,8 +343,7 @@ class Coupling:
                 s.width,
                 buffers,
             )
-            out = pol.step(inp)
-            self._check_finite(out, lr.ids, pol)
+            out = self._check_finite(pol.step(inp), lr.ids, pol, inp, buffers or ())
             self._carry(out, slots, buffers)
             return out
         n = len(lr)
@@ -382,8 +375,7 @@ class Coupling:
                 others(lr.length, s.length),
                 others(lr.width, s.width),
             )
-            out = pol.step(inp)
-            self._check_finite(out, lr.ids[rows], pol)
+            out = self._check_finite(pol.step(inp), lr.ids[rows], pol, inp, rows=rows)
             r_next[rows], v_next[rows], h_next[rows] = out.r_next, out.v_next, out.heading_next
             inputs[rows], loss[rows] = out.inputs, out.loss
             W[k], b[k], h[k] = out.W, out.b, out.h
@@ -418,34 +410,23 @@ class Coupling:
             Population(pop.ids, pop.alive, W, b, h, pop.dest, pop.dest_step), owned
         )
 
-    def _check_finite(self, out: PolicyOutput, ids, pol: Policy) -> None:
-        """Stop with :class:`ModelDiverged` if a field of ``pol.checked`` is not finite.
+    def _check_finite(self, out, ids, pol: Policy, inp=None, own=(), rows=None) -> PolicyOutput:
+        """``out`` once one compiled pass proves ``pol.checked`` finite
+        (:func:`~bridge.sim.divergence.proven_finite`); else :meth:`_culprit` decides.
+        ``rows``: the step's rows of these ids (None: all)."""
+        if not len(ids) or proven_finite(out, pol):
+            return out
+        out, bad = self._culprit(out, ids, pol.checked, inp, own)
+        if len(bad):
+            bad = bad if rows is None else np.asarray(rows)[bad]
+            self._restored = bad if self._restored is None else np.union1d(self._restored, bad)
+        return out
 
-        One compiled call over ``pol.quick_checked`` (or ``checked``) proves them finite.
-        A quick field such as grad_norm may fail where every checked one is finite: a
-        particle whose state grows towards divergence makes its gradient norm NaN (0 x inf)
-        for thousands of steps while its W stays as it was. Then one compiled call over
-        ``checked`` decides, and only if that fails too are the fields searched for the
-        culprit (numpy, ~8x the cost of the compiled pass at N = 50).
-        """
-        if not len(ids):
-            return
-        checked = pol.checked
-        quick = getattr(pol, "quick_checked", None) or checked
-        if len(quick) == len(CHECKED) and _all_finite(out, quick):
-            return
-        if quick is not checked and len(checked) == len(CHECKED) and _all_finite(out, checked):
-            return
-        self._culprit(out, ids, checked)
-
-    def _culprit(self, out: PolicyOutput, ids, checked) -> None:
-        """Raise :class:`ModelDiverged` naming the first particle and field of ``checked``
-        that is not finite (none: return)."""
-        for what in checked:
-            a = getattr(out, what)
-            bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(1)
-            if bad.any():
-                raise ModelDiverged(self.step_index, str(ids[int(np.flatnonzero(bad)[0])]), what)
+    def _culprit(self, out, ids, checked, inp=None, own=()):
+        """The run's :class:`~bridge.sim.divergence.Divergence` on a step not proven finite:
+        ``(out, rows restored)``, or :class:`ModelDiverged` naming the first particle and
+        field of ``checked`` that is not finite."""
+        return self.divergence.resolve(self.step_index, out, ids, checked, inp, own)
 
     def _bookkeeping(self, snap, slots, out, r_next, v_next, h_next) -> StepRecord:
         pop, lr, w = self._pop, snap.learners, self.config.world
@@ -461,6 +442,9 @@ class Coupling:
         trips = self._arrivals(slots, lr.ids, arrived) if count else None
         inputs, loss = (np.asarray(a, dtype=np.float64) for a in (out.inputs, out.loss))
         _, scored = self._groups(lr.ids)
+        if self._restored is not None:  # a restored particle has no loss this step
+            scored = np.ones(len(lr), bool) if scored is None else scored.copy()
+            scored[self._restored], self._restored = False, None
         if scored is None:
             self.metrics.record_step(lr.ids, loss, arrived, trips)
         else:  # the mean loss over the bodies that have one
@@ -575,8 +559,8 @@ class Coupling:
             np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))), w.clearance
         )
         pos, head, dest = draw_spawns(self.polygon, self.rng_world, grid, len(snap.pending))
-        W, b = init_parameters(self.rng_net, len(snap.pending))
         ids = list(snap.pending)
+        W, b = self._networks(ids)
         self._assign_policies(ids)
         self._set_population(self._pop.add(ids, W, b, dest, self.step_index), True)
         self.backend.place(ids, pos, head)
@@ -588,8 +572,7 @@ class Coupling:
         if len(init.r) != len(ids):
             raise ConfigError(f"layout has {len(init.r)} cars for {len(ids)} pending")
         W, b = init.W, init.b
-        if W is None or b is None:
-            W, b = init_parameters(self.rng_net, len(ids))
+        W, b = self._networks(ids, W, b)
         dest = np.asarray(init.dest, dtype=np.float64).reshape(-1, 2)
         self._assign_policies(ids)
         if not init.plain:
@@ -622,16 +605,25 @@ class Coupling:
         if not ids:
             return
         rows = np.array(rows)
-        if lay.W is not None:
-            W, b = lay.W[rows], lay.b[rows]
-        else:
-            W, b = init_parameters(self.rng_net, len(ids))
+        W, b = self._networks(ids, *((lay.W[rows], lay.b[rows]) if lay.W is not None else ()))
         self._assign_policies(ids)
         for i, k in zip(ids, rows.tolist(), strict=True):
             if lay.routed(k):
                 self.routes[i] = [lay.route(k), 0, lay.on_arrival[k]]
         self._set_population(self._pop.add(ids, W, b, lay.dest[rows], self.step_index), True)
         self.backend.place(ids, lay.r[rows], lay.heading[rows])
+
+    def _networks(self, ids: list[str], W=None, b=None) -> tuple:
+        """The admitted ``ids``' initial ``(W, b)``: the given ones, else drawn from the
+        network stream; with ``on_diverge = restore`` their origins are kept."""
+        origins = self.divergence.origins
+        if W is not None and b is not None:
+            if origins is not None:
+                origins.keep(ids, W, b)
+            return W, b
+        if origins is not None:
+            return origins.draw(self.rng_net, ids)
+        return init_parameters(self.rng_net, len(ids))
 
     def _assign_policies(self, ids: list[str]) -> None:
         """Which policy drives each admitted body (checked here, once)."""
@@ -652,6 +644,10 @@ class Coupling:
         if self._waiting:
             out["waiting_for_start"] = list(self._waiting)
         return out
+
+    def divergence_summary(self) -> dict:
+        """``summary.json``'s restores (:meth:`Divergence.summary`; none in stop mode)."""
+        return self.divergence.summary()
 
     def headcount(self) -> dict:
         """Over how many learners the metrics are taken: ``learners`` (every one they saw,
@@ -695,6 +691,7 @@ class Coupling:
             "evaluation": None if self.evaluation is None else self.evaluation.state(),
             "backend": self.backend.state() if hasattr(self.backend, "state") else {},
             "layout": None if self._layouts is None else self._layouts.to_state(),
+            **({"divergence": d} if (d := self.divergence.state()) is not None else {}),
             **(extra or {}),
         }
         save_checkpoint(path, arrays, meta)

@@ -24,6 +24,7 @@ from bridge.model import contacts, kernels
 from bridge.model.metrics import TAU_WINDOW
 from bridge.model.network import trainable_parameters
 from bridge.sim.coupling import Coupling
+from bridge.sim.divergence import restores_warning
 from bridge.sim.recording import LossWriter, TraceWriter, loss_lines, write_json
 
 #: the package's version, as installed (``summary.json``: version)
@@ -196,14 +197,16 @@ def execute(
         "steps_per_s": steps_run / wall if wall > 0 else None,
         "metrics": coupling.summary(),
         **coupling.headcount(),
+        **coupling.divergence_summary(),
         **(extra_summary or {}),
         **end,
     }
     note = plateau_note(summary["metrics"])
     if note:
         summary["loss_plateau_note"] = note
-    # a run that lost learners is no plain "completed": its message says so
-    message = summary["message"] = message or losses_warning(summary)
+    # a run that lost learners or restored networks is no plain "completed": its message
+    # says so
+    message = summary["message"] = message or losses_warning(summary) or restores_warning(summary)
     write_json(out / "summary.json", summary)
     return RunResult(out, status, summary, message)
 
@@ -368,6 +371,10 @@ def summary_table(summary: dict) -> str:
         rows.append(
             ("learners in the metrics", f"{seen} ({end} at the end, {steps} learner-steps)")
         )
+    speed = summary.get("learner_speed_mps")
+    if speed and speed.get("learner_steps"):
+        shown = [_shown("{:.2f}", speed.get(k)) for k in ("mean", "min", "max")]
+        rows.append(("learner speed [m/s] mean (min-max)", f"{shown[0]} ({shown[1]}-{shown[2]})"))
     sensed = summary.get("sensed")
     if sensed is not None:
         rows.append(
@@ -380,6 +387,8 @@ def summary_table(summary: dict) -> str:
         rows.append(("waiting for their start", _listed(m["waiting_for_start"])))
     if "lost_learners" in summary:
         rows += loss_lines(summary.get("learner_losses", ())) or [("learners lost", "none")]
+    if "restores" in summary:
+        rows.append(("networks restored", restores_warning(summary) or "none"))
     width = max(len(k) for k, _ in rows)
     lines = [f"status: {summary['status']}"]
     if summary.get("status") == "error":

@@ -25,6 +25,11 @@ def _optional_float(text: str) -> float | None:
     return None if text.strip().lower() in ("none", "off", "") else float(text)
 
 
+def _reach(text: str) -> float | str:
+    """``sense``: metres, or ``all`` (every body)."""
+    return "all" if text.strip().lower() == "all" else float(text)
+
+
 def _parser_of(annotation: str):
     if "None" in annotation:
         return _optional_float
@@ -33,6 +38,7 @@ def _parser_of(annotation: str):
 
 #: every key the grammar knows: ``(section, parser)``. ``model`` keys are ModelConfig's
 #: fields (so a new model option needs no change here), ``world`` keys go to WorldConfig,
+#: ``output`` keys to OutputConfig (``on_diverge``, read by the commands from ``--set``),
 #: ``policy`` and ``variant`` name a policy and a variant; ``backend`` and ``scenario`` keys
 #: mean something only for a scenario. v_max is fixed at 1 by the unit convention, so it is
 #: not a key.
@@ -45,13 +51,17 @@ KEYS: dict[str, tuple[str, object]] = {
     "arrival_radius": ("world", float),
     "spawn_clearance": ("world", float),
     "stay": ("backend", float),
+    "sense": ("backend", _reach),
     "preset": ("scenario", str),
     "lambda_units": ("scenario", str),
+    "substeps": ("scenario", str),
+    "trace_substeps": ("scenario", str),
     "policy": ("policy", str),
     "variant": ("variant", str),
+    "on_diverge": ("output", str),
 }
 #: the sections that mean something without a scenario (``bridge kinematic --set``)
-STANDALONE = ("model", "world", "policy", "variant", "param")
+STANDALONE = ("model", "world", "policy", "variant", "param", "output")
 
 
 def section(key: str) -> str:

@@ -14,11 +14,11 @@ recorded (id, step, SUMO's reason), held at the model's state and re-added on th
 back in SUMO two steps later; SUMO's options stay the user's (why: :mod:`bridge.sumo.losses`).
 
 Everything the model sees is read back from SUMO after each step and converted in
-:mod:`bridge.core.units` (:mod:`bridge.sumo.reading`): vehicles' position, angle and speed
-by getters (libsumo computes subscriptions inside ``simulationStep``, at a higher cost:
-:func:`bridge.sumo.reading.getter_columns`), persons' by subscription; type, length and
-width once, when a body departs. A body SUMO hides (a car while it teleports) is not
-sensed (:func:`bridge.sumo.reading.shown`).
+:mod:`bridge.core.units` (:mod:`bridge.sumo.reading`): the learners by getters (cheaper
+than subscriptions: :func:`bridge.sumo.reading.getter_columns`); SUMO's bodies within the
+sensing reach by context subscriptions (:mod:`bridge.sumo.sensing`), or with ``sense=all``
+every vehicle by getters and every person by subscription. A departing vehicle's type is
+read once, its size once per type; a body SUMO hides is not sensed (``reading.shown``).
 
 With ``gui=True`` the same calls go through TraCI (``import traci``, the same API as
 libsumo) to a ``sumo-gui`` process instead; the view is fitted to the driving polygon,
@@ -48,7 +48,7 @@ from bridge.core.units import model_to_sumo
 from bridge.model.contacts import PERSON_PREFIX
 from bridge.sim.backend import Snapshot
 from bridge.sim.recording import loss_summary
-from bridge.sumo import losses, reading
+from bridge.sumo import losses, reading, sensing
 from bridge.sumo.depot import ROUTE_ID
 from bridge.sumo.files import seconds
 from bridge.sumo.launch import empty_args, free_port, gui_args, start_args
@@ -58,11 +58,11 @@ from bridge.sumo.view import GuiView
 
 VARIABLES = (libsumo.VAR_POSITION, libsumo.VAR_ANGLE, libsumo.VAR_SPEED)
 POS, ANGLE, SPEED = VARIABLES
-# What moves, read every step (a departing vehicle's subscription; then getters). Type,
-# length and width do not change while a vehicle drives (the bridge never calls
-# setType/setLength): they are read once, when it departs.
-# A person subscription answers length and width for its *type* (keyed by the type id),
-# so persons subscribe to the rest and their size is read once, when they depart.
+# What moves, read every step (a pending learner's subscription; then getters). Types do
+# not change while a body moves (the bridge never calls setType/setLength): a vehicle's is
+# read once, when it departs, and each type's size once. A person subscription answers
+# length and width for its *type* (keyed by the type id), so persons subscribe to the
+# type and the rest; so do the context subscriptions of the sensing reach.
 PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
 # moveToXY: keepRoute=2 lets the vehicle leave the road network; any lane may be used.
 FREE_PLACEMENT = 2
@@ -117,7 +117,7 @@ class SumoError(BackendError):
     """SUMO failed while running (libsumo's TraCIException, with what the bridge did)."""
 
 
-class SumoBackend(losses.LossHandling):
+class SumoBackend(losses.LossHandling, sensing.Sensing):
     """A :class:`~bridge.sim.backend.Backend` on a running SUMO simulation.
 
     Args:
@@ -143,11 +143,12 @@ class SumoBackend(losses.LossHandling):
         self.run = run
         self.scale = run.scale
         self.learning_types = set(run.scenario.learner_type_ids)
+        self.sense_m = run.sense_m  # the sensing reach (m), None: every body (bridge.sumo.sensing)
         self.step_length = run.scenario.step_length
         self._placed: list[str] = []  # learners moved by the bridge, in placement order
         self._pending: list[str] = []  # learners on the depot, in order of departure
-        self._sensed: dict[str, None] = {}  # other vehicles, in order of departure
-        self._persons: dict[str, None] = {}
+        # SUMO's vehicles and persons that departed and are there: id -> departure rank
+        self._sensed, self._persons = {}, {}
         # learners parked by on-arrival stop: id -> (front x, y m, angle deg), written there
         # at speed 0 every step, sensed like SUMO's vehicles
         self._parked: dict[str, tuple[float, float, float]] = {}
@@ -156,7 +157,7 @@ class SumoBackend(losses.LossHandling):
         self._leave_at: dict[str, float] = {}
         self._seen_pending: dict[str, float] = {}  # when each learner was first pending
         self._stay: dict[str, float | None] = {}
-        self._results: dict = {}  # the subscriptions: learners on the depot, departures
+        self._results: dict = {}  # the subscriptions: learners on the depot
         # the placed learners' (list read, front [n, 2], angle [n], speed [n]) after a step
         self._placed_columns: tuple = ([], None, None, None)
         self._ids: np.ndarray | None = None  # see _learner_ids; None: _placed changed
@@ -190,8 +191,10 @@ class SumoBackend(losses.LossHandling):
         self._bind_calls()
         self._losses = losses.Losses(self.api, ROUTE_ID)
         try:
-            with _guard("preparing the learning vTypes"):
+            with _guard("preparing the learning vTypes and the sensing reach"):
                 self._prepare_types()
+                domains = (libsumo.CMD_GET_VEHICLE_VARIABLE, libsumo.CMD_GET_PERSON_VARIABLE)
+                self._start_sensing(PERSON_VARIABLES, *domains)
             if gui:
                 with _guard("fitting the view"):
                     self._view.fit(self.api, run.scenario.polygon_m)
@@ -217,6 +220,9 @@ class SumoBackend(losses.LossHandling):
                 with _guard("reading the learners"):
                     columns = self._learner_columns(self._placed)
             learners = to_bodies(self._placed, columns[1:], self._ids_size, self.scale, ids)
+        if self.sense_m is not None:  # those within reach, from SUMO's context subscriptions
+            with _guard("reading the sensed bodies"):
+                return Snapshot(self._time, learners, self._near_bodies(), tuple(self._pending))
         sensed = EMPTY
         if self._sensed or self._parked:
             with _guard("reading the sensed vehicles"):
@@ -414,40 +420,38 @@ class SumoBackend(losses.LossHandling):
             learning, held = self.learning_types, self._losses.held
             if teleported or held or any(self._type.get(v) in learning for v in arrived):
                 self._catch_losses(arrived, teleported)
-            vehicle = self.api.vehicle
+            vehicle, gone = self.api.vehicle, set(arrived) if arrived else ()
             for vid in departed:
-                vehicle.subscribe(vid, VARIABLES)
-            persons_in = self.api.simulation.getDepartedPersonIDList()
-            persons_out = self.api.simulation.getArrivedPersonIDList()
-            for pid in persons_in:
-                self.api.person.subscribe(pid, PERSON_VARIABLES)
-                self._person_size[pid] = (
-                    self.api.person.getLength(pid),
-                    self.api.person.getWidth(pid),
-                )
-            self._results = vehicle.getAllSubscriptionResults()
-            if self._persons or persons_in:
-                self._person_results = self.api.person.getAllSubscriptionResults()
-            for vid in departed:
-                if vid not in self._results:
+                if vid in gone:
                     continue  # departed and gone within the same step
                 kind = self._type[vid] = str(vehicle.getTypeID(vid))
-                self._size[vid] = (vehicle.getLength(vid), vehicle.getWidth(vid))
-                if kind in self.learning_types:
-                    h = held.get(vid)
-                    if h is not None and h.role != "pending":
-                        vehicle.unsubscribe(vid)  # read by getters once back
-                        h.stage = losses.READY  # re-added and departed: the next write moves it
-                        continue
-                    self._pending.append(vid)
-                    self._seen_pending[vid] = self._time
-                    self._stay[vid] = self._stay_of(vid) if h is None else self._repend(vid)
-                else:
-                    self._sensed[vid] = None
+                self._size[vid] = self._type_size(kind)
+                if kind not in learning:
+                    self._sensed[vid] = self._vehicles_seen  # (its rank: read() keeps the order)
                     self._vehicles_seen += 1
-                    vehicle.unsubscribe(vid)  # read by getters, as the placed learners
-        for pid in persons_in:
-            self._persons[pid] = None
+                    continue
+                h = held.get(vid)
+                if h is not None and h.role != "pending":
+                    h.stage = losses.READY  # re-added and departed: the next write moves it
+                    continue
+                vehicle.subscribe(vid, VARIABLES)  # while it waits on the depot
+                self._pending.append(vid)
+                self._seen_pending[vid] = self._time
+                self._stay[vid] = self._stay_of(vid) if h is None else self._repend(vid)
+            persons_in = self.api.simulation.getDepartedPersonIDList()
+            persons_out = self.api.simulation.getArrivedPersonIDList()
+            if self.sense_m is None:  # every person, by subscription
+                for pid in persons_in:
+                    self.api.person.subscribe(pid, PERSON_VARIABLES)
+                    self._person_size[pid] = (
+                        self.api.person.getLength(pid),
+                        self.api.person.getWidth(pid),
+                    )
+                if self._persons or persons_in:
+                    self._person_results = self.api.person.getAllSubscriptionResults()
+            self._results = vehicle.getAllSubscriptionResults()
+        for k, pid in enumerate(persons_in, self._persons_seen):
+            self._persons[pid] = k
         self._persons_seen += len(persons_in)
         for vid in arrived:
             if vid in held:
@@ -463,7 +467,7 @@ class SumoBackend(losses.LossHandling):
         self._read_placed()
         # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
         # it teleports; `read` reports whoever SUMO shows now (see _others).
-        res = self._results  # the pending learners' subscriptions (and the step's departures)
+        res = self._results  # the pending learners' subscriptions
         # all(map(...)) runs in C: the list is rebuilt only when someone left
         if not all(map(res.__contains__, self._pending)):
             self._pending = [i for i in self._pending if i in res]
@@ -493,10 +497,9 @@ class SumoBackend(losses.LossHandling):
             _RemoteControl.clear()
 
     def show_destinations(self, ids, dest) -> None:
-        """GUI: draw each learner's destination (model units ``[n, 2]``) as a disk of the
-        arrival radius in the learner's colour (:meth:`bridge.sumo.view.GuiView.show`).
-        The coupling calls this whenever the destinations changed
-        (``Coupling(on_destinations=...)``); without the GUI it does nothing."""
+        """GUI: each learner's destination (model units ``[n, 2]``) drawn as a disk of the
+        arrival radius in its colour (:meth:`bridge.sumo.view.GuiView.show`), whenever the
+        coupling's destinations change (``Coupling(on_destinations=...)``); else nothing."""
         if not self.gui:
             return
         radius = self.run.config.world.arrival_radius * self.scale.metres

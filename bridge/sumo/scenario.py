@@ -66,6 +66,7 @@ from bridge.sim.settings import (
     section,
     typed,
 )
+from bridge.sim.substeps import chosen_substeps, regime_notes, substep_output
 from bridge.sumo.files import (
     ROUTE_STEPS_S,
     SUMO_DEFAULT_SEED,
@@ -85,15 +86,10 @@ from bridge.sumo.learners import (
     learning_types,
     vehicle_params,
 )
+from bridge.sumo.sensing import check_reach, default_sense_m
 
 DRIVING_POLY_TYPE = "bridge.driving"
 DEFAULT_STEPS = 10000
-#: the learners' car is warned of when it moves more than this fraction of its length per
-#: step: 10x the paper's 1/260 (its 260-unit car moves at most 1 unit per step). Within a
-#: factor 10 the model's dynamics (step eps against the car's size and its passing
-#: distance) stay close to those it was trained and measured in; beyond it a learner may
-#: cross another's body in a few steps.
-REGIME_STEP_FRACTION = 1.0 / 26.0
 #: what :attr:`SumoRun.seed_from` says of each origin of the seed
 SEED_FROM = ("--seed", "sumocfg", "SUMO's default")
 
@@ -156,8 +152,10 @@ class Scenario:
         """Model units in SI, for model time step ``eps = 1`` (see :meth:`scale_for`)."""
         return Scale.sumo(self.learner.max_speed, self.step_length)
 
-    def scale_for(self, eps: float) -> Scale:
-        return Scale.sumo(self.learner.max_speed, self.step_length, eps)
+    def scale_for(self, eps: float, substeps: int = 1) -> Scale:
+        """Model units in SI for model time step ``eps``, ``substeps`` model steps per SUMO
+        step (one model step: step-length / substeps)."""
+        return Scale.sumo(self.learner.max_speed, self.step_length, eps * substeps)
 
 
 @dataclass(frozen=True)
@@ -177,6 +175,12 @@ class SumoRun:
         warnings: one line each, for the user (e.g. a passing distance far from the car).
         policy_of_type: each learning vType's policy (``bridge.policy``).
         seed_from: where the seed came from, one of :data:`SEED_FROM`.
+        substeps, substeps_auto: model steps per SUMO step (``bridge.substeps``), and
+            whether ``auto`` chose them (:func:`bridge.sim.substeps.auto_substeps`).
+        trace_substeps: the trace keeps every model step (``bridge.trace_substeps``);
+            else ``config.output.trace_every`` counts SUMO steps.
+        sense_m: the sensing reach, m (``bridge.sense``; default
+            :func:`bridge.sumo.sensing.default_sense_m`); None: every body (``all``).
     """
 
     scenario: Scenario
@@ -189,6 +193,10 @@ class SumoRun:
     warnings: tuple[str, ...] = ()
     policy_of_type: dict | None = None
     seed_from: str = SEED_FROM[2]
+    substeps: int = 1
+    substeps_auto: bool = False
+    trace_substeps: bool = False
+    sense_m: float | None = None
 
     def assign(self, type_of):
         """``Coupling(assign=...)`` from ``type_of(ids) -> vType ids``, or None when one
@@ -407,12 +415,19 @@ def resolve(
         output: output settings.
     """
     chosen = _chosen(scenario.learner, overrides)
+    for key, (_, origin) in chosen.items():
+        if section(key) == "output" and not origin.startswith("--set"):
+            raise ConfigError(
+                f"{origin}: a run's option, not a scenario's (give --{key.replace('_', '-')})"
+            )
     model = _model(chosen)
-    scale = scenario.scale_for(model.eps)
+    lt = scenario.learner
+    k, auto, per_model = chosen_substeps(chosen, lt.max_speed, scenario.step_length, lt.length)
+    scale = scenario.scale_for(model.eps, k)
     length = scenario.learner.length / scale.metres
     width = scenario.learner.width / scale.metres
     model, lambdas = _lambda_units(model, chosen, length)
-    notes = _regime_notes(scenario, length) + _passing_notes(
+    notes = regime_notes(lt, scenario.step_length, length, k) + _passing_notes(
         model, length, paper=lambdas is not None
     )
     world = _world(scenario, chosen, scale.metres, length, width)
@@ -425,10 +440,9 @@ def resolve(
         if scenario.end is not None:
             steps = max(0, int(round((scenario.end - scenario.begin) / scenario.step_length)))
     policy, policy_of_type = _policies(scenario, overrides)
+    output = substep_output(output or OutputConfig(), k, per_model)
     config = checked(
-        lambda: RunConfig(
-            model, world, output or OutputConfig(), steps=steps, seed=seed, policy=policy
-        ),
+        lambda: RunConfig(model, world, output, steps=steps * k, seed=seed, policy=policy),
         "run",
     )
     initial, preset = _initial(scenario, config, chosen)
@@ -443,7 +457,19 @@ def resolve(
         warnings=tuple(notes),
         policy_of_type=policy_of_type,
         seed_from=seed_from,
+        substeps=k,
+        substeps_auto=auto,
+        trace_substeps=per_model,
+        sense_m=_sense(chosen, model, scale),
     )
+
+
+def _sense(chosen: dict, model: ModelConfig, scale: Scale) -> float | None:
+    """The sensing reach (m; None: every body): ``bridge.sense``, else the model's default
+    (:func:`bridge.sumo.sensing.default_sense_m`)."""
+    if "sense" not in chosen:
+        return default_sense_m(model, scale)
+    return check_reach(*chosen["sense"])
 
 
 def _seed(scenario: Scenario, seed: int | None) -> tuple[int, str]:
@@ -454,23 +480,6 @@ def _seed(scenario: Scenario, seed: int | None) -> tuple[int, str]:
     if scenario.seed is not None:
         return scenario.seed, SEED_FROM[1]
     return SUMO_DEFAULT_SEED, SEED_FROM[2]
-
-
-def _regime_notes(scenario: Scenario, length: float) -> list[str]:
-    """A warning when the learners move more than :data:`REGIME_STEP_FRACTION` of their
-    car's length per step (``length``: the car in model units)."""
-    lt = scenario.learner
-    per_step = lt.max_speed * scenario.step_length / lt.length  # car lengths per step
-    if per_step <= REGIME_STEP_FRACTION:
-        return []
-    return [
-        f"the learners' car is {length:.3g} units long and moves up to {per_step:.3g} car "
-        f"lengths per step (one unit = maxSpeed x step-length = {lt.max_speed:g} m/s x "
-        f"{scenario.step_length:g} s); the paper's car is {PAPER_CAR_LENGTH:g} units long "
-        f"and moves 1/{PAPER_CAR_LENGTH:g} = {1 / PAPER_CAR_LENGTH:.2g} of its length per "
-        "step, so the model runs far outside the regime it was built for: lower the "
-        f"learning vType's maxSpeed or SUMO's step-length (vType '{lt.id}' in {lt.file})"
-    ]
 
 
 def _chosen(lt: LearnerType, overrides) -> dict[str, tuple[object, str]]:

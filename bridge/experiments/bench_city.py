@@ -1,0 +1,332 @@
+"""``python -m bridge bench --city``: the bridge on a generated city against plain SUMO.
+
+A city is generated into a temporary folder at bench time (nothing large is committed):
+a ``netgenerate`` grid of 11 x 11 junctions 200 m apart with sidewalks, vehicle trips and
+walking persons written in Python (SUMO routes them as they depart), and 20 learners in
+an off-road block: a 40 m ``bridge.driving`` square in the middle of one grid cell, 80 m
+from the nearest lane, as ``scenarios/cities/setup.sh`` adds learners to a real city (the
+polygon scenario's 5.2 x 2.8 m car at maxSpeed 0.2 m/s, lambdas given for the paper's car).
+
+Traffic is *near* (trips and walks between the streets around the block: a fixed demand)
+and *far* (trips and walks between streets at least :data:`FAR_M` from the block, scaled
+by the run's factor); the base factor gives about :data:`BASE_BODIES` running bodies by
+the end of the run. Each factor runs twice, each run in a fresh process, its CPU time
+taken inside that process once its imports are done: plain libsumo on the city without
+the learners' files, stepped to the same end with the same SUMO outputs (the scenario's
+tripinfo), and ``bridge run`` on the city with its learners (its own outputs: trace, FCD of
+the learners and the bodies within 100 m, summary). The rows: both CPU times, their ratio
+(target <= 1.2) and the bridge's overhead per step over plain SUMO at each factor (target:
+within 20 % of the base factor's).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from bridge.core.errors import ConfigError
+from bridge.sumo.launch import binary
+
+GRID_JUNCTIONS = 11  # per side
+GRID_M = 200.0  # between junctions
+BLOCK_CENTRE = (300.0, 300.0)  # the middle of a grid cell, m
+BLOCK_SIDE_M = 40.0
+FAR_M = 700.0  # far traffic: both ends' edges at least this far from the block's centre
+NEAR_M = 320.0  # near traffic: both ends' edges within this of the block's centre
+BASE_BODIES = 2000  # running vehicles and persons at the end of a base-factor run
+STEP_S = 1.0
+LEARNERS = 20
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+BUNDLED_STEPS = 1000  # SUMO steps of the bundled scenarios' pairs
+#: vehicles and persons departing per second at factor 1: far, near
+FAR_RATE = {"vehicle": 3.5, "person": 2.0}
+NEAR_RATE = {"vehicle": 0.15, "person": 0.1}
+
+LEARNER_VTYPE = """    <vType id="learner" length="5.2" width="2.8" minGap="2.5" maxSpeed="0.2">
+        <param key="bridge.lambda1" value="1e6"/>
+        <param key="bridge.lambda2" value="1e6"/>
+        <param key="bridge.lambda_units" value="paper"/>
+        <param key="bridge.arrival_radius" value="13"/>
+    </vType>
+"""
+
+SUMOCFG = """<?xml version="1.0" encoding="UTF-8"?>
+<configuration>
+    <input>
+        <net-file value="city.net.xml"/>
+        <route-files value="{routes}"/>
+        <additional-files value="{additional}"/>
+    </input>
+    <time>
+        <begin value="0"/>
+        <end value="{end:g}"/>
+        <step-length value="{step:g}"/>
+    </time>
+    <output>
+        <tripinfo-output value="{name}.trips.xml"/>
+    </output>
+    <report>
+        <no-warnings value="true"/>
+        <no-step-log value="true"/>
+    </report>
+</configuration>
+"""
+
+
+def grid_net(folder: Path) -> Path:
+    """``city.net.xml``: the grid (``netgenerate``, sidewalks guessed, 50 km/h)."""
+    net = folder / "city.net.xml"
+    argv = [
+        binary("netgenerate"), "--grid", "--grid.number", str(GRID_JUNCTIONS),
+        "--grid.length", repr(GRID_M), "--sidewalks.guess", "true",
+        "--default.speed", "13.89", "--default.lanenumber", "2",
+        "--default-junction-type", "traffic_light", "--crossings.guess", "true",
+        "--no-warnings", "-o", str(net),
+    ]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ConfigError(f"netgenerate failed: {done.stderr.strip()[-300:]}")
+    return net
+
+
+def street_edges() -> tuple[list[str], np.ndarray]:
+    """The grid's street edges (ids as ``netgenerate`` names them: ``A0A1``) and their
+    midpoints ``[n, 2]`` m, computed from the grid (no net parsing)."""
+    names = [chr(ord("A") + i) for i in range(GRID_JUNCTIONS)]
+    ids, mid = [], []
+    for i in range(GRID_JUNCTIONS):
+        for j in range(GRID_JUNCTIONS):
+            for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                k, m = i + di, j + dj
+                if 0 <= k < GRID_JUNCTIONS and 0 <= m < GRID_JUNCTIONS:
+                    ids.append(f"{names[i]}{j}{names[k]}{m}")
+                    mid.append(((i + k) * GRID_M / 2, (j + m) * GRID_M / 2))
+    return ids, np.array(mid)
+
+
+def demand(folder: Path, factor: float, end_s: float, seed: int = 0) -> Path:
+    """``demand.rou.xml``: trips and walking persons, sorted by departure.
+
+    Far ones (both ends :data:`FAR_M` or more from the block) at ``factor`` x
+    :data:`FAR_RATE`, near ones (both ends within :data:`NEAR_M`) at :data:`NEAR_RATE`,
+    each kind a Poisson stream over ``[0, end_s)``.
+    """
+    rng = np.random.default_rng(seed)
+    ids, mid = street_edges()
+    dist = np.hypot(*(mid - np.array(BLOCK_CENTRE)).T)
+    pools = {"far": np.flatnonzero(dist >= FAR_M), "near": np.flatnonzero(dist <= NEAR_M)}
+    entries = []
+    for where, rates, scale in (("far", FAR_RATE, factor), ("near", NEAR_RATE, 1.0)):
+        pool = pools[where]
+        for kind, rate in rates.items():
+            n = rng.poisson(rate * scale * end_s)
+            times = np.sort(rng.uniform(0.0, end_s, n))
+            ends = rng.choice(pool, (n, 2))
+            for k, (t, (a, b)) in enumerate(zip(times, ends, strict=True)):
+                if a == b:
+                    continue
+                name = f"{where}_{kind[0]}{k}"
+                if kind == "vehicle":
+                    line = (
+                        f'    <trip id="{name}" depart="{t:.2f}" from="{ids[a]}" to="{ids[b]}" '
+                        'departLane="best" departSpeed="max"/>'
+                    )
+                else:
+                    line = (
+                        f'    <person id="{name}" depart="{t:.2f}">'
+                        f'<walk from="{ids[a]}" to="{ids[b]}"/></person>'
+                    )
+                entries.append((round(t, 2), line))
+    entries.sort(key=lambda e: e[0])
+    path = folder / "demand.rou.xml"
+    body = "\n".join(line for _, line in entries)
+    path.write_text(f'<?xml version="1.0" encoding="UTF-8"?>\n<routes>\n{body}\n</routes>\n')
+    return path
+
+
+def city(folder: Path, factor: float, end_s: float, seed: int = 0) -> dict[str, Path]:
+    """The city's files in ``folder``: the net, the demand at ``factor``, the learners'
+    route and additional files, and two sumocfgs: ``bridge`` (with the learners) and
+    ``plain`` (without them, for plain SUMO)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    grid_net(folder)
+    demand(folder, factor, end_s, seed)
+    cx, cy, h = *BLOCK_CENTRE, BLOCK_SIDE_M / 2
+    corners = ((cx - h, cy - h), (cx + h, cy - h), (cx + h, cy + h), (cx - h, cy + h))
+    shape = " ".join(f"{x:g},{y:g}" for x, y in corners)
+    (folder / "block.add.xml").write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n<additional>\n'
+        + LEARNER_VTYPE
+        + f'    <poly id="block" type="bridge.driving" shape="{shape}"/>\n</additional>\n'
+    )
+    learners = "\n".join(
+        f'    <vehicle id="learner.{i}" type="learner" depart="0"/>' for i in range(LEARNERS)
+    )
+    (folder / "learners.rou.xml").write_text(f"<routes>\n{learners}\n</routes>\n")
+    (folder / "empty.add.xml").write_text("<additional/>\n")
+    files = {}
+    for name, routes, additional in (
+        ("bridge", "demand.rou.xml,learners.rou.xml", "block.add.xml"),
+        ("plain", "demand.rou.xml", "empty.add.xml"),
+    ):
+        cfg = folder / f"{name}.sumocfg"
+        text = SUMOCFG.format(
+            routes=routes, additional=additional, end=end_s, step=STEP_S, name=name
+        )
+        cfg.write_text(text)
+        files[name] = cfg
+    return files
+
+
+#: run in a fresh process: CPU seconds of the work alone (after the imports), as JSON
+CHILD = """
+import json, sys, time
+import libsumo
+kind, cfg, steps, out = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+extra = json.loads(sys.argv[5])
+clock = {"first": None, "in_steps": 0.0}
+sumo_step = libsumo.simulationStep
+
+def timed_step(*args):
+    t = time.process_time()
+    if clock["first"] is None:
+        clock["first"] = t
+    sumo_step(*args)
+    clock["in_steps"] += time.process_time() - t
+
+libsumo.simulationStep = timed_step  # (the backend calls it through the module)
+result = {}
+if kind == "plain":
+    t = time.process_time()
+    libsumo.start(["sumo", "-c", cfg] + extra)
+    for _ in range(steps):
+        libsumo.simulationStep()
+    result["running"] = libsumo.vehicle.getIDCount() + libsumo.person.getIDCount()
+    libsumo.close()
+else:
+    t = time.process_time()
+    import scipy.optimize  # (imported when the summary fits the loss decay)
+    import bridge.experiments.runs
+    from bridge.cli import main
+    result["imports_s"] = time.process_time() - t
+    argv = ["run", cfg, "--steps", str(steps - 2), "--quiet", "--out", out] + extra
+    t = time.process_time()
+    if kind == "profile":
+        import cProfile
+        prof = cProfile.Profile()
+        code = prof.runcall(main, argv)
+        prof.dump_stats(out + ".prof")
+    else:
+        code = main(argv)
+    if code != 0:
+        sys.exit(code)
+    result["sense_m"] = json.load(open(out + "/summary.json")).get("sense_m")
+end = time.process_time()
+result.update(cpu_s=end - t, setup_s=clock["first"] - t, steps_s=clock["in_steps"])
+print(json.dumps(result))
+"""
+
+
+def child(kind: str, cfg: Path, steps: int, out: Path, extra=()) -> dict:
+    """One run of :data:`CHILD` (``kind``: plain, bridge or profile) in a fresh process.
+
+    SUMO's time at the end is the same for both: plain SUMO steps ``steps`` times, the
+    bridge runs ``steps - 2`` model steps after its two first SUMO steps. Returns CPU
+    seconds: ``cpu_s`` (all the run), ``setup_s`` (until its first SUMO step: reading the
+    scenario, SUMO's start), ``steps_s`` (inside SUMO's steps); plain's ``running`` (bodies
+    at the end), the bridge's ``imports_s`` (torch, scipy: once, not in ``cpu_s``) and
+    ``sense_m`` (its summary's reach).
+    """
+    extra = json.dumps(list(extra))
+    argv = [sys.executable, "-c", CHILD, kind, str(cfg), str(steps), str(out), extra]
+    done = subprocess.run(argv, capture_output=True, text=True, cwd=cfg.parent, timeout=1800)
+    if done.returncode != 0:
+        raise ConfigError(f"bench --city: a {kind} run failed: {done.stderr.strip()[-400:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def pair(plain_cfg: Path, bridge_cfg: Path, steps: int, rounds: int, tmp: Path) -> dict:
+    """``rounds`` alternations of plain SUMO and the bridge on the same files; of each the
+    run with the least CPU time (this VM's speed drifts: the least disturbed run).
+
+    ``loop``: the CPU time after the first SUMO step (the steps, the bridge's work between
+    them, closing and writing the outputs): the per-step overhead compares these.
+    """
+    runs: dict[str, list[dict]] = {"plain": [], "bridge": []}
+    for k in range(rounds):
+        for kind, cfg in (("plain", plain_cfg), ("bridge", bridge_cfg)):
+            runs[kind].append(child(kind, cfg, steps, tmp / f"{kind}{k}"))
+    row = {"steps": steps}
+    for kind, done in runs.items():
+        best = min(done, key=lambda r: r["cpu_s"])
+        row.update({f"{kind}_{key}": value for key, value in best.items()})
+        row[f"{kind}_loop_s"] = best["cpu_s"] - best["setup_s"]
+    row["ratio"] = row["bridge_cpu_s"] / row["plain_cpu_s"]
+    row["loop_ratio"] = row["bridge_loop_s"] / row["plain_loop_s"]
+    row["overhead_ms_per_step"] = 1e3 * (row["bridge_loop_s"] - row["plain_loop_s"]) / steps
+    row["sumo_overhead_ms_per_step"] = 1e3 * (row["bridge_steps_s"] - row["plain_steps_s"]) / steps
+    return row
+
+
+def city_rows(factors=(0.5, 1.0, 2.0), steps: int = 600, rounds: int = 2) -> list[dict]:
+    """For each far-traffic factor, a generated city (:func:`city`) run by plain SUMO and
+    by the bridge (:func:`pair`); then the same pair on the bundled polygon and mixed
+    scenarios (their own files for both: the learners wait on the depot in plain SUMO)."""
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp:
+        for factor in factors:
+            folder = Path(tmp) / f"city-{factor:g}"
+            files = city(folder, factor, steps * STEP_S)
+            row = pair(files["plain"], files["bridge"], steps, rounds, folder)
+            rows.append({"case": f"city, far traffic x{factor:g}", "factor": factor, **row})
+        for name in ("polygon", "mixed"):
+            folder = Path(tmp) / name
+            folder.mkdir()
+            cfg = SCENARIOS / f"{name}.sumocfg"
+            rows.append(
+                {
+                    "case": f"scenarios/{name}.sumocfg",
+                    **pair(cfg, cfg, BUNDLED_STEPS, rounds, folder),
+                }
+            )
+    return rows
+
+
+def city_table(rows: list[dict]) -> str:
+    """The rows as a Markdown table, and the overhead's change against the base factor."""
+    lines = [
+        "| case | bodies running at the end | plain libsumo CPU s (set-up) | bridge CPU s "
+        "(set-up) | ratio (target <= 1.2) | after set-up | bridge overhead ms/step (in "
+        "SUMO's steps) | reach m |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['case']} | {r['plain_running']} | {r['plain_cpu_s']:.2f} "
+            f"({r['plain_setup_s']:.2f}) | {r['bridge_cpu_s']:.2f} ({r['bridge_setup_s']:.2f}) "
+            f"| {r['ratio']:.2f} | {r['loop_ratio']:.2f} | {r['overhead_ms_per_step']:.2f} "
+            f"({r['sumo_overhead_ms_per_step']:.2f}) | {_reach(r['bridge_sense_m'])} |"
+        )
+    base = [r for r in rows if r.get("factor") == 1.0]
+    for r in rows:
+        if base and "factor" in r and r is not base[0]:
+            change = r["overhead_ms_per_step"] / base[0]["overhead_ms_per_step"] - 1.0
+            lines.append(
+                f"\nfar traffic x{r['factor']:g}: overhead per step {100 * change:+.0f} % "
+                "of the base factor's (target: within 20 %)"
+            )
+    imports = max(r["bridge_imports_s"] for r in rows)
+    lines.append(
+        f"\nNot timed: the bridge's imports (torch, scipy; up to {imports:.2f} s CPU, once per "
+        "process). Set-up: until the first SUMO step (reading the scenario, SUMO's start)."
+    )
+    return "\n".join(lines)
+
+
+def _reach(sense) -> str:
+    return sense if isinstance(sense, str) else f"{sense:.1f}"
