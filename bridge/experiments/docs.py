@@ -111,6 +111,9 @@ BLOCKS: dict[str, Block] = {
     "equivalence": Block(
         "scenarios/README.md", (), render="bridge.experiments.equivalence:equivalence_table"
     ),
+    "equivalence-substeps": Block(
+        "scenarios/README.md", (), render="bridge.experiments.equivalence:substeps_table"
+    ),
     "study-tau-speed": Block(
         "scenarios/README.md", ("sweep scenarios/sweeps/study-tau-speed.toml",)
     ),

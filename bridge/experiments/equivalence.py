@@ -83,9 +83,10 @@ def substep_error(n: int, substeps: int, steps: int, folder: Path) -> np.ndarray
     )
 
 
-def substeps_table(cars: int = 10, substeps=(1, 3, 10), steps: int = 200) -> str:
+def substeps_table(outs=(), cars: int = 10, substeps=(1, 3, 10), steps: int = 200) -> str:
     """For each K of ``substeps``: ``bridge run`` with K model steps per SUMO step against
-    the standalone world of K x the steps on the same layout (:func:`substep_error`)."""
+    the standalone world of K x the steps on the same layout (:func:`substep_error`;
+    ``outs`` unused: the runs live in a temporary folder)."""
     lines = [
         f"| K | model steps | first step above 10⁻⁹ | max over {steps} SUMO steps ({cars} cars) |",
         "|---:|---:|---:|---:|",
