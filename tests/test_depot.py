@@ -233,14 +233,11 @@ def test_learning_vtypes_follow_idm_and_outputs_stay_where_they_were(tmp_path):
     types = {t.get("id"): t for t in out.iter("vType")}
     assert types["learner"].get("carFollowModel") == "IDM" == types["l2"].get("carFollowModel")
     assert types["car"].get("carFollowModel") is None  # SUMO's own traffic untouched
-    assert [c.tag for c in types["learner"]] == ["param", "param", "param"]
-    # out of SUMO's tripinfo and statistics; SUMO's own types untouched
-    assert [p.get("key") for p in types["l2"].iter("param")] == [
-        "has.tripinfo.device",
-        "has.fcd.device",
-    ]
+    assert [c.tag for c in types["learner"]] == ["param", "param"]
+    # out of SUMO's tripinfo and statistics, no FCD device (the bridge writes the FCD);
+    # SUMO's own types untouched
+    assert [p.get("key") for p in types["l2"].iter("param")] == ["has.tripinfo.device"]
     assert types["learner"].find("param[@key='has.tripinfo.device']").get("value") == "false"
-    assert types["learner"].find("param[@key='has.fcd.device']").get("value") == "true"
     assert types["car"].find("param") is None
     assert out.find("e1Detector").get("file") == str((tmp_path / "out" / "det.xml").resolve())
     assert depot.has_learners(root, {"l2"}) and not depot.has_learners(root, {"other"})

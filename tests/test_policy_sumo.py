@@ -173,8 +173,8 @@ def test_circle_in_sumo_leaves_as_in_the_standalone_world(tmp_path):
     t = pd.read_parquet(a / "trace.parquet")
     assert t["step"].max() == 5092  # nobody left to trace after the last arrival
     fcd = pd.read_parquet(a / "fcd.parquet")
-    seen = fcd[fcd["vehicle_id"].notna()]  # SUMO writes empty frames once nobody is left
-    assert seen["timestep_time"].max() < 509.5 < fcd["timestep_time"].max()
+    assert fcd["vehicle_id"].notna().all()  # (SUMO's own FCD writes empty frames)
+    assert 509.2 < fcd["timestep_time"].max() < 509.5  # nobody is left to write
 
 
 def test_a_mixed_scenario_resumes_with_each_car_on_its_policy(tmp_path):

@@ -17,12 +17,11 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from bridge.cli import main
 from bridge.core.errors import ConfigError
 from bridge.model.contacts import PERSON_PREFIX
 from bridge.model.neighbours import pair_bounds
 from bridge.sim.coupling import Coupling
-from bridge.sumo import backend as backend_module
-from bridge.sumo import launch
 from bridge.sumo.backend import SumoBackend
 from bridge.sumo.scenario import load_scenario, resolve
 from bridge.sumo.sensing import near
@@ -208,36 +207,40 @@ def test_reach_region_against_hand_geometry():
     assert (near(pts, ((0, 0), (100, 0), (100, 100), (0, 100)), 25.0) == want).all()
 
 
-def test_fcd_edge_filter_keeps_the_fcd_the_same(scenario, tmp_path, monkeypatch):
-    """SUMO's FCD with the bridge's edge filter (bridge.sumo.launch.fcd_edges) holds the
-    same rows as without it; the filter lists the edges near the square and the depot."""
-
-    def fcd(out: Path, strip: bool):
-        def args(*a, **k):
-            argv = launch.start_args(*a, **k)
-            i = argv.index(launch.FCD_FILTER)
-            assert strip or Path(argv[i + 1]).read_text().split() == [
-                ":east_0",
-                ":west_0",
-                "bridge.depot",
-                "road_east",
-                "road_west",
-            ]  # (the depot's and the frame's edges lie 1 km away)
-            return argv[:i] + argv[i + 2 :] if strip else argv
-
-        monkeypatch.setattr(backend_module, "start_args", args)
-        run = resolve(load_scenario(scenario), ["sense=20"])
-        backend = SumoBackend(run, out=out)
-        try:
-            coupling = Coupling(backend, run.config)
-            for _ in range(30):
-                coupling.step()
-        finally:
-            backend.close()
-        return pq.read_table(out / "fcd.parquet").to_pandas()
-
-    out = [tmp_path / "filtered", tmp_path / "all"]
-    for o in out:
-        o.mkdir()
-    filtered, unfiltered = fcd(out[0], False), fcd(out[1], True)
-    assert len(filtered) > 30 * 2 and filtered.equals(unfiltered)
+@pytest.mark.parametrize("radius", ["30", "all"])
+def test_the_fcd_is_sumos_own_rows_of_the_learners_and_the_bodies_they_sensed(
+    scenario, tmp_path, radius
+):
+    """The bridge's fcd.parquet holds exactly SUMO's own FCD rows (the whole run's,
+    asked of SUMO with ``-- --fcd-output``, Parquet: full precision) of the learners and
+    of the bodies within the reach (20 m of the square) and ``--fcd-radius`` of a
+    learner, from the learners' spawns on (not their departure frame, t = 0), with
+    SUMO's values, types and column types; persons as SUMO writes them (their own id,
+    their type)."""
+    out, city = tmp_path / "run", tmp_path / "city.parquet"
+    argv = ["run", str(scenario), "--steps", "60", "--set", "sense=20", "--fcd-radius", radius]
+    assert main([*argv, "--quiet", "--out", str(out), "--", "--fcd-output", str(city)]) == 0
+    got, whole = pq.read_table(out / "fcd.parquet"), pq.read_table(city)
+    assert [(f.name, f.type) for f in got.schema] == [
+        (f.name, whole.schema.field(f.name).type) for f in got.schema
+    ]
+    got, whole = got.to_pandas(), whole.to_pandas()
+    whole = whole[whole["vehicle_id"].notna() & (whole["timestep_time"] > 0.05)]
+    learner = (whole["vehicle_type"] == "autonomous").to_numpy()
+    xy = whole[["vehicle_x", "vehicle_y"]].to_numpy()
+    sensed = np.array([square_distance(x, y) <= 20.0 for x, y in xy]) & ~learner
+    keep = learner | sensed
+    if radius != "all":
+        t = whole["timestep_time"].to_numpy()
+        for k in np.flatnonzero(sensed):
+            mates = xy[learner & (t == t[k])]
+            keep[k] = bool((np.hypot(*(mates - xy[k]).T) <= float(radius)).any())
+    key = ["timestep_time", "vehicle_id", "vehicle_type"]
+    cols = key + ["vehicle_x", "vehicle_y", "vehicle_angle", "vehicle_speed"]
+    got = got[cols].sort_values(key).reset_index(drop=True)
+    want = whole[keep][cols].sort_values(key).reset_index(drop=True)
+    assert got.equals(want)
+    assert sorted(got["timestep_time"].unique())[:2] == [0.1, 0.2]
+    ids = set(got["vehicle_id"])
+    assert {"p_near", "inside"} <= ids and "far_e" not in ids  # a person, a car; beyond reach
+    assert bool(keep.sum() < (learner | sensed).sum()) is (radius != "all")

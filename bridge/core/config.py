@@ -188,9 +188,9 @@ class OutputConfig:
         trace_every: keep every K-th step in ``trace.parquet`` and ``fcd.parquet``.
         flush_every: steps buffered before a batch is flushed to disk.
         quiet: no progress bar and no summary table.
-        fcd_radius: SUMO runs: ``fcd.parquet`` holds the learners and every body within
-            this many metres of one (SUMO's ``--device.fcd.radius``); None: every body of
-            the scenario, as SUMO's own ``--fcd-output`` (which equips them all).
+        fcd_radius: SUMO runs: ``fcd.parquet`` holds the learners and every body they
+            sensed within this many metres of one (:mod:`bridge.sumo.frames`); None: every
+            body they sensed.
         on_diverge: a particle whose network overflows: ``stop`` the run (the default,
             :class:`~bridge.core.errors.ModelDiverged`) or ``restore`` its initial network
             and go on, each restore reported (:mod:`bridge.sim.divergence`).

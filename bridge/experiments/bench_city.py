@@ -212,6 +212,7 @@ else:
     t = time.process_time()
     import scipy.optimize  # (imported when the summary fits the loss decay)
     import bridge.experiments.runs
+    import bridge.policies.learned  # (imported by name when the run builds its policy)
     from bridge.cli import main
     result["imports_s"] = time.process_time() - t
     argv = ["run", cfg, "--steps", str(steps - 2), "--quiet", "--out", out] + extra
@@ -255,13 +256,24 @@ def pair(plain_cfg: Path, bridge_cfg: Path, steps: int, rounds: int, tmp: Path) 
     run with the least CPU time (this VM's speed drifts: the least disturbed run).
 
     ``loop``: the CPU time after the first SUMO step (the steps, the bridge's work between
-    them, closing and writing the outputs): the per-step overhead compares these.
+    them, closing and writing the outputs): the per-step overhead compares these. The
+    spread: ``ratio_range`` (least, most) of each round's ratio (its two runs side by side
+    in time), ``between_ms_per_step`` (least, most) of the bridge's CPU time per step
+    outside SUMO's steps after its set-up (measured inside one process: no other run's
+    noise).
     """
     runs: dict[str, list[dict]] = {"plain": [], "bridge": []}
     for k in range(rounds):
         for kind, cfg in (("plain", plain_cfg), ("bridge", bridge_cfg)):
             runs[kind].append(child(kind, cfg, steps, tmp / f"{kind}{k}"))
-    row = {"steps": steps}
+    ratios = [b["cpu_s"] / p["cpu_s"] for p, b in zip(runs["plain"], runs["bridge"], strict=True)]
+    between = [1e3 * (b["cpu_s"] - b["setup_s"] - b["steps_s"]) / steps for b in runs["bridge"]]
+    row = {
+        "steps": steps,
+        "rounds": rounds,
+        "ratio_range": (min(ratios), max(ratios)),
+        "between_ms_per_step": (min(between), max(between)),
+    }
     for kind, done in runs.items():
         best = min(done, key=lambda r: r["cpu_s"])
         row.update({f"{kind}_{key}": value for key, value in best.items()})
@@ -301,16 +313,18 @@ def city_table(rows: list[dict]) -> str:
     """The rows as a Markdown table, and the overhead's change against the base factor."""
     lines = [
         "| case | bodies running at the end | plain libsumo CPU s (set-up) | bridge CPU s "
-        "(set-up) | ratio (target <= 1.2) | after set-up | bridge overhead ms/step (in "
-        "SUMO's steps) | reach m |",
-        "|---|---|---|---|---|---|---|---|",
+        "(set-up) | ratio (target <= 1.2) | rounds' ratios | after set-up | bridge overhead "
+        "ms/step (in SUMO's steps) | bridge between steps ms/step | reach m |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        (lo, hi), (b_lo, b_hi) = r["ratio_range"], r["between_ms_per_step"]
         lines.append(
             f"| {r['case']} | {r['plain_running']} | {r['plain_cpu_s']:.2f} "
             f"({r['plain_setup_s']:.2f}) | {r['bridge_cpu_s']:.2f} ({r['bridge_setup_s']:.2f}) "
-            f"| {r['ratio']:.2f} | {r['loop_ratio']:.2f} | {r['overhead_ms_per_step']:.2f} "
-            f"({r['sumo_overhead_ms_per_step']:.2f}) | {_reach(r['bridge_sense_m'])} |"
+            f"| {r['ratio']:.2f} | {lo:.2f}-{hi:.2f} | {r['loop_ratio']:.2f} "
+            f"| {r['overhead_ms_per_step']:.2f} ({r['sumo_overhead_ms_per_step']:.2f}) "
+            f"| {b_lo:.2f}-{b_hi:.2f} | {_reach(r['bridge_sense_m'])} |"
         )
     base = [r for r in rows if r.get("factor") == 1.0]
     for r in rows:
@@ -323,7 +337,9 @@ def city_table(rows: list[dict]) -> str:
     imports = max(r["bridge_imports_s"] for r in rows)
     lines.append(
         f"\nNot timed: the bridge's imports (torch, scipy; up to {imports:.2f} s CPU, once per "
-        "process). Set-up: until the first SUMO step (reading the scenario, SUMO's start)."
+        "process). Set-up: until the first SUMO step (reading the scenario, SUMO's start). "
+        f"CPU times: the least of {rows[0]['rounds']} runs each; rounds' ratios and the "
+        "bridge's time between SUMO steps (outside them, after its set-up): least-most."
     )
     return "\n".join(lines)
 

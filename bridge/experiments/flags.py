@@ -373,10 +373,10 @@ def run_arguments(r: argparse.ArgumentParser) -> None:
         type=fcd_radius,
         default=OutputConfig.fcd_radius,
         metavar="M|all",
-        help="fcd.parquet holds the learners and every body within M metres of one "
-        f"(default {OutputConfig.fcd_radius:g}; SUMO's --device.fcd.radius, no FCD device on "
-        "SUMO's own vehicles, so their tripinfo stays theirs); all: every body of the "
-        "scenario, each equipped, as SUMO's own --fcd-output",
+        help="fcd.parquet (written by the bridge, SUMO's values and tabular layout) holds "
+        f"the learners and every body they sensed within M metres of one (default "
+        f"{OutputConfig.fcd_radius:g}); all: every body they sensed. The whole city's FCD: "
+        "SUMO's own, -- --fcd-output FILE",
     )
     add_output_flags(r, scenario=True)
     r.set_defaults(sumo_args=[])

@@ -9,13 +9,11 @@ or matplotlib.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
-import pyarrow.compute as pc
 
 from bridge.core.config import OutputConfig, RunConfig
 from bridge.core.errors import ConfigError
@@ -25,7 +23,7 @@ from bridge.sim import checkpoint
 from bridge.sim.coupling import Coupling
 from bridge.sim.layout import InitialPlacement
 from bridge.sim.presets import preset_run
-from bridge.sim.recording import FcdWriter, parquet_batches, write_parquet
+from bridge.sim.recording import FcdWriter
 from bridge.sim.runner import (
     RunResult,
     default_out,
@@ -218,11 +216,6 @@ def run_command(o: RunOptions) -> int:
     run, resume, target = sumo_run_config(o)
     existed = target.exists()
     out = prepare_out(target, resuming=resume is not None)
-    # SUMO restarts and writes its FCD from the checkpoint's time on: keep the earlier
-    # frames aside and join both when the run ends.
-    fcd_before = out / "fcd.before-resume.parquet"
-    if resume is not None and (out / "fcd.parquet").exists():
-        os.replace(out / "fcd.parquet", fcd_before)
     started = []
 
     def make(trace):
@@ -231,10 +224,10 @@ def run_command(o: RunOptions) -> int:
         return coupling
 
     def discard():
-        """A run that never started leaves no outputs (execute drops its trace)."""
-        (out / "fcd.parquet").unlink(missing_ok=True)
-        if fcd_before.exists():
-            os.replace(fcd_before, out / "fcd.parquet")
+        """A run that never started leaves no outputs (execute drops its trace; a resumed
+        run's FCD keeps the earlier run's: bridge.sumo.frames)."""
+        if resume is None:
+            (out / "fcd.parquet").unlink(missing_ok=True)
         if not existed and out.is_dir() and not any(out.iterdir()):
             out.rmdir()
 
@@ -257,9 +250,6 @@ def run_command(o: RunOptions) -> int:
         if not started:
             discard()
         raise
-    finally:
-        if started and fcd_before.exists():  # SUMO has closed: its FCD is complete
-            join_fcd(fcd_before, out / "fcd.parquet", resume["time"])
     return report(result, run.config.output.quiet)
 
 
@@ -410,13 +400,3 @@ def load_sumo_checkpoint(path: Path, o: RunOptions) -> dict:
         "time": float(meta["time"]),
         "pending": list(meta.get("pending", [])),
     }
-
-
-def join_fcd(before: Path, after: Path, time: float) -> None:
-    """SUMO's FCD of a resumed run: the earlier run's frames before ``time``, then the
-    resumed run's, written atomically; ``before`` is removed."""
-    schema, old = parquet_batches(before)
-    earlier = (b.filter(pc.less(b["timestep_time"], time - 1e-9)) for b in old)
-    later = parquet_batches(after)[1] if after.exists() else ()
-    write_parquet(after, schema, itertools.chain(earlier, later))
-    before.unlink()

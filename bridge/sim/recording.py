@@ -63,6 +63,20 @@ FCD_SCHEMA = pa.schema(
         ("vehicle_type", pa.string()),
     ]
 )
+#: a SUMO run's ``fcd.parquet``: the columns, order and types SUMO 1.28 writes in Parquet
+#: (x, y float64, angle and speed float32; bridge/sumo/SUMO.md), less its stale lane
+#: columns
+SUMO_FCD_SCHEMA = pa.schema(
+    [
+        ("timestep_time", pa.float64()),
+        ("vehicle_id", pa.string()),
+        ("vehicle_x", pa.float64()),
+        ("vehicle_y", pa.float64()),
+        ("vehicle_angle", pa.float32()),
+        ("vehicle_type", pa.string()),
+        ("vehicle_speed", pa.float32()),
+    ]
+)
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -144,11 +158,11 @@ def write_parquet(path: Path, schema: pa.Schema, batches, keep=None) -> None:
     os.replace(tmp, path)
 
 
-_NUMPY = {pa.int64(): np.int64, pa.float64(): np.float64}
+_NUMPY = {pa.int64(): np.int64, pa.float64(): np.float64, pa.float32(): np.float32}
 
 
 def arrow_array(values, type: pa.DataType) -> pa.Array:
-    """A column of the schemas here (int64, float64, bool, string) as an Arrow array, built
+    """A column of the schemas here (int64, float64, float32, bool, string) as an Arrow array, built
     from its buffers.
 
     ``pa.array`` imports pandas (0.3 s) on its first call, whatever it converts, to check
@@ -406,6 +420,46 @@ class FcdWriter(_Writer):
             "vehicle_angle": heading_to_angle(heading),
             "vehicle_speed": speed,
             "vehicle_type": np.concatenate([p[6] for p in parts]),
+        }
+
+
+class SumoFcdWriter(_Writer):
+    """A SUMO run's ``fcd.parquet`` (:data:`SUMO_FCD_SCHEMA`), written by the bridge from
+    what it read of SUMO: each frame's values in SUMO's frame as read (front-bumper centre
+    m, navigational degrees, m/s, the vType id).
+
+    Args:
+        directory: output folder.
+        flush_every: frames buffered before a batch is flushed.
+        resume_time: on resume, the rows before this time (s) are kept.
+    """
+
+    def __init__(self, directory: Path, flush_every: int, resume_time=None) -> None:
+        keep = None
+        if resume_time is not None:
+
+            def keep(t):
+                return pc.less(t["timestep_time"], resume_time - 1e-9)
+
+        sink = TableSink(directory, "fcd", SUMO_FCD_SCHEMA, keep)
+        self._buf = _Buffer(sink, flush_every, self._columns)
+
+    def write(self, time: float, ids: list, front, angle, speed, types: list) -> None:
+        """One frame: ``ids [p]``, ``front [p, 2]`` m, ``angle [p]`` deg, ``speed [p]``
+        m/s, ``types [p]`` at SUMO's ``time`` (s)."""
+        self._buf.add((time, ids, front, angle, speed, types))
+
+    @staticmethod
+    def _columns(parts: list[tuple]) -> dict:
+        front = np.concatenate([p[2] for p in parts]).reshape(-1, 2)
+        return {
+            "timestep_time": np.repeat([p[0] for p in parts], [len(p[1]) for p in parts]),
+            "vehicle_id": [i for p in parts for i in p[1]],
+            "vehicle_x": front[:, 0],
+            "vehicle_y": front[:, 1],
+            "vehicle_angle": np.concatenate([p[3] for p in parts]),
+            "vehicle_type": [t for p in parts for t in p[5]],
+            "vehicle_speed": np.concatenate([p[4] for p in parts]),
         }
 
 

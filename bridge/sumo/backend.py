@@ -45,14 +45,13 @@ import numpy as np
 
 from bridge.core.errors import BackendError, ConfigError
 from bridge.core.units import model_to_sumo
-from bridge.model.contacts import PERSON_PREFIX
 from bridge.sim.backend import Snapshot
 from bridge.sim.recording import loss_summary
-from bridge.sumo import losses, reading, sensing
+from bridge.sumo import frames, losses, reading, sensing
 from bridge.sumo.depot import ROUTE_ID
 from bridge.sumo.files import seconds
 from bridge.sumo.launch import empty_args, free_port, gui_args, start_args
-from bridge.sumo.reading import EMPTY, concat, getter_columns, to_bodies
+from bridge.sumo.reading import EMPTY, getter_columns, to_bodies
 from bridge.sumo.scenario import SumoRun
 from bridge.sumo.view import GuiView
 
@@ -117,15 +116,16 @@ class SumoError(BackendError):
     """SUMO failed while running (libsumo's TraCIException, with what the bridge did)."""
 
 
-class SumoBackend(losses.LossHandling, sensing.Sensing):
+class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
     """A :class:`~bridge.sim.backend.Backend` on a running SUMO simulation.
 
     Args:
         run: the resolved scenario (learning types, scale, stay).
-        out: where SUMO writes ``fcd.parquet`` (None: no FCD).
-        trace_every: FCD period in steps.
+        out: where the bridge writes ``fcd.parquet`` (None: no FCD; :mod:`bridge.sumo.frames`).
+        trace_every: FCD period in SUMO steps.
         extra_args: more SUMO options.
         gui: run ``sumo-gui`` through TraCI instead of libsumo (needs a display).
+        fcd_begin: a resumed run's checkpoint time (s): the FCD's frames from it on.
 
     Raises:
         ConfigError: SUMO refused the scenario or an option (nothing is left running).
@@ -172,9 +172,8 @@ class SumoBackend(losses.LossHandling, sensing.Sensing):
         self._view = GuiView()
         # the hidden depot's files, removed with this object (SUMO reads them as it runs)
         self._inputs = tempfile.TemporaryDirectory(prefix="bridge-sumo-")
-        args = start_args(
-            run, out, trace_every, list(extra_args), fcd_begin, Path(self._inputs.name)
-        )
+        self._start_frames(out, trace_every, fcd_begin)
+        args = start_args(run, list(extra_args), Path(self._inputs.name))
         self.api = libsumo  # or traci: the same API
         try:
             if gui:
@@ -220,28 +219,8 @@ class SumoBackend(losses.LossHandling, sensing.Sensing):
                 with _guard("reading the learners"):
                     columns = self._learner_columns(self._placed)
             learners = to_bodies(self._placed, columns[1:], self._ids_size, self.scale, ids)
-        if self.sense_m is not None:  # those within reach, from SUMO's context subscriptions
-            with _guard("reading the sensed bodies"):
-                return Snapshot(self._time, learners, self._near_bodies(), tuple(self._pending))
-        sensed = EMPTY
-        if self._sensed or self._parked:
-            with _guard("reading the sensed vehicles"):
-                others, *columns = reading.shown(*self._others())
-            if others:
-                sensed = to_bodies(others, columns, self._size, self.scale)
-        if self._persons:
-            pres = self._person_results
-            ids = [i for i in self._persons if i in pres]
-            if ids:
-                ids, *columns = reading.shown(
-                    *reading.subscription_columns(pres, ids, POS, ANGLE, SPEED)
-                )
-            if ids:
-                # prefixed: a person may share its id with a vehicle, and the metrics
-                # count collisions with persons apart
-                named = np.array([PERSON_PREFIX + i for i in ids], dtype=object)
-                body = to_bodies(ids, columns, self._person_size, self.scale, named)
-                sensed = concat(sensed, body)
+        with _guard("reading the sensed bodies"):
+            sensed = self._sensed_bodies()
         return Snapshot(self._time, learners, sensed, tuple(self._pending))
 
     def place(self, ids, r, heading) -> None:
@@ -388,6 +367,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing):
                 else:  # held at that place until it is back
                     h.role, h.state = "parked", (*self._parked[vid], 0.0)
         stopped = set(gone)
+        self._rows = None  # they are sensed from now on
         self._placed, self._ids = [i for i in self._placed if i not in stopped], None
         for vid in gone:
             self._leave_at.pop(vid, None)
@@ -463,7 +443,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing):
             self._persons.pop(pid, None)
             self._person_size.pop(pid, None)
         self._losses.settle()
-        self._sent = []
+        self._sent, self._rows = [], None
         self._read_placed()
         # Sensed vehicles stay registered until they arrive, since SUMO hides a car while
         # it teleports; `read` reports whoever SUMO shows now (see _others).
@@ -471,6 +451,8 @@ class SumoBackend(losses.LossHandling, sensing.Sensing):
         # all(map(...)) runs in C: the list is rebuilt only when someone left
         if not all(map(res.__contains__, self._pending)):
             self._pending = [i for i in self._pending if i in res]
+        with _guard("writing the FCD"):
+            self._record()
 
     def end_report(self) -> dict:
         """For the summary, before :meth:`close`: the sensed bodies that departed, by kind,
@@ -493,6 +475,8 @@ class SumoBackend(losses.LossHandling, sensing.Sensing):
             self.api.close()
         except SUMO_ERRORS:
             pass  # already closed by SUMO itself (an error or the end of the simulation)
+        finally:
+            self._close_frames()
         if self.api is libsumo:
             _RemoteControl.clear()
 
@@ -525,7 +509,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing):
         self._step()
         self._time = self.api.simulation.getTime()
         self._results = self.api.vehicle.getAllSubscriptionResults()
-        self._placed_columns = ([], None, None, None)  # read() reads them again
+        self._placed_columns, self._rows = ([], None, None, None), None  # read() reads again
 
     # -- pieces ---------------------------------------------------------------------
 

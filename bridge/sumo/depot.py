@@ -23,9 +23,8 @@ options, files the user never writes:
   value="false"/>`` unless it sets that param itself: SUMO's tripinfo output and its
   statistics (``--duration-log.statistics``, ``--statistic-output``), which average over
   the tripinfo devices, leave the learners out. A user who wants them in writes
-  ``value="true"`` on the learning vType; and ``has.fcd.device`` ``"true"``, so that the
-  bridge's FCD can leave SUMO's own vehicles without a device
-  (:func:`bridge.sumo.launch.fcd_scope`).
+  ``value="true"`` on the learning vType. No vType gets an FCD device: the bridge writes
+  the run's FCD itself (:mod:`bridge.sumo.frames`).
 
 Other files are passed on unchanged; a copy is written plain (a gzip'd input is read
 through :func:`bridge.sumo.files.parse_xml`), its ``<include>`` s inlined, and its
@@ -81,9 +80,6 @@ STAY_PARAM = "bridge.stay"
 LEARNING_TYPE = (("carFollowModel", "IDM"),)
 #: the learning vType's param that keeps learners out of SUMO's tripinfo and statistics
 TRIPINFO_PARAM = "has.tripinfo.device"
-#: the learning vType's param that gives learners the FCD device (the bridge's FCD is
-#: theirs and their neighbours': bridge.sumo.launch.fcd_scope)
-FCD_PARAM = "has.fcd.device"
 DEPARTURE = (
     ("route", ROUTE_ID),
     ("departLane", "0"),
@@ -171,9 +167,8 @@ def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | Non
                 vt.set(k, v)
             for child in [c for c in vt if c.tag.startswith("carFollowing-")]:
                 vt.remove(child)
-            for key, value in ((TRIPINFO_PARAM, "false"), (FCD_PARAM, "true")):
-                if not any(p.get("key") == key for p in vt.iter("param")):
-                    ET.SubElement(vt, "param", {"key": key, "value": value})
+            if not any(p.get("key") == TRIPINFO_PARAM for p in vt.iter("param")):
+                ET.SubElement(vt, "param", {"key": TRIPINFO_PARAM, "value": "false"})
         if _is_learner(el, learner_types):
             attrs = {k: v for k, v in el.attrib.items() if k not in ROUTING_ATTRS}
             tag = "vehicle" if el.tag == "trip" else el.tag

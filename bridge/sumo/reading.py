@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from itertools import chain
 from operator import itemgetter
+from typing import NamedTuple
 
 import numpy as np
 
@@ -19,6 +20,25 @@ from bridge.sim.backend import Bodies
 #: no bodies (0-length arrays: nothing in them to change)
 EMPTY = Bodies.empty()
 FIELDS = ("ids", "r", "v", "heading", "length", "width")
+
+
+class Rows(NamedTuple):
+    """Bodies as SUMO gave them (n >= 1): ``ids`` SUMO's, ``named`` the model's (a person's
+    prefixed: :data:`bridge.model.contacts.PERSON_PREFIX`), ``front [n, 2]`` m, ``angle
+    [n]`` deg, ``speed [n]`` m/s, ``size`` ``[2, n]`` lengths, widths (m) or a list of
+    (length, width), ``types`` the vType ids."""
+
+    ids: list
+    named: list
+    front: np.ndarray
+    angle: np.ndarray
+    speed: np.ndarray
+    size: object
+    types: list
+
+
+#: no rows read (a step's read that found no one)
+EMPTY_ROWS = Rows([], [], np.empty((0, 2)), np.empty(0), np.empty(0), np.empty((2, 0)), [])
 #: what SUMO answers for the position of a body it hides (libsumo.INVALID_DOUBLE_VALUE)
 INVALID_DOUBLE = -1073741824.0
 

@@ -44,7 +44,10 @@ from bridge.model.contacts import PERSON_PREFIX
 from bridge.sim.backend import Bodies
 from bridge.sumo.reading import (
     EMPTY,
+    EMPTY_ROWS,
     INVALID_DOUBLE,
+    Rows,
+    shown,
     subscription_columns,
     to_bodies,
     with_held,
@@ -153,6 +156,8 @@ class Sensing:
         """With a reach: the two points and their context subscriptions of ``variables``
         (position, angle, speed, type) in the domains ``vehicles``, ``persons``."""
         self._type_sizes: dict[str, tuple[float, float]] = {}
+        self._sense_keys = variables
+        self._rows: Rows | None = None  # this step's sensed bodies, once read
         if self.sense_m is None:
             return
         x, y, radius = circle(self.run.scenario.polygon_m)
@@ -160,7 +165,6 @@ class Sensing:
         for poi, domain in ((POI_VEHICLES, vehicles), (POI_PERSONS, persons)):
             self.api.poi.add(poi, x, y, INVISIBLE)
             self.api.poi.subscribeContext(poi, domain, radius + self.sense_m, variables)
-        self._sense_keys = variables
 
     def _type_size(self, kind: str) -> tuple[float, float]:
         """A vType's (length, width) m, read once (vehicles' and persons' types alike)."""
@@ -170,10 +174,27 @@ class Sensing:
             size = self._type_sizes[kind] = (t.getLength(kind), t.getWidth(kind))
         return size
 
-    def _near_bodies(self) -> Bodies:
-        """The bodies within the reach (model units): SUMO's vehicles, then the parked
-        learners, then the persons (ids prefixed), each in the order they departed; one
-        region test and one conversion for all."""
+    def _sensed_rows(self) -> Rows | None:
+        """This step's sensed bodies as SUMO gave them (:class:`~bridge.sumo.reading.Rows`;
+        None: none), read once per step: within the reach (:meth:`_near_rows`), or with
+        ``sense=all`` every body SUMO shows (:meth:`_all_rows`)."""
+        if self._rows is None:
+            rows = self._all_rows() if self.sense_m is None else self._near_rows()
+            self._rows = EMPTY_ROWS if rows is None else rows
+        return None if self._rows is EMPTY_ROWS else self._rows
+
+    def _sensed_bodies(self) -> Bodies:
+        """:meth:`_sensed_rows` in model units."""
+        rows = self._sensed_rows()
+        if rows is None:
+            return EMPTY
+        columns = (rows.front, rows.angle, rows.speed)
+        return to_bodies(rows.named, columns, rows.size, self.scale, np.array(rows.named, object))
+
+    def _near_rows(self) -> Rows | None:
+        """The bodies within the reach: SUMO's vehicles, then the parked learners, then
+        the persons (ids prefixed in ``named``), each in the order they departed; one
+        region test for all."""
         pos, angle, speed, kind = self._sense_keys
         results = self.api.poi.getContextSubscriptionResults
         res = results(POI_VEHICLES)
@@ -186,25 +207,56 @@ class Sensing:
         if persons:
             parts.append(subscription_columns(people, persons, pos, angle, speed))
         if not parts:
-            return EMPTY
+            return None
         ids = list(chain.from_iterable(p[0] for p in parts))
         front, heading, v = (np.concatenate([p[k] for p in parts]) for k in (1, 2, 3))
         keep = (front[:, 0] != INVALID_DOUBLE) & self._reach.near(front)  # (reading.shown)
         first_person = len(ids) - len(persons)
-        size, named = [], []
+        size, named, kept, types = [], [], [], []
         for k in np.flatnonzero(keep).tolist():
             i = ids[k]
             if k < first_person:
-                size.append(self._type_size(res[i][kind]) if i in res else self._size[i])
+                t = res[i][kind] if i in res else self._type[i]
+                size.append(self._type_size(t) if i in res else self._size[i])
                 named.append(i)
             else:
-                size.append(self._type_size(people[i][kind]))
+                t = people[i][kind]
+                size.append(self._type_size(t))
                 named.append(PERSON_PREFIX + i)
+            kept.append(i)
+            types.append(t)
         if not named:
-            return EMPTY
+            return None
         sizes = np.array(size, dtype=np.float64).T
-        columns = (front[keep], heading[keep], v[keep])
-        return to_bodies(named, columns, sizes, self.scale, np.array(named, dtype=object))
+        return Rows(kept, named, front[keep], heading[keep], v[keep], sizes, types)
+
+    def _all_rows(self) -> Rows | None:
+        """``sense=all``: every vehicle (sensed or parked learner) SUMO shows, by getters,
+        then every person, from its subscription (ids prefixed in ``named``)."""
+        parts = []
+        if self._sensed or self._parked:
+            ids, *columns = shown(*self._others())
+            if ids:
+                kinds = [self._type[i] for i in ids]
+                parts.append(Rows(ids, ids, *columns, [self._size[i] for i in ids], kinds))
+        pres = self._person_results
+        ids = [i for i in self._persons if i in pres] if self._persons else ()
+        if ids:
+            pos, angle, speed, kind = self._sense_keys
+            ids, *columns = shown(*subscription_columns(pres, ids, pos, angle, speed))
+            if ids:
+                named = [PERSON_PREFIX + i for i in ids]
+                kinds = [pres[i][kind] for i in ids]
+                sizes = [self._person_size[i] for i in ids]
+                parts.append(Rows(ids, named, *columns, sizes, kinds))
+        if not parts:
+            return None
+        return Rows(
+            *(list(chain.from_iterable(getattr(p, f) for p in parts)) for f in ("ids", "named")),
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in ("front", "angle", "speed")),
+            np.array([s for p in parts for s in p.size], dtype=np.float64).reshape(-1, 2).T,
+            [t for p in parts for t in p.types],
+        )
 
     def _parked_columns(self) -> tuple:
         """``(ids, front, angle, speed)`` of the parked learners, by getters; a held one's
