@@ -171,7 +171,9 @@ def test_a_generated_grid_without_a_depot_runs_and_leaves_sumo_traffic_untouched
     cars = [e for e in ET.parse(grid / "cars.rou.xml").getroot() if e.tag in ("trip", "vehicle")]
     persons = [e for e in ET.parse(grid / "peds.rou.xml").getroot() if e.tag == "person"]
     assert len(cars) > 30 and len(persons) > 20
-    assert s["sensed"] == {"vehicles": len(cars), "persons": len(persons)}
+    assert s["departed"] == {"vehicles": len(cars), "persons": len(persons)}
+    # the learners sense those that come within the reach of their plaza, of every kind
+    assert 0 < s["sensed"]["vehicles"] <= len(cars) and 0 < s["sensed"]["persons"] <= len(persons)
     assert s["never_departed"] == []
     subprocess.run(  # plain: the bridge's FCD gives SUMO's vehicles no device
         [

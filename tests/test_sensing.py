@@ -137,6 +137,27 @@ def test_bodies_within_reach_are_sensed_and_beyond_are_not(scenario):
     assert not {"far_w", "far_e"} & set(last)
 
 
+def test_the_summary_counts_the_bodies_that_came_within_reach_apart_from_all_that_departed(
+    scenario,
+):
+    run = resolve(load_scenario(scenario), ["sense=20"])
+    backend = SumoBackend(run)
+    try:
+        coupling = Coupling(backend, run.config)
+        ever = set(expected(run.sense_m))  # the state the first step reads
+        for _ in range(40):
+            coupling.step()
+            backend.read()
+            ever |= set(expected(run.sense_m))
+        report = backend.end_report()
+    finally:
+        backend.close()
+    persons = {i for i in ever if i.startswith(PERSON_PREFIX)}
+    assert report["departed"] == {"vehicles": 5, "persons": 3}
+    assert report["sensed"] == {"vehicles": len(ever - persons), "persons": len(persons)}
+    assert report["sensed"]["vehicles"] < 5  # far_w and far_e never come within 20 m
+
+
 def test_persons_within_reach_are_sensed(scenario):
     _, frames = sensed_each_step(scenario, ["sense=20"])
     for got, want in frames:

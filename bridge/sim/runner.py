@@ -380,6 +380,11 @@ def summary_table(summary: dict) -> str:
         rows.append(
             ("sensed SUMO vehicles / persons", f"{sensed['vehicles']} / {sensed['persons']}")
         )
+    departed = summary.get("departed")
+    if departed is not None and departed != sensed:
+        rows.append(
+            ("departed SUMO vehicles / persons", f"{departed['vehicles']} / {departed['persons']}")
+        )
     never = summary.get("never_departed")
     if never is not None:
         rows.append(("never departed", _listed(never) if never else "none"))

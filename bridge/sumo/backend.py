@@ -455,13 +455,16 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
             self._record()
 
     def end_report(self) -> dict:
-        """For the summary, before :meth:`close`: the sensed bodies that departed, by kind,
-        and the vehicles SUMO could not insert by now (their depart time passed)."""
+        """For the summary, before :meth:`close`: SUMO's bodies that departed and those
+        the learners sensed (:meth:`sensed_counts`), by kind, and the vehicles SUMO could
+        not insert by now (their depart time passed)."""
         with _guard("listing the vehicles that never departed"):
             waiting = [str(v) for v in self.api.simulation.getPendingVehicles()]
             self._refused(waiting)
+        departed = {"vehicles": self._vehicles_seen, "persons": self._persons_seen}
         return {
-            "sensed": {"vehicles": self._vehicles_seen, "persons": self._persons_seen},
+            "departed": departed,
+            "sensed": self.sensed_counts(departed),
             "never_departed": waiting,
             **loss_summary(self._losses.events),
         }

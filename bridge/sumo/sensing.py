@@ -156,6 +156,8 @@ class Sensing:
         """With a reach: the two points and their context subscriptions of ``variables``
         (position, angle, speed, type) in the domains ``vehicles``, ``persons``."""
         self._type_sizes: dict[str, tuple[float, float]] = {}
+        # SUMO's vehicles and persons that came within the reach at least once
+        self._within: tuple[set[str], set[str]] = (set(), set())
         self._sense_keys = variables
         self._rows: Rows | None = None  # this step's sensed bodies, once read
         if self.sense_m is None:
@@ -213,22 +215,34 @@ class Sensing:
         keep = (front[:, 0] != INVALID_DOUBLE) & self._reach.near(front)  # (reading.shown)
         first_person = len(ids) - len(persons)
         size, named, kept, types = [], [], [], []
+        within_vehicles, within_persons = self._within
         for k in np.flatnonzero(keep).tolist():
             i = ids[k]
             if k < first_person:
                 t = res[i][kind] if i in res else self._type[i]
                 size.append(self._type_size(t) if i in res else self._size[i])
                 named.append(i)
+                if i in res:
+                    within_vehicles.add(i)
             else:
                 t = people[i][kind]
                 size.append(self._type_size(t))
                 named.append(PERSON_PREFIX + i)
+                within_persons.add(i)
             kept.append(i)
             types.append(t)
         if not named:
             return None
+
         sizes = np.array(size, dtype=np.float64).T
         return Rows(kept, named, front[keep], heading[keep], v[keep], sizes, types)
+
+    def sensed_counts(self, departed: dict[str, int]) -> dict[str, int]:
+        """SUMO's vehicles and persons that entered the learners' sums at least once: with
+        a reach, those that came within it; ``sense=all``: every one that ``departed``."""
+        if self.sense_m is None:
+            return dict(departed)
+        return {"vehicles": len(self._within[0]), "persons": len(self._within[1])}
 
     def _all_rows(self) -> Rows | None:
         """``sense=all``: every vehicle (sensed or parked learner) SUMO shows, by getters,
