@@ -330,9 +330,13 @@ def city_table(rows: list[dict]) -> str:
     for r in rows:
         if base and "factor" in r and r is not base[0]:
             change = r["overhead_ms_per_step"] / base[0]["overhead_ms_per_step"] - 1.0
+            # the least time between steps of each: inside one process, so no other run's
+            # noise, but without the overhead inside SUMO's steps
+            own = r["between_ms_per_step"][0] / base[0]["between_ms_per_step"][0] - 1.0
             lines.append(
                 f"\nfar traffic x{r['factor']:g}: overhead per step {100 * change:+.0f} % "
-                "of the base factor's (target: within 20 %)"
+                f"of the base factor's, the bridge's time between steps {100 * own:+.0f} % "
+                "(target: within 20 %)"
             )
     imports = max(r["bridge_imports_s"] for r in rows)
     lines.append(
