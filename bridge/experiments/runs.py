@@ -312,7 +312,7 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
     config = run.config
     backend = None
     try:
-        host = SumoBackend(
+        backend = host = SumoBackend(
             run,
             out,
             max(1, config.output.trace_every // run.substeps),  # FCD: every K SUMO steps
@@ -324,42 +324,26 @@ def sumo_coupling(run: SumoRun, resume: dict | None, out: Path, trace, o: RunOpt
         show = backend.show_destinations if o.gui else None
         assign = run.assign(backend.type_of)
         uses = tuple(dict.fromkeys((run.policy_of_type or {}).values()))
+        common = {"trace": trace, "on_destinations": show, "assign": assign, "uses": uses}
         if resume is None:
-            coupling = Coupling(
-                backend,
-                config,
-                trace=trace,
-                initial=run.initial,
-                on_destinations=show,
-                assign=assign,
-                evaluate=o.evaluate,
-                uses=uses,
+            coupling = Coupling(backend, config, initial=run.initial, evaluate=o.evaluate, **common)
+        else:
+            arr = resume["arrays"]
+            saved = resume["meta"].get("backend", {})
+            backend.resume_at(
+                resume["time"],
+                arr["ids"],
+                arr["r"],
+                arr["v"],
+                arr["heading"],
+                resume["pending"],
+                saved.get("parked"),
+                saved.get("learner_losses"),
+                substep=int(saved.get("substep", 0)),
+                host_time=saved.get("host_time"),
             )
-            backend.watch(lambda: coupling.metrics.collisions)
-            return coupling
-        arr = resume["arrays"]
-        saved = resume["meta"].get("backend", {})
-        backend.resume_at(
-            resume["time"],
-            arr["ids"],
-            arr["r"],
-            arr["v"],
-            arr["heading"],
-            resume["pending"],
-            saved.get("parked"),
-            saved.get("learner_losses"),
-            substep=int(saved.get("substep", 0)),
-            host_time=saved.get("host_time"),
-        )
-        coupling = Coupling(
-            backend,
-            config,
-            trace=trace,
-            on_destinations=show,
-            state=checkpoint.restored_state(arr, resume["meta"], config),
-            assign=assign,
-            uses=uses,
-        )
+            state = checkpoint.restored_state(arr, resume["meta"], config)
+            coupling = Coupling(backend, config, state=state, **common)
         backend.watch(lambda: coupling.metrics.collisions)
         return coupling
     except BaseException:

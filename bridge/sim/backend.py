@@ -7,6 +7,7 @@ All values crossing this protocol are model units, car centres, unit headings.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -39,6 +40,15 @@ class Bodies:
 
     def __len__(self) -> int:
         return len(self.ids)
+
+    def then(self, other: Bodies) -> Bodies:
+        """These bodies, then ``other``'s (either itself when the other is empty)."""
+        if not len(other):
+            return self
+        if not len(self):
+            return other
+        fields = [f.name for f in dataclasses.fields(self)]
+        return Bodies(*(np.concatenate((getattr(self, f), getattr(other, f))) for f in fields))
 
 
 @dataclass(frozen=True)

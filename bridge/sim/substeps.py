@@ -40,7 +40,6 @@ from bridge.core.units import PAPER_CAR_LENGTH
 from bridge.sim.backend import Bodies, Snapshot
 
 AUTO = "auto"
-FIELDS = ("ids", "r", "v", "heading", "length", "width")
 
 
 def auto_substeps(max_speed: float, step_length: float, length: float) -> int:
@@ -152,18 +151,6 @@ def resumed_sets(state: dict) -> list[str]:
     k = AUTO if state.get("substeps_auto") else str(int(state["substeps"]))
     trace = "on" if state.get("trace_substeps") else "off"
     return [f"substeps={k}", f"trace_substeps={trace}"]
-
-
-def _cat(a: Bodies, b: Bodies) -> Bodies:
-    if not len(a):
-        return b
-    if not len(b):
-        return a
-    return Bodies(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in FIELDS))
-
-
-def _rows(b: Bodies, keep: np.ndarray) -> Bodies:
-    return Bodies(*(getattr(b, f)[keep] for f in FIELDS))
 
 
 class SubstepBackend:
@@ -283,7 +270,7 @@ class SubstepBackend:
         self.inner.write(sub, n[1][k], n[2][k], n[3][k])
         self.inner.park(sub.tolist())
         rest = Bodies(sub, n[1][k], np.zeros((len(sub), 2)), n[3][k], n[4][k], n[5][k])
-        self._resting = _cat(self._resting, rest)
+        self._resting = self._resting.then(rest)
         self._drop(stop)
 
     def commit(self) -> None:
@@ -317,7 +304,7 @@ class SubstepBackend:
             dt = k * self.eps
             s = Bodies(s.ids, s.r + dt * s.v, s.v.copy(), s.heading.copy(), s.length, s.width)
         time = base.time + k * self.step_time / self.substeps
-        return Snapshot(time, learners, _cat(s, self._resting), tuple(self._pending))
+        return Snapshot(time, learners, s.then(self._resting), tuple(self._pending))
 
     def _drop(self, gone: set) -> None:
         """Learners ``gone`` out of the state kept for the next sub-step."""

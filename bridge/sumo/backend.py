@@ -214,10 +214,8 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         ids = self._learner_ids()
         learners = EMPTY
         if self._placed:
-            columns = self._placed_columns
-            if columns[0] is not self._placed:  # placed since the step: read them now
-                with _guard("reading the learners"):
-                    columns = self._learner_columns(self._placed)
+            with _guard("reading the learners"):
+                columns = self._placed_now()
             learners = to_bodies(self._placed, columns[1:], self._ids_size, self.scale, ids)
         with _guard("reading the sensed bodies"):
             sensed = self._sensed_bodies()
@@ -620,6 +618,14 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
                     self._losses.record(vid, self._time, "vanished", why)
             self._placed, self._ids = columns[0], None
         self._placed_columns = columns
+
+    def _placed_now(self) -> tuple:
+        """``(ids, front, angle, speed)`` of the placed learners: as read after the step,
+        or read now if some were placed since."""
+        columns = self._placed_columns
+        if columns[0] is not self._placed:
+            columns = self._learner_columns(self._placed)
+        return columns
 
     def _others_known(self, ids: list[str]) -> tuple:
         """:meth:`_vehicle_columns` of ``ids``, less (and forgetting) those SUMO no longer

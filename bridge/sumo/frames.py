@@ -75,9 +75,9 @@ class FrameClock:
 class Frames:
     """The :class:`~bridge.sumo.backend.SumoBackend`'s part in writing ``fcd.parquet``.
 
-    Needs of the backend: ``run``, ``_time``, ``_placed``, ``_placed_columns``,
-    ``_learner_columns``, ``_parked``, ``_parked_columns``, ``_pending``, ``_results``,
-    ``_type``, ``_sensed_rows`` and the subscription keys ``_sense_keys``.
+    Needs of the backend: ``run``, ``_time``, ``_placed``, ``_placed_now``, ``_parked``,
+    ``_parked_columns``, ``_pending``, ``_results``, ``_type``, ``_sensed_rows`` and the
+    subscription keys ``_sense_keys``.
     """
 
     def _start_frames(self, out, every: int, first_s=None) -> None:
@@ -127,10 +127,7 @@ class Frames:
         pending (on the depot, from their subscriptions)."""
         parts = []
         if self._placed:
-            columns = self._placed_columns
-            if columns[0] is not self._placed:
-                columns = self._learner_columns(self._placed)
-            parts.append(columns)
+            parts.append(self._placed_now())
         if self._parked:
             parts.append(self._parked_columns())
         if self._pending:

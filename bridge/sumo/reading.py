@@ -19,7 +19,6 @@ from bridge.sim.backend import Bodies
 
 #: no bodies (0-length arrays: nothing in them to change)
 EMPTY = Bodies.empty()
-FIELDS = ("ids", "r", "v", "heading", "length", "width")
 
 
 class Rows(NamedTuple):
@@ -85,13 +84,6 @@ def to_bodies(
     if id_array is None:
         id_array = np.array(ids, dtype=object)
     return Bodies(id_array, r, v, heading, length_u, width_u)
-
-
-def concat(a: Bodies, b: Bodies) -> Bodies:
-    """The bodies of ``a``, then those of ``b``."""
-    if not len(a):
-        return b
-    return Bodies(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in FIELDS))
 
 
 def shown(ids: list[str], front, angle, speed) -> tuple:

@@ -415,11 +415,6 @@ def resolve(
         output: output settings.
     """
     chosen = _chosen(scenario.learner, overrides)
-    for key, (_, origin) in chosen.items():
-        if section(key) == "output" and not origin.startswith("--set"):
-            raise ConfigError(
-                f"{origin}: a run's option, not a scenario's (give --{key.replace('_', '-')})"
-            )
     model = _model(chosen)
     lt = scenario.learner
     k, auto, per_model = chosen_substeps(chosen, lt.max_speed, scenario.step_length, lt.length)
@@ -483,9 +478,16 @@ def _seed(scenario: Scenario, seed: int | None) -> tuple[int, str]:
 
 
 def _chosen(lt: LearnerType, overrides) -> dict[str, tuple[object, str]]:
-    """key -> (typed value, origin): the learning vType's params, then ``--set``'s."""
-    origin_of = {k: f"{lt.file}: vType '{lt.id}' param {PREFIX}{k}" for k, _ in lt.params}
-    return typed([(k, v, origin_of[k]) for k, v in lt.params] + parse_sets(list(overrides)))
+    """key -> (typed value, origin): the learning vType's params, then ``--set``'s. An
+    ``output`` key (``on_diverge``) is the command's: refused as a vType param, where it
+    would mean nothing."""
+    params = [(k, v, f"{lt.file}: vType '{lt.id}' param {PREFIX}{k}") for k, v in lt.params]
+    for key, _, origin in params:
+        if section(key) == "output":
+            raise ConfigError(
+                f"{origin}: a run's option, not a scenario's (give --{key.replace('_', '-')})"
+            )
+    return typed(params + parse_sets(list(overrides)))
 
 
 def _model(chosen: dict) -> ModelConfig:

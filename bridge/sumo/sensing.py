@@ -233,7 +233,6 @@ class Sensing:
             types.append(t)
         if not named:
             return None
-
         sizes = np.array(size, dtype=np.float64).T
         return Rows(kept, named, front[keep], heading[keep], v[keep], sizes, types)
 
