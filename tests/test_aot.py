@@ -1,6 +1,5 @@
 """The ahead-of-time build (bridge._aot) against the JIT-compiled kernels it is made of."""
 
-import dataclasses
 import shutil
 import subprocess
 import sys
@@ -14,7 +13,7 @@ from conftest import imported_by_default_runs, random_input
 from bridge.core import jit as aot
 from bridge.core.config import ModelConfig
 from bridge.model import contacts, metrics
-from bridge.model.learner import StepInput, step_arrays
+from bridge.model.learner import step_arrays
 from bridge.model.neighbours import NeighbourList
 
 # what compares the build with the JIT needs one (where none was made, the install test
@@ -24,7 +23,7 @@ FIELDS = ("W", "b", "h", "v_next", "r_next", "heading_next", "inputs", "loss", "
 
 
 def as_numpy(s):
-    return StepInput(**{f.name: getattr(s, f.name).numpy() for f in dataclasses.fields(s)})
+    return s.map_arrays(lambda a: a.numpy())
 
 
 @pytest.fixture
@@ -135,9 +134,7 @@ def test_what_the_build_has_no_signature_for_runs_compiled_on_first_use(cfg, mon
     monkeypatch.setattr(aot, "compiled", lambda: spy())
     s = as_numpy(random_input(n=8, k=2, seed=3))
     if cfg.dtype == "float32":
-        s = StepInput(
-            **{f.name: getattr(s, f.name).astype(np.float32) for f in dataclasses.fields(s)}
-        )
+        s = s.map_arrays(lambda a: a.astype(np.float32))
     step_arrays(s, cfg)
     assert built is not None
 

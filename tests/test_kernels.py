@@ -18,7 +18,7 @@ FIELDS = ("W", "b", "h", "v_next", "r_next", "heading_next", "inputs", "loss", "
 
 
 def as_numpy(s):
-    return StepInput(**{f.name: getattr(s, f.name).numpy() for f in dataclasses.fields(s)})
+    return s.map_arrays(lambda a: a.numpy())
 
 
 def assert_close(a, b, tol=1e-10):
@@ -81,9 +81,7 @@ def test_more_gradient_steps_descend_further_and_report_the_first_pass(kernel):
     outs = {k: step_arrays(s, ModelConfig(kernel=kernel, eta=1e-3, grad_steps=k)) for k in (1, 3)}
 
     def loss_at(W, b):
-        ts = StepInput(
-            **{f.name: torch.as_tensor(getattr(s, f.name)) for f in dataclasses.fields(s)}
-        )
+        ts = s.map_arrays(torch.as_tensor)
         ts = dataclasses.replace(ts, W=torch.as_tensor(W), b=torch.as_tensor(b))
         cfg = ModelConfig()
         br, bv = bodies(ts)
@@ -115,9 +113,7 @@ def test_numba_float32_option(mode):
     s = as_numpy(random_input(n=5, k=2, seed=2, dtype=torch.float32))
     fast = step_arrays(s, ModelConfig(kernel="numba", dtype="float32", recurrence=mode))
     ref32 = step_arrays(s, ModelConfig(kernel="torch", dtype="float32", recurrence=mode))
-    s64 = StepInput(
-        **{f.name: getattr(s, f.name).astype(np.float64) for f in dataclasses.fields(s)}
-    )
+    s64 = s.map_arrays(lambda a: a.astype(np.float64))
     ref64 = step_arrays(s64, ModelConfig(kernel="torch", recurrence=mode))
     for f in FIELDS:
         a = getattr(fast, f)
@@ -253,7 +249,7 @@ def test_kernel_near_and_at_z_zero_equals_autograd(mode):
 
 def _pass1_velocity(s, cfg):
     """u = v(t + eps) of pass 1, from the reference's functions: ``[n, 2]``."""
-    ts = StepInput(**{f.name: torch.as_tensor(getattr(s, f.name)) for f in dataclasses.fields(s)})
+    ts = s.map_arrays(torch.as_tensor)
     br, bv = bodies(ts)
     x = invariants.activation_invariants(
         ts.r, ts.v, ts.dest, br, bv, cfg.lambda1, cfg.lambda2, cfg.distance_floor, cfg.cutoff

@@ -7,7 +7,7 @@ from conftest import random_input
 
 from bridge.core.config import ModelConfig
 from bridge.model.invariants import activation_invariants
-from bridge.model.learner import StepInput, bodies, gradients, step_arrays
+from bridge.model.learner import bodies, gradients, step_arrays
 from bridge.model.network import (
     N_PARAMETERS,
     forward,
@@ -142,7 +142,7 @@ def _reached(mode: str, seeds=range(8)):
         _, gW, gb = gradients(s, transform_inputs(x, cfg.inputs), cfg)
         by_autograd[0] |= (gW != 0).any(0).numpy()
         by_autograd[1] |= (gb != 0).any(0).numpy()
-        a = StepInput(**{f.name: getattr(s, f.name).numpy() for f in dataclasses.fields(s)})
+        a = s.map_arrays(lambda t: t.numpy())
         out = step_arrays(a, dataclasses.replace(cfg, kernel="numba"))
         by_kernel[0] |= (out.W != a.W).any(0)
         by_kernel[1] |= (out.b != a.b).any(0)

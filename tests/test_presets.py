@@ -59,7 +59,7 @@ def test_initial_placement_is_used_once():
     np.testing.assert_array_equal(rec.r, init.r)
     np.testing.assert_array_equal(rec.heading, init.heading)
     np.testing.assert_array_equal(rec.dest, init.dest)
-    assert c._initial is None
+    assert c.admission.initial is None
     c.close()
     # given networks are used as they are (the step above then changed them)
     c = kinematic_world(cfg, initial=InitialPlacement(init.r, init.heading, init.dest, W, b))

@@ -199,6 +199,13 @@ def test_default_reach_is_where_one_body_meets_the_cut_off_bound(scenario):
     # with a cut-off rc nothing beyond rc + eps dv_max ever counts
     cut = resolve(load_scenario(scenario), ["cutoff=500"])
     assert cut.sense_m == pytest.approx(0.02 * (500 + dv), rel=1e-12)
+    # a person kind felt more strongly is sensed from farther (its own bound); a wall
+    # kind is no SUMO body and changes nothing
+    person = resolve(load_scenario(scenario), ["person_lambda2=8e6", "person_extent=50"])
+    far = 50 + (8e6 * dv / 1e-3) ** (1 / 3)
+    assert person.sense_m == pytest.approx(0.02 * far, rel=1e-12)
+    wall = resolve(load_scenario(scenario), ["wall_lambda1=8e6"])
+    assert wall.sense_m == run.sense_m
 
 
 @pytest.mark.parametrize("value", ["abc", "-3", "inf", "nan"])

@@ -101,6 +101,22 @@ def test_flags_round_trip():
     assert S.flags_to_keys(S.keys_to_flags({"eta": x}, actions))["eta"] == x
 
 
+def test_a_set_key_that_is_no_flag_travels_as_set_and_is_checked():
+    actions = S.kinematic_keys()
+    keys = {"variant": "stabilised", "person_lambda1": 2.5e7, "walls": True}
+    argv = S.keys_to_flags(keys, actions)
+    assert argv == ["--variant", "stabilised", "--set", "person_lambda1=25000000.0"] + [
+        "--set",
+        "walls=true",
+    ]
+    resolved = S.resolve_kinematic(keys)
+    assert resolved["person_lambda1"] == 2.5e7 and resolved["walls"] is True
+    with pytest.raises(ConfigError, match="person_lambda1"):
+        S.resolve_kinematic({"person_lambda1": -1.0})
+    with pytest.raises(ConfigError, match="unknown key 'stay'"):  # a scenario's key only
+        S.resolve_kinematic({"stay": 3.0})
+
+
 def test_random_samples_are_seeded_and_in_range(tmp_path, spec_file):
     text = """
 [base]

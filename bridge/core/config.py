@@ -17,6 +17,10 @@ from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH
 
 #: the installed package's version (pyproject.toml is its one definition)
 VERSION = version("bridge")
+#: the kinds of bodies a learner feels (MODEL.md section 15), in the order of their codes
+#: 0..3: cars (the learning particles and every body the bridge drives), SUMO-driven
+#: vehicles (and the standalone world's scripted bodies), persons, walls
+KINDS = ("car", "vehicle", "person", "wall")
 RECURRENCE_PATTERN = re.compile(r"^(elman|sync|settle-([1-9][0-9]*))$")
 
 
@@ -53,6 +57,14 @@ class ModelConfig:
         cutoff: neighbour cut-off radius (model length units), or None for exact
             all-pairs sums. See ``bridge.model.neighbours`` for its error bound.
         skin: extra radius of the neighbour list, so it is rebuilt only every few steps.
+        vehicle_lambda1, vehicle_lambda2, vehicle_extent: the pair terms' lambda1, lambda2
+            and extent for SUMO-driven vehicles and scripted bodies (kind ``vehicle``);
+            None: the car's own (``lambda1``, ``lambda2``, ``extent``).
+        person_lambda1, person_lambda2, person_extent: the same for pedestrians (kind
+            ``person``: SUMO persons); None: the car's own.
+        wall_lambda1, wall_lambda2, wall_extent: the same for walls (kind ``wall``: each
+            wall segment felt through its closest point, at rest); None: the car's own.
+            With every kind None the model is the paper's one kind (MODEL.md section 15).
     """
 
     lambda1: float = 1e6
@@ -73,9 +85,23 @@ class ModelConfig:
     kernel: str = "auto"
     cutoff: float | None = None
     skin: float = 100.0
+    vehicle_lambda1: float | None = None
+    vehicle_lambda2: float | None = None
+    vehicle_extent: float | None = None
+    person_lambda1: float | None = None
+    person_lambda2: float | None = None
+    person_extent: float | None = None
+    wall_lambda1: float | None = None
+    wall_lambda2: float | None = None
+    wall_extent: float | None = None
 
     def __post_init__(self) -> None:
         _check_number("lambda1", self.lambda1, minimum=0.0)
+        for kind in KINDS[1:]:
+            for term in ("lambda1", "lambda2", "extent"):
+                value = getattr(self, f"{kind}_{term}")
+                if value is not None:
+                    _check_number(f"{kind}_{term}", value, minimum=0.0)
         _check_number("lambda2", self.lambda2, minimum=0.0)
         _check_number("eta", self.eta, exclusive_minimum=0.0)
         _check_number("eps", self.eps, exclusive_minimum=0.0)
@@ -91,7 +117,7 @@ class ModelConfig:
             or self.grad_steps < 1
         ):
             raise ConfigError(f"grad_steps must be an integer >= 1, got {self.grad_steps!r}")
-        if self.extent > 0.0 and self.cutoff is not None:
+        if self.cutoff is not None and any(row[2] > 0.0 for row in self.kind_table):
             raise ConfigError(
                 "extent cannot be combined with cutoff (the cut-off's error "
                 "bound is derived for centre distances)"
@@ -124,6 +150,28 @@ class ModelConfig:
         return self.kernel
 
     @property
+    def kind_table(self) -> tuple[tuple[float, float, float], ...]:
+        """``(lambda1, lambda2, extent)`` of each of :data:`KINDS`, in its order; a kind
+        left None takes the car's own."""
+        car = (float(self.lambda1), float(self.lambda2), float(self.extent))
+        rows = [car]
+        for kind in KINDS[1:]:
+            given = (getattr(self, f"{kind}_{t}") for t in ("lambda1", "lambda2", "extent"))
+            rows.append(
+                tuple(c if g is None else float(g) for g, c in zip(given, car, strict=True))
+            )
+        return tuple(rows)
+
+    @property
+    def one_kind(self) -> bool:
+        """No kind of its own given: every body and wall is felt as a car (the paper)."""
+        return all(
+            getattr(self, f"{k}_{t}") is None
+            for k in KINDS[1:]
+            for t in ("lambda1", "lambda2", "extent")
+        )
+
+    @property
     def settle_steps(self) -> int:
         """K of ``settle-K`` (0 for the carried-state modes)."""
         m = RECURRENCE_PATTERN.match(self.recurrence)
@@ -144,6 +192,11 @@ class WorldConfig:
         car_width: car width (model units).
         arrival_radius: a move that ends within this distance of R arrives.
         spawn_clearance: no two spawn positions closer than this (default: car length).
+        obstacles: polygons ``(((x, y), ...), ...)`` inside the driving polygon that no
+            spawn or destination may lie in (holes of the driving area); each edge is a
+            wall.
+        walls: the driving polygon's boundary is a wall too (the learners feel it, the
+            baselines avoid it); off: it only says where spawns and destinations lie.
     """
 
     n: int = 50
@@ -153,8 +206,12 @@ class WorldConfig:
     car_width: float = PAPER_CAR_WIDTH
     arrival_radius: float = 130.0
     spawn_clearance: float | None = None
+    obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
+    walls: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.walls, bool):
+            raise ConfigError(f"walls must be true or false, got {self.walls!r}")
         if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 1:
             raise ConfigError(f"n must be a positive integer, got {self.n!r}")
         _check_number("size", self.size, exclusive_minimum=0.0)
@@ -163,6 +220,11 @@ class WorldConfig:
         _check_number("arrival_radius", self.arrival_radius, exclusive_minimum=0.0)
         if self.spawn_clearance is not None:
             _check_number("spawn_clearance", self.spawn_clearance, minimum=0.0)
+
+    @property
+    def walled(self) -> bool:
+        """Any wall at all: the boundary (``walls``) or an obstacle."""
+        return self.walls or bool(self.obstacles)
 
     @property
     def clearance(self) -> float:
@@ -269,6 +331,9 @@ class RunConfig:
         world = dict(d["world"])
         if world.get("polygon") is not None:
             world["polygon"] = tuple(tuple(float(c) for c in p) for p in world["polygon"])
+        world["obstacles"] = tuple(
+            tuple(tuple(float(c) for c in p) for p in ob) for ob in world.get("obstacles", ())
+        )
         policy = d.get("policy") or {}  # a checkpoint without a policy section: learned
         return RunConfig(
             model=ModelConfig(**d["model"]),

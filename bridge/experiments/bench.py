@@ -232,9 +232,7 @@ def cases_for(n: int, repeats: int) -> list[dict]:
     s = snapshot_input(sim)
     entries: list[Case | tuple[str, str]] = []  # a case, or (name, why it is skipped)
     if n <= BASELINE_MAX_N:
-        ts = StepInput(
-            **{f.name: torch.as_tensor(getattr(s, f.name)) for f in dataclasses.fields(s)}
-        )
+        ts = s.map_arrays(torch.as_tensor)
         ref = dataclasses.replace(exact, kernel="torch")
         entries.append(
             Case(BASELINE, lambda: step(ts, ref), max(3, repeats // 4) if n > 200 else None)

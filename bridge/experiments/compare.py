@@ -18,6 +18,9 @@ Scenarios (model units, the paper's car and arrival radius):
   its first destination (``--on-arrival leave``), for twice the free-flow time of the
   longest trip.
 - ``circle-12``, ``circle-24``, ``cross-2x5``: :mod:`bridge.sim.benchmarks`.
+- ``doorway``, ``l-square``, ``pillars``: the walled worlds of :mod:`bridge.sim.rooms`
+  (their runs also count learner-steps outside the area and wall contacts,
+  :mod:`bridge.model.walls`; the other worlds have no walls and show n/a there).
 
 A policy entry is a policy (:data:`bridge.policies.registry.POLICIES`) or a learned-model variant
 (:data:`bridge.core.variants.VARIANTS`, e.g. ``stabilised``). Seed s gives the same spawns and
@@ -66,6 +69,8 @@ COLUMNS = (
     ("deadlocked bodies (ever)", "deadlocked_bodies", "{:.1f}"),
     ("deadlocked at end", "deadlocked_at_end", "{:.1f}"),
     ("all-arrived ratio", "all_arrived_ratio", "{:.2f}"),
+    ("steps outside area", "steps_outside_area", "{:.1f}"),
+    ("wall contact events", "wall_contact_events", "{:.1f}"),
 )
 
 

@@ -35,7 +35,7 @@ from bridge.experiments import flags
 from bridge.experiments.options import KinematicOptions
 from bridge.model.metrics import RunMetrics
 from bridge.sim.presets import SIZE, get_preset
-from bridge.sim.settings import KEYS
+from bridge.sim.settings import KEYS, STANDALONE, section
 from bridge.sumo.scenario import load_scenario, resolve
 
 #: Flags of the commands that a sweep sets itself, never a spec key.
@@ -217,10 +217,15 @@ def flags_to_keys(flags: Sequence[str], command: str = "kinematic") -> dict:
 
 
 def keys_to_flags(keys: Mapping, actions: Mapping[str, argparse.Action]) -> list[str]:
-    """The inverse: the command line of a trial's keys (floats by repr, exact)."""
+    """The inverse: the command line of a trial's keys (floats by repr, exact); a key that
+    is no flag but a key of the ``--set`` grammar (:mod:`bridge.sim.settings`, e.g. the
+    kinds' ``wall_lambda1``) as ``--set KEY=VALUE``."""
     argv = []
     for key, value in keys.items():
-        a = actions[key]
+        a = actions.get(key)
+        if a is None:
+            argv += ["--set", f"{key}={_as_text(value)}"]
+            continue
         if a.nargs == 0:
             if value:
                 argv.append(a.option_strings[-1])
@@ -238,12 +243,13 @@ def kinematic_options(keys: Mapping, where: str, check: bool = True) -> Kinemati
     """
     actions = kinematic_keys()
     for key, value in keys.items():
-        if key not in actions:
+        if key in actions:
+            _coerce(key, value, actions[key], where)
+        elif key not in KEYS or section(key) not in STANDALONE:
             raise ConfigError(
                 f"{where}: unknown key {key!r} (bridge kinematic flags: "
-                f"{', '.join(sorted(actions))}; or scenario)"
+                f"{', '.join(sorted(actions))}; a --set key; or scenario)"
             )
-        _coerce(key, value, actions[key], where)
     argv = keys_to_flags(keys, actions)
     return checked(lambda: flags.parse_command("kinematic", argv, check), where)
 
@@ -264,6 +270,7 @@ def resolve_kinematic(keys: Mapping, where: str = "spec") -> dict:
             raise ConfigError(f"{where}: {named}") from None
     o = kinematic_options(keys, where)
     resolved = {k: o.values[k] for k in kinematic_keys()}
+    resolved.update({k: v for k, v in keys.items() if k not in resolved})  # --set keys
     # the columns say what the run uses: a variant sets model options, a preset its world
     model = dataclasses.asdict(o.config.model)
     resolved.update({k: v for k, v in model.items() if k in resolved})

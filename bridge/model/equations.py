@@ -1,15 +1,29 @@
 """The model's equations compiled (numba): per particle on scalars, and the pair sums over
 a block of particles. Each mirrors one reference function of the torch modules, which it
-names; ``tests/test_kernels.py`` compares each with it (``test_equation_*``). The step
-that composes them, and the derivation of its backward pass: :mod:`bridge.model.kernels`.
+names; ``tests/test_kernels.py`` compares each with it (``test_equation_*``;
+``tests/test_kinds.py`` the kinds' and walls'). The step that composes them, and the
+derivation of its backward pass: :mod:`bridge.model.kernels`.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
+
+import numpy as np
 
 from bridge.core.jit import njit
 from bridge.model.network import Z_TINY
+
+#: the kind code of a wall segment, ``bridge.core.config.KINDS.index("wall")`` (MODEL.md
+#: section 15; a test checks it). Not imported: config is no source of the build.
+WALL = 3
+#: The kinds path's arrays (MODEL.md section 15): code ``[m]`` int64, each body's kind (a
+#: code of :data:`bridge.core.config.KINDS`; the learning particles, first, are cars: 0);
+#: lam1, lam2, extent ``[4]`` float64, the kind table's columns
+#: (:attr:`bridge.core.config.ModelConfig.kind_table`); walls ``[w, 4]`` segments
+#: (x0, y0, x1, y1), model units.
+Kinds = namedtuple("Kinds", ("code", "lam1", "lam2", "extent", "walls"))
 
 # -- the equations, per particle (scalars) ----------------------------------------------
 
@@ -278,3 +292,104 @@ def loss_sums(lo, hi, rho, u, bod, nbr, model, out):
                 a3y += keep * g3y
         out[q, 0], out[q, 1], out[q, 2], out[q, 3] = t1, t2, a1x, a1y
         out[q, 4], out[q, 5], out[q, 6], out[q, 7] = a2x, a2y, a3x, a3y
+
+
+# -- kinds of bodies and walls (MODEL.md section 15) -------------------------------------
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def closest_point(px, py, x0, y0, x1, y1):
+    """The point of the segment (x0, y0)-(x1, y1) closest to (px, py) (the segment's start
+    when it has no length); mirrors :func:`bridge.model.invariants.closest_points`."""
+    ax, ay = x1 - x0, y1 - y0
+    len2 = ax * ax + ay * ay
+    t = ((px - x0) * ax + (py - y0) * ay) / len2 if len2 > 0.0 else 0.0
+    t = min(max(t, 0.0), 1.0)
+    return x0 + t * ax, y0 + t * ay
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _weigh(acc, l1, l2, p):
+    """acc += the pair terms p (:func:`pair`'s 8) weighted by their kind's lambda1, lambda2."""
+    acc[0] += l1 * p[0]
+    acc[1] += l2 * p[1]
+    acc[2] += l1 * p[2]
+    acc[3] += l1 * p[3]
+    acc[4] += l2 * p[4]
+    acc[5] += l2 * p[5]
+    acc[6] += l2 * p[6]
+    acc[7] += l2 * p[7]
+
+
+@njit(cache=True, fastmath=SUMS, error_model="numpy")
+def kind_sums(lo, hi, at, vel, first, bx, by, bvx, bvy, nbr, model, kinds, out):
+    """The lambda-weighted pair sums of particles lo <= i < hi at position at[i - first] and
+    velocity vel[i - first] over the bodies at (bx, by) moving (bvx, bvy), each with its
+    kind's extent and lambdas, then over the walls at their closest points, at rest;
+    mirrors :func:`bridge.model.invariants.kind_terms` (and its gradient, with each
+    closest point a constant).
+
+    out[i - lo] = (phi1, phi2, d phi1/d at (x, y), d phi2/d at (x, y), d phi2/d vel (x,
+    y)): :func:`loss_sums`' columns, already weighted. With ``model.use_list`` the bodies
+    are the neighbour list's and every body and wall at distance >= the cut-off is left out.
+    """
+    offsets, neighbours = nbr.offsets, nbr.indices
+    code, lam1, lam2, ext, walls = kinds.code, kinds.lam1, kinds.lam2, kinds.extent, kinds.walls
+    cutoff2, floor2, floor, use_list = model.cutoff2, model.floor2, model.floor, model.use_list
+    acc = np.empty(8)
+    for i in range(lo, hi):
+        px, py = at[i - first, 0], at[i - first, 1]
+        ux, uy = vel[i - first, 0], vel[i - first, 1]
+        for c in range(8):
+            acc[c] = 0.0
+        count = offsets[i + 1] - offsets[i] if use_list else bx.shape[0]
+        for t in range(count):
+            j = neighbours[offsets[i] + t] if use_list else t
+            dx, dy = px - bx[j], py - by[j]
+            if (dx * dx + dy * dy < cutoff2) if use_list else j != i:
+                k = code[j]
+                p = pair(dx, dy, ux - bvx[j], uy - bvy[j], floor2, ext[k], floor)
+                _weigh(acc, lam1[k], lam2[k], p)
+        for s in range(walls.shape[0]):
+            qx, qy = closest_point(px, py, walls[s, 0], walls[s, 1], walls[s, 2], walls[s, 3])
+            dx, dy = px - qx, py - qy
+            if not use_list or dx * dx + dy * dy < cutoff2:
+                p = pair(dx, dy, ux, uy, floor2, ext[WALL], floor)
+                _weigh(acc, lam1[WALL], lam2[WALL], p)
+        for c in range(8):
+            out[i - lo, c] = acc[c]
+
+
+@njit(cache=True, error_model="numpy")
+def input_sums_kinds(lo, hi, lrn, bod, nbr, model, kinds, out):
+    """:func:`input_sums` with kinds and walls (MODEL.md section 15): out[i - lo, :2] =
+    (phi1, phi2) at t, already weighted by each kind's lambdas (:func:`kind_sums`)."""
+    kind_sums(lo, hi, lrn.r, lrn.v, 0, bod.x, bod.y, bod.vx, bod.vy, nbr, model, kinds, out)
+
+
+@njit(cache=True, error_model="numpy")
+def loss_sums_kinds(lo, hi, rho, u, bod, nbr, model, kinds, out):
+    """:func:`loss_sums` with kinds and walls (MODEL.md section 15) at (rho, u) ``[block,
+    2]`` over the bodies' estimates and the walls' closest points to rho, already weighted
+    by each kind's lambdas (:func:`kind_sums`)."""
+    kind_sums(lo, hi, rho, u, lo, bod.ex, bod.ey, bod.vx, bod.vy, nbr, model, kinds, out)
+
+
+def kind_arrays(cfg, n: int, m: int, others_kind, walls, dtype) -> Kinds:
+    """The kinds path's :class:`Kinds` for n learning particles and m other bodies.
+
+    Args:
+        cfg: the :class:`bridge.core.config.ModelConfig` (its ``kind_table``).
+        others_kind: ``[m]`` codes of the other bodies, or None (all cars).
+        walls: ``[w, 4]`` segments, or None (none).
+        dtype: the walls' float type (the run's).
+    """
+    table = np.array(cfg.kind_table, np.float64)
+    code = np.zeros(n + m, np.int64)
+    if others_kind is not None and m:
+        given = np.asarray(others_kind).reshape(-1)
+        if len(given) != m or given.min() < 0 or given.max() >= len(table):
+            raise ValueError(f"others_kind must be {m} codes in 0..{len(table) - 1}")
+        code[n:] = given
+    segs = np.zeros((0, 4), dtype) if walls is None else np.asarray(walls, dtype).reshape(-1, 4)
+    return Kinds(code, table[:, 0].copy(), table[:, 1].copy(), table[:, 2].copy(), segs.copy())

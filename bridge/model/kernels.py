@@ -62,8 +62,11 @@ from bridge.model.equations import (
     destination_inputs,
     heading,
     input_sums,
+    input_sums_kinds,
+    kind_arrays,
     log_input,
     loss_sums,
+    loss_sums_kinds,
     phi0_terms,
     trapezoid,
     velocity,
@@ -392,12 +395,13 @@ def _certify(out, lo, hi):
 
 
 @njit(cache=True, fastmath=SUMS, error_model="numpy")
-def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
+def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, kinds, first):
     """Steps 2 and 3 of MODEL.md for particles lo <= i < hi, from the network inputs scr.xn
     and the parameters ``net``: pass 1, the estimated next state, the loss there (written
     to out.loss when ``first``), dH/dw and the update into out.W, out.b, out.grad_norm
     (in place when ``net`` holds out's arrays: each particle's gradient is complete
-    before its rows are written)."""
+    before its rows are written). ``kinds``: :class:`~bridge.model.equations.Kinds`, or
+    None for the one kind (then numba prunes the kinds' code before compiling it)."""
     r, v, hd, dest = lrn.r, lrn.v, lrn.heading, lrn.dest
     sums, w, rho, u, act, gw = scr.sums, scr.w, scr.rho, scr.u, scr.act, scr.gw
     loss = out.loss
@@ -411,7 +415,10 @@ def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
         act[q, 0], act[q, 1], act[q, 2], act[q, 3] = z1, z2, nrm, 1.0 if small else 0.0
         rho[q, 0] = trapezoid(r[i, 0], v[i, 0], ux, eps)
         rho[q, 1] = trapezoid(r[i, 1], v[i, 1], uy, eps)
-    loss_sums(lo, hi, rho, u, bod, nbr, model, sums)
+    if kinds is None:
+        loss_sums(lo, hi, rho, u, bod, nbr, model, sums)
+    else:
+        loss_sums_kinds(lo, hi, rho, u, bod, nbr, model, kinds, sums)
     for i in range(lo, hi):
         q = i - lo
         ux, uy = u[q, 0], u[q, 1]
@@ -448,11 +455,13 @@ def _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, first):
 
 
 @njit(cache=True, fastmath=SUMS, error_model="numpy")
-def _particles(lo, hi, net, lrn, bod, nbr, model, out, later):
+def _particles(lo, hi, net, lrn, bod, nbr, model, out, later, kinds):
     """One step of MODEL.md for particles lo <= i < hi (see :func:`bridge.model.learner.step`),
     in MODEL.md's four steps over the block (the module docstring maps them). ``later``:
     the outputs of gradient steps 2.. (out's arrays but for a scratch grad_norm), or None
-    with one gradient step: then numba prunes that code before compiling it."""
+    with one gradient step: then numba prunes that code before compiling it. ``kinds``:
+    :class:`~bridge.model.equations.Kinds` (the sums come weighted: model.lam1 = lam2 =
+    1), or None for the one kind (pruned likewise)."""
     n = hi - lo
     K = model.K
     scr = Scratch(
@@ -470,7 +479,10 @@ def _particles(lo, hi, net, lrn, bod, nbr, model, out, later):
     xn, sums, w, inputs = scr.xn, scr.sums, scr.w, out.inputs
     lam1, lam2, eps, v_max, floor2 = model.lam1, model.lam2, model.eps, model.v_max, model.floor2
     # step 1: the inputs x(t)
-    input_sums(lo, hi, lrn, bod, nbr, model, sums)
+    if kinds is None:
+        input_sums(lo, hi, lrn, bod, nbr, model, sums)
+    else:
+        input_sums_kinds(lo, hi, lrn, bod, nbr, model, kinds, sums)
     for i in range(lo, hi):
         q = i - lo
         x1, x2 = lam1 * sums[q, 0], lam2 * sums[q, 1]
@@ -484,11 +496,11 @@ def _particles(lo, hi, net, lrn, bod, nbr, model, out, later):
                 xn[q, k] = log_input(xn[q, k])
     # steps 2 and 3: pass 1, the loss at the estimated next state, the update (repeated
     # grad_steps times, each from the parameters the last left, updating out in place)
-    _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, True)
+    _learn(net, lo, hi, lrn, bod, nbr, model, scr, out, kinds, True)
     if later is not None:
         after = Outputs(*later)
         for _ in range(1, model.grad_steps):
-            _learn(Net(out.W, out.b, net.h), lo, hi, lrn, bod, nbr, model, scr, after, False)
+            _learn(Net(out.W, out.b, net.h), lo, hi, lrn, bod, nbr, model, scr, after, kinds, False)
     # step 4: pass 2 with the updated parameters, the same x and h_prev; the kinematics
     hrow = _forward(Net(out.W, out.b, net.h), lo, hi, model, scr)
     ys, v_next, r_next, hd_next, h_out = scr.ys, out.v_next, out.r_next, out.heading_next, out.h
@@ -533,7 +545,7 @@ def _named(net, lrn, nbr, model, out):
 
 
 @njit(cache=True, error_model="numpy")
-def step_serial(net, lrn, br, bv, nbr, model, out, later=None):
+def step_serial(net, lrn, br, bv, nbr, model, out, later=None, kinds=None):
     """All particles, one thread.
 
     Args:
@@ -543,34 +555,36 @@ def step_serial(net, lrn, br, bv, nbr, model, out, later=None):
             each structure as ``tuple(structure)`` (see :func:`_named`).
         later: with ``model.grad_steps`` > 1, :class:`Outputs` of the later gradient
             steps (out's arrays, a scratch ``grad_norm`` ``[n]``); None otherwise.
+        kinds: :class:`~bridge.model.equations.Kinds` for kinds and walls (then
+            model.lam1 = lam2 = 1); None: the one kind.
     """
     net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
     bod = _bodies(br, bv, model.shift)
     n = lrn.r.shape[0]
     # (lo as a variable: a literal 0 would compile _particles a second time)
     for lo in range(0, n, BLOCK):
-        _particles(lo, min(n, lo + BLOCK), net, lrn, bod, nbr, model, out, later)
+        _particles(lo, min(n, lo + BLOCK), net, lrn, bod, nbr, model, out, later, kinds)
     _certify(out, 0, n)  # one pass over every row: they are in cache at this n
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _blocks(net, lrn, bod, nbr, model, out, later):
+def _blocks(net, lrn, bod, nbr, model, out, later, kinds):
     n = lrn.r.shape[0]
     for c in prange((n + BLOCK - 1) // BLOCK):
         lo, hi = c * BLOCK, min(n, (c + 1) * BLOCK)
-        _particles(lo, hi, net, lrn, bod, nbr, model, out, later)
+        _particles(lo, hi, net, lrn, bod, nbr, model, out, later, kinds)
         _certify(out, lo, hi)
 
 
 @njit(cache=True, error_model="numpy")
-def step_parallel(net, lrn, br, bv, nbr, model, out, later=None):
+def step_parallel(net, lrn, br, bv, nbr, model, out, later=None, kinds=None):
     """All particles over numba's threads, in blocks (particles are independent, so the
     result does not depend on the threads: deterministic). Arguments as
     :func:`step_serial`."""
     net, lrn, nbr, model, out = _named(net, lrn, nbr, model, out)
     # (built here, not in the threaded loop's function: numba's parfor lowering cannot
     # name a namedtuple made inside the function it parallelises)
-    _blocks(net, lrn, _bodies(br, bv, model.shift), nbr, model, out, later)
+    _blocks(net, lrn, _bodies(br, bv, model.shift), nbr, model, out, later, kinds)
 
 
 def mode_code(recurrence: str) -> tuple[int, int]:
@@ -616,9 +630,10 @@ def has_built_step(cfg) -> bool:
     return cfg.dtype == "float64" and cfg.grad_steps == 1 and aot.compiled() is not None
 
 
-def step_outputs(
-    W, b, h, r, v, heading, dest, sensed_r, sensed_v, cfg, neighbours=None, key=None, buffers=None
-) -> Outputs:
+# fmt: off
+def step_outputs(W, b, h, r, v, heading, dest, sensed_r, sensed_v, cfg,
+                 neighbours=None, key=None, buffers=None, kinds=None, walls=None) -> Outputs:
+    # fmt: on
     """Run the compiled step on numpy arrays.
 
     Args:
@@ -631,6 +646,10 @@ def step_outputs(
         buffers: optional ``(W, b, h)`` arrays to write the new parameters into (the
             caller guarantees nobody else holds them); fresh arrays otherwise. At large n
             the page faults of fresh arrays cost more than the step itself.
+        kinds: ``[m]`` the sensed bodies' codes of :data:`bridge.core.config.KINDS`, or
+            None (all cars); walls: ``[w, 4]`` segments (x0, y0, x1, y1), or None. With
+            ``cfg.one_kind`` and no wall the step is the paper's one kind (MODEL.md
+            section 15), and may run ahead of time; the kinds path is JIT-compiled.
 
     Returns:
         :data:`Outputs`: the fields of :class:`bridge.model.learner.StepOutput`, in its order.
@@ -650,47 +669,26 @@ def step_outputs(
     else:
         offsets, nbrs = _NO_OFFSETS, _NO_NEIGHBOURS
         use_list, cutoff2 = False, math.inf
-    if (
-        buffers is None
-        or buffers[0].shape != W.shape
-        or buffers[0].dtype != W.dtype
-        or not (
-            buffers[0].flags.c_contiguous
-            and buffers[1].flags.c_contiguous
-            and buffers[2].flags.c_contiguous
-        )
-    ):
+    fresh = buffers is None or buffers[0].shape != W.shape or buffers[0].dtype != W.dtype
+    if fresh or not all(a.flags.c_contiguous for a in buffers):
         buffers = (np.empty_like(W), np.empty_like(b), np.empty_like(h))
-    out = Outputs(
-        W=buffers[0],
-        b=buffers[1],
-        h=buffers[2],
-        v_next=np.empty((n, 2), dt),
-        r_next=np.empty((n, 2), dt),
-        heading_next=np.empty((n, 2), dt),
-        inputs=np.empty((n, 4), dt),
-        loss=np.empty((n, 4), dt),
-        grad_norm=np.empty(n, dt),
-    )
+    # W, b, h, then v_next, r_next, heading_next, inputs, loss, grad_norm
+    out = Outputs(*buffers, *(np.empty((n, k), dt) for k in (2, 2, 2, 4, 4)), np.empty(n, dt))
     later = None  # (one gradient step: the kernel compiled without the later ones)
     if cfg.grad_steps > 1:
         later = tuple(out._replace(grad_norm=np.empty(n, dt)))
-    model = model_of(cfg, use_list, cutoff2)
+    model, table = model_of(cfg, use_list, cutoff2), None
+    if not cfg.one_kind or (walls is not None and len(walls)):  # sums come weighted
+        table = kind_arrays(cfg, n, len(br) - n, kinds, walls, dt)
+        model = model._replace(lam1=1.0, lam2=1.0)
     serial = n * len(br) < PARALLEL_PAIRS
-    if serial and has_built_step(cfg):  # every argument float64 (int64 lists), C-contiguous
+    # the build's one signature: every argument float64 (int64 lists), C-contiguous
+    if serial and table is None and has_built_step(cfg):
         aot.compiled().step_serial(W, b, h, r, v, hd, dest, br, bv, offsets, nbrs, *model, *out)
     else:
         kernel = step_serial if serial else step_parallel
         if not kernel.signatures:  # its first call in this process: it may compile now,
             aot.announce([kernel])  # mid-run for the threaded step once SUMO's cars join
-        kernel(
-            tuple(Net(W, b, h)),
-            tuple(Learners(r, v, hd, dest)),
-            br,
-            bv,
-            tuple(NeighbourCSR(offsets, nbrs)),
-            tuple(model),
-            tuple(out),
-            later,
-        )
+        net, lrn, nbr = (W, b, h), (r, v, hd, dest), (offsets, nbrs)  # Net, Learners, CSR
+        kernel(net, lrn, br, bv, nbr, tuple(model), tuple(out), later, table)
     return out

@@ -15,7 +15,12 @@ import numpy as np
 
 from bridge.core.config import ModelConfig
 from bridge.model import kernels
-from bridge.model.invariants import activation_invariants, interaction_terms, safe_norm
+from bridge.model.invariants import (
+    BodyKinds,
+    activation_invariants,
+    interaction_terms,
+    safe_norm,
+)
 from bridge.model.kinematics import estimate_others, heading_of, integrate
 from bridge.model.network import forward, transform_inputs, velocity_activation
 
@@ -32,6 +37,9 @@ class StepInput:
         r, v, heading, dest: ``[n, 2]`` learning particles.
         sensed_r, sensed_v: ``[k, 2]`` other sensed bodies (they enter the beta sums but
             do not learn); k may be 0.
+        sensed_kind: ``[k]`` int, each sensed body's code of
+            :data:`bridge.core.config.KINDS`; None: all cars.
+        walls: ``[w, 4]`` wall segments (x0, y0, x1, y1); None: none (MODEL.md section 15).
     """
 
     W: Tensor
@@ -43,6 +51,15 @@ class StepInput:
     dest: Tensor
     sensed_r: Tensor
     sensed_v: Tensor
+    sensed_kind: Tensor | None = None
+    walls: Tensor | None = None
+
+    def map_arrays(self, how) -> StepInput:
+        """This snapshot with ``how`` applied to every field that is not None (a
+        conversion: ``torch.as_tensor``, ``lambda a: a.numpy()``, ...)."""
+        fields = dataclasses.fields(self)
+        given = {f.name: getattr(self, f.name) for f in fields}
+        return StepInput(**{k: None if a is None else how(a) for k, a in given.items()})
 
 
 @dataclass(frozen=True)
@@ -76,6 +93,21 @@ def bodies(s: StepInput) -> tuple[Tensor, Tensor]:
     return torch.cat((s.r, s.sensed_r)), torch.cat((s.v, s.sensed_v))
 
 
+def kinds_of(s: StepInput, cfg: ModelConfig) -> BodyKinds | None:
+    """The kinds path's :class:`~bridge.model.invariants.BodyKinds` of a snapshot, or None
+    for the paper's one kind (``cfg.one_kind`` and no wall): MODEL.md section 15."""
+    import torch
+
+    walls = s.walls if s.walls is not None and len(s.walls) else None
+    if cfg.one_kind and walls is None:
+        return None
+    own = torch.zeros(s.r.shape[0], dtype=torch.long, device=s.r.device)
+    others = s.sensed_kind
+    if others is None:
+        others = torch.zeros(s.sensed_r.shape[0], dtype=torch.long, device=s.r.device)
+    return BodyKinds(torch.cat((own, others.long())), cfg.kind_table, walls)
+
+
 def loss_terms(u: Tensor, s: StepInput, cfg: ModelConfig) -> Tensor:
     """H_alpha and its terms at the estimated next state (MODEL.md).
 
@@ -107,6 +139,7 @@ def loss_terms(u: Tensor, s: StepInput, cfg: ModelConfig) -> Tensor:
         cfg.distance_floor,
         cfg.cutoff,
         cfg.extent,
+        kinds_of(s, cfg),
     )
     return torch.stack((phi0 + phi1 + phi2, phi0, phi1, phi2), dim=-1)
 
@@ -176,6 +209,7 @@ def step(s: StepInput, cfg: ModelConfig) -> StepOutput:
         cfg.distance_floor,
         cfg.cutoff,
         cfg.extent,
+        kinds_of(s, cfg),
     )
     x_net = transform_inputs(x, cfg.inputs)
     W, b = s.W, s.b
@@ -228,6 +262,8 @@ def step_arrays(
                 neighbours,
                 key,
                 buffers,
+                s.sensed_kind,
+                s.walls,
             )
         )
     import torch
@@ -235,15 +271,14 @@ def step_arrays(
     dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
     dev = torch.device(cfg.device)
 
-    def t(a):
-        return torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=dev)
+    def t(name):
+        a = getattr(s, name)
+        if a is None:
+            return None
+        kind = torch.long if name == "sensed_kind" else dtype
+        return torch.as_tensor(np.ascontiguousarray(a), dtype=kind, device=dev).reshape(a.shape)
 
-    ts = StepInput(
-        **{
-            f.name: t(getattr(s, f.name)).reshape(getattr(s, f.name).shape)
-            for f in dataclasses.fields(s)
-        }
-    )
+    ts = StepInput(**{f.name: t(f.name) for f in dataclasses.fields(s)})
     with torch.no_grad():
         out = step(ts, cfg)
     return StepOutput(

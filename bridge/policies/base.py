@@ -48,6 +48,8 @@ class PolicyInput:
             write its new parameters into and return as its output's W, b, h, instead of
             allocating (the learned model does). The coupling lends them for this call only:
             nobody else holds them (see ``Coupling._buffers``).
+        others_kind: ``[m]`` int8, each other body's kind, a code of
+            :data:`bridge.core.config.KINDS` (0 car, 1 vehicle, 2 person); None: all cars.
 
     A policy keeps no reference to the input's arrays after :meth:`Policy.step` returns.
     """
@@ -68,6 +70,7 @@ class PolicyInput:
     others_length: np.ndarray
     others_width: np.ndarray
     buffers: tuple | None = None
+    others_kind: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

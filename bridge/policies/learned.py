@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from bridge.core.area import Area
 from bridge.core.config import RunConfig
 from bridge.model import kernels, learner
 from bridge.model.neighbours import NeighbourList
@@ -27,6 +28,8 @@ class LearnedPolicy:
     #: the compiled kernel (learner.step_arrays' numba branch), called directly on the
     #: arrays, without a StepInput and a StepOutput between
     compiled: bool = field(default=False, init=False, repr=False)
+    #: ``[w, 4]`` the world's wall segments (MODEL.md section 15), or None: no walls
+    walls: np.ndarray | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         m = self.config.model
@@ -35,6 +38,8 @@ class LearnedPolicy:
             self.quick_checked = ("loss", "grad_norm", "b", "h", "v_next", "r_next")
         if m.cutoff is not None:
             self.neighbours = NeighbourList(m.cutoff, m.skin, m.eps, m.v_max)
+        if self.config.world.walled:
+            self.walls = np.ascontiguousarray(Area.of(self.config.world).segments)
 
     @classmethod
     def from_config(cls, name: str, config: RunConfig, params: dict) -> LearnedPolicy:
@@ -61,6 +66,8 @@ class LearnedPolicy:
                 self.neighbours,
                 key,
                 inp.buffers,
+                inp.others_kind,
+                self.walls,
             )
         else:
             s = learner.StepInput(
@@ -73,6 +80,8 @@ class LearnedPolicy:
                 dest=inp.dest,
                 sensed_r=sensed_r,
                 sensed_v=sensed_v,
+                sensed_kind=inp.others_kind,
+                walls=self.walls,
             )
             out = learner.step_arrays(s, m, self.neighbours, key, inp.buffers)
         return PolicyOutput(

@@ -18,6 +18,19 @@ car's diagonal (147.6 for 260 x 140), max speed = the learned car's top speed 0.
 preferred speed = its free cruising speed 0.5636 v_max, time horizon 100, neighbour
 distance 2000, 10 neighbours, no perturbation (``orca.perturb`` = 1e-4 adds RVO2's Circle
 example's random nudge of the preferred velocity, seeded by (seed, step)).
+
+Walls (``config.world``'s :class:`~bridge.core.area.Area`): every obstacle is an RVO2
+obstacle, its vertices counter-clockwise, and with ``WorldConfig.walls`` the driving
+polygon's boundary is one more, its vertices clockwise (RVO2's "negative" obstacle, which
+keeps agents inside it: ``RVOSimulator::addObstacle``'s note). Obstacles are felt over
+their own time horizon ``orca.time_horizon_obst``. The vertex lists are made once, at
+construction; each step adds only the polygons whose bounding box is within an agent's
+obstacle reach (RVO2 looks no farther: ``time_horizon_obst * max_speed + radius``) of one of
+the policy's bodies (the other bodies' new velocities are dropped), because
+``processObstacles`` builds RVO2's obstacle k-d tree in time quadratic in the edges (65 us
+for 40 edges, 35 ms for 1000, here). The result is a function of the snapshot alone, so a
+run stays deterministic and resumable. No routing here: the loop's ``dest`` is already
+the next corner of the body's route.
 """
 
 from __future__ import annotations
@@ -26,6 +39,7 @@ import numpy as np
 import pyrvo
 
 from bridge.core import libm
+from bridge.core.area import Area
 from bridge.core.config import RunConfig
 from bridge.policies.base import PolicyInput, PolicyOutput, baseline_output, towards
 
@@ -36,12 +50,14 @@ class OrcaPolicy:
     Args:
         eps: time step.
         params: every ``orca.*`` key resolved (``bridge.policies.registry.PolicySpec.resolve``).
+        seed: the run's seed (the perturbation's stream).
+        area: the driving area whose walls are RVO2 obstacles (None: no walls).
     """
 
     name = "orca"
     checked = ("v_next", "r_next")
 
-    def __init__(self, eps: float, params: dict, seed: int = 0) -> None:
+    def __init__(self, eps: float, params: dict, seed: int = 0, area: Area | None = None) -> None:
         self.eps, self.seed = eps, seed
         self.perturb = float(params["orca.perturb"])
         self.radius = float(params["orca.radius"])
@@ -50,23 +66,38 @@ class OrcaPolicy:
         self.time_horizon = float(params["orca.time_horizon"])
         self.neighbour_distance = float(params["orca.neighbour_distance"])
         self.max_neighbours = int(params["orca.max_neighbours"])
+        self.time_horizon_obst = float(params["orca.time_horizon_obst"])
+        self.obstacles = obstacle_rings(area) if area is not None else []
+        # each obstacle's bounding box [o, 2] (lowest, highest corner)
+        boxes = [np.array(o) for o in self.obstacles]
+        self.lo = np.array([b.min(0) for b in boxes]).reshape(-1, 2)
+        self.hi = np.array([b.max(0) for b in boxes]).reshape(-1, 2)
+        # RVO2's obstacle query range, and one unit for its float32 arithmetic
+        self.reach = self.time_horizon_obst * self.max_speed + self.radius + 1.0
 
     @classmethod
     def from_config(cls, name: str, config: RunConfig, params: dict) -> OrcaPolicy:
-        return cls(config.model.eps, params, config.seed)
+        area = Area.of(config.world) if config.world.walled else None
+        return cls(config.model.eps, params, config.seed, area)
 
-    def velocities(self, inp: PolicyInput) -> np.ndarray:
-        """ORCA's new velocities of the policy's bodies: ``[n, 2]``."""
+    def simulator(self, inp: PolicyInput) -> pyrvo.RVOSimulator:
+        """RVO2's simulator of the snapshot ``inp``, obstacles processed, not yet stepped
+        (agents 0..n-1 are the policy's bodies, then every other body)."""
         sim = pyrvo.RVOSimulator()
         sim.set_time_step(self.eps)
         sim.set_agent_defaults(
             self.neighbour_distance,
             self.max_neighbours,
             self.time_horizon,
-            self.time_horizon,
+            self.time_horizon_obst,
             self.radius,
             self.max_speed,
         )
+        near = self.near(inp.r)
+        for k in near:
+            sim.add_obstacle(self.obstacles[k])
+        if near:
+            sim.process_obstacles()
         pref = towards(inp.r, inp.dest, self.speed, self.eps)
         if self.perturb > 0:
             # as RVO2's Circle example, against deadlock by symmetry; drawn from (seed,
@@ -94,6 +125,21 @@ class OrcaPolicy:
             sim.set_agent_max_speed(k, max(s, self.max_speed))
             sim.set_agent_velocity(k, tuple(v))
             sim.set_agent_pref_velocity(k, tuple(v))
+        return sim
+
+    def near(self, r: np.ndarray) -> list[int]:
+        """The obstacles (indices into ``self.obstacles``) whose bounding box is within
+        ``self.reach`` of one of the points ``r [n, 2]`` (an enclosing boundary always: its
+        box holds every point), a superset of those RVO2 would query."""
+        if not self.obstacles or not len(r):
+            return []
+        p = r[:, None, :]
+        inside = (p >= self.lo - self.reach) & (p <= self.hi + self.reach)
+        return np.flatnonzero(inside.all(axis=2).any(axis=0)).tolist()
+
+    def velocities(self, inp: PolicyInput) -> np.ndarray:
+        """ORCA's new velocities of the policy's bodies: ``[n, 2]``."""
+        sim = self.simulator(inp)
         sim.do_step()
         out = np.empty((len(inp.ids), 2))
         for k in range(len(inp.ids)):
@@ -103,3 +149,24 @@ class OrcaPolicy:
 
     def step(self, inp: PolicyInput) -> PolicyOutput:
         return baseline_output(inp, self.velocities(inp), self.eps)
+
+
+def oriented(vertices: np.ndarray, counter_clockwise: bool) -> list[tuple[float, float]]:
+    """A polygon's vertices ``[k, 2]`` as RVO2 takes them, in the orientation asked for
+    (the shoelace sum's sign says which one they have)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    twice_area = float(
+        np.dot(v[:, 0], np.roll(v[:, 1], -1)) - np.dot(v[:, 1], np.roll(v[:, 0], -1))
+    )
+    if (twice_area > 0) != counter_clockwise:
+        v = v[::-1]
+    return [(float(x), float(y)) for x, y in v]
+
+
+def obstacle_rings(area: Area) -> list[list[tuple[float, float]]]:
+    """RVO2's obstacles of an area: each hole counter-clockwise (a solid obstacle), then,
+    when walled, the outer boundary clockwise (an enclosing one)."""
+    rings = [oriented(h.vertices, counter_clockwise=True) for h in area.holes]
+    if area.walled:
+        rings.append(oriented(area.outer.vertices, counter_clockwise=False))
+    return rings

@@ -121,6 +121,12 @@ ORCA_PARAMS = (
     ),
     _speed_param("orca"),
     Param("orca.time_horizon", 100.0, "time horizon against other bodies (steps)"),
+    Param(
+        "orca.time_horizon_obst",
+        100.0,
+        "time horizon against walls and obstacles (steps; default: the agent time "
+        "horizon's, as RVO2's Blocks, Circle and Roadmap examples set them equal)",
+    ),
     Param("orca.neighbour_distance", 2000.0, "neighbour distance (model units)"),
     Param("orca.max_neighbours", 10, "max neighbours", integer=True),
     Param(

@@ -13,19 +13,23 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.core.area import Area
 from bridge.core.config import RunConfig
 from bridge.core.errors import ConfigError
-from bridge.core.world import Polygon, SpawnGrid, draw_spawns
 from bridge.model import metrics
+from bridge.model.contacts import PERSON_PREFIX
 from bridge.model.metrics import RunMetrics
 from bridge.model.network import init_parameters
 from bridge.model.population import Population
+from bridge.model.walls import WallContacts
 from bridge.policies import registry as policies
 from bridge.policies.base import Policy, PolicyInput, PolicyOutput
+from bridge.sim.admission import Admission
 from bridge.sim.backend import Backend, Bodies, Snapshot
 from bridge.sim.checkpoint import CHECKPOINT_VERSION
 from bridge.sim.divergence import Divergence, proven_finite
 from bridge.sim.evaluation import Evaluation
+from bridge.sim.goals import Goals
 from bridge.sim.layout import Layout
 from bridge.sim.recording import TraceWriter, save_checkpoint
 
@@ -75,7 +79,8 @@ class Coupling:
     Args:
         backend: the host world.
         config: the run's configuration (model, world geometry, seed, policy).
-        polygon: where spawns and destinations are drawn (default: from ``config.world``).
+        polygon: where spawns and destinations are drawn (default: the area of
+            ``config.world``, :class:`~bridge.core.area.Area`).
         trace: optional :class:`~bridge.sim.recording.TraceWriter`.
         state: internal, used by :meth:`resume`.
         initial: optional :class:`~bridge.sim.layout.Layout`: a positional one is consumed by
@@ -94,7 +99,7 @@ class Coupling:
         self,
         backend: Backend,
         config: RunConfig,
-        polygon: Polygon | None = None,
+        polygon: Area | None = None,
         trace: TraceWriter | None = None,
         state: dict | None = None,
         initial: Layout | None = None,
@@ -117,18 +122,20 @@ class Coupling:
             )
             if state is not None and state.get("evaluation"):
                 self.evaluation.restore(state["evaluation"])
-        keyed = initial is not None and initial.ids is not None
-        self._initial = None if keyed else initial
-        self._layouts = initial if keyed else None  # for the whole run, resumed ones too
-        self._waiting: list[str] = []  # keyed learners whose start was taken at last look
         self._on_destinations, self._dest_shown = on_destinations, None
         self._assign = assign
         self.model = config.model
-        self.polygon = polygon or Polygon.from_points(config.world.vertices)
+        self.polygon = polygon or Area.of(config.world)
+        self.admission = Admission(self.polygon, config.world.clearance, initial)
         self.policies: dict[str, Policy] = {}
         self.policy_of: dict[str, str] = {}  # driven body id -> policy name
-        self.routes: dict[str, list] = {}  # id -> [goals [k, 2], index, on_arrival]
-        self._group_cache = None
+        routes = None if state is None else state.get("routes")
+        # the walls' tallies (bridge.model.walls), only where the world has walls
+        self.walls = WallContacts(self.polygon) if config.world.walled else None
+        if self.walls is not None and state is not None and state.get("walls"):
+            self.walls.restore(state["walls"])
+        self.goals = Goals.of(self.polygon, config.world, routes)
+        self._group_cache = self._kind_cache = None
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
         # the host's record of learners it took away (SUMO: bridge.sumo.losses), if any
         self._new_losses = getattr(backend, "new_losses", None)
@@ -149,12 +156,9 @@ class Coupling:
             self._pop, self.metrics = state["population"], state["metrics"]
             self.step_index = state["step"]
             self.policy_of = dict(state.get("policy_of", {}))
-            self.routes = {
-                k: [np.asarray(g, float).reshape(-1, 2), int(i), str(o)]
-                for k, (g, i, o) in state.get("routes", {}).items()
-            }
-            if self._layouts is None and state.get("layout"):
-                self._layouts = Layout.from_state(state["layout"])  # for departures to come
+            if self.admission.layouts is None and state.get("layout"):
+                # for departures to come
+                self.admission.layouts = Layout.from_state(state["layout"])
             ids = self._pop.alive_ids
             for name in {self.policy_of.get(i, config.policy.name) for i in ids}:
                 if not policies.get_spec(name).resumable:
@@ -249,7 +253,7 @@ class Coupling:
                     self.divergence.origins.forget(gone)
                 for i in gone:
                     self.policy_of.pop(i, None)
-                    self.routes.pop(i, None)
+                self.goals.forget(gone)
         slots = self._slots(lr.ids)
         out = self._policy_step(snap, slots)
         r_next, v_next, h_next = (
@@ -316,6 +320,18 @@ class Coupling:
         driven = [self.policy_of.get(i, default) for i in ids.tolist()]
         return np.array(driven + ["sensed"] * sensed, dtype=object)
 
+    def _sensed_kinds(self, s: Bodies) -> np.ndarray | None:
+        """Each sensed body's kind code (:data:`~bridge.core.config.KINDS`): a person
+        (:data:`~bridge.model.contacts.PERSON_PREFIX`) 2, any other 1; None where the model
+        has one kind (then nobody reads them). Cached while the ids are the same array."""
+        if self.model.one_kind:
+            return None
+        c = self._kind_cache
+        if c is None or c[0] is not s.ids:
+            codes = [2 if str(i).startswith(PERSON_PREFIX) else 1 for i in s.ids.tolist()]
+            c = self._kind_cache = (s.ids, np.array(codes, np.int8))
+        return c[1]
+
     def _policy_step(self, snap: Snapshot, slots: np.ndarray) -> PolicyOutput:
         """Every policy's bodies over one step, from the same snapshot."""
         pop, lr, s = self._pop, snap.learners, snap.sensed
@@ -331,7 +347,7 @@ class Coupling:
                 lr.r,
                 lr.v,
                 lr.heading,
-                take(pop.dest),
+                self.goals.steer(lr.r, take(pop.dest)),
                 take(pop.W),
                 take(pop.b),
                 take(pop.h),
@@ -342,6 +358,7 @@ class Coupling:
                 s.length,
                 s.width,
                 buffers,
+                self._sensed_kinds(s),
             )
             out = self._check_finite(pol.step(inp), lr.ids, pol, inp, buffers or ())
             self._carry(out, slots, buffers)
@@ -350,6 +367,7 @@ class Coupling:
         r_next, v_next, h_next = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
         inputs, loss = np.full((n, 4), np.nan), np.full((n, 4), np.nan)
         W, b, h = pop.W.copy(), pop.b.copy(), pop.h.copy()
+        cars = np.zeros(n, np.int8)
         for pol, rows in groups:
             rest = np.ones(n, bool)
             rest[rows] = False
@@ -364,7 +382,7 @@ class Coupling:
                 lr.r[rows],
                 lr.v[rows],
                 lr.heading[rows],
-                pop.dest[k],
+                self.goals.steer(lr.r[rows], pop.dest[k]),
                 pop.W[k],
                 pop.b[k],
                 pop.h[k],
@@ -374,6 +392,7 @@ class Coupling:
                 others(lr.heading, s.heading.reshape(-1, 2)),
                 others(lr.length, s.length),
                 others(lr.width, s.width),
+                others_kind=None if (sk := self._sensed_kinds(s)) is None else others(cars, sk),
             )
             out = self._check_finite(pol.step(inp), lr.ids[rows], pol, inp, rows=rows)
             r_next[rows], v_next[rows], h_next[rows] = out.r_next, out.v_next, out.heading_next
@@ -452,6 +471,8 @@ class Coupling:
         s = snap.sensed
         bodies = self._all_bodies(lr, s)
         self.metrics.collisions.update(*bodies)
+        if self.walls is not None:
+            self.walls.update(lr.ids, lr.r, lr.heading, lr.length, lr.width)
         if self.evaluation is not None:
             v_all = np.concatenate((lr.v, s.v.reshape(-1, 2))) if len(s) else lr.v
             every = (bodies[0], bodies[2], v_all, bodies[3], bodies[4], bodies[5], bodies[1])
@@ -482,32 +503,14 @@ class Coupling:
         )
 
     def _arrivals(self, slots: np.ndarray, ids: np.ndarray, arrived: np.ndarray) -> np.ndarray:
-        """Each arrived body's next goal (drawn, the next of its route, or none: it parks or
-        leaves), in a new destinations array; returns every body's trip time ``[n]``."""
+        """Each arrived body's next goal (:meth:`Goals.after_arrivals`), in a new
+        destinations array; the bodies whose route ended park or leave. Returns every
+        body's trip time ``[n]``."""
         pop = self._pop
         trips = self.step_index + 1 - pop.dest_step[slots]
         dest, dest_step = pop.dest.copy(), pop.dest_step.copy()
-        done: dict[str, list] = {"stop": [], "leave": []}
-        for j in np.flatnonzero(arrived):
-            k, i = slots[j], ids[j]
-            route = self.routes.get(i) if self.routes else None
-            dest_step[k] = self.step_index + 1
-            if route is None:  # the paper's rule
-                dest[k] = self.polygon.sample(self.rng_world)
-                continue
-            goals, index, on = route
-            if index + 1 < len(goals):
-                route[1] = index + 1
-            elif on == "next":
-                route[1] = 0
-            elif on == "redraw":
-                del self.routes[i]
-                dest[k] = self.polygon.sample(self.rng_world)
-                continue
-            else:
-                done[on].append(i)
-                continue
-            dest[k] = goals[route[1]]
+        dest_step[slots[arrived]] = self.step_index + 1
+        done = self.goals.after_arrivals(ids, slots, arrived, dest, self.rng_world)
         self._pop = dataclasses.replace(pop, dest=dest, dest_step=dest_step)  # same W, b, h
         if done["leave"]:
             self.backend.remove(done["leave"])
@@ -545,73 +548,20 @@ class Coupling:
         self._on_destinations(pop.ids[pop.alive], pop.dest[pop.alive])
 
     def _admit(self, snap: Snapshot, learner_positions: np.ndarray) -> None:
-        """Spawn every pending learner: position, heading, destination, fresh network."""
+        """Spawn every pending learner (:class:`~bridge.sim.admission.Admission`): position,
+        heading, destination, route, network."""
         if not snap.pending:
             return
-        if self._initial is not None:
-            self._admit_initial(snap)
+        occupied = np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2)))
+        entry = self.admission.admit(snap.pending, occupied, self.rng_world)
+        if entry is None:
             return
-        if self._layouts is not None:
-            self._admit_keyed(snap, learner_positions)
-            return
-        w = self.config.world
-        grid = SpawnGrid(
-            np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))), w.clearance
-        )
-        pos, head, dest = draw_spawns(self.polygon, self.rng_world, grid, len(snap.pending))
-        ids = list(snap.pending)
-        W, b = self._networks(ids)
-        self._assign_policies(ids)
-        self._set_population(self._pop.add(ids, W, b, dest, self.step_index), True)
-        self.backend.place(ids, pos, head)
-
-    def _admit_initial(self, snap: Snapshot) -> None:
-        """The first admission from ``self._initial`` (no world-stream draws)."""
-        init, self._initial = self._initial, None
-        ids = list(snap.pending)
-        if len(init.r) != len(ids):
-            raise ConfigError(f"layout has {len(init.r)} cars for {len(ids)} pending")
-        W, b = init.W, init.b
-        W, b = self._networks(ids, W, b)
-        dest = np.asarray(init.dest, dtype=np.float64).reshape(-1, 2)
-        self._assign_policies(ids)
-        if not init.plain:
-            for j, i in enumerate(ids):
-                self.routes[i] = [init.route(j), 0, init.on_arrival[j]]
-        self._set_population(self._pop.add(ids, W, b, dest, self.step_index), True)
-        self.backend.place(ids, np.asarray(init.r, float), np.asarray(init.heading, float))
-
-    def _admit_keyed(self, snap: Snapshot, learner_positions: np.ndarray) -> None:
-        """Pending learners from their rows of the keyed layout (no world-stream draws);
-        one whose start is taken waits, pending, for a later step."""
-        lay = self._layouts
-        grid = SpawnGrid(
-            np.concatenate((learner_positions, snap.sensed.r.reshape(-1, 2))),
-            self.config.world.clearance,
-        )
-        ids, rows, self._waiting = [], [], []
-        for i in snap.pending:
-            k = lay.row(i)
-            if k is None:
-                raise ConfigError(
-                    f"learner {i!r} has no row in the layout (give every learner one, or none)"
-                )
-            if grid.clear_of(lay.r[k]):
-                grid.add(lay.r[k])
-                ids.append(i)
-                rows.append(k)
-            else:
-                self._waiting.append(i)
-        if not ids:
-            return
-        rows = np.array(rows)
-        W, b = self._networks(ids, *((lay.W[rows], lay.b[rows]) if lay.W is not None else ()))
-        self._assign_policies(ids)
-        for i, k in zip(ids, rows.tolist(), strict=True):
-            if lay.routed(k):
-                self.routes[i] = [lay.route(k), 0, lay.on_arrival[k]]
-        self._set_population(self._pop.add(ids, W, b, lay.dest[rows], self.step_index), True)
-        self.backend.place(ids, lay.r[rows], lay.heading[rows])
+        W, b = self._networks(entry.ids, entry.W, entry.b)
+        self._assign_policies(entry.ids)
+        for i, route, on in entry.routes:
+            self.goals.follow(i, route, on)
+        self._set_population(self._pop.add(entry.ids, W, b, entry.dest, self.step_index), True)
+        self.backend.place(entry.ids, entry.r, entry.heading)
 
     def _networks(self, ids: list[str], W=None, b=None) -> tuple:
         """The admitted ``ids``' initial ``(W, b)``: the given ones, else drawn from the
@@ -641,8 +591,10 @@ class Coupling:
         out = self.metrics.summary()
         if self.evaluation is not None:
             out.update(self.evaluation.summary())
-        if self._waiting:
-            out["waiting_for_start"] = list(self._waiting)
+        if self.walls is not None:
+            out.update(self.walls.summary())
+        if self.admission.waiting:
+            out["waiting_for_start"] = list(self.admission.waiting)
         return out
 
     def divergence_summary(self) -> dict:
@@ -687,10 +639,11 @@ class Coupling:
             "pending": list(snap.pending),
             "time": snap.time,
             "policy_of": self.policy_of,
-            "routes": {k: [g.tolist(), i, o] for k, (g, i, o) in self.routes.items()},
+            "routes": self.goals.state(),
+            "walls": None if self.walls is None else self.walls.state(),
             "evaluation": None if self.evaluation is None else self.evaluation.state(),
             "backend": self.backend.state() if hasattr(self.backend, "state") else {},
-            "layout": None if self._layouts is None else self._layouts.to_state(),
+            "layout": None if (lay := self.admission.layouts) is None else lay.to_state(),
             **({"divergence": d} if (d := self.divergence.state()) is not None else {}),
             **(extra or {}),
         }

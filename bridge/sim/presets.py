@@ -34,9 +34,10 @@ from bridge.core import libm
 from bridge.core.config import ModelConfig, OutputConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
 from bridge.model.network import N_HIDDEN
-from bridge.sim import benchmarks
+from bridge.sim import benchmarks, rooms
 from bridge.sim.coupling import Coupling
 from bridge.sim.layout import InitialPlacement, Layout
+from bridge.sim.rooms import Walled
 from bridge.sim.standalone import kinematic_world
 
 SIZE = 5000.0
@@ -61,6 +62,8 @@ class Preset:
         n: number of cars.
         steps: a run length that shows the whole encounter.
         place: ``(model, seed) -> (InitialPlacement, info)``; info goes to the summary.
+        walls: a walled world's polygon and obstacles (:mod:`bridge.sim.rooms`), or None:
+            the paper's square, unwalled.
     """
 
     name: str
@@ -68,9 +71,18 @@ class Preset:
     n: int
     steps: int
     place: Callable[[ModelConfig, int], tuple[InitialPlacement, dict]]
+    walls: Walled | None = None
 
-    def world(self) -> WorldConfig:
-        return WorldConfig(n=self.n, size=SIZE)
+    def world(self, base: WorldConfig | None = None) -> WorldConfig:
+        """The preset's world: ``base``'s car and arrival radius (default ones), its
+        own n and geometry."""
+        base = base or WorldConfig()
+        if self.walls is None:
+            geometry = dict(size=SIZE, polygon=None, obstacles=())
+        else:
+            w = self.walls
+            geometry = dict(polygon=w.polygon, obstacles=w.obstacles, walls=True)
+        return dataclasses.replace(base, n=self.n, **geometry)
 
     def config(
         self,
@@ -276,21 +288,32 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-def _benchmark(name: str, description: str, layout: Layout) -> Preset:
+def _benchmark(name: str, description: str, layout: Layout, walls: Walled | None = None) -> Preset:
     """A benchmark layout as a preset: the same layout for every model and seed, run for
-    :func:`bridge.sim.benchmarks.steps_for` its longest trip."""
-    longest = float(np.max(np.hypot(*(layout.dest - layout.r).T)))
+    :func:`bridge.sim.benchmarks.steps_for` its longest trip (inside a walled world: its
+    longest shortest path, :func:`bridge.sim.rooms.longest_route`)."""
+    if walls is None:
+        longest = float(np.max(np.hypot(*(layout.dest - layout.r).T)))
+    else:
+        longest = rooms.longest_route(walls, layout)
 
     def place(model: ModelConfig, seed: int) -> tuple[Layout, dict]:
         return layout, {}
 
-    return Preset(name, description, len(layout), benchmarks.steps_for(longest), place)
+    return Preset(name, description, len(layout), benchmarks.steps_for(longest), place, walls)
 
 
-#: the literature's layouts (:mod:`bridge.sim.benchmarks`) round the world's centre
+#: the literature's layouts (:mod:`bridge.sim.benchmarks`) round the world's centre, and
+#: the walled worlds (:mod:`bridge.sim.rooms`)
 BENCHMARKS: dict[str, Preset] = {
-    name: _benchmark(name, description, layout)
-    for name, (description, layout) in benchmarks.layouts(CENTRE).items()
+    **{
+        name: _benchmark(name, description, layout)
+        for name, (description, layout) in benchmarks.layouts(CENTRE).items()
+    },
+    **{
+        name: _benchmark(name, description, layout, walls)
+        for name, (description, walls, layout) in rooms.worlds().items()
+    },
 }
 
 
@@ -308,7 +331,6 @@ def preset_run(name: str, config: RunConfig) -> tuple[RunConfig, InitialPlacemen
     """A CLI run of a preset: its world (car size and arrival radius kept from
     ``config``), the initial placement and what the summary records about it."""
     p = get_preset(name)
-    world = dataclasses.replace(config.world, n=p.n, size=SIZE, polygon=None)
-    config = dataclasses.replace(config, world=world)
+    config = dataclasses.replace(config, world=p.world(config.world))
     initial, info = p.place(config.model, config.seed)
     return config, initial, {"preset": {"name": name, **info}}

@@ -344,6 +344,12 @@ METRIC_ROWS = (
     ("min centre distance", "min_centre_distance", "{:.1f}"),
 )
 PLATEAU_ROW = 2  # METRIC_ROWS' mean loss over the plateau
+#: the walls' metrics (:mod:`bridge.model.walls`), in a world with walls
+WALL_ROWS = (
+    ("wall contact events", "wall_contact_events", "{:d}"),
+    ("learner-steps touching a wall", "wall_contact_steps", "{:d}"),
+    ("learner-steps outside the area", "steps_outside_area", "{:d}"),
+)
 
 
 def summary_table(summary: dict) -> str:
@@ -365,6 +371,8 @@ def summary_table(summary: dict) -> str:
         rows[k] = (rows[k][0], f"n/a ({note})")
     if any(key in m for _, key, _ in EVALUATION_ROWS):
         rows += [(k, _shown(f, m.get(key))) for k, key, f in EVALUATION_ROWS]
+    if "wall_contact_events" in m:
+        rows += [(k, _shown(f, m.get(key))) for k, key, f in WALL_ROWS]
     if "learners" in summary:
         seen, end = summary["learners"], summary.get("learners_at_end")
         steps = summary.get("learner_steps")

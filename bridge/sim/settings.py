@@ -30,6 +30,14 @@ def _reach(text: str) -> float | str:
     return "all" if text.strip().lower() == "all" else float(text)
 
 
+def _switch(text: str) -> bool:
+    """``walls``, ``buildings``: on or off."""
+    t = text.strip().lower()
+    if t not in ("on", "off", "true", "false", "1", "0"):
+        raise ValueError(text)
+    return t in ("on", "true", "1")
+
+
 def _parser_of(annotation: str):
     if "None" in annotation:
         return _optional_float
@@ -50,9 +58,11 @@ KEYS: dict[str, tuple[str, object]] = {
     },
     "arrival_radius": ("world", float),
     "spawn_clearance": ("world", float),
+    "walls": ("world", _switch),
     "stay": ("backend", float),
     "sense": ("backend", _reach),
     "preset": ("scenario", str),
+    "buildings": ("scenario", _switch),
     "lambda_units": ("scenario", str),
     "substeps": ("scenario", str),
     "trace_substeps": ("scenario", str),

@@ -36,7 +36,6 @@ The standalone world (``bridge kinematic --scenario``) replays the learners' dep
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,6 +85,7 @@ from bridge.sumo.learners import (
     learning_types,
     vehicle_params,
 )
+from bridge.sumo.obstacles import building_polys, check_simple, read_obstacles, world_obstacles
 from bridge.sumo.sensing import check_reach, default_sense_m
 
 DRIVING_POLY_TYPE = "bridge.driving"
@@ -125,6 +125,8 @@ class Scenario:
         layouts: the learners' own layouts (``bridge.start``, ``heading``, ``goals``,
             ``on_arrival`` per vehicle or flow), in file order; empty: random first spawns.
         entries: every learning vehicle, trip and flow (departure and stay), in file order.
+        obstacles: the ``bridge.obstacle`` polygons (m, :mod:`bridge.sumo.obstacles`).
+        building_polys: the ``<poly>`` elements of buildings, read with ``bridge.buildings``.
     """
 
     config_file: Path
@@ -146,6 +148,8 @@ class Scenario:
     learners: tuple[LearnerType, ...] = ()
     layouts: tuple[LearnerLayout, ...] = ()
     entries: tuple[LearnerEntry, ...] = ()
+    obstacles: tuple = ()
+    building_polys: tuple = ()
 
     @property
     def scale(self) -> Scale:
@@ -251,6 +255,8 @@ def load_scenario(path: str | Path) -> Scenario:
         learners=tuple(types),
         layouts=layouts,
         entries=entries,
+        obstacles=read_obstacles(trees, polygon, source),
+        building_polys=building_polys(trees),
     )
 
 
@@ -333,52 +339,9 @@ def _driving_polygon(trees, cfg: Path) -> tuple[tuple[tuple[float, float], ...],
     if el.get("geo", "false").lower() in ("1", "true", "yes", "on"):
         raise ConfigError(f"{where}: geo shapes are not supported; give net coordinates")
     points = parse_shape(el.get("shape", ""), where)
-    _check_simple(points, where)
+    check_simple(points, where)
     Polygon.from_points(points, what=where)  # < 3 points, non-finite, zero area
     return points, where
-
-
-def _check_simple(points, where: str) -> None:
-    """Refuse a polygon whose boundary crosses itself or that encloses no area (naming
-    which), before anything draws spawns in it. A bow-tie is self-intersecting even when
-    its signed area is zero."""
-    import shapely  # only here: the scenario check is its one user
-
-    pts = list(points)
-    if len(pts) > 1 and pts[0] == pts[-1]:
-        pts = pts[:-1]  # SUMO shapes may repeat the first point to close the ring
-    distinct = list(dict.fromkeys(pts))
-    if not all(math.isfinite(c) for p in pts for c in p):
-        raise ConfigError(f"{where} has non-finite coordinates")
-    if len(distinct) < 3:
-        raise ConfigError(f"{where} is degenerate: {len(distinct)} distinct points (needs 3)")
-    d = np.array(distinct[1:]) - np.array(distinct[0])
-    cross = d[:, None, 0] * d[None, :, 1] - d[:, None, 1] * d[None, :, 0]
-    if np.abs(cross).max() <= 1e-12 * float(np.abs(d).max()) ** 2:
-        raise ConfigError(f"{where} is degenerate: its points lie on one line (zero area)")
-    if not shapely.LinearRing(pts).is_simple:
-        pair = _first_crossing(pts)
-        at = f" (edges {pair[0]} and {pair[1]} cross)" if pair else ""
-        raise ConfigError(f"{where} is self-intersecting{at}: give a simple polygon")
-
-
-def _first_crossing(pts) -> tuple[int, int] | None:
-    """The first two edges (1-based, edge k from point k to k+1) that touch other than at
-    their shared vertex, or None."""
-    import shapely
-
-    n = len(pts)
-    edges = [shapely.LineString([pts[k], pts[(k + 1) % n]]) for k in range(n)]
-    for i in range(n):
-        for j in range(i + 1, n):
-            adjacent = j == i + 1 or (i == 0 and j == n - 1)
-            meet = edges[i].intersection(edges[j])
-            if meet.is_empty:
-                continue
-            if adjacent and meet.geom_type == "Point":
-                continue  # the shared vertex
-            return i + 1, j + 1
-    return None
 
 
 def _check_inside(points, where: str, boundary, net: Path) -> None:
@@ -549,6 +512,7 @@ def _world(scenario: Scenario, chosen: dict, metres: float, length: float, width
     learners' size and count, the chosen world values, each checked alone first."""
     polygon = tuple((x / metres, y / metres) for x, y in scenario.polygon_m)
     base = dict(n=max(1, scenario.n_learners), polygon=polygon, car_length=length, car_width=width)
+    base["obstacles"] = world_obstacles(scenario, chosen, metres)
     given = dict(chosen)
     radius = 0.5 * length  # bridge/model/MODEL.md: half a car length
     given.setdefault("arrival_radius", (radius, "default arrival_radius"))

@@ -72,9 +72,13 @@ def reach_units(lambda1: float, lambda2: float, dv_max: float, tol=SENSE_TOLERAN
 
 
 def default_sense_m(model: ModelConfig, scale: Scale) -> float:
-    """The default sensing reach (m) of a run's model and scale (module docstring)."""
+    """The default sensing reach (m) of a run's model and scale (module docstring): the
+    farthest of the kinds SUMO drives (cars, vehicles, persons; MODEL.md section 15)."""
     dv_max = model.v_max + BODY_SPEED_M_S / scale.speed
-    reach = model.extent + reach_units(model.lambda1, model.lambda2, dv_max)
+    reach = max(
+        extent + reach_units(lambda1, lambda2, dv_max)
+        for lambda1, lambda2, extent in model.kind_table[:3]
+    )
     if model.cutoff is not None:
         reach = min(reach, model.cutoff + model.eps * dv_max)
     return reach * scale.metres

@@ -1,0 +1,125 @@
+"""Where each driven body is going: its destination after an arrival, and the point it
+steers for on the way there.
+
+A body's destination R is what its arrivals are measured against (MODEL.md section 11):
+after an arrival it is drawn anew in the driving area (the paper's rule), or it is the
+next goal of the body's route (a :class:`~bridge.sim.layout.Layout`'s goals and its
+``on_arrival``), or the body parks or leaves. In a walled area that is not convex (an
+obstacle, an L-shaped square) a straight line to R may cross a wall: there every policy
+is handed, in R's place, a point in the direction of the next corner of the shortest path
+inside the area (:class:`bridge.core.routing.Router`, :meth:`Goals.steer`), recomputed
+every step from where the body is, so a redrawn destination or a body pushed off its path
+needs nothing more. Intermediate
+corners are not goals: reaching one is not an arrival and ends no trip.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bridge.core import routing
+from bridge.core.area import Area
+from bridge.core.config import WorldConfig
+from bridge.core.routing import Router
+
+
+def route_margin(world: WorldConfig) -> float:
+    """How far routes keep a car's centre off the walls: 0.7 car widths (98 for the
+    paper's car). More than half a width, so a car driving a route clears the wall; less
+    than half a doorway two car widths wide, so such a doorway stays open."""
+    return 0.7 * world.car_width
+
+
+class Goals:
+    """The routes of the bodies that have one, and the steering of a walled area.
+
+    Args:
+        area: where destinations are drawn (:class:`~bridge.core.area.Area`).
+        router: the walled area's :class:`~bridge.core.routing.Router`, or None where
+            every destination is in sight (a convex area without obstacles).
+        routes: a checkpoint's ``{id: [goals, index, on_arrival]}`` (JSON lists).
+    """
+
+    def __init__(self, area: Area, router=None, routes: dict | None = None) -> None:
+        self.area, self.router = area, router
+        #: id -> [goals [k, 2], index of the goal in use, on_arrival]
+        self.routes: dict[str, list] = {
+            k: [np.asarray(g, float).reshape(-1, 2), int(i), str(o)]
+            for k, (g, i, o) in (routes or {}).items()
+        }
+
+    @staticmethod
+    def of(area: Area, world: WorldConfig, routes: dict | None = None) -> Goals:
+        """The goals of a run in ``area``: with a :class:`~bridge.core.routing.Router` of
+        :func:`route_margin` where the world has walls and a straight line can cross one
+        (``routing.needed``); an unwalled polygon confines nobody and routes nobody."""
+        needed = world.walled and routing.needed(area)
+        router = Router(area, route_margin(world)) if needed else None
+        return Goals(area, router, routes)
+
+    def follow(self, vid: str, route: np.ndarray, on_arrival: str) -> None:
+        """Body ``vid`` drives ``route`` ``[k, 2]`` from its first goal."""
+        self.routes[vid] = [route, 0, on_arrival]
+
+    def forget(self, ids) -> None:
+        """Bodies that left."""
+        for i in ids:
+            self.routes.pop(i, None)
+
+    def steer(self, r: np.ndarray, dest: np.ndarray) -> np.ndarray:
+        """What each body drives at, ``[n, 2]``: its destination ``dest`` where it is in
+        sight from ``r`` ``[n, 2]``; else a point in the direction of the next corner c of
+        the shortest path, as far from r as c and then R are, |c - r| + |R - c|.
+
+        Not the corner itself: a policy that slows to arrive (the baselines, within a step
+        of their goal) would crawl up to every corner and never pass it.
+        """
+        if self.router is None or not len(r):
+            return dest
+        corner = self.router.steer(r, dest)
+        to = corner - r
+        near = np.hypot(to[:, 0], to[:, 1])
+        bent = np.flatnonzero((corner != dest).any(1) & (near > 0.0))
+        if not len(bent):
+            return corner
+        far = near[bent] + np.hypot(*(dest[bent] - corner[bent]).T)
+        out = corner.copy()
+        out[bent] = r[bent] + to[bent] * (far / near[bent])[:, None]
+        return out
+
+    def after_arrivals(self, ids, slots, arrived, dest, rng) -> dict[str, list]:
+        """Each arrived body's next destination, written into ``dest`` (a copy the caller
+        owns, indexed by slot): drawn from ``rng``, the next goal of its route, or none.
+
+        Args:
+            ids: ``[n]`` the step's bodies; slots: ``[n]`` their rows of ``dest``;
+                arrived: ``[n]`` bool.
+
+        Returns:
+            ``{"stop": ids, "leave": ids}``: the bodies whose route ended there.
+        """
+        done: dict[str, list] = {"stop": [], "leave": []}
+        for j in np.flatnonzero(arrived):
+            k, i = slots[j], ids[j]
+            route = self.routes.get(i) if self.routes else None
+            if route is None:  # the paper's rule
+                dest[k] = self.area.sample(rng)
+                continue
+            goals, index, on = route
+            if index + 1 < len(goals):
+                route[1] = index + 1
+            elif on == "next":
+                route[1] = 0
+            elif on == "redraw":
+                del self.routes[i]
+                dest[k] = self.area.sample(rng)
+                continue
+            else:
+                done[on].append(i)
+                continue
+            dest[k] = goals[route[1]]
+        return done
+
+    def state(self) -> dict:
+        """The routes as JSON lists (a checkpoint's ``routes``)."""
+        return {k: [g.tolist(), i, o] for k, (g, i, o) in self.routes.items()}

@@ -1,0 +1,139 @@
+"""The walled benchmark worlds and the loop in them: every start and destination inside the
+area, routes handed to every policy as the point it steers for, the walls' metrics, and an
+exact resume. Expectations come from shapely and from the worlds' own definitions."""
+
+import json
+
+import numpy as np
+import pytest
+import shapely
+
+from bridge.cli import main
+from bridge.core.area import Area
+from bridge.core.config import PolicyConfig, RunConfig, WorldConfig
+from bridge.policies.straight import StraightPolicy
+from bridge.sim import rooms
+from bridge.sim.goals import Goals
+from bridge.sim.presets import BENCHMARKS, preset_run
+from bridge.sim.standalone import kinematic_world
+
+WALLED = ("doorway", "l-square", "pillars")
+
+
+def _shape(walls: rooms.Walled):
+    return shapely.Polygon(walls.polygon, holes=list(walls.obstacles))
+
+
+@pytest.mark.parametrize("name", WALLED)
+def test_every_start_and_destination_is_inside_the_area_and_clear_of_the_walls(name):
+    p = BENCHMARKS[name]
+    layout, _ = p.place(None, 0)
+    free = _shape(p.walls)
+    car = WorldConfig()
+    half_diagonal = 0.5 * np.hypot(car.car_length, car.car_width)
+    for pt in np.concatenate((layout.r, layout.dest)):
+        point = shapely.Point(pt)
+        assert free.contains(point)
+        assert free.exterior.distance(point) > half_diagonal
+        assert all(shapely.Polygon(h).distance(point) > half_diagonal for h in p.walls.obstacles)
+    gaps = np.hypot(*(layout.r[:, None] - layout.r[None]).T)
+    assert np.min(gaps[np.triu_indices(len(layout.r), 1)]) >= car.clearance
+
+
+def test_the_doorway_is_two_car_widths_wide():
+    walls, _ = rooms.doorway()
+    poly = shapely.Polygon(walls.polygon)
+    door = shapely.box(rooms.ROOM, 0, rooms.ROOM + rooms.WALL, rooms.ROOM) & poly
+    assert door.area / rooms.WALL == pytest.approx(2 * WorldConfig().car_width)
+
+
+def test_no_straight_line_reaches_a_destination_in_the_l_square_or_through_the_pillars():
+    for name in ("l-square", "pillars"):
+        p = BENCHMARKS[name]
+        layout, _ = p.place(None, 0)
+        free = _shape(p.walls)
+        lines = [shapely.LineString([a, b]) for a, b in zip(layout.r, layout.dest, strict=True)]
+        assert not any(free.contains(line) for line in lines), name
+
+
+def run(name: str, policy: str, steps: int, out=None):
+    cfg, init, _ = preset_run(name, RunConfig(steps=steps, policy=PolicyConfig(policy)))
+    c = kinematic_world(cfg, initial=init, evaluate=True)
+    recs = [c.step() for _ in range(steps)]
+    return c, recs
+
+
+def test_straight_cars_follow_the_route_round_the_corner_and_never_leave_the_area():
+    c, recs = run("l-square", "straight", 7000)
+    s = c.summary()
+    assert s["arrivals"] == 10  # every car reached its destination round the corner
+    assert s["steps_outside_area"] == 0
+    free = _shape(BENCHMARKS["l-square"].walls)
+    for rec in recs[::50]:
+        assert all(free.contains(shapely.Point(p)) for p in rec.r)
+
+
+def test_the_point_handed_to_the_policy_lies_beyond_the_route_s_first_corner(monkeypatch):
+    seen = []
+    step = StraightPolicy.step
+    monkeypatch.setattr(
+        StraightPolicy, "step", lambda self, inp: (seen.append(inp), step(self, inp))[1]
+    )
+    cfg, init, _ = preset_run("pillars", RunConfig(steps=1, policy=PolicyConfig("straight")))
+    c = kinematic_world(cfg, initial=init)
+    c.step()
+    got = seen[0].dest
+    free = _shape(BENCHMARKS["pillars"].walls)
+    for a, q, d in zip(init.r, got, init.dest, strict=True):
+        path = c.goals.router.path(a, d)
+        corner = path[1]
+        assert len(path) > 2  # the central pillar blocks every straight line
+        assert free.contains(shapely.LineString([a, corner]))
+        # on the ray through the first corner, as far as the corner and then R
+        far = np.hypot(*(corner - a)) + np.hypot(*(d - corner))
+        np.testing.assert_allclose(q, a + (corner - a) * far / np.hypot(*(corner - a)))
+
+
+def test_without_routes_cars_hit_the_wall_and_the_metrics_count_what_shapely_sees(monkeypatch):
+    monkeypatch.setattr(Goals, "steer", lambda self, r, dest: dest)
+    c, recs = run("doorway", "straight", 1400)  # (1300, 400) meets the wall at step ~1240
+    s = c.summary()
+    area = _shape(BENCHMARKS["doorway"].walls)
+    touching = outside = 0
+    for rec in recs:
+        for p, h in zip(rec.r, rec.heading, strict=True):
+            box = shapely.affinity.rotate(
+                shapely.box(p[0] - 130, p[1] - 70, p[0] + 130, p[1] + 70),
+                np.arctan2(h[1], h[0]),
+                use_radians=True,
+            )
+            touching += box.intersects(area.exterior) and not box.touches(area.exterior)
+            outside += not area.contains(shapely.Point(p))
+    assert s["wall_contact_steps"] == touching > 0
+    assert s["steps_outside_area"] == outside > 0
+    assert 0 < s["wall_contact_events"] <= s["wall_contact_steps"]
+
+
+def test_a_walled_run_resumes_exactly(tmp_path, monkeypatch):
+    monkeypatch.setattr(Goals, "steer", lambda self, r, dest: dest)  # to touch the wall
+    base = ["kinematic", "--preset", "doorway", "--policy", "straight", "--quiet"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert main([*base, "--steps", "1400", "--out", str(full)]) == 0
+    assert main([*base, "--steps", "1300", "--checkpoint-every", "1300", "--out", str(part)]) == 0
+    resume = ["kinematic", "--resume", str(part / "checkpoint-1300.npz"), "--steps", "1400"]
+    assert main([*resume, "--quiet"]) == 0
+    a = json.loads((full / "summary.json").read_text())["metrics"]
+    b = json.loads((part / "summary.json").read_text())["metrics"]
+    assert a["wall_contact_events"] > 0 and a["steps_outside_area"] > 0
+    for k in ("wall_contact_events", "wall_contact_steps", "steps_outside_area"):
+        assert a[k] == b[k], k
+
+
+def test_an_unwalled_world_builds_no_router_and_counts_no_walls():
+    cfg = RunConfig(world=WorldConfig(n=3, polygon=((0, 0), (3000, 0), (0, 3000), (1000, 1000))))
+    c = kinematic_world(cfg)
+    assert c.goals.router is None and c.walls is None
+    assert "wall_contact_events" not in c.summary()
+    walled = RunConfig(world=WorldConfig(n=3, polygon=cfg.world.polygon, walls=True))
+    assert kinematic_world(walled).goals.router is not None
+    assert Area.of(walled.world).segments.shape == (4, 4)
