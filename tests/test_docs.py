@@ -139,7 +139,7 @@ def resolves(dotted: str) -> bool:
 
 #: C1's SUMO parameter keys that are not ``--set`` keys: a learner's own layout keys, the
 #: driving polygon's type (``<poly type="bridge.driving">``) and the placeholder
-OTHER_SUMO_KEYS = {"start", "heading", "goals", "on_arrival", "stay", "driving", "KEY"}
+OTHER_SUMO_KEYS = {"start", "heading", "goals", "on_arrival", "stay", "driving", "obstacle", "KEY"}
 
 
 @functools.lru_cache(maxsize=1)

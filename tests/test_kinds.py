@@ -172,12 +172,15 @@ def test_threaded_blocks_give_the_serial_result_bit_for_bit_with_kinds(monkeypat
 
 @pytest.mark.parametrize("kernel", ["numba", "torch"])
 def test_every_kind_as_the_car_and_no_walls_is_the_one_kind_path(monkeypatch, kernel):
-    """The kinds path (taken: some kind given, equal to the car's) agrees with the paper's
-    one-kind path to 1e-12."""
+    """The kinds path (taken: a person kind given, in a scene of vehicles only) agrees with
+    the paper's one-kind path to 1e-12; kinds given equal to the car's are one kind."""
     s = dataclasses.replace(scene(), walls=None)
+    s = dataclasses.replace(s, sensed_kind=np.ones_like(s.sensed_kind))  # vehicles only
     car = ModelConfig(kernel=kernel, inputs="log1p", extent=40.0)
-    same = dataclasses.replace(car, vehicle_lambda1=car.lambda1, person_extent=car.extent)
-    assert car.one_kind and not same.one_kind
+    as_car = dataclasses.replace(car, vehicle_lambda1=car.lambda1, person_extent=car.extent)
+    assert car.one_kind and as_car.one_kind
+    same = dataclasses.replace(car, person_lambda1=5 * car.lambda1, person_extent=80.0)
+    assert not same.one_kind
     calls = []
     real = K.kind_arrays
     monkeypatch.setattr(K, "kind_arrays", lambda *a: calls.append(1) or real(*a))

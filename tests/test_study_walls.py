@@ -4,6 +4,7 @@ before the numbers, so it is tested on tables whose pick is known by constructio
 import pandas as pd
 import pytest
 
+from bridge.core.variants import VARIANTS
 from bridge.experiments import study_walls as W
 
 
@@ -22,7 +23,9 @@ def test_trials_cover_every_candidate_world_and_seed_and_share_the_unwalled_runs
         keys = by_name[r["trial"]].keys
         assert keys["seed"] == r["seed"]
         has_wall_keys = "wall_lambda1" in keys
-        assert has_wall_keys == (W.WORLDS[r["world"]][1] and r["candidate"].endswith("wall-kind"))
+        setting = r["candidate"].split("/", 1)[1]
+        walled_kind = W.WORLDS[r["world"]][1] and W.WALL_SETTINGS[setting] is not None
+        assert has_wall_keys == walled_kind
 
 
 def _table(**cols) -> pd.DataFrame:
@@ -41,35 +44,37 @@ def _table(**cols) -> pd.DataFrame:
 
 def test_a_clean_candidate_wins_by_its_deadlocked_share():
     t = _table(
-        clean=[False, True, False, True, False, False],
-        deadlocked_share=[0.0, 0.4, 0.0, 0.2, 0.0, 0.0],
-        unsafe_per_1000=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        clean=[False, True, False, True] + [False] * 11,
+        deadlocked_share=[0.0, 0.4, 0.0, 0.2] + [0.0] * 11,
+        unsafe_per_1000=[0.0] * 15,
     )
     assert W.select(t) == W.CANDIDATES[3][0]
 
 
 def test_ties_among_clean_go_to_arrivals_then_order():
-    t = _table(clean=[True] * 6, deadlocked_share=[0.1] * 6, arrivals_per_car=[1, 2, 2, 1, 1, 1])
+    t = _table(
+        clean=[True] * 15, deadlocked_share=[0.1] * 15, arrivals_per_car=[1, 2, 2] + [1] * 12
+    )
     assert W.select(t) == W.CANDIDATES[1][0]
 
 
 def test_without_a_clean_candidate_the_rank_sum_decides():
-    # ranks by unsafe: 1, 2, 3, 4, 5, 6; by deadlock: 6, 1, 2, 5, 4, 3 -> sums 7, 3, 5, ...
+    # ranks by unsafe: 1, 2, 3, ...; by deadlock: 15, 1, 2, 14, 13, ... -> sums 16, 3, 5, ...
     t = _table(
-        unsafe_per_1000=[0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
-        deadlocked_share=[0.9, 0.1, 0.2, 0.5, 0.4, 0.3],
+        unsafe_per_1000=[0.1 * (k + 1) for k in range(15)],
+        deadlocked_share=[0.99, 0.01, 0.02] + [0.9 - 0.01 * k for k in range(12)],
     )
     assert W.select(t) == W.CANDIDATES[1][0]
 
 
 def test_a_candidate_with_a_failed_trial_never_wins():
     t = _table(
-        completed=[False, True, True, True, True, True],
-        clean=[True, False, False, False, False, False],
+        completed=[False] + [True] * 14,
+        clean=[True] + [False] * 14,
     )
     assert W.select(t) != W.CANDIDATES[0][0]
     with pytest.raises(ValueError):
-        W.select(_table(completed=[False] * 6))
+        W.select(_table(completed=[False] * 15))
 
 
 def test_scores_read_the_engine_s_rows():
@@ -80,8 +85,8 @@ def test_scores_read_the_engine_s_rows():
             {
                 "trial": t.name,
                 "status": "completed",
-                "learners": 10,
-                "learner_steps": 1000,
+                "n": 10,
+                "particle_steps": 1000,
                 "collision_events_after_spawn": 1,
                 "wall_contact_events": 1.0 if "wall_lambda1" in t.keys else None,
                 "steps_outside_area": 0.0,
@@ -96,3 +101,10 @@ def test_scores_read_the_engine_s_rows():
     assert table.loc[W.CANDIDATES[0][0], "unsafe_per_1000"] == pytest.approx(1.0)
     assert (table["deadlocked_share"] == 0.5).all() and (table["arrivals_per_car"] == 2).all()
     assert not table["clean"].any() and table["completed"].all()
+
+
+def test_the_walled_variant_is_the_pick_s_settings():
+    # the search's pick (scenarios/README.md, *walls-search*) named as a variant
+    pick = dict(VARIANTS["stabilised"].options) | W.wall_keys("stabilised", "wall-1/8")
+    assert dict(VARIANTS["walled"].options) == pick
+    assert pick["wall_lambda1"] == 3e7 / 8 and pick["wall_extent"] == 70.0

@@ -164,12 +164,11 @@ class ModelConfig:
 
     @property
     def one_kind(self) -> bool:
-        """No kind of its own given: every body and wall is felt as a car (the paper)."""
-        return all(
-            getattr(self, f"{k}_{t}") is None
-            for k in KINDS[1:]
-            for t in ("lambda1", "lambda2", "extent")
-        )
+        """Every body is felt as a car (the paper): the vehicle and person rows of
+        :attr:`kind_table` are the car's. The wall row counts only where there are walls,
+        so a wall kind given in a world without walls leaves the paper's step."""
+        table = self.kind_table
+        return table[1] == table[0] and table[2] == table[0]
 
     @property
     def settle_steps(self) -> int:

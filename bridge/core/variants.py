@@ -78,6 +78,23 @@ VARIANTS: dict[str, Variant] = {
                 ("recurrence", "settle-3"),
             ),
         ),
+        # the pick of bridge.experiments.study_walls (round 2 of the study), by the rule
+        # fixed there (RULE) over both of its stages: stabilised/wall-1/8
+        Variant(
+            "walled",
+            "stabilised with a wall kind of its own: lambda 1/8 of the car's (3.75e6), "
+            "extent 70 (half the car's width); the pick of the study's round 2 over every "
+            "benchmark world (bridge.experiments.study_walls)",
+            (
+                ("inputs", "log1p"),
+                ("grad_clip", 1.0),
+                ("lambda1", 3e7),
+                ("lambda2", 3e7),
+                ("wall_lambda1", 3e7 / 8),
+                ("wall_lambda2", 3e7 / 8),
+                ("wall_extent", 70.0),
+            ),
+        ),
         # point 15 of scenarios/sweeps/study-safe-2.toml, by the rule fixed there
         # (bridge.experiments.study.select over both stages), its values as the search drew them
         Variant(

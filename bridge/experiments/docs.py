@@ -69,6 +69,10 @@ class Block:
 
 
 _POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,anticipation-velocity"
+_WALLS = (
+    "compare --policies walled,stabilised,orca,social-force,collision-free-speed,straight "
+    "--scenarios doorway,l-square,pillars"
+)
 BLOCKS: dict[str, Block] = {
     "reproduce-full-grid": Block(
         "scenarios/README.md", ("reproduce --full-grid --seeds 5 --steps 10000 --jobs 2",)
@@ -148,6 +152,26 @@ BLOCKS: dict[str, Block] = {
         render="bridge.experiments.study:polygon_rule_table",
         folder="study-polygon",
     ),
+    "compare-walls": Block("scenarios/README.md", (_WALLS,)),
+    "walls-figure": Block(
+        "scenarios/README.md",
+        (_WALLS,),
+        render="bridge.experiments.study_walls:walls_figure",
+        folder="compare-walls",
+    ),
+    "walls-search": Block(
+        "scenarios/README.md", (), render="bridge.experiments.study_walls:search_table"
+    ),
+    "buildings-persons": Block(
+        "scenarios/README.md",
+        tuple(
+            f"run scenarios/buildings.sumocfg --steps 600 --seed {seed} "
+            f"--set lambda1=20 --set lambda2=20{kind}"
+            for seed in (0, 1, 2)
+            for kind in ("", " --set person_lambda1=160 --set person_lambda2=160")
+        ),
+        runs=True,
+    ),
     "study-polygon": Block(
         "scenarios/README.md",
         (
@@ -166,6 +190,7 @@ RUN_COLUMNS = (
     ("share arrived", "share_arrived", "{:.2f}"),
     ("collision events / 1000 car-steps", "collision_events_per_1000", "{:.3f}"),
     ("with SUMO vehicles", "vehicle_collision_events", "{:.0f}"),
+    ("with persons", "person_collision_events", "{:.0f}"),
     ("min centre distance", "min_centre_distance", "{:.1f}"),
 )
 

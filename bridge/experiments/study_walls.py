@@ -8,12 +8,16 @@ paper's (N = 50, side 5000, 3000 steps), the same at twice the density (N = 100)
 circles, the cross, and the walled doorway, L-shaped square and pillars
 (:mod:`bridge.sim.rooms`).
 
-The candidates (:data:`CANDIDATES`) are the three named variants, each with the walls felt
-as its cars (the ``wall_*`` kind left to the car's own) or with a wall kind of its own: λ
-eight times the car's (the distance where a wall's φ1 reaches 1 doubles) and an extent of
-half the car's width (the gap then runs from the car's side, not its centre). The search
-seeds are 100-102, disjoint from the evaluation's 0-4. The rule is :data:`RULE`
-(:func:`select`).
+The candidates (:data:`CANDIDATES`) are the three named variants, each with a setting of
+the wall kind (:data:`WALL_SETTINGS`). Stage 1: the walls felt as the variant's cars (the
+``wall_*`` kind left to the car's own), or λ eight times the car's (the distance where a
+wall's φ1 reaches 1 doubles) with an extent of half the car's width (the gap then runs from
+the car's side, not its centre). Stage 2, written after stage 1's numbers and before its
+own: in stage 1 no candidate had a single arrival in the doorway or among the pillars (every
+car circled on the spot, its φ1 from the walls about 2, twice the destination's term), so
+stage 2 weakens the wall kind: λ 1/8, 1/64 and 1/512 of the car's, the same extent. The
+search seeds are 100-102, disjoint from the evaluation's 0-4. The rule is :data:`RULE`
+(:func:`select`), over both stages' candidates, fixed before stage 1.
 
 ``python -m bridge.experiments.study_walls OUT`` runs the search on the sweep engine (Ray;
 finished trials in OUT are reused) and prints the table and the pick.
@@ -24,12 +28,18 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
+from bridge.analysis.figures import walled_world_figure
+from bridge.core.area import Area
 from bridge.core.config import ModelConfig
+from bridge.core.routing import Router
 from bridge.core.variants import VARIANTS
+from bridge.experiments.docs import ROOT
 from bridge.experiments.spec import Trial, resolve_trial_keys, trial_name
 from bridge.experiments.sweep import run_trials
+from bridge.sim.goals import route_margin
 from bridge.sim.presets import BENCHMARKS
 
 SEEDS = (100, 101, 102)
@@ -42,7 +52,15 @@ WORLDS: dict[str, tuple[dict, bool]] = {
         for name, p in BENCHMARKS.items()
     },
 }
-WALL_SETTINGS = ("as-car", "wall-kind")
+#: name -> (λ factor, extent) of the wall kind, or None: the walls felt as cars; stage 1's
+#: two, then stage 2's three
+WALL_SETTINGS: dict[str, tuple[float, float] | None] = {
+    "as-car": None,
+    "wall-kind": (8.0, 70.0),
+    "wall-1/8": (1 / 8, 70.0),
+    "wall-1/64": (1 / 64, 70.0),
+    "wall-1/512": (1 / 512, 70.0),
+}
 RULE = (
     "Over every world of WORLDS and seeds 100-102: a candidate qualifies when every trial "
     "completed (none diverged, failed or timed out). Unsafe events of a trial: collision "
@@ -57,11 +75,17 @@ RULE = (
 
 def wall_keys(variant: str, setting: str) -> dict:
     """The ``wall_*`` keys of a candidate: none (walls felt as the variant's cars), or λ
-    eight times the variant's and an extent of half the paper car's width."""
-    if setting == "as-car":
+    the setting's factor times the variant's and the setting's extent."""
+    kind = WALL_SETTINGS[setting]
+    if kind is None:
         return {}
+    factor, extent = kind
     m = VARIANTS[variant].apply(ModelConfig())
-    return {"wall_lambda1": 8 * m.lambda1, "wall_lambda2": 8 * m.lambda2, "wall_extent": 70.0}
+    return {
+        "wall_lambda1": factor * m.lambda1,
+        "wall_lambda2": factor * m.lambda2,
+        "wall_extent": extent,
+    }
 
 
 #: (name, variant, wall setting), in the order ties read
@@ -97,11 +121,11 @@ def scores(results: pd.DataFrame, rows: list[dict]) -> pd.DataFrame:
     ``arrivals_per_car``; in :data:`CANDIDATES` order."""
     r = results.set_index("trial")
     table = pd.DataFrame(rows).merge(r, left_on="trial", right_index=True, suffixes=("", "_run"))
-    cars = table["learners"].astype(float)
+    cars = table["n"].astype(float)
     wall = table.get("wall_contact_events", pd.Series(0.0, index=table.index)).fillna(0.0)
     outside = table.get("steps_outside_area", pd.Series(0.0, index=table.index)).fillna(0.0)
     unsafe = table["collision_events_after_spawn"].astype(float) + wall
-    steps = table["learner_steps"].astype(float)
+    steps = table["particle_steps"].astype(float)
     table = table.assign(
         ok=table["status"] == "completed",
         unsafe=unsafe,
@@ -149,20 +173,105 @@ def select(table: pd.DataFrame) -> str:
     return str(best.index[0])
 
 
+#: the walled worlds of the evaluation, and the runs its figure draws (seed 0)
+WALLED = ("doorway", "l-square", "pillars")
+FIGURE_POLICIES = ("walled", "orca")
+FIGURE = "scenarios/figures/walls-worlds.png"
+
+
+def walls_figure(outs=()) -> str:
+    """The figure of the evaluation (``bridge reproduce --docs``: the ``compare-walls``
+    runs in ``outs[0]``): each walled world, its routes, and where seed 0 of
+    :data:`FIGURE_POLICIES` drove; written to :data:`FIGURE`, its markdown returned."""
+    results = pd.read_parquet(Path(outs[0]) / "results.parquet") if outs else None
+    panels = []
+    for name in WALLED:
+        p = BENCHMARKS[name]
+        layout, _ = p.place(None, 0)
+        route = Router(Area.of(p.world()), route_margin(p.world()))
+        tracks = {}
+        for policy in FIGURE_POLICIES if results is not None else ():
+            row = results[
+                (results["scenario"] == name)
+                & (results["policy"] == policy)
+                & (results["seed"] == 0)
+            ]
+            if len(row):
+                trace = pd.read_parquet(Path(row.iloc[0]["dir"]) / "trace.parquet")
+                tracks[f"{policy}, seed 0"] = trace[["id", "step", "x", "y"]]
+        panels.append(
+            {
+                "name": name,
+                "polygon": np.asarray(p.walls.polygon),
+                "obstacles": [np.asarray(o) for o in p.walls.obstacles],
+                "routes": [route.path(a, b) for a, b in zip(layout.r, layout.dest, strict=True)],
+                "tracks": tracks,
+            }
+        )
+    walled_world_figure(panels, ROOT / FIGURE, "routes (dashed) and seed 0's tracks")
+    shown = FIGURE.removeprefix("scenarios/")
+    return f"![the walled worlds, their routes and seed 0's tracks]({shown})\n"
+
+
+PICK_COLUMNS = (
+    ("collision events after spawn", "collision_events_after_spawn"),
+    ("wall contact events", "wall_contact_events"),
+    ("learner-steps outside", "steps_outside_area"),
+    ("deadlocked at end", "deadlocked_at_end"),
+    ("arrivals", "arrivals"),
+)
+
+
+def search_table(outs=(), out: Path | None = None) -> str:
+    """The search (run into ``out``, default ``runs/docs/walls-search``; finished trials
+    reused) as markdown: every candidate's scores, the rule's pick, whether the ``walled``
+    variant is it, and the pick's means per world over the search seeds."""
+    out = Path(out) if out is not None else ROOT / "runs/docs/walls-search"
+    engine_trials, rows = trials()
+    results = run_trials(engine_trials, out, quiet=True)
+    table = scores(results, rows)
+    pick = select(table)
+    _, variant, setting = next(c for c in CANDIDATES if c[0] == pick)
+    chosen = {**dict(VARIANTS[variant].options), **wall_keys(variant, setting)}
+    same = chosen == dict(VARIANTS["walled"].options)
+    lines = [
+        "| candidate | every trial completed | clean | unsafe events / 1000 car-steps "
+        "| deadlocked share | arrivals per car |",
+        "|---|---|---|---:|---:|---:|",
+    ]
+    for name, r in table.iterrows():
+        cells = (
+            "yes" if r["completed"] else "no",
+            "yes" if r["clean"] else "no",
+            f"{r['unsafe_per_1000']:.3f}",
+            f"{r['deadlocked_share']:.3f}",
+            f"{r['arrivals_per_car']:.2f}",
+        )
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", f"The rule's pick: **{pick}**; the `walled` variant is it: "
+              f"{'yes' if same else 'no'}.", ""]  # fmt: skip
+    per = pd.DataFrame(rows).merge(results, on="trial", suffixes=("", "_run"))
+    per = per[per["candidate"] == pick].groupby("world", sort=False)
+    lines += [
+        "| world (the pick, mean over seeds 100-102) | "
+        + " | ".join(c for c, _ in PICK_COLUMNS)
+        + " |",
+        "|---|" + "---:|" * len(PICK_COLUMNS),
+    ]
+    for world, g in per:
+        cells = [g[k].mean() if k in g else float("nan") for _, k in PICK_COLUMNS]
+        lines.append(
+            f"| {world} | " + " | ".join("n/a" if c != c else f"{c:.1f}" for c in cells) + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str]) -> int:
     """``python -m bridge.experiments.study_walls OUT``: the search, its table and pick."""
     if len(argv) != 1:
         print("usage: python -m bridge.experiments.study_walls OUT", file=sys.stderr)
         return 2
-    out = Path(argv[0])
-    engine_trials, rows = trials()
-    results = run_trials(engine_trials, out)
-    table = scores(results, rows)
-    pd.DataFrame(rows).to_csv(out / "labels.csv", index=False)
-    with pd.option_context("display.width", 200, "display.max_columns", 10):
-        print(table.round(4).to_string())
-    pick = select(table)
-    print(f"pick: {pick}")
+    print(search_table(out=Path(argv[0])))
     print(RULE)
     return 0
 
