@@ -73,7 +73,7 @@ def test_straight_cars_follow_the_route_round_the_corner_and_never_leave_the_are
         assert all(free.contains(shapely.Point(p)) for p in rec.r)
 
 
-def test_the_point_handed_to_the_policy_lies_beyond_the_route_s_first_corner(monkeypatch):
+def test_the_point_handed_to_the_policy_lies_just_past_the_route_s_first_corner(monkeypatch):
     seen = []
     step = StraightPolicy.step
     monkeypatch.setattr(
@@ -89,9 +89,9 @@ def test_the_point_handed_to_the_policy_lies_beyond_the_route_s_first_corner(mon
         corner = path[1]
         assert len(path) > 2  # the central pillar blocks every straight line
         assert free.contains(shapely.LineString([a, corner]))
-        # on the ray through the first corner, as far as the corner and then R
-        far = np.hypot(*(corner - a)) + np.hypot(*(d - corner))
-        np.testing.assert_allclose(q, a + (corner - a) * far / np.hypot(*(corner - a)))
+        # two steps at v_max past the first corner, on the ray from the car through it
+        np.testing.assert_allclose(q, corner + 2.0 * (corner - a) / np.hypot(*(corner - a)))
+        assert free.contains(shapely.Point(q))
 
 
 def test_without_routes_cars_hit_the_wall_and_the_metrics_count_what_shapely_sees(monkeypatch):

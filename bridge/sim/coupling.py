@@ -134,7 +134,7 @@ class Coupling:
         self.walls = WallContacts(self.polygon) if config.world.walled else None
         if self.walls is not None and state is not None and state.get("walls"):
             self.walls.restore(state["walls"])
-        self.goals = Goals.of(self.polygon, config.world, routes)
+        self.goals = Goals.of(self.polygon, config, routes)
         self._group_cache = self._kind_cache = None
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
         # the host's record of learners it took away (SUMO: bridge.sumo.losses), if any

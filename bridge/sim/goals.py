@@ -6,8 +6,8 @@ after an arrival it is drawn anew in the driving area (the paper's rule), or it 
 next goal of the body's route (a :class:`~bridge.sim.layout.Layout`'s goals and its
 ``on_arrival``), or the body parks or leaves. In a walled area that is not convex (an
 obstacle, an L-shaped square) a straight line to R may cross a wall: there every policy
-is handed, in R's place, a point in the direction of the next corner of the shortest path
-inside the area (:class:`bridge.core.routing.Router`, :meth:`Goals.steer`), recomputed
+is handed, in R's place, a point just past the next corner of the shortest path inside the
+area (:class:`bridge.core.routing.Router`, :meth:`Goals.steer`), recomputed
 every step from where the body is, so a redrawn destination or a body pushed off its path
 needs nothing more. Intermediate
 corners are not goals: reaching one is not an arrival and ends no trip.
@@ -19,7 +19,7 @@ import numpy as np
 
 from bridge.core import routing
 from bridge.core.area import Area
-from bridge.core.config import WorldConfig
+from bridge.core.config import RunConfig, WorldConfig
 from bridge.core.routing import Router
 
 
@@ -38,10 +38,14 @@ class Goals:
         router: the walled area's :class:`~bridge.core.routing.Router`, or None where
             every destination is in sight (a convex area without obstacles).
         routes: a checkpoint's ``{id: [goals, index, on_arrival]}`` (JSON lists).
+        past: how far beyond a route's corner the point steered for lies (model units):
+            two steps at v_max (:meth:`of`).
     """
 
-    def __init__(self, area: Area, router=None, routes: dict | None = None) -> None:
-        self.area, self.router = area, router
+    def __init__(
+        self, area: Area, router=None, routes: dict | None = None, past: float = 2.0
+    ) -> None:
+        self.area, self.router, self.past = area, router, float(past)
         #: id -> [goals [k, 2], index of the goal in use, on_arrival]
         self.routes: dict[str, list] = {
             k: [np.asarray(g, float).reshape(-1, 2), int(i), str(o)]
@@ -49,13 +53,14 @@ class Goals:
         }
 
     @staticmethod
-    def of(area: Area, world: WorldConfig, routes: dict | None = None) -> Goals:
+    def of(area: Area, config: RunConfig, routes: dict | None = None) -> Goals:
         """The goals of a run in ``area``: with a :class:`~bridge.core.routing.Router` of
         :func:`route_margin` where the world has walls and a straight line can cross one
         (``routing.needed``); an unwalled polygon confines nobody and routes nobody."""
+        world, model = config.world, config.model
         needed = world.walled and routing.needed(area)
         router = Router(area, route_margin(world)) if needed else None
-        return Goals(area, router, routes)
+        return Goals(area, router, routes, 2.0 * model.eps * model.v_max)
 
     def follow(self, vid: str, route: np.ndarray, on_arrival: str) -> None:
         """Body ``vid`` drives ``route`` ``[k, 2]`` from its first goal."""
@@ -68,11 +73,13 @@ class Goals:
 
     def steer(self, r: np.ndarray, dest: np.ndarray) -> np.ndarray:
         """What each body drives at, ``[n, 2]``: its destination ``dest`` where it is in
-        sight from ``r`` ``[n, 2]``; else a point in the direction of the next corner c of
-        the shortest path, as far from r as c and then R are, |c - r| + |R - c|.
+        sight from ``r`` ``[n, 2]``; else the next corner c of its shortest path, carried
+        :attr:`past` further along the ray from r through c.
 
         Not the corner itself: a policy that slows to arrive (the baselines, within a step
-        of their goal) would crawl up to every corner and never pass it.
+        of their goal) would crawl up to every corner and never pass it. Only a little
+        past it, so the point stays inside the area (a corner is the route's margin off
+        every wall), where JuPedSim needs its targets.
         """
         if self.router is None or not len(r):
             return dest
@@ -82,9 +89,8 @@ class Goals:
         bent = np.flatnonzero((corner != dest).any(1) & (near > 0.0))
         if not len(bent):
             return corner
-        far = near[bent] + np.hypot(*(dest[bent] - corner[bent]).T)
         out = corner.copy()
-        out[bent] = r[bent] + to[bent] * (far / near[bent])[:, None]
+        out[bent] += to[bent] * (self.past / near[bent])[:, None]
         return out
 
     def after_arrivals(self, ids, slots, arrived, dest, rng) -> dict[str, list]:
