@@ -105,6 +105,6 @@ def test_scores_read_the_engine_s_rows():
 
 def test_the_walled_variant_is_the_pick_s_settings():
     # the search's pick (scenarios/README.md, *walls-search*) named as a variant
-    pick = dict(VARIANTS["stabilised"].options) | W.wall_keys("stabilised", "wall-1/8")
+    pick = dict(VARIANTS["lasting"].options) | W.wall_keys("lasting", "wall-1/8")
     assert dict(VARIANTS["walled"].options) == pick
     assert pick["wall_lambda1"] == 3e7 / 8 and pick["wall_extent"] == 70.0

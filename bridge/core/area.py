@@ -17,7 +17,7 @@ import numpy as np
 
 from bridge.core.config import WorldConfig
 from bridge.core.errors import ConfigError
-from bridge.core.world import MAX_REJECTIONS, NOT_INSIDE, Polygon
+from bridge.core.world import Polygon, sample_inside
 
 CHUNK = 1 << 16  # points tested at once against every ring
 
@@ -110,11 +110,7 @@ class Area:
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         """One point uniform in the area (rejection from the bounding box): ``[2]``."""
-        for _ in range(MAX_REJECTIONS):
-            p = self.in_box(rng.random(2))
-            if self.contains(p[None])[0]:
-                return p
-        raise ConfigError(NOT_INSIDE)
+        return sample_inside(self, rng)
 
 
 def check_holes(outer: Polygon, holes: tuple[Polygon, ...], names: tuple[str, ...]) -> None:

@@ -79,10 +79,10 @@ VARIANTS: dict[str, Variant] = {
             ),
         ),
         # the pick of bridge.experiments.study_walls (round 2 of the study), by the rule
-        # fixed there (RULE) over both of its stages: stabilised/wall-1/8
+        # fixed there (RULE) over both of its stages: lasting/wall-1/8
         Variant(
             "walled",
-            "stabilised with a wall kind of its own: lambda 1/8 of the car's (3.75e6), "
+            "lasting with a wall kind of its own: lambda 1/8 of the car's (3.75e6), "
             "extent 70 (half the car's width); the pick of the study's round 2 over every "
             "benchmark world (bridge.experiments.study_walls)",
             (
@@ -90,6 +90,7 @@ VARIANTS: dict[str, Variant] = {
                 ("grad_clip", 1.0),
                 ("lambda1", 3e7),
                 ("lambda2", 3e7),
+                ("recurrence", "settle-3"),
                 ("wall_lambda1", 3e7 / 8),
                 ("wall_lambda2", 3e7 / 8),
                 ("wall_extent", 70.0),

@@ -77,11 +77,18 @@ class Polygon:
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         """One point uniform in the polygon (rejection from the bounding box): ``[2]``."""
-        for _ in range(MAX_REJECTIONS):
-            p = self.in_box(rng.random(2))
-            if self.contains(p[None])[0]:
-                return p
-        raise ConfigError(NOT_INSIDE)
+        return sample_inside(self, rng)
+
+
+def sample_inside(shape, rng: np.random.Generator) -> np.ndarray:
+    """One point uniform in ``shape`` (anything with ``in_box`` and ``contains``: a
+    :class:`Polygon`, an :class:`~bridge.core.area.Area`), by rejection from its bounding
+    box, two doubles of ``rng`` per candidate: ``[2]``."""
+    for _ in range(MAX_REJECTIONS):
+        p = shape.in_box(rng.random(2))
+        if shape.contains(p[None])[0]:
+            return p
+    raise ConfigError(NOT_INSIDE)
 
 
 class SpawnGrid:
