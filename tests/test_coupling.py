@@ -315,3 +315,30 @@ def test_the_quick_finiteness_proof_falls_back_to_the_checked_fields():
         sim._check_finite(out, ids, Quick())
     assert LearnedPolicy(RunConfig()).quick_checked[1] == "grad_norm"
     assert LearnedPolicy(RunConfig(model=ModelConfig(kernel="torch"))).quick_checked is None
+
+
+def test_each_sensed_body_reaches_the_policy_with_its_kind(monkeypatch):
+    from bridge.policies.learned import LearnedPolicy
+
+    seen = []
+    step = LearnedPolicy.step
+    monkeypatch.setattr(
+        LearnedPolicy, "step", lambda self, inp: (seen.append(inp), step(self, inp))[1]
+    )
+    sensed = Bodies(
+        np.array(["bus", "person:ped"], dtype=object),
+        np.array([[500.0, 500.0], [900.0, 900.0]]),
+        np.zeros((2, 2)),
+        np.array([[1.0, 0.0], [1.0, 0.0]]),
+        np.array([260.0, 40.0]),
+        np.array([140.0, 40.0]),
+    )
+    for model, expected in (
+        (ModelConfig(), None),  # one kind: nobody reads the kinds
+        (ModelConfig(person_lambda1=8e6), [1, 2]),
+    ):
+        seen.clear()
+        cfg = RunConfig(model=model, world=WorldConfig(n=3, size=2000.0), steps=1, seed=2)
+        kinematic_world(cfg, sensed=sensed).step()
+        got = seen[0].others_kind
+        assert (got is None) if expected is None else got.tolist() == expected

@@ -137,3 +137,18 @@ def test_an_unwalled_world_builds_no_router_and_counts_no_walls():
     walled = RunConfig(world=WorldConfig(n=3, polygon=cfg.world.polygon, walls=True))
     assert kinematic_world(walled).goals.router is not None
     assert Area.of(walled.world).segments.shape == (4, 4)
+
+
+def test_random_spawns_and_destinations_keep_half_a_diagonal_from_every_wall():
+    walls = BENCHMARKS["pillars"].walls
+    world = WorldConfig(n=40, polygon=walls.polygon, obstacles=walls.obstacles, walls=True)
+    c = kinematic_world(RunConfig(world=world, seed=3, steps=1))
+    rec = c.step()
+    shape = _shape(walls)
+    keep = 0.5 * np.hypot(world.car_length, world.car_width)
+    for p in np.concatenate((rec.r, rec.dest)):
+        assert shape.boundary.distance(shapely.Point(p)) >= keep
+    assert c.summary()["wall_contact_events"] == 0
+    # the area the metrics read is the whole one: a point near a wall is inside it
+    near = np.array([[walls.polygon[0][0] + 10.0, 2000.0]])
+    assert c.polygon.contains(near)[0] and not c.polygon.keeping(keep).contains(near)[0]

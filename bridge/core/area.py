@@ -10,6 +10,7 @@ doubles of the world stream, the same points). Walls are segments ``[w, 4]`` row
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -20,6 +21,17 @@ from bridge.core.errors import ConfigError
 from bridge.core.world import Polygon, sample_inside
 
 CHUNK = 1 << 16  # points tested at once against every ring
+
+
+def wall_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Each point's distance to the nearest segment: ``[p, 2]``, ``[w, 4]`` -> ``[p]``."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 1, 2)
+    a, b = segments[None, :, :2], segments[None, :, 2:]
+    d = b - a
+    dd = np.maximum((d * d).sum(2), 1e-300)
+    t = np.clip(((p - a) * d).sum(2) / dd, 0.0, 1.0)
+    gap = p - (a + t[..., None] * d)
+    return np.sqrt((gap * gap).sum(2)).min(1)
 
 
 def edges(vertices: np.ndarray) -> np.ndarray:
@@ -36,11 +48,14 @@ class Area:
         outer: the driving polygon.
         holes: the obstacles, each a polygon inside ``outer``.
         walled: the outer boundary is a wall (``WorldConfig.walls``).
+        keep: a point closer than this to a wall is not in the area (model units): where
+            spawns and destinations are drawn (:meth:`keeping`); 0 for the area itself.
     """
 
     outer: Polygon
     holes: tuple[Polygon, ...] = ()
     walled: bool = False
+    keep: float = 0.0
 
     @staticmethod
     def of(world: WorldConfig, names: tuple[str, ...] | None = None) -> Area:
@@ -88,8 +103,19 @@ class Area:
         x0, y0, x1, y1 = (c[None] for c in e.T)
         return x0, y0, x1 - x0, y1 - y0, y1
 
+    def keeping(self, distance: float) -> Area:
+        """The same area less every point within ``distance`` of a wall."""
+        return dataclasses.replace(self, keep=float(distance))
+
     def contains(self, points: np.ndarray) -> np.ndarray:
-        """Inside the outer polygon and inside no hole: ``points [p, 2]`` -> ``[p]`` bool."""
+        """Inside the outer polygon, inside no hole and at least :attr:`keep` from every
+        wall: ``points [p, 2]`` -> ``[p]`` bool."""
+        inside = self._inside(points)
+        if self.keep > 0.0 and len(self.segments) and len(points):
+            inside &= wall_distance(points, self.segments) >= self.keep
+        return inside
+
+    def _inside(self, points: np.ndarray) -> np.ndarray:
         if not self.holes:
             return self.outer.contains(points)
         # The holes lie inside the outer polygon and overlap no other: a point is in the

@@ -126,7 +126,15 @@ class Coupling:
         self._assign = assign
         self.model = config.model
         self.polygon = polygon or Area.of(config.world)
-        self.admission = Admission(self.polygon, config.world.clearance, initial)
+        w = config.world
+        # spawns and destinations keep half a car's diagonal from every wall: none starts
+        # touching one (the area itself, for the metrics, is the whole polygon less holes)
+        draw = (
+            self.polygon.keeping(0.5 * np.hypot(w.car_length, w.car_width))
+            if w.walled
+            else self.polygon
+        )
+        self.admission = Admission(draw, w.clearance, initial)
         self.policies: dict[str, Policy] = {}
         self.policy_of: dict[str, str] = {}  # driven body id -> policy name
         routes = None if state is None else state.get("routes")
@@ -134,7 +142,7 @@ class Coupling:
         self.walls = WallContacts(self.polygon) if config.world.walled else None
         if self.walls is not None and state is not None and state.get("walls"):
             self.walls.restore(state["walls"])
-        self.goals = Goals.of(self.polygon, config, routes)
+        self.goals = Goals.of(draw, config, routes)
         self._group_cache = self._kind_cache = None
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
         # the host's record of learners it took away (SUMO: bridge.sumo.losses), if any
