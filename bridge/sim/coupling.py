@@ -125,24 +125,9 @@ class Coupling:
         self._on_destinations, self._dest_shown = on_destinations, None
         self._assign = assign
         self.model = config.model
-        self.polygon = polygon or Area.of(config.world)
-        w = config.world
-        # spawns and destinations keep half a car's diagonal from every wall: none starts
-        # touching one (the area itself, for the metrics, is the whole polygon less holes)
-        draw = (
-            self.polygon.keeping(0.5 * np.hypot(w.car_length, w.car_width))
-            if w.walled
-            else self.polygon
-        )
-        self.admission = Admission(draw, w.clearance, initial)
+        self._area(polygon or Area.of(config.world), initial, state or {})
         self.policies: dict[str, Policy] = {}
         self.policy_of: dict[str, str] = {}  # driven body id -> policy name
-        routes = None if state is None else state.get("routes")
-        # the walls' tallies (bridge.model.walls), only where the world has walls
-        self.walls = WallContacts(self.polygon) if config.world.walled else None
-        if self.walls is not None and state is not None and state.get("walls"):
-            self.walls.restore(state["walls"])
-        self.goals = Goals.of(draw, config, routes)
         self._group_cache = self._kind_cache = None
         np_dtype = np.float64 if self.model.dtype == "float64" else np.float32
         # the host's record of learners it took away (SUMO: bridge.sumo.losses), if any
@@ -182,6 +167,20 @@ class Coupling:
         self._learner_mask: np.ndarray | None = None
         for name in dict.fromkeys((config.policy.name, *uses)):
             self.policy(name)
+
+    def _area(self, area: Area, initial: Layout | None, state: dict) -> None:
+        """Where bodies enter and go (:class:`Admission`, :class:`Goals`) and the walls'
+        tallies (:class:`~bridge.model.walls.WallContacts`, where the world has walls)."""
+        w = self.config.world
+        self.polygon = area
+        # spawns and destinations keep half a car's diagonal from every wall: none starts
+        # touching one (the area itself, for the metrics, is the whole polygon less holes)
+        draw = area.keeping(0.5 * np.hypot(w.car_length, w.car_width)) if w.walled else area
+        self.admission = Admission(draw, w.clearance, initial)
+        self.goals = Goals.of(draw, self.config, state.get("routes"))
+        self.walls = WallContacts(area) if w.walled else None
+        if self.walls is not None and state.get("walls"):
+            self.walls.restore(state["walls"])
 
     @property
     def neighbours(self):
