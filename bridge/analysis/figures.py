@@ -527,8 +527,8 @@ def pareto_figure(points: pd.DataFrame, metrics, modes, path, title: str | None 
 
 def walled_world_figure(panels: list[dict], path, title: str | None = None) -> Path:
     """One panel per walled world: the driving polygon and its obstacles (grey), each
-    car's shortest route (dashed), its start (dot) and destination (cross), and where
-    runs drove (thin lines, one colour per car).
+    car's shortest route (grey, dashed), its start (dot) and destination (cross), and
+    where runs drove (thin lines, one colour per run).
 
     Args:
         panels: each ``{"name", "polygon" [k, 2], "obstacles" [[k, 2], ...], "routes"
@@ -541,15 +541,15 @@ def walled_world_figure(panels: list[dict], path, title: str | None = None) -> P
         ax.plot(*np.vstack((p["polygon"], p["polygon"][:1])).T, color="0.3", lw=1.5)
         for ob in p["obstacles"]:
             ax.fill(*np.asarray(ob).T, color="0.45", zorder=2)
-        for k, route in enumerate(p["routes"]):
-            c = COLOURS[k % len(COLOURS)]
-            ax.plot(*np.asarray(route).T, ls="--", lw=0.8, color=c, alpha=0.7)
-            ax.plot(*route[0], "o", ms=3, color=c)
-            ax.plot(*route[-1], "x", ms=5, color=c)
-        for label, rows in p.get("tracks", {}).items():
-            for k, (_, car) in enumerate(rows.sort_values("step").groupby("id", sort=True)):
-                ax.plot(car["x"], car["y"], lw=0.6, color=COLOURS[k % len(COLOURS)])
-            ax.plot([], [], lw=0.6, color="0.2", label=label)
+        for route in p["routes"]:
+            ax.plot(*np.asarray(route).T, ls="--", lw=0.8, color="0.55")
+            ax.plot(*route[0], "o", ms=3, color="0.2")
+            ax.plot(*route[-1], "x", ms=5, color="0.2")
+        for k, (label, rows) in enumerate(p.get("tracks", {}).items()):
+            c = COLOURS[(3 * k) % len(COLOURS)]
+            for _, car in rows.sort_values("step").groupby("id", sort=True):
+                ax.plot(car["x"], car["y"], lw=0.7, color=c, alpha=0.8)
+            ax.plot([], [], lw=0.7, color=c, label=label)
         ax.set_title(p["name"])
         ax.set_aspect("equal")
         if p.get("tracks"):
