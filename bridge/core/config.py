@@ -7,6 +7,7 @@ paper's car is 260 x 140 and the maximum speed is ``v_max`` per unit time.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 from dataclasses import dataclass, field
@@ -149,7 +150,7 @@ class ModelConfig:
             return "numba" if self.device == "cpu" else "torch"
         return self.kernel
 
-    @property
+    @functools.cached_property  # read every step: worked out once per config
     def kind_table(self) -> tuple[tuple[float, float, float], ...]:
         """``(lambda1, lambda2, extent)`` of each of :data:`KINDS`, in its order; a kind
         left None takes the car's own."""
@@ -162,7 +163,7 @@ class ModelConfig:
             )
         return tuple(rows)
 
-    @property
+    @functools.cached_property
     def one_kind(self) -> bool:
         """Every body is felt as a car (the paper): the vehicle and person rows of
         :attr:`kind_table` are the car's. The wall row counts only where there are walls,
