@@ -6,7 +6,14 @@ import pytest
 
 import bridge.experiments.bench as bench
 from bridge.cli import main
-from bridge.experiments.bench import PEAK_MEMORY, Case, cases_for, interleaved, run_bench
+from bridge.experiments.bench import (
+    PEAK_MEMORY,
+    Case,
+    bench_walls,
+    cases_for,
+    interleaved,
+    run_bench,
+)
 
 
 def test_interleaved_runs_the_cases_in_turns_of_one_untimed_call_and_a_burst():
@@ -34,6 +41,9 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
     assert "N=8: SUMO-coupled / (full loop + bare libsumo)" in got["ratios"]
     assert "N=8: the portable target's cost = x86-64-v3 / this CPU's" in got["ratios"]
+    assert "N=8: the walls' cost = 40 wall segments / fast exact" in got["ratios"]
+    assert "N=8: the kinds path's cost = a person kind given / fast exact" in got["ratios"]
+    assert bench_walls(1000.0).shape == (40, 4)
     assert got["meta"]["target"] == "x86-64-v3" and got["meta"]["cpu"]
     assert got["meta"]["omp_wait_policy"]  # the condition every case ran under
     (peak,) = [r for r in got["rows"] if r["case"] == PEAK_MEMORY]

@@ -42,6 +42,7 @@ import pyarrow.parquet as pq
 import torch
 
 from bridge.core import jit, libm
+from bridge.core.area import edges
 from bridge.core.config import VERSION, ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
 from bridge.experiments.bench_city import city_rows, city_table
@@ -222,6 +223,22 @@ def policy_cases(n: int) -> list[Case | tuple[str, str]]:
     return out
 
 
+KIND_CASE = "fast exact, a person kind given"
+WALL_CASE = "fast exact, 40 wall segments"
+
+
+def bench_walls(side: float) -> np.ndarray:
+    """40 wall segments ``[40, 4]`` for the square world of ``side``: its boundary and 3 x
+    3 square pillars of side / 16 at the quarters (the ``pillars`` world's layout)."""
+    h = side / 32.0
+    rings = [np.array([(0, 0), (side, 0), (side, side), (0, side)], float)]
+    for x in (0.25, 0.5, 0.75):
+        for y in (0.25, 0.5, 0.75):
+            c = np.array([x * side, y * side])
+            rings.append(c + np.array([(-h, -h), (h, -h), (h, h), (-h, h)]))
+    return np.concatenate([edges(r) for r in rings])
+
+
 def cases_for(n: int, repeats: int) -> list[dict]:
     """Every case at N = n, interleaved; each row: name, n, timing (or a note why skipped)."""
     exact = ModelConfig()
@@ -241,6 +258,13 @@ def cases_for(n: int, repeats: int) -> list[dict]:
         entries.append((BASELINE, f"skipped above N = {BASELINE_MAX_N} (seconds per step)"))
     if n <= EXACT_MAX_N:
         entries.append(Case("fast exact: numba kernel", lambda: step_arrays(s, exact)))
+    if n <= 2000:  # the kinds path (MODEL.md section 15): a kind given, or walls
+        person = dataclasses.replace(exact, person_lambda1=8 * exact.lambda1)
+        walled = dataclasses.replace(s, walls=bench_walls(PAPER_DENSITY_SIDE * np.sqrt(n)))
+        entries += [
+            Case(f"{KIND_CASE}: numba kernel, kinds path", lambda: step_arrays(s, person)),
+            Case(f"{WALL_CASE}: numba kernel, kinds path", lambda: step_arrays(walled, exact)),
+        ]
     nl = NeighbourList(BENCH_CUTOFF, cut.skin, cut.eps, cut.v_max)
     entries.append(
         Case(f"cut-off {BENCH_CUTOFF:g}: numba + neighbour list", lambda: step_arrays(s, cut, nl))
@@ -378,6 +402,7 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
         base, fast = get("baseline"), get("fast exact")
         portable, host = get(PORTABLE.split(" (")[0]), get(HOST.split(" (")[0])
         cut, orca = get(f"cut-off {BENCH_CUTOFF:g}"), get("ORCA")
+        kinds, walls = get(KIND_CASE), get(WALL_CASE)
         full, sumo = get("full loop step"), get("SUMO-coupled step")
         bare = get("bare libsumo move-and-step loop")
         pairs = [
@@ -390,6 +415,8 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
             (f"N={n}: fast exact / cut-off", fast, cut),
             (f"N={n}: the portable target's cost = x86-64-v3 / this CPU's", portable, host),
             (f"N={n}: cut-off / ORCA (target <= 2)", cut, orca),
+            (f"N={n}: the kinds path's cost = a person kind given / fast exact", kinds, fast),
+            (f"N={n}: the walls' cost = 40 wall segments / fast exact", walls, fast),
         ]
         if n == 50:
             pairs.append((f"N={n}: full loop / ORCA (target <= 0.55)", full, orca))
