@@ -386,3 +386,44 @@ def test_the_buildings_scenario_runs_with_its_obstacles(tmp_path):
     assert len(world["obstacles"]) == len(want) == 2
     for got, w in zip(world["obstacles"], want, strict=True):
         close(got, w)
+
+
+def test_buildings_that_overlap_or_share_a_wall_become_one_obstacle(tmp_path):
+    import shapely
+
+    cfg = copy_scenario(tmp_path)
+    hall = '<poly id="hall" type="building" color="255,230,230" fill="true" layer="-1"'
+    annex = (  # overlaps the hall; the porch shares the annex's wall
+        '<poly id="annex" type="building:part" shape="30,60 45,60 45,75 30,75"/>'
+        '<poly id="porch" type="building" shape="45,62 50,62 50,70 45,70"/>'
+    )
+    edit(
+        cfg.parent / f"{NAME}.add.xml", hall, annex.replace("building:part", "building.part") + hall
+    )
+    # (written by hand, the same overlap is refused)
+    on = resolve(load_scenario(cfg), ["buildings=on"]).config.world.obstacles
+    metres = unit_m(cfg)
+    shapes = [shapely.Polygon([(x * metres, y * metres) for x, y in o]) for o in on]
+    plaza = shapely.Polygon(polys(cfg.parent / f"{NAME}.add.xml")["plaza"][1])
+    want = shapely.unary_union(
+        [shapely.box(10, 52, 35, 70), shapely.box(30, 60, 45, 75), shapely.box(45, 62, 50, 70)]
+    )
+    merged = [s for s in shapes if s.intersects(shapely.Point(40, 65))]
+    assert len(merged) == 1
+    assert merged[0].symmetric_difference(want.intersection(plaza)).area < 1e-6
+    assert len(on) == 2 + 3  # kiosk, fountain; the merged hall, the shop, the library
+    assert not any(a.overlaps(b) for i, a in enumerate(shapes) for b in shapes[i + 1 :])
+
+
+def test_paper_units_rescale_every_kind_s_lambda_and_every_extent():
+    sets = ["lambda_units=paper", "wall_lambda1=3.75e6", "wall_extent=70", "person_lambda2=1e6"]
+    run = resolve(load_scenario(CFG), sets)
+    m, car = run.config.model, run.config.world.car_length
+    k = car / 260.0
+    assert car == pytest.approx(5.0)  # the 5 m car at 1 m per unit
+    assert m.wall_lambda1 == pytest.approx(3.75e6 * k**3, rel=1e-12)
+    assert m.person_lambda2 == pytest.approx(1e6 * k**3, rel=1e-12)
+    assert m.wall_extent == pytest.approx(70.0 * k, rel=1e-12)
+    assert m.vehicle_lambda1 is None and m.wall_lambda2 is None  # unset: still the car's
+    plain = resolve(load_scenario(CFG), sets[1:]).config.model
+    assert plain.wall_lambda1 == 3.75e6 and plain.wall_extent == 70.0

@@ -166,7 +166,52 @@ def buildings(polys, driving) -> tuple[Obstacle, ...]:
             if part.geom_type == "Polygon" and part.area > 1e-9 * shape.area:
                 ring = shapely.geometry.polygon.orient(part, 1.0).exterior.coords
                 found.append(Obstacle(_open(tuple(map(tuple, ring))), where, clipped=True))
-    return tuple(found)
+    return merged(tuple(found))
+
+
+def merged(found: tuple[Obstacle, ...]) -> tuple[Obstacle, ...]:
+    """Buildings that overlap or share a wall, as one obstacle each group (their union,
+    holes filled), in the order of each group's first; the others as they are. OSM maps
+    them so (a building and its part, a terrace of houses), where obstacles written by
+    hand that overlap are refused (``bridge.core.area.check_holes``)."""
+    import shapely
+
+    if len(found) < 2:
+        return found
+    shapes = [shapely.Polygon(o.points) for o in found]
+    tree = shapely.STRtree(shapes)
+    a, b = tree.query(shapes, predicate="intersects")
+    links = [(i, j) for i, j in zip(a.tolist(), b.tolist(), strict=True) if i < j]
+    links = [(i, j) for i, j in links if shapes[i].intersection(shapes[j]).length > 0.0]
+    if not links:
+        return found
+    group = list(range(len(found)))  # union-find over the linked pairs
+
+    def root(k: int) -> int:
+        while group[k] != k:
+            k = group[k]
+        return k
+
+    for i, j in links:
+        ri, rj = root(i), root(j)
+        group[max(ri, rj)] = min(ri, rj)
+    members: dict[int, list[int]] = {}
+    for k in range(len(found)):
+        members.setdefault(root(k), []).append(k)
+    out = []
+    for first, ks in members.items():
+        if len(ks) == 1:
+            out.append(found[first])
+            continue
+        union = shapely.unary_union([shapes[k] for k in ks])
+        if union.geom_type != "Polygon":  # (linked pairs share a length: not expected)
+            out.extend(found[k] for k in ks)
+            continue
+        ring = shapely.geometry.polygon.orient(shapely.Polygon(union.exterior), 1.0)
+        where = f"{found[first].where} (merged with {len(ks) - 1} it overlaps or touches)"
+        clipped = any(found[k].clipped for k in ks)
+        out.append(Obstacle(_open(tuple(map(tuple, ring.exterior.coords))), where, clipped))
+    return tuple(out)
 
 
 def world_obstacles(scenario, chosen: dict, metres: float) -> tuple:

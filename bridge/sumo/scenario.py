@@ -41,7 +41,14 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.core.config import ModelConfig, OutputConfig, PolicyConfig, RunConfig, WorldConfig
+from bridge.core.config import (
+    KINDS,
+    ModelConfig,
+    OutputConfig,
+    PolicyConfig,
+    RunConfig,
+    WorldConfig,
+)
 from bridge.core.errors import ConfigError, checked
 from bridge.core.units import (
     PAPER_CAR_LENGTH,
@@ -470,20 +477,27 @@ def _model(chosen: dict) -> ModelConfig:
 
 
 def _lambda_units(model: ModelConfig, chosen: dict, length: float):
-    """``(model, lambdas)``: with ``lambda_units=paper`` lambda1, lambda2 rescaled from the
-    paper's car to one ``length`` units long, and what the summary records of it (else
-    the model as given and None)."""
+    """``(model, lambdas)``: with ``lambda_units=paper`` the values given for the paper's
+    car rescaled to one ``length`` units long: lambda1, lambda2 and every kind's own
+    lambdas (``vehicle_lambda1``, ..., ``wall_lambda2``: MODEL.md section 15) by (length /
+    260)^3, the extents (``extent``, ``vehicle_extent``, ...) by length / 260; and what the
+    summary records of it (else the model as given and None)."""
     units, units_origin = chosen.get("lambda_units", ("model", ""))
     if units not in LAMBDA_UNITS:
         raise ConfigError(f"{units_origin}: {units!r} is not one of {', '.join(LAMBDA_UNITS)}")
     if units != "paper":
         return model, None
     given = [model.lambda1, model.lambda2]
-    model = dataclasses.replace(
-        model,
-        lambda1=lambda_from_paper(model.lambda1, length),
-        lambda2=lambda_from_paper(model.lambda2, length),
-    )
+    kinds = [f"{k}_" for k in KINDS[1:]]
+    lambdas = [f"{k}{t}" for k in ("", *kinds) for t in ("lambda1", "lambda2")]
+    extents = [f"{k}extent" for k in ("", *kinds)]
+    given_all = {n: getattr(model, n) for n in (*lambdas, *extents)}
+    scaled = {
+        n: lambda_from_paper(v, length) if n in lambdas else v * length / PAPER_CAR_LENGTH
+        for n, v in given_all.items()
+        if v is not None
+    }
+    model = dataclasses.replace(model, **scaled)
     return model, {"units": "paper", "factor": lambda_from_paper(1.0, length), "given": given}
 
 
