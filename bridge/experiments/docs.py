@@ -70,8 +70,8 @@ class Block:
 
 _POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,anticipation-velocity"
 _WALLS = (
-    "compare --policies walled,stabilised,orca,social-force,collision-free-speed,straight "
-    "--scenarios doorway,l-square,pillars"
+    "compare --policies walled,learned,stabilised,orca,social-force,collision-free-speed,"
+    "anticipation-velocity,straight --scenarios doorway,l-square,pillars"
 )
 BLOCKS: dict[str, Block] = {
     "reproduce-full-grid": Block(
