@@ -29,8 +29,8 @@ obstacle reach (RVO2 looks no farther: ``time_horizon_obst * max_speed + radius`
 the policy's bodies (the other bodies' new velocities are dropped), because
 ``processObstacles`` builds RVO2's obstacle k-d tree in time quadratic in the edges (65 us
 for 40 edges, 35 ms for 1000, here). The result is a function of the snapshot alone, so a
-run stays deterministic and resumable. No routing here: the loop's ``dest`` is already
-the next corner of the body's route.
+run stays deterministic and resumable. No routing here: the loop's ``dest`` is already just
+past the next corner of the body's route (:meth:`bridge.sim.goals.Goals.steer`).
 """
 
 from __future__ import annotations
