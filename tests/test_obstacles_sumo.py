@@ -427,3 +427,33 @@ def test_paper_units_rescale_every_kind_s_lambda_and_every_extent():
     assert m.vehicle_lambda1 is None and m.wall_lambda2 is None  # unset: still the car's
     plain = resolve(load_scenario(CFG), sets[1:]).config.model
     assert plain.wall_lambda1 == 3.75e6 and plain.wall_extent == 70.0
+
+
+def test_a_run_with_walls_and_buildings_set_resumes(tmp_path):
+    sets = ["--set", "walls=on", "--set", "buildings=on", "--quiet"]
+    out = tmp_path / "o"
+    assert (
+        main(
+            ["run", str(CFG), "--steps", "20", "--checkpoint-every", "10", *sets, "--out", str(out)]
+        )
+        == 0
+    )
+    resume = ["run", str(CFG), "--resume", str(out / "checkpoint-10.npz"), "--steps", "30"]
+    assert main([*resume, "--quiet"]) == 0  # the saved world (walls, buildings) is resumed
+    world = json.loads((out / "summary.json").read_text())["config"]["world"]
+    assert world["walls"] is True and len(world["obstacles"]) == 5
+    # another scenario (its polygon and car differ) still refuses the checkpoint
+    assert (
+        main(
+            [
+                "run",
+                str(ROOT / "scenarios" / "polygon.sumocfg"),
+                "--resume",
+                str(out / "checkpoint-10.npz"),
+                "--steps",
+                "30",
+                "--quiet",
+            ]
+        )
+        == 2
+    )

@@ -265,7 +265,10 @@ def sumo_run_config(o: RunOptions) -> tuple[SumoRun, dict | None, Path]:
     saved = resume["config"]
     sets = resumed_sets(resume["meta"].get("backend", {}))
     run = resolve(load_scenario(o.scenario), sets, seed=saved.seed, steps=o.steps, output=o.output)
-    if run.config.world != saved.world:
+    # the scenario's own geometry; what --set changed (walls, buildings, radii) the saved
+    # world keeps, and it is the one resumed
+    own = ("n", "polygon", "car_length", "car_width")
+    if any(getattr(run.config.world, k) != getattr(saved.world, k) for k in own):
         raise ConfigError(
             f"checkpoint {o.resume} is not from a run of {o.scenario} (its world differs)"
         )
