@@ -18,9 +18,7 @@ import numpy as np
 
 from bridge.core.config import WorldConfig
 from bridge.core.errors import ConfigError
-from bridge.core.world import Polygon, sample_inside
-
-CHUNK = 1 << 16  # points tested at once against every ring
+from bridge.core.world import Polygon, even_odd, sample_inside
 
 
 def wall_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
@@ -120,15 +118,7 @@ class Area:
             return self.outer.contains(points)
         # The holes lie inside the outer polygon and overlap no other: a point is in the
         # area exactly when an odd number of rings enclose it (the outer one, no hole).
-        x0, y0, dx, dy, y1 = self.rings
-        out = np.empty(len(points), bool)
-        for at in range(0, len(points), CHUNK):  # (a [chunk, edges] array at a time)
-            px, py = points[at : at + CHUNK, 0][:, None], points[at : at + CHUNK, 1][:, None]
-            straddles = (y0 > py) != (y1 > py)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                x_cross = x0 + (py - y0) * dx / dy
-            out[at : at + CHUNK] = (straddles & (px < x_cross)).sum(1) % 2 == 1
-        return out
+        return even_odd(points, self.rings)
 
     def in_box(self, u: np.ndarray) -> np.ndarray:
         """Points of the outer polygon's bounding box from unit coordinates ``u``."""

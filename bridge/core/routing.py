@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bridge.core import libm
-from bridge.core.area import Area
+from bridge.core.area import Area, edges
 from bridge.core.errors import ConfigError
 
 #: destinations whose corner distances are cached; the cache is emptied when it is full
@@ -109,17 +109,17 @@ def free_space(area: Area, margin: float) -> FreeSpace:
     rings += [np.asarray(i.coords)[:-1] for p in pieces for i in p.interiors]
     edge_rows, corners = [], []
     for ring in rings:
-        edge_rows.append(np.concatenate((ring, np.roll(ring, -1, axis=0)), axis=1))
+        edge_rows.append(edges(ring))
         d_in, d_out = ring - np.roll(ring, 1, axis=0), np.roll(ring, -1, axis=0) - ring
         cross = d_in[:, 0] * d_out[:, 1] - d_in[:, 1] * d_out[:, 0]
         scale = np.hypot(*d_in.T) * np.hypot(*d_out.T)
         corners.append(ring[cross < -1e-9 * scale])  # a right turn: free side reflex
-    edges = np.concatenate(edge_rows) - np.tile(origin, 2)
+    shifted = np.concatenate(edge_rows) - np.tile(origin, 2)
     corners = np.concatenate(corners) if corners else np.zeros((0, 2))
     chain = np.concatenate([np.concatenate((g, g[:1])) for g in rings]) - origin
     joins = np.ones(len(chain) - 1, bool)
     joins[np.cumsum([len(g) + 1 for g in rings])[:-1] - 1] = False
-    return FreeSpace(origin, edges, chain, joins, corners, corners - origin, len(pieces), free)
+    return FreeSpace(origin, shifted, chain, joins, corners, corners - origin, len(pieces), free)
 
 
 @dataclass(frozen=True)

@@ -44,9 +44,14 @@ class Polygon:
         return poly
 
     @property
-    def area(self) -> float:
+    def signed_area(self) -> float:
+        """The shoelace sum: positive when the vertices run counter-clockwise."""
         x, y = self.vertices[:, 0], self.vertices[:, 1]
-        return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+        return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+    @property
+    def area(self) -> float:
+        return abs(self.signed_area)
 
     @functools.cached_property
     def _edges(self) -> tuple[np.ndarray, ...]:
@@ -63,12 +68,7 @@ class Polygon:
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """Even-odd rule. ``points [p, 2]`` -> ``[p]`` bool."""
-        px, py = points[:, 0][:, None], points[:, 1][:, None]
-        x0, y0, dx, dy, y1 = self._edges
-        straddles = (y0 > py) != (y1 > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = x0 + (py - y0) * dx / dy
-        return (straddles & (px < x_cross)).sum(1) % 2 == 1
+        return even_odd(points, self._edges)
 
     def in_box(self, u: np.ndarray) -> np.ndarray:
         """Points of the bounding box from unit coordinates ``u [..., 2]`` in [0, 1)."""
@@ -89,6 +89,28 @@ def sample_inside(shape, rng: np.random.Generator) -> np.ndarray:
         if shape.contains(p[None])[0]:
             return p
     raise ConfigError(NOT_INSIDE)
+
+
+CHUNK = 1 << 16  # points tested at once against every edge (a [chunk, edges] array)
+
+
+def even_odd(points: np.ndarray, edges: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Whether each point is enclosed by an odd number of the edges' rings (the even-odd
+    rule): ``points [p, 2]`` -> ``[p]`` bool.
+
+    Args:
+        edges: ``(x0, y0, x1 - x0, y1 - y0, y1)``, each ``[1, e]``, edge i from vertex
+            (x0, y0) to (x1, y1); any number of closed rings one after another.
+    """
+    x0, y0, dx, dy, y1 = edges
+    out = np.empty(len(points), bool)
+    for at in range(0, len(points), CHUNK):
+        px, py = points[at : at + CHUNK, 0][:, None], points[at : at + CHUNK, 1][:, None]
+        straddles = (y0 > py) != (y1 > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_cross = x0 + (py - y0) * dx / dy
+        out[at : at + CHUNK] = (straddles & (px < x_cross)).sum(1) % 2 == 1
+    return out
 
 
 class SpawnGrid:

@@ -32,14 +32,12 @@ import numpy as np
 import pandas as pd
 
 from bridge.analysis.figures import walled_world_figure
-from bridge.core.area import Area
 from bridge.core.config import ModelConfig
-from bridge.core.routing import Router
 from bridge.core.variants import VARIANTS
 from bridge.experiments.docs import ROOT
 from bridge.experiments.spec import Trial, resolve_trial_keys, trial_name
 from bridge.experiments.sweep import run_trials
-from bridge.sim.goals import route_margin
+from bridge.sim import rooms
 from bridge.sim.presets import BENCHMARKS
 
 SEEDS = (100, 101, 102)
@@ -188,7 +186,6 @@ def walls_figure(outs=()) -> str:
     for name in WALLED:
         p = BENCHMARKS[name]
         layout, _ = p.place(None, 0)
-        route = Router(Area.of(p.world()), route_margin(p.world()))
         tracks = {}
         for policy in FIGURE_POLICIES if results is not None else ():
             row = results[
@@ -204,7 +201,7 @@ def walls_figure(outs=()) -> str:
                 "name": name,
                 "polygon": np.asarray(p.walls.polygon),
                 "obstacles": [np.asarray(o) for o in p.walls.obstacles],
-                "routes": [route.path(a, b) for a, b in zip(layout.r, layout.dest, strict=True)],
+                "routes": rooms.routes(p.walls, layout),
                 "tracks": tracks,
             }
         )

@@ -375,6 +375,13 @@ def loss_sums_kinds(lo, hi, rho, u, bod, nbr, model, kinds, out):
     kind_sums(lo, hi, rho, u, lo, bod.ex, bod.ey, bod.vx, bod.vy, nbr, model, kinds, out)
 
 
+def uses_kinds(cfg, walls) -> bool:
+    """Whether a step takes the kinds path (MODEL.md section 15): a kind of body felt
+    otherwise than a car (``cfg.one_kind`` false), or at least one wall segment in
+    ``walls`` (``[w, 4]`` or None); else the paper's one kind. Both kernels read it."""
+    return not cfg.one_kind or (walls is not None and len(walls) > 0)
+
+
 def kind_arrays(cfg, n: int, m: int, others_kind, walls, dtype) -> Kinds:
     """The kinds path's :class:`Kinds` for n learning particles and m other bodies.
 

@@ -69,6 +69,7 @@ from bridge.model.equations import (
     loss_sums_kinds,
     phi0_terms,
     trapezoid,
+    uses_kinds,
     velocity,
     velocity_backward,
 )
@@ -678,7 +679,7 @@ def step_outputs(W, b, h, r, v, heading, dest, sensed_r, sensed_v, cfg,
     if cfg.grad_steps > 1:
         later = tuple(out._replace(grad_norm=np.empty(n, dt)))
     model, table = model_of(cfg, use_list, cutoff2), None
-    if not cfg.one_kind or (walls is not None and len(walls)):  # sums come weighted
+    if uses_kinds(cfg, walls):  # the sums come weighted
         table = kind_arrays(cfg, n, len(br) - n, kinds, walls, dt)
         model = model._replace(lam1=1.0, lam2=1.0)
     serial = n * len(br) < PARALLEL_PAIRS

@@ -15,6 +15,7 @@ import numpy as np
 
 from bridge.core.config import ModelConfig
 from bridge.model import kernels
+from bridge.model.equations import uses_kinds
 from bridge.model.invariants import (
     BodyKinds,
     activation_invariants,
@@ -98,9 +99,9 @@ def kinds_of(s: StepInput, cfg: ModelConfig) -> BodyKinds | None:
     for the paper's one kind (``cfg.one_kind`` and no wall): MODEL.md section 15."""
     import torch
 
-    walls = s.walls if s.walls is not None and len(s.walls) else None
-    if cfg.one_kind and walls is None:
+    if not uses_kinds(cfg, s.walls):
         return None
+    walls = s.walls if s.walls is not None and len(s.walls) else None
     own = torch.zeros(s.r.shape[0], dtype=torch.long, device=s.r.device)
     others = s.sensed_kind
     if others is None:

@@ -41,6 +41,7 @@ import pyrvo
 from bridge.core import libm
 from bridge.core.area import Area
 from bridge.core.config import RunConfig
+from bridge.core.world import Polygon
 from bridge.policies.base import PolicyInput, PolicyOutput, baseline_output, towards
 
 
@@ -151,14 +152,11 @@ class OrcaPolicy:
         return baseline_output(inp, self.velocities(inp), self.eps)
 
 
-def oriented(vertices: np.ndarray, counter_clockwise: bool) -> list[tuple[float, float]]:
-    """A polygon's vertices ``[k, 2]`` as RVO2 takes them, in the orientation asked for
-    (the shoelace sum's sign says which one they have)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    twice_area = float(
-        np.dot(v[:, 0], np.roll(v[:, 1], -1)) - np.dot(v[:, 1], np.roll(v[:, 0], -1))
-    )
-    if (twice_area > 0) != counter_clockwise:
+def oriented(polygon: Polygon, counter_clockwise: bool) -> list[tuple[float, float]]:
+    """A polygon's vertices as RVO2 takes them, in the orientation asked for (the sign of
+    its :attr:`~bridge.core.world.Polygon.signed_area` says which one they have)."""
+    v = polygon.vertices
+    if (polygon.signed_area > 0) != counter_clockwise:
         v = v[::-1]
     return [(float(x), float(y)) for x, y in v]
 
@@ -166,7 +164,7 @@ def oriented(vertices: np.ndarray, counter_clockwise: bool) -> list[tuple[float,
 def obstacle_rings(area: Area) -> list[list[tuple[float, float]]]:
     """RVO2's obstacles of an area: each hole counter-clockwise (a solid obstacle), then,
     when walled, the outer boundary clockwise (an enclosing one)."""
-    rings = [oriented(h.vertices, counter_clockwise=True) for h in area.holes]
+    rings = [oriented(h, counter_clockwise=True) for h in area.holes]
     if area.walled:
-        rings.append(oriented(area.outer.vertices, counter_clockwise=False))
+        rings.append(oriented(area.outer, counter_clockwise=False))
     return rings

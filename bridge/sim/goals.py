@@ -30,6 +30,18 @@ def route_margin(world: WorldConfig) -> float:
     return 0.7 * world.car_width
 
 
+def router_of(world: WorldConfig, area: Area | None = None) -> Router | None:
+    """The :class:`~bridge.core.routing.Router` of a world (margin :func:`route_margin`)
+    where it has walls and a straight line can cross one (``routing.needed``), else None:
+    an unwalled polygon confines nobody and routes nobody.
+
+    Args:
+        area: the world's area, if made already (default ``Area.of(world)``).
+    """
+    area = Area.of(world) if area is None else area
+    return Router(area, route_margin(world)) if world.walled and routing.needed(area) else None
+
+
 class Goals:
     """The routes of the bodies that have one, and the steering of a walled area.
 
@@ -54,12 +66,9 @@ class Goals:
 
     @staticmethod
     def of(area: Area, config: RunConfig, routes: dict | None = None) -> Goals:
-        """The goals of a run in ``area``: with a :class:`~bridge.core.routing.Router` of
-        :func:`route_margin` where the world has walls and a straight line can cross one
-        (``routing.needed``); an unwalled polygon confines nobody and routes nobody."""
-        world, model = config.world, config.model
-        needed = world.walled and routing.needed(area)
-        router = Router(area, route_margin(world)) if needed else None
+        """The goals of a run in ``area``, routed by :func:`router_of`."""
+        model = config.model
+        router = router_of(config.world, area)
         return Goals(area, router, routes, 2.0 * model.eps * model.v_max)
 
     def follow(self, vid: str, route: np.ndarray, on_arrival: str) -> None:

@@ -25,6 +25,7 @@ measured by :mod:`bridge.experiments.presets`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -60,7 +61,8 @@ class Preset:
         name: the ``--preset`` name.
         description: one line.
         n: number of cars.
-        steps: a run length that shows the whole encounter.
+        fixed_steps: a run length that shows the whole encounter, or None: a walled
+            world's, from its routes (:attr:`steps`).
         place: ``(model, seed) -> (InitialPlacement, info)``; info goes to the summary.
         walls: a walled world's polygon and obstacles (:mod:`bridge.sim.rooms`), or None:
             the paper's square, unwalled.
@@ -69,9 +71,15 @@ class Preset:
     name: str
     description: str
     n: int
-    steps: int
+    fixed_steps: int | None
     place: Callable[[ModelConfig, int], tuple[InitialPlacement, dict]]
     walls: Walled | None = None
+
+    @property
+    def steps(self) -> int:
+        """The run length: :attr:`fixed_steps`, or a walled world's
+        :func:`walled_steps`, worked out on first use (routing is no start-up's work)."""
+        return self.fixed_steps if self.fixed_steps is not None else walled_steps(self.name)
 
     def world(self, base: WorldConfig | None = None) -> WorldConfig:
         """The preset's world: ``base``'s car and arrival radius (default ones), its
@@ -291,16 +299,24 @@ PRESETS: dict[str, Preset] = {
 def _benchmark(name: str, description: str, layout: Layout, walls: Walled | None = None) -> Preset:
     """A benchmark layout as a preset: the same layout for every model and seed, run for
     :func:`bridge.sim.benchmarks.steps_for` its longest trip (inside a walled world: its
-    longest shortest path, :func:`bridge.sim.rooms.longest_route`)."""
+    longest shortest path, :func:`walled_steps`)."""
+    steps = None
     if walls is None:
-        longest = float(np.max(np.hypot(*(layout.dest - layout.r).T)))
-    else:
-        longest = rooms.longest_route(walls, layout)
+        steps = benchmarks.steps_for(float(np.max(np.hypot(*(layout.dest - layout.r).T))))
 
     def place(model: ModelConfig, seed: int) -> tuple[Layout, dict]:
         return layout, {}
 
-    return Preset(name, description, len(layout), benchmarks.steps_for(longest), place, walls)
+    return Preset(name, description, len(layout), steps, place, walls)
+
+
+@functools.cache
+def walled_steps(name: str) -> int:
+    """A walled benchmark's run length: :func:`bridge.sim.benchmarks.steps_for` its
+    longest shortest path inside the area (:func:`bridge.sim.rooms.longest_route`)."""
+    p = BENCHMARKS[name]
+    layout, _ = p.place(None, 0)
+    return benchmarks.steps_for(rooms.longest_route(p.walls, layout))
 
 
 #: the literature's layouts (:mod:`bridge.sim.benchmarks`) round the world's centre, and

@@ -25,10 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from bridge.core import libm
-from bridge.core.area import Area
 from bridge.core.config import WorldConfig
-from bridge.core.routing import Router
-from bridge.sim.goals import route_margin
+from bridge.sim.goals import router_of
 from bridge.sim.layout import Layout
 
 DOOR = 280.0  # two car widths
@@ -51,16 +49,19 @@ class Walled:
     obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
 
 
+def routes(walls: Walled, layout: Layout) -> list[np.ndarray]:
+    """Each car's shortest path inside the walled world, start to destination, ``[k, 2]``
+    (:meth:`bridge.core.routing.Router.path`; a straight line where nothing is in the way)."""
+    world = WorldConfig(polygon=walls.polygon, obstacles=walls.obstacles, walls=True)
+    route = router_of(world)
+    pairs = zip(layout.r, layout.dest, strict=True)
+    return [route.path(a, b) if route else np.stack((a, b)) for a, b in pairs]
+
+
 def longest_route(walls: Walled, layout: Layout) -> float:
     """The longest of the layout's shortest paths inside the walled world, start to
     destination (model units)."""
-    world = WorldConfig(polygon=walls.polygon, obstacles=walls.obstacles, walls=True)
-    route = Router(Area.of(world), route_margin(world))
-    lengths = []
-    for a, b in zip(layout.r, layout.dest, strict=True):
-        path = route.path(a, b)
-        lengths.append(float(np.sum(np.hypot(*np.diff(path, axis=0).T))))
-    return max(lengths)
+    return max(float(np.sum(np.hypot(*np.diff(p, axis=0).T))) for p in routes(walls, layout))
 
 
 def _points(a) -> tuple[tuple[float, float], ...]:
