@@ -34,12 +34,14 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
         "fast exact",
         "cut-off 1000",
         "full loop step",
+        bench.LOOP,
         "ORCA",
         "SUMO-coupled step",
         "bare libsumo move-and-step loop",
     } <= cases
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
-    assert "N=8: SUMO-coupled / (full loop + bare libsumo)" in got["ratios"]
+    assert "N=8: SUMO-coupled - (bare libsumo + fast exact), us" in got["ratios"]
+    assert f"N=8: the loop's cost = {bench.LOOP} / kernel (target <= 1.1)" in got["ratios"]
     assert "N=8: the portable target's cost = x86-64-v3 / this CPU's" in got["ratios"]
     assert "N=8: the walls' cost = 40 wall segments / fast exact" in got["ratios"]
     assert "N=8: the kinds path's cost = a person kind given / fast exact" in got["ratios"]
@@ -48,7 +50,7 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
     assert got["meta"]["omp_wait_policy"]  # the condition every case ran under
     (peak,) = [r for r in got["rows"] if r["case"] == PEAK_MEMORY]
     assert peak["n"] == 8 and peak["peak_mb"] > 50  # python + numpy + torch alone exceed it
-    assert "| full loop step (exact, with metrics, no trace) | 8 |" in text
+    assert "| full loop step (exact, with metrics, no trace; a record a step) | 8 |" in text
     for name in (
         "straight",
         "orca",
@@ -66,7 +68,7 @@ def test_beyond_the_exact_limit_only_the_cut_off_paths_run(monkeypatch):
     rows = cases_for(8, repeats=2)
     timed = {r["case"].split(":")[0].split(" (")[0] for r in rows if "t" in r}
     assert "fast exact" not in timed and "baseline" not in timed
-    assert {"cut-off 1000", "full loop step"} <= timed
+    assert {"cut-off 1000", "full loop step", bench.LOOP} <= timed
     assert f"| {PEAK_MEMORY} | 8 |" in bench.table(rows, [])
 
 

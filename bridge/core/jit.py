@@ -36,6 +36,7 @@ SOURCES = (
     "core/libm.py",
     "core/units.py",
     "model/build.py",
+    "model/burst.py",
     "model/contacts.py",
     "model/equations.py",
     "model/kernels.py",

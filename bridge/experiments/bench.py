@@ -71,11 +71,13 @@ def world_for(n: int, model: ModelConfig, seed: int = 0) -> Coupling:
 
 @dataclasses.dataclass(frozen=True)
 class Case:
-    """One timed path: ``fn`` does one step; ``repeats`` caps its calls (slow cases)."""
+    """One timed path: ``fn`` does ``per`` steps (its times are per step); ``repeats``
+    caps its calls (slow cases)."""
 
     name: str
     fn: Callable[[], object]
     repeats: int | None = None
+    per: int = 1
 
 
 def interleaved(cases: list[Case], repeats: int, rounds: int = 10, warmup: int = 2) -> list[dict]:
@@ -103,7 +105,7 @@ def interleaved(cases: list[Case], repeats: int, rounds: int = 10, warmup: int =
             for _ in range(todo):
                 t0 = time.perf_counter()
                 c.fn()
-                t.append(time.perf_counter() - t0)
+                t.append((time.perf_counter() - t0) / c.per)
     return [
         {"median": statistics.median(t), "min": min(t), "max": max(t), "repeats": len(t)}
         for t in times
@@ -224,6 +226,9 @@ def policy_cases(n: int) -> list[Case | tuple[str, str]]:
 
 
 KIND_CASE = "fast exact, a person kind given"
+#: the whole loop as a run takes it (Coupling.run: the fast lane where it is open)
+LOOP = "full loop, Coupling.run"
+RUN_STEPS = 20
 WALL_CASE = "fast exact, 40 wall segments"
 
 
@@ -269,15 +274,17 @@ def cases_for(n: int, repeats: int) -> list[dict]:
     entries.append(
         Case(f"cut-off {BENCH_CUTOFF:g}: numba + neighbour list", lambda: step_arrays(s, cut, nl))
     )
-    full = world_for(n, exact if n <= 2000 else cut)
-    entries.append(
+    kind = "exact" if n <= 2000 else "cut-off"
+    full, per = world_for(n, exact if n <= 2000 else cut), RUN_STEPS if n <= 2000 else 1
+    whole = world_for(n, exact if n <= 2000 else cut)
+    entries += [
+        Case(f"full loop step ({kind}, with metrics, no trace; a record a step)", full.step),
         Case(
-            "full loop step ("
-            + ("exact" if n <= 2000 else "cut-off")
-            + ", with metrics, no trace)",
-            full.step,
-        )
-    )
+            f"{LOOP} ({kind}, with metrics, no trace; {per} steps a call, per step)",
+            lambda: whole.run(per),
+            per=per,
+        ),
+    ]
     if n <= 2000:
         entries += policy_cases(n)
     orca = orca_step(s)
@@ -404,7 +411,8 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
         cut, orca = get(f"cut-off {BENCH_CUTOFF:g}"), get("ORCA")
         kinds, walls = get(KIND_CASE), get(WALL_CASE)
         full, sumo = get("full loop step"), get("SUMO-coupled step")
-        bare = get("bare libsumo move-and-step loop")
+        bare, loop = get("bare libsumo move-and-step loop"), get(LOOP)
+        kernel = fast if n <= 2000 else cut  # what the loop's world steps with
         pairs = [
             (
                 f"N={n}: speed-up against the torch reference (not a straightforward autograd "
@@ -418,18 +426,21 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
             (f"N={n}: the kinds path's cost = a person kind given / fast exact", kinds, fast),
             (f"N={n}: the walls' cost = 40 wall segments / fast exact", walls, fast),
         ]
+        target = " (target <= 1.25)" if n == 50 else " (target <= 1.1)"
+        pairs.append((f"N={n}: the loop's cost = {LOOP} / kernel{target}", loop, kernel))
+        pairs.append((f"N={n}: a record a step = full loop step / {LOOP}", full, loop))
         if n == 50:
-            pairs.append((f"N={n}: full loop / ORCA (target <= 0.55)", full, orca))
+            pairs.append((f"N={n}: {LOOP} / ORCA (target <= 0.55)", loop, orca))
         for name, a, b in pairs:
             if a and b:
                 out.append((name, a[0] / b[0], a[1] / b[1]))
-        if full and sumo and bare:
-            target = " (target <= 1.25)" if n == 50 else " (target <= 1.15)" if n == 1000 else ""
+        if sumo and bare and fast:
+            target = " (target <= 60)" if n == 50 else ""
             out.append(
                 (
-                    f"N={n}: SUMO-coupled / (full loop + bare libsumo){target}",
-                    sumo[0] / (full[0] + bare[0]),
-                    sumo[1] / (full[1] + bare[1]),
+                    f"N={n}: SUMO-coupled - (bare libsumo + fast exact), us{target}",
+                    (sumo[0] - bare[0] - fast[0]) * 1e6,
+                    (sumo[1] - bare[1] - fast[1]) * 1e6,
                 )
             )
     wall = {r["case"]: r["wall_s"] for r in rows if "wall_s" in r}

@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from bridge.core import jit, libm, units
-from bridge.model import contacts, kernels, metrics, neighbours
+from bridge.model import burst, contacts, kernels, metrics, neighbours
 
 _F, _I = "f8", "i8"
 _A1, _A2, _A3 = "f8[::1]", "f8[:, ::1]", "f8[:, :, ::1]"
@@ -29,6 +29,13 @@ _CONTACTS = (
     "Tuple((i8[:, ::1], f8))(f8[:, ::1], f8[:, ::1], f8[::1], f8[::1], b1[::1], "
     "i8[::1], i8[::1], f8, b1, b1)"
 )
+# burst.run's flat arguments: net, spare, Learners, Model, the outputs but W, b, h, then
+# Books and Carry (burst.advance's order); its result
+_BURST_ARGS = (
+    (_A3, _A2, _A2) * 2 + (_A2,) * 4 + _MODEL + (_A2,) * 5 + (_A1,) * 3
+    + ("b1[::1]", "b1[::1]", _A2, "i8[::1]", _F, _F, "b1", "i8[:, ::1]", "i8[:, ::1]", _F, _I)
+)  # fmt: skip
+_BURST = f"Tuple((i8, i8, i8[:, ::1], i8[:, ::1], f8))({', '.join(_BURST_ARGS)})"
 # the loop's other kernels, all @njit with default flags: (module, function, signature)
 _SMALL = {
     "all_finite": ("kernels", "all_finite", f"b1({_A2}, {_A1}, {_A2}, {_A2}, {_A2}, {_A2})"),
@@ -91,6 +98,23 @@ def build(target: Path) -> Path:
             (lam1, lam2, eta, eps, v_max, floor, floor2, shift, mode, K, log_inputs, clip,
              use_list, cutoff2, speed_floor, speed_k, extent, grad_steps),
             (oW, ob, oh, vn, rn, hn, inp, loss, gn),
+        )
+
+    @cc.export("burst", _BURST)
+    def _burst(W, b, h, W2, b2, h2,
+               r, v, hd, dest,
+               lam1, lam2, eta, eps, v_max, floor, floor2, shift, mode, K, log_inputs, clip,
+               use_list, cutoff2, speed_floor, speed_k, extent, grad_steps,
+               vn, rn, hn, inp, loss, gn,
+               lengths, widths, learner, arrived, rows, tallies, radius, reach, every,
+               pairs, live, closest, steps):
+        return burst.run(
+            (W, b, h), (W2, b2, h2), (r, v, hd, dest),
+            (lam1, lam2, eta, eps, v_max, floor, floor2, shift, mode, K, log_inputs, clip,
+             use_list, cutoff2, speed_floor, speed_k, extent, grad_steps),
+            (W2, b2, h2, vn, rn, hn, inp, loss, gn),
+            burst.Books(lengths, widths, learner, arrived, rows, tallies, radius, reach, every),
+            burst.Carry(pairs, live, closest), steps, kernels.step_serial,
         )
 
     @cc.export("contacts", _CONTACTS)

@@ -305,6 +305,42 @@ class CollisionCounter:
         return self._pairs
 
     @property
+    def last_ids(self) -> np.ndarray:
+        """The ids of the last step's bodies (the array :meth:`update` was given)."""
+        return self._ids
+
+    #: up to this many bodies every pair is a contact candidate (no cell list)
+    small = SMALL
+
+    @staticmethod
+    def reach_of(lengths: np.ndarray, widths: np.ndarray) -> float:
+        """The contacts' reach for these bodies ``[p]``: the largest car diagonal."""
+        lengths, widths = (np.ascontiguousarray(a, dtype=np.float64) for a in (lengths, widths))
+        return float(aot.pick("max_diagonal", _max_diagonal)(lengths, widths))
+
+    def live_pairs(self) -> np.ndarray:
+        """The spawn pairs still in their first overlap as sorted index pairs ``[q, 2]``
+        into :attr:`last_ids`."""
+        if not self.spawn_live:
+            return np.zeros((0, 2), np.int64)
+        index = {str(i): k for k, i in enumerate(self._ids.tolist())}
+        return _sorted_pairs(np.array([(index[a], index[b]) for a, b in self.spawn_live]))
+
+    def absorb(self, tallies, pairs: np.ndarray, live: np.ndarray, closest: float) -> None:
+        """Steps counted elsewhere (:func:`bridge.model.burst.run`) of the same learners
+        alone: ``tallies`` (events, pair-steps, spawn pair-steps) added, then the last
+        step's overlapping pairs, the live spawn pairs (index pairs into :attr:`last_ids`)
+        and the closest approach."""
+        events, pair_steps, spawn_pair_steps = (int(x) for x in tallies)
+        self.events += events
+        self.pair_steps += pair_steps
+        self.spawn_pair_steps += spawn_pair_steps
+        self._pairs = pairs
+        ids = self._ids
+        self.spawn_live = {tuple(sorted((str(ids[i]), str(ids[j])))) for i, j in live.tolist()}
+        self.min_distance = float(closest)
+
+    @property
     def overlapping(self) -> set[tuple[str, str]]:
         """The id pairs (sorted within the pair) overlapping at the last step."""
         return self._id_pairs()

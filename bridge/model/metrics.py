@@ -281,6 +281,14 @@ class RunMetrics:
             self.trip_steps += sum(self.last_trips)
             self.arrived_ids.update(str(i) for i in np.asarray(ids)[arrived])
 
+    def record_rows(self, rows: np.ndarray, n: int) -> None:
+        """Steps of the same ``n`` learners, none arriving, given as their mean-loss rows
+        ``[k, 4]`` (a burst, :mod:`bridge.model.burst`): as ``record_step`` k times."""
+        for row in rows.tolist():
+            self.record_loss(row)
+        self.particle_steps += n * len(rows)
+        self.last_trips = []
+
     def summary(self) -> dict:
         head = np.asarray(self.head, dtype=np.float64)
         per_k = 1000.0 / self.particle_steps if self.particle_steps else math.nan

@@ -9,7 +9,8 @@ import numpy as np
 
 from bridge.core.area import Area
 from bridge.core.config import RunConfig
-from bridge.model import kernels, learner
+from bridge.model import burst, kernels, learner
+from bridge.model.equations import uses_kinds
 from bridge.model.neighbours import NeighbourList
 from bridge.policies.base import PolicyInput, PolicyOutput
 
@@ -44,6 +45,24 @@ class LearnedPolicy:
     @classmethod
     def from_config(cls, name: str, config: RunConfig, params: dict) -> LearnedPolicy:
         return cls(config)
+
+    @property
+    def bursts(self) -> bool:
+        """Whether :meth:`burst` serves: the compiled float64 step of one gradient step,
+        the paper's one kind, no walls, no cut-off."""
+        m = self.config.model
+        return (
+            self.compiled
+            and m.cutoff is None
+            and m.dtype == "float64"
+            and m.grad_steps == 1
+            and not uses_kinds(m, self.walls)
+        )
+
+    def burst(self, net, spare, lrn, books, carry, steps: int):
+        """The array entry point the loop prefers where its learners are alone
+        (:mod:`bridge.sim.lane`): :func:`bridge.model.burst.advance` of this model."""
+        return burst.advance(net, spare, lrn, self.config.model, books, carry, steps)
 
     def step(self, inp: PolicyInput) -> PolicyOutput:
         m = self.config.model

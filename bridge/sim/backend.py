@@ -291,6 +291,21 @@ class KinematicBackend:
         self.frame += 1
         self._release(self.frame + 1)
 
+    def quiet_steps(self, limit: int) -> int:
+        """How many of the next ``limit`` steps only the learners move in: nobody sensed,
+        pending, leaving or still to depart (else 0), and no FCD frame after the current
+        one (which :meth:`read` records) before the last of them."""
+        if len(self.sensed) or self._pending or self._leave_at or self._departures:
+            return 0
+        if self.fcd is not None:
+            every = getattr(self.fcd, "every", 1)
+            limit = min(limit, every - self.frame % every)
+        return limit
+
+    def skip(self, steps: int) -> None:
+        """:meth:`advance` ``steps`` times over steps :meth:`quiet_steps` allowed."""
+        self.frame += steps
+
     def close(self) -> None:
         if self.fcd is not None:
             self._record()

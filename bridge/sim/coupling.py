@@ -17,6 +17,7 @@ from bridge.core.area import Area
 from bridge.core.config import RunConfig
 from bridge.core.errors import ConfigError
 from bridge.model import metrics
+from bridge.model.burst import STEPS
 from bridge.model.contacts import PERSON_PREFIX
 from bridge.model.metrics import RunMetrics
 from bridge.model.network import init_parameters
@@ -24,6 +25,7 @@ from bridge.model.population import Population
 from bridge.model.walls import WallContacts
 from bridge.policies import registry as policies
 from bridge.policies.base import Policy, PolicyInput, PolicyOutput
+from bridge.sim import lane
 from bridge.sim.admission import Admission
 from bridge.sim.backend import Backend, Bodies, Snapshot
 from bridge.sim.checkpoint import CHECKPOINT_VERSION
@@ -65,6 +67,10 @@ class StepRecord:
     heading_next: np.ndarray
     arrived: np.ndarray
     sensed: Bodies
+
+
+_NO_ROWS = np.zeros((0, 4))
+_NO_ROWS.flags.writeable = False
 
 
 def make_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
@@ -165,6 +171,8 @@ class Coupling:
         self._owned = state is None
         self._spare: tuple | None = None
         self._learner_mask: np.ndarray | None = None
+        #: the mean-loss rows ``[k, 4]`` of the last :meth:`advance`'s burst (none: empty)
+        self.burst_rows = _NO_ROWS
         for name in dict.fromkeys((config.policy.name, *uses)):
             self.policy(name)
 
@@ -275,12 +283,30 @@ class Coupling:
         self.step_index += 1
         return record
 
+    def advance(self, limit: int) -> int:
+        """Up to ``limit`` steps; how many were taken. Where the fast lane is open
+        (:mod:`bridge.sim.lane`) as many as one compiled call takes, and the step that
+        ended it; else one :meth:`step`. The same bits as :meth:`step` one by one."""
+        burst = lane.run(self, limit) if limit > 1 else None
+        self.burst_rows = _NO_ROWS if burst is None else burst[2]
+        if burst is not None and burst[1] == STEPS:
+            return burst[0]
+        taken = 0 if burst is None else burst[0]
+        if taken < limit:
+            self.step()
+            taken += 1
+        return taken
+
     def run(self, steps: int, on_step=None) -> None:
-        """Run ``steps`` steps; ``on_step(record)`` after each."""
+        """Run ``steps`` steps; ``on_step(record)`` after each (without it, in bursts where
+        the fast lane is open: :meth:`advance`)."""
+        if on_step is None:
+            end = self.step_index + steps
+            while self.step_index < end:
+                self.advance(end - self.step_index)
+            return
         for _ in range(steps):
-            rec = self.step()
-            if on_step is not None:
-                on_step(rec)
+            on_step(self.step())
 
     def close(self) -> None:
         """Close the trace and the backend (idempotent)."""

@@ -27,7 +27,9 @@ from bridge.sim.coupling import Coupling
 from bridge.sim.divergence import restores_warning
 from bridge.sim.recording import LossWriter, TraceWriter, loss_lines, write_json
 
-#: the package's version, as installed (``summary.json``: version)
+#: at most this many steps in one burst of the fast lane (``Coupling.advance``); fewer
+#: where a call would take over 0.05 s, so that an interrupt and the progress bar wait
+BURST = 1000
 
 
 @dataclass(frozen=True)
@@ -228,9 +230,14 @@ class _Books:
         self.written = coupling.metrics.steps
 
     def record_loss(self) -> None:
-        # each step records at most one row; one that raised after recording it (a host
-        # error) still has it written
+        # a burst's rows (Coupling.advance), then the step that ended it, if any: each
+        # step records at most one row; one that raised after recording it (a host error)
+        # still has it written
         m = self.coupling.metrics
+        if m.steps - self.written > 1:
+            for row in self.coupling.burst_rows.tolist():
+                self.losses.write(self.written, row)
+                self.written += 1
         if m.steps > self.written:
             self.losses.write(m.steps - 1, m.last)
             self.written = m.steps
@@ -252,15 +259,22 @@ def _steps(coupling: Coupling, config: RunConfig, stop: _StopFlag, books: _Books
     ``(status, message)`` of how it ended (diverged: a checkpoint of the last finite
     state; a host error: none of a half-done step)."""
     every = config.output.checkpoint_every
+    span = 2  # steps a call may take: grown while calls stay short (an interrupt waits for one)
     status, message = "completed", ""
     try:
         while coupling.step_index < config.steps:
             if stop.raised:
                 status, message = "interrupted", f"interrupted at step {coupling.step_index}"
                 break
-            coupling.step()
+            k = coupling.step_index
+            limit = min(config.steps - k, span, every - k % every if every else span)
+            t0 = time.perf_counter()
+            bar.update(coupling.advance(limit))
+            took = time.perf_counter() - t0
+            span = (
+                min(BURST, 2 * span) if took < 0.05 else max(1, span // 2) if took > 0.2 else span
+            )
             books.record_loss()
-            bar.update(1)
             k = coupling.step_index
             if every and k % every == 0 and k < config.steps:
                 books.checkpoint()

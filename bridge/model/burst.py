@@ -1,0 +1,170 @@
+"""Several steps of a world of learners alone in one compiled call (the loop's fast lane).
+
+Each step is what :meth:`bridge.sim.coupling.Coupling.step` does where nothing but the
+learners moves (one policy, the paper's one kind, no walls, no cut-off): the collision
+tally of the state at t (:func:`~bridge.model.contacts._contacts`,
+:func:`~bridge.model.contacts._tally`), the kernel (:func:`~bridge.model.kernels.step_serial`
+or ``step_parallel``, handed in), the proof that the step is finite
+(:func:`bridge.sim.divergence.proven_finite`'s two passes), the arrivals
+(:func:`~bridge.model.metrics._arrived`) and the mean-loss row
+(:func:`~bridge.model.metrics._column_means`): the same compiled functions on the same
+arrays, so the same bits. Python's part of a step (``Coupling.step``) comes back once per
+call, not once per step.
+
+A burst stops short of the first step that needs Python, leaving the state as it was at
+that step's start, so that the caller runs it the ordinary way: an arrival (the world
+stream draws a destination), a step not proven finite (the run's ``on_diverge`` decides),
+or nobody within the closest-approach reach while the run's closest approach is farther
+(:func:`~bridge.model.contacts.min_centre_distance` looks further).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+
+from bridge.core import jit as aot
+from bridge.core.jit import njit
+from bridge.model import contacts, kernels, metrics
+from bridge.model.kernels import all_finite
+from bridge.model.neighbours import build_csr
+
+#: why a burst stopped (its second result): ``steps`` done, or the next step needs Python
+STOPS = ("steps", "arrival", "not finite", "far")
+STEPS, ARRIVAL, NOT_FINITE, FAR = range(4)
+
+#: the fixed buffers of a burst: the sizes ``[n]``, all-True learner flags ``[n]``, arrivals
+#: scratch ``[n]`` bool, the mean-loss rows ``[steps, 4]``, the tallies ``[3]`` int64
+#: (events, pair-steps, spawn pair-steps, added to), the arrival radius, the contacts'
+#: reach (the largest car diagonal) and whether every pair is a candidate (few cars)
+Books = namedtuple(
+    "Books",
+    ("lengths", "widths", "learner", "arrived", "rows", "tallies", "radius", "reach", "every"),
+)
+#: what the tally carries from step to step: the last step's overlapping pairs ``[q, 2]``
+#: (sorted index pairs), the spawn pairs still in their first overlap (the same), and the
+#: run's closest approach so far
+Carry = namedtuple("Carry", ("pairs", "live", "min_distance"))
+
+
+@njit(cache=True)
+def _common(a, b):
+    """The pairs in both ``[q, 2]`` sorted pair lists, sorted."""
+    out = np.empty((min(a.shape[0], b.shape[0]), 2), np.int64)
+    i = j = k = 0
+    while i < a.shape[0] and j < b.shape[0]:
+        if a[i, 0] == b[j, 0] and a[i, 1] == b[j, 1]:
+            out[k, 0], out[k, 1] = a[i, 0], a[i, 1]
+            i, j, k = i + 1, j + 1, k + 1
+        elif a[i, 0] < b[j, 0] or (a[i, 0] == b[j, 0] and a[i, 1] < b[j, 1]):
+            i += 1
+        else:
+            j += 1
+    return out[:k].copy()
+
+
+@njit(cache=True)
+def _tally_step(r, hd, books, carry):
+    """The collision tally of the state at t: ``(pairs, dmin, new events, pair-steps, live
+    spawn pairs)``, as :meth:`~bridge.model.contacts.CollisionCounter.update` counts them
+    for learners alone (dmin: ``books.reach`` where no pair is within it)."""
+    if books.every:
+        offsets = neighbours = np.zeros(1, np.int64)
+    else:
+        offsets, neighbours = build_csr(r, r.shape[0], books.reach)
+    pairs, dmin = contacts._contacts(
+        r, hd, books.lengths, books.widths, books.learner, offsets, neighbours, books.reach,
+        books.every, True,
+    )  # fmt: skip
+    new, _, both, _ = contacts._tally(pairs, carry.pairs, books.learner)
+    return pairs, dmin, new, both, _common(carry.live, pairs)
+
+
+@njit(cache=True, error_model="numpy")
+def _proven(out):
+    """:func:`bridge.sim.divergence.proven_finite` of the learned policy: the quick fields
+    (grad_norm for W), else the checked ones."""
+    W, b, h, vn, rn, _, _, loss, gn = out
+    if all_finite(loss, gn, b, h, vn, rn):
+        return True
+    return all_finite(loss, W.reshape(-1), b, h, vn, rn)
+
+
+@njit(cache=True, error_model="numpy")
+def run(net, spare, lrn, model, out, books, carry, steps, kernel):
+    """Up to ``steps`` steps of the learners ``lrn`` alone.
+
+    Args:
+        net: ``(W, b, h)`` at t; spare: arrays of the same shapes, nobody else's (the
+            steps write each new set into the other one).
+        lrn: ``(r, v, heading, dest)`` ``[n, 2]``; r, v, heading are advanced in place.
+        model: the kernel's :class:`~bridge.model.kernels.Model` as a tuple; out: the
+            kernel's :class:`~bridge.model.kernels.Outputs` (its W, b, h ignored).
+        books: :data:`Books`; carry: :data:`Carry` at t.
+        steps: at most this many; kernel: ``step_serial`` or ``step_parallel``.
+
+    Returns:
+        ``(steps done, why it stopped: an index of STOPS, the Carry's pairs, live pairs and
+        closest approach after them)``: ``books.rows[:done]`` hold their mean-loss rows,
+        ``books.tallies`` their counts added, and the parameters after them are in
+        ``spare`` where ``done`` is odd, else in ``net``.
+    """
+    r, v, hd, dest = lrn
+    _, _, _, vn, rn, hn, inp, loss, gn = out
+    no_list = (np.zeros(1, np.int64), np.zeros(0, np.int64))  # (read with a cut-off only)
+    done, why = 0, STEPS
+    while done < steps:
+        pairs, dmin, new, both, live = _tally_step(r, hd, books, carry)
+        if not dmin < books.reach:  # (as contacts(): none within reach is no distance)
+            dmin = np.inf
+            if carry.min_distance > books.reach:
+                why = FAR
+                break
+        after = (spare[0], spare[1], spare[2], vn, rn, hn, inp, loss, gn)
+        kernel(net, lrn, r, v, no_list, model, after)
+        if not _proven(after):
+            why = NOT_FINITE
+            break
+        if metrics._arrived(rn, dest, books.radius, books.arrived):
+            why = ARRIVAL
+            break
+        metrics._column_means(loss, books.rows[done])
+        books.tallies[0] += new
+        books.tallies[1] += both
+        books.tallies[2] += live.shape[0]
+        carry = Carry(pairs, live, min(carry.min_distance, dmin))
+        net, spare = spare, net
+        r[:] = rn
+        v[:] = vn
+        hd[:] = hn
+        done += 1
+    return done, why, carry.pairs, carry.live, carry.min_distance
+
+
+def advance(net, spare, lrn, cfg, books: Books, carry: Carry, steps: int):
+    """:func:`run` through the install's build where it has the step (the serial step of a
+    float64 run, :func:`~bridge.model.kernels.has_built_step`), else JIT-compiled with the
+    kernel :func:`~bridge.model.kernels.step_outputs` would pick for these bodies.
+
+    Args:
+        net, spare: ``(W, b, h)`` C-contiguous, as :func:`run`; lrn: ``(r, v, heading,
+            dest)`` float64 C-contiguous ``[n, 2]`` (n >= 2); cfg: the
+            :class:`~bridge.core.config.ModelConfig` (no cut-off, one kind).
+        books, carry, steps: as :func:`run`.
+
+    Returns:
+        :func:`run`'s result.
+    """
+    n = lrn[0].shape[0]
+    dt = net[0].dtype
+    outs = tuple(np.empty((n, k), dt) for k in (2, 2, 2, 4, 4)) + (np.empty(n, dt),)
+    model = kernels.model_of(cfg, False, math.inf)
+    serial = n * n < kernels.PARALLEL_PAIRS
+    if serial and kernels.has_built_step(cfg):
+        return aot.compiled().burst(*net, *spare, *lrn, *model, *outs, *books, *carry, steps)
+    aot.load()  # (the kernels below as numba's dispatchers, to be handed in)
+    kernel = kernels.step_serial if serial else kernels.step_parallel
+    aot.announce([run, kernel])
+    return run(net, spare, lrn, tuple(model), (*spare, *outs), books, carry, steps, kernel)

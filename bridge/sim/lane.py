@@ -1,0 +1,88 @@
+"""The loop's fast lane: several steps in one compiled call where nothing needs Python.
+
+Where the learners are alone in the world (no sensed body, nobody pending or leaving, no
+FCD frame, trace row, evaluation, wall or route in the steps ahead) and one policy that
+offers an array entry point (``burst``: the learned model's
+:func:`bridge.model.burst.advance`) drives them all, :meth:`Coupling.advance` hands that
+entry point the loop's own buffers (the state's arrays, the spare network set, the
+collision tally's carry) and takes as many steps as it can in one call: the same bits as
+:meth:`Coupling.step` one by one (tested), without its per-step objects. A step that
+needs Python (an arrival, a step not proven finite, a closest approach to look for
+further) ends the burst; ``Coupling.step`` takes it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bridge.model import burst
+
+
+def _open(c, limit: int):
+    """``(policy, snapshot, steps)``, the lane's policy and at most how many steps it may
+    take now; None where the next step needs :meth:`Coupling.step`."""
+    quiet = getattr(c.backend, "quiet_steps", None)
+    if quiet is None or c.evaluation is not None or c.walls is not None:
+        return None
+    if c.goals.router is not None or c._restored is not None:
+        return None
+    steps = quiet(limit)
+    if c.trace is not None:  # up to the next step it keeps a row of
+        steps = min(steps, -c.step_index % c.trace.every)
+    if steps < 2:
+        return None
+    snap = c.backend.read()
+    lr, collisions = snap.learners, c.metrics.collisions
+    if len(lr) < 2 or not collisions.counted or collisions.last_ids is not lr.ids:
+        return None
+    if not c._slots_cached(lr.ids) or not c._slot_cache[3]:  # every slot, in slot order
+        return None
+    groups, _ = c._groups(lr.ids)
+    pol = groups[0][0]
+    if groups[0][1] is not None or not getattr(pol, "bursts", False):
+        return None
+    return pol, snap, steps
+
+
+def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
+    """Up to ``limit`` steps of the :class:`~bridge.sim.coupling.Coupling` ``c`` (which
+    imports this module) in one burst: ``(steps taken, why it stopped: an
+    index of burst.STOPS, their mean-loss rows [k, 4])``, the rows in ``c.metrics`` too;
+    None where the lane is closed for the next step."""
+    opened = _open(c, limit)
+    if opened is None:
+        return None
+    pol, snap, steps = opened
+    lr, pop, w = snap.learners, c._pop, c.config.world
+    collisions = c.metrics.collisions
+    spare = c._buffers()
+    net = (pop.W, pop.b, pop.h)
+    if not c._owned:  # the population's set was handed out: the burst writes into copies
+        net = tuple(a.copy() for a in net)
+    n = len(lr)
+    books = burst.Books(
+        np.array(lr.length, np.float64),  # (writable copies: the build's one array type)
+        np.array(lr.width, np.float64),
+        np.ones(n, bool),
+        np.empty(n, bool),
+        np.empty((steps, 4)),
+        np.zeros(3, np.int64),
+        float(w.arrival_radius),
+        collisions.reach_of(lr.length, lr.width),
+        n <= collisions.small,
+    )
+    carry = burst.Carry(collisions.last_pairs, collisions.live_pairs(), collisions.min_distance)
+    lrn = (lr.r, lr.v, lr.heading, np.ascontiguousarray(pop.dest))
+    done, why, pairs, live, closest = pol.burst(net, spare, lrn, books, carry, steps)
+    if not done:
+        c._spare = spare
+        return 0, why, books.rows[:0]
+    # the other set is the coupling's alone: its own population's, copies, or the spare
+    final, c._spare = (spare, net) if done % 2 else (net, spare)
+    c._set_population(type(pop)(pop.ids, pop.alive, *final, pop.dest, pop.dest_step), owned=True)
+    c.metrics.record_rows(books.rows[:done], n)
+    collisions.absorb(books.tallies, pairs, live, closest)
+    c.backend.write(lr.ids, lr.r, lr.v, lr.heading)
+    c.backend.skip(done)
+    c.step_index += done
+    return done, why, books.rows[:done]

@@ -1,0 +1,168 @@
+"""The fast lane (bridge.sim.lane, bridge.model.burst): Coupling.run in bursts of compiled
+steps gives the bits of Coupling.step taken one by one, every way a burst ends included."""
+
+import collections
+import math
+
+import numpy as np
+import pytest
+
+from bridge.cli import main
+from bridge.core.config import ModelConfig, OutputConfig, RunConfig, WorldConfig
+from bridge.core.errors import ModelDiverged
+from bridge.model import burst, kernels
+from bridge.sim import coupling as coupling_module
+from bridge.sim import lane
+from bridge.sim.standalone import kinematic_world
+
+
+def world(n, size, seed=0, mode="stop", **model):
+    cfg = RunConfig(
+        model=ModelConfig(**model),
+        world=WorldConfig(n=n, size=size),
+        seed=seed,
+        output=OutputConfig(on_diverge=mode),
+    )
+    return kinematic_world(cfg)
+
+
+def state(sim) -> tuple:
+    """Everything a run carries, as comparable values (arrays as bytes)."""
+    pop, lr = sim.population, sim.backend.read().learners
+    arrays = (pop.W, pop.b, pop.h, pop.dest, pop.dest_step, lr.r, lr.v, lr.heading)
+    return (
+        sim.step_index,
+        sim.backend.frame,
+        [a.tobytes() for a in arrays],
+        repr(sim.metrics.state()),
+        repr(sim.summary()),
+        repr(sim.rng_world.bit_generator.state),
+        repr(sim.rng_net.bit_generator.state),
+    )
+
+
+@pytest.fixture
+def ends(monkeypatch):
+    """How each burst of the lane ended (a STOPS name), and None for a closed lane."""
+    seen = collections.Counter()
+    run = lane.run
+
+    def spy(c, limit):
+        got = run(c, limit)
+        seen[None if got is None else burst.STOPS[got[1]]] += 1
+        return got
+
+    monkeypatch.setattr(coupling_module.lane, "run", spy)
+    return seen
+
+
+# (n, side, steps): the paper's density (arrivals end bursts); a crowded square whose
+# spawn overlaps outlast the first step (the tally carries them); four cars far apart
+# (nobody within the contacts' reach: every step looks further, in Python)
+WORLDS = {"paper": (50, 5000.0, 700), "crowded": (25, 1500.0, 300), "far": (4, 5000.0, 200)}
+
+
+@pytest.mark.parametrize("name", WORLDS)
+def test_bursts_give_the_bits_of_single_steps(name, ends):
+    n, size, steps = WORLDS[name]
+    one, bursts = world(n, size), world(n, size)
+    for _ in range(steps):
+        one.step()
+    ends.clear()
+    bursts.run(steps)
+    assert state(bursts) == state(one)
+    expected = {"paper": "arrival", "crowded": "arrival", "far": "far"}[name]
+    assert ends[expected] > 0
+    if name == "crowded":  # the spawn pairs were carried through a burst
+        c = bursts.metrics.collisions
+        assert c.spawn_pair_steps > c.spawn_events > 0
+    else:
+        assert name != "paper" or ends["steps"] > 0
+
+
+def test_the_threaded_and_the_jit_steps_give_the_same_bits(monkeypatch):
+    """Beyond the serial kernel's size the burst runs the threaded step, JIT-compiled;
+    without the install's build the serial one JIT-compiled too."""
+    n = int(math.isqrt(kernels.PARALLEL_PAIRS)) + 1
+    one, bursts = world(n, 7000.0), world(n, 7000.0)
+    for _ in range(6):
+        one.step()
+    bursts.run(6)
+    assert state(bursts) == state(one)
+    monkeypatch.setattr(kernels, "has_built_step", lambda cfg: False)
+    jit = world(20, 2000.0)
+    jit.run(40)
+    built = world(20, 2000.0)
+    monkeypatch.undo()
+    built.run(40)
+    assert state(jit) == state(built)
+
+
+def test_a_population_handed_out_is_never_written():
+    sim = world(20, 2000.0)
+    sim.run(3)
+    held = sim.population
+    before = [a.copy() for a in (held.W, held.b, held.h)]
+    sim.run(11)  # an odd and an even count of steps after it
+    sim.run(10)
+    assert all(np.array_equal(a, b) for a, b in zip((held.W, held.b, held.h), before, strict=True))
+    assert not np.array_equal(sim.population.W, held.W)
+
+
+def plant(sim, pid: str) -> None:
+    pop = sim.population
+    pop.W[pop.slots_of([pid])[0], 3, 7] = np.nan
+
+
+def test_a_step_not_finite_ends_the_burst_and_the_run_decides(ends):
+    stop = world(20, 2000.0, seed=4)
+    stop.run(30)
+    plant(stop, "2")
+    with pytest.raises(ModelDiverged, match="step 30: loss of particle 2 is not finite"):
+        stop.run(5)
+    assert ends["not finite"] == 1
+    restore, ref = (world(20, 2000.0, seed=4, mode="restore") for _ in range(2))
+    for sim in (restore, ref):
+        sim.run(30)
+        plant(sim, "2")
+    restore.run(60)
+    for _ in range(60):
+        ref.step()
+    assert state(restore) == state(ref)
+    assert restore.divergence_summary()["restores"][0]["step"] == 30
+
+
+def test_the_finiteness_proof_is_the_loop_s_two_passes():
+    n = 3
+    W, b, h = np.zeros((n, 26, 28)), np.zeros((n, 26)), np.zeros((n, 24))
+    rows = [np.zeros((n, 2)) for _ in range(5)]
+    rows[3], rows[4] = np.zeros((n, 4)), np.zeros((n, 4))
+    gn = np.zeros(n)
+
+    def proven():
+        return burst._proven((W, b, h, *rows, gn))
+
+    assert proven()
+    gn[1] = np.nan  # a NaN gradient norm beside a finite W: the checked fields decide
+    assert proven()
+    W[2, 0, 0] = np.inf
+    assert not proven()
+    W[2, 0, 0], gn[1], b[0, 3] = 0.0, 0.0, np.nan
+    assert not proven()
+
+
+def test_the_command_line_run_writes_the_same_outputs_as_single_steps(tmp_path, monkeypatch):
+    """trace and FCD every 7th step, checkpoints every 40: bursts in between, and every
+    file of the run as without them."""
+    argv = "kinematic --n 30 --size 3000 --steps 150 --trace-every 7 --checkpoint-every 40"
+    main([*argv.split(), "--quiet", "--out", str(tmp_path / "bursts")])
+    monkeypatch.setattr(coupling_module.lane, "run", lambda c, limit: None)
+    main([*argv.split(), "--quiet", "--out", str(tmp_path / "steps")])
+    for f in sorted((tmp_path / "steps").iterdir()):
+        if f.suffix == ".parquet":
+            assert f.read_bytes() == (tmp_path / "bursts" / f.name).read_bytes(), f.name
+        elif f.suffix == ".npz":
+            a, b = np.load(f), np.load(tmp_path / "bursts" / f.name)
+            for k in a.files:
+                if k != "meta":
+                    assert np.array_equal(a[k], b[k]), (f.name, k)
