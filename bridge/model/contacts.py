@@ -155,6 +155,12 @@ def _contacts(
     return res[:count].copy(), math.sqrt(best)
 
 
+def reach_of(lengths: np.ndarray, widths: np.ndarray) -> float:
+    """The contacts' reach for bodies of these sizes ``[p]`` (float64, C-contiguous): the
+    largest car diagonal, two half-diagonals (no pair farther apart can overlap)."""
+    return aot.pick("max_diagonal", _max_diagonal)(lengths, widths)
+
+
 def contacts(
     centres: np.ndarray,
     headings: np.ndarray,
@@ -188,7 +194,7 @@ def contacts(
         np.ones(len(centres), bool) if learner is None else np.ascontiguousarray(learner, bool)
     )
     # (the arguments have the build's types: float64, int64, bool, contiguous)
-    reach = aot.pick("max_diagonal", _max_diagonal)(lengths, widths)
+    reach = reach_of(lengths, widths)
     p = len(centres)
     if p <= SMALL:  # every pair is a candidate: cheaper than building a cell list
         offsets = neighbours = _NO_LIST
@@ -263,6 +269,16 @@ def _sorted_pairs(pairs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))], dtype=np.int64)
 
 
+def _index_pairs(id_pairs, ids: np.ndarray) -> np.ndarray:
+    """Pairs of ids as sorted index pairs ``[q, 2]`` into ``ids`` (a pair with an id not
+    among them dropped)."""
+    if not id_pairs:
+        return np.zeros((0, 2), np.int64)
+    index = {str(i): k for k, i in enumerate(ids.tolist())}
+    kept = [(index[a], index[b]) for a, b in id_pairs if a in index and b in index]
+    return _sorted_pairs(np.array(kept, dtype=np.int64))
+
+
 # Sensed bodies whose id starts with this are persons (the SUMO backend names them so:
 # vehicle and person ids may coincide); every other sensed body is a vehicle.
 PERSON_PREFIX = "person:"
@@ -309,22 +325,10 @@ class CollisionCounter:
         """The ids of the last step's bodies (the array :meth:`update` was given)."""
         return self._ids
 
-    #: up to this many bodies every pair is a contact candidate (no cell list)
-    small = SMALL
-
-    @staticmethod
-    def reach_of(lengths: np.ndarray, widths: np.ndarray) -> float:
-        """The contacts' reach for these bodies ``[p]``: the largest car diagonal."""
-        lengths, widths = (np.ascontiguousarray(a, dtype=np.float64) for a in (lengths, widths))
-        return float(aot.pick("max_diagonal", _max_diagonal)(lengths, widths))
-
     def live_pairs(self) -> np.ndarray:
         """The spawn pairs still in their first overlap as sorted index pairs ``[q, 2]``
         into :attr:`last_ids`."""
-        if not self.spawn_live:
-            return np.zeros((0, 2), np.int64)
-        index = {str(i): k for k, i in enumerate(self._ids.tolist())}
-        return _sorted_pairs(np.array([(index[a], index[b]) for a, b in self.spawn_live]))
+        return _index_pairs(self.spawn_live, self._ids)
 
     def absorb(self, tallies, pairs: np.ndarray, live: np.ndarray, closest: float) -> None:
         """Steps counted elsewhere (:func:`bridge.model.burst.run`) of the same learners
@@ -336,8 +340,7 @@ class CollisionCounter:
         self.pair_steps += pair_steps
         self.spawn_pair_steps += spawn_pair_steps
         self._pairs = pairs
-        ids = self._ids
-        self.spawn_live = {tuple(sorted((str(ids[i]), str(ids[j])))) for i, j in live.tolist()}
+        self.spawn_live = self._id_pairs(pairs=live)
         self.min_distance = float(closest)
 
     @property
@@ -345,13 +348,16 @@ class CollisionCounter:
         """The id pairs (sorted within the pair) overlapping at the last step."""
         return self._id_pairs()
 
-    def _id_pairs(self, learner: np.ndarray | None = None) -> set[tuple[str, str]]:
-        """The last step's overlapping pairs as sorted id pairs (learner-learner pairs only
-        when ``learner`` ``[p]`` bool is given)."""
+    def _id_pairs(
+        self, learner: np.ndarray | None = None, pairs: np.ndarray | None = None
+    ) -> set[tuple[str, str]]:
+        """The last step's overlapping pairs (or the index pairs ``pairs`` ``[q, 2]`` into
+        its ids) as sorted id pairs; learner-learner pairs only when ``learner`` ``[p]``
+        bool is given."""
         ids = self._ids
         return {
             tuple(sorted((str(ids[i]), str(ids[j]))))
-            for i, j in self._pairs.tolist()
+            for i, j in (self._pairs if pairs is None else pairs).tolist()
             if learner is None or (learner[i] and learner[j])
         }
 
@@ -361,9 +367,7 @@ class CollisionCounter:
         old = self._ids
         if ids is old or (len(ids) == len(old) and bool((ids == old).all())):
             return self._pairs
-        index = {str(i): k for k, i in enumerate(ids.tolist())}
-        kept = [(index[a], index[b]) for a, b in self.overlapping if a in index and b in index]
-        return _sorted_pairs(np.array(kept, dtype=np.int64))
+        return _index_pairs(self.overlapping, ids)
 
     def update(
         self,

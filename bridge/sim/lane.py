@@ -15,7 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from bridge.model import burst
+from bridge.model import burst, contacts
+
+#: at most this many steps in one burst (its mean-loss rows ``[steps, 4]`` are allocated
+#: before it runs)
+MOST = 1000
 
 
 def _open(c, limit: int):
@@ -26,7 +30,7 @@ def _open(c, limit: int):
         return None
     if c.goals.router is not None or c._restored is not None:
         return None
-    steps = quiet(limit)
+    steps = quiet(min(limit, MOST))
     if c.trace is not None:  # up to the next step it keeps a row of
         steps = min(steps, -c.step_index % c.trace.every)
     if steps < 2:
@@ -60,16 +64,18 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     if not c._owned:  # the population's set was handed out: the burst writes into copies
         net = tuple(a.copy() for a in net)
     n = len(lr)
+    # (writable copies: the build's one array type)
+    lengths, widths = (np.array(a, np.float64) for a in (lr.length, lr.width))
     books = burst.Books(
-        np.array(lr.length, np.float64),  # (writable copies: the build's one array type)
-        np.array(lr.width, np.float64),
+        lengths,
+        widths,
         np.ones(n, bool),
         np.empty(n, bool),
         np.empty((steps, 4)),
         np.zeros(3, np.int64),
         float(w.arrival_radius),
-        collisions.reach_of(lr.length, lr.width),
-        n <= collisions.small,
+        contacts.reach_of(lengths, widths),
+        n <= contacts.SMALL,  # (as contacts(): every pair a candidate)
     )
     carry = burst.Carry(collisions.last_pairs, collisions.live_pairs(), collisions.min_distance)
     lrn = (lr.r, lr.v, lr.heading, np.ascontiguousarray(pop.dest))

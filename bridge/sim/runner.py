@@ -23,13 +23,10 @@ from bridge.core.errors import BackendError, ConfigError, ModelDiverged
 from bridge.model import contacts, kernels
 from bridge.model.metrics import TAU_WINDOW
 from bridge.model.network import trainable_parameters
+from bridge.sim import lane
 from bridge.sim.coupling import Coupling
 from bridge.sim.divergence import restores_warning
 from bridge.sim.recording import LossWriter, TraceWriter, loss_lines, write_json
-
-#: at most this many steps in one burst of the fast lane (``Coupling.advance``); fewer
-#: where a call would take over 0.05 s, so that an interrupt and the progress bar wait
-BURST = 1000
 
 
 @dataclass(frozen=True)
@@ -259,7 +256,8 @@ def _steps(coupling: Coupling, config: RunConfig, stop: _StopFlag, books: _Books
     ``(status, message)`` of how it ended (diverged: a checkpoint of the last finite
     state; a host error: none of a half-done step)."""
     every = config.output.checkpoint_every
-    span = 2  # steps a call may take: grown while calls stay short (an interrupt waits for one)
+    # steps a call may take: grown while calls stay under 0.05 s (an interrupt waits for one)
+    span = 2
     status, message = "completed", ""
     try:
         while coupling.step_index < config.steps:
@@ -271,9 +269,10 @@ def _steps(coupling: Coupling, config: RunConfig, stop: _StopFlag, books: _Books
             t0 = time.perf_counter()
             bar.update(coupling.advance(limit))
             took = time.perf_counter() - t0
-            span = (
-                min(BURST, 2 * span) if took < 0.05 else max(1, span // 2) if took > 0.2 else span
-            )
+            if took < 0.05:
+                span = min(lane.MOST, 2 * span)
+            elif took > 0.2:
+                span = max(1, span // 2)
             books.record_loss()
             k = coupling.step_index
             if every and k % every == 0 and k < config.steps:
