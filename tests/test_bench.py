@@ -37,10 +37,12 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
         bench.LOOP,
         "ORCA",
         "SUMO-coupled step",
+        bench.SUMO_LOOP,
         "bare libsumo move-and-step loop",
     } <= cases
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
-    assert "N=8: SUMO-coupled - (bare libsumo + fast exact), us" in got["ratios"]
+    assert "N=8: SUMO-coupled step - (bare libsumo + fast exact), us" in got["ratios"]
+    assert f"N=8: {bench.SUMO_LOOP} - (bare libsumo + fast exact), us" in got["ratios"]
     assert f"N=8: the loop's cost = {bench.LOOP} / kernel (target <= 1.1)" in got["ratios"]
     assert "N=8: the portable target's cost = x86-64-v3 / this CPU's" in got["ratios"]
     assert "N=8: the walls' cost = 40 wall segments / fast exact" in got["ratios"]
@@ -93,9 +95,14 @@ def test_the_first_run_rows_time_two_fresh_runs_and_their_difference():
     rows = bench.first_run_rows(steps=5)
     assert [r["case"] for r in rows] == [bench.FIRST_RUN, bench.SECOND_RUN]
     assert all(r["wall_s"] > 0.3 for r in rows)  # a python that imports bridge, SUMO
-    (diff,) = [r for r in bench.ratios(rows) if r[0].startswith("main job")]
+    diff, rate = [r for r in bench.ratios(rows) if r[0].startswith("main job")]
     assert diff[1] == rows[0]["wall_s"] - rows[1]["wall_s"]
-    assert f"| {bench.FIRST_RUN} | 50 | {rows[0]['wall_s']:.2f} s wall |" in bench.table(rows, [])
+    # the second run's own steps/s, as its summary.json has it: 5 steps, not the process
+    assert rate[0].startswith("main job, second run: steps/s") and rate[1] == rate[2]
+    assert rate[1] == rows[1]["steps_per_s"] and rate[1] > 5 / rows[1]["wall_s"]
+    text = bench.table(rows, [])
+    assert f"| {bench.FIRST_RUN} | 50 | {rows[0]['wall_s']:.2f} s wall |" in text
+    assert f"| {rows[1]['steps_per_s']:.0f} |" in text
 
 
 def test_the_city_fcd_row_analyses_a_file_of_the_asked_size(tmp_path):

@@ -2,6 +2,7 @@
 steps gives the bits of Coupling.step taken one by one, every way a burst ends included."""
 
 import collections
+import json
 import math
 
 import numpy as np
@@ -158,11 +159,67 @@ def test_the_command_line_run_writes_the_same_outputs_as_single_steps(tmp_path, 
     main([*argv.split(), "--quiet", "--out", str(tmp_path / "bursts")])
     monkeypatch.setattr(coupling_module.lane, "run", lambda c, limit: None)
     main([*argv.split(), "--quiet", "--out", str(tmp_path / "steps")])
-    for f in sorted((tmp_path / "steps").iterdir()):
+    same_outputs(tmp_path / "steps", tmp_path / "bursts")
+
+
+def same_outputs(a, b) -> None:
+    """Every parquet file's bytes and every checkpoint's arrays of two run folders."""
+    files = sorted(a.iterdir())
+    assert [f.name for f in files] == sorted(f.name for f in b.iterdir())
+    for f in files:
         if f.suffix == ".parquet":
-            assert f.read_bytes() == (tmp_path / "bursts" / f.name).read_bytes(), f.name
+            assert f.read_bytes() == (b / f.name).read_bytes(), f.name
         elif f.suffix == ".npz":
-            a, b = np.load(f), np.load(tmp_path / "bursts" / f.name)
-            for k in a.files:
+            x, y = np.load(f), np.load(b / f.name)
+            for k in x.files:
                 if k != "meta":
-                    assert np.array_equal(a[k], b[k]), (f.name, k)
+                    assert np.array_equal(x[k], y[k]), (f.name, k)
+
+
+@pytest.mark.parametrize("scenario", ["polygon", "mixed"])
+def test_sumo_steps_in_the_lane_give_the_outputs_of_single_steps(scenario, tmp_path, ends):
+    """SUMO takes one step at a time, so a lane step there is one compiled call between
+    libsumo's calls: open where the learners are alone in SUMO (polygon), closed beside
+    SUMO's own traffic (mixed); trace, FCD, loss and checkpoints as with step() each."""
+    argv = [f"scenarios/{scenario}.sumocfg", "--steps", "60", "--trace-every", "4"]
+    argv += ["--checkpoint-every", "25", "--quiet"]
+    main(["run", *argv, "--out", str(tmp_path / "lane")])
+    opened = ends["steps"] + ends["arrival"] + ends["far"]
+    assert opened > 30 if scenario == "polygon" else opened == 0
+    ends.clear()
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(coupling_module.lane, "run", lambda c, limit: None)
+        main(["run", *argv, "--out", str(tmp_path / "steps")])
+    same_outputs(tmp_path / "steps", tmp_path / "lane")
+    summaries = []
+    for d in ("steps", "lane"):
+        s = json.loads((tmp_path / d / "summary.json").read_text())
+        del s["wall_time_s"], s["steps_per_s"], s["config"]["output"]["out"]
+        summaries.append(s)
+    assert summaries[0] == summaries[1]
+    assert summaries[0]["learner_speed_mps"]["mean"] > 0  # (the speeds the lane wrote)
+
+
+def test_a_host_s_learner_loss_in_a_lane_step_gets_its_step(ends):
+    """What the host's step did to a learner (SUMO: bridge.sumo.losses) is tagged with
+    the step, as after Coupling.step."""
+    sim = world(20, 2000.0)
+    sim.run(5)
+    event, events = {"id": "3"}, []
+    sim._new_losses = lambda: [events.pop()] if events else []
+    events.append(event)
+    ends.clear()
+    assert sim.advance(1) == 1 and ends["steps"] == 1
+    assert event["step"] == 5 and sim.step_index == 6
+
+
+def test_the_jit_burst_makes_the_dispatchers_once(monkeypatch):
+    """Without the install's build the burst runs JIT-compiled; making numba's dispatchers
+    (jit.load, a walk over every bridge module) is the first call's, not every call's."""
+    monkeypatch.setattr(kernels, "has_built_step", lambda cfg: False)
+    sim = world(20, 2000.0)
+    sim.run(10)
+    calls = []
+    monkeypatch.setattr(burst.aot, "load", lambda *a: calls.append(a))
+    sim.run(10)
+    assert sim.step_index == 20 and calls == []

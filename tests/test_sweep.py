@@ -287,12 +287,15 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
             "processes_s",
             "sweep_s",
             "ratio_issue",
+            "ratio_less_startup",
             "ratio_startup_scaled",
             "ratio_processes",
         ):
             assert np.isfinite(r[k]) and r[k] > 0, k
-        # the target: sweep <= 1.3 x (back to back / 2) + Ray's start-up, as a ratio to 1.3
-        assert r["ratio_issue"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
+        # the target: (sweep of 2 - sweep of 1) <= 1.3 x (back to back / 2), as a ratio
+        assert 0 < r["one_total_s"] < r["total_s"]
+        assert r["ratio_issue"] == (r["total_s"] - r["one_total_s"]) / (r["serial_s"] / 2)
+        assert r["ratio_less_startup"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
     for k, r in enumerate(b["rounds"], 1):  # 2 CPUs' time outside the 2 trials, per trial
         inside = pd.read_parquet(tmp_path / f"round-{k}" / "sweep" / W.RESULTS)["trial_time_s"]
         assert 0 < r["idle_s"] == pytest.approx((2 * r["sweep_s"] - inside.sum()) / 2)
@@ -308,6 +311,12 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
     assert max(written(1, "processes")) < min(written(1, "sweep"))
     assert max(written(2, "sweep")) < min(written(2, "processes"))
     assert max(written(2, "processes")) < min(written(2, "serial"))
+    one = {}  # the sweep of one: the first trial alone, last in round 1, first in round 2
+    for k in (1, 2):
+        files = glob.glob(str(tmp_path / f"round-{k}" / "one" / "sweep" / "*" / "summary.json"))
+        assert [Path(f).parent.name for f in files] == [SB.bench_trials(2, 5)[0].name]
+        one[k] = os.stat(files[0]).st_mtime_ns
+    assert max(written(1, "sweep")) < one[1] and one[2] < min(written(2, "sweep"))
     text = SB.bench_report(b)
     assert text.count("(sweep - start-up) / (back to back / 2) = ") == 3  # rounds, median
     assert "median over the rounds (" in text

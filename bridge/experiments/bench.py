@@ -200,7 +200,12 @@ def sumo_cases(n: int, stack: contextlib.ExitStack) -> list[Case]:
     stack.callback(backend.close)
     coupling = Coupling(backend, run.config)
     return [
-        Case("SUMO-coupled step (bridge run, no outputs)", coupling.step),
+        Case("SUMO-coupled step (bridge run, no outputs; a record a step)", coupling.step),
+        Case(
+            f"{SUMO_LOOP} (bridge run, no outputs; {RUN_STEPS} steps a call, per step)",
+            lambda: coupling.run(RUN_STEPS),
+            per=RUN_STEPS,
+        ),
         Case("bare libsumo move-and-step loop", backend.bare_step),
     ]
 
@@ -228,6 +233,7 @@ def policy_cases(n: int) -> list[Case | tuple[str, str]]:
 KIND_CASE = "fast exact, a person kind given"
 #: the whole loop as a run takes it (Coupling.run: the fast lane where it is open)
 LOOP = "full loop, Coupling.run"
+SUMO_LOOP = "SUMO-coupled, Coupling.run"
 RUN_STEPS = 20
 WALL_CASE = "fast exact, 40 wall segments"
 
@@ -362,7 +368,8 @@ SECOND_RUN = "main job, second run (fresh process, numba cache from the first)"
 def first_run_rows(steps: int | None = None) -> list[dict]:
     """`bridge run scenarios/polygon.sumocfg` twice in fresh processes, the first with an
     empty numba cache: a user's first run after the install (which built bridge._aot,
-    if it could) and their second. One sample each, in seconds of wall time.
+    if it could) and their second. One sample each: the process's seconds of wall time
+    and the run's own steps/s (its ``summary.json``: the loop with its trace and FCD).
 
     Args:
         steps: ``--steps`` for both (default: the scenario's 3000).
@@ -386,7 +393,10 @@ def first_run_rows(steps: int | None = None) -> list[dict]:
             t = time.perf_counter()
             subprocess.run(argv, env=env, check=True, capture_output=True, timeout=600)
             wall = time.perf_counter() - t
-            rows.append({"case": name, "n": 50, "wall_s": wall})
+            summary = json.loads((Path(tmp) / f"run{k}" / "summary.json").read_text())
+            rows.append(
+                {"case": name, "n": 50, "wall_s": wall, "steps_per_s": summary["steps_per_s"]}
+            )
     return rows
 
 
@@ -434,19 +444,27 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
         for name, a, b in pairs:
             if a and b:
                 out.append((name, a[0] / b[0], a[1] / b[1]))
-        if sumo and bare and fast:
-            target = " (target <= 60)" if n == 50 else ""
-            out.append(
-                (
-                    f"N={n}: SUMO-coupled - (bare libsumo + fast exact), us{target}",
-                    (sumo[0] - bare[0] - fast[0]) * 1e6,
-                    (sumo[1] - bare[1] - fast[1]) * 1e6,
+        for name, a, target in (
+            ("SUMO-coupled step", sumo, ""),
+            (SUMO_LOOP, get(SUMO_LOOP), " (target <= 60)" if n == 50 else ""),
+        ):
+            if a and bare and fast:
+                out.append(
+                    (
+                        f"N={n}: {name} - (bare libsumo + fast exact), us{target}",
+                        (a[0] - bare[0] - fast[0]) * 1e6,
+                        (a[1] - bare[1] - fast[1]) * 1e6,
+                    )
                 )
-            )
     wall = {r["case"]: r["wall_s"] for r in rows if "wall_s" in r}
     if FIRST_RUN in wall and SECOND_RUN in wall:  # one sample each: both columns alike
         d = wall[FIRST_RUN] - wall[SECOND_RUN]
         out.append(("main job: first run - second run, seconds (target <= 4)", d, d))
+    rate = {r["case"]: r["steps_per_s"] for r in rows if "steps_per_s" in r}
+    if SECOND_RUN in rate:  # (its summary.json's rate: a ratio table's row, not a ratio)
+        sps = rate[SECOND_RUN]
+        name = "main job, second run: steps/s, trace and FCD included (target >= 2500)"
+        out.append((name, sps, sps))
     return out
 
 
@@ -464,7 +482,8 @@ def table(rows: list[dict], rat: list[tuple[str, float]]) -> str:
         elif "peak_mb" in r:
             lines.append(f"| {r['case']} | {r['n']} | {r['peak_mb']:.0f} MB | | | |")
         elif "wall_s" in r:
-            lines.append(f"| {r['case']} | {r['n']} | {r['wall_s']:.2f} s wall | | | |")
+            sps = f"{r['steps_per_s']:.0f}" if "steps_per_s" in r else ""
+            lines.append(f"| {r['case']} | {r['n']} | {r['wall_s']:.2f} s wall | | | {sps} |")
         elif "t" in r:
             t = r["t"]
             lines.append(

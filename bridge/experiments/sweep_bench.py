@@ -1,8 +1,9 @@
 """``bridge sweep --bench``: the speed case of the sweep engine.
 
 The same paper-world trials back to back in one process, split over plain processes, and
-through the engine on a fresh local Ray, in alternating order over rounds; the ratios say
-what Ray adds (:func:`sweep_bench`, :func:`bench_report`).
+through the engine on a fresh local Ray (and the first of them alone, through the engine
+on its own fresh Ray), in alternating order over rounds; the ratios say what Ray adds
+(:func:`sweep_bench`, :func:`bench_report`).
 """
 
 from __future__ import annotations
@@ -103,7 +104,14 @@ def _bench_sweep(trials: Sequence[Trial], out: Path, cpus: int) -> dict:
     }
 
 
-RATIOS = ("ratio_issue", "ratio_startup_scaled", "ratio_processes")
+RATIOS = ("ratio_issue", "ratio_less_startup", "ratio_startup_scaled", "ratio_processes")
+
+
+def _bench_sweep_of_one(trials: Sequence[Trial], out: Path, cpus: int) -> dict:
+    """A sweep of the first trial alone on a fresh Ray: what a sweep costs beyond its
+    trials' work (Ray's start-up and shut-down, the first worker's start)."""
+    r = _bench_sweep(trials[:1], out / "one", cpus)
+    return {f"one_{k}": r[k] for k in ("total_s", "ray_start_s", "sweep_s", "ray_stop_s")}
 
 
 def sweep_bench(
@@ -111,12 +119,14 @@ def sweep_bench(
 ) -> dict:
     """The speed case: ``count`` trials (a) back to back in this process, (b) split over
     ``cpus`` plain Python processes started at once (same work, same load, no Ray), (c)
-    through :func:`run_trials` on a fresh local Ray; ``rounds`` times, in the order a, b, c
-    and then c, b, a and so on, so that a slow phase of the machine does not fall on one
+    through :func:`run_trials` on a fresh local Ray, (d) the first trial alone through
+    :func:`run_trials` on its own fresh Ray; ``rounds`` times, in the order a, b, c, d and
+    then d, c, b, a and so on, so that a slow phase of the machine does not fall on one
     variant only.
 
-    Ratios, per round: ``issue`` = (c without Ray's start-up, with its shut-down) / (a /
-    cpus), the target "at most 1.3 × (back to back / 2) + Ray's start-up" as a ratio;
+    Ratios, per round: ``issue`` = (c - d) / (a / cpus), the target "(sweep of 40 - sweep
+    of 1) <= 1.3 x (back to back / 2)" as a ratio; ``less_startup`` = (c without Ray's
+    start-up, with its shut-down) / (a / cpus), the earlier form of the target;
     ``startup_scaled`` = (c, start-up included) / (a / cpus + start-up), which scales the
     start-up too (laxer by 0.3 × start-up against 1.3);
     ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
@@ -138,6 +148,7 @@ def sweep_bench(
         "serial": lambda d: _bench_serial(trials, d),
         "processes": lambda d: _bench_processes(d, cpus, count, steps),
         "sweep": lambda d: _bench_sweep(trials, d, cpus),
+        "sweep of one": lambda d: _bench_sweep_of_one(trials, d, cpus),
     }
     results = []
     for k in range(rounds):
@@ -145,7 +156,8 @@ def sweep_bench(
         r: dict = {}
         for name in list(variants)[:: 1 if k % 2 == 0 else -1]:
             r.update(variants[name](d))
-        r["ratio_issue"] = (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / cpus)
+        r["ratio_issue"] = (r["total_s"] - r["one_total_s"]) / (r["serial_s"] / cpus)
+        r["ratio_less_startup"] = (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / cpus)
         r["ratio_startup_scaled"] = r["total_s"] / (r["serial_s"] / cpus + r["ray_start_s"])
         r["ratio_processes"] = r["sweep_s"] / r["processes_s"]
         results.append(r)
@@ -169,7 +181,11 @@ def bench_report(b: dict) -> str:
             f"  bridge sweep on a fresh Ray      {r['total_s']:7.1f} s = start-up "
             f"{r['ray_start_s']:.1f} + trials {r['sweep_s']:.1f} + shut-down "
             f"{r['ray_stop_s']:.1f} (run loops {r['loop_sweep_s']:.1f} s)",
-            f"  (sweep - start-up) / (back to back / {cpus}) = {r['ratio_issue']:.2f}",
+            f"  a sweep of one trial on a fresh Ray {r['one_total_s']:5.1f} s = start-up "
+            f"{r['one_ray_start_s']:.1f} + trial {r['one_sweep_s']:.1f} + shut-down "
+            f"{r['one_ray_stop_s']:.1f}",
+            f"  (sweep - sweep of one) / (back to back / {cpus}) = {r['ratio_issue']:.2f}",
+            f"  (sweep - start-up) / (back to back / {cpus}) = {r['ratio_less_startup']:.2f}",
             f"  sweep / (back to back / {cpus} + start-up) = {r['ratio_startup_scaled']:.2f}",
             f"  sweep trials / plain processes    = {r['ratio_processes']:.2f}",
             f"  per trial outside the run loop: {r['engine_s']:.3f} s in the sweep, "
@@ -178,8 +194,9 @@ def bench_report(b: dict) -> str:
         ]
     each = ", ".join(f"{r['ratio_issue']:.2f}" for r in b["rounds"])
     lines += [
-        f"median over the rounds ({each}): (sweep - start-up) / (back to back / {cpus}) "
-        f"= {b['ratio_issue']:.2f} (target: <= 1.3); trials / plain "
+        f"median over the rounds ({each}): (sweep - sweep of one) / (back to back / {cpus}) "
+        f"= {b['ratio_issue']:.2f} (target: <= 1.3); (sweep - start-up) / (back to back / "
+        f"{cpus}) = {b['ratio_less_startup']:.2f}; trials / plain "
         f"processes = {b['ratio_processes']:.2f}"
     ]
     return "\n".join(lines)

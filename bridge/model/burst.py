@@ -143,7 +143,14 @@ def run(net, spare, lrn, model, out, books, carry, steps, kernel):
     return done, why, carry.pairs, carry.live, carry.min_distance
 
 
-def advance(net, spare, lrn, cfg, books: Books, carry: Carry, steps: int):
+def outputs(n: int) -> tuple:
+    """The kernel's output arrays of ``n`` learners that a burst writes (its v_next,
+    r_next, heading_next ``[n, 2]``, inputs, loss ``[n, 4]``, grad_norm ``[n]``;
+    float64), for :func:`advance` to reuse."""
+    return tuple(np.empty((n, k)) for k in (2, 2, 2, 4, 4)) + (np.empty(n),)
+
+
+def advance(net, spare, lrn, cfg, books: Books, carry: Carry, steps: int, outs=None):
     """:func:`run` through the install's build where it has the step (the serial step of a
     float64 run, :func:`~bridge.model.kernels.has_built_step`), else JIT-compiled with the
     kernel :func:`~bridge.model.kernels.step_outputs` would pick for these bodies.
@@ -153,18 +160,20 @@ def advance(net, spare, lrn, cfg, books: Books, carry: Carry, steps: int):
             dest)`` float64 C-contiguous ``[n, 2]`` (n >= 2); cfg: the
             :class:`~bridge.core.config.ModelConfig` (no cut-off, one kind).
         books, carry, steps: as :func:`run`.
+        outs: :func:`outputs` of these learners to write into (None: fresh ones).
 
     Returns:
         :func:`run`'s result.
     """
     n = lrn[0].shape[0]
-    dt = net[0].dtype
-    outs = tuple(np.empty((n, k), dt) for k in (2, 2, 2, 4, 4)) + (np.empty(n, dt),)
+    outs = outputs(n) if outs is None else outs
     model = kernels.model_of(cfg, False, math.inf)
     serial = n * n < kernels.PARALLEL_PAIRS
     if serial and kernels.has_built_step(cfg):
         return aot.compiled().burst(*net, *spare, *lrn, *model, *outs, *books, *carry, steps)
-    aot.load()  # (the kernels below as numba's dispatchers, to be handed in)
     kernel = kernels.step_serial if serial else kernels.step_parallel
+    if isinstance(kernel, aot.Jit):  # (numba types a dispatcher handed in, not its Jit)
+        aot.load()
+        kernel = kernels.step_serial if serial else kernels.step_parallel
     aot.announce([run, kernel])
     return run(net, spare, lrn, tuple(model), (*spare, *outs), books, carry, steps, kernel)

@@ -335,7 +335,7 @@ class CollisionCounter:
         alone: ``tallies`` (events, pair-steps, spawn pair-steps) added, then the last
         step's overlapping pairs, the live spawn pairs (index pairs into :attr:`last_ids`)
         and the closest approach."""
-        events, pair_steps, spawn_pair_steps = (int(x) for x in tallies)
+        events, pair_steps, spawn_pair_steps = tallies.tolist()
         self.events += events
         self.pair_steps += pair_steps
         self.spawn_pair_steps += spawn_pair_steps

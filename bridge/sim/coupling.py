@@ -166,7 +166,7 @@ class Coupling:
                         "is not saved in a checkpoint (rerun from the start)"
                     )
         self._closed = False
-        self._slot_cache = None
+        self._slot_cache = self._lane_kept = None  # (the lane's buffers: bridge.sim.lane)
         # the caller built the population of a resume (it may hold it): not ours to reuse
         self._owned = state is None
         self._spare: tuple | None = None
@@ -287,7 +287,7 @@ class Coupling:
         """Up to ``limit`` steps; how many were taken. Where the fast lane is open
         (:mod:`bridge.sim.lane`) as many as one compiled call takes, and the step that
         ended it; else one :meth:`step`. The same bits as :meth:`step` one by one."""
-        burst = lane.run(self, limit) if limit > 1 else None
+        burst = lane.run(self, limit)
         self.burst_rows = _NO_ROWS if burst is None else burst[2]
         if burst is not None and burst[1] == STEPS:
             return burst[0]

@@ -9,6 +9,12 @@ collision tally's carry) and takes as many steps as it can in one call: the same
 :meth:`Coupling.step` one by one (tested), without its per-step objects. A step that
 needs Python (an arrival, a step not proven finite, a closest approach to look for
 further) ends the burst; ``Coupling.step`` takes it.
+
+A backend says how many steps ahead are quiet (``quiet_steps``) and takes them
+(``skip``): the standalone world as many as the lane asks for, SUMO one (a SUMO step
+between model steps: the lane's step is one compiled call between libsumo's calls). The
+burst's fixed buffers are kept on the coupling while its learners stay the same, so a
+one-step burst costs little more than its compiled call.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ def _open(c, limit: int):
     steps = quiet(min(limit, MOST))
     if c.trace is not None:  # up to the next step it keeps a row of
         steps = min(steps, -c.step_index % c.trace.every)
-    if steps < 2:
+    if steps < 1:
         return None
     snap = c.backend.read()
     lr, collisions = snap.learners, c.metrics.collisions
@@ -57,12 +63,42 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     if opened is None:
         return None
     pol, snap, steps = opened
-    lr, pop, w = snap.learners, c._pop, c.config.world
+    lr, pop = snap.learners, c._pop
     collisions = c.metrics.collisions
     spare = c._buffers()
     net = (pop.W, pop.b, pop.h)
     if not c._owned:  # the population's set was handed out: the burst writes into copies
         net = tuple(a.copy() for a in net)
+    n = len(lr)
+    books, outs = _kept(c, lr)
+    carry = burst.Carry(collisions.last_pairs, collisions.live_pairs(), collisions.min_distance)
+    lrn = (lr.r, lr.v, lr.heading, np.ascontiguousarray(pop.dest))
+    done, why, pairs, live, closest = pol.burst(net, spare, lrn, books, carry, steps, outs)
+    if not done:
+        c._spare = spare
+        return 0, why, books.rows[:0]
+    # the other set is the coupling's alone: its own population's, copies, or the spare
+    final, c._spare = (spare, net) if done % 2 else (net, spare)
+    c._set_population(type(pop)(pop.ids, pop.alive, *final, pop.dest, pop.dest_step), owned=True)
+    rows = books.rows[:done].copy()  # (the buffer is the next burst's)
+    c.metrics.record_rows(rows, n)
+    collisions.absorb(books.tallies, pairs, live, closest)
+    c.backend.write(lr.ids, lr.r, lr.v, lr.heading)
+    c.backend.skip(done)
+    c.step_index += done - 1
+    c._tag_losses()  # at the last step's index: the host's step (SUMO) may take learners
+    c.step_index += 1
+    return done, why, rows
+
+
+def _kept(c, lr) -> tuple:
+    """``(books, outs)``: a burst's fixed :data:`~bridge.model.burst.Books` (tallies
+    zeroed) and the kernel's output arrays for the learners ``lr``, kept on the coupling
+    while their ids are the same array (a backend keeps their sizes with it)."""
+    kept = c._lane_kept
+    if kept is not None and kept[0] is lr.ids:
+        kept[1].tallies[:] = 0
+        return kept[1], kept[2]
     n = len(lr)
     # (writable copies: the build's one array type)
     lengths, widths = (np.array(a, np.float64) for a in (lr.length, lr.width))
@@ -71,24 +107,11 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
         widths,
         np.ones(n, bool),
         np.empty(n, bool),
-        np.empty((steps, 4)),
+        np.empty((MOST, 4)),
         np.zeros(3, np.int64),
-        float(w.arrival_radius),
+        float(c.config.world.arrival_radius),
         contacts.reach_of(lengths, widths),
         n <= contacts.SMALL,  # (as contacts(): every pair a candidate)
     )
-    carry = burst.Carry(collisions.last_pairs, collisions.live_pairs(), collisions.min_distance)
-    lrn = (lr.r, lr.v, lr.heading, np.ascontiguousarray(pop.dest))
-    done, why, pairs, live, closest = pol.burst(net, spare, lrn, books, carry, steps)
-    if not done:
-        c._spare = spare
-        return 0, why, books.rows[:0]
-    # the other set is the coupling's alone: its own population's, copies, or the spare
-    final, c._spare = (spare, net) if done % 2 else (net, spare)
-    c._set_population(type(pop)(pop.ids, pop.alive, *final, pop.dest, pop.dest_step), owned=True)
-    c.metrics.record_rows(books.rows[:done], n)
-    collisions.absorb(books.tallies, pairs, live, closest)
-    c.backend.write(lr.ids, lr.r, lr.v, lr.heading)
-    c.backend.skip(done)
-    c.step_index += done
-    return done, why, books.rows[:done]
+    c._lane_kept = (lr.ids, books, burst.outputs(n))
+    return books, c._lane_kept[2]

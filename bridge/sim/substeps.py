@@ -294,6 +294,17 @@ class SubstepBackend:
     def close(self) -> None:
         self.inner.close()
 
+    def quiet_steps(self, limit: int) -> int:
+        """With one model step per host step, the host's quiet steps (the fast lane,
+        :mod:`bridge.sim.lane`); with sub-steps 0 (the lane would take host steps)."""
+        quiet = getattr(self.inner, "quiet_steps", None)
+        return quiet(limit) if quiet is not None and self.substeps == 1 else 0
+
+    def skip(self, steps: int) -> None:
+        """:meth:`advance` over the steps :meth:`quiet_steps` allowed."""
+        for _ in range(steps):
+            self.advance()
+
     # -- pieces ---------------------------------------------------------------------
 
     def _between(self, learners: Bodies) -> Snapshot:

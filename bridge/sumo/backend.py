@@ -26,10 +26,8 @@ each learner gets its own colour and its destination is drawn as a disk of the a
 radius in that colour (:mod:`bridge.sumo.view`; :meth:`SumoBackend.show_destinations`,
 called by the coupling). Every command line SUMO starts with: :mod:`bridge.sumo.launch`.
 
-libsumo keeps process-wide state across ``close()``: the vehicles moved since the last
-``simulationStep`` (see :class:`_RemoteControl`). A run that ends between its moves and the
-next step (a SUMO error, an exception, Ctrl-C in a notebook) would leave dangling pointers
-that crash the next simulation in the same process; ``close()`` clears them.
+``close()`` also clears libsumo's process-wide state that would crash the next simulation
+in the same process (:class:`_RemoteControl`).
 """
 
 from __future__ import annotations
@@ -306,11 +304,10 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
 
     def write(self, ids, r, v, heading) -> None:
         """The model's motion of this step; learners whose stay is over leave instead."""
-        if ids is self._ids:  # the array read() gave: its sizes are at hand
-            length = self._ids_size[0]
+        if ids is self._ids:  # the array read() gave: its sizes and list are at hand
+            length, ids = self._ids_size[0], self._placed
         else:
-            length = np.array([self._size[i][0] for i in ids])
-        ids = list(ids)
+            length, ids = np.array([self._size[i][0] for i in ids]), list(ids)
         if self._parked:
             with _guard("holding parked learners"):
                 self._hold()
@@ -382,6 +379,16 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
                 continue  # not yet back in SUMO (bridge.sumo.losses)
             move(vid, "", -1, x, y, a, FREE_PLACEMENT)
             set_speed(vid, 0.0)
+
+    def quiet_steps(self, limit: int) -> int:
+        """1 (of ``limit`` >= 1) where SUMO holds the placed learners alone (nobody pending,
+        parked, leaving or held, no body of SUMO's, no GUI): a fast lane step; else 0."""
+        busy = self._pending or self._parked or self._leave_at or self._losses.held
+        return 0 if busy or self._sensed or self._persons or self.gui else min(limit, 1)
+
+    def skip(self, steps: int) -> None:
+        """:meth:`advance` over the step :meth:`quiet_steps` allowed."""
+        self.advance()
 
     def type_of(self, ids) -> list[str]:
         """The vType id of each learner (pending or placed)."""
@@ -497,9 +504,8 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
 
         Reads every placed learner (the three getters of :meth:`_vehicle_columns`, as
         plain floats, with no conversion at all), moves it to where SUMO has it
-        (moveToXY + setSpeed), steps and reads the subscriptions. The calls are the
-        adapter's own (:meth:`_bind_calls`), sent by :meth:`_send` as :meth:`_move` sends
-        them, so the baseline is as cheap as the same calls get.
+        (moveToXY + setSpeed), steps and reads the subscriptions: the adapter's own calls
+        (:meth:`_bind_calls`, :meth:`_send`), so the baseline is as cheap as they get.
         """
         ids = self._placed
         if self.api is libsumo:

@@ -185,7 +185,10 @@ class Sensing:
         None: none), read once per step: within the reach (:meth:`_near_rows`), or with
         ``sense=all`` every body SUMO shows (:meth:`_all_rows`)."""
         if self._rows is None:
-            rows = self._all_rows() if self.sense_m is None else self._near_rows()
+            if not (self._sensed or self._persons or self._parked):
+                rows = None  # nobody SUMO could show (the learners are alone)
+            else:
+                rows = self._all_rows() if self.sense_m is None else self._near_rows()
             self._rows = EMPTY_ROWS if rows is None else rows
         return None if self._rows is EMPTY_ROWS else self._rows
 
