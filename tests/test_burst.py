@@ -152,13 +152,18 @@ def test_the_finiteness_proof_is_the_loop_s_two_passes():
     assert not proven()
 
 
-def test_the_command_line_run_writes_the_same_outputs_as_single_steps(tmp_path, monkeypatch):
-    """trace and FCD every 7th step, checkpoints every 40: bursts in between, and every
-    file of the run as without them."""
-    argv = "kinematic --n 30 --size 3000 --steps 150 --trace-every 7 --checkpoint-every 40"
-    main([*argv.split(), "--quiet", "--out", str(tmp_path / "bursts")])
-    monkeypatch.setattr(coupling_module.lane, "run", lambda c, limit: None)
-    main([*argv.split(), "--quiet", "--out", str(tmp_path / "steps")])
+@pytest.mark.parametrize("every", [7, 1])
+def test_the_command_line_run_writes_the_same_outputs_as_single_steps(every, tmp_path, ends):
+    """trace and FCD every 7th step (bursts up to each row, the row's step a burst of its
+    own) and every step (a burst a step, each with its row), checkpoints every 40: every
+    file of the run as without the lane."""
+    argv = f"kinematic --n 30 --size 3000 --steps 150 --trace-every {every}"
+    argv += " --checkpoint-every 40 --quiet"
+    main([*argv.split(), "--out", str(tmp_path / "bursts")])
+    assert ends["steps"] > (100 if every == 1 else 20)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(coupling_module.lane, "run", lambda c, limit: None)
+        main([*argv.split(), "--out", str(tmp_path / "steps")])
     same_outputs(tmp_path / "steps", tmp_path / "bursts")
 
 

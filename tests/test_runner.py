@@ -192,12 +192,13 @@ def test_after_a_crash_the_resumed_loss_table_is_the_unbroken_run_s(tmp_path):
         "import os, sys\n"
         "from bridge.sim import coupling\n"
         "from bridge.cli import main\n"
-        "step = coupling.Coupling.step\n"
-        "def dying(self):\n"
+        "advance = coupling.Coupling.advance\n"
+        "def dying(self, limit):\n"  # (steps 20-24 taken, by step() or the lane, then gone)
+        "    taken = advance(self, min(limit, 25 - self.step_index))\n"
         "    if self.step_index == 25:\n"
         "        os._exit(9)\n"
-        "    return step(self)\n"
-        "coupling.Coupling.step = dying\n"
+        "    return taken\n"
+        "coupling.Coupling.advance = dying\n"
         "main(sys.argv[1:])\n"
     )
     p = subprocess.run(

@@ -1,7 +1,7 @@
 """The loop's fast lane: several steps in one compiled call where nothing needs Python.
 
 Where the learners are alone in the world (no sensed body, nobody pending or leaving, no
-FCD frame, trace row, evaluation, wall or route in the steps ahead) and one policy that
+FCD frame, evaluation, wall or route in the steps ahead) and one policy that
 offers an array entry point (``burst``: the learned model's
 :func:`bridge.model.burst.advance`) drives them all, :meth:`Coupling.advance` hands that
 entry point the loop's own buffers (the state's arrays, the spare network set, the
@@ -14,7 +14,9 @@ A backend says how many steps ahead are quiet (``quiet_steps``) and takes them
 (``skip``): the standalone world as many as the lane asks for, SUMO one (a SUMO step
 between model steps: the lane's step is one compiled call between libsumo's calls). The
 burst's fixed buffers are kept on the coupling while its learners stay the same, so a
-one-step burst costs little more than its compiled call.
+one-step burst costs little more than its compiled call. A burst ends before the next
+step the trace keeps a row of; that step is a burst of its own, whose row the lane
+writes.
 """
 
 from __future__ import annotations
@@ -37,8 +39,8 @@ def _open(c, limit: int):
     if c.goals.router is not None or c._restored is not None:
         return None
     steps = quiet(min(limit, MOST))
-    if c.trace is not None:  # up to the next step it keeps a row of
-        steps = min(steps, -c.step_index % c.trace.every)
+    if c.trace is not None:  # up to the next step it keeps a row of; that one alone
+        steps = min(steps, -c.step_index % c.trace.every or 1)
     if steps < 1:
         return None
     snap = c.backend.read()
@@ -73,6 +75,9 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     books, outs = _kept(c, lr)
     carry = burst.Carry(collisions.last_pairs, collisions.live_pairs(), collisions.min_distance)
     lrn = (lr.r, lr.v, lr.heading, np.ascontiguousarray(pop.dest))
+    row = c.trace is not None and c.step_index % c.trace.every == 0
+    if row:  # the trace row's state at t: the burst advances lrn in place
+        at_t = lr.r.copy(), lr.v.copy(), lr.heading.copy()
     done, why, pairs, live, closest = pol.burst(net, spare, lrn, books, carry, steps, outs)
     if not done:
         c._spare = spare
@@ -83,6 +88,8 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     rows = books.rows[:done].copy()  # (the buffer is the next burst's)
     c.metrics.record_rows(rows, n)
     collisions.absorb(books.tallies, pairs, live, closest)
+    if row:  # (a burst ends short of an arrival: nobody arrived in its one step)
+        c.trace.write(c.step_index, lr.ids, *at_t, pop.dest, outs[3], outs[4], np.zeros(n, bool))
     c.backend.write(lr.ids, lr.r, lr.v, lr.heading)
     c.backend.skip(done)
     c.step_index += done - 1
