@@ -11,7 +11,7 @@ import pytest
 from bridge.cli import main
 from bridge.core.config import ModelConfig, OutputConfig, RunConfig, WorldConfig
 from bridge.core.errors import ModelDiverged
-from bridge.model import burst, kernels
+from bridge.model import burst, contacts, kernels
 from bridge.sim import coupling as coupling_module
 from bridge.sim import lane
 from bridge.sim.standalone import kinematic_world
@@ -57,23 +57,32 @@ def ends(monkeypatch):
     return seen
 
 
-# (n, side, steps): the paper's density (arrivals end bursts); a crowded square whose
-# spawn overlaps outlast the first step (the tally carries them); four cars far apart
-# (nobody within the contacts' reach: every step looks further, in Python)
-WORLDS = {"paper": (50, 5000.0, 700), "crowded": (25, 1500.0, 300), "far": (4, 5000.0, 200)}
+# (n, side, steps, seed): the paper's density (arrivals end bursts); a crowded square
+# whose spawn overlaps outlast the first step (the tally carries them); four cars far
+# apart, coming closer (527 -> 468, never within the contacts' reach of 295: the burst
+# looks further, by all pairs); more cars than that, far apart (every step looks
+# further with a k-d tree, in Python)
+WORLDS = {
+    "paper": (50, 5000.0, 700, 0),
+    "crowded": (25, 1500.0, 300, 0),
+    "far": (4, 3000.0, 200, 2),
+    "far, many": (contacts.BRUTE + 1, 90000.0, 3, 0),
+}
 
 
 @pytest.mark.parametrize("name", WORLDS)
 def test_bursts_give_the_bits_of_single_steps(name, ends):
-    n, size, steps = WORLDS[name]
-    one, bursts = world(n, size), world(n, size)
+    n, size, steps, seed = WORLDS[name]
+    one, bursts = world(n, size, seed), world(n, size, seed)
     for _ in range(steps):
         one.step()
     ends.clear()
     bursts.run(steps)
     assert state(bursts) == state(one)
-    expected = {"paper": "arrival", "crowded": "arrival", "far": "far"}[name]
+    expected = {"paper": "arrival", "crowded": "arrival", "far": "steps"}.get(name, "far")
     assert ends[expected] > 0
+    assert (ends["far"] > 0) == (name == "far, many")
+    assert one.metrics.collisions.min_distance < math.inf
     if name == "crowded":  # the spawn pairs were carried through a burst
         c = bursts.metrics.collisions
         assert c.spawn_pair_steps > c.spawn_events > 0

@@ -20,7 +20,6 @@ CHILD = textwrap.dedent(
     """
     import signal, sys
     import numpy as np
-    import bridge.model.kernels as kernels_module
     import bridge.sumo.backend as sumo_module
     from bridge.cli import main
     from bridge.sim.coupling import Coupling
@@ -88,13 +87,12 @@ CHILD = textwrap.dedent(
             c.close()
 
     def diverged():
-        def nan(real, *args, **kwargs):
-            out = real(*args, **kwargs)
-            v = np.array(out.v_next, dtype=np.float64)
-            v[0] = np.nan
-            return out._replace(v_next=v)
-        # (what the learned policy calls: a NaN in the kernel's output)
-        undo = patched(kernels_module, "step_outputs", on_call(4, nan))
+        def nan(real, self, *args, **kwargs):
+            self.population.W[0, 3, 7] = np.nan
+            return real(self, *args, **kwargs)
+        # (a NaN in a learner's network: the step's outputs are not finite, whether the
+        # fast lane or step() takes it)
+        undo = patched(Coupling, "advance", on_call(4, nan))
         try:
             assert run("--steps", "20") == 1
         finally:

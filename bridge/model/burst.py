@@ -14,8 +14,10 @@ call, not once per step.
 A burst stops short of the first step that needs Python, leaving the state as it was at
 that step's start, so that the caller runs it the ordinary way: an arrival (the world
 stream draws a destination), a step not proven finite (the run's ``on_diverge`` decides),
-or nobody within the closest-approach reach while the run's closest approach is farther
-(:func:`~bridge.model.contacts.min_centre_distance` looks further).
+or, beyond :data:`~bridge.model.contacts.BRUTE` learners, nobody within the contacts'
+reach while the run's closest approach is farther
+(:func:`~bridge.model.contacts.min_centre_distance` looks further with a k-d tree; up to
+that many the burst looks itself, by all pairs, as it does).
 """
 
 from __future__ import annotations
@@ -119,9 +121,11 @@ def run(net, spare, lrn, model, out, books, carry, steps, kernel):
         pairs, dmin, new, both, live = _tally_step(r, hd, books, carry)
         if not dmin < books.reach:  # (as contacts(): none within reach is no distance)
             dmin = np.inf
-            if carry.min_distance > books.reach:
-                why = FAR
-                break
+            if carry.min_distance > books.reach:  # look further, as min_centre_distance
+                if r.shape[0] > contacts.BRUTE:
+                    why = FAR  # (a k-d tree, in Python)
+                    break
+                dmin = contacts._min_distance_brute(r)
         after = (spare[0], spare[1], spare[2], vn, rn, hn, inp, loss, gn)
         kernel(net, lrn, r, v, no_list, model, after)
         if not _proven(after):

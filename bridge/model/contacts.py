@@ -18,6 +18,7 @@ from bridge.core.jit import njit
 from bridge.model.neighbours import cell_lists
 
 SMALL = 64  # up to this many cars, contacts test every pair directly
+BRUTE = 256  # up to this many centres, the closest pair by all pairs (beyond: a k-d tree)
 _NO_LIST = np.zeros(1, np.int64)
 
 
@@ -228,7 +229,7 @@ def min_centre_distance(centres: np.ndarray) -> float:
     """Smallest distance between any two centres ``[p, 2]`` (inf for p < 2)."""
     if len(centres) < 2:
         return math.inf
-    if len(centres) <= 256:  # a k-d tree costs more than all pairs below this
+    if len(centres) <= BRUTE:  # a k-d tree costs more than all pairs below this
         return float(_min_distance_brute(np.ascontiguousarray(centres, dtype=np.float64)))
     from scipy.spatial import cKDTree  # (0.3 s to import: only when used)
 
