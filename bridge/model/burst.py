@@ -17,7 +17,7 @@ stream draws a destination), a step not proven finite (the run's ``on_diverge`` 
 or, beyond :data:`~bridge.model.contacts.BRUTE` learners, nobody within the contacts'
 reach while the run's closest approach is farther
 (:func:`~bridge.model.contacts.min_centre_distance` looks further with a k-d tree; up to
-that many the burst looks itself, by all pairs, as it does).
+that many the burst runs its all-pairs search itself).
 """
 
 from __future__ import annotations

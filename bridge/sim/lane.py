@@ -8,7 +8,7 @@ entry point the loop's own buffers (the state's arrays, the spare network set, t
 collision tally's carry) and takes as many steps as it can in one call: the same bits as
 :meth:`Coupling.step` one by one (tested), without its per-step objects. A step that
 needs Python (an arrival, a step not proven finite, a closest approach to look for
-further) ends the burst; ``Coupling.step`` takes it.
+further among more than 256 learners) ends the burst; ``Coupling.step`` takes it.
 
 A backend says how many steps ahead are quiet (``quiet_steps``) and takes them
 (``skip``): the standalone world as many as the lane asks for, SUMO one (a SUMO step
