@@ -175,9 +175,8 @@ def advance(net, spare, lrn, cfg, books: Books, carry: Carry, steps: int, outs=N
     serial = n * n < kernels.PARALLEL_PAIRS
     if serial and kernels.has_built_step(cfg):
         return aot.compiled().burst(*net, *spare, *lrn, *model, *outs, *books, *carry, steps)
+    if isinstance(kernels.step_serial, aot.Jit):  # (numba types a dispatcher, not a Jit)
+        aot.load()  # (every Jit of bridge's modules, both kernels among them)
     kernel = kernels.step_serial if serial else kernels.step_parallel
-    if isinstance(kernel, aot.Jit):  # (numba types a dispatcher handed in, not its Jit)
-        aot.load()
-        kernel = kernels.step_serial if serial else kernels.step_parallel
     aot.announce([run, kernel])
     return run(net, spare, lrn, tuple(model), (*spare, *outs), books, carry, steps, kernel)
