@@ -5,6 +5,9 @@ The expectations come from the net file itself (lane shapes parsed here), not fr
 grid arithmetic under test.
 """
 
+import json
+import re
+import shutil
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -61,3 +64,52 @@ def test_a_tiny_pair_runs_plain_sumo_and_the_bridge_on_the_same_city(tmp_path):
     }
     table = bc.city_table([half, base])
     assert "the bridge's time between steps +100 %" in table
+
+
+# A stand-in for the bench's child: its work grows with the steps it is given, the
+# bridge's is 1.5x plain SUMO's per step and it has a set-up of its own (a run of steps 0
+# is the imports alone), so the counts' arithmetic has a known answer.
+FAKE_CHILD = """
+import json, sys
+kind, steps = sys.argv[1], int(sys.argv[3])
+setup = 400_000 if kind == "bridge" and steps else 0
+s = sum(range(setup + steps * (3000 if kind == "bridge" else 2000)))
+print(json.dumps({"running": steps}))
+"""
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
+def test_the_instruction_counts_give_the_bridge_s_overhead_per_step(monkeypatch):
+    monkeypatch.setattr(bc, "CHILD", FAKE_CHILD)
+    rows = bc.counted_rows(factors=(1.0, 2.0), steps=203)
+    for row in rows:
+        assert row["plain_running"] == 203
+        assert row["plain_per_step"] > 1e4  # sum(range(2000)): thousands of bytecodes
+        # (a step's 1000 more iterations: half of plain's per-step work)
+        assert row["overhead_per_step"] / row["plain_per_step"] == pytest.approx(0.5, rel=0.02)
+        assert row["loop_ratio"] == pytest.approx(1.5, rel=0.02)
+        # set-up included: (400 000 + 203 * 3000) / (203 * 2000) iterations
+        assert row["ratio"] == pytest.approx((4e5 + 203 * 3000) / (203 * 2000), rel=0.02)
+    change = re.search(r"x2: the bridge's overhead per step ([-+][\d.]+) %", bc.counted_table(rows))
+    assert abs(float(change.group(1))) < 1.0  # the same work per step at both factors
+
+
+def test_bench_city_counts_instructions_or_times_cpu_as_asked(monkeypatch, capsys, tmp_path):
+    import bridge.experiments.bench as bench
+    from bridge.cli import main
+
+    asked = []
+    row = {"case": "c", "factor": 1.0, "plain_running": 1, "bridge_imports_instructions": 0}
+    row.update(dict.fromkeys(("plain_instructions", "bridge_instructions"), 1e9))
+    row.update(dict.fromkeys(("plain_setup_instructions", "bridge_setup_instructions"), 1e8))
+    row.update(ratio=1.0, loop_ratio=1.0, plain_per_step=1e6, overhead_per_step=1e5)
+    monkeypatch.setattr(bench, "counted_rows", lambda steps: asked.append(steps) or [row])
+    monkeypatch.setattr(bench, "city_rows", lambda **kw: pytest.fail("timed, not counted"))
+    out = tmp_path / "city.json"
+    assert main(["bench", "--city", "instructions", "--quick", "--json", str(out)]) == 0
+    assert asked == [300] and "| c | 1 | 1.00 (0.10) |" in capsys.readouterr().out
+    assert json.loads(out.read_text()) == {"city": [row]}
+    with pytest.raises(SystemExit) as e:  # one line, no traceback
+        main(["bench", "--city", "watts"])
+    assert e.value.code == 2
+    assert "invalid choice: 'watts'" in capsys.readouterr().err

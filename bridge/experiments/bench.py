@@ -45,7 +45,7 @@ from bridge.core import jit, libm
 from bridge.core.area import edges
 from bridge.core.config import VERSION, ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
-from bridge.experiments.bench_city import city_rows, city_table
+from bridge.experiments.bench_city import city_rows, city_table, counted_rows, counted_table
 from bridge.experiments.options import BenchOptions
 from bridge.experiments.provenance import cpu_name
 from bridge.model.learner import StepInput, step, step_arrays
@@ -613,8 +613,13 @@ def bench_command(o: BenchOptions) -> int:
     if o.ns or o.fcd_rows:
         print(run_bench(list(o.ns), o.quick, o.json if not o.city else None, list(o.fcd_rows)))
     if o.city:
-        rows = city_rows(steps=300 if o.quick else 600, rounds=1 if o.quick else 3)
-        print(city_table(rows))
+        steps = 300 if o.quick else 600
+        if o.city == "instructions":
+            rows = counted_rows(steps=steps)
+            print(counted_table(rows))
+        else:
+            rows = city_rows(steps=steps, rounds=1 if o.quick else 3)
+            print(city_table(rows))
         if o.json is not None:
             o.json.write_text(json.dumps({"city": rows}, indent=2))
     return 0

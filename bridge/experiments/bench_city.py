@@ -17,11 +17,20 @@ tripinfo), and ``bridge run`` on the city with its learners (its own outputs: tr
 the learners and the bodies within 100 m, summary). The rows: both CPU times, their ratio
 (target <= 1.2) and the bridge's overhead per step over plain SUMO at each factor (target:
 within 20 % of the base factor's).
+
+``bench --city instructions`` measures the same pairs in instructions (valgrind's
+callgrind, :func:`counted_rows`): one run's CPU time on this 2-core VM varied 3.4x
+between its phases, the same run's instruction count by under 0.1 %, so the ratio and the
+overhead's change with far traffic can be read on counts, not on the least of a few
+noisy times (which still show what the memory hierarchy adds: bench.md round 17).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -201,6 +210,16 @@ def timed_step(*args):
 
 libsumo.simulationStep = timed_step  # (the backend calls it through the module)
 result = {}
+if kind != "plain":
+    t = time.process_time()
+    import scipy.optimize  # (imported when the summary fits the loss decay)
+    import bridge.experiments.runs
+    import bridge.policies.learned  # (imported by name when the run builds its policy)
+    from bridge.cli import main
+    result["imports_s"] = time.process_time() - t
+if steps == 0:  # the imports alone (counted: the instructions every run pays first)
+    print(json.dumps(result))
+    sys.exit(0)
 if kind == "plain":
     t = time.process_time()
     libsumo.start(["sumo", "-c", cfg] + extra)
@@ -209,12 +228,6 @@ if kind == "plain":
     result["running"] = libsumo.vehicle.getIDCount() + libsumo.person.getIDCount()
     libsumo.close()
 else:
-    t = time.process_time()
-    import scipy.optimize  # (imported when the summary fits the loss decay)
-    import bridge.experiments.runs
-    import bridge.policies.learned  # (imported by name when the run builds its policy)
-    from bridge.cli import main
-    result["imports_s"] = time.process_time() - t
     argv = ["run", cfg, "--steps", str(steps - 2), "--quiet", "--out", out] + extra
     t = time.process_time()
     if kind == "profile":
@@ -283,6 +296,125 @@ def pair(plain_cfg: Path, bridge_cfg: Path, steps: int, rounds: int, tmp: Path) 
     row["overhead_ms_per_step"] = 1e3 * (row["bridge_loop_s"] - row["plain_loop_s"]) / steps
     row["sumo_overhead_ms_per_step"] = 1e3 * (row["bridge_steps_s"] - row["plain_steps_s"]) / steps
     return row
+
+
+#: valgrind's instruction counter (callgrind, no cache simulation): the same count for the
+#: same run (within 0.1 %) whatever else the machine does, where one SUMO run's CPU time
+#: on this 2-core VM varied 3.4x between its phases (bench.md round 17)
+COUNTER = ("valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null")
+#: the short runs the per-step overhead subtracts (set-up, SUMO's start and first steps,
+#: closing, writing the outputs)
+SHORT_STEPS = 3
+
+
+def counted(jobs: list[tuple[str, Path, int, Path]]) -> list[tuple[int, dict]]:
+    """``(instructions, CHILD's JSON)`` of each ``(kind, cfg, steps, out)`` run of
+    :data:`CHILD` under :data:`COUNTER` (steps 0: its imports alone), two at a time: a
+    count does not depend on what runs beside it. Python's hash seed is fixed (0), so the
+    same run counts the same."""
+    if shutil.which(COUNTER[0]) is None:
+        raise ConfigError("bench --city instructions needs valgrind (its callgrind) on PATH")
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    results = []
+    for k in range(0, len(jobs), 2):
+        started = []
+        for kind, cfg, steps, out in jobs[k : k + 2]:
+            argv = [*COUNTER, sys.executable, "-c", CHILD, kind, str(cfg), str(steps), str(out)]
+            started.append(
+                subprocess.Popen(
+                    [*argv, "[]"],
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                    cwd=cfg.parent,
+                    env=env,
+                )
+            )
+        for proc, job in zip(started, jobs[k : k + 2], strict=True):
+            out, err = proc.communicate()
+            total = re.findall(r"Collected : (\d+)", err)
+            if proc.returncode != 0 or not total:
+                tail = err.strip()[-400:]
+                raise ConfigError(f"bench --city instructions: a {job[0]} run failed: {tail}")
+            results.append((int(total[-1]), json.loads(out.strip().splitlines()[-1])))
+    return results
+
+
+def counted_rows(factors=(0.5, 1.0, 2.0), steps: int = 600) -> list[dict]:
+    """For each far-traffic factor, the generated city (:func:`city`) run by plain SUMO and
+    by the bridge under the instruction counter: ``steps`` and :data:`SHORT_STEPS` steps
+    each, and each kind's imports alone once. ``ratio``: the runs' instructions after the
+    imports (set-up included), bridge over plain, as ``bench --city``'s CPU ratio;
+    ``overhead_per_step``: the bridge's instructions per step beyond plain SUMO's between
+    the short and the full run (set-up, closing and outputs cancel)."""
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp:
+        tmp = Path(tmp)
+        stub = tmp / "none.sumocfg"  # (the imports alone read no scenario)
+        (plain0, _), (bridge0, _) = counted([("plain", stub, 0, tmp), ("bridge", stub, 0, tmp)])
+        for factor in factors:
+            folder = tmp / f"city-{factor:g}"
+            files = city(folder, factor, steps * STEP_S)
+            jobs = [
+                (kind, files[kind], n, folder / f"{kind}{n}")
+                for n in (SHORT_STEPS, steps)
+                for kind in ("plain", "bridge")
+            ]
+            (ps, _), (bs, _), (pl, plain), (bl, _) = counted(jobs)
+            rows.append(
+                {
+                    "case": f"city, far traffic x{factor:g}",
+                    "factor": factor,
+                    "steps": steps,
+                    "plain_running": plain["running"],
+                    "plain_instructions": pl - plain0,
+                    "bridge_instructions": bl - bridge0,
+                    "plain_setup_instructions": ps - plain0,
+                    "bridge_setup_instructions": bs - bridge0,
+                    "bridge_imports_instructions": bridge0 - plain0,
+                    "ratio": (bl - bridge0) / (pl - plain0),
+                    "loop_ratio": (bl - bs) / (pl - ps),
+                    "overhead_per_step": ((bl - bs) - (pl - ps)) / (steps - SHORT_STEPS),
+                    "plain_per_step": (pl - ps) / (steps - SHORT_STEPS),
+                }
+            )
+    return rows
+
+
+def counted_table(rows: list[dict]) -> str:
+    """:func:`counted_rows` as a Markdown table, and the overhead's change against the
+    base factor's (target: within 20 %)."""
+    lines = [
+        "| case | bodies running at the end | plain libsumo G instructions (set-up) | bridge "
+        "G instructions (set-up) | ratio (target <= 1.2) | after set-up | plain SUMO M "
+        "instructions/step | bridge overhead M instructions/step |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['case']} | {r['plain_running']} | {r['plain_instructions'] / 1e9:.2f} "
+            f"({r['plain_setup_instructions'] / 1e9:.2f}) | "
+            f"{r['bridge_instructions'] / 1e9:.2f} ({r['bridge_setup_instructions'] / 1e9:.2f})"
+            f" | {r['ratio']:.3f} | {r['loop_ratio']:.3f} | {r['plain_per_step'] / 1e6:.2f} "
+            f"| {r['overhead_per_step'] / 1e6:.3f} |"
+        )
+    base = [r for r in rows if r["factor"] == 1.0]
+    for r in rows:
+        if base and r is not base[0]:
+            change = r["overhead_per_step"] / base[0]["overhead_per_step"] - 1.0
+            lines.append(
+                f"\nfar traffic x{r['factor']:g}: the bridge's overhead per step "
+                f"{100 * change:+.1f} % of the base factor's (target: within 20 %)"
+            )
+    imports = max(r["bridge_imports_instructions"] for r in rows)
+    lines.append(
+        f"\nInstructions counted by valgrind's callgrind (the same run counts the same within "
+        f"0.1 %, whatever else the machine does); not counted: the bridge's imports "
+        f"({imports / 1e9:.2f} G "
+        f"instructions more than plain libsumo's, once per process). Set-up: a run of "
+        f"{SHORT_STEPS} steps; the overhead per step: the full run less that one."
+    )
+    return "\n".join(lines)
 
 
 def city_rows(factors=(0.5, 1.0, 2.0), steps: int = 600, rounds: int = 2) -> list[dict]:

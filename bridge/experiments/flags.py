@@ -12,7 +12,6 @@ frozen dataclasses (:mod:`bridge.experiments.options`), built once from the pars
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -370,7 +369,7 @@ def run_arguments(r: argparse.ArgumentParser) -> None:
     )
     r.add_argument(
         "--fcd-radius",
-        type=fcd_radius,
+        type=O.fcd_radius,
         default=OutputConfig.fcd_radius,
         metavar="M|all",
         help="fcd.parquet (written by the bridge, SUMO's values and tabular layout) holds "
@@ -380,19 +379,6 @@ def run_arguments(r: argparse.ArgumentParser) -> None:
     )
     add_output_flags(r, scenario=True)
     r.set_defaults(sumo_args=[])
-
-
-def fcd_radius(text: str) -> float | None:
-    """``--fcd-radius``: metres >= 0, or ``all`` (None)."""
-    if text == "all":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is neither metres nor all") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: metres must be >= 0")
-    return value
 
 
 def sweep_arguments(p: argparse.ArgumentParser) -> None:
@@ -439,7 +425,13 @@ def bench_arguments(b: argparse.ArgumentParser) -> None:
     b.add_argument("--n", default="50,1000,10000,100000", help="comma-separated particle counts")
     b.add_argument("--quick", action="store_true", help="fewer repeats")
     b.add_argument("--json", default=None, metavar="FILE", help="also write the results here")
-    b.add_argument("--city", action="store_true", help="bridge vs libsumo on a city (bench_city)")
+    b.add_argument(
+        "--city",
+        nargs="?",
+        const="cpu",
+        choices=("cpu", "instructions"),
+        help="bridge vs libsumo on a city (bench_city): CPU seconds, or instructions (valgrind)",
+    )
     b.add_argument(
         "--fcd-rows",
         default=None,

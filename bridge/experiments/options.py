@@ -14,7 +14,9 @@ its flag; the scenario keys (``stay``, ``preset``, ``lambda_units``) are refused
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import math
 import types
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -379,6 +381,19 @@ def reproduce_options(values: Mapping, given: frozenset) -> ReproduceOptions:
 # -- bridge bench, bridge analyse --------------------------------------------------------
 
 
+def fcd_radius(text: str) -> float | None:
+    """``--fcd-radius``: metres >= 0, or ``all`` (None)."""
+    if text == "all":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is neither metres nor all") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: metres must be >= 0")
+    return value
+
+
 @dataclass(frozen=True)
 class BenchOptions:
     """``bridge bench``'s command line (``ns``: the particle counts, each >= 2)."""
@@ -387,7 +402,7 @@ class BenchOptions:
     quick: bool
     json: Path | None
     fcd_rows: tuple[int, ...] = ()
-    city: bool = False
+    city: str = ""  # "", "cpu" or "instructions"
 
 
 def bench_options(values: Mapping, given: frozenset) -> BenchOptions:
@@ -405,7 +420,7 @@ def bench_options(values: Mapping, given: frozenset) -> BenchOptions:
         raise ConfigError(f"--fcd-rows takes comma-separated counts, got {rows!r}") from None
     if fcd_rows and min(fcd_rows) < 2000:
         raise ConfigError(f"--fcd-rows needs counts >= 2000 (one step of the city), got {rows!r}")
-    city = bool(values.get("city"))
+    city = values.get("city") or ""
     if (fcd_rows or city) and "n" not in given:
         ns = ()
     json = Path(values["json"]) if values["json"] else None
