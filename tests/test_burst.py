@@ -11,6 +11,7 @@ import pytest
 from bridge.cli import main
 from bridge.core.config import ModelConfig, OutputConfig, RunConfig, WorldConfig
 from bridge.core.errors import ModelDiverged
+from bridge.experiments import bench_city
 from bridge.model import burst, contacts, kernels
 from bridge.sim import coupling as coupling_module
 from bridge.sim import lane
@@ -190,16 +191,19 @@ def same_outputs(a, b) -> None:
                     assert np.array_equal(x[k], y[k]), (f.name, k)
 
 
-@pytest.mark.parametrize("scenario", ["polygon", "mixed"])
+@pytest.mark.parametrize("scenario", ["polygon", "mixed", "city"])
 def test_sumo_steps_in_the_lane_give_the_outputs_of_single_steps(scenario, tmp_path, ends):
     """SUMO takes one step at a time, so a lane step there is one compiled call between
-    libsumo's calls: open where the learners are alone in SUMO (polygon), closed beside
+    libsumo's calls: open where the learners sense nobody (polygon: alone in SUMO; a
+    city whose traffic passes mostly beyond the reach, some of it within), closed beside
     SUMO's own traffic (mixed); trace, FCD, loss and checkpoints as with step() each."""
-    argv = [f"scenarios/{scenario}.sumocfg", "--steps", "60", "--trace-every", "4"]
-    argv += ["--checkpoint-every", "25", "--quiet"]
+    cfg = f"scenarios/{scenario}.sumocfg"
+    if scenario == "city":
+        cfg = str(bench_city.city(tmp_path / "city", 0.3, 120.0)["bridge"])
+    argv = [cfg, "--steps", "100", "--trace-every", "4", "--checkpoint-every", "25", "--quiet"]
     main(["run", *argv, "--out", str(tmp_path / "lane")])
     opened = ends["steps"] + ends["arrival"] + ends["far"]
-    assert opened > 30 if scenario == "polygon" else opened == 0
+    assert opened > 40 if scenario != "mixed" else opened == 0
     ends.clear()
     with pytest.MonkeyPatch.context() as m:
         m.setattr(coupling_module.lane, "run", lambda c, limit: None)
@@ -212,6 +216,9 @@ def test_sumo_steps_in_the_lane_give_the_outputs_of_single_steps(scenario, tmp_p
         summaries.append(s)
     assert summaries[0] == summaries[1]
     assert summaries[0]["learner_speed_mps"]["mean"] > 0  # (the speeds the lane wrote)
+    if scenario == "city":  # some of its traffic came within the reach, most did not
+        sensed, departed = (sum(summaries[0][k].values()) for k in ("sensed", "departed"))
+        assert 0 < sensed < departed / 4
 
 
 def test_a_host_s_learner_loss_in_a_lane_step_gets_its_step(ends):

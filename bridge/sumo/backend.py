@@ -45,10 +45,11 @@ from bridge.core.errors import BackendError, ConfigError
 from bridge.core.units import model_to_sumo
 from bridge.sim.backend import Snapshot
 from bridge.sim.recording import loss_summary
-from bridge.sumo import frames, losses, reading, sensing
+from bridge.sumo import frames, losses, placement, reading, sensing
 from bridge.sumo.depot import ROUTE_ID
 from bridge.sumo.files import seconds
 from bridge.sumo.launch import empty_args, free_port, gui_args, start_args
+from bridge.sumo.placement import FREE_PLACEMENT
 from bridge.sumo.reading import EMPTY, getter_columns, to_bodies
 from bridge.sumo.scenario import SumoRun
 from bridge.sumo.view import GuiView
@@ -61,8 +62,6 @@ POS, ANGLE, SPEED = VARIABLES
 # length and width for its *type* (keyed by the type id), so persons subscribe to the
 # type and the rest; so do the context subscriptions of the sensing reach.
 PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
-# moveToXY: keepRoute=2 lets the vehicle leave the road network; any lane may be used.
-FREE_PLACEMENT = 2
 SPEED_MODE_NONE = losses.SPEED_MODE_NONE  # no safety checks: setSpeed is obeyed exactly
 STAY_PARAM = "bridge.stay"
 # What libsumo raises: TraCIException for a refused call, FatalTraCIError when the
@@ -190,6 +189,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         try:
             with _guard("preparing the learning vTypes and the sensing reach"):
                 self._prepare_types()
+                self._match_m = placement.match_threshold(self.api, self.learning_types)
                 domains = (libsumo.CMD_GET_VEHICLE_VARIABLE, libsumo.CMD_GET_PERSON_VARIABLE)
                 self._start_sensing(PERSON_VARIABLES, *domains)
             if gui:
@@ -377,14 +377,17 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         for vid, (x, y, a) in self._parked.items():
             if held and vid in held and not self._back(vid):
                 continue  # not yet back in SUMO (bridge.sumo.losses)
-            move(vid, "", -1, x, y, a, FREE_PLACEMENT)
+            move(vid, "", -1, x, y, a, FREE_PLACEMENT, self._match_m)
             set_speed(vid, 0.0)
 
     def quiet_steps(self, limit: int) -> int:
-        """1 (of ``limit`` >= 1) where SUMO holds the placed learners alone (nobody pending,
-        parked, leaving or held, no body of SUMO's, no GUI): a fast lane step; else 0."""
-        busy = self._pending or self._parked or self._leave_at or self._losses.held
-        return 0 if busy or self._sensed or self._persons or self.gui else min(limit, 1)
+        """1 (of ``limit`` >= 1) where the placed learners sense nobody (nobody pending,
+        parked, leaving or held, none of SUMO's bodies within the reach, no GUI): a fast
+        lane step; else 0."""
+        if self._pending or self._parked or self._leave_at or self._losses.held or self.gui:
+            return 0
+        with _guard("reading the sensed bodies"):  # (this step's: read() reads them again)
+            return 0 if self._sensed_rows() is not None else min(limit, 1)
 
     def skip(self, steps: int) -> None:
         """:meth:`advance` over the step :meth:`quiet_steps` allowed."""
@@ -425,15 +428,8 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
                 self._stay[vid] = self._stay_of(vid) if h is None else self._repend(vid)
             persons_in = self.api.simulation.getDepartedPersonIDList()
             persons_out = self.api.simulation.getArrivedPersonIDList()
-            if self.sense_m is None:  # every person, by subscription
-                for pid in persons_in:
-                    self.api.person.subscribe(pid, PERSON_VARIABLES)
-                    self._person_size[pid] = (
-                        self.api.person.getLength(pid),
-                        self.api.person.getWidth(pid),
-                    )
-                if self._persons or persons_in:
-                    self._person_results = self.api.person.getAllSubscriptionResults()
+            if self.sense_m is None:
+                self._subscribe_persons(persons_in)
             self._results = vehicle.getAllSubscriptionResults()
         for k, pid in enumerate(persons_in, self._persons_seen):
             self._persons[pid] = k
@@ -572,7 +568,8 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         (SWIG parses keywords at a cost on every call)."""
         n = len(ids)
         route, lane, keep_route = repeat("", n), repeat(-1, n), repeat(FREE_PLACEMENT, n)
-        deque(map(self._move_to_xy, ids, route, lane, x, y, angle, keep_route), 0)
+        match = repeat(self._match_m, n)  # (bridge.sumo.placement)
+        deque(map(self._move_to_xy, ids, route, lane, x, y, angle, keep_route, match), 0)
         deque(map(self._set_speed, ids, speed), 0)
 
     def _forget(self, vid: str) -> None:

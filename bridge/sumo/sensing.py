@@ -152,8 +152,8 @@ class Sensing:
 
     Needs of the backend: ``api``, ``run``, ``scale``, ``sense_m``, ``_sensed`` (SUMO's
     vehicles that departed and are there: id -> departure rank), ``_persons`` (likewise),
-    ``_parked``, ``_size``, ``_losses`` and ``_others_known`` (getters, less those SUMO no
-    longer knows).
+    ``_person_size`` and ``_person_results`` (``sense=all``), ``_parked``, ``_size``,
+    ``_losses`` and ``_others_known`` (getters, less those SUMO no longer knows).
     """
 
     def _start_sensing(self, variables: tuple, vehicles: int, persons: int) -> None:
@@ -171,6 +171,17 @@ class Sensing:
         for poi, domain in ((POI_VEHICLES, vehicles), (POI_PERSONS, persons)):
             self.api.poi.add(poi, x, y, INVISIBLE)
             self.api.poi.subscribeContext(poi, domain, radius + self.sense_m, variables)
+
+    def _subscribe_persons(self, persons_in: list[str]) -> None:
+        """``sense=all``, after a step: every person by subscription (of the variables
+        the reach's context subscriptions take): those that departed in it subscribed and
+        their sizes read, then every person's results read."""
+        person = self.api.person
+        for pid in persons_in:
+            person.subscribe(pid, self._sense_keys)
+            self._person_size[pid] = (person.getLength(pid), person.getWidth(pid))
+        if self._persons or persons_in:
+            self._person_results = person.getAllSubscriptionResults()
 
     def _type_size(self, kind: str) -> tuple[float, float]:
         """A vType's (length, width) m, read once (vehicles' and persons' types alike)."""
