@@ -286,14 +286,14 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
             "serial_s",
             "processes_s",
             "sweep_s",
-            "ratio_issue",
             "ratio_less_startup",
             "ratio_startup_scaled",
             "ratio_processes",
         ):
             assert np.isfinite(r[k]) and r[k] > 0, k
-        # the target: (sweep of 2 - sweep of 1) <= 1.3 x (back to back / 2), as a ratio
-        assert 0 < r["one_total_s"] < r["total_s"]
+        # the target: (sweep of 2 - sweep of 1) <= 1.3 x (back to back / 2), as a ratio; of
+        # two tiny trials the difference is Ray's start-up noise and may be negative
+        assert np.isfinite(r["ratio_issue"]) and 0 < r["one_total_s"] and 0 < r["total_s"]
         assert r["ratio_issue"] == (r["total_s"] - r["one_total_s"]) / (r["serial_s"] / 2)
         assert r["ratio_less_startup"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
     for k, r in enumerate(b["rounds"], 1):  # 2 CPUs' time outside the 2 trials, per trial
