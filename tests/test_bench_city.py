@@ -13,6 +13,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from bridge.core.errors import ConfigError
 from bridge.experiments import bench_city as bc
 
 
@@ -113,3 +114,11 @@ def test_bench_city_counts_instructions_or_times_cpu_as_asked(monkeypatch, capsy
         main(["bench", "--city", "watts"])
     assert e.value.code == 2
     assert "invalid choice: 'watts'" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
+def test_a_failed_counted_run_is_one_clear_error(monkeypatch, tmp_path):
+    monkeypatch.setattr(bc, "CHILD", "import sys; sys.exit('no SUMO here')")
+    jobs = [("plain", tmp_path / "a.sumocfg", 0, tmp_path), ("bridge", tmp_path / "b", 0, tmp_path)]
+    with pytest.raises(ConfigError, match="a plain run failed: no SUMO here$"):
+        bc.counted(jobs)

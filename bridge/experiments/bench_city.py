@@ -330,13 +330,21 @@ def counted(jobs: list[tuple[str, Path, int, Path]]) -> list[tuple[int, dict]]:
                     env=env,
                 )
             )
-        for proc, job in zip(started, jobs[k : k + 2], strict=True):
-            out, err = proc.communicate()
-            total = re.findall(r"Collected : (\d+)", err)
-            if proc.returncode != 0 or not total:
-                tail = err.strip()[-400:]
-                raise ConfigError(f"bench --city instructions: a {job[0]} run failed: {tail}")
-            results.append((int(total[-1]), json.loads(out.strip().splitlines()[-1])))
+        try:
+            for proc, job in zip(started, jobs[k : k + 2], strict=True):
+                out, err = proc.communicate()
+                total = re.findall(r"Collected : (\d+)", err)
+                if proc.returncode != 0 or not total:
+                    # the run's last word, not valgrind's (its lines start with ==pid==)
+                    said = [x for x in err.splitlines() if x.strip() and not x.startswith("==")]
+                    tail = said[-1][-400:] if said else f"exit {proc.returncode}"
+                    raise ConfigError(f"bench --city instructions: a {job[0]} run failed: {tail}")
+                results.append((int(total[-1]), json.loads(out.strip().splitlines()[-1])))
+        finally:  # (a failed or interrupted bench leaves no counted run behind)
+            for proc in started:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
     return results
 
 
