@@ -246,6 +246,13 @@ print(json.dumps(result))
 """
 
 
+def child_argv(kind: str, cfg: Path, steps: int, out: Path, extra=()) -> list[str]:
+    """The command line of one run of :data:`CHILD` in a fresh Python (``extra``: more
+    options for the run, as JSON)."""
+    extra = json.dumps(list(extra))
+    return [sys.executable, "-c", CHILD, kind, str(cfg), str(steps), str(out), extra]
+
+
 def child(kind: str, cfg: Path, steps: int, out: Path, extra=()) -> dict:
     """One run of :data:`CHILD` (``kind``: plain, bridge or profile) in a fresh process.
 
@@ -256,8 +263,7 @@ def child(kind: str, cfg: Path, steps: int, out: Path, extra=()) -> dict:
     at the end), the bridge's ``imports_s`` (torch, scipy: once, not in ``cpu_s``) and
     ``sense_m`` (its summary's reach).
     """
-    extra = json.dumps(list(extra))
-    argv = [sys.executable, "-c", CHILD, kind, str(cfg), str(steps), str(out), extra]
+    argv = child_argv(kind, cfg, steps, out, extra)
     done = subprocess.run(argv, capture_output=True, text=True, cwd=cfg.parent, timeout=1800)
     if done.returncode != 0:
         raise ConfigError(f"bench --city: a {kind} run failed: {done.stderr.strip()[-400:]}")
@@ -319,10 +325,9 @@ def counted(jobs: list[tuple[str, Path, int, Path]]) -> list[tuple[int, dict]]:
     for k in range(0, len(jobs), 2):
         started = []
         for kind, cfg, steps, out in jobs[k : k + 2]:
-            argv = [*COUNTER, sys.executable, "-c", CHILD, kind, str(cfg), str(steps), str(out)]
             started.append(
                 subprocess.Popen(
-                    [*argv, "[]"],
+                    [*COUNTER, *child_argv(kind, cfg, steps, out)],
                     stdout=subprocess.PIPE,
                     stderr=subprocess.PIPE,
                     text=True,

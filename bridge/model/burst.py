@@ -125,7 +125,7 @@ def run(net, spare, lrn, model, out, books, carry, steps, kernel):
                 if r.shape[0] > contacts.BRUTE:
                     why = FAR  # (a k-d tree, in Python)
                     break
-                dmin = contacts._min_distance_brute(r)
+                dmin = contacts.min_distance_brute(r)
         after = (spare[0], spare[1], spare[2], vn, rn, hn, inp, loss, gn)
         kernel(net, lrn, r, v, no_list, model, after)
         if not _proven(after):

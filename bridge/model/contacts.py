@@ -217,7 +217,10 @@ def contacts(
 
 
 @njit(cache=True)
-def _min_distance_brute(c):
+def min_distance_brute(c):
+    """Smallest distance between any two centres ``c [p, 2]`` (float64, C-contiguous), by
+    all pairs (inf for p < 2): :func:`min_centre_distance` up to :data:`BRUTE` centres, and
+    the fast lane's burst (:mod:`bridge.model.burst`)."""
     best = np.inf
     for i in range(c.shape[0]):
         for j in range(i + 1, c.shape[0]):
@@ -230,7 +233,7 @@ def min_centre_distance(centres: np.ndarray) -> float:
     if len(centres) < 2:
         return math.inf
     if len(centres) <= BRUTE:  # a k-d tree costs more than all pairs below this
-        return float(_min_distance_brute(np.ascontiguousarray(centres, dtype=np.float64)))
+        return float(min_distance_brute(np.ascontiguousarray(centres, dtype=np.float64)))
     from scipy.spatial import cKDTree  # (0.3 s to import: only when used)
 
     d, _ = cKDTree(centres).query(centres, k=2)

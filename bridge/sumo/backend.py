@@ -386,7 +386,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         lane step; else 0."""
         if self._pending or self._parked or self._leave_at or self._losses.held or self.gui:
             return 0
-        with _guard("reading the sensed bodies"):  # (this step's: read() reads them again)
+        with _guard("reading the sensed bodies"):  # (once a step: read() takes them then)
             return 0 if self._sensed_rows() is not None else min(limit, 1)
 
     def skip(self, steps: int) -> None:
