@@ -79,8 +79,8 @@ def test_the_deferred_njit_functions_become_numba_dispatchers():
         kernels.step_serial,
         kernels._blocks,
         E.pair,
-        contacts._contacts,
-        contacts._tally,
+        contacts.overlapping_pairs,
+        contacts.tally_pairs,
         neighbours.build_csr,
         units._model_to_sumo,
     ):
@@ -225,19 +225,19 @@ def test_the_built_loop_kernels_are_the_jit_ones():
     r, dest = rng.uniform(0, 100, (n, 2)), rng.uniform(0, 100, (n, 2))
     dest.flags.writeable = False  # as the loop passes it
     got, want = np.ones(n, bool), np.zeros(n, bool)
-    assert built.arrived(r, dest, 30.0, got) == metrics._arrived(r, dest, 30.0, want) > 0
+    assert built.arrived(r, dest, 30.0, got) == metrics.arrived_into(r, dest, 30.0, want) > 0
     assert np.array_equal(got, want)
     loss = rng.normal(size=(n, 4)) * 1e6
     got, want = np.full(4, np.nan), np.full(4, np.inf)
     built.column_means(loss, got)
-    metrics._column_means(loss, want)
+    metrics.column_means_into(loss, want)
     assert np.array_equal(got, want)
     lengths, widths = rng.uniform(3, 6, n), rng.uniform(1, 3, n)
     assert built.max_diagonal(lengths, widths) == contacts._max_diagonal(lengths, widths)
     pairs = contacts._sorted_pairs(rng.integers(0, n, (60, 2)))
     before = contacts._sorted_pairs(np.concatenate([pairs[::3], rng.integers(0, n, (9, 2))]))
     learner = rng.random(n) < 0.6
-    assert built.tally(pairs, before, learner) == contacts._tally(pairs, before, learner)
+    assert built.tally(pairs, before, learner) == contacts.tally_pairs(pairs, before, learner)
     from bridge.core import units
 
     r, v, h = rng.normal(size=(n, 2)) * 1e3, rng.normal(size=(n, 2)), rng.normal(size=(n, 2))

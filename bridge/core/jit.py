@@ -234,7 +234,7 @@ def compiled():
     Returns:
         the extension module, with ``step_serial(*flat arguments)`` (see
         :func:`bridge.model.kernels.step_outputs`) and ``contacts(...)``
-        (:func:`bridge.model.contacts._contacts`'s arguments, typed as
+        (:func:`bridge.model.contacts.overlapping_pairs`'s arguments, typed as
         ``bridge.model.build._CONTACTS``).
     """
     try:  # (by name: the extension is no module of the source tree)

@@ -3,7 +3,7 @@
 setup.py calls :func:`build`, which compiles the extension ``bridge._aot`` for
 :func:`bridge.core.jit.target` (x86-64-v3 on any machine that runs it). Its exports are the
 same njit functions (:func:`bridge.model.kernels.step_serial`,
-:func:`bridge.model.contacts._contacts`, the loop's small kernels and the cell lists in
+:func:`bridge.model.contacts.overlapping_pairs`, the loop's small kernels and the cell lists in
 ``_SMALL``), so nothing is written twice, and a default run (float64, one gradient step,
 the serial step) compiles nothing. Anything else (float32, the torch kernel, the threaded
 step, ``--grad-steps`` > 1, an install without a C compiler) compiles on first use.
@@ -39,10 +39,10 @@ _BURST = f"Tuple((i8, i8, i8[:, ::1], i8[:, ::1], f8))({', '.join(_BURST_ARGS)})
 # the loop's other kernels, all @njit with default flags: (module, function, signature)
 _SMALL = {
     "all_finite": ("kernels", "all_finite", f"b1({_A2}, {_A1}, {_A2}, {_A2}, {_A2}, {_A2})"),
-    "arrived": ("metrics", "_arrived", f"i8({_A2}, {_A2}, f8, b1[::1])"),
-    "column_means": ("metrics", "_column_means", f"void({_A2}, {_A1})"),
+    "arrived": ("metrics", "arrived_into", f"i8({_A2}, {_A2}, f8, b1[::1])"),
+    "column_means": ("metrics", "column_means_into", f"void({_A2}, {_A1})"),
     "max_diagonal": ("contacts", "_max_diagonal", f"f8({_A1}, {_A1})"),
-    "tally": ("contacts", "_tally", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
+    "tally": ("contacts", "tally_pairs", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
     "build_csr": ("neighbours", "build_csr", f"Tuple((i8[::1], i8[::1]))({_A2}, i8, f8)"),
     "atan2": ("libm", "_atan2", f"void({_A1}, {_A1}, {_A1})"),
     "exp": ("libm", "_exp", f"void({_A1}, {_A1})"),
@@ -118,10 +118,10 @@ def build(target: Path) -> Path:
         )
 
     @cc.export("contacts", _CONTACTS)
-    def _contacts(centres, headings, lengths, widths, learner, offsets, neighbours, reach,
-                  every, with_learner):
-        return contacts._contacts(centres, headings, lengths, widths, learner, offsets,
-                                  neighbours, reach, every, with_learner)
+    def overlapping_pairs(centres, headings, lengths, widths, learner, offsets, neighbours,
+                          reach, every, with_learner):
+        return contacts.overlapping_pairs(centres, headings, lengths, widths, learner,
+                                          offsets, neighbours, reach, every, with_learner)
     # fmt: on
 
     modules = {m.__name__.rsplit(".", 1)[1]: m for m in (contacts, kernels, metrics, neighbours)}

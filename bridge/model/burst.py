@@ -2,12 +2,12 @@
 
 Each step is what :meth:`bridge.sim.coupling.Coupling.step` does where nothing but the
 learners moves (one policy, the paper's one kind, no walls, no cut-off): the collision
-tally of the state at t (:func:`~bridge.model.contacts._contacts`,
-:func:`~bridge.model.contacts._tally`), the kernel (:func:`~bridge.model.kernels.step_serial`
+tally of the state at t (:func:`~bridge.model.contacts.overlapping_pairs`,
+:func:`~bridge.model.contacts.tally_pairs`), the kernel (:func:`~bridge.model.kernels.step_serial`
 or ``step_parallel``, handed in), the proof that the step is finite
 (:func:`bridge.sim.divergence.proven_finite`'s two passes), the arrivals
-(:func:`~bridge.model.metrics._arrived`) and the mean-loss row
-(:func:`~bridge.model.metrics._column_means`): the same compiled functions on the same
+(:func:`~bridge.model.metrics.arrived_into`) and the mean-loss row
+(:func:`~bridge.model.metrics.column_means_into`): the same compiled functions on the same
 arrays, so the same bits. Python's part of a step (``Coupling.step``) comes back once per
 call, not once per step.
 
@@ -76,11 +76,11 @@ def _tally_step(r, hd, books, carry):
         offsets = neighbours = np.zeros(1, np.int64)
     else:
         offsets, neighbours = build_csr(r, r.shape[0], books.reach)
-    pairs, dmin = contacts._contacts(
+    pairs, dmin = contacts.overlapping_pairs(
         r, hd, books.lengths, books.widths, books.learner, offsets, neighbours, books.reach,
         books.every, True,
     )  # fmt: skip
-    new, _, both, _ = contacts._tally(pairs, carry.pairs, books.learner)
+    new, _, both, _ = contacts.tally_pairs(pairs, carry.pairs, books.learner)
     return pairs, dmin, new, both, _common(carry.live, pairs)
 
 
@@ -131,10 +131,10 @@ def run(net, spare, lrn, model, out, books, carry, steps, kernel):
         if not _proven(after):
             why = NOT_FINITE
             break
-        if metrics._arrived(rn, dest, books.radius, books.arrived):
+        if metrics.arrived_into(rn, dest, books.radius, books.arrived):
             why = ARRIVAL
             break
-        metrics._column_means(loss, books.rows[done])
+        metrics.column_means_into(loss, books.rows[done])
         books.tallies[0] += new
         books.tallies[1] += both
         books.tallies[2] += live.shape[0]

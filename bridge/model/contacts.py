@@ -106,7 +106,7 @@ def _max_diagonal(lengths, widths):
 
 
 @njit(cache=True)
-def _contacts(
+def overlapping_pairs(
     centres, headings, lengths, widths, learner, offsets, neighbours, reach, every, with_learner
 ):
     """Overlapping pairs (i < j, sorted) and the smallest learner-learner distance below
@@ -201,7 +201,7 @@ def contacts(
         offsets = neighbours = _NO_LIST
     else:
         offsets, neighbours = cell_lists(centres, p, reach)
-    pairs, dmin = aot.pick("contacts", _contacts)(
+    pairs, dmin = aot.pick("contacts", overlapping_pairs)(
         centres,
         headings,
         lengths,
@@ -242,7 +242,7 @@ def min_centre_distance(centres: np.ndarray) -> float:
 
 # (the caller's output arrays: an array the build's export returns costs ~3 us to box)
 @njit(cache=True)
-def _tally(pairs, before, learner):
+def tally_pairs(pairs, before, learner):
     """Compare this step's overlapping pairs with the last step's, both ``[q, 2]`` sorted
     index pairs into the same bodies.
 
@@ -391,7 +391,7 @@ class CollisionCounter:
         ids, learner = np.asarray(ids, dtype=object), np.asarray(learner, dtype=bool)
         pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner, True)
         before = self._before(ids)
-        tally = aot.pick("tally", _tally)  # (pairs: contacts'; before: _sorted_pairs')
+        tally = aot.pick("tally", tally_pairs)  # (pairs: contacts'; before: _sorted_pairs')
         new_both, new_sensed, both, sensed = tally(pairs, before, np.ascontiguousarray(learner))
         if sensed:  # few pairs: which of them involve a person
             old = set(map(tuple, before.tolist()))

@@ -20,7 +20,9 @@ TAU_WINDOW = 1000
 
 
 @njit(cache=True)
-def _arrived(r, dest, radius, out):
+def arrived_into(r, dest, radius, out):
+    """:func:`arrived`'s test written into ``out [n]`` (bool); returns how many arrived
+    (compiled, the caller's buffer: the burst's and the build's export)."""
     count = 0
     for k in range(r.shape[0]):
         out[k] = math.hypot(r[k, 0] - dest[k, 0], r[k, 1] - dest[k, 1]) <= radius
@@ -38,11 +40,13 @@ def arrived(r: np.ndarray, dest: np.ndarray, radius: float) -> tuple[np.ndarray,
         ``([n] bool, how many)``.
     """
     out = np.empty(len(r), bool)
-    return out, aot.pick("arrived", _arrived, (r, dest), (2, 2))(r, dest, float(radius), out)
+    return out, aot.pick("arrived", arrived_into, (r, dest), (2, 2))(r, dest, float(radius), out)
 
 
 @njit(cache=True)
-def _column_means(a, out):
+def column_means_into(a, out):
+    """The mean of each column of ``a [m, k]`` written into ``out [k]`` (compiled; the
+    mean-loss row of a step)."""
     for k in range(a.shape[1]):
         out[k] = 0.0
     for i in range(a.shape[0]):
@@ -266,7 +270,7 @@ class RunMetrics:
             loss = loss[scored]
         if len(loss):
             means = np.empty(loss.shape[1])
-            aot.pick("column_means", _column_means, (loss,), (2,))(loss, means)
+            aot.pick("column_means", column_means_into, (loss,), (2,))(loss, means)
             self.record_loss(means.tolist())
         else:
             self.record_loss([math.nan] * 4)

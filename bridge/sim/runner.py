@@ -98,7 +98,8 @@ def will_compile(config: RunConfig) -> bool:
     :func:`bridge.model.kernels.step_outputs` says so then.
     """
     m = config.model
-    dispatchers = [] if aot.compiled() is not None else [contacts._contacts]  # built: contacts
+    # (the install's build holds the contacts)
+    dispatchers = [] if aot.compiled() is not None else [contacts.overlapping_pairs]
     if m.resolved_kernel == "numba" and not kernels.has_built_step(m):
         dispatchers.append(kernels.step_serial)
     if m.resolved_kernel == "numba" and config.world.n**2 >= kernels.PARALLEL_PAIRS:
