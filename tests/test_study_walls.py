@@ -108,3 +108,20 @@ def test_the_walled_variant_is_the_pick_s_settings():
     pick = dict(VARIANTS["lasting"].options) | W.wall_keys("lasting", "wall-1/8")
     assert dict(VARIANTS["walled"].options) == pick
     assert pick["wall_lambda1"] == 3e7 / 8 and pick["wall_extent"] == 70.0
+
+
+def test_the_pillars_probe_s_reference_row_is_the_walled_variant():
+    # scenarios/sweeps/pillars-probe.toml spells `walled` out key by key (a variant locks
+    # its keys, so the other rows could not start from it): that row must be the variant
+    from bridge.experiments import spec as S
+
+    trials = S.expand(S.load_spec("scenarios/sweeps/pillars-probe.toml"))
+    model = {}
+    for t in trials:
+        m = S.kinematic_options(t.keys, t.name).config.model
+        assert model.setdefault(t.labels["setting"], m) == m  # the seed changes no model key
+    named = S.kinematic_options({"variant": "walled", "preset": "pillars"}, "v").config.model
+    assert model["walled"] == named
+    assert len(model) == 9 and sum(m == named for m in model.values()) == 1
+    assert {t.keys["seed"] for t in trials} == set(range(200, 212))
+    assert {t.keys["steps"] for t in trials} == {W.WORLDS["pillars"][0]["steps"]}

@@ -390,8 +390,9 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
             return 0 if self._sensed_rows() is not None else min(limit, 1)
 
     def skip(self, steps: int) -> None:
-        """:meth:`advance` over the step :meth:`quiet_steps` allowed."""
-        self.advance()
+        """:meth:`advance` over the ``steps`` :meth:`quiet_steps` allowed (one at most)."""
+        for _ in range(steps):
+            self.advance()
 
     def type_of(self, ids) -> list[str]:
         """The vType id of each learner (pending or placed)."""
