@@ -154,18 +154,18 @@ def city(tmp_path_factory) -> Path:
 
 def outputs(folder: Path, into: Path) -> dict:
     """SUMO's tripinfo and statistics written in ``folder``, moved to ``into``: id ->
-    every attribute of each trip and walk; the statistics' elements but performance."""
+    every attribute of each trip and walk; the statistics' elements but performance, of
+    which only the simulated span (its wall-clock times differ)."""
     into.mkdir()
     for f in ("tripinfo.xml", "statistics.xml"):
         shutil.move(folder / f, into / f)
     trips = {}
     for el in ET.parse(into / "tripinfo.xml").getroot():
         trips[el.get("id")] = {**el.attrib, "plan": [(c.tag, dict(c.attrib)) for c in el]}
-    stats = {
-        el.tag: dict(el.attrib)
-        for el in ET.parse(into / "statistics.xml").getroot()
-        if el.tag != "performance"  # wall-clock times
-    }
+    stats = {}
+    for el in ET.parse(into / "statistics.xml").getroot():
+        keep = ("begin", "end", "duration") if el.tag == "performance" else el.attrib
+        stats[el.tag] = {k: el.get(k) for k in keep}
     return {"trips": trips, "statistics": stats}
 
 
@@ -174,11 +174,13 @@ def plain_sumo(city: Path, into: Path) -> dict:
     return outputs(city, into)
 
 
-def bridge_run(city: Path, name: str, tmp_path: Path, *extra) -> tuple[int, dict, dict]:
+def bridge_run(
+    city: Path, name: str, tmp_path: Path, *extra, steps: int | None = STEPS
+) -> tuple[int, dict, dict]:
     out = tmp_path / name
+    given = [] if steps is None else ["--steps", str(steps)]
     code = main(
-        ["run", str(city / f"{name}.sumocfg"), "--steps", str(STEPS), "--quiet"]
-        + ["--out", str(out), *extra]
+        ["run", str(city / f"{name}.sumocfg"), *given, "--quiet", "--out", str(out), *extra]
     )
     summary = json.loads((out / "summary.json").read_text())
     return code, summary, outputs(city, tmp_path / f"{name}-sumo")
@@ -189,13 +191,17 @@ def test_the_city_runs_with_learners_off_the_road_and_sumo_s_traffic_unchanged(c
     attribute, under SUMO's default seed (the sumocfg has none); no learner in them.
 
     One difference is SUMO's and expected: the statistics' vehicle counts (loaded,
-    inserted, running) count the learners, as SUMO counts every vehicle it loads. SUMO
-    runs the same 200 s as the plain run: the model's 398 steps and the two before them
-    (the learners' departure onto the depot, their spawns).
+    inserted, running) count the learners, as SUMO counts every vehicle it loads. Without
+    ``--steps`` SUMO runs the same 200 s as the plain run (the sumocfg's <end>): the
+    model's 398 steps and the two before them (the learners' departure onto the depot,
+    their spawns).
     """
     alone = plain_sumo(city, tmp_path / "plain")
-    code, summary, with_learners = bridge_run(city, "block", tmp_path, "--", "--no-warnings")
+    code, summary, with_learners = bridge_run(
+        city, "block", tmp_path, "--", "--no-warnings", steps=None
+    )
     assert code == 0
+    assert summary["steps_done"] == STEPS
     assert summary["seed"] == 23423  # SUMO's default: the sumocfg has no <seed>
     assert summary["metrics"]["particle_steps"] >= 2 * 110 + 2 * (STEPS - 20)  # all learnt
     trips = alone["trips"]

@@ -166,7 +166,8 @@ def test_a_generated_grid_without_a_depot_runs_and_leaves_sumo_traffic_untouched
     )
     assert code == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["status"] == "completed" and s["steps_done"] == 1200
+    # SUMO's 120 s of 0.1 s, as plain SUMO's: its two steps before the model's, then 1198
+    assert s["status"] == "completed" and s["steps_done"] == 1198
     assert s["metrics"]["particle_steps"] >= 6 * 1100  # all six learners learnt
     cars = [e for e in ET.parse(grid / "cars.rou.xml").getroot() if e.tag in ("trip", "vehicle")]
     persons = [e for e in ET.parse(grid / "peds.rou.xml").getroot() if e.tag == "person"]

@@ -342,8 +342,9 @@ def test_committed_net_is_what_netconvert_makes(tmp_path):
 
 
 def test_sumo_walks_its_persons_across_the_plaza_clear_of_every_obstacle(tmp_path):
-    """Plain SUMO on the same files (60 s): persons on the plaza, where the learners drive,
-    at every step, a new one every 2 s, none ever inside an obstacle or a building."""
+    """Plain SUMO on the same files (60.2 s: the bridge's 600 steps and its two first):
+    persons on the plaza, where the learners drive, at every step, a new one every 2 s,
+    none ever inside an obstacle or a building."""
     import shapely
 
     fcd = tmp_path / "fcd.xml"
@@ -366,7 +367,7 @@ def test_sumo_walks_its_persons_across_the_plaza_clear_of_every_obstacle(tmp_pat
                 on += 1
                 ids.add(person.get("id"))
         fewest = min(fewest, on)
-    assert steps == 600
+    assert steps == 602
     assert fewest >= 8  # at least 8 persons on the plaza at every step
     assert len(ids) >= 12 + 4 * 60 // 8 - 8  # the 12 there at t = 0 and the flows'
 

@@ -735,11 +735,12 @@ def test_kinematic_scenario_errors_are_the_loads(tmp_path, capsys):
 def test_kinematic_scenario_seed_and_steps_are_the_sumocfgs_unless_given(tmp_path):
     cfg = copy_head_on(tmp_path)
     edit(cfg, '<seed value="0"/>', '<seed value="7"/>')
-    edit(cfg, '<end value="200"/>', '<end value="1"/>')
+    edit(cfg, '<end value="200.2"/>', '<end value="1"/>')
     out = tmp_path / "a"
     assert main(["kinematic", "--scenario", str(cfg), "--quiet", "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
-    assert (s["config"]["seed"], s["steps_done"]) == (7, 10)  # end 1 s at step-length 0.1
+    # end 1 s at step-length 0.1: 10 SUMO steps, of which `bridge run` takes two first
+    assert (s["config"]["seed"], s["steps_done"]) == (7, 8)
     out = tmp_path / "b"
     assert (
         main(

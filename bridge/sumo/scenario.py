@@ -97,6 +97,9 @@ from bridge.sumo.sensing import check_reach, default_sense_m
 
 DRIVING_POLY_TYPE = "bridge.driving"
 DEFAULT_STEPS = 10000
+#: SUMO's steps before the model's first: the learners' departure onto the depot, then the
+#: step that makes their spawns visible (the backend's start and ``commit``)
+WARM_UP_STEPS = 2
 #: what :attr:`SumoRun.seed_from` says of each origin of the seed
 SEED_FROM = ("--seed", "sumocfg", "SUMO's default")
 
@@ -381,7 +384,9 @@ def resolve(
         scenario: from :func:`load_scenario`.
         overrides: ``key=value`` strings (``--set``).
         seed: ``--seed`` (default: the sumocfg's seed, else SUMO's default 23423).
-        steps: ``--steps`` (default: (end - begin) / step-length, else 10000).
+        steps: ``--steps``, SUMO steps after the :data:`WARM_UP_STEPS` (default: SUMO
+            ends at the sumocfg's ``<end>``, (end - begin) / step-length - 2; without an
+            ``<end>``, 10000).
         output: output settings.
     """
     chosen = _chosen(scenario.learner, overrides)
@@ -402,8 +407,9 @@ def resolve(
     seed, seed_from = _seed(scenario, seed)
     if steps is None:
         steps = DEFAULT_STEPS
-        if scenario.end is not None:
-            steps = max(0, int(round((scenario.end - scenario.begin) / scenario.step_length)))
+        if scenario.end is not None:  # SUMO ends at the sumocfg's <end>, as plain SUMO
+            total = int(round((scenario.end - scenario.begin) / scenario.step_length))
+            steps = max(0, total - WARM_UP_STEPS)
     policy, policy_of_type = _policies(scenario, overrides)
     output = substep_output(output or OutputConfig(), k, per_model)
     config = checked(

@@ -1,19 +1,25 @@
 #!/usr/bin/env bash
-# The two cities of setup.sh, as a user runs them: plain SUMO, then the bridge (A: learners
+# The three cities of setup.sh, as a user runs them: plain SUMO, then the bridge (A: learners
 # off the road, B: over a street), then bridge analyse on the run's FCD; SUMO's trips of
 # the plain run and of A compared attribute for attribute. One process at a time.
 #   ROOT=runs/cities bash scenarios/cities/run.sh    (from the checkout, environment active)
 set -uo pipefail
 ROOT=${ROOT:-runs/cities}
 SUMO=$(python -c "import sumo, os; print(os.path.join(sumo.SUMO_HOME, 'bin', 'sumo'))")
-for city in bologna doerpfeld; do
+for city in bologna doerpfeld hamburg; do
   D=$ROOT/$city; O=$D/out; rm -rf "$O"; mkdir -p "$O"
-  # 900 s of SUMO time: the bridge's 898 model steps and its two first steps (the learners'
-  # departure onto the depot, their spawns)
-  if [ $city = bologna ]; then CFG=run.sumocfg; END=900; else CFG=all_modes.sumocfg; END=51200; fi
-  (cd "$D" && "$SUMO" -c $CFG --end $END --tripinfo-output out/plain.trips.xml --no-step-log > out/plain.log 2>&1)
+  # Bologna, Doerpfeld: their first 900 s of SUMO time, the bridge's 898 model steps and its
+  # two first steps (the learners' departure onto the depot, their spawns); Hamburg: its
+  # sumocfg's own <end> (1200 s), where the bridge's default ends SUMO too
+  STEPS=(--steps 898)
+  case $city in
+    bologna) CFG=run.sumocfg; END=(--end 900) ;;
+    doerpfeld) CFG=all_modes.sumocfg; END=(--end 51200) ;;
+    hamburg) CFG=run_simulation.sumocfg; END=(); STEPS=() ;;
+  esac
+  (cd "$D" && "$SUMO" -c $CFG "${END[@]}" --tripinfo-output out/plain.trips.xml --no-step-log > out/plain.log 2>&1)
   for V in A B; do
-    python -m bridge run "$D/$V.sumocfg" --steps 898 --quiet --out "$O/run$V" 2> "$O/run$V.err"
+    python -m bridge run "$D/$V.sumocfg" "${STEPS[@]}" --quiet --out "$O/run$V" > "$O/run$V.out" 2> "$O/run$V.err"
     echo "$city $V: exit $?, $(python -c "import json, sys; s = json.load(open(sys.argv[1])); print(s['status'], 'seed', s['seed'], s['seed_from'] + ',', 'lost learners', s['lost_learners'])" "$O/run$V/summary.json")"
     mv "$D/$V.trips.xml" "$O/" 2>/dev/null
     python -m bridge analyse "$O/run$V/fcd.parquet" --out "$O/analysis$V" > "$O/analysis$V.txt" 2>&1
