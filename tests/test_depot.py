@@ -8,6 +8,7 @@ grid (no depot anywhere).
 """
 
 import json
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -223,6 +224,26 @@ def test_the_depot_lies_outside_net_and_polygon(grid, tmp_path):
     routes = args[args.index("--route-files") + 1].split(",")
     assert routes[1:] == [str((grid / f"{n}.rou.xml").resolve()) for n in ("cars", "peds")]
     assert Path(routes[0]).parent == tmp_path  # only the learners' file is rewritten
+
+
+def test_the_depot_net_repeats_the_user_s_net_element(grid, tmp_path):
+    """SUMO keeps the <net> attributes of the last net file it loads, and a net's version
+    changes how SUMO simulates it (DLR-TS Wildau, a version 1.9 net: with the depot's own
+    1.20 every walk took 4-5 s longer than in plain SUMO). The depot net repeats the
+    user's <net> attributes, whatever they are."""
+    user = tmp_path / "user"
+    shutil.copytree(grid, user)
+    net = user / "grid.net.xml"
+    text = net.read_text()
+    head = text[text.index("<net ") : text.index(">", text.index("<net ")) + 1]
+    net.write_text(
+        text.replace(head, head.replace('version="1.20"', 'version="1.9" walkingareas="true"'))
+    )
+    want = {k: v for k, v in ET.parse(net).getroot().attrib.items() if not k.startswith("{")}
+    assert want["version"] == "1.9" and want["walkingareas"] == "true"
+    args = depot.sumo_options(load_scenario(user / "grid.sumocfg"), tmp_path)
+    written = args[args.index("--net-file") + 1].split(",")[1]
+    assert ET.parse(written).getroot().attrib == want
 
 
 def test_learning_vtypes_follow_idm_and_outputs_stay_where_they_were(tmp_path):

@@ -131,6 +131,9 @@ class Scenario:
         net_location: the net's ``<location>`` attributes ``((name, value), ...)``.
         net_boundary: its ``convBoundary`` (xmin, ymin, xmax, ymax), m.
         net_edges: its (non-internal) edge ids.
+        net_attributes: its ``<net>`` element's attributes ``((name, value), ...)``
+            (``version``, ``walkingareas``, ``lefthand`` ...), which SUMO reads from the
+            last net file it loads: the depot's net repeats them.
         learners: every learning type.
         layouts: the learners' own layouts (``bridge.start``, ``heading``, ``goals``,
             ``on_arrival`` per vehicle or flow), in file order; empty: random first spawns.
@@ -155,6 +158,7 @@ class Scenario:
     net_location: tuple[tuple[str, str], ...] = ()
     net_boundary: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     net_edges: frozenset[str] = frozenset()
+    net_attributes: tuple[tuple[str, str], ...] = ()
     learners: tuple[LearnerType, ...] = ()
     layouts: tuple[LearnerLayout, ...] = ()
     entries: tuple[LearnerEntry, ...] = ()
@@ -262,6 +266,8 @@ def load_scenario(path: str | Path) -> Scenario:
         net_edges=frozenset(
             e.get("id", "") for e in net_root.iter("edge") if e.get("function") != "internal"
         ),
+        # (namespaced: xsi's schema location, no network attribute)
+        net_attributes=tuple((k, v) for k, v in net_root.attrib.items() if k[0] != "{"),
         learners=tuple(types),
         layouts=layouts,
         entries=entries,

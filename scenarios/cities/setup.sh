@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Three public real-city scenarios of DLR-TS/sumo-scenarios (Bologna Acosta with pedestrians
+# Four public real-city scenarios of DLR-TS/sumo-scenarios (Bologna Acosta with pedestrians
 # and buses; Berlin Doerpfeldstr with trams, bikes and parking; the TAVF Hamburg test field
-# with 7000 cars and trucks in 20 min), copied byte for byte into
-# $ROOT/{bologna,doerpfeld,hamburg}, and the learners added by extra files only: a route file of 20
+# with 7000 cars and trucks in 20 min; Wildau's afternoon flows on a version 1.9 net),
+# copied byte for byte into $ROOT/{bologna,doerpfeld,hamburg,wildau}, and the learners
+# added by extra files only: a route file of 20
 # learners, an additional file with the learning vType and a 40 m bridge.driving square (A:
 # an open block >= 12 m from any lane; B: over a street), a copy of their sumocfg naming both.
 #   git clone https://github.com/DLR-TS/sumo-scenarios && GITDIR=sumo-scenarios/.git ROOT=runs/cities bash scenarios/cities/setup.sh
@@ -12,11 +13,12 @@ GITDIR=${GITDIR:?the .git folder of a clone of https://github.com/DLR-TS/sumo-sc
 COMMIT=629e34cb444db1c7c48c852760af7b4349248837
 ROOT=${ROOT:-runs/cities}
 mkdir -p "$ROOT/src"
-git --git-dir="$GITDIR" archive "$COMMIT" bologna/acosta_persontrips Doerpfeldstr TAVF-Hamburg | tar -x -C "$ROOT/src"
-for d in bologna doerpfeld hamburg; do [ -e "$ROOT/$d" ] && { echo "$ROOT/$d exists: set ROOT to a fresh folder" >&2; exit 1; }; done
+git --git-dir="$GITDIR" archive "$COMMIT" bologna/acosta_persontrips Doerpfeldstr TAVF-Hamburg Wildau | tar -x -C "$ROOT/src"
+for d in bologna doerpfeld hamburg wildau; do [ -e "$ROOT/$d" ] && { echo "$ROOT/$d exists: set ROOT to a fresh folder" >&2; exit 1; }; done
 cp -r "$ROOT/src/bologna/acosta_persontrips" "$ROOT/bologna"
 cp -r "$ROOT/src/Doerpfeldstr" "$ROOT/doerpfeld"
 cp -r "$ROOT/src/TAVF-Hamburg" "$ROOT/hamburg"
+cp -r "$ROOT/src/Wildau" "$ROOT/wildau"
 
 # learning vType: the README's scenarios/polygon.add.xml car (5.2 m x 2.8 m, maxSpeed 0.2 m/s),
 # lambdas given for the paper's 260-unit car and rescaled (bridge.lambda_units=paper);
@@ -62,6 +64,9 @@ roufile "$ROOT/doerpfeld/learners.rou.xml" 50300
 addfile "$ROOT/hamburg/A.add.xml" 2312.8 1806.8 "open block, 40 m square >= 24.4 m from any lane"
 addfile "$ROOT/hamburg/B.add.xml" 2226.2 1800.5 "street: 40 m square centred on edge 139083719#1"
 roufile "$ROOT/hamburg/learners.rou.xml" 0
+addfile "$ROOT/wildau/A.add.xml" 1977.4 3368.3 "open block, 40 m square >= 111.7 m from any lane"
+addfile "$ROOT/wildau/B.add.xml" 1879.5 3138.6 "street: 40 m square centred on edge 124266855#7"
+roufile "$ROOT/wildau/learners.rou.xml" 53990
 
 for V in A B; do
 cat > "$ROOT/bologna/$V.sumocfg" <<X
@@ -123,5 +128,8 @@ sed -e "s|busStops.add.xml\"/>|busStops.add.xml, $V.add.xml\"/>|" \
     -e "s|simulation.log.txt|$V.log|" \
     -e "s|</report>|</report>\n    <output><tripinfo-output value=\"$V.trips.xml\"/></output>|" \
     "$ROOT/hamburg/run_simulation.sumocfg" > "$ROOT/hamburg/$V.sumocfg"
+sed -e "s|<route-files value=\"flows_SUMOV2.2.rou.xml\"/>|<route-files value=\"flows_SUMOV2.2.rou.xml,learners.rou.xml\"/>\n\t\t<additional-files value=\"$V.add.xml\"/>|" \
+    -e "s|</time>|</time>\n\t<output><tripinfo-output value=\"$V.trips.xml\"/></output>|" \
+    "$ROOT/wildau/flow1_Spaet.sumocfg" > "$ROOT/wildau/$V.sumocfg"
 done
-echo "written: $ROOT/{bologna,doerpfeld,hamburg}/{A,B}.{add.xml,sumocfg}, learners.rou.xml"
+echo "written: $ROOT/{bologna,doerpfeld,hamburg,wildau}/{A,B}.{add.xml,sumocfg}, learners.rou.xml"
