@@ -222,8 +222,8 @@ def add_output_flags(p: argparse.ArgumentParser, scenario: bool = False) -> None
             "--steps",
             type=nonneg_int,
             default=None,
-            help="model steps, after SUMO's two first (by default SUMO ends at the "
-            "sumocfg's <end>: (end - begin) / step-length - 2 steps; else 10000)",
+            help="SUMO steps after its two first (by default SUMO ends at the sumocfg's "
+            "<end>: (end - begin) / step-length - 2 steps; else 10000)",
         )
         g.add_argument(
             "--seed", type=nonneg_int, default=None, help="random seed (the sumocfg's by default)"
