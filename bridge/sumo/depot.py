@@ -99,17 +99,18 @@ def depot_y(boundary: tuple[float, float, float, float], polygon) -> float:
 NET_ATTRIBUTES = (("version", "1.20"), ("junctionCornerDetail", "5"), ("limitTurnSpeed", "5.50"))
 
 
-def net_xml(location: dict[str, str], boundary, polygon, attributes=NET_ATTRIBUTES) -> str:
+def net_xml(location: dict[str, str], boundary, polygon, attributes=()) -> str:
     """The depot's net file, in the user's net's coordinates (its ``<location>`` copied, so
     SUMO combines both nets with the same offset and projection) and with its ``<net>``
-    ``attributes`` (``(name, value)`` pairs): SUMO keeps those of the last net it loads,
-    and a net's ``version`` changes how SUMO simulates it (bridge/sumo/SUMO.md)."""
+    ``attributes`` (``(name, value)`` pairs; none: :data:`NET_ATTRIBUTES`): SUMO keeps
+    those of the last net it loads, and a net's ``version`` changes how SUMO simulates it
+    (bridge/sumo/SUMO.md)."""
     y = depot_y(boundary, polygon)
     x0 = 0.5 * (boundary[0] + boundary[2]) - 0.5 * DEPOT_LENGTH_M
     x1 = x0 + DEPOT_LENGTH_M
     lane_y = y - LANE_OFFSET_M
     loc = " ".join(f'{k}="{_esc(v)}"' for k, v in location.items())
-    net = " ".join(f'{k}="{_esc(v)}"' for k, v in attributes)
+    net = " ".join(f'{k}="{_esc(v)}"' for k, v in attributes or NET_ATTRIBUTES)
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <!-- written by bridge (bridge/sumo/depot.py): learners depart here and are moved off-road -->
 <net {net}>
@@ -217,9 +218,13 @@ def sumo_options(scenario, folder: Path) -> list[str]:
         )
     folder = Path(folder)
     net = folder / "bridge.depot.net.xml"
-    attributes = scenario.net_attributes or NET_ATTRIBUTES
     net.write_text(
-        net_xml(dict(scenario.net_location), scenario.net_boundary, scenario.polygon_m, attributes)
+        net_xml(
+            dict(scenario.net_location),
+            scenario.net_boundary,
+            scenario.polygon_m,
+            scenario.net_attributes,
+        )
     )
     route = folder / "bridge.depot.add.xml"
     route.write_text(ROUTE_XML)
