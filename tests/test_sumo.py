@@ -318,6 +318,15 @@ def test_learners_join_and_leave_mid_run(tmp_path):
     assert len(c.population.ids) <= 8
 
 
+def burst_run_entries() -> int:
+    """numba's cache entries of :func:`bridge.model.burst.run` (NUMBA_CACHE_DIR, else
+    beside its source)."""
+    import bridge.model.burst as burst
+
+    where = os.environ.get("NUMBA_CACHE_DIR") or Path(burst.__file__).parent / "__pycache__"
+    return len(list(Path(where).rglob("burst.run-*.nbc")))
+
+
 def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
     """The crash pattern of bridge/sumo/SUMO.md (FCD on, many vehicles moved at once) in a
     subprocess, so that a segfault fails this test instead of the whole session.
@@ -333,6 +342,7 @@ def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
     )
     write_routes(cfg, learners_xml(1000))
     out = tmp_path / "out"
+    cached = burst_run_entries()
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMP_", "GOMP_"))}
     env["OMP_DISPLAY_ENV"] = "verbose"  # libgomp prints its settings as it loads
     p = subprocess.run(
@@ -356,6 +366,10 @@ def test_1000_vehicles_depart_and_move_without_crash(tmp_path):
     )
     assert p.returncode == 0, p.stderr[-2000:]
     assert "GOMP_SPINCOUNT = '0'" in p.stderr, p.stderr[-2000:]
+    # the learners alone: the JIT burst with the threaded kernel, which numba keys by the
+    # kernel's dispatcher object; cached, each process added an entry no other reused,
+    # until saving one failed ("underlying object has vanished") and the run died
+    assert burst_run_entries() == cached
     t = pd.read_parquet(out / "trace.parquet")
     assert len(t) == 3000 and t["id"].nunique() == 1000
     fcd = pd.read_parquet(out / "fcd.parquet")

@@ -94,7 +94,11 @@ def _proven(out):
     return all_finite(loss, W.reshape(-1), b, h, vn, rn)
 
 
-@njit(cache=True, error_model="numpy")
+# Not cached: numba types the ``kernel`` argument by its dispatcher object, so each process
+# writes a cache entry that no other reuses, and once the index holds entries of other
+# processes numba fails to save a new one ("underlying object has vanished") and the run
+# dies. The AOT build compiles the serial burst once, ahead of time.
+@njit(error_model="numpy")
 def run(net, spare, lrn, model, out, books, carry, steps, kernel):
     """Up to ``steps`` steps of the learners ``lrn`` alone.
 
