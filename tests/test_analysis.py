@@ -272,6 +272,25 @@ def test_collisions_match_the_run_loop(small_run):
     assert an.metrics["arrivals"] == m["arrivals"]
 
 
+def test_an_fcd_holds_one_state_more_than_the_run_counted(tmp_path):
+    # the run's metrics count the state each step starts from (steps 0..N-1); its FCD also
+    # holds the state after the last step, so analysing the FCD can count more: here
+    # (seed 3, 61 steps) one collision event begins in that last frame
+    out = tmp_path / "r"
+    args = ["kinematic", "--n", "8", "--size", "900", "--steps", "61", "--seed", "3"]
+    assert main([*args, "--out", str(out), "--quiet"]) == 0
+    m = json.loads((out / "summary.json").read_text())["metrics"]
+    raw = F.read_fcd(out / "fcd.parquet")
+    assert raw["time"].nunique() == 61 + 1
+    st = A.states_from_fcd(F.fcd_centres(raw, 260.0), 260.0, 140.0)
+    last = st["time"].max()
+    full = A.analyse(st)
+    assert A.analyse(st[st["time"] < last]).metrics["collision_events"] == m["collision_events"]
+    began_last = int((full.collisions["t_start"] == last).sum())
+    assert began_last == 1
+    assert full.metrics["collision_events"] == m["collision_events"] + began_last
+
+
 def test_analyse_command_end_to_end(small_run, tmp_path, capsys):
     out = tmp_path / "fig"
     assert main(["analyse", str(small_run), "--out", str(out), "--animate", "--stride", "5"]) == 0

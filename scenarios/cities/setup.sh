@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# Four public real-city scenarios of DLR-TS/sumo-scenarios (Bologna Acosta with pedestrians
+# Seven public real-city scenarios of DLR-TS/sumo-scenarios (Bologna Acosta with pedestrians
 # and buses; Berlin Doerpfeldstr with trams, bikes and parking; the TAVF Hamburg test field
-# with 7000 cars and trucks in 20 min; Wildau's afternoon flows on a version 1.9 net),
-# copied byte for byte into $ROOT/{bologna,doerpfeld,hamburg,wildau}, and the learners
+# with 7000 cars and trucks in 20 min; Wildau's afternoon flows on a version 1.9 net; the
+# port tutorials of Brunswick, with ships, trains and 1200 walkers, and of Luebeck; Bologna
+# Pasubio with buses and detectors), copied byte for byte into
+# $ROOT/{bologna,doerpfeld,hamburg,wildau,brunswick,luebeck,pasubio}, and the learners
 # added by extra files only: a route file of 20
 # learners, an additional file with the learning vType and a 40 m bridge.driving square (A:
 # an open block >= 12 m from any lane; B: over a street), a copy of their sumocfg naming both.
@@ -13,12 +15,22 @@ GITDIR=${GITDIR:?the .git folder of a clone of https://github.com/DLR-TS/sumo-sc
 COMMIT=629e34cb444db1c7c48c852760af7b4349248837
 ROOT=${ROOT:-runs/cities}
 mkdir -p "$ROOT/src"
-git --git-dir="$GITDIR" archive "$COMMIT" bologna/acosta_persontrips Doerpfeldstr TAVF-Hamburg Wildau | tar -x -C "$ROOT/src"
-for d in bologna doerpfeld hamburg wildau; do [ -e "$ROOT/$d" ] && { echo "$ROOT/$d exists: set ROOT to a fresh folder" >&2; exit 1; }; done
+BS=port_tutorials/port_brunswick LB=port_tutorials/port_lübeck
+# the ports' files their sumocfgs name (their folders also hold OSM extracts not needed here)
+git --git-dir="$GITDIR" archive "$COMMIT" bologna/acosta_persontrips Doerpfeldstr TAVF-Hamburg Wildau \
+  bologna/pasubio $BS/{osm.sumocfg,osm.net.xml.gz,osm_pt.rou.xml,osm.passenger.trips.xml} \
+  $BS/{osm.truck.trips.xml,osm.pedestrian.rou.xml,osm.rail.trips.xml,osm.ship.trips.xml} \
+  $BS/{osm.poly.xml,osm_stops.add.xml,osm.view.xml} \
+  $LB/{port_tutorial.sumocfg,port.net.xml.gz,veh.rou.xml,osm.poly.xml,stops.add.xml,osm.view.xml} \
+  | tar -x -C "$ROOT/src"
+for d in bologna doerpfeld hamburg wildau brunswick luebeck pasubio; do [ -e "$ROOT/$d" ] && { echo "$ROOT/$d exists: set ROOT to a fresh folder" >&2; exit 1; }; done
 cp -r "$ROOT/src/bologna/acosta_persontrips" "$ROOT/bologna"
 cp -r "$ROOT/src/Doerpfeldstr" "$ROOT/doerpfeld"
 cp -r "$ROOT/src/TAVF-Hamburg" "$ROOT/hamburg"
 cp -r "$ROOT/src/Wildau" "$ROOT/wildau"
+cp -r "$ROOT/src/$BS" "$ROOT/brunswick"
+cp -r "$ROOT/src/$LB" "$ROOT/luebeck"
+cp -r "$ROOT/src/bologna/pasubio" "$ROOT/pasubio"
 
 # learning vType: the README's scenarios/polygon.add.xml car (5.2 m x 2.8 m, maxSpeed 0.2 m/s),
 # lambdas given for the paper's 260-unit car and rescaled (bridge.lambda_units=paper);
@@ -67,6 +79,15 @@ roufile "$ROOT/hamburg/learners.rou.xml" 0
 addfile "$ROOT/wildau/A.add.xml" 1977.4 3368.3 "open block, 40 m square >= 111.7 m from any lane"
 addfile "$ROOT/wildau/B.add.xml" 1879.5 3138.6 "street: 40 m square centred on edge 124266855#7"
 roufile "$ROOT/wildau/learners.rou.xml" 53990
+addfile "$ROOT/brunswick/A.add.xml" 8230.0 6910.0 "open block, 40 m square >= 39.6 m from any lane"
+addfile "$ROOT/brunswick/B.add.xml" 8038.2 6108.1 "street: 40 m square centred on edge -146902424#0"
+roufile "$ROOT/brunswick/learners.rou.xml" 0
+addfile "$ROOT/luebeck/A.add.xml" 10230.6 7578.0 "open block, 40 m square >= 14.1 m from any lane"
+addfile "$ROOT/luebeck/B.add.xml" 10330.6 7240.1 "street: 40 m square centred on edge -90582674#2"
+roufile "$ROOT/luebeck/learners.rou.xml" 0
+addfile "$ROOT/pasubio/A.add.xml" 910.0 590.0 "open block, 40 m square >= 44.1 m from any lane"
+addfile "$ROOT/pasubio/B.add.xml" 973.1 665.0 "street: 40 m square centred on edge 98"
+roufile "$ROOT/pasubio/learners.rou.xml" 0
 
 for V in A B; do
 cat > "$ROOT/bologna/$V.sumocfg" <<X
@@ -131,5 +152,17 @@ sed -e "s|busStops.add.xml\"/>|busStops.add.xml, $V.add.xml\"/>|" \
 sed -e "s|<route-files value=\"flows_SUMOV2.2.rou.xml\"/>|<route-files value=\"flows_SUMOV2.2.rou.xml,learners.rou.xml\"/>\n\t\t<additional-files value=\"$V.add.xml\"/>|" \
     -e "s|</time>|</time>\n\t<output><tripinfo-output value=\"$V.trips.xml\"/></output>|" \
     "$ROOT/wildau/flow1_Spaet.sumocfg" > "$ROOT/wildau/$V.sumocfg"
+sed -e 's|osm.ship.trips.xml"/>|osm.ship.trips.xml,learners.rou.xml"/>|' \
+    -e "s|osm_stops.add.xml\"/>|osm_stops.add.xml,$V.add.xml\"/>|" \
+    -e "s|</report>|</report>\n    <output><tripinfo-output value=\"$V.trips.xml\"/></output>|" \
+    "$ROOT/brunswick/osm.sumocfg" > "$ROOT/brunswick/$V.sumocfg"
+sed -e 's|veh.rou.xml"/>|veh.rou.xml,learners.rou.xml"/>|' \
+    -e "s|stops.add.xml\"/>|stops.add.xml,$V.add.xml\"/>|" \
+    -e "s|</report>|</report>\n    <output><tripinfo-output value=\"$V.trips.xml\"/></output>|" \
+    "$ROOT/luebeck/port_tutorial.sumocfg" > "$ROOT/luebeck/$V.sumocfg"
+sed -e 's|pasubio.rou.xml"/>|pasubio.rou.xml,learners.rou.xml"/>|' \
+    -e "s|pasubio_tls.add.xml\"/>|pasubio_tls.add.xml,$V.add.xml\"/>|" \
+    -e "s|tripinfos.xml|$V.trips.xml|" -e "s|sumo_log.txt|$V.log|" \
+    "$ROOT/pasubio/run.sumocfg" > "$ROOT/pasubio/$V.sumocfg"
 done
-echo "written: $ROOT/{bologna,doerpfeld,hamburg,wildau}/{A,B}.{add.xml,sumocfg}, learners.rou.xml"
+echo "written: $ROOT/{bologna,doerpfeld,hamburg,wildau,brunswick,luebeck,pasubio}/{A,B}.{add.xml,sumocfg}, learners.rou.xml"
