@@ -87,6 +87,7 @@ def test_scores_read_the_engine_s_rows():
                 "wall_contact_events": 1.0 if k == 7 and r["seed"] == 301 else 0.0,
                 "steps_outside_area": 0.0,
                 "arrivals": arr,
+                "deadlocked_at_end": 1 if k == 9 and r["world"] != "doorway" else 0,
             }
         )
     table = W.scores(pd.DataFrame(res), rows)
@@ -95,6 +96,9 @@ def test_scores_read_the_engine_s_rows():
     assert table.loc[NAMES[9], "arrivals pillars"] == pytest.approx(9 + 3 / 10)
     assert table.loc[NAMES[1], "collisions_per_1000"] == pytest.approx(1.0)
     assert table.loc[NAMES[9], "all_home"] == 1 and table.loc["orca", "all_home"] == 10
+    # pillars only: 12 - 9 short on nine seeds, none on the tenth; one deadlocked a run
+    assert table.loc[NAMES[9], "short"] == 27 and table.loc[NAMES[9], "stuck"] == 10
+    assert table.loc["orca", "short"] == table.loc["orca", "stuck"] == 0
     assert not table.loc[NAMES[7], "clean"] and table["clean"].sum() == 10
     # 9 + 0.3 < 12 among the pillars: nobody meets ORCA there
     assert not table.loc[NAMES, "meets"].any()

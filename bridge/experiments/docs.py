@@ -162,6 +162,9 @@ BLOCKS: dict[str, Block] = {
     "walls-search": Block(
         "scenarios/README.md", (), render="bridge.experiments.study_walls:search_table"
     ),
+    "walls-search-3": Block(
+        "scenarios/README.md", (), render="bridge.experiments.study_walls_3:search_table"
+    ),
     "buildings-persons": Block(
         "scenarios/README.md",
         tuple(

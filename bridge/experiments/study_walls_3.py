@@ -101,7 +101,9 @@ def scores(results: pd.DataFrame, rows: list[dict]) -> pd.DataFrame:
     """Per candidate (:data:`CANDIDATES` order): ``completed``, ``clean`` (no wall
     contact, no step outside), ``meets`` (mean arrivals ≥ ORCA's in every world), mean
     ``collisions_per_1000`` (after spawn), ``all_home`` (pillars runs with every car
-    home) and the mean ``arrivals`` per world (one column each, ``arrivals <world>``)."""
+    home), ``short`` and ``stuck`` (over the pillars runs: cars not home at the end, and
+    cars deadlocked then; reported, not in the rule) and the mean ``arrivals`` per world
+    (one column each, ``arrivals <world>``)."""
     r = results.set_index("trial")
     t = pd.DataFrame(rows).merge(r, left_on="trial", right_index=True, suffixes=("", "_run"))
     wall = t.get("wall_contact_events", pd.Series(0.0, index=t.index)).fillna(0.0)
@@ -114,6 +116,8 @@ def scores(results: pd.DataFrame, rows: list[dict]) -> pd.DataFrame:
         * t["collision_events_after_spawn"].astype(float)
         / t["particle_steps"].astype(float),
         home=(t["world"] == "pillars") & (arrivals == t["n"].astype(float)),
+        short=(t["world"] == "pillars") * (t["n"].astype(float) - arrivals),
+        stuck=(t["world"] == "pillars") * t["deadlocked_at_end"].astype(float),
         arrivals=arrivals,
     )
     mean = t.pivot_table(index="candidate", columns="world", values="arrivals", aggfunc="mean")
@@ -124,6 +128,8 @@ def scores(results: pd.DataFrame, rows: list[dict]) -> pd.DataFrame:
             "clean": g["clean"].all(),
             "collisions_per_1000": g["per_1000"].mean(),
             "all_home": g["home"].sum().astype(int),
+            "short": g["short"].sum().astype(int),
+            "stuck": g["stuck"].sum().astype(int),
         }
     )
     for world in WALLED:
@@ -158,8 +164,8 @@ def search_table(outs=(), out: Path | None = None) -> str:
     lines = [
         f"| candidate | every trial completed | no wall contact, no step outside | {worlds} "
         f"| meets the target | collision events after spawn / 1000 car-steps "
-        f"| pillars runs with all home (of {len(SEEDS)}) |",
-        "|---|---|---|" + "---:|" * len(WALLED) + "---|---:|---:|",
+        f"| pillars runs with all home (of {len(SEEDS)}) | pillars cars not home, deadlocked |",
+        "|---|---|---|" + "---:|" * len(WALLED) + "---|---:|---:|---:|",
     ]
     for name, r in table.iterrows():
         yes = lambda b: "yes" if b else "no"  # noqa: E731
@@ -167,7 +173,7 @@ def search_table(outs=(), out: Path | None = None) -> str:
         cells += [f"{r[f'arrivals {w}']:.1f}" for w in WALLED]
         ref = name == REFERENCE
         cells += ["(reference)" if ref else yes(r["meets"]), f"{r['collisions_per_1000']:.3f}"]
-        cells.append(str(int(r["all_home"])))
+        cells += [str(int(r["all_home"])), f"{int(r['short'])}, {int(r['stuck'])}"]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     said = f"**{pick}**" if pick else "none (no candidate meets the target; `walled` stays)"
     lines += ["", f"The rule's pick: {said}."]
