@@ -32,6 +32,7 @@ SIDE = 100.0  # the driving square [0, 100] m x [0, 100] m; the road runs along 
 ADD = """<additional>
     <vType id="car" vClass="passenger" length="5.2" width="2.8" maxSpeed="0.4"/>
     <vType id="long" vClass="passenger" length="9.5" width="2.5" maxSpeed="0.4"/>
+    <vType id="bus" vClass="bus" length="12" width="2.5" maxSpeed="0.4"/>
     <vType id="autonomous" length="5.2" width="2.8" maxSpeed="0.2">
         <param key="bridge.lambda1" value="1e6"/>
         <param key="bridge.lambda2" value="1e6"/>
@@ -41,7 +42,8 @@ ADD = """<additional>
 """
 #: cars along the road (x = -50 .. 150 m): 45 m and 5 m west of the square, inside it,
 #: 10 m and 45 m east of it (a car's position is its front bumper); persons walking west
-#: from 38 m and 30 m east of it, and from inside it
+#: from 38 m and 30 m east of it, and from inside it; a bus inside it carrying a passenger
+#: (who SUMO shows at the bus's position)
 ROUTES = """<routes>
     <route id="depot" edges="depot"/>
     <route id="east" edges="road_east"/>
@@ -56,6 +58,8 @@ ROUTES = """<routes>
     <person id="p_far" depart="0" departPos="12"><walk edges="road_west" arrivalPos="99"/></person>
     <person id="far_w" depart="0" departPos="20"><walk edges="road_west" arrivalPos="99"/></person>
     <person id="p_near" depart="0" departPos="55"><walk edges="road_west" arrivalPos="99"/></person>
+    <vehicle id="bus" type="bus" route="east" depart="triggered" departPos="60"/>
+    <person id="rider" depart="0"><ride from="road_east" to="road_east" lines="bus"/></person>
 </routes>
 """
 CFG = f"""<configuration>
@@ -88,7 +92,8 @@ def square_distance(x: float, y: float) -> float:
 
 def expected(reach: float | None) -> dict[str, tuple[float, float]]:
     """What SUMO shows now, by plain getters: sensed id -> (length, width) m, every SUMO
-    vehicle and person within ``reach`` of the square (None: all)."""
+    vehicle and person within ``reach`` of the square (None: all); a person riding a
+    vehicle is none of them (its vehicle is)."""
     out = {}
     for vid in libsumo.vehicle.getIDList():
         if libsumo.vehicle.getTypeID(vid) == "autonomous":
@@ -97,6 +102,8 @@ def expected(reach: float | None) -> dict[str, tuple[float, float]]:
         if reach is None or square_distance(x, y) <= reach:
             out[vid] = (libsumo.vehicle.getLength(vid), libsumo.vehicle.getWidth(vid))
     for pid in libsumo.person.getIDList():
+        if libsumo.person.getVehicle(pid):
+            continue
         x, y = libsumo.person.getPosition(pid)
         if reach is None or square_distance(x, y) <= reach:
             size = (libsumo.person.getLength(pid), libsumo.person.getWidth(pid))
@@ -153,9 +160,10 @@ def test_the_summary_counts_the_bodies_that_came_within_reach_apart_from_all_tha
     finally:
         backend.close()
     persons = {i for i in ever if i.startswith(PERSON_PREFIX)}
-    assert report["departed"] == {"vehicles": 5, "persons": 3}
+    assert report["departed"] == {"vehicles": 6, "persons": 4}
     assert report["sensed"] == {"vehicles": len(ever - persons), "persons": len(persons)}
-    assert report["sensed"]["vehicles"] < 5  # far_w and far_e never come within 20 m
+    assert report["sensed"]["vehicles"] < 6  # far_w and far_e never come within 20 m
+    assert report["sensed"]["persons"] < 3  # nor p_far and far_w; the rider is never sensed
 
 
 def test_persons_within_reach_are_sensed(scenario):
@@ -167,6 +175,23 @@ def test_persons_within_reach_are_sensed(scenario):
     last = frames[-1][0]
     assert PERSON_PREFIX + "p_near" in last  # (a person may share a vehicle's id: far_w)
     assert PERSON_PREFIX + "p_far" not in last and PERSON_PREFIX + "far_w" not in last
+
+
+@pytest.mark.parametrize("reach", ["sense=20", "sense=all"])
+def test_a_passenger_is_not_sensed_its_vehicle_is(scenario, reach):
+    # SUMO shows the rider at the bus's position all run long (checked here by getters)
+    _, frames = sensed_each_step(scenario, [reach])
+    for got, want in frames:
+        assert "bus" in got and PERSON_PREFIX + "rider" not in got
+        assert set(got) == set(want)
+    run = resolve(load_scenario(scenario), [reach])
+    backend = SumoBackend(run)
+    try:
+        Coupling(backend, run.config).step()
+        assert libsumo.person.getVehicle("rider") == "bus"
+        assert libsumo.person.getPosition("rider") == libsumo.vehicle.getPosition("bus")
+    finally:
+        backend.close()
 
 
 def test_sense_all_senses_every_body(scenario):
@@ -254,6 +279,10 @@ def test_the_fcd_is_sumos_own_rows_of_the_learners_and_the_bodies_they_sensed(
     ]
     got, whole = got.to_pandas(), whole.to_pandas()
     whole = whole[whole["vehicle_id"].notna() & (whole["timestep_time"] > 0.05)]
+    # SUMO writes the bus's passenger as a person at the bus's position; no body sensed
+    rider = (whole["vehicle_id"] == "rider").to_numpy()
+    assert rider.any() and "bus" in set(whole["vehicle_id"])
+    whole = whole[~rider]
     learner = (whole["vehicle_type"] == "autonomous").to_numpy()
     xy = whole[["vehicle_x", "vehicle_y"]].to_numpy()
     sensed = np.array([square_distance(x, y) <= 20.0 for x, y in xy]) & ~learner

@@ -62,6 +62,8 @@ POS, ANGLE, SPEED = VARIABLES
 # length and width for its *type* (keyed by the type id), so persons subscribe to the
 # type and the rest; so do the context subscriptions of the sensing reach.
 PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
+# SUMO shows a passenger at its vehicle's position: the vehicle a person rides ("" on foot)
+RIDING = libsumo.VAR_VEHICLE
 SPEED_MODE_NONE = losses.SPEED_MODE_NONE  # no safety checks: setSpeed is obeyed exactly
 STAY_PARAM = "bridge.stay"
 # What libsumo raises: TraCIException for a refused call, FatalTraCIError when the
@@ -191,7 +193,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
                 self._prepare_types()
                 self._match_m = placement.match_threshold(self.api, self.learning_types)
                 domains = (libsumo.CMD_GET_VEHICLE_VARIABLE, libsumo.CMD_GET_PERSON_VARIABLE)
-                self._start_sensing(PERSON_VARIABLES, *domains)
+                self._start_sensing(PERSON_VARIABLES, RIDING, *domains)
             if gui:
                 with _guard("fitting the view"):
                     self._view.fit(self.api, run.scenario.polygon_m)

@@ -156,29 +156,32 @@ class Sensing:
     ``_losses`` and ``_others_known`` (getters, less those SUMO no longer knows).
     """
 
-    def _start_sensing(self, variables: tuple, vehicles: int, persons: int) -> None:
+    def _start_sensing(self, variables: tuple, riding: int, vehicles: int, persons: int) -> None:
         """With a reach: the two points and their context subscriptions of ``variables``
-        (position, angle, speed, type) in the domains ``vehicles``, ``persons``."""
+        (position, angle, speed, type) in the domains ``vehicles``, ``persons``; persons
+        also of ``riding`` (the vehicle a person rides: a passenger is no body of its
+        own, its vehicle is)."""
         self._type_sizes: dict[str, tuple[float, float]] = {}
         # SUMO's vehicles and persons that came within the reach at least once
         self._within: tuple[set[str], set[str]] = (set(), set())
-        self._sense_keys = variables
+        self._sense_keys, self._riding = variables, riding
         self._rows: Rows | None = None  # this step's sensed bodies, once read
         if self.sense_m is None:
             return
         x, y, radius = circle(self.run.scenario.polygon_m)
         self._reach = Reach(self.run.scenario.polygon_m, self.sense_m)
-        for poi, domain in ((POI_VEHICLES, vehicles), (POI_PERSONS, persons)):
+        keys = ((POI_VEHICLES, vehicles, variables), (POI_PERSONS, persons, (*variables, riding)))
+        for poi, domain, what in keys:
             self.api.poi.add(poi, x, y, INVISIBLE)
-            self.api.poi.subscribeContext(poi, domain, radius + self.sense_m, variables)
+            self.api.poi.subscribeContext(poi, domain, radius + self.sense_m, what)
 
     def _subscribe_persons(self, persons_in: list[str]) -> None:
         """``sense=all``, after a step: every person by subscription (of the variables
         the reach's context subscriptions take): those that departed in it subscribed and
         their sizes read, then every person's results read."""
-        person = self.api.person
+        person, keys = self.api.person, (*self._sense_keys, self._riding)
         for pid in persons_in:
-            person.subscribe(pid, self._sense_keys)
+            person.subscribe(pid, keys)
             self._person_size[pid] = (person.getLength(pid), person.getWidth(pid))
         if self._persons or persons_in:
             self._person_results = person.getAllSubscriptionResults()
@@ -220,7 +223,7 @@ class Sensing:
         res = results(POI_VEHICLES)
         vehicles = sorted(filter(self._sensed.__contains__, res), key=self._sensed.__getitem__)
         people = results(POI_PERSONS)
-        persons = sorted(filter(self._persons.__contains__, people), key=self._persons.__getitem__)
+        persons = sorted(filter(self._on_foot(people), people), key=self._persons.__getitem__)
         parts = [subscription_columns(res, vehicles, pos, angle, speed)] if vehicles else []
         if self._parked:
             parts.append(self._parked_columns())
@@ -254,6 +257,12 @@ class Sensing:
         sizes = np.array(size, dtype=np.float64).T
         return Rows(kept, named, front[keep], heading[keep], v[keep], sizes, types)
 
+    def _on_foot(self, results: dict):
+        """A test of a person id: departed, in ``results`` (subscription results by id),
+        and riding no vehicle."""
+        riding, persons = self._riding, self._persons
+        return lambda i: i in persons and i in results and not results[i][riding]
+
     def sensed_counts(self, departed: dict[str, int]) -> dict[str, int]:
         """SUMO's vehicles and persons that entered the learners' sums at least once: with
         a reach, those that came within it; ``sense=all``: every one that ``departed``."""
@@ -271,7 +280,7 @@ class Sensing:
                 kinds = [self._type[i] for i in ids]
                 parts.append(Rows(ids, ids, *columns, [self._size[i] for i in ids], kinds))
         pres = self._person_results
-        ids = [i for i in self._persons if i in pres] if self._persons else ()
+        ids = list(filter(self._on_foot(pres), self._persons)) if self._persons else ()
         if ids:
             pos, angle, speed, kind = self._sense_keys
             ids, *columns = shown(*subscription_columns(pres, ids, pos, angle, speed))
