@@ -248,3 +248,19 @@ def test_a_run_shorter_than_the_plateau_says_why_it_has_no_plateau_loss(tmp_path
     assert s["learners"] == 6 and s["learner_steps"] == 6 * 40  # what the means are over
     row = next(line for line in printed.splitlines() if "learners in the metrics" in line)
     assert row.endswith("  6 (6 at the end, 240 learner-steps)")
+
+
+def test_a_sumo_run_s_table_gives_metres_seconds_and_sumo_steps_beside_model_units():
+    summary_table = runner.summary_table
+    metrics = {"min_centre_distance": 260.0, "mean_trip_time": 2500.0, "arrivals": 3}
+    run = {"status": "completed", "steps_done": 1500, "metrics": metrics}
+    plain = summary_table(run)  # a standalone run: model units only
+    assert "  steps  " in plain and "SUMO steps" not in plain and " m)" not in plain
+    # 20 m/s x 0.1 s / 100 sub-steps: one unit 0.02 m, one model step 1 ms
+    sumo = summary_table({**run, "scale_m": 0.02, "model_step_s": 0.001, "substeps": 100})
+    lines = {line.split("  ")[1].strip(): line for line in sumo.splitlines()[1:]}
+    assert lines["min centre distance"].endswith("260.0 (5.20 m)")
+    assert lines["mean trip time [steps]"].endswith("2500 (2.5 s)")
+    assert lines["model steps"].endswith("1500 (15 SUMO steps of 100)")
+    one = summary_table({**run, "scale_m": 0.2, "model_step_s": 1.0, "substeps": 1})
+    assert "SUMO steps" not in one and "260.0 (52.00 m)" in one

@@ -416,6 +416,7 @@ def summary_table(summary: dict) -> str:
         rows += loss_lines(summary.get("learner_losses", ())) or [("learners lost", "none")]
     if "restores" in summary:
         rows.append(("networks restored", restores_warning(summary) or "none"))
+    rows = _host_units(rows, summary)
     width = max(len(k) for k, _ in rows)
     lines = [f"status: {summary['status']}"]
     if summary.get("status") == "error":
@@ -425,6 +426,26 @@ def summary_table(summary: dict) -> str:
         lines.append(f"  warning: {warning}")
     lines += [f"  {k.ljust(width)}  {v}" for k, v in rows]
     return "\n".join(lines)
+
+
+def _host_units(rows: list[tuple[str, str]], summary: dict) -> list[tuple[str, str]]:
+    """A SUMO run's rows in model units also in the host's: the closest distance in
+    metres, the trip time in seconds, and with sub-steps the SUMO steps beside the model
+    steps (``steps_done`` counts model steps)."""
+    scale_m, step_s = summary.get("scale_m"), summary.get("model_step_s")
+    if scale_m is None or step_s is None:
+        return rows
+    m, k = summary["metrics"], summary.get("substeps") or 1
+    out = []
+    for label, text in rows:
+        if label == "min centre distance" and text != "n/a":
+            text = f"{text} ({m['min_centre_distance'] * scale_m:.2f} m)"
+        elif label == "mean trip time [steps]" and text != "n/a":
+            text = f"{text} ({m['mean_trip_time'] * step_s:.1f} s)"
+        elif label == "steps" and k > 1:
+            label, text = "model steps", f"{text} ({summary['steps_done'] // k} SUMO steps of {k})"
+        out.append((label, text))
+    return out
 
 
 def _shown(f: str, v) -> str:
