@@ -272,3 +272,28 @@ def test_a_time_step_out_of_order_is_refused(tmp_path):
     with pytest.raises(ConfigError, match="not in time order"):
         list(F.iter_fcd(path))
     assert np.isfinite(F.read_fcd(path)["time"]).all()  # the whole-file reader still reads it
+
+
+def test_a_passenger_written_at_its_vehicles_position_is_left_out(run_dir):
+    """SUMO writes a person riding a vehicle at the vehicle's x, y (bridge/sumo/SUMO.md):
+    "rider" rides c3, which meets the learner head-on. Left out, every count is the one
+    without it; kept, it would be a second encounter of the learner's and, with
+    ``--pairs all``, a person "colliding" with its own car at every step."""
+    rows = city_rows()
+    c3 = rows[rows["vehicle_id"] == "c3"].assign(vehicle_id="rider", vehicle_type="DEFAULT_PEDTYPE")
+    walker = c3.assign(vehicle_id="walker", vehicle_x=c3["vehicle_x"] + 0.01)  # beside it
+    both = pd.concat([rows, c3, walker]).sort_values("timestep_time", kind="stable")
+    path = run_dir / "riders.parquet"
+    both.to_parquet(path)
+    b = B.fcd_bodies(run_dir / "fcd.parquet")
+    plain, fa = S.analyse_fcd(run_dir / "fcd.parquet", b), S.analyse_fcd(path, b)
+    assert fa.metrics["fcd_passengers"] == 1 and "rider" not in fa.ids and "walker" in fa.ids
+    assert fa.metrics["fcd_persons"] == plain.metrics["fcd_persons"] + 1  # the walker
+    # the walker 1 cm beside c3's front: an encounter of the learner's, and only it
+    assert fa.metrics["encounters"] == plain.metrics["encounters"] + 1
+    assert fa.collisions.equals(plain.collisions)
+    every = S.analyse_fcd(path, b, pairs="all")
+    riders = every.collisions[(every.collisions[["a", "b"]] == "rider").any(axis=1)]
+    assert riders.empty
+    mask = S.passengers(both.rename(columns=F.TABULAR), b.persons)
+    assert both["vehicle_id"][mask].unique().tolist() == ["rider"]

@@ -465,6 +465,7 @@ METRIC_LABELS = {
     "learners": ("learners in the FCD", "{:d}"),
     "fcd_vehicles": ("vehicles in the FCD", "{:d}"),
     "fcd_persons": ("persons in the FCD", "{:d}"),
+    "fcd_passengers": ("persons only riding, left out", "{:d}"),
     "vehicle_vehicle_collision_events": ("collision events vehicle-vehicle", "{:d}"),
     "vehicle_person_collision_events": ("collision events vehicle-person", "{:d}"),
     "person_person_collision_events": ("collision events person-person", "{:d}"),

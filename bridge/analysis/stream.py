@@ -69,6 +69,22 @@ class FcdAnalysis:
     most_open: int
 
 
+def passengers(raw: pd.DataFrame, persons) -> np.ndarray:
+    """``[m]`` bool: the rows of persons riding a vehicle. SUMO writes a passenger at its
+    vehicle's position (bridge/sumo/SUMO.md), so a person row whose time, x and y equal a
+    vehicle row's, as written, is one; a walker never sits exactly on a vehicle's front.
+
+    Args:
+        raw: FCD rows of whole time steps, positions as written.
+        persons: the person types.
+    """
+    person = raw["type"].isin(persons).to_numpy()
+    if not person.any() or person.all():
+        return np.zeros(len(raw), dtype=bool)
+    where = pd.MultiIndex.from_arrays([raw["time"], raw["x"], raw["y"]])
+    return person & where.isin(where[~person])
+
+
 def block_states(raw: pd.DataFrame, bodies: Bodies, first_frame: int) -> pd.DataFrame:
     """The states table of one block of FCD rows (centres, sizes; frames numbered from
     ``first_frame``) with a ``learner`` column."""
@@ -89,6 +105,7 @@ class _Tally:
     def __init__(self, bodies: Bodies) -> None:
         self.bodies = bodies
         self.learners, self.vehicles, self.persons = set(), set(), set()
+        self.passengers: set[str] = set()  # persons seen only riding (left out)
         self.frames = self.rows = self.overlap = self.blocks = self.most_open = 0
         self.t_range = (math.inf, -math.inf)
 
@@ -128,6 +145,7 @@ def analyse_fcd(
     done_enc, done_col, open_ps = [], [], None
     for raw in iter_fcd(path, net, rows):
         bodies.check(raw["type"].unique(), path)
+        raw = _on_foot(raw, bodies, tally.passengers)
         st = block_states(raw, bodies, tally.frames)
         mine = st["learner"].to_numpy() if only else None
         ps = pair_steps(st, 2.0 * bodies.car_length, bodies.car_width, mine)
@@ -171,6 +189,7 @@ def _finish(tally: _Tally, done_enc: list, done_col: list, only: bool) -> FcdAna
     m["pairs"] = "learners" if only else "all"
     m["learners"] = len(tally.learners)
     m["fcd_vehicles"], m["fcd_persons"] = len(tally.vehicles), len(tally.persons)
+    m["fcd_passengers"] = len(tally.passengers - tally.persons)
     n_person = col["a"].isin(tally.persons).astype(int) + col["b"].isin(tally.persons)
     for k, name in enumerate(("vehicle_vehicle", "vehicle_person", "person_person")):
         m[f"{name}_collision_events"] = int((n_person == k).sum())
@@ -187,7 +206,17 @@ def fcd_rows(path, bodies: Bodies, keep, net=None, rows: int = BLOCK_ROWS) -> pd
     parts, frames = [], 0
     for raw in iter_fcd(path, net, rows):
         bodies.check(raw["type"].unique(), path)
-        st = block_states(raw, bodies, frames)
+        st = block_states(_on_foot(raw, bodies, set()), bodies, frames)
         frames = int(st["frame"].iloc[-1]) + 1
         parts.append(st[np.asarray(keep(st), dtype=bool)])
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
+def _on_foot(raw: pd.DataFrame, bodies: Bodies, riders: set) -> pd.DataFrame:
+    """``raw`` less its passengers' rows (:func:`passengers`), their ids added to
+    ``riders``."""
+    rider = passengers(raw, bodies.persons)
+    if not rider.any():
+        return raw
+    riders.update(raw["id"][rider])
+    return raw[~rider].reset_index(drop=True)
