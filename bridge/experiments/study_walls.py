@@ -263,14 +263,20 @@ def search_table(outs=(), out: Path | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def search_command(argv: list[str], module: str, table, rule: str) -> int:
+    """``python -m MODULE OUT``: a search run into OUT, its table (``table(out=OUT)``),
+    pick and rule printed."""
+    if len(argv) != 1:
+        print(f"usage: python -m {module} OUT", file=sys.stderr)
+        return 2
+    print(table(out=Path(argv[0])))
+    print(rule)
+    return 0
+
+
 def main(argv: list[str]) -> int:
     """``python -m bridge.experiments.study_walls OUT``: the search, its table and pick."""
-    if len(argv) != 1:
-        print("usage: python -m bridge.experiments.study_walls OUT", file=sys.stderr)
-        return 2
-    print(search_table(out=Path(argv[0])))
-    print(RULE)
-    return 0
+    return search_command(argv, "bridge.experiments.study_walls", search_table, RULE)
 
 
 if __name__ == "__main__":

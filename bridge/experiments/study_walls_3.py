@@ -32,7 +32,7 @@ from bridge.core.variants import VARIANTS
 from bridge.experiments import compare
 from bridge.experiments.docs import ROOT
 from bridge.experiments.spec import Trial, resolve_trial_keys, trial_name
-from bridge.experiments.study_walls import WALLED
+from bridge.experiments.study_walls import WALLED, search_command
 from bridge.experiments.sweep import run_trials
 from bridge.sim.presets import BENCHMARKS
 
@@ -182,12 +182,7 @@ def search_table(outs=(), out: Path | None = None) -> str:
 
 def main(argv: list[str]) -> int:
     """``python -m bridge.experiments.study_walls_3 OUT``: the search, its table and pick."""
-    if len(argv) != 1:
-        print("usage: python -m bridge.experiments.study_walls_3 OUT", file=sys.stderr)
-        return 2
-    print(search_table(out=Path(argv[0])))
-    print(RULE)
-    return 0
+    return search_command(argv, "bridge.experiments.study_walls_3", search_table, RULE)
 
 
 if __name__ == "__main__":
