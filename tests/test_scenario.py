@@ -247,6 +247,38 @@ def test_bad_driving_polygon(tmp_path, capsys, shape, pattern):
     expect_usage_error(cfg, capsys, tmp_path, pattern)
 
 
+@pytest.mark.parametrize(
+    "extra, name, fix",
+    [
+        (["--step-length", "0.5"], "step-length", "set it in the sumocfg"),
+        (["--step-length=0.5"], "step-length", "set it in the sumocfg"),
+        (["-b", "10"], "begin", "set it in the sumocfg"),
+        (["--end", "30"], "end", "use --steps"),
+        (["--seed", "7"], "seed", "use --seed"),
+        (["--no-warnings", "--random"], "random", "use --seed"),
+        (["-a", "other.add.xml"], "additional-files", "name them in the sumocfg"),
+        (["--net-file", "x.net.xml"], "net-file", "name it in the sumocfg"),
+    ],
+)
+def test_sumo_options_the_sumocfg_decides_are_refused_after_the_separator(
+    tmp_path, capsys, extra, name, fix
+):
+    # SUMO would take them over the sumocfg the bridge read: another clock (a 0.5 s step
+    # under a 1 s step's model units), seed or files than the learners'
+    cfg = copy_scenario(tmp_path)
+    err = expect_usage_error(
+        cfg, capsys, tmp_path, rf"reads {name} from the sumocfg", ["--", *extra]
+    )
+    assert fix in err
+
+
+def test_sumo_options_sumo_alone_decides_pass_through(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path)  # (a value "-1" is no short option)
+    code, err = run_cli([str(cfg), "--steps", "1", "--quiet", "--out", str(tmp_path / "ok"),
+                         "--", "--time-to-teleport", "-1", "--no-warnings"], capsys)  # fmt: skip
+    assert code == 0, err
+
+
 def test_no_learning_type(tmp_path, capsys):
     cfg = copy_scenario(tmp_path)
     text = (cfg.parent / "polygon.add.xml").read_text()

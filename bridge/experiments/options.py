@@ -27,6 +27,7 @@ from bridge.core.errors import ConfigError, checked
 from bridge.core.variants import get_variant
 from bridge.policies import registry
 from bridge.sim import settings
+from bridge.sumo.launch import check_passthrough
 
 
 def flag(dest: str) -> str:
@@ -233,7 +234,12 @@ class RunOptions:
 
 
 def run_options(values: Mapping, given: frozenset) -> RunOptions:
-    """``bridge run``'s options from its parsed command line."""
+    """``bridge run``'s options from its parsed command line.
+
+    Raises:
+        ConfigError: a pass-through option the sumocfg decides (:func:`check_passthrough`).
+    """
+    check_passthrough(values["sumo_args"])
     return RunOptions(
         scenario=values["config"],
         sets=tuple(values["overrides"]),

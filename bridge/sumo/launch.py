@@ -37,6 +37,52 @@ EMPTY_NET = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
+#: SUMO's options the bridge reads from the sumocfg or sets itself, and what to do
+#: instead: after ``--`` SUMO would run another configuration than the bridge resolved
+#: (another clock, units, seed or files than the learners', silently)
+OWN_OPTIONS = {
+    "configuration-file": "give the sumocfg as the command's argument",
+    "net-file": "name it in the sumocfg",
+    "route-files": "name them in the sumocfg",
+    "additional-files": "name them in the sumocfg",
+    "begin": "set it in the sumocfg",
+    "step-length": "set it in the sumocfg",
+    "route-steps": "set it in the sumocfg",
+    "end": "use --steps, or the sumocfg's <end>",
+    "seed": "use --seed",
+    "random": "use --seed",
+}
+#: SUMO's one-letter names of those options
+OWN_SHORT = {"c": "configuration-file", "n": "net-file", "r": "route-files"} | {
+    "a": "additional-files",
+    "b": "begin",
+    "e": "end",
+    "s": "route-steps",
+}
+
+
+def check_passthrough(extra) -> None:
+    """Refuse pass-through options (after ``--``) that the bridge takes from the sumocfg
+    or sets itself (:data:`OWN_OPTIONS`), long (``--name value``, ``--name=value``) or
+    short (``-b``).
+
+    Raises:
+        ConfigError: one line naming the option and what to do instead.
+    """
+    for arg in extra:
+        if arg.startswith("--"):
+            name = arg[2:].split("=", 1)[0]
+        elif len(arg) == 2 and arg[0] == "-":
+            name = OWN_SHORT.get(arg[1], "")
+        else:
+            continue
+        if name in OWN_OPTIONS:
+            raise ConfigError(
+                f"SUMO option {arg} after --: the bridge reads {name} from the sumocfg, and "
+                f"SUMO would run another configuration than the learners'; {OWN_OPTIONS[name]}"
+            )
+
+
 def start_args(run: SumoRun, extra: list[str], inputs: Path = Path(".")) -> list[str]:
     """SUMO's command line for a run.
 
