@@ -324,7 +324,9 @@ def test_steps_below_the_checkpoint_s_step_is_a_usage_error(checkpoint, capsys):
     before = listing(checkpoint.parent)
     code, err = resume_error(["--resume", str(checkpoint), "--steps", "9", "--quiet"], capsys)
     assert code == 2
-    assert err == ["bridge kinematic: error: --steps 9 is before the checkpoint's step 10"]
+    assert err == [
+        "bridge kinematic: error: --steps 9 (the new total) is not past the checkpoint's step 10"
+    ]
     assert listing(checkpoint.parent) == before
 
 

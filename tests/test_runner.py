@@ -95,7 +95,9 @@ def test_rotation_leaves_later_checkpoints_of_the_folder_alone(tmp_path):
         )
         == 0
     )
-    # resumed from step 10 and ended at 20: 30 and 40 are of the earlier run, newer steps
+    # a run that crashed after its checkpoint at 40 (no summary), resumed from step 10 and
+    # ended at 20: 30 and 40 are of the earlier run, newer steps
+    (out / "summary.json").unlink()
     assert (
         main(
             [
@@ -264,3 +266,25 @@ def test_a_sumo_run_s_table_gives_metres_seconds_and_sumo_steps_beside_model_uni
     assert lines["model steps"].endswith("1500 (15 SUMO steps of 100)")
     one = summary_table({**run, "scale_m": 0.2, "model_step_s": 1.0, "substeps": 1})
     assert "SUMO steps" not in one and "260.0 (52.00 m)" in one
+
+
+def test_resuming_a_finished_run_in_its_folder_never_cuts_it(tmp_path, capsys):
+    """In its own folder a run is continued, never shortened: a total short of the steps
+    its summary records, or no step past the checkpoint, is refused and nothing changes;
+    a longer total continues it (the earlier steps rewritten bit for bit)."""
+    out = tmp_path / "o"
+    assert main([*SMALL, "--steps", "30", "--checkpoint-every", "10", "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    for steps, says in (("20", "holds a run to step 30"), ("10", "not past the checkpoint")):
+        args = ["kinematic", "--resume", str(out / "checkpoint-10.npz"), "--steps", steps]
+        assert main([*args, "--quiet"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # into another folder the shorter run is fine
+    other = ["--steps", "20", "--out", str(tmp_path / "other"), "--quiet"]
+    assert main(["kinematic", "--resume", str(out / "checkpoint-10.npz"), *other]) == 0
+    trace = pq.read_table(out / "trace.parquet")
+    args = ["kinematic", "--resume", str(out / "checkpoint-10.npz"), "--steps", "40", "--quiet"]
+    assert main(args) == 0
+    assert pq.read_table(out / "trace.parquet").slice(0, len(trace)).equals(trace)

@@ -507,7 +507,7 @@ def test_sumo_steps_below_the_checkpoint_s_step(tmp_path, capsys, sumo_checkpoin
         "^bridge run: error: ",
         ["--resume", str(sumo_checkpoint), "--steps", "3"],
     )
-    assert err == "bridge run: error: --steps 3 is before the checkpoint's step 4"
+    assert err == "bridge run: error: --steps 3 (the new total) is not past the checkpoint's step 4"
     assert sorted(p.name for p in sumo_checkpoint.parent.iterdir()) == before
 
 

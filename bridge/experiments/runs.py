@@ -83,10 +83,10 @@ def kinematic_command(o: KinematicOptions) -> int:
         config, start, out = kinematic_resume(o)
     elif o.scenario is not None:
         config, initial, extra, entering = kinematic_scenario(o)
-        out = prepare_out(Path(o.output.out) if o.output.out else default_out(), resuming=False)
+        out = prepare_out(Path(o.output.out) if o.output.out else default_out())
     else:
         config, initial, extra = kinematic_fresh(o)
-        out = prepare_out(Path(o.output.out) if o.output.out else default_out(), resuming=False)
+        out = prepare_out(Path(o.output.out) if o.output.out else default_out())
     fcd = FcdWriter(
         out,
         config.output.flush_every,
@@ -140,9 +140,12 @@ def kinematic_resume(o: KinematicOptions) -> tuple[RunConfig, int, Path]:
         policy=saved.policy,
     )
     start = int(arrays["step"])
-    if config.steps < start:
-        raise ConfigError(f"--steps {config.steps} is before the checkpoint's step {start}")
-    return config, start, prepare_out(Path(o.output.out) if o.output.out else ckpt.parent, True)
+    if config.steps <= start:
+        raise ConfigError(
+            f"--steps {config.steps} (the new total) is not past the checkpoint's step {start}"
+        )
+    out = Path(o.output.out) if o.output.out else ckpt.parent
+    return config, start, prepare_out(out, config.steps)
 
 
 def resumed_output(output: OutputConfig, saved: RunConfig, given) -> OutputConfig:
@@ -215,7 +218,7 @@ def run_command(o: RunOptions) -> int:
         )
     run, resume, target = sumo_run_config(o)
     existed = target.exists()
-    out = prepare_out(target, resuming=resume is not None)
+    out = prepare_out(target, None if resume is None else run.config.steps)
     started = []
 
     def make(trace):
@@ -283,11 +286,11 @@ def sumo_run_config(o: RunOptions) -> tuple[SumoRun, dict | None, Path]:
             policy=saved.policy,
         ),
     )
-    if run.config.steps < resume["step"]:
+    if run.config.steps <= resume["step"]:
         k = run.substeps  # --steps counts SUMO steps
         raise ConfigError(
-            f"--steps {run.config.steps // k} is before the checkpoint's step "
-            f"{resume['step'] / k:g}"
+            f"--steps {run.config.steps // k} (the new total) is not past the checkpoint's "
+            f"step {resume['step'] / k:g}"
         )
     return run, resume, Path(o.output.out) if o.output.out else Path(o.resume).parent
 

@@ -6,6 +6,7 @@ are honoured between steps, so the state written at the end is always consistent
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import sys
@@ -43,23 +44,40 @@ def default_out() -> Path:
     return Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S-%f")
 
 
-def prepare_out(out: Path, resuming: bool) -> Path:
-    """Create the output folder; refuse one that already holds another run."""
+def prepare_out(out: Path, resume_to: int | None = None) -> Path:
+    """Create the output folder; refuse one that already holds another run, or, resuming
+    a run in it to the total ``resume_to``, one whose summary says it went further (its
+    later steps would be lost; a run that crashed has no summary)."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"output path {out} exists and is not a folder")
     if (
-        not resuming
+        resume_to is None
         and out.is_dir()
         and any(
             (out / f).exists() for f in ("summary.json", "trace.parquet", "trace.partial.arrows")
         )
     ):
         raise ConfigError(f"output folder {out} already holds a run; choose another --out")
+    done = _steps_done(out / "summary.json") if resume_to is not None else None
+    if done is not None and done > resume_to:
+        raise ConfigError(
+            f"output folder {out} holds a run to step {done}: resuming it to step "
+            f"{resume_to} would cut its later steps; give --steps {done} or more, or --out "
+            "for another folder"
+        )
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise ConfigError(f"cannot create output folder {out}: {e.strerror}") from None
     return out
+
+
+def _steps_done(summary: Path) -> int | None:
+    """A run folder's ``steps_done`` by its summary; None: no readable summary."""
+    try:
+        return int(json.loads(summary.read_text())["steps_done"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def checkpoint_step(path: Path) -> int | None:
