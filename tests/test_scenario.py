@@ -942,3 +942,30 @@ def test_a_car_far_outside_the_papers_regime_is_warned_of(tmp_path, max_speed, w
         lengths = float(max_speed) * 0.1 / 5.2
         assert f"is {units:.3g} units long and moves up to {lengths:.3g} car lengths" in notes[0]
         assert "lower the learning vType's maxSpeed or SUMO's step-length" in notes[0]
+
+
+def test_a_sumocfg_asking_for_random_gets_a_drawn_recorded_seed_that_repeats_it(tmp_path, capsys):
+    """SUMO's <random> seeds SUMO from the clock whatever --seed says, so two runs of one
+    seed differed and the summary named a seed that was not SUMO's. Now the bridge draws
+    the seed, records it, and keeps SUMO to it: the same --seed gives the same SUMO trips
+    (their speed factors drawn from SUMO's stream, vType speedDev 0.1; the trips
+    unfinished at the end written too)."""
+    cfg = copy_scenario(tmp_path, "crossing")
+    edit(cfg, "    </random_number>", '        <random value="yes"/>\n    </random_number>')
+    assert load_scenario(cfg).random is True
+    drawn = resolve(load_scenario(cfg))
+    assert drawn.seed_from == "drawn: the sumocfg's <random>" and 0 <= drawn.config.seed < 2**31
+    assert resolve(load_scenario(cfg), seed=4).seed_from == "--seed"
+    trips = []
+    for k in (1, 2):
+        out, info = tmp_path / f"o{k}", tmp_path / f"trips{k}.xml"
+        args = [str(cfg), "--steps", "300", "--seed", "7", "--quiet", "--out", str(out)]
+        sumo = ["--tripinfo-output", str(info), "--tripinfo-output.write-unfinished"]
+        code, err = run_cli([*args, "--", *sumo], capsys)
+        assert code == 0, err
+        assert json.loads((out / "summary.json").read_text())["seed"] == 7
+        trips.append(re.sub(r"<!--.*?-->", "", info.read_text(), flags=re.S))
+    assert trips[0] == trips[1] and trips[0].count("<tripinfo ") > 3
+    edit(cfg, '<random value="yes"/>', '<random value="sometimes"/>')
+    with pytest.raises(ConfigError, match="random 'sometimes' is not a boolean"):
+        load_scenario(cfg)

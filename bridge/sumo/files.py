@@ -75,6 +75,20 @@ class SumoConfig:
             raise ConfigError(f"sumocfg {self.path}: {key} must be a finite positive number")
         return v
 
+    def flag(self, key: str) -> bool:
+        """Boolean option ``key`` as SUMO reads one (``true``/``false``, ``yes``/``no``,
+        ``on``/``off``, ``1``/``0``, ``x``/``-``; case aside); False when not given.
+
+        Raises:
+            ConfigError: another value.
+        """
+        text = self.values.get(key, "false").strip().lower()
+        if text in ("true", "yes", "on", "1", "x"):
+            return True
+        if text in ("false", "no", "off", "0", "-"):
+            return False
+        raise ConfigError(f"sumocfg {self.path}: {key} {self.values[key]!r} is not a boolean")
+
     def seed(self) -> int | None:
         """The ``<seed>`` option, or None when not given.
 

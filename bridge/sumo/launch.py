@@ -97,7 +97,8 @@ def start_args(run: SumoRun, extra: list[str], inputs: Path = Path(".")) -> list
             live as long as SUMO runs.
     """
     scn = run.scenario
-    args = ["sumo", "-c", str(scn.config_file), "--seed", str(run.config.seed)]
+    # --random false: the seed holds even where the sumocfg asks SUMO for <random>
+    args = ["sumo", "-c", str(scn.config_file), "--seed", str(run.config.seed), "--random", "false"]
     args += depot.sumo_options(scn, inputs)
     return args + list(extra)
 

@@ -36,6 +36,7 @@ The standalone world (``bridge kinematic --scenario``) replays the learners' dep
 from __future__ import annotations
 
 import dataclasses
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -101,7 +102,7 @@ DEFAULT_STEPS = 10000
 #: step that makes their spawns visible (the backend's start and ``commit``)
 WARM_UP_STEPS = 2
 #: what :attr:`SumoRun.seed_from` says of each origin of the seed
-SEED_FROM = ("--seed", "sumocfg", "SUMO's default")
+SEED_FROM = ("--seed", "sumocfg", "SUMO's default", "drawn: the sumocfg's <random>")
 
 # lambda_units: "model" (lambda1, lambda2 as given) or "paper" (given for the paper's
 # 260-unit car, rescaled by this scenario's car length, x k^3)
@@ -122,6 +123,7 @@ class Scenario:
         net_file, route_files, additional_files: resolved paths.
         step_length: s. begin, end: s (end None when not set).
         seed: the sumocfg's seed, or None.
+        random: the sumocfg's ``<random>`` (SUMO would seed itself from the clock).
         polygon_m: driving polygon vertices in metres ``((x, y), ...)``.
         polygon_source: ``"<file>: poly '<id>'"`` for messages.
         learner: the learning type (several must agree; the first is kept).
@@ -164,6 +166,7 @@ class Scenario:
     entries: tuple[LearnerEntry, ...] = ()
     obstacles: tuple = ()
     building_polys: tuple = ()
+    random: bool = False
 
     @property
     def scale(self) -> Scale:
@@ -241,7 +244,7 @@ def load_scenario(path: str | Path) -> Scenario:
     step_length = cfg.number("step-length", 1.0, positive=True)
     begin = cfg.number("begin", 0.0)
     end = cfg.number("end", None)
-    seed = cfg.seed()
+    seed, random = cfg.seed(), cfg.flag("random")
     polygon, source = _driving_polygon(trees, cfg.path)
     _check_inside(polygon, source, boundary, net)
     types = _learning_types(trees, cfg.path)
@@ -256,6 +259,7 @@ def load_scenario(path: str | Path) -> Scenario:
         begin=begin,
         end=end,
         seed=seed,
+        random=random,
         polygon_m=polygon,
         polygon_source=source,
         learner=types[0],
@@ -450,10 +454,14 @@ def _sense(chosen: dict, model: ModelConfig, scale: Scale) -> float | None:
 
 
 def _seed(scenario: Scenario, seed: int | None) -> tuple[int, str]:
-    """``(seed, where it came from)``: ``--seed``, else the sumocfg's, else SUMO's own
-    default (a sumocfg without ``<seed>`` runs under it in plain SUMO)."""
+    """``(seed, where it came from)``: ``--seed``, else one drawn for a sumocfg asking
+    SUMO for ``<random>`` (which SUMO would take from the clock and tell no one; drawn
+    here, it is recorded and ``--seed`` repeats the run), else the sumocfg's, else SUMO's
+    own default (a sumocfg without ``<seed>`` runs under it in plain SUMO)."""
     if seed is not None:
         return seed, SEED_FROM[0]
+    if scenario.random:
+        return secrets.randbelow(2**31), SEED_FROM[3]
     if scenario.seed is not None:
         return scenario.seed, SEED_FROM[1]
     return SUMO_DEFAULT_SEED, SEED_FROM[2]
