@@ -969,3 +969,29 @@ def test_a_sumocfg_asking_for_random_gets_a_drawn_recorded_seed_that_repeats_it(
     edit(cfg, '<random value="yes"/>', '<random value="sometimes"/>')
     with pytest.raises(ConfigError, match="random 'sometimes' is not a boolean"):
         load_scenario(cfg)
+
+
+@pytest.mark.parametrize("where", ["sumocfg", "after --"])
+def test_sumo_s_demand_scale_scales_the_learners_too_and_says_so(tmp_path, capsys, where):
+    cfg = copy_scenario(tmp_path)
+    extra = []
+    if where == "sumocfg":
+        edit(cfg, "    </processing>", '        <scale value="2"/>\n    </processing>')
+        assert load_scenario(cfg).demand_scale == 2.0
+    else:
+        extra = ["--", "--scale", "2"]
+    out = tmp_path / "o"
+    code, err = run_cli([str(cfg), "--steps", "2", "--quiet", "--out", str(out), *extra], capsys)
+    assert code == 0, err
+    said = [line for line in err.splitlines() if "--scale 2 scales the learners too" in line]
+    assert len(said) == 1, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["learners"] == 2 * 50  # the route file's 50, each inserted twice
+    assert any("--scale 2" in w for w in summary["warnings"])
+
+
+def test_a_bad_demand_scale_is_one_line(tmp_path, capsys):
+    cfg = copy_scenario(tmp_path)
+    expect_usage_error(cfg, capsys, tmp_path, r"--scale 'lots' after --", ["--", "--scale", "lots"])
+    edit(cfg, "    </processing>", '        <scale value="-1"/>\n    </processing>')
+    expect_usage_error(cfg, capsys, tmp_path, r"scale '-1' is not a number >= 0")

@@ -35,6 +35,7 @@ from bridge.sim.runner import (
 from bridge.sim.standalone import kinematic_world, resume_kinematic
 from bridge.sim.substeps import SubstepBackend, SubstepDepartures, resumed_sets
 from bridge.sumo.backend import SumoBackend, SumoError
+from bridge.sumo.launch import demand_scale
 from bridge.sumo.scenario import SumoRun, load_scenario, resolve, scenario_departures
 
 
@@ -309,6 +310,14 @@ def sumo_run_summary(o: RunOptions, run: SumoRun) -> dict:
     }
     if run.policy_of_type:
         extra["policy_of_type"] = run.policy_of_type
+    scale = demand_scale(o.sumo_args, run.scenario.demand_scale)
+    if scale != 1:
+        note = (
+            f"SUMO's --scale {scale:g} scales the learners too: SUMO inserts {scale:g} per "
+            "learning vehicle the route files define (summary: learners)"
+        )
+        extra["warnings"] = [*extra.get("warnings", ()), note]
+        print(f"bridge run: warning: {note}", file=sys.stderr)
     return extra
 
 

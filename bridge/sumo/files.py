@@ -89,6 +89,21 @@ class SumoConfig:
             return False
         raise ConfigError(f"sumocfg {self.path}: {key} {self.values[key]!r} is not a boolean")
 
+    def scale(self) -> float:
+        """The ``<scale>`` option (SUMO's demand factor), 1 when not given.
+
+        Raises:
+            ConfigError: not a number >= 0.
+        """
+        text = self.values.get("scale", "1")
+        try:
+            v = float(text)
+        except ValueError:
+            v = -1.0
+        if not v >= 0:
+            raise ConfigError(f"sumocfg {self.path}: scale {text!r} is not a number >= 0")
+        return v
+
     def seed(self) -> int | None:
         """The ``<seed>`` option, or None when not given.
 

@@ -67,8 +67,10 @@ def check_passthrough(extra) -> None:
     short (``-b``).
 
     Raises:
-        ConfigError: one line naming the option and what to do instead.
+        ConfigError: one line naming the option and what to do instead; a ``--scale``
+            that is no number (:func:`demand_scale`).
     """
+    demand_scale(extra)
     for arg in extra:
         if arg.startswith("--"):
             name = arg[2:].split("=", 1)[0]
@@ -81,6 +83,27 @@ def check_passthrough(extra) -> None:
                 f"SUMO option {arg} after --: the bridge reads {name} from the sumocfg, and "
                 f"SUMO would run another configuration than the learners'; {OWN_OPTIONS[name]}"
             )
+
+
+def demand_scale(extra, configured: float = 1.0) -> float:
+    """The ``--scale`` SUMO runs with: the last one of the pass-through options ``extra``,
+    else the sumocfg's (``configured``). SUMO scales every vehicle of the route files by
+    it, the learners too.
+
+    Raises:
+        ConfigError: a ``--scale`` that is not a number >= 0.
+    """
+    scale, args = configured, [*extra, ""]
+    for k, arg in enumerate(args[:-1]):
+        if arg == "--scale" or arg.startswith("--scale="):
+            text = arg.split("=", 1)[1] if "=" in arg else args[k + 1]
+            try:
+                scale = float(text)
+            except ValueError:
+                scale = -1.0
+            if not scale >= 0:
+                raise ConfigError(f"SUMO option --scale {text!r} after --: not a number >= 0")
+    return scale
 
 
 def start_args(run: SumoRun, extra: list[str], inputs: Path = Path(".")) -> list[str]:

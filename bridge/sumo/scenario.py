@@ -124,6 +124,7 @@ class Scenario:
         step_length: s. begin, end: s (end None when not set).
         seed: the sumocfg's seed, or None.
         random: the sumocfg's ``<random>`` (SUMO would seed itself from the clock).
+        demand_scale: the sumocfg's ``<scale>`` (SUMO scales the learners too).
         polygon_m: driving polygon vertices in metres ``((x, y), ...)``.
         polygon_source: ``"<file>: poly '<id>'"`` for messages.
         learner: the learning type (several must agree; the first is kept).
@@ -167,6 +168,7 @@ class Scenario:
     obstacles: tuple = ()
     building_polys: tuple = ()
     random: bool = False
+    demand_scale: float = 1.0
 
     @property
     def scale(self) -> Scale:
@@ -244,7 +246,7 @@ def load_scenario(path: str | Path) -> Scenario:
     step_length = cfg.number("step-length", 1.0, positive=True)
     begin = cfg.number("begin", 0.0)
     end = cfg.number("end", None)
-    seed, random = cfg.seed(), cfg.flag("random")
+    seed, random, scale = cfg.seed(), cfg.flag("random"), cfg.scale()
     polygon, source = _driving_polygon(trees, cfg.path)
     _check_inside(polygon, source, boundary, net)
     types = _learning_types(trees, cfg.path)
@@ -260,6 +262,7 @@ def load_scenario(path: str | Path) -> Scenario:
         end=end,
         seed=seed,
         random=random,
+        demand_scale=scale,
         polygon_m=polygon,
         polygon_source=source,
         learner=types[0],
