@@ -992,6 +992,8 @@ def test_sumo_s_demand_scale_scales_the_learners_too_and_says_so(tmp_path, capsy
 
 def test_a_bad_demand_scale_is_one_line(tmp_path, capsys):
     cfg = copy_scenario(tmp_path)
-    expect_usage_error(cfg, capsys, tmp_path, r"--scale 'lots' after --", ["--", "--scale", "lots"])
+    expect_usage_error(
+        cfg, capsys, tmp_path, r"--scale after --: scale 'lots' is not", ["--", "--scale", "lots"]
+    )
     edit(cfg, "    </processing>", '        <scale value="-1"/>\n    </processing>')
     expect_usage_error(cfg, capsys, tmp_path, r"scale '-1' is not a number >= 0")

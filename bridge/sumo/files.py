@@ -90,19 +90,9 @@ class SumoConfig:
         raise ConfigError(f"sumocfg {self.path}: {key} {self.values[key]!r} is not a boolean")
 
     def scale(self) -> float:
-        """The ``<scale>`` option (SUMO's demand factor), 1 when not given.
-
-        Raises:
-            ConfigError: not a number >= 0.
-        """
-        text = self.values.get("scale", "1")
-        try:
-            v = float(text)
-        except ValueError:
-            v = -1.0
-        if not v >= 0:
-            raise ConfigError(f"sumocfg {self.path}: scale {text!r} is not a number >= 0")
-        return v
+        """The ``<scale>`` option (SUMO's demand factor, :func:`scale_value`), 1 when not
+        given."""
+        return scale_value(self.values.get("scale", "1"), f"sumocfg {self.path}")
 
     def seed(self) -> int | None:
         """The ``<seed>`` option, or None when not given.
@@ -120,6 +110,22 @@ class SumoConfig:
         if seed < 0:
             raise ConfigError(f"sumocfg {self.path}: seed must be >= 0, got {seed}")
         return seed
+
+
+def scale_value(text: str, where: str) -> float:
+    """SUMO's ``--scale`` (its demand factor: every vehicle of the route files, learners
+    too) from its text.
+
+    Raises:
+        ConfigError: not a number >= 0 (one line starting with ``where``).
+    """
+    try:
+        v = float(text)
+    except ValueError:
+        v = -1.0
+    if not v >= 0:
+        raise ConfigError(f"{where}: scale {text!r} is not a number >= 0")
+    return v
 
 
 def read_sumocfg(path: str | Path) -> SumoConfig:

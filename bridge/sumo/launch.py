@@ -15,6 +15,7 @@ from pathlib import Path
 
 from bridge.core.errors import ConfigError
 from bridge.sumo import depot
+from bridge.sumo.files import scale_value
 from bridge.sumo.scenario import SumoRun
 
 #: --gui: sumo-gui starts playing at once, closes with the run, in a window of this size
@@ -97,12 +98,7 @@ def demand_scale(extra, configured: float = 1.0) -> float:
     for k, arg in enumerate(args[:-1]):
         if arg == "--scale" or arg.startswith("--scale="):
             text = arg.split("=", 1)[1] if "=" in arg else args[k + 1]
-            try:
-                scale = float(text)
-            except ValueError:
-                scale = -1.0
-            if not scale >= 0:
-                raise ConfigError(f"SUMO option --scale {text!r} after --: not a number >= 0")
+            scale = scale_value(text, "SUMO option --scale after --")
     return scale
 
 
