@@ -288,6 +288,7 @@ def test_a_passenger_written_at_its_vehicles_position_is_left_out(run_dir):
     b = B.fcd_bodies(run_dir / "fcd.parquet")
     plain, fa = S.analyse_fcd(run_dir / "fcd.parquet", b), S.analyse_fcd(path, b)
     assert fa.metrics["fcd_passengers"] == 1 and "rider" not in fa.ids and "walker" in fa.ids
+    assert fa.metrics["fcd_passenger_rows"] == FRAMES  # every row of the rider's
     assert fa.metrics["fcd_persons"] == plain.metrics["fcd_persons"] + 1  # the walker
     # the walker 1 cm beside c3's front: an encounter of the learner's, and only it
     assert fa.metrics["encounters"] == plain.metrics["encounters"] + 1

@@ -105,7 +105,8 @@ class _Tally:
     def __init__(self, bodies: Bodies) -> None:
         self.bodies = bodies
         self.learners, self.vehicles, self.persons = set(), set(), set()
-        self.passengers: set[str] = set()  # persons seen only riding (left out)
+        self.passengers: set[str] = set()  # persons seen riding (those rows left out)
+        self.passenger_rows = 0
         self.frames = self.rows = self.overlap = self.blocks = self.most_open = 0
         self.t_range = (math.inf, -math.inf)
 
@@ -145,7 +146,9 @@ def analyse_fcd(
     done_enc, done_col, open_ps = [], [], None
     for raw in iter_fcd(path, net, rows):
         bodies.check(raw["type"].unique(), path)
+        n = len(raw)
         raw = _on_foot(raw, bodies, tally.passengers)
+        tally.passenger_rows += n - len(raw)
         st = block_states(raw, bodies, tally.frames)
         mine = st["learner"].to_numpy() if only else None
         ps = pair_steps(st, 2.0 * bodies.car_length, bodies.car_width, mine)
@@ -189,7 +192,7 @@ def _finish(tally: _Tally, done_enc: list, done_col: list, only: bool) -> FcdAna
     m["pairs"] = "learners" if only else "all"
     m["learners"] = len(tally.learners)
     m["fcd_vehicles"], m["fcd_persons"] = len(tally.vehicles), len(tally.persons)
-    m["fcd_passengers"] = len(tally.passengers - tally.persons)
+    m["fcd_passengers"], m["fcd_passenger_rows"] = len(tally.passengers), tally.passenger_rows
     n_person = col["a"].isin(tally.persons).astype(int) + col["b"].isin(tally.persons)
     for k, name in enumerate(("vehicle_vehicle", "vehicle_person", "person_person")):
         m[f"{name}_collision_events"] = int((n_person == k).sum())
