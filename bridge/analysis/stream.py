@@ -146,9 +146,9 @@ def analyse_fcd(
     done_enc, done_col, open_ps = [], [], None
     for raw in iter_fcd(path, net, rows):
         bodies.check(raw["type"].unique(), path)
-        n = len(raw)
-        raw = _on_foot(raw, bodies, tally.passengers)
-        tally.passenger_rows += n - len(raw)
+        raw, riders = _on_foot(raw, bodies.persons)
+        tally.passengers.update(riders)
+        tally.passenger_rows += len(riders)
         st = block_states(raw, bodies, tally.frames)
         mine = st["learner"].to_numpy() if only else None
         ps = pair_steps(st, 2.0 * bodies.car_length, bodies.car_width, mine)
@@ -209,17 +209,15 @@ def fcd_rows(path, bodies: Bodies, keep, net=None, rows: int = BLOCK_ROWS) -> pd
     parts, frames = [], 0
     for raw in iter_fcd(path, net, rows):
         bodies.check(raw["type"].unique(), path)
-        st = block_states(_on_foot(raw, bodies, set()), bodies, frames)
+        st = block_states(_on_foot(raw, bodies.persons)[0], bodies, frames)
         frames = int(st["frame"].iloc[-1]) + 1
         parts.append(st[np.asarray(keep(st), dtype=bool)])
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
 
 
-def _on_foot(raw: pd.DataFrame, bodies: Bodies, riders: set) -> pd.DataFrame:
-    """``raw`` less its passengers' rows (:func:`passengers`), their ids added to
-    ``riders``."""
-    rider = passengers(raw, bodies.persons)
+def _on_foot(raw: pd.DataFrame, persons) -> tuple[pd.DataFrame, pd.Series]:
+    """``(raw less its passengers' rows, the ids of those rows)`` (:func:`passengers`)."""
+    rider = passengers(raw, persons)
     if not rider.any():
-        return raw
-    riders.update(raw["id"][rider])
-    return raw[~rider].reset_index(drop=True)
+        return raw, raw["id"].iloc[:0]
+    return raw[~rider].reset_index(drop=True), raw["id"][rider]

@@ -54,7 +54,10 @@ OWN_OPTIONS = {
     "random": "use --seed",
 }
 #: SUMO's one-letter names of those options
-OWN_SHORT = {"c": "configuration-file", "n": "net-file", "r": "route-files"} | {
+OWN_SHORT = {
+    "c": "configuration-file",
+    "n": "net-file",
+    "r": "route-files",
     "a": "additional-files",
     "b": "begin",
     "e": "end",
