@@ -4,6 +4,7 @@ a small real run end to end (hand-made encounters: test_encounters.py)."""
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -212,6 +213,118 @@ def test_arrivals_from_a_hand_made_trace():
     assert sorted(sub["id"]) == ["a", "a", "b"]
 
 
+def test_saturated_learners_from_a_hand_made_trace():
+    """Rows at the top speed sigma(sqrt 2) v_max count, per learner; a speed 1e-7 off the
+    top, or a baseline's row (no loss) at the top, does not."""
+    top = 1.0 / (1.0 + math.exp(-math.sqrt(2.0)))
+    rows = []
+    for step in range(10):
+        a = top if 2 <= step <= 5 else 0.6
+        rows.append(("a", step, a * 0.6, a * 0.8, 1.0))  # (0.6, 0.8): a unit direction
+        rows.append(("b", step, 0.0, top if step >= 7 else 0.55, 1.0))
+        rows.append(("c", step, top * (1 + 1e-7), 0.0, 1.0))
+        rows.append(("d", step, top, 0.0, math.nan))  # a baseline
+    tr = pd.DataFrame(rows, columns=["id", "step", "vx", "vy", "H"])
+    sat = A.saturated(tr)
+    assert sat.to_dict("records") == [
+        {"id": "a", "rows": 4, "first": 2, "last": 5, "at_end": False},
+        {"id": "b", "rows": 3, "first": 7, "last": 9, "at_end": True},
+    ]
+
+
+def test_a_saturated_network_spins_its_car_and_is_counted():
+    """Output biases of 1e3 put z = (1, 1) (tanh(200)): the car moves at the top speed with
+    its velocity 45 degrees left of its heading, so the heading turns 45 degrees every
+    step; the trace's rows of it are the saturated ones, the other cars' are not."""
+    from bridge import ModelConfig, RunConfig, WorldConfig, kinematic_world
+
+    sim = kinematic_world(RunConfig(model=ModelConfig(), world=WorldConfig(n=4, size=3000), seed=2))
+    pop = sim.population
+    k = pop.slots_of(["1"])[0]
+    pop.b[k, 24:] = 1e3
+    recs = [sim.step() for _ in range(12)]
+    ids = list(recs[0].ids)
+    j = ids.index("1")
+
+    def turn(a, b):  # degrees from heading a to heading b, counter-clockwise
+        return math.degrees(math.atan2(a[0] * b[1] - a[1] * b[0], a[0] * b[0] + a[1] * b[1]))
+
+    turns = [turn(r.heading[j], r.heading_next[j]) for r in recs]
+    assert np.allclose(turns, 45.0, atol=1e-9)
+    top = 1.0 / (1.0 + math.exp(-math.sqrt(2.0)))
+    speeds = [float(np.hypot(*r.v_next[j])) for r in recs]
+    assert np.allclose(speeds, top, rtol=1e-12, atol=0)
+    rows = [
+        (i, step, *r.v[q], r.loss[q, 0]) for step, r in enumerate(recs) for q, i in enumerate(r.ids)
+    ]
+    tr = pd.DataFrame(rows, columns=["id", "step", "vx", "vy", "H"])
+    sat = A.saturated(tr)
+    assert sat["id"].tolist() == ["1"] and sat["first"].tolist() == [1]  # v(0) is the spawn's
+    assert sat["rows"].tolist() == [11] and sat["at_end"].tolist() == [True]
+
+
+def test_the_run_names_its_saturated_learners_and_no_baseline(capsys):
+    """``Coupling.saturated_ids``: the learner with saturated outputs, not the straight
+    drivers beside it moving at that same top speed; a run of straight drivers alone at it
+    names none. The run's summary lists them and prints them."""
+    from bridge import RunConfig, WorldConfig, kinematic_world
+    from bridge.core.config import PolicyConfig
+    from bridge.sim.backend import KinematicBackend
+    from bridge.sim.coupling import Coupling
+
+    top = 1.0 / (1.0 + math.exp(-math.sqrt(2.0)))
+    straight = (("straight.speed", top),)
+    ids = [str(i) for i in range(6)]
+    kinds = {i: ("straight" if int(i) % 2 else "learned") for i in ids}
+    config = RunConfig(
+        world=WorldConfig(n=6, size=3000), seed=4, policy=PolicyConfig("learned", straight)
+    )
+    sim = Coupling(
+        KinematicBackend(ids, 260.0, 140.0),
+        config,
+        assign=lambda got: [kinds[i] for i in got],
+        uses=("straight",),
+    )
+    rec = sim.step()
+    odd = np.array([kinds[i] == "straight" for i in rec.ids])
+    assert np.allclose(np.hypot(*rec.v_next[odd].T), top, rtol=1e-12, atol=0)  # at the top
+    sim.step()
+    assert sim.saturated_ids() == []
+    sim.population.b[sim.population.slots_of(["2"])[0], 24:] = -1e3  # z = (-1, -1)
+    sim.run(3)
+    assert sim.saturated_ids() == ["2"]
+    alone = RunConfig(
+        world=WorldConfig(n=4, size=3000), seed=4, policy=PolicyConfig("straight", straight)
+    )
+    only = kinematic_world(alone)
+    only.run(3)
+    assert only.saturated_ids() == []
+
+
+def test_a_run_s_summary_lists_its_saturated_learners(tmp_path):
+    """A run whose learner "1" has saturated outputs: ``summary.json`` names it, the
+    printed table shows it."""
+    from bridge import RunConfig, WorldConfig, kinematic_world
+    from bridge.core.config import OutputConfig
+    from bridge.sim.runner import execute, prepare_out, summary_table
+
+    config = RunConfig(
+        world=WorldConfig(n=4, size=3000), seed=2, steps=5, output=OutputConfig(quiet=True)
+    )
+
+    def make(trace):
+        sim = kinematic_world(config, trace=trace)
+        sim.population.b[sim.population.slots_of(["1"])[0], 24:] = 1e3
+        return sim
+
+    result = execute(make, config, prepare_out(tmp_path / "r"))
+    assert result.summary["saturated_at_end"] == ["1"]
+    saved = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert saved["saturated_at_end"] == ["1"]
+    row = [r for r in summary_table(saved).splitlines() if "saturated at the end" in r]
+    assert row and row[0].split()[-1] == "1"
+
+
 # -- a small real run, end to end ----------------------------------------------------
 
 
@@ -313,6 +426,9 @@ def test_analyse_command_end_to_end(small_run, tmp_path, capsys):
         == json.loads((small_run / "summary.json").read_text())["metrics"]["collision_events"]
     )
     assert m["rule_passes"] == len(E.passes(A.analyse(A.read_run(small_run).states()).encounters))
+    assert "learners with saturated outputs" in text
+    assert json.loads((small_run / "summary.json").read_text())["saturated_at_end"] == []
+    assert m["saturated_cars"] == len(A.saturated(A.read_run(small_run).trace))
     # an FCD file alone works as well
     assert main(["analyse", str(small_run / "fcd.parquet"), "--out", str(tmp_path / "f")]) == 0
     assert (tmp_path / "f" / "encounters.png").is_file()

@@ -5,7 +5,8 @@
 - a *states* table (:func:`states_from_trace`, :func:`states_from_fcd`,
   :func:`states_from_arrays`): one row per car per recorded frame with centre, unit
   heading, velocity, length, width (:data:`STATE_COLUMNS`);
-- :func:`arrivals` and trip times from a trace; :func:`decay_curve` of the mean loss;
+- :func:`arrivals` and trip times from a trace; :func:`saturated` learners (both network
+  outputs at their limits: the car spins in place); :func:`decay_curve` of the mean loss;
 - :func:`analyse`: collisions, encounters and passing sides (:mod:`bridge.analysis.encounters`), the
   traffic-rule statistics (:mod:`bridge.analysis.rules`) and arrivals of one run in one
   :class:`Analysis`; :func:`metrics_table` prints its metrics.
@@ -43,6 +44,7 @@ from bridge.analysis.rules import rule_test
 from bridge.core import libm
 from bridge.core.errors import ConfigError
 from bridge.core.units import angle_to_heading
+from bridge.model import network
 from bridge.model.metrics import TAU_WINDOW, fit_decay
 
 STATE_COLUMNS = ("time", "frame", "id", "x", "y", "hx", "hy", "vx", "vy", "length", "width")
@@ -336,6 +338,34 @@ def arrivals(trace: pd.DataFrame) -> pd.DataFrame:
     return a[["id", "step", "trip_time"]].astype({"trip_time": np.int64}).reset_index(drop=True)
 
 
+def saturated(trace: pd.DataFrame, v_max: float = 1.0) -> pd.DataFrame:
+    """Learners whose network outputs were saturated, from a trace (model units): rows
+    whose velocity :func:`bridge.model.network.saturated` says so (the top speed, both
+    outputs at +-1: the car turns 45 or 135 degrees every step, in place); rows without a
+    loss (baselines) never count.
+
+    Returns:
+        DataFrame ``id, rows, first, last, at_end``: per learner with any such row, how
+        many, the first and last such step, and whether its last row is one.
+    """
+    v = trace[["vx", "vy"]].to_numpy(np.float64)
+    hit = network.saturated(v, v_max) & np.isfinite(trace["H"].to_numpy())
+    ids = trace["id"].astype(str)
+    last = trace["step"].groupby(ids).transform("max").to_numpy()
+    t = pd.DataFrame({"id": ids.to_numpy()[hit], "step": trace["step"].to_numpy()[hit]})
+    t["end"] = trace["step"].to_numpy()[hit] == last[hit]
+    g = t.groupby("id", sort=True)
+    out = pd.DataFrame(
+        {
+            "rows": g.size(),
+            "first": g["step"].min(),
+            "last": g["step"].max(),
+            "at_end": g["end"].any(),
+        }
+    )
+    return out.rename_axis("id").reset_index()
+
+
 def decay_curve(mean_loss: np.ndarray, window: int = TAU_WINDOW) -> tuple[float, float, float]:
     """``(A, tau, C)`` of H(t) = A exp(-t/tau) + C over the first ``window`` steps, for
     drawing: :func:`bridge.model.metrics.fit_decay`'s fit; NaNs where it fails or is rejected
@@ -400,6 +430,10 @@ def analyse(
         m["arrivals"] = len(arr)
         m["share_arrived"] = arr["id"].nunique() / ids if ids else 0.0
         m["mean_trip_time"] = float(arr["trip_time"].mean()) if len(arr) else math.nan
+        sat = saturated(trace)
+        m["saturated_cars"] = len(sat)
+        m["saturated_rows"] = int(sat["rows"].sum())
+        m["saturated_at_end"] = int(sat["at_end"].sum())
     return Analysis(states, ps, col, enc, arr, m)
 
 
@@ -457,6 +491,9 @@ METRIC_LABELS = {
     "arrivals": ("arrivals", "{:d}"),
     "share_arrived": ("share arrived at least once", "{:.2f}"),
     "mean_trip_time": ("mean trip time [steps]", "{:.0f}"),
+    "saturated_cars": ("learners with saturated outputs (spinning in place)", "{:d}"),
+    "saturated_rows": ("  their trace rows saturated", "{:d}"),
+    "saturated_at_end": ("  saturated at their last row", "{:d}"),
     "collision_events": ("collision events", "{:d}"),
     "collision_events_per_1000": ("collision events / 1000 car-frames", "{:.3f}"),
     "overlap_pair_steps": ("overlap pair-frames", "{:d}"),

@@ -171,6 +171,27 @@ def rotate(heading: Tensor, local: Tensor) -> Tensor:
 SIGMA_MAX = 1.0 / (1.0 + math.exp(-math.sqrt(2.0)))  # sigma(sqrt 2): |z| <= sqrt 2
 
 
+#: relative distance from the top speed sigma(sqrt 2) v_max below which a speed counts as
+#: saturated: |z| = sqrt 2 to about 5e-9, so tanh's slope 1 - z_i^2 at each output is below
+#: about 2e-8
+SATURATION_TOLERANCE = 1e-9
+
+
+def saturated(v: np.ndarray, v_max: float = 1.0) -> np.ndarray:
+    """Whether each velocity ``[n, 2]`` comes from a saturated output layer: ``[n]`` bool.
+
+    The speed v_max S(sigma(|z|)) reaches its top sigma(sqrt 2) v_max (with any speed
+    floor) only at |z| = sqrt 2, where both outputs z = (tanh(w1/5), tanh(w2/5)) are at
+    +-1; e = z/|z| then points 45 or 135 degrees off the heading, so the heading turns by
+    that angle every step and the car circles in place, and tanh's slope leaves the outputs
+    almost no gradient (MODEL.md section 4). A speed within :data:`SATURATION_TOLERANCE`
+    (relative) of the top counts.
+    """
+    v = np.asarray(v, dtype=np.float64).reshape(-1, 2)
+    top = SIGMA_MAX * v_max
+    return np.abs(np.hypot(v[:, 0], v[:, 1]) - top) <= SATURATION_TOLERANCE * top
+
+
 def speed_slope(speed_floor: float) -> float:
     """The slope k of :func:`speed_of` (the compiled kernel takes it as a number)."""
     return (SIGMA_MAX - speed_floor) / (SIGMA_MAX - 0.5)

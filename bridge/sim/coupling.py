@@ -20,7 +20,7 @@ from bridge.model import metrics
 from bridge.model.burst import STEPS
 from bridge.model.contacts import PERSON_PREFIX
 from bridge.model.metrics import RunMetrics
-from bridge.model.network import init_parameters
+from bridge.model.network import init_parameters, saturated
 from bridge.model.population import Population
 from bridge.model.walls import WallContacts
 from bridge.policies import registry as policies
@@ -643,6 +643,17 @@ class Coupling:
             "learners_at_end": int(np.count_nonzero(self._pop.alive)),
             "learner_steps": self.metrics.particle_steps,
         }
+
+    def saturated_ids(self) -> list[str]:
+        """The learners whose network outputs are saturated now (their speed at the top,
+        :func:`bridge.model.network.saturated`): each turns 45 or 135 degrees a step, in
+        place. Only bodies of a policy with a loss (the learned model) count."""
+        lr = self.backend.read().learners
+        groups, scored = self._groups(lr.ids)
+        if scored is None:
+            scored = np.full(len(lr.ids), "loss" in groups[0][0].checked)
+        hit = saturated(lr.v, self.config.model.v_max) & scored
+        return sorted(lr.ids[hit].astype(str).tolist())
 
     # -- checkpoints ----------------------------------------------------------------
 

@@ -314,6 +314,8 @@ def _end(coupling: Coupling, status: str, message: str) -> tuple[str, str, dict]
             end = coupling.backend.end_report()
         except BackendError as e:
             status, message = "error", str(e)
+    if status != "error":
+        end["saturated_at_end"] = coupling.saturated_ids()
     for event in end.get("learner_losses", ()):  # those found at the end: its step
         event.setdefault("step", coupling.step_index)
     coupling.close()
@@ -434,6 +436,9 @@ def summary_table(summary: dict) -> str:
         rows += loss_lines(summary.get("learner_losses", ())) or [("learners lost", "none")]
     if "restores" in summary:
         rows.append(("networks restored", restores_warning(summary) or "none"))
+    if "saturated_at_end" in summary:
+        spin = summary["saturated_at_end"]
+        rows.append(("saturated at the end (spinning)", _listed(spin) if spin else "none"))
     rows = _host_units(rows, summary)
     width = max(len(k) for k, _ in rows)
     lines = [f"status: {summary['status']}"]

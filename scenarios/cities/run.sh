@@ -1,17 +1,17 @@
 #!/usr/bin/env bash
-# The seven cities of setup.sh, as a user runs them: plain SUMO, then the bridge (A: learners
+# The cities of setup.sh (those it wrote), as a user runs them: plain SUMO, then the bridge (A: learners
 # off the road, B: over a street), then bridge analyse on the run's FCD; SUMO's trips of
 # the plain run and of A compared attribute for attribute. One process at a time.
 #   ROOT=runs/cities bash scenarios/cities/run.sh    (from the checkout, environment active)
 set -uo pipefail
 ROOT=${ROOT:-runs/cities}
 SUMO=$(python -c "import sumo, os; print(os.path.join(sumo.SUMO_HOME, 'bin', 'sumo'))")
-for city in bologna doerpfeld hamburg wildau brunswick luebeck pasubio; do
-  D=$ROOT/$city; O=$D/out; rm -rf "$O"; mkdir -p "$O"
+for city in bologna doerpfeld hamburg wildau brunswick luebeck pasubio ingolstadt cologne; do
+  D=$ROOT/$city; O=$D/out; [ -e "$D/A.sumocfg" ] || continue; rm -rf "$O"; mkdir -p "$O"
   # Bologna, Doerpfeld, Brunswick, Pasubio: their first 900 s of SUMO time, the bridge's
   # 898 model steps and its two first steps (the learners' departure onto the depot, their
   # spawns); Hamburg: its sumocfg's own <end> (1200 s), where the bridge's default ends SUMO
-  # too; Wildau (7010 s) and Luebeck (3600 s) likewise
+  # too; Wildau (7010 s), Luebeck, Ingolstadt and Cologne (3600 s each) likewise
   STEPS=(--steps 898)
   case $city in
     bologna) CFG=run.sumocfg; END=(--end 900) ;;
@@ -21,6 +21,8 @@ for city in bologna doerpfeld hamburg wildau brunswick luebeck pasubio; do
     brunswick) CFG=osm.sumocfg; END=(--end 900) ;;
     luebeck) CFG=port_tutorial.sumocfg; END=(); STEPS=() ;;
     pasubio) CFG=run.sumocfg; END=(--end 900) ;;
+    ingolstadt) CFG=ingolstadt21.sumocfg; END=(); STEPS=() ;;
+    cologne) CFG=cologne8.sumocfg; END=(); STEPS=() ;;
   esac
   (cd "$D" && "$SUMO" -c $CFG "${END[@]}" --tripinfo-output out/plain.trips.xml --no-step-log > out/plain.log 2>&1)
   for V in A B; do

@@ -9,7 +9,11 @@
 # learners, an additional file with the learning vType and a 40 m bridge.driving square (A:
 # an open block >= 12 m from any lane; B: over a street), a copy of their sumocfg naming both.
 #   git clone https://github.com/DLR-TS/sumo-scenarios && GITDIR=sumo-scenarios/.git ROOT=runs/cities bash scenarios/cities/setup.sh
-# then scenarios/cities/run.sh (scenarios/README.md, "Two real cities").
+# With RESCO_GITDIR, the .git folder of a clone of https://github.com/LucasAlegre/sumo-rl,
+# two more: RESCO's Ingolstadt (21 signals, 4283 trips, a net at UTM-sized coordinates) and
+# Cologne (8 signals, 2046 trips), each an hour of morning or afternoon traffic, into
+# $ROOT/{ingolstadt,cologne}.
+# then scenarios/cities/run.sh (scenarios/README.md, "Nine real cities").
 set -euo pipefail
 GITDIR=${GITDIR:?the .git folder of a clone of https://github.com/DLR-TS/sumo-scenarios}
 COMMIT=629e34cb444db1c7c48c852760af7b4349248837
@@ -23,7 +27,11 @@ git --git-dir="$GITDIR" archive "$COMMIT" bologna/acosta_persontrips Doerpfeldst
   $BS/{osm.poly.xml,osm_stops.add.xml,osm.view.xml} \
   $LB/{port_tutorial.sumocfg,port.net.xml.gz,veh.rou.xml,osm.poly.xml,stops.add.xml,osm.view.xml} \
   | tar -x -C "$ROOT/src"
-for d in bologna doerpfeld hamburg wildau brunswick luebeck pasubio; do [ -e "$ROOT/$d" ] && { echo "$ROOT/$d exists: set ROOT to a fresh folder" >&2; exit 1; }; done
+RESCO_COMMIT=41e4c63eb4652c27ec18bc553048bb251f01cddf R=sumo_rl/nets/RESCO
+[ -n "${RESCO_GITDIR:-}" ] && git --git-dir="$RESCO_GITDIR" archive "$RESCO_COMMIT" \
+  $R/ingolstadt21/ingolstadt21.{sumocfg,net.xml,rou.xml} $R/cologne8/cologne8.{sumocfg,net.xml,rou.xml} \
+  | tar -x -C "$ROOT/src"
+for d in bologna doerpfeld hamburg wildau brunswick luebeck pasubio ingolstadt cologne; do [ -e "$ROOT/$d" ] && { echo "$ROOT/$d exists: set ROOT to a fresh folder" >&2; exit 1; }; done
 cp -r "$ROOT/src/bologna/acosta_persontrips" "$ROOT/bologna"
 cp -r "$ROOT/src/Doerpfeldstr" "$ROOT/doerpfeld"
 cp -r "$ROOT/src/TAVF-Hamburg" "$ROOT/hamburg"
@@ -31,6 +39,10 @@ cp -r "$ROOT/src/Wildau" "$ROOT/wildau"
 cp -r "$ROOT/src/$BS" "$ROOT/brunswick"
 cp -r "$ROOT/src/$LB" "$ROOT/luebeck"
 cp -r "$ROOT/src/bologna/pasubio" "$ROOT/pasubio"
+if [ -n "${RESCO_GITDIR:-}" ]; then
+  cp -r "$ROOT/src/$R/ingolstadt21" "$ROOT/ingolstadt"
+  cp -r "$ROOT/src/$R/cologne8" "$ROOT/cologne"
+fi
 
 # learning vType: the README's scenarios/polygon.add.xml car (5.2 m x 2.8 m, maxSpeed 0.2 m/s),
 # lambdas given for the paper's 260-unit car and rescaled (bridge.lambda_units=paper);
@@ -88,6 +100,14 @@ roufile "$ROOT/luebeck/learners.rou.xml" 0
 addfile "$ROOT/pasubio/A.add.xml" 910.0 590.0 "open block, 40 m square >= 44.1 m from any lane"
 addfile "$ROOT/pasubio/B.add.xml" 973.1 665.0 "street: 40 m square centred on edge 98"
 roufile "$ROOT/pasubio/learners.rou.xml" 0
+if [ -n "${RESCO_GITDIR:-}" ]; then
+addfile "$ROOT/ingolstadt/A.add.xml" 212475.9 452061.4 "open block, 40 m square >= 19.9 m from any lane"
+addfile "$ROOT/ingolstadt/B.add.xml" 212548.8 452111.2 "street: 40 m square centred on edge -24634510#5"
+roufile "$ROOT/ingolstadt/learners.rou.xml" 57600
+addfile "$ROOT/cologne/A.add.xml" 14111.2 17566.4 "open block, 40 m square >= 24.2 m from any lane"
+addfile "$ROOT/cologne/B.add.xml" 14059.1 17507.5 "street: 40 m square centred on edge 23840935"
+roufile "$ROOT/cologne/learners.rou.xml" 25200
+fi
 
 for V in A B; do
 cat > "$ROOT/bologna/$V.sumocfg" <<X
@@ -164,5 +184,11 @@ sed -e 's|pasubio.rou.xml"/>|pasubio.rou.xml,learners.rou.xml"/>|' \
     -e "s|pasubio_tls.add.xml\"/>|pasubio_tls.add.xml,$V.add.xml\"/>|" \
     -e "s|tripinfos.xml|$V.trips.xml|" -e "s|sumo_log.txt|$V.log|" \
     "$ROOT/pasubio/run.sumocfg" > "$ROOT/pasubio/$V.sumocfg"
+for c in ingolstadt:ingolstadt21 cologne:cologne8; do
+  [ -n "${RESCO_GITDIR:-}" ] || break
+  sed -e "s|${c#*:}.rou.xml\"/>|${c#*:}.rou.xml,learners.rou.xml\"/>\n    <additional-files value=\"$V.add.xml\"/>|" \
+      -e "s|</time>|</time>\n  <output><tripinfo-output value=\"$V.trips.xml\"/></output>|" \
+      "$ROOT/${c%:*}/${c#*:}.sumocfg" > "$ROOT/${c%:*}/$V.sumocfg"
 done
-echo "written: $ROOT/{bologna,doerpfeld,hamburg,wildau,brunswick,luebeck,pasubio}/{A,B}.{add.xml,sumocfg}, learners.rou.xml"
+done
+echo "written: $ROOT/{bologna,doerpfeld,hamburg,wildau,brunswick,luebeck,pasubio${RESCO_GITDIR:+,ingolstadt,cologne}}/{A,B}.{add.xml,sumocfg}, learners.rou.xml"
