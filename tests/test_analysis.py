@@ -263,10 +263,10 @@ def test_a_saturated_network_spins_its_car_and_is_counted():
     assert sat["rows"].tolist() == [11] and sat["at_end"].tolist() == [True]
 
 
-def test_the_run_names_its_saturated_learners_and_no_baseline(capsys):
+def test_the_run_names_its_saturated_learners_and_no_baseline():
     """``Coupling.saturated_ids``: the learner with saturated outputs, not the straight
     drivers beside it moving at that same top speed; a run of straight drivers alone at it
-    names none. The run's summary lists them and prints them."""
+    names none."""
     from bridge import RunConfig, WorldConfig, kinematic_world
     from bridge.core.config import PolicyConfig
     from bridge.sim.backend import KinematicBackend
