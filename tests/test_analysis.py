@@ -325,6 +325,35 @@ def test_a_run_s_summary_lists_its_saturated_learners(tmp_path):
     assert row and row[0].split()[-1] == "1"
 
 
+def test_analyse_counts_saturation_at_the_run_s_own_top_speed(tmp_path):
+    """A run at v_max = 2 (the Python API's ModelConfig) whose learner "1" is saturated:
+    its summary names it, and ``bridge analyse`` of its folder counts it at that run's top
+    speed (at v_max = 1's it would count none)."""
+    from bridge import ModelConfig, RunConfig, WorldConfig, kinematic_world
+    from bridge.core.config import OutputConfig
+    from bridge.sim.runner import execute, prepare_out
+
+    config = RunConfig(
+        model=ModelConfig(v_max=2.0),
+        world=WorldConfig(n=4, size=3000),
+        seed=2,
+        steps=6,
+        output=OutputConfig(quiet=True),
+    )
+
+    def make(trace):
+        sim = kinematic_world(config, trace=trace)
+        sim.population.b[sim.population.slots_of(["1"])[0], 24:] = 1e3
+        return sim
+
+    result = execute(make, config, prepare_out(tmp_path / "r"))
+    assert result.summary["saturated_at_end"] == ["1"]
+    assert main(["analyse", str(tmp_path / "r"), "--out", str(tmp_path / "a")]) == 0
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert (m["saturated_cars"], m["saturated_at_end"]) == (1, 1)
+    assert m["saturated_rows"] == 5  # steps 1-5: the state at step 0 is the spawn's
+
+
 # -- a small real run, end to end ----------------------------------------------------
 
 

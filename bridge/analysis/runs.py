@@ -394,16 +394,22 @@ class Analysis:
 
 
 def analyse(
-    states: pd.DataFrame, trace: pd.DataFrame | None = None, reach=None, close: float | None = None
+    states: pd.DataFrame,
+    trace: pd.DataFrame | None = None,
+    reach=None,
+    close: float | None = None,
+    v_max: float = 1.0,
 ) -> Analysis:
     """Collisions, encounters, passing sides (and arrivals from a trace) of one run.
 
     Args:
         states: a states table.
-        trace: optional trace for arrivals and trip times.
+        trace: optional trace for arrivals, trip times and :func:`saturated` learners.
         reach: see :func:`pair_steps`.
         close: encounters with a closest approach below this count for the passing-side
             shares (default: the car length: the pair really had to pass each other).
+        v_max: the run's maximum speed (model units; its ``config.model.v_max``), for
+            :func:`saturated`.
 
     Returns:
         :class:`Analysis`; ``metrics`` keys are documented in :data:`METRIC_LABELS`.
@@ -430,7 +436,7 @@ def analyse(
         m["arrivals"] = len(arr)
         m["share_arrived"] = arr["id"].nunique() / ids if ids else 0.0
         m["mean_trip_time"] = float(arr["trip_time"].mean()) if len(arr) else math.nan
-        sat = saturated(trace)
+        sat = saturated(trace, v_max)
         m["saturated_cars"] = len(sat)
         m["saturated_rows"] = int(sat["rows"].sum())
         m["saturated_at_end"] = int(sat["at_end"].sum())

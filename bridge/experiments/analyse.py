@@ -63,7 +63,8 @@ def analyse_command(o: AnalyseOptions) -> int:
     """Print the metrics of a run folder or an FCD file and write its figures and tables."""
     if o.path.is_dir():
         s = read_run_subject(o)
-        an = analyse(s.states, s.trace)
+        v_max = s.summary.get("config", {}).get("model", {}).get("v_max", 1.0)
+        an = analyse(s.states, s.trace, v_max=v_max)
     elif o.path.is_file():
         s, an = analyse_fcd_file(o)
     else:
