@@ -265,3 +265,21 @@ def test_learning_vtypes_follow_idm_and_outputs_stay_where_they_were(tmp_path):
     assert types["car"].find("param") is None
     assert out.find("e1Detector").get("file") == str((tmp_path / "out" / "det.xml").resolve())
     assert depot.has_learners(root, {"l2"}) and not depot.has_learners(root, {"other"})
+    # each learning vType's depot twin follows it at the top level (out of the
+    # distribution, whose draws it must not join): the same vType, never teleported
+    top = [(el.tag, el.get("id")) for el in out]
+    assert top == [
+        ("vType", "learner"),
+        ("vType", "bridge.depot.learner"),
+        ("vTypeDistribution", "mix"),
+        ("vType", "bridge.depot.l2"),
+        ("e1Detector", "d"),
+    ]
+    for name in ("learner", "l2"):
+        twin, own = out.find(f"vType[@id='bridge.depot.{name}']"), types[name]
+        assert twin.get("timeToTeleport") == "-1" and own.get("timeToTeleport") is None
+        assert {k: v for k, v in twin.attrib.items() if k not in ("id", "timeToTeleport")} == {
+            k: v for k, v in own.attrib.items() if k != "id"
+        }
+        assert [p.attrib for p in twin] == [p.attrib for p in own]
+    assert len(out.find("vTypeDistribution")) == 2

@@ -581,6 +581,29 @@ def test_resume_continues_the_run(tmp_path):
     assert len(fa) == len(fb) and not list(part.glob("fcd.before-resume*"))
 
 
+def test_a_resume_past_time_to_teleport_loses_no_learner(tmp_path):
+    """SUMO replays a resumed run up to its checkpoint with the learners waiting on the
+    depot, where at steps of 0.5 s or more they stand (IDM at 0.2 m/s does not set off);
+    with ``--time-to-teleport 10`` and 30 s to replay, SUMO would teleport the front one
+    for waiting (a loss the unbroken run never had, or a resume refused as "not in this
+    scenario" when it is still gone at the checkpoint's time). On the depot a learner
+    wears its twin vType, which SUMO never teleports for waiting: the resumed run
+    reports what the unbroken one does, no loss, and follows it."""
+    cfg = small_polygon(tmp_path, n=10)
+    edit(cfg, '<step-length value="0.1"/>', '<step-length value="1"/>')
+    full, part = tmp_path / "full", tmp_path / "part"
+    sumo = ["--", "--time-to-teleport", "10"]
+    assert main(["run", str(cfg), "--steps", "40", "--quiet", "--out", str(full), *sumo]) == 0
+    assert main(["run", str(cfg), "--steps", "30", "--quiet", "--out", str(part), *sumo]) == 0
+    resume = ["--resume", str(part / "checkpoint-30.npz"), "--steps", "40", "--quiet"]
+    assert main(["run", str(cfg), *resume, *sumo]) == 0
+    s_full, s_part = (json.loads((d / "summary.json").read_text()) for d in (full, part))
+    assert s_full["learner_losses"] == [] and s_part["learner_losses"] == []
+    assert s_part["learners_at_end"] == s_full["learners_at_end"] == 10
+    a, b = (pd.read_parquet(d / "trace.parquet") for d in (part, full))
+    assert len(a) == len(b) == 40 * 10 and relative_error(a, b).max() < 1e-9
+
+
 def test_resume_with_flows_keeps_who_is_there(tmp_path):
     """Visitors join and leave the plaza; a resumed run has the same cars at every step."""
     cfg = ROOT / "scenarios" / "plaza.sumocfg"

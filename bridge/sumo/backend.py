@@ -46,7 +46,7 @@ from bridge.core.units import model_to_sumo
 from bridge.sim.backend import Snapshot
 from bridge.sim.recording import loss_summary
 from bridge.sumo import frames, losses, placement, reading, sensing
-from bridge.sumo.depot import ROUTE_ID
+from bridge.sumo.depot import ROUTE_ID, depot_type
 from bridge.sumo.files import seconds
 from bridge.sumo.launch import empty_args, free_port, gui_args, start_args
 from bridge.sumo.placement import FREE_PLACEMENT
@@ -56,11 +56,10 @@ from bridge.sumo.view import GuiView
 
 VARIABLES = (libsumo.VAR_POSITION, libsumo.VAR_ANGLE, libsumo.VAR_SPEED)
 POS, ANGLE, SPEED = VARIABLES
-# What moves, read every step (a pending learner's subscription; then getters). Types do
-# not change while a body moves (the bridge never calls setType/setLength): a vehicle's is
-# read once, when it departs, and each type's size once. A person subscription answers
-# length and width for its *type* (keyed by the type id), so persons subscribe to the
-# type and the rest; so do the context subscriptions of the sensing reach.
+# What moves, read every step (a pending learner's subscription; then getters). A type
+# (a learner's depot twin has its size) is read once, when a vehicle departs, and each
+# type's size once. A person subscription answers length and width for its *type*, so
+# persons subscribe to the type and the rest; so do the sensing reach's subscriptions.
 PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
 # SUMO shows a passenger at its vehicle's position: the vehicle a person rides ("" on foot)
 RIDING = libsumo.VAR_VEHICLE
@@ -231,9 +230,9 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         front, angle, speed = model_to_sumo(r, zero, heading, length, self.scale)
         with _guard("placing learners"):
             for vid in ids:
+                self.api.vehicle.setType(vid, self._type[vid])  # its own, off the depot
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
-                # placed learners are read by getters (see _vehicle_columns)
-                self.api.vehicle.unsubscribe(vid)
+                self.api.vehicle.unsubscribe(vid)  # placed: read by getters (_vehicle_columns)
             self._move(ids, front, angle, speed)
             if self.gui:
                 self._view.paint(self.api, ids)
@@ -291,6 +290,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
                 self.api.vehicle.unsubscribe(vid)  # it had left before the checkpoint
                 self.api.vehicle.remove(vid)
             for vid in chain(ids, parked):
+                self.api.vehicle.setType(vid, self._type[vid])  # as place() does
                 self.api.vehicle.setSpeedMode(vid, SPEED_MODE_NONE)
                 self.api.vehicle.unsubscribe(vid)  # read by getters, as in place()
             self._move(ids, front, angle, speed)
@@ -426,6 +426,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
                     h.stage = losses.READY  # re-added and departed: the next write moves it
                     continue
                 vehicle.subscribe(vid, VARIABLES)  # while it waits on the depot
+                vehicle.setType(vid, depot_type(kind))  # there as its twin (depot_type)
                 self._pending.append(vid)
                 self._seen_pending[vid] = self._time
                 self._stay[vid] = self._stay_of(vid) if h is None else self._repend(vid)

@@ -19,6 +19,11 @@ options, files the user never writes:
   every step, even with ``sigma="0"``, and lanes share 64 streams: one step on the depot
   would change the time losses of SUMO cars elsewhere). Neither matters to a learner:
   the bridge sets its position and speed every step;
+- in those copies every learning vType has a *depot twin*, the same vType with
+  ``timeToTeleport="-1"``, which a learner wears while it waits on the depot
+  (:func:`depot_type`): a learner stands there, and SUMO would take the front one for
+  jammed after ``--time-to-teleport`` (in a resume's replay to the checkpoint, or a long
+  wait for a spawn) and teleport it;
 - in those copies every learning vType gets ``<param key="has.tripinfo.device"
   value="false"/>`` unless it sets that param itself: SUMO's tripinfo output and its
   statistics (``--duration-log.statistics``, ``--statistic-output``), which average over
@@ -34,6 +39,7 @@ parsed scenario; nothing here imports libsumo.
 
 from __future__ import annotations
 
+import copy
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -80,6 +86,8 @@ STAY_PARAM = "bridge.stay"
 LEARNING_TYPE = (("carFollowModel", "IDM"),)
 #: the learning vType's param that keeps learners out of SUMO's tripinfo and statistics
 TRIPINFO_PARAM = "has.tripinfo.device"
+#: the prefix of a learning vType's depot twin (:func:`depot_type`)
+DEPOT_TYPE_PREFIX = "bridge.depot."
 DEPARTURE = (
     ("route", ROUTE_ID),
     ("departLane", "0"),
@@ -135,6 +143,23 @@ ROUTE_XML = f"""<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
+def depot_type(type_id: str) -> str:
+    """The id of a learning vType's depot twin: the same vType with ``timeToTeleport="-1"``,
+    which a learner has while it waits on the depot (there it stands: IDM at a learner's
+    speeds does not set off, so SUMO would take the front one for jammed after
+    ``--time-to-teleport`` and teleport it; bridge/sumo/SUMO.md)."""
+    return DEPOT_TYPE_PREFIX + type_id
+
+
+def depot_twin(vtype: ET.Element) -> ET.Element:
+    """A learning ``<vType>`` element's depot twin (:func:`depot_type`)."""
+    twin = copy.deepcopy(vtype)
+    twin.set("id", depot_type(vtype.get("id", "")))
+    twin.set("timeToTeleport", "-1")
+    twin.tail = vtype.tail
+    return twin
+
+
 def _is_learner(el: ET.Element, learner_types: set[str]) -> bool:
     return el.tag in VEHICLE_TAGS and el.get("type") in learner_types
 
@@ -152,7 +177,8 @@ def has_learners(root: ET.Element, learner_types: set[str]) -> bool:
 
 def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | None = None):
     """A route or additional file's root in which every learner departs at rest on the
-    depot and every learning vType follows IDM.
+    depot and every learning vType follows IDM and has its depot twin (:func:`depot_twin`,
+    defined next to it, outside any vTypeDistribution, so SUMO has it as soon as the vType).
 
     A new root element holding the input's elements, which are changed in place (learning
     vTypes, ``file`` attributes): give it a freshly parsed tree.
@@ -170,6 +196,7 @@ def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | Non
                 if f and not Path(f).is_absolute():
                     sub.set("file", str((base / f).resolve()))
         # learning vTypes, also inside a vTypeDistribution
+        twins = []
         for vt in [v for v in el.iter("vType") if _is_learning_type(v, learner_types)]:
             for k, v in LEARNING_TYPE:
                 vt.set(k, v)
@@ -177,6 +204,7 @@ def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | Non
                 vt.remove(child)
             if not any(p.get("key") == TRIPINFO_PARAM for p in vt.iter("param")):
                 ET.SubElement(vt, "param", {"key": TRIPINFO_PARAM, "value": "false"})
+            twins.append(depot_twin(vt))
         if _is_learner(el, learner_types):
             attrs = {k: v for k, v in el.attrib.items() if k not in ROUTING_ATTRS}
             tag = "vehicle" if el.tag == "trip" else el.tag
@@ -187,6 +215,7 @@ def rewrite_learners(root: ET.Element, learner_types: set[str], base: Path | Non
                     new.append(_plain_stay(child))
         else:
             out.append(el)
+        out.extend(twins)
     return out
 
 
