@@ -9,6 +9,7 @@ import math
 import os
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,8 @@ from bridge.experiments import search as Q
 from bridge.experiments import spec as S
 from bridge.experiments import sweep as W
 from bridge.experiments import sweep_bench as SB
+
+ROOT = Path(__file__).resolve().parents[1]
 
 GRID = """
 [base]
@@ -250,6 +253,37 @@ lambda1 = [1e6, 3e7]
     swept = json.loads((Path(row["dir"]) / "summary.json").read_text())
     assert swept["metrics"] == s["metrics"]
     assert (Path(row["dir"]) / "fcd.parquet").is_file()
+
+
+def test_sumo_trials_write_sumo_s_own_outputs_each_to_its_own_file(tmp_path, ray_local):
+    """A sumocfg naming a SUMO output (here ``summary-output``): two trials of it running
+    at once each write their own file, the trial's name before the scenario's file name
+    (SUMO's ``--output-prefix``, after the sumocfg's own), not both into one."""
+    scn, nets = tmp_path / "scenarios", tmp_path / "nets"
+    scn.mkdir()
+    nets.mkdir()
+    for f in (ROOT / "scenarios").glob("polygon.*"):
+        (scn / f.name).write_bytes(f.read_bytes())
+    (nets / "polygon.net.xml").write_bytes((ROOT / "nets" / "polygon.net.xml").read_bytes())
+    cfg = scn / "polygon.sumocfg"
+    text = cfg.read_text()
+    assert "<output>" not in text
+    cfg.write_text(
+        text.replace(
+            "</configuration>",
+            '<output><output-prefix value="mine-"/><summary-output value="summary.xml"/>'
+            "</output></configuration>",
+        )
+    )
+    keys = [{"steps": 6, "seed": s} for s in (0, 1)]
+    trials = [S.Trial(f"t{k['seed']}", k, resolved=dict(k), scenario=str(cfg)) for k in keys]
+    df = W.run_trials(trials, tmp_path / "out", cpus=2, quiet=True)
+    assert list(df["status"]) == ["completed", "completed"]
+    written = sorted(p.name for p in scn.glob("*summary.xml"))
+    assert written == ["mine-t0.summary.xml", "mine-t1.summary.xml"]
+    for name in written:
+        steps = ET.parse(scn / name).getroot().findall("step")
+        assert len(steps) == 8  # the run's 6 steps and SUMO's two before them
 
 
 def test_kinematic_trials_reuse_worker_processes(tmp_path, ray_local):

@@ -49,6 +49,7 @@ from bridge.core.errors import ConfigError
 from bridge.experiments import runs
 from bridge.experiments.flags import OMP_WAIT_POLICY, parse_command
 from bridge.experiments.spec import Trial, keys_to_flags, kinematic_keys, sumo_keys
+from bridge.sumo.files import read_sumocfg
 
 if TYPE_CHECKING:  # imported where used: a trial never needs pandas (0.3 s a process)
     import pandas as pd
@@ -109,7 +110,20 @@ def trial_argv(trial: Trial, directory: Path) -> list[str]:
         "--quiet",
         "--out",
         str(directory),
+        "--",
+        "--output-prefix",
+        sumo_output_prefix(trial),
     ]
+
+
+def sumo_output_prefix(trial: Trial) -> str:
+    """SUMO's ``--output-prefix`` for a SUMO trial: the sumocfg's own prefix, then the
+    trial's name and a dot. Every SUMO output the scenario names (tripinfo, summary,
+    detectors, logs) is then a file of the trial's, beside the scenario's own (SUMO puts
+    the prefix before a path's last part): trials running at once would otherwise write,
+    and overwrite, the same files."""
+    own = read_sumocfg(trial.scenario).values.get("output-prefix", "")
+    return f"{own}{trial.name}."
 
 
 #: the body of each command a trial runs
