@@ -1,6 +1,7 @@
 import argparse
 import json
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -142,6 +143,28 @@ def test_resume_is_identical_to_the_unbroken_run(tmp_path, order):
     sa = json.loads((full / "summary.json").read_text())["metrics"]
     sb = json.loads((part / "summary.json").read_text())["metrics"]
     assert sa == sb
+
+
+def test_a_resume_records_as_its_run_did(tmp_path):
+    """``--resume`` with no output flags goes on as the checkpoint's run recorded: a trace
+    and FCD every 10 steps, a checkpoint every 30 (not a row every step from the
+    checkpoint on); a flag given on the resume's command line wins."""
+    full, part, other = tmp_path / "full", tmp_path / "part", tmp_path / "other"
+    cadence = ["--trace-every", "10", "--checkpoint-every", "30", "--keep-checkpoints", "0"]
+    run([*SMALL, "--seed", "4", "--steps", "100", *cadence, "--out", str(full)])
+    run([*SMALL, "--seed", "4", "--steps", "60", *cadence, "--out", str(part)])
+    shutil.copytree(part, other)
+    resume = ["kinematic", "--resume", str(part / "checkpoint-60.npz"), "--steps", "100"]
+    assert main([*resume, "--quiet"]) == 0
+    assert pq.read_table(full / "trace.parquet").equals(pq.read_table(part / "trace.parquet"))
+    assert pq.read_table(full / "fcd.parquet").equals(pq.read_table(part / "fcd.parquet"))
+    assert sorted(p.name for p in part.glob("checkpoint-*")) == sorted(
+        p.name for p in full.glob("checkpoint-*")
+    )
+    again = ["kinematic", "--resume", str(other / "checkpoint-60.npz"), "--steps", "100"]
+    assert main([*again, "--trace-every", "20", "--quiet"]) == 0
+    steps = sorted(set(pd.read_parquet(other / "trace.parquet")["step"]))
+    assert steps == [0, 10, 20, 30, 40, 50, 60, 80]
 
 
 def test_divergence_stops_with_step_and_particle_and_keeps_outputs(tmp_path, capsys):

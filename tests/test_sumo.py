@@ -581,6 +581,24 @@ def test_resume_continues_the_run(tmp_path):
     assert len(fa) == len(fb) and not list(part.glob("fcd.before-resume*"))
 
 
+def test_a_sumo_resume_records_as_its_run_did(tmp_path):
+    """``bridge run --resume`` with no output flags keeps the checkpoint's run's trace and
+    FCD every 4 steps and its checkpoints every 30, as the unbroken run has them."""
+    cfg = small_polygon(tmp_path, n=6)
+    full, part = tmp_path / "full", tmp_path / "part"
+    cadence = ["--trace-every", "4", "--checkpoint-every", "30", "--keep-checkpoints", "0"]
+    for d, n in ((full, "90"), (part, "60")):
+        assert main(["run", str(cfg), "--steps", n, *cadence, "--quiet", "--out", str(d)]) == 0
+    resume = ["--resume", str(part / "checkpoint-60.npz"), "--steps", "90", "--quiet"]
+    assert main(["run", str(cfg), *resume]) == 0
+    a, b = (pd.read_parquet(d / "trace.parquet") for d in (part, full))
+    assert list(a["step"]) == list(b["step"]) and set(a["step"]) == set(range(0, 90, 4))
+    fa, fb = (pd.read_parquet(d / "fcd.parquet") for d in (part, full))
+    assert sorted(set(fa.timestep_time)) == sorted(set(fb.timestep_time))
+    names = [sorted(p.name for p in d.glob("checkpoint-*")) for d in (part, full)]
+    assert names[0] == names[1] == ["checkpoint-30.npz", "checkpoint-60.npz", "checkpoint-90.npz"]
+
+
 def test_a_resume_past_time_to_teleport_loses_no_learner(tmp_path):
     """SUMO replays a resumed run up to its checkpoint with the learners waiting on the
     depot, where at steps of 0.5 s or more they stand (IDM at 0.2 m/s does not set off);

@@ -149,12 +149,17 @@ def kinematic_resume(o: KinematicOptions) -> tuple[RunConfig, int, Path]:
     return config, start, prepare_out(out, config.steps)
 
 
+#: what a resumed run keeps from its checkpoint unless its command line gives it: how
+#: often it records (a trace every 10 steps goes on every 10 steps, not every step from the
+#: checkpoint on), its checkpoints, its FCD's radius and what a divergence does
+RESUMED_OUTPUT = ("trace_every", "checkpoint_every", "keep_checkpoints", "fcd_radius", "on_diverge")
+
+
 def resumed_output(output: OutputConfig, saved: RunConfig, given) -> OutputConfig:
-    """A resumed run's outputs: the command line's, and the checkpoint's on_diverge
-    unless ``--on-diverge`` is given (a restoring run goes on restoring)."""
-    if "on_diverge" in given:
-        return output
-    return dataclasses.replace(output, on_diverge=saved.output.on_diverge)
+    """A resumed run's outputs: the command line's, with the checkpoint's
+    :data:`RESUMED_OUTPUT` wherever the command line does not give them."""
+    kept = {k: getattr(saved.output, k) for k in RESUMED_OUTPUT if k not in given}
+    return dataclasses.replace(output, **kept)
 
 
 def kinematic_scenario(
