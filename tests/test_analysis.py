@@ -301,15 +301,19 @@ def test_the_run_names_its_saturated_learners_and_no_baseline():
     assert only.saturated_ids() == []
 
 
-def test_a_run_s_summary_lists_its_saturated_learners(tmp_path):
-    """A run whose learner "1" has saturated outputs: ``summary.json`` names it, the
-    printed table shows it."""
-    from bridge import RunConfig, WorldConfig, kinematic_world
+def run_with_a_saturated_learner(out, steps: int, **model):
+    """A 4-car run into ``out`` whose learner "1" has output biases of 1e3 (saturated
+    from its first step); the runner's result."""
+    from bridge import ModelConfig, RunConfig, WorldConfig, kinematic_world
     from bridge.core.config import OutputConfig
-    from bridge.sim.runner import execute, prepare_out, summary_table
+    from bridge.sim.runner import execute, prepare_out
 
     config = RunConfig(
-        world=WorldConfig(n=4, size=3000), seed=2, steps=5, output=OutputConfig(quiet=True)
+        model=ModelConfig(**model),
+        world=WorldConfig(n=4, size=3000),
+        seed=2,
+        steps=steps,
+        output=OutputConfig(quiet=True),
     )
 
     def make(trace):
@@ -317,7 +321,15 @@ def test_a_run_s_summary_lists_its_saturated_learners(tmp_path):
         sim.population.b[sim.population.slots_of(["1"])[0], 24:] = 1e3
         return sim
 
-    result = execute(make, config, prepare_out(tmp_path / "r"))
+    return execute(make, config, prepare_out(out))
+
+
+def test_a_run_s_summary_lists_its_saturated_learners(tmp_path):
+    """A run whose learner "1" has saturated outputs: ``summary.json`` names it, the
+    printed table shows it."""
+    from bridge.sim.runner import summary_table
+
+    result = run_with_a_saturated_learner(tmp_path / "r", 5)
     assert result.summary["saturated_at_end"] == ["1"]
     saved = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert saved["saturated_at_end"] == ["1"]
@@ -329,24 +341,7 @@ def test_analyse_counts_saturation_at_the_run_s_own_top_speed(tmp_path):
     """A run at v_max = 2 (the Python API's ModelConfig) whose learner "1" is saturated:
     its summary names it, and ``bridge analyse`` of its folder counts it at that run's top
     speed (at v_max = 1's it would count none)."""
-    from bridge import ModelConfig, RunConfig, WorldConfig, kinematic_world
-    from bridge.core.config import OutputConfig
-    from bridge.sim.runner import execute, prepare_out
-
-    config = RunConfig(
-        model=ModelConfig(v_max=2.0),
-        world=WorldConfig(n=4, size=3000),
-        seed=2,
-        steps=6,
-        output=OutputConfig(quiet=True),
-    )
-
-    def make(trace):
-        sim = kinematic_world(config, trace=trace)
-        sim.population.b[sim.population.slots_of(["1"])[0], 24:] = 1e3
-        return sim
-
-    result = execute(make, config, prepare_out(tmp_path / "r"))
+    result = run_with_a_saturated_learner(tmp_path / "r", 6, v_max=2.0)
     assert result.summary["saturated_at_end"] == ["1"]
     assert main(["analyse", str(tmp_path / "r"), "--out", str(tmp_path / "a")]) == 0
     m = json.loads((tmp_path / "a" / "metrics.json").read_text())
