@@ -185,8 +185,10 @@ def test_divergence_stops_with_step_and_particle_and_keeps_outputs(tmp_path, cap
         ]
     )
     assert code == 1
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "model diverged at step" in err[0] and "of particle" in err[0]
+    *said, err = capsys.readouterr().err.strip().splitlines()
+    assert "model diverged at step" in err and "of particle" in err  # one line, the last
+    # before it, only the learners whose outputs saturated on the way (bridge.sim.spinning)
+    assert all("network outputs are saturated" in line for line in said)
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "diverged"
     trace = pd.read_parquet(out / "trace.parquet")

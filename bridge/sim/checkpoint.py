@@ -49,4 +49,5 @@ def restored_state(arrays: dict, meta: dict, config: RunConfig) -> dict:
         "evaluation": meta.get("evaluation"),
         "layout": meta.get("layout"),
         "divergence": meta.get("divergence"),
+        "saturations": meta.get("saturations", []),
     }

@@ -34,6 +34,7 @@ from bridge.sim.evaluation import Evaluation
 from bridge.sim.goals import Goals
 from bridge.sim.layout import Layout
 from bridge.sim.recording import TraceWriter, save_checkpoint
+from bridge.sim.spinning import Spinning
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,9 @@ class Coupling:
         self._new_losses = getattr(backend, "new_losses", None)
         resumed = {} if state is None else state.get("divergence") or {}
         self.divergence = Divergence(config.output.on_diverge, resumed, resuming=bool(state))
+        self.spinning = Spinning(config.model.v_max, (state or {}).get("saturations"))
+        if trace is not None:  # looked for at the rows the trace keeps
+            trace.observe = self.spinning.see
         self._restored = None  # rows restored in this step (left out of its mean loss)
         if state is None:
             self.rng_world, self.rng_net = make_streams(config.seed)
@@ -689,6 +693,7 @@ class Coupling:
             "backend": self.backend.state() if hasattr(self.backend, "state") else {},
             "layout": None if (lay := self.admission.layouts) is None else lay.to_state(),
             **({"divergence": d} if (d := self.divergence.state()) is not None else {}),
+            "saturations": self.spinning.events,
             **(extra or {}),
         }
         save_checkpoint(path, arrays, meta)

@@ -322,11 +322,15 @@ class TraceWriter(_Writer):
         self.every = every
         sink = TableSink(directory, "trace", TRACE_SCHEMA, keep)
         self._buf = _Buffer(sink, flush_every, self._columns)
+        #: called as ``observe(step, ids, v, loss)`` with every row kept (or None)
+        self.observe = None
 
     def write(self, step: int, ids, r, v, heading, dest, inputs, loss, arrived) -> None:
         """Arrays ``[n, 2]`` (r, v, heading, dest), ``[n, 4]`` (inputs, loss), ``[n]``."""
         if step % self.every:
             return
+        if self.observe is not None:
+            self.observe(step, ids, v, loss)
         values = np.concatenate((r, v, heading, dest, inputs, loss), axis=1)  # [n, 16]
         self._buf.add((step, np.asarray(ids, dtype=object), values, np.asarray(arrived, bool)))
 

@@ -216,6 +216,7 @@ def execute(
         "metrics": coupling.summary(),
         **coupling.headcount(),
         **coupling.divergence_summary(),
+        "saturations": coupling.spinning.events,  # first seen at a trace row, each learner
         **(extra_summary or {}),
         **end,
     }
