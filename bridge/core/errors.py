@@ -5,7 +5,15 @@
   (exit 1), its outputs and a checkpoint of the last finite state kept.
 - :class:`PolicyFailed`: a policy's library refused a step; ends as a divergence does.
 - :class:`BackendError`: the host world (SUMO) failed mid-run; the run ends ``error``.
+- :func:`warn`: what a run goes on after, said as it happens.
 """
+
+import sys
+
+
+def warn(text: str) -> None:
+    """A ``bridge: warning:`` line on stderr, flushed (a log sees it when it happens)."""
+    print(f"bridge: warning: {text}", file=sys.stderr, flush=True)
 
 
 class ConfigError(ValueError):

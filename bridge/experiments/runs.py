@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.core.config import OutputConfig, RunConfig
-from bridge.core.errors import ConfigError
+from bridge.core.errors import ConfigError, warn
 from bridge.experiments.flags import EXIT_FAILED, EXIT_INTERRUPTED
 from bridge.experiments.options import KinematicOptions, RunOptions
 from bridge.sim import checkpoint
@@ -49,7 +49,7 @@ def report(result: RunResult, quiet: bool) -> int:
         print(f"outputs in {result.out}")
     warning = losses_warning(result.summary)
     if warning:
-        print(f"bridge: warning: {warning}", file=sys.stderr)
+        warn(warning)
     if result.status in ("error", "diverged"):
         print(
             f"bridge: error: {result.message} (outputs so far kept in {result.out})",

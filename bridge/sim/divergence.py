@@ -17,10 +17,10 @@ checked fields are not all finite (:func:`bad_rows`) and, by the run's ``on_dive
 from __future__ import annotations
 
 import dataclasses
-import sys
 
 import numpy as np
 
+from bridge.core import errors
 from bridge.core import jit as aot
 from bridge.core.errors import ConfigError, ModelDiverged
 from bridge.model.kernels import all_finite
@@ -89,7 +89,7 @@ class Divergence:
         state = state or {}
         self.origins = Origins(state.get("origins")) if mode == "restore" else None
         self.events: list[dict] = [dict(e) for e in state.get("events", [])]
-        self._warn = warn or _stderr
+        self._warn = warn or errors.warn
 
     @property
     def restoring(self) -> bool:
@@ -158,10 +158,6 @@ class Divergence:
             return None
         origins = self.origins.state() if self.origins is not None else None
         return {"origins": origins, "events": list(self.events)}
-
-
-def _stderr(text: str) -> None:
-    print(f"bridge: warning: {text}", file=sys.stderr, flush=True)
 
 
 def restores_warning(summary: dict) -> str:

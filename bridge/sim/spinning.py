@@ -10,16 +10,12 @@ an entry ``{id, step}`` of ``summary.json``'s ``saturations``, kept through chec
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 
 import numpy as np
 
+from bridge.core import errors
 from bridge.model.network import saturated
-
-
-def _stderr(text: str) -> None:
-    print(f"bridge: warning: {text}", file=sys.stderr, flush=True)
 
 
 class Spinning:
@@ -34,7 +30,7 @@ class Spinning:
     def __init__(
         self, v_max: float, events=None, warn: Callable[[str], None] | None = None
     ) -> None:
-        self.v_max, self.warn = v_max, warn or _stderr
+        self.v_max, self.warn = v_max, warn or errors.warn
         self.events = [dict(e) for e in events or ()]
         self._seen = {e["id"] for e in self.events}
 
