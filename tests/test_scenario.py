@@ -997,3 +997,35 @@ def test_a_bad_demand_scale_is_one_line(tmp_path, capsys):
     )
     edit(cfg, "    </processing>", '        <scale value="-1"/>\n    </processing>')
     expect_usage_error(cfg, capsys, tmp_path, r"scale '-1' is not a number >= 0")
+
+
+@pytest.mark.parametrize("where", ["sumocfg", "after --", "after -- as =1"])
+def test_a_mesoscopic_sumo_is_refused_in_one_line(tmp_path, capsys, where):
+    """SUMO's mesoscopic model ignores moveToXY (the learners stay on the depot, at SUMO's
+    every step) and answers context subscriptions with nothing: the run completed, learners
+    sensing none of SUMO's cars, which SUMO drove through them. Measured here first, so the
+    refusal guards what it names; then refused however --mesosim is set."""
+    import libsumo
+
+    cfg = copy_scenario(tmp_path, "crossing")
+    libsumo.start(["sumo", "-c", str(cfg), "--mesosim", "true", "--no-step-log"])
+    try:
+        for _ in range(300):
+            libsumo.simulationStep()
+        learner, car = "0", "car_east.0"
+        before = libsumo.vehicle.getPosition(learner)
+        libsumo.vehicle.moveToXY(learner, "", 0, 10.0, 10.0, 90.0, 2)
+        libsumo.vehicle.subscribeContext(car, libsumo.CMD_GET_VEHICLE_VARIABLE, 1e4)
+        libsumo.simulationStep()
+        assert libsumo.vehicle.getPosition(learner) == before
+        assert libsumo.vehicle.getContextSubscriptionResults(car) == {}
+    finally:
+        libsumo.close()
+    extra = []
+    if where == "sumocfg":
+        edit(cfg, "    </processing>", '        <mesosim value="true"/>\n    </processing>')
+    else:
+        extra = ["--", "--mesosim" if where == "after --" else "--mesosim=1"]
+    expect_usage_error(
+        cfg, capsys, tmp_path, r"SUMO runs with mesosim on: .* stay on the depot", extra
+    )

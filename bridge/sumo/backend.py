@@ -48,7 +48,7 @@ from bridge.sim.recording import loss_summary
 from bridge.sumo import frames, losses, placement, reading, sensing
 from bridge.sumo.depot import ROUTE_ID, depot_type
 from bridge.sumo.files import seconds
-from bridge.sumo.launch import empty_args, free_port, gui_args, start_args
+from bridge.sumo.launch import check_hostable, empty_args, free_port, gui_args, start_args
 from bridge.sumo.placement import FREE_PLACEMENT
 from bridge.sumo.reading import EMPTY, getter_columns, to_bodies
 from bridge.sumo.scenario import SumoRun
@@ -138,8 +138,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         gui: bool = False,
         fcd_begin: float | None = None,
     ) -> None:
-        self.run = run
-        self.scale = run.scale
+        self.run, self.scale = run, run.scale
         self.learning_types = set(run.scenario.learner_type_ids)
         self.sense_m = run.sense_m  # the sensing reach (m), None: every body (bridge.sumo.sensing)
         self.step_length = run.scenario.step_length
@@ -189,6 +188,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         self._losses = losses.Losses(self.api, ROUTE_ID)
         try:
             with _guard("preparing the learning vTypes and the sensing reach"):
+                check_hostable(self.api.simulation.getOption)
                 self._prepare_types()
                 self._match_m = placement.match_threshold(self.api, self.learning_types)
                 domains = (libsumo.CMD_GET_VEHICLE_VARIABLE, libsumo.CMD_GET_PERSON_VARIABLE)

@@ -89,6 +89,32 @@ def check_passthrough(extra) -> None:
             )
 
 
+#: SUMO options, as ``simulation.getOption`` reads them, under which SUMO cannot host the
+#: learners, and why (bridge/sumo/SUMO.md)
+UNHOSTABLE = {
+    "mesosim": (
+        "the mesoscopic model ignores moveToXY and has no context subscriptions, so the "
+        "learners would stay on the depot and sense none of SUMO's bodies; run the "
+        "scenario without --mesosim"
+    ),
+}
+
+
+def check_hostable(get_option) -> None:
+    """Refuse a SUMO that started with an option under which it cannot host the learners
+    (:data:`UNHOSTABLE`), however it was set (sumocfg, ``--``, an abbreviation).
+
+    Args:
+        get_option: SUMO's ``simulation.getOption`` (name -> value as text).
+
+    Raises:
+        ConfigError: one line naming the option and why.
+    """
+    for name, why in UNHOSTABLE.items():
+        if get_option(name).strip().lower() in ("true", "1", "on", "yes", "x"):
+            raise ConfigError(f"SUMO runs with {name} on: {why}")
+
+
 def demand_scale(extra, configured: float = 1.0) -> float:
     """The ``--scale`` SUMO runs with: the last one of the pass-through options ``extra``,
     else the sumocfg's (``configured``). SUMO scales every vehicle of the route files by
