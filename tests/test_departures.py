@@ -229,3 +229,23 @@ def test_resume_keeps_parked_learners_and_departures_to_come(tmp_path, backend):
         np.abs(b[cols].to_numpy()), 1.0
     )
     assert rel.max() < 1e-9, rel.max()
+
+
+@pytest.mark.parametrize("command", ["run", "kinematic"])
+def test_a_learner_departing_at_the_last_step_is_not_counted_as_driving(tmp_path, command):
+    """A learner admitted at the run's last step has driven no step: the summary said
+    ``learners_at_end`` 2 against ``learners`` 1 (the plaza's flow, 300 steps: 33 of 32).
+    The learners still driving at the end are those of the trace's last step."""
+    cfg = scenario(
+        tmp_path,
+        VEHICLE.format(id="a", depart="0", params=layout("2000,2500", "1,0", "2250,2500")),
+        VEHICLE.format(id="b", depart="5", params=layout("3000,2000", "0,1", "3000,2250")),
+    )
+    out = tmp_path / "o"
+    args = [command, *(["--scenario"] if command == "kinematic" else []), str(cfg)]
+    assert main([*args, "--steps", "50", "--quiet", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    trace = pd.read_parquet(out / "trace.parquet")
+    last = trace[trace["step"] == trace["step"].max()]
+    assert trace["id"].nunique() == s["learners"] == 1
+    assert s["learners_at_end"] == last["id"].nunique() == 1

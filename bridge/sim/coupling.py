@@ -644,7 +644,7 @@ class Coupling:
         driving) and ``learner_steps``."""
         return {
             "learners": len(self.metrics.seen_ids),
-            "learners_at_end": int(np.count_nonzero(self._pop.alive)),
+            "learners_at_end": len(self.metrics.seen_ids.intersection(self._pop.alive_ids)),
             "learner_steps": self.metrics.particle_steps,
         }
 
