@@ -316,3 +316,35 @@ def test_the_table_lists_a_failed_trial_and_leaves_its_cells_out():
     assert "- orca seed 1: failed — RuntimeError: boom" in text
     line = next(ln for ln in text.splitlines() if ln.startswith("| orca |"))
     assert "12.0 ± 0.0 (1/2)" in line and line.startswith("| orca | 2 | 0 |")
+
+
+def test_a_user_s_sumo_scenario_is_compared_by_bridge_runs_on_paired_spawns(tmp_path, ray_local):
+    """``--scenarios`` takes a .sumocfg: every point is a ``bridge run`` of it (SUMO's cars
+    crossing the area), the learners driven by the entry, the same spawns under every
+    policy for a seed (others for another seed), a row equal to that run done by hand, and
+    the table adds the learner-SUMO vehicle and learner-person events."""
+    cfg, out = "scenarios/crossing.sumocfg", tmp_path / "c"
+    grid = ["compare", "--policies", "lasting,orca", "--scenarios", cfg, "--seeds", "2"]
+    assert main([*grid, "--steps", "40", "--cpus", "2", "--quiet", "--out", str(out)]) == 0
+    frame = pd.read_parquet(out / "results.parquet")
+    assert len(frame) == 4 and set(frame["status"]) == {"completed"}
+    first = {}
+    for folder in sorted(p for p in out.iterdir() if p.is_dir()):
+        summary = json.loads((folder / "summary.json").read_text())
+        assert summary["scenario"].endswith("crossing.sumocfg")  # a bridge run
+        trace = pd.read_parquet(folder / "trace.parquet")
+        start = trace[trace["step"] == 0].sort_values("id")[["id", "x", "y", "dest_x", "dest_y"]]
+        first.setdefault(summary["seed"], []).append(start.reset_index(drop=True))
+    assert sorted(first) == [0, 1] and all(len(v) == 2 for v in first.values())
+    for starts in first.values():
+        pd.testing.assert_frame_equal(starts[0], starts[1])
+    assert not first[0][0][["x", "y"]].equals(first[1][0][["x", "y"]])
+    single = tmp_path / "one"
+    by_hand = [cfg, "--set", "policy=orca", "--seed", "1", "--steps", "40", "--evaluate"]
+    assert main(["run", *by_hand, "--trace-every", "10", "--quiet", "--out", str(single)]) == 0
+    row = _row(out, "orca", cfg, 1)
+    for key, value in json.loads((single / "summary.json").read_text())["metrics"].items():
+        _same(value, row[key], key)
+    table = (out / "table.md").read_text()
+    assert f"### {cfg}" in table and "learner-vehicle events | learner-person events |" in table
+    assert main(["compare", "--scenarios", "nowhere.sumocfg", "--seeds", "1"]) == 2

@@ -21,6 +21,10 @@ Scenarios (model units, the paper's car and arrival radius):
 - ``doorway``, ``l-square``, ``pillars``: the walled worlds of :mod:`bridge.sim.rooms`
   (their runs also count learner-steps outside the area and wall contacts,
   :mod:`bridge.model.walls`; the other worlds have no walls and show n/a there).
+- a path ending in ``.sumocfg``: the user's SUMO scenario, each point a ``bridge run`` of
+  it (the engine's SUMO trial: its learners driven by the entry, SUMO's traffic as the
+  scenario has it, the sumocfg's length unless ``--steps``); its table adds the
+  learner-SUMO vehicle and learner-person collision events.
 
 A policy entry is a policy (:data:`bridge.policies.registry.POLICIES`) or a learned-model variant
 (:data:`bridge.core.variants.VARIANTS`, e.g. ``stabilised``). Seed s gives the same spawns and
@@ -72,6 +76,12 @@ COLUMNS = (
     ("steps outside area", "steps_outside_area", "{:.1f}"),
     ("wall contact events", "wall_contact_events", "{:.1f}"),
 )
+#: the columns a SUMO scenario's table adds
+SUMO_COLUMNS = (
+    ("learner-vehicle events", "vehicle_collision_events", "{:.1f}"),
+    ("learner-person events", "person_collision_events", "{:.1f}"),
+)
+SUMOCFG = ".sumocfg"
 
 
 @dataclass(frozen=True)
@@ -80,7 +90,7 @@ class Trial:
 
     Attributes:
         policy: the entry as listed (a policy name or a variant name).
-        scenario: a scenario name (module docstring).
+        scenario: a scenario name or a ``.sumocfg`` path (module docstring).
         seed: the run's seed.
         steps: total steps, or None for the scenario's own length.
     """
@@ -96,6 +106,16 @@ class Trial:
         encounter presets), ``steps``, ``seed``, ``evaluate`` and a thinned trace."""
         resolve_entry(self.policy)
         keys = {"variant": self.policy} if self.policy in VARIANTS else {"policy": self.policy}
+        if self.scenario.endswith(SUMOCFG):
+            keys["scenario"] = self.scenario
+            sized = {} if self.steps is None else {"steps": self.steps}
+            return {
+                **keys,
+                **sized,
+                "seed": self.seed,
+                "evaluate": True,
+                "trace_every": TRACE_EVERY,
+            }
         steps = POLYGON_STEPS
         if self.scenario != "polygon":
             p = get_preset(self.scenario)
@@ -140,8 +160,9 @@ def expand(
         resolve_entry(p)
     known = compare_scenarios()
     for s in scenarios:
-        if s not in known:
-            raise ConfigError(f"unknown scenario {s!r} (valid: {', '.join(known)})")
+        if s not in known and not s.endswith(SUMOCFG):
+            valid = ", ".join([*known, f"a path to a {SUMOCFG}"])
+            raise ConfigError(f"unknown scenario {s!r} (valid: {valid})")
     return [Trial(p, s, seed, steps) for s in scenarios for p in policies for seed in seeds]
 
 
@@ -151,10 +172,10 @@ def engine_trial(trial: Trial) -> SweepTrial:
     scenario (the results' ``policy`` and ``scenario`` columns)."""
     keys = trial.keys()
     where = f"compare {trial.scenario} {trial.policy} seed {trial.seed}"
-    _, run_keys, resolved = resolve_trial_keys(keys, where)
+    scenario, run_keys, resolved = resolve_trial_keys(keys, where)
     labels = {"scenario": trial.scenario, "policy": trial.policy}
-    name = trial_name({**run_keys, **labels}, None, ("scenario", "policy", "seed"))
-    return SweepTrial(name, run_keys, None, resolved, labels)
+    name = trial_name({**run_keys, **labels}, scenario, ("scenario", "policy", "seed"))
+    return SweepTrial(name, run_keys, scenario, resolved, labels)
 
 
 def mean_sd(values) -> tuple[float, float, int]:
@@ -172,16 +193,17 @@ def table(rows: list[dict]) -> str:
     lines = []
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         sub = [r for r in rows if r["scenario"] == scenario]
+        columns = COLUMNS + (SUMO_COLUMNS if scenario.endswith(SUMOCFG) else ())
         lines += [
             f"### {scenario}",
             "",
-            "| policy | seeds | diverged | " + " | ".join(c for c, _, _ in COLUMNS) + " |",
-            "|---|---:|---:|" + "---:|" * len(COLUMNS),
+            "| policy | seeds | diverged | " + " | ".join(c for c, _, _ in columns) + " |",
+            "|---|---:|---:|" + "---:|" * len(columns),
         ]
         for policy in dict.fromkeys(r["policy"] for r in sub):
             rs = [r for r in sub if r["policy"] == policy]
             cells = []
-            for _, key, f in COLUMNS:
+            for _, key, f in columns:
                 m, sd, k = mean_sd(r.get(key) for r in rs)
                 cell = "n/a" if k == 0 else f"{f.format(m)} ± {f.format(sd)}"
                 if 0 < k < len(rs):

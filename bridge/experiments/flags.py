@@ -403,7 +403,11 @@ def sweep_arguments(p: argparse.ArgumentParser) -> None:
 
 def compare_arguments(c: argparse.ArgumentParser) -> None:
     c.add_argument("--policies", default=catalogue.COMPARE_POLICIES, help="comma-separated")
-    c.add_argument("--scenarios", default=catalogue.COMPARE_SCENARIOS, help="comma-separated")
+    c.add_argument(
+        "--scenarios",
+        default=catalogue.COMPARE_SCENARIOS,
+        help="comma-separated names, or paths to your own .sumocfg (a bridge run each)",
+    )
     c.add_argument("--seeds", type=positive_int, default=5, help="seeds 0 .. N-1")
     c.add_argument(
         "--steps",
@@ -575,10 +579,11 @@ def _commands() -> dict[str, Command]:
         "Run every policy on every scenario for every seed (the same spawns and "
         "destinations under every policy) and write table.md (mean +- sd over seeds), "
         "results.parquet (one row per run) and compare.png. Every run is a bridge kinematic "
-        "run in a Ray worker (the bridge sweep engine), with its folder under --out; "
+        "run (a bridge run for a .sumocfg scenario) in a Ray worker (the bridge sweep "
+        "engine), with its folder under --out; "
         "rerunning into the same --out runs only the trials not finished there. Policies: "
         f"{registry.help_text()}. Variants of the learned model: {variants.help_text()}. "
-        f"Scenarios: {', '.join(catalogue.compare_scenarios())}."
+        f"Scenarios: {', '.join(catalogue.compare_scenarios())}, or a path to a .sumocfg."
     )
     table = (
         Command(
