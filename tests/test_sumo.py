@@ -719,3 +719,22 @@ def test_the_fcd_holds_the_learners_and_the_bodies_near_them(tmp_path, radius, l
     assert len(first) == len(learners)
     assert (first["vehicle_y"] > area[:, 1].min() - 10.0).all()  # (front bumpers: + 5.2 m)
     assert sorted(fcd["timestep_time"].unique())[:2] == [0.1, 0.2]  # (0.0: the depot)
+
+
+def test_sumo_s_own_messages_at_start_are_one_line_when_it_refuses_and_kept_when_not(
+    tmp_path, capfd
+):
+    """SUMO writes to the process's stderr itself: refusing an unknown option it printed
+    its own lines before the bridge's one. Held while SUMO starts, they are now the one
+    line's (exit 2, nothing written); a start that succeeds passes them on unchanged."""
+    out, cfg = tmp_path / "out", "scenarios/crossing.sumocfg"
+    capfd.readouterr()
+    code = main(["run", cfg, "--steps", "2", "--quiet", "--out", str(out), "--", "--meso", "1"])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert code == 2 and not out.exists()
+    assert len(err) == 1 and err[0].startswith("bridge run: error: SUMO refused"), err
+    assert "No option with the name 'meso' exists" in err[0], err
+    warned = ["--no-warnings", "false", "--save-state.times", "99999"]
+    assert main(["run", cfg, "--steps", "2", "--quiet", "--out", str(out), "--", *warned]) == 0
+    err = capfd.readouterr().err
+    assert "Warning: The save-state time=99999 will not be used before simulation end" in err

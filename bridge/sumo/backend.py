@@ -45,10 +45,10 @@ from bridge.core.errors import BackendError, ConfigError
 from bridge.core.units import model_to_sumo
 from bridge.sim.backend import Snapshot
 from bridge.sim.recording import loss_summary
-from bridge.sumo import frames, losses, placement, reading, sensing
+from bridge.sumo import frames, launch, losses, placement, reading, sensing
 from bridge.sumo.depot import ROUTE_ID, depot_type
 from bridge.sumo.files import seconds
-from bridge.sumo.launch import check_hostable, empty_args, free_port, gui_args, start_args
+from bridge.sumo.launch import empty_args, free_port, gui_args, start_args
 from bridge.sumo.placement import FREE_PLACEMENT
 from bridge.sumo.reading import EMPTY, getter_columns, to_bodies
 from bridge.sumo.scenario import SumoRun
@@ -171,24 +171,23 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         self._inputs = tempfile.TemporaryDirectory(prefix="bridge-sumo-")
         self._start_frames(out, trace_every, fcd_begin)
         args = start_args(run, list(extra_args), Path(self._inputs.name))
-        self.api = libsumo  # or traci: the same API
+        self.api, said = libsumo, []  # or traci: the same API; what SUMO said at start
         try:
             if gui:
                 self.api = _traci()
                 self.api.start(gui_args(args, list(extra_args)), port=free_port())
             else:
                 _RemoteControl.clear()
-                self.api.start(args)
+                with launch.holding_stderr() as said:
+                    self.api.start(args)
         except SUMO_ERRORS as e:
-            raise ConfigError(
-                f"SUMO refused {run.scenario.config_file}: {e} (see its stderr)"
-            ) from None
+            raise ConfigError(launch.refusal(run.scenario.config_file, said, e)) from None
         self._open = True
         self._bind_calls()
         self._losses = losses.Losses(self.api, ROUTE_ID)
         try:
             with _guard("preparing the learning vTypes and the sensing reach"):
-                check_hostable(self.api.simulation.getOption)
+                launch.check_hostable(self.api.simulation.getOption)
                 self._prepare_types()
                 self._match_m = placement.match_threshold(self.api, self.learning_types)
                 domains = (libsumo.CMD_GET_VEHICLE_VARIABLE, libsumo.CMD_GET_PERSON_VARIABLE)

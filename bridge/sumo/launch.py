@@ -7,10 +7,13 @@ Pure functions of the resolved run; nothing here imports libsumo or traci.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import shutil
 import socket
+import sys
+import tempfile
 from pathlib import Path
 
 from bridge.core.errors import ConfigError
@@ -98,6 +101,43 @@ UNHOSTABLE = {
         "scenario without --mesosim"
     ),
 }
+
+
+@contextlib.contextmanager
+def holding_stderr():
+    """Hold the process's stderr (file descriptor 2, where SUMO writes its messages) in a
+    file for the block; yields the list that then holds its lines. If the block returns,
+    they are written out to stderr as they were; if it raises, they are the caller's to
+    say (:func:`refusal`), so that a refused start is one line."""
+    said: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        failed = True
+        try:
+            yield said
+            failed = False
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            held.seek(0)
+            text = held.read()
+            if failed:
+                said.extend(text.decode(errors="replace").splitlines())
+            elif text:
+                os.write(2, text)
+
+
+def refusal(config_file, said: list[str], error: BaseException) -> str:
+    """One line of why SUMO refused to start ``config_file``: its ``Error:`` messages
+    (their indented continuation lines joined on), then the exception's own text."""
+    parts, inside = [], False
+    for line in said:
+        inside = line.startswith("Error:") or (inside and line[:1].isspace())
+        if inside and line.strip():
+            parts.append(line.strip().removeprefix("Error:").strip())
+    return f"SUMO refused {config_file}: " + " ".join(dict.fromkeys([*parts, str(error).strip()]))
 
 
 def check_hostable(get_option) -> None:
