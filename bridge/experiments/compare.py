@@ -103,7 +103,9 @@ class Trial:
     def keys(self) -> dict:
         """The run as ``bridge kinematic`` keys (flag names with underscores): the entry
         as ``policy`` or ``variant``, the scenario as ``preset`` (``on_arrival`` for the
-        encounter presets), ``steps``, ``seed``, ``evaluate`` and a thinned trace."""
+        encounter presets), ``steps``, ``seed``, ``evaluate`` and a thinned trace; for a
+        ``.sumocfg``, a SUMO trial's: the entry, ``scenario``, ``steps`` if given, the rest
+        alike."""
         resolve_entry(self.policy)
         keys = {"variant": self.policy} if self.policy in VARIANTS else {"policy": self.policy}
         if self.scenario.endswith(SUMOCFG):

@@ -2,7 +2,10 @@
 ``--gui``, ``sumo-gui`` through TraCI) and the throwaway simulation that empties libsumo's
 process-wide state (:class:`bridge.sumo.backend.SumoBackend`).
 
-Pure functions of the resolved run; nothing here imports libsumo or traci.
+Functions of the resolved run, and what is said when SUMO starts: its own messages held
+while it starts (:func:`holding_stderr`, :func:`refusal`: a refused start is one line) and
+the options under which it cannot host the learners (:func:`check_hostable`). Nothing here
+imports libsumo or traci.
 """
 
 from __future__ import annotations
@@ -142,7 +145,7 @@ def refusal(config_file, said: list[str], error: BaseException) -> str:
 
 def check_hostable(get_option) -> None:
     """Refuse a SUMO that started with an option under which it cannot host the learners
-    (:data:`UNHOSTABLE`), however it was set (sumocfg, ``--``, an abbreviation).
+    (:data:`UNHOSTABLE`), however it was set (in the sumocfg or after ``--``).
 
     Args:
         get_option: SUMO's ``simulation.getOption`` (name -> value as text).
@@ -151,7 +154,7 @@ def check_hostable(get_option) -> None:
         ConfigError: one line naming the option and why.
     """
     for name, why in UNHOSTABLE.items():
-        if get_option(name).strip().lower() in ("true", "1", "on", "yes", "x"):
+        if get_option(name).strip().lower() in ("true", "1"):
             raise ConfigError(f"SUMO runs with {name} on: {why}")
 
 
