@@ -274,3 +274,23 @@ def test_a_resumed_run_keeps_the_policy_parameters_it_was_given(tmp_path):
     m = a.merge(b, on=["step", "id"])
     assert len(m) == len(a) == len(b)
     assert np.abs(m["x_x"] - m["x_y"]).max() < 1e-9 and np.abs(m["vx_x"] - m["vx_y"]).max() < 1e-9
+
+
+@pytest.mark.pedestrians
+@pytest.mark.parametrize(
+    "policy", ["social-force", "collision-free-speed", "anticipation-velocity"]
+)
+def test_a_jupedsim_policy_drives_beside_sumo_s_moving_cars(tmp_path, policy):
+    """JuPedSim's models in SUMO's crossing: each SUMO car the cars sense is a ghost agent
+    walking on at its velocity. Its target, 1 km ahead, lay outside JuPedSim's walkable
+    area, which failed the run at step 0 ("... is outside of accessible area"); the
+    target is now on the same ray inside it."""
+    out = tmp_path / "s"
+    cfg = ROOT / "scenarios" / "crossing.sumocfg"
+    args = ["run", str(cfg), "--steps", "150", "--set", f"policy={policy}", "--quiet"]
+    assert main([*args, "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "completed" and s["sensed"]["vehicles"] > 0, s["message"]
+    fcd = pd.read_parquet(out / "fcd.parquet")
+    moving = fcd[(fcd["vehicle_type"] == "car") & (fcd["vehicle_speed"] > 0.1)]
+    assert moving["vehicle_id"].nunique() > 0  # ghosts of cars that drove on

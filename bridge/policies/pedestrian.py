@@ -109,6 +109,22 @@ class JuPedSimPolicy:
         lo, hi = self.box
         return np.all((p > lo) & (p < hi), axis=1)
 
+    def _ahead(self, p: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """A ghost's target, so that it walks on from ``p`` [2] (m) along ``direction``
+        [2] (unit, or zero at rest): far along the ray but inside the walkable area, which
+        JuPedSim's every target must be (a SUMO car crossing the area drove its ghost's
+        target off it): the box's edge on the ray, halved until inside; else ``p``."""
+        lo, hi = self.box
+        with np.errstate(divide="ignore", invalid="ignore"):
+            exit_t = np.where(direction > 0, (hi - p) / direction, (lo - p) / direction)
+        reach = 0.99 * min(float(np.min(exit_t, initial=np.inf, where=direction != 0)), 1e3)
+        for _ in range(8):
+            q = p + direction * reach
+            if self._inside(q[None])[0]:
+                return q
+            reach /= 2
+        return p
+
     def _fit(self, p: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
         """Radii ``[k]`` (m) that keep the discs at ``p [k, 2]`` (m) off every wall."""
         if self.walkable is None:
@@ -190,9 +206,7 @@ class JuPedSimPolicy:
                 jid = self.sim.add_agent(self._parameters(o_m[k], v, s, float(radii[k])))
             except RuntimeError:
                 continue  # overlapping a body already there: JuPedSim cannot hold it
-            # a ghost walks on at its velocity (a target far ahead; at rest: where it is)
-            ahead = o_m[k] + v / s * 1e3
-            self.sim.agent(jid).target = tuple(ahead)
+            self.sim.agent(jid).target = tuple(self._ahead(o_m[k], v / s))
             self.ghosts.append(jid)
         dest_m = inp.dest * to_m
         for k, i in enumerate(ids):
