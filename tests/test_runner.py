@@ -15,7 +15,8 @@ import bridge
 import bridge.sim.runner as runner
 from bridge.cli import main
 from bridge.core import jit as aot
-from bridge.core.config import RunConfig
+from bridge.core.area import Area
+from bridge.core.config import RunConfig, WorldConfig
 from bridge.sim.runner import will_compile
 
 SMALL = ["kinematic", "--n", "6", "--size", "1200", "--seed", "4", "--quiet"]
@@ -288,3 +289,29 @@ def test_resuming_a_finished_run_in_its_folder_never_cuts_it(tmp_path, capsys):
     args = ["kinematic", "--resume", str(out / "checkpoint-10.npz"), "--steps", "40", "--quiet"]
     assert main(args) == 0
     assert pq.read_table(out / "trace.parquet").slice(0, len(trace)).equals(trace)
+
+
+def test_a_walled_run_s_table_says_what_its_walls_were(tmp_path, capsys):
+    """`buildings=on` in a city gave wall contacts with no word of how many buildings were
+    walls. The table now says it: by hand, a walled square (4 walls), a triangle and a
+    square given closed as SUMO writes it (5 points, 4 walls) are 11 segments; the pillars
+    preset's row counts what the run's area had (its segments, read independently)."""
+    world = {
+        "polygon": [[0, 0], [10, 0], [10, 10], [0, 10]],
+        "walls": True,
+        "obstacles": [[[1, 1], [2, 1], [1, 2]], [[5, 5], [6, 5], [6, 6], [5, 6], [5, 5]]],
+    }
+    assert runner.walls_said(world) == "the area's boundary and 2 obstacles (11 wall segments)"
+    one = {**world, "walls": False, "obstacles": world["obstacles"][:1]}
+    assert runner.walls_said(one) == "1 obstacle (3 wall segments)"
+    out = tmp_path / "p"
+    assert main(["kinematic", "--preset", "pillars", "--steps", "2", "--out", str(out)]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if "  walls  " in line)
+    s = json.loads((out / "summary.json").read_text())
+    w = s["config"]["world"]
+    rings = tuple(tuple(map(tuple, r)) for r in w["obstacles"])
+    polygon = tuple(map(tuple, w["polygon"]))
+    config = WorldConfig(polygon=polygon, obstacles=rings, walls=w["walls"])
+    segments = len(Area.of(config).segments)
+    assert row.endswith(f"the area's boundary and 9 obstacles ({segments} wall segments)"), row
+    assert segments == 4 + 9 * 4

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from bridge.core import jit as aot
 from bridge.core.config import VERSION, RunConfig
 from bridge.core.errors import BackendError, ConfigError, ModelDiverged
+from bridge.core.world import Polygon
 from bridge.model import contacts, kernels
 from bridge.model.metrics import TAU_WINDOW
 from bridge.model.network import trainable_parameters
@@ -407,6 +408,7 @@ def summary_table(summary: dict) -> str:
     if any(key in m for _, key, _ in EVALUATION_ROWS):
         rows += [(k, _shown(f, m.get(key))) for k, key, f in EVALUATION_ROWS]
     if "wall_contact_events" in m:
+        rows.append(("walls", walls_said(summary.get("config", {}).get("world", {}))))
         rows += [(k, _shown(f, m.get(key))) for k, key, f in WALL_ROWS]
     if "learners" in summary:
         seen, end = summary["learners"], summary.get("learners_at_end")
@@ -450,6 +452,20 @@ def summary_table(summary: dict) -> str:
         lines.append(f"  warning: {warning}")
     lines += [f"  {k.ljust(width)}  {v}" for k, v in rows]
     return "\n".join(lines)
+
+
+def walls_said(world: dict) -> str:
+    """What a run's walls were, from its resolved world (``summary.json``'s
+    ``config.world``): the area's boundary when walled and the obstacles (a scenario's
+    ``bridge.obstacle`` polygons and, with ``buildings`` on, the buildings that met the
+    area), with their count of wall segments."""
+    rings = [world["polygon"]] if world.get("walls") else []
+    obstacles = list(world.get("obstacles") or ())
+    rings += obstacles
+    segments = sum(len(Polygon.from_points(r).vertices) for r in rings)
+    said = ["the area's boundary"] if world.get("walls") else []
+    said += [f"{len(obstacles)} obstacle{'s' * (len(obstacles) != 1)}"] if obstacles else []
+    return f"{' and '.join(said) or 'none'} ({segments} wall segments)"
 
 
 def _host_units(rows: list[tuple[str, str]], summary: dict) -> list[tuple[str, str]]:
