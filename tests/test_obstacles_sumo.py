@@ -458,3 +458,46 @@ def test_a_run_with_walls_and_buildings_set_resumes(tmp_path):
         )
         == 2
     )
+
+
+UTM32 = "+proj=utm +zone=32 +ellps=WGS84 +datum=WGS84 +units=m +no_defs"
+
+
+def test_geo_shapes_are_read_through_the_net_s_projection_as_sumo_reads_them(tmp_path):
+    """A user's polygons drawn on a map are lon, lat (``geo="true"``); they were refused.
+    In a net with a projection (here Bologna's: UTM 32 with its netOffset) the driving
+    polygon, the obstacles and the buildings given in lon, lat read back as the net
+    coordinates they came from, converted to lon, lat by SUMO itself
+    (``simulation.convertGeo``): within 1 mm. A net without a projection refuses them in
+    one line."""
+    import libsumo
+
+    cfg = copy_scenario(tmp_path)
+    net = tmp_path / "nets" / f"{NAME}.net.xml"
+    edit(net, 'netOffset="0.00,0.00"', 'netOffset="-683542.41,-4928877.56"')
+    edit(net, 'projParameter="!"', f'projParameter="{UTM32}"')
+    plain = load_scenario(cfg)
+    libsumo.start(["sumo", "-n", str(net), "--no-step-log"])
+    try:
+        add = cfg.parent / f"{NAME}.add.xml"
+        text = add.read_text()
+        for pid, (_, shape) in polys(add).items():
+            lonlat = [libsumo.simulation.convertGeo(x, y) for x, y in shape]
+            geo = " ".join(f"{lon!r},{lat!r}" for lon, lat in lonlat)
+            old = re.search(rf'<poly id="{pid}"[^>]*?shape="[^"]*"', text, re.S).group(0)
+            new = re.sub(r'shape="[^"]*"', f'geo="true" shape="{geo}"', old)
+            text = text.replace(old, new)
+        add.write_text(text)
+    finally:
+        libsumo.close()
+    geo = load_scenario(cfg)
+    assert np.abs(np.subtract(geo.polygon_m, plain.polygon_m)).max() < 1e-3
+    for a, b in zip(geo.obstacles, plain.obstacles, strict=True):
+        assert np.abs(np.subtract(a.points, b.points)).max() < 1e-3
+    built = [resolve(s, ["buildings=on"]).config.world.obstacles for s in (geo, plain)]
+    assert len(built[0]) == len(built[1]) > len(plain.obstacles)
+    for a, b in zip(*built, strict=True):
+        assert np.abs(np.subtract(a, b)).max() < 1e-3 / unit_m(cfg)  # model units
+    edit(net, f'projParameter="{UTM32}"', 'projParameter="!"')
+    with pytest.raises(Exception, match="a geo shape .* no geo-projection"):
+        load_scenario(cfg)

@@ -12,12 +12,15 @@ read SUMO's files through this one reader.
 
 from __future__ import annotations
 
+import functools
 import gzip
 import math
 import xml.etree.ElementTree as ET
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from bridge.core.errors import ConfigError
 
@@ -256,6 +259,48 @@ def parse_shape(text: str, where: str) -> tuple[tuple[float, float], ...]:
             raise ConfigError(f"{where}: bad shape point {token!r}") from None
         points.append((x, y))
     return tuple(points)
+
+
+#: SUMO's spellings of a true boolean (a ``<poly geo=...>``)
+GEO_TRUE = ("1", "true", "yes", "on", "x")
+
+
+def poly_points(
+    shape: str, geo: str, location: dict, where: str
+) -> tuple[tuple[float, float], ...]:
+    """A ``<poly>``'s shape in the net's coordinates (m): as given, or with ``geo`` true
+    (``"lon,lat lon,lat ..."``, degrees) through the net's projection, as SUMO converts
+    it: the ``<location>``'s ``projParameter`` projection (pyproj), plus its ``netOffset``.
+
+    Args:
+        shape, geo: the element's attributes; location: the net's ``<location>``
+            attributes (:func:`net_location`); where: how messages name the element.
+
+    Raises:
+        ConfigError: a bad point, or a geo shape in a net without a projection.
+    """
+    points = parse_shape(shape, where)
+    if geo.strip().lower() not in GEO_TRUE:
+        return points
+    proj = location.get("projParameter", "!").strip()
+    if proj in ("", "!"):
+        raise ConfigError(
+            f"{where}: a geo shape (lon, lat), and the net has no geo-projection "
+            f"(projParameter {proj!r}) to convert it with; give net coordinates"
+        )
+    try:
+        offset = tuple(float(v) for v in location.get("netOffset", "0,0").split(","))
+        x, y = _projection(proj)(*np.array(points, np.float64).reshape(-1, 2).T)
+    except Exception as e:  # pyproj's CRSError, a bad netOffset
+        raise ConfigError(f"{where}: cannot convert its geo shape ({e})") from None
+    return tuple(zip((x + offset[0]).tolist(), (y + offset[1]).tolist(), strict=True))
+
+
+@functools.cache
+def _projection(proj: str):
+    import pyproj
+
+    return pyproj.Proj(proj)
 
 
 def xy_list(text: str) -> tuple[tuple[float, float], ...]:

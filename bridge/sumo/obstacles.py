@@ -28,14 +28,13 @@ import numpy as np
 from bridge.core.errors import ConfigError
 from bridge.core.world import Polygon
 from bridge.sim.settings import PREFIX
-from bridge.sumo.files import parse_shape
+from bridge.sumo.files import poly_points
 
 OBSTACLE_POLY_TYPE = "bridge.obstacle"
 #: the ``type`` of an OSM building imported by ``polyconvert`` (``osmPolyconvert.typ.xml``:
 #: ``<polygonType id="building" name="building">``); ``--osm.keep-full-type`` appends the
 #: tag's value after a dot
 BUILDING_TYPE = "building"
-GEO_TRUE = ("1", "true", "yes", "on")
 
 
 def is_building(poly_type: str | None) -> bool:
@@ -70,19 +69,13 @@ def _attrs(path, el) -> tuple[str, str, str]:
     return f"{path}: poly '{el.get('id')}'", el.get("shape", ""), el.get("geo", "false")
 
 
-def _shape(where: str, shape: str, geo: str) -> tuple[tuple[float, float], ...]:
-    """A ``<poly>``'s points in net coordinates (geo shapes refused)."""
-    if geo.lower() in GEO_TRUE:
-        raise ConfigError(f"{where}: geo shapes are not supported; give net coordinates")
-    return parse_shape(shape, where)
-
-
-def read_obstacles(trees, driving, driving_where: str) -> tuple[Obstacle, ...]:
+def read_obstacles(trees, driving, driving_where: str, location: dict) -> tuple[Obstacle, ...]:
     """Every ``<poly type="bridge.obstacle">`` of the files, in file order (m).
 
     Args:
         trees: ``[(path, root element)]`` of the scenario's route and additional files.
         driving: the driving polygon's vertices (m); driving_where: its name.
+        location: the net's ``<location>`` (a geo shape's projection: ``poly_points``).
 
     Raises:
         ConfigError: naming the file and poly of one that is degenerate,
@@ -96,8 +89,8 @@ def read_obstacles(trees, driving, driving_where: str) -> tuple[Obstacle, ...]:
         for el in root.iter("poly"):
             if el.get("type") != OBSTACLE_POLY_TYPE:
                 continue
-            where = _attrs(path, el)[0]
-            points = _shape(*_attrs(path, el))
+            where, shape, geo = _attrs(path, el)
+            points = poly_points(shape, geo, location, where)
             check_simple(points, where)
             Polygon.from_points(points, what=where)
             if not outer.covers(shapely.Polygon(points)):
@@ -127,13 +120,14 @@ def building_polys(trees) -> tuple[tuple[str, str, str], ...]:
     )
 
 
-def buildings(polys, driving) -> tuple[Obstacle, ...]:
+def buildings(polys, driving, location: dict) -> tuple[Obstacle, ...]:
     """The buildings whose area meets the driving polygon's, in file order (m): each one
     inside as it is, each one across its boundary clipped to it (every part of the
     intersection an obstacle of its own, holes filled: they are walled in).
 
     Args:
-        polys: from :func:`building_polys`; driving: the driving polygon's vertices (m).
+        polys: from :func:`building_polys`; driving: the driving polygon's vertices (m);
+            location: the net's ``<location>`` (a geo shape's projection).
 
     Raises:
         ConfigError: naming the file and poly of a building met that is degenerate or
@@ -145,7 +139,7 @@ def buildings(polys, driving) -> tuple[Obstacle, ...]:
     x0, y0, x1, y1 = outer.bounds
     found = []
     for where, shape, geo in polys:
-        points = _shape(where, shape, geo)
+        points = poly_points(shape, geo, location, where)
         if points:
             v = np.array(points)
             if (
@@ -230,7 +224,8 @@ def world_obstacles(scenario, chosen: dict, metres: float) -> tuple:
     """
     found = scenario.obstacles
     if chosen.get("buildings", (False, ""))[0]:
-        found = found + buildings(scenario.building_polys, scenario.polygon_m)
+        location = dict(scenario.net_location)
+        found = found + buildings(scenario.building_polys, scenario.polygon_m, location)
     obstacles = scaled(found, metres)
     check_clear(scenario.layouts, obstacles)
     return tuple(o.points for o in obstacles)

@@ -80,8 +80,8 @@ from bridge.sumo.files import (
     SumoConfig,
     check_sorted,
     net_location,
-    parse_shape,
     parse_xml,
+    poly_points,
     read_sumocfg,
     vehicles,
 )
@@ -247,7 +247,7 @@ def load_scenario(path: str | Path) -> Scenario:
     begin = cfg.number("begin", 0.0)
     end = cfg.number("end", None)
     seed, random, scale = cfg.seed(), cfg.flag("random"), cfg.scale()
-    polygon, source = _driving_polygon(trees, cfg.path)
+    polygon, source = _driving_polygon(trees, cfg.path, location)
     _check_inside(polygon, source, boundary, net)
     types = _learning_types(trees, cfg.path)
     ids = tuple(t.id for t in types)
@@ -278,7 +278,7 @@ def load_scenario(path: str | Path) -> Scenario:
         learners=tuple(types),
         layouts=layouts,
         entries=entries,
-        obstacles=read_obstacles(trees, polygon, source),
+        obstacles=read_obstacles(trees, polygon, source, location),
         building_polys=building_polys(trees),
     )
 
@@ -338,8 +338,9 @@ def _learning_types(trees, cfg: Path) -> list[LearnerType]:
 # -- the driving polygon ---------------------------------------------------------------
 
 
-def _driving_polygon(trees, cfg: Path) -> tuple[tuple[tuple[float, float], ...], str]:
-    """The one ``<poly type="bridge.driving">`` (m) and ``"<file>: poly '<id>'"``."""
+def _driving_polygon(trees, cfg: Path, location) -> tuple[tuple[tuple[float, float], ...], str]:
+    """The one ``<poly type="bridge.driving">`` (m; a geo shape through the net's
+    ``location``: ``poly_points``) and ``"<file>: poly '<id>'"``."""
     found = [
         (path, el)
         for path, root in trees
@@ -359,9 +360,7 @@ def _driving_polygon(trees, cfg: Path) -> tuple[tuple[tuple[float, float], ...],
         )
     path, el = found[0]
     where = f"{path}: poly '{el.get('id')}'"
-    if el.get("geo", "false").lower() in ("1", "true", "yes", "on"):
-        raise ConfigError(f"{where}: geo shapes are not supported; give net coordinates")
-    points = parse_shape(el.get("shape", ""), where)
+    points = poly_points(el.get("shape", ""), el.get("geo", "false"), location, where)
     check_simple(points, where)
     Polygon.from_points(points, what=where)  # < 3 points, non-finite, zero area
     return points, where
