@@ -360,3 +360,25 @@ def test_a_missing_extra_leaves_no_output(tmp_path, capsys, monkeypatch):
     out = tmp_path / "x"
     assert run_cli(["--policy", "social-force", "--steps", "3", "--out", str(out)]) == 2
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_policy_lengths_follow_the_car_and_keep_the_paper_s_values_for_its_car():
+    """Policy lengths given in the paper's units meant other things for another car: in
+    a city (a 26-unit car: 0.2 m a unit) JuPedSim's frame of 500 units per metre made its
+    agents 0.026 m pedestrians and ORCA looked 2000 units (400 m) around. Both now follow
+    the car: 500 and 2000 for the paper's 260-unit car (its runs keep their bits), 50 and
+    200 for the 26-unit one."""
+    from bridge.core.config import ModelConfig, RunConfig, WorldConfig
+    from bridge.policies import registry
+
+    params = {p.key: p for p in registry.ORCA_PARAMS + registry.JPS_PARAMS}
+    for length, scale, reach in ((260.0, 500.0, 2000.0), (26.0, 50.0, 200.0)):
+        c = RunConfig(ModelConfig(), WorldConfig(car_length=length, car_width=length * 14 / 26))
+        assert params["jps.scale"].default(c) == pytest.approx(scale, rel=1e-12)
+        assert params["orca.neighbour_distance"].default(c) == pytest.approx(reach, rel=1e-12)
+        assert params["jps.radius"].default(c) / params["jps.scale"].default(c) == pytest.approx(
+            0.26
+        )
+    paper = RunConfig(ModelConfig(), WorldConfig())
+    assert params["jps.scale"].default(paper) == 500.0  # exactly: the paper's bits
+    assert params["orca.neighbour_distance"].default(paper) == 2000.0

@@ -4,8 +4,9 @@
 The only module that imports ``jupedsim``. JuPedSim works in metres and seconds and
 refuses agent radii above 2 m, so it runs in a scaled frame:
 
-- lengths: ``jps.scale`` model units per JuPedSim metre (default 500: the agent radius
-  ``jps.radius``, half the car length 130, becomes a 0.26 m pedestrian; the car's
+- lengths: ``jps.scale`` model units per JuPedSim metre (default: the car is 0.52 m
+  long, 500 for the paper's 260-unit car; the agent radius ``jps.radius``, half the car
+  length, 130 there, becomes a 0.26 m pedestrian whatever the car's size; the car's
   covering disc, 147.6, would overlap neighbours of the paper's spawn, which keeps only one
   car length between centres, and JuPedSim refuses overlapping agents);
 - time: one model step is ``speed / (scale * 1.2 m/s)`` seconds (9.39e-4 s at the
@@ -27,8 +28,9 @@ v(t + eps) = (JuPedSim's new position - r) / eps. Every other body is re-added e
 as a ghost agent at its position, walking on at its velocity, and removed the step after
 (a ghost that would overlap an agent is left out: JuPedSim refuses it; so is one outside
 the walkable area or inside a hole; one closer to a wall than its radius is shrunk to fit,
-as an admitted body is). A body JuPedSim refuses, or a destination outside the walkable
-area, ends the run as a failed policy step (status ``diverged``, outputs kept).
+as an admitted body is). A body JuPedSim refuses or one outside the walkable area (in
+SUMO, a learner SUMO captured onto a lane and drove off), or a destination outside it,
+ends the run as a failed policy step (status ``diverged``, outputs kept).
 JuPedSim's state cannot be saved, so these policies refuse ``--resume``.
 """
 
@@ -186,13 +188,16 @@ class JuPedSimPolicy:
         r_m = inp.r * to_m
         if not np.all(self._inside(r_m)):
             k = int(np.flatnonzero(~self._inside(r_m))[0])
-            raise ConfigError(
-                f"{self.name}: body {ids[k]} left JuPedSim's walkable area "
+            # (in SUMO, a learner captured onto a lane is driven there by SUMO)
+            raise PolicyFailed(
+                inp.step,
+                self.name,
+                f"body {ids[k]} left JuPedSim's walkable area "
                 + (
                     "(the driving polygon's box grown by its size on every side)"
                     if self.walkable is None
                     else "(the driving area less its obstacles)"
-                )
+                ),
             )
         self._admit(inp, ids, r_m, per_s)
         o_m = inp.others_r * to_m

@@ -89,6 +89,12 @@ class PolicySpec:
         return values
 
 
+#: ORCA's neighbour distance in car lengths (2000 for the paper's 260-unit car)
+NEIGHBOUR_LENGTHS = 2000.0 / 260.0
+#: the car's length in JuPedSim's frame (m): its half-length radius is a 0.26 m pedestrian
+PEDESTRIAN_LENGTH_M = 0.52
+
+
 def half_diagonal(config: RunConfig) -> float:
     """Radius of the disc that covers the car: half its diagonal (147.6 for 260 x 140)."""
     return 0.5 * math.hypot(config.world.car_length, config.world.car_width)
@@ -127,7 +133,11 @@ ORCA_PARAMS = (
         "time horizon against walls and obstacles (steps; default: the agent time "
         "horizon's, as RVO2's Blocks, Circle and Roadmap examples set them equal)",
     ),
-    Param("orca.neighbour_distance", 2000.0, "neighbour distance (model units)"),
+    Param(
+        "orca.neighbour_distance",
+        lambda c: NEIGHBOUR_LENGTHS * c.world.car_length,
+        "neighbour distance (model units; default 2000 for the 260-unit car, 7.7 car lengths)",
+    ),
     Param("orca.max_neighbours", 10, "max neighbours", integer=True),
     Param(
         "orca.perturb",
@@ -139,7 +149,12 @@ ORCA_PARAMS = (
     ),
 )
 JPS_PARAMS = (
-    Param("jps.scale", 500.0, "model units per JuPedSim metre (the 130 radius: 0.26 m)"),
+    Param(
+        "jps.scale",
+        lambda c: c.world.car_length / PEDESTRIAN_LENGTH_M,
+        "model units per JuPedSim metre (default: the car's length is 0.52 m, so its "
+        "half-length radius a 0.26 m pedestrian's; 500 for the 260-unit car)",
+    ),
     Param(
         "jps.radius",
         lambda c: 0.5 * c.world.car_length,
