@@ -382,3 +382,23 @@ def test_policy_lengths_follow_the_car_and_keep_the_paper_s_values_for_its_car()
     paper = RunConfig(ModelConfig(), WorldConfig())
     assert params["jps.scale"].default(paper) == 500.0  # exactly: the paper's bits
     assert params["orca.neighbour_distance"].default(paper) == 2000.0
+
+
+@pytest.mark.pedestrians
+def test_a_body_outside_jupedsim_s_area_is_a_failed_policy_step():
+    """A body outside JuPedSim's walkable area (in SUMO: pushed off by JuPedSim's social
+    forces, or a learner SUMO drove along a lane) was a usage error mid-run: exit 2, no
+    summary. It is a failed policy step, as JuPedSim's other refusals: the run ends as
+    diverged with its outputs."""
+    from bridge.core.errors import PolicyFailed
+
+    jps = P.build(dataclasses.replace(RunConfig(), policy=PolicyConfig("social-force")))
+    far = 3 * 5000.0  # the walkable box: the 5000 square grown by its size on every side
+    none = np.zeros((0, 2))
+    inp = PolicyInput(
+        7, np.array(["car"], dtype=object), np.array([[far, 2500.0]]), np.zeros((1, 2)),
+        np.array([[1.0, 0.0]]), np.array([[2500.0, 2500.0]]), *(np.zeros((1, 0)),) * 3,
+        np.array([], dtype=object), none, none, none, np.zeros(0), np.zeros(0),
+    )  # fmt: skip
+    with pytest.raises(PolicyFailed, match="failed at step 7: body car left JuPedSim's"):
+        jps.step(inp)
