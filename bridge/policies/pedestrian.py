@@ -28,9 +28,10 @@ v(t + eps) = (JuPedSim's new position - r) / eps. Every other body is re-added e
 as a ghost agent at its position, walking on at its velocity, and removed the step after
 (a ghost that would overlap an agent is left out: JuPedSim refuses it; so is one outside
 the walkable area or inside a hole; one closer to a wall than its radius is shrunk to fit,
-as an admitted body is). A body JuPedSim refuses or one outside the walkable area (in
-SUMO, a learner SUMO captured onto a lane and drove off), or a destination outside it,
-ends the run as a failed policy step (status ``diverged``, outputs kept).
+as an admitted body is). A body JuPedSim refuses or one outside the walkable area
+(pushed off by JuPedSim's forces, or in SUMO a learner SUMO captured onto a lane and drove
+off), or a destination outside it, ends the run as a failed policy step (status
+``diverged``, outputs kept).
 JuPedSim's state cannot be saved, so these policies refuse ``--resume``.
 """
 
@@ -188,7 +189,8 @@ class JuPedSimPolicy:
         r_m = inp.r * to_m
         if not np.all(self._inside(r_m)):
             k = int(np.flatnonzero(~self._inside(r_m))[0])
-            # (in SUMO, a learner captured onto a lane is driven there by SUMO)
+            # JuPedSim's forces can push a body off (social-force, Bologna B), and in SUMO,
+            # SUMO drives a learner it captured onto a lane
             raise PolicyFailed(
                 inp.step,
                 self.name,

@@ -262,7 +262,7 @@ def parse_shape(text: str, where: str) -> tuple[tuple[float, float], ...]:
 
 
 #: SUMO's spellings of a true boolean (a ``<poly geo=...>``)
-GEO_TRUE = ("1", "true", "yes", "on", "x")
+GEO_TRUE = ("1", "true", "yes", "on")
 
 
 def poly_points(
