@@ -15,7 +15,7 @@ SOURCES = sorted(PACKAGE.rglob("*.py"))
 #: third-party libraries heavy or optional enough to be imported where they are used
 LOCAL_OK = frozenset(
     "torch pandas pyarrow scipy matplotlib ray optuna pyrvo jupedsim shapely sumolib libsumo "
-    "traci numba llvmlite tqdm networkx".split()
+    "traci numba llvmlite tqdm networkx pyproj".split()
 )
 MAX_FUNCTION_LINES = 80
 MAX_MODULE_LINES = 700
