@@ -402,3 +402,41 @@ def test_a_body_outside_jupedsim_s_area_is_a_failed_policy_step():
     )  # fmt: skip
     with pytest.raises(PolicyFailed, match="failed at step 7: body car left JuPedSim's"):
         jps.step(inp)
+
+
+def _two_bodies(lengths, widths):
+    """Two of a policy's bodies 2000 apart, at rest, heading at each other's place."""
+    none = np.zeros((0, 2))
+    return PolicyInput(
+        0, np.array(["a", "b"], dtype=object), np.array([[1000.0, 2500.0], [3000.0, 2500.0]]),
+        np.zeros((2, 2)), np.array([[1.0, 0.0], [-1.0, 0.0]]),
+        np.array([[3000.0, 2500.0], [1000.0, 2500.0]]), *(np.zeros((2, 0)),) * 3,
+        np.array([], dtype=object), none, none, none, np.zeros(0), np.zeros(0),
+        length=None if lengths is None else np.array(lengths),
+        width=None if widths is None else np.array(widths),
+    )  # fmt: skip
+
+
+def test_orca_gives_each_of_its_bodies_the_disc_of_its_own_size():
+    """A scenario's learning vTypes may differ in size (cars and bicycles, say), but every
+    ORCA body had the disc of the run's car. ``orca.radius`` is now the run's car's and a
+    body of another size gets it scaled by its own diagonal: a 130 x 70 body half of
+    147.6; the car's own size keeps the parameter itself (its bits)."""
+    orca = P.build(dataclasses.replace(RunConfig(), policy=PolicyConfig("orca")))
+    car = 0.5 * math.hypot(260.0, 140.0)
+    sim = orca.simulator(_two_bodies([260.0, 130.0], [140.0, 70.0]))
+    plain = orca.simulator(_two_bodies(None, None))
+    # RVO2 keeps float32: the car's own size gets the very default (no set_agent_radius)
+    assert sim.get_agent_radius(0) == plain.get_agent_radius(0) == plain.get_agent_radius(1)
+    assert orca.radius == car and sim.get_agent_radius(0) == pytest.approx(car, rel=1e-6)
+    assert sim.get_agent_radius(1) == pytest.approx(car / 2, rel=1e-6)
+
+
+@pytest.mark.pedestrians
+def test_jupedsim_gives_each_of_its_bodies_a_radius_of_its_own_length():
+    """As ORCA's discs: ``jps.radius`` is the run's car's (half its length), a body of
+    another length gets it scaled (a 130-unit body: 65 units, 0.13 m at 500 a metre)."""
+    jps = P.build(dataclasses.replace(RunConfig(), policy=PolicyConfig("collision-free-speed")))
+    jps.step(_two_bodies([260.0, 130.0], [140.0, 70.0]))
+    radii = [jps.sim.agent(jps.agents[i]).model.radius for i in ("a", "b")]
+    assert radii == pytest.approx([0.26, 0.13])

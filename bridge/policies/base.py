@@ -50,6 +50,8 @@ class PolicyInput:
             nobody else holds them (see ``Coupling._buffers``).
         others_kind: ``[m]`` int8, each other body's kind, a code of
             :data:`bridge.core.config.KINDS` (0 car, 1 vehicle, 2 person); None: all cars.
+        length, width: ``[n]`` the policy's bodies' own sizes (a scenario's learning
+            vTypes may differ); None: every one the run's car.
 
     A policy keeps no reference to the input's arrays after :meth:`Policy.step` returns.
     """
@@ -71,6 +73,8 @@ class PolicyInput:
     others_width: np.ndarray
     buffers: tuple | None = None
     others_kind: np.ndarray | None = None
+    length: np.ndarray | None = None
+    width: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -115,6 +119,18 @@ class Policy(Protocol):
 
     def step(self, inp: PolicyInput) -> PolicyOutput:
         """The motion of ``inp``'s bodies over one step, from the snapshot at t."""
+
+
+def per_body(value: float, own: np.ndarray | None, reference: float, n: int) -> np.ndarray:
+    """A length given for the run's car, for each of a policy's ``n`` bodies ``[n]``:
+    ``value`` where a body's own size (``own [n]``: its length or diagonal, None: the
+    car's) is the car's ``reference`` (to 1e-9, so those keep their bits), elsewhere
+    ``value`` scaled by ``own / reference``."""
+    out = np.full(n, float(value))
+    if own is not None and len(own):
+        other = ~np.isclose(own, reference, rtol=1e-9, atol=0.0)
+        out[other] = value * own[other] / reference
+    return out
 
 
 def nan_rows(n: int) -> np.ndarray:

@@ -35,6 +35,8 @@ past the next corner of the body's route (:meth:`bridge.sim.goals.Goals.steer`).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pyrvo
 
@@ -42,7 +44,7 @@ from bridge.core import libm
 from bridge.core.area import Area
 from bridge.core.config import RunConfig
 from bridge.core.world import Polygon
-from bridge.policies.base import PolicyInput, PolicyOutput, baseline_output, towards
+from bridge.policies.base import PolicyInput, PolicyOutput, baseline_output, per_body, towards
 
 
 class OrcaPolicy:
@@ -58,8 +60,16 @@ class OrcaPolicy:
     name = "orca"
     checked = ("v_next", "r_next")
 
-    def __init__(self, eps: float, params: dict, seed: int = 0, area: Area | None = None) -> None:
+    def __init__(
+        self,
+        eps: float,
+        params: dict,
+        seed: int = 0,
+        area: Area | None = None,
+        car_diagonal: float | None = None,
+    ) -> None:
         self.eps, self.seed = eps, seed
+        self.car_diagonal = car_diagonal  # the run's car's (orca.radius is for it)
         self.perturb = float(params["orca.perturb"])
         self.radius = float(params["orca.radius"])
         self.max_speed = float(params["orca.max_speed"])
@@ -79,7 +89,8 @@ class OrcaPolicy:
     @classmethod
     def from_config(cls, name: str, config: RunConfig, params: dict) -> OrcaPolicy:
         area = Area.of(config.world) if config.world.walled else None
-        return cls(config.model.eps, params, config.seed, area)
+        diagonal = math.hypot(config.world.car_length, config.world.car_width)
+        return cls(config.model.eps, params, config.seed, area, diagonal)
 
     def simulator(self, inp: PolicyInput) -> pyrvo.RVOSimulator:
         """RVO2's simulator of the snapshot ``inp``, obstacles processed, not yet stepped
@@ -94,7 +105,8 @@ class OrcaPolicy:
             self.radius,
             self.max_speed,
         )
-        near = self.near(inp.r)
+        own = self.radii(inp)
+        near = self.near(inp.r, float(own.max(initial=self.radius)))
         for k in near:
             sim.add_obstacle(self.obstacles[k])
         if near:
@@ -107,8 +119,11 @@ class OrcaPolicy:
             angle = rng.uniform(0.0, 2.0 * np.pi, len(pref))
             size = rng.uniform(0.0, self.perturb * self.speed, len(pref))
             pref = pref + size[:, None] * libm.unit(angle)
-        for p, v, u in zip(inp.r.tolist(), inp.v.tolist(), pref.tolist(), strict=True):
+        rows = zip(inp.r.tolist(), inp.v.tolist(), pref.tolist(), own.tolist(), strict=True)
+        for p, v, u, rad in rows:
             k = sim.add_agent(tuple(p))
+            if rad != self.radius:
+                sim.set_agent_radius(k, rad)
             sim.set_agent_velocity(k, tuple(v))
             sim.set_agent_pref_velocity(k, tuple(u))
         radii = 0.5 * np.hypot(inp.others_length, inp.others_width)
@@ -128,14 +143,24 @@ class OrcaPolicy:
             sim.set_agent_pref_velocity(k, tuple(v))
         return sim
 
-    def near(self, r: np.ndarray) -> list[int]:
-        """The obstacles (indices into ``self.obstacles``) whose bounding box is within
-        ``self.reach`` of one of the points ``r [n, 2]`` (an enclosing boundary always: its
-        box holds every point), a superset of those RVO2 would query."""
+    def radii(self, inp: PolicyInput) -> np.ndarray:
+        """The disc radius of each of the policy's bodies ``[n]``: ``orca.radius`` (given
+        for the run's car) scaled by a body's own diagonal where its size differs."""
+        if inp.length is None or self.car_diagonal is None:
+            return np.full(len(inp.ids), self.radius)
+        own = np.hypot(inp.length, inp.width)
+        return per_body(self.radius, own, self.car_diagonal, len(inp.ids))
+
+    def near(self, r: np.ndarray, radius: float | None = None) -> list[int]:
+        """The obstacles (indices into ``self.obstacles``) whose bounding box is within the
+        obstacle reach (:attr:`reach`, for a disc of ``radius``: default ``orca.radius``)
+        of one of the points ``r [n, 2]`` (an enclosing boundary always: its box holds
+        every point), a superset of those RVO2 would query."""
         if not self.obstacles or not len(r):
             return []
+        reach = self.reach + max(0.0, (radius or self.radius) - self.radius)
         p = r[:, None, :]
-        inside = (p >= self.lo - self.reach) & (p <= self.hi + self.reach)
+        inside = (p >= self.lo - reach) & (p <= self.hi + reach)
         return np.flatnonzero(inside.all(axis=2).any(axis=0)).tolist()
 
     def velocities(self, inp: PolicyInput) -> np.ndarray:

@@ -44,7 +44,7 @@ import shapely
 from bridge.core.area import Area
 from bridge.core.config import RunConfig
 from bridge.core.errors import ConfigError, PolicyFailed
-from bridge.policies.base import PolicyInput, PolicyOutput, baseline_output
+from bridge.policies.base import PolicyInput, PolicyOutput, baseline_output, per_body
 
 PEDESTRIAN_SPEED = 1.2  # m/s, JuPedSim's default desired speed
 MAX_RADIUS = 2.0  # m, JuPedSim refuses larger agents
@@ -82,6 +82,7 @@ class JuPedSimPolicy:
         self.name, self.eps = model, config.model.eps
         self.scale = float(params["jps.scale"])
         self.radius_m = float(params["jps.radius"]) / self.scale
+        self.car_length = config.world.car_length  # jps.radius is for the run's car
         self.speed = float(params["jps.speed"])
         if self.radius_m > MAX_RADIUS:
             raise ConfigError(
@@ -156,7 +157,9 @@ class JuPedSimPolicy:
     def _admit(self, inp: PolicyInput, ids: list[str], r_m: np.ndarray, per_s: float) -> None:
         """Adds the bodies new to JuPedSim; with walls, gives a body that was admitted
         closer to a wall than its radius as much of its radius as its place now allows."""
-        fit = self._fit(r_m, np.full(len(ids), self.radius_m))
+        # (a body of another size than the run's car: jps.radius scaled by its length)
+        own = per_body(self.radius_m, inp.length, self.car_length, len(ids))
+        fit = self._fit(r_m, np.minimum(own, MAX_RADIUS))
         speed_m_s = self.speed * per_s
         for k, i in enumerate(ids):
             if i not in self.agents:
@@ -166,7 +169,7 @@ class JuPedSimPolicy:
                     )
                 except RuntimeError as e:  # JuPedSim refuses overlapping agents
                     raise PolicyFailed(inp.step, self.name, f"body {i}: {e}") from None
-                if fit[k] < self.radius_m:
+                if fit[k] < own[k]:
                     self.shrunk.add(i)
         for i in list(self.shrunk):
             if i not in self.agents:
@@ -174,7 +177,7 @@ class JuPedSimPolicy:
                 continue
             k = ids.index(i)
             self.sim.agent(self.agents[i]).model.radius = float(fit[k])
-            if fit[k] >= self.radius_m:
+            if fit[k] >= own[k]:
                 self.shrunk.discard(i)
 
     def step(self, inp: PolicyInput) -> PolicyOutput:

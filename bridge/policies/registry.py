@@ -120,7 +120,8 @@ ORCA_PARAMS = (
     Param(
         "orca.radius",
         half_diagonal,
-        "disc radius (default: half the car's diagonal, 147.6 for 260 x 140)",
+        "disc radius of the run's car, a body of another size's scaled by its diagonal "
+        "(default: half the car's diagonal, 147.6 for 260 x 140)",
     ),
     Param(
         "orca.max_speed", top_speed, "max speed (default: the learned car's top speed 0.804 v_max)"
@@ -158,9 +159,9 @@ JPS_PARAMS = (
     Param(
         "jps.radius",
         lambda c: 0.5 * c.world.car_length,
-        "agent radius, model units "
-        "(default: half the car length, 130: JuPedSim refuses overlapping agents, and "
-        "spawns keep one car length between centres)",
+        "agent radius of the run's car, model units, a body of another length's scaled "
+        "by it (default: half the car length, 130: JuPedSim refuses overlapping agents, "
+        "and spawns keep one car length between centres)",
     ),
     _speed_param("jps"),
 )

@@ -212,11 +212,8 @@ class Coupling:
 
     @property
     def population(self) -> Population:
-        """The per-slot learning state (:class:`~bridge.model.population.Population`).
-
-        What this returns is the caller's to keep: the coupling never writes into its
-        arrays again (see :meth:`_buffers`).
-        """
+        """The per-slot learning state (:class:`~bridge.model.population.Population`), the
+        caller's to keep: the coupling never writes into its arrays again (:meth:`_buffers`)."""
         self._owned = False  # handed out: these W, b, h are no longer the coupling's to reuse
         return self._pop
 
@@ -225,17 +222,16 @@ class Coupling:
         self._pop, self._owned = pop, owned
 
     def _buffers(self) -> tuple:
-        """``(W, b, h)`` arrays shaped like the population's for the policy to write the
-        new parameters into: the spare set, else fresh ones.
-
-        Explicit ownership, a double buffer: the coupling holds the population's set and at
-        most one spare, and writes into a set only while nobody outside can see it. When the
-        policy has written the new parameters into the buffers, they become the
-        population's and the population's old set becomes the spare, unless it was handed
-        out through :attr:`population` (or came in with a resume's ``state``): then it is
-        the caller's, kept as it is, and the next buffers are fresh. Reusing the spare
-        spares the page faults of fresh [n, 26, 28] arrays (at n = 10^4 those cost more
-        than the step).
+        """``(W, b, h)`` arrays shaped like the population's for the policy to write the new
+        parameters into: the spare set, else fresh ones. Explicit ownership, a double
+        buffer: the coupling holds the population's set and at most one spare, and writes
+        into a set only while nobody outside can see it. When the policy has written the
+        new parameters into the buffers, they become the population's and the
+        population's old set becomes the spare, unless it was handed out through
+        :attr:`population` (or came in with a resume's ``state``): then it is the
+        caller's, kept as it is, and the next buffers are fresh. Reusing the spare spares
+        the page faults of fresh [n, 26, 28] arrays (at n = 10^4 those cost more than the
+        step).
         """
         pop, spare, self._spare = self._pop, self._spare, None
         if spare is None or spare[0].shape != pop.W.shape or spare[0].dtype != pop.W.dtype:
@@ -396,6 +392,8 @@ class Coupling:
                 s.width,
                 buffers,
                 self._sensed_kinds(s),
+                lr.length,
+                lr.width,
             )
             out = self._check_finite(pol.step(inp), lr.ids, pol, inp, buffers or ())
             self._carry(out, slots, buffers)
@@ -430,6 +428,8 @@ class Coupling:
                 others(lr.length, s.length),
                 others(lr.width, s.width),
                 others_kind=None if (sk := self._sensed_kinds(s)) is None else others(cars, sk),
+                length=lr.length[rows],
+                width=lr.width[rows],
             )
             out = self._check_finite(pol.step(inp), lr.ids[rows], pol, inp, rows=rows)
             r_next[rows], v_next[rows], h_next[rows] = out.r_next, out.v_next, out.heading_next
