@@ -7,6 +7,7 @@ import itertools
 import tomllib
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from bridge.cli import main
@@ -162,6 +163,29 @@ lambda1 = [1e6, 3e7]
     assert [t.kind for t in trials] == ["sumo", "sumo"]
     assert trials[1].resolved["lambda1"] == 3e7 and trials[1].resolved["steps"] == 10
     assert trials[0].resolved["n"] == 50  # the scenario's learners
+
+
+def test_a_sumo_trial_s_variant_and_policy_are_columns_and_the_table_s_rows(spec_file):
+    """A variant or policy axis of SUMO trials had no results column (only the model
+    options it set), so table.md merged its values into one row per scenario."""
+    from bridge.experiments import report
+
+    spec = S.load_spec(
+        spec_file("""
+[base]
+scenario = "scenarios/polygon.sumocfg"
+steps = 10
+[grid]
+variant = ["stabilised", "lasting"]
+policy = ["learned", "orca"]
+""")
+    )
+    trials = S.expand(spec)
+    got = [(t.resolved["variant"], t.resolved["policy"]) for t in trials]
+    assert sorted(got) == sorted(itertools.product(["stabilised", "lasting"], ["learned", "orca"]))
+    rows = pd.DataFrame([{**t.resolved, "status": "completed", "tau": 1.0} for t in trials])
+    table = report.configuration_table(rows, spec.axes, ["tau"])
+    assert table.count("| `stabilised` |") == 2 and table.count("| `lasting` |") == 2
 
 
 def test_pareto_front_against_brute_force():

@@ -330,6 +330,8 @@ def resolve_sumo(scenario: str, keys: Mapping, where: str = "spec") -> dict:
         stay=run.stay,
         preset=None if run.preset is None else run.preset.get("name"),
     )
+    # the scenario keys given that no column says (variant, policy): as given
+    out.update({k: v for k, v in keys.items() if k not in out and k not in run_actions})
     return out
 
 
