@@ -1029,3 +1029,24 @@ def test_a_mesoscopic_sumo_is_refused_in_one_line(tmp_path, capsys, where):
     expect_usage_error(
         cfg, capsys, tmp_path, r"SUMO runs with mesosim on: .* stay on the depot", extra
     )
+
+
+def test_a_variant_keeps_its_meaning_in_a_scenario_of_another_car(tmp_path):
+    """A variant's lambdas and extents are given for the paper's 260-unit car. Applied
+    to the buildings scenario (a 5-unit car, its own lambdas in its units) they were
+    taken as they are: `compare --policies walled` sent every car hundreds of units off
+    the plaza (0 arrivals). They are rescaled now, the scenario's own values left as
+    given: walled's 3e7 and its walls' 3.75e6 and extent 70 are 3e7 x (5/260)^3 = 213.36,
+    26.67 and 70 x 5/260 = 1.346 (by hand); a 260-unit car's scenario keeps them."""
+    scn = load_scenario(ROOT / "scenarios" / "buildings.sumocfg")
+    run = resolve(scn, ["variant=walled"])
+    m = run.config.model
+    assert m.lambda1 == m.lambda2 == pytest.approx(213.3591260810196, rel=1e-12)
+    assert m.wall_lambda1 == pytest.approx(26.66989076012745, rel=1e-12)
+    assert m.wall_extent == pytest.approx(70 * 5 / 260, rel=1e-12)
+    assert m.eta == 0.5 and m.extent == 0.0  # the scenario's and the defaults, as given
+    assert run.lambdas["variant"] == "walled" and "wall_extent" in run.lambdas["scaled"]
+    assert not [w for w in run.warnings if "passing distance" in w]
+    paper = resolve(load_scenario(ROOT / "scenarios" / "polygon.sumocfg"), ["variant=walled"])
+    assert paper.config.model.lambda1 == 3e7 and paper.config.model.wall_extent == 70.0
+    assert paper.lambdas is None

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from importlib.metadata import version
 
 from bridge.core.errors import ConfigError
-from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH
+from bridge.core.units import PAPER_CAR_LENGTH, PAPER_CAR_WIDTH, lambda_from_paper
 
 #: the installed package's version (pyproject.toml is its one definition)
 VERSION = version("bridge")
@@ -346,6 +346,28 @@ class RunConfig:
                 tuple((str(k), v) for k, v in policy.get("params", ())),
             ),
         )
+
+
+#: the model options that are lengths given for a car (MODEL.md section 15): every kind's
+#: lambdas (scaled by k^3 for a car k times as long) and extents (by k)
+CAR_LAMBDAS = tuple(
+    f"{k}{t}" for k in ("", *(f"{k}_" for k in KINDS[1:])) for t in ("lambda1", "lambda2")
+)
+CAR_EXTENTS = tuple(f"{k}extent" for k in ("", *(f"{k}_" for k in KINDS[1:])))
+
+
+def scaled_to_car(model: ModelConfig, length: float, only=None) -> ModelConfig:
+    """``model`` with its lambdas and extents (:data:`CAR_LAMBDAS`, :data:`CAR_EXTENTS`),
+    given for the paper's 260-unit car, for a car ``length`` units long: lambdas x (length
+    / 260)^3 (``bridge.core.units.lambda_from_paper``), extents x length / 260; ``only``:
+    just those of these fields (the rest as given). Unset kinds' values stay unset."""
+    names = [n for n in (*CAR_LAMBDAS, *CAR_EXTENTS) if only is None or n in only]
+    scaled = {
+        n: lambda_from_paper(v, length) if n in CAR_LAMBDAS else v * length / PAPER_CAR_LENGTH
+        for n in names
+        if (v := getattr(model, n)) is not None
+    }
+    return dataclasses.replace(model, **scaled)
 
 
 def _check_number(

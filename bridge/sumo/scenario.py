@@ -35,7 +35,7 @@ The standalone world (``bridge kinematic --scenario``) replays the learners' dep
 
 from __future__ import annotations
 
-import dataclasses
+import math
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,12 +43,14 @@ from pathlib import Path
 import numpy as np
 
 from bridge.core.config import (
-    KINDS,
+    CAR_EXTENTS,
+    CAR_LAMBDAS,
     ModelConfig,
     OutputConfig,
     PolicyConfig,
     RunConfig,
     WorldConfig,
+    scaled_to_car,
 )
 from bridge.core.errors import ConfigError, checked
 from bridge.core.units import (
@@ -502,25 +504,23 @@ def _lambda_units(model: ModelConfig, chosen: dict, length: float):
     """``(model, lambdas)``: with ``lambda_units=paper`` the values given for the paper's
     car rescaled to one ``length`` units long: lambda1, lambda2 and every kind's own
     lambdas (``vehicle_lambda1``, ..., ``wall_lambda2``: MODEL.md section 15) by (length /
-    260)^3, the extents (``extent``, ``vehicle_extent``, ...) by length / 260; and what the
-    summary records of it (else the model as given and None)."""
+    260)^3, the extents (``extent``, ``vehicle_extent``, ...) by length / 260
+    (``bridge.core.config.scaled_to_car``); else those a variant (``bridge.variant``) sets,
+    which are given for the paper's car too, the scenario's own as given; and what the
+    summary records of it (None where nothing was rescaled)."""
     units, units_origin = chosen.get("lambda_units", ("model", ""))
     if units not in LAMBDA_UNITS:
         raise ConfigError(f"{units_origin}: {units!r} is not one of {', '.join(LAMBDA_UNITS)}")
-    if units != "paper":
+    factor = lambda_from_paper(1.0, length)
+    if units == "paper":
+        given = [model.lambda1, model.lambda2]
+        return scaled_to_car(model, length), {"units": "paper", "factor": factor, "given": given}
+    if "variant" not in chosen or math.isclose(length, PAPER_CAR_LENGTH, rel_tol=1e-9):
         return model, None
-    given = [model.lambda1, model.lambda2]
-    kinds = [f"{k}_" for k in KINDS[1:]]
-    lambdas = [f"{k}{t}" for k in ("", *kinds) for t in ("lambda1", "lambda2")]
-    extents = [f"{k}extent" for k in ("", *kinds)]
-    given_all = {n: getattr(model, n) for n in (*lambdas, *extents)}
-    scaled = {
-        n: lambda_from_paper(v, length) if n in lambdas else v * length / PAPER_CAR_LENGTH
-        for n, v in given_all.items()
-        if v is not None
-    }
-    model = dataclasses.replace(model, **scaled)
-    return model, {"units": "paper", "factor": lambda_from_paper(1.0, length), "given": given}
+    name = chosen["variant"][0]
+    names = [k for k, _ in get_variant(name).options if k in (*CAR_LAMBDAS, *CAR_EXTENTS)]
+    record = {"units": "model", "variant": name, "factor": factor, "scaled": names}
+    return scaled_to_car(model, length, names), record
 
 
 def _passing_notes(model: ModelConfig, length: float, paper: bool) -> list[str]:
