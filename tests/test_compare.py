@@ -348,3 +348,22 @@ def test_a_user_s_sumo_scenario_is_compared_by_bridge_runs_on_paired_spawns(tmp_
     table = (out / "table.md").read_text()
     assert f"### {cfg}" in table and "learner-vehicle events | learner-person events |" in table
     assert main(["compare", "--scenarios", "nowhere.sumocfg", "--seeds", "1"]) == 2
+
+
+def test_the_table_says_once_each_warning_its_runs_gave(tmp_path, ray_local):
+    """The runs' warnings stayed in their summaries, out of sight: a variant's lambda
+    taken raw in a 5-unit car's scenario sent every car off the plaza with nothing on the
+    table to say why. A SUMO scenario's table now lists each warning its runs gave, once
+    (the buildings scenario's car is outside the paper's regime: both runs say so); a
+    kinematic table has none."""
+    cfg, out = "scenarios/buildings.sumocfg", tmp_path / "c"
+    grid = ["compare", "--policies", "straight", "--scenarios", f"{cfg},circle-12"]
+    assert main([*grid, "--seeds", "2", "--steps", "5", "--quiet", "--out", str(out)]) == 0
+    table = (out / "table.md").read_text()
+    sumo, kinematic = table.split("### circle-12")
+    said = [line for line in sumo.splitlines() if line.startswith("- warned: ")]
+    assert len(said) == 1 and "the learners' car is 5 units long" in said[0], said
+    for folder in out.glob("buildings*"):
+        warnings = json.loads((folder / "summary.json").read_text())["warnings"]
+        assert said[0].removeprefix("- warned: ") in warnings
+    assert "warned" not in kinematic

@@ -191,7 +191,8 @@ def mean_sd(values) -> tuple[float, float, int]:
 def table(rows: list[dict]) -> str:
     """``table.md``: per scenario, one line per policy, mean +- sd over seeds (k/n where
     only k of n seeds have a value, e.g. no trip completed, or the run failed or timed
-    out: those are listed under the scenario's table with their message)."""
+    out: those are listed under the scenario's table with their message, and then each
+    warning the runs gave, once)."""
     lines = []
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         sub = [r for r in rows if r["scenario"] == scenario]
@@ -216,11 +217,14 @@ def table(rows: list[dict]) -> str:
         lines.append("")
         # a crashed or timed-out run has no metrics: say which, and why, under its table
         broken = [r for r in sub if r["status"] not in ("completed", "diverged")]
-        lines += [
+        notes = [
             f"- {r['policy']} seed {r['seed']}: {r['status']} — {r['message']}" for r in broken
         ]
-        if broken:
-            lines.append("")
+        # what the runs warned of (a SUMO scenario's load-time checks), each once
+        said = [r.get("warnings") for r in sub]
+        warned = dict.fromkeys(w for s in said if isinstance(s, str) for w in s.splitlines())
+        notes += [f"- warned: {w}" for w in warned if w]
+        lines += [*notes, ""] if notes else []
     return "\n".join(lines)
 
 

@@ -195,6 +195,7 @@ def trial_row(
     row.update(
         status=status or s.get("status"),
         message=message or s.get("message", ""),
+        warnings="\n".join(s.get("warnings") or ()),
         backend=s.get("backend", trial.kind),
         version=s.get("version", VERSION),
         steps_done=s.get("steps_done"),
