@@ -464,3 +464,19 @@ def test_a_rerun_keeps_only_finished_trials(tmp_path, status, kept):
     assert (row is not None) is kept
     if kept:
         assert row["status"] == status
+
+
+def test_a_sweep_s_table_says_once_each_warning_its_trials_gave(tmp_path, spec_file, ray_local):
+    """As compare's: the trials' warnings (a SUMO scenario's load-time checks) are under
+    the table, each once, as each trial's summary has them."""
+    cfg = ROOT / "scenarios" / "buildings.sumocfg"
+    spec = spec_file(f'[base]\nscenario = "{cfg}"\nsteps = 3\n[grid]\nseeds = 2\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec), "--out", str(out), "--cpus", "2", "--quiet"]) == 0
+    text = (out / "table.md").read_text().split("Warnings the trials gave, each once:")
+    said = [line for line in text[1].splitlines() if line.startswith("- ")]
+    warnings = {
+        w for p in out.glob("*/summary.json") for w in json.loads(p.read_text()).get("warnings", [])
+    }
+    assert len(said) == len(warnings) >= 1
+    assert {s.removeprefix("- ") for s in said} == warnings

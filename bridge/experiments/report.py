@@ -83,6 +83,11 @@ def write_report(df: pd.DataFrame, spec: Spec, out: Path, command: str = "") -> 
         "",
         configuration_table(df, axes, metrics),
     ]
+    # what the trials warned of (a SUMO scenario's load-time checks), each once
+    said = df["warnings"] if "warnings" in df else ()
+    warned = dict.fromkeys(w for s in said if isinstance(s, str) for w in s.splitlines() if w)
+    if warned:
+        text += ["", "Warnings the trials gave, each once:", "", *(f"- {w}" for w in warned)]
     written = []
     pts_path = out / "points.parquet"
     if spec.search is not None and pts_path.exists():
