@@ -518,7 +518,7 @@ METRIC_LABELS = {
     "sensed_vehicles": ("SUMO vehicles sensed (run)", "{:d}"),
     "sensed_persons": ("persons sensed (run)", "{:d}"),
     "encounters": ("encounters (within 2 car lengths)", "{:d}"),
-    "close_encounters": ("close encounters (closest < 1 car length)", "{:d}"),
+    "close_encounters": ("close encounters (completed, closest < 1 car length)", "{:d}"),
     "min_centre_distance": ("min centre distance", "{:.1f}"),
     "median_close_distance": ("median closest distance, close encounters", "{:.1f}"),
     "share_left": ("share of passes keeping left", "{:.2f}"),
