@@ -49,7 +49,13 @@ from bridge.experiments.flags import EXIT_FAILED, EXIT_INTERRUPTED
 from bridge.experiments.options import CompareOptions
 from bridge.experiments.spec import Trial as SweepTrial
 from bridge.experiments.spec import resolve_trial_keys, trial_name
-from bridge.experiments.sweep import counts_line, interrupted, run_trials, status_counts
+from bridge.experiments.sweep import (
+    counts_line,
+    interrupted,
+    run_trials,
+    status_counts,
+    warnings_once,
+)
 from bridge.policies.registry import POLICIES, build
 from bridge.sim.benchmarks import steps_for
 from bridge.sim.presets import get_preset
@@ -221,9 +227,7 @@ def table(rows: list[dict]) -> str:
             f"- {r['policy']} seed {r['seed']}: {r['status']} — {r['message']}" for r in broken
         ]
         # what the runs warned of (a SUMO scenario's load-time checks), each once
-        said = [r.get("warnings") for r in sub]
-        warned = dict.fromkeys(w for s in said if isinstance(s, str) for w in s.splitlines())
-        notes += [f"- warned: {w}" for w in warned if w]
+        notes += [f"- warned: {w}" for w in warnings_once(r.get("warnings") for r in sub)]
         lines += [*notes, ""] if notes else []
     return "\n".join(lines)
 

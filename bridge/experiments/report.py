@@ -14,6 +14,7 @@ import pandas as pd
 from bridge.analysis.figures import metric_axis_figure, pareto_figure
 from bridge.experiments.provenance import git_commit
 from bridge.experiments.spec import DIVERGED_SHARE, Spec
+from bridge.experiments.sweep import warnings_once
 
 #: Metrics shown in ``table.md`` and the figures (a search's own metrics are added).
 TABLE_METRICS = (
@@ -84,8 +85,7 @@ def write_report(df: pd.DataFrame, spec: Spec, out: Path, command: str = "") -> 
         configuration_table(df, axes, metrics),
     ]
     # what the trials warned of (a SUMO scenario's load-time checks), each once
-    said = df["warnings"] if "warnings" in df else ()
-    warned = dict.fromkeys(w for s in said if isinstance(s, str) for w in s.splitlines() if w)
+    warned = warnings_once(df["warnings"] if "warnings" in df else ())
     if warned:
         text += ["", "Warnings the trials gave, each once:", "", *(f"- {w}" for w in warned)]
     written = []

@@ -209,6 +209,13 @@ def trial_row(
     return row
 
 
+def warnings_once(values) -> list[str]:
+    """Every warning of the rows' ``warnings`` cells (:func:`trial_row`'s, one per line;
+    missing or NaN in rows written before it) once, in order."""
+    said = (w for v in values if isinstance(v, str) for w in v.splitlines() if w)
+    return list(dict.fromkeys(said))
+
+
 def finished_row(trial: Trial, directory: Path, previous: dict | None) -> dict | None:
     """The row of a trial finished by an earlier sweep into the same folder, or None."""
     s = _read_summary(directory)

@@ -158,8 +158,8 @@ class JuPedSimPolicy:
         """Adds the bodies new to JuPedSim; with walls, gives a body that was admitted
         closer to a wall than its radius as much of its radius as its place now allows."""
         # (a body of another size than the run's car: jps.radius scaled by its length)
-        own = per_body(self.radius_m, inp.length, self.car_length, len(ids))
-        fit = self._fit(r_m, np.minimum(own, MAX_RADIUS))
+        own = np.minimum(per_body(self.radius_m, inp.length, self.car_length, len(ids)), MAX_RADIUS)
+        fit = self._fit(r_m, own)
         speed_m_s = self.speed * per_s
         for k, i in enumerate(ids):
             if i not in self.agents:
