@@ -312,6 +312,22 @@ def test_metric_figure_and_table_with_spread(tmp_path):
     assert p.is_file() and p.stat().st_size > 1000
 
 
+def test_table_shows_mean_arrivals_to_a_tenth():
+    """Ten of twelve cars home in one of three runs is a mean of 11.33, not 11."""
+    rows = pd.DataFrame(
+        {
+            "trial": list("abc"),
+            "setting": ["x"] * 3,
+            "seed": [0, 1, 2],
+            "status": ["completed"] * 3,
+            "arrivals": [10, 12, 12],
+            "message": [""] * 3,
+        }
+    )
+    line = REP.configuration_table(rows, ["setting", "seed"], ["arrivals"]).splitlines()[2]
+    assert line.startswith(f"| `x` | 3 | {34 / 3:.1f} ± {np.std([10, 12, 12], ddof=1):.1f} |")
+
+
 def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
     b = SB.sweep_bench(tmp_path, count=2, steps=5, cpus=2, rounds=2)
     assert b["trials"] == 2 and b["cpus"] == 2 and len(b["rounds"]) == 2

@@ -40,9 +40,10 @@ def mean_sd(values, fmt: str) -> str:
 
 def metric_format(metric: str) -> str:
     """How a metric is shown in a table."""
+    # arrivals are counted per run, but their mean is not a count: 11.7 and 12.0 differ
     return {
         "tau": "{:.0f}",
-        "arrivals": "{:.0f}",
+        "arrivals": "{:.1f}",
         "share_arrived": "{:.2f}",
         "collision_events_per_1000": "{:.2f}",
         "min_centre_distance": "{:.1f}",
