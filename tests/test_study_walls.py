@@ -110,18 +110,25 @@ def test_the_walled_variant_is_the_pick_s_settings():
     assert pick["wall_lambda1"] == 3e7 / 8 and pick["wall_extent"] == 70.0
 
 
-def test_the_pillars_probe_s_reference_row_is_the_walled_variant():
-    # scenarios/sweeps/pillars-probe.toml spells `walled` out key by key (a variant locks
-    # its keys, so the other rows could not start from it): that row must be the variant
+@pytest.mark.parametrize(
+    "path, settings, seeds",
+    [
+        ("scenarios/sweeps/pillars-probe.toml", 9, range(200, 212)),
+        ("scenarios/sweeps/pillars-probe-2.toml", 8, range(500, 506)),
+    ],
+)
+def test_the_pillars_probe_s_reference_row_is_the_walled_variant(path, settings, seeds):
+    # the probes spell `walled` out key by key (a variant locks its keys, so the other
+    # rows could not start from it): that row must be the variant, and no other
     from bridge.experiments import spec as S
 
-    trials = S.expand(S.load_spec("scenarios/sweeps/pillars-probe.toml"))
+    trials = S.expand(S.load_spec(path))
     model = {}
     for t in trials:
         m = S.kinematic_options(t.keys, t.name).config.model
         assert model.setdefault(t.labels["setting"], m) == m  # the seed changes no model key
     named = S.kinematic_options({"variant": "walled", "preset": "pillars"}, "v").config.model
     assert model["walled"] == named
-    assert len(model) == 9 and sum(m == named for m in model.values()) == 1
-    assert {t.keys["seed"] for t in trials} == set(range(200, 212))
+    assert len(model) == settings and sum(m == named for m in model.values()) == 1
+    assert {t.keys["seed"] for t in trials} == set(seeds)
     assert {t.keys["steps"] for t in trials} == {W.WORLDS["pillars"][0]["steps"]}
