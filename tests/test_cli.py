@@ -217,6 +217,9 @@ def test_divergence_stops_with_step_and_particle_and_keeps_outputs(tmp_path, cap
         (["--grad-steps", "0"], "argument --grad-steps: expected a positive integer, got '0'"),
         (["--resume", "/nonexistent/checkpoint-10.npz"], "cannot read checkpoint"),
         (["--steps", "-1"], "argument --steps: expected an integer >= 0, got '-1'"),
+        # refused when the policy is built, after the output folder was made: it goes again
+        (["--device", "gpu"], "device 'gpu' cannot run torch here"),
+        (["--device", "cuda:99"], "device 'cuda:99' cannot run torch here"),
     ],
 )
 def test_bad_flags_give_one_line_error_and_exit_2(args, message, tmp_path):
@@ -243,7 +246,14 @@ def test_bad_flags_give_one_line_error_and_exit_2(args, message, tmp_path):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], p.stderr
     assert "Traceback" not in p.stderr
-    assert not out.exists() or not any(out.iterdir())
+    assert not out.exists()
+
+
+def test_a_refused_run_keeps_the_user_s_own_empty_folder(tmp_path):
+    out = tmp_path / "made-by-the-user"
+    out.mkdir()
+    assert run(["--device", "gpu", "--steps", "3", "--out", str(out)]) == 2
+    assert out.is_dir() and not any(out.iterdir())
 
 
 def test_unreadable_resume_file(tmp_path):

@@ -359,7 +359,7 @@ def test_a_missing_extra_leaves_no_output(tmp_path, capsys, monkeypatch):
     monkeypatch.delitem(sys.modules, "bridge.policies.pedestrian", raising=False)
     out = tmp_path / "x"
     assert run_cli(["--policy", "social-force", "--steps", "3", "--out", str(out)]) == 2
-    assert not out.exists() or not any(out.iterdir())
+    assert not out.exists()
 
 
 def test_policy_lengths_follow_the_car_and_keep_the_paper_s_values_for_its_car():

@@ -999,6 +999,13 @@ def test_a_bad_demand_scale_is_one_line(tmp_path, capsys):
     expect_usage_error(cfg, capsys, tmp_path, r"scale '-1' is not a number >= 0")
 
 
+def test_a_torch_device_this_machine_lacks_is_one_line(tmp_path, capsys):
+    # refused when the learners' policy is built, with SUMO already started
+    cfg = copy_scenario(tmp_path)
+    pattern = r"device 'cuda:99' cannot run torch here"
+    expect_usage_error(cfg, capsys, tmp_path, pattern, ["--set", "device=cuda:99"])
+
+
 @pytest.mark.parametrize("where", ["sumocfg", "after --", "after -- as =1"])
 def test_a_mesoscopic_sumo_is_refused_in_one_line(tmp_path, capsys, where):
     """SUMO's mesoscopic model ignores moveToXY (the learners stay on the depot, at SUMO's

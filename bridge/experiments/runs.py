@@ -80,14 +80,15 @@ def kinematic_command(o: KinematicOptions) -> int:
     """``bridge kinematic``: the standalone world (a fresh run, a preset, a scenario's
     learners, or a resumed checkpoint) with its trace, FCD, checkpoints and summary."""
     initial, extra, entering, start = None, {}, {}, 0
+    target = Path(o.output.out) if o.output.out else default_out()
     if o.resume is not None:
-        config, start, out = kinematic_resume(o)
+        config, start, target = kinematic_resume(o)
     elif o.scenario is not None:
         config, initial, extra, entering = kinematic_scenario(o)
-        out = prepare_out(Path(o.output.out) if o.output.out else default_out())
     else:
         config, initial, extra = kinematic_fresh(o)
-        out = prepare_out(Path(o.output.out) if o.output.out else default_out())
+    existed = target.exists()
+    out = prepare_out(target, config.steps if o.resume is not None else None)
     fcd = FcdWriter(
         out,
         config.output.flush_every,
@@ -106,10 +107,21 @@ def kinematic_command(o: KinematicOptions) -> int:
             fcd.abandon()
             raise
 
-    result = execute(
-        make, config, out, start_step=start, backend_name="kinematic", extra_summary=extra
-    )
+    try:
+        result = execute(
+            make, config, out, start_step=start, backend_name="kinematic", extra_summary=extra
+        )
+    except BaseException:
+        drop_if_unused(out, existed)
+        raise
     return report(result, config.output.quiet)
+
+
+def drop_if_unused(out: Path, existed: bool) -> None:
+    """Remove the output folder a command made for a run that never started (left empty:
+    its writers dropped what they had opened); a folder the user had made stays."""
+    if not existed and out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
 
 
 def kinematic_fresh(o: KinematicOptions) -> tuple[RunConfig, InitialPlacement | None, dict]:
@@ -129,7 +141,7 @@ def kinematic_fresh(o: KinematicOptions) -> tuple[RunConfig, InitialPlacement | 
 
 def kinematic_resume(o: KinematicOptions) -> tuple[RunConfig, int, Path]:
     """A checkpoint's run continued to the options' steps: ``(config, start step, output
-    folder)``, the folder the checkpoint's unless ``--out`` says otherwise."""
+    folder)``, the folder the checkpoint's unless ``--out`` says otherwise (not made yet)."""
     ckpt = Path(o.resume)
     arrays, _, saved = load_checkpoint(ckpt)
     config = RunConfig(
@@ -145,8 +157,7 @@ def kinematic_resume(o: KinematicOptions) -> tuple[RunConfig, int, Path]:
         raise ConfigError(
             f"--steps {config.steps} (the new total) is not past the checkpoint's step {start}"
         )
-    out = Path(o.output.out) if o.output.out else ckpt.parent
-    return config, start, prepare_out(out, config.steps)
+    return config, start, Path(o.output.out) if o.output.out else ckpt.parent
 
 
 #: what a resumed run keeps from its checkpoint unless its command line gives it: how
@@ -237,8 +248,7 @@ def run_command(o: RunOptions) -> int:
         run's FCD keeps the earlier run's: bridge.sumo.frames)."""
         if resume is None:
             (out / "fcd.parquet").unlink(missing_ok=True)
-        if not existed and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
+        drop_if_unused(out, existed)
 
     start = 0 if resume is None else resume["step"]
     try:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from bridge.core.config import ModelConfig
+from bridge.core.errors import ConfigError
 from bridge.model import kernels
 from bridge.model.equations import uses_kinds
 from bridge.model.invariants import (
@@ -285,3 +286,19 @@ def step_arrays(
     return StepOutput(
         **{f.name: getattr(out, f.name).detach().cpu().numpy() for f in dataclasses.fields(out)}
     )
+
+
+def check_device(device: str) -> None:
+    """Refuse, before a run writes anything, a torch device this machine cannot run on.
+
+    Raises:
+        ConfigError: for a name torch does not know (``"gpu"``) or a device it cannot
+            allocate on here (``"cuda"`` with a CPU-only torch, ``"cuda:3"`` on one GPU).
+    """
+    import torch
+
+    try:
+        torch.zeros(1, device=torch.device(device))
+    except (AssertionError, RuntimeError, ValueError) as e:
+        said = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ConfigError(f"device {device!r} cannot run torch here: {said}") from None
