@@ -346,6 +346,9 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
         assert np.isfinite(r["ratio_issue"]) and 0 < r["one_total_s"] and 0 < r["total_s"]
         assert r["ratio_issue"] == (r["total_s"] - r["one_total_s"]) / (r["serial_s"] / 2)
         assert r["ratio_less_startup"] == (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / 2)
+        # the same on one running Ray: the sweep of both, then the first alone
+        assert 0 < r["running_one_s"] and 0 < r["running_s"]
+        assert r["ratio_running"] == (r["running_s"] - r["running_one_s"]) / (r["serial_s"] / 2)
     for k, r in enumerate(b["rounds"], 1):  # 2 CPUs' time outside the 2 trials, per trial
         inside = pd.read_parquet(tmp_path / f"round-{k}" / "sweep" / W.RESULTS)["trial_time_s"]
         assert 0 < r["idle_s"] == pytest.approx((2 * r["sweep_s"] - inside.sum()) / 2)
@@ -367,9 +370,20 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
         assert [Path(f).parent.name for f in files] == [SB.bench_trials(2, 5)[0].name]
         one[k] = os.stat(files[0]).st_mtime_ns
     assert max(written(1, "sweep")) < one[1] and one[2] < min(written(2, "sweep"))
+    for k in (1, 2):  # on the running Ray: both trials, then the first alone, in a round's order
+        both = written(k, "running/all")
+        alone = glob.glob(str(tmp_path / f"round-{k}" / "running" / "one" / "*" / "summary.json"))
+        assert [Path(f).parent.name for f in alone] == [SB.bench_trials(2, 5)[0].name]
+        assert max(both) < os.stat(alone[0]).st_mtime_ns
+    assert one[1] < min(written(1, "running/all")) and max(written(2, "running/all")) < one[2]
     text = SB.bench_report(b)
     assert text.count("(sweep - start-up) / (back to back / 2) = ") == 3  # rounds, median
-    assert "median over the rounds (" in text
+    assert "median over the rounds: " in text
+    for r in b["rounds"]:
+        said = (
+            f"= {r['ratio_issue']:.2f} on fresh Rays, {r['ratio_running']:.2f} on one running Ray"
+        )
+        assert said in text
 
 
 def test_a_search_point_is_the_mean_over_its_completed_trials():

@@ -1,8 +1,9 @@
 """``bridge sweep --bench``: the speed case of the sweep engine.
 
-The same paper-world trials back to back in one process, split over plain processes, and
+The same paper-world trials back to back in one process, split over plain processes,
 through the engine on a fresh local Ray (and the first of them alone, through the engine
-on its own fresh Ray), in alternating order over rounds; the ratios say what Ray adds
+on its own fresh Ray), and both through the engine on one Ray started before them, in
+alternating order over rounds; the ratios say what Ray adds
 (:func:`sweep_bench`, :func:`bench_report`).
 """
 
@@ -85,11 +86,7 @@ def _bench_sweep(trials: Sequence[Trial], out: Path, cpus: int) -> dict:
         sweep = time.perf_counter() - t1
         t2 = time.perf_counter()
     stop = time.perf_counter() - t2
-    bad = rows[~rows["status"].isin(FINAL)]
-    if len(bad):  # the ratio would compare unequal work
-        raise RuntimeError(
-            f"sweep bench: {len(bad)} trials did not finish: {bad['message'].iloc[0]}"
-        )
+    _finished(rows)
     return {
         "ray_start_s": start,
         "sweep_s": sweep,
@@ -104,7 +101,36 @@ def _bench_sweep(trials: Sequence[Trial], out: Path, cpus: int) -> dict:
     }
 
 
-RATIOS = ("ratio_issue", "ratio_less_startup", "ratio_startup_scaled", "ratio_processes")
+def _finished(rows) -> None:
+    bad = rows[~rows["status"].isin(FINAL)]
+    if len(bad):  # the ratio would compare unequal work
+        raise RuntimeError(
+            f"sweep bench: {len(bad)} trials did not finish: {bad['message'].iloc[0]}"
+        )
+
+
+def _bench_running_ray(trials: Sequence[Trial], out: Path, cpus: int) -> dict:
+    """The sweep of all, then the first trial's sweep alone, on one Ray started before
+    both (as ``ray start --head`` and ``sweep --address auto`` would have it): neither pays
+    Ray's start-up or shut-down; the sweep of all starts its workers, the sweep of one
+    then finds one idle, so their difference keeps every worker's start."""
+    with ray_session(None, cpus):
+        t0 = time.perf_counter()
+        rows = run_trials(trials, out / "running" / "all", cpus=cpus, quiet=True)
+        t1 = time.perf_counter()
+        run_trials(trials[:1], out / "running" / "one", cpus=cpus, quiet=True)
+        t2 = time.perf_counter()
+    _finished(rows)
+    return {"running_s": t1 - t0, "running_one_s": t2 - t1}
+
+
+RATIOS = (
+    "ratio_issue",
+    "ratio_running",
+    "ratio_less_startup",
+    "ratio_startup_scaled",
+    "ratio_processes",
+)
 
 
 def _bench_sweep_of_one(trials: Sequence[Trial], out: Path, cpus: int) -> dict:
@@ -120,12 +146,15 @@ def sweep_bench(
     """The speed case: ``count`` trials (a) back to back in this process, (b) split over
     ``cpus`` plain Python processes started at once (same work, same load, no Ray), (c)
     through :func:`run_trials` on a fresh local Ray, (d) the first trial alone through
-    :func:`run_trials` on its own fresh Ray; ``rounds`` times, in the order a, b, c, d and
-    then d, c, b, a and so on, so that a slow phase of the machine does not fall on one
+    :func:`run_trials` on its own fresh Ray, (e) on one Ray started before both, the
+    trials through :func:`run_trials` and then the first alone
+    (:func:`_bench_running_ray`); ``rounds`` times, in the order a, b, c, d, e and then
+    e, d, c, b, a and so on, so that a slow phase of the machine does not fall on one
     variant only.
 
     Ratios, per round: ``issue`` = (c - d) / (a / cpus), the target "(sweep of 40 - sweep
-    of 1) <= 1.3 x (back to back / 2)" as a ratio; ``less_startup`` = (c without Ray's
+    of 1) <= 1.3 x (back to back / 2)" as a ratio; ``running`` = the same of (e), with no
+    Ray start-up or shut-down in either term; ``less_startup`` = (c without Ray's
     start-up, with its shut-down) / (a / cpus), the earlier form of the target;
     ``startup_scaled`` = (c, start-up included) / (a / cpus + start-up), which scales the
     start-up too (laxer by 0.3 × start-up against 1.3);
@@ -149,6 +178,7 @@ def sweep_bench(
         "processes": lambda d: _bench_processes(d, cpus, count, steps),
         "sweep": lambda d: _bench_sweep(trials, d, cpus),
         "sweep of one": lambda d: _bench_sweep_of_one(trials, d, cpus),
+        "running Ray": lambda d: _bench_running_ray(trials, d, cpus),
     }
     results = []
     for k in range(rounds):
@@ -157,6 +187,7 @@ def sweep_bench(
         for name in list(variants)[:: 1 if k % 2 == 0 else -1]:
             r.update(variants[name](d))
         r["ratio_issue"] = (r["total_s"] - r["one_total_s"]) / (r["serial_s"] / cpus)
+        r["ratio_running"] = (r["running_s"] - r["running_one_s"]) / (r["serial_s"] / cpus)
         r["ratio_less_startup"] = (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / cpus)
         r["ratio_startup_scaled"] = r["total_s"] / (r["serial_s"] / cpus + r["ray_start_s"])
         r["ratio_processes"] = r["sweep_s"] / r["processes_s"]
@@ -184,7 +215,10 @@ def bench_report(b: dict) -> str:
             f"  a sweep of one trial on a fresh Ray {r['one_total_s']:5.1f} s = start-up "
             f"{r['one_ray_start_s']:.1f} + trial {r['one_sweep_s']:.1f} + shut-down "
             f"{r['one_ray_stop_s']:.1f}",
-            f"  (sweep - sweep of one) / (back to back / {cpus}) = {r['ratio_issue']:.2f}",
+            f"  on one running Ray: the sweep {r['running_s']:.1f} s, then a sweep of one "
+            f"{r['running_one_s']:.1f} s",
+            f"  (sweep - sweep of one) / (back to back / {cpus}) = {r['ratio_issue']:.2f} on "
+            f"fresh Rays, {r['ratio_running']:.2f} on one running Ray",
             f"  (sweep - start-up) / (back to back / {cpus}) = {r['ratio_less_startup']:.2f}",
             f"  sweep / (back to back / {cpus} + start-up) = {r['ratio_startup_scaled']:.2f}",
             f"  sweep trials / plain processes    = {r['ratio_processes']:.2f}",
@@ -193,10 +227,12 @@ def bench_report(b: dict) -> str:
             f"{r['idle_s']:.3f} s a trial",
         ]
     each = ", ".join(f"{r['ratio_issue']:.2f}" for r in b["rounds"])
+    running = ", ".join(f"{r['ratio_running']:.2f}" for r in b["rounds"])
     lines += [
-        f"median over the rounds ({each}): (sweep - sweep of one) / (back to back / {cpus}) "
-        f"= {b['ratio_issue']:.2f} (target: <= 1.3); (sweep - start-up) / (back to back / "
-        f"{cpus}) = {b['ratio_less_startup']:.2f}; trials / plain "
+        f"median over the rounds: (sweep - sweep of one) / (back to back / {cpus}) "
+        f"(target: <= 1.3) = {b['ratio_issue']:.2f} on fresh Rays ({each}), "
+        f"{b['ratio_running']:.2f} on one running Ray ({running}); (sweep - start-up) / "
+        f"(back to back / {cpus}) = {b['ratio_less_startup']:.2f}; trials / plain "
         f"processes = {b['ratio_processes']:.2f}"
     ]
     return "\n".join(lines)
