@@ -349,6 +349,7 @@ def test_sweep_bench_runs_the_same_trials_three_ways(tmp_path, ray_local):
         # the same on one running Ray: the sweep of both, then the first alone
         assert 0 < r["running_one_s"] and 0 < r["running_s"]
         assert r["ratio_running"] == (r["running_s"] - r["running_one_s"]) / (r["serial_s"] / 2)
+        assert r["ratio_floor"] == r["processes_s"] / (r["serial_s"] / 2)  # no engine at all
     for k, r in enumerate(b["rounds"], 1):  # 2 CPUs' time outside the 2 trials, per trial
         inside = pd.read_parquet(tmp_path / f"round-{k}" / "sweep" / W.RESULTS)["trial_time_s"]
         assert 0 < r["idle_s"] == pytest.approx((2 * r["sweep_s"] - inside.sum()) / 2)

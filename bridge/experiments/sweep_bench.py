@@ -130,6 +130,7 @@ RATIOS = (
     "ratio_less_startup",
     "ratio_startup_scaled",
     "ratio_processes",
+    "ratio_floor",
 )
 
 
@@ -159,7 +160,9 @@ def sweep_bench(
     ``startup_scaled`` = (c, start-up included) / (a / cpus + start-up), which scales the
     start-up too (laxer by 0.3 × start-up against 1.3);
     ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
-    processes on the same loaded machine. ``engine_s`` is the mean per-trial time outside
+    processes on the same loaded machine; ``floor`` = (b) / (a / cpus): what the machine
+    itself gives for the same work split over its CPUs, no engine at all (the least any
+    sweep's ratio can be here). ``engine_s`` is the mean per-trial time outside
     the run loop (set-up, writing) in (c), beside the same in (a); ``idle_s`` is the CPUs'
     time in (c) outside every trial (worker start, imports, dispatch, the wait for the
     last trial), per trial. Faithful trials that diverge stop early in every variant
@@ -191,6 +194,7 @@ def sweep_bench(
         r["ratio_less_startup"] = (r["total_s"] - r["ray_start_s"]) / (r["serial_s"] / cpus)
         r["ratio_startup_scaled"] = r["total_s"] / (r["serial_s"] / cpus + r["ray_start_s"])
         r["ratio_processes"] = r["sweep_s"] / r["processes_s"]
+        r["ratio_floor"] = r["processes_s"] / (r["serial_s"] / cpus)
         results.append(r)
     medians = {q: float(np.median([r[q] for r in results])) for q in RATIOS}
     return {"trials": count, "steps": steps, "cpus": cpus, "rounds": results, **medians}
@@ -208,7 +212,8 @@ def bench_report(b: dict) -> str:
             f"round {k} ({r['diverged']} diverged, in every variant alike):",
             f"  back to back in one process      {r['serial_s']:7.1f} s "
             f"(run loops {r['loop_serial_s']:.1f} s)",
-            f"  {cpus} plain processes at once       {r['processes_s']:7.1f} s",
+            f"  {cpus} plain processes at once       {r['processes_s']:7.1f} s "
+            f"(/ (back to back / {cpus}) = {r['ratio_floor']:.2f}: no engine at all)",
             f"  bridge sweep on a fresh Ray      {r['total_s']:7.1f} s = start-up "
             f"{r['ray_start_s']:.1f} + trials {r['sweep_s']:.1f} + shut-down "
             f"{r['ray_stop_s']:.1f} (run loops {r['loop_sweep_s']:.1f} s)",
@@ -233,6 +238,7 @@ def bench_report(b: dict) -> str:
         f"(target: <= 1.3) = {b['ratio_issue']:.2f} on fresh Rays ({each}), "
         f"{b['ratio_running']:.2f} on one running Ray ({running}); (sweep - start-up) / "
         f"(back to back / {cpus}) = {b['ratio_less_startup']:.2f}; trials / plain "
-        f"processes = {b['ratio_processes']:.2f}"
+        f"processes = {b['ratio_processes']:.2f}; plain processes / (back to back / {cpus}) "
+        f"= {b['ratio_floor']:.2f}"
     ]
     return "\n".join(lines)
