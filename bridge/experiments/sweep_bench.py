@@ -161,8 +161,8 @@ def sweep_bench(
     start-up too (laxer by 0.3 × start-up against 1.3);
     ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
     processes on the same loaded machine; ``floor`` = (b) / (a / cpus): what the machine
-    itself gives for the same work split over its CPUs, no engine at all (the least any
-    sweep's ratio can be here). ``engine_s`` is the mean per-trial time outside
+    itself gives for the same work split over its CPUs with no engine at all, each
+    process paying its own start-up as a Ray worker does. ``engine_s`` is the mean per-trial time outside
     the run loop (set-up, writing) in (c), beside the same in (a); ``idle_s`` is the CPUs'
     time in (c) outside every trial (worker start, imports, dispatch, the wait for the
     last trial), per trial. Faithful trials that diverge stop early in every variant
