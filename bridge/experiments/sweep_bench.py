@@ -162,11 +162,11 @@ def sweep_bench(
     ``processes`` = (c without start-up and shut-down) / (b): what Ray adds over plain
     processes on the same loaded machine; ``floor`` = (b) / (a / cpus): what the machine
     itself gives for the same work split over its CPUs with no engine at all, each
-    process paying its own start-up as a Ray worker does. ``engine_s`` is the mean per-trial time outside
-    the run loop (set-up, writing) in (c), beside the same in (a); ``idle_s`` is the CPUs'
-    time in (c) outside every trial (worker start, imports, dispatch, the wait for the
-    last trial), per trial. Faithful trials that diverge stop early in every variant
-    alike (the same seeds).
+    process paying its own start-up as a Ray worker does. ``engine_s`` is the mean
+    per-trial time outside the run loop (set-up, writing) in (c), beside the same in (a);
+    ``idle_s`` is the CPUs' time in (c) outside every trial (worker start, imports,
+    dispatch, the wait for the last trial), per trial. Faithful trials that diverge stop
+    early in every variant alike (the same seeds).
 
     Returns:
         ``trials, steps, cpus``, ``rounds`` (a list: each round's times and ratios) and
