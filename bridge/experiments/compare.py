@@ -114,16 +114,13 @@ class Trial:
         alike."""
         resolve_entry(self.policy)
         keys = {"variant": self.policy} if self.policy in VARIANTS else {"policy": self.policy}
+        # the metrics are taken every step whatever the trace keeps (test_compare)
+        run = {"seed": self.seed, "evaluate": True, "trace_every": TRACE_EVERY}
         if self.scenario.endswith(SUMOCFG):
             keys["scenario"] = self.scenario
-            sized = {} if self.steps is None else {"steps": self.steps}
-            return {
-                **keys,
-                **sized,
-                "seed": self.seed,
-                "evaluate": True,
-                "trace_every": TRACE_EVERY,
-            }
+            if self.steps is not None:
+                keys["steps"] = self.steps
+            return {**keys, **run}
         steps = POLYGON_STEPS
         if self.scenario != "polygon":
             p = get_preset(self.scenario)
@@ -133,14 +130,7 @@ class Trial:
                 keys["on_arrival"] = "leave"
                 layout, _ = p.place(resolve_entry(self.policy)[0], self.seed)
                 steps = steps_for(float(np.max(np.hypot(*(layout.dest - layout.r).T))))
-        # the metrics are taken every step whatever the trace keeps (test_compare)
-        return {
-            **keys,
-            "steps": self.steps or steps,
-            "seed": self.seed,
-            "evaluate": True,
-            "trace_every": TRACE_EVERY,
-        }
+        return {**keys, "steps": self.steps or steps, **run}
 
 
 def resolve_entry(entry: str) -> tuple[ModelConfig, PolicyConfig]:

@@ -35,10 +35,10 @@ class LearnedPolicy:
     def __post_init__(self) -> None:
         m = self.config.model
         self.compiled = m.resolved_kernel == "numba"
-        if not self.compiled:
-            learner.check_device(m.device)
         if self.compiled:
             self.quick_checked = ("loss", "grad_norm", "b", "h", "v_next", "r_next")
+        else:
+            learner.check_device(m.device)
         if m.cutoff is not None:
             self.neighbours = NeighbourList(m.cutoff, m.skin, m.eps, m.v_max)
         if self.config.world.walled:
