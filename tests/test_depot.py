@@ -226,6 +226,21 @@ def test_the_depot_lies_outside_net_and_polygon(grid, tmp_path):
     assert Path(routes[0]).parent == tmp_path  # only the learners' file is rewritten
 
 
+def test_the_depot_reads_again_only_the_files_that_hold_learners(grid, tmp_path, monkeypatch):
+    """A city's route files run to megabytes: the scenario's load has read them once, and
+    the depot parses again only those it rewrites (the learners' files); the others
+    reach SUMO as they are."""
+    scn = load_scenario(grid / "grid.sumocfg")
+    assert scn.learner_files == {grid / "learners.rou.xml"}  # (plaza.add.xml: no vType)
+    parsed = []
+    real = depot.parse_xml
+    monkeypatch.setattr(depot, "parse_xml", lambda p, what: parsed.append(p) or real(p, what))
+    args = depot.sumo_options(scn, tmp_path)
+    assert sorted(parsed) == sorted(scn.learner_files)
+    routes = args[args.index("--route-files") + 1].split(",")
+    assert routes[1:] == [str((grid / f"{n}.rou.xml").resolve()) for n in ("cars", "peds")]
+
+
 def test_the_depot_net_repeats_the_user_s_net_element(grid, tmp_path):
     """SUMO keeps the <net> attributes of the last net file it loads, and a net's version
     changes how SUMO simulates it (DLR-TS Wildau, a version 1.9 net: with the depot's own

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from bridge.cli import main
+from bridge.sumo import obstacles
 from bridge.sumo.launch import binary
 from bridge.sumo.scenario import load_scenario, resolve
 
@@ -501,3 +502,55 @@ def test_geo_shapes_are_read_through_the_net_s_projection_as_sumo_reads_them(tmp
     edit(net, f'projParameter="{UTM32}"', 'projParameter="!"')
     with pytest.raises(Exception, match="a geo shape .* no geo-projection"):
         load_scenario(cfg)
+
+
+@pytest.mark.parametrize(
+    "ring, expected",
+    [
+        ([(0, 0), (1, 0), (1, 1), (0, 1)], True),  # either way round
+        ([(0, 0), (0, 1), (1, 1), (1, 0)], True),
+        ([(0, 0), (100, 100), (100, 0), (0, 100)], False),  # a bow-tie
+        ([(0, 0), (1, 0), (2, 0), (1, 1)], False),  # a straight vertex
+        ([(0, 0), (4, 0), (4, 6), (4, 5), (0, 4)], False),  # a spike back along an edge
+        ([(0, 0), (2, 0), (1, 1), (2, 2), (0, 2)], False),  # a reflex corner
+        # a pentagram turns the same way at every vertex, but twice round
+        ([(np.cos(0.8 * np.pi * k), np.sin(0.8 * np.pi * k)) for k in range(5)], False),
+    ],
+)
+def test_strictly_convex_rings_need_no_self_intersection_test(ring, expected):
+    assert obstacles.strictly_convex(ring) is expected
+
+
+def test_a_ring_let_through_as_strictly_convex_is_simple():
+    """The shortcut passes no ring that shapely finds not simple (the test it skips), and
+    passes the convex hulls of random points (the common case it is there for)."""
+    import shapely
+
+    rng = np.random.default_rng(7)
+    passed = 0
+    for _ in range(3000):
+        points = rng.uniform(-1e3, 1e3, (int(rng.integers(3, 9)), 2))
+        if rng.random() < 0.5:  # a convex ring, in either orientation
+            hull = shapely.MultiPoint(points).convex_hull
+            points = np.asarray(hull.exterior.coords)[:-1]
+            points = points[::-1] if rng.random() < 0.5 else points
+        ring = [tuple(p) for p in points]
+        if obstacles.strictly_convex(ring):
+            passed += 1
+            assert shapely.LinearRing(ring).is_simple, ring
+    assert passed > 1200  # nearly every hull (random rings are seldom convex)
+
+
+def test_a_scenario_without_obstacles_loads_without_shapely():
+    """shapely's import costs a tenth of a second of every run; a scenario whose driving
+    area is convex and that has no obstacle poly needs none of it."""
+    code = (
+        "import sys\n"
+        "from bridge.sumo.scenario import load_scenario\n"
+        "load_scenario('scenarios/polygon.sumocfg')\n"
+        "print('shapely' in sys.modules)\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False"]

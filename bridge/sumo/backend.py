@@ -56,11 +56,11 @@ from bridge.sumo.view import GuiView
 
 VARIABLES = (libsumo.VAR_POSITION, libsumo.VAR_ANGLE, libsumo.VAR_SPEED)
 POS, ANGLE, SPEED = VARIABLES
-# What moves, read every step (a pending learner's subscription; then getters). A type
-# (a learner's depot twin has its size) is read once, when a vehicle departs, and each
-# type's size once. A person subscription answers length and width for its *type*, so
-# persons subscribe to the type and the rest; so do the sensing reach's subscriptions.
-PERSON_VARIABLES = VARIABLES + (libsumo.VAR_TYPE,)
+# What moves, read every step (a pending learner's subscription; then getters; the reach's
+# context subscriptions). A type (a learner's depot twin has its size) is read once, as a
+# vehicle departs or a person is first sensed, and each type's size once; a person
+# subscription answers length and width for its *type*: sense=all's subscribe to it.
+TYPE = libsumo.VAR_TYPE
 # SUMO shows a passenger at its vehicle's position: the vehicle a person rides ("" on foot)
 RIDING = libsumo.VAR_VEHICLE
 SPEED_MODE_NONE = losses.SPEED_MODE_NONE  # no safety checks: setSpeed is obeyed exactly
@@ -191,7 +191,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
                 self._prepare_types()
                 self._match_m = placement.match_threshold(self.api, self.learning_types)
                 domains = (libsumo.CMD_GET_VEHICLE_VARIABLE, libsumo.CMD_GET_PERSON_VARIABLE)
-                self._start_sensing(PERSON_VARIABLES, RIDING, *domains)
+                self._start_sensing(VARIABLES, TYPE, RIDING, *domains)
             if gui:
                 with _guard("fitting the view"):
                     self._view.fit(self.api, run.scenario.polygon_m)
@@ -446,6 +446,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         for pid in persons_out:
             self._persons.pop(pid, None)
             self._person_size.pop(pid, None)
+            self._person_type.pop(pid, None)
         self._losses.settle()
         self._sent, self._rows = [], None
         self._read_placed()

@@ -262,8 +262,8 @@ def sumo_options(scenario, folder: Path) -> list[str]:
     def copied(paths, kind):
         files = []
         for k, path in enumerate(paths):
-            root = parse_xml(path, f"{kind} file")
-            if has_learners(root, types):
+            if path in scenario.learner_files:
+                root = parse_xml(path, f"{kind} file")
                 name = path.name[: -len(".gz")] if path.name.endswith(".gz") else path.name
                 target = folder / f"{kind}-{k}-{name}"
                 ET.ElementTree(rewrite_learners(root, types, path.parent)).write(

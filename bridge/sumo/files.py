@@ -265,6 +265,17 @@ def parse_shape(text: str, where: str) -> tuple[tuple[float, float], ...]:
 GEO_TRUE = ("1", "true", "yes", "on")
 
 
+def typed_polys(trees, poly_type: str) -> list:
+    """``[(path, element)]`` of every ``<poly type=poly_type>`` of ``trees`` (``[(path,
+    root element)]``), in file order."""
+    return [
+        (path, el)
+        for path, root in trees
+        for el in root.iter("poly")
+        if el.get("type") == poly_type
+    ]
+
+
 def poly_points(
     shape: str, geo: str, location: dict, where: str
 ) -> tuple[tuple[float, float], ...]:

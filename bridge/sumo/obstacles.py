@@ -26,9 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from bridge.core.errors import ConfigError
+from bridge.core.routing import convex
 from bridge.core.world import Polygon
 from bridge.sim.settings import PREFIX
-from bridge.sumo.files import poly_points
+from bridge.sumo.files import poly_points, typed_polys
 
 OBSTACLE_POLY_TYPE = "bridge.obstacle"
 #: the ``type`` of an OSM building imported by ``polyconvert`` (``osmPolyconvert.typ.xml``:
@@ -81,21 +82,21 @@ def read_obstacles(trees, driving, driving_where: str, location: dict) -> tuple[
         ConfigError: naming the file and poly of one that is degenerate,
             self-intersecting, or not inside the driving polygon.
     """
+    marked = typed_polys(trees, OBSTACLE_POLY_TYPE)
+    if not marked:
+        return ()  # (most scenarios: no shapely import, a tenth of a second)
     import shapely
 
     outer = shapely.Polygon(driving)
     found = []
-    for path, root in trees:
-        for el in root.iter("poly"):
-            if el.get("type") != OBSTACLE_POLY_TYPE:
-                continue
-            where, shape, geo = _attrs(path, el)
-            points = poly_points(shape, geo, location, where)
-            check_simple(points, where)
-            Polygon.from_points(points, what=where)
-            if not outer.covers(shapely.Polygon(points)):
-                raise ConfigError(f"{where} {_outside(points, outer)} {driving_where}")
-            found.append(Obstacle(_open(points), where))
+    for path, el in marked:
+        where, shape, geo = _attrs(path, el)
+        points = poly_points(shape, geo, location, where)
+        check_simple(points, where)
+        Polygon.from_points(points, what=where)
+        if not outer.covers(shapely.Polygon(points)):
+            raise ConfigError(f"{where} {_outside(points, outer)} {driving_where}")
+        found.append(Obstacle(_open(points), where))
     return tuple(found)
 
 
@@ -266,8 +267,6 @@ def check_simple(points, where: str) -> None:
     """Refuse a polygon whose boundary crosses itself or that encloses no area (naming
     which), before anything draws spawns in it. A bow-tie is self-intersecting even when
     its signed area is zero."""
-    import shapely  # only here: the scenario check is its one user
-
     pts = list(points)
     if len(pts) > 1 and pts[0] == pts[-1]:
         pts = pts[:-1]  # SUMO shapes may repeat the first point to close the ring
@@ -280,10 +279,28 @@ def check_simple(points, where: str) -> None:
     cross = d[:, None, 0] * d[None, :, 1] - d[:, None, 1] * d[None, :, 0]
     if np.abs(cross).max() <= 1e-12 * float(np.abs(d).max()) ** 2:
         raise ConfigError(f"{where} is degenerate: its points lie on one line (zero area)")
+    if strictly_convex(pts):
+        return  # (most driving areas: simple without shapely's import, a tenth of a second)
+    import shapely  # only here: the scenario check is its one user
+
     if not shapely.LinearRing(pts).is_simple:
         pair = first_crossing(pts)
         at = f" (edges {pair[0]} and {pair[1]} cross)" if pair else ""
         raise ConfigError(f"{where} is self-intersecting{at}: give a simple polygon")
+
+
+def strictly_convex(pts) -> bool:
+    """Whether a closed ring ``[(x, y), ...]`` (first point not repeated) turns the same
+    way, by more than round-off, at every vertex and once round in all: a strictly convex
+    polygon, simple by that alone (no straight or reversed vertex, which
+    :func:`bridge.core.routing.convex` lets through, is allowed here)."""
+    v = np.asarray(pts, dtype=np.float64)
+    d = np.roll(v, -1, axis=0) - v
+    e = np.roll(d, -1, axis=0)
+    cross = d[:, 0] * e[:, 1] - d[:, 1] * e[:, 0]
+    bent = np.abs(cross) > 1e-9 * np.hypot(*d.T) * np.hypot(*e.T)
+    one_way = (cross > 0).all() or (cross < 0).all()
+    return bool(bent.all() and one_way and convex(v))
 
 
 def first_crossing(pts) -> tuple[int, int] | None:

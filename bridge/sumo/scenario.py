@@ -76,6 +76,7 @@ from bridge.sim.settings import (
     typed,
 )
 from bridge.sim.substeps import chosen_substeps, regime_notes, substep_output
+from bridge.sumo.depot import has_learners
 from bridge.sumo.files import (
     ROUTE_STEPS_S,
     SUMO_DEFAULT_SEED,
@@ -85,6 +86,7 @@ from bridge.sumo.files import (
     parse_xml,
     poly_points,
     read_sumocfg,
+    typed_polys,
     vehicles,
 )
 from bridge.sumo.learners import (
@@ -145,6 +147,9 @@ class Scenario:
         entries: every learning vehicle, trip and flow (departure and stay), in file order.
         obstacles: the ``bridge.obstacle`` polygons (m, :mod:`bridge.sumo.obstacles`).
         building_polys: the ``<poly>`` elements of buildings, read with ``bridge.buildings``.
+        learner_files: the route and additional files that define a learner or a learning
+            vType (:func:`bridge.sumo.depot.has_learners`): the depot rewrites these and
+            hands SUMO the others as they are, unread a second time.
     """
 
     config_file: Path
@@ -169,6 +174,7 @@ class Scenario:
     entries: tuple[LearnerEntry, ...] = ()
     obstacles: tuple = ()
     building_polys: tuple = ()
+    learner_files: frozenset[Path] = frozenset()
     random: bool = False
     demand_scale: float = 1.0
 
@@ -282,6 +288,7 @@ def load_scenario(path: str | Path) -> Scenario:
         entries=entries,
         obstacles=read_obstacles(trees, polygon, source, location),
         building_polys=building_polys(trees),
+        learner_files=frozenset(p for p, root in trees if has_learners(root, set(ids))),
     )
 
 
@@ -343,12 +350,7 @@ def _learning_types(trees, cfg: Path) -> list[LearnerType]:
 def _driving_polygon(trees, cfg: Path, location) -> tuple[tuple[tuple[float, float], ...], str]:
     """The one ``<poly type="bridge.driving">`` (m; a geo shape through the net's
     ``location``: ``poly_points``) and ``"<file>: poly '<id>'"``."""
-    found = [
-        (path, el)
-        for path, root in trees
-        for el in root.iter("poly")
-        if el.get("type") == DRIVING_POLY_TYPE
-    ]
+    found = typed_polys(trees, DRIVING_POLY_TYPE)
     if not found:
         raise ConfigError(
             f'sumocfg {cfg}: no driving polygon (a <poly type="{DRIVING_POLY_TYPE}"> in an '

@@ -151,20 +151,27 @@ class Sensing:
     its reach ``self.sense_m`` (None: all of them, read by the backend as before).
 
     Needs of the backend: ``api``, ``run``, ``scale``, ``sense_m``, ``_sensed`` (SUMO's
-    vehicles that departed and are there: id -> departure rank), ``_persons`` (likewise),
-    ``_person_size`` and ``_person_results`` (``sense=all``), ``_parked``, ``_size``,
-    ``_losses`` and ``_others_known`` (getters, less those SUMO no longer knows).
+    vehicles that departed and are there: id -> departure rank), ``_type`` (their vTypes,
+    read as they departed), ``_persons`` (likewise), ``_person_size`` and
+    ``_person_results`` (``sense=all``), ``_parked``, ``_size``, ``_losses`` and
+    ``_others_known`` (getters, less those SUMO no longer knows); it forgets a person's
+    ``_person_type`` when the person arrives.
     """
 
-    def _start_sensing(self, variables: tuple, riding: int, vehicles: int, persons: int) -> None:
+    def _start_sensing(
+        self, variables: tuple, type_key: int, riding: int, vehicles: int, persons: int
+    ) -> None:
         """With a reach: the two points and their context subscriptions of ``variables``
-        (position, angle, speed, type) in the domains ``vehicles``, ``persons``; persons
-        also of ``riding`` (the vehicle a person rides: a passenger is no body of its
-        own, its vehicle is)."""
+        (position, angle, speed) in the domains ``vehicles``, ``persons``; persons also of
+        ``riding`` (the vehicle a person rides: a passenger is no body of its own, its
+        vehicle is). A body's type is no variable of theirs: read once per body (a
+        vehicle's as it departs, a person's when first sensed), not every step for every
+        body in range. ``sense=all`` subscribes each person to its ``type_key`` too."""
         self._type_sizes: dict[str, tuple[float, float]] = {}
+        self._person_type: dict[str, str] = {}
         # SUMO's vehicles and persons that came within the reach at least once
         self._within: tuple[set[str], set[str]] = (set(), set())
-        self._sense_keys, self._riding = variables, riding
+        self._sense_keys, self._type_key, self._riding = variables, type_key, riding
         self._rows: Rows | None = None  # this step's sensed bodies, once read
         if self.sense_m is None:
             return
@@ -179,7 +186,7 @@ class Sensing:
         """``sense=all``, after a step: every person by subscription (of the variables
         the reach's context subscriptions take): those that departed in it subscribed and
         their sizes read, then every person's results read."""
-        person, keys = self.api.person, (*self._sense_keys, self._riding)
+        person, keys = self.api.person, (*self._sense_keys, self._type_key, self._riding)
         for pid in persons_in:
             person.subscribe(pid, keys)
             self._person_size[pid] = (person.getLength(pid), person.getWidth(pid))
@@ -218,7 +225,7 @@ class Sensing:
         """The bodies within the reach: SUMO's vehicles, then the parked learners, then
         the persons (ids prefixed in ``named``), each in the order they departed; one
         region test for all."""
-        pos, angle, speed, kind = self._sense_keys
+        pos, angle, speed = self._sense_keys
         results = self.api.poi.getContextSubscriptionResults
         res = results(POI_VEHICLES)
         vehicles = sorted(filter(self._sensed.__contains__, res), key=self._sensed.__getitem__)
@@ -240,13 +247,15 @@ class Sensing:
         for k in np.flatnonzero(keep).tolist():
             i = ids[k]
             if k < first_person:
-                t = res[i][kind] if i in res else self._type[i]
+                t = self._type[i]
                 size.append(self._type_size(t) if i in res else self._size[i])
                 named.append(i)
                 if i in res:
                     within_vehicles.add(i)
             else:
-                t = people[i][kind]
+                t = self._person_type.get(i)
+                if t is None:
+                    t = self._person_type[i] = str(self.api.person.getTypeID(i))
                 size.append(self._type_size(t))
                 named.append(PERSON_PREFIX + i)
                 within_persons.add(i)
@@ -282,7 +291,7 @@ class Sensing:
         pres = self._person_results
         ids = list(filter(self._on_foot(pres), self._persons)) if self._persons else ()
         if ids:
-            pos, angle, speed, kind = self._sense_keys
+            (pos, angle, speed), kind = self._sense_keys, self._type_key
             ids, *columns = shown(*subscription_columns(pres, ids, pos, angle, speed))
             if ids:
                 named = [PERSON_PREFIX + i for i in ids]
