@@ -122,3 +122,65 @@ def test_a_failed_counted_run_is_one_clear_error(monkeypatch, tmp_path):
     jobs = [("plain", tmp_path / "a.sumocfg", 0, tmp_path), ("bridge", tmp_path / "b", 0, tmp_path)]
     with pytest.raises(ConfigError, match="a plain run failed: no SUMO here$"):
         bc.counted(jobs)
+
+
+# A user's city in the stand-in: the bridge's overhead per step doubles after step 100 (its
+# traffic grows), plain SUMO's work per step stays the same
+GROWING_CHILD = """
+import json, sys
+kind, steps = sys.argv[1], int(sys.argv[3])
+extra = 0 if kind == "plain" else 1000 * min(steps, 100) + 2000 * max(steps - 100, 0)
+s = sum(range(steps * 2000 + extra))
+print(json.dumps({"running": steps}))
+"""
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
+def test_a_user_s_city_is_counted_in_two_halves(monkeypatch, tmp_path):
+    monkeypatch.setattr(bc, "CHILD", GROWING_CHILD)
+    cfgs = [tmp_path / "A.sumocfg", tmp_path / "plain.sumocfg"]
+    for cfg in cfgs:
+        cfg.write_text("<configuration/>")
+    (row,) = bc.counted_files(*cfgs, steps=200)
+    first, second = row["halves"]
+    assert first / row["plain_per_step"] == pytest.approx(0.5, rel=0.03)
+    assert second / first == pytest.approx(2.0, rel=0.03)
+    # the whole run's: (100 * 1000 + 100 * 2000) / 200 more a step than plain's 2000
+    assert row["ratio"] == pytest.approx((200 * 2000 + 3e5) / (200 * 2000), rel=0.02)
+    table = bc.counted_table([row])
+    said = rf"{re.escape(str(cfgs[0]))}: .* over the second \(\+(9\d|10\d)\.\d %\)"
+    assert re.search(said, table)
+    with pytest.raises(ConfigError, match="--city-steps must exceed 7"):
+        bc.counted_files(*cfgs, steps=7)
+
+
+def test_bench_city_files_run_the_user_s_pair(monkeypatch, capsys, tmp_path):
+    import bridge.experiments.bench as bench
+    from bridge.cli import main
+
+    a, b = tmp_path / "A.sumocfg", tmp_path / "run.sumocfg"
+    for cfg in (a, b):
+        cfg.write_text("<configuration/>")
+    asked = []
+    row = {"case": str(a), "plain_running": 1, "bridge_imports_instructions": 0}
+    row.update(dict.fromkeys(("plain_instructions", "bridge_instructions"), 1e9))
+    row.update(dict.fromkeys(("plain_setup_instructions", "bridge_setup_instructions"), 1e8))
+    row.update(ratio=1.0, loop_ratio=1.0, plain_per_step=1e6, overhead_per_step=1e5)
+    row["halves"] = (1e5, 1.5e5)
+    monkeypatch.setattr(bench, "counted_files", lambda *args: asked.append(args) or [row])
+    monkeypatch.setattr(bench, "counted_rows", lambda **kw: pytest.fail("the generated city"))
+    argv = ["bench", "--city", "instructions", "--city-files", f"{a},{b}", "--city-steps", "90"]
+    assert main(argv) == 0
+    assert asked == [(a, b, 90)]
+    assert "over the second (+50.0 %)" in capsys.readouterr().out
+    monkeypatch.setattr(bench, "file_rows", lambda *args: asked.append(args) or [])
+    monkeypatch.setattr(bench, "city_table", lambda rows: "timed")
+    assert main(["bench", "--city-files", f"{a},{b}", "--quick"]) == 0  # CPU seconds
+    assert asked[-1] == (a, b, 300, 1)
+    for bad, said in (
+        (f"{a}", "--city-files takes two sumocfgs"),
+        (f"{a},{tmp_path / 'none.sumocfg'}", "none.sumocfg is not a file"),
+    ):
+        assert main(["bench", "--city-files", bad]) == 2
+        err = capsys.readouterr().err
+        assert said in err and "Traceback" not in err

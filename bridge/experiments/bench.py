@@ -45,7 +45,14 @@ from bridge.core import jit, libm
 from bridge.core.area import edges
 from bridge.core.config import VERSION, ModelConfig, PolicyConfig, RunConfig, WorldConfig
 from bridge.core.errors import ConfigError
-from bridge.experiments.bench_city import city_rows, city_table, counted_rows, counted_table
+from bridge.experiments.bench_city import (
+    city_rows,
+    city_table,
+    counted_files,
+    counted_rows,
+    counted_table,
+    file_rows,
+)
 from bridge.experiments.options import BenchOptions
 from bridge.experiments.provenance import cpu_name
 from bridge.model.learner import StepInput, step, step_arrays
@@ -613,12 +620,19 @@ def bench_command(o: BenchOptions) -> int:
     if o.ns or o.fcd_rows:
         print(run_bench(list(o.ns), o.quick, o.json if not o.city else None, list(o.fcd_rows)))
     if o.city:
-        steps = 300 if o.quick else 600
+        steps = o.city_steps or (300 if o.quick else 600)
+        rounds = 1 if o.quick else 3
         if o.city == "instructions":
-            rows = counted_rows(steps=steps)
+            rows = (
+                counted_files(*o.city_files, steps) if o.city_files else counted_rows(steps=steps)
+            )
             print(counted_table(rows))
         else:
-            rows = city_rows(steps=steps, rounds=1 if o.quick else 3)
+            rows = (
+                file_rows(*o.city_files, steps, rounds)
+                if o.city_files
+                else city_rows(steps=steps, rounds=rounds)
+            )
             print(city_table(rows))
         if o.json is not None:
             o.json.write_text(json.dumps({"city": rows}, indent=2))

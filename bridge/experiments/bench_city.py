@@ -363,35 +363,82 @@ def counted_rows(factors=(0.5, 1.0, 2.0), steps: int = 600) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp:
         tmp = Path(tmp)
-        stub = tmp / "none.sumocfg"  # (the imports alone read no scenario)
-        (plain0, _), (bridge0, _) = counted([("plain", stub, 0, tmp), ("bridge", stub, 0, tmp)])
+        imports = _counted_imports(tmp)
         for factor in factors:
             folder = tmp / f"city-{factor:g}"
             files = city(folder, factor, steps * STEP_S)
-            jobs = [
-                (kind, files[kind], n, folder / f"{kind}{n}")
-                for n in (SHORT_STEPS, steps)
-                for kind in ("plain", "bridge")
-            ]
-            (ps, _), (bs, _), (pl, plain), (bl, _) = counted(jobs)
-            rows.append(
-                {
-                    "case": f"city, far traffic x{factor:g}",
-                    "factor": factor,
-                    "steps": steps,
-                    "plain_running": plain["running"],
-                    "plain_instructions": pl - plain0,
-                    "bridge_instructions": bl - bridge0,
-                    "plain_setup_instructions": ps - plain0,
-                    "bridge_setup_instructions": bs - bridge0,
-                    "bridge_imports_instructions": bridge0 - plain0,
-                    "ratio": (bl - bridge0) / (pl - plain0),
-                    "loop_ratio": (bl - bs) / (pl - ps),
-                    "overhead_per_step": ((bl - bs) - (pl - ps)) / (steps - SHORT_STEPS),
-                    "plain_per_step": (pl - ps) / (steps - SHORT_STEPS),
-                }
-            )
+            counts = _counted_runs(files["plain"], files["bridge"], (SHORT_STEPS, steps), folder)
+            row = _counted_row(f"city, far traffic x{factor:g}", steps, imports, counts)
+            rows.append({**row, "factor": factor})
     return rows
+
+
+def counted_files(bridge_cfg: Path, plain_cfg: Path, steps: int) -> list[dict]:
+    """A user's city under the instruction counter: ``bridge_cfg`` (the scenario with its
+    learners) run by the bridge, ``plain_cfg`` (the same files without them, the same SUMO
+    outputs) by plain libsumo, each for :data:`SHORT_STEPS`, ``steps // 2`` and ``steps``
+    SUMO steps, and each kind's imports alone. Each run writes the SUMO outputs its
+    sumocfg names, where it names them, as a run of it would.
+
+    Returns:
+        One row as :func:`counted_rows`' (no ``factor``), and ``halves``: the bridge's
+        overhead per step over the run's first and second halves (instructions), which
+        a city whose traffic grows with time tells apart.
+    """
+    half = steps // 2
+    if half <= SHORT_STEPS:
+        raise ConfigError(f"--city-steps must exceed {2 * SHORT_STEPS + 1}, got {steps}")
+    with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp:
+        tmp = Path(tmp)
+        imports = _counted_imports(tmp)
+        counts = _counted_runs(plain_cfg, bridge_cfg, (SHORT_STEPS, half, steps), tmp)
+    row = _counted_row(str(bridge_cfg), steps, imports, counts[:2] + counts[4:])
+    (ps, _), (bs, _), (ph, _), (bh, _), (pl, _), (bl, _) = counts
+    row["halves"] = (
+        ((bh - bs) - (ph - ps)) / (half - SHORT_STEPS),
+        ((bl - bh) - (pl - ph)) / (steps - half),
+    )
+    return [row]
+
+
+def _counted_imports(tmp: Path) -> tuple[int, int]:
+    """Instructions of each kind's imports alone (plain, bridge)."""
+    stub = tmp / "none.sumocfg"  # (the imports alone read no scenario)
+    (plain0, _), (bridge0, _) = counted([("plain", stub, 0, tmp), ("bridge", stub, 0, tmp)])
+    return plain0, bridge0
+
+
+def _counted_runs(plain_cfg: Path, bridge_cfg: Path, lengths, folder: Path) -> list:
+    """:func:`counted` of plain and bridge runs of each of ``lengths`` steps, in the order
+    plain, bridge for each length."""
+    jobs = [
+        (kind, cfg, n, folder / f"{kind}{n}")
+        for n in lengths
+        for kind, cfg in (("plain", plain_cfg), ("bridge", bridge_cfg))
+    ]
+    return counted(jobs)
+
+
+def _counted_row(case: str, steps: int, imports: tuple[int, int], counts: list) -> dict:
+    """A row of :func:`counted_table` from the imports' counts and those of a short and a
+    full run of each kind (``[(plain short), (bridge short), (plain full), (bridge
+    full)]``, each ``(instructions, CHILD's JSON)``)."""
+    plain0, bridge0 = imports
+    (ps, _), (bs, _), (pl, plain), (bl, _) = counts
+    return {
+        "case": case,
+        "steps": steps,
+        "plain_running": plain["running"],
+        "plain_instructions": pl - plain0,
+        "bridge_instructions": bl - bridge0,
+        "plain_setup_instructions": ps - plain0,
+        "bridge_setup_instructions": bs - bridge0,
+        "bridge_imports_instructions": bridge0 - plain0,
+        "ratio": (bl - bridge0) / (pl - plain0),
+        "loop_ratio": (bl - bs) / (pl - ps),
+        "overhead_per_step": ((bl - bs) - (pl - ps)) / (steps - SHORT_STEPS),
+        "plain_per_step": (pl - ps) / (steps - SHORT_STEPS),
+    }
 
 
 def counted_table(rows: list[dict]) -> str:
@@ -411,13 +458,20 @@ def counted_table(rows: list[dict]) -> str:
             f" | {r['ratio']:.3f} | {r['loop_ratio']:.3f} | {r['plain_per_step'] / 1e6:.2f} "
             f"| {r['overhead_per_step'] / 1e6:.3f} |"
         )
-    base = [r for r in rows if r["factor"] == 1.0]
+    base = [r for r in rows if r.get("factor") == 1.0]
     for r in rows:
-        if base and r is not base[0]:
+        if base and r.get("factor") is not None and r is not base[0]:
             change = r["overhead_per_step"] / base[0]["overhead_per_step"] - 1.0
             lines.append(
                 f"\nfar traffic x{r['factor']:g}: the bridge's overhead per step "
                 f"{100 * change:+.1f} % of the base factor's (target: within 20 %)"
+            )
+        if "halves" in r:
+            first, second = r["halves"]
+            lines.append(
+                f"\n{r['case']}: the bridge's overhead per step {first / 1e6:.3f} M "
+                f"instructions over the first half of the run, {second / 1e6:.3f} M over the "
+                f"second ({100 * (second / first - 1.0):+.1f} %)"
             )
     imports = max(r["bridge_imports_instructions"] for r in rows)
     lines.append(
@@ -452,6 +506,14 @@ def city_rows(factors=(0.5, 1.0, 2.0), steps: int = 600, rounds: int = 2) -> lis
                 }
             )
     return rows
+
+
+def file_rows(bridge_cfg: Path, plain_cfg: Path, steps: int, rounds: int = 2) -> list[dict]:
+    """A user's city timed as :func:`city_rows` times the generated one (:func:`pair`):
+    ``bridge_cfg`` by the bridge, ``plain_cfg`` (the same files without the learners) by
+    plain libsumo, each run writing the SUMO outputs its sumocfg names."""
+    with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp:
+        return [{"case": str(bridge_cfg), **pair(plain_cfg, bridge_cfg, steps, rounds, Path(tmp))}]
 
 
 def city_table(rows: list[dict]) -> str:

@@ -436,9 +436,10 @@ def bench_arguments(b: argparse.ArgumentParser) -> None:
         choices=("cpu", "instructions"),
         help="bridge vs libsumo on a city (bench_city): CPU seconds, or instructions (valgrind)",
     )
+    b.add_argument("--city-files", metavar="WITH.sumocfg,PLAIN.sumocfg", help="--city on yours")
+    b.add_argument("--city-steps", type=positive_int, help="SUMO steps a --city run (600)")
     b.add_argument(
         "--fcd-rows",
-        default=None,
         metavar="K[,K]",
         help="also (only, without --n) time `bridge analyse` on a synthetic city FCD of K rows "
         "(2000 bodies: 20 learners, cars, pedestrians; Parquet): wall time and peak memory",

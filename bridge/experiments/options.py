@@ -409,6 +409,8 @@ class BenchOptions:
     json: Path | None
     fcd_rows: tuple[int, ...] = ()
     city: str = ""  # "", "cpu" or "instructions"
+    city_files: tuple[Path, Path] | None = None  # (with learners, plain); None: generated
+    city_steps: int | None = None
 
 
 def bench_options(values: Mapping, given: frozenset) -> BenchOptions:
@@ -427,10 +429,28 @@ def bench_options(values: Mapping, given: frozenset) -> BenchOptions:
     if fcd_rows and min(fcd_rows) < 2000:
         raise ConfigError(f"--fcd-rows needs counts >= 2000 (one step of the city), got {rows!r}")
     city = values.get("city") or ""
+    files = _city_files(values.get("city_files"))
+    if (files or values.get("city_steps")) and not city:
+        city = "cpu"
     if (fcd_rows or city) and "n" not in given:
         ns = ()
     json = Path(values["json"]) if values["json"] else None
-    return BenchOptions(ns, values["quick"], json, fcd_rows, city)
+    return BenchOptions(ns, values["quick"], json, fcd_rows, city, files, values.get("city_steps"))
+
+
+def _city_files(text: str | None) -> tuple[Path, Path] | None:
+    """``--city-files BRIDGE,PLAIN``: two existing sumocfgs."""
+    if text is None:
+        return None
+    parts = [Path(x.strip()) for x in text.split(",")]
+    if len(parts) != 2 or not all(str(x) for x in parts):
+        raise ConfigError(
+            f"--city-files takes two sumocfgs, the city with learners and without, got {text!r}"
+        )
+    for path in parts:
+        if not path.is_file():
+            raise ConfigError(f"--city-files: {path} is not a file")
+    return parts[0], parts[1]
 
 
 @dataclass(frozen=True)
