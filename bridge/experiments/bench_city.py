@@ -260,8 +260,8 @@ def child(kind: str, cfg: Path, steps: int, out: Path, extra=()) -> dict:
     bridge runs ``steps - 2`` model steps after its two first SUMO steps. Returns CPU
     seconds: ``cpu_s`` (all the run), ``setup_s`` (until its first SUMO step: reading the
     scenario, SUMO's start), ``steps_s`` (inside SUMO's steps); plain's ``running`` (bodies
-    at the end), the bridge's ``imports_s`` (torch, scipy: once, not in ``cpu_s``) and
-    ``sense_m`` (its summary's reach).
+    at the end), the bridge's ``imports_s`` (its modules, scipy, pyarrow: once, not in
+    ``cpu_s``) and ``sense_m`` (its summary's reach).
     """
     argv = child_argv(kind, cfg, steps, out, extra)
     done = subprocess.run(argv, capture_output=True, text=True, cwd=cfg.parent, timeout=1800)
@@ -547,8 +547,9 @@ def city_table(rows: list[dict]) -> str:
             )
     imports = max(r["bridge_imports_s"] for r in rows)
     lines.append(
-        f"\nNot timed: the bridge's imports (torch, scipy; up to {imports:.2f} s CPU, once per "
-        "process). Set-up: until the first SUMO step (reading the scenario, SUMO's start). "
+        f"\nNot timed: the bridge's imports (its modules, scipy, pyarrow; up to {imports:.2f} s "
+        "CPU, once per process). Set-up: until the first SUMO step (reading the scenario, "
+        "SUMO's start). "
         f"CPU times: the least of {rows[0]['rounds']} runs each; rounds' ratios and the "
         "bridge's time between SUMO steps (outside them, after its set-up): least-most."
     )

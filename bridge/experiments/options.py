@@ -443,7 +443,7 @@ def _city_files(text: str | None) -> tuple[Path, Path] | None:
     if text is None:
         return None
     parts = [Path(x.strip()) for x in text.split(",")]
-    if len(parts) != 2 or not all(str(x) for x in parts):
+    if len(parts) != 2:
         raise ConfigError(
             f"--city-files takes two sumocfgs, the city with learners and without, got {text!r}"
         )

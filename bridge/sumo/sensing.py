@@ -183,9 +183,9 @@ class Sensing:
             self.api.poi.subscribeContext(poi, domain, radius + self.sense_m, what)
 
     def _subscribe_persons(self, persons_in: list[str]) -> None:
-        """``sense=all``, after a step: every person by subscription (of the variables
-        the reach's context subscriptions take): those that departed in it subscribed and
-        their sizes read, then every person's results read."""
+        """``sense=all``, after a step: every person by subscription (of the reach's
+        variables, its type and the vehicle it rides): those that departed in it
+        subscribed and their sizes read, then every person's results read."""
         person, keys = self.api.person, (*self._sense_keys, self._type_key, self._riding)
         for pid in persons_in:
             person.subscribe(pid, keys)
