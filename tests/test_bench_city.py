@@ -184,3 +184,26 @@ def test_bench_city_files_run_the_user_s_pair(monkeypatch, capsys, tmp_path):
         assert main(["bench", "--city-files", bad]) == 2
         err = capsys.readouterr().err
         assert said in err and "Traceback" not in err
+
+
+def test_a_failed_run_of_a_user_s_pair_is_one_line_that_says_which_file_goes_first(
+    monkeypatch, tmp_path
+):
+    # (plain SUMO on the city with learners: libsumo refuses a learner without a route)
+    monkeypatch.setattr(
+        bc,
+        "CHILD",
+        "import sys\nsys.stderr.write('Traceback (most recent call last):\\n  File x\\n"
+        "libsumo.TraCIException: Vehicle learner.0 has no route.\\n')\nsys.exit(1)",
+    )
+    cfgs = [tmp_path / "run.sumocfg", tmp_path / "A.sumocfg"]
+    for cfg in cfgs:
+        cfg.write_text("<configuration/>")
+    with pytest.raises(ConfigError) as e:
+        bc.file_rows(*cfgs, steps=10, rounds=1)
+    said = str(e.value)
+    assert "\n" not in said and "Traceback" not in said
+    assert said.startswith("bench --city: a plain run failed: libsumo.TraCIException")
+    assert said.endswith(
+        "(--city-files takes the city with its learners first, then its files without them)"
+    )

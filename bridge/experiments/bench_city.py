@@ -27,6 +27,7 @@ noisy times (which still show what the memory hierarchy adds: bench.md round 17)
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -266,8 +267,15 @@ def child(kind: str, cfg: Path, steps: int, out: Path, extra=()) -> dict:
     argv = child_argv(kind, cfg, steps, out, extra)
     done = subprocess.run(argv, capture_output=True, text=True, cwd=cfg.parent, timeout=1800)
     if done.returncode != 0:
-        raise ConfigError(f"bench --city: a {kind} run failed: {done.stderr.strip()[-400:]}")
+        raise ConfigError(f"bench --city: a {kind} run failed: {_last_word(done.stderr)}")
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _last_word(stderr: str, code: int = 1) -> str:
+    """A failed run's last line (a traceback's is the error), not valgrind's own lines
+    (``==pid==``): the one line a refusal shows."""
+    said = [x for x in stderr.splitlines() if x.strip() and not x.startswith("==")]
+    return said[-1].strip()[-400:] if said else f"exit {code}"
 
 
 def pair(plain_cfg: Path, bridge_cfg: Path, steps: int, rounds: int, tmp: Path) -> dict:
@@ -341,8 +349,7 @@ def counted(jobs: list[tuple[str, Path, int, Path]]) -> list[tuple[int, dict]]:
                 total = re.findall(r"Collected : (\d+)", err)
                 if proc.returncode != 0 or not total:
                     # the run's last word, not valgrind's (its lines start with ==pid==)
-                    said = [x for x in err.splitlines() if x.strip() and not x.startswith("==")]
-                    tail = said[-1][-400:] if said else f"exit {proc.returncode}"
+                    tail = _last_word(err, proc.returncode)
                     raise ConfigError(f"bench --city instructions: a {job[0]} run failed: {tail}")
                 results.append((int(total[-1]), json.loads(out.strip().splitlines()[-1])))
         finally:  # (a failed or interrupted bench leaves no counted run behind)
@@ -388,7 +395,7 @@ def counted_files(bridge_cfg: Path, plain_cfg: Path, steps: int) -> list[dict]:
     half = steps // 2
     if half <= SHORT_STEPS:
         raise ConfigError(f"--city-steps must exceed {2 * SHORT_STEPS + 1}, got {steps}")
-    with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp, _files_hint():
         tmp = Path(tmp)
         imports = _counted_imports(tmp)
         counts = _counted_runs(plain_cfg, bridge_cfg, (SHORT_STEPS, half, steps), tmp)
@@ -512,8 +519,18 @@ def file_rows(bridge_cfg: Path, plain_cfg: Path, steps: int, rounds: int = 2) ->
     """A user's city timed as :func:`city_rows` times the generated one (:func:`pair`):
     ``bridge_cfg`` by the bridge, ``plain_cfg`` (the same files without the learners) by
     plain libsumo, each run writing the SUMO outputs its sumocfg names."""
-    with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="bridge-city-") as tmp, _files_hint():
         return [{"case": str(bridge_cfg), **pair(plain_cfg, bridge_cfg, steps, rounds, Path(tmp))}]
+
+
+@contextlib.contextmanager
+def _files_hint():
+    """A user's pair that fails says which file goes first."""
+    try:
+        yield
+    except ConfigError as e:
+        hint = "--city-files takes the city with its learners first, then its files without them"
+        raise ConfigError(f"{e} ({hint})") from None
 
 
 def city_table(rows: list[dict]) -> str:
