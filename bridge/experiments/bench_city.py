@@ -23,6 +23,9 @@ callgrind, :func:`counted_rows`): one run's CPU time on this 2-core VM varied 3.
 between its phases, the same run's instruction count by under 0.1 %, so the ratio and the
 overhead's change with far traffic can be read on counts, not on the least of a few
 noisy times (which still show what the memory hierarchy adds: bench.md round 17).
+
+``--city-files WITH.sumocfg,PLAIN.sumocfg`` runs either form on a user's own city instead
+(:func:`file_rows`, :func:`counted_files`: bench.md round 21 counts Bologna).
 """
 
 from __future__ import annotations
