@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from bridge.cli import main
-from bridge.sumo import obstacles
+from bridge.core.routing import convex
 from bridge.sumo.launch import binary
 from bridge.sumo.scenario import load_scenario, resolve
 
@@ -518,7 +518,7 @@ def test_geo_shapes_are_read_through_the_net_s_projection_as_sumo_reads_them(tmp
     ],
 )
 def test_strictly_convex_rings_need_no_self_intersection_test(ring, expected):
-    assert obstacles.strictly_convex(ring) is expected
+    assert convex(np.array(ring), strict=True) is expected
 
 
 def test_a_ring_let_through_as_strictly_convex_is_simple():
@@ -535,7 +535,7 @@ def test_a_ring_let_through_as_strictly_convex_is_simple():
             points = np.asarray(hull.exterior.coords)[:-1]
             points = points[::-1] if rng.random() < 0.5 else points
         ring = [tuple(p) for p in points]
-        if obstacles.strictly_convex(ring):
+        if convex(np.array(ring), strict=True):
             passed += 1
             assert shapely.LinearRing(ring).is_simple, ring
     assert passed > 1200  # nearly every hull (random rings are seldom convex)

@@ -41,14 +41,22 @@ def needed(area: Area) -> bool:
     return bool(area.holes) or not convex(area.outer.vertices)
 
 
-def convex(vertices: np.ndarray) -> bool:
-    """Whether a simple polygon ``[k, 2]`` is convex (collinear vertices allowed)."""
+def convex(vertices: np.ndarray, strict: bool = False) -> bool:
+    """Whether a simple polygon ``[k, 2]`` is convex (collinear vertices allowed).
+
+    With ``strict``, any ring: whether it turns the same way at every vertex, by more than
+    round-off (no straight or reversed vertex), and once round in all, which makes it a
+    strictly convex polygon, simple by that alone (:func:`bridge.sumo.obstacles.check_simple`
+    needs no self-intersection test for it).
+    """
     v = np.asarray(vertices, dtype=np.float64)
     d = np.roll(v, -1, axis=0) - v
     e = np.roll(d, -1, axis=0)
     cross = d[:, 0] * e[:, 1] - d[:, 1] * e[:, 0]
     turns = libm.atan2(cross, (d * e).sum(1))
     bent = np.abs(cross) > 1e-12 * np.hypot(*d.T) * np.hypot(*e.T)
+    if strict and not bent.all():
+        return False
     one_way = np.all(cross[bent] > 0) or np.all(cross[bent] < 0)
     return bool(one_way and abs(abs(turns.sum()) - 2 * np.pi) < 1e-6)  # (not a star)
 

@@ -279,7 +279,7 @@ def check_simple(points, where: str) -> None:
     cross = d[:, None, 0] * d[None, :, 1] - d[:, None, 1] * d[None, :, 0]
     if np.abs(cross).max() <= 1e-12 * float(np.abs(d).max()) ** 2:
         raise ConfigError(f"{where} is degenerate: its points lie on one line (zero area)")
-    if strictly_convex(pts):
+    if convex(np.array(pts), strict=True):
         return  # (most driving areas: simple without shapely's import, a tenth of a second)
     import shapely  # only here: the scenario check is its one user
 
@@ -287,20 +287,6 @@ def check_simple(points, where: str) -> None:
         pair = first_crossing(pts)
         at = f" (edges {pair[0]} and {pair[1]} cross)" if pair else ""
         raise ConfigError(f"{where} is self-intersecting{at}: give a simple polygon")
-
-
-def strictly_convex(pts) -> bool:
-    """Whether a closed ring ``[(x, y), ...]`` (first point not repeated) turns the same
-    way, by more than round-off, at every vertex and once round in all: a strictly convex
-    polygon, simple by that alone (no straight or reversed vertex, which
-    :func:`bridge.core.routing.convex` lets through, is allowed here)."""
-    v = np.asarray(pts, dtype=np.float64)
-    d = np.roll(v, -1, axis=0) - v
-    e = np.roll(d, -1, axis=0)
-    cross = d[:, 0] * e[:, 1] - d[:, 1] * e[:, 0]
-    bent = np.abs(cross) > 1e-9 * np.hypot(*d.T) * np.hypot(*e.T)
-    one_way = (cross > 0).all() or (cross < 0).all()
-    return bool(bent.all() and one_way and convex(v))
 
 
 def first_crossing(pts) -> tuple[int, int] | None:
