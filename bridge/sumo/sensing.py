@@ -246,9 +246,9 @@ class Sensing:
         within_vehicles, within_persons = self._within
         for k in np.flatnonzero(keep).tolist():
             i = ids[k]
-            if k < first_person:
+            if k < first_person:  # (SUMO's vehicles and parked learners: read as they departed)
                 t = self._type[i]
-                size.append(self._type_size(t) if i in res else self._size[i])
+                size.append(self._size[i])
                 named.append(i)
                 if i in res:
                     within_vehicles.add(i)
