@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 import bridge.experiments.bench as bench
@@ -14,6 +15,9 @@ from bridge.experiments.bench import (
     interleaved,
     run_bench,
 )
+from bridge.model import burst
+from bridge.sim import coupling as coupling_module
+from bridge.sim import lane
 
 
 def test_interleaved_runs_the_cases_in_turns_of_one_untimed_call_and_a_burst():
@@ -39,6 +43,8 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
         "SUMO-coupled step",
         bench.SUMO_LOOP,
         "bare libsumo move-and-step loop",
+        bench.DRIFT_STEP,
+        bench.DRIFT_LOOP,
     } <= cases
     assert all(r["t"]["median"] > 0 for r in got["rows"] if "t" in r)
     assert "N=8: SUMO-coupled step - (bare libsumo + fast exact), us" in got["ratios"]
@@ -47,6 +53,7 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
     assert "N=8: the portable target's cost = x86-64-v3 / this CPU's" in got["ratios"]
     assert "N=8: the walls' cost = 40 wall segments / fast exact" in got["ratios"]
     assert "N=8: the kinds path's cost = a person kind given / fast exact" in got["ratios"]
+    assert f"N=8: the sub-step lane = {bench.DRIFT_STEP} / Coupling.run" in got["ratios"]
     assert bench_walls(1000.0).shape == (40, 4)
     assert got["meta"]["target"] == "x86-64-v3" and got["meta"]["cpu"]
     assert got["meta"]["omp_wait_policy"]  # the condition every case ran under
@@ -61,6 +68,29 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
         "anticipation-velocity",
     ):  # one row per baseline policy
         assert f"| full loop step, policy {name} | 8 |" in text
+
+
+def test_the_drifting_world_takes_its_cars_through_the_lane(monkeypatch):
+    """The sub-step case times the lane it names: bursts that carry the 20 cars (sensed
+    by all, moving), none ended by a contact, K model steps per host step."""
+    stops = []
+    run = lane.run
+
+    def spy(c, limit):
+        got = run(c, limit)
+        stops.append(None if got is None else (got[1], len(c.backend.read().sensed)))
+        return got
+
+    monkeypatch.setattr(coupling_module.lane, "run", spy)
+    sim = bench.drifting_world(8)
+    x0 = sim.backend.read().sensed.r[:, 0].copy()
+    sim.run(3 * 78)
+    assert sim.backend.inner.frame == 3 and sim.step_index == 3 * 78
+    took = [s for s in stops if s is not None]
+    assert len(took) > len(stops) / 2 and {s[1] for s in took} == {20}
+    assert burst.CONTACT not in {s[0] for s in took}
+    assert sim.metrics.collisions.sensed_pair_steps == 0
+    assert np.allclose(sim.backend.read().sensed.r[:, 0] - x0, 3 * 78 * 0.8)
 
 
 def test_beyond_the_exact_limit_only_the_cut_off_paths_run(monkeypatch):

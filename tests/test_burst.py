@@ -15,7 +15,10 @@ from bridge.experiments import bench_city
 from bridge.model import burst, contacts, kernels
 from bridge.sim import coupling as coupling_module
 from bridge.sim import lane
+from bridge.sim.backend import Bodies, KinematicBackend
+from bridge.sim.coupling import Coupling
 from bridge.sim.standalone import kinematic_world
+from bridge.sim.substeps import SubstepBackend
 
 
 def world(n, size, seed=0, mode="stop", **model):
@@ -191,17 +194,26 @@ def same_outputs(a, b) -> None:
                     assert np.array_equal(x[k], y[k]), (f.name, k)
 
 
-@pytest.mark.parametrize("scenario", ["polygon", "mixed", "city"])
+@pytest.mark.parametrize("scenario", ["polygon", "mixed", "city", "road-speeds"])
 def test_sumo_steps_in_the_lane_give_the_outputs_of_single_steps(scenario, tmp_path, ends):
     """SUMO takes one step at a time, so a lane step there is one compiled call between
     libsumo's calls: open where the learners sense nobody (polygon: alone in SUMO; a
     city whose traffic passes mostly beyond the reach, some of it within), closed beside
-    SUMO's own traffic (mixed); trace, FCD, loss and checkpoints as with step() each."""
+    SUMO's own traffic (mixed), open beside it between SUMO's steps (road-speeds: 78
+    model steps each, SUMO's cars and persons drifting); trace, FCD, loss and
+    checkpoints as with step() each."""
     cfg = f"scenarios/{scenario}.sumocfg"
     if scenario == "city":
         cfg = str(bench_city.city(tmp_path / "city", 0.3, 120.0)["bridge"])
     argv = [cfg, "--steps", "100", "--trace-every", "4", "--checkpoint-every", "25", "--quiet"]
-    main(["run", *argv, "--out", str(tmp_path / "lane")])
+    drifted = []
+    with pytest.MonkeyPatch.context() as m:
+        drift = SubstepBackend.drift
+        m.setattr(
+            SubstepBackend, "drift", lambda b: drifted.append(len(b._base.sensed)) or drift(b)
+        )
+        main(["run", *argv, "--out", str(tmp_path / "lane")])
+    drifted = [d for d in drifted if d]
     opened = ends["steps"] + ends["arrival"] + ends["far"]
     assert opened > 40 if scenario != "mixed" else opened == 0
     ends.clear()
@@ -219,6 +231,42 @@ def test_sumo_steps_in_the_lane_give_the_outputs_of_single_steps(scenario, tmp_p
     if scenario == "city":  # some of its traffic came within the reach, most did not
         sensed, departed = (sum(summaries[0][k].values()) for k in ("sensed", "departed"))
         assert 0 < sensed < departed / 4
+    if scenario == "road-speeds":  # the lane took SUMO's bodies along
+        assert len(drifted) > 10 and summaries[0]["sensed"]["vehicles"] > 0
+
+
+def drifting_world(k: int, n: int = 10, size: float = 1500.0) -> Coupling:
+    """n learners at the paper's model under K = ``k`` sub-steps of a standalone host whose
+    eight scripted cars cross the square at (0.7, 0.1) units a model step."""
+    cfg = RunConfig(model=ModelConfig(), world=WorldConfig(n=n, size=size), seed=0)
+    w, m = cfg.world, 8
+    r = np.column_stack((np.linspace(-600.0, 900.0, m), np.full(m, 0.8 * size)))
+    v = np.tile([0.7, 0.1], (m, 1))
+    ids = np.array([f"car_{i}" for i in range(m)], dtype=object)
+    cars = Bodies(ids, r, v, v / math.hypot(0.7, 0.1), np.full(m, 260.0), np.full(m, 100.0))
+    eps = cfg.model.eps
+    host = KinematicBackend([str(i) for i in range(n)], w.car_length, w.car_width, k * eps, cars)
+
+    def sizes(ids):
+        return np.full(len(ids), w.car_length), np.full(len(ids), w.car_width)
+
+    return Coupling(SubstepBackend(host, k, 1.0, eps, sizes), cfg)
+
+
+def test_bodies_drifting_between_host_steps_give_the_bits_of_single_steps(ends):
+    """Sub-steps beside a host's moving bodies: bursts up to the host's step carry them
+    at their velocity; a learner touching one ends the burst (its tally is Python's); the
+    state, the tallies with the cars and the learners' speeds as with step() each."""
+    one, bursts = drifting_world(5), drifting_world(5)
+    for _ in range(600):
+        one.step()
+    ends.clear()
+    bursts.run(600)
+    assert state(bursts) == state(one)
+    assert ends["steps"] > 20 and ends["contact"] > 20
+    assert one.metrics.collisions.sensed_events > 0
+    speeds = [sim.backend.end_report()["learner_speed_mps"] for sim in (one, bursts)]
+    assert speeds[0] == speeds[1] and speeds[0]["learner_steps"] == 6000
 
 
 def test_a_host_s_learner_loss_in_a_lane_step_gets_its_step(ends):

@@ -21,6 +21,7 @@ from bridge.core.config import ModelConfig, RunConfig, WorldConfig
 from bridge.core.units import sumo_to_model
 from bridge.experiments.equivalence import relative_error
 from bridge.experiments.runs import substep_backend
+from bridge.sim import substeps
 from bridge.sim.coupling import Coupling
 from bridge.sim.standalone import kinematic_world
 from bridge.sim.substeps import auto_substeps
@@ -294,3 +295,21 @@ def test_road_speeds_reports_speeds_in_metres_per_second(tmp_path, capsys):
     (row,) = [r for r in capsys.readouterr().out.splitlines() if "learner speed [m/s]" in r]
     mean, low, high = (f"{speed[k]:.2f}" for k in ("mean", "min", "max"))
     assert row.split()[-2:] == [mean, f"({low}-{high})"], row
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 17, 130])
+def test_speeds_of_several_steps_add_as_those_of_each_in_turn(n):
+    """The fast lane hands over a burst's velocities ``[k, n, 2]`` at once: the speeds'
+    sum, count, min and max as those of each step's ``[n, 2]`` (numpy's pairwise sum
+    of each step's speeds, the steps added in order; n around numpy's blocks of 8)."""
+    v = np.random.default_rng(n).normal(size=(11, n, 2)) * 10.0
+    total, lo, hi = 0.0, math.inf, -math.inf
+    for row in v:  # (one step's record, as the loop's step() writes it)
+        speed = np.hypot(row[:, 0], row[:, 1])
+        total += float(speed.sum())
+        lo, hi = min(lo, float(speed.min())), max(hi, float(speed.max()))
+    batch = substeps.SubstepBackend(object(), 2, 0.1)
+    batch._record_speeds(v[:4])
+    batch._record_speeds(v[4])
+    batch._record_speeds(v[5:])
+    assert batch._speeds == [total, 11 * n, lo, hi]

@@ -58,8 +58,10 @@ from bridge.experiments.provenance import cpu_name
 from bridge.model.learner import StepInput, step, step_arrays
 from bridge.model.neighbours import NeighbourList, pair_bounds
 from bridge.policies import registry
+from bridge.sim.backend import Bodies, KinematicBackend
 from bridge.sim.coupling import Coupling
-from bridge.sim.standalone import kinematic_world
+from bridge.sim.standalone import kinematic_ids, kinematic_world
+from bridge.sim.substeps import SubstepBackend
 from bridge.sumo.backend import SumoBackend
 from bridge.sumo.scenario import load_scenario, resolve
 
@@ -74,6 +76,26 @@ TARGET_MAX_N = 2000  # the portable target's cost, measured in child processes u
 def world_for(n: int, model: ModelConfig, seed: int = 0) -> Coupling:
     side = PAPER_DENSITY_SIDE * np.sqrt(n)
     return kinematic_world(RunConfig(model=model, world=WorldConfig(n=n, size=side), seed=seed))
+
+
+def drifting_world(n: int, k: int = 78, cars: int = 20) -> Coupling:
+    """:func:`world_for`'s world under K = ``k`` sub-steps of its host, beside ``cars``
+    scripted cars driving along a road below the square (sensed by every learner, moving
+    at their velocity between the host's steps, never touching one): road-speeds' path
+    (:class:`~bridge.sim.substeps.SubstepBackend`) without SUMO."""
+    side = PAPER_DENSITY_SIDE * np.sqrt(n)
+    cfg = RunConfig(world=WorldConfig(n=n, size=side))
+    w, eps = cfg.world, cfg.model.eps
+    ids = np.array([f"car_{i}" for i in range(cars)], dtype=object)
+    r = np.column_stack((np.linspace(0.0, side, cars), np.full(cars, -side / 2)))
+    v, h = np.tile([0.8, 0.0], (cars, 1)), np.tile([1.0, 0.0], (cars, 1))
+    road = Bodies(ids, r, v, h, np.full(cars, w.car_length), np.full(cars, w.car_width))
+    host = KinematicBackend(kinematic_ids(n), w.car_length, w.car_width, k * eps, road)
+
+    def sizes(ids):
+        return np.full(len(ids), w.car_length), np.full(len(ids), w.car_width)
+
+    return Coupling(SubstepBackend(host, k, 1.0, eps, sizes), cfg)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -241,6 +263,9 @@ KIND_CASE = "fast exact, a person kind given"
 #: the whole loop as a run takes it (Coupling.run: the fast lane where it is open)
 LOOP = "full loop, Coupling.run"
 SUMO_LOOP = "SUMO-coupled, Coupling.run"
+#: sub-steps beside bodies moving between the host's steps (road-speeds' path)
+DRIFT_STEP = "sub-steps beside 20 drifting cars, step()"
+DRIFT_LOOP = "sub-steps beside 20 drifting cars, Coupling.run"
 RUN_STEPS = 20
 WALL_CASE = "fast exact, 40 wall segments"
 
@@ -300,6 +325,12 @@ def cases_for(n: int, repeats: int) -> list[dict]:
     ]
     if n <= 2000:
         entries += policy_cases(n)
+        one, lane = drifting_world(n), drifting_world(n)
+        entries += [
+            Case(f"{DRIFT_STEP} (K = 78; a record a step)", one.step),
+            Case(f"{DRIFT_LOOP} (K = 78; {RUN_STEPS} steps a call, per step)",
+                 lambda: lane.run(RUN_STEPS), per=RUN_STEPS),
+        ]  # fmt: skip
     orca = orca_step(s)
     entries.append(
         Case("ORCA (pyrvo)", orca)
@@ -446,6 +477,11 @@ def ratios(rows: list[dict]) -> list[tuple[str, float, float]]:
         target = " (target <= 1.25)" if n == 50 else " (target <= 1.1)"
         pairs.append((f"N={n}: the loop's cost = {LOOP} / kernel{target}", loop, kernel))
         pairs.append((f"N={n}: a record a step = full loop step / {LOOP}", full, loop))
+        drift = get(DRIFT_LOOP)
+        pairs.append(
+            (f"N={n}: the sub-step lane = {DRIFT_STEP} / Coupling.run", get(DRIFT_STEP), drift)
+        )
+        pairs.append((f"N={n}: sub-steps' loop cost = {DRIFT_LOOP} / kernel", drift, kernel))
         if n == 50:
             pairs.append((f"N={n}: {LOOP} / ORCA (target <= 0.55)", loop, orca))
         for name, a, b in pairs:

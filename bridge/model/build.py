@@ -30,10 +30,11 @@ _CONTACTS = (
     "i8[::1], i8[::1], f8, b1, b1)"
 )
 # burst.run's flat arguments: net, spare, Learners, Model, the outputs but W, b, h, then
-# Books and Carry (burst.advance's order); its result
+# Books, Carry and Drift (burst.advance's order); its result
 _BURST_ARGS = (
     (_A3, _A2, _A2) * 2 + (_A2,) * 4 + _MODEL + (_A2,) * 5 + (_A1,) * 3
-    + ("b1[::1]", "b1[::1]", _A2, "i8[::1]", _F, _F, "b1", "i8[:, ::1]", "i8[:, ::1]", _F, _I)
+    + ("b1[::1]", "b1[::1]", _A2, "i8[::1]", _F, _F, "b1", _A2, _A2, _A2, _A3)
+    + ("i8[:, ::1]", "i8[:, ::1]", _F) + (_A2, _A2, _A2, _I, _F) + (_I,)
 )  # fmt: skip
 _BURST = f"Tuple((i8, i8, i8[:, ::1], i8[:, ::1], f8))({', '.join(_BURST_ARGS)})"
 # the loop's other kernels, all @njit with default flags: (module, function, signature)
@@ -107,14 +108,19 @@ def build(target: Path) -> Path:
                use_list, cutoff2, speed_floor, speed_k, extent, grad_steps,
                vn, rn, hn, inp, loss, gn,
                lengths, widths, learner, arrived, rows, tallies, radius, reach, every,
-               pairs, live, closest, steps):
+               br, bv, bh, velocities,
+               pairs, live, closest,
+               dr, dv, dh, dk, ddt,
+               steps):
         return burst.run(
             (W, b, h), (W2, b2, h2), (r, v, hd, dest),
             (lam1, lam2, eta, eps, v_max, floor, floor2, shift, mode, K, log_inputs, clip,
              use_list, cutoff2, speed_floor, speed_k, extent, grad_steps),
             (W2, b2, h2, vn, rn, hn, inp, loss, gn),
-            burst.Books(lengths, widths, learner, arrived, rows, tallies, radius, reach, every),
-            burst.Carry(pairs, live, closest), steps, kernels.step_serial,
+            burst.Books(lengths, widths, learner, arrived, rows, tallies, radius, reach, every,
+                        br, bv, bh, velocities),
+            burst.Carry(pairs, live, closest), burst.Drift(dr, dv, dh, dk, ddt), steps,
+            kernels.step_serial,
         )
 
     @cc.export("contacts", _CONTACTS)

@@ -11,13 +11,20 @@ or ``step_parallel``, handed in), the proof that the step is finite
 arrays, so the same bits. Python's part of a step (``Coupling.step``) comes back once per
 call, not once per step.
 
+Beside the learners there may be bodies that move at constant velocity over the burst
+(:data:`Drift`: SUMO's between its steps, :class:`bridge.sim.substeps.SubstepBackend`):
+they enter the kernel's sums and the tally after the learners, at ``r + (k dt) v`` at the
+k-th model step since their host step (at k = 0 where the host put them), as the
+sub-step backend's snapshot has them.
+
 A burst stops short of the first step that needs Python, leaving the state as it was at
 that step's start, so that the caller runs it the ordinary way: an arrival (the world
 stream draws a destination), a step not proven finite (the run's ``on_diverge`` decides),
-or, beyond :data:`~bridge.model.contacts.BRUTE` learners, nobody within the contacts'
-reach while the run's closest approach is farther
+beyond :data:`~bridge.model.contacts.BRUTE` learners, nobody within the contacts' reach
+while the run's closest approach is farther
 (:func:`~bridge.model.contacts.min_centre_distance` looks further with a k-d tree; up to
-that many the burst runs its all-pairs search itself).
+that many the burst runs its all-pairs search itself), or a learner overlapping a drifting
+body (the tally counts a person's contact apart, in Python).
 """
 
 from __future__ import annotations
@@ -34,17 +41,28 @@ from bridge.model.kernels import all_finite
 from bridge.model.neighbours import build_csr
 
 #: why a burst stopped (its second result): ``steps`` done, or the next step needs Python
-STOPS = ("steps", "arrival", "not finite", "far")
-STEPS, ARRIVAL, NOT_FINITE, FAR = range(4)
+STOPS = ("steps", "arrival", "not finite", "far", "contact")
+STEPS, ARRIVAL, NOT_FINITE, FAR, CONTACT = range(5)
 
-#: the fixed buffers of a burst: the sizes ``[n]``, all-True learner flags ``[n]``, arrivals
-#: scratch ``[n]`` bool, the mean-loss rows ``[steps, 4]``, the tallies ``[3]`` int64
-#: (events, pair-steps, spawn pair-steps, added to), the arrival radius, the contacts'
-#: reach (the largest car diagonal) and whether every pair is a candidate (few cars)
+#: the fixed buffers of a burst over the n learners then the m drifting bodies: the sizes
+#: ``[n + m]``, the learner flags ``[n + m]`` (True, then False), arrivals scratch ``[n]``
+#: bool, the mean-loss rows ``[steps, 4]``, the tallies ``[3]`` int64 (events, pair-steps,
+#: spawn pair-steps, added to), the arrival radius, the contacts' reach (the largest car
+#: diagonal), whether every pair is a candidate (few bodies), every body's r, v and heading
+#: at the current step (scratch ``[n + m, 2]``), and the learners' velocity after each step
+#: (``[steps, n, 2]``, written where it has rows)
 Books = namedtuple(
     "Books",
-    ("lengths", "widths", "learner", "arrived", "rows", "tallies", "radius", "reach", "every"),
-)
+    (
+        "lengths", "widths", "learner", "arrived", "rows", "tallies", "radius", "reach",
+        "every", "br", "bv", "bh", "velocities",
+    ),
+)  # fmt: skip
+#: the bodies that move at constant velocity beside the learners: where their host step
+#: put them ``r [m, 2]``, their velocity ``v`` and heading ``[m, 2]``, the model steps ``k``
+#: since that host step at the burst's first step, and one model step ``dt`` in the units
+#: of v (positions at step k: ``r + (k dt) v``; at k = 0, r)
+Drift = namedtuple("Drift", ("r", "v", "heading", "k", "dt"))
 #: what the tally carries from step to step: the last step's overlapping pairs ``[q, 2]``
 #: (sorted index pairs), the spawn pairs still in their first overlap (the same), and the
 #: run's closest approach so far
@@ -69,9 +87,10 @@ def _common(a, b):
 
 @njit(cache=True)
 def _tally_step(r, hd, books, carry):
-    """The collision tally of the state at t: ``(pairs, dmin, new events, pair-steps, live
-    spawn pairs)``, as :meth:`~bridge.model.contacts.CollisionCounter.update` counts them
-    for learners alone (dmin: ``books.reach`` where no pair is within it)."""
+    """The collision tally of the bodies at t (``r``, ``hd`` ``[n + m, 2]``): ``(pairs,
+    dmin, new events, pair-steps, learner-drifting pair-steps, live spawn pairs)``, as
+    :meth:`~bridge.model.contacts.CollisionCounter.update` counts them (dmin:
+    ``books.reach`` where no learner pair is within it)."""
     if books.every:
         offsets = neighbours = np.zeros(1, np.int64)
     else:
@@ -80,8 +99,27 @@ def _tally_step(r, hd, books, carry):
         r, hd, books.lengths, books.widths, books.learner, offsets, neighbours, books.reach,
         books.every, True,
     )  # fmt: skip
-    new, _, both, _ = contacts.tally_pairs(pairs, carry.pairs, books.learner)
-    return pairs, dmin, new, both, _common(carry.live, pairs)
+    new, _, both, drifting = contacts.tally_pairs(pairs, carry.pairs, books.learner)
+    return pairs, dmin, new, both, drifting, _common(carry.live, pairs)
+
+
+@njit(cache=True)
+def _place(r, v, hd, drift, k, books):
+    """Every body at model step ``k`` since the drift's host step into ``books.br``,
+    ``bv``, ``bh``: the learners' ``r``, ``v``, ``hd`` ``[n, 2]``, then the drifting
+    bodies (their velocity and heading only at ``k`` = 0: they do not change)."""
+    n = r.shape[0]
+    books.br[:n] = r
+    books.bv[:n] = v
+    books.bh[:n] = hd
+    dt = k * drift.dt  # (as the sub-step backend's k eps)
+    for i in range(drift.r.shape[0]):
+        for c in range(2):
+            # (no FMA: numba leaves a * b + c unfused without fastmath)
+            books.br[n + i, c] = drift.r[i, c] + dt * drift.v[i, c] if k else drift.r[i, c]
+            if k == drift.k:
+                books.bv[n + i, c] = drift.v[i, c]
+                books.bh[n + i, c] = drift.heading[i, c]
 
 
 @njit(cache=True, error_model="numpy")
@@ -99,8 +137,8 @@ def _proven(out):
 # processes numba fails to save a new one ("underlying object has vanished") and the run
 # dies. The AOT build compiles the serial burst once, ahead of time.
 @njit(error_model="numpy")
-def run(net, spare, lrn, model, out, books, carry, steps, kernel):
-    """Up to ``steps`` steps of the learners ``lrn`` alone.
+def run(net, spare, lrn, model, out, books, carry, drift, steps, kernel):
+    """Up to ``steps`` steps of the learners ``lrn`` and the drifting bodies ``drift``.
 
     Args:
         net: ``(W, b, h)`` at t; spare: arrays of the same shapes, nobody else's (the
@@ -108,7 +146,8 @@ def run(net, spare, lrn, model, out, books, carry, steps, kernel):
         lrn: ``(r, v, heading, dest)`` ``[n, 2]``; r, v, heading are advanced in place.
         model: the kernel's :class:`~bridge.model.kernels.Model` as a tuple; out: the
             kernel's :class:`~bridge.model.kernels.Outputs` (its W, b, h ignored).
-        books: :data:`Books`; carry: :data:`Carry` at t.
+        books: :data:`Books`; carry: :data:`Carry` at t; drift: :data:`Drift` (m = 0:
+            the learners alone).
         steps: at most this many; kernel: ``step_serial`` or ``step_parallel``.
 
     Returns:
@@ -122,7 +161,11 @@ def run(net, spare, lrn, model, out, books, carry, steps, kernel):
     no_list = (np.zeros(1, np.int64), np.zeros(0, np.int64))  # (read with a cut-off only)
     done, why = 0, STEPS
     while done < steps:
-        pairs, dmin, new, both, live = _tally_step(r, hd, books, carry)
+        _place(r, v, hd, drift, drift.k + done, books)
+        pairs, dmin, new, both, drifting, live = _tally_step(books.br, books.bh, books, carry)
+        if drifting:
+            why = CONTACT
+            break
         if not dmin < books.reach:  # (as contacts(): none within reach is no distance)
             dmin = np.inf
             if carry.min_distance > books.reach:  # look further, as min_centre_distance
@@ -131,7 +174,7 @@ def run(net, spare, lrn, model, out, books, carry, steps, kernel):
                     break
                 dmin = contacts.min_distance_brute(r)
         after = (spare[0], spare[1], spare[2], vn, rn, hn, inp, loss, gn)
-        kernel(net, lrn, r, v, no_list, model, after)
+        kernel(net, lrn, books.br, books.bv, no_list, model, after)
         if not _proven(after):
             why = NOT_FINITE
             break
@@ -139,6 +182,8 @@ def run(net, spare, lrn, model, out, books, carry, steps, kernel):
             why = ARRIVAL
             break
         metrics.column_means_into(loss, books.rows[done])
+        if done < books.velocities.shape[0]:
+            books.velocities[done] = vn
         books.tallies[0] += new
         books.tallies[1] += both
         books.tallies[2] += live.shape[0]
@@ -158,7 +203,8 @@ def outputs(n: int) -> tuple:
     return tuple(np.empty((n, k)) for k in (2, 2, 2, 4, 4)) + (np.empty(n),)
 
 
-def advance(net, spare, lrn, cfg, books: Books, carry: Carry, steps: int, outs=None):
+def advance(net, spare, lrn, cfg, books: Books, carry: Carry, drift: Drift, steps: int,
+            outs=None):  # fmt: skip
     """:func:`run` through the install's build where it has the step (the serial step of a
     float64 run, :func:`~bridge.model.kernels.has_built_step`), else JIT-compiled with the
     kernel :func:`~bridge.model.kernels.step_outputs` would pick for these bodies.
@@ -167,7 +213,7 @@ def advance(net, spare, lrn, cfg, books: Books, carry: Carry, steps: int, outs=N
         net, spare: ``(W, b, h)`` C-contiguous, as :func:`run`; lrn: ``(r, v, heading,
             dest)`` float64 C-contiguous ``[n, 2]`` (n >= 2); cfg: the
             :class:`~bridge.core.config.ModelConfig` (no cut-off, one kind).
-        books, carry, steps: as :func:`run`.
+        books, carry, drift, steps: as :func:`run`.
         outs: :func:`outputs` of these learners to write into (None: fresh ones).
 
     Returns:
@@ -176,11 +222,16 @@ def advance(net, spare, lrn, cfg, books: Books, carry: Carry, steps: int, outs=N
     n = lrn[0].shape[0]
     outs = outputs(n) if outs is None else outs
     model = kernels.model_of(cfg, False, math.inf)
-    serial = n * n < kernels.PARALLEL_PAIRS
+    serial = n * books.br.shape[0] < kernels.PARALLEL_PAIRS  # (as step_outputs decides)
     if serial and kernels.has_built_step(cfg):
-        return aot.compiled().burst(*net, *spare, *lrn, *model, *outs, *books, *carry, steps)
+        built = aot.compiled().burst
+        return built(*net, *spare, *lrn, *model, *outs, *books, *carry, *drift, steps)
     if isinstance(kernels.step_serial, aot.Jit):  # (numba types a dispatcher, not a Jit)
         aot.load()  # (every Jit of bridge's modules, both kernels among them)
     kernel = kernels.step_serial if serial else kernels.step_parallel
     aot.announce([run, kernel])
-    return run(net, spare, lrn, tuple(model), (*spare, *outs), books, carry, steps, kernel)
+    return run(net, spare, lrn, tuple(model), (*spare, *outs), books, carry, drift, steps, kernel)
+
+
+#: no drifting body (a burst of learners alone)
+ALONE = Drift(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), 0, 0.0)

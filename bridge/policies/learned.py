@@ -61,10 +61,12 @@ class LearnedPolicy:
             and not uses_kinds(m, self.walls)
         )
 
-    def burst(self, net, spare, lrn, books, carry, steps: int, outs=None):
-        """The array entry point the loop prefers where its learners are alone
-        (:mod:`bridge.sim.lane`): :func:`bridge.model.burst.advance` of this model."""
-        return burst.advance(net, spare, lrn, self.config.model, books, carry, steps, outs)
+    def burst(self, net, spare, lrn, books, carry, drift, steps: int, outs=None):
+        """The array entry point the loop prefers where nothing but its learners and bodies
+        at constant velocity move (:mod:`bridge.sim.lane`): :func:`bridge.model.burst.advance`
+        of this model."""
+        m = self.config.model
+        return burst.advance(net, spare, lrn, m, books, carry, drift, steps, outs)
 
     def step(self, inp: PolicyInput) -> PolicyOutput:
         m = self.config.model

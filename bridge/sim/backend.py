@@ -298,11 +298,14 @@ class KinematicBackend:
         self.frame += 1
         self._release(self.frame + 1)
 
-    def quiet_steps(self, limit: int) -> int:
-        """How many of the next ``limit`` steps only the learners move in: nobody sensed,
-        pending, leaving or still to depart (else 0), and no FCD frame after the current
-        one (which :meth:`read` records) before the last of them."""
-        if len(self.sensed) or self._pending or self._leave_at or self._departures:
+    def quiet_steps(self, limit: int, drifting: bool = False) -> int:
+        """How many of the next ``limit`` steps only the learners move in: nobody sensed
+        (``drifting``: the caller moves them), pending, leaving or still to depart (else
+        0), and no FCD frame after the current one (which :meth:`read` records) before
+        the last of them."""
+        if (len(self.sensed) and not drifting) or self._pending or self._leave_at:
+            return 0
+        if self._departures:
             return 0
         if self.fcd is not None:
             every = getattr(self.fcd, "every", 1)

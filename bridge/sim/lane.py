@@ -1,19 +1,24 @@
 """The loop's fast lane: several steps in one compiled call where nothing needs Python.
 
-Where the learners are alone in the world (no sensed body, nobody pending or leaving, no
-FCD frame, evaluation, wall or route in the steps ahead) and one policy that
-offers an array entry point (``burst``: the learned model's
-:func:`bridge.model.burst.advance`) drives them all, :meth:`Coupling.advance` hands that
-entry point the loop's own buffers (the state's arrays, the spare network set, the
-collision tally's carry) and takes as many steps as it can in one call: the same bits as
-:meth:`Coupling.step` one by one (tested), without its per-step objects. A step that
-needs Python (an arrival, a step not proven finite, a closest approach to look for
-further among more than 256 learners) ends the burst; ``Coupling.step`` takes it.
+Where nothing but the learners moves, or bodies the backend moves at constant velocity
+(no other sensed body, nobody pending or leaving, no FCD frame, evaluation, wall or route
+in the steps ahead) and one policy that offers an array entry point (``burst``: the
+learned model's :func:`bridge.model.burst.advance`) drives them all,
+:meth:`Coupling.advance` hands that entry point the loop's own buffers (the state's
+arrays, the spare network set, the collision tally's carry) and takes as many steps as it
+can in one call: the same bits as :meth:`Coupling.step` one by one (tested), without its
+per-step objects. A step that needs Python (an arrival, a step not proven finite, a
+closest approach to look for further among more than 256 learners, a learner touching a
+sensed body) ends the burst; ``Coupling.step`` takes it.
 
 A backend says how many steps ahead are quiet (``quiet_steps``) and takes them
 (``skip``): the standalone world as many as the lane asks for, SUMO one (a SUMO step
-between model steps: the lane's step is one compiled call between libsumo's calls). The
-burst's fixed buffers are kept on the coupling while its learners stay the same, so a
+between model steps: the lane's step is one compiled call between libsumo's calls). A
+backend with sensed bodies in quiet steps says how they move (``drift()``, a
+:data:`~bridge.model.burst.Drift`) and takes the steps with the learners' state after them
+and their velocity after each (``take``): the sub-step backend, whose SUMO bodies move at
+their velocity between SUMO's steps, up to and including the sub-step that writes to SUMO.
+The burst's fixed buffers are kept on the coupling while its bodies stay the same, so a
 one-step burst costs little more than its compiled call. A burst ends before the next
 step the trace keeps a row of; that step is a burst of its own, whose row the lane
 writes.
@@ -44,16 +49,34 @@ def _open(c, limit: int):
     if steps < 1:
         return None
     snap = c.backend.read()
-    lr, collisions = snap.learners, c.metrics.collisions
-    if len(lr) < 2 or not collisions.counted or collisions.last_ids is not lr.ids:
+    lr, s, collisions = snap.learners, snap.sensed, c.metrics.collisions
+    if len(lr) < 2 or not collisions.counted or not _same_bodies(collisions.last_ids, lr, s):
         return None
     if not c._slots_cached(lr.ids) or not c._slot_cache[3]:  # every slot, in slot order
         return None
+    drift = burst.ALONE
+    if len(s):
+        offered = getattr(c.backend, "drift", None)
+        if offered is None or (drift := offered()) is None:
+            return None
     groups, _ = c._groups(lr.ids)
     pol = groups[0][0]
     if groups[0][1] is not None or not getattr(pol, "bursts", False):
         return None
-    return pol, snap, steps
+    return pol, snap, steps, drift
+
+
+def _same_bodies(last, lr, s) -> bool:
+    """Whether the collision tally's last bodies ``last`` are the learners ``lr`` then the
+    sensed bodies ``s``, in that order (its last pairs index them)."""
+    if not len(s):
+        return last is lr.ids
+    n = len(lr)
+    return (
+        len(last) == n + len(s)
+        and bool((last[:n] == lr.ids).all())
+        and bool((last[n:] == s.ids).all())
+    )
 
 
 def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
@@ -64,7 +87,7 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     opened = _open(c, limit)
     if opened is None:
         return None
-    pol, snap, steps = opened
+    pol, snap, steps, drift = opened
     lr, pop = snap.learners, c._pop
     collisions = c.metrics.collisions
     spare = c._buffers()
@@ -72,13 +95,14 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     if not c._owned:  # the population's set was handed out: the burst writes into copies
         net = tuple(a.copy() for a in net)
     n = len(lr)
-    books, outs = _kept(c, lr)
+    take = getattr(c.backend, "take", None)
+    books, outs = _kept(c, lr, snap.sensed, take is not None)
     carry = burst.Carry(collisions.last_pairs, collisions.live_pairs(), collisions.min_distance)
     lrn = (lr.r, lr.v, lr.heading, np.ascontiguousarray(pop.dest))
     row = c.trace is not None and c.step_index % c.trace.every == 0
     if row:  # the trace row's state at t: the burst advances lrn in place
         at_t = lr.r.copy(), lr.v.copy(), lr.heading.copy()
-    done, why, pairs, live, closest = pol.burst(net, spare, lrn, books, carry, steps, outs)
+    done, why, pairs, live, closest = pol.burst(net, spare, lrn, books, carry, drift, steps, outs)
     if not done:
         c._spare = spare
         return 0, why, books.rows[:0]
@@ -90,35 +114,43 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     collisions.absorb(books.tallies, pairs, live, closest)
     if row:  # (a burst ends short of an arrival: nobody arrived in its one step)
         c.trace.write(c.step_index, lr.ids, *at_t, pop.dest, outs[3], outs[4], np.zeros(n, bool))
-    c.backend.write(lr.ids, lr.r, lr.v, lr.heading)
-    c.backend.skip(done)
+    if take is None:
+        c.backend.write(lr.ids, lr.r, lr.v, lr.heading)
+        c.backend.skip(done)
+    else:
+        take(done, lr.ids, lr.r, lr.v, lr.heading, books.velocities[:done])
     c.step_index += done - 1
     c._tag_losses()  # at the last step's index: the host's step (SUMO) may take learners
     c.step_index += 1
     return done, why, rows
 
 
-def _kept(c, lr) -> tuple:
+def _kept(c, lr, s, velocities: bool) -> tuple:
     """``(books, outs)``: a burst's fixed :data:`~bridge.model.burst.Books` (tallies
-    zeroed) and the kernel's output arrays for the learners ``lr``, kept on the coupling
-    while their ids are the same array (a backend keeps their sizes with it)."""
-    kept = c._lane_kept
-    if kept is not None and kept[0] is lr.ids:
-        kept[1].tallies[:] = 0
-        return kept[1], kept[2]
-    n = len(lr)
+    zeroed) and the kernel's output arrays for the learners ``lr`` and the sensed bodies
+    ``s`` (``velocities``: with room for the learners' velocity after each step), kept on
+    the coupling while their ids are the same arrays (a backend keeps their sizes with
+    them)."""
+    kept, m = c._lane_kept, len(s)
+    if kept is not None and kept[0] is lr.ids and (kept[1] is s.ids if m else kept[1] is None):
+        kept[2].tallies[:] = 0
+        return kept[2], kept[3]
+    n, p = len(lr), len(lr) + m
     # (writable copies: the build's one array type)
-    lengths, widths = (np.array(a, np.float64) for a in (lr.length, lr.width))
+    lengths, widths = (np.concatenate((a, b)).astype(np.float64) for a, b in
+                       ((lr.length, s.length), (lr.width, s.width)))  # fmt: skip
     books = burst.Books(
         lengths,
         widths,
-        np.ones(n, bool),
+        np.arange(p) < n,
         np.empty(n, bool),
         np.empty((MOST, 4)),
         np.zeros(3, np.int64),
         float(c.config.world.arrival_radius),
         contacts.reach_of(lengths, widths),
-        n <= contacts.SMALL,  # (as contacts(): every pair a candidate)
+        p <= contacts.SMALL,  # (as contacts(): every pair a candidate)
+        *(np.empty((p, 2)) for _ in range(3)),
+        np.empty((MOST if velocities else 0, n, 2)),
     )
-    c._lane_kept = (lr.ids, books, burst.outputs(n))
-    return books, c._lane_kept[2]
+    c._lane_kept = (lr.ids, s.ids if m else None, books, burst.outputs(n))
+    return books, c._lane_kept[3]

@@ -37,6 +37,7 @@ import numpy as np
 from bridge.core.config import OutputConfig
 from bridge.core.errors import ConfigError
 from bridge.core.units import PAPER_CAR_LENGTH
+from bridge.model.burst import Drift
 from bridge.sim.backend import Bodies, Snapshot
 
 AUTO = "auto"
@@ -295,15 +296,43 @@ class SubstepBackend:
         self.inner.close()
 
     def quiet_steps(self, limit: int) -> int:
-        """With one model step per host step, the host's quiet steps (the fast lane,
-        :mod:`bridge.sim.lane`); with sub-steps 0 (the lane would take host steps)."""
+        """The fast lane's steps (:mod:`bridge.sim.lane`): with one model step per host
+        step, the host's quiet steps; with sub-steps, those left in this host step, up to
+        and including the one that writes to the host, where nobody is pending or parked
+        within it and the host's step is quiet but for its sensed bodies (which
+        :meth:`drift` moves), else 0."""
         quiet = getattr(self.inner, "quiet_steps", None)
-        return quiet(limit) if quiet is not None and self.substeps == 1 else 0
+        if quiet is None:
+            return 0
+        if self.substeps == 1:
+            return quiet(limit)
+        if self._pending or len(self._resting) or not quiet(1, drifting=True):
+            return 0
+        return min(limit, self.substeps - self.substep)
 
     def skip(self, steps: int) -> None:
         """:meth:`advance` over the steps :meth:`quiet_steps` allowed."""
         for _ in range(steps):
             self.advance()
+
+    def drift(self) -> Drift:
+        """How the sensed bodies move over the steps :meth:`quiet_steps` allowed: from
+        where the host's step put them, at their velocity, ``eps`` per model step."""
+        s = self._base.sensed
+        r, v, h = (
+            np.ascontiguousarray(a, np.float64).reshape(-1, 2) for a in (s.r, s.v, s.heading)
+        )
+        return Drift(r, v, h, self.substep, self.eps)
+
+    def take(self, steps: int, ids, r, v, heading, velocities) -> None:
+        """The fast lane's ``steps`` model steps from the current sub-step: the
+        learners' state ``[n, 2]`` after them (to the host if the last is its sub-step
+        K-1) and their velocity after each (``[steps, n, 2]``, for the speeds)."""
+        if steps > 1:
+            self._record_speeds(velocities[: steps - 1])
+        self.substep += steps - 1
+        self.write(ids, r, v, heading)
+        self.advance()
 
     # -- pieces ---------------------------------------------------------------------
 
@@ -327,13 +356,16 @@ class SubstepBackend:
             self._next = [np.asarray(n[0], dtype=object)[keep], *(a[keep] for a in n[1:])]
 
     def _record_speeds(self, v) -> None:
-        v = np.asarray(v, dtype=np.float64).reshape(-1, 2)
-        if not len(v):
+        """The learners' speeds of one model step (``v`` ``[n, 2]``) or of several (``[k,
+        n, 2]``): each step's sum (numpy's, of its row) added in turn."""
+        v = np.asarray(v, dtype=np.float64)
+        if not v.size:
             return
-        speed = np.hypot(v[:, 0], v[:, 1])
+        speed = np.hypot(v[..., 0], v[..., 1]).reshape(-1, v.shape[-2])
         acc = self._speeds
-        acc[0] += float(speed.sum())
-        acc[1] += len(speed)
+        for total in speed.sum(axis=1).tolist():
+            acc[0] += total
+        acc[1] += speed.size
         acc[2] = min(acc[2], float(speed.min()))
         acc[3] = max(acc[3], float(speed.max()))
 

@@ -381,14 +381,14 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
             move(vid, "", -1, x, y, a, FREE_PLACEMENT, self._match_m)
             set_speed(vid, 0.0)
 
-    def quiet_steps(self, limit: int) -> int:
-        """1 (of ``limit`` >= 1) where the placed learners sense nobody (nobody pending,
-        parked, leaving or held, none of SUMO's bodies within the reach, no GUI): a fast
+    def quiet_steps(self, limit: int, drifting: bool = False) -> int:
+        """1 (of ``limit`` >= 1) where the placed learners sense nobody (``drifting``: the
+        caller moves them), nobody is pending, parked, leaving or held and no GUI: a fast
         lane step; else 0."""
         if self._pending or self._parked or self._leave_at or self._losses.held or self.gui:
             return 0
         with _guard("reading the sensed bodies"):  # (once a step: read() takes them then)
-            return 0 if self._sensed_rows() is not None else min(limit, 1)
+            return min(limit, 1) if drifting or self._sensed_rows() is None else 0
 
     def skip(self, steps: int) -> None:
         """:meth:`advance` over the ``steps`` :meth:`quiet_steps` allowed (one at most)."""
