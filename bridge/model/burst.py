@@ -107,7 +107,8 @@ def _tally_step(r, hd, books, carry):
 def _place(r, v, hd, drift, k, books):
     """Every body at model step ``k`` since the drift's host step into ``books.br``,
     ``bv``, ``bh``: the learners' ``r``, ``v``, ``hd`` ``[n, 2]``, then the drifting
-    bodies (their velocity and heading only at ``k`` = 0: they do not change)."""
+    bodies (their velocity and heading at the burst's first step only: they do not
+    change)."""
     n = r.shape[0]
     books.br[:n] = r
     books.bv[:n] = v

@@ -137,7 +137,7 @@ def _kept(c, lr, s, velocities: bool) -> tuple:
         return kept[2], kept[3]
     n, p = len(lr), len(lr) + m
     # (writable copies: the build's one array type)
-    lengths, widths = (np.concatenate((a, b)).astype(np.float64) for a, b in
+    lengths, widths = (np.concatenate((a, b), dtype=np.float64) for a, b in
                        ((lr.length, s.length), (lr.width, s.width)))  # fmt: skip
     books = burst.Books(
         lengths,
