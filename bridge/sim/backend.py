@@ -73,9 +73,14 @@ class Snapshot:
 class Backend(Protocol):
     """The host world seen from the coupling loop.
 
-    A backend may also offer the fast lane's two calls (:mod:`bridge.sim.lane`):
-    ``quiet_steps(limit)``, how many of the next steps only its learners move in, and
-    ``skip(steps)``, which advances over them.
+    A backend may also offer the fast lane's calls (:mod:`bridge.sim.lane`):
+    ``quiet_steps(limit, drifting=False)``, how many of the next steps only its learners
+    move in (``drifting``: its sensed bodies may move too, the caller moving them), and
+    ``skip(steps)``, which advances over them; one whose sensed bodies move at their
+    velocity over quiet steps also offers ``drift()`` (how:
+    :data:`bridge.model.burst.Drift`) and ``take(steps, ids, r, v, heading, velocities)``
+    (the learners' state after the steps, their velocity after each) instead of
+    ``write`` and ``skip``.
     """
 
     def read(self) -> Snapshot:
