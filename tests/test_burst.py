@@ -194,14 +194,15 @@ def same_outputs(a, b) -> None:
                     assert np.array_equal(x[k], y[k]), (f.name, k)
 
 
-@pytest.mark.parametrize("scenario", ["polygon", "mixed", "city", "road-speeds"])
+@pytest.mark.parametrize("scenario", ["polygon", "mixed", "city", "crossing", "road-speeds"])
 def test_sumo_steps_in_the_lane_give_the_outputs_of_single_steps(scenario, tmp_path, ends):
     """SUMO takes one step at a time, so a lane step there is one compiled call between
     libsumo's calls: open where the learners sense nobody (polygon: alone in SUMO; a
-    city whose traffic passes mostly beyond the reach, some of it within), closed beside
-    SUMO's own traffic (mixed), open beside it between SUMO's steps (road-speeds: 78
-    model steps each, SUMO's cars and persons drifting); trace, FCD, loss and
-    checkpoints as with step() each."""
+    city whose traffic passes mostly beyond the reach, some of it within) and beside
+    SUMO's own traffic (crossing: its cars where SUMO's step put them; road-speeds: 78
+    model steps a SUMO step, its cars and persons moving at their velocity between),
+    closed to two policies (mixed: learners and ORCA); trace, FCD, loss and checkpoints
+    as with step() each."""
     cfg = f"scenarios/{scenario}.sumocfg"
     if scenario == "city":
         cfg = str(bench_city.city(tmp_path / "city", 0.3, 120.0)["bridge"])
@@ -231,7 +232,7 @@ def test_sumo_steps_in_the_lane_give_the_outputs_of_single_steps(scenario, tmp_p
     if scenario == "city":  # some of its traffic came within the reach, most did not
         sensed, departed = (sum(summaries[0][k].values()) for k in ("sensed", "departed"))
         assert 0 < sensed < departed / 4
-    if scenario == "road-speeds":  # the lane took SUMO's bodies along
+    if scenario in ("crossing", "road-speeds"):  # the lane took SUMO's bodies along
         assert len(drifted) > 10 and summaries[0]["sensed"]["vehicles"] > 0
 
 

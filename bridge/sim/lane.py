@@ -132,7 +132,7 @@ def _kept(c, lr, s, velocities: bool) -> tuple:
     the coupling while their ids are the same arrays (a backend keeps their sizes with
     them)."""
     kept, m = c._lane_kept, len(s)
-    if kept is not None and kept[0] is lr.ids and (kept[1] is s.ids if m else kept[1] is None):
+    if kept is not None and kept[0] is lr.ids and _same_sensed(kept[1], s):
         kept[2].tallies[:] = 0
         return kept[2], kept[3]
     n, p = len(lr), len(lr) + m
@@ -152,5 +152,18 @@ def _kept(c, lr, s, velocities: bool) -> tuple:
         *(np.empty((p, 2)) for _ in range(3)),
         np.empty((MOST if velocities else 0, n, 2)),
     )
-    c._lane_kept = (lr.ids, s.ids if m else None, books, burst.outputs(n))
+    c._lane_kept = (lr.ids, s, books, burst.outputs(n))
     return books, c._lane_kept[3]
+
+
+def _same_sensed(a, b) -> bool:
+    """Whether the sensed bodies ``a`` and ``b`` are the same bodies of the same sizes, in
+    the same order (SUMO's snapshot of each step is new arrays of the same bodies)."""
+    if a.ids is b.ids or not (len(a) or len(b)):
+        return True
+    return (
+        len(a) == len(b)
+        and bool((a.ids == b.ids).all())
+        and np.array_equal(a.length, b.length)
+        and np.array_equal(a.width, b.width)
+    )

@@ -296,19 +296,14 @@ class SubstepBackend:
         self.inner.close()
 
     def quiet_steps(self, limit: int) -> int:
-        """The fast lane's steps (:mod:`bridge.sim.lane`): with one model step per host
-        step, the host's quiet steps; with sub-steps, those left in this host step, up to
-        and including the one that writes to the host, where nobody is pending or parked
-        within it and the host's step is quiet but for its sensed bodies (which
-        :meth:`drift` moves), else 0."""
+        """The fast lane's steps (:mod:`bridge.sim.lane`): those left in this host step, up
+        to and including the one that writes to the host (K = 1: that one), where nobody
+        is pending or parked within it and the host's step is quiet but for its sensed
+        bodies (which :meth:`drift` moves), else 0."""
         quiet = getattr(self.inner, "quiet_steps", None)
-        if quiet is None:
+        if quiet is None or self._pending or len(self._resting):
             return 0
-        if self.substeps == 1:
-            return quiet(limit)
-        if self._pending or len(self._resting) or not quiet(1, drifting=True):
-            return 0
-        return min(limit, self.substeps - self.substep)
+        return min(limit, self.substeps - self.substep) if quiet(1, drifting=True) else 0
 
     def skip(self, steps: int) -> None:
         """:meth:`advance` over the steps :meth:`quiet_steps` allowed."""
