@@ -329,21 +329,21 @@ class CollisionCounter:
         """The ids of the last step's bodies (the array :meth:`update` was given)."""
         return self._ids
 
-    def live_pairs(self) -> np.ndarray:
+    def live_pairs(self, ids: np.ndarray | None = None) -> np.ndarray:
         """The spawn pairs still in their first overlap as sorted index pairs ``[q, 2]``
-        into :attr:`last_ids`."""
-        return _index_pairs(self.spawn_live, self._ids)
+        into ``ids`` (default: :attr:`last_ids`)."""
+        return _index_pairs(self.spawn_live, self._ids if ids is None else ids)
 
-    def absorb(self, tallies, pairs: np.ndarray, live: np.ndarray, closest: float) -> None:
-        """Steps counted elsewhere (:func:`bridge.model.burst.run`) of the same learners
-        alone: ``tallies`` (events, pair-steps, spawn pair-steps) added, then the last
-        step's overlapping pairs, the live spawn pairs (index pairs into :attr:`last_ids`)
-        and the closest approach."""
+    def absorb(self, tallies, ids, pairs: np.ndarray, live: np.ndarray, closest: float) -> None:
+        """Steps counted elsewhere (:func:`bridge.model.burst.run`) of the same bodies
+        ``ids`` (learners then sensed) with no learner-sensed overlap: ``tallies`` (events,
+        pair-steps, spawn pair-steps) added, then the last step's overlapping pairs, the
+        live spawn pairs (index pairs into ``ids``) and the closest approach."""
         events, pair_steps, spawn_pair_steps = tallies.tolist()
         self.events += events
         self.pair_steps += pair_steps
         self.spawn_pair_steps += spawn_pair_steps
-        self._pairs = pairs
+        self._ids, self._pairs = ids, pairs
         self.spawn_live = self._id_pairs(pairs=live)
         self.min_distance = float(closest)
 
@@ -365,7 +365,7 @@ class CollisionCounter:
             if learner is None or (learner[i] and learner[j])
         }
 
-    def _before(self, ids: np.ndarray) -> np.ndarray:
+    def pairs_in(self, ids: np.ndarray) -> np.ndarray:
         """The last step's pairs as sorted index pairs into ``ids`` (pairs with a body
         that is gone are dropped: they cannot go on overlapping)."""
         old = self._ids
@@ -390,7 +390,7 @@ class CollisionCounter:
         """
         ids, learner = np.asarray(ids, dtype=object), np.asarray(learner, dtype=bool)
         pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner, True)
-        before = self._before(ids)
+        before = self.pairs_in(ids)
         tally = aot.pick("tally", tally_pairs)  # (pairs: contacts'; before: _sorted_pairs')
         new_both, new_sensed, both, sensed = tally(pairs, before, np.ascontiguousarray(learner))
         if sensed:  # few pairs: which of them involve a person

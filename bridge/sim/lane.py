@@ -50,7 +50,7 @@ def _open(c, limit: int):
         return None
     snap = c.backend.read()
     lr, s, collisions = snap.learners, snap.sensed, c.metrics.collisions
-    if len(lr) < 2 or not collisions.counted or not _same_bodies(collisions.last_ids, lr, s):
+    if len(lr) < 2 or not collisions.counted:
         return None
     if not c._slots_cached(lr.ids) or not c._slot_cache[3]:  # every slot, in slot order
         return None
@@ -64,19 +64,6 @@ def _open(c, limit: int):
     if groups[0][1] is not None or not getattr(pol, "bursts", False):
         return None
     return pol, snap, steps, drift
-
-
-def _same_bodies(last, lr, s) -> bool:
-    """Whether the collision tally's last bodies ``last`` are the learners ``lr`` then the
-    sensed bodies ``s``, in that order (its last pairs index them)."""
-    if not len(s):
-        return last is lr.ids
-    n = len(lr)
-    return (
-        len(last) == n + len(s)
-        and bool((last[:n] == lr.ids).all())
-        and bool((last[n:] == s.ids).all())
-    )
 
 
 def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
@@ -97,7 +84,9 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     n = len(lr)
     take = getattr(c.backend, "take", None)
     books, outs = _kept(c, lr, snap.sensed, take is not None)
-    carry = burst.Carry(collisions.last_pairs, collisions.live_pairs(), collisions.min_distance)
+    ids = np.concatenate((lr.ids, snap.sensed.ids)) if len(snap.sensed) else lr.ids
+    before, live = collisions.pairs_in(ids), collisions.live_pairs(ids)
+    carry = burst.Carry(before, live, collisions.min_distance)
     lrn = (lr.r, lr.v, lr.heading, np.ascontiguousarray(pop.dest))
     row = c.trace is not None and c.step_index % c.trace.every == 0
     if row:  # the trace row's state at t: the burst advances lrn in place
@@ -111,7 +100,7 @@ def run(c, limit: int) -> tuple[int, int, np.ndarray] | None:
     c._set_population(type(pop)(pop.ids, pop.alive, *final, pop.dest, pop.dest_step), owned=True)
     rows = books.rows[:done].copy()  # (the buffer is the next burst's)
     c.metrics.record_rows(rows, n)
-    collisions.absorb(books.tallies, pairs, live, closest)
+    collisions.absorb(books.tallies, ids, pairs, live, closest)
     if row:  # (a burst ends short of an arrival: nobody arrived in its one step)
         c.trace.write(c.step_index, lr.ids, *at_t, pop.dest, outs[3], outs[4], np.zeros(n, bool))
     if take is None:
@@ -129,31 +118,39 @@ def _kept(c, lr, s, velocities: bool) -> tuple:
     """``(books, outs)``: a burst's fixed :data:`~bridge.model.burst.Books` (tallies
     zeroed) and the kernel's output arrays for the learners ``lr`` and the sensed bodies
     ``s`` (``velocities``: with room for the learners' velocity after each step), kept on
-    the coupling while their ids are the same arrays (a backend keeps their sizes with
-    them)."""
-    kept, m = c._lane_kept, len(s)
-    if kept is not None and kept[0] is lr.ids and _same_sensed(kept[1], s):
-        kept[2].tallies[:] = 0
-        return kept[2], kept[3]
-    n, p = len(lr), len(lr) + m
+    the coupling while the learners' ids are the same array (a backend keeps their sizes
+    with it); the parts of the sensed bodies while they are the same bodies."""
+    kept, n, m = c._lane_kept, len(lr), len(s)
+    if kept is not None and kept[0] is lr.ids:
+        books, outs = kept[2], kept[3]
+        books.tallies[:] = 0
+        if _same_sensed(kept[1], s):
+            return books, outs
+    else:  # (what depends on the learners alone)
+        books = burst.Books._make([None] * len(burst.Books._fields))._replace(
+            arrived=np.empty(n, bool),
+            rows=np.empty((MOST, 4)),
+            tallies=np.zeros(3, np.int64),
+            radius=float(c.config.world.arrival_radius),
+            velocities=np.empty((MOST if velocities else 0, n, 2)),
+        )
+        outs = burst.outputs(n)
+    p = n + m
     # (writable copies: the build's one array type)
     lengths, widths = (np.concatenate((a, b), dtype=np.float64) for a, b in
                        ((lr.length, s.length), (lr.width, s.width)))  # fmt: skip
-    books = burst.Books(
-        lengths,
-        widths,
-        np.arange(p) < n,
-        np.empty(n, bool),
-        np.empty((MOST, 4)),
-        np.zeros(3, np.int64),
-        float(c.config.world.arrival_radius),
-        contacts.reach_of(lengths, widths),
-        p <= contacts.SMALL,  # (as contacts(): every pair a candidate)
-        *(np.empty((p, 2)) for _ in range(3)),
-        np.empty((MOST if velocities else 0, n, 2)),
+    books = books._replace(
+        lengths=lengths,
+        widths=widths,
+        learner=np.arange(p) < n,
+        reach=contacts.reach_of(lengths, widths),
+        every=p <= contacts.SMALL,  # (as contacts(): every pair a candidate)
+        br=np.empty((p, 2)),
+        bv=np.empty((p, 2)),
+        bh=np.empty((p, 2)),
     )
-    c._lane_kept = (lr.ids, s, books, burst.outputs(n))
-    return books, c._lane_kept[3]
+    c._lane_kept = (lr.ids, s, books, outs)
+    return books, outs
 
 
 def _same_sensed(a, b) -> bool:
