@@ -15,7 +15,6 @@ from bridge.experiments.bench import (
     interleaved,
     run_bench,
 )
-from bridge.model import burst
 from bridge.sim import coupling as coupling_module
 from bridge.sim import lane
 
@@ -72,7 +71,7 @@ def test_bench_writes_every_case_and_ratio(tmp_path):
 
 def test_the_drifting_world_takes_its_cars_through_the_lane(monkeypatch):
     """The sub-step case times the lane it names: bursts that carry the 20 cars (sensed
-    by all, moving), none ended by a contact, K model steps per host step."""
+    by all, moving, never touched), K model steps per host step."""
     stops = []
     run = lane.run
 
@@ -88,7 +87,6 @@ def test_the_drifting_world_takes_its_cars_through_the_lane(monkeypatch):
     assert sim.backend.inner.frame == 3 and sim.step_index == 3 * 78
     took = [s for s in stops if s is not None]
     assert len(took) > len(stops) / 2 and {s[1] for s in took} == {20}
-    assert burst.CONTACT not in {s[0] for s in took}
     assert sim.metrics.collisions.sensed_pair_steps == 0
     assert np.allclose(sim.backend.read().sensed.r[:, 0] - x0, 3 * 78 * 0.8)
 

@@ -238,12 +238,14 @@ def test_sumo_steps_in_the_lane_give_the_outputs_of_single_steps(scenario, tmp_p
 
 def drifting_world(k: int, n: int = 10, size: float = 1500.0) -> Coupling:
     """n learners at the paper's model under K = ``k`` sub-steps of a standalone host whose
-    eight scripted cars cross the square at (0.7, 0.1) units a model step."""
+    eight scripted bodies (cars and persons in turn) cross the square at (0.7, 0.1) units
+    a model step."""
     cfg = RunConfig(model=ModelConfig(), world=WorldConfig(n=n, size=size), seed=0)
     w, m = cfg.world, 8
     r = np.column_stack((np.linspace(-600.0, 900.0, m), np.full(m, 0.8 * size)))
     v = np.tile([0.7, 0.1], (m, 1))
-    ids = np.array([f"car_{i}" for i in range(m)], dtype=object)
+    names = [f"car_{i}" if i % 2 else f"{contacts.PERSON_PREFIX}{i}" for i in range(m)]
+    ids = np.array(names, dtype=object)
     cars = Bodies(ids, r, v, v / math.hypot(0.7, 0.1), np.full(m, 260.0), np.full(m, 100.0))
     eps = cfg.model.eps
     host = KinematicBackend([str(i) for i in range(n)], w.car_length, w.car_width, k * eps, cars)
@@ -256,16 +258,21 @@ def drifting_world(k: int, n: int = 10, size: float = 1500.0) -> Coupling:
 
 def test_bodies_drifting_between_host_steps_give_the_bits_of_single_steps(ends):
     """Sub-steps beside a host's moving bodies: bursts up to the host's step carry them
-    at their velocity; a learner touching one ends the burst (its tally is Python's); the
-    state, the tallies with the cars and the learners' speeds as with step() each."""
+    at their velocity and tally the learners' contacts with them (a person's apart); the
+    state, the tallies with each kind and the learners' speeds as with step() each."""
     one, bursts = drifting_world(5), drifting_world(5)
     for _ in range(600):
         one.step()
     ends.clear()
-    bursts.run(600)
+    stepped = []
+    step = Coupling.step
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(Coupling, "step", lambda c: stepped.append(1) or step(c))
+        bursts.run(600)
     assert state(bursts) == state(one)
-    assert ends["steps"] > 20 and ends["contact"] > 20
-    assert one.metrics.collisions.sensed_events > 0
+    c = one.metrics.collisions
+    assert c.sensed_events > c.person_events > 0 and c.person_pair_steps > 50
+    assert ends["steps"] > 20 and len(stepped) < c.sensed_pair_steps / 20
     speeds = [sim.backend.end_report()["learner_speed_mps"] for sim in (one, bursts)]
     assert speeds[0] == speeds[1] and speeds[0]["learner_steps"] == 6000
 

@@ -33,7 +33,7 @@ _CONTACTS = (
 # Books, Carry and Drift (burst.advance's order); its result
 _BURST_ARGS = (
     (_A3, _A2, _A2) * 2 + (_A2,) * 4 + _MODEL + (_A2,) * 5 + (_A1,) * 3
-    + ("b1[::1]", "b1[::1]", _A2, "i8[::1]", _F, _F, "b1", _A2, _A2, _A2, _A3)
+    + ("b1[::1]", "b1[::1]", _A2, "i8[::1]", _F, _F, "b1", _A2, _A2, _A2, _A3, "b1[::1]")
     + ("i8[:, ::1]", "i8[:, ::1]", _F) + (_A2, _A2, _A2, _I, _F) + (_I,)
 )  # fmt: skip
 _BURST = f"Tuple((i8, i8, i8[:, ::1], i8[:, ::1], f8))({', '.join(_BURST_ARGS)})"
@@ -108,7 +108,7 @@ def build(target: Path) -> Path:
                use_list, cutoff2, speed_floor, speed_k, extent, grad_steps,
                vn, rn, hn, inp, loss, gn,
                lengths, widths, learner, arrived, rows, tallies, radius, reach, every,
-               br, bv, bh, velocities,
+               br, bv, bh, velocities, person,
                pairs, live, closest,
                dr, dv, dh, dk, ddt,
                steps):
@@ -118,7 +118,7 @@ def build(target: Path) -> Path:
              use_list, cutoff2, speed_floor, speed_k, extent, grad_steps),
             (W2, b2, h2, vn, rn, hn, inp, loss, gn),
             burst.Books(lengths, widths, learner, arrived, rows, tallies, radius, reach, every,
-                        br, bv, bh, velocities),
+                        br, bv, bh, velocities, person),
             burst.Carry(pairs, live, closest), burst.Drift(dr, dv, dh, dk, ddt), steps,
             kernels.step_serial,
         )

@@ -20,11 +20,11 @@ sub-step backend's snapshot has them.
 A burst stops short of the first step that needs Python, leaving the state as it was at
 that step's start, so that the caller runs it the ordinary way: an arrival (the world
 stream draws a destination), a step not proven finite (the run's ``on_diverge`` decides),
-beyond :data:`~bridge.model.contacts.BRUTE` learners, nobody within the contacts' reach
-while the run's closest approach is farther
+or, beyond :data:`~bridge.model.contacts.BRUTE` learners, nobody within the contacts'
+reach while the run's closest approach is farther
 (:func:`~bridge.model.contacts.min_centre_distance` looks further with a k-d tree; up to
-that many the burst runs its all-pairs search itself), or a learner overlapping a drifting
-body (the tally counts a person's contact apart, in Python).
+that many the burst runs its all-pairs search itself). A learner overlapping a drifting
+body is tallied as the collision counter does (a person's contact apart).
 """
 
 from __future__ import annotations
@@ -41,21 +41,22 @@ from bridge.model.kernels import all_finite
 from bridge.model.neighbours import build_csr
 
 #: why a burst stopped (its second result): ``steps`` done, or the next step needs Python
-STOPS = ("steps", "arrival", "not finite", "far", "contact")
-STEPS, ARRIVAL, NOT_FINITE, FAR, CONTACT = range(5)
+STOPS = ("steps", "arrival", "not finite", "far")
+STEPS, ARRIVAL, NOT_FINITE, FAR = range(4)
 
 #: the fixed buffers of a burst over the n learners then the m drifting bodies: the sizes
 #: ``[n + m]``, the learner flags ``[n + m]`` (True, then False), arrivals scratch ``[n]``
-#: bool, the mean-loss rows ``[steps, 4]``, the tallies ``[3]`` int64 (events, pair-steps,
-#: spawn pair-steps, added to), the arrival radius, the contacts' reach (the largest car
+#: bool, the mean-loss rows ``[steps, 4]``, the tallies ``[7]`` int64 (added to: events,
+#: pair-steps, spawn pair-steps, then of learner-sensed pairs events and pair-steps, then of
+#: those with a person the same), the arrival radius, the contacts' reach (the largest car
 #: diagonal), whether every pair is a candidate (few bodies), every body's r, v and heading
-#: at the current step (scratch ``[n + m, 2]``), and the learners' velocity after each step
-#: (``[steps, n, 2]``, written where it has rows)
+#: at the current step (scratch ``[n + m, 2]``), the learners' velocity after each step
+#: (``[steps, n, 2]``, written where it has rows), and which bodies are persons ``[n + m]``
 Books = namedtuple(
     "Books",
     (
         "lengths", "widths", "learner", "arrived", "rows", "tallies", "radius", "reach",
-        "every", "br", "bv", "bh", "velocities",
+        "every", "br", "bv", "bh", "velocities", "person",
     ),
 )  # fmt: skip
 #: the bodies that move at constant velocity beside the learners: where their host step
@@ -86,11 +87,31 @@ def _common(a, b):
 
 
 @njit(cache=True)
+def _person_tally(pairs, before, learner, person):
+    """Of this step's learner-sensed pairs ``[q, 2]`` (sorted), those with a person: (new
+    ones, all), against the last step's sorted pairs ``before``, as
+    :meth:`~bridge.model.contacts.CollisionCounter.update` counts them."""
+    events = steps = k = 0
+    for q in range(pairs.shape[0]):
+        i, j = pairs[q, 0], pairs[q, 1]
+        while k < before.shape[0] and (
+            before[k, 0] < i or (before[k, 0] == i and before[k, 1] < j)
+        ):
+            k += 1
+        if (learner[i] and learner[j]) or not person[j if learner[i] else i]:
+            continue
+        steps += 1
+        events += not (k < before.shape[0] and before[k, 0] == i and before[k, 1] == j)
+    return events, steps
+
+
+@njit(cache=True)
 def _tally_step(r, hd, books, carry):
     """The collision tally of the bodies at t (``r``, ``hd`` ``[n + m, 2]``): ``(pairs,
-    dmin, new events, pair-steps, learner-drifting pair-steps, live spawn pairs)``, as
-    :meth:`~bridge.model.contacts.CollisionCounter.update` counts them (dmin:
-    ``books.reach`` where no learner pair is within it)."""
+    dmin, the counts to add [6], live spawn pairs)``, as
+    :meth:`~bridge.model.contacts.CollisionCounter.update` counts them (the counts:
+    learner events, pair-steps, learner-sensed events, pair-steps, with a person events,
+    pair-steps; dmin: ``books.reach`` where no learner pair is within it)."""
     if books.every:
         offsets = neighbours = np.zeros(1, np.int64)
     else:
@@ -99,8 +120,12 @@ def _tally_step(r, hd, books, carry):
         r, hd, books.lengths, books.widths, books.learner, offsets, neighbours, books.reach,
         books.every, True,
     )  # fmt: skip
-    new, _, both, drifting = contacts.tally_pairs(pairs, carry.pairs, books.learner)
-    return pairs, dmin, new, both, drifting, _common(carry.live, pairs)
+    new, new_sensed, both, sensed = contacts.tally_pairs(pairs, carry.pairs, books.learner)
+    counts = np.zeros(6, np.int64)
+    counts[0], counts[1], counts[2], counts[3] = new, both, new_sensed, sensed
+    if sensed:
+        counts[4], counts[5] = _person_tally(pairs, carry.pairs, books.learner, books.person)
+    return pairs, dmin, counts, _common(carry.live, pairs)
 
 
 @njit(cache=True)
@@ -163,10 +188,7 @@ def run(net, spare, lrn, model, out, books, carry, drift, steps, kernel):
     done, why = 0, STEPS
     while done < steps:
         _place(r, v, hd, drift, drift.k + done, books)
-        pairs, dmin, new, both, drifting, live = _tally_step(books.br, books.bh, books, carry)
-        if drifting:
-            why = CONTACT
-            break
+        pairs, dmin, counts, live = _tally_step(books.br, books.bh, books, carry)
         if not dmin < books.reach:  # (as contacts(): none within reach is no distance)
             dmin = np.inf
             if carry.min_distance > books.reach:  # look further, as min_centre_distance
@@ -185,9 +207,10 @@ def run(net, spare, lrn, model, out, books, carry, drift, steps, kernel):
         metrics.column_means_into(loss, books.rows[done])
         if done < books.velocities.shape[0]:
             books.velocities[done] = vn
-        books.tallies[0] += new
-        books.tallies[1] += both
+        books.tallies[0] += counts[0]
+        books.tallies[1] += counts[1]
         books.tallies[2] += live.shape[0]
+        books.tallies[3:] += counts[2:]
         carry = Carry(pairs, live, min(carry.min_distance, dmin))
         net, spare = spare, net
         r[:] = rn

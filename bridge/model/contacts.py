@@ -336,13 +336,18 @@ class CollisionCounter:
 
     def absorb(self, tallies, ids, pairs: np.ndarray, live: np.ndarray, closest: float) -> None:
         """Steps counted elsewhere (:func:`bridge.model.burst.run`) of the same bodies
-        ``ids`` (learners then sensed) with no learner-sensed overlap: ``tallies`` (events,
-        pair-steps, spawn pair-steps) added, then the last step's overlapping pairs, the
-        live spawn pairs (index pairs into ``ids``) and the closest approach."""
-        events, pair_steps, spawn_pair_steps = tallies.tolist()
-        self.events += events
-        self.pair_steps += pair_steps
-        self.spawn_pair_steps += spawn_pair_steps
+        ``ids`` (learners then sensed): ``tallies`` (events, pair-steps, spawn pair-steps,
+        sensed events, sensed pair-steps, person events, person pair-steps) added, then the
+        last step's overlapping pairs, the live spawn pairs (index pairs into ``ids``) and
+        the closest approach."""
+        counts = tallies.tolist()
+        self.events += counts[0]
+        self.pair_steps += counts[1]
+        self.spawn_pair_steps += counts[2]
+        self.sensed_events += counts[3]
+        self.sensed_pair_steps += counts[4]
+        self.person_events += counts[5]
+        self.person_pair_steps += counts[6]
         self._ids, self._pairs = ids, pairs
         self.spawn_live = self._id_pairs(pairs=live)
         self.min_distance = float(closest)

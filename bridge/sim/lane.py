@@ -8,8 +8,8 @@ learned model's :func:`bridge.model.burst.advance`) drives them all,
 arrays, the spare network set, the collision tally's carry) and takes as many steps as it
 can in one call: the same bits as :meth:`Coupling.step` one by one (tested), without its
 per-step objects. A step that needs Python (an arrival, a step not proven finite, a
-closest approach to look for further among more than 256 learners, a learner touching a
-sensed body) ends the burst; ``Coupling.step`` takes it.
+closest approach to look for further among more than 256 learners) ends the burst;
+``Coupling.step`` takes it.
 
 A backend says how many steps ahead are quiet (``quiet_steps``) and takes them
 (``skip``): the standalone world as many as the lane asks for, SUMO one (a SUMO step
@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from bridge.model import burst, contacts
+from bridge.model.contacts import PERSON_PREFIX
 
 #: at most this many steps in one burst (its mean-loss rows ``[steps, 4]`` are allocated
 #: before it runs)
@@ -130,7 +131,7 @@ def _kept(c, lr, s, velocities: bool) -> tuple:
         books = burst.Books._make([None] * len(burst.Books._fields))._replace(
             arrived=np.empty(n, bool),
             rows=np.empty((MOST, 4)),
-            tallies=np.zeros(3, np.int64),
+            tallies=np.zeros(7, np.int64),
             radius=float(c.config.world.arrival_radius),
             velocities=np.empty((MOST if velocities else 0, n, 2)),
         )
@@ -148,6 +149,7 @@ def _kept(c, lr, s, velocities: bool) -> tuple:
         br=np.empty((p, 2)),
         bv=np.empty((p, 2)),
         bh=np.empty((p, 2)),
+        person=np.array([False] * n + [str(i).startswith(PERSON_PREFIX) for i in s.ids.tolist()]),
     )
     c._lane_kept = (lr.ids, s, books, outs)
     return books, outs
