@@ -238,6 +238,10 @@ def test_the_built_loop_kernels_are_the_jit_ones():
     before = contacts._sorted_pairs(np.concatenate([pairs[::3], rng.integers(0, n, (9, 2))]))
     learner = rng.random(n) < 0.6
     assert built.tally(pairs, before, learner) == contacts.tally_pairs(pairs, before, learner)
+    person = rng.random(n) < 0.5
+    assert built.tally_persons(pairs, before, learner, person) == contacts.tally_persons(
+        pairs, before, learner, person
+    )
     from bridge.core import units
 
     r, v, h = rng.normal(size=(n, 2)) * 1e3, rng.normal(size=(n, 2)), rng.normal(size=(n, 2))

@@ -44,6 +44,11 @@ _SMALL = {
     "column_means": ("metrics", "column_means_into", f"void({_A2}, {_A1})"),
     "max_diagonal": ("contacts", "_max_diagonal", f"f8({_A1}, {_A1})"),
     "tally": ("contacts", "tally_pairs", "UniTuple(i8, 4)(i8[:, ::1], i8[:, ::1], b1[::1])"),
+    "tally_persons": (
+        "contacts",
+        "tally_persons",
+        "UniTuple(i8, 2)(i8[:, ::1], i8[:, ::1], b1[::1], b1[::1])",
+    ),
     "build_csr": ("neighbours", "build_csr", f"Tuple((i8[::1], i8[::1]))({_A2}, i8, f8)"),
     "atan2": ("libm", "_atan2", f"void({_A1}, {_A1}, {_A1})"),
     "exp": ("libm", "_exp", f"void({_A1}, {_A1})"),

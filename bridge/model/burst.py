@@ -87,28 +87,9 @@ def _common(a, b):
 
 
 @njit(cache=True)
-def _person_tally(pairs, before, learner, person):
-    """Of this step's learner-sensed pairs ``[q, 2]`` (sorted), those with a person: (new
-    ones, all), against the last step's sorted pairs ``before``, as
-    :meth:`~bridge.model.contacts.CollisionCounter.update` counts them."""
-    events = steps = k = 0
-    for q in range(pairs.shape[0]):
-        i, j = pairs[q, 0], pairs[q, 1]
-        while k < before.shape[0] and (
-            before[k, 0] < i or (before[k, 0] == i and before[k, 1] < j)
-        ):
-            k += 1
-        if (learner[i] and learner[j]) or not person[j if learner[i] else i]:
-            continue
-        steps += 1
-        events += not (k < before.shape[0] and before[k, 0] == i and before[k, 1] == j)
-    return events, steps
-
-
-@njit(cache=True)
 def _tally_step(r, hd, books, carry):
     """The collision tally of the bodies at t (``r``, ``hd`` ``[n + m, 2]``): ``(pairs,
-    dmin, the counts to add [6], live spawn pairs)``, as
+    dmin, the counts to add, live spawn pairs)``, as
     :meth:`~bridge.model.contacts.CollisionCounter.update` counts them (the counts:
     learner events, pair-steps, learner-sensed events, pair-steps, with a person events,
     pair-steps; dmin: ``books.reach`` where no learner pair is within it)."""
@@ -121,10 +102,12 @@ def _tally_step(r, hd, books, carry):
         books.every, True,
     )  # fmt: skip
     new, new_sensed, both, sensed = contacts.tally_pairs(pairs, carry.pairs, books.learner)
-    counts = np.zeros(6, np.int64)
-    counts[0], counts[1], counts[2], counts[3] = new, both, new_sensed, sensed
+    person_events = person_steps = 0
     if sensed:
-        counts[4], counts[5] = _person_tally(pairs, carry.pairs, books.learner, books.person)
+        person_events, person_steps = contacts.tally_persons(
+            pairs, carry.pairs, books.learner, books.person
+        )
+    counts = (new, both, new_sensed, sensed, person_events, person_steps)
     return pairs, dmin, counts, _common(carry.live, pairs)
 
 
@@ -210,7 +193,8 @@ def run(net, spare, lrn, model, out, books, carry, drift, steps, kernel):
         books.tallies[0] += counts[0]
         books.tallies[1] += counts[1]
         books.tallies[2] += live.shape[0]
-        books.tallies[3:] += counts[2:]
+        for c in range(4):
+            books.tallies[3 + c] += counts[2 + c]
         carry = Carry(pairs, live, min(carry.min_distance, dmin))
         net, spare = spare, net
         r[:] = rn

@@ -268,6 +268,25 @@ def tally_pairs(pairs, before, learner):
     return new_both, new_sensed, both, sensed
 
 
+@njit(cache=True)
+def tally_persons(pairs, before, learner, person):
+    """Of this step's learner-sensed pairs (``pairs`` ``[q, 2]`` sorted index pairs, the
+    last step's ``before`` the same), those with a person (``person`` ``[p]`` bool):
+    ``(new ones, all)``."""
+    events = steps = k = 0
+    for q in range(pairs.shape[0]):
+        i, j = pairs[q, 0], pairs[q, 1]
+        while k < before.shape[0] and (
+            before[k, 0] < i or (before[k, 0] == i and before[k, 1] < j)
+        ):
+            k += 1
+        if (learner[i] and learner[j]) or not person[j if learner[i] else i]:
+            continue
+        steps += 1
+        events += not (k < before.shape[0] and before[k, 0] == i and before[k, 1] == j)
+    return events, steps
+
+
 def _sorted_pairs(pairs: np.ndarray) -> np.ndarray:
     pairs = np.sort(pairs.reshape(-1, 2), axis=1)
     return np.ascontiguousarray(pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))], dtype=np.int64)
@@ -286,6 +305,11 @@ def _index_pairs(id_pairs, ids: np.ndarray) -> np.ndarray:
 # Sensed bodies whose id starts with this are persons (the SUMO backend names them so:
 # vehicle and person ids may coincide); every other sensed body is a vehicle.
 PERSON_PREFIX = "person:"
+
+
+def persons_of(ids) -> np.ndarray:
+    """``[p]`` bool: which bodies ``ids`` are persons (:data:`PERSON_PREFIX`)."""
+    return np.array([str(i).startswith(PERSON_PREFIX) for i in ids], dtype=bool)
 
 
 @dataclass(eq=False)
@@ -329,10 +353,10 @@ class CollisionCounter:
         """The ids of the last step's bodies (the array :meth:`update` was given)."""
         return self._ids
 
-    def live_pairs(self, ids: np.ndarray | None = None) -> np.ndarray:
+    def live_pairs(self, ids: np.ndarray) -> np.ndarray:
         """The spawn pairs still in their first overlap as sorted index pairs ``[q, 2]``
-        into ``ids`` (default: :attr:`last_ids`)."""
-        return _index_pairs(self.spawn_live, self._ids if ids is None else ids)
+        into ``ids``."""
+        return _index_pairs(self.spawn_live, ids)
 
     def absorb(self, tallies, ids, pairs: np.ndarray, live: np.ndarray, closest: float) -> None:
         """Steps counted elsewhere (:func:`bridge.model.burst.run`) of the same bodies
@@ -397,15 +421,13 @@ class CollisionCounter:
         pairs, dmin, reach = contacts(centres, headings, lengths, widths, learner, True)
         before = self.pairs_in(ids)
         tally = aot.pick("tally", tally_pairs)  # (pairs: contacts'; before: _sorted_pairs')
-        new_both, new_sensed, both, sensed = tally(pairs, before, np.ascontiguousarray(learner))
-        if sensed:  # few pairs: which of them involve a person
-            old = set(map(tuple, before.tolist()))
-            for i, j in pairs.tolist():
-                if learner[i] and learner[j]:
-                    continue
-                if str(ids[j if learner[i] else i]).startswith(PERSON_PREFIX):
-                    self.person_pair_steps += 1
-                    self.person_events += (i, j) not in old
+        learner = np.ascontiguousarray(learner)
+        new_both, new_sensed, both, sensed = tally(pairs, before, learner)
+        if sensed:  # (rare: which of them involve a person)
+            persons = aot.pick("tally_persons", tally_persons)
+            events, steps = persons(pairs, before, learner, persons_of(ids.tolist()))
+            self.person_events += events
+            self.person_pair_steps += steps
         self.events += new_both
         self.sensed_events += new_sensed
         self.pair_steps += both

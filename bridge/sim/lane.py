@@ -29,7 +29,6 @@ from __future__ import annotations
 import numpy as np
 
 from bridge.model import burst, contacts
-from bridge.model.contacts import PERSON_PREFIX
 
 #: at most this many steps in one burst (its mean-loss rows ``[steps, 4]`` are allocated
 #: before it runs)
@@ -121,38 +120,45 @@ def _kept(c, lr, s, velocities: bool) -> tuple:
     ``s`` (``velocities``: with room for the learners' velocity after each step), kept on
     the coupling while the learners' ids are the same array (a backend keeps their sizes
     with it); the parts of the sensed bodies while they are the same bodies."""
-    kept, n, m = c._lane_kept, len(lr), len(s)
+    kept = c._lane_kept
     if kept is not None and kept[0] is lr.ids:
         books, outs = kept[2], kept[3]
         books.tallies[:] = 0
-        if _same_sensed(kept[1], s):
-            return books, outs
-    else:  # (what depends on the learners alone)
-        books = burst.Books._make([None] * len(burst.Books._fields))._replace(
+        if not _same_sensed(kept[1], s):
+            books = books._replace(**_bodies_part(lr, s))
+    else:
+        n = len(lr)
+        books = burst.Books(
             arrived=np.empty(n, bool),
             rows=np.empty((MOST, 4)),
             tallies=np.zeros(7, np.int64),
             radius=float(c.config.world.arrival_radius),
             velocities=np.empty((MOST if velocities else 0, n, 2)),
+            **_bodies_part(lr, s),
         )
         outs = burst.outputs(n)
-    p = n + m
+    c._lane_kept = (lr.ids, s, books, outs)
+    return books, outs
+
+
+def _bodies_part(lr, s) -> dict:
+    """The :data:`~bridge.model.burst.Books` fields of every body, the learners ``lr``
+    then the sensed ``s``: their sizes, kinds, the contacts' reach and scratch."""
+    n, p = len(lr), len(lr) + len(s)
     # (writable copies: the build's one array type)
     lengths, widths = (np.concatenate((a, b), dtype=np.float64) for a, b in
                        ((lr.length, s.length), (lr.width, s.width)))  # fmt: skip
-    books = books._replace(
-        lengths=lengths,
-        widths=widths,
-        learner=np.arange(p) < n,
-        reach=contacts.reach_of(lengths, widths),
-        every=p <= contacts.SMALL,  # (as contacts(): every pair a candidate)
-        br=np.empty((p, 2)),
-        bv=np.empty((p, 2)),
-        bh=np.empty((p, 2)),
-        person=np.array([False] * n + [str(i).startswith(PERSON_PREFIX) for i in s.ids.tolist()]),
-    )
-    c._lane_kept = (lr.ids, s, books, outs)
-    return books, outs
+    return {
+        "lengths": lengths,
+        "widths": widths,
+        "learner": np.arange(p) < n,
+        "reach": contacts.reach_of(lengths, widths),
+        "every": p <= contacts.SMALL,  # (as contacts(): every pair a candidate)
+        "br": np.empty((p, 2)),
+        "bv": np.empty((p, 2)),
+        "bh": np.empty((p, 2)),
+        "person": np.concatenate((np.zeros(n, bool), contacts.persons_of(s.ids.tolist()))),
+    }
 
 
 def _same_sensed(a, b) -> bool:

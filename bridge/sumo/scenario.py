@@ -259,7 +259,8 @@ def load_scenario(path: str | Path) -> Scenario:
     _check_inside(polygon, source, boundary, net)
     types = _learning_types(trees, cfg.path)
     ids = tuple(t.id for t in types)
-    layouts, entries = vehicle_params(trees, set(ids))
+    learning = set(ids)
+    layouts, entries = vehicle_params(trees, learning)
     return Scenario(
         config_file=cfg.path,
         net_file=net,
@@ -275,7 +276,7 @@ def load_scenario(path: str | Path) -> Scenario:
         polygon_source=source,
         learner=types[0],
         learner_type_ids=ids,
-        n_learners=count_learners(trees, set(ids)),
+        n_learners=count_learners(trees, learning),
         net_location=tuple(location.items()),
         net_boundary=boundary,
         net_edges=frozenset(
@@ -288,7 +289,7 @@ def load_scenario(path: str | Path) -> Scenario:
         entries=entries,
         obstacles=read_obstacles(trees, polygon, source, location),
         building_polys=building_polys(trees),
-        learner_files=frozenset(p for p, root in trees if has_learners(root, set(ids))),
+        learner_files=frozenset(p for p, root in trees if has_learners(root, learning)),
     )
 
 
