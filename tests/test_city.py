@@ -22,7 +22,7 @@ import pytest
 
 from bridge.cli import main
 from bridge.core.errors import ConfigError
-from bridge.sumo.files import check_sorted, parse_xml
+from bridge.sumo.files import check_sorted, parse_xml, read_route_file
 
 BIN = Path(sys.executable).parent
 #: + 2 (the learners' departure onto the depot, their spawns) = 400 SUMO steps of 0.5 s:
@@ -324,8 +324,15 @@ def test_the_bridge_refuses_exactly_the_route_files_sumo_drops_entries_of(city, 
     )
     dropped = sumo_drops(city / "city.net.xml.gz", routes, route_steps, tmp_path)
     root = parse_xml(routes, "route-file")
-    if not dropped:
-        check_sorted(routes, root, 0.0, route_steps)
-        return
-    with pytest.raises(ConfigError, match=f"'{dropped[0]}' .* follows"):
-        check_sorted(routes, root, 0.0, route_steps)
+    # the tree's check, and the scan of a route file without a vType (the scenario's)
+    checks = (
+        lambda: check_sorted(routes, root, 0.0, route_steps),
+        lambda: read_route_file(routes, 0.0, route_steps),
+    )
+    assert read_route_file(routes, 0.0, 0.0).root is None  # (no check: scanned)
+    for check in checks:
+        if not dropped:
+            check()
+            continue
+        with pytest.raises(ConfigError, match=f"'{dropped[0]}' .* follows"):
+            check()

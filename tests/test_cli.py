@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -541,3 +542,25 @@ def test_a_given_option_counts_whatever_its_value(tmp_path, capsys):
     assert (written.steps, written.seed) == (10000, 0)
     with pytest.raises(ConfigError, match="--policy cannot be combined with --scenario"):
         parse_command("kinematic", [*cfg, "--policy", "learned"])
+
+
+@pytest.mark.parametrize("command", ["kinematic", "run"])
+def test_a_run_keeps_the_heap_it_started_with_out_of_the_collectors_passes(
+    tmp_path, monkeypatch, command
+):
+    import gc
+
+    import bridge.experiments.runs as runs
+
+    frozen, execute = [], runs.execute
+
+    def watched(*args, **kwargs):
+        frozen.append(gc.get_freeze_count())
+        return execute(*args, **kwargs)
+
+    monkeypatch.setattr(runs, "execute", watched)
+    scenario = str(Path(__file__).resolve().parents[1] / "scenarios" / "polygon.sumocfg")
+    target = ["--n", "4", "--size", "2000"] if command == "kinematic" else [scenario]
+    assert main([command, *target, "--steps", "3", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    assert frozen and frozen[0] > 10_000  # (the modules' objects, frozen before the run)
+    assert gc.get_freeze_count() == 0  # and thawed after it

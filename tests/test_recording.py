@@ -40,6 +40,19 @@ def test_publishing_streams_row_groups_of_bounded_size(tmp_path, monkeypatch):
     assert not (tmp_path / "trace.partial.arrows").exists()
 
 
+def test_only_the_string_columns_are_dictionary_encoded(tmp_path):
+    write(tmp_path, [(0, 50)]).close()
+    meta = pq.ParquetFile(tmp_path / "trace.parquet").metadata
+    encoded = {
+        meta.schema.column(i).name: any(
+            "DICTIONARY" in e for e in meta.row_group(0).column(i).encodings
+        )
+        for i in range(meta.num_columns)
+    }
+    assert encoded == {f.name: f.type == pa.string() for f in TRACE_SCHEMA}
+    assert encoded["id"]
+
+
 def test_resume_keeps_the_earlier_rows_of_a_published_table(tmp_path, monkeypatch):
     monkeypatch.setattr(recording, "ROW_GROUP", 64)
     write(tmp_path, [(0, 30)]).close()

@@ -14,6 +14,7 @@ from bridge.cli import main
 from bridge.core.config import ModelConfig
 from bridge.core.errors import ConfigError
 from bridge.sim.settings import parse_sets
+from bridge.sumo.files import read_route_file
 from bridge.sumo.launch import binary
 from bridge.sumo.scenario import load_scenario, resolve
 
@@ -474,6 +475,60 @@ def test_a_vehicle_of_a_distribution_holding_the_learning_vtype(tmp_path, capsys
         r"polygon\.rou\.xml: vehicle '7' has type 'mix', "
         r"a vTypeDistribution holding the learning vType 'autonomous'",
     )
+
+
+def write_routes(path: Path, body: str) -> Path:
+    path.write_text(f'<routes>\n<route id="r" edges="depot"/>\n{body}\n</routes>\n')
+    return path
+
+
+def test_a_plain_route_file_is_scanned_and_only_its_vehicle_types_kept(tmp_path):
+    routes = write_routes(
+        tmp_path / "city.rou.xml",
+        '<vehicle id="a" type="car" route="r" depart="0"><stop lane="x" duration="5"/>'
+        '</vehicle>\n<person id="p" depart="1"><walk edges="depot"/></person>\n'
+        '<flow id="f" type="bus" route="r" begin="2" number="3"/>',
+    )
+    scanned = read_route_file(routes)
+    assert scanned.root is None and scanned.types == {"car", "bus"}
+    # (a mark: the file is kept as a tree, as before)
+    edit(routes, "<stop", '<param key="bridge.stay" value="5"/><stop')
+    assert read_route_file(routes).root is not None
+
+
+def test_learners_in_a_plain_route_file_are_found(tmp_path):
+    cfg = copy_scenario(tmp_path)  # (its routes hold no vType: they are scanned first)
+    routes = cfg.parent / "polygon.rou.xml"
+    assert read_route_file(routes).root is None
+    extra = write_routes(
+        cfg.parent / "city.rou.xml",
+        "\n".join(f'<vehicle id="c{k}" type="car" route="r" depart="{k}"/>' for k in range(5))
+        + '\n<vehicle id="late" type="autonomous" route="depot" depart="9" departPos="free"/>',
+    )
+    edit(cfg, "polygon.rou.xml", f"polygon.rou.xml,{extra.name}")
+    scn = load_scenario(cfg)
+    assert scn.n_learners == 51 and {routes, extra} < scn.learner_files  # (and the vType's)
+    assert [e.id for e in scn.entries][-1] == "late"
+
+
+@pytest.mark.parametrize(
+    "param",
+    [
+        '<param key="&#98;ridge.stay" value="5"/>',  # (a character reference spells it)
+        '<param key="&b;ge.stay" value="5"/>',  # (an entity does)
+    ],
+)
+def test_a_spelled_out_bridge_param_in_a_plain_route_file_is_still_read(tmp_path, param):
+    cfg = copy_scenario(tmp_path)
+    routes = write_routes(
+        cfg.parent / "city.rou.xml", f'<vehicle id="car0" route="r" depart="0">{param}</vehicle>'
+    )
+    if "&b;" in param:
+        text = routes.read_text()
+        routes.write_text('<!DOCTYPE routes [<!ENTITY b "brid">]>\n' + text)
+    edit(cfg, "polygon.rou.xml", f"polygon.rou.xml,{routes.name}")
+    with pytest.raises(ConfigError, match=r"vehicle 'car0': bridge\.stay on a vehicle that"):
+        load_scenario(cfg)
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,8 @@ or matplotlib.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import gc
 import os
 import sys
 from pathlib import Path
@@ -65,6 +67,27 @@ def report(result: RunResult, quiet: bool) -> int:
     return 0
 
 
+def frozen_heap(command):
+    """``command`` with the objects alive when it starts (mostly the imported modules':
+    torch, numba, scipy and pyarrow hold about a million) left out of the cyclic garbage
+    collector's passes until it returns (``gc.freeze``): none of them becomes garbage
+    while a run lasts, and a full pass over them cost a 900-step Bologna run 63 ms
+    (bench.md round 23). Nested commands leave the outer one's freeze as it is."""
+
+    @functools.wraps(command)
+    def frozen(o):
+        outer = gc.get_freeze_count() > 0
+        if not outer:
+            gc.freeze()
+        try:
+            return command(o)
+        finally:
+            if not outer:
+                gc.unfreeze()
+
+    return frozen
+
+
 def load_checkpoint(path: Path) -> tuple[dict, dict, RunConfig]:
     """A checkpoint's ``(arrays, meta, config)``; ConfigError if it cannot be read."""
     try:
@@ -76,6 +99,7 @@ def load_checkpoint(path: Path) -> tuple[dict, dict, RunConfig]:
 # -- bridge kinematic ------------------------------------------------------------------
 
 
+@frozen_heap
 def kinematic_command(o: KinematicOptions) -> int:
     """``bridge kinematic``: the standalone world (a fresh run, a preset, a scenario's
     learners, or a resumed checkpoint) with its trace, FCD, checkpoints and summary."""
@@ -226,6 +250,7 @@ def scenario_extras(run: SumoRun, command: str) -> dict:
 # -- bridge run --------------------------------------------------------------------------
 
 
+@frozen_heap
 def run_command(o: RunOptions) -> int:
     """``bridge run``: the SUMO co-simulation of a scenario with its outputs; a run that
     never started leaves none (and SUMO's start-up error is a usage error)."""

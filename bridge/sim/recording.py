@@ -142,7 +142,11 @@ def write_parquet(path: Path, schema: pa.Schema, batches, keep=None) -> None:
     """
     tmp = path.with_name(path.name + ".tmp")
     pending, rows = [], 0
-    with pq.ParquetWriter(tmp, schema) as writer:
+    # dictionary pages for the strings (ids, types) only: on the float columns Parquet's
+    # default tries one per column chunk and falls back, which made the file larger and
+    # cost 3x the time of writing it (bench.md round 23)
+    strings = [f.name for f in schema if pa.types.is_string(f.type)]
+    with pq.ParquetWriter(tmp, schema, use_dictionary=strings) as writer:
         for batch in batches:
             if keep is not None:
                 batch = batch.filter(keep(batch))

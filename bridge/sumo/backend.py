@@ -446,7 +446,7 @@ class SumoBackend(losses.LossHandling, sensing.Sensing, frames.Frames):
         for pid in persons_out:
             self._persons.pop(pid, None)
             self._person_size.pop(pid, None)
-            self._person_type.pop(pid, None)
+            self._person_rows.pop(pid, None)
         self._losses.settle()
         self._sent, self._rows = [], None
         self._read_placed()

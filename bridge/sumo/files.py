@@ -19,6 +19,8 @@ import xml.etree.ElementTree as ET
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
+from xml.parsers import expat
 
 import numpy as np
 
@@ -42,6 +44,10 @@ ROUTE_STEPS_S = 200.0
 GZIP_MAGIC = b"\x1f\x8b"
 #: how deep ``<include href>`` may nest (a deeper chain is taken as a loop)
 MAX_INCLUDE_DEPTH = 16
+#: what a route file may hold beyond its entries' order and vehicle types, told by its
+#: bytes: a bridge param or poly type, a vType or vTypeDistribution, a poly, an include,
+#: or an entity or character reference that could spell one (:func:`read_route_file`)
+MARKS = (b"bridge.", b"<vType", b"vTypeDistribution", b"<poly", b"<include", b"&#", b"<!ENTITY")
 
 
 @dataclass(frozen=True)
@@ -181,23 +187,91 @@ def parse_xml(path: Path, what: str) -> ET.Element:
 
 
 def _parse(path: Path, what: str, depth: int) -> ET.Element:
+    return _tree(_read(path, what), path, what, depth)
+
+
+def _read(path: Path, what: str) -> bytes:
+    """A file's bytes, gunzipped where its first bytes say so."""
     if not path.exists():
         raise ConfigError(f"{what} {path} does not exist")
     if not path.is_file():
         raise ConfigError(f"{what} {path} is not a file")
     try:
         data = path.read_bytes()
-        if data[:2] == GZIP_MAGIC:
-            data = gzip.decompress(data)
-        root = ET.fromstring(data)
-    except ET.ParseError as e:
-        raise ConfigError(f"{what} {path} is malformed XML: {e}") from None
+        return gzip.decompress(data) if data[:2] == GZIP_MAGIC else data
     except (EOFError, gzip.BadGzipFile, zlib.error) as e:
         raise ConfigError(f"{what} {path} is a broken gzip file: {e}") from None
     except OSError as e:
         raise ConfigError(f"cannot read {what} {path}: {e.strerror}") from None
+
+
+def _tree(data: bytes, path: Path, what: str, depth: int) -> ET.Element:
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as e:
+        raise ConfigError(f"{what} {path} is malformed XML: {e}") from None
     _expand_includes(root, path, what, depth)
     return root
+
+
+class RouteFile(NamedTuple):
+    """A route file as the scenario reads it (:func:`read_route_file`).
+
+    Attributes:
+        path: the file.
+        root: its root element; None for a plain file (none of :data:`MARKS`), of which
+            only ``types`` is kept.
+        types: a plain file's ``type`` of each top-level vehicle, trip and flow.
+    """
+
+    path: Path
+    root: ET.Element | None
+    types: frozenset
+
+
+def read_route_file(path: Path, begin: float = 0.0, route_steps=ROUTE_STEPS_S) -> RouteFile:
+    """A route file, checked as SUMO would drop none of its entries (:func:`check_sorted`).
+
+    A city's route files hold thousands of vehicles and persons the bridge only checks
+    the order of; a file whose bytes hold none of :data:`MARKS` defines no vType, no
+    distribution, no poly, no bridge param and includes nothing, so its top-level
+    entries are all the bridge reads of it: they are scanned by expat (the parser
+    ``xml.etree`` uses, its namespace handling too) without building the tree, which
+    takes about half the instructions and none of the tree's memory.
+
+    Raises:
+        ConfigError: as :func:`parse_xml` and :func:`check_sorted` do.
+    """
+    path, what = Path(path), "route-file"
+    data = _read(path, what)
+    if any(mark in data for mark in MARKS):
+        root = _tree(data, path, what, 0)
+        check_sorted(path, root, begin, route_steps)
+        return RouteFile(path, root, frozenset())
+    entries: list = []
+    types: set = set()
+    depth = 0
+
+    def start(tag, attributes):
+        nonlocal depth
+        if depth == 1 and tag in ROUTE_TAGS:
+            entries.append((tag, attributes.get))
+            if tag in VEHICLE_TAGS:
+                types.add(attributes.get("type"))
+        depth += 1
+
+    def end(tag):
+        nonlocal depth
+        depth -= 1
+
+    parser = expat.ParserCreate(namespace_separator="}")
+    parser.StartElementHandler, parser.EndElementHandler = start, end
+    try:
+        parser.Parse(data, True)
+    except expat.ExpatError as e:
+        raise ConfigError(f"{what} {path} is malformed XML: {e}") from None
+    check_order(path, entries, begin, route_steps)
+    return RouteFile(path, None, frozenset(types))
 
 
 def _expand_includes(root: ET.Element, path: Path, what: str, depth: int) -> None:
@@ -379,12 +453,16 @@ def time_ms(t: float) -> int:
     return math.floor(t * 1000 + 0.5)
 
 
-def departure_time(el: ET.Element, begin: float = 0.0) -> float | None:
+def departure_time(tag: str, get, begin: float = 0.0) -> float | None:
     """A route file entry's departure time (s): a vehicle's, trip's, person's or
     container's ``depart``, a flow's ``begin`` (``begin``, the simulation's, when absent);
-    None for one with no time (``triggered``, ``now``, ``begin`` and the like)."""
-    flow = el.tag in ("flow", "personFlow", "containerFlow")
-    text = el.get("begin") if flow else el.get("depart")
+    None for one with no time (``triggered``, ``now``, ``begin`` and the like).
+
+    Args:
+        tag: the entry's element name; get: its attributes' ``get``.
+    """
+    flow = tag in ("flow", "personFlow", "containerFlow")
+    text = get("begin") if flow else get("depart")
     if text is None:
         return begin if flow else None
     try:
@@ -397,7 +475,14 @@ def check_sorted(
     path: Path, root: ET.Element, begin: float = 0.0, route_steps: float = ROUTE_STEPS_S
 ) -> None:
     """Refuse a route file of which SUMO 1.28 would drop an entry (bridge/sumo/SUMO.md,
-    measured with the ``sumo`` binary, tests/test_city.py).
+    measured with the ``sumo`` binary, tests/test_city.py): :func:`check_order` of its
+    root's children."""
+    entries = ((el.tag, el.get) for el in root if el.tag in ROUTE_TAGS)
+    check_order(path, entries, begin, route_steps)
+
+
+def check_order(path: Path, entries, begin: float = 0.0, route_steps=ROUTE_STEPS_S) -> None:
+    """Refuse a route file of which SUMO 1.28 would drop an entry.
 
     SUMO's rule, per route file, in file order: every vehicle, trip, flow, person,
     personFlow, container and containerFlow with a departure time (its ``depart``; a
@@ -411,6 +496,8 @@ def check_sorted(
     run's end.
 
     Args:
+        entries: the file's top-level entries of :data:`ROUTE_TAGS` in file order, each
+            ``(tag, get)``: its element name and its attributes' ``get``.
         begin: the simulation's begin (s): a flow's ``begin`` default.
         route_steps: the run's ``--route-steps`` (s).
 
@@ -419,22 +506,22 @@ def check_sorted(
     """
     if route_steps <= 0:
         return
-    last, last_el = None, None
-    for el in root:
-        if el.tag not in ROUTE_TAGS:
-            continue
-        t = departure_time(el, begin)
+    last = last_ms = last_entry = None
+    for tag, get in entries:
+        t = departure_time(tag, get, begin)
         if t is None:
             continue
-        if last is not None and time_ms(t) < time_ms(last):
+        ms = time_ms(t)
+        if last is not None and ms < last_ms:
+            last_tag, last_get = last_entry
             raise ConfigError(
-                f"route-file {path}: not sorted by departure: {el.tag} '{el.get('id')}' "
-                f"(depart {t:g} s) follows {last_el.tag} '{last_el.get('id')}' (depart "
+                f"route-file {path}: not sorted by departure: {tag} '{get('id')}' "
+                f"(depart {t:g} s) follows {last_tag} '{last_get('id')}' (depart "
                 f"{last:g} s); SUMO would drop it: sort the file by depart (entries with a "
                 "line, public transport, may come in any order)"
             )
-        if not el.get("line"):
-            last, last_el = t, el
+        if not get("line"):
+            last, last_ms, last_entry = t, ms, (tag, get)
 
 
 def vehicles(trees, type_ids: set[str]):

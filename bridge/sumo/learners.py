@@ -109,9 +109,8 @@ def _learning_type(el, path, params) -> LearnerType:
     return LearnerType(el.get("id", ""), str(path), max_speed, length, width, params)
 
 
-def check_distributions(trees, learner_types: set[str]) -> None:
-    """A vehicle of a vTypeDistribution holding a learning vType would learn or not by a
-    random draw, departing on the road: refused."""
+def mixed_distributions(trees, learner_types: set[str]) -> dict[str, str]:
+    """The vTypeDistributions holding a learning vType: id -> the first such vType's id."""
     mixed = {}
     for _, root in trees:
         for d in root.iter("vTypeDistribution"):
@@ -119,6 +118,13 @@ def check_distributions(trees, learner_types: set[str]) -> None:
             hit = sorted(members & learner_types)
             if hit:
                 mixed[d.get("id")] = hit[0]
+    return mixed
+
+
+def check_distributions(trees, learner_types: set[str]) -> None:
+    """A vehicle of a vTypeDistribution holding a learning vType would learn or not by a
+    random draw, departing on the road: refused."""
+    mixed = mixed_distributions(trees, learner_types)
     if not mixed:
         return
     for path, el in vehicles(trees, set(mixed)):

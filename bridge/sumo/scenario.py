@@ -81,10 +81,10 @@ from bridge.sumo.files import (
     ROUTE_STEPS_S,
     SUMO_DEFAULT_SEED,
     SumoConfig,
-    check_sorted,
     net_location,
     parse_xml,
     poly_points,
+    read_route_file,
     read_sumocfg,
     typed_polys,
     vehicles,
@@ -95,6 +95,7 @@ from bridge.sumo.learners import (
     check_distributions,
     count_learners,
     learning_types,
+    mixed_distributions,
     vehicle_params,
 )
 from bridge.sumo.obstacles import building_polys, check_simple, read_obstacles, world_obstacles
@@ -306,13 +307,26 @@ def _read_net(cfg: SumoConfig):
 
 def _read_trees(cfg: SumoConfig) -> list:
     """``[(path, root element)]`` of the route files (each sorted as SUMO needs it), then
-    the additional files."""
-    trees = [(p, parse_xml(p, "route-file")) for p in cfg.route_files]
+    the additional files.
+
+    A plain route file (:func:`bridge.sumo.files.read_route_file`: no vType, no poly, no
+    bridge param) is parsed into a tree only where one of its vehicles names a learning
+    vType or a distribution holding one (those are defined in the other files): else
+    nothing in it is the bridge's, and it is left out.
+    """
     begin = cfg.number("begin", 0.0)
     route_steps = cfg.number("route-steps", ROUTE_STEPS_S)
-    for path, root in trees:
-        check_sorted(path, root, begin, route_steps)
-    return trees + [(p, parse_xml(p, "additional-file")) for p in cfg.additional_files]
+    routes = [read_route_file(p, begin, route_steps) for p in cfg.route_files]
+    additional = [(p, parse_xml(p, "additional-file")) for p in cfg.additional_files]
+    kept = [(f.path, f.root) for f in routes if f.root is not None] + additional
+    named = {t.id for t in learning_types(kept)}
+    named |= set(mixed_distributions(kept, named))
+    trees = [
+        (f.path, f.root if f.root is not None else parse_xml(f.path, "route-file"))
+        for f in routes
+        if f.root is not None or not f.types.isdisjoint(named)
+    ]
+    return trees + additional
 
 
 def _learning_types(trees, cfg: Path) -> list[LearnerType]:

@@ -33,6 +33,7 @@ The mixin's methods run inside the backend's guards; nothing here imports libsum
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 from itertools import chain
 
 import numpy as np
@@ -155,7 +156,7 @@ class Sensing:
     read as they departed), ``_persons`` (likewise), ``_person_size`` and
     ``_person_results`` (``sense=all``), ``_parked``, ``_size``, ``_losses`` and
     ``_others_known`` (getters, less those SUMO no longer knows); it forgets a person's
-    ``_person_type`` when the person arrives.
+    ``_person_rows`` when the person arrives.
     """
 
     def _start_sensing(
@@ -168,7 +169,8 @@ class Sensing:
         vehicle's as it departs, a person's when first sensed), not every step for every
         body in range. ``sense=all`` subscribes each person to its ``type_key`` too."""
         self._type_sizes: dict[str, tuple[float, float]] = {}
-        self._person_type: dict[str, str] = {}
+        # a sensed person's (name, type, size), read when it was first sensed
+        self._person_rows: dict[str, tuple[str, str, tuple[float, float]]] = {}
         # SUMO's vehicles and persons that came within the reach at least once
         self._within: tuple[set[str], set[str]] = (set(), set())
         self._sense_keys, self._type_key, self._riding = variables, type_key, riding
@@ -230,7 +232,9 @@ class Sensing:
         res = results(POI_VEHICLES)
         vehicles = sorted(filter(self._sensed.__contains__, res), key=self._sensed.__getitem__)
         people = results(POI_PERSONS)
-        persons = sorted(filter(self._on_foot(people), people), key=self._persons.__getitem__)
+        known, riding = self._persons, self._riding
+        on_foot = [i for i in people if i in known and not people[i][riding]]
+        persons = sorted(on_foot, key=known.__getitem__)
         parts = [subscription_columns(res, vehicles, pos, angle, speed)] if vehicles else []
         if self._parked:
             parts.append(self._parked_columns())
@@ -241,30 +245,25 @@ class Sensing:
         ids = list(chain.from_iterable(p[0] for p in parts))
         front, heading, v = (np.concatenate([p[k] for p in parts]) for k in (1, 2, 3))
         keep = (front[:, 0] != INVALID_DOUBLE) & self._reach.near(front)  # (reading.shown)
-        first_person = len(ids) - len(persons)
-        size, named, kept, types = [], [], [], []
-        within_vehicles, within_persons = self._within
-        for k in np.flatnonzero(keep).tolist():
-            i = ids[k]
-            if k < first_person:  # (SUMO's vehicles and parked learners: read as they departed)
-                t = self._type[i]
-                size.append(self._size[i])
-                named.append(i)
-                if i in res:
-                    within_vehicles.add(i)
-            else:
-                t = self._person_type.get(i)
-                if t is None:
-                    t = self._person_type[i] = str(self.api.person.getTypeID(i))
-                size.append(self._type_size(t))
-                named.append(PERSON_PREFIX + i)
-                within_persons.add(i)
-            kept.append(i)
-            types.append(t)
-        if not named:
+        if not keep.any():
             return None
+        where = np.flatnonzero(keep).tolist()
+        split = bisect_left(where, len(ids) - len(persons))
+        bodies = [ids[k] for k in where[:split]]  # SUMO's vehicles and parked learners
+        walkers = [ids[k] for k in where[split:]]
+        self._within[0].update(filter(res.__contains__, bodies))
+        self._within[1].update(walkers)
+        rows = self._person_rows
+        for i in walkers:
+            if i not in rows:
+                kind = str(self.api.person.getTypeID(i))
+                rows[i] = (PERSON_PREFIX + i, kind, self._type_size(kind))
+        walking = [rows[i] for i in walkers]
+        kinds = [self._type[i] for i in bodies] + [r[1] for r in walking]
+        size = [self._size[i] for i in bodies] + [r[2] for r in walking]
+        named = bodies + [r[0] for r in walking]
         sizes = np.array(size, dtype=np.float64).T
-        return Rows(kept, named, front[keep], heading[keep], v[keep], sizes, types)
+        return Rows(bodies + walkers, named, front[keep], heading[keep], v[keep], sizes, kinds)
 
     def _on_foot(self, results: dict):
         """A test of a person id: departed, in ``results`` (subscription results by id),
