@@ -236,8 +236,10 @@ def read_route_file(path: Path, begin: float = 0.0, route_steps=ROUTE_STEPS_S) -
     the order of; a file whose bytes hold none of :data:`MARKS` defines no vType, no
     distribution, no poly, no bridge param and includes nothing, so its top-level
     entries are all the bridge reads of it: they are scanned by expat (the parser
-    ``xml.etree`` uses, its namespace handling too) without building the tree, which
-    takes about half the instructions and none of the tree's memory.
+    ``xml.etree`` uses, its namespace handling too) without building the tree: as many
+    instructions to parse (a Python call per element where the tree builder makes an
+    element), none of the tree's memory, and no walks over it later (Bologna Acosta's
+    load: 0.92 G instructions before, 0.81 G; bench.md round 23).
 
     Raises:
         ConfigError: as :func:`parse_xml` and :func:`check_sorted` do.
