@@ -496,6 +496,28 @@ def test_a_plain_route_file_is_scanned_and_only_its_vehicle_types_kept(tmp_path)
     assert read_route_file(routes).root is not None
 
 
+def test_the_scan_keeps_nothing_of_a_files_entries(tmp_path):
+    import tracemalloc
+
+    routes = write_routes(
+        tmp_path / "big.rou.xml",
+        "\n".join(
+            f'<vehicle id="v{k}" type="car" route="r" depart="{k}"><stop lane="x" duration="5"/>'
+            "</vehicle>"
+            for k in range(20_000)
+        ),
+    )
+    tracemalloc.start()
+    try:
+        scanned = read_route_file(routes)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert scanned.root is None and scanned.types == {"car"}
+    # the file's bytes and expat's buffer (a tree of it holds 8x the file)
+    assert peak < 2 * routes.stat().st_size
+
+
 def test_learners_in_a_plain_route_file_are_found(tmp_path):
     cfg = copy_scenario(tmp_path)  # (its routes hold no vType: they are scanned first)
     routes = cfg.parent / "polygon.rou.xml"

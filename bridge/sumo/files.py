@@ -238,8 +238,9 @@ def read_route_file(path: Path, begin: float = 0.0, route_steps=ROUTE_STEPS_S) -
     entries are all the bridge reads of it: they are scanned by expat (the parser
     ``xml.etree`` uses, its namespace handling too) without building the tree: as many
     instructions to parse (a Python call per element where the tree builder makes an
-    element), none of the tree's memory, and no walks over it later (Bologna Acosta's
-    load: 0.92 G instructions before, 0.81 G; bench.md round 23).
+    element), nothing of the entries kept (:class:`DropRule` takes them one by one,
+    where a tree holds 8x the file's bytes), and no walks over it later (Bologna
+    Acosta's load: 0.92 G instructions before, 0.81 G; bench.md round 23).
 
     Raises:
         ConfigError: as :func:`parse_xml` and :func:`check_sorted` do.
@@ -250,14 +251,15 @@ def read_route_file(path: Path, begin: float = 0.0, route_steps=ROUTE_STEPS_S) -
         root = _tree(data, path, what, 0)
         check_sorted(path, root, begin, route_steps)
         return RouteFile(path, root, frozenset())
-    entries: list = []
+    order = DropRule(path, begin) if route_steps > 0 else None
     types: set = set()
     depth = 0
 
     def start(tag, attributes):
         nonlocal depth
         if depth == 1 and tag in ROUTE_TAGS:
-            entries.append((tag, attributes.get))
+            if order is not None:  # (entry by entry: nothing of the file is kept)
+                order.add(tag, attributes.get)
             if tag in VEHICLE_TAGS:
                 types.add(attributes.get("type"))
         depth += 1
@@ -272,7 +274,6 @@ def read_route_file(path: Path, begin: float = 0.0, route_steps=ROUTE_STEPS_S) -
         parser.Parse(data, True)
     except expat.ExpatError as e:
         raise ConfigError(f"{what} {path} is malformed XML: {e}") from None
-    check_order(path, entries, begin, route_steps)
     return RouteFile(path, None, frozenset(types))
 
 
@@ -508,22 +509,43 @@ def check_order(path: Path, entries, begin: float = 0.0, route_steps=ROUTE_STEPS
     """
     if route_steps <= 0:
         return
-    last = last_ms = last_entry = None
+    rule = DropRule(path, begin)
     for tag, get in entries:
-        t = departure_time(tag, get, begin)
+        rule.add(tag, get)
+
+
+class DropRule:
+    """:func:`check_order`'s rule applied entry by entry, in file order (a streamed file
+    keeps nothing of its entries).
+
+    Args:
+        path: the route file (named in the refusal).
+        begin: the simulation's begin (s): a flow's ``begin`` default.
+    """
+
+    def __init__(self, path: Path, begin: float = 0.0) -> None:
+        self.path, self.begin = path, begin
+        self.last: tuple | None = None  # (t s, t ms, tag, id) of the last entry kept
+
+    def add(self, tag: str, get) -> None:
+        """The next entry: ``tag`` its element name, ``get`` its attributes' ``get``.
+
+        Raises:
+            ConfigError: SUMO drops it.
+        """
+        t = departure_time(tag, get, self.begin)
         if t is None:
-            continue
-        ms = time_ms(t)
-        if last is not None and ms < last_ms:
-            last_tag, last_get = last_entry
+            return
+        ms, last = time_ms(t), self.last
+        if last is not None and ms < last[1]:
             raise ConfigError(
-                f"route-file {path}: not sorted by departure: {tag} '{get('id')}' "
-                f"(depart {t:g} s) follows {last_tag} '{last_get('id')}' (depart "
-                f"{last:g} s); SUMO would drop it: sort the file by depart (entries with a "
-                "line, public transport, may come in any order)"
+                f"route-file {self.path}: not sorted by departure: {tag} '{get('id')}' "
+                f"(depart {t:g} s) follows {last[2]} '{last[3]}' (depart {last[0]:g} s); "
+                "SUMO would drop it: sort the file by depart (entries with a line, public "
+                "transport, may come in any order)"
             )
         if not get("line"):
-            last, last_ms, last_entry = t, ms, (tag, get)
+            self.last = (t, ms, tag, get("id"))
 
 
 def vehicles(trees, type_ids: set[str]):
