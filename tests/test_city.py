@@ -22,7 +22,7 @@ import pytest
 
 from bridge.cli import main
 from bridge.core.errors import ConfigError
-from bridge.sumo.files import check_sorted, parse_xml, read_route_file
+from bridge.sumo.files import check_sorted, marked, parse_xml, scan_route_file
 
 BIN = Path(sys.executable).parent
 #: + 2 (the learners' departure onto the depot, their spawns) = 400 SUMO steps of 0.5 s:
@@ -327,9 +327,9 @@ def test_the_bridge_refuses_exactly_the_route_files_sumo_drops_entries_of(city, 
     # the tree's check, and the scan of a route file without a vType (the scenario's)
     checks = (
         lambda: check_sorted(routes, root, 0.0, route_steps),
-        lambda: read_route_file(routes, 0.0, route_steps),
+        lambda: scan_route_file(routes, routes.read_bytes(), 0.0, route_steps),
     )
-    assert read_route_file(routes, 0.0, 0.0).root is None  # (no check: scanned)
+    assert not marked(routes.read_bytes())  # (the scenario scans it)
     for check in checks:
         if not dropped:
             check()

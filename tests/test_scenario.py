@@ -14,7 +14,7 @@ from bridge.cli import main
 from bridge.core.config import ModelConfig
 from bridge.core.errors import ConfigError
 from bridge.sim.settings import parse_sets
-from bridge.sumo.files import read_route_file
+from bridge.sumo.files import marked, mentions, scan_route_file
 from bridge.sumo.launch import binary
 from bridge.sumo.scenario import load_scenario, resolve
 
@@ -482,18 +482,22 @@ def write_routes(path: Path, body: str) -> Path:
     return path
 
 
-def test_a_plain_route_file_is_scanned_and_only_its_vehicle_types_kept(tmp_path):
+def test_a_route_file_s_bytes_say_whether_it_holds_more_than_its_entries(tmp_path):
     routes = write_routes(
         tmp_path / "city.rou.xml",
         '<vehicle id="a" type="car" route="r" depart="0"><stop lane="x" duration="5"/>'
         '</vehicle>\n<person id="p" depart="1"><walk edges="depot"/></person>\n'
         '<flow id="f" type="bus" route="r" begin="2" number="3"/>',
     )
-    scanned = read_route_file(routes)
-    assert scanned.root is None and scanned.types == {"car", "bus"}
+    data = routes.read_bytes()
+    assert not marked(data) and scan_route_file(routes, data) is None
+    assert mentions(data, {"car"}) and mentions(data, {"bus", "x"}) and not mentions(data, {"tram"})
+    assert mentions(data.replace(b"car", b"c&amp;r"), {"c&r"})  # (as XML writes it)
+    assert mentions("<routes>é</routes>".encode("latin-1"), {"é"})  # (another encoding)
+    assert marked(data.decode().encode("utf-16"))  # (no byte test reads UTF-16)
     # (a mark: the file is kept as a tree, as before)
     edit(routes, "<stop", '<param key="bridge.stay" value="5"/><stop')
-    assert read_route_file(routes).root is not None
+    assert marked(routes.read_bytes())
 
 
 def test_the_scan_keeps_nothing_of_a_files_entries(tmp_path):
@@ -509,11 +513,12 @@ def test_the_scan_keeps_nothing_of_a_files_entries(tmp_path):
     )
     tracemalloc.start()
     try:
-        scanned = read_route_file(routes)
+        data = routes.read_bytes()
+        scan_route_file(routes, data)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert scanned.root is None and scanned.types == {"car"}
+    assert not marked(data)
     # the file's bytes and expat's buffer (a tree of it holds 8x the file)
     assert peak < 2 * routes.stat().st_size
 
@@ -521,7 +526,7 @@ def test_the_scan_keeps_nothing_of_a_files_entries(tmp_path):
 def test_learners_in_a_plain_route_file_are_found(tmp_path):
     cfg = copy_scenario(tmp_path)  # (its routes hold no vType: they are scanned first)
     routes = cfg.parent / "polygon.rou.xml"
-    assert read_route_file(routes).root is None
+    assert not marked(routes.read_bytes())
     extra = write_routes(
         cfg.parent / "city.rou.xml",
         "\n".join(f'<vehicle id="c{k}" type="car" route="r" depart="{k}"/>' for k in range(5))
@@ -531,6 +536,28 @@ def test_learners_in_a_plain_route_file_are_found(tmp_path):
     scn = load_scenario(cfg)
     assert scn.n_learners == 51 and {routes, extra} < scn.learner_files  # (and the vType's)
     assert [e.id for e in scn.entries][-1] == "late"
+
+
+def test_a_route_file_naming_learners_is_parsed_once_and_not_scanned(tmp_path, monkeypatch):
+    import bridge.sumo.scenario as scenario
+
+    scanned = []
+    monkeypatch.setattr(scenario, "scan_route_file", lambda path, *a: scanned.append(path))
+    cfg = copy_scenario(tmp_path)
+    extra = write_routes(cfg.parent / "city.rou.xml", '<vehicle id="c" route="r" depart="0"/>')
+    edit(cfg, "polygon.rou.xml", f"polygon.rou.xml,{extra.name}")
+    assert load_scenario(cfg).n_learners == 50 and scanned == [extra]
+
+
+def test_a_learning_vtype_in_a_utf16_route_file_is_found(tmp_path):
+    cfg = copy_scenario(tmp_path)
+    add = cfg.parent / "polygon.add.xml"
+    vtype = re.search(r"<vType .*?</vType>", add.read_text(), re.S).group(0)
+    add.write_text(re.sub(r"<vType .*?</vType>", "", add.read_text(), flags=re.S))
+    routes = cfg.parent / "polygon.rou.xml"
+    text = routes.read_text().replace('encoding="UTF-8"', 'encoding="UTF-16"')
+    routes.write_bytes(text.replace("<routes>", "<routes>\n" + vtype, 1).encode("utf-16"))
+    assert load_scenario(cfg).n_learners == 50
 
 
 @pytest.mark.parametrize(

@@ -19,7 +19,6 @@ import xml.etree.ElementTree as ET
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 from xml.parsers import expat
 
 import numpy as np
@@ -44,10 +43,16 @@ ROUTE_STEPS_S = 200.0
 GZIP_MAGIC = b"\x1f\x8b"
 #: how deep ``<include href>`` may nest (a deeper chain is taken as a loop)
 MAX_INCLUDE_DEPTH = 16
-#: what a route file may hold beyond its entries' order and vehicle types, told by its
-#: bytes: a bridge param or poly type, a vType or vTypeDistribution, a poly, an include,
-#: or an entity or character reference that could spell one (:func:`read_route_file`)
-MARKS = (b"bridge.", b"<vType", b"vTypeDistribution", b"<poly", b"<include", b"&#", b"<!ENTITY")
+#: what a route file may hold beyond its entries' order, told by its bytes (:func:`marked`):
+#: a bridge param or poly type, a vType or vTypeDistribution, a poly, an include, an entity
+#: or character reference that could spell one, or a NUL (UTF-16 or UTF-32 text, which
+#: these bytes would not match)
+MARKS = (
+    b"bridge.", b"<vType", b"vTypeDistribution", b"<poly", b"<include", b"&#", b"<!ENTITY",
+    b"\x00",
+)  # fmt: skip
+#: the characters XML writes as entity references in an attribute value
+ESCAPED = frozenset("<>&\"'")
 
 
 @dataclass(frozen=True)
@@ -187,11 +192,12 @@ def parse_xml(path: Path, what: str) -> ET.Element:
 
 
 def _parse(path: Path, what: str, depth: int) -> ET.Element:
-    return _tree(_read(path, what), path, what, depth)
+    return _tree(read_bytes(path, what), path, what, depth)
 
 
-def _read(path: Path, what: str) -> bytes:
-    """A file's bytes, gunzipped where its first bytes say so."""
+def read_bytes(path: Path, what: str) -> bytes:
+    """A file's bytes, gunzipped where its first bytes say so (``what``: its role, for
+    errors as :func:`parse_xml`'s)."""
     if not path.exists():
         raise ConfigError(f"{what} {path} does not exist")
     if not path.is_file():
@@ -214,67 +220,64 @@ def _tree(data: bytes, path: Path, what: str, depth: int) -> ET.Element:
     return root
 
 
-class RouteFile(NamedTuple):
-    """A route file as the scenario reads it (:func:`read_route_file`).
-
-    Attributes:
-        path: the file.
-        root: its root element; None for a plain file (none of :data:`MARKS`), of which
-            only ``types`` is kept.
-        types: a plain file's ``type`` of each top-level vehicle, trip and flow.
-    """
-
-    path: Path
-    root: ET.Element | None
-    types: frozenset
+def parse_data(path: Path, data: bytes, what: str) -> ET.Element:
+    """:func:`parse_xml` of a file whose bytes (:func:`read_bytes`) are read already."""
+    return _tree(data, path, what, 0)
 
 
-def read_route_file(path: Path, begin: float = 0.0, route_steps=ROUTE_STEPS_S) -> RouteFile:
-    """A route file, checked as SUMO would drop none of its entries (:func:`check_sorted`).
+def marked(data: bytes) -> bool:
+    """Whether a route file's bytes may hold more than its entries' order: one of
+    :data:`MARKS`. A file with none defines no vType, no distribution, no poly, no bridge
+    param and includes nothing."""
+    return any(mark in data for mark in MARKS)
+
+
+def mentions(data: bytes, names) -> bool:
+    """Whether a route file's bytes may name one of ``names`` (vType or distribution ids):
+    one's own UTF-8 bytes are in them, or one holds a character XML escapes and they hold
+    an entity reference, or one is not ASCII and neither are they (another encoding)."""
+    for name in names:
+        escaped = not ESCAPED.isdisjoint(name) and b"&" in data
+        other_encoding = not (name.isascii() or data.isascii())
+        if name.encode() in data or escaped or other_encoding:
+            return True
+    return False
+
+
+def scan_route_file(path: Path, data: bytes, begin: float = 0.0, route_steps=ROUTE_STEPS_S):
+    """Check a route file SUMO would drop none of the entries of (:func:`check_order`)
+    without building its tree: for a file of which the bridge reads nothing else (neither
+    :func:`marked` nor :func:`mentions` a learning vType).
 
     A city's route files hold thousands of vehicles and persons the bridge only checks
-    the order of; a file whose bytes hold none of :data:`MARKS` defines no vType, no
-    distribution, no poly, no bridge param and includes nothing, so its top-level
-    entries are all the bridge reads of it: they are scanned by expat (the parser
-    ``xml.etree`` uses, its namespace handling too) without building the tree: as many
-    instructions to parse (a Python call per element where the tree builder makes an
-    element), nothing of the entries kept (:class:`DropRule` takes them one by one,
-    where a tree holds 8x the file's bytes), and no walks over it later (Bologna
-    Acosta's load: 0.92 G instructions before, 0.81 G; bench.md round 23).
+    the order of: expat (the parser ``xml.etree`` uses, its namespace handling too) hands
+    the top-level entries to :class:`DropRule` one by one. As many instructions to parse
+    as the tree (a Python call per element where the tree builder makes an element), but
+    nothing of the entries kept (a tree holds 8x the file's bytes) and no walks over them
+    later (Bologna Acosta's load: 0.92 G instructions before, 0.81 G; bench.md round 23).
 
     Raises:
         ConfigError: as :func:`parse_xml` and :func:`check_sorted` do.
     """
-    path, what = Path(path), "route-file"
-    data = _read(path, what)
-    if any(mark in data for mark in MARKS):
-        root = _tree(data, path, what, 0)
-        check_sorted(path, root, begin, route_steps)
-        return RouteFile(path, root, frozenset())
-    order = DropRule(path, begin) if route_steps > 0 else None
-    types: set = set()
-    depth = 0
-
-    def start(tag, attributes):
-        nonlocal depth
-        if depth == 1 and tag in ROUTE_TAGS:
-            if order is not None:  # (entry by entry: nothing of the file is kept)
-                order.add(tag, attributes.get)
-            if tag in VEHICLE_TAGS:
-                types.add(attributes.get("type"))
-        depth += 1
-
-    def end(tag):
-        nonlocal depth
-        depth -= 1
-
     parser = expat.ParserCreate(namespace_separator="}")
-    parser.StartElementHandler, parser.EndElementHandler = start, end
+    if route_steps > 0:  # (else the file is only checked to be well-formed)
+        order, depth = DropRule(path, begin), 0
+
+        def start(tag, attributes):
+            nonlocal depth
+            if depth == 1 and tag in ROUTE_TAGS:
+                order.add(tag, attributes.get)
+            depth += 1
+
+        def end(tag):
+            nonlocal depth
+            depth -= 1
+
+        parser.StartElementHandler, parser.EndElementHandler = start, end
     try:
         parser.Parse(data, True)
     except expat.ExpatError as e:
-        raise ConfigError(f"{what} {path} is malformed XML: {e}") from None
-    return RouteFile(path, None, frozenset(types))
+        raise ConfigError(f"route-file {path} is malformed XML: {e}") from None
 
 
 def _expand_includes(root: ET.Element, path: Path, what: str, depth: int) -> None:

@@ -81,11 +81,16 @@ from bridge.sumo.files import (
     ROUTE_STEPS_S,
     SUMO_DEFAULT_SEED,
     SumoConfig,
+    check_sorted,
+    marked,
+    mentions,
     net_location,
+    parse_data,
     parse_xml,
     poly_points,
-    read_route_file,
+    read_bytes,
     read_sumocfg,
+    scan_route_file,
     typed_polys,
     vehicles,
 )
@@ -309,23 +314,28 @@ def _read_trees(cfg: SumoConfig) -> list:
     """``[(path, root element)]`` of the route files (each sorted as SUMO needs it), then
     the additional files.
 
-    A plain route file (:func:`bridge.sumo.files.read_route_file`: no vType, no poly, no
-    bridge param) is parsed into a tree only where one of its vehicles names a learning
-    vType or a distribution holding one (those are defined in the other files): else
-    nothing in it is the bridge's, and it is left out.
+    A route file whose bytes hold nothing but entries for the bridge (not
+    :func:`~bridge.sumo.files.marked`) and name no learning vType nor a distribution
+    holding one (defined in the other files: :func:`~bridge.sumo.files.mentions`) is
+    only scanned (:func:`~bridge.sumo.files.scan_route_file`) and left out.
     """
     begin = cfg.number("begin", 0.0)
     route_steps = cfg.number("route-steps", ROUTE_STEPS_S)
-    routes = [read_route_file(p, begin, route_steps) for p in cfg.route_files]
+    routes = [(p, read_bytes(p, "route-file")) for p in cfg.route_files]
     additional = [(p, parse_xml(p, "additional-file")) for p in cfg.additional_files]
-    kept = [(f.path, f.root) for f in routes if f.root is not None] + additional
-    named = {t.id for t in learning_types(kept)}
-    named |= set(mixed_distributions(kept, named))
-    trees = [
-        (f.path, f.root if f.root is not None else parse_xml(f.path, "route-file"))
-        for f in routes
-        if f.root is not None or not f.types.isdisjoint(named)
-    ]
+    roots = [parse_data(p, d, "route-file") if marked(d) else None for p, d in routes]
+    found = [(p, r) for (p, _), r in zip(routes, roots, strict=True) if r is not None]
+    named = {t.id for t in learning_types(found + additional)}
+    named |= set(mixed_distributions(found + additional, named))
+    trees = []
+    for (path, data), root in zip(routes, roots, strict=True):
+        if root is None and mentions(data, named):
+            root = parse_data(path, data, "route-file")
+        if root is None:
+            scan_route_file(path, data, begin, route_steps)
+            continue
+        check_sorted(path, root, begin, route_steps)
+        trees.append((path, root))
     return trees + additional
 
 
