@@ -539,10 +539,10 @@ def test_learners_in_a_plain_route_file_are_found(tmp_path):
 
 
 def test_a_route_file_naming_learners_is_parsed_once_and_not_scanned(tmp_path, monkeypatch):
-    import bridge.sumo.scenario as scenario
+    import bridge.sumo.files as files
 
     scanned = []
-    monkeypatch.setattr(scenario, "scan_route_file", lambda path, *a: scanned.append(path))
+    monkeypatch.setattr(files, "scan_route_file", lambda path, *a: scanned.append(path))
     cfg = copy_scenario(tmp_path)
     extra = write_routes(cfg.parent / "city.rou.xml", '<vehicle id="c" route="r" depart="0"/>')
     edit(cfg, "polygon.rou.xml", f"polygon.rou.xml,{extra.name}")

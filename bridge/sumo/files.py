@@ -244,6 +244,25 @@ def mentions(data: bytes, names) -> bool:
     return False
 
 
+def checked_route(path: Path, data: bytes, root, names, begin=0.0, route_steps=ROUTE_STEPS_S):
+    """A route file's tree, checked as SUMO would drop none of its entries
+    (:func:`check_sorted`): ``root`` (parsed already: :func:`marked`), or parsed now if
+    it :func:`mentions` one of ``names`` (the learning vTypes and the distributions holding
+    one); else the file holds nothing the bridge reads but its entries' order: it is only
+    scanned (:func:`scan_route_file`) and None comes back.
+
+    Raises:
+        ConfigError: as :func:`parse_xml` and :func:`check_sorted` do.
+    """
+    if root is None and mentions(data, names):
+        root = parse_data(path, data, "route-file")
+    if root is None:
+        scan_route_file(path, data, begin, route_steps)
+    else:
+        check_sorted(path, root, begin, route_steps)
+    return root
+
+
 def scan_route_file(path: Path, data: bytes, begin: float = 0.0, route_steps=ROUTE_STEPS_S):
     """Check a route file SUMO would drop none of the entries of (:func:`check_order`)
     without building its tree: for a file of which the bridge reads nothing else (neither

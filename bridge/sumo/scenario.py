@@ -81,16 +81,14 @@ from bridge.sumo.files import (
     ROUTE_STEPS_S,
     SUMO_DEFAULT_SEED,
     SumoConfig,
-    check_sorted,
+    checked_route,
     marked,
-    mentions,
     net_location,
     parse_data,
     parse_xml,
     poly_points,
     read_bytes,
     read_sumocfg,
-    scan_route_file,
     typed_polys,
     vehicles,
 )
@@ -312,13 +310,8 @@ def _read_net(cfg: SumoConfig):
 
 def _read_trees(cfg: SumoConfig) -> list:
     """``[(path, root element)]`` of the route files (each sorted as SUMO needs it), then
-    the additional files.
-
-    A route file whose bytes hold nothing but entries for the bridge (not
-    :func:`~bridge.sumo.files.marked`) and name no learning vType nor a distribution
-    holding one (defined in the other files: :func:`~bridge.sumo.files.mentions`) is
-    only scanned (:func:`~bridge.sumo.files.scan_route_file`) and left out.
-    """
+    the additional files; less the route files that hold nothing of the bridge's
+    (:func:`~bridge.sumo.files.checked_route`: those are only scanned)."""
     begin = cfg.number("begin", 0.0)
     route_steps = cfg.number("route-steps", ROUTE_STEPS_S)
     routes = [(p, read_bytes(p, "route-file")) for p in cfg.route_files]
@@ -327,15 +320,11 @@ def _read_trees(cfg: SumoConfig) -> list:
     found = [(p, r) for (p, _), r in zip(routes, roots, strict=True) if r is not None]
     named = {t.id for t in learning_types(found + additional)}
     named |= set(mixed_distributions(found + additional, named))
-    trees = []
-    for (path, data), root in zip(routes, roots, strict=True):
-        if root is None and mentions(data, named):
-            root = parse_data(path, data, "route-file")
-        if root is None:
-            scan_route_file(path, data, begin, route_steps)
-            continue
-        check_sorted(path, root, begin, route_steps)
-        trees.append((path, root))
+    trees = [
+        (path, root)
+        for (path, data), given in zip(routes, roots, strict=True)
+        if (root := checked_route(path, data, given, named, begin, route_steps)) is not None
+    ]
     return trees + additional
 
 
