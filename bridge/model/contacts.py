@@ -240,6 +240,16 @@ def min_centre_distance(centres: np.ndarray) -> float:
     return float(d[:, 1].min())
 
 
+@njit(cache=True)
+def _seen(before, k, i, j):
+    """The walk through the last step's sorted pairs ``before`` ``[p, 2]`` that the
+    tallies share: from row ``k``, past the pairs before ``(i, j)`` (this step's, taken in
+    sorted order); ``(the row reached, whether (i, j) is there)``."""
+    while k < before.shape[0] and (before[k, 0] < i or (before[k, 0] == i and before[k, 1] < j)):
+        k += 1
+    return k, k < before.shape[0] and before[k, 0] == i and before[k, 1] == j
+
+
 # (the caller's output arrays: an array the build's export returns costs ~3 us to box)
 @njit(cache=True)
 def tally_pairs(pairs, before, learner):
@@ -254,11 +264,8 @@ def tally_pairs(pairs, before, learner):
     k = 0
     for q in range(pairs.shape[0]):
         i, j = pairs[q, 0], pairs[q, 1]
-        while k < before.shape[0] and (
-            before[k, 0] < i or (before[k, 0] == i and before[k, 1] < j)
-        ):
-            k += 1
-        fresh = not (k < before.shape[0] and before[k, 0] == i and before[k, 1] == j)
+        k, seen = _seen(before, k, i, j)
+        fresh = not seen
         if learner[i] and learner[j]:
             both += 1
             new_both += fresh
@@ -276,14 +283,11 @@ def tally_persons(pairs, before, learner, person):
     events = steps = k = 0
     for q in range(pairs.shape[0]):
         i, j = pairs[q, 0], pairs[q, 1]
-        while k < before.shape[0] and (
-            before[k, 0] < i or (before[k, 0] == i and before[k, 1] < j)
-        ):
-            k += 1
+        k, seen = _seen(before, k, i, j)
         if (learner[i] and learner[j]) or not person[j if learner[i] else i]:
             continue
         steps += 1
-        events += not (k < before.shape[0] and before[k, 0] == i and before[k, 1] == j)
+        events += not seen
     return events, steps
 
 
