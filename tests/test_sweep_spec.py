@@ -349,8 +349,8 @@ def test_bad_bundles(grid, message):
         S.expand(S.parse_spec({"base": {"steps": 5}, "grid": grid}))
 
 
-def test_the_readme_spec_is_valid(tmp_path, spec_file):
-    text = open("README.md").read().split("## Sweeps on Ray", 1)[1]
+def test_the_documented_spec_is_valid(tmp_path, spec_file):
+    text = open("scenarios/README.md").read().split("## Writing a sweep spec", 1)[1]
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
     spec = S.load_spec(spec_file(block))
     assert len(S.expand(spec)) == 2 * 2 * 3 * 2 * 8  # lambda1, inputs, seeds, setting, samples
