@@ -5,12 +5,14 @@ exact resume. Expectations come from shapely and from the worlds' own definition
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 import shapely
 
 from bridge.cli import main
 from bridge.core.area import Area
 from bridge.core.config import PolicyConfig, RunConfig, WorldConfig
+from bridge.core.routing import Router
 from bridge.policies.straight import StraightPolicy
 from bridge.sim import rooms
 from bridge.sim.goals import Goals
@@ -95,7 +97,7 @@ def test_the_point_handed_to_the_policy_lies_just_past_the_route_s_first_corner(
 
 
 def test_without_routes_cars_hit_the_wall_and_the_metrics_count_what_shapely_sees(monkeypatch):
-    monkeypatch.setattr(Goals, "steer", lambda self, r, dest: dest)
+    monkeypatch.setattr(Goals, "steer", lambda self, ids, r, dest: dest)
     c, recs = run("doorway", "straight", 1400)  # (1300, 400) meets the wall at step ~1240
     s = c.summary()
     area = _shape(BENCHMARKS["doorway"].walls)
@@ -115,7 +117,7 @@ def test_without_routes_cars_hit_the_wall_and_the_metrics_count_what_shapely_see
 
 
 def test_a_walled_run_resumes_exactly(tmp_path, monkeypatch):
-    monkeypatch.setattr(Goals, "steer", lambda self, r, dest: dest)  # to touch the wall
+    monkeypatch.setattr(Goals, "steer", lambda self, ids, r, dest: dest)  # to touch the wall
     base = ["kinematic", "--preset", "doorway", "--policy", "straight", "--quiet"]
     full, part = tmp_path / "full", tmp_path / "part"
     assert main([*base, "--steps", "1400", "--out", str(full)]) == 0
@@ -127,6 +129,48 @@ def test_a_walled_run_resumes_exactly(tmp_path, monkeypatch):
     assert a["wall_contact_events"] > 0 and a["steps_outside_area"] > 0
     for k in ("wall_contact_events", "wall_contact_steps", "steps_outside_area"):
         assert a[k] == b[k], k
+
+
+def test_goals_hold_each_body_s_corner_until_it_arrives_or_leaves():
+    """``Goals.steer`` hands the router each body's corner of the step before (by id, in
+    whatever order the bodies come) and forgets it when the body arrives or leaves."""
+    w = BENCHMARKS["pillars"].walls
+    area = Area.of(WorldConfig(polygon=w.polygon, obstacles=w.obstacles, walls=True))
+    goals = Goals(area, Router(area, 98.0), past=0.0, hold=260.0)
+    router = goals.router
+    r = np.array([[2010.0, 1500.0], [1990.0, 1500.0]])  # below the central pillar's middle
+    dest = np.array([[2000.0, 2600.0], [2000.0, 2600.0]])
+    first = goals.steer(["a", "b"], r, dest)
+    assert set(goals.corners) == {"a", "b"}
+    # pushed across the middle, each keeps its side; a body without a hold does not
+    swapped = r[::-1].copy()
+    again = goals.steer(["a", "b"], swapped, dest)
+    np.testing.assert_array_equal(again, first)
+    assert not np.array_equal(router.steer(swapped, dest), first)
+    np.testing.assert_array_equal(goals.steer(["b", "a"], r, dest), first[::-1])
+    arrived = np.array([True, False])
+    goals.after_arrivals(["a", "b"], [0, 1], arrived, dest.copy(), np.random.default_rng(0))
+    assert set(goals.corners) == {"b"}
+    goals.forget(["b"])
+    assert goals.corners == {}
+
+
+def test_a_run_holding_its_corners_resumes_exactly(tmp_path):
+    """The corner each car holds (``route_hold``) is in the checkpoint: the resumed run's
+    trace is the uninterrupted one's, bit for bit, where the hold changed where the cars
+    went (the same run without a hold differs)."""
+    base = ["kinematic", "--preset", "pillars", "--variant", "walled", "--seed", "3"]
+    base += ["--quiet", "--set", "route_hold=260"]
+    full, part, free = tmp_path / "full", tmp_path / "part", tmp_path / "free"
+    assert main([*base, "--steps", "4600", "--out", str(full)]) == 0
+    assert main([*base, "--steps", "4450", "--checkpoint-every", "4450", "--out", str(part)]) == 0
+    resume = ["kinematic", "--resume", str(part / "checkpoint-4450.npz"), "--steps", "4600"]
+    assert main([*resume, "--quiet"]) == 0
+    free_run = [*base[:-2], "--steps", "4600", "--out", str(free)]
+    assert main(free_run) == 0
+    a, b, c = (pd.read_parquet(p / "trace.parquet") for p in (full, part, free))
+    assert a.equals(b)
+    assert not a.equals(c)
 
 
 def test_an_unwalled_world_builds_no_router_and_counts_no_walls():

@@ -235,3 +235,75 @@ def test_of_two_corners_in_line_it_steers_for_the_farther():
     for start, end in (((1500.0, lo), (3000.0, 2500.0)), ((3500.0, lo), (2000.0, 2500.0))):
         got = router.steer(np.array([start]), np.array([end]))
         assert got.tolist() == [[hi, lo]]
+
+
+def ways_round(p, d, lo, hi):
+    """The lengths of the two ways from ``p`` below a grown pillar [lo, hi]^2 to ``d`` above
+    it, by its lower-left and lower-right corners (each then up its side): by hand."""
+    left = np.hypot(*(p - (lo, lo))) + (hi - lo) + np.hypot(*(d - (lo, hi)))
+    right = np.hypot(*(p - (hi, lo))) + (hi - lo) + np.hypot(*(d - (hi, hi)))
+    return left, right
+
+
+def corner_index(router, xy):
+    return int(np.flatnonzero(np.abs(router.corners - xy).max(1) < 1e-9)[0])
+
+
+def test_a_held_corner_is_kept_until_the_other_way_is_shorter_by_the_hold():
+    """A body pushed across the line where the two ways round a pillar are equally long
+    keeps the side it steered for while that way is at most ``hold`` longer; beyond, or
+    without a hold, it takes the shortest."""
+    router = Router(area(obstacles=PILLARS[4:5]), M)
+    lo, hi = 2300.0 - M, 2700.0 + M
+    left, right = corner_index(router, (lo, lo)), corner_index(router, (hi, lo))
+    d = np.array([2500.0, 4500.0])
+    for x in (2510.0, 2600.0, 2700.0):
+        p = np.array([x, 200.0])
+        way_left, way_right = ways_round(p, d, lo, hi)
+        gap = way_left - way_right
+        assert gap > 0  # right of the middle: the right way is the shorter
+        r, dest, was_left = p[None], d[None], np.array([left])
+        assert router.choose(r, dest).tolist() == [right]
+        assert router.choose(r, dest, np.array([right]), 2 * gap).tolist() == [right]
+        assert router.choose(r, dest, was_left, 2 * gap).tolist() == [left]
+        assert router.choose(r, dest, was_left, gap / 2).tolist() == [right]
+        assert router.choose(r, dest, was_left, 0.0).tolist() == [right]
+        got = router.steer(r, dest, was_left, 2 * gap)
+        assert got.tolist() == [[lo, lo]]
+
+
+def test_a_held_corner_is_let_go_when_passed_hidden_or_near():
+    """Past its corner (the shortest path's first corner is the one after it), with the
+    corner out of sight, or closer to it than the hold, a body takes the shortest way."""
+    router = Router(area(obstacles=PILLARS[4:5]), M)
+    lo, hi = 2300.0 - M, 2700.0 + M
+    hold = 260.0
+    low_left, up_left = corner_index(router, (lo, lo)), corner_index(router, (lo, hi))
+    low_right, up_right = corner_index(router, (hi, lo)), corner_index(router, (hi, hi))
+    # far below right, bound for the upper left: the lower-left corner is in sight, and
+    # the lower-right one lies nearly on the way there, the corner before it on its path
+    p, d = np.array([[4178.0, 1409.0]]), np.array([[1076.0, 3197.0]])
+    assert router.choose(p, d).tolist() == [low_left]
+    assert router.after(low_right, d[0]) == low_left
+    far = float(np.hypot(*(p[0] - (hi, lo))))
+    longer = far + (hi - lo) - float(np.hypot(*(p[0] - (lo, lo))))  # by hand
+    assert far > hold and 0.0 < longer <= hold  # kept, were it not the one before
+    assert router.choose(p, d, np.array([low_right]), hold).tolist() == [low_left]
+    # left of the pillar, bound for its right: the upper-right corner is hidden behind it
+    d = np.array([[3100.0, 2500.0]])
+    far = np.array([[1500.0, 2500.0]])
+    assert not router.sees(router.into(far - router.free.origin))[0, up_right]
+    shortest = router.choose(far, d).tolist()
+    assert shortest in ([low_left], [up_left])
+    assert router.choose(far, d, np.array([up_right]), 10 * hold).tolist() == shortest
+    # closer than the hold to the held corner, which is not the shortest way's: let go
+    router = Router(area(obstacles=PILLARS), M)
+    p, d = np.array([1534.0, 2804.0]), np.array([3977.0, 2206.0])
+    shortest = int(router.choose(p[None], d[None])[0])
+    held = int(np.argmin(np.hypot(*(router.corners - p).T)))  # the nearest corner
+    near = float(np.hypot(*(router.corners[held] - p)))
+    longer = near + length(router.path(router.corners[held], d)) - length(router.path(p, d))
+    assert held != shortest and router.after(held, d) != shortest  # not passed
+    seen = router.sees(router.into(p[None] - router.free.origin))[0, held]
+    assert seen and 0.0 < longer <= hold and near < hold  # kept, were it not so near
+    assert router.choose(p[None], d[None], np.array([held]), hold).tolist() == [shortest]

@@ -197,6 +197,9 @@ class WorldConfig:
             wall.
         walls: the driving polygon's boundary is a wall too (the learners feel it, the
             baselines avoid it); off: it only says where spawns and destinations lie.
+        route_hold: in a walled area, how much longer than the shortest the way round
+            the corner a body steers for may grow before it turns to the shorter way
+            (model units; 0: the shortest way's corner every step).
     """
 
     n: int = 50
@@ -208,6 +211,7 @@ class WorldConfig:
     spawn_clearance: float | None = None
     obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
     walls: bool = False
+    route_hold: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.walls, bool):
@@ -220,6 +224,7 @@ class WorldConfig:
         _check_number("arrival_radius", self.arrival_radius, exclusive_minimum=0.0)
         if self.spawn_clearance is not None:
             _check_number("spawn_clearance", self.spawn_clearance, minimum=0.0)
+        _check_number("route_hold", self.route_hold, minimum=0.0)
 
     @property
     def walled(self) -> bool:

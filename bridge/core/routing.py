@@ -8,8 +8,10 @@ reflex corners (the grown obstacles' corners, the inner corners of an L); those 
 the straight segments between them that stay in the free space are a visibility graph,
 whose shortest paths (networkx) are worked out once. Per step, :meth:`Router.steer` tests
 which corners each body sees (numpy, every body against every corner and wall edge at once)
-and takes the one that starts the shortest path to its destination; the corners each
-destination sees, and with them the rest of the path, are cached per destination.
+and takes the one that starts the shortest path to its destination, or keeps the corner it
+steered for the step before while that way is not much longer (:meth:`Router.choose`); the
+corners each destination sees, and with them the rest of the path, are cached per
+destination.
 
 A point outside the free space (a car squeezed into the margin, a destination drawn within
 the margin of a wall, a car that left the area) is planned for from the free space's point
@@ -338,39 +340,83 @@ class Router:
         """The first corner of each shortest path from the shifted planning points ``p [k,
         2]`` that do not see their destinations, whose :attr:`Goal.rest` rows are ``rest
         [k, c]``: ``[k]`` corner index, -1 where no path joins them."""
+        return self._first(p, rest, pterms)[0]
+
+    def _first(self, p: np.ndarray, rest: np.ndarray, pterms=None) -> tuple:
+        """:meth:`first`, and the ``[k, c]`` lengths of the paths through each corner seen
+        (inf: not seen) and the ``[k, c]`` distances to the corners."""
         if not len(self.free.corners):
-            return np.full(len(p), -1)
+            none = np.zeros((len(p), 0))
+            return np.full(len(p), -1), none, none
         c = self.free.shifted_corners
         reach = np.hypot(p[:, None, 0] - c[None, :, 0], p[:, None, 1] - c[None, :, 1])
         cost = np.where(self.sees(p, pterms), reach + rest, np.inf)
         best = cost.min(1, keepdims=True)
         tied = cost <= best + _TIE * (1.0 + best)
         pick = np.where(tied, rest, np.inf).argmin(1)  # the tie farthest along
-        return np.where(np.isfinite(best[:, 0]), pick, -1)
+        return np.where(np.isfinite(best[:, 0]), pick, -1), cost, reach
 
-    def steer(self, r: np.ndarray, dest: np.ndarray) -> np.ndarray:
+    def steer(self, r: np.ndarray, dest: np.ndarray, kept=None, hold: float = 0.0) -> np.ndarray:
         """The point each body steers for: its destination where the straight way there
-        stays in the free space, else the first corner of its shortest path.
+        stays in the free space, else a corner (:meth:`choose`).
+
+        Returns:
+            ``[n, 2]``: rows of ``dest`` (its values bit for bit) or of :attr:`corners`.
+        """
+        dest = np.asarray(dest, dtype=np.float64).reshape(-1, 2)
+        k = self.choose(r, dest, kept, hold)
+        out = dest.copy()
+        out[k >= 0] = self.free.corners[k[k >= 0]]
+        return out
+
+    def choose(self, r: np.ndarray, dest: np.ndarray, kept=None, hold: float = 0.0) -> np.ndarray:
+        """The corner each body steers for: ``[n]`` indices into :attr:`corners`, -1 where
+        it steers for its destination (in sight, or no path joins the two: separate pieces
+        of the free space).
+
+        Without ``kept``, the first corner of the shortest path. With it (the corner each
+        body steered for the step before, -1 none), a body keeps its corner while that
+        corner is in sight, at least ``hold`` away, not behind it (the shortest path's
+        first corner is not the one after it on its own path) and the way through it at
+        most ``hold`` longer than the shortest: a body pushed across the line where two
+        ways round an obstacle are equally long does not turn back and forth between
+        them.
 
         Args:
             r: ``[n, 2]`` positions (model units).
             dest: ``[n, 2]`` destinations.
-
-        Returns:
-            ``[n, 2]``: rows of ``dest`` (its values bit for bit) or of :attr:`corners`.
-            Where no path joins the two (separate pieces of the free space), ``dest``.
+            kept: ``[n]`` int, or None.
+            hold: how much longer a kept way may be (model units).
         """
         r = np.asarray(r, dtype=np.float64).reshape(-1, 2)
         dest = np.asarray(dest, dtype=np.float64).reshape(-1, 2)
-        out = dest.copy()
+        out = np.full(len(r), -1)
         d, rest, d_cross, d_side = self.goals(dest)
         p = self.into(r - self.free.origin)
         p_cross, p_side = pterms = self.terms(p)
         todo = np.flatnonzero(~self.clear(p, d, (d_cross, d_side), pterms))
-        if len(todo):
-            k = self.first(p[todo], rest[todo], (p_cross[todo], p_side[todo]))
-            out[todo[k >= 0]] = self.free.corners[k[k >= 0]]
+        if not len(todo):
+            return out
+        k, cost, reach = self._first(p[todo], rest[todo], (p_cross[todo], p_side[todo]))
+        if kept is not None and cost.shape[1]:
+            old = np.asarray(kept)[todo]
+            rows = np.arange(len(todo))
+            was = np.where(old >= 0, old, 0)
+            best = cost[rows, np.where(k >= 0, k, 0)]
+            may = (old >= 0) & (k >= 0) & (old != k) & (reach[rows, was] >= hold)
+            may &= cost[rows, was] <= best + hold  # (inf: not in sight, or no way on)
+            for j in np.flatnonzero(may):
+                if self.after(int(old[j]), dest[todo[j]]) != k[j]:
+                    k[j] = old[j]
+        out[todo] = k
         return out
+
+    def after(self, corner: int, dest: np.ndarray) -> int:
+        """The corner after ``corner`` on its shortest path to ``dest [2]``: an index into
+        :attr:`corners`, -1 where the destination comes next (or no path joins them)."""
+        last = int(self.goal(dest).last[corner])
+        path = self._paths[corner].get(last, ()) if last >= 0 else ()
+        return path[1] if len(path) > 1 else -1
 
     def path(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """The whole shortest path from ``a [2]`` to ``b [2]`` (model units): ``[k, 2]``,

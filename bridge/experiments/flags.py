@@ -198,7 +198,7 @@ def add_policy_flags(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="KEY=VALUE",
         help="a setting, the same as its flag: a model key (lambda1=3e7, grad_clip=1, ...), "
-        "arrival_radius, spawn_clearance, policy, variant, or a policy parameter "
+        "arrival_radius, spawn_clearance, route_hold, policy, variant, or a policy parameter "
         "(orca.time_horizon=50; keys and defaults above); repeatable",
     )
     g.add_argument(

@@ -8,8 +8,9 @@ contradicts it, and a ``--scenario`` refuses a given option its files give.
 
 ``bridge kinematic --set KEY=VALUE`` takes the keys of :mod:`bridge.sim.settings` that mean
 something without a scenario (``STANDALONE``: the model keys, ``arrival_radius``,
-``spawn_clearance``, ``policy``, ``variant`` and the policy parameters), each the same as
-its flag; the scenario keys (``stay``, ``preset``, ``lambda_units``) are refused.
+``spawn_clearance``, ``walls``, ``route_hold``, ``policy``, ``variant`` and the policy
+parameters), each the same as its flag; the scenario keys (``stay``, ``preset``,
+``lambda_units``) are refused.
 """
 
 from __future__ import annotations

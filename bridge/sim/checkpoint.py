@@ -45,6 +45,7 @@ def restored_state(arrays: dict, meta: dict, config: RunConfig) -> dict:
         "step": int(arrays["step"]),
         "policy_of": meta.get("policy_of", {}),
         "routes": meta.get("routes", {}),
+        "corners": meta.get("corners", {}),
         "walls": meta.get("walls"),
         "evaluation": meta.get("evaluation"),
         "layout": meta.get("layout"),

@@ -189,7 +189,7 @@ class Coupling:
         # touching one (the area itself, for the metrics, is the whole polygon less holes)
         draw = area.keeping(0.5 * np.hypot(w.car_length, w.car_width)) if w.walled else area
         self.admission = Admission(draw, w.clearance, initial)
-        self.goals = Goals.of(draw, self.config, state.get("routes"))
+        self.goals = Goals.of(draw, self.config, state)
         self.walls = WallContacts(area) if w.walled else None
         if self.walls is not None and state.get("walls"):
             self.walls.restore(state["walls"])
@@ -380,7 +380,7 @@ class Coupling:
                 lr.r,
                 lr.v,
                 lr.heading,
-                self.goals.steer(lr.r, take(pop.dest)),
+                self.goals.steer(lr.ids, lr.r, take(pop.dest)),
                 take(pop.W),
                 take(pop.b),
                 take(pop.h),
@@ -417,7 +417,7 @@ class Coupling:
                 lr.r[rows],
                 lr.v[rows],
                 lr.heading[rows],
-                self.goals.steer(lr.r[rows], pop.dest[k]),
+                self.goals.steer(lr.ids[rows], lr.r[rows], pop.dest[k]),
                 pop.W[k],
                 pop.b[k],
                 pop.h[k],
@@ -688,6 +688,7 @@ class Coupling:
             "time": snap.time,
             "policy_of": self.policy_of,
             "routes": self.goals.state(),
+            "corners": dict(self.goals.corners),
             "walls": None if self.walls is None else self.walls.state(),
             "evaluation": None if self.evaluation is None else self.evaluation.state(),
             "backend": self.backend.state() if hasattr(self.backend, "state") else {},

@@ -9,8 +9,11 @@ obstacle, an L-shaped square) a straight line to R may cross a wall: there every
 is handed, in R's place, a point just past the next corner of the shortest path inside the
 area (:class:`bridge.core.routing.Router`, :meth:`Goals.steer`), recomputed
 every step from where the body is, so a redrawn destination or a body pushed off its path
-needs nothing more. Intermediate
-corners are not goals: reaching one is not an arrival and ends no trip.
+needs nothing more. With a hold (``route_hold``, :class:`~bridge.core.config.WorldConfig`)
+a body keeps the corner it steered for while the way round it is at most that much longer
+than the shortest, so that it does not turn back and forth where two ways round an
+obstacle are equally long. Intermediate corners are not goals: reaching one is not an
+arrival and ends no trip.
 """
 
 from __future__ import annotations
@@ -52,24 +55,37 @@ class Goals:
         routes: a checkpoint's ``{id: [goals, index, on_arrival]}`` (JSON lists).
         past: how far beyond a route's corner the point steered for lies (model units):
             two steps at v_max (:meth:`of`).
+        hold: :meth:`bridge.core.routing.Router.choose`'s ``hold`` (model units; 0: every
+            step the shortest path's corner).
+        corners: a checkpoint's ``{id: corner}``, the corner each body steered for.
     """
 
     def __init__(
-        self, area: Area, router=None, routes: dict | None = None, past: float = 2.0
+        self,
+        area: Area,
+        router=None,
+        routes: dict | None = None,
+        past: float = 2.0,
+        hold: float = 0.0,
+        corners: dict | None = None,
     ) -> None:
-        self.area, self.router, self.past = area, router, float(past)
+        self.area, self.router, self.past, self.hold = area, router, float(past), float(hold)
         #: id -> [goals [k, 2], index of the goal in use, on_arrival]
         self.routes: dict[str, list] = {
             k: [np.asarray(g, float).reshape(-1, 2), int(i), str(o)]
             for k, (g, i, o) in (routes or {}).items()
         }
+        #: id -> the corner it steered for at the last step (index into the router's)
+        self.corners: dict[str, int] = {str(k): int(v) for k, v in (corners or {}).items()}
 
     @staticmethod
-    def of(area: Area, config: RunConfig, routes: dict | None = None) -> Goals:
-        """The goals of a run in ``area``, routed by :func:`router_of`."""
-        model = config.model
+    def of(area: Area, config: RunConfig, state: dict | None = None) -> Goals:
+        """The goals of a run in ``area``, routed by :func:`router_of`; ``state``: a
+        checkpoint's (its ``routes`` and ``corners``)."""
+        model, state = config.model, state or {}
         router = router_of(config.world, area)
-        return Goals(area, router, routes, 2.0 * model.eps * model.v_max)
+        past, hold = 2.0 * model.eps * model.v_max, config.world.route_hold
+        return Goals(area, router, state.get("routes"), past, hold, state.get("corners"))
 
     def follow(self, vid: str, route: np.ndarray, on_arrival: str) -> None:
         """Body ``vid`` drives ``route`` ``[k, 2]`` from its first goal."""
@@ -79,11 +95,14 @@ class Goals:
         """Bodies that left."""
         for i in ids:
             self.routes.pop(i, None)
+            self.corners.pop(i, None)
 
-    def steer(self, r: np.ndarray, dest: np.ndarray) -> np.ndarray:
-        """What each body drives at, ``[n, 2]``: its destination ``dest`` where it is in
-        sight from ``r`` ``[n, 2]``; else the next corner c of its shortest path, carried
-        :attr:`past` further along the ray from r through c.
+    def steer(self, ids, r: np.ndarray, dest: np.ndarray) -> np.ndarray:
+        """What each body ``ids [n]`` drives at, ``[n, 2]``: its destination ``dest`` where
+        it is in sight from ``r`` ``[n, 2]``; else a corner c of a path there, the one it
+        steered for the step before or the next of its shortest path
+        (:meth:`bridge.core.routing.Router.choose`), carried :attr:`past` further along
+        the ray from r through c.
 
         Not the corner itself: a policy that slows to arrive (the baselines, within a step
         of their goal) would crawl up to every corner and never pass it. Only a little
@@ -92,7 +111,15 @@ class Goals:
         """
         if self.router is None or not len(r):
             return dest
-        corner = self.router.steer(r, dest)
+        held, kept = self.corners, None
+        if self.hold > 0:
+            names = [str(i) for i in ids]
+            kept = np.array([held.get(i, -1) for i in names]) if held else None
+        k = self.router.choose(r, dest, kept, self.hold)
+        if self.hold > 0:  # (ids: one policy's bodies; the others' corners stay)
+            held.update(zip(names, k.tolist(), strict=True))
+        corner = np.array(dest, dtype=np.float64).reshape(-1, 2)
+        corner[k >= 0] = self.router.corners[k[k >= 0]]
         to = corner - r
         near = np.hypot(to[:, 0], to[:, 1])
         bent = np.flatnonzero((corner != dest).any(1) & (near > 0.0))
@@ -116,6 +143,7 @@ class Goals:
         done: dict[str, list] = {"stop": [], "leave": []}
         for j in np.flatnonzero(arrived):
             k, i = slots[j], ids[j]
+            self.corners.pop(str(i), None)  # a new destination: the shortest way to it
             route = self.routes.get(i) if self.routes else None
             if route is None:  # the paper's rule
                 dest[k] = self.area.sample(rng)

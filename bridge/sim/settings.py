@@ -59,6 +59,7 @@ KEYS: dict[str, tuple[str, object]] = {
     "arrival_radius": ("world", float),
     "spawn_clearance": ("world", float),
     "walls": ("world", _switch),
+    "route_hold": ("world", float),
     "stay": ("backend", float),
     "sense": ("backend", _reach),
     "preset": ("scenario", str),
