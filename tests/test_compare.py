@@ -103,9 +103,31 @@ def test_a_trial_is_a_kinematic_command_line():
     assert e.resolved["preset"] == "circle-12" and e.resolved["seed"] == 1
 
 
+def test_set_items_reach_every_trial_as_its_command_reads_them():
+    """``--set`` gives every grid point the same setting, in the run's grammar: a world
+    key and a model key resolved as ``bridge kinematic --set`` resolves them, a scenario
+    key handed to ``bridge run``; a key the grid sets itself is refused."""
+    sets = ["route_hold=260", "grad_clip=1"]
+    trials = compare.expand(["orca", "learned"], ["pillars"], [0, 1], sets=sets)
+    for t in trials:
+        resolved = compare.engine_trial(t).resolved
+        assert resolved["route_hold"] == 260.0 and resolved["grad_clip"] == 1.0
+    cfg = "scenarios/crossing.sumocfg"
+    sumo = compare.engine_trial(compare.expand(["orca"], [cfg], [0], sets=["stay=30"])[0])
+    assert sumo.keys["stay"] == 30.0 and sumo.resolved["stay"] == 30.0
+    for key in ("policy=orca", "variant=safe", "seed=3", "steps=10", "preset=pillars"):
+        with pytest.raises(ConfigError, match="--set"):
+            compare.expand(["orca"], ["pillars"], [0], sets=[key])
+    with pytest.raises(ConfigError, match="unknown key 'stay'"):  # no stay without SUMO
+        compare.engine_trial(compare.expand(["orca"], ["pillars"], [0], sets=["stay=30"])[0])
+
+
 @pytest.mark.parametrize(
     "flags, message",
     [
+        (["--set", "seed=3"], "--set: unknown key 'seed'"),
+        (["--set", "policy=orca"], "--set policy: bridge compare sets it"),
+        (["--set", "route_hold=-1"], "route_hold must be >= 0"),
         (["--cpus", "0"], "--cpus must be >= 1, got 0"),
         (["--timeout", "0"], "--timeout must be > 0 seconds, got 0.0"),
         (["--policies", "rvo"], "unknown policy 'rvo'"),

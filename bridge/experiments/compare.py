@@ -57,6 +57,7 @@ from bridge.experiments.sweep import (
     warnings_once,
 )
 from bridge.policies.registry import POLICIES, build
+from bridge.sim import settings
 from bridge.sim.benchmarks import steps_for
 from bridge.sim.presets import get_preset
 from bridge.sim.recording import atomic_write_bytes
@@ -99,12 +100,14 @@ class Trial:
         scenario: a scenario name or a ``.sumocfg`` path (module docstring).
         seed: the run's seed.
         steps: total steps, or None for the scenario's own length.
+        sets: ``(key, value)`` settings of the run (``--set``, typed), none the grid sets.
     """
 
     policy: str
     scenario: str
     seed: int
     steps: int | None = None
+    sets: tuple[tuple[str, object], ...] = ()
 
     def keys(self) -> dict:
         """The run as ``bridge kinematic`` keys (flag names with underscores): the entry
@@ -116,6 +119,7 @@ class Trial:
         keys = {"variant": self.policy} if self.policy in VARIANTS else {"policy": self.policy}
         # the metrics are taken every step whatever the trace keeps (test_compare)
         run = {"seed": self.seed, "evaluate": True, "trace_every": TRACE_EVERY}
+        run.update(self.sets)
         if self.scenario.endswith(SUMOCFG):
             keys["scenario"] = self.scenario
             if self.steps is not None:
@@ -150,18 +154,39 @@ def check_libraries(policies: list[str]) -> None:
         build(RunConfig(model, WorldConfig(), policy=policy))
 
 
+#: the keys every grid point sets itself: ``--set`` may not give them
+GRID_KEYS = frozenset(
+    ("policy", "variant", "preset", "scenario", "steps", "seed", "evaluate", "on_arrival")
+)
+
+
 def expand(
-    policies: list[str], scenarios: list[str], seeds: list[int], steps: int | None = None
+    policies: list[str],
+    scenarios: list[str],
+    seeds: list[int],
+    steps: int | None = None,
+    sets=(),
 ) -> list[Trial]:
-    """The grid as trials (scenario-major, then policy, then seed), every entry checked."""
+    """The grid as trials (scenario-major, then policy, then seed), every entry checked;
+    ``sets``: ``--set KEY=VALUE`` items for every trial (each trial's run checks them as
+    its command does).
+
+    Raises:
+        ConfigError: an unknown entry or scenario, a malformed or unknown ``--set`` item,
+            or one the grid sets itself.
+    """
     for p in policies:
         resolve_entry(p)
+    items = tuple((k, v) for k, (v, _) in settings.typed(settings.parse_sets(sets)).items())
+    for key, _ in items:
+        if key in GRID_KEYS:
+            raise ConfigError(f"--set {key}: bridge compare sets it for every run itself")
     known = compare_scenarios()
     for s in scenarios:
         if s not in known and not s.endswith(SUMOCFG):
             valid = ", ".join([*known, f"a path to a {SUMOCFG}"])
             raise ConfigError(f"unknown scenario {s!r} (valid: {valid})")
-    return [Trial(p, s, seed, steps) for s in scenarios for p in policies for seed in seeds]
+    return [Trial(p, s, seed, steps, items) for s in scenarios for p in policies for seed in seeds]
 
 
 def engine_trial(trial: Trial) -> SweepTrial:
@@ -280,7 +305,7 @@ def compare(trials: list[Trial], out: Path, **where) -> list[dict]:
 def compare_command(o: CompareOptions) -> int:
     """``bridge compare``: the grid on the sweep engine, its table printed (unless
     ``--quiet``); exit 1 if a trial failed (a timeout is a result)."""
-    trials = expand(list(o.policies), list(o.scenarios), list(range(o.seeds)), o.steps)
+    trials = expand(list(o.policies), list(o.scenarios), list(range(o.seeds)), o.steps, o.sets)
     stamp = default_out()
     out = Path(o.out) if o.out else stamp.with_name("compare-" + stamp.name)
     if out.exists() and not out.is_dir():

@@ -191,15 +191,11 @@ def add_policy_flags(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="a named set of model options: " + variants.help_text(),
     )
-    g.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a setting, the same as its flag: a model key (lambda1=3e7, grad_clip=1, ...), "
+    add_set_flag(
+        g,
+        "a setting, the same as its flag: a model key (lambda1=3e7, grad_clip=1, ...), "
         "arrival_radius, spawn_clearance, route_hold, policy, variant, or a policy parameter "
-        "(orca.time_horizon=50; keys and defaults above); repeatable",
+        "(orca.time_horizon=50; keys and defaults above)",
     )
     g.add_argument(
         "--evaluate",
@@ -345,15 +341,11 @@ def kinematic_arguments(k: argparse.ArgumentParser) -> None:
 
 def run_arguments(r: argparse.ArgumentParser) -> None:
     r.add_argument("config", metavar="CFG", help="the scenario's .sumocfg")
-    r.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a bridge.* parameter (model units), e.g. --set lambda1=3e7; "
+    add_set_flag(
+        r,
+        "override a bridge.* parameter (model units), e.g. --set lambda1=3e7; "
         "--set policy=NAME drives every learning vType by that policy; policy parameters "
-        "as in bridge kinematic --help (--set orca.time_horizon=50); repeatable",
+        "as in bridge kinematic --help (--set orca.time_horizon=50)",
     )
     r.add_argument(
         "--evaluate",
@@ -401,6 +393,12 @@ def sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bench-steps", type=int, default=3000, help="--bench: steps per trial")
 
 
+def add_set_flag(p, what: str) -> None:
+    """A command's ``--set KEY=VALUE`` items (:mod:`bridge.sim.settings`), into ``overrides``."""
+    kw = {"dest": "overrides", "action": "append", "default": [], "metavar": "KEY=VALUE"}
+    p.add_argument("--set", help=what + "; repeatable", **kw)
+
+
 def compare_arguments(c: argparse.ArgumentParser) -> None:
     c.add_argument("--policies", default=catalogue.COMPARE_POLICIES, help="comma-separated")
     c.add_argument(
@@ -409,17 +407,18 @@ def compare_arguments(c: argparse.ArgumentParser) -> None:
         help="comma-separated names, or paths to your own .sumocfg (a bridge run each)",
     )
     c.add_argument("--seeds", type=positive_int, default=5, help="seeds 0 .. N-1")
-    c.add_argument(
-        "--steps",
-        type=positive_int,
-        default=None,
-        help="total steps of every run (by default each scenario's own length)",
-    )
+    steps = "total steps of every run (by default each scenario's own length)"
+    c.add_argument("--steps", type=positive_int, default=None, help=steps)
     c.add_argument(
         "--out",
         default=None,
         help="comparison folder (default: runs/compare-<time>); rerunning into "
         "the same folder runs only the trials not finished there",
+    )
+    add_set_flag(
+        c,
+        "a setting of every run, in bridge run's grammar (lambda1=3e7, route_hold=260), "
+        "not one the grid sets (policy, variant, preset, steps, seed)",
     )
     add_engine_flags(c)
     c.add_argument("--quiet", action="store_true", help="no progress bar, no table")

@@ -327,6 +327,7 @@ class CompareOptions:
         policies, scenarios: the entries as listed.
         seeds: seeds 0 .. seeds - 1.
         steps: every run's steps, or None for each scenario's own length.
+        sets: ``--set KEY=VALUE`` items for every run.
     """
 
     policies: tuple[str, ...]
@@ -336,6 +337,7 @@ class CompareOptions:
     out: str | None
     engine: EngineOptions
     quiet: bool
+    sets: tuple[str, ...] = ()
 
 
 def compare_options(values: Mapping, given: frozenset) -> CompareOptions:
@@ -347,6 +349,7 @@ def compare_options(values: Mapping, given: frozenset) -> CompareOptions:
         out=values["out"],
         engine=engine_options(values),
         quiet=values["quiet"],
+        sets=tuple(values["overrides"]),
     )
 
 
