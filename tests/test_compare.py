@@ -127,7 +127,7 @@ def test_set_items_reach_every_trial_as_its_command_reads_them():
     [
         (["--set", "seed=3"], "--set: unknown key 'seed'"),
         (["--set", "policy=orca"], "--set policy: bridge compare sets it"),
-        (["--set", "route_hold=-1"], "route_hold must be >= 0"),
+        (["--set", "route_hold=-1", "--policies", "straight"], "route_hold must be >= 0"),
         (["--cpus", "0"], "--cpus must be >= 1, got 0"),
         (["--timeout", "0"], "--timeout must be > 0 seconds, got 0.0"),
         (["--policies", "rvo"], "unknown policy 'rvo'"),

@@ -162,11 +162,12 @@ def test_a_run_holding_its_corners_resumes_exactly(tmp_path):
     base = ["kinematic", "--preset", "pillars", "--variant", "walled", "--seed", "3"]
     base += ["--quiet", "--set", "route_hold=260"]
     full, part, free = tmp_path / "full", tmp_path / "part", tmp_path / "free"
-    assert main([*base, "--steps", "4600", "--out", str(full)]) == 0
-    assert main([*base, "--steps", "4450", "--checkpoint-every", "4450", "--out", str(part)]) == 0
-    resume = ["kinematic", "--resume", str(part / "checkpoint-4450.npz"), "--steps", "4600"]
+    # (at step 2000 of seed 3 a car holds a corner that is not its shortest way's)
+    assert main([*base, "--steps", "2100", "--out", str(full)]) == 0
+    assert main([*base, "--steps", "2000", "--checkpoint-every", "2000", "--out", str(part)]) == 0
+    resume = ["kinematic", "--resume", str(part / "checkpoint-2000.npz"), "--steps", "2100"]
     assert main([*resume, "--quiet"]) == 0
-    free_run = [*base[:-2], "--steps", "4600", "--out", str(free)]
+    free_run = [*base[:-2], "--steps", "2100", "--out", str(free)]
     assert main(free_run) == 0
     a, b, c = (pd.read_parquet(p / "trace.parquet") for p in (full, part, free))
     assert a.equals(b)
