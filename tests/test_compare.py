@@ -335,6 +335,10 @@ def test_the_table_lists_a_failed_trial_and_leaves_its_cells_out():
         "arrivals": np.nan,
     }
     text = compare.table([ok, bad])
+    assert text.startswith("### circle-12")
+    given = (("route_hold", 260.0), ("walls", True), ("sense", "all"))
+    head = compare.table([ok], given).splitlines()[0]
+    assert head == "Every run with --set `route_hold=260`, `walls=on`, `sense=all`."
     assert "- orca seed 1: failed — RuntimeError: boom" in text
     line = next(ln for ln in text.splitlines() if ln.startswith("| orca |"))
     assert "12.0 ± 0.0 (1/2)" in line and line.startswith("| orca | 2 | 0 |")

@@ -209,12 +209,14 @@ def mean_sd(values) -> tuple[float, float, int]:
     return float(x.mean()), float(x.std(ddof=1)) if len(x) > 1 else 0.0, len(x)
 
 
-def table(rows: list[dict]) -> str:
+def table(rows: list[dict], sets=()) -> str:
     """``table.md``: per scenario, one line per policy, mean +- sd over seeds (k/n where
     only k of n seeds have a value, e.g. no trip completed, or the run failed or timed
     out: those are listed under the scenario's table with their message, and then each
-    warning the runs gave, once)."""
-    lines = []
+    warning the runs gave, once); first the ``--set`` items every run had (``sets``:
+    :attr:`Trial.sets`), if any."""
+    given = ", ".join(f"`{k}={_text(v)}`" for k, v in sets)
+    lines = [f"Every run with --set {given}.", ""] if sets else []
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         sub = [r for r in rows if r["scenario"] == scenario]
         columns = COLUMNS + (SUMO_COLUMNS if scenario.endswith(SUMOCFG) else ())
@@ -245,6 +247,13 @@ def table(rows: list[dict]) -> str:
         notes += [f"- warned: {w}" for w in warnings_once(r.get("warnings") for r in sub)]
         lines += [*notes, ""] if notes else []
     return "\n".join(lines)
+
+
+def _text(value) -> str:
+    """A ``--set`` value as it would be written (``on``/``off`` for a switch)."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def figure(rows: list[dict], path: Path) -> None:
@@ -295,7 +304,7 @@ def compare(trials: list[Trial], out: Path, **where) -> list[dict]:
     """
     frame = run_trials([engine_trial(t) for t in trials], out, **where)
     rows = frame.to_dict("records")
-    atomic_write_bytes(out / "table.md", table(rows).encode())
+    atomic_write_bytes(out / "table.md", table(rows, trials[0].sets if trials else ()).encode())
     tmp = out / "compare.tmp.png"
     figure(rows, tmp)
     tmp.replace(out / "compare.png")
