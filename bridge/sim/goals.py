@@ -111,13 +111,13 @@ class Goals:
         """
         if self.router is None or not len(r):
             return dest
-        held, kept = self.corners, None
         if self.hold > 0:
-            names = [str(i) for i in ids]
+            names, held = [str(i) for i in ids], self.corners
             kept = np.array([held.get(i, -1) for i in names]) if held else None
-        k = self.router.choose(r, dest, kept, self.hold)
-        if self.hold > 0:  # (ids: one policy's bodies; the others' corners stay)
-            held.update(zip(names, k.tolist(), strict=True))
+            k = self.router.choose(r, dest, kept, self.hold)
+            held.update(zip(names, k.tolist(), strict=True))  # (the other policies' stay)
+        else:
+            k = self.router.choose(r, dest)
         corner = np.array(dest, dtype=np.float64).reshape(-1, 2)
         corner[k >= 0] = self.router.corners[k[k >= 0]]
         to = corner - r

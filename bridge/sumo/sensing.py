@@ -232,9 +232,7 @@ class Sensing:
         res = results(POI_VEHICLES)
         vehicles = sorted(filter(self._sensed.__contains__, res), key=self._sensed.__getitem__)
         people = results(POI_PERSONS)
-        known, riding = self._persons, self._riding
-        on_foot = [i for i in people if i in known and not people[i][riding]]
-        persons = sorted(on_foot, key=known.__getitem__)
+        persons = sorted(self._on_foot(people, people), key=self._persons.__getitem__)
         parts = [subscription_columns(res, vehicles, pos, angle, speed)] if vehicles else []
         if self._parked:
             parts.append(self._parked_columns())
@@ -265,11 +263,11 @@ class Sensing:
         sizes = np.array(size, dtype=np.float64).T
         return Rows(bodies + walkers, named, front[keep], heading[keep], v[keep], sizes, kinds)
 
-    def _on_foot(self, results: dict):
-        """A test of a person id: departed, in ``results`` (subscription results by id),
-        and riding no vehicle."""
+    def _on_foot(self, results: dict, ids) -> list[str]:
+        """Of ``ids``, in their order, the persons that departed, are in ``results``
+        (subscription results by id) and ride no vehicle."""
         riding, persons = self._riding, self._persons
-        return lambda i: i in persons and i in results and not results[i][riding]
+        return [i for i in ids if i in persons and i in results and not results[i][riding]]
 
     def sensed_counts(self, departed: dict[str, int]) -> dict[str, int]:
         """SUMO's vehicles and persons that entered the learners' sums at least once: with
@@ -288,7 +286,7 @@ class Sensing:
                 kinds = [self._type[i] for i in ids]
                 parts.append(Rows(ids, ids, *columns, [self._size[i] for i in ids], kinds))
         pres = self._person_results
-        ids = list(filter(self._on_foot(pres), self._persons)) if self._persons else ()
+        ids = self._on_foot(pres, self._persons) if self._persons else ()
         if ids:
             (pos, angle, speed), kind = self._sense_keys, self._type_key
             ids, *columns = shown(*subscription_columns(pres, ids, pos, angle, speed))
