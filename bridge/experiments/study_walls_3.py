@@ -75,31 +75,39 @@ CANDIDATES: tuple[tuple[str, dict], ...] = (
 )
 
 
-def trials(seeds=SEEDS) -> tuple[list[Trial], list[dict]]:
-    """The engine's trials, every candidate's and ORCA's, and one label row per
-    (candidate or ``orca``, world, seed) naming its trial."""
+def trials(
+    seeds=SEEDS, candidates=CANDIDATES, references=((REFERENCE, ()),), where="study-walls-3"
+) -> tuple[list[Trial], list[dict]]:
+    """The engine's trials, every candidate's and the references' (``(label, sets)``:
+    ORCA with :attr:`bridge.experiments.compare.Trial.sets`), and one label row per
+    (candidate or reference, world, seed) naming its trial. A candidate's keys may hold
+    world keys (``route_hold``) beside the model's."""
     out, rows = [], []
-    for cand, keys in CANDIDATES:
+    for cand, keys in candidates:
         for world in WALLED:
             for seed in seeds:
                 run = {**keys, "preset": world, "steps": BENCHMARKS[world].steps}
                 run.update(seed=seed, evaluate=True, trace_every=100)
-                _, run_keys, resolved = resolve_trial_keys(run, f"study-walls-3 {cand}")
+                _, run_keys, resolved = resolve_trial_keys(run, f"{where} {cand}")
                 labels = {"world": world, "candidate": cand}
                 name = trial_name({**run_keys, **labels}, None, ("world", "seed"))
                 out.append(Trial(name, run_keys, None, resolved, labels))
                 rows.append({"candidate": cand, "world": world, "seed": seed, "trial": name})
-    for world in WALLED:
-        for seed in seeds:
-            t = compare.engine_trial(compare.Trial(REFERENCE, world, seed))
-            out.append(t)
-            rows.append({"candidate": REFERENCE, "world": world, "seed": seed, "trial": t.name})
+    for label, sets in references:
+        for world in WALLED:
+            for seed in seeds:
+                t = compare.engine_trial(compare.Trial(REFERENCE, world, seed, sets=sets))
+                out.append(t)
+                rows.append({"candidate": label, "world": world, "seed": seed, "trial": t.name})
     return out, rows
 
 
-def scores(results: pd.DataFrame, rows: list[dict]) -> pd.DataFrame:
-    """Per candidate (:data:`CANDIDATES` order): ``completed``, ``clean`` (no wall
-    contact, no step outside), ``meets`` (mean arrivals ≥ ORCA's in every world), mean
+def scores(
+    results: pd.DataFrame, rows: list[dict], candidates=CANDIDATES, references=(REFERENCE,)
+) -> pd.DataFrame:
+    """Per candidate (``candidates`` order, then the ``references``): ``completed``,
+    ``clean`` (no wall contact, no step outside), ``meets`` (mean arrivals in every world
+    at least the best of the references' means there), mean
     ``collisions_per_1000`` (after spawn), ``all_home`` (pillars runs with every car
     home), ``short`` and ``stuck`` (over the pillars runs: cars not home at the end, and
     cars deadlocked then; reported, not in the rule) and the mean ``arrivals`` per world
@@ -134,14 +142,14 @@ def scores(results: pd.DataFrame, rows: list[dict]) -> pd.DataFrame:
     )
     for world in WALLED:
         out[f"arrivals {world}"] = mean[world]
-    reference = out.loc[REFERENCE, [f"arrivals {w}" for w in WALLED]]
+    reference = out.loc[list(references), [f"arrivals {w}" for w in WALLED]].max()
     out["meets"] = (out[[f"arrivals {w}" for w in WALLED]] >= reference).all(axis=1)
-    return out.reindex([c for c, _ in CANDIDATES] + [REFERENCE])
+    return out.reindex([c for c, _ in candidates] + list(references))
 
 
-def select(table: pd.DataFrame) -> str | None:
+def select(table: pd.DataFrame, candidates=CANDIDATES) -> str | None:
     """:data:`RULE` applied to :func:`scores`' table: the chosen candidate, or None."""
-    order = {c: k for k, (c, _) in enumerate(CANDIDATES)}
+    order = {c: k for k, (c, _) in enumerate(candidates)}
     t = table.loc[[c for c in table.index if c in order]].copy()
     t = t[t["completed"] & t["clean"] & t["meets"]]
     if t.empty:
@@ -159,23 +167,27 @@ def search_table(outs=(), out: Path | None = None) -> str:
     out = Path(out) if out is not None else ROOT / "runs/docs/walls-search-3"
     engine_trials, rows = trials()
     table = scores(run_trials(engine_trials, out, quiet=True), rows)
-    pick = select(table)
+    return render(table, select(table), len(SEEDS), (REFERENCE,), "`walled` stays")
+
+
+def render(table: pd.DataFrame, pick: str | None, n_seeds: int, references, stays: str) -> str:
+    """:func:`scores`' table and the pick as markdown (``stays``: what holds without one)."""
     worlds = " | ".join(f"arrivals, {w}" for w in WALLED)
     lines = [
         f"| candidate | every trial completed | no wall contact, no step outside | {worlds} "
         f"| meets the target | collision events after spawn / 1000 car-steps "
-        f"| pillars runs with all home (of {len(SEEDS)}) | pillars cars not home, deadlocked |",
+        f"| pillars runs with all home (of {n_seeds}) | pillars cars not home, deadlocked |",
         "|---|---|---|" + "---:|" * len(WALLED) + "---|---:|---:|---:|",
     ]
     for name, r in table.iterrows():
         yes = lambda b: "yes" if b else "no"  # noqa: E731
         cells = [yes(r["completed"]), yes(r["clean"])]
         cells += [f"{r[f'arrivals {w}']:.1f}" for w in WALLED]
-        ref = name == REFERENCE
+        ref = name in references
         cells += ["(reference)" if ref else yes(r["meets"]), f"{r['collisions_per_1000']:.3f}"]
         cells += [str(int(r["all_home"])), f"{int(r['short'])}, {int(r['stuck'])}"]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    said = f"**{pick}**" if pick else "none (no candidate meets the target; `walled` stays)"
+    said = f"**{pick}**" if pick else f"none (no candidate meets the target; {stays})"
     lines += ["", f"The rule's pick: {said}."]
     return "\n".join(lines) + "\n"
 
