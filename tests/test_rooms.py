@@ -158,7 +158,7 @@ def test_goals_hold_each_body_s_corner_until_it_arrives_or_leaves():
 def test_a_run_holding_its_corners_resumes_exactly(tmp_path):
     """The corner each car holds (``route_hold``) is in the checkpoint: the resumed run's
     trace is the uninterrupted one's, bit for bit, where the hold changed where the cars
-    went (the same run without a hold differs)."""
+    went (the same run routed without one differs)."""
     base = ["kinematic", "--preset", "pillars", "--variant", "walled", "--seed", "3"]
     base += ["--quiet", "--set", "route_hold=260"]
     full, part, free = tmp_path / "full", tmp_path / "part", tmp_path / "free"
@@ -167,7 +167,7 @@ def test_a_run_holding_its_corners_resumes_exactly(tmp_path):
     assert main([*base, "--steps", "2000", "--checkpoint-every", "2000", "--out", str(part)]) == 0
     resume = ["kinematic", "--resume", str(part / "checkpoint-2000.npz"), "--steps", "2100"]
     assert main([*resume, "--quiet"]) == 0
-    free_run = [*base[:-2], "--steps", "2100", "--out", str(free)]
+    free_run = [*base[:-1], "route_hold=0", "--steps", "2100", "--out", str(free)]
     assert main(free_run) == 0
     a, b, c = (pd.read_parquet(p / "trace.parquet") for p in (full, part, free))
     assert a.equals(b)
@@ -197,3 +197,27 @@ def test_random_spawns_and_destinations_keep_half_a_diagonal_from_every_wall():
     # the area the metrics read is the whole one: a point near a wall is inside it
     near = np.array([[walls.polygon[0][0] + 10.0, 2000.0]])
     assert c.polygon.contains(near)[0] and not c.polygon.keeping(keep).contains(near)[0]
+
+
+def test_the_walled_worlds_route_with_their_own_hold_unless_one_is_given(tmp_path):
+    """doorway, l-square and pillars route every policy with a hold of one car length (the
+    study's round 4); ``--set route_hold=0`` gives the shortest way's corner back; other
+    worlds hold nothing."""
+    for name in ("doorway", "l-square", "pillars"):
+        assert preset_run(name, RunConfig())[0].world.route_hold == 260.0
+        given = RunConfig(world=WorldConfig(route_hold=0.0))
+        assert preset_run(name, given)[0].world.route_hold == 0.0
+    assert preset_run("circle-12", RunConfig())[0].world.route_hold == 0.0
+    # where nothing says, a walled world holds nothing
+    square = ((0, 0), (3000, 0), (3000, 3000), (0, 3000))
+    pillar = ((1400, 1400), (1600, 1400), (1600, 1600), (1400, 1600))
+    world = WorldConfig(n=2, polygon=square, obstacles=(pillar,), walls=True)
+    assert kinematic_world(RunConfig(world=world)).goals.hold == 0.0
+    # the command line: the run's summary records the hold it routed with
+    cases = ([], 260.0), (["--set", "route_hold=0"], 0.0), (["--policy", "orca"], 260.0)
+    for k, (extra, hold) in enumerate(cases):
+        out = tmp_path / f"run{k}"
+        argv = ["kinematic", "--preset", "pillars", "--steps", "2", "--quiet", *extra]
+        assert main([*argv, "--out", str(out)]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["config"]["world"]["route_hold"] == hold

@@ -94,3 +94,14 @@ def test_no_candidate_meeting_the_target_leaves_no_pick():
     text = R3.render(table, None, len(W.SEEDS), tuple(REFS), "`walled` with hold 0 stays")
     assert "none (no candidate meets the target; `walled` with hold 0 stays)" in text
     assert text.count("(reference)") == 2
+
+
+def test_routed_is_the_pick_and_the_walled_worlds_hold_its_hold():
+    """The rule picked extent-70/lambda-x2/3/hold (scenarios/README.md, round 4):
+    ``routed`` is its model keys, the walled presets its hold."""
+    from bridge.sim.presets import BENCHMARKS, WALLED_ROUTE_HOLD
+
+    pick = dict(dict(W.CANDIDATES)["extent-70/lambda-x2/3/hold"])
+    assert pick.pop("route_hold") == W.HOLD == WALLED_ROUTE_HOLD
+    assert dict(VARIANTS["routed"].options) == pick
+    assert {BENCHMARKS[w].route_hold for w in ("doorway", "l-square", "pillars")} == {W.HOLD}

@@ -199,7 +199,8 @@ class WorldConfig:
             baselines avoid it); off: it only says where spawns and destinations lie.
         route_hold: in a walled area, how much longer than the shortest the way round
             the corner a body steers for may grow before it turns to the shorter way
-            (model units; 0: the shortest way's corner every step).
+            (model units; 0: the shortest way's corner every step; None: the world's
+            own, :attr:`bridge.sim.presets.Preset.route_hold` for a preset, else 0).
     """
 
     n: int = 50
@@ -211,7 +212,7 @@ class WorldConfig:
     spawn_clearance: float | None = None
     obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
     walls: bool = False
-    route_hold: float = 0.0
+    route_hold: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.walls, bool):
@@ -224,7 +225,8 @@ class WorldConfig:
         _check_number("arrival_radius", self.arrival_radius, exclusive_minimum=0.0)
         if self.spawn_clearance is not None:
             _check_number("spawn_clearance", self.spawn_clearance, minimum=0.0)
-        _check_number("route_hold", self.route_hold, minimum=0.0)
+        if self.route_hold is not None:
+            _check_number("route_hold", self.route_hold, minimum=0.0)
 
     @property
     def walled(self) -> bool:

@@ -96,6 +96,25 @@ VARIANTS: dict[str, Variant] = {
                 ("wall_extent", 70.0),
             ),
         ),
+        # the pick of bridge.experiments.study_walls_4 (round 4 of the study), by the rule
+        # fixed there (RULE): extent-70/lambda-x2/3 with the walled worlds' hold
+        Variant(
+            "routed",
+            "walled with the car's extent 70 and 2/3 of its lambda (2e7; the wall kind's "
+            "2.5e6); the pick of the study's round 4 over the walled worlds, which route "
+            "with a hold of one car length (bridge.experiments.study_walls_4)",
+            (
+                ("inputs", "log1p"),
+                ("grad_clip", 1.0),
+                ("lambda1", 2e7),
+                ("lambda2", 2e7),
+                ("recurrence", "settle-3"),
+                ("wall_lambda1", 2.5e6),
+                ("wall_lambda2", 2.5e6),
+                ("wall_extent", 70.0),
+                ("extent", 70.0),
+            ),
+        ),
         # point 15 of scenarios/sweeps/study-safe-2.toml, by the rule fixed there
         # (bridge.experiments.study.select over both stages), its values as the search drew them
         Variant(

@@ -70,8 +70,8 @@ class Block:
 
 _POLICIES = "learned,stabilised,orca,social-force,collision-free-speed,anticipation-velocity"
 _WALLS = (
-    "compare --policies walled,learned,stabilised,orca,social-force,collision-free-speed,"
-    "anticipation-velocity,straight --scenarios doorway,l-square,pillars"
+    "compare --policies routed,walled,learned,stabilised,orca,social-force,"
+    "collision-free-speed,anticipation-velocity,straight --scenarios doorway,l-square,pillars"
 )
 BLOCKS: dict[str, Block] = {
     "reproduce-full-grid": Block(
@@ -164,6 +164,9 @@ BLOCKS: dict[str, Block] = {
     ),
     "walls-search-3": Block(
         "scenarios/README.md", (), render="bridge.experiments.study_walls_3:search_table"
+    ),
+    "walls-search-4": Block(
+        "scenarios/README.md", (), render="bridge.experiments.study_walls_4:search_table"
     ),
     "buildings-persons": Block(
         "scenarios/README.md",

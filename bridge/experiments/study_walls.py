@@ -102,6 +102,9 @@ def trials(seeds=SEEDS) -> tuple[list[Trial], list[dict]]:
         for world, (keys, walled) in WORLDS.items():
             for seed in seeds:
                 run = {"variant": variant, **keys, "seed": seed, "evaluate": True}
+                run["route_hold"] = (
+                    0.0  # the routing its rule judged (the walled worlds' own: round 4)
+                )
                 run["trace_every"] = 100
                 if walled:
                     run.update(wall_keys(variant, setting))
@@ -173,7 +176,7 @@ def select(table: pd.DataFrame) -> str:
 
 #: the walled worlds of the evaluation, and the runs its figure draws (seed 0)
 WALLED = ("doorway", "l-square", "pillars")
-FIGURE_POLICIES = ("walled", "orca")
+FIGURE_POLICIES = ("routed", "orca")
 FIGURE = "scenarios/figures/walls-worlds.png"
 
 

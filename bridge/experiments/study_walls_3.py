@@ -38,6 +38,8 @@ from bridge.sim.presets import BENCHMARKS
 
 SEEDS = tuple(range(300, 310))
 REFERENCE = "orca"
+#: routing with no hold (the walled worlds' own is round 4's pick), as this round ran
+UNHELD = (("route_hold", 0.0),)
 #: the car's extent (model units) and its λ as a factor of ``walled``'s
 EXTENTS = (35.0, 70.0, 105.0)
 LAMBDA_FACTORS = (0.5, 2 / 3, 1.0)
@@ -76,17 +78,18 @@ CANDIDATES: tuple[tuple[str, dict], ...] = (
 
 
 def trials(
-    seeds=SEEDS, candidates=CANDIDATES, references=((REFERENCE, ()),), where="study-walls-3"
+    seeds=SEEDS, candidates=CANDIDATES, references=((REFERENCE, UNHELD),), where="study-walls-3"
 ) -> tuple[list[Trial], list[dict]]:
     """The engine's trials, every candidate's and the references' (``(label, sets)``:
     ORCA with :attr:`bridge.experiments.compare.Trial.sets`), and one label row per
     (candidate or reference, world, seed) naming its trial. A candidate's keys may hold
-    world keys (``route_hold``) beside the model's."""
+    world keys (``route_hold``) beside the model's; without one it routes with hold 0."""
     out, rows = [], []
     for cand, keys in candidates:
         for world in WALLED:
             for seed in seeds:
-                run = {**keys, "preset": world, "steps": BENCHMARKS[world].steps}
+                run = {"route_hold": 0.0, **keys, "preset": world}
+                run["steps"] = BENCHMARKS[world].steps
                 run.update(seed=seed, evaluate=True, trace_every=100)
                 _, run_keys, resolved = resolve_trial_keys(run, f"{where} {cand}")
                 labels = {"world": world, "candidate": cand}

@@ -71,7 +71,7 @@ CANDIDATES: tuple[tuple[str, dict], ...] = (
     ("extent-105/lambda-x1/2/hold", _held(round3.candidate_keys(105.0, 0.5))),
 )
 #: (label, ``compare --set`` items): ORCA as the target, routed both ways
-REFERENCES = (("orca", ()), ("orca/hold", (("route_hold", HOLD),)))
+REFERENCES = (("orca", round3.UNHELD), ("orca/hold", (("route_hold", HOLD),)))
 
 
 def trials(seeds=SEEDS):

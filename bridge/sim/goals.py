@@ -84,7 +84,7 @@ class Goals:
         checkpoint's (its ``routes`` and ``corners``)."""
         model, state = config.model, state or {}
         router = router_of(config.world, area)
-        past, hold = 2.0 * model.eps * model.v_max, config.world.route_hold
+        past, hold = 2.0 * model.eps * model.v_max, config.world.route_hold or 0.0
         return Goals(area, router, state.get("routes"), past, hold, state.get("corners"))
 
     def follow(self, vid: str, route: np.ndarray, on_arrival: str) -> None:

@@ -47,6 +47,9 @@ HALF_GAP = 600.0  # head-on: each car starts this far from the meeting point
 BEYOND = 1500.0  # head-on: destinations this far past the meeting point
 PRETRAIN_OFFSET = (80.0, 120.0, 160.0, 200.0)  # lateral offsets tried when pre-training
 PRETRAIN_STEPS = 1400
+#: the walled benchmark worlds' hold (model units: one car length): the pick of the
+#: study's round 4 (bridge.experiments.study_walls_4), by the rule fixed there (RULE)
+WALLED_ROUTE_HOLD = 260.0
 OUTPUT_ROW = N_HIDDEN + 1  # receiver of w2, the lateral output in the car's frame
 #: a lateral offset within this share of the distance (at least 1) is no side: the
 #: tolerance of the passing side in :mod:`bridge.analysis.encounters`
@@ -66,6 +69,8 @@ class Preset:
         place: ``(model, seed) -> (InitialPlacement, info)``; info goes to the summary.
         walls: a walled world's polygon and obstacles (:mod:`bridge.sim.rooms`), or None:
             the paper's square, unwalled.
+        route_hold: the world's own ``route_hold`` (model units), where the run's
+            :class:`~bridge.core.config.WorldConfig` leaves it None.
     """
 
     name: str
@@ -74,6 +79,7 @@ class Preset:
     fixed_steps: int | None
     place: Callable[[ModelConfig, int], tuple[InitialPlacement, dict]]
     walls: Walled | None = None
+    route_hold: float = 0.0
 
     @property
     def steps(self) -> int:
@@ -82,15 +88,17 @@ class Preset:
         return self.fixed_steps if self.fixed_steps is not None else walled_steps(self.name)
 
     def world(self, base: WorldConfig | None = None) -> WorldConfig:
-        """The preset's world: ``base``'s car and arrival radius (default ones), its
-        own n and geometry."""
+        """The preset's world: ``base``'s car, arrival radius and ``route_hold`` (default
+        ones; the preset's own hold where ``base`` leaves it None), its own n and
+        geometry."""
         base = base or WorldConfig()
+        hold = self.route_hold if base.route_hold is None else base.route_hold
         if self.walls is None:
             geometry = dict(size=SIZE, polygon=None, obstacles=())
         else:
             w = self.walls
             geometry = dict(polygon=w.polygon, obstacles=w.obstacles, walls=True)
-        return dataclasses.replace(base, n=self.n, **geometry)
+        return dataclasses.replace(base, n=self.n, route_hold=hold, **geometry)
 
     def config(
         self,
@@ -307,7 +315,8 @@ def _benchmark(name: str, description: str, layout: Layout, walls: Walled | None
     def place(model: ModelConfig, seed: int) -> tuple[Layout, dict]:
         return layout, {}
 
-    return Preset(name, description, len(layout), steps, place, walls)
+    hold = 0.0 if walls is None else WALLED_ROUTE_HOLD
+    return Preset(name, description, len(layout), steps, place, walls, hold)
 
 
 @functools.cache
