@@ -24,7 +24,7 @@ def test_trials_are_every_candidate_and_orca_routed_both_ways():
         assert (keys["seed"], keys["preset"]) == (r["seed"], r["world"])
         assert ("policy" in keys) == (r["candidate"] in REFS)
         held = r["candidate"] not in ("walled", "orca")
-        assert keys.get("route_hold", 0.0) == (260.0 if held else 0.0), r
+        assert keys["route_hold"] == (260.0 if held else 0.0), r
     walled = dict(VARIANTS["walled"].options)
     assert dict(W.CANDIDATES[0][1]) == walled
     assert dict(W.CANDIDATES[1][1]) == {**walled, "route_hold": 260.0}
@@ -33,6 +33,15 @@ def test_trials_are_every_candidate_and_orca_routed_both_ways():
     keys = dict(W.CANDIDATES)["extent-70/lambda-x2/3/hold"]
     assert keys["extent"] == 70.0 and keys["lambda1"] == pytest.approx(2e7)
     assert len(set(NAMES)) == len(NAMES) == 7
+
+
+def test_the_earlier_rounds_keep_the_routing_they_ran_with():
+    """The walled worlds route with a hold by default now; rounds 2 and 3 rerun as they
+    ran, without one."""
+    from bridge.experiments import study_walls as R2
+
+    for trials in (R2.trials()[0], R3.trials()[0]):
+        assert {t.keys["route_hold"] for t in trials} == {0.0}
 
 
 def _results(trials, rows, arrivals):

@@ -102,9 +102,8 @@ def trials(seeds=SEEDS) -> tuple[list[Trial], list[dict]]:
         for world, (keys, walled) in WORLDS.items():
             for seed in seeds:
                 run = {"variant": variant, **keys, "seed": seed, "evaluate": True}
-                run["route_hold"] = (
-                    0.0  # the routing its rule judged (the walled worlds' own: round 4)
-                )
+                # the routing its rule judged (the walled worlds' own hold is round 4's)
+                run["route_hold"] = 0.0
                 run["trace_every"] = 100
                 if walled:
                     run.update(wall_keys(variant, setting))
