@@ -3,6 +3,7 @@ area, routes handed to every policy as the point it steers for, the walls' metri
 exact resume. Expectations come from shapely and from the worlds' own definitions."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -214,10 +215,18 @@ def test_the_walled_worlds_route_with_their_own_hold_unless_one_is_given(tmp_pat
     world = WorldConfig(n=2, polygon=square, obstacles=(pillar,), walls=True)
     assert kinematic_world(RunConfig(world=world)).goals.hold == 0.0
     # the command line: the run's summary records the hold it routed with
-    cases = ([], 260.0), (["--set", "route_hold=0"], 0.0), (["--policy", "orca"], 260.0)
+    crossing = str(Path(__file__).resolve().parents[1] / "scenarios/crossing.sumocfg")
+    pillars = ["--preset", "pillars"]
+    cases = (
+        ([*pillars], 260.0),
+        ([*pillars, "--set", "route_hold=0"], 0.0),
+        ([*pillars, "--policy", "orca"], 260.0),
+        (["--n", "3"], 0.0),  # the number it routed with, not "the world's own"
+        (["--scenario", crossing], 0.0),
+    )
     for k, (extra, hold) in enumerate(cases):
         out = tmp_path / f"run{k}"
-        argv = ["kinematic", "--preset", "pillars", "--steps", "2", "--quiet", *extra]
+        argv = ["kinematic", "--steps", "2", "--quiet", *extra]
         assert main([*argv, "--out", str(out)]) == 0
         summary = json.loads((out / "summary.json").read_text())
         assert summary["config"]["world"]["route_hold"] == hold

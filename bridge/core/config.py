@@ -200,7 +200,8 @@ class WorldConfig:
         route_hold: in a walled area, how much longer than the shortest the way round
             the corner a body steers for may grow before it turns to the shorter way
             (model units; 0: the shortest way's corner every step; None: the world's
-            own, :attr:`bridge.sim.presets.Preset.route_hold` for a preset, else 0).
+            own, :attr:`bridge.sim.presets.Preset.route_hold` for a preset, else 0, the
+            number a command's run records).
     """
 
     n: int = 50

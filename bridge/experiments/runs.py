@@ -160,6 +160,10 @@ def kinematic_fresh(o: KinematicOptions) -> tuple[RunConfig, InitialPlacement | 
             initial = dataclasses.replace(initial, on_arrival=o.on_arrival)
             info["preset"]["on_arrival"] = o.on_arrival
         extra.update(info)
+    elif config.world.route_hold is None:  # no world of its own: the summary says 0
+        config = dataclasses.replace(
+            config, world=dataclasses.replace(config.world, route_hold=0.0)
+        )
     return config, initial, extra
 
 

@@ -568,6 +568,7 @@ def _world(scenario: Scenario, chosen: dict, metres: float, length: float, width
     given = dict(chosen)
     radius = 0.5 * length  # bridge/model/MODEL.md: half a car length
     given.setdefault("arrival_radius", (radius, "default arrival_radius"))
+    given.setdefault("route_hold", (0.0, "default route_hold"))
     world_kw = checked_section(given, "world", lambda k, v: WorldConfig(**{**base, k: v}))
     return checked(lambda: WorldConfig(**base, **world_kw), "world parameters")
 
