@@ -363,9 +363,12 @@ class Router:
         Returns:
             ``[n, 2]``: rows of ``dest`` (its values bit for bit) or of :attr:`corners`.
         """
-        dest = np.asarray(dest, dtype=np.float64).reshape(-1, 2)
-        k = self.choose(r, dest, kept, hold)
-        out = dest.copy()
+        return self.points(self.choose(r, dest, kept, hold), dest)
+
+    def points(self, k: np.ndarray, dest: np.ndarray) -> np.ndarray:
+        """The point each of :meth:`choose`'s ``k [n]`` names, ``[n, 2]``: the row of
+        ``dest`` (its values bit for bit) where ``k`` is -1, else the corner."""
+        out = np.array(dest, dtype=np.float64).reshape(-1, 2)
         out[k >= 0] = self.free.corners[k[k >= 0]]
         return out
 

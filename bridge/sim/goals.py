@@ -118,8 +118,7 @@ class Goals:
             held.update(zip(names, k.tolist(), strict=True))  # (the other policies' stay)
         else:
             k = self.router.choose(r, dest)
-        corner = np.array(dest, dtype=np.float64).reshape(-1, 2)
-        corner[k >= 0] = self.router.corners[k[k >= 0]]
+        corner = self.router.points(k, dest)
         to = corner - r
         near = np.hypot(to[:, 0], to[:, 1])
         bent = np.flatnonzero((corner != dest).any(1) & (near > 0.0))
